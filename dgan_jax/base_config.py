@@ -1,0 +1,84 @@
+"""The one schema every config file starts from (configs/*.py call `base_config()` and change fields).
+
+Keeping the schema in one place means an override of a key that no config has is an error
+everywhere, and that the sections below are the whole list of what can be set.
+"""
+
+import ml_collections
+
+
+def base_config() -> ml_collections.ConfigDict:
+  """The paper's setup (Dynamic-GAN, 256x256) with STTN's loss weights; unlocked."""
+  c = ml_collections.ConfigDict()
+  c.seed = 0
+
+  c.model = ml_collections.ConfigDict()
+  c.model.height = 256  # input frame size; features are 1/4 of it
+  c.model.width = 256
+  c.model.channels = 256  # transformer width; split evenly over the heads
+  c.model.blocks = 8
+  # One head per patch size, each (width, height) in feature pixels, as the release lists them.
+  c.model.patch_sizes = ((64, 64), (32, 32), (16, 16), (8, 8))
+  c.model.encoder_input = "rgb+mask"  # 'rgb' (as released) or 'rgb+mask' (4 input channels)
+  c.model.mask_mode = "hole"  # 'none' (as the released weights were trained) or 'hole'
+  c.model.dtype = "float32"  # compute dtype: 'float32' or 'bfloat16'; params stay float32
+  c.model.remat = False  # rematerialise each transformer block in the backward pass
+  c.model.disc_channels = 64  # T-PatchGAN base width (64 -> 128 -> 256 -> 256 -> 256 -> 256)
+
+  c.data = ml_collections.ConfigDict()
+  c.data.root = ""  # dataset root; '' = a synthetic dataset generated into the workdir
+  c.data.format = "youtube_vos"  # 'youtube_vos', 'davis' or 'frames'
+  c.data.split = "train"
+  c.data.num_frames = 5  # frames per training clip
+  c.data.sampling = "sttn"  # 'sttn' (random sorted or consecutive) or 'eq10' (neighbours + refs)
+  c.data.num_neighbors = 10  # N of eq. 10
+  c.data.num_refs = 10  # u of eq. 10
+  c.data.flip = True
+  c.data.mask_source = "random"  # 'random', 'objects' or 'mix'
+  c.data.mask_mix = 0.5  # with 'mix': probability of object masks
+  c.data.categories = ()  # object masks: meta.json categories to use; () = all objects
+  c.data.dilate = 0  # object masks: dilation iterations (3x3 cross)
+  c.data.workers = 0  # decoding worker processes (0 = in the main process)
+  c.data.on_error = "raise"  # 'raise' or 'skip' (counted and logged)
+  # Synthetic dataset made when data.root is '' (the built-in default).
+  c.data.synth_videos = 16
+  c.data.synth_frames = 24
+  c.data.synth_valid_videos = 4
+
+  c.loss = ml_collections.ConfigDict()
+  c.loss.adversarial = "hinge"  # 'hinge', 'nsgan' or 'lsgan'
+  # STTN's weights (which the paper says it adopts). The paper prints GAN 1.0 / L1 0.01:
+  # `--config=configs/default.py:paper_lambdas`, or set these three keys.
+  c.loss.adversarial_weight = 0.01
+  c.loss.hole_weight = 1.0
+  c.loss.valid_weight = 1.0
+
+  c.optim = ml_collections.ConfigDict()
+  c.optim.lr = 1e-4  # G and D
+  c.optim.b1 = 0.0
+  c.optim.b2 = 0.99
+  # Step decay of the release: lr * decay_rate ** (min(step, decay_until) // decay_every).
+  c.optim.decay_every = 150_000
+  c.optim.decay_until = 300_000
+  c.optim.decay_rate = 0.1
+  c.optim.grad_clip = 0.0  # global-norm clip; 0 = off
+
+  c.train = ml_collections.ConfigDict()
+  c.train.batch_size = 8  # global batch
+  c.train.steps = 500_000
+  c.train.log_every = 100
+  c.train.ckpt_every = 5_000
+  c.train.keep_checkpoints = 3
+  c.train.sample_every = 5_000  # PNG grid of masked input | output | composite | ground truth
+  c.train.eval_clips = 8  # held-out clips for the hole-L1 number
+
+  c.mesh = ml_collections.ConfigDict()
+  c.mesh.data = -1  # devices on the batch axis; -1 = all that the other axes leave
+  c.mesh.model = 1  # devices on the parameter-sharding axis
+
+  c.inference = ml_collections.ConfigDict()
+  c.inference.neighbor_stride = 5  # window step; neighbours are f - stride .. f + stride
+  c.inference.ref_step = 10  # a reference frame every ref_step frames outside the window
+  c.inference.dilate = 4  # mask dilation iterations (3x3 cross) before removal
+  c.inference.online_ring = 10  # online mode: encoded past frames kept
+  return c

@@ -1,0 +1,89 @@
+"""Loading configs: a Python file with `get_config(arg)`, locked, plus `--config.key=value` overrides.
+
+The parsing of overrides is ml_collections' own (`config_flags`), run on a private absl
+`FlagValues`, so typos (unknown keys) and wrong types are errors with ml_collections' messages,
+and it works the same from `train.py`, `eval.py` and the `dgan` CLI.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import ml_collections
+from absl import flags
+from ml_collections import config_flags
+
+
+class ConfigError(ValueError):
+  """A config file or override that cannot be applied."""
+
+
+def split_config_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+  """Separates `--config ...` / `--config.x=...` arguments from the rest.
+
+  Accepts both `--config=FILE` and `--config FILE` (and the same for overrides).
+
+  Returns:
+    (config_args normalised to `--config...=value` form, remaining args).
+  """
+  config_args, rest = [], []
+  argv = list(argv)
+  i = 0
+  while i < len(argv):
+    arg = argv[i]
+    if arg == "--config" or (arg.startswith("--config.") and "=" not in arg):
+      if i + 1 >= len(argv):
+        raise ConfigError(f"{arg} needs a value")
+      config_args.append(f"{arg}={argv[i + 1]}")
+      i += 2
+      continue
+    if arg.startswith("--config=") or arg.startswith("--config."):
+      config_args.append(arg)
+    else:
+      rest.append(arg)
+    i += 1
+  return config_args, rest
+
+
+def load_config(config_args: Sequence[str]) -> ml_collections.ConfigDict:
+  """Builds the locked config from `--config=FILE[:ARG]` and `--config.key=value` arguments.
+
+  Raises:
+    ConfigError: no `--config`, an unknown key, a value of the wrong type, or a bad file.
+  """
+  if not any(a.startswith("--config=") for a in config_args):
+    raise ConfigError("missing --config=FILE (for example --config=configs/tiny.py)")
+  values = flags.FlagValues()
+  config_flags.DEFINE_config_file("config", None, "config file", flag_values=values, lock_config=True)
+  try:
+    values(["dgan"] + list(config_args))
+  except (flags.Error, KeyError, AttributeError, TypeError, ValueError) as e:
+    raise ConfigError(f"bad config arguments {list(config_args)}: {e}") from e
+  config = values.config
+  check_config(config)
+  return config
+
+
+def config_from_file(path: str, *overrides: str) -> ml_collections.ConfigDict:
+  """Convenience for code and tests: `config_from_file('configs/tiny.py', 'model.blocks=1')`."""
+  return load_config([f"--config={path}"] + [f"--config.{o}" for o in overrides])
+
+
+def check_config(config: ml_collections.ConfigDict) -> None:
+  """Cross-field checks that need no compilation (shapes, enums)."""
+  m = config.model
+  if m.encoder_input not in ("rgb", "rgb+mask"):
+    raise ConfigError(f"model.encoder_input must be 'rgb' or 'rgb+mask', got {m.encoder_input!r}")
+  if m.mask_mode not in ("none", "hole"):
+    raise ConfigError(f"model.mask_mode must be 'none' or 'hole', got {m.mask_mode!r}")
+  if m.dtype not in ("float32", "bfloat16"):
+    raise ConfigError(f"model.dtype must be 'float32' or 'bfloat16', got {m.dtype!r}")
+  if m.channels % len(m.patch_sizes):
+    raise ConfigError(
+        f"model.channels={m.channels} must be divisible by the number of heads "
+        f"(len(model.patch_sizes)={len(m.patch_sizes)})")
+  if config.loss.adversarial not in ("hinge", "nsgan", "lsgan"):
+    raise ConfigError(f"loss.adversarial must be hinge, nsgan or lsgan, got {config.loss.adversarial!r}")
+  # Raises ValueError naming the sizes that work.
+  from dgan_jax.models.generator import check_input_size
+  check_input_size((m.height, m.width), tuple(tuple(p) for p in m.patch_sizes))

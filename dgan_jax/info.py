@@ -1,0 +1,65 @@
+"""Model facts for a config: parameter counts and FLOPs from XLA's cost analysis."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+
+from dgan_jax.models import discriminator_from_config, generator_from_config
+
+
+def count_params(tree) -> int:
+  return int(sum(x.size for x in jax.tree.leaves(tree)))
+
+
+def abstract_variables(config: ml_collections.ConfigDict, frames: int = 2):
+  """Shapes of the generator and discriminator variables, without allocating or computing them."""
+  m = config.model
+  x = jax.ShapeDtypeStruct((1, frames, m.height, m.width, 3), jnp.float32)
+  k = jax.ShapeDtypeStruct((1, frames, m.height, m.width, 1), jnp.float32)
+  g_vars = jax.eval_shape(generator_from_config(m).init, jax.random.key(0), x, k)
+  d_vars = jax.eval_shape(discriminator_from_config(m).init, jax.random.key(0), x)
+  return g_vars, d_vars
+
+
+def generator_flops(config: ml_collections.ConfigDict, frames: int, batch: int = 1) -> float:
+  """FLOPs of one generator forward on (batch, frames) clips, from the compiled XLA program."""
+  m = config.model
+  g = generator_from_config(m)
+  g_vars, _ = abstract_variables(config)
+  x = jax.ShapeDtypeStruct((batch, frames, m.height, m.width, 3), jnp.float32)
+  k = jax.ShapeDtypeStruct((batch, frames, m.height, m.width, 1), jnp.float32)
+  compiled = jax.jit(g.apply).lower(g_vars, x, k).compile()
+  return float(cost_flops(compiled))
+
+
+def cost_flops(compiled) -> float:
+  """The 'flops' entry of `compiled.cost_analysis()` (a dict, or a list of one in older JAX)."""
+  cost = compiled.cost_analysis()
+  if isinstance(cost, (list, tuple)):
+    cost = cost[0]
+  return float(cost["flops"])
+
+
+def model_info(config: ml_collections.ConfigDict, frames: int | None = None) -> dict:
+  """Parameter counts (spectral-norm u vectors not counted) and generator GFLOPs per frame."""
+  frames = frames or config.data.num_frames
+  g_vars, d_vars = abstract_variables(config)
+  flops = generator_flops(config, frames)
+  m = config.model
+  return {
+      "generator_params": count_params(g_vars["params"]),
+      "discriminator_params": count_params(d_vars["params"]),
+      "gflops_per_frame": flops / frames / 1e9,
+      "frames": frames,
+      "input_size": [m.height, m.width],
+      "feature_size": [m.height // 4, m.width // 4],
+      "heads": len(m.patch_sizes),
+      "patch_sizes": [list(p) for p in m.patch_sizes],
+      "channels": m.channels,
+      "blocks": m.blocks,
+      "mask_mode": m.mask_mode,
+      "encoder_input": m.encoder_input,
+      "dtype": m.dtype,
+  }

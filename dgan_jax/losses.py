@@ -1,0 +1,68 @@
+"""Losses of Dynamic-GAN / STTN: hole and valid L1, adversarial hinge / nsgan / lsgan.
+
+All functions take channels-last arrays: frames (B, T, H, W, 3), masks (B, T, H, W, 1), 1 = hole.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+
+
+def hole_l1(pred: jax.Array, target: jax.Array, masks: jax.Array) -> jax.Array:
+  """mean |pred*m - gt*m| / mean(m): the L1 inside the holes, normalised by hole area."""
+  m = jnp.broadcast_to(masks, pred.shape)
+  return jnp.mean(jnp.abs(pred - target) * m) / jnp.maximum(jnp.mean(m), 1e-8)
+
+
+def valid_l1(pred: jax.Array, target: jax.Array, masks: jax.Array) -> jax.Array:
+  """mean |pred*(1-m) - gt*(1-m)| / mean(1-m): the L1 outside the holes."""
+  v = 1.0 - jnp.broadcast_to(masks, pred.shape)
+  return jnp.mean(jnp.abs(pred - target) * v) / jnp.maximum(jnp.mean(v), 1e-8)
+
+
+def discriminator_loss(kind: str, real_logits: jax.Array, fake_logits: jax.Array) -> jax.Array:
+  """D's loss, (loss on real + loss on fake) / 2 as in the release."""
+  if kind == "hinge":
+    real = jnp.mean(jax.nn.relu(1.0 - real_logits))
+    fake = jnp.mean(jax.nn.relu(1.0 + fake_logits))
+  elif kind == "nsgan":  # binary cross-entropy on logits
+    real = jnp.mean(jax.nn.softplus(-real_logits))
+    fake = jnp.mean(jax.nn.softplus(fake_logits))
+  elif kind == "lsgan":
+    real = jnp.mean((real_logits - 1.0) ** 2)
+    fake = jnp.mean(fake_logits ** 2)
+  else:
+    raise ValueError(f"unknown adversarial loss {kind!r}: use hinge, nsgan or lsgan")
+  return (real + fake) / 2.0
+
+
+def generator_adversarial_loss(kind: str, fake_logits: jax.Array) -> jax.Array:
+  """G's adversarial term (to be multiplied by loss.adversarial_weight)."""
+  if kind == "hinge":
+    return -jnp.mean(fake_logits)
+  if kind == "nsgan":
+    return jnp.mean(jax.nn.softplus(-fake_logits))
+  if kind == "lsgan":
+    return jnp.mean((fake_logits - 1.0) ** 2)
+  raise ValueError(f"unknown adversarial loss {kind!r}: use hinge, nsgan or lsgan")
+
+
+def composite(pred: jax.Array, target: jax.Array, masks: jax.Array) -> jax.Array:
+  """comp = gt * (1 - m) + pred * m."""
+  return target * (1.0 - masks) + pred * masks
+
+
+def generator_loss(loss_cfg: ml_collections.ConfigDict, pred, target, masks, fake_logits):
+  """Total G loss and its parts, weighted by `config.loss`.
+
+  Returns:
+    (total, {'hole_l1', 'valid_l1', 'g_adv'}).
+  """
+  hole = hole_l1(pred, target, masks)
+  valid = valid_l1(pred, target, masks)
+  adv = generator_adversarial_loss(loss_cfg.adversarial, fake_logits)
+  total = (loss_cfg.hole_weight * hole + loss_cfg.valid_weight * valid
+           + loss_cfg.adversarial_weight * adv)
+  return total, {"hole_l1": hole, "valid_l1": valid, "g_adv": adv}

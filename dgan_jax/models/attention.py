@@ -1,0 +1,130 @@
+"""Multi-head spatial-temporal patch attention (STTN's MultiHeadedAttention), channels-last.
+
+Each head owns `channels // heads` consecutive channels and one patch size. A token is one
+non-overlapping patch of one frame, flattened in (channel, row, col) order; the tokens of all T
+frames form one sequence, ordered frame-major, then patch row, then patch column. Scores are
+scaled by sqrt(token dim) and softmaxed over all keys of the clip.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from dgan_jax.models.layers import conv3x3, conv1x1, leaky_relu
+
+
+def patchify(x: jax.Array, pw: int, ph: int) -> jax.Array:
+  """(B, T, H, W, d) -> (B, T * H/ph * W/pw, d * ph * pw) tokens in (channel, row, col) order."""
+  b, t, h, w, d = x.shape
+  x = x.reshape(b, t, h // ph, ph, w // pw, pw, d)
+  # (b, t, patch_row, patch_col, d, ph, pw): tokens frame-major, then patch row, then column.
+  x = x.transpose(0, 1, 2, 4, 6, 3, 5)
+  return x.reshape(b, t * (h // ph) * (w // pw), d * ph * pw)
+
+
+def unpatchify(tokens: jax.Array, t: int, h: int, w: int, pw: int, ph: int) -> jax.Array:
+  """Inverse of `patchify`."""
+  b, _, dim = tokens.shape
+  d = dim // (ph * pw)
+  x = tokens.reshape(b, t, h // ph, w // pw, d, ph, pw)
+  x = x.transpose(0, 1, 2, 5, 3, 6, 4)
+  return x.reshape(b, t, h, w, d)
+
+
+def hole_tokens(mask: jax.Array, pw: int, ph: int) -> jax.Array:
+  """(B, T, H, W) feature-resolution mask -> (B, L) bool: a patch is a hole when its mean > 0.5."""
+  b, t, h, w = mask.shape
+  m = mask.reshape(b, t, h // ph, ph, w // pw, pw).mean(axis=(3, 5))
+  return (m > 0.5).reshape(b, -1)
+
+
+def attend(q: jax.Array, k: jax.Array, v: jax.Array, key_is_hole: jax.Array | None):
+  """Scaled dot-product attention over tokens.
+
+  Args:
+    q, k, v: (B, L, D).
+    key_is_hole: (B, L) bool, or None for unmasked attention. Hole keys get exactly zero
+      weight; a clip whose keys are all holes falls back to unmasked attention instead of 0/0.
+
+  Returns:
+    (output (B, L, D) in q's dtype, weights (B, L, L) float32).
+  """
+  scores = jnp.einsum("bqd,bkd->bqk", q, k) / jnp.sqrt(jnp.asarray(q.shape[-1], q.dtype))
+  scores = scores.astype(jnp.float32)  # softmax in float32 whatever the compute dtype
+  if key_is_hole is not None:
+    all_holes = jnp.all(key_is_hole, axis=-1, keepdims=True)  # (B, 1)
+    exclude = jnp.logical_and(key_is_hole, jnp.logical_not(all_holes))[:, None, :]
+    scores = jnp.where(exclude, -jnp.inf, scores)
+  weights = jax.nn.softmax(scores, axis=-1)
+  out = jnp.einsum("bqk,bkd->bqd", weights.astype(v.dtype), v)
+  return out, weights
+
+
+class PatchAttention(nn.Module):
+  """STTN's `attention`: 1x1 q/k/v embeddings, per-head patch attention, 3x3 output conv + LeakyReLU.
+
+  Attributes:
+    channels: feature width (split evenly over heads).
+    patch_sizes: one (width, height) per head.
+    mask_mode: 'none' (ignore the mask) or 'hole' (exclude hole keys).
+    dtype: compute dtype.
+  """
+  channels: int
+  patch_sizes: Sequence[tuple[int, int]]
+  mask_mode: str = "hole"
+  dtype: jnp.dtype = jnp.float32
+
+  @nn.compact
+  def __call__(self, x: jax.Array, mask: jax.Array) -> jax.Array:
+    """x: (B, T, h, w, C) features; mask: (B, T, h, w) at feature resolution, 1 = hole."""
+    b, t, h, w, c = x.shape
+    flat = x.reshape(b * t, h, w, c)
+    q = conv1x1(self.channels, "query_embedding", self.dtype)(flat).reshape(b, t, h, w, c)
+    k = conv1x1(self.channels, "key_embedding", self.dtype)(flat).reshape(b, t, h, w, c)
+    v = conv1x1(self.channels, "value_embedding", self.dtype)(flat).reshape(b, t, h, w, c)
+    d = c // len(self.patch_sizes)
+    outs = []
+    for j, (pw, ph) in enumerate(self.patch_sizes):
+      sl = slice(j * d, (j + 1) * d)
+      holes = hole_tokens(mask, pw, ph) if self.mask_mode == "hole" else None
+      out, weights = attend(patchify(q[..., sl], pw, ph), patchify(k[..., sl], pw, ph),
+                            patchify(v[..., sl], pw, ph), holes)
+      # Visualisation (paper Fig. 4): `apply(..., mutable=['intermediates'])` collects these.
+      self.sow("intermediates", f"attention_head{j}", weights)
+      outs.append(unpatchify(out, t, h, w, pw, ph))
+    y = jnp.concatenate(outs, axis=-1).reshape(b * t, h, w, c)
+    y = leaky_relu(conv3x3(self.channels, "output_linear", self.dtype)(y))
+    return y.reshape(b, t, h, w, c)
+
+
+class FeedForward(nn.Module):
+  """STTN's `feed_forward`: dilated 3x3 conv + LeakyReLU, 3x3 conv + LeakyReLU."""
+  channels: int
+  dtype: jnp.dtype = jnp.float32
+
+  @nn.compact
+  def __call__(self, x: jax.Array) -> jax.Array:
+    b, t, h, w, c = x.shape
+    y = x.reshape(b * t, h, w, c)
+    y = leaky_relu(conv3x3(self.channels, "conv_0", self.dtype, dilation=2)(y))
+    y = leaky_relu(conv3x3(self.channels, "conv_2", self.dtype)(y))
+    return y.reshape(b, t, h, w, c)
+
+
+class TransformerBlock(nn.Module):
+  """x = x + attention(x); x = x + feed_forward(x). No normalisation layers (as released)."""
+  channels: int
+  patch_sizes: Sequence[tuple[int, int]]
+  mask_mode: str = "hole"
+  dtype: jnp.dtype = jnp.float32
+
+  @nn.compact
+  def __call__(self, x: jax.Array, mask: jax.Array) -> jax.Array:
+    x = x + PatchAttention(self.channels, self.patch_sizes, self.mask_mode, self.dtype,
+                           name="attention")(x, mask)
+    x = x + FeedForward(self.channels, self.dtype, name="feed_forward")(x)
+    return x

@@ -1,0 +1,60 @@
+"""T-PatchGAN discriminator (STTN's netD): 3D convs over (T, H, W) with spectral norm.
+
+Each clip is judged on its own: (B, T, H, W, 3) -> per-clip 3D convolution. (The release
+flattens the batch to one long clip, so its temporal kernels mix neighbouring clips; that is a
+quirk not reproduced here.) The power-iteration vectors `u` live in the `batch_stats`
+collection (Flax's `nn.SpectralNorm`), updated when `update_stats=True`.
+"""
+
+from __future__ import annotations
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import ml_collections
+
+from dgan_jax.models.layers import KERNEL_INIT, leaky_relu
+
+_KERNEL = (3, 5, 5)
+_STRIDES = (1, 2, 2)
+
+
+class TPatchGAN(nn.Module):
+  """conv.0/2/4/6/8 (spectral-normalised, no bias, LeakyReLU) and conv.10 (plain, bias).
+
+  Attributes:
+    base: width of the first layer; the widths are base * (1, 2, 4, 4, 4, 4).
+    spectral_norm: wrap conv.0..8 in spectral norm (the release does).
+    dtype: compute dtype.
+  """
+  base: int = 64
+  spectral_norm: bool = True
+  dtype: jnp.dtype = jnp.float32
+
+  @nn.compact
+  def __call__(self, clips: jax.Array, update_stats: bool = False) -> jax.Array:
+    """clips (B, T, H, W, 3) in [-1, 1] -> logits (B, T, H/64, W/64, 4 * base), float32."""
+    if clips.ndim != 5 or clips.shape[-1] != 3:
+      raise ValueError(f"discriminator input must be (B, T, H, W, 3), got {tuple(clips.shape)}")
+    widths = [self.base * m for m in (1, 2, 4, 4, 4)]
+    x = clips.astype(self.dtype)
+    for i, width in enumerate(widths):
+      # conv.0 pads 1 in every dim (as released); the others pad (1, 2, 2).
+      pad = ((1, 1), (1, 1), (1, 1)) if i == 0 else ((1, 1), (2, 2), (2, 2))
+      conv = nn.Conv(width, _KERNEL, strides=_STRIDES, padding=pad, use_bias=False,
+                     dtype=self.dtype, param_dtype=jnp.float32, kernel_init=KERNEL_INIT,
+                     name=f"conv_{2 * i}")
+      if self.spectral_norm:
+        x = nn.SpectralNorm(conv, name=f"sn_conv_{2 * i}")(x, update_stats=update_stats)
+      else:
+        x = conv(x)
+      x = leaky_relu(x)
+    x = nn.Conv(4 * self.base, _KERNEL, strides=_STRIDES, padding=((1, 1), (2, 2), (2, 2)),
+                dtype=self.dtype, param_dtype=jnp.float32, kernel_init=KERNEL_INIT,
+                name="conv_10")(x)
+    return x.astype(jnp.float32)
+
+
+def discriminator_from_config(model: ml_collections.ConfigDict) -> TPatchGAN:
+  return TPatchGAN(base=model.disc_channels,
+                   dtype=jnp.bfloat16 if model.dtype == "bfloat16" else jnp.float32)

@@ -1,0 +1,58 @@
+"""Small building blocks shared by the networks, laid out to match PyTorch's padding semantics."""
+
+from __future__ import annotations
+
+import functools
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# STTN's init_weights('normal'): N(0, 0.02) weights, zero biases.
+KERNEL_INIT = nn.initializers.normal(stddev=0.02)
+
+
+def leaky_relu(x: jax.Array) -> jax.Array:
+  return nn.leaky_relu(x, negative_slope=0.2)
+
+
+def conv3x3(features: int, name: str, dtype, stride: int = 1, dilation: int = 1) -> nn.Conv:
+  """3x3 conv with PyTorch's symmetric `padding=dilation` (XLA 'SAME' is asymmetric at stride 2)."""
+  return nn.Conv(features, (3, 3), strides=(stride, stride), padding=((dilation, dilation),) * 2,
+                 kernel_dilation=(dilation, dilation), dtype=dtype, param_dtype=jnp.float32,
+                 kernel_init=KERNEL_INIT, name=name)
+
+
+def conv1x1(features: int, name: str, dtype) -> nn.Conv:
+  return nn.Conv(features, (1, 1), padding="VALID", dtype=dtype, param_dtype=jnp.float32,
+                 kernel_init=KERNEL_INIT, name=name)
+
+
+@functools.lru_cache(maxsize=64)
+def align_corners_matrix(n_in: int, n_out: int) -> np.ndarray:
+  """(n_out, n_in) linear interpolation matrix with align_corners=True sampling positions."""
+  a = np.zeros((n_out, n_in), np.float32)
+  if n_in == 1 or n_out == 1:
+    a[:, 0] = 1.0
+    return a
+  src = np.arange(n_out, dtype=np.float64) * (n_in - 1) / (n_out - 1)
+  lo = np.clip(np.floor(src).astype(np.int64), 0, n_in - 1)
+  hi = np.minimum(lo + 1, n_in - 1)
+  frac = (src - lo).astype(np.float32)
+  np.add.at(a, (np.arange(n_out), lo), 1.0 - frac)
+  np.add.at(a, (np.arange(n_out), hi), frac)
+  return a
+
+
+def upsample2x_align_corners(x: jax.Array) -> jax.Array:
+  """x2 bilinear upsampling of (N, H, W, C) with PyTorch's align_corners=True.
+
+  Two small dense interpolation matrices (one per axis): exact, cheap next to the convs, and
+  export to plain MatMuls (jax.image.resize only offers align_corners=False semantics).
+  """
+  _, h, w, _ = x.shape
+  ah = jnp.asarray(align_corners_matrix(h, 2 * h), x.dtype)
+  aw = jnp.asarray(align_corners_matrix(w, 2 * w), x.dtype)
+  x = jnp.einsum("oh,nhwc->nowc", ah, x)
+  return jnp.einsum("pw,nowc->nopc", aw, x)

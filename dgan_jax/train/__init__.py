@@ -1,0 +1,1 @@
+"""Training: state, the sharded step, the loop, checkpoints and logging."""

@@ -1,0 +1,93 @@
+"""Checkpoints of model variables, shared by training, import, removal, export and evaluation.
+
+A *model checkpoint* is a folder holding `config.json` (the config it was made with) and an
+Orbax `variables/` item: {'generator': {'params': ...}, 'discriminator': {'params': ...,
+'batch_stats': ...}}. `dgan import-sttn` writes one; a training workdir is accepted wherever a
+model checkpoint is (its latest step is used).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+import jax
+import ml_collections
+import numpy as np
+import orbax.checkpoint as ocp
+
+from dgan_jax.info import abstract_variables
+
+
+class CheckpointError(ValueError):
+  """A checkpoint that is missing, unreadable, or does not fit the config."""
+
+
+def save_model_checkpoint(path: str, variables: dict, config: ml_collections.ConfigDict) -> None:
+  """Writes a model checkpoint atomically (Orbax writes to a temporary name, then renames)."""
+  path = os.path.abspath(path)
+  if os.path.exists(os.path.join(path, "variables")):
+    raise CheckpointError(f"{path}: a checkpoint is already there; choose another --out")
+  os.makedirs(path, exist_ok=True)
+  with ocp.StandardCheckpointer() as ckptr:
+    ckptr.save(os.path.join(path, "variables"), jax.tree.map(np.asarray, variables))
+  tmp = os.path.join(path, "config.json.tmp")
+  with open(tmp, "w") as f:
+    f.write(config.to_json(indent=2))
+  os.replace(tmp, os.path.join(path, "config.json"))
+
+
+def read_checkpoint_config(path: str) -> ml_collections.ConfigDict | None:
+  """The config stored beside a model checkpoint or in a training workdir, if any."""
+  cfg = os.path.join(path, "config.json")
+  if not os.path.exists(cfg):
+    return None
+  with open(cfg) as f:
+    return ml_collections.ConfigDict(json.load(f))
+
+
+def check_shapes(restored: Any, expected: Any, where: str) -> None:
+  """Raises CheckpointError naming every parameter whose shape differs from the config's."""
+  got = {jax.tree_util.keystr(k): np.shape(v) for k, v in jax.tree_util.tree_leaves_with_path(restored)}
+  want = {jax.tree_util.keystr(k): tuple(v.shape) for k, v in jax.tree_util.tree_leaves_with_path(expected)}
+  problems = []
+  for key in sorted(set(got) | set(want)):
+    if key not in got:
+      problems.append(f"{key}: missing in checkpoint (config expects {want[key]})")
+    elif key not in want:
+      problems.append(f"{key}: in checkpoint {got[key]} but not in the config's model")
+    elif tuple(got[key]) != tuple(want[key]):
+      problems.append(f"{key}: checkpoint {tuple(got[key])} vs config {want[key]}")
+  if problems:
+    shown = "\n  ".join(problems[:20])
+    more = f"\n  ... and {len(problems) - 20} more" if len(problems) > 20 else ""
+    raise CheckpointError(f"{where} does not fit the config ({len(problems)} mismatches):\n  {shown}{more}")
+
+
+def load_model_variables(path: str, config: ml_collections.ConfigDict) -> dict:
+  """Restores {'generator': ..., 'discriminator': ...} as numpy arrays, checked against `config`.
+
+  Args:
+    path: a model checkpoint folder, or a training workdir (its latest checkpoint).
+    config: the config the variables must fit.
+
+  Raises:
+    CheckpointError: nothing restorable at `path`, or shapes that do not fit (all named).
+  """
+  path = os.path.abspath(path)
+  item = os.path.join(path, "variables")
+  if not os.path.isdir(item):
+    from dgan_jax.train import workdir_checkpoint  # training workdirs (issue 4)
+    return workdir_checkpoint.load_model_variables_from_workdir(path, config)
+  try:
+    with ocp.StandardCheckpointer() as ckptr:
+      restored = ckptr.restore(item)
+  except Exception as e:  # Orbax raises several types for unreadable folders
+    raise CheckpointError(f"{item}: cannot restore checkpoint: {e}") from e
+  g_abs, d_abs = abstract_variables(config)
+  expected = {"generator": g_abs, "discriminator": d_abs}
+  if "discriminator" not in restored:  # generator-only checkpoints (e.g. the public sttn.pth)
+    expected = {"generator": g_abs}
+  check_shapes(restored, expected, item)
+  return jax.tree.map(np.asarray, restored)
