@@ -37,7 +37,18 @@ def base_config() -> ml_collections.ConfigDict:
   c.data.mask_source = "random"  # 'random', 'objects' or 'mix'
   c.data.mask_mix = 0.5  # with 'mix': probability of object masks
   c.data.categories = ()  # object masks: meta.json categories to use; () = all objects
-  c.data.dilate = 0  # object masks: dilation iterations (3x3 cross)
+  c.data.dilate = 0  # object masks: dilation iterations (3x3 cross), at the model size
+  # Random free-form masks (STTN's recipe; dgan_jax/data/masks.py): a Bezier blob whose bounding
+  # box is mask_size (min, max) of the frame, still with probability mask_still_prob, else moving
+  # from a speed uniform in [0, mask_max_speed] px/frame, changed each frame by Gaussian
+  # (speed, angle) steps of standard deviation mask_accel / 2.
+  c.data.mask_still_prob = 0.5
+  c.data.mask_size = (1 / 3, 1.0)
+  c.data.mask_edges = (6, 8)  # Bezier end points, inclusive range
+  c.data.mask_ratio = (0.6, 0.8)  # radial perturbation off the circle
+  c.data.mask_max_speed = 3.0
+  c.data.mask_accel = (3.0, 0.5)  # (px/frame, radians)
+  c.data.davis_resolution = "480p"  # DAVIS: JPEGImages/<resolution>/
   c.data.workers = 0  # decoding worker processes (0 = in the main process)
   c.data.on_error = "raise"  # 'raise' or 'skip' (counted and logged)
   # Synthetic dataset made when data.root is '' (the built-in default).

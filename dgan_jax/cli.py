@@ -50,7 +50,12 @@ def _cmd_slam_eval(args, config_args):
 
 def _cmd_remove(args, config_args):
   from dgan_jax import inference
-  inference.remove_cli(args, config_args)
+  try:  # bad frames, masks, output or checkpoint: one clear line, no traceback
+    inference.remove_cli(args, config_args)
+  except ConfigError:
+    raise
+  except ValueError as e:
+    raise SystemExit(f"dgan remove: error: {e}") from None
 
 
 def _cmd_import_sttn(args, config_args):

@@ -54,9 +54,12 @@ def load_config(config_args: Sequence[str]) -> ml_collections.ConfigDict:
   if not any(a.startswith("--config=") for a in config_args):
     raise ConfigError("missing --config=FILE (for example --config=configs/tiny.py)")
   values = flags.FlagValues()
-  config_flags.DEFINE_config_file("config", None, "config file", flag_values=values, lock_config=True)
+  argv = ["dgan"] + list(config_args)
+  # sys_argv: ml_collections finds the overrides there (it would read sys.argv otherwise).
+  config_flags.DEFINE_config_file("config", None, "config file", flag_values=values, lock_config=True,
+                                  sys_argv=argv)
   try:
-    values(["dgan"] + list(config_args))
+    values(argv)
   except (flags.Error, KeyError, AttributeError, TypeError, ValueError) as e:
     raise ConfigError(f"bad config arguments {list(config_args)}: {e}") from e
   config = values.config

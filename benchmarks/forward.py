@@ -1,0 +1,105 @@
+"""Generator forward throughput: frames/s and achieved GFLOP/s beside the machine's matmul peak.
+
+Prints one table. FLOPs come from XLA's cost analysis of the compiled forward; the peak is a
+measured fp32 matmul on the same machine in the same run. If the PyTorch mirror of the
+generator (export extra) is importable, its frames/s on the same weights and shape is measured
+side by side and the ratio printed.
+
+  python benchmarks/forward.py [--configs default,tiny] [--frames 10] [--repeats 3] [--torch]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dgan_jax.config import config_from_file
+from dgan_jax.info import cost_flops
+from dgan_jax.models import generator_from_config
+
+
+def best_time(fn, repeats: int) -> float:
+  fn()  # warm-up (compilation, caches)
+  times = []
+  for _ in range(repeats):
+    t0 = time.perf_counter()
+    fn()
+    times.append(time.perf_counter() - t0)
+  return min(times)
+
+
+def matmul_peak_gflops(n: int = 2048, repeats: int = 5) -> float:
+  a = jnp.ones((n, n), jnp.float32)
+  b = jnp.ones((n, n), jnp.float32)
+  f = jax.jit(jnp.dot)
+  sec = best_time(lambda: f(a, b).block_until_ready(), repeats)
+  return 2 * n ** 3 / sec / 1e9
+
+
+def bench_jax(config, frames: int, repeats: int):
+  m = config.model
+  gen = generator_from_config(m)
+  rng = np.random.default_rng(0)
+  x = jnp.asarray(rng.uniform(-1, 1, (1, frames, m.height, m.width, 3)), jnp.float32)
+  k = jnp.asarray(rng.random((1, frames, m.height, m.width, 1)) > 0.7, jnp.float32)
+  variables = gen.init(jax.random.key(0), x, k)
+  compiled = jax.jit(gen.apply).lower(variables, x, k).compile()
+  flops = cost_flops(compiled)
+  sec = best_time(lambda: compiled(variables, x, k).block_until_ready(), repeats)
+  return variables, (x, k), sec, flops
+
+
+def bench_torch(config, variables, inputs, repeats: int):
+  """Same weights in the PyTorch mirror (dgan_jax.export); None when torch is not installed."""
+  try:
+    import torch
+    from dgan_jax.export.sttn_layout import generator_to_state_dict
+    from dgan_jax.export.torch_model import build_torch_generator
+  except ImportError:
+    return None
+  torch.set_num_threads(os.cpu_count() or 1)
+  net = build_torch_generator(config).eval()
+  sd = {k: torch.from_numpy(np.asarray(v)) for k, v in generator_to_state_dict(variables["params"]).items()}
+  net.load_state_dict(sd)
+  x, k = (torch.from_numpy(np.asarray(a)).permute(0, 1, 4, 2, 3).contiguous() for a in inputs)
+  masked = x * (1 - k)
+  with torch.inference_mode():
+    return best_time(lambda: net(masked, k), repeats)
+
+
+def main():
+  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  parser.add_argument("--configs", default="default,tiny")
+  parser.add_argument("--frames", type=int, default=10)
+  parser.add_argument("--repeats", type=int, default=3)
+  parser.add_argument("--no-torch", action="store_true")
+  args = parser.parse_args()
+
+  peak = matmul_peak_gflops()
+  print(f"device: {jax.devices()[0].device_kind} x{jax.device_count()}, cores: {os.cpu_count()}")
+  print(f"measured fp32 matmul peak (2048^3): {peak:.1f} GFLOP/s\n")
+  header = (f"| config | input | T | JAX frames/s | GFLOP/frame | JAX GFLOP/s | % of matmul peak "
+            f"| torch frames/s | JAX / torch |")
+  print(header)
+  print("|" + "---|" * 9)
+  for name in args.configs.split(","):
+    config = config_from_file(f"configs/{name}.py")
+    variables, inputs, sec, flops = bench_jax(config, args.frames, args.repeats)
+    fps = args.frames / sec
+    achieved = flops / sec / 1e9
+    torch_sec = None if args.no_torch else bench_torch(config, variables, inputs, args.repeats)
+    torch_fps = f"{args.frames / torch_sec:.3f}" if torch_sec else "n/a"
+    ratio = f"{torch_sec / sec:.2f}x" if torch_sec else "n/a"
+    m = config.model
+    print(f"| {name} | {m.width}x{m.height} | {args.frames} | {fps:.3f} | "
+          f"{flops / args.frames / 1e9:.2f} | {achieved:.1f} | {100 * achieved / peak:.0f}% | "
+          f"{torch_fps} | {ratio} |", flush=True)
+
+
+if __name__ == "__main__":
+  main()

@@ -1,0 +1,10 @@
+"""Data: readers (YouTube-VOS, DAVIS, frame folders, video files), masks, clip sampling, the grain
+training pipeline and the synthetic dataset with ground truth.
+
+Submodules are imported where used (`from dgan_jax.data import pipeline`) so that worker
+processes and the CLI import only what they need.
+"""
+
+from dgan_jax.data.errors import DataError
+
+__all__ = ["DataError"]

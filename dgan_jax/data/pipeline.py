@@ -1,0 +1,376 @@
+"""The training input pipeline on grain, and fixed held-out clips for evaluation.
+
+One grain record is one video; the record's own random generator (grain derives it from the
+seed and the record's global position) picks the clip's frames, the mask and the flip, so a
+clip depends only on the seed and its position in the sample order: the same with 0 or 2
+decoding workers, and the same again after restoring an iterator state. `grain.python.
+IndexSampler` shuffles the videos every epoch and shards them across processes (each process a
+disjoint block of videos); `DataLoader` decodes in `config.data.workers` worker processes.
+
+Workers emit uint8 clips (a quarter of the bytes of float32 through shared memory); the main
+process stacks a batch and scales it to float32 [-1, 1]. A clip whose files turn out to be
+broken raises DataError, or with `data.on_error='skip'` is dropped, logged and counted in the
+iterator state; it is never replaced by another video's clip in silence.
+"""
+
+from __future__ import annotations
+
+import atexit
+import dataclasses
+import gc
+import json
+import os
+import weakref
+from typing import Sequence
+
+import cv2
+import grain.python as grain
+import numpy as np
+
+from dgan_jax.data import masks as masks_lib
+from dgan_jax.data import readers, sampling
+from dgan_jax.data.errors import DataError, check_on_error, log
+
+_FORMATS = ("youtube_vos", "davis", "frames")
+_MAX_SKIPS_IN_A_ROW = 1000  # then the data is broken beyond skipping: stop instead of spinning
+# Records are bare video numbers, so grain's reader threads have nothing to overlap; its default
+# of 16 threads and 500 prefetched records only contends with the decoding (measured 3x slower).
+_READ_OPTIONS = grain.ReadOptions(num_threads=1, prefetch_buffer_size=16)
+_LIVE_ITERATORS: "weakref.WeakSet[TrainIterator]" = weakref.WeakSet()
+
+
+@dataclasses.dataclass(frozen=True)
+class ClipSpec:
+  """What a clip looks like: the `data` and `model` config values the decoding needs.
+
+  A plain frozen dataclass (not the ConfigDict) so that worker processes receive it pickled.
+  """
+  num_frames: int
+  height: int
+  width: int
+  sampling: str
+  num_neighbors: int
+  num_refs: int
+  flip: bool
+  mask_source: str
+  mask_mix: float
+  dilate: int
+  categories: tuple[str, ...]
+  recipe: masks_lib.RandomMaskRecipe
+  on_error: str
+
+  @classmethod
+  def from_config(cls, config) -> "ClipSpec":
+    """Reads and checks the config; raises ValueError on values that cannot work."""
+    d = config.data
+    if d.sampling not in ("sttn", "eq10"):
+      raise ValueError(f"data.sampling must be 'sttn' or 'eq10', got {d.sampling!r}")
+    if d.sampling == "eq10" and d.num_neighbors + d.num_refs != d.num_frames:
+      raise ValueError(f"data.sampling='eq10' makes clips of data.num_neighbors + data.num_refs = "
+                       f"{d.num_neighbors + d.num_refs} frames but data.num_frames={d.num_frames}")
+    if d.mask_source not in ("random", "objects", "mix"):
+      raise ValueError(f"data.mask_source must be 'random', 'objects' or 'mix', got {d.mask_source!r}")
+    check_on_error(d.on_error)
+    return cls(num_frames=d.num_frames, height=config.model.height, width=config.model.width,
+               sampling=d.sampling, num_neighbors=d.num_neighbors, num_refs=d.num_refs,
+               flip=bool(d.flip), mask_source=d.mask_source, mask_mix=float(d.mask_mix),
+               dilate=int(d.dilate), categories=tuple(d.categories),
+               recipe=masks_lib.RandomMaskRecipe.from_config(d), on_error=d.on_error)
+
+  @property
+  def needs_labels(self) -> bool:
+    return self.mask_source in ("objects", "mix")
+
+
+def open_dataset(config, root: str, split: str):
+  """The reader of `config.data.format` for `root` (YouTubeVOS, DAVIS or FrameFolders)."""
+  fmt = config.data.format
+  if fmt == "youtube_vos":
+    return readers.YouTubeVOS(root, split)
+  if fmt == "davis":
+    return readers.DAVIS(root, split, config.data.davis_resolution)
+  if fmt == "frames":
+    return readers.FrameFolders(root)
+  raise ValueError(f"data.format must be one of {_FORMATS}, got {fmt!r}")
+
+
+def index_videos(dataset, spec: ClipSpec) -> list[readers.ImageFolderVideo]:
+  """The usable videos of `dataset`, checked for what a clip needs.
+
+  Checks per video (cheap, file names only): not empty, at least `spec.num_frames` frames, an
+  annotation for every frame when object masks are used, a clean frame for every frame when
+  the dataset has clean frames.
+
+  Raises:
+    DataError: the first unusable video (with `on_error='raise'`), or none usable at all.
+  """
+  videos, skipped = [], 0
+  for name in dataset.videos:
+    try:
+      video = dataset.video(name, spec.categories)
+      _check_video(video, spec)
+    except DataError as e:
+      if spec.on_error == "raise":
+        raise
+      skipped += 1
+      log.warning("skipping video %s: %s (%d skipped so far)", name, e, skipped)
+      continue
+    videos.append(video)
+  if not videos:
+    raise DataError(repr(dataset), f"no usable videos ({skipped} skipped)")
+  if skipped:
+    log.warning("%s: %d of %d videos skipped", dataset, skipped, len(dataset.videos))
+  return videos
+
+
+def _check_video(video: readers.ImageFolderVideo, spec: ClipSpec) -> None:
+  if len(video) < spec.num_frames:
+    raise DataError(os.path.dirname(video.frame_paths[0]),
+                    f"video {video.name} has {len(video)} frames; clips need {spec.num_frames}")
+  if spec.needs_labels:
+    video.check_labels()
+  if video.clean_paths is not None:
+    missing = [p for p in video.clean_paths if not os.path.exists(p)]
+    if missing:
+      raise DataError(missing[0], f"missing clean frame ({len(missing)} of {len(video)} missing)")
+
+
+def sample_indices(rng: np.random.Generator, length: int, spec: ClipSpec) -> list[int]:
+  """The frame indices of one training clip by `spec.sampling`."""
+  if spec.sampling == "eq10":
+    return sampling.eq10_clip(rng, length, spec.num_neighbors, spec.num_refs)
+  return sampling.sttn_clip(rng, length, spec.num_frames)
+
+
+def _resize(image: np.ndarray, width: int, height: int, nearest: bool = False) -> np.ndarray:
+  if image.shape[:2] == (height, width):
+    return image
+  if nearest:
+    interpolation = cv2.INTER_NEAREST
+  elif image.shape[0] > height or image.shape[1] > width:
+    interpolation = cv2.INTER_AREA  # downscaling: area averaging does not alias
+  else:
+    interpolation = cv2.INTER_LINEAR
+  return cv2.resize(image, (width, height), interpolation=interpolation)
+
+
+def read_frames(video: readers.ImageFolderVideo, indices: Sequence[int], width: int, height: int,
+                *, clean: bool = False) -> np.ndarray:
+  """Frames (or clean frames) `indices`, resized to (height, width); uint8 (T, H, W, 3).
+
+  Raises:
+    DataError: a frame that cannot be read, or frames of the clip that differ in size.
+  """
+  out, first = [], None
+  for i in indices:
+    image = video.clean(i) if clean else video.frame(i)
+    if first is None:
+      first = (image.shape, video.frame_paths[i])
+    elif image.shape != first[0]:
+      raise DataError(video.frame_paths[i], f"size {image.shape[1]}x{image.shape[0]} differs from "
+                      f"{first[1]} ({first[0][1]}x{first[0][0]}) of the same video")
+    out.append(_resize(image, width, height))
+  return np.stack(out)
+
+
+def object_masks(video: readers.ImageFolderVideo, indices: Sequence[int], width: int, height: int,
+                 dilate: int) -> np.ndarray:
+  """The dynamic-object masks of `indices` at (height, width), dilated; bool (T, H, W)."""
+  masks = np.stack([_resize(video.mask(i).astype(np.uint8), width, height, nearest=True)
+                    for i in indices]).astype(bool)
+  return masks_lib.dilate(masks, dilate)
+
+
+def make_masks(rng: np.random.Generator, video: readers.ImageFolderVideo, indices: Sequence[int],
+               spec: ClipSpec, *, objects: bool) -> np.ndarray:
+  """Object masks (`objects`) or random free-form masks for a clip; bool (T, H, W)."""
+  if objects:
+    return object_masks(video, indices, spec.width, spec.height, spec.dilate)
+  return masks_lib.random_masks(rng, len(indices), spec.height, spec.width, spec.recipe)
+
+
+def make_train_clip(video: readers.ImageFolderVideo, rng: np.random.Generator, spec: ClipSpec
+                    ) -> dict[str, np.ndarray]:
+  """One training example, uint8: `frames` (T, H, W, 3) ground truth and `masks` (T, H, W, 1).
+
+  The ground truth is the clean background when the video has one, else the frames.
+  """
+  indices = sample_indices(rng, len(video), spec)
+  objects = spec.mask_source == "objects" or (
+      spec.mask_source == "mix" and rng.random() < spec.mask_mix)
+  masks = make_masks(rng, video, indices, spec, objects=objects)
+  frames = read_frames(video, indices, spec.width, spec.height,
+                       clean=video.clean_paths is not None)
+  if spec.flip and rng.random() < 0.5:
+    frames, masks = frames[:, :, ::-1], masks[:, :, ::-1]
+  return {"frames": np.ascontiguousarray(frames),
+          "masks": np.ascontiguousarray(masks[..., None].astype(np.uint8))}
+
+
+class _VideoIndices(grain.RandomAccessDataSource):
+  """Record i is just the video number i; decoding happens in the map transform."""
+
+  def __init__(self, dataset_repr: str, count: int):
+    self._repr, self._count = dataset_repr, count
+
+  def __len__(self) -> int:
+    return self._count
+
+  def __getitem__(self, index: int) -> int:
+    return int(index)
+
+  def __repr__(self) -> str:
+    # grain compares this text when a state is restored: it must name the dataset, not an id().
+    return f"VideoIndices({self._repr})"
+
+
+class _DecodeClip(grain.RandomMapTransform):
+  """Decodes one training clip in a worker; a broken clip raises, or becomes a skip record."""
+
+  def __init__(self, videos: Sequence[readers.ImageFolderVideo], spec: ClipSpec):
+    self.videos, self.spec = list(videos), spec
+
+  def random_map(self, element: int, rng: np.random.Generator):
+    video = self.videos[element]
+    try:
+      return make_train_clip(video, rng, self.spec)
+    except DataError as e:
+      if self.spec.on_error == "raise":
+        raise
+      return {"skipped": np.asarray(f"video {video.name}: {e}")}
+
+
+@atexit.register
+def _close_live_iterators() -> None:
+  for iterator in list(_LIVE_ITERATORS):
+    iterator.close()
+
+
+def to_model_range(frames_uint8: np.ndarray) -> np.ndarray:
+  """uint8 [0, 255] -> float32 [-1, 1]."""
+  return frames_uint8.astype(np.float32) / np.float32(127.5) - np.float32(1.0)
+
+
+class TrainIterator:
+  """Infinite iterator of training batches with a JSON-serialisable, restorable state.
+
+  Yields `{'frames': float32 (B, T, H, W, 3) in [-1, 1], 'masks': float32 (B, T, H, W, 1)}`.
+  `skipped` counts the clips dropped under `on_error='skip'` (also part of the state).
+  """
+
+  def __init__(self, loader: grain.DataLoader, batch_size: int):
+    self._loader = loader
+    self._iterator = iter(loader)
+    self.batch_size = batch_size
+    self.skipped = 0
+    _LIVE_ITERATORS.add(self)
+
+  def close(self) -> None:
+    """Stops the worker processes and frees grain's shared memory (idempotent).
+
+    Also run at interpreter exit: grain's own finalisers fail noisily once modules are torn down.
+    """
+    iterator = self.__dict__.pop("_iterator", None)
+    inner = getattr(iterator, "_iterator", None)  # DataLoaderIterator has no public close
+    if inner is not None and hasattr(inner, "close"):
+      inner.close()
+    del iterator, inner
+    gc.collect()
+
+  def __iter__(self) -> "TrainIterator":
+    return self
+
+  def __next__(self) -> dict[str, np.ndarray]:
+    clips, in_a_row = [], 0
+    while len(clips) < self.batch_size:
+      clip = next(self._iterator)
+      if "skipped" in clip:
+        self.skipped += 1
+        in_a_row += 1
+        log.warning("skipped a clip: %s (%d skipped so far)", clip["skipped"], self.skipped)
+        if in_a_row >= _MAX_SKIPS_IN_A_ROW:
+          raise DataError(str(clip["skipped"]), f"{in_a_row} clips in a row could not be read")
+        continue
+      in_a_row = 0
+      clips.append(clip)
+    return {"frames": to_model_range(np.stack([c["frames"] for c in clips])),
+            "masks": np.stack([c["masks"] for c in clips]).astype(np.float32)}
+
+  def get_state(self) -> dict:
+    """The position in the sample order (grain's state, as JSON data) and the skip count."""
+    return {"grain": json.loads(self._iterator.get_state()), "skipped": self.skipped}
+
+  def set_state(self, state: dict) -> None:
+    """Continues from a `get_state()` result (same dataset, seed, shard and worker count)."""
+    self._iterator.set_state(json.dumps(state["grain"]).encode())
+    self.skipped = int(state["skipped"])
+
+
+def train_iterator(config, *, root: str, seed: int, process_index: int = 0,
+                   process_count: int = 1) -> TrainIterator:
+  """The infinite training batch iterator of this process.
+
+  Args:
+    config: the full config (`data`, `model.height/width`, `train.batch_size`).
+    root: the dataset root (`<root>/<config.data.split>/...` for YouTube-VOS).
+    seed: the sample-order seed, a non-negative 32-bit integer.
+    process_index: this process (`jax.process_index()`); it reads a disjoint block of videos.
+    process_count: `jax.process_count()`; the global batch is split evenly across processes.
+
+  Raises:
+    ValueError: a batch size not divisible by the process count, a bad seed or config value.
+    DataError: unusable dataset files (see `index_videos`).
+  """
+  spec = ClipSpec.from_config(config)
+  if config.train.batch_size % process_count:
+    raise ValueError(f"train.batch_size={config.train.batch_size} is not divisible by "
+                     f"{process_count} processes")
+  if not 0 <= seed < 2 ** 31:
+    raise ValueError(f"seed must be in [0, 2**31), got {seed}")
+  dataset = open_dataset(config, root, config.data.split)
+  videos = index_videos(dataset, spec)
+  if len(videos) < process_count:
+    raise DataError(root, f"{len(videos)} videos cannot be shared by {process_count} processes")
+  sampler = grain.IndexSampler(
+      len(videos), shard_options=grain.ShardOptions(process_index, process_count,
+                                                    drop_remainder=True),
+      shuffle=True, num_epochs=None, seed=seed)
+  loader = grain.DataLoader(
+      data_source=_VideoIndices(f"{dataset!r}, {len(videos)} usable", len(videos)),
+      sampler=sampler, operations=[_DecodeClip(videos, spec)],
+      worker_count=int(config.data.workers), read_options=_READ_OPTIONS)
+  return TrainIterator(loader, config.train.batch_size // process_count)
+
+
+def eval_clips(config, *, root: str, split: str = "valid", num_clips: int, seed: int = 0
+               ) -> dict[str, np.ndarray]:
+  """Fixed held-out clips, the same for the same arguments.
+
+  Clip i comes from video i mod V with frames chosen by `config.data.sampling` from a generator
+  seeded by (seed, i); no flip. Masks are random free-form masks when `data.mask_source` is
+  'random', else the (dilated) object annotations.
+
+  Returns:
+    `frames` float32 (N, T, H, W, 3) in [-1, 1] (the recorded frames), `masks` float32
+    (N, T, H, W, 1) in {0, 1}, and `clean` float32 (N, T, H, W, 3) in [-1, 1] when the dataset has
+    the clean background (then the ground truth to compare with).
+  """
+  spec = ClipSpec.from_config(config)
+  spec = dataclasses.replace(spec, flip=False)
+  dataset = open_dataset(config, root, split)
+  videos = index_videos(dataset, spec)
+  out = {"frames": [], "masks": []}
+  has_clean = all(v.clean_paths is not None for v in videos)
+  if has_clean:
+    out["clean"] = []
+  for i in range(num_clips):
+    rng = np.random.default_rng([seed, i])
+    video = videos[i % len(videos)]
+    indices = sample_indices(rng, len(video), spec)
+    masks = make_masks(rng, video, indices, spec, objects=spec.mask_source != "random")
+    out["masks"].append(masks[..., None].astype(np.float32))
+    out["frames"].append(to_model_range(read_frames(video, indices, spec.width, spec.height)))
+    if has_clean:
+      out["clean"].append(to_model_range(
+          read_frames(video, indices, spec.width, spec.height, clean=True)))
+  return {k: np.stack(v) for k, v in out.items()}

@@ -1,0 +1,8 @@
+"""Inpainting evaluation (Table I, Fig. 2-4): see dgan_jax/eval/inpainting.py and `--help`."""
+
+import sys
+
+from dgan_jax.eval import inpainting
+
+if __name__ == "__main__":
+  sys.exit(inpainting.main())

@@ -1,0 +1,69 @@
+"""Losses against numpy formulas written from FACTS §2."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from dgan_jax import losses
+from dgan_jax.config import config_from_file
+
+
+def clip(seed):
+  rng = np.random.default_rng(seed)
+  pred = rng.uniform(-1, 1, (2, 3, 8, 8, 3)).astype(np.float32)
+  gt = rng.uniform(-1, 1, (2, 3, 8, 8, 3)).astype(np.float32)
+  m = (rng.random((2, 3, 8, 8, 1)) > 0.7).astype(np.float32)
+  m[0, 0, 0, 0] = 1.0
+  return pred, gt, m
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_l1_terms_match_numpy(seed):
+  pred, gt, m = clip(seed)
+  mb = np.broadcast_to(m, pred.shape).astype(np.float64)
+  hole = np.mean(np.abs(pred * mb - gt * mb)) / np.mean(mb)
+  valid = np.mean(np.abs(pred * (1 - mb) - gt * (1 - mb))) / np.mean(1 - mb)
+  np.testing.assert_allclose(float(losses.hole_l1(pred, gt, m)), hole, rtol=1e-5)
+  np.testing.assert_allclose(float(losses.valid_l1(pred, gt, m)), valid, rtol=1e-5)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_adversarial_losses_match_numpy(seed):
+  rng = np.random.default_rng(seed)
+  real, fake = rng.normal(0, 2, (2, 3, 1, 1, 4)), rng.normal(0, 2, (2, 3, 1, 1, 4))
+  sig = lambda x: 1 / (1 + np.exp(-x))
+  expected_d = {
+      "hinge": (np.maximum(0, 1 - real).mean() + np.maximum(0, 1 + fake).mean()) / 2,
+      "nsgan": (-np.log(sig(real)).mean() - np.log(1 - sig(fake)).mean()) / 2,
+      "lsgan": (((real - 1) ** 2).mean() + (fake ** 2).mean()) / 2,
+  }
+  expected_g = {"hinge": -fake.mean(), "nsgan": -np.log(sig(fake)).mean(),
+                "lsgan": ((fake - 1) ** 2).mean()}
+  for kind in expected_d:
+    np.testing.assert_allclose(float(losses.discriminator_loss(kind, real, fake)), expected_d[kind],
+                               rtol=1e-5)
+    np.testing.assert_allclose(float(losses.generator_adversarial_loss(kind, fake)),
+                               expected_g[kind], rtol=1e-5)
+
+
+def test_generator_loss_uses_config_weights():
+  pred, gt, m = clip(0)
+  fake = np.random.default_rng(1).normal(size=(2, 3, 1, 1, 4))
+  for arg, (wa, wl) in {None: (0.01, 1.0), "paper_lambdas": (1.0, 0.01)}.items():
+    cfg = config_from_file("configs/default.py" + (f":{arg}" if arg else ""))
+    total, parts = losses.generator_loss(cfg.loss, pred, gt, m, fake)
+    expected = wa * -fake.mean() + wl * (float(parts["hole_l1"]) + float(parts["valid_l1"]))
+    np.testing.assert_allclose(float(total), expected, rtol=1e-5)
+
+
+def test_unknown_adversarial_kind():
+  with pytest.raises(ValueError, match="unknown adversarial loss"):
+    losses.discriminator_loss("wgan", np.zeros(2), np.zeros(2))
+
+
+def test_composite():
+  pred, gt, m = clip(2)
+  comp = np.asarray(losses.composite(pred, gt, m))
+  np.testing.assert_array_equal(comp, np.where(m > 0, pred, gt))

@@ -1,0 +1,322 @@
+"""Generator and attention checked against direct numpy implementations of FACTS §2."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from dgan_jax.models import Generator, TPatchGAN
+from dgan_jax.models.attention import PatchAttention
+from dgan_jax.models.layers import upsample2x_align_corners
+
+jax.config.update("jax_default_matmul_precision", "highest")
+
+
+# ---------------------------------------------------------------- numpy references
+def np_conv2d(x, kernel, bias, pad=1, dilation=1):
+  """x (N, H, W, Cin), kernel (kh, kw, Cin, Cout): stride-1 cross-correlation with zero padding."""
+  kh, kw = kernel.shape[:2]
+  xp = np.pad(x, ((0, 0), (pad, pad), (pad, pad), (0, 0)))
+  n, h, w, _ = x.shape
+  out = np.zeros((n, h, w, kernel.shape[-1]), np.float64)
+  for i in range(kh):
+    for j in range(kw):
+      patch = xp[:, i * dilation:i * dilation + h, j * dilation:j * dilation + w, :]
+      out += patch @ kernel[i, j]
+  return out + bias
+
+
+def np_head_attention(q, k, v, pw, ph, hole=None):
+  """One head, written from the FACTS description with explicit loops over tokens.
+
+  q, k, v: (T, H, W, d). Tokens: frame-major, then patch row, then patch column; a token is
+  the (d, ph, pw) patch flattened in (channel, row, col) order.
+  """
+  t, h, w, d = q.shape
+  coords = [(f, r, c) for f in range(t) for r in range(h // ph) for c in range(w // pw)]
+
+  def token(a, f, r, c):
+    return a[f, r * ph:(r + 1) * ph, c * pw:(c + 1) * pw, :].transpose(2, 0, 1).reshape(-1)
+
+  qt = np.stack([token(q, *x) for x in coords])
+  kt = np.stack([token(k, *x) for x in coords])
+  vt = np.stack([token(v, *x) for x in coords])
+  scores = qt @ kt.T / np.sqrt(d * ph * pw)
+  if hole is not None:
+    hole_tok = np.array([hole[f, r * ph:(r + 1) * ph, c * pw:(c + 1) * pw].mean() > 0.5
+                         for f, r, c in coords])
+    if not hole_tok.all():
+      scores = np.where(hole_tok[None, :], -np.inf, scores)
+  p = np.exp(scores - scores.max(axis=1, keepdims=True))
+  p /= p.sum(axis=1, keepdims=True)
+  out_t = p @ vt
+  out = np.zeros_like(q)
+  for (f, r, c), vec in zip(coords, out_t):
+    out[f, r * ph:(r + 1) * ph, c * pw:(c + 1) * pw, :] = vec.reshape(d, ph, pw).transpose(1, 2, 0)
+  return out, p
+
+
+def np_leaky(x):
+  return np.where(x > 0, x, 0.2 * x)
+
+
+def np_patch_attention(params, x, mask, patch_sizes, mask_mode):
+  """The whole attention module (q/k/v 1x1, heads, concat, 3x3 output conv, LeakyReLU)."""
+  b, t, h, w, c = x.shape
+  emb = lambda name, a: a @ params[name]["kernel"][0, 0] + params[name]["bias"]
+  outs, weights = [], []
+  for bi in range(b):
+    q, k, v = (emb(n, x[bi]) for n in ("query_embedding", "key_embedding", "value_embedding"))
+    d = c // len(patch_sizes)
+    heads = []
+    for j, (pw, ph) in enumerate(patch_sizes):
+      sl = slice(j * d, (j + 1) * d)
+      o, p = np_head_attention(q[..., sl], k[..., sl], v[..., sl], pw, ph,
+                               mask[bi] if mask_mode == "hole" else None)
+      heads.append(o)
+      if bi == 0:
+        weights.append(p)
+    y = np.concatenate(heads, axis=-1)
+    p = params["output_linear"]
+    outs.append(np_leaky(np_conv2d(y, p["kernel"], p["bias"])))
+  return np.stack(outs), weights
+
+
+def init_attention(channels, patch_sizes, mask_mode, t, h, w, seed=0):
+  mod = PatchAttention(channels, patch_sizes, mask_mode)
+  x = jnp.zeros((1, t, h, w, channels))
+  m = jnp.zeros((1, t, h, w))
+  params = mod.init(jax.random.key(seed), x, m)["params"]
+  # Larger-than-init weights so the softmax is far from uniform and mistakes show.
+  params = jax.tree.map(lambda a: a * 20.0, params)
+  return mod, params
+
+
+# ---------------------------------------------------------------- attention
+@settings(max_examples=8, deadline=None)
+@given(t=st.integers(1, 3), patch=st.sampled_from([((4, 2), (2, 4)), ((8, 4), (2, 2)), ((1, 1), (4, 4))]),
+       mode=st.sampled_from(["none", "hole"]), seed=st.integers(0, 2**16))
+def test_patch_attention_matches_numpy(t, patch, mode, seed):
+  h, w, channels = 8, 8, 8
+  mod, params = init_attention(channels, patch, mode, t, h, w, seed)
+  rng = np.random.default_rng(seed)
+  x = rng.normal(size=(2, t, h, w, channels)).astype(np.float32)
+  mask = (rng.random((2, t, h, w)) > 0.6).astype(np.float32)
+  out, state = mod.apply({"params": params}, x, mask, mutable=["intermediates"])
+  np_params = jax.tree.map(lambda a: np.asarray(a, np.float64), params)
+  ref, ref_weights = np_patch_attention(np_params, x.astype(np.float64), mask, patch, mode)
+  np.testing.assert_allclose(np.asarray(out), ref, rtol=1e-4, atol=1e-4)
+  inter = state["intermediates"]
+  for j, p in enumerate(ref_weights):  # token order included: weights compared entry by entry
+    got = np.asarray(inter[f"attention_head{j}"][0])[0]
+    np.testing.assert_allclose(got, p, rtol=1e-4, atol=1e-5)
+
+
+def test_hole_mode_gives_exactly_zero_weight_to_hole_keys():
+  t, h, w, channels, patch = 2, 8, 8, 8, ((4, 4), (2, 2))
+  mod, params = init_attention(channels, patch, "hole", t, h, w)
+  rng = np.random.default_rng(1)
+  x = rng.normal(size=(1, t, h, w, channels)).astype(np.float32)
+  mask = np.zeros((1, t, h, w), np.float32)
+  mask[:, 0, :4, :] = 1.0  # top half of frame 0 is a hole
+  _, state = mod.apply({"params": params}, x, mask, mutable=["intermediates"])
+  for j, (pw, ph) in enumerate(patch):
+    weights = np.asarray(state["intermediates"][f"attention_head{j}"][0])[0]
+    per_row = w // pw
+    hole_keys = [r * per_row + c for r in range(4 // ph) for c in range(per_row)]  # frame 0 top
+    assert np.all(weights[:, hole_keys] == 0.0)
+    valid = np.setdiff1d(np.arange(weights.shape[1]), hole_keys)
+    assert np.all(weights[:, valid] > 0.0)
+    np.testing.assert_allclose(weights.sum(-1), 1.0, rtol=1e-5)
+
+
+def test_all_hole_keys_give_no_nan():
+  t, h, w, channels, patch = 2, 8, 8, 8, ((4, 4), (2, 2))
+  mod, params = init_attention(channels, patch, "hole", t, h, w)
+  x = np.random.default_rng(2).normal(size=(1, t, h, w, channels)).astype(np.float32)
+  out = mod.apply({"params": params}, x, np.ones((1, t, h, w), np.float32))
+  assert np.all(np.isfinite(np.asarray(out)))
+  unmasked = mod.apply({"params": params}, x, np.zeros((1, t, h, w), np.float32))
+  np.testing.assert_allclose(np.asarray(out), np.asarray(unmasked), rtol=1e-6, atol=1e-6)
+
+
+TINY = dict(channels=16, blocks=2, patch_sizes=((4, 4), (2, 2)))
+
+
+def make_generator(**kw):
+  return Generator(**{**TINY, **kw})
+
+
+def random_clip(b=1, t=3, h=16, w=16, seed=0):
+  rng = np.random.default_rng(seed)
+  frames = rng.uniform(-1, 1, size=(b, t, h, w, 3)).astype(np.float32)
+  masks = (rng.random((b, t, h, w, 1)) > 0.5).astype(np.float32)
+  return frames, masks
+
+
+def test_none_mode_output_does_not_depend_on_mask():
+  gen = make_generator(mask_mode="none", encoder_input="rgb")
+  frames, masks = random_clip()
+  variables = gen.init(jax.random.key(0), frames, masks)
+  feats = gen.apply(variables, frames, masks, method=Generator.encode)
+  other = 1.0 - masks
+  a = gen.apply(variables, feats, masks, method=Generator.transform)
+  b = gen.apply(variables, feats, other, method=Generator.transform)
+  np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  # hole mode does depend on it (the test above could otherwise pass vacuously)
+  gen_h = make_generator(mask_mode="hole", encoder_input="rgb")
+  a = gen_h.apply(variables, feats, masks, method=Generator.transform)
+  b = gen_h.apply(variables, feats, other, method=Generator.transform)
+  assert np.abs(np.asarray(a) - np.asarray(b)).max() > 0
+
+
+# ---------------------------------------------------------------- upsampling
+def np_upsample_align_corners(x):
+  """Direct per-pixel bilinear with align_corners=True: src = dst * (in - 1) / (out - 1)."""
+  n, h, w, c = x.shape
+  out = np.zeros((n, 2 * h, 2 * w, c))
+  for i in range(2 * h):
+    for j in range(2 * w):
+      y = i * (h - 1) / (2 * h - 1) if h > 1 else 0.0
+      xx = j * (w - 1) / (2 * w - 1) if w > 1 else 0.0
+      y0, x0 = int(np.floor(y)), int(np.floor(xx))
+      y1, x1 = min(y0 + 1, h - 1), min(x0 + 1, w - 1)
+      dy, dx = y - y0, xx - x0
+      out[:, i, j] = ((1 - dy) * (1 - dx) * x[:, y0, x0] + (1 - dy) * dx * x[:, y0, x1]
+                      + dy * (1 - dx) * x[:, y1, x0] + dy * dx * x[:, y1, x1])
+  return out
+
+
+@settings(max_examples=10, deadline=None)
+@given(h=st.integers(1, 7), w=st.integers(1, 7), seed=st.integers(0, 1000))
+def test_upsample_matches_numpy_align_corners(h, w, seed):
+  x = np.random.default_rng(seed).normal(size=(2, h, w, 3)).astype(np.float32)
+  got = np.asarray(upsample2x_align_corners(jnp.asarray(x)))
+  np.testing.assert_allclose(got, np_upsample_align_corners(x), rtol=1e-5, atol=1e-5)
+
+
+def test_upsample_matches_torch_if_available():
+  torch = pytest.importorskip("torch")
+  x = np.random.default_rng(3).normal(size=(1, 5, 7, 2)).astype(np.float32)
+  ref = torch.nn.functional.interpolate(torch.from_numpy(x).permute(0, 3, 1, 2), scale_factor=2,
+                                        mode="bilinear", align_corners=True)
+  got = np.asarray(upsample2x_align_corners(jnp.asarray(x)))
+  np.testing.assert_allclose(got, ref.permute(0, 2, 3, 1).numpy(), rtol=1e-5, atol=1e-5)
+
+
+# ---------------------------------------------------------------- generator
+def test_bfloat16_forward_close_to_float32():
+  frames, masks = random_clip(t=2, seed=4)
+  gen32 = make_generator()
+  variables = gen32.init(jax.random.key(1), frames, masks)
+  # Scale weights up so the output is not just tanh(~0) and errors are visible.
+  variables = jax.tree.map(lambda a: a * 5.0, variables)
+  y32 = np.asarray(gen32.apply(variables, frames, masks))
+  y16 = np.asarray(make_generator(dtype=jnp.bfloat16).apply(variables, frames, masks))
+  assert y16.dtype == np.float32
+  assert np.std(y32) > 0.05
+  rel = np.linalg.norm(y16 - y32) / np.linalg.norm(y32)
+  assert rel < 2e-2, rel
+
+
+def test_remat_gives_identical_outputs_and_gradients():
+  frames, masks = random_clip(t=2, seed=5)
+  plain, remat = make_generator(), make_generator(remat=True)
+  variables = plain.init(jax.random.key(2), frames, masks)
+
+  def loss(gen):
+    return lambda v: jnp.mean((gen.apply(v, frames, masks) - frames) ** 2)
+
+  l1, g1 = jax.value_and_grad(loss(plain))(variables)
+  l2, g2 = jax.value_and_grad(loss(remat))(variables)
+  assert float(l1) == float(l2)
+  for a, b in zip(jax.tree.leaves(g1), jax.tree.leaves(g2)):
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("t", [1, 3])
+@pytest.mark.parametrize("mode,inp", [("hole", "rgb+mask"), ("none", "rgb")])
+def test_gradients_finite_and_t1(t, mode, inp):
+  frames, masks = random_clip(t=t, seed=6)
+  masks[0, 0] = 1.0  # a frame that is all hole
+  gen = make_generator(mask_mode=mode, encoder_input=inp)
+  variables = gen.init(jax.random.key(3), frames, masks)
+  y = gen.apply(variables, frames, masks)
+  assert y.shape == frames.shape
+  assert np.all(np.abs(np.asarray(y)) <= 1.0)
+  grads = jax.grad(lambda v: jnp.mean(jnp.abs(gen.apply(v, frames, masks) - frames)))(variables)
+  leaves = jax.tree.leaves(grads)
+  assert all(np.all(np.isfinite(np.asarray(g))) for g in leaves)
+  assert sum(float(jnp.abs(g).sum()) for g in leaves) > 0
+
+
+def test_encoder_sees_masked_frames_only():
+  """What lies under the hole must not reach the output (holes are zeroed before the encoder)."""
+  frames, masks = random_clip(t=2, seed=7)
+  gen = make_generator()
+  variables = gen.init(jax.random.key(4), frames, masks)
+  other = np.where(masks > 0, np.random.default_rng(8).uniform(-1, 1, frames.shape), frames)
+  np.testing.assert_array_equal(np.asarray(gen.apply(variables, frames, masks)),
+                                np.asarray(gen.apply(variables, other.astype(np.float32), masks)))
+
+
+def test_attention_weights_returned_by_forward():
+  frames, masks = random_clip(t=2, seed=9)
+  gen = make_generator()
+  variables = gen.init(jax.random.key(5), frames, masks)
+  y, state = gen.apply(variables, frames, masks, mutable=["intermediates"])
+  np.testing.assert_array_equal(np.asarray(y), np.asarray(gen.apply(variables, frames, masks)))
+  inter = state["intermediates"]
+  assert set(inter) == {"transformer_0", "transformer_1"}
+  # 16x16 input -> 4x4 features; head 0 (4x4 patches): 1 token per frame, head 1 (2x2): 4.
+  att = inter["transformer_0"]["attention"]
+  assert att["attention_head0"][0].shape == (1, 2, 2)
+  assert att["attention_head1"][0].shape == (1, 8, 8)
+  np.testing.assert_allclose(np.asarray(att["attention_head1"][0]).sum(-1), 1.0, rtol=1e-5)
+
+
+# ---------------------------------------------------------------- bad input
+@pytest.mark.parametrize("frames_shape,masks_shape,match", [
+    ((1, 2, 16, 16), (1, 2, 16, 16, 1), "frames must be"),
+    ((1, 2, 16, 16, 3), (1, 2, 16, 16, 3), "masks must be"),
+    ((1, 2, 16, 16, 3), (1, 3, 16, 16, 1), "does not match"),
+    ((1, 2, 20, 16, 3), (1, 2, 20, 16, 1), "height must be a multiple of 16"),
+])
+def test_bad_input_shapes(frames_shape, masks_shape, match):
+  gen = make_generator()
+  with pytest.raises(ValueError, match=match):
+    gen.init(jax.random.key(0), jnp.zeros(frames_shape), jnp.zeros(masks_shape))
+
+
+# ---------------------------------------------------------------- discriminator
+def test_discriminator_shapes_and_spectral_norm_against_svd():
+  d = TPatchGAN(base=4)
+  clips = np.random.default_rng(10).uniform(-1, 1, (2, 3, 64, 64, 3)).astype(np.float32)
+  variables = d.init(jax.random.key(0), clips)
+  assert d.apply(variables, clips).shape == (2, 3, 1, 1, 16)
+  small = clips[:1, :1, :16, :16]  # power iteration does not depend on the input size
+
+  @jax.jit
+  def update(stats):
+    _, upd = d.apply({**variables, "batch_stats": stats}, small, update_stats=True,
+                     mutable=["batch_stats"])
+    return upd["batch_stats"]
+
+  stats = variables["batch_stats"]
+  for _ in range(300):  # converges to the top singular value of the (k*k*k*in, out) matrix
+    stats = update(stats)
+  for i in (0, 2, 4, 6, 8):
+    kernel = np.asarray(variables["params"][f"conv_{i}"]["kernel"])
+    sigma_svd = np.linalg.svd(kernel.reshape(-1, kernel.shape[-1]), compute_uv=False)[0]
+    sigma = float(stats[f"sn_conv_{i}"][f"conv_{i}/kernel/sigma"])
+    np.testing.assert_allclose(sigma, sigma_svd, rtol=2e-3)
+
+
+def test_discriminator_judges_each_clip_on_its_own():
+  d = TPatchGAN(base=4)
+  clips = np.random.default_rng(11).uniform(-1, 1, (2, 3, 64, 64, 3)).astype(np.float32)
+  variables = d.init(jax.random.key(0), clips)
+  both = np.asarray(d.apply(variables, clips))
+  first = np.asarray(d.apply(variables, clips[:1]))
+  np.testing.assert_allclose(both[:1], first, rtol=1e-5, atol=1e-6)
