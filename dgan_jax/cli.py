@@ -28,8 +28,12 @@ def _cmd_info(args, config_args):
 def _cmd_synth(args, config_args):
   from dgan_jax.data import synthetic
   width, height = _parse_size(args.size)
-  synthetic.write_dataset(args.out, videos=args.videos, frames=args.frames, size=(width, height),
-                          seed=args.seed, split=args.split)
+  try:  # a foreign folder in the way or bad sizes: one clear line, no traceback
+    split_dir = synthetic.write_dataset(args.out, videos=args.videos, frames=args.frames,
+                                        size=(width, height), seed=args.seed, split=args.split)
+  except ValueError as e:
+    raise SystemExit(f"dgan synth: error: {e}") from None
+  print(split_dir)
 
 
 def _cmd_synth_rgbd(args, config_args):
@@ -60,12 +64,20 @@ def _cmd_remove(args, config_args):
 
 def _cmd_import_sttn(args, config_args):
   from dgan_jax.export import sttn_import
-  sttn_import.import_sttn_cli(args, config_args)
+  from dgan_jax.train.checkpoint import CheckpointError
+  try:  # unreadable file, no netG, shapes of another config: one clear message, no traceback
+    sttn_import.import_sttn_cli(args, config_args)
+  except CheckpointError as e:
+    raise SystemExit(f"dgan import-sttn: error: {e}") from None
 
 
 def _cmd_export(args, config_args):
   from dgan_jax.export import exporters
-  exporters.export_cli(args, config_args)
+  from dgan_jax.train.checkpoint import CheckpointError
+  try:
+    exporters.export_cli(args, config_args)
+  except CheckpointError as e:
+    raise SystemExit(f"dgan export: error: {e}") from None
 
 
 def _parse_size(text: str) -> tuple[int, int]:
@@ -129,14 +141,18 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--dilate", type=int, default=None, help="mask dilation iterations")
   p.set_defaults(func=_cmd_remove)
 
-  p = sub.add_parser("import-sttn", help="convert a PyTorch STTN checkpoint to a dgan checkpoint")
-  p.add_argument("--pth", required=True)
-  p.add_argument("--dis-pth", default=None, help="optional dis_XXXXX.pth with {'netD': ...}")
-  p.add_argument("--out", required=True)
+  p = sub.add_parser("import-sttn", help="convert a PyTorch STTN checkpoint to a dgan checkpoint",
+                     description="Needs --config=FILE (configs/sttn.py for the public sttn.pth).")
+  p.add_argument("--pth", required=True, help="{'netG': state_dict} file (sttn.pth, gen_XXXXX.pth)")
+  p.add_argument("--dis-pth", default=None,
+                 help="dis_XXXXX.pth with {'netD': ...} (default: the one beside gen_XXXXX.pth)")
+  p.add_argument("--out", required=True, help="model checkpoint folder to create")
   p.set_defaults(func=_cmd_import_sttn)
 
-  p = sub.add_parser("export", help="export a checkpoint to torch, safetensors or onnx")
-  p.add_argument("--checkpoint", required=True)
+  p = sub.add_parser("export", help="export a checkpoint to torch, safetensors or onnx",
+                     description="--config=FILE is optional (default: the checkpoint's "
+                     "config.json).")
+  p.add_argument("--checkpoint", required=True, help="model checkpoint or training workdir")
   p.add_argument("--to", required=True, choices=("torch", "safetensors", "onnx"))
   p.add_argument("--out", required=True)
   p.set_defaults(func=_cmd_export)
@@ -153,8 +169,9 @@ def main(argv: Sequence[str] | None = None) -> int:
   args = build_parser().parse_args(rest)
   try:
     args.func(args, config_args)
-  except ConfigError as e:
-    print(f"dgan: error: {e}", file=sys.stderr)
+  except ValueError as e:  # ConfigError, CheckpointError, DataError, TumFormatError, ...
+    # Bad input is reported in one line naming the file and the problem, not a traceback.
+    print(f"dgan {args.command}: error: {e}", file=sys.stderr)
     return 2
   return 0
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import functools
 import os
 import shutil
 import time
@@ -294,6 +295,15 @@ class FrameReader:
 
 
 # ------------------------------------------------------------------ the generator in stages
+@functools.lru_cache(maxsize=8)
+def jitted_stages(gen: Generator) -> tuple[Callable, Callable, Callable]:
+  """jit-compiled (encode, transform, decode) of a generator, shared by every call with an equal
+  module (so evaluating many clips compiles once per shape)."""
+  return (jax.jit(lambda v, x, k: gen.apply(v, x, k, method=Generator.encode)),
+          jax.jit(lambda v, f, k: gen.apply(v, f, k, method=Generator.transform)),
+          jax.jit(lambda v, f: gen.apply(v, f, method=Generator.decode)))
+
+
 class StagedGenerator:
   """The generator's encode / transform / decode stages, each jitted once per shape.
 
@@ -312,9 +322,7 @@ class StagedGenerator:
     self.pad = config.model.mask_mode == "hole"
     m = config.model
     self.feature_shape = (m.height // 4, m.width // 4, m.channels)
-    self._encode = jax.jit(lambda v, x, k: gen.apply(v, x, k, method=Generator.encode))
-    self._transform = jax.jit(lambda v, f, k: gen.apply(v, f, k, method=Generator.transform))
-    self._decode = jax.jit(lambda v, f: gen.apply(v, f, method=Generator.decode))
+    self._encode, self._transform, self._decode = jitted_stages(gen)
 
   def encode(self, frame: PreparedFrame) -> jax.Array:
     """Features (H/4, W/4, C) of one frame."""
@@ -387,10 +395,8 @@ def remove_offline(model: StagedGenerator, reader: FrameReader, stride: int, ref
       cached = ref_feats.get(next_read)
       feats[next_read] = cached[0] if cached else model.encode(frame)
       next_read += 1
-    for r in refs:
-      if r in feats:
-        ref_feats[r] = (feats[r], frames[r].model_mask)
-      elif r not in ref_feats:
+    for r in refs:  # outside the window: either kept from an earlier window or ahead of it
+      if r not in ref_feats:
         frame = ahead.read(r)
         ref_feats[r] = (model.encode(frame), frame.model_mask)
     for r in [r for r in ref_feats if r not in refs and r < nbr[0]]:
@@ -419,10 +425,13 @@ class OnlineStats:
   warmup: int = 0  # frames before the window is full (the first includes compilation)
 
   def summary(self) -> dict:
-    steady = np.asarray(self.latencies[self.warmup:] or self.latencies[1:] or self.latencies)
-    return {"frames": len(self.latencies), "first_s": self.latencies[0] if self.latencies else None,
-            "steady_frames": int(steady.size), "mean_ms": float(steady.mean() * 1e3),
-            "p95_ms": float(np.percentile(steady, 95) * 1e3)}
+    """Mean and p95 in ms over the frames from `steady_from` on (after warm-up; or, in a clip
+    shorter than the warm-up, after the first frame, which includes the compilation)."""
+    n = len(self.latencies)
+    start = self.warmup if n > self.warmup else min(1, n - 1)
+    steady = np.asarray(self.latencies[start:])
+    return {"frames": n, "first_s": self.latencies[0], "steady_from": start,
+            "mean_ms": float(steady.mean() * 1e3), "p95_ms": float(np.percentile(steady, 95) * 1e3)}
 
 
 def remove_online(model: StagedGenerator, reader: FrameReader, ring_size: int, ref_step: int,
@@ -435,7 +444,7 @@ def remove_online(model: StagedGenerator, reader: FrameReader, ring_size: int, r
   ring: collections.deque = collections.deque()
   keyframes: collections.deque = collections.deque(maxlen=num_refs)
   if stats is not None:
-    stats.warmup = ring_size + (num_refs - 1) * ref_step + 1
+    stats.warmup = ring_size + 1 + max(0, num_refs - 1) * ref_step  # the window is full from here
   for t in range(len(reader)):
     start = time.perf_counter()
     frame = reader.read(t)
@@ -644,7 +653,7 @@ def remove_cli(args, config_args: Sequence[str]) -> dict:
   result = remove_to_output(config, variables, frames, masks, args.out, online=args.online)
   print(f"wrote {result['frames']} frames to {result['out']}")
   if args.online:
-    print(f"online latency per frame after warm-up ({result['steady_frames']} frames): "
+    print(f"online latency per frame (frames {result['steady_from']}..{result['frames'] - 1}): "
           f"mean {result['mean_ms']:.1f} ms, p95 {result['p95_ms']:.1f} ms "
           f"(first frame, with compilation: {result['first_s']:.2f} s)")
   return result

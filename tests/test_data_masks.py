@@ -59,11 +59,11 @@ def test_random_masks_follow_the_recipe(recipe):
     top, bottom, left, right = _bbox(v[0])
     assert 0.3 < areas[0] / ((bottom - top) * (right - left)) <= 1.0
   coverage = np.array([v[0].mean() for v in videos])
-  assert coverage.max() <= (recipe.size[1]) ** 2
+  assert coverage.max() <= recipe.size[1] ** 2
   # Speeds: the first step of the moving masks (when not stopped by a border) is distributed
   # like the recipe's initial velocity.
   steps = []
-  for v in videos[:][~still[:len(videos)]] if False else [v for v, s in zip(videos, still) if not s]:
+  for v in (v for v, s in zip(videos, still) if not s):
     (t0, b0, l0, r0), (t1, b1, l1, r1) = _bbox(v[0]), _bbox(v[1])
     if 0 < t1 and b1 < H and 0 < l1 and r1 < W:
       steps.append(np.hypot(t1 - t0, l1 - l0))
@@ -90,7 +90,8 @@ def test_without_acceleration_masks_keep_their_velocity():
 
 def test_still_prob_one_and_zero():
   assert all((v == v[0]).all() for v in _draws(masks_lib.RandomMaskRecipe(still_prob=1.0), 50, 0))
-  moved = [not (v == v[0]).all() for v in _draws(masks_lib.RandomMaskRecipe(still_prob=0.0), 100, 0)]
+  moving = masks_lib.RandomMaskRecipe(still_prob=0.0)
+  moved = [not (v == v[0]).all() for v in _draws(moving, 100, 0)]
   assert np.mean(moved) > 0.95
 
 

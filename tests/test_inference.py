@@ -67,7 +67,7 @@ def cross_dilate(mask, iterations):
 
 def reference_offline(config, variables, frames, masks, windows):
   """Frames at model size: full forward per window, equal-weight mean, composite."""
-  gen = generator_from_config(config.model)
+  forward = jax.jit(generator_from_config(config.model).apply)
   dil = np.stack([cross_dilate(m, config.inference.dilate) for m in masks])
   x = frames.astype(np.float32) / 127.5 - 1
   k = dil[..., None].astype(np.float32)
@@ -75,7 +75,7 @@ def reference_offline(config, variables, frames, masks, windows):
   count = np.zeros(len(frames))
   for nbr, refs in windows:
     ids = list(nbr) + list(refs)
-    pred = np.asarray(gen.apply(variables, x[None, ids], k[None, ids]))[0]
+    pred = np.asarray(forward(variables, x[None, ids], k[None, ids]))[0]
     total[nbr] += pred[:len(nbr)]
     count[nbr] += 1
   pred = np.clip(np.rint((total / count[:, None, None, None] + 1) * 127.5), 0, 255).astype(np.uint8)
@@ -139,6 +139,24 @@ def test_letterbox_keeps_aspect_and_round_trips():
   assert abs(ys.mean() - (box.offset[0] + 25 * box.scaled[0] / 50)) < 1.5 and abs(xs.mean() - 45 * 64 / 90) < 1.5
 
 
+@settings(max_examples=40, deadline=None)
+@given(h=st.integers(8, 300), w=st.integers(8, 300), y=st.floats(0, 1), x=st.floats(0, 1))
+def test_letterbox_fits_undistorted_and_keeps_every_hole(h, w, y, x):
+  box = inference.Letterbox.fit((h, w), (64, 128))
+  assert max(box.scaled[0] - 64, box.scaled[1] - 128) == 0 or box.scaled in ((64, 128),)
+  assert abs(box.scaled[0] / box.scaled[1] - h / w) <= (h / w) * (1 / box.scaled[0] + 1 / box.scaled[1]) + 1e-9
+  mask = np.zeros((h, w), bool)
+  mask[min(h - 1, int(y * h)), min(w - 1, int(x * w))] = True  # one pixel never vanishes
+  assert box.mask_to_model(mask).sum() >= 1
+
+
+def test_size_and_dilate_flags(checkpoint):
+  config = inference.resolve_config([], checkpoint, "128x64", 3)
+  assert (config.model.width, config.model.height, config.inference.dilate) == (128, 64, 3)
+  with pytest.raises(ValueError, match="height must be a multiple of 64"):
+    inference.resolve_config([], checkpoint, "64x40", None)
+
+
 def test_non_square_frames_unchanged_outside_dilated_mask():
   config = tiny_config("inference.dilate=2")
   frames, masks = clip(7, height=50, width=90, seed=1)
@@ -159,7 +177,7 @@ def online_reference(config, variables, frames, masks, t):
   dil = cross_dilate(masks[t], config.inference.dilate)
   k = np.stack([cross_dilate(masks[i], config.inference.dilate) for i in ids])[None, ..., None]
   x = frames[ids][None].astype(np.float32) / 127.5 - 1
-  pred = np.asarray(generator_from_config(config.model).apply(variables, x, k.astype(np.float32)))[0, 0]
+  pred = np.asarray(jax.jit(generator_from_config(config.model).apply)(variables, x, k.astype(np.float32)))[0, 0]
   pred = np.clip(np.rint((pred + 1) * 127.5), 0, 255).astype(np.uint8)
   return np.where(dil[..., None], pred, frames[t])
 

@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
+
+import jax
 import numpy as np
 
 from dgan_jax.config import config_from_file
+
+# Both xdist workers (and later runs) compile the same small programs: share them on disk.
+jax.config.update("jax_compilation_cache_dir", os.environ.get(
+    "JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), "dgan_jax_test_jit_cache")))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 # 16x16 frames -> 4x4 features; two heads of patches (4, 4) and (2, 2); 8 channels, 1 block.
 SMALL = ("model.height=16", "model.width=16", "model.channels=8", "model.blocks=1",

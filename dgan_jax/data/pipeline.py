@@ -69,7 +69,8 @@ class ClipSpec:
       raise ValueError(f"data.sampling='eq10' makes clips of data.num_neighbors + data.num_refs = "
                        f"{d.num_neighbors + d.num_refs} frames but data.num_frames={d.num_frames}")
     if d.mask_source not in ("random", "objects", "mix"):
-      raise ValueError(f"data.mask_source must be 'random', 'objects' or 'mix', got {d.mask_source!r}")
+      raise ValueError(
+          f"data.mask_source must be 'random', 'objects' or 'mix', got {d.mask_source!r}")
     check_on_error(d.on_error)
     return cls(num_frames=d.num_frames, height=config.model.height, width=config.model.width,
                sampling=d.sampling, num_neighbors=d.num_neighbors, num_refs=d.num_refs,
@@ -301,7 +302,11 @@ class TrainIterator:
     return {"grain": json.loads(self._iterator.get_state()), "skipped": self.skipped}
 
   def set_state(self, state: dict) -> None:
-    """Continues from a `get_state()` result (same dataset, seed, shard and worker count)."""
+    """Continues from a `get_state()` result.
+
+    The iterator must be built the same way (dataset path, seed, shard, data.workers): grain
+    checks this and raises ValueError otherwise.
+    """
     self._iterator.set_state(json.dumps(state["grain"]).encode())
     self.skipped = int(state["skipped"])
 
@@ -348,7 +353,8 @@ def eval_clips(config, *, root: str, split: str = "valid", num_clips: int, seed:
 
   Clip i comes from video i mod V with frames chosen by `config.data.sampling` from a generator
   seeded by (seed, i); no flip. Masks are random free-form masks when `data.mask_source` is
-  'random', else the (dilated) object annotations.
+  'random', else the (dilated) object annotations. `on_error='skip'` drops unusable videos from
+  the index, but a clip that fails to decode raises: a fixed set must not change silently.
 
   Returns:
     `frames` float32 (N, T, H, W, 3) in [-1, 1] (the recorded frames), `masks` float32

@@ -59,7 +59,8 @@ def _open_image(path: str) -> Image.Image:
   except (OSError, SyntaxError, ValueError) as e:
     raise DataError(path, f"corrupt image ({e})") from None
   if image.mode in _HIGH_DEPTH_MODES or ";16" in raw_modes:
-    raise DataError(path, f"16-bit image (mode {image.mode}, raw {raw_modes}); 8-bit images are needed")
+    raise DataError(path, f"16-bit image (mode {image.mode}, raw {raw_modes}); "
+                    "8-bit images are needed")
   return image
 
 
@@ -99,7 +100,8 @@ def read_ids(path: str) -> np.ndarray:
   if image.mode == "1":
     return np.asarray(image, dtype=np.uint8)
   if image.mode not in ("P", "L"):
-    raise DataError(path, f"label image of mode {image.mode}; palette (P) or 8-bit grey (L) is needed")
+    raise DataError(path, f"label image of mode {image.mode}; "
+                    "palette (P) or 8-bit grey (L) is needed")
   return np.asarray(image)
 
 
@@ -131,7 +133,8 @@ class ImageFolderVideo:
   def clean(self, i: int) -> np.ndarray:
     """The clean background of frame i, uint8 (H, W, 3); size-checked against the frame."""
     if self.clean_paths is None:
-      raise DataError(os.path.dirname(self.frame_paths[0]), f"video {self.name} has no clean frames")
+      raise DataError(os.path.dirname(self.frame_paths[0]),
+                      f"video {self.name} has no clean frames")
     clean = read_rgb(self.clean_paths[i])
     _check_same_size(self.clean_paths[i], clean.shape, self.frame_paths[i])
     return clean
@@ -236,7 +239,7 @@ class YouTubeVOS:
 
 
 class DAVIS:
-  """DAVIS 2017: `JPEGImages/<res>/<video>`, `Annotations/<res>/<video>`, `ImageSets/2017/<split>.txt`.
+  """DAVIS 2017: `JPEGImages/<res>/<video>`, `Annotations/<res>/<video>`, `ImageSets/2017/*.txt`.
 
   DAVIS has no object categories, so category filtering is refused rather than ignored.
   """

@@ -176,14 +176,17 @@ class _Walker:
     phi = self.phase + 2 * np.pi * t / self.period
     x = self.x0 + self.speed * t
     top = self.foot_y - length + 0.015 * length * abs(np.sin(phi))  # bob with the gait
-    point = lambda dx, dy: np.array([x + dx * length, top + dy * length])  # noqa: E731
+
+    def point(dx, dy):  # body coordinates (units of height, from the top of the head) to pixels
+      return np.array([x + dx * length, top + dy * length])
+
     j = {"head": point(0, 0.065), "neck": point(0, 0.15), "pelvis": point(0, 0.52)}
     w = self.build
-    for side, sign in (("l", 1.0), ("r", -1.0)):
+    for side, sign in (("l", 1.0), ("r", -1.0)):  # the two sides swing in opposition
       leg = self.leg_swing * np.sin(phi) * sign
-      knee_bend = 0.6 * max(0.0, np.sin(phi * 1.0 + (0 if sign > 0 else np.pi) + np.pi / 2))
-      arm = -self.arm_swing * np.sin(phi) * sign
-      hip = j["pelvis"] + np.array([0.06 * w * sign * length * 0.5, 0])
+      knee_bend = 0.6 * max(0.0, np.cos(phi) * sign)  # the knee bends while the leg swings forward
+      arm = -self.arm_swing * np.sin(phi) * sign  # arms swing against the legs
+      hip = j["pelvis"] + np.array([0.03 * w * sign * length, 0])
       knee = hip + 0.25 * length * np.array([d * np.sin(leg), np.cos(leg)])
       shin = leg - knee_bend
       ankle = knee + 0.24 * length * np.array([d * np.sin(shin), np.cos(shin)])
@@ -201,8 +204,13 @@ class _Walker:
     """The figure's part map at frame t; uint8 (height, width), codes _SKIN.._SHOES."""
     j, length, w = self.joints(t), self.height, self.build
     canvas = np.zeros((height, width), np.uint8)
-    pt = lambda v: tuple(int(round(c)) for c in v)  # noqa: E731
-    thick = lambda f: max(1, int(round(f * length * w)))  # noqa: E731
+
+    def pt(v):
+      return tuple(int(round(c)) for c in v)
+
+    def thick(fraction):  # a limb's thickness in pixels from its fraction of the body height
+      return max(1, int(round(fraction * length * w)))
+
     for side in ("l", "r"):  # the far side first
       cv2.line(canvas, pt(j[f"hip_{side}"]), pt(j[f"knee_{side}"]), _TROUSERS, thick(0.085))
       cv2.line(canvas, pt(j[f"knee_{side}"]), pt(j[f"ankle_{side}"]), _TROUSERS, thick(0.07))
@@ -339,7 +347,8 @@ def _save_png(path: str, image: np.ndarray, palette: list[int] | None = None) ->
 
 def _write_video(split_dir: str, name: str, video: SyntheticVideo) -> dict:
   """Writes one video's three folders; returns its meta.json entry."""
-  folders = {k: os.path.join(split_dir, k, name) for k in ("JPEGImages", "CleanImages", "Annotations")}
+  folders = {k: os.path.join(split_dir, k, name)
+             for k in ("JPEGImages", "CleanImages", "Annotations")}
   for folder in folders.values():
     os.makedirs(folder)
   visible: dict[int, list[str]] = {}
@@ -351,7 +360,8 @@ def _write_video(split_dir: str, name: str, video: SyntheticVideo) -> dict:
     for obj in np.unique(video.ids[t]):
       if obj:
         visible.setdefault(int(obj), []).append(stem)
-  return {"objects": {str(k): {"category": "person", "frames": v} for k, v in sorted(visible.items())}}
+  return {"objects": {str(k): {"category": "person", "frames": v}
+                      for k, v in sorted(visible.items())}}
 
 
 def _video_rng(seed: int, split: str, index: int) -> np.random.Generator:
@@ -369,6 +379,21 @@ def _read_info(split_dir: str) -> dict | None:
       return json.load(f)
   except (FileNotFoundError, json.JSONDecodeError):
     return None
+
+
+def _write_split(folder: str, *, videos: int, frames: int, size: tuple[int, int], seed: int,
+                 split: str, progress: bool) -> None:
+  """Renders and writes every video, meta.json and synth.json into `folder`."""
+  meta = {"videos": {}}
+  for i in tqdm(range(videos), desc=f"synth {split}", disable=not progress, unit="video"):
+    video = render_video(_video_rng(seed, split, i), frames, size[0], size[1],
+                         close_up=i % _CLOSE_UP_EVERY == 0)
+    name = f"video_{i:04d}"
+    meta["videos"][name] = _write_video(folder, name, video)
+  with open(os.path.join(folder, "meta.json"), "w") as f:
+    json.dump(meta, f, indent=1, sort_keys=True)
+  with open(os.path.join(folder, "synth.json"), "w") as f:
+    json.dump(_synth_info(videos, frames, size, seed, split), f, indent=1, sort_keys=True)
 
 
 def write_dataset(out: str, *, videos: int, frames: int, size: tuple[int, int], seed: int,
@@ -403,16 +428,12 @@ def write_dataset(out: str, *, videos: int, frames: int, size: tuple[int, int], 
   partial = os.path.join(out, f".{split}.partial-{os.getpid()}")
   shutil.rmtree(partial, ignore_errors=True)
   os.makedirs(partial)
-  meta = {"videos": {}}
-  for i in tqdm(range(videos), desc=f"synth {split}", disable=not progress, unit="video"):
-    rng = _video_rng(seed, split, i)
-    video = render_video(rng, frames, width, height, close_up=i % _CLOSE_UP_EVERY == 0)
-    name = f"video_{i:04d}"
-    meta["videos"][name] = _write_video(partial, name, video)
-  with open(os.path.join(partial, "meta.json"), "w") as f:
-    json.dump(meta, f, indent=1, sort_keys=True)
-  with open(os.path.join(partial, "synth.json"), "w") as f:
-    json.dump(_synth_info(videos, frames, (width, height), seed, split), f, indent=1, sort_keys=True)
+  try:
+    _write_split(partial, videos=videos, frames=frames, size=(width, height), seed=seed,
+                 split=split, progress=progress)
+  except BaseException:
+    shutil.rmtree(partial, ignore_errors=True)  # interrupted: leave nothing half-written
+    raise
   if os.path.exists(split_dir):
     old = os.path.join(out, f".{split}.old-{os.getpid()}")
     os.replace(split_dir, old)

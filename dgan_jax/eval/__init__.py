@@ -1,0 +1,14 @@
+"""Evaluation: the paper's inpainting metrics (Table I, Fig. 2-4) and SLAM localisation (Table II).
+
+- `metrics`: L1 % in the mask, PSNR / SSIM (frame and mask box, scikit-image), ATE / RPE (evo).
+- `baselines`: Telea, Navier-Stokes (OpenCV) and the temporal median; same signature as
+  `dgan_jax.inference.complete_frames` minus config and variables.
+- `orb`: ORB keypoints in the occluded region and the ORB feature percentage.
+- `inpainting`: the logic of `eval.py` (tables, CSV, figures).
+- `tum`: TUM RGB-D reader (association within 0.02 s) and writer.
+- `synth_rgbd`: `dgan synth-rgbd`, a synthetic TUM sequence with walking occluders.
+- `vocab`: `dgan vocab`, a DBoW2-format ORB vocabulary from the project's own images.
+- `slam`: `dgan slam-eval`, ORB-SLAM3 RGB-D via the optional, GPL-3.0 `pyorbslam3` (imported
+  only inside its worker process, never by the core package).
+- `figures`: the PNG plots.
+"""

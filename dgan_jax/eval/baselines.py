@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 INPAINT_RADIUS = 3  # pixels; OpenCV's usual value
+ROW_BLOCK = 32  # image rows per temporal-median step
 
 
 def _check(frames: np.ndarray, masks: np.ndarray) -> None:
@@ -48,10 +49,13 @@ def temporal_median(frames: np.ndarray, masks: np.ndarray) -> np.ndarray:
   temporal evidence; they are filled by Telea on the temporally filled frame.
   """
   _check(frames, masks)
-  values = np.where(masks[..., None], np.nan, frames.astype(np.float32))
-  with warnings.catch_warnings():
-    warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN places: handled below
-    median = np.nanmedian(values, axis=0)  # where frame t is masked, only other frames count
+  median = np.empty(frames.shape[1:], np.float32)
+  for rows in range(0, frames.shape[1], ROW_BLOCK):  # bounded memory on long sequences
+    block = slice(rows, rows + ROW_BLOCK)
+    values = np.where(masks[:, block, :, None], np.nan, frames[:, block].astype(np.float32))
+    with warnings.catch_warnings():
+      warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN places: handled below
+      median[block] = np.nanmedian(values, axis=0)  # frame t masked: only other frames count
   never_seen = np.isnan(median[..., 0])
   median = np.round(np.nan_to_num(median)).astype(np.uint8)
   out = np.where(masks[..., None], median[None], frames)

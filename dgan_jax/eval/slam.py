@@ -22,6 +22,7 @@ import csv
 import json
 import multiprocessing
 import os
+import shutil
 import sys
 
 import numpy as np
@@ -264,9 +265,10 @@ def slam_eval(data: str, out: str, methods, config=None, variables=None) -> list
       pairs = frame_pairs(seq, clean=True)
     else:
       sequence_dir = os.path.join(out, "sequences", method)
-      if not os.path.isdir(sequence_dir):
-        completed = complete_rgb(method, rgb, masks, config, variables)
-        write_method_sequence(seq, method, completed, depth, masks, sequence_dir)
+      if os.path.isfile(os.path.join(sequence_dir, "associations.txt")):
+        shutil.rmtree(sequence_dir)  # an earlier run's output: never reuse a stale completion
+      completed = complete_rgb(method, rgb, masks, config, variables)
+      write_method_sequence(seq, method, completed, depth, masks, sequence_dir)
       pairs = frame_pairs(tum.read_sequence(sequence_dir))
     print(f"ORB-SLAM3 on {method} ({len(pairs)} frames) ...", file=sys.stderr)
     run = run_orbslam3(pairs, camera, vocab_file, os.path.join(out, "runs", method))

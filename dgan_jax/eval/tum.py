@@ -68,7 +68,7 @@ def associate(first: np.ndarray, second: np.ndarray,
   """Pairs timestamps of two streams one-to-one, nearest first, within `max_difference`.
 
   Returns:
-    [(index into first, index into second), ...] sorted by the first stream's time.
+    [(index into first, index into second), ...] sorted by the index into first.
   """
   first = np.asarray(first, np.float64)
   second = np.asarray(second, np.float64)
@@ -79,10 +79,13 @@ def associate(first: np.ndarray, second: np.ndarray,
     lo = np.searchsorted(sorted_second, stamp - max_difference, side="left")
     hi = np.searchsorted(sorted_second, stamp + max_difference, side="right")
     for j in range(lo, hi):
-      candidates.append((abs(stamp - sorted_second[j]), i, int(order[j])))
+      if abs(stamp - sorted_second[j]) >= max_difference:  # strict, as TUM's script
+        continue
+      # Ties go to the earlier stamps, as TUM's script sorts (difference, a, b).
+      candidates.append((abs(stamp - sorted_second[j]), stamp, sorted_second[j], i, int(order[j])))
   candidates.sort()
   used_first, used_second, pairs = set(), set(), []
-  for _, i, j in candidates:
+  for *_, i, j in candidates:
     if i not in used_first and j not in used_second:
       used_first.add(i)
       used_second.add(j)

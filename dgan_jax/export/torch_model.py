@@ -221,3 +221,27 @@ def build_torch_discriminator(config: ml_collections.ConfigDict,
                               spectral_norm: bool = False) -> TorchTPatchGAN:
   """The PyTorch T-PatchGAN for `config.model`; spectral_norm=False loads baked exports."""
   return TorchTPatchGAN(base=config.model.disc_channels, spectral_norm=spectral_norm).eval()
+
+
+def torch_generator_from_params(config: ml_collections.ConfigDict, params: dict) -> TorchGenerator:
+  """The PyTorch generator holding the Flax generator `params` (eval mode, float32)."""
+  from dgan_jax.export.sttn_layout import generator_to_state_dict
+  model = build_torch_generator(config)
+  state = generator_to_state_dict(params)
+  model.load_state_dict({k: torch.from_numpy(v) for k, v in state.items()})
+  return model
+
+
+def load_torch_generator(path: str, config: ml_collections.ConfigDict) -> TorchGenerator:
+  """The PyTorch generator with the netG weights of an exported .pth or .safetensors file.
+
+  Raises:
+    StateDictError: the file has no netG, or its keys and shapes do not fit `config`.
+  """
+  from dgan_jax.export.sttn_import import read_state_dicts
+  from dgan_jax.export.sttn_layout import check_state_dict, expected_generator_shapes
+  state = read_state_dicts(path)
+  check_state_dict(state["netG"], expected_generator_shapes(config), f"{path} netG")
+  model = build_torch_generator(config)
+  model.load_state_dict({k: torch.from_numpy(v) for k, v in state["netG"].items()})
+  return model

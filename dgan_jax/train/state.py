@@ -6,6 +6,7 @@ sharding tree describes it.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import flax.struct
@@ -15,6 +16,7 @@ import ml_collections
 import optax
 
 from dgan_jax.models import discriminator_from_config, generator_from_config
+from dgan_jax.models.generator import FEATURE_STRIDE
 
 
 @flax.struct.dataclass
@@ -54,24 +56,26 @@ def make_optimizer(optim: ml_collections.ConfigDict) -> optax.GradientTransforma
   return adam
 
 
-def dummy_inputs(config: ml_collections.ConfigDict, batch: int = 1):
-  """Zero frames and masks of the config's clip shape (for initialisation)."""
-  m = config.model
-  shape = (batch, config.data.num_frames, m.height, m.width)
-  return jnp.zeros(shape + (3,), jnp.float32), jnp.zeros(shape + (1,), jnp.float32)
+def init_inputs(config: ml_collections.ConfigDict):
+  """One frame of the smallest size the patch sizes tile (shapes of params do not depend on it)."""
+  patches = [tuple(p) for p in config.model.patch_sizes]
+  h = FEATURE_STRIDE * math.lcm(*[ph for _, ph in patches])
+  w = FEATURE_STRIDE * math.lcm(*[pw for pw, _ in patches])
+  return jnp.zeros((1, 1, h, w, 3), jnp.float32), jnp.zeros((1, 1, h, w, 1), jnp.float32)
 
 
 def init_train_state(config: ml_collections.ConfigDict) -> TrainState:
   """Fresh G and D (N(0, 0.02) weights) and optimizer states, deterministic in config.seed.
 
-  Pure and traceable: `jax.jit(init_train_state, static_argnums=0, out_shardings=...)` builds
-  the state directly in its sharded layout.
+  Pure and traceable: `jax.jit(lambda: init_train_state(config), out_shardings=...)` builds
+  the state directly in its sharded layout. The parameters do not depend on the input size, so
+  the initialising forward runs on the smallest clip the patch sizes allow.
   """
   g_model = generator_from_config(config.model)
   d_model = discriminator_from_config(config.model)
   root = jax.random.PRNGKey(config.seed)
   g_key, d_key, step_key = jax.random.split(root, 3)
-  frames, masks = dummy_inputs(config)
+  frames, masks = init_inputs(config)
   g_params = g_model.init(g_key, frames, masks)["params"]
   d_vars = d_model.init(d_key, frames)
   optim = make_optimizer(config.optim)

@@ -8,6 +8,7 @@ the *updated* D. G's forward runs once: `jax.vjp` keeps its backward for the G u
 from __future__ import annotations
 
 import functools
+import json
 from typing import Any
 
 import jax
@@ -18,7 +19,8 @@ from jax.sharding import Mesh
 
 from dgan_jax import losses, parallel
 from dgan_jax.models import discriminator_from_config, generator_from_config
-from dgan_jax.train.state import TrainState, abstract_train_state, learning_rate_schedule, make_optimizer
+from dgan_jax.train.state import (TrainState, abstract_train_state, init_train_state,
+                                  learning_rate_schedule, make_optimizer)
 
 
 def _discriminate(d_model, d_params, batch_stats, clips):
@@ -76,7 +78,7 @@ def train_step(config: ml_collections.ConfigDict, state: TrainState,
       g_opt_state=g_opt_state, d_opt_state=d_opt_state)
   metrics = {
       "d_loss": d_loss, "g_loss": g_loss, **parts,
-      "g_grad_norm": optax.global_norm(g_grads), "d_grad_norm": optax.global_norm(d_grads),
+      "g_grad_norm": optax.tree.norm(g_grads), "d_grad_norm": optax.tree.norm(d_grads),
       "lr": learning_rate_schedule(config.optim)(state.step),
   }
   return new_state, metrics
@@ -95,21 +97,37 @@ def batch_spec(config: ml_collections.ConfigDict) -> dict[str, jax.ShapeDtypeStr
           "masks": jax.ShapeDtypeStruct(shape + (1,), jnp.float32)}
 
 
+def _config_key(config: ml_collections.ConfigDict) -> str:
+  return config.to_json(sort_keys=True)
+
+
+@functools.lru_cache(maxsize=16)
+def _jitted_init(config_key: str, mesh: Mesh):
+  config = ml_collections.ConfigDict(json.loads(config_key))
+  return jax.jit(lambda: init_train_state(config), out_shardings=state_shardings(config, mesh))
+
+
 def create_state(config: ml_collections.ConfigDict, mesh: Mesh) -> TrainState:
-  """The initial state, created directly in its sharded layout."""
-  from dgan_jax.train.state import init_train_state
-  return jax.jit(lambda: init_train_state(config), out_shardings=state_shardings(config, mesh))()
+  """The initial state, created directly in its sharded layout (compiled once per config)."""
+  return _jitted_init(_config_key(config), mesh)()
 
 
 def compile_train_step(config: ml_collections.ConfigDict, mesh: Mesh) -> Any:
   """Lowers and compiles the step once for the config's global batch on `mesh`.
 
-  The state is donated (updated in place); metrics come back replicated.
+  The state is donated (updated in place); metrics come back replicated. The executable is
+  cached per (config, mesh), so repeated runs in one process (sweeps, tests) compile once.
 
   Raises:
     ValueError: a batch that the mesh's data axis does not divide (before any compilation).
   """
   parallel.check_batch_fits(config.train.batch_size, mesh)
+  return _compiled_step(_config_key(config), mesh)
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled_step(config_key: str, mesh: Mesh):
+  config = ml_collections.ConfigDict(json.loads(config_key))
   shardings = state_shardings(config, mesh)
   step = jax.jit(functools.partial(train_step, config),
                  in_shardings=(shardings, parallel.batch_sharding(mesh)),

@@ -19,6 +19,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 from jax.experimental import multihost_utils
 
+from dgan_jax import parallel
 from dgan_jax.info import abstract_variables
 from dgan_jax.train.checkpoint import CheckpointError, check_shapes
 
@@ -69,8 +70,7 @@ def local_data_state(saved: dict, where: str) -> Any:
 
 def save(manager: ocp.CheckpointManager, state: Any, data_state: Any) -> None:
   """Saves `state` and the gathered iterator states at `state.step` (asynchronously)."""
-  step = int(jax.device_get(state.step)) if jax.process_count() == 1 else int(
-      multihost_utils.process_allgather(state.step).ravel()[0])
+  step = int(parallel.to_host(state.step))
   data = gather_data_states(data_state)
   manager.save(step, args=ocp.args.Composite(
       state=ocp.args.StandardSave(state), data=ocp.args.JsonSave(data)), force=True)

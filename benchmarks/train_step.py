@@ -1,0 +1,100 @@
+"""Train-step speed: seconds/step, clips/s and achieved GFLOP/s beside this machine's matmul peak.
+
+    python benchmarks/train_step.py --config configs/tiny.py --steps 5
+    python benchmarks/train_step.py --config configs/sttn.py --config.model.height=128 \
+        --config.model.width=128 --config.model.patch_sizes='((32,32),(16,16),(8,8),(4,4))' \
+        --config.train.batch_size=1 --config.data.num_frames=5
+
+FLOPs come from XLA's cost analysis of the compiled step. Reference point: the PyTorch STTN
+release's training step for the sttn-size model at 128x128, 5 frames, batch 1 takes about 4.8 s
+on a 2-core CPU machine of the kind this project is developed on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dgan_jax import parallel
+from dgan_jax.config import load_config, split_config_args
+from dgan_jax.info import cost_flops
+from dgan_jax.train import step as step_lib
+
+TORCH_RELEASE_SECONDS = 4.8  # sttn-size, 128x128, T=5, batch 1, 2-core CPU
+
+
+def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
+  """Measured fp32 GFLOP/s of a large jnp.dot on the default device (the practical peak)."""
+  a = jnp.ones((n, n), jnp.float32)
+  dot = jax.jit(jnp.dot)
+  dot(a, a).block_until_ready()
+  start = time.perf_counter()
+  for _ in range(repeats):
+    dot(a, a).block_until_ready()
+  return 2 * n ** 3 * repeats / (time.perf_counter() - start) / 1e9
+
+
+def benchmark(config, steps: int, warmup: int = 1) -> dict:
+  mesh = parallel.make_mesh(config.mesh)
+  start = time.perf_counter()
+  step_fn = step_lib.compile_train_step(config, mesh)
+  compile_s = time.perf_counter() - start
+  flops = cost_flops(step_fn)
+  state = step_lib.create_state(config, mesh)
+  m = config.model
+  rng = np.random.default_rng(0)
+  shape = (config.train.batch_size // jax.process_count(), config.data.num_frames, m.height, m.width)
+  batch = parallel.global_batch({
+      "frames": rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
+      "masks": (rng.uniform(size=shape + (1,)) < 0.3).astype(np.float32)}, mesh)
+  for _ in range(warmup):
+    state, metrics = step_fn(state, batch)
+  jax.block_until_ready(metrics)
+  times = []
+  for _ in range(steps):
+    t = time.perf_counter()
+    state, metrics = step_fn(state, batch)
+    jax.block_until_ready((state, metrics))
+    times.append(time.perf_counter() - t)
+  seconds = float(np.median(times))
+  return {"compile_s": compile_s, "s_per_step": seconds,
+          "clips_per_s": config.train.batch_size / seconds, "gflop_per_step": flops / 1e9,
+          "gflop_per_s": flops / seconds / 1e9}
+
+
+def main(argv=None) -> int:
+  argv = list(sys.argv[1:] if argv is None else argv)
+  config_args, rest = split_config_args(argv)
+  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  parser.add_argument("--steps", type=int, default=5, help="timed steps (median reported)")
+  parser.add_argument("--warmup", type=int, default=1)
+  args = parser.parse_args(rest)
+  if not any(a.startswith("--config=") for a in config_args):
+    config_args = ["--config=configs/tiny.py"] + config_args
+  config = load_config(config_args)
+  peak = matmul_gflops()
+  r = benchmark(config, args.steps, args.warmup)
+  m = config.model
+  print(f"device: {jax.devices()[0].device_kind} x{jax.device_count()}  "
+        f"config: {config_args}")
+  print(f"model {m.height}x{m.width}, channels {m.channels}, blocks {m.blocks}, "
+        f"T={config.data.num_frames}, batch {config.train.batch_size}, dtype {m.dtype}, "
+        f"remat {m.remat}")
+  print("| compile s | s/step | clips/s | GFLOP/step | GFLOP/s | matmul GFLOP/s | % of matmul |")
+  print("|---|---|---|---|---|---|---|")
+  print(f"| {r['compile_s']:.1f} | {r['s_per_step']:.3f} | {r['clips_per_s']:.2f} | "
+        f"{r['gflop_per_step']:.1f} | {r['gflop_per_s']:.1f} | {peak:.1f} | "
+        f"{100 * r['gflop_per_s'] / peak:.0f}% |")
+  print(f"PyTorch release reference (sttn-size, 128x128, T=5, batch 1, 2-core CPU): "
+        f"{TORCH_RELEASE_SECONDS} s/step; ratio release / this = "
+        f"{TORCH_RELEASE_SECONDS / r['s_per_step']:.2f} (meaningful only for that config)")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
