@@ -17,7 +17,7 @@ import numpy as np
 
 from dgan_jax.config import ConfigError, load_config, split_config_args
 
-DEMO_STEPS = 120  # about three minutes of an otherwise idle 2-core CPU at the tiny size
+DEMO_STEPS = 180  # about three minutes of a 2-core CPU at the tiny size (~1 s/step)
 
 
 def hole_l1_01(pred01: np.ndarray, target01: np.ndarray, masks: np.ndarray) -> float:

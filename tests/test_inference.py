@@ -205,7 +205,10 @@ def test_online_uses_no_future_frame_offline_does():
   t = 4
   changed = frames.copy()
   changed[t + 1:] = 255 - changed[t + 1:]
+  inference.jitted_stages.cache_clear()
   online_a, online_b = (run_online(config, variables, f, masks) for f in (frames, changed))
+  # One window shape from the first frame on (hole-mode padding): each stage compiled once.
+  assert [f._cache_size() for f in inference.jitted_stages(generator_from_config(config.model))] == [1, 1, 1]
   np.testing.assert_array_equal(online_a[:t + 1], online_b[:t + 1])
   offline_a, offline_b = (inference.complete_frames(config, variables, f, masks) for f in (frames, changed))
   assert (offline_a[t] != offline_b[t]).any()  # the check above could have failed

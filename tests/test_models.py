@@ -222,7 +222,7 @@ def test_bfloat16_forward_close_to_float32():
 
 def test_remat_gives_identical_outputs_and_gradients():
   frames, masks = random_clip(t=2, seed=5)
-  plain, remat = make_generator(), make_generator(remat=True)
+  plain, remat = make_generator(blocks=1), make_generator(blocks=1, remat=True)
   variables = plain.init(jax.random.key(2), frames, masks)
 
   def loss(gen):
@@ -240,7 +240,7 @@ def test_remat_gives_identical_outputs_and_gradients():
 def test_gradients_finite_and_t1(t, mode, inp):
   frames, masks = random_clip(t=t, seed=6)
   masks[0, 0] = 1.0  # a frame that is all hole
-  gen = make_generator(mask_mode=mode, encoder_input=inp)
+  gen = make_generator(blocks=1, mask_mode=mode, encoder_input=inp)
   variables = gen.init(jax.random.key(3), frames, masks)
   y = gen.apply(variables, frames, masks)
   assert y.shape == frames.shape

@@ -47,13 +47,19 @@ def _latest(workdir):
   return max(steps, default=0)
 
 
+def _saving(workdir):
+  """Whether Orbax has a half-written (temporary) step folder right now."""
+  directory = os.path.join(workdir, "checkpoints")
+  return int(os.path.isdir(directory) and any("tmp" in d for d in os.listdir(directory)))
+
+
 @pytest.mark.slow
 def test_kill_9_at_random_moments_then_resume_gives_the_uninterrupted_result(tmp_path):
   env = _env(tmp_path)
   full, cut = str(tmp_path / "full"), str(tmp_path / "cut")
   subprocess.run(_command(full), env=env, check=True, capture_output=True, timeout=900)
   rng = np.random.default_rng(0)
-  kills = 0
+  kills = mid_save = 0
   for attempt in range(20):
     process = subprocess.Popen(_command(cut), env=env, stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
@@ -68,11 +74,13 @@ def test_kill_9_at_random_moments_then_resume_gives_the_uninterrupted_result(tmp
     if process.poll() is not None:
       assert process.returncode == 0
       break
+    mid_save += _saving(cut)
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
     kills += 1
   else:
     pytest.fail("the interrupted run never finished")
+  print(f"{kills} kills, {mid_save} of them while a checkpoint was being written")
   assert kills >= 2
   config = load_config(ARGS)
   a = workdir_checkpoint.load_model_variables_from_workdir(full, config)

@@ -127,5 +127,5 @@ def test_sample_grid_columns_are_masked_input_output_composite_truth():
   assert grid.shape == (2, 8, 3)
   assert grid[0, 0, 0] == 128 and grid[0, 1, 0] == 191  # hole shown as 0 = mid grey
   assert grid[0, 2, 0] == 0  # output
-  assert grid[0, 4, 0] == 0 and grid[0, 5, 0] == 255  # composite: prediction only in the hole
+  assert grid[0, 4, 0] == 0 and grid[0, 5, 0] == 191  # composite: prediction only in the hole
   assert grid[0, 6, 0] == 255  # ground truth

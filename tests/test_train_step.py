@@ -3,11 +3,10 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from dgan_jax import losses, parallel
+from dgan_jax import parallel
 from dgan_jax.config import config_from_file
 from dgan_jax.models import discriminator_from_config, generator_from_config
 from dgan_jax.train import state as state_lib

@@ -19,6 +19,42 @@ _KERNEL = (3, 5, 5)
 _STRIDES = (1, 2, 2)
 
 
+class TemporalTapConv(nn.Module):
+  """A 3D conv (kt, kh, kw) over (B, T, H, W, C) computed as kt shifted 2D convs, summed.
+
+  Same parameters as `nn.Conv` with a 3-D kernel ('kernel' (kt, kh, kw, in, out), 'bias'), so
+  checkpoints and spectral norm are unchanged; XLA:CPU runs 3-D convolutions about 10x slower
+  than the equivalent 2-D ones (benchmarks/train_step.py), and this form is as fast elsewhere.
+  Temporal stride 1 only (all T-PatchGAN layers).
+  """
+  features: int
+  kernel_size: tuple[int, int, int]
+  spatial_strides: tuple[int, int]
+  padding: tuple[tuple[int, int], ...]  # ((t0, t1), (h0, h1), (w0, w1))
+  use_bias: bool = True
+  dtype: jnp.dtype = jnp.float32
+
+  @nn.compact
+  def __call__(self, x: jax.Array) -> jax.Array:
+    kt = self.kernel_size[0]
+    kernel = self.param("kernel", KERNEL_INIT, (*self.kernel_size, x.shape[-1], self.features),
+                        jnp.float32).astype(self.dtype)
+    b, t = x.shape[:2]
+    x = jnp.pad(x.astype(self.dtype), ((0, 0), self.padding[0], (0, 0), (0, 0), (0, 0)))
+    t_out = x.shape[1] - kt + 1
+    out = 0.0
+    for k in range(kt):
+      frames = x[:, k:k + t_out].reshape(b * t_out, *x.shape[2:])
+      out = out + jax.lax.conv_general_dilated(
+          frames, kernel[k], self.spatial_strides, self.padding[1:],
+          dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    out = out.reshape(b, t_out, *out.shape[1:])
+    if self.use_bias:
+      out = out + self.param("bias", nn.initializers.zeros, (self.features,), jnp.float32
+                             ).astype(self.dtype)
+    return out
+
+
 class TPatchGAN(nn.Module):
   """conv.0/2/4/6/8 (spectral-normalised, no bias, LeakyReLU) and conv.10 (plain, bias).
 
@@ -41,17 +77,15 @@ class TPatchGAN(nn.Module):
     for i, width in enumerate(widths):
       # conv.0 pads 1 in every dim (as released); the others pad (1, 2, 2).
       pad = ((1, 1), (1, 1), (1, 1)) if i == 0 else ((1, 1), (2, 2), (2, 2))
-      conv = nn.Conv(width, _KERNEL, strides=_STRIDES, padding=pad, use_bias=False,
-                     dtype=self.dtype, param_dtype=jnp.float32, kernel_init=KERNEL_INIT,
-                     name=f"conv_{2 * i}")
+      conv = TemporalTapConv(width, _KERNEL, _STRIDES[1:], pad, use_bias=False,
+                             dtype=self.dtype, name=f"conv_{2 * i}")
       if self.spectral_norm:
         x = nn.SpectralNorm(conv, name=f"sn_conv_{2 * i}")(x, update_stats=update_stats)
       else:
         x = conv(x)
       x = leaky_relu(x)
-    x = nn.Conv(4 * self.base, _KERNEL, strides=_STRIDES, padding=((1, 1), (2, 2), (2, 2)),
-                dtype=self.dtype, param_dtype=jnp.float32, kernel_init=KERNEL_INIT,
-                name="conv_10")(x)
+    x = TemporalTapConv(4 * self.base, _KERNEL, _STRIDES[1:], ((1, 1), (2, 2), (2, 2)),
+                        dtype=self.dtype, name="conv_10")(x)
     return x.astype(jnp.float32)
 
 

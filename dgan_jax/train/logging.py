@@ -99,7 +99,8 @@ def sample_grid(frames: np.ndarray, masks: np.ndarray, pred: np.ndarray, target:
   """
   n = min(max_clips, frames.shape[0])
   masked = frames[:n] * (1.0 - masks[:n])  # holes are 0 = mid grey, what the encoder sees
-  comp = target[:n] * (1.0 - masks[:n]) + pred[:n] * masks[:n]
+  # What removal returns: the input outside the hole, the prediction inside.
+  comp = frames[:n] * (1.0 - masks[:n]) + pred[:n] * masks[:n]
   columns = [masked, pred[:n], comp, target[:n]]
   rows = [np.concatenate([to_uint8(col[i, t]) for col in columns], axis=1)
           for i in range(n) for t in range(frames.shape[1])]

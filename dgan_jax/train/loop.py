@@ -15,7 +15,6 @@ import time
 from typing import Any, Iterator
 
 import jax
-import jax.numpy as jnp
 import ml_collections
 import numpy as np
 
@@ -149,9 +148,14 @@ class _Trainer:
       self.writer.scalars(step, result)
     return result
 
-  def flush(self, window, progress, seconds: float) -> dict[str, float]:
-    """Fetches the window's metrics, stops on a non-finite loss, logs their mean."""
+  def flush(self, window, progress, tick: float) -> dict[str, float]:
+    """Fetches the window's metrics, stops on a non-finite loss, logs their mean.
+
+    `tick` is when the window's first step was dispatched; the steps run asynchronously, so
+    the window's time is only known once its metrics have arrived.
+    """
     window = [(s, jax.device_get(m)) for s, m in window]
+    seconds = time.perf_counter() - tick
     bad = _first_non_finite(window)
     if bad is not None:
       step, key, value = bad
@@ -186,21 +190,31 @@ class _Trainer:
         save = step % c.ckpt_every == 0 or last
         sample = step % c.sample_every == 0 or last
         if step % c.log_every == 0 or save or sample:
-          final.update(self.flush(window, progress, time.perf_counter() - tick))
-          window, tick = [], time.perf_counter()
+          final.update(self.flush(window, progress, tick))
+          window = []
         if sample:
           final.update(self.evaluate(state, step))
         if save:
           workdir_checkpoint.save(self.manager, state, self.data.get_state())
+        if not window:  # clips/s counts training only, not evaluation and saving
+          tick = time.perf_counter()
     finally:
       self.manager.wait_until_finished()
       progress.close()
-    self.state = state
     return {"step": c.steps, **final}
 
   def close(self):
     self.manager.close()
     self.writer.close()
+
+
+def check_train_config(train_cfg: ml_collections.ConfigDict) -> None:
+  """Raises ValueError for step counts and intervals that cannot work (before compiling)."""
+  for key in ("steps", "log_every", "ckpt_every", "sample_every", "keep_checkpoints"):
+    if int(train_cfg[key]) < 1:
+      raise ValueError(f"train.{key} must be >= 1, got {train_cfg[key]}")
+  if train_cfg.eval_clips < 0:
+    raise ValueError(f"train.eval_clips must be >= 0, got {train_cfg.eval_clips}")
 
 
 def train(config: ml_collections.ConfigDict, workdir: str, *,
@@ -224,6 +238,7 @@ def train(config: ml_collections.ConfigDict, workdir: str, *,
     ValueError: a mesh that does not fit the devices or the batch (before any compilation).
     TrainingDivergedError: a non-finite loss (the bad state is not saved).
   """
+  check_train_config(config.train)
   workdir = os.path.abspath(workdir)
   mesh = parallel.make_mesh(config.mesh, devices)
   parallel.check_batch_fits(config.train.batch_size, mesh)

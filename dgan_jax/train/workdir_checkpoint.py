@@ -35,8 +35,9 @@ def make_manager(workdir: str, keep: int = 3, read_only: bool = False) -> ocp.Ch
   options = ocp.CheckpointManagerOptions(
       max_to_keep=None if read_only else keep, read_only=read_only, create=not read_only,
       cleanup_tmp_directories=not read_only)
-  return ocp.CheckpointManager(checkpoint_dir(workdir), options=options,
-                               item_names=("state", "data"))
+  # Explicit handlers let a read-only manager report the items' metadata (shapes, dtypes).
+  handlers = {"state": ocp.StandardCheckpointHandler(), "data": ocp.JsonCheckpointHandler()}
+  return ocp.CheckpointManager(checkpoint_dir(workdir), options=options, item_handlers=handlers)
 
 
 def gather_data_states(local_state: Any) -> dict:
@@ -113,7 +114,13 @@ def load_model_variables_from_workdir(workdir: str, config: ml_collections.Confi
     if step is None:
       raise CheckpointError(f"{directory}: no complete checkpoint to restore")
     try:
-      state = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore())).state
+      # Onto this process's first device, whatever the topology that wrote it (a pod's
+      # checkpoint loads on a laptop).
+      device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+      target = jax.tree.map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=device),
+                            manager.item_metadata(step)["state"])
+      state = manager.restore(step, args=ocp.args.Composite(
+          state=ocp.args.StandardRestore(target))).state
     except Exception as e:  # Orbax raises several types for unreadable folders
       raise CheckpointError(f"{directory}/{step}: cannot restore checkpoint: {e}") from e
   variables = {"generator": {"params": state["g_params"]},
