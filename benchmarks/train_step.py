@@ -5,9 +5,12 @@
         --config.model.width=128 --config.model.patch_sizes='((32,32),(16,16),(8,8),(4,4))' \
         --config.train.batch_size=1 --config.data.num_frames=5
 
-FLOPs come from XLA's cost analysis of the compiled step. Reference point: the PyTorch STTN
-release's training step for the sttn-size model at 128x128, 5 frames, batch 1 takes about 4.8 s
-on a 2-core CPU machine of the kind this project is developed on.
+FLOPs come from XLA's cost analysis of the compiled step. Side by side in the same run, the
+release's PyTorch training step (benchmarks/torch_train_step.py, on the dgan_jax.export.torch_model
+mirror modules, same config and batch) is timed after the JAX one; the table's speed ratio is
+torch s/step / JAX s/step. `--no-torch` skips it. A printed reference line keeps the release's
+own figure: its step for the sttn-size model at 128x128, 5 frames, batch 1 takes about 4.8 s on
+a 2-core CPU machine of the kind this project is developed on.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ from dgan_jax.info import cost_flops
 from dgan_jax.train import step as step_lib
 
 TORCH_RELEASE_SECONDS = 4.8  # sttn-size, 128x128, T=5, batch 1, 2-core CPU
+# XLA's CPU thread pool keeps spinning briefly after the last step; let it settle before torch.
+SETTLE_SECONDS = 2.0
 
 
 def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
@@ -73,27 +78,57 @@ def main(argv=None) -> int:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--steps", type=int, default=5, help="timed steps (median reported)")
   parser.add_argument("--warmup", type=int, default=1)
+  parser.add_argument("--no-torch", action="store_true",
+                      help="skip the side-by-side PyTorch step")
+  # On a CPU shared with other jobs, torch's OpenMP threads at cpu_count() can slow it severalfold.
+  parser.add_argument("--torch-threads", type=int, default=None,
+                      help="torch intra-op threads (default: os.cpu_count())")
   args = parser.parse_args(rest)
   if not any(a.startswith("--config=") for a in config_args):
     config_args = ["--config=configs/tiny.py"] + config_args
   config = load_config(config_args)
   peak = matmul_gflops()
   r = benchmark(config, args.steps, args.warmup)
+  torch_r, torch_note = None, "skipped (--no-torch)"
+  if not args.no_torch:
+    torch_r, torch_note = run_torch(config, args.steps, args.warmup, args.torch_threads)
   m = config.model
   print(f"device: {jax.devices()[0].device_kind} x{jax.device_count()}  "
         f"config: {config_args}")
   print(f"model {m.height}x{m.width}, channels {m.channels}, blocks {m.blocks}, "
         f"T={config.data.num_frames}, batch {config.train.batch_size}, dtype {m.dtype}, "
         f"remat {m.remat}")
-  print("| compile s | s/step | clips/s | GFLOP/step | GFLOP/s | matmul GFLOP/s | % of matmul |")
-  print("|---|---|---|---|---|---|---|")
-  print(f"| {r['compile_s']:.1f} | {r['s_per_step']:.3f} | {r['clips_per_s']:.2f} | "
+  print("| step | compile s | s/step | clips/s | GFLOP/step | GFLOP/s | matmul GFLOP/s "
+        "| % of matmul | JAX / torch speed ratio |")
+  print("|---|---|---|---|---|---|---|---|---|")
+  ratio = f"{torch_r['s_per_step'] / r['s_per_step']:.2f}" if torch_r else "-"
+  print(f"| JAX | {r['compile_s']:.1f} | {r['s_per_step']:.3f} | {r['clips_per_s']:.2f} | "
         f"{r['gflop_per_step']:.1f} | {r['gflop_per_s']:.1f} | {peak:.1f} | "
-        f"{100 * r['gflop_per_s'] / peak:.0f}% |")
+        f"{100 * r['gflop_per_s'] / peak:.0f}% | {ratio} |")
+  if torch_r:
+    # Same model, so the same FLOPs per step: torch's GFLOP/s follows from its time.
+    torch_gflops = r['gflop_per_step'] / torch_r['s_per_step']
+    print(f"| torch ({torch_r['threads']} threads) | - | {torch_r['s_per_step']:.3f} | "
+          f"{torch_r['clips_per_s']:.2f} | {r['gflop_per_step']:.1f} | {torch_gflops:.1f} | "
+          f"{peak:.1f} | {100 * torch_gflops / peak:.0f}% | 1.00 |")
+  else:
+    print(f"torch step: {torch_note}")
   print(f"PyTorch release reference (sttn-size, 128x128, T=5, batch 1, 2-core CPU): "
-        f"{TORCH_RELEASE_SECONDS} s/step; ratio release / this = "
+        f"{TORCH_RELEASE_SECONDS} s/step; ratio release / JAX = "
         f"{TORCH_RELEASE_SECONDS / r['s_per_step']:.2f} (meaningful only for that config)")
   return 0
+
+
+def run_torch(config, steps: int, warmup: int,
+              threads: int | None = None) -> tuple[dict | None, str]:
+  """The side-by-side PyTorch step's timings, or None and why it was skipped."""
+  try:
+    import torch  # noqa: F401  (only to learn whether it is there)
+  except ImportError as e:
+    return None, f"skipped, torch not importable ({e})"
+  import torch_train_step  # benchmarks/ is on sys.path when this file runs as a script
+  time.sleep(SETTLE_SECONDS)
+  return torch_train_step.benchmark_torch(config, steps, warmup, threads), ""
 
 
 if __name__ == "__main__":

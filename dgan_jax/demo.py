@@ -80,8 +80,39 @@ def main(argv: Sequence[str] | None = None) -> int:
   print(f"  dgan after {results['steps']:>4} steps: {results['final']:.4f}")
   print(f"  Telea (cv2.inpaint) : {results['telea']:.4f}")
   print(f"sample grids: {os.path.join(args.workdir, 'samples')}; numbers: {path}")
-  # --- export step (added by the lead later): export the trained workdir here ---
+  export_and_check(config, args.workdir)
   return 0
+
+
+def export_and_check(config, workdir: str) -> dict:
+  """Exports the trained workdir to safetensors and ONNX; checks onnxruntime against JAX.
+
+  Returns:
+    {'safetensors': path, 'onnx': path, 'onnx_max_abs_diff': float} on one held-out clip.
+  """
+  try:
+    import onnxruntime
+    from dgan_jax.export.exporters import export_safetensors
+    from dgan_jax.export.onnx_export import export_onnx
+  except ImportError as e:  # the `export` extra is not installed
+    print(f"export skipped: {e} (pip install -e '.[export]')")
+    return {}
+  from dgan_jax.train import loop, workdir_checkpoint
+  variables = workdir_checkpoint.load_model_variables_from_workdir(workdir, config)
+  out = os.path.join(workdir, "export")
+  st_path = export_safetensors(variables, os.path.join(out, "dgan.safetensors"), config)
+  onnx_path = export_onnx(config, variables["generator"]["params"], os.path.join(out, "dgan.onnx"))
+  clips = loop.load_eval_clips(config, loop.dataset_root(config, workdir))
+  frames, masks = clips["frames"][:1], clips["masks"][:1]
+  jax_pred = loop.predict(config, variables["generator"]["params"], frames, masks)
+  to_nctw = lambda a: np.ascontiguousarray(a.transpose(0, 1, 4, 2, 3), np.float32)
+  session = onnxruntime.InferenceSession(onnx_path, providers=["CPUExecutionProvider"])
+  (ort_pred,) = session.run(["pred"], {"masked_frames": to_nctw(frames * (1.0 - masks)),
+                                       "masks": to_nctw(masks)})
+  diff = float(np.abs(ort_pred.transpose(0, 1, 3, 4, 2) - jax_pred).max())
+  print(f"exported: {st_path}\n          {onnx_path}")
+  print(f"onnxruntime vs JAX on a held-out clip: max |diff| = {diff:.2e}")
+  return {"safetensors": st_path, "onnx": onnx_path, "onnx_max_abs_diff": diff}
 
 
 if __name__ == "__main__":
