@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dgan_jax.config import config_from_file
-from dgan_jax.info import cost_flops
+from dgan_jax.info import cost_flops, measured_matmul_gflops
 from dgan_jax.models import generator_from_config
 
 
@@ -31,14 +31,6 @@ def best_time(fn, repeats: int) -> float:
     fn()
     times.append(time.perf_counter() - t0)
   return min(times)
-
-
-def matmul_peak_gflops(n: int = 2048, repeats: int = 5) -> float:
-  a = jnp.ones((n, n), jnp.float32)
-  b = jnp.ones((n, n), jnp.float32)
-  f = jax.jit(jnp.dot)
-  sec = best_time(lambda: f(a, b).block_until_ready(), repeats)
-  return 2 * n ** 3 / sec / 1e9
 
 
 def bench_jax(config, frames: int, repeats: int):
@@ -63,6 +55,7 @@ def bench_torch(config, variables, inputs, repeats: int):
   except ImportError:
     return None
   torch.set_num_threads(os.cpu_count() or 1)
+  time.sleep(2.0)  # XLA's CPU thread pool spins briefly after its last run; let it settle
   net = build_torch_generator(config).eval()
   sd = {k: torch.from_numpy(np.asarray(v)) for k, v in generator_to_state_dict(variables["params"]).items()}
   net.load_state_dict(sd)
@@ -80,7 +73,7 @@ def main():
   parser.add_argument("--no-torch", action="store_true")
   args = parser.parse_args()
 
-  peak = matmul_peak_gflops()
+  peak = measured_matmul_gflops()
   print(f"device: {jax.devices()[0].device_kind} x{jax.device_count()}, cores: {os.cpu_count()}")
   print(f"measured fp32 matmul peak (2048^3): {peak:.1f} GFLOP/s\n")
   header = (f"| config | input | T | JAX frames/s | GFLOP/frame | JAX GFLOP/s | % of matmul peak "

@@ -25,23 +25,12 @@ import numpy as np
 
 from dgan_jax import parallel
 from dgan_jax.config import load_config, split_config_args
-from dgan_jax.info import cost_flops
+from dgan_jax.info import cost_flops, measured_matmul_gflops
 from dgan_jax.train import step as step_lib
 
 TORCH_RELEASE_SECONDS = 4.8  # sttn-size, 128x128, T=5, batch 1, 2-core CPU
 # XLA's CPU thread pool keeps spinning briefly after the last step; let it settle before torch.
 SETTLE_SECONDS = 2.0
-
-
-def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
-  """Measured fp32 GFLOP/s of a large jnp.dot on the default device (the practical peak)."""
-  a = jnp.ones((n, n), jnp.float32)
-  dot = jax.jit(jnp.dot)
-  dot(a, a).block_until_ready()
-  start = time.perf_counter()
-  for _ in range(repeats):
-    dot(a, a).block_until_ready()
-  return 2 * n ** 3 * repeats / (time.perf_counter() - start) / 1e9
 
 
 def benchmark(config, steps: int, warmup: int = 1) -> dict:
@@ -87,7 +76,7 @@ def main(argv=None) -> int:
   if not any(a.startswith("--config=") for a in config_args):
     config_args = ["--config=configs/tiny.py"] + config_args
   config = load_config(config_args)
-  peak = matmul_gflops()
+  peak = measured_matmul_gflops()
   r = benchmark(config, args.steps, args.warmup)
   torch_r, torch_note = None, "skipped (--no-torch)"
   if not args.no_torch:

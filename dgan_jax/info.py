@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import jax
 import jax.numpy as jnp
 import ml_collections
@@ -63,3 +65,19 @@ def model_info(config: ml_collections.ConfigDict, frames: int | None = None) -> 
       "encoder_input": m.encoder_input,
       "dtype": m.dtype,
   }
+
+
+def measured_matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
+  """fp32 GFLOP/s of a jitted (n x n) @ (n x n) on the default device, best of `repeats`.
+
+  The practical peak that benchmarks report achieved FLOP/s against.
+  """
+  a = jnp.ones((n, n), jnp.float32)
+  dot = jax.jit(jnp.dot)
+  dot(a, a).block_until_ready()  # compile and warm up
+  best = float("inf")
+  for _ in range(repeats):
+    start = time.perf_counter()
+    dot(a, a).block_until_ready()
+    best = min(best, time.perf_counter() - start)
+  return 2 * n ** 3 / best / 1e9
