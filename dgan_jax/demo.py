@@ -20,16 +20,11 @@ from dgan_jax.config import ConfigError, load_config, split_config_args
 DEMO_STEPS = 180  # about three minutes of a 2-core CPU at the tiny size (~1 s/step)
 
 
-def hole_l1_01(pred01: np.ndarray, target01: np.ndarray, masks: np.ndarray) -> float:
-  """sum |pred - gt| * m / sum m, images on 0..1, masks (..., 1) broadcast over channels."""
-  m = np.broadcast_to(masks, pred01.shape).astype(np.float64)
-  return float(np.sum(np.abs(pred01 - target01) * m) / max(np.sum(m), 1e-8))
-
-
 def telea_hole_l1(clips: dict) -> float:
   """Telea (cv2.inpaint) on each held-out clip, scored like the network."""
   from dgan_jax.eval.baselines import telea
   from dgan_jax.train.logging import to_uint8
+  from dgan_jax.train.loop import hole_l1_01
   target01 = (clips.get("clean", clips["frames"]) + 1.0) / 2.0
   preds = [telea(to_uint8(frames), masks[..., 0] > 0.5).astype(np.float64) / 255.0
            for frames, masks in zip(clips["frames"], clips["masks"])]

@@ -78,8 +78,13 @@ def eval_hole_l1(config: ml_collections.ConfigDict, g_params: Any, clips: dict) 
   """
   target = clips.get("clean", clips["frames"])
   pred = predict(config, g_params, clips["frames"], clips["masks"])
-  m = np.broadcast_to(clips["masks"], pred.shape).astype(np.float64)
-  return float(np.sum(np.abs(pred - target) * m) / max(np.sum(m), 1e-8) / 2.0)
+  return hole_l1_01((pred + 1.0) / 2.0, (target + 1.0) / 2.0, clips["masks"])
+
+
+def hole_l1_01(pred01: np.ndarray, target01: np.ndarray, masks: np.ndarray) -> float:
+  """sum |pred - gt| * m / sum m, images on 0..1, masks (..., 1) broadcast over channels."""
+  m = np.broadcast_to(masks, pred01.shape).astype(np.float64)
+  return float(np.sum(np.abs(pred01 - target01) * m) / max(np.sum(m), 1e-8))
 
 
 def load_eval_clips(config: ml_collections.ConfigDict, root: str) -> dict | None:
