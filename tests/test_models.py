@@ -320,3 +320,32 @@ def test_discriminator_judges_each_clip_on_its_own():
   both = np.asarray(d.apply(variables, clips))
   first = np.asarray(d.apply(variables, clips[:1]))
   np.testing.assert_allclose(both[:1], first, rtol=1e-5, atol=1e-6)
+
+
+@settings(max_examples=6, deadline=None)
+@given(size=st.sampled_from([(4, 4), (6, 10), (8, 8), (16, 12), (20, 20)]),
+       t=st.integers(1, 4), first=st.booleans(), seed=st.integers(0, 2**16))
+def test_temporal_tap_conv_matches_3d_convolution(size, t, first, seed):
+  """Both computation paths (shifted 2-D convs; patches x kernel) equal XLA's own 3-D conv,
+  values and gradients (sizes on both sides of IM2COL_MAX_OUTPUT_PIXELS)."""
+  from dgan_jax.models.discriminator import TemporalTapConv
+  pad = ((1, 1), (1, 1), (1, 1)) if first else ((1, 1), (2, 2), (2, 2))
+  conv = TemporalTapConv(5, (3, 5, 5), (2, 2), pad)
+  rng = np.random.default_rng(seed)
+  x = rng.standard_normal((2, t, *size, 3)).astype(np.float32)
+  kernel = rng.standard_normal((3, 5, 5, 3, 5)).astype(np.float32)
+  bias = rng.standard_normal(5).astype(np.float32)
+
+  def ours(x, kernel):
+    return conv.apply({"params": {"kernel": kernel, "bias": bias}}, x)
+
+  def reference(x, kernel):
+    return jax.lax.conv_general_dilated(x, kernel, (1, 2, 2), pad,
+                                        dimension_numbers=("NDHWC", "DHWIO", "NDHWC")) + bias
+
+  np.testing.assert_allclose(ours(x, kernel), reference(x, kernel), rtol=1e-5, atol=1e-4)
+  weights = rng.standard_normal(np.shape(reference(x, kernel))).astype(np.float32)
+  grads = [jax.grad(lambda a, b, f=f: jnp.sum(f(a, b) * weights), (0, 1))(x, kernel)
+           for f in (ours, reference)]
+  for got, want in zip(*grads):
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-3)

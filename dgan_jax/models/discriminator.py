@@ -19,13 +19,20 @@ _KERNEL = (3, 5, 5)
 _STRIDES = (1, 2, 2)
 
 
+# Below this many output pixels per frame, the layer runs as one patches-x-kernel matmul:
+# XLA:CPU's convolution kernels (notably the weight gradient) fall off a cliff on the last,
+# tiny D layers (4x4 and 2x2 outputs: 150-250 ms fwd+bwd vs 7-15 ms as a dot).
+IM2COL_MAX_OUTPUT_PIXELS = 16
+
+
 class TemporalTapConv(nn.Module):
-  """A 3D conv (kt, kh, kw) over (B, T, H, W, C) computed as kt shifted 2D convs, summed.
+  """A 3D conv (kt, kh, kw) over (B, T, H, W, C), computed with 2-D convolutions or one matmul.
 
   Same parameters as `nn.Conv` with a 3-D kernel ('kernel' (kt, kh, kw, in, out), 'bias'), so
-  checkpoints and spectral norm are unchanged; XLA:CPU runs 3-D convolutions about 10x slower
-  than the equivalent 2-D ones (benchmarks/train_step.py), and this form is as fast elsewhere.
-  Temporal stride 1 only (all T-PatchGAN layers).
+  checkpoints and spectral norm are unchanged. XLA:CPU runs 3-D convolutions about 10x slower
+  than the equivalent 2-D ones, so large layers run as kt shifted 2-D convs, summed; layers with
+  at most IM2COL_MAX_OUTPUT_PIXELS output pixels per frame gather their patches and run one dot.
+  Both forms are as fast elsewhere. Temporal stride 1 only (all T-PatchGAN layers).
   """
   features: int
   kernel_size: tuple[int, int, int]
@@ -36,11 +43,26 @@ class TemporalTapConv(nn.Module):
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
-    kt = self.kernel_size[0]
     kernel = self.param("kernel", KERNEL_INIT, (*self.kernel_size, x.shape[-1], self.features),
                         jnp.float32).astype(self.dtype)
-    b, t = x.shape[:2]
-    x = jnp.pad(x.astype(self.dtype), ((0, 0), self.padding[0], (0, 0), (0, 0), (0, 0)))
+    x = x.astype(self.dtype)
+    (kh, kw), (sh, sw) = self.kernel_size[1:], self.spatial_strides
+    (h0, h1), (w0, w1) = self.padding[1:]
+    h_out = (x.shape[2] + h0 + h1 - kh) // sh + 1
+    w_out = (x.shape[3] + w0 + w1 - kw) // sw + 1
+    if h_out * w_out <= IM2COL_MAX_OUTPUT_PIXELS:
+      out = self._as_matmul(x, kernel, h_out, w_out)
+    else:
+      out = self._as_2d_convs(x, kernel)
+    if self.use_bias:
+      out = out + self.param("bias", nn.initializers.zeros, (self.features,), jnp.float32
+                             ).astype(self.dtype)
+    return out
+
+  def _as_2d_convs(self, x: jax.Array, kernel: jax.Array) -> jax.Array:
+    kt = self.kernel_size[0]
+    b = x.shape[0]
+    x = jnp.pad(x, ((0, 0), self.padding[0], (0, 0), (0, 0), (0, 0)))
     t_out = x.shape[1] - kt + 1
     out = 0.0
     for k in range(kt):
@@ -48,11 +70,18 @@ class TemporalTapConv(nn.Module):
       out = out + jax.lax.conv_general_dilated(
           frames, kernel[k], self.spatial_strides, self.padding[1:],
           dimension_numbers=("NHWC", "HWIO", "NHWC"))
-    out = out.reshape(b, t_out, *out.shape[1:])
-    if self.use_bias:
-      out = out + self.param("bias", nn.initializers.zeros, (self.features,), jnp.float32
-                             ).astype(self.dtype)
-    return out
+    return out.reshape(b, t_out, *out.shape[1:])
+
+  def _as_matmul(self, x: jax.Array, kernel: jax.Array, h_out: int, w_out: int) -> jax.Array:
+    kt, kh, kw = self.kernel_size
+    sh, sw = self.spatial_strides
+    x = jnp.pad(x, ((0, 0), *self.padding, (0, 0)))
+    t_out = x.shape[1] - kt + 1
+    # Patch features in (kt, kh, kw, in) order, matching the kernel's row-major layout.
+    patches = jnp.concatenate(
+        [x[:, a:a + t_out, i:i + sh * (h_out - 1) + 1:sh, j:j + sw * (w_out - 1) + 1:sw]
+         for a in range(kt) for i in range(kh) for j in range(kw)], axis=-1)
+    return jnp.einsum("bthwk,ko->bthwo", patches, kernel.reshape(-1, self.features))
 
 
 class TPatchGAN(nn.Module):

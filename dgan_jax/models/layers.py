@@ -24,9 +24,21 @@ def conv3x3(features: int, name: str, dtype, stride: int = 1, dilation: int = 1)
                  kernel_init=KERNEL_INIT, name=name)
 
 
-def conv1x1(features: int, name: str, dtype) -> nn.Conv:
-  return nn.Conv(features, (1, 1), padding="VALID", dtype=dtype, param_dtype=jnp.float32,
-                 kernel_init=KERNEL_INIT, name=name)
+class PointwiseParams(nn.Module):
+  """The parameters of a 1x1 conv ('kernel' (1, 1, in, out), 'bias' (out,)), returned unapplied.
+
+  Lets a layer own several 1x1 convs under their own names (checkpoint keys) and apply them as
+  one fused matmul (see attention.PatchAttention).
+  """
+  in_features: int
+  features: int
+
+  @nn.compact
+  def __call__(self) -> tuple[jax.Array, jax.Array]:
+    kernel = self.param("kernel", KERNEL_INIT, (1, 1, self.in_features, self.features),
+                        jnp.float32)
+    bias = self.param("bias", nn.initializers.zeros, (self.features,), jnp.float32)
+    return kernel[0, 0], bias
 
 
 @functools.lru_cache(maxsize=64)
