@@ -349,3 +349,32 @@ def test_temporal_tap_conv_matches_3d_convolution(size, t, first, seed):
            for f in (ours, reference)]
   for got, want in zip(*grads):
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-3)
+
+
+@settings(max_examples=25, deadline=None)
+@given(k=st.integers(1, 5), s=st.integers(2, 3), pads=st.tuples(st.integers(0, 3), st.integers(0, 3),
+       st.integers(0, 3), st.integers(0, 3)), rows=st.integers(2, 5), cols=st.integers(2, 5),
+       seed=st.integers(0, 2**16))
+def test_strided_conv_gradients_match_xla(k, s, pads, rows, cols, seed):
+  """conv2d's phase-decomposed input gradient (and its kernel gradient) equal XLA's own
+  transpose of the strided convolution, for any kernel size, stride and (asymmetric) padding."""
+  from dgan_jax.models.layers import PHASE_GRAD_MIN_IN_CHANNELS, conv2d
+  h, w = s * rows, s * cols
+  padding = ((pads[0], pads[1]), (pads[2], pads[3]))
+  if h + pads[0] + pads[1] < k or w + pads[2] + pads[3] < k:
+    return
+  rng = np.random.default_rng(seed)
+  x = rng.standard_normal((2, h, w, PHASE_GRAD_MIN_IN_CHANNELS)).astype(np.float32)
+  kernel = rng.standard_normal((k, k, PHASE_GRAD_MIN_IN_CHANNELS, 3)).astype(np.float32)
+
+  def reference(x, kernel):
+    return jax.lax.conv_general_dilated(x, kernel, (s, s), padding,
+                                        dimension_numbers=("NHWC", "HWIO", "NHWC"))
+
+  ours = lambda x, kernel: conv2d(x, kernel, (s, s), padding)
+  np.testing.assert_allclose(ours(x, kernel), reference(x, kernel), rtol=1e-5, atol=1e-4)
+  weights = rng.standard_normal(np.shape(reference(x, kernel))).astype(np.float32)
+  grads = [jax.grad(lambda a, b, f=f: jnp.sum(f(a, b) * weights), (0, 1))(x, kernel)
+           for f in (ours, reference)]
+  for got, want in zip(*grads):
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-3)

@@ -14,7 +14,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from dgan_jax.models.layers import PointwiseParams, conv3x3, leaky_relu
+from dgan_jax.models.layers import PointwiseParams, add_bias, conv3x3, leaky_relu
 
 
 def patchify(x: jax.Array, pw: int, ph: int) -> jax.Array:
@@ -89,7 +89,7 @@ class PatchAttention(nn.Module):
                   for name in ("query_embedding", "key_embedding", "value_embedding")]
     kernel = jnp.concatenate([k for k, _ in embeddings], axis=-1).astype(self.dtype)
     bias = jnp.concatenate([b_ for _, b_ in embeddings]).astype(self.dtype)
-    qkv = jnp.dot(x.astype(self.dtype).reshape(-1, c), kernel) + bias
+    qkv = add_bias(jnp.dot(x.astype(self.dtype).reshape(-1, c), kernel), bias)
     qkv = jnp.moveaxis(qkv.reshape(b, t, h, w, 3, self.channels), 4, 0)  # (3, B, T, h, w, C)
     d = self.channels // len(self.patch_sizes)
     outs = []

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from dgan_jax.models.layers import KERNEL_INIT, leaky_relu
+from dgan_jax.models.layers import KERNEL_INIT, add_bias, conv2d, leaky_relu
 
 _KERNEL = (3, 5, 5)
 _STRIDES = (1, 2, 2)
@@ -55,8 +55,8 @@ class TemporalTapConv(nn.Module):
     else:
       out = self._as_2d_convs(x, kernel)
     if self.use_bias:
-      out = out + self.param("bias", nn.initializers.zeros, (self.features,), jnp.float32
-                             ).astype(self.dtype)
+      out = add_bias(out, self.param("bias", nn.initializers.zeros, (self.features,),
+                                     jnp.float32).astype(self.dtype))
     return out
 
   def _as_2d_convs(self, x: jax.Array, kernel: jax.Array) -> jax.Array:
@@ -67,9 +67,7 @@ class TemporalTapConv(nn.Module):
     out = 0.0
     for k in range(kt):
       frames = x[:, k:k + t_out].reshape(b * t_out, *x.shape[2:])
-      out = out + jax.lax.conv_general_dilated(
-          frames, kernel[k], self.spatial_strides, self.padding[1:],
-          dimension_numbers=("NHWC", "HWIO", "NHWC"))
+      out = out + conv2d(frames, kernel[k], self.spatial_strides, self.padding[1:])
     return out.reshape(b, t_out, *out.shape[1:])
 
   def _as_matmul(self, x: jax.Array, kernel: jax.Array, h_out: int, w_out: int) -> jax.Array:
