@@ -322,18 +322,24 @@ def test_discriminator_judges_each_clip_on_its_own():
   np.testing.assert_allclose(both[:1], first, rtol=1e-5, atol=1e-6)
 
 
-@settings(max_examples=6, deadline=None)
-@given(size=st.sampled_from([(4, 4), (6, 10), (8, 8), (16, 12), (20, 20)]),
-       t=st.integers(1, 4), first=st.booleans(), seed=st.integers(0, 2**16))
-def test_temporal_tap_conv_matches_3d_convolution(size, t, first, seed):
-  """Both computation paths (shifted 2-D convs; patches x kernel) equal XLA's own 3-D conv,
-  values and gradients (sizes on both sides of IM2COL_MAX_OUTPUT_PIXELS)."""
-  from dgan_jax.models.discriminator import TemporalTapConv
+@pytest.mark.parametrize("size,channels,path", [
+    ((4, 4), 3, "matmul"), ((8, 8), 32, "matmul"), ((16, 12), 3, "shifted"),
+    ((20, 20), 3, "shifted"), ((16, 12), 32, "stacked"), ((10, 20), 32, "stacked")])
+@settings(max_examples=2, deadline=None)
+@given(t=st.integers(1, 4), first=st.booleans(), seed=st.integers(0, 2**16))
+def test_temporal_tap_conv_matches_3d_convolution(size, channels, path, t, first, seed):
+  """All three computation paths (shifted 2-D convs; stacked taps; patches x kernel) equal
+  XLA's own 3-D conv, values and gradients."""
+  from dgan_jax.models import discriminator
   pad = ((1, 1), (1, 1), (1, 1)) if first else ((1, 1), (2, 2), (2, 2))
-  conv = TemporalTapConv(5, (3, 5, 5), (2, 2), pad)
+  conv = discriminator.TemporalTapConv(5, (3, 5, 5), (2, 2), pad)
+  h_out, w_out = [(n + p[0] + p[1] - 5) // 2 + 1 for n, p in zip(size, pad[1:])]
+  small = h_out * w_out <= discriminator.IM2COL_MAX_OUTPUT_PIXELS
+  wide = channels >= discriminator.STACKED_TAPS_MIN_IN_CHANNELS
+  assert path == ("matmul" if small else "stacked" if wide else "shifted")
   rng = np.random.default_rng(seed)
-  x = rng.standard_normal((2, t, *size, 3)).astype(np.float32)
-  kernel = rng.standard_normal((3, 5, 5, 3, 5)).astype(np.float32)
+  x = rng.standard_normal((2, t, *size, channels)).astype(np.float32)
+  kernel = rng.standard_normal((3, 5, 5, channels, 5)).astype(np.float32)
   bias = rng.standard_normal(5).astype(np.float32)
 
   def ours(x, kernel):
@@ -343,35 +349,6 @@ def test_temporal_tap_conv_matches_3d_convolution(size, t, first, seed):
     return jax.lax.conv_general_dilated(x, kernel, (1, 2, 2), pad,
                                         dimension_numbers=("NDHWC", "DHWIO", "NDHWC")) + bias
 
-  np.testing.assert_allclose(ours(x, kernel), reference(x, kernel), rtol=1e-5, atol=1e-4)
-  weights = rng.standard_normal(np.shape(reference(x, kernel))).astype(np.float32)
-  grads = [jax.grad(lambda a, b, f=f: jnp.sum(f(a, b) * weights), (0, 1))(x, kernel)
-           for f in (ours, reference)]
-  for got, want in zip(*grads):
-    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-3)
-
-
-@settings(max_examples=25, deadline=None)
-@given(k=st.integers(1, 5), s=st.integers(2, 3), pads=st.tuples(st.integers(0, 3), st.integers(0, 3),
-       st.integers(0, 3), st.integers(0, 3)), rows=st.integers(2, 5), cols=st.integers(2, 5),
-       seed=st.integers(0, 2**16))
-def test_strided_conv_gradients_match_xla(k, s, pads, rows, cols, seed):
-  """conv2d's phase-decomposed input gradient (and its kernel gradient) equal XLA's own
-  transpose of the strided convolution, for any kernel size, stride and (asymmetric) padding."""
-  from dgan_jax.models.layers import PHASE_GRAD_MIN_IN_CHANNELS, conv2d
-  h, w = s * rows, s * cols
-  padding = ((pads[0], pads[1]), (pads[2], pads[3]))
-  if h + pads[0] + pads[1] < k or w + pads[2] + pads[3] < k:
-    return
-  rng = np.random.default_rng(seed)
-  x = rng.standard_normal((2, h, w, PHASE_GRAD_MIN_IN_CHANNELS)).astype(np.float32)
-  kernel = rng.standard_normal((k, k, PHASE_GRAD_MIN_IN_CHANNELS, 3)).astype(np.float32)
-
-  def reference(x, kernel):
-    return jax.lax.conv_general_dilated(x, kernel, (s, s), padding,
-                                        dimension_numbers=("NHWC", "HWIO", "NHWC"))
-
-  ours = lambda x, kernel: conv2d(x, kernel, (s, s), padding)
   np.testing.assert_allclose(ours(x, kernel), reference(x, kernel), rtol=1e-5, atol=1e-4)
   weights = rng.standard_normal(np.shape(reference(x, kernel))).astype(np.float32)
   grads = [jax.grad(lambda a, b, f=f: jnp.sum(f(a, b) * weights), (0, 1))(x, kernel)

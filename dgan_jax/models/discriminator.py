@@ -23,16 +23,25 @@ _STRIDES = (1, 2, 2)
 # XLA:CPU's convolution kernels (notably the weight gradient) fall off a cliff on the last,
 # tiny D layers (4x4 and 2x2 outputs: 150-250 ms fwd+bwd vs 7-15 ms as a dot).
 IM2COL_MAX_OUTPUT_PIXELS = 16
+# Layers with at least this many input channels run all temporal taps as one 2-D conv with
+# kt * features outputs; narrower ones (the RGB input layer) as kt shifted 2-D convs.
+STACKED_TAPS_MIN_IN_CHANNELS = 32
 
 
 class TemporalTapConv(nn.Module):
   """A 3D conv (kt, kh, kw) over (B, T, H, W, C), computed with 2-D convolutions or one matmul.
 
   Same parameters as `nn.Conv` with a 3-D kernel ('kernel' (kt, kh, kw, in, out), 'bias'), so
-  checkpoints and spectral norm are unchanged. XLA:CPU runs 3-D convolutions about 10x slower
-  than the equivalent 2-D ones, so large layers run as kt shifted 2-D convs, summed; layers with
-  at most IM2COL_MAX_OUTPUT_PIXELS output pixels per frame gather their patches and run one dot.
-  Both forms are as fast elsewhere. Temporal stride 1 only (all T-PatchGAN layers).
+  checkpoints and spectral norm are unchanged. XLA:CPU runs 3-D convolutions about 2x slower
+  than the equivalent 2-D ones, and its 2-D kernels have shape-dependent weak spots, so each
+  layer takes the fastest of three equivalent forms (measured on the T-PatchGAN layers, fwd +
+  both gradients):
+    * at most IM2COL_MAX_OUTPUT_PIXELS output pixels per frame: gather patches, one dot;
+    * at least STACKED_TAPS_MIN_IN_CHANNELS input channels: one 2-D conv of every frame with
+      all kt taps as output channels, then the taps' outputs are summed with temporal shifts
+      (frames in the temporal padding are zero, so their convs are skipped: 10-25% faster);
+    * otherwise kt shifted 2-D convs, summed.
+  Temporal stride 1 only (all T-PatchGAN layers).
   """
   features: int
   kernel_size: tuple[int, int, int]
@@ -52,14 +61,16 @@ class TemporalTapConv(nn.Module):
     w_out = (x.shape[3] + w0 + w1 - kw) // sw + 1
     if h_out * w_out <= IM2COL_MAX_OUTPUT_PIXELS:
       out = self._as_matmul(x, kernel, h_out, w_out)
+    elif x.shape[-1] >= STACKED_TAPS_MIN_IN_CHANNELS:
+      out = self._as_stacked_taps(x, kernel)
     else:
-      out = self._as_2d_convs(x, kernel)
+      out = self._as_shifted_convs(x, kernel)
     if self.use_bias:
       out = add_bias(out, self.param("bias", nn.initializers.zeros, (self.features,),
                                      jnp.float32).astype(self.dtype))
     return out
 
-  def _as_2d_convs(self, x: jax.Array, kernel: jax.Array) -> jax.Array:
+  def _as_shifted_convs(self, x: jax.Array, kernel: jax.Array) -> jax.Array:
     kt = self.kernel_size[0]
     b = x.shape[0]
     x = jnp.pad(x, ((0, 0), self.padding[0], (0, 0), (0, 0), (0, 0)))
@@ -69,6 +80,20 @@ class TemporalTapConv(nn.Module):
       frames = x[:, k:k + t_out].reshape(b * t_out, *x.shape[2:])
       out = out + conv2d(frames, kernel[k], self.spatial_strides, self.padding[1:])
     return out.reshape(b, t_out, *out.shape[1:])
+
+  def _as_stacked_taps(self, x: jax.Array, kernel: jax.Array) -> jax.Array:
+    kt, kh, kw = self.kernel_size
+    b, t = x.shape[:2]
+    # (kt, kh, kw, in, out) -> (kh, kw, in, kt * out): tap k's outputs in block k.
+    stacked = kernel.transpose(1, 2, 3, 0, 4).reshape(kh, kw, x.shape[-1], kt * self.features)
+    y = conv2d(x.reshape(b * t, *x.shape[2:]), stacked, self.spatial_strides, self.padding[1:])
+    y = y.reshape(b, t, *y.shape[1:3], kt, self.features)
+    y = jnp.pad(y, ((0, 0), self.padding[0], (0, 0), (0, 0), (0, 0), (0, 0)))
+    t_out = y.shape[1] - kt + 1
+    out = y[:, 0:t_out, :, :, 0]
+    for k in range(1, kt):
+      out = out + y[:, k:k + t_out, :, :, k]
+    return out
 
   def _as_matmul(self, x: jax.Array, kernel: jax.Array, h_out: int, w_out: int) -> jax.Array:
     kt, kh, kw = self.kernel_size

@@ -41,89 +41,12 @@ def _add_bias_bwd(_, g):
 add_bias.defvjp(_add_bias_fwd, _add_bias_bwd)
 
 
-def _lax_conv(x, kernel, strides, padding, dilation=(1, 1)):
-  return jax.lax.conv_general_dilated(x, kernel, strides, padding, rhs_dilation=dilation,
-                                      dimension_numbers=("NHWC", "HWIO", "NHWC"))
-
-
-# Strided convs with at least this many input channels take the phase input gradient below.
-PHASE_GRAD_MIN_IN_CHANNELS = 32
-
-
 def conv2d(x: jax.Array, kernel: jax.Array, strides: tuple[int, int],
            padding: tuple[tuple[int, int], tuple[int, int]],
            dilation: tuple[int, int] = (1, 1)) -> jax.Array:
-  """NHWC x HWIO cross-correlation with explicit padding, as `lax.conv_general_dilated`.
-
-  Strided, undilated convs whose input sizes the strides divide get a custom input gradient
-  (`_phase_input_grad`): XLA:CPU computes it as a convolution over a zero-dilated cotangent,
-  spending most of its FLOPs on the inserted zeros (1.3-1.6x slower on the T-PatchGAN layers).
-  """
-  strides, dilation = tuple(strides), tuple(dilation)
-  padding = tuple(tuple(p) for p in padding)
-  if (strides == (1, 1) or dilation != (1, 1) or x.shape[-1] < PHASE_GRAD_MIN_IN_CHANNELS
-      or x.shape[1] % strides[0] or x.shape[2] % strides[1]):
-    return _lax_conv(x, kernel, strides, padding, dilation)
-  return _strided_conv(x, kernel, strides, padding)
-
-
-@functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3))
-def _strided_conv(x, kernel, strides, padding):
-  return _lax_conv(x, kernel, strides, padding)
-
-
-def _strided_conv_fwd(x, kernel, strides, padding):
-  return _lax_conv(x, kernel, strides, padding), (x, kernel)
-
-
-def _strided_conv_bwd(strides, padding, residuals, g):
-  x, kernel = residuals
-  _, kernel_vjp = jax.vjp(lambda k: _lax_conv(x, k, strides, padding), kernel)
-  (d_kernel,) = kernel_vjp(g)
-  return _phase_input_grad(g, kernel, x.shape[1:3], strides, padding), d_kernel
-
-
-_strided_conv.defvjp(_strided_conv_fwd, _strided_conv_bwd)
-
-
-def _phase_input_grad(g, kernel, in_hw, strides, padding):
-  """d(input) of a strided conv as stride*stride stride-1 convs of the cotangent.
-
-  Input row i = s*q + r - pad receives kernel taps r, r+s, r+2s, ... from output rows
-  q, q-1, q-2, ...; so each phase (i mod s) is a plain correlation of g with the flipped,
-  in/out-swapped sub-kernel kernel[r::s], and the phases interleave back to the input grid.
-  """
-  phases_hw = [_phases(s, p[0]) for s, p in zip(strides, padding)]
-  out_hw = g.shape[1:3]
-  swapped = jnp.swapaxes(kernel, 2, 3)  # (kh, kw, out, in)
-  rows = []
-  for r_h, q_h in phases_hw[0]:
-    cols = []
-    for r_w, q_w in phases_hw[1]:
-      sub = swapped[r_h::strides[0], r_w::strides[1]][::-1, ::-1]
-      if 0 in sub.shape[:2]:
-        cols.append(jnp.zeros((g.shape[0], in_hw[0] // strides[0], in_hw[1] // strides[1],
-                               kernel.shape[2]), g.dtype))
-        continue
-      pads = [(m - 1 - q, q + n // s - o) for m, q, n, s, o in
-              zip(sub.shape[:2], (q_h, q_w), in_hw, strides, out_hw)]
-      # Negative pads crop; done as a slice, since XLA:CPU's conv mishandles some negative pads.
-      cropped = g[:, max(-pads[0][0], 0):out_hw[0] - max(-pads[0][1], 0),
-                  max(-pads[1][0], 0):out_hw[1] - max(-pads[1][1], 0)]
-      cols.append(_lax_conv(cropped, sub, (1, 1), [(max(lo, 0), max(hi, 0)) for lo, hi in pads]))
-    rows.append(jnp.stack(cols, axis=3))  # (N, H/s, W/s, s_w, C)
-  grad = jnp.stack(rows, axis=2)  # (N, H/s, s_h, W/s, s_w, C)
-  n, nh, sh, nw, sw, c = grad.shape
-  return grad.reshape(n, nh * sh, nw * sw, c)
-
-
-def _phases(s: int, pad_lo: int) -> list[tuple[int, int]]:
-  """Per input residue rho = i mod s: (kernel phase r, first cotangent index q of that phase)."""
-  out = []
-  for rho in range(s):
-    r = (rho + pad_lo) % s
-    out.append((r, (rho + pad_lo - r) // s))
-  return out
+  """NHWC x HWIO cross-correlation with explicit (PyTorch-style) padding."""
+  return jax.lax.conv_general_dilated(x, kernel, strides, padding, rhs_dilation=dilation,
+                                      dimension_numbers=("NHWC", "HWIO", "NHWC"))
 
 
 class Conv2D(nn.Module):
