@@ -355,3 +355,67 @@ def test_temporal_tap_conv_matches_3d_convolution(size, channels, path, t, first
            for f in (ours, reference)]
   for got, want in zip(*grads):
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-3)
+
+
+def _flax_spectral_norm_reference(base):
+  """The T-PatchGAN written with Flax's own nn.SpectralNorm (the independent reference)."""
+  import flax.linen as nn
+  from dgan_jax.models.discriminator import TemporalTapConv
+  from dgan_jax.models.layers import leaky_relu
+
+  class Reference(nn.Module):
+    @nn.compact
+    def __call__(self, clips, update_stats=False):
+      x = clips
+      for i, width in enumerate([base * m for m in (1, 2, 4, 4, 4)]):
+        pad = ((1, 1), (1, 1), (1, 1)) if i == 0 else ((1, 1), (2, 2), (2, 2))
+        conv = TemporalTapConv(width, (3, 5, 5), (2, 2), pad, use_bias=False, name=f"conv_{2 * i}")
+        x = leaky_relu(nn.SpectralNorm(conv, name=f"sn_conv_{2 * i}")(x, update_stats=update_stats))
+      return TemporalTapConv(4 * base, (3, 5, 5), (2, 2), ((1, 1), (2, 2), (2, 2)),
+                             name="conv_10")(x)
+
+  return Reference()
+
+
+def test_grouped_discriminator_equals_successive_flax_spectral_norm_calls():
+  """D(real ++ fake, groups=2) == D(real) then D(fake) with Flax's nn.SpectralNorm: logits,
+  updated u and sigma, and parameter gradients (same variables, same key names)."""
+  d = TPatchGAN(base=4)
+  reference = _flax_spectral_norm_reference(4)
+  rng = np.random.default_rng(12)
+  real = rng.uniform(-1, 1, (2, 3, 64, 64, 3)).astype(np.float32)
+  fake = rng.uniform(-1, 1, (2, 3, 64, 64, 3)).astype(np.float32)
+  variables = d.init(jax.random.key(0), real)
+  assert (jax.tree.structure(variables)
+          == jax.tree.structure(reference.init(jax.random.key(0), real)))
+  weights = rng.standard_normal((4, 3, 1, 1, 16)).astype(np.float32)
+
+  def ours(params):
+    logits, upd = d.apply({"params": params, "batch_stats": variables["batch_stats"]},
+                          np.concatenate([real, fake]), update_stats=True, groups=2,
+                          mutable=["batch_stats"])
+    return jnp.sum(logits * weights), (logits, upd["batch_stats"])
+
+  def successive(params):
+    stats = variables["batch_stats"]
+    outs = []
+    for clips in (real, fake):
+      logits, upd = reference.apply({"params": params, "batch_stats": stats}, clips,
+                                    update_stats=True, mutable=["batch_stats"])
+      outs.append(logits)
+      stats = upd["batch_stats"]
+    logits = jnp.concatenate(outs)
+    return jnp.sum(logits * weights), (logits, stats)
+
+  (_, (got, got_stats)), got_grads = jax.value_and_grad(ours, has_aux=True)(variables["params"])
+  (_, (want, want_stats)), want_grads = jax.value_and_grad(successive, has_aux=True)(
+      variables["params"])
+  np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+  for a, b in zip(jax.tree.leaves(got_stats), jax.tree.leaves(want_stats)):
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
+  for a, b in zip(jax.tree.leaves(got_grads), jax.tree.leaves(want_grads)):
+    np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+  # The two groups really use different sigmas: one call on the whole batch differs.
+  one, _ = d.apply(variables, np.concatenate([real, fake]), update_stats=True,
+                   mutable=["batch_stats"])
+  assert np.abs(np.asarray(one)[2:] - np.asarray(want)[2:]).max() > 0

@@ -2,8 +2,10 @@
 
 Each clip is judged on its own: (B, T, H, W, 3) -> per-clip 3D convolution. (The release
 flattens the batch to one long clip, so its temporal kernels mix neighbouring clips; that is a
-quirk not reproduced here.) The power-iteration vectors `u` live in the `batch_stats`
-collection (Flax's `nn.SpectralNorm`), updated when `update_stats=True`.
+quirk not reproduced here.) Spectral norm keeps Flax `nn.SpectralNorm`'s state and key names
+(`batch_stats/sn_conv_N/conv_N/kernel/{u,sigma}`) and arithmetic, but divides each layer's
+output by sigma instead of its kernel (the same function: these convs have no bias), so that
+several clip groups, each with its own sigma, share one convolution (see `TPatchGAN`).
 """
 
 from __future__ import annotations
@@ -107,12 +109,54 @@ class TemporalTapConv(nn.Module):
     return jnp.einsum("bthwk,ko->bthwo", patches, kernel.reshape(-1, self.features))
 
 
+def _l2_normalize(x: jax.Array, eps: float) -> jax.Array:
+  return x * jax.lax.rsqrt(jnp.sum(x * x) + eps)
+
+
+class PowerIteration(nn.Module):
+  """Spectral-norm state of one layer's kernel and its power iterations (Flax's arithmetic).
+
+  Variables (collection 'batch_stats'): '<layer>/kernel/u' (1, out) and '<layer>/kernel/sigma',
+  the names `nn.SpectralNorm(layer)` uses, so checkpoints and the STTN import are unchanged.
+
+  Attributes:
+    layer: name of the layer whose kernel is normalised.
+    epsilon: added under the square root of the l2 normalisation.
+  """
+  layer: str
+  epsilon: float = 1e-12
+
+  @nn.compact
+  def __call__(self, kernel: jax.Array, steps: int, update_stats: bool) -> jax.Array:
+    """Runs `steps` power iterations from the stored u; returns the sigma after each, (steps,).
+
+    Gradients flow through sigma = v W u^T with u and v held constant, as in Flax.
+    """
+    w = kernel.reshape(-1, kernel.shape[-1]).astype(jnp.float32)
+    name = f"{self.layer}/kernel"
+    u_var = self.variable(
+        "batch_stats", f"{name}/u", jax.random.normal,
+        self.make_rng("params") if not self.has_variable("batch_stats", f"{name}/u") else None,
+        (1, w.shape[-1]), jnp.float32)
+    sigma_var = self.variable("batch_stats", f"{name}/sigma", jnp.ones, (), jnp.float32)
+    u, sigmas = u_var.value, []
+    for _ in range(steps):
+      v = jax.lax.stop_gradient(_l2_normalize(jnp.matmul(u, w.T), self.epsilon))
+      u = jax.lax.stop_gradient(_l2_normalize(jnp.matmul(v, w), self.epsilon))
+      sigma = jnp.matmul(jnp.matmul(v, w), u.T)[0, 0]
+      sigmas.append(jnp.where(sigma != 0, sigma, 1.0))
+    if update_stats:
+      u_var.value = u
+      sigma_var.value = sigmas[-1]
+    return jnp.stack(sigmas)
+
+
 class TPatchGAN(nn.Module):
   """conv.0/2/4/6/8 (spectral-normalised, no bias, LeakyReLU) and conv.10 (plain, bias).
 
   Attributes:
     base: width of the first layer; the widths are base * (1, 2, 4, 4, 4, 4).
-    spectral_norm: wrap conv.0..8 in spectral norm (the release does).
+    spectral_norm: normalise conv.0..8 by their largest singular value (the release does).
     dtype: compute dtype.
   """
   base: int = 64
@@ -120,10 +164,21 @@ class TPatchGAN(nn.Module):
   dtype: jnp.dtype = jnp.float32
 
   @nn.compact
-  def __call__(self, clips: jax.Array, update_stats: bool = False) -> jax.Array:
-    """clips (B, T, H, W, 3) in [-1, 1] -> logits (B, T, H/64, W/64, 4 * base), float32."""
+  def __call__(self, clips: jax.Array, update_stats: bool = False, groups: int = 1) -> jax.Array:
+    """clips (B, T, H, W, 3) in [-1, 1] -> logits (B, T, H/64, W/64, 4 * base), float32.
+
+    Args:
+      clips: the clips to judge.
+      update_stats: store the advanced power-iteration state (training mode).
+      groups: split the batch into this many consecutive groups; group g is judged with the
+        spectral norm after g + 1 power iterations, exactly as `groups` successive train-mode
+        calls of the release's netD (e.g. D(real) then D(fake)) would be, but in one pass over
+        the batch (wider convolutions: ~10% faster on CPU).
+    """
     if clips.ndim != 5 or clips.shape[-1] != 3:
       raise ValueError(f"discriminator input must be (B, T, H, W, 3), got {tuple(clips.shape)}")
+    if groups < 1 or clips.shape[0] % groups:
+      raise ValueError(f"groups={groups} must divide the batch of {clips.shape[0]} clips")
     widths = [self.base * m for m in (1, 2, 4, 4, 4)]
     x = clips.astype(self.dtype)
     for i, width in enumerate(widths):
@@ -131,10 +186,13 @@ class TPatchGAN(nn.Module):
       pad = ((1, 1), (1, 1), (1, 1)) if i == 0 else ((1, 1), (2, 2), (2, 2))
       conv = TemporalTapConv(width, _KERNEL, _STRIDES[1:], pad, use_bias=False,
                              dtype=self.dtype, name=f"conv_{2 * i}")
+      x = conv(x)
       if self.spectral_norm:
-        x = nn.SpectralNorm(conv, name=f"sn_conv_{2 * i}")(x, update_stats=update_stats)
-      else:
-        x = conv(x)
+        sigmas = PowerIteration(conv.name, name=f"sn_conv_{2 * i}")(
+            conv.variables["params"]["kernel"], groups, update_stats)
+        x = x.reshape(groups, -1, *x.shape[1:]) / sigmas.astype(x.dtype)[:, None, None, None,
+                                                                           None, None]
+        x = x.reshape(-1, *x.shape[2:])
       x = leaky_relu(x)
     x = TemporalTapConv(4 * self.base, _KERNEL, _STRIDES[1:], ((1, 1), (2, 2), (2, 2)),
                         dtype=self.dtype, name="conv_10")(x)

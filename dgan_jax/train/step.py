@@ -23,10 +23,11 @@ from dgan_jax.train.state import (TrainState, abstract_train_state, init_train_s
                                   learning_rate_schedule, make_optimizer)
 
 
-def _discriminate(d_model, d_params, batch_stats, clips):
-  """D logits with one spectral-norm power iteration (the release's D is in train mode)."""
+def _discriminate(d_model, d_params, batch_stats, clips, groups=1):
+  """D logits with one spectral-norm power iteration per clip group (the release's D is in
+  train mode, and each of its calls advances the power iteration)."""
   logits, updated = d_model.apply({"params": d_params, "batch_stats": batch_stats}, clips,
-                                  update_stats=True, mutable=["batch_stats"])
+                                  update_stats=True, groups=groups, mutable=["batch_stats"])
   return logits, updated["batch_stats"]
 
 
@@ -55,8 +56,10 @@ def train_step(config: ml_collections.ConfigDict, state: TrainState,
   comp = losses.composite(pred, frames, masks)
 
   def d_loss_fn(d_params):
-    real, stats = _discriminate(d_model, d_params, state.d_batch_stats, frames)
-    fake, stats = _discriminate(d_model, d_params, stats, jax.lax.stop_gradient(comp))
+    # D(real) then D(fake) as the release calls them, in one pass (two spectral-norm groups).
+    clips = jnp.concatenate([frames, jax.lax.stop_gradient(comp)])
+    logits, stats = _discriminate(d_model, d_params, state.d_batch_stats, clips, groups=2)
+    real, fake = jnp.split(logits, 2)
     return losses.discriminator_loss(kind, real, fake), stats
 
   (d_loss, d_stats), d_grads = jax.value_and_grad(d_loss_fn, has_aux=True)(state.d_params)
