@@ -41,7 +41,8 @@ class TemporalTapConv(nn.Module):
     * at most IM2COL_MAX_OUTPUT_PIXELS output pixels per frame: gather patches, one dot;
     * at least STACKED_TAPS_MIN_IN_CHANNELS input channels: one 2-D conv of every frame with
       all kt taps as output channels, then the taps' outputs are summed with temporal shifts
-      (frames in the temporal padding are zero, so their convs are skipped: 10-25% faster);
+      (frames in the temporal padding are zero, so their convs are skipped: 3-25% faster per
+      layer on one clip, ~1% on the whole train step; benchmarks/train_step_variants.py);
     * otherwise kt shifted 2-D convs, summed.
   Temporal stride 1 only (all T-PatchGAN layers).
   """
