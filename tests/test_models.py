@@ -419,3 +419,19 @@ def test_grouped_discriminator_equals_successive_flax_spectral_norm_calls():
   one, _ = d.apply(variables, np.concatenate([real, fake]), update_stats=True,
                    mutable=["batch_stats"])
   assert np.abs(np.asarray(one)[2:] - np.asarray(want)[2:]).max() > 0
+
+
+@settings(max_examples=10, deadline=None)
+@given(shape=st.lists(st.integers(1, 6), min_size=1, max_size=4), seed=st.integers(0, 2**16))
+def test_add_bias_gradient_matches_plain_autodiff(shape, seed):
+  """add_bias's custom VJP (bias gradient as a ones-matmul) equals autodiff of x + b."""
+  from dgan_jax.models.layers import add_bias
+  rng = np.random.default_rng(seed)
+  x = rng.standard_normal(shape).astype(np.float32)
+  bias = rng.standard_normal(shape[-1]).astype(np.float32)
+  weights = rng.standard_normal(shape).astype(np.float32)
+  got = jax.grad(lambda a, b: jnp.sum(add_bias(a, b) * weights), (0, 1))(x, bias)
+  want = jax.grad(lambda a, b: jnp.sum((a + b) * weights), (0, 1))(x, bias)
+  np.testing.assert_allclose(add_bias(x, bias), x + bias)
+  for g, w in zip(got, want):
+    np.testing.assert_allclose(g, w, rtol=1e-5, atol=1e-5)
