@@ -118,12 +118,19 @@ def test_davis_frames_masks_and_splits(tmp_path):
     train.video("bear", categories=("person",))
 
 
-def test_frame_folder_with_masks(tmp_path):
+def _frame_and_mask_dirs(tmp_path, stems):
+  """tmp_path/frames with _frame(i) saved as <stem>.png for each stem, and an empty tmp_path/masks."""
   frames, masks = tmp_path / "frames", tmp_path / "masks"
   frames.mkdir()
   masks.mkdir()
+  for i, stem in enumerate(stems):
+    Image.fromarray(_frame(i)).save(frames / f"{stem}.png")
+  return frames, masks
+
+
+def test_frame_folder_with_masks(tmp_path):
+  frames, masks = _frame_and_mask_dirs(tmp_path, [f"f{i}" for i in range(3)])
   for i in range(3):
-    Image.fromarray(_frame(i)).save(frames / f"f{i}.png")
     Image.fromarray(((_ids(i) == 1) * 255).astype(np.uint8)).save(masks / f"f{i}.png")
   video = readers.frame_folder(str(frames), str(masks))
   for i in range(3):
@@ -222,11 +229,7 @@ def test_missing_annotation_and_count_mismatch(tmp_path):
 
 
 def test_mask_folder_disagreements(tmp_path):
-  frames, masks = tmp_path / "frames", tmp_path / "masks"
-  frames.mkdir()
-  masks.mkdir()
-  for i in range(3):
-    Image.fromarray(_frame(i)).save(frames / f"{i}.png")
+  frames, masks = _frame_and_mask_dirs(tmp_path, [str(i) for i in range(3)])
   for i in range(2):
     Image.fromarray(np.zeros((H, W), np.uint8)).save(masks / f"{i}.png")
   with pytest.raises(DataError, match="2 masks but 3 frames"):

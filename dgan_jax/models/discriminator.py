@@ -191,9 +191,8 @@ class TPatchGAN(nn.Module):
       if self.spectral_norm:
         sigmas = PowerIteration(conv.name, name=f"sn_conv_{2 * i}")(
             conv.variables["params"]["kernel"], groups, update_stats)
-        x = x.reshape(groups, -1, *x.shape[1:]) / sigmas.astype(x.dtype)[:, None, None, None,
-                                                                           None, None]
-        x = x.reshape(-1, *x.shape[2:])
+        per_group = x.reshape(groups, -1, *x.shape[1:])
+        x = (per_group / sigmas.astype(x.dtype).reshape(groups, 1, 1, 1, 1, 1)).reshape(x.shape)
       x = leaky_relu(x)
     x = TemporalTapConv(4 * self.base, _KERNEL, _STRIDES[1:], ((1, 1), (2, 2), (2, 2)),
                         dtype=self.dtype, name="conv_10")(x)

@@ -24,8 +24,10 @@ from dgan_jax.train.state import (TrainState, abstract_train_state, init_train_s
 
 
 def _discriminate(d_model, d_params, batch_stats, clips, groups=1):
-  """D logits with one spectral-norm power iteration per clip group (the release's D is in
-  train mode, and each of its calls advances the power iteration)."""
+  """D logits, advancing the spectral-norm power iteration once per clip group.
+
+  The release's D runs in train mode, so each of its calls advances the power iteration.
+  """
   logits, updated = d_model.apply({"params": d_params, "batch_stats": batch_stats}, clips,
                                   update_stats=True, groups=groups, mutable=["batch_stats"])
   return logits, updated["batch_stats"]
