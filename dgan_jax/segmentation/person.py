@@ -1,0 +1,221 @@
+"""Person masks from MediaPipe's selfie segmentation network, gated by motion.
+
+The network (`models.SELFIE`, 256x256 RGB in [0, 1] -> person probability, run by OpenCV's DNN
+module) was trained on people near the camera and assumes one is in view: on a whole frame of
+people far away it finds little, and on an empty room it can return a large blob. So it is run
+on square crops around *proposals*, the moving regions from `MotionSegmenter` and the people
+accepted in the previous frame, where a person fills the crop as in its training data. A person
+component that moves (overlaps motion) is kept near the moving pixels; one that does not move
+is kept whole if it continues a person that moved within the last `hold` frames and has not
+grown since (temporal consistency). An empty room has no proposals, so its mask is empty.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from dgan_jax.segmentation import camera as cam
+from dgan_jax.segmentation import models
+from dgan_jax.segmentation import postprocess as post
+from dgan_jax.segmentation.errors import ModelFileError
+from dgan_jax.segmentation.motion import MotionSegmenter
+
+INPUT_SIZE = 256  # the network's input, square
+
+
+class PersonModel:
+  """The selfie segmentation network: crops in, person probability maps out.
+
+  Args:
+    path: the .tflite file (default: the verified file in the model cache).
+
+  Raises:
+    ModelFileError: the file is missing, corrupt, or OpenCV cannot read it.
+  """
+
+  def __init__(self, path: str | None = None):
+    self.path = path or models.model_path(models.SELFIE)
+    try:
+      self.net = cv2.dnn.readNetFromTFLite(self.path)
+    except cv2.error:
+      raise ModelFileError(self.path, "OpenCV cannot read this TFLite model") from None
+
+  def probabilities(self, crops: list[np.ndarray]) -> list[np.ndarray]:
+    """Per crop (uint8 (h, w, 3) RGB, any size), float32 (h, w) person probabilities."""
+    if not crops:
+      return []
+    batch = np.stack([cv2.resize(c, (INPUT_SIZE, INPUT_SIZE), interpolation=cv2.INTER_AREA
+                                 if min(c.shape[:2]) > INPUT_SIZE else cv2.INTER_LINEAR)
+                      for c in crops]).astype(np.float32) / 255.0
+    self.net.setInput(batch.transpose(0, 3, 1, 2))  # OpenCV's DNN takes NCHW
+    out = self.net.forward()[:, 0]
+    return [cv2.resize(p, (c.shape[1], c.shape[0]), interpolation=cv2.INTER_LINEAR)
+            for p, c in zip(out, crops)]
+
+
+def crop_box(box, frame_hw, scale: float, min_side: int) -> tuple[int, int, int, int]:
+  """A square around `box` (x0, y0, x1, y1), `scale` times its longer side, inside the frame.
+
+  Where the square does not fit the frame it becomes the frame's whole extent on that axis.
+  """
+  h, w = frame_hw
+  x0, y0, x1, y1 = box
+  side = max(min_side, scale * max(x1 - x0, y1 - y0))
+  cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+
+  def span(centre, extent):
+    if side >= extent:
+      return 0, extent
+    lo = int(round(min(max(centre - side / 2, 0), extent - side)))
+    return lo, int(round(lo + side))
+
+  (cx0, cx1), (cy0, cy1) = span(cx, w), span(cy, h)
+  return cx0, cy0, cx1, cy1
+
+
+def merge_boxes(boxes: list, overlap: float = 0.5) -> list:
+  """Unions boxes whose intersection covers `overlap` of the smaller one, until none do."""
+  boxes = [tuple(b) for b in boxes]
+  merged = True
+  while merged and len(boxes) > 1:
+    merged = False
+    for i in range(len(boxes)):
+      for j in range(i + 1, len(boxes)):
+        a, b = boxes[i], boxes[j]
+        ix = max(0, min(a[2], b[2]) - max(a[0], b[0]))
+        iy = max(0, min(a[3], b[3]) - max(a[1], b[1]))
+        small = min((a[2] - a[0]) * (a[3] - a[1]), (b[2] - b[0]) * (b[3] - b[1]))
+        if ix * iy >= overlap * max(small, 1):
+          boxes[i] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+          del boxes[j]
+          merged = True
+          break
+      if merged:
+        break
+  return boxes
+
+
+class PersonSegmenter:
+  """People that move (or moved recently): `push(rgb) -> bool (H, W)`, `reset()`.
+
+  Args:
+    motion: the motion segmenter that proposes regions and gates (default: a new one).
+    model: the network (default: `PersonModel()` from the cache).
+    threshold: person probability that counts (0.7: 0.5 lets the network bleed into textures
+      beside a person; benchmarks/segmentation.py).
+    scale: crop side over the proposal's longer side (context the network needs).
+    min_crop: smallest crop side in frame pixels.
+    max_crops: network runs per frame at most (the largest proposals win).
+    hold: frames a person without motion evidence is kept (someone who stopped walking).
+    reach: how far (working pixels) a person may extend past the moving pixels.
+    max_growth: area ratio a stopped person may grow by since it last moved.
+    min_moving: fraction of a component that must overlap motion for it to count as moving.
+  """
+
+  def __init__(self, motion: MotionSegmenter | None = None, model: PersonModel | None = None,
+               threshold: float = 0.7, scale: float = 1.5, min_crop: int = 48,
+               max_crops: int = 12, hold: int = 100, min_moving: float = 0.3,
+               reach: int = 4, max_growth: float = 1.3):
+    self.model = model or PersonModel()
+    self.motion = motion or MotionSegmenter()
+    self.threshold, self.scale, self.min_crop = threshold, scale, min_crop
+    self.max_crops, self.hold, self.min_moving = max_crops, hold, min_moving
+    self.reach, self.max_growth = reach, max_growth
+    self.reset()
+
+  def reset(self) -> None:
+    """Forgets every frame seen (call it between videos)."""
+    self.motion.reset()
+    self.mask = None  # the last output, working size
+    self.track = None  # per pixel of the last output: frames idle, area when last moving
+    self.motion_mask = None  # the motion mask of the last frame, frame size
+    self.probability = None  # the last fused probability map, frame size
+    self.stopped = None  # the people of the last output kept without motion, working size
+
+  def push(self, rgb) -> np.ndarray:
+    """The mask of the next frame: bool (H, W), True = person."""
+    frame = post.check_frame(rgb)
+    self.motion_mask = self.motion.push(frame)
+    h, w = frame.shape[:2]
+    size = self.motion.size
+    if self.mask is None:
+      self.mask = np.zeros(size[::-1], bool)
+      self.track = np.zeros(size[::-1] + (2,), np.float32)
+    previous, track = self._carried_over()
+    proposals = self._proposals(previous, (h, w))
+    self.probability = self._probability(frame, proposals)
+    person = post.resize_mask(self.probability > self.threshold, size)
+    person = post.remove_small(person, max(4, int(self.motion.min_area * size[0] * size[1])))
+    self.mask, self.track = self._gate(person, previous, track)
+    return post.resize_mask(self.mask, (w, h))
+
+  def _carried_over(self):
+    """The previous output and its track map, brought into the current frame's coordinates."""
+    if self.motion.last_step is None:  # the first frame
+      return self.mask, self.track
+    homography, size = self.motion.frame_homography, self.motion.size
+    previous = cam.warp(self.mask.astype(np.uint8), homography, size, nearest=True) > 0
+    return previous, cam.warp(self.track, homography, size, nearest=True)
+
+  def _proposals(self, previous: np.ndarray, frame_hw):
+    """Regions (moving, or people carried over) and the crops around them, in frame pixels.
+
+    Returns:
+      (allowed, crops): bool (H, W), where a person may be, and the crop boxes
+      (x0, y0, x1, y1), the largest `max_crops`.
+    """
+    w, h = self.motion.size
+    sx, sy = frame_hw[1] / w, frame_hw[0] / h
+    # The network also calls textures and animals people: a person may reach only a little
+    # past what moves, and a person carried over may move a pixel (`_gate` limits its growth).
+    self._near = post.dilate(self.motion.mask, self.reach)
+    allowed = self._near | post.dilate(previous, 1)
+    crops = []
+    for x0, y0, x1, y1 in post.boxes(allowed & (self.motion.mask | previous)):
+      crops.append(crop_box((x0 * sx, y0 * sy, x1 * sx, y1 * sy), frame_hw, self.scale,
+                            self.min_crop))
+    allowed = post.resize_mask(allowed, frame_hw[::-1])
+    crops = merge_boxes(crops)
+    crops.sort(key=lambda b: (b[2] - b[0]) * (b[3] - b[1]), reverse=True)
+    return allowed, crops[:self.max_crops]
+
+  def _probability(self, frame: np.ndarray, proposals) -> np.ndarray:
+    """The network's probabilities on each crop, fused by maximum; 0 outside the regions."""
+    allowed, boxes = proposals
+    probability = np.zeros(frame.shape[:2], np.float32)
+    crops = [frame[y0:y1, x0:x1] for x0, y0, x1, y1 in boxes]
+    for (x0, y0, x1, y1), p in zip(boxes, self.model.probabilities(crops)):
+      np.maximum(probability[y0:y1, x0:x1], p, out=probability[y0:y1, x0:x1])
+    probability[~allowed] = 0
+    return probability
+
+  def _gate(self, person: np.ndarray, previous: np.ndarray, track: np.ndarray):
+    """Keeps people that move now, or that moved within the last `hold` frames.
+
+    `track` holds, per pixel of the previous output, the frames since its person last moved
+    and that person's area then. A moving person keeps its pixels near motion (no trail of
+    texture builds up behind a passer-by); a person that does not move (stopped) is kept whole
+    while it moved within `hold` frames and has not grown past `max_growth` times its area
+    (the network's output wobbles; a texture next to the person must not creep in).
+
+    Returns:
+      The mask and its new track map.
+    """
+    count, labels = cv2.connectedComponents(person.astype(np.uint8), connectivity=8)
+    self.stopped = np.zeros(person.shape, bool)
+    if count <= 1:
+      return person, np.zeros(person.shape + (2,), np.float32)
+    flat, inside = labels.ravel(), previous.ravel()
+    area = np.bincount(flat, minlength=count)
+    moving = post.dilate(self.motion.mask, 2).ravel()
+    moves = np.bincount(flat, weights=moving, minlength=count) >= self.min_moving * area
+    idle, origin = np.full(count, np.inf), np.zeros(count)
+    np.minimum.at(idle, flat[inside], track[..., 0].ravel()[inside])
+    np.maximum.at(origin, flat[inside], track[..., 1].ravel()[inside])
+    stopped = ~moves & (idle + 1 <= self.hold) & (area <= self.max_growth * origin)
+    moves[0] = stopped[0] = False
+    self.stopped = stopped[labels]
+    mask = (moves[labels] & self._near) | self.stopped
+    new = np.stack([np.where(moves, 0.0, idle + 1), np.where(moves, area, origin)], -1)
+    return mask, np.where(mask[..., None], new[labels], 0.0).astype(np.float32)
