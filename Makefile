@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: install demo test test-all bench clean
+.PHONY: install demo train-demo train-default test test-all bench clean data-real
 
 install: $(STAMP)
 
@@ -16,16 +16,33 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet torch==2.13.0
 	$(BIN)/pip install --quiet -e '.[export,eval,dev]'
 	-$(BIN)/pip install --quiet -e '.[slam]' || echo "pyorbslam3 unavailable: SLAM evaluation will be skipped"
+	-$(BIN)/dgan fetch-models || echo "person segmentation model unavailable: run 'dgan fetch-models' later"
 	touch $(STAMP)
 
+# Removal with the shipped model beside Telea and propagation on a synthetic clip (< 1 CPU-minute).
 demo: install
-	$(BIN)/python -m dgan_jax.demo --workdir demo_out
+	$(BIN)/python -m dgan_jax.demo --out demo_out
+
+# The from-scratch training demo: synthetic data, 180 tiny-config steps, eval vs Telea, export.
+train-demo: install
+	$(BIN)/python -m dgan_jax.train_demo --workdir demo_out/train
 
 test: install
 	$(BIN)/python -m pytest -q -n 2 -m "not slow" tests
 
 test-all: install
 	$(BIN)/python -m pytest -q -n 2 tests
+
+# Real video (Debian opencv-doc samples; licence: OpenCV's) under the git-ignored data/.
+data-real: install
+	$(BIN)/dgan real-data --out data/real --size 128x128
+
+# The shipped model (dgan_jax/assets/default_model.safetensors): configs/default_model.py on
+# synthetic walkers + the real train split. Resumable: rerun to continue; on a GPU raise
+# --config.train.steps. The last line writes the asset from the run's latest checkpoint.
+train-default: data-real
+	$(BIN)/python train.py --config configs/default_model.py --workdir runs/default_model
+	$(BIN)/python -m dgan_jax.removal.default_model --workdir runs/default_model
 
 bench: install
 	$(BIN)/python benchmarks/forward.py

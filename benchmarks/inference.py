@@ -2,10 +2,10 @@
 
 Every backend runs the same windows over the same clip at model resolution:
 - offline: STTN's windows (neighbours f - stride .. f + stride plus u references,
-  `dgan_jax.inference.offline_windows`), the neighbours' predictions kept;
+  `dgan_jax.removal.offline.offline_windows`), the neighbours' predictions kept;
 - online: per frame t, the frame, the last `inference.online_ring` frames and up to u keyframes.
 Rows:
-- `jax staged`: `dgan remove`'s own pipeline (`dgan_jax.inference.run_removal`): each frame
+- `jax staged`: `dgan remove`'s own pipeline (`dgan_jax.removal.run_removal`): each frame
   encoded once, windows through transform + decode, letterbox and compositing included;
 - `jax full`, `onnxruntime`, `torch`: the whole generator (encoder included) on every window,
   which is what an exported model does; their ratio column compares them with `jax full`.
@@ -28,7 +28,12 @@ import time
 import jax
 import numpy as np
 
-from dgan_jax import inference
+from dgan_jax import removal
+from dgan_jax.data import masks as mask_lib
+from dgan_jax.data.readers import ArrayVideo
+from dgan_jax.removal.masks import ArrayMasks
+from dgan_jax.removal.offline import offline_windows
+from dgan_jax.removal.refine import generator_variables
 from dgan_jax.config import config_from_file
 from dgan_jax.models import generator_from_config
 
@@ -58,14 +63,14 @@ def window_ids(config, length: int, mode: str) -> list[tuple[list[int], int]]:
   inf = config.inference
   if mode == "offline":
     return [(nbr + refs, len(nbr)) for _, nbr, refs in
-            inference.offline_windows(length, inf.neighbor_stride, inf.ref_step, config.data.num_refs)]
+            offline_windows(length, inf.neighbor_stride, inf.ref_step, config.data.num_refs)]
   return [(online_window_ids(t, inf.online_ring, inf.ref_step, config.data.num_refs), 1)
           for t in range(length)]
 
 
 def model_inputs(config, frames: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
   """Channels-last network inputs: frames in [-1, 1] and dilated float masks."""
-  dil = np.stack([inference.dilate_mask(m, config.inference.dilate) for m in masks])
+  dil = mask_lib.dilate(masks, config.inference.dilate)
   return frames.astype(np.float32) / 127.5 - 1.0, dil[..., None].astype(np.float32)
 
 
@@ -79,8 +84,8 @@ def timed(run) -> float:
 
 def jax_staged(config, variables, frames, masks, mode):
   def run():
-    for _ in inference.run_removal(config, variables, inference.ArrayFrames(frames),
-                                   inference.ArrayMasks(masks), online=mode == "online"):
+    for _ in removal.run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks),
+                                 online=mode == "online"):
       pass
   return run
 
@@ -128,7 +133,7 @@ def torch_runner(config, params, x, k, windows):
 def load_variables(config, checkpoint: str | None, seed: int) -> dict:
   if checkpoint:
     from dgan_jax.train.checkpoint import load_model_variables
-    return inference.generator_variables(load_model_variables(checkpoint, config))
+    return generator_variables(load_model_variables(checkpoint, config))
   m = config.model
   x = np.zeros((1, 2, m.height, m.width, 3), np.float32)
   k = np.zeros((1, 2, m.height, m.width, 1), np.float32)

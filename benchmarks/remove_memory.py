@@ -1,12 +1,15 @@
 """Peak memory of `dgan remove` against video length: streaming must keep it flat.
 
 Writes synthetic 64x64 videos (a textured background with a moving box, and its masks) of each
-length, runs `dgan remove` on each in a fresh process (offline and online) and prints the peak
-resident set size the kernel recorded for that process (`getrusage(RUSAGE_CHILDREN)` of a wrapper
-process that runs nothing else), with the ratio to the shortest video.
+length, runs `dgan remove` on each in a fresh process (offline and online, for each method) and
+prints the peak resident set size the kernel recorded for that process
+(`getrusage(RUSAGE_CHILDREN)` of a wrapper process that runs nothing else), with the ratio to the
+shortest video. The 'dgan' rows of a prior model (`--override model.prior=propagation`) also
+stream the propagation stage (offline: chunks with context; online: the causal propagator).
 
   .venv/bin/python benchmarks/remove_memory.py                 # 200 and 2,000 frames, tiny config
   .venv/bin/python benchmarks/remove_memory.py --lengths 200,10000 --checkpoint CKPT
+  .venv/bin/python benchmarks/remove_memory.py --methods dgan --override model.prior=propagation
 """
 
 from __future__ import annotations
@@ -49,17 +52,15 @@ def write_synthetic_video(folder: str, length: int, size: int = 64, seed: int = 
   return video, masks
 
 
-def random_checkpoint(path: str, config_file: str) -> str:
+def random_checkpoint(path: str, config_file: str, overrides: list[str]) -> str:
   """A random-init model checkpoint (memory does not depend on the weights)."""
   import jax
   from dgan_jax.config import config_from_file
-  from dgan_jax.models import generator_from_config
+  from dgan_jax.models import example_inputs, generator_from_config
   from dgan_jax.train.checkpoint import save_model_checkpoint
-  config = config_from_file(config_file)
+  config = config_from_file(config_file, *overrides)
   m = config.model
-  x = np.zeros((1, 2, m.height, m.width, 3), np.float32)
-  k = np.zeros((1, 2, m.height, m.width, 1), np.float32)
-  g_vars = generator_from_config(m).init(jax.random.key(0), x, k)
+  g_vars = generator_from_config(m).init(jax.random.key(0), **example_inputs(m, frames=2))
   save_model_checkpoint(path, {"generator": g_vars}, config)
   return path
 
@@ -80,27 +81,33 @@ def main(argv=None) -> list[dict]:
   parser.add_argument("--config", default="configs/tiny.py")
   parser.add_argument("--checkpoint", default=None, help="default: a random-init tiny checkpoint")
   parser.add_argument("--modes", default="offline,online")
+  parser.add_argument("--methods", default="dgan,propagate", help="comma list of dgan, propagate, telea")
+  parser.add_argument("--override", action="append", default=[],
+                      help="config override of the random checkpoint, e.g. model.prior=propagation")
   parser.add_argument("--json", default=None, help="also write the rows to this JSON file")
   args = parser.parse_args(argv)
   lengths = [int(v) for v in args.lengths.split(",")]
   rows = []
   with tempfile.TemporaryDirectory() as tmp:
-    ckpt = args.checkpoint or random_checkpoint(os.path.join(tmp, "ckpt"), args.config)
+    ckpt = args.checkpoint or random_checkpoint(os.path.join(tmp, "ckpt"), args.config, args.override)
     for length in lengths:
       video, masks = write_synthetic_video(os.path.join(tmp, f"v{length}"), length)
-      for mode in args.modes.split(","):
-        out = os.path.join(tmp, f"out_{length}_{mode}.mp4")
-        command = [sys.executable, "-m", "dgan_jax.cli", "remove", "--video", video, "--masks", masks,
-                   "--checkpoint", ckpt, "--out", out, f"--config={args.config}"]
-        if mode == "online":
-          command.append("--online")
-        rss, wall = peak_rss_mib(command)
-        rows.append({"mode": mode, "frames": length, "peak_rss_mib": rss, "wall_s": wall})
-  base = {r["mode"]: r["peak_rss_mib"] for r in rows if r["frames"] == lengths[0]}
-  print(f"{'mode':>8} {'frames':>7} {'peak RSS MiB':>13} {'x shortest':>11} {'wall s':>8}")
+      for method in args.methods.split(","):
+        for mode in args.modes.split(","):
+          out = os.path.join(tmp, f"out_{length}_{method}_{mode}.mp4")
+          command = [sys.executable, "-m", "dgan_jax.cli", "remove", "--video", video, "--masks", masks,
+                     "--method", method, "--checkpoint", ckpt, "--out", out]
+          if mode == "online":
+            command.append("--online")
+          rss, wall = peak_rss_mib(command)
+          rows.append({"method": method, "mode": mode, "frames": length, "peak_rss_mib": rss,
+                       "wall_s": wall})
+  base = {(r["method"], r["mode"]): r["peak_rss_mib"] for r in rows if r["frames"] == lengths[0]}
+  print(f"{'method':>9} {'mode':>8} {'frames':>7} {'peak RSS MiB':>13} {'x shortest':>11} {'wall s':>8}")
   for r in rows:
-    r["ratio"] = r["peak_rss_mib"] / base[r["mode"]]
-    print(f"{r['mode']:>8} {r['frames']:>7} {r['peak_rss_mib']:>13.1f} {r['ratio']:>11.3f} {r['wall_s']:>8.1f}")
+    r["ratio"] = r["peak_rss_mib"] / base[r["method"], r["mode"]]
+    print(f"{r['method']:>9} {r['mode']:>8} {r['frames']:>7} {r['peak_rss_mib']:>13.1f} "
+          f"{r['ratio']:>11.3f} {r['wall_s']:>8.1f}")
   if args.json:
     with open(args.json, "w") as f:
       json.dump(rows, f, indent=2)

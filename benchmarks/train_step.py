@@ -43,9 +43,12 @@ def benchmark(config, steps: int, warmup: int = 1) -> dict:
   m = config.model
   rng = np.random.default_rng(0)
   shape = (config.train.batch_size // jax.process_count(), config.data.num_frames, m.height, m.width)
-  batch = parallel.global_batch({
-      "frames": rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
-      "masks": (rng.uniform(size=shape + (1,)) < 0.3).astype(np.float32)}, mesh)
+  local = {"frames": rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
+           "masks": (rng.uniform(size=shape + (1,)) < 0.3).astype(np.float32)}
+  if m.prior == "propagation":
+    local.update(prior=rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
+                 unseen=(rng.uniform(size=shape + (1,)) < 0.1).astype(np.float32))
+  batch = parallel.global_batch(local, mesh)
   for _ in range(warmup):
     state, metrics = step_fn(state, batch)
   jax.block_until_ready(metrics)

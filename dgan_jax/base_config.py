@@ -17,20 +17,29 @@ def base_config() -> ml_collections.ConfigDict:
   c.model.width = 256
   c.model.channels = 256  # transformer width; split evenly over the heads
   c.model.blocks = 8
+  c.model.conv_width = 64  # conv encoder / decoder base width (64 -> 64 -> 128 | 128 -> 64 -> 64)
   # One head per patch size, each (width, height) in feature pixels, as the release lists them.
   c.model.patch_sizes = ((64, 64), (32, 32), (16, 16), (8, 8))
   c.model.encoder_input = "rgb+mask"  # 'rgb' (as released) or 'rgb+mask' (4 input channels)
   c.model.mask_mode = "hole"  # 'none' (as the released weights were trained) or 'hole'
   c.model.dtype = "float32"  # compute dtype: 'float32' or 'bfloat16'; params stay float32
   c.model.remat = False  # rematerialise each transformer block in the backward pass
+  # 'none' (the paper's network) or 'propagation': the generator also sees the flow-propagated
+  # frames and the never-seen mask (dgan_jax/removal/propagation.py) and refines them.
+  c.model.prior = "none"
+  c.model.residual = True  # with a prior: output = prior + a zero-initialised correction
   c.model.disc_channels = 64  # T-PatchGAN base width (64 -> 128 -> 256 -> 256 -> 256 -> 256)
 
   c.data = ml_collections.ConfigDict()
   c.data.root = ""  # dataset root; '' = a synthetic dataset generated into the workdir
   c.data.format = "youtube_vos"  # 'youtube_vos', 'davis' or 'frames'
   c.data.split = "train"
+  # More training roots of the same format whose `split` videos join data.root's (e.g. real
+  # clips from `dgan real-data` beside the synthetic set); evaluation uses data.root only.
+  c.data.extra_roots = ()
   c.data.num_frames = 5  # frames per training clip
-  c.data.sampling = "sttn"  # 'sttn' (random sorted or consecutive) or 'eq10' (neighbours + refs)
+  # 'sttn' (random sorted or consecutive), 'consecutive', or 'eq10' (neighbours + refs)
+  c.data.sampling = "sttn"
   c.data.num_neighbors = 10  # N of eq. 10
   c.data.num_refs = 10  # u of eq. 10
   c.data.flip = True
@@ -63,6 +72,7 @@ def base_config() -> ml_collections.ConfigDict:
   c.loss.adversarial_weight = 0.01
   c.loss.hole_weight = 1.0
   c.loss.valid_weight = 1.0
+  c.loss.unseen_weight = 0.0  # with a prior: extra L1 over the hole pixels no frame showed
 
   c.optim = ml_collections.ConfigDict()
   c.optim.lr = 1e-4  # G and D

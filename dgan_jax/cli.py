@@ -36,6 +36,16 @@ def _cmd_synth(args, config_args):
   print(split_dir)
 
 
+def _cmd_real_data(args, config_args):
+  from dgan_jax.data import real_video
+  infos = real_video.write_dataset(args.out, source=args.source, size=_parse_size(args.size),
+                                   max_frames=args.max_frames)
+  for split, info in infos.items():
+    print(f"{split}: {len(info['clips'])} clips, "
+          f"{sum(c['stop'] - c['start'] for c in info['clips'].values())} frames from "
+          f"{', '.join(info['videos'])}")
+
+
 def _cmd_synth_rgbd(args, config_args):
   from dgan_jax.eval import synth_rgbd
   synth_rgbd.write_sequence(args.out, frames=args.frames, seed=args.seed,
@@ -53,9 +63,10 @@ def _cmd_slam_eval(args, config_args):
 
 
 def _cmd_remove(args, config_args):
-  from dgan_jax import inference
+  from dgan_jax import removal
+  args.size = None if args.size is None else _parse_size(args.size)  # removal takes (w, h)
   try:  # bad frames, masks, output or checkpoint: one clear line, no traceback
-    inference.remove_cli(args, config_args)
+    removal.remove_cli(args, config_args)
   except ConfigError:
     raise
   except ValueError as e:
@@ -80,11 +91,33 @@ def _cmd_export(args, config_args):
     raise SystemExit(f"dgan export: error: {e}") from None
 
 
+def _cmd_fetch_models(args, config_args):
+  from dgan_jax.segmentation import models
+  models.fetch_models_cli(args)
+
+
+def _cmd_segment(args, config_args):
+  from dgan_jax.segmentation import video
+  video.segment_cli(args)
+
+
+def _cmd_segment_eval(args, config_args):
+  from dgan_jax.segmentation import metrics
+  metrics.segment_eval_cli(args)
+
+
 def _parse_size(text: str) -> tuple[int, int]:
+  """'WIDTHxHEIGHT' -> (width, height): the one parser of every command's --size.
+
+  Raises:
+    ConfigError: anything else (reported in one line by `main`).
+  """
   try:
     w, h = (int(v) for v in text.lower().split("x"))
   except ValueError:
-    raise SystemExit(f"--size must look like WIDTHxHEIGHT (e.g. 64x64), got {text!r}") from None
+    raise ConfigError(f"--size must look like WIDTHxHEIGHT (e.g. 64x64), got {text!r}") from None
+  if w <= 0 or h <= 0:
+    raise ConfigError(f"--size must be positive, got {text!r}")
   return w, h
 
 
@@ -116,6 +149,15 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--max-coverage", type=float, default=0.6, help="largest occluded fraction")
   p.set_defaults(func=_cmd_synth_rgbd)
 
+  p = sub.add_parser("real-data", help="real video (Debian opencv-doc samples) as a YouTube-VOS-"
+                     "layout dataset: train = Megamind.avi, valid = vtest.avi + tree.avi")
+  p.add_argument("--out", required=True, help="dataset root (keep it under the git-ignored data/)")
+  p.add_argument("--source", default=None, help="folder of the videos or the opencv-doc .deb "
+                 "(default: the cache, $DGAN_JAX_CACHE or ~/.cache/dgan_jax; downloads if missing)")
+  p.add_argument("--size", default="128x128", help="WIDTHxHEIGHT (centre crop, area resize)")
+  p.add_argument("--max-frames", type=int, default=60, help="longest clip in frames")
+  p.set_defaults(func=_cmd_real_data)
+
   p = sub.add_parser("vocab", help="build a DBoW2-format ORB vocabulary from the project's images")
   p.add_argument("--out", required=True)
   p.add_argument("--images", default=None, help="folder of images (default: built-in photographs)")
@@ -129,12 +171,19 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--methods", default="dynamic,masked,telea,dgan")
   p.set_defaults(func=_cmd_slam_eval)
 
-  p = sub.add_parser("remove", help="remove masked dynamic objects from a video or frame folder")
+  p = sub.add_parser("remove", help="remove masked dynamic objects from a video or frame folder",
+                     description="Prints a table of wall time per stage at the end.")
   src = p.add_mutually_exclusive_group(required=True)
   src.add_argument("--video")
   src.add_argument("--frames")
-  p.add_argument("--masks", required=True)
-  p.add_argument("--checkpoint", required=True)
+  p.add_argument("--masks", required=True,
+                 help="a folder with one mask image per frame, or auto|person|motion: segment "
+                 "the dynamic objects on the fly (`dgan segment`; causal, also with --online)")
+  p.add_argument("--method", choices=("dgan", "propagate", "telea"), default="dgan",
+                 help="dgan: the model; propagate: pixels carried from other frames (Telea for "
+                 "what no frame showed); telea: cv2.inpaint per frame (default: dgan)")
+  p.add_argument("--checkpoint", default=None,
+                 help="model checkpoint or training workdir (default: the shipped model)")
   p.add_argument("--out", required=True, help="FILE.mp4 or a folder for PNG frames")
   p.add_argument("--online", action="store_true", help="causal mode: frame t uses frames <= t")
   p.add_argument("--size", default=None, help="model WIDTHxHEIGHT (default: the config's)")
@@ -156,6 +205,37 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--to", required=True, choices=("torch", "safetensors", "onnx"))
   p.add_argument("--out", required=True)
   p.set_defaults(func=_cmd_export)
+
+  p = sub.add_parser("fetch-models", help="fetch the person segmentation model into the cache",
+                     description="Takes selfie_segmentation.tflite out of the mediapipe==0.10.21 "
+                     "wheel (pip download, no install) and checks its SHA-256.")
+  p.add_argument("--dir", default=None, help="cache folder (default: $DGAN_JAX_CACHE/models or "
+                 "~/.cache/dgan_jax/models)")
+  p.add_argument("--wheel", default=None, help="a local mediapipe-0.10.21 wheel (offline)")
+  p.add_argument("--force", action="store_true", help="fetch even when the file is there")
+  p.set_defaults(func=_cmd_fetch_models)
+
+  p = sub.add_parser("segment", help="dynamic-object masks (one PNG per frame) and a preview")
+  src = p.add_mutually_exclusive_group(required=True)
+  src.add_argument("--video")
+  src.add_argument("--frames")
+  p.add_argument("--out", required=True, help="mask folder to create (or replace)")
+  p.add_argument("--method", default="auto", choices=("auto", "person", "motion", "onnx"),
+                 help="auto = people (network) + whatever else moves")
+  p.add_argument("--dilate", type=int, default=0, help="grow masks by K pixels")
+  p.add_argument("--segmenter", default=None, help="an ONNX semantic-segmentation model")
+  p.add_argument("--classes", default=None, help="its dynamic class ids, e.g. 11,12")
+  p.add_argument("--max-side", type=int, default=320, help="working size of the motion stage")
+  p.add_argument("--no-preview", action="store_true", help="skip <out>/preview.mp4")
+  p.set_defaults(func=_cmd_segment)
+
+  p = sub.add_parser("segment-eval", help="J (IoU) and boundary F of masks, DAVIS-style")
+  p.add_argument("--pred", required=True, help="predicted masks (folder, or folder of sequences)")
+  p.add_argument("--truth", required=True, help="true masks, same layout and file names")
+  p.add_argument("--out", required=True, help="folder for metrics.json and worst_frames.png")
+  p.add_argument("--images", default=None, help="frames to draw the worst frames on")
+  p.add_argument("--worst", type=int, default=6, help="how many worst frames to show")
+  p.set_defaults(func=_cmd_segment_eval)
   return parser
 
 

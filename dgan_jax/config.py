@@ -79,6 +79,8 @@ def check_config(config: ml_collections.ConfigDict) -> None:
     raise ConfigError(f"model.encoder_input must be 'rgb' or 'rgb+mask', got {m.encoder_input!r}")
   if m.mask_mode not in ("none", "hole"):
     raise ConfigError(f"model.mask_mode must be 'none' or 'hole', got {m.mask_mode!r}")
+  if m.prior not in ("none", "propagation"):
+    raise ConfigError(f"model.prior must be 'none' or 'propagation', got {m.prior!r}")
   if m.dtype not in ("float32", "bfloat16"):
     raise ConfigError(f"model.dtype must be 'float32' or 'bfloat16', got {m.dtype!r}")
   if m.channels % len(m.patch_sizes):

@@ -1,113 +1,209 @@
-"""`make demo`: synthetic data -> train the tiny config on CPU -> held-out hole L1 vs Telea.
+"""`make demo`: remove walking people from a synthetic clip with the shipped model, beside baselines.
 
-`python -m dgan_jax.demo --workdir demo_out [--steps N] [--config.x=y ...]`. Rerunning resumes
-the same workdir (a finished run only re-evaluates). Hole L1 is on the 0..1 intensity scale:
-sum |pred - gt| * m / sum m over the held-out clips' hole pixels (the training loss's formula).
+`python -m dgan_jax.demo [--out demo_out] [--frames 40] [--size 128x128] [--seed 3]` renders one
+clip of person-like walkers over a photographed scene under camera motion
+(`dgan_jax.data.synthetic`, with its clean background and object masks), fills the masks with
+Telea (`cv2.inpaint`), the propagation stage alone and the shipped dgan model
+(`dgan_jax.removal.default_model`), all under the evaluation protocol (`dgan_jax.eval.protocol`:
+the same mask for every method, measured inside it), and writes
+
+- `<out>/removed.mp4`: the clip with the walkers removed by dgan,
+- `<out>/side_by_side.png`: rows of frames, input | mask | Telea | propagate | dgan,
+- `<out>/demo_results.json`: hole L1 % and hole PSNR per method against the clean background.
+
+The from-scratch training demo is `make train-demo` (`dgan_jax.train_demo`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
+import time
+import warnings
 from typing import Sequence
 
 import numpy as np
 
-from dgan_jax.config import ConfigError, load_config, split_config_args
-
-DEMO_STEPS = 180  # about three minutes of a 2-core CPU at the tiny size (~1 s/step)
-
-
-def telea_hole_l1(clips: dict) -> float:
-  """Telea (cv2.inpaint) on each held-out clip, scored like the network."""
-  from dgan_jax.eval.baselines import telea
-  from dgan_jax.train.logging import to_uint8
-  from dgan_jax.train.loop import hole_l1_01
-  target01 = (clips.get("clean", clips["frames"]) + 1.0) / 2.0
-  preds = [telea(to_uint8(frames), masks[..., 0] > 0.5).astype(np.float64) / 255.0
-           for frames, masks in zip(clips["frames"], clips["masks"])]
-  return hole_l1_01(np.stack(preds), target01, clips["masks"])
+METHODS = ("telea", "propagate", "dgan")
+AUTO_ROW = "dgan+auto"  # dgan on the segmentation stage's masks (`--masks auto`)
+ROWS = 4  # frames shown in the side-by-side image
 
 
-def run_demo(config, workdir: str) -> dict:
-  """Trains in `workdir` and returns {'step_0', 'final', 'telea'} held-out hole L1 (0..1)."""
-  from dgan_jax import parallel
-  from dgan_jax.train import loop, step, workdir_checkpoint
-  os.makedirs(workdir, exist_ok=True)
-  root = loop.dataset_root(config, workdir)
-  clips = loop.load_eval_clips(config, root)
-  if clips is None:
-    raise ValueError(f"{root}: no valid split to evaluate on")
-  mesh = parallel.make_mesh(config.mesh)
-  initial = parallel.to_host(step.create_state(config, mesh).g_params)
-  step_0 = loop.eval_hole_l1(config, initial, clips)
-  print(f"held-out hole L1 at step 0: {step_0:.4f}", flush=True)
-  loop.train(config, workdir, eval_data=clips)
-  variables = workdir_checkpoint.load_model_variables_from_workdir(workdir, config)
-  final = loop.eval_hole_l1(config, variables["generator"]["params"], clips)
-  return {"step_0": step_0, "final": final, "telea": telea_hole_l1(clips),
-          "steps": config.train.steps, "clips": int(clips["frames"].shape[0])}
+def quiet() -> None:
+  """No library chatter at the user: absl's warnings (Orbax), XLA's C++ logs, torch's exporter
+  log and Python warnings (the demos report their own errors)."""
+  os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+  warnings.filterwarnings("ignore")
+  logging.getLogger("torch").setLevel(logging.ERROR)
+  from absl import logging as absl_logging
+  absl_logging.set_verbosity(absl_logging.ERROR)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-  argv = list(sys.argv[1:] if argv is None else argv)
-  parser = argparse.ArgumentParser(prog="python -m dgan_jax.demo", description=__doc__.splitlines()[0])
-  parser.add_argument("--workdir", default="demo_out")
-  parser.add_argument("--steps", type=int, default=DEMO_STEPS)
+def make_sample(frames: int, size: tuple[int, int], seed: int):
+  """(frames uint8 (T, H, W, 3), clean background, masks bool (T, H, W)) of walkers crossing."""
+  from dgan_jax.data.synthetic import render_video
+  rng = np.random.default_rng(np.random.SeedSequence([seed, 0xDE30]))
+  video = render_video(rng, frames, size[0], size[1], close_up=False)
+  return video.frames, video.clean, video.ids > 0
+
+
+def load_model(path: str | None = None):
+  """(config, variables) of the shipped model (or the model file `path`), or None with the
+  reason printed."""
+  from dgan_jax.removal.default_model import ASSET, load_default_model
   try:
-    config_args, rest = split_config_args(argv)
-    args = parser.parse_args(rest)
-    if not any(a.startswith("--config=") for a in config_args):
-      config_args = ["--config=configs/tiny.py"] + config_args
-    config = load_config(config_args + [f"--config.train.steps={args.steps}"])
-  except ConfigError as e:
-    print(f"demo: error: {e}", file=sys.stderr)
-    return 2
-  results = run_demo(config, args.workdir)
-  path = os.path.join(args.workdir, "demo_results.json")
+    return load_default_model(path or ASSET)
+  except ValueError as e:  # missing or damaged asset: the baselines still run
+    print(f"dgan skipped: {e}")
+    return None
+
+
+def run_methods(frames: np.ndarray, masks: np.ndarray, model) -> tuple[dict, dict]:
+  """({method: completed frames}, {method: seconds}) under the evaluation protocol."""
+  from dgan_jax.eval import protocol
+  completed, seconds = {}, {}
+  for method in METHODS:
+    if method == "dgan" and model is None:
+      continue
+    start = time.perf_counter()
+    completed[method] = protocol.complete(method, frames, masks, model if method == "dgan" else None)
+    seconds[method] = time.perf_counter() - start
+  return completed, seconds
+
+
+def automatic_masks(frames: np.ndarray) -> tuple[np.ndarray, str]:
+  """Masks of the walkers found by the segmentation stage (`dgan remove --masks auto`), and the
+  method used: 'auto' (person model + motion), or 'motion' when the person model is missing."""
+  from dgan_jax.segmentation import ModelFileError, build_segmenter
+  try:
+    segmenter, method = build_segmenter("auto"), "auto"
+  except ModelFileError as e:
+    print(f"person model unavailable ({e}); automatic masks from motion alone")
+    segmenter, method = build_segmenter("motion"), "motion"
+  return np.stack([segmenter.push(frame) for frame in frames]), method
+
+
+def iou(pred: np.ndarray, truth: np.ndarray) -> float:
+  union = np.logical_or(pred, truth).sum()
+  return float(np.logical_and(pred, truth).sum() / union) if union else 1.0
+
+
+def hole_scores(completed: np.ndarray, clean: np.ndarray, masks: np.ndarray) -> dict:
+  """Hole L1 % (0-255 scale / 255 x 100) and PSNR (dB) over all hole pixels of the clip."""
+  from dgan_jax.eval import metrics
+  return {"hole_l1_percent": metrics.masked_l1_percent(completed.reshape(-1, 1, 3),
+                                                       clean.reshape(-1, 1, 3), masks.reshape(-1, 1)),
+          "hole_psnr_db": metrics.psnr(completed[masks], clean[masks])}
+
+
+def side_by_side(frames: np.ndarray, masks: np.ndarray, completed: dict, rows: int = ROWS) -> np.ndarray:
+  """uint8 image: a header, then per shown frame input | mask | each method (most-masked frames)."""
+  import cv2
+  coverage = masks.reshape(len(masks), -1).mean(1)
+  candidates = np.flatnonzero(coverage > 0)
+  if len(candidates) == 0:
+    candidates = np.arange(len(frames))
+  shown = candidates[np.linspace(0, len(candidates) - 1, min(rows, len(candidates))).round().astype(int)]
+  mask_rgb = np.repeat(masks[..., None].astype(np.uint8) * 255, 3, axis=-1)
+  columns = [("input", frames), ("mask", mask_rgb)] + list(completed.items())
+  h, w = frames.shape[1:3]
+  header = np.full((18, w * len(columns), 3), 255, np.uint8)
+  for c, (name, _) in enumerate(columns):
+    cv2.putText(header, name, (c * w + 4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+  body = [np.concatenate([images[t] for _, images in columns], axis=1) for t in shown]
+  return np.concatenate([header] + body, axis=0)
+
+
+def write_outputs(out: str, frames: np.ndarray, masks: np.ndarray, completed: dict,
+                  results: dict) -> None:
+  import cv2
+
+  from dgan_jax.removal.writer import FrameWriter
+  os.makedirs(out, exist_ok=True)
+  if "dgan" in completed:
+    writer = FrameWriter(os.path.join(out, "removed.mp4"), [], fps=10.0)
+    try:
+      for i, frame in enumerate(completed["dgan"]):
+        writer.write(i, frame)
+    except BaseException:
+      writer.abort()
+      raise
+    writer.commit()
+  image = side_by_side(frames, masks, completed)
+  tmp = os.path.join(out, ".side_by_side.partial.png")
+  cv2.imwrite(tmp, cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+  os.replace(tmp, os.path.join(out, "side_by_side.png"))
+  path = os.path.join(out, "demo_results.json")
   with open(path + ".tmp", "w") as f:
     json.dump(results, f, indent=2)
   os.replace(path + ".tmp", path)
-  print(f"\nheld-out hole L1 (0..1 scale, {results['clips']} clips, lower is better)")
-  print(f"  dgan at step 0      : {results['step_0']:.4f}")
-  print(f"  dgan after {results['steps']:>4} steps: {results['final']:.4f}")
-  print(f"  Telea (cv2.inpaint) : {results['telea']:.4f}")
-  print(f"sample grids: {os.path.join(args.workdir, 'samples')}; numbers: {path}")
-  export_and_check(config, args.workdir)
-  return 0
 
 
-def export_and_check(config, workdir: str) -> dict:
-  """Exports the trained workdir to safetensors and ONNX; checks onnxruntime against JAX.
+def print_table(results: dict) -> None:
+  print(f"\nhole error on {results['frames']} frames ({results['size']}, {results['hole_percent']:.1f}% "
+        "of pixels masked), against the clean background; lower L1 / higher PSNR is better")
+  print(f"{'method':<10} {'hole L1 %':>10} {'hole PSNR dB':>13} {'seconds':>8}")
+  for method, row in results["methods"].items():
+    print(f"{method:<10} {row['hole_l1_percent']:>10.2f} {row['hole_psnr_db']:>13.2f} {row['seconds']:>8.1f}")
+  auto = results["automatic_masks"]
+  print(f"{AUTO_ROW}: dgan on masks from the segmentation stage ('{auto['method']}', IoU "
+        f"{auto['iou']:.2f} with the true walkers); the other rows get the true masks")
 
-  Returns:
-    {'safetensors': path, 'onnx': path, 'onnx_max_abs_diff': float} on one held-out clip.
+
+def run_demo(out: str, frames: int, size: tuple[int, int], seed: int, model) -> dict:
+  """Renders the sample, runs every method, writes the outputs; returns the results.
+
+  Args:
+    out: output folder.
+    frames, size, seed: the sample's length, (width, height) and seed.
+    model: (config, variables) of the dgan model (`load_model()`), or None to skip it.
   """
+  from dgan_jax.eval import protocol
+  video, clean, masks = make_sample(frames, size, seed)
+  holes = protocol.evaluation_masks(masks)
+  completed, seconds = run_methods(video, holes, model)
+  # The whole job: masks made by the segmentation stage, not given. Scored on the true holes,
+  # so walker pixels the segmenter missed count as errors.
+  start = time.perf_counter()
+  auto, auto_method = automatic_masks(video)
+  if model is not None:
+    completed[AUTO_ROW] = protocol.complete("dgan", video, auto, model)
+    seconds[AUTO_ROW] = time.perf_counter() - start
+  results = {"frames": frames, "size": f"{size[0]}x{size[1]}", "seed": seed,
+             "hole_percent": 100.0 * float(holes.mean()),
+             "automatic_masks": {"method": auto_method, "iou": iou(auto, holes)},
+             "methods": {m: {**hole_scores(c, clean, holes), "seconds": seconds[m]}
+                         for m, c in completed.items()}}
+  write_outputs(out, video, holes, completed, results)
+  return results
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+  quiet()
+  parser = argparse.ArgumentParser(prog="python -m dgan_jax.demo", description=__doc__.splitlines()[0])
+  parser.add_argument("--out", default="demo_out")
+  parser.add_argument("--frames", type=int, default=40)
+  parser.add_argument("--size", default="128x128", help="WIDTHxHEIGHT of the sample")
+  parser.add_argument("--seed", type=int, default=3)
+  parser.add_argument("--model", default=None,
+                      help="a model file like the shipped one (default: the shipped model)")
+  args = parser.parse_args(argv)
+  from dgan_jax.cli import _parse_size
   try:
-    import onnxruntime
-    from dgan_jax.export.exporters import export_safetensors
-    from dgan_jax.export.onnx_export import export_onnx
-  except ImportError as e:  # the `export` extra is not installed
-    print(f"export skipped: {e} (pip install -e '.[export]')")
-    return {}
-  from dgan_jax.train import loop, workdir_checkpoint
-  variables = workdir_checkpoint.load_model_variables_from_workdir(workdir, config)
-  out = os.path.join(workdir, "export")
-  st_path = export_safetensors(variables, os.path.join(out, "dgan.safetensors"), config)
-  onnx_path = export_onnx(config, variables["generator"]["params"], os.path.join(out, "dgan.onnx"))
-  clips = loop.load_eval_clips(config, loop.dataset_root(config, workdir))
-  frames, masks = clips["frames"][:1], clips["masks"][:1]
-  jax_pred = loop.predict(config, variables["generator"]["params"], frames, masks)
-  to_nctw = lambda a: np.ascontiguousarray(a.transpose(0, 1, 4, 2, 3), np.float32)
-  session = onnxruntime.InferenceSession(onnx_path, providers=["CPUExecutionProvider"])
-  (ort_pred,) = session.run(["pred"], {"masked_frames": to_nctw(frames * (1.0 - masks)),
-                                       "masks": to_nctw(masks)})
-  diff = float(np.abs(ort_pred.transpose(0, 1, 3, 4, 2) - jax_pred).max())
-  print(f"exported: {st_path}\n          {onnx_path}")
-  print(f"onnxruntime vs JAX on a held-out clip: max |diff| = {diff:.2e}")
-  return {"safetensors": st_path, "onnx": onnx_path, "onnx_max_abs_diff": diff}
+    size = _parse_size(args.size)
+    results = run_demo(args.out, args.frames, size, args.seed, load_model(args.model))
+  except ValueError as e:
+    print(f"demo: error: {e}", file=sys.stderr)
+    return 2
+  print_table(results)
+  written = ["side_by_side.png", "demo_results.json"]
+  if "dgan" in results["methods"]:
+    written.insert(0, "removed.mp4")
+  print("wrote " + ", ".join(os.path.join(args.out, name) for name in written))
+  return 0
 
 
 if __name__ == "__main__":

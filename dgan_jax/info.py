@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from dgan_jax.models import discriminator_from_config, generator_from_config
+from dgan_jax.models import discriminator_from_config, example_inputs, generator_from_config
 
 
 def count_params(tree) -> int:
@@ -18,10 +18,9 @@ def count_params(tree) -> int:
 def abstract_variables(config: ml_collections.ConfigDict, frames: int = 2):
   """Shapes of the generator and discriminator variables, without allocating or computing them."""
   m = config.model
-  x = jax.ShapeDtypeStruct((1, frames, m.height, m.width, 3), jnp.float32)
-  k = jax.ShapeDtypeStruct((1, frames, m.height, m.width, 1), jnp.float32)
-  g_vars = jax.eval_shape(generator_from_config(m).init, jax.random.key(0), x, k)
-  d_vars = jax.eval_shape(discriminator_from_config(m).init, jax.random.key(0), x)
+  inputs = example_inputs(m, frames=frames, size=(m.height, m.width), shapes_only=True)
+  g_vars = jax.eval_shape(lambda kw: generator_from_config(m).init(jax.random.key(0), **kw), inputs)
+  d_vars = jax.eval_shape(discriminator_from_config(m).init, jax.random.key(0), inputs["frames"])
   return g_vars, d_vars
 
 
@@ -30,9 +29,8 @@ def generator_flops(config: ml_collections.ConfigDict, frames: int, batch: int =
   m = config.model
   g = generator_from_config(m)
   g_vars, _ = abstract_variables(config)
-  x = jax.ShapeDtypeStruct((batch, frames, m.height, m.width, 3), jnp.float32)
-  k = jax.ShapeDtypeStruct((batch, frames, m.height, m.width, 1), jnp.float32)
-  compiled = jax.jit(g.apply).lower(g_vars, x, k).compile()
+  inputs = example_inputs(m, batch, frames, (m.height, m.width), shapes_only=True)
+  compiled = jax.jit(lambda v, kw: g.apply(v, **kw)).lower(g_vars, inputs).compile()
   return float(cost_flops(compiled))
 
 
@@ -63,6 +61,8 @@ def model_info(config: ml_collections.ConfigDict, frames: int | None = None) -> 
       "blocks": m.blocks,
       "mask_mode": m.mask_mode,
       "encoder_input": m.encoder_input,
+      "prior": m.prior,
+      "residual": m.residual,
       "dtype": m.dtype,
   }
 

@@ -54,15 +54,27 @@ def composite(pred: jax.Array, target: jax.Array, masks: jax.Array) -> jax.Array
   return target * (1.0 - masks) + pred * masks
 
 
-def generator_loss(loss_cfg: ml_collections.ConfigDict, pred, target, masks, fake_logits):
+def generator_loss(loss_cfg: ml_collections.ConfigDict, pred, target, masks, fake_logits,
+                   unseen=None):
   """Total G loss and its parts, weighted by `config.loss`.
 
+  Args:
+    unseen: with a propagation prior, the hole pixels no frame showed (B, T, H, W, 1); their
+      own L1 (`hole_l1` over them) is added with `loss.unseen_weight`.
+
   Returns:
-    (total, {'hole_l1', 'valid_l1', 'g_adv'}).
+    (total, {'hole_l1', 'valid_l1', 'g_adv'[, 'unseen_l1']}).
   """
   hole = hole_l1(pred, target, masks)
   valid = valid_l1(pred, target, masks)
   adv = generator_adversarial_loss(loss_cfg.adversarial, fake_logits)
   total = (loss_cfg.hole_weight * hole + loss_cfg.valid_weight * valid
            + loss_cfg.adversarial_weight * adv)
-  return total, {"hole_l1": hole, "valid_l1": valid, "g_adv": adv}
+  parts = {"hole_l1": hole, "valid_l1": valid, "g_adv": adv}
+  if unseen is not None and loss_cfg.unseen_weight:
+    # Over a good prior most of the hole is already right to a level or two, where L1's
+    # gradient is a full-size random sign; this term keeps what propagation could not fill
+    # from drowning in that noise.
+    parts["unseen_l1"] = hole_l1(pred, target, unseen)
+    total = total + loss_cfg.unseen_weight * parts["unseen_l1"]
+  return total, parts

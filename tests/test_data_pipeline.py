@@ -260,3 +260,41 @@ def test_unusable_videos_at_indexing(tmp_path, caplog):
   # Object masks need annotations: this dataset has none.
   with pytest.raises(DataError, match="missing annotation"):
     pipeline.train_iterator(_config(mask_source="objects", on_error="raise"), root=root, seed=0)
+
+
+def _prior_config(**data):
+  c = _config(sampling="consecutive", mask_source="mix", **data)
+  c.model.prior = "propagation"
+  return c
+
+
+def test_prior_batches_carry_the_propagated_frames(synth_root):
+  """The prior equals the ground truth outside the hole, is filled inside, and is blind to it."""
+  it = pipeline.train_iterator(_prior_config(), root=synth_root, seed=1)
+  index, _ = _clean_index(synth_root)
+  for _ in range(2):
+    batch = next(it)
+    assert set(batch) == {"frames", "masks", "prior", "unseen"}
+    assert batch["prior"].shape == batch["frames"].shape and batch["prior"].dtype == np.float32
+    assert batch["unseen"].shape == batch["masks"].shape
+    outside = np.broadcast_to(batch["masks"] == 0, batch["frames"].shape)
+    np.testing.assert_array_equal(batch["prior"][outside], batch["frames"][outside])
+    assert not np.any((batch["unseen"] > 0) & (batch["masks"] == 0))  # unseen lies in the hole
+    for _, frames, _ in _identify(batch, index):
+      assert frames == list(range(frames[0], frames[0] + 5))  # consecutive
+  it.close()
+
+
+def test_prior_batches_restore_exactly(synth_root):
+  config = _prior_config()
+  it = pipeline.train_iterator(config, root=synth_root, seed=2)
+  next(it)
+  state = it.get_state()
+  want = next(it)
+  it.close()
+  again = pipeline.train_iterator(config, root=synth_root, seed=2)
+  again.set_state(state)
+  got = next(again)
+  again.close()
+  for key in want:
+    np.testing.assert_array_equal(got[key], want[key])

@@ -185,6 +185,25 @@ def test_generator_matches_torch_tiny(encoder_input, mask_mode):
   np.testing.assert_allclose(got, want, atol=TOL, rtol=0)
 
 
+@pytest.mark.parametrize("residual", [True, False])
+def test_prior_generator_matches_torch(residual):
+  """A prior-refining, half-width generator: both take the prior and unseen inputs."""
+  config = tiny(prior="propagation", residual=residual, conv_width=16)
+  params = random_variables(config, seed=3, gain=TINY_GAIN)[0]["params"]
+  frames, masks = random_clip(config, batch=2, frames=3)
+  rng = np.random.default_rng(4)
+  prior = rng.uniform(-1, 1, frames.shape).astype(np.float32)
+  unseen = masks * (rng.uniform(size=masks.shape) < 0.5).astype(np.float32)
+  with torch.no_grad():
+    want = torch_generator_from_params(config, params)(
+        to_nchw(frames), to_nchw(masks), to_nchw(prior), to_nchw(unseen))
+  want = want.numpy().transpose(0, 1, 3, 4, 2)
+  got = np.asarray(jax.jit(generator_from_config(config.model).apply)(
+      {"params": params}, frames, masks, prior, unseen))
+  assert np.isfinite(want).all() and want.std() > 0.05
+  np.testing.assert_allclose(got, want, atol=TOL, rtol=0)
+
+
 def test_hole_mode_changes_the_output():
   """The parity above exercises the key mask: 'hole' and 'none' differ on a partial hole."""
   frames, masks = random_clip(tiny(), batch=1, frames=2)

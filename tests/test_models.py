@@ -435,3 +435,63 @@ def test_add_bias_gradient_matches_plain_autodiff(shape, seed):
   np.testing.assert_allclose(add_bias(x, bias), x + bias)
   for g, w in zip(got, want):
     np.testing.assert_allclose(g, w, rtol=1e-5, atol=1e-5)
+
+
+# ---------------------------------------------------------------- the propagation prior
+def _prior_inputs(seed=0, t=3, size=16):
+  rng = np.random.default_rng(seed)
+  frames = rng.uniform(-1, 1, (1, t, size, size, 3)).astype(np.float32)
+  masks = np.zeros((1, t, size, size, 1), np.float32)
+  masks[:, :, 4:12, 2:10] = 1
+  prior = np.where(masks > 0, rng.uniform(-1, 1, frames.shape), frames).astype(np.float32)
+  unseen = masks * (rng.uniform(size=masks.shape) < 0.3)
+  return frames, masks, prior, unseen.astype(np.float32)
+
+
+def _prior_generator(**kw):
+  return Generator(channels=8, blocks=1, patch_sizes=((4, 4), (2, 2)), conv_width=8,
+                   prior="propagation", **kw)
+
+
+def test_untrained_residual_generator_returns_the_prior_exactly():
+  frames, masks, prior, unseen = _prior_inputs()
+  gen = _prior_generator()
+  variables = gen.init(jax.random.key(0), frames, masks, prior, unseen)
+  np.testing.assert_array_equal(np.asarray(gen.apply(variables, frames, masks, prior, unseen)),
+                                prior)
+  # ... and it learns: the zero-initialised last conv still gets a gradient.
+  grads = jax.grad(lambda v: jnp.mean((gen.apply(v, frames, masks, prior, unseen) - frames) ** 2))(
+      variables)
+  assert np.abs(np.asarray(grads["params"]["decoder"]["conv_6"]["kernel"])).max() > 0
+
+
+def test_prior_generator_reads_prior_and_unseen_but_not_the_hole():
+  frames, masks, prior, unseen = _prior_inputs()
+  gen = _prior_generator(residual=False)
+  variables = gen.init(jax.random.key(1), frames, masks, prior, unseen)
+  variables = jax.tree.map(lambda a: a * 10.0, variables)  # N(0, 0.2): outputs that react
+  out = np.asarray(gen.apply(variables, frames, masks, prior, unseen))
+  other = np.where(masks > 0, -frames, frames)
+  np.testing.assert_array_equal(np.asarray(gen.apply(variables, other, masks, prior, unseen)), out)
+  assert np.abs(np.asarray(gen.apply(variables, frames, masks, -prior, unseen)) - out).max() > 1e-3
+  assert np.abs(np.asarray(gen.apply(variables, frames, masks, prior, 1 - unseen)) - out).max() > 1e-3
+
+
+def test_prior_inputs_are_required_exactly_when_configured():
+  frames, masks, prior, unseen = _prior_inputs()
+  with pytest.raises(ValueError, match="needs the `prior`"):
+    _prior_generator().init(jax.random.key(0), frames, masks)
+  plain = Generator(channels=8, blocks=1, patch_sizes=((4, 4), (2, 2)))
+  with pytest.raises(ValueError, match="prior='none'"):
+    plain.init(jax.random.key(0), frames, masks, prior, unseen)
+
+
+def test_conv_width_sets_the_encoder_and_decoder_widths():
+  frames, masks, prior, unseen = _prior_inputs()
+  params = _prior_generator().init(jax.random.key(0), frames, masks, prior, unseen)["params"]
+  assert params["encoder"]["conv_0"]["kernel"].shape == (3, 3, 3 + 1 + 3 + 1, 8)
+  assert params["encoder"]["conv_4"]["kernel"].shape == (3, 3, 8, 16)
+  assert params["decoder"]["conv_0"]["kernel"].shape == (3, 3, 8, 16)
+  assert params["decoder"]["conv_2"]["kernel"].shape == (3, 3, 16, 8)
+  assert params["decoder"]["conv_4"]["kernel"].shape == (3, 3, 8, 8)
+  assert params["decoder"]["conv_6"]["kernel"].shape == (3, 3, 8, 3)

@@ -58,13 +58,15 @@ class ClipSpec:
   categories: tuple[str, ...]
   recipe: masks_lib.RandomMaskRecipe
   on_error: str
+  prior: bool = False  # also emit the flow-propagated frames and the unseen mask
 
   @classmethod
   def from_config(cls, config) -> "ClipSpec":
     """Reads and checks the config; raises ValueError on values that cannot work."""
     d = config.data
-    if d.sampling not in ("sttn", "eq10"):
-      raise ValueError(f"data.sampling must be 'sttn' or 'eq10', got {d.sampling!r}")
+    if d.sampling not in ("sttn", "eq10", "consecutive"):
+      raise ValueError(
+          f"data.sampling must be 'sttn', 'eq10' or 'consecutive', got {d.sampling!r}")
     if d.sampling == "eq10" and d.num_neighbors + d.num_refs != d.num_frames:
       raise ValueError(f"data.sampling='eq10' makes clips of data.num_neighbors + data.num_refs = "
                        f"{d.num_neighbors + d.num_refs} frames but data.num_frames={d.num_frames}")
@@ -76,7 +78,8 @@ class ClipSpec:
                sampling=d.sampling, num_neighbors=d.num_neighbors, num_refs=d.num_refs,
                flip=bool(d.flip), mask_source=d.mask_source, mask_mix=float(d.mask_mix),
                dilate=int(d.dilate), categories=tuple(d.categories),
-               recipe=masks_lib.RandomMaskRecipe.from_config(d), on_error=d.on_error)
+               recipe=masks_lib.RandomMaskRecipe.from_config(d), on_error=d.on_error,
+               prior=config.model.prior == "propagation")
 
   @property
   def needs_labels(self) -> bool:
@@ -128,7 +131,7 @@ def _check_video(video: readers.ImageFolderVideo, spec: ClipSpec) -> None:
   if len(video) < spec.num_frames:
     raise DataError(os.path.dirname(video.frame_paths[0]),
                     f"video {video.name} has {len(video)} frames; clips need {spec.num_frames}")
-  if spec.needs_labels:
+  if spec.mask_source == "objects" or (spec.mask_source == "mix" and has_annotations(video)):
     video.check_labels()
   if video.clean_paths is not None:
     missing = [p for p in video.clean_paths if not os.path.exists(p)]
@@ -136,10 +139,17 @@ def _check_video(video: readers.ImageFolderVideo, spec: ClipSpec) -> None:
       raise DataError(missing[0], f"missing clean frame ({len(missing)} of {len(video)} missing)")
 
 
+def has_annotations(video: readers.ImageFolderVideo) -> bool:
+  """Whether the video comes with an annotation folder (real clips for random masks may not)."""
+  return video.label_paths is not None and os.path.isdir(os.path.dirname(video.label_paths[0]))
+
+
 def sample_indices(rng: np.random.Generator, length: int, spec: ClipSpec) -> list[int]:
   """The frame indices of one training clip by `spec.sampling`."""
   if spec.sampling == "eq10":
     return sampling.eq10_clip(rng, length, spec.num_neighbors, spec.num_refs)
+  if spec.sampling == "consecutive":
+    return sampling.consecutive_clip(rng, length, spec.num_frames)
   return sampling.sttn_clip(rng, length, spec.num_frames)
 
 
@@ -197,15 +207,30 @@ def make_train_clip(video: readers.ImageFolderVideo, rng: np.random.Generator, s
   The ground truth is the clean background when the video has one, else the frames.
   """
   indices = sample_indices(rng, len(video), spec)
+  # With 'mix', videos without annotations (e.g. real clips) always get random masks.
   objects = spec.mask_source == "objects" or (
-      spec.mask_source == "mix" and rng.random() < spec.mask_mix)
+      spec.mask_source == "mix" and rng.random() < spec.mask_mix and has_annotations(video))
   masks = make_masks(rng, video, indices, spec, objects=objects)
   frames = read_frames(video, indices, spec.width, spec.height,
                        clean=video.clean_paths is not None)
   if spec.flip and rng.random() < 0.5:
     frames, masks = frames[:, :, ::-1], masks[:, :, ::-1]
-  return {"frames": np.ascontiguousarray(frames),
+  clip = {"frames": np.ascontiguousarray(frames),
           "masks": np.ascontiguousarray(masks[..., None].astype(np.uint8))}
+  if spec.prior:
+    clip.update(prior_inputs(clip["frames"], masks))
+  return clip
+
+
+def prior_inputs(frames: np.ndarray, masks: np.ndarray) -> dict[str, np.ndarray]:
+  """The propagation prior of a clip, uint8: `prior` (T, H, W, 3) and `unseen` (T, H, W, 1).
+
+  Deterministic (OpenCV's DIS and RANSAC draw no random numbers of their own), and blind to the
+  content under the mask, so computing it from the ground truth leaks nothing.
+  """
+  from dgan_jax.removal.propagation import propagate
+  result = propagate(np.ascontiguousarray(frames), np.ascontiguousarray(masks.astype(bool)))
+  return {"prior": result.frames, "unseen": result.unseen[..., None].astype(np.uint8)}
 
 
 class _VideoIndices(grain.RandomAccessDataSource):
@@ -255,7 +280,8 @@ def to_model_range(frames_uint8: np.ndarray) -> np.ndarray:
 class TrainIterator:
   """Infinite iterator of training batches with a JSON-serialisable, restorable state.
 
-  Yields `{'frames': float32 (B, T, H, W, 3) in [-1, 1], 'masks': float32 (B, T, H, W, 1)}`.
+  Yields `{'frames': float32 (B, T, H, W, 3) in [-1, 1], 'masks': float32 (B, T, H, W, 1)}`,
+  plus `prior` (B, T, H, W, 3) in [-1, 1] and `unseen` (B, T, H, W, 1) with a propagation prior.
   `skipped` counts the clips dropped under `on_error='skip'` (also part of the state).
   """
 
@@ -294,8 +320,12 @@ class TrainIterator:
         continue
       in_a_row = 0
       clips.append(clip)
-    return {"frames": to_model_range(np.stack([c["frames"] for c in clips])),
-            "masks": np.stack([c["masks"] for c in clips]).astype(np.float32)}
+    batch = {"frames": to_model_range(np.stack([c["frames"] for c in clips])),
+             "masks": np.stack([c["masks"] for c in clips]).astype(np.float32)}
+    if "prior" in clips[0]:
+      batch.update(prior=to_model_range(np.stack([c["prior"] for c in clips])),
+                   unseen=np.stack([c["unseen"] for c in clips]).astype(np.float32))
+    return batch
 
   def get_state(self) -> dict:
     """The position in the sample order (grain's state, as JSON data) and the skip count."""
@@ -317,7 +347,8 @@ def train_iterator(config, *, root: str, seed: int, process_index: int = 0,
 
   Args:
     config: the full config (`data`, `model.height/width`, `train.batch_size`).
-    root: the dataset root (`<root>/<config.data.split>/...` for YouTube-VOS).
+    root: the dataset root (`<root>/<config.data.split>/...` for YouTube-VOS); the same split
+      of every `config.data.extra_roots` folder (same format) is added to it.
     seed: the sample-order seed, a non-negative 32-bit integer.
     process_index: this process (`jax.process_index()`); it reads a disjoint block of videos.
     process_count: `jax.process_count()`; the global batch is split evenly across processes.
@@ -332,8 +363,9 @@ def train_iterator(config, *, root: str, seed: int, process_index: int = 0,
                      f"{process_count} processes")
   if not 0 <= seed < 2 ** 31:
     raise ValueError(f"seed must be in [0, 2**31), got {seed}")
-  dataset = open_dataset(config, root, config.data.split)
-  videos = index_videos(dataset, spec)
+  datasets = [open_dataset(config, r, config.data.split) for r in (root, *config.data.extra_roots)]
+  videos = [v for dataset in datasets for v in index_videos(dataset, spec)]
+  dataset = " + ".join(repr(d) for d in datasets)
   if len(videos) < process_count:
     raise DataError(root, f"{len(videos)} videos cannot be shared by {process_count} processes")
   sampler = grain.IndexSampler(
@@ -341,7 +373,7 @@ def train_iterator(config, *, root: str, seed: int, process_index: int = 0,
                                                     drop_remainder=True),
       shuffle=True, num_epochs=None, seed=seed)
   loader = grain.DataLoader(
-      data_source=_VideoIndices(f"{dataset!r}, {len(videos)} usable", len(videos)),
+      data_source=_VideoIndices(f"{dataset}, {len(videos)} usable", len(videos)),
       sampler=sampler, operations=[_DecodeClip(videos, spec)],
       worker_count=int(config.data.workers), read_options=_READ_OPTIONS)
   return TrainIterator(loader, config.train.batch_size // process_count)
@@ -359,7 +391,8 @@ def eval_clips(config, *, root: str, split: str = "valid", num_clips: int, seed:
   Returns:
     `frames` float32 (N, T, H, W, 3) in [-1, 1] (the recorded frames), `masks` float32
     (N, T, H, W, 1) in {0, 1}, and `clean` float32 (N, T, H, W, 3) in [-1, 1] when the dataset has
-    the clean background (then the ground truth to compare with).
+    the clean background (then the ground truth to compare with); with a propagation prior also
+    `prior` and `unseen` (see `prior_inputs`).
   """
   spec = ClipSpec.from_config(config)
   spec = dataclasses.replace(spec, flip=False)
@@ -375,7 +408,12 @@ def eval_clips(config, *, root: str, split: str = "valid", num_clips: int, seed:
     indices = sample_indices(rng, len(video), spec)
     masks = make_masks(rng, video, indices, spec, objects=spec.mask_source != "random")
     out["masks"].append(masks[..., None].astype(np.float32))
-    out["frames"].append(to_model_range(read_frames(video, indices, spec.width, spec.height)))
+    frames = read_frames(video, indices, spec.width, spec.height)
+    out["frames"].append(to_model_range(frames))
+    if spec.prior:
+      prior = prior_inputs(frames, masks)
+      out.setdefault("prior", []).append(to_model_range(prior["prior"]))
+      out.setdefault("unseen", []).append(prior["unseen"].astype(np.float32))
     if has_clean:
       out["clean"].append(to_model_range(
           read_frames(video, indices, spec.width, spec.height, clean=True)))

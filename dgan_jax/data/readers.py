@@ -4,6 +4,10 @@ Nothing here loads a whole video: a reader lists file names once and decodes fra
 is asked for, so the same objects serve training (a few frames of a long video) and streaming
 inference (frame after frame).
 
+Frame sources: `ImageFolderVideo` (a frame folder), `VideoFile` and `ArrayVideo` (in memory) share
+the interface object removal (`dgan_jax.removal`) streams from: `len()`, `frame(i)` (RGB uint8),
+`names` (one per frame, for output files), `fps` and `fork()` (a second, independent cursor).
+
 Images are decoded with Pillow rather than OpenCV because Pillow refuses a truncated JPEG
 (OpenCV silently returns the decoded part with a grey bottom) and reports the real bit depth of
 a PNG (OpenCV and Pillow both quietly reduce 16-bit colour PNGs to 8 bits otherwise). Frames must
@@ -25,6 +29,7 @@ from PIL import Image, UnidentifiedImageError
 from dgan_jax.data.errors import DataError
 
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png")
+FOLDER_FPS = 30.0  # frame rate assumed for image folders and arrays (they store none)
 _HIGH_DEPTH_MODES = ("I;16", "I;16B", "I;16L", "I;16N", "I", "F")
 
 
@@ -44,8 +49,8 @@ def _stem(path: str) -> str:
   return os.path.splitext(os.path.basename(path))[0]
 
 
-def _open_image(path: str) -> Image.Image:
-  """Opens and fully decodes an image; returns it with the bit depth it was stored with."""
+def _decode(path: str) -> tuple[Image.Image, str]:
+  """Opens and fully decodes an image: (image, the raw modes of its undecoded tiles)."""
   try:
     image = Image.open(path)
   except FileNotFoundError:
@@ -58,6 +63,12 @@ def _open_image(path: str) -> Image.Image:
     image.load()
   except (OSError, SyntaxError, ValueError) as e:
     raise DataError(path, f"corrupt image ({e})") from None
+  return image, raw_modes
+
+
+def _open_image(path: str) -> Image.Image:
+  """Opens and fully decodes an 8-bit image; returns it with the bit depth it was stored with."""
+  image, raw_modes = _decode(path)
   if image.mode in _HIGH_DEPTH_MODES or ";16" in raw_modes:
     raise DataError(path, f"16-bit image (mode {image.mode}, raw {raw_modes}); "
                     "8-bit images are needed")
@@ -105,6 +116,25 @@ def read_ids(path: str) -> np.ndarray:
   return np.asarray(image)
 
 
+def read_mask_values(path: str) -> tuple[np.ndarray, bool]:
+  """A removal mask image's values as stored, for `dgan_jax.removal.masks.binarize_mask`.
+
+  Unlike `read_ids`, any depth and mode is accepted (16-bit masks, RGB masks reduced to grey),
+  since removal only needs "is this pixel an object".
+
+  Returns:
+    (values (H, W): bool, uint8, uint16 or int32, whether the image is a palette of ids).
+
+  Raises:
+    DataError: missing, corrupt or truncated file.
+  """
+  image, _ = _decode(path)
+  palette = image.mode == "P"
+  if not palette and image.mode not in ("1", "L", "I;16", "I"):
+    image = image.convert("L")
+  return np.asarray(image), palette
+
+
 @dataclasses.dataclass(frozen=True)
 class ImageFolderVideo:
   """A video stored as one image per frame, with optional per-frame labels and clean frames.
@@ -125,6 +155,19 @@ class ImageFolderVideo:
 
   def __len__(self) -> int:
     return len(self.frame_paths)
+
+  @property
+  def names(self) -> list[str]:
+    """The frames' file names without extension."""
+    return [_stem(p) for p in self.frame_paths]
+
+  @property
+  def fps(self) -> float:
+    return FOLDER_FPS
+
+  def fork(self) -> "ImageFolderVideo":
+    """Files are read independently: the same object serves as a second cursor."""
+    return self
 
   def frame(self, i: int) -> np.ndarray:
     """Frame i, uint8 (H, W, 3) RGB."""
@@ -349,6 +392,15 @@ class VideoFile:
   def __len__(self) -> int:
     return self.num_frames
 
+  @property
+  def names(self) -> list[str]:
+    """Frame numbers, zero-padded (names for written frames)."""
+    return [f"{i:05d}" for i in range(self.num_frames)]
+
+  def fork(self) -> "VideoFile":
+    """A second capture of the same file, so reads ahead do not make this one seek."""
+    return VideoFile(self.path)
+
   def __getstate__(self):
     # A capture handle cannot be pickled (worker processes); it is reopened on first use.
     return {**self.__dict__, "_capture": None, "_next": 0}
@@ -372,3 +424,28 @@ class VideoFile:
     if self._capture is not None:
       self._capture.release()
       self._capture = None
+
+
+class ArrayVideo:
+  """In-memory RGB uint8 frames (T, H, W, 3) behind the frame-source interface.
+
+  Raises:
+    DataError: not uint8 (T, H, W, 3).
+  """
+
+  def __init__(self, frames: np.ndarray, name: str = "frames"):
+    frames = np.asarray(frames)
+    if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
+      raise DataError(name, f"frames must be uint8 (T, H, W, 3), got {frames.dtype} {frames.shape}")
+    self.frames = frames
+    self.names = [f"{i:05d}" for i in range(len(frames))]
+    self.fps = FOLDER_FPS
+
+  def __len__(self) -> int:
+    return len(self.frames)
+
+  def frame(self, i: int) -> np.ndarray:
+    return self.frames[i]
+
+  def fork(self) -> "ArrayVideo":
+    return self

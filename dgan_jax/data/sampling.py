@@ -24,6 +24,17 @@ def sttn_clip(rng: np.random.Generator, length: int, num_frames: int) -> list[in
     raise ValueError(f"a video of {length} frames cannot give a clip of {num_frames}")
   if rng.random() < 0.5:
     return sorted(int(i) for i in rng.choice(length, num_frames, replace=False))
+  return consecutive_clip(rng, length, num_frames)
+
+
+def consecutive_clip(rng: np.random.Generator, length: int, num_frames: int) -> list[int]:
+  """`num_frames` consecutive frames from a uniform start (what flow propagation sees at removal).
+
+  Raises:
+    ValueError: the video has fewer than `num_frames` frames.
+  """
+  if length < num_frames:
+    raise ValueError(f"a video of {length} frames cannot give a clip of {num_frames}")
   start = int(rng.integers(0, length - num_frames + 1))
   return list(range(start, start + num_frames))
 

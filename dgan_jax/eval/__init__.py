@@ -2,7 +2,7 @@
 
 - `metrics`: L1 % in the mask, PSNR / SSIM (frame and mask box, scikit-image), ATE / RPE (evo).
 - `baselines`: Telea, Navier-Stokes (OpenCV) and the temporal median; same signature as
-  `dgan_jax.inference.complete_frames` minus config and variables.
+  `dgan_jax.removal.complete_frames` minus config and variables.
 - `orb`: ORB keypoints in the occluded region and the ORB feature percentage.
 - `inpainting`: the logic of `eval.py` (tables, CSV, figures).
 - `tum`: TUM RGB-D reader (association within 0.02 s) and writer.

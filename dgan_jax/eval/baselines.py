@@ -1,4 +1,4 @@
-"""Non-learned completion baselines with the signature of `inference.complete_frames` minus the model.
+"""Non-learned completion baselines with the signature of `removal.complete_frames` minus the model.
 
 All take frames uint8 (T, H, W, 3) RGB and masks bool (T, H, W) (True = remove) and return uint8
 (T, H, W, 3), identical to the input outside the mask.

@@ -157,3 +157,39 @@ def attention_maps(config, variables, seq, path: str, head: int | None = None) -
       ax.set_yticks([])
   axes[1][0].set_ylabel(f"attention of the hole\n(head {head}, last block)", fontsize=8)
   return _save(fig, path)
+
+
+def _metric_key(metric: str) -> str:
+  """The metrics.jsonl key: 'eval_hole_l1' is accepted for the logged 'eval/hole_l1'."""
+  return "eval/" + metric[len("eval_"):] if metric.startswith("eval_") else metric
+
+
+def learning_curves(workdirs: dict, out_png: str, metric: str = "eval_hole_l1") -> str:
+  """One line per run: a metric of its `metrics.jsonl` against the training step.
+
+  Args:
+    workdirs: {label: training workdir}.
+    out_png: the PNG to write.
+    metric: a metrics.jsonl key ('eval/hole_l1', 'g_loss', ...); 'eval_x' means 'eval/x'.
+
+  Raises:
+    ValueError: a workdir without metrics.jsonl or without a single record of the metric.
+  """
+  from dgan_jax.train.logging import METRICS_FILE, read_metrics
+  key = _metric_key(metric)
+  fig, ax = plt.subplots(figsize=(6.5, 4))
+  for label, workdir in workdirs.items():
+    if not os.path.isfile(os.path.join(workdir, METRICS_FILE)):
+      raise ValueError(f"{workdir}: no {METRICS_FILE} (not a training workdir)")
+    points = sorted((r["step"], r[key]) for r in read_metrics(workdir) if key in r)
+    if not points:
+      raise ValueError(f"{os.path.join(workdir, METRICS_FILE)}: no {key!r} records")
+    steps, values = zip(*points)
+    ax.plot(steps, values, "o-" if len(points) < 30 else "-", ms=3, label=label)
+  ax.set_xlabel("training step")
+  ax.set_ylabel(key)
+  ax.set_title(f"{key} during training")
+  ax.grid(alpha=0.3)
+  ax.legend(fontsize=8)
+  os.makedirs(os.path.dirname(os.path.abspath(out_png)), exist_ok=True)
+  return _save(fig, out_png)

@@ -6,7 +6,7 @@ Methods (rows):
 - masked: RGB unchanged, depth zeroed under the mask (the person's depth cannot enter the map).
 - telea: RGB inpainted by OpenCV's Telea under the mask, depth zeroed under the mask.
 - temporal: RGB from the temporal median baseline, depth zeroed under the mask.
-- dgan: RGB completed by the checkpoint (`dgan_jax.inference.complete_frames`), depth zeroed.
+- dgan: RGB completed by the checkpoint (`dgan_jax.removal.complete_frames`), depth zeroed.
 Depth is zeroed under the mask for every completion method: only the RGB is inpainted (as in the
 paper), so ORB-SLAM3 uses the completed features as depth-less points matched to the map.
 
@@ -177,8 +177,8 @@ def complete_rgb(method: str, rgb, masks, config=None, variables=None) -> np.nda
   if method == "temporal":
     return baselines.temporal_median(rgb, masks)
   if method == "dgan":
-    from dgan_jax import inference
-    return inference.complete_frames(config, variables, rgb, masks)
+    from dgan_jax import removal
+    return removal.complete_frames(config, variables, rgb, masks)
   raise ValueError(f"unknown method {method!r}; choose from {METHODS}")
 
 

@@ -1,4 +1,5 @@
-"""ONNX export of the generator: inputs `masked_frames`, `masks`, output `pred`; B and T dynamic.
+"""ONNX export of the generator: inputs `masked_frames`, `masks` (and, for a model with a
+propagation prior, `prior`, `unseen`), output `pred`; B and T dynamic.
 
 Route: the PyTorch mirror (`torch_model.TorchGenerator`, checked against the JAX model to 1e-4)
 through `torch.onnx.export(..., dynamo=True)` with `dynamic_shapes`. Why this one:
@@ -18,7 +19,13 @@ import ml_collections
 
 OPSET = 18
 INPUT_NAMES = ("masked_frames", "masks")
+PRIOR_INPUT_NAMES = ("prior", "unseen")
 OUTPUT_NAME = "pred"
+
+
+def input_names(config: ml_collections.ConfigDict) -> tuple[str, ...]:
+  """The graph's input names for `config.model` (channels-first (B, T, C, H, W) each)."""
+  return INPUT_NAMES + (PRIOR_INPUT_NAMES if config.model.prior == "propagation" else ())
 
 
 def export_onnx(config: ml_collections.ConfigDict, params: dict, path: str,
@@ -41,15 +48,16 @@ def export_onnx(config: ml_collections.ConfigDict, params: dict, path: str,
 
   model = torch_generator_from_params(config, params)
   m = config.model
-  example = (torch.zeros(1, example_frames, 3, m.height, m.width),
-             torch.zeros(1, example_frames, 1, m.height, m.width))
+  names = input_names(config)
+  channels = {"masked_frames": 3, "masks": 1, "prior": 3, "unseen": 1}
+  example = tuple(torch.zeros(1, example_frames, channels[n], m.height, m.width) for n in names)
   batch, frames = torch.export.Dim("batch"), torch.export.Dim("frames")
-  dynamic = {name: {0: batch, 1: frames} for name in INPUT_NAMES}
+  dynamic = {name: {0: batch, 1: frames} for name in names}
 
   def write(tmp: str) -> None:
     with warnings.catch_warnings():
       warnings.simplefilter("ignore")  # the exporter's FutureWarnings about its own internals
-      torch.onnx.export(model, example, tmp, input_names=list(INPUT_NAMES),
+      torch.onnx.export(model, example, tmp, input_names=list(names),
                         output_names=[OUTPUT_NAME], opset_version=OPSET, dynamo=True,
                         dynamic_shapes=dynamic, external_data=False, verbose=False)
     onnx.checker.check_model(tmp)

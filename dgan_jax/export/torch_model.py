@@ -134,50 +134,67 @@ class TorchGenerator(nn.Module):
     patch_sizes: (width, height) per head.
     encoder_input: 'rgb' (the release) or 'rgb+mask' (the mask as a fourth input channel).
     mask_mode: 'none' or 'hole'.
+    conv_width: base width w of the encoder/decoder convs (w, w, 2w | 2w, w, w); 64 released.
+    prior: 'none', or 'propagation': `forward` also takes the propagated frames and the unseen
+      mask (two more encoder input blocks, 3 + 1 channels, after the masked frame and mask).
+    residual: with a prior, the output is prior + the last conv (no tanh).
   """
 
   def __init__(self, channels: int = 256, blocks: int = 8,
                patch_sizes: Sequence[tuple[int, int]] = ((64, 64), (32, 32), (16, 16), (8, 8)),
-               encoder_input: str = "rgb+mask", mask_mode: str = "hole"):
+               encoder_input: str = "rgb+mask", mask_mode: str = "hole", conv_width: int = 64,
+               prior: str = "none", residual: bool = True):
     super().__init__()
     if encoder_input not in ("rgb", "rgb+mask"):
       raise ValueError(f"encoder_input must be 'rgb' or 'rgb+mask', got {encoder_input!r}")
     if mask_mode not in ("none", "hole"):
       raise ValueError(f"mask_mode must be 'none' or 'hole', got {mask_mode!r}")
+    if prior not in ("none", "propagation"):
+      raise ValueError(f"prior must be 'none' or 'propagation', got {prior!r}")
     self.encoder_input = encoder_input
-    in_channels = 4 if encoder_input == "rgb+mask" else 3
+    self.uses_prior = prior == "propagation"
+    self.residual = self.uses_prior and residual
+    in_channels = (4 if encoder_input == "rgb+mask" else 3) + (4 if self.uses_prior else 0)
+    w = conv_width
     self.encoder = nn.Sequential(
-        nn.Conv2d(in_channels, 64, kernel_size=3, stride=2, padding=1), _leaky(),
-        nn.Conv2d(64, 64, kernel_size=3, stride=1, padding=1), _leaky(),
-        nn.Conv2d(64, 128, kernel_size=3, stride=2, padding=1), _leaky(),
-        nn.Conv2d(128, channels, kernel_size=3, stride=1, padding=1), _leaky())
+        nn.Conv2d(in_channels, w, kernel_size=3, stride=2, padding=1), _leaky(),
+        nn.Conv2d(w, w, kernel_size=3, stride=1, padding=1), _leaky(),
+        nn.Conv2d(w, 2 * w, kernel_size=3, stride=2, padding=1), _leaky(),
+        nn.Conv2d(2 * w, channels, kernel_size=3, stride=1, padding=1), _leaky())
     # A plain Sequential cannot pass the mask along; ModuleList keeps the keys `transformer.{i}`.
     self.transformer = nn.ModuleList(
         [TransformerBlock(channels, patch_sizes, mask_mode) for _ in range(blocks)])
     self.decoder = nn.Sequential(
-        Upsample2xConv(channels, 128), _leaky(),
-        nn.Conv2d(128, 64, kernel_size=3, stride=1, padding=1), _leaky(),
-        Upsample2xConv(64, 64), _leaky(),
-        nn.Conv2d(64, 3, kernel_size=3, stride=1, padding=1))
+        Upsample2xConv(channels, 2 * w), _leaky(),
+        nn.Conv2d(2 * w, w, kernel_size=3, stride=1, padding=1), _leaky(),
+        Upsample2xConv(w, w), _leaky(),
+        nn.Conv2d(w, 3, kernel_size=3, stride=1, padding=1))
 
-  def forward(self, masked_frames: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
-    """masked_frames (B, T, 3, H, W) in [-1, 1] with holes already 0; masks (B, T, 1, H, W).
+  def forward(self, masked_frames: torch.Tensor, masks: torch.Tensor,
+              prior: torch.Tensor | None = None, unseen: torch.Tensor | None = None
+              ) -> torch.Tensor:
+    """masked_frames (B, T, 3, H, W) in [-1, 1] with holes already 0; masks (B, T, 1, H, W);
+    with a prior also prior (B, T, 3, H, W) in [-1, 1] and unseen (B, T, 1, H, W).
 
     Returns:
-      The tanh output (B, T, 3, H, W), before compositing.
+      The output (B, T, 3, H, W) before compositing: tanh, or prior + correction (residual).
     """
     _, t, _, h, w = masked_frames.shape
     x = masked_frames.reshape(-1, 3, h, w)
     m = masks.reshape(-1, 1, h, w)
     if self.encoder_input == "rgb+mask":
       x = torch.cat([x, m], dim=1)
+    if self.uses_prior:
+      if prior is None or unseen is None:
+        raise ValueError("this generator refines a prior: pass `prior` and `unseen`")
+      x = torch.cat([x, prior.reshape(-1, 3, h, w), unseen.reshape(-1, 1, h, w)], dim=1)
     feats = self.encoder(x)
     # Nearest 1/4: feature pixel (i, j) takes mask pixel (4i, 4j).
     feat_mask = F.interpolate(m, size=(h // FEATURE_STRIDE, w // FEATURE_STRIDE), mode="nearest")
     for block in self.transformer:
       feats = block(feats, feat_mask, t)
-    out = torch.tanh(self.decoder(feats))
-    return out.reshape(-1, t, 3, h, w)
+    out = self.decoder(feats).reshape(-1, t, 3, h, w)
+    return prior + out if self.residual else torch.tanh(out)
 
 
 class TorchTPatchGAN(nn.Module):
@@ -214,7 +231,8 @@ def build_torch_generator(config: ml_collections.ConfigDict) -> TorchGenerator:
   m = config.model
   return TorchGenerator(channels=m.channels, blocks=m.blocks,
                         patch_sizes=tuple(tuple(p) for p in m.patch_sizes),
-                        encoder_input=m.encoder_input, mask_mode=m.mask_mode).eval()
+                        encoder_input=m.encoder_input, mask_mode=m.mask_mode,
+                        conv_width=m.conv_width, prior=m.prior, residual=m.residual).eval()
 
 
 def build_torch_discriminator(config: ml_collections.ConfigDict,

@@ -1,9 +1,11 @@
 """Dynamic-GAN networks: the generator (encoder, patch attention, decoder) and the T-PatchGAN."""
 
 from dgan_jax.models.discriminator import TPatchGAN, discriminator_from_config
-from dgan_jax.models.generator import Generator, check_inputs, check_input_size, generator_from_config
+from dgan_jax.models.generator import (Generator, check_inputs, check_input_size, example_inputs,
+                                       generator_from_config)
 
 __all__ = [
     "Generator", "TPatchGAN", "check_input_size", "check_inputs", "discriminator_from_config",
+    "example_inputs",
     "generator_from_config",
 ]

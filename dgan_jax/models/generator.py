@@ -4,6 +4,12 @@ Inputs are channels-last: frames (B, T, H, W, 3) in [-1, 1], masks (B, T, H, W, 
 (1 = hole). The encoder sees the masked frames (holes set to 0) and, with
 `encoder_input='rgb+mask'`, the mask as a fourth channel. Parameter names mirror the release's
 state_dict keys (see dgan_jax/export/) so checkpoints move both ways.
+
+With `prior='propagation'` the network refines a prior instead of painting from nothing: the
+encoder also sees the propagated frames (`prior`, real background pixels carried in from other
+frames, `dgan_jax.removal.propagation`) and the mask of what no frame showed (`unseen`), and with
+`residual=True` the decoder's last conv is a zero-initialised correction added to the prior (no
+tanh), so the untrained network returns the prior exactly. `prior='none'` is the paper's network.
 """
 
 from __future__ import annotations
@@ -53,27 +59,38 @@ def check_inputs(frames, masks, patch_sizes: Sequence[tuple[int, int]]) -> None:
 
 
 class Encoder(nn.Module):
-  """encoder.0/2/4/6: 3x3 convs 64 (s2), 64, 128 (s2), channels; LeakyReLU after each."""
+  """encoder.0/2/4/6: 3x3 convs w (s2), w, 2w (s2), channels; LeakyReLU after each (w = 64)."""
   channels: int
   dtype: jnp.dtype = jnp.float32
+  width: int = 64
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
-    x = leaky_relu(conv3x3(64, "conv_0", self.dtype, stride=2)(x))
-    x = leaky_relu(conv3x3(64, "conv_2", self.dtype)(x))
-    x = leaky_relu(conv3x3(128, "conv_4", self.dtype, stride=2)(x))
+    w = self.width
+    x = leaky_relu(conv3x3(w, "conv_0", self.dtype, stride=2)(x))
+    x = leaky_relu(conv3x3(w, "conv_2", self.dtype)(x))
+    x = leaky_relu(conv3x3(2 * w, "conv_4", self.dtype, stride=2)(x))
     return leaky_relu(conv3x3(self.channels, "conv_6", self.dtype)(x))
 
 
 class Decoder(nn.Module):
-  """decoder.0/2/4/6: (x2 upsample, conv 128), conv 64, (x2 upsample, conv 64), conv 3 -> tanh."""
+  """decoder.0/2/4/6: (x2 upsample, conv 2w), conv w, (x2 upsample, conv w), conv 3 -> tanh.
+
+  With `residual` the last conv starts at zero and its output is returned as is: a correction
+  to be added to the prior (a tanh would cap the sum's range and squash small corrections).
+  """
   dtype: jnp.dtype = jnp.float32
+  residual: bool = False
+  width: int = 64
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
-    x = leaky_relu(conv3x3(128, "conv_0", self.dtype)(upsample2x_align_corners(x)))
-    x = leaky_relu(conv3x3(64, "conv_2", self.dtype)(x))
-    x = leaky_relu(conv3x3(64, "conv_4", self.dtype)(upsample2x_align_corners(x)))
+    w = self.width
+    x = leaky_relu(conv3x3(2 * w, "conv_0", self.dtype)(upsample2x_align_corners(x)))
+    x = leaky_relu(conv3x3(w, "conv_2", self.dtype)(x))
+    x = leaky_relu(conv3x3(w, "conv_4", self.dtype)(upsample2x_align_corners(x)))
+    if self.residual:
+      return conv3x3(3, "conv_6", self.dtype, kernel_init=nn.initializers.zeros)(x)
     return jnp.tanh(conv3x3(3, "conv_6", self.dtype)(x))
 
 
@@ -85,34 +102,63 @@ class Generator(nn.Module):
 
   Attributes:
     channels: transformer width.
+    conv_width: base width w of the conv encoder / decoder (64 in the paper and the release);
+      their convs at 1/2 and full resolution dominate the cost of small models.
     blocks: number of (attention + feed-forward) blocks.
     patch_sizes: (width, height) per head, in feature pixels.
     encoder_input: 'rgb' or 'rgb+mask'.
     mask_mode: 'none' or 'hole'.
     dtype: compute dtype (params stay float32).
     remat: rematerialise each block in the backward pass.
+    prior: 'none' (the paper's network) or 'propagation' (refines propagated frames).
+    residual: with a prior, predict a zero-initialised correction added to the prior.
   """
   channels: int = 256
+  conv_width: int = 64
   blocks: int = 8
   patch_sizes: Sequence[tuple[int, int]] = ((64, 64), (32, 32), (16, 16), (8, 8))
   encoder_input: str = "rgb+mask"
   mask_mode: str = "hole"
   dtype: jnp.dtype = jnp.float32
   remat: bool = False
+  prior: str = "none"
+  residual: bool = True
 
   def setup(self):
-    self.encoder = Encoder(self.channels, self.dtype)
+    self.encoder = Encoder(self.channels, self.dtype, self.conv_width)
     block = nn.remat(TransformerBlock) if self.remat else TransformerBlock
     self.transformer = [block(self.channels, tuple(self.patch_sizes), self.mask_mode, self.dtype)
                         for _ in range(self.blocks)]
-    self.decoder = Decoder(self.dtype)
+    self.decoder = Decoder(self.dtype, residual=self.uses_prior and self.residual,
+                           width=self.conv_width)
 
-  def encode(self, frames: jax.Array, masks: jax.Array) -> jax.Array:
-    """(B, T, H, W, 3), (B, T, H, W, 1) -> features (B, T, H/4, W/4, C)."""
+  @property
+  def uses_prior(self) -> bool:
+    return self.prior == "propagation"
+
+  def _check_prior(self, prior, unseen, frames) -> None:
+    if not self.uses_prior:
+      if prior is not None or unseen is not None:
+        raise ValueError("prior/unseen given to a generator built with prior='none'")
+      return
+    if prior is None or unseen is None:
+      raise ValueError("a generator with prior='propagation' needs the `prior` frames and the "
+                       "`unseen` mask (dgan_jax.removal.propagation)")
+    if prior.shape != frames.shape or unseen.shape != frames.shape[:-1] + (1,):
+      raise ValueError(f"prior {tuple(prior.shape)} / unseen {tuple(unseen.shape)} do not match "
+                       f"frames {tuple(frames.shape)}")
+
+  def encode(self, frames: jax.Array, masks: jax.Array, prior: jax.Array | None = None,
+             unseen: jax.Array | None = None) -> jax.Array:
+    """(B, T, H, W, 3), (B, T, H, W, 1) [, prior (B, T, H, W, 3), unseen (B, T, H, W, 1)]
+    -> features (B, T, H/4, W/4, C)."""
+    self._check_prior(prior, unseen, frames)
     b, t, h, w, _ = frames.shape
     x = frames * (1.0 - masks)
     if self.encoder_input == "rgb+mask":
       x = jnp.concatenate([x, masks], axis=-1)
+    if self.uses_prior:
+      x = jnp.concatenate([x, prior, unseen], axis=-1)
     x = x.astype(self.dtype).reshape(b * t, h, w, x.shape[-1])
     feats = self.encoder(x)
     return feats.reshape(b, t, *feats.shape[1:])
@@ -124,21 +170,55 @@ class Generator(nn.Module):
       feats = block(feats, feat_mask)
     return feats
 
-  def decode(self, feats: jax.Array) -> jax.Array:
-    """Features (B, T, h, w, C) -> predicted frames (B, T, 4h, 4w, 3) in [-1, 1], float32."""
+  def decode(self, feats: jax.Array, prior: jax.Array | None = None) -> jax.Array:
+    """Features (B, T, h, w, C) -> predicted frames (B, T, 4h, 4w, 3), float32.
+
+    In [-1, 1] (tanh), or with a residual prior `prior` + the decoded correction.
+    """
     b, t = feats.shape[:2]
     out = self.decoder(feats.reshape(b * t, *feats.shape[2:]))
-    return out.reshape(b, t, *out.shape[1:]).astype(jnp.float32)
+    out = out.reshape(b, t, *out.shape[1:]).astype(jnp.float32)
+    if self.uses_prior and self.residual:
+      if prior is None:
+        raise ValueError("a residual generator decodes a correction: pass the `prior` frames")
+      return prior.astype(jnp.float32) + out
+    return out
 
-  def __call__(self, frames: jax.Array, masks: jax.Array) -> jax.Array:
+  def __call__(self, frames: jax.Array, masks: jax.Array, prior: jax.Array | None = None,
+               unseen: jax.Array | None = None) -> jax.Array:
     check_inputs(frames, masks, self.patch_sizes)
-    return self.decode(self.transform(self.encode(frames, masks), masks))
+    feats = self.transform(self.encode(frames, masks, prior, unseen), masks)
+    return self.decode(feats, prior)
 
 
 def generator_from_config(model: ml_collections.ConfigDict) -> Generator:
   """Builds the generator from `config.model`."""
   return Generator(
-      channels=model.channels, blocks=model.blocks,
+      channels=model.channels, conv_width=model.conv_width, blocks=model.blocks,
       patch_sizes=tuple(tuple(p) for p in model.patch_sizes),
       encoder_input=model.encoder_input, mask_mode=model.mask_mode,
-      dtype=jnp.bfloat16 if model.dtype == "bfloat16" else jnp.float32, remat=model.remat)
+      dtype=jnp.bfloat16 if model.dtype == "bfloat16" else jnp.float32, remat=model.remat,
+      prior=model.prior, residual=model.residual)
+
+
+def example_inputs(model: ml_collections.ConfigDict, batch: int = 1, frames: int = 1,
+                   size: tuple[int, int] | None = None, shapes_only: bool = False) -> dict:
+  """Zero keyword inputs of the generator for `config.model` (init, tracing, FLOP counts).
+
+  Args:
+    model: `config.model`.
+    batch, frames: leading dimensions.
+    size: (height, width); default the smallest size the patch sizes tile (parameter shapes
+      do not depend on it).
+    shapes_only: jax.ShapeDtypeStruct leaves instead of arrays.
+  """
+  if size is None:
+    patches = [tuple(p) for p in model.patch_sizes]
+    size = (FEATURE_STRIDE * math.lcm(*[ph for _, ph in patches]),
+            FEATURE_STRIDE * math.lcm(*[pw for pw, _ in patches]))
+  shapes = {"frames": 3, "masks": 1}
+  if model.prior == "propagation":
+    shapes.update(prior=3, unseen=1)
+  make = (lambda c: jax.ShapeDtypeStruct((batch, frames, *size, c), jnp.float32)) if shapes_only \
+      else (lambda c: jnp.zeros((batch, frames, *size, c), jnp.float32))
+  return {name: make(c) for name, c in shapes.items()}

@@ -59,6 +59,7 @@ class Conv2D(nn.Module):
     padding: ((top, bottom), (left, right)).
     dilation: (dh, dw) kernel dilation.
     dtype: compute dtype (params stay float32).
+    kernel_init: the kernel's initializer (STTN's N(0, 0.02) by default).
   """
   features: int
   kernel_size: tuple[int, int]
@@ -66,10 +67,11 @@ class Conv2D(nn.Module):
   padding: tuple[tuple[int, int], tuple[int, int]] = ((0, 0), (0, 0))
   dilation: tuple[int, int] = (1, 1)
   dtype: jnp.dtype = jnp.float32
+  kernel_init: nn.initializers.Initializer = KERNEL_INIT
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
-    kernel = self.param("kernel", KERNEL_INIT, (*self.kernel_size, x.shape[-1], self.features),
+    kernel = self.param("kernel", self.kernel_init, (*self.kernel_size, x.shape[-1], self.features),
                         jnp.float32)
     bias = self.param("bias", nn.initializers.zeros, (self.features,), jnp.float32)
     y = conv2d(x.astype(self.dtype), kernel.astype(self.dtype), self.strides, self.padding,
@@ -77,10 +79,11 @@ class Conv2D(nn.Module):
     return add_bias(y, bias.astype(self.dtype))
 
 
-def conv3x3(features: int, name: str, dtype, stride: int = 1, dilation: int = 1) -> Conv2D:
+def conv3x3(features: int, name: str, dtype, stride: int = 1, dilation: int = 1,
+            kernel_init: nn.initializers.Initializer = KERNEL_INIT) -> Conv2D:
   """3x3 conv with PyTorch's symmetric `padding=dilation` (XLA 'SAME' is asymmetric at stride 2)."""
   return Conv2D(features, (3, 3), strides=(stride, stride), padding=((dilation, dilation),) * 2,
-                dilation=(dilation, dilation), dtype=dtype, name=name)
+                dilation=(dilation, dilation), dtype=dtype, kernel_init=kernel_init, name=name)
 
 
 class PointwiseParams(nn.Module):

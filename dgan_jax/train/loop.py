@@ -58,15 +58,22 @@ def dataset_root(config: ml_collections.ConfigDict, workdir: str) -> str:
 def _generator_apply(model_json: str):
   """A jitted generator forward for one model config (cached: compiled once per config)."""
   model = generator_from_config(ml_collections.ConfigDict(json.loads(model_json)))
-  return jax.jit(lambda params, frames, masks: model.apply({"params": params}, frames, masks))
+  return jax.jit(lambda params, inputs: model.apply({"params": params}, **inputs))
 
 
-def predict(config: ml_collections.ConfigDict, g_params: Any, frames: np.ndarray,
-            masks: np.ndarray, batch: int = EVAL_BATCH) -> np.ndarray:
-  """Generator output for (N, T, H, W, 3) clips, in chunks of `batch` clips, as numpy."""
+def generator_inputs(clips: dict) -> dict:
+  """The generator's keyword inputs from a clips/batch dict (the prior ones only when present)."""
+  return {k: clips[k] for k in ("frames", "masks", "prior", "unseen") if k in clips}
+
+
+def predict(config: ml_collections.ConfigDict, g_params: Any, clips: dict,
+            batch: int = EVAL_BATCH) -> np.ndarray:
+  """Generator output for the (N, T, H, W, .) clips of `clips`, `batch` clips at a time, numpy."""
   apply = _generator_apply(config.model.to_json())
-  return np.concatenate([np.asarray(apply(g_params, frames[i:i + batch], masks[i:i + batch]))
-                         for i in range(0, frames.shape[0], batch)])
+  inputs = generator_inputs(clips)
+  count = inputs["frames"].shape[0]
+  return np.concatenate([np.asarray(apply(g_params, {k: v[i:i + batch] for k, v in inputs.items()}))
+                         for i in range(0, count, batch)])
 
 
 def eval_hole_l1(config: ml_collections.ConfigDict, g_params: Any, clips: dict) -> float:
@@ -77,7 +84,7 @@ def eval_hole_l1(config: ml_collections.ConfigDict, g_params: Any, clips: dict) 
   the model's [-1, 1] range to [0, 1]. gt is `clips['clean']` when present, else the frames.
   """
   target = clips.get("clean", clips["frames"])
-  pred = predict(config, g_params, clips["frames"], clips["masks"])
+  pred = predict(config, g_params, clips)
   return hole_l1_01((pred + 1.0) / 2.0, (target + 1.0) / 2.0, clips["masks"])
 
 
@@ -144,7 +151,7 @@ class _Trainer:
     clips = self.eval_data if self.eval_data is not None else self.last_local_batch
     if clips is not None:
       shown = {k: v[:2] for k, v in clips.items()}
-      pred = predict(self.config, g_params, shown["frames"], shown["masks"])
+      pred = predict(self.config, g_params, shown)
       target = shown.get("clean", shown["frames"])
       grid = train_logging.sample_grid(shown["frames"], shown["masks"], pred, target)
       train_logging.save_png(train_logging.sample_path(self.workdir, step), grid)

@@ -6,7 +6,6 @@ sharding tree describes it.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import flax.struct
@@ -15,8 +14,7 @@ import jax.numpy as jnp
 import ml_collections
 import optax
 
-from dgan_jax.models import discriminator_from_config, generator_from_config
-from dgan_jax.models.generator import FEATURE_STRIDE
+from dgan_jax.models import discriminator_from_config, example_inputs, generator_from_config
 
 
 @flax.struct.dataclass
@@ -56,14 +54,6 @@ def make_optimizer(optim: ml_collections.ConfigDict) -> optax.GradientTransforma
   return adam
 
 
-def init_inputs(config: ml_collections.ConfigDict):
-  """One frame of the smallest size the patch sizes tile (shapes of params do not depend on it)."""
-  patches = [tuple(p) for p in config.model.patch_sizes]
-  h = FEATURE_STRIDE * math.lcm(*[ph for _, ph in patches])
-  w = FEATURE_STRIDE * math.lcm(*[pw for pw, _ in patches])
-  return jnp.zeros((1, 1, h, w, 3), jnp.float32), jnp.zeros((1, 1, h, w, 1), jnp.float32)
-
-
 def init_train_state(config: ml_collections.ConfigDict) -> TrainState:
   """Fresh G and D (N(0, 0.02) weights) and optimizer states, deterministic in config.seed.
 
@@ -75,9 +65,9 @@ def init_train_state(config: ml_collections.ConfigDict) -> TrainState:
   d_model = discriminator_from_config(config.model)
   root = jax.random.PRNGKey(config.seed)
   g_key, d_key, step_key = jax.random.split(root, 3)
-  frames, masks = init_inputs(config)
-  g_params = g_model.init(g_key, frames, masks)["params"]
-  d_vars = d_model.init(d_key, frames)
+  inputs = example_inputs(config.model)
+  g_params = g_model.init(g_key, **inputs)["params"]
+  d_vars = d_model.init(d_key, inputs["frames"])
   optim = make_optimizer(config.optim)
   return TrainState(
       step=jnp.zeros((), jnp.int32), g_params=g_params, d_params=d_vars["params"],

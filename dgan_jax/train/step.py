@@ -40,7 +40,8 @@ def train_step(config: ml_collections.ConfigDict, state: TrainState,
   Args:
     config: the full config (static).
     state: the train state.
-    batch: {'frames': (B, T, H, W, 3) ground truth in [-1, 1], 'masks': (B, T, H, W, 1)}.
+    batch: {'frames': (B, T, H, W, 3) ground truth in [-1, 1], 'masks': (B, T, H, W, 1)}, and
+      with `model.prior='propagation'` 'prior' (B, T, H, W, 3) and 'unseen' (B, T, H, W, 1).
 
   Returns:
     (new state, scalar metrics).
@@ -53,8 +54,10 @@ def train_step(config: ml_collections.ConfigDict, state: TrainState,
   # Per-step randomness (no layer draws any yet; dropout-like layers would take it).
   rngs = {"dropout": jax.random.fold_in(state.rng, state.step)}
 
+  prior_inputs = {k: batch[k] for k in ("prior", "unseen") if k in batch}
   pred, g_vjp = jax.vjp(
-      lambda p: g_model.apply({"params": p}, frames, masks, rngs=rngs), state.g_params)
+      lambda p: g_model.apply({"params": p}, frames, masks, rngs=rngs, **prior_inputs),
+      state.g_params)
   comp = losses.composite(pred, frames, masks)
 
   def d_loss_fn(d_params):
@@ -70,7 +73,8 @@ def train_step(config: ml_collections.ConfigDict, state: TrainState,
 
   def g_loss_fn(pred):
     fake, stats = _discriminate(d_model, d_params, d_stats, losses.composite(pred, frames, masks))
-    total, parts = losses.generator_loss(config.loss, pred, frames, masks, fake)
+    total, parts = losses.generator_loss(config.loss, pred, frames, masks, fake,
+                                         unseen=batch.get("unseen"))
     return total, (parts, stats)
 
   (g_loss, (parts, d_stats)), pred_grad = jax.value_and_grad(g_loss_fn, has_aux=True)(pred)
@@ -98,8 +102,12 @@ def batch_spec(config: ml_collections.ConfigDict) -> dict[str, jax.ShapeDtypeStr
   """Global batch shapes."""
   m = config.model
   shape = (config.train.batch_size, config.data.num_frames, m.height, m.width)
-  return {"frames": jax.ShapeDtypeStruct(shape + (3,), jnp.float32),
+  spec = {"frames": jax.ShapeDtypeStruct(shape + (3,), jnp.float32),
           "masks": jax.ShapeDtypeStruct(shape + (1,), jnp.float32)}
+  if m.prior == "propagation":
+    spec.update(prior=jax.ShapeDtypeStruct(shape + (3,), jnp.float32),
+                unseen=jax.ShapeDtypeStruct(shape + (1,), jnp.float32))
+  return spec
 
 
 def _config_key(config: ml_collections.ConfigDict) -> str:

@@ -1,0 +1,52 @@
+"""The shipped default model: a small prior-refining Dynamic-GAN for a 2-core CPU (and a robot's).
+
+`make train-default` runs this recipe (resumable; continue it on a GPU with a larger
+`train.steps`): the generator refines flow-propagated frames (`model.prior='propagation'`,
+residual output), at 128x128 with a 64-wide, 2-block transformer (4 heads, patches
+(32,32)..(4,4) on the 32x32 feature map) and a half-width conv encoder/decoder (32 -> 64). Data: synthetic walkers over photographs (generated
+into the workdir) plus real video clips (`dgan real-data`: Debian opencv-doc's Megamind.avi;
+its vtest.avi and tree.avi stay held out). Masks: the walkers' object masks or STTN's random
+free-form masks, half each; real clips always get random masks.
+"""
+
+from dgan_jax.base_config import base_config
+
+
+def get_config(arg=None):
+  del arg
+  c = base_config()
+  c.model.height = 128
+  c.model.width = 128
+  c.model.channels = 64
+  c.model.conv_width = 32
+  c.model.blocks = 2
+  c.model.patch_sizes = ((32, 32), (16, 16), (8, 8), (4, 4))
+  c.model.prior = "propagation"
+  c.model.residual = True
+  c.model.disc_channels = 16
+  c.data.root = ""  # synthetic, generated into the workdir
+  c.data.extra_roots = ("data/real",)
+  c.data.num_frames = 5
+  c.data.sampling = "consecutive"  # the prior is propagated along consecutive frames
+  c.data.num_refs = 2
+  c.data.mask_source = "mix"
+  c.data.synth_videos = 48
+  c.data.synth_valid_videos = 8
+  c.data.synth_frames = 40
+  c.data.workers = 1
+  c.loss.unseen_weight = 1.0
+  c.train.batch_size = 4
+  c.train.steps = 800
+  c.train.log_every = 25
+  c.train.ckpt_every = 250
+  c.train.sample_every = 250
+  c.train.eval_clips = 8
+  # A small residual net over a good prior gets weak, noisy gradients: STTN's Adam(0, 0.99) at
+  # 2e-4 left the held-out hole L1 unchanged after 250 steps here; momentum and a larger step
+  # are what a CPU budget of ~1,000 steps needs.
+  c.optim.lr = 1e-3
+  c.optim.b1 = 0.9
+  c.inference.neighbor_stride = 2
+  c.inference.ref_step = 5
+  c.inference.online_ring = 4
+  return c

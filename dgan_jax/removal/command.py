@@ -1,0 +1,92 @@
+"""`dgan remove`: which config and model, which sources, then `run.remove_to_output` and a summary."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import ml_collections
+
+from dgan_jax.config import ConfigError, check_config, load_config
+from dgan_jax.models import check_input_size
+from dgan_jax.removal.run import remove_to_output
+from dgan_jax.removal.sources import open_sources
+
+
+def adjust_config(config: ml_collections.ConfigDict, size: tuple[int, int] | None,
+                  dilate: int | None) -> ml_collections.ConfigDict:
+  """A resolved copy of `config` with the model size (width, height) and dilation if given.
+
+  Raises:
+    ConfigError: a negative dilation.
+    ValueError: a size the patch sizes do not tile (naming the sizes that do).
+  """
+  config = config.copy_and_resolve_references()
+  if size is not None:
+    config.model.width, config.model.height = size
+  if dilate is not None:
+    if dilate < 0:
+      raise ConfigError(f"--dilate must be >= 0, got {dilate}")
+    config.inference.dilate = dilate
+  m = config.model
+  check_input_size((m.height, m.width), tuple(tuple(p) for p in m.patch_sizes))
+  return config
+
+
+def resolve_config(config_args: Sequence[str], checkpoint: str | None, size: tuple[int, int] | None,
+                   dilate: int | None) -> ml_collections.ConfigDict:
+  """The config from --config (if given), else the checkpoint's config.json, else the defaults.
+
+  Args:
+    config_args: `--config=FILE` and `--config.key=value` arguments.
+    checkpoint: a model checkpoint or training workdir, or None.
+    size: the model's (width, height) instead of the config's.
+    dilate: mask dilation iterations instead of the config's.
+  """
+  from dgan_jax.base_config import base_config
+  from dgan_jax.train.checkpoint import read_checkpoint_config
+  if config_args:
+    config = load_config(config_args)
+  elif checkpoint is not None:
+    config = read_checkpoint_config(checkpoint)
+    if config is None:
+      raise ConfigError(f"{checkpoint}: no config.json beside the checkpoint; pass --config=FILE")
+    check_config(config)
+  else:
+    config = base_config()
+  return adjust_config(config, size, dilate)
+
+
+def resolve_model(method: str, checkpoint: str | None, config_args: Sequence[str],
+                  size: tuple[int, int] | None, dilate: int | None) -> tuple[ml_collections.ConfigDict, dict | None]:
+  """(config, variables) for a method: the checkpoint's, the shipped model's, or no model.
+
+  Raises:
+    ConfigError: --config without --checkpoint for 'dgan' (the shipped model has its own).
+    CheckpointError: a checkpoint that does not fit the config (every mismatch named).
+  """
+  if method != "dgan":
+    return resolve_config(config_args, checkpoint, size, dilate), None
+  if checkpoint is None:
+    if config_args:
+      raise ConfigError("--config needs --checkpoint (the shipped default model has its own config)")
+    from dgan_jax.removal.default_model import load_default_model
+    config, variables = load_default_model()
+    return adjust_config(config, size, dilate), variables
+  from dgan_jax.train.checkpoint import load_model_variables
+  config = resolve_config(config_args, checkpoint, size, dilate)
+  return config, load_model_variables(checkpoint, config)
+
+
+def remove_cli(args, config_args: Sequence[str]) -> dict:
+  """`dgan remove`: parses nothing itself; see `dgan remove --help`."""
+  config, variables = resolve_model(args.method, args.checkpoint, config_args, args.size, args.dilate)
+  frames, masks = open_sources(args.video, args.frames, args.masks)
+  result = remove_to_output(config, variables, frames, masks, args.out, method=args.method,
+                            online=args.online)
+  print(f"wrote {result['frames']} frames to {result['out']} (method {args.method})")
+  if args.online:
+    print(f"online latency per frame (frames {result['steady_from']}..{result['frames'] - 1}): "
+          f"mean {result['mean_ms']:.1f} ms, p95 {result['p95_ms']:.1f} ms "
+          f"(first frame, with compilation: {result['first_s']:.2f} s)")
+  print(result["stage_table"])
+  return result

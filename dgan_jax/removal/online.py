@@ -1,0 +1,75 @@
+"""The online (causal) driver: frame t completed from frames <= t only, for a robot.
+
+Frame t is completed from itself, a ring of the last `inference.online_ring` encoded frames and
+up to u keyframes (past ref_step-grid frames that left the ring); after warm-up every frame costs
+the same. `timed` measures the per-frame latency of any causal pipeline (this one, or the
+propagate and telea methods).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import time
+from typing import Iterator
+
+import numpy as np
+
+from dgan_jax.removal.prepare import FrameReader
+from dgan_jax.removal.refine import StagedGenerator
+
+
+@dataclasses.dataclass
+class OnlineStats:
+  """Per-frame latency of online removal (seconds, from reading a frame to its output)."""
+  latencies: list[float] = dataclasses.field(default_factory=list)
+  warmup: int = 0  # frames before the cost per frame is constant (the first includes compilation)
+
+  def summary(self) -> dict:
+    """Mean and p95 in ms over the frames from `steady_from` on (after warm-up; or, in a clip
+    shorter than the warm-up, after the first frame, which includes the compilation)."""
+    n = len(self.latencies)
+    start = self.warmup if n > self.warmup else min(1, n - 1)
+    steady = np.asarray(self.latencies[start:])
+    return {"frames": n, "first_s": self.latencies[0], "steady_from": start,
+            "mean_ms": float(steady.mean() * 1e3), "p95_ms": float(np.percentile(steady, 95) * 1e3)}
+
+
+def online_warmup(ring_size: int, ref_step: int, num_refs: int) -> int:
+  """The first frame whose online window is full (ring and keyframes)."""
+  return ring_size + 1 + max(0, num_refs - 1) * ref_step
+
+
+def timed(frames: Iterator[tuple[int, np.ndarray]], stats: OnlineStats) -> Iterator[tuple[int, np.ndarray]]:
+  """Passes `frames` on, recording how long each took to produce (not the consumer's time)."""
+  while True:
+    start = time.perf_counter()
+    try:
+      item = next(frames)
+    except StopIteration:
+      return
+    stats.latencies.append(time.perf_counter() - start)
+    yield item
+
+
+def remove_online(model: StagedGenerator, reader: FrameReader, ring_size: int, ref_step: int,
+                  num_refs: int) -> Iterator[tuple[int, np.ndarray]]:
+  """Causal removal: frame t from itself, the last `ring_size` frames and up to u keyframes.
+
+  Keyframes are the most recent `num_refs` ref_step-grid frames that have left the ring, so the
+  window never holds more than 1 + ring_size + num_refs frames and no frame after t.
+  """
+  ring: collections.deque = collections.deque()  # (index, Encoded), newest first
+  keyframes: collections.deque = collections.deque(maxlen=num_refs)
+  for t in range(len(reader)):
+    frame = reader.read(t)
+    encoded = model.encode(frame)
+    window = [encoded] + [e for _, e in ring] + [e for _, e in keyframes]
+    pred = model.predict(window, outputs=1)[0]
+    yield t, reader.finish(frame, pred)
+    reader.release(t)
+    ring.appendleft((t, encoded))
+    if len(ring) > ring_size:
+      old = ring.pop()
+      if old[0] % ref_step == 0 and num_refs > 0:
+        keyframes.appendleft(old)

@@ -1,0 +1,120 @@
+"""The propagation stage in the pipeline: each frame's prior at the source resolution.
+
+The algorithm is `dgan_jax.removal.propagation`; this module streams it over a video with
+bounded memory. Both providers wrap the read stage (`sources.MaskedFrames`) and return its
+`SourceFrame`s with `prior` and `unseen` filled in, from the dilated masks:
+
+- `ChunkedPropagation` (offline): `propagate` on chunks of `chunk` frames plus `params.reach`
+  frames of context on each side, keeping the results of the chunk's own frames. A frame's
+  result depends on frames within `reach` of it only, so this equals propagating the whole video
+  at once. Frames are read once, in order; chunks are kept from the sequential cursor's frame to
+  the furthest one asked for (offline references look ahead), so memory is bounded by that
+  look-ahead plus a chunk, never by the video's length.
+- `CausalPropagation` (online): `CausalPropagator.push`, one frame after the other.
+"""
+
+from __future__ import annotations
+
+import collections
+
+import numpy as np
+
+from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
+from dgan_jax.removal.sources import MaskedFrames, SourceFrame
+
+CHUNK = 48  # frames per offline `propagate` call (plus 2 * reach frames of context)
+
+
+class ChunkedPropagation:
+  """Offline frame provider: frame i with its prior, from chunks of `chunk` frames.
+
+  Args:
+    source: the read stage's provider (frames and dilated masks); read in order, once each.
+      Its timer also gets the 'propagate' stage.
+    params: `PropagationParams` (its `reach` sets the context); default `PropagationParams()`.
+    chunk: frames whose results one `propagate` call keeps.
+  """
+
+  def __init__(self, source: MaskedFrames, params=None, chunk: int = CHUNK):
+    self.source, self.params, self.chunk = source, params or PropagationParams(), chunk
+    self.timer = source.timer
+    self.context: collections.deque[tuple[int, SourceFrame]] = collections.deque()  # read, in order
+    self.done: dict[int, SourceFrame] = {}  # propagated, not yet released
+    self.next_chunk = 0
+
+  def __len__(self) -> int:
+    return len(self.source)
+
+  def fork(self) -> "ChunkedPropagation":
+    """The same object: a read ahead computes the chunks up to it; the sequential cursor finds
+    them done."""
+    return self
+
+  def read(self, index: int) -> SourceFrame:
+    while index not in self.done:
+      if self.next_chunk * self.chunk > index:
+        raise RuntimeError(f"frame {index} was asked for after its release")
+      self._run_chunk()
+    return self.done[index]
+
+  def release(self, index: int) -> None:
+    for i in [i for i in self.done if i <= index]:
+      del self.done[i]
+
+  def _run_chunk(self) -> None:
+    """Propagates the next chunk with `reach` frames of context on each side."""
+    start = self.next_chunk * self.chunk
+    stop = min(len(self.source), start + self.chunk)
+    reach = self.params.reach
+    self._read_until(min(len(self.source), stop + reach))
+    while self.context and self.context[0][0] < start - reach:
+      self.context.popleft()
+    first = self.context[0][0]
+    frames = [f for _, f in self.context]
+    with self.timer.stage("propagate"):
+      result = propagate(np.stack([f.rgb for f in frames]), np.stack([f.mask for f in frames]),
+                         self.params)
+    own = slice(start - first, stop - first)
+    priors, unseen = result.frames[own].copy(), result.unseen[own].copy()  # drop the context's
+    for k, frame in enumerate(frames[own]):
+      self.done[start + k] = SourceFrame(frame.rgb, frame.mask, priors[k], unseen[k])
+    self.next_chunk += 1
+
+  def _read_until(self, stop: int) -> None:
+    first = self.context[-1][0] + 1 if self.context else 0
+    for i in range(first, stop):
+      self.context.append((i, self.source.read(i)))
+      self.source.release(i)  # this is the read stage's only cursor: each frame is read once
+
+
+class CausalPropagation:
+  """Online frame provider: frame t with its prior from frames <= t (`CausalPropagator`).
+
+  Args:
+    source: the read stage's provider; read in order. Its timer also gets the 'propagate' stage.
+    params: `PropagationParams`; default `PropagationParams()`.
+  """
+
+  def __init__(self, source: MaskedFrames, params=None):
+    self.source, self.timer = source, source.timer
+    self.propagator = CausalPropagator(params or PropagationParams())
+    self.next = 0
+
+  def __len__(self) -> int:
+    return len(self.source)
+
+  def fork(self):
+    raise RuntimeError("causal propagation reads frames in order only; online removal never forks")
+
+  def read(self, index: int) -> SourceFrame:
+    if index != self.next:
+      raise RuntimeError(f"causal propagation reads frames in order: asked for {index}, next is "
+                         f"{self.next}")
+    frame = self.source.read(index)
+    with self.timer.stage("propagate"):
+      prior, unseen = self.propagator.push(frame.rgb, frame.mask)
+    self.next += 1
+    return SourceFrame(frame.rgb, frame.mask, prior, unseen)
+
+  def release(self, index: int) -> None:
+    self.source.release(index)

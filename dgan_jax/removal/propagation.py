@@ -1,0 +1,421 @@
+"""Flow-guided propagation: real background pixels carried into the hole from other frames.
+
+The background behind a walking person is usually visible a few frames earlier or later. This
+stage finds it without learning anything (the prior that the generator refines):
+
+1. Optical flow between neighbouring frames (OpenCV's DIS), forward and backward. The hole's
+   content is replaced by a smooth fill first, so the object's own motion cannot be matched.
+2. Flow completion: flow within `hole_margin` pixels of either frame's hole is discarded (DIS's
+   patches straddle the object's edge there), and refilled by the background's motion: a RANSAC
+   homography of the remaining flow plus a smooth fill of its residual (normalised convolution).
+3. A forward-backward consistency check of the completed flows marks unreliable pixels.
+4. Each hole pixel follows the chained flows to the frames at distance 1, 2, ... `reach` in both
+   directions and takes the first place where that frame shows background (outside its hole,
+   reliable all along the chain); equally near sources on both sides are averaged. Chaining
+   positions rather than warping images means each value is interpolated once, never re-blurred.
+5. What no frame showed (`unseen`) is filled by Telea on the propagated frame.
+
+`propagate` is the offline form (past and future frames); `CausalPropagator` uses past frames
+only, at a constant cost per frame (two flows and at most `reach` chained lookups), and also
+carries pixels that were themselves propagated, so its reach is unbounded for a still camera.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+
+import cv2
+import numpy as np
+
+_PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+            "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+            "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
+_MIN_HOMOGRAPHY_POINTS = 12
+_SAMPLE_STEP = 4  # pixels between the flow samples the homography is fitted on
+
+
+@dataclasses.dataclass(frozen=True)
+class PropagationParams:
+  """Settings of the propagation stage.
+
+  Attributes:
+    reach: largest temporal distance (frames) a pixel is carried.
+    flow_preset: DIS preset, 'ultrafast', 'fast' or 'medium'.
+    hole_margin: flow closer than this (pixels) to a hole is replaced by the completed flow.
+    ransac_threshold: inlier distance (pixels) of the background homography.
+    fb_alpha, fb_beta: a flow pair is consistent where |F_ab + F_ba(p + F_ab)|^2 <
+      fb_alpha * (|F_ab|^2 + |F_ba|^2) + fb_beta (Sundaram et al.'s occlusion test).
+    inpaint_radius: Telea's radius for what no frame showed.
+  """
+  reach: int = 20
+  flow_preset: str = "fast"
+  hole_margin: int = 3
+  ransac_threshold: float = 1.5
+  # Looser than Sundaram et al.'s (0.01, 0.5): a chain is cut by its least consistent link, and
+  # on the training split (synthetic walkers, Megamind clips) (0.1, 8) px^2 left 6% of the hole
+  # unseen instead of 20%, at 10% lower hole L1.
+  fb_alpha: float = 0.1
+  fb_beta: float = 8.0
+  inpaint_radius: int = 3
+
+  def __post_init__(self):
+    if self.flow_preset not in _PRESETS:
+      raise ValueError(f"flow_preset must be one of {sorted(_PRESETS)}, got {self.flow_preset!r}")
+    if self.reach < 1:
+      raise ValueError(f"reach must be >= 1 frame, got {self.reach}")
+
+
+@dataclasses.dataclass
+class Propagated:
+  """The propagation stage's output.
+
+  Attributes:
+    frames: uint8 (T, H, W, 3): the input outside the hole; inside, pixels carried from other
+      frames, and Telea where no frame showed the background.
+    unseen: bool (T, H, W): hole pixels that no frame showed (the Telea part).
+  """
+  frames: np.ndarray
+  unseen: np.ndarray
+
+
+# ------------------------------------------------------------------ flow
+def _smooth_fill(values: np.ndarray, known: np.ndarray, sigma: float) -> np.ndarray:
+  """Normalised convolution: a Gaussian-weighted mean of the known values, float32 (H, W, C).
+
+  Computed at a reduced size (the result is smooth anyway) and kept exact where known.
+  """
+  h, w = known.shape
+  scale = max(1, int(sigma // 4))
+  small = (max(1, w // scale), max(1, h // scale))
+  weight = cv2.resize(known.astype(np.float32), small, interpolation=cv2.INTER_AREA)
+  vals = values.reshape(h, w, -1).astype(np.float32) * known[..., None]
+  vals = cv2.resize(vals, small, interpolation=cv2.INTER_AREA).reshape(small[1], small[0], -1)
+  s = max(sigma / scale, 1.0)
+  num = cv2.GaussianBlur(vals, (0, 0), s).reshape(small[1], small[0], -1)
+  den = cv2.GaussianBlur(weight, (0, 0), s)[..., None]
+  if known.any():
+    fallback = values.reshape(h, w, -1)[known].mean(axis=0)
+  else:
+    fallback = np.zeros(vals.shape[-1], np.float32)
+  mean = np.where(den > 1e-4, num / np.maximum(den, 1e-4), fallback)
+  mean = cv2.resize(mean.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
+  mean = mean.reshape(h, w, -1)
+  return np.where(known[..., None], values.reshape(h, w, -1), mean).astype(np.float32)
+
+
+def _flow_input(frame: np.ndarray, hole: np.ndarray) -> np.ndarray:
+  """Grayscale uint8 with the hole replaced by a smooth fill of its surroundings."""
+  gray = cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY)
+  if not hole.any():
+    return gray
+  sigma = max(gray.shape) / 16
+  filled = _smooth_fill(gray[..., None].astype(np.float32), ~hole, sigma)[..., 0]
+  return np.clip(np.rint(filled), 0, 255).astype(np.uint8)
+
+
+def _grid(h: int, w: int) -> np.ndarray:
+  """Pixel coordinates (x, y), float32 (H, W, 2)."""
+  ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+  return np.stack([xs, ys], axis=-1)
+
+
+def _sample(image: np.ndarray, pos: np.ndarray, nearest: bool = False) -> np.ndarray:
+  """image sampled at positions pos (H', W', 2) = (x, y); out of bounds replicates the border."""
+  return cv2.remap(image, pos[..., 0], pos[..., 1],
+                   cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
+                   borderMode=cv2.BORDER_REPLICATE)
+
+
+def _dilate(mask: np.ndarray, radius: int) -> np.ndarray:
+  if radius <= 0 or not mask.any():
+    return mask
+  kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+  return cv2.dilate(mask.astype(np.uint8), kernel) > 0
+
+
+def complete_flow(flow: np.ndarray, unreliable: np.ndarray, params: PropagationParams) -> np.ndarray:
+  """Replaces `flow` where `unreliable` by the background's motion (homography + smooth residual).
+
+  Args:
+    flow: float32 (H, W, 2) from frame a to frame b.
+    unreliable: bool (H, W): pixels of a whose flow cannot be trusted (in or near a hole).
+    params: the stage's settings.
+
+  Returns:
+    float32 (H, W, 2): `flow` where reliable, the completed background flow elsewhere.
+  """
+  if not unreliable.any():
+    return flow
+  h, w = unreliable.shape
+  known = ~unreliable
+  grid = _grid(h, w)
+  motion = np.zeros_like(flow)
+  ys, xs = np.nonzero(known[::_SAMPLE_STEP, ::_SAMPLE_STEP])
+  if len(ys) >= _MIN_HOMOGRAPHY_POINTS:
+    src = grid[::_SAMPLE_STEP, ::_SAMPLE_STEP][ys, xs]
+    dst = src + flow[::_SAMPLE_STEP, ::_SAMPLE_STEP][ys, xs]
+    homography, _ = cv2.findHomography(src, dst, cv2.RANSAC, params.ransac_threshold)
+    if homography is not None and np.all(np.isfinite(homography)):
+      warped = cv2.perspectiveTransform(grid.reshape(-1, 1, 2), homography).reshape(h, w, 2)
+      motion = warped - grid
+      if not np.all(np.isfinite(motion)) or np.abs(motion).max() > 4 * max(h, w):
+        motion = np.zeros_like(flow)  # a degenerate fit: trust the smooth residual alone
+  if not known.any():
+    return motion.astype(np.float32)
+  residual = _smooth_fill(flow - motion, known, sigma=max(h, w) / 8)
+  return np.where(unreliable[..., None], motion + residual, flow).astype(np.float32)
+
+
+class _FlowEstimator:
+  """DIS flow between two frames, completed in and near both frames' holes."""
+
+  def __init__(self, params: PropagationParams):
+    self.params = params
+    self.dis = cv2.DISOpticalFlow_create(_PRESETS[params.flow_preset])
+
+  def pair(self, a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(F_ab, F_ba, consistent_ab, consistent_ba) for a = (gray_a, hole_a), b likewise."""
+    (gray_a, hole_a), (gray_b, hole_b) = a, b
+    f_ab = self.dis.calc(gray_a, gray_b, None)
+    f_ba = self.dis.calc(gray_b, gray_a, None)
+    near_a = _dilate(hole_a, self.params.hole_margin)
+    near_b = _dilate(hole_b, self.params.hole_margin)
+    f_ab = complete_flow(f_ab, near_a | self._lands_in(f_ab, near_b), self.params)
+    f_ba = complete_flow(f_ba, near_b | self._lands_in(f_ba, near_a), self.params)
+    return f_ab, f_ba, self._consistent(f_ab, f_ba), self._consistent(f_ba, f_ab)
+
+  @staticmethod
+  def _lands_in(flow: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """Pixels whose flow target falls into `region` of the other frame (where DIS guessed)."""
+    if not region.any():
+      return np.zeros(region.shape, bool)
+    pos = _grid(*region.shape) + flow
+    return _sample(region.astype(np.uint8), pos, nearest=True) > 0
+
+  def _consistent(self, f_ab: np.ndarray, f_ba: np.ndarray) -> np.ndarray:
+    back = _sample(f_ba, _grid(*f_ab.shape[:2]) + f_ab)
+    err = np.sum((f_ab + back) ** 2, axis=-1)
+    bound = self.params.fb_alpha * (np.sum(f_ab ** 2, -1) + np.sum(back ** 2, -1)) + self.params.fb_beta
+    return err < bound
+
+
+# ------------------------------------------------------------------ carrying pixels
+@dataclasses.dataclass
+class _Chain:
+  """Where the target frame's pixels lie in the frame reached so far, and if still trusted."""
+  pos: np.ndarray  # float32 (H, W, 2)
+  ok: np.ndarray  # bool (H, W)
+
+  def step(self, flow: np.ndarray, consistent: np.ndarray) -> "_Chain":
+    """Follows one more flow (from the reached frame to the next)."""
+    h, w = self.ok.shape
+    moved = self.pos + _sample(flow, self.pos)
+    trusted = _sample(consistent.astype(np.uint8), self.pos, nearest=True) > 0
+    inside = ((moved[..., 0] >= 0) & (moved[..., 0] <= w - 1) &
+              (moved[..., 1] >= 0) & (moved[..., 1] <= h - 1))
+    return _Chain(moved, self.ok & trusted & inside)
+
+
+def _candidates(chain: _Chain, source: np.ndarray, source_known: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+  """(values float32 (H, W, 3), usable bool (H, W)) from one source frame along a chain.
+
+  A value is usable where the chain is trusted and all four bilinear taps (floor(x) and
+  floor(x) + 1 on each axis) show background, so hole pixels never enter the interpolation.
+  """
+  h, w = source_known.shape
+  taps_known = np.zeros((h + 1, w + 1), bool)  # taps outside the frame count as unknown
+  taps_known[:h, :w] = source_known
+  taps_known = (taps_known[:-1, :-1] & taps_known[1:, :-1] & taps_known[:-1, 1:]
+                & taps_known[1:, 1:])
+  # A position on the last row/column has weight 0 on the tap beyond it.
+  taps_known[h - 1, :] |= source_known[h - 1, :] & np.append(source_known[h - 1, 1:], True)
+  taps_known[:, w - 1] |= source_known[:, w - 1] & np.append(source_known[1:, w - 1], True)
+  ix = np.clip(np.floor(chain.pos[..., 0]).astype(np.int64), 0, w - 1)
+  iy = np.clip(np.floor(chain.pos[..., 1]).astype(np.int64), 0, h - 1)
+  usable = chain.ok & taps_known[iy, ix]
+  return _sample(source.astype(np.float32), chain.pos), usable
+
+
+def _fill_from_chains(frame: np.ndarray, hole: np.ndarray, steps) -> tuple[np.ndarray, np.ndarray]:
+  """Fills `hole` from sources reached in order of distance.
+
+  Args:
+    frame: uint8 (H, W, 3), the target frame.
+    hole: bool (H, W).
+    steps: an iterable over distances k = 1, 2, ...; each item is a list of
+      (values, usable) candidates at that distance (one per direction).
+
+  Returns:
+    (filled float32 (H, W, 3), unseen bool (H, W)).
+  """
+  out = frame.astype(np.float32)
+  todo = hole.copy()
+  for candidates in steps:
+    if not todo.any():
+      break
+    total = np.zeros_like(out)
+    count = np.zeros(hole.shape, np.float32)
+    for values, usable in candidates:
+      use = usable & todo
+      total[use] += values[use]
+      count[use] += 1
+    got = count > 0
+    out[got] = total[got] / count[got][:, None]
+    todo &= ~got
+  return out, todo
+
+
+def _finish(filled: np.ndarray, unseen: np.ndarray, radius: int) -> np.ndarray:
+  """uint8 frame with the unseen part filled by Telea."""
+  image = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
+  if unseen.any():
+    image = cv2.inpaint(image, unseen.astype(np.uint8), radius, cv2.INPAINT_TELEA)
+  return image
+
+
+def _check(frames: np.ndarray, masks: np.ndarray) -> None:
+  if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
+    raise ValueError(f"frames must be uint8 (T, H, W, 3), got {frames.dtype} {frames.shape}")
+  if masks.shape != frames.shape[:3]:
+    raise ValueError(f"masks must be (T, H, W) = {frames.shape[:3]}, got {masks.shape}")
+  if len(frames) == 0:
+    raise ValueError("no frames to propagate")
+
+
+def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams | None = None
+              ) -> Propagated:
+  """Offline propagation over a clip (every frame may take pixels from past and future frames).
+
+  Args:
+    frames: uint8 (T, H, W, 3) RGB; content inside the hole is never read.
+    masks: bool (T, H, W), True = hole (already dilated as wanted).
+    params: settings; default `PropagationParams()`.
+
+  Returns:
+    Propagated frames and the unseen mask. A single frame, or holes no frame shows, fall back
+    to Telea for those pixels (never NaN).
+  """
+  params = params or PropagationParams()
+  frames = np.asarray(frames)
+  masks = np.asarray(masks).astype(bool)
+  _check(frames, masks)
+  t_len, h, w = masks.shape
+  flows = _FlowEstimator(params)
+  grays = [_flow_input(f, m) for f, m in zip(frames, masks)]
+  # forward[t]: (F_{t->t+1}, consistent); backward[t]: (F_{t->t-1}, consistent)
+  forward, backward = [None] * t_len, [None] * t_len
+  for t in range(t_len - 1):
+    if not _needs_pair(masks, t, params.reach):
+      continue
+    f_ab, f_ba, c_ab, c_ba = flows.pair((grays[t], masks[t]), (grays[t + 1], masks[t + 1]))
+    forward[t], backward[t + 1] = (f_ab, c_ab), (f_ba, c_ba)
+  out = frames.copy()
+  unseen = np.zeros_like(masks)
+  identity = _grid(h, w)
+  for t in range(t_len):
+    if not masks[t].any():
+      continue
+    filled, todo = _fill_from_chains(frames[t], masks[t],
+                                     _both_directions(t, frames, masks, forward, backward,
+                                                      identity, params.reach))
+    out[t] = _finish(filled, todo, params.inpaint_radius)
+    unseen[t] = todo
+  return Propagated(out, unseen)
+
+
+def _needs_pair(masks: np.ndarray, t: int, reach: int) -> bool:
+  """Whether the flow t <-> t+1 lies on a chain from some holed frame within `reach`."""
+  lo, hi = max(0, t + 1 - reach), min(len(masks), t + reach + 1)
+  return bool(masks[lo:hi].any())
+
+
+def _both_directions(t, frames, masks, forward, backward, identity, reach):
+  """Candidates at distance 1, 2, ... from the frames before and after t (see propagate)."""
+  t_len = len(frames)
+  chains = {-1: _Chain(identity, np.ones(masks.shape[1:], bool)),
+            +1: _Chain(identity, np.ones(masks.shape[1:], bool))}
+  for k in range(1, reach + 1):
+    candidates = []
+    for d in (-1, +1):
+      s = t + d * k
+      chain = chains.get(d)
+      if chain is None or not 0 <= s < t_len:
+        chains.pop(d, None)
+        continue
+      link = backward[s + 1] if d < 0 else forward[s - 1]
+      if link is None:
+        chains.pop(d)
+        continue
+      chain = chains[d] = chain.step(*link)
+      if not chain.ok.any():
+        chains.pop(d)
+        continue
+      candidates.append(_candidates(chain, frames[s], ~masks[s]))
+    if not chains:
+      break
+    yield candidates
+
+
+class CausalPropagator:
+  """Online propagation: frame t takes pixels from frames < t only, at a constant cost per frame.
+
+  Keeps the last `reach` frames with what was known in each (real pixels and pixels that were
+  propagated into them; not Telea's guesses), and the completed flows between neighbours. Each
+  new frame costs two DIS flows and at most `reach` chained lookups.
+  """
+
+  def __init__(self, params: PropagationParams | None = None):
+    self.params = params or PropagationParams()
+    self.reset()
+
+  def reset(self) -> None:
+    self._flows = _FlowEstimator(self.params)
+    # (values uint8 (H, W, 3), known bool (H, W), gray, hole, F_{t->t-1}, consistent), newest first
+    self._ring: collections.deque = collections.deque(maxlen=self.params.reach)
+
+  def push(self, frame: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Completes one frame from the past.
+
+    Args:
+      frame: uint8 (H, W, 3) RGB.
+      mask: bool (H, W), True = hole.
+
+    Returns:
+      (filled uint8 (H, W, 3), unseen bool (H, W)).
+    """
+    frame = np.asarray(frame)
+    mask = np.asarray(mask).astype(bool)
+    _check(frame[None], mask[None])
+    if self._ring and self._ring[0]["gray"].shape != mask.shape:
+      raise ValueError(f"frame is {mask.shape[1]}x{mask.shape[0]}, the previous ones "
+                       f"{self._ring[0]['gray'].shape[1]}x{self._ring[0]['gray'].shape[0]}")
+    gray = _flow_input(frame, mask)
+    entry = {"gray": gray, "hole": mask, "link": None}
+    if self._ring:
+      prev = self._ring[0]
+      f_back, f_fwd, c_back, c_fwd = self._flows.pair((gray, mask), (prev["gray"], prev["hole"]))
+      entry["link"] = (f_back, c_back)  # from this frame to the previous one
+    if mask.any():
+      filled, todo = _fill_from_chains(frame, mask, self._past_candidates(entry))
+      out = _finish(filled, todo, self.params.inpaint_radius)
+    else:
+      out, todo = frame.copy(), np.zeros_like(mask)
+    entry["values"], entry["known"] = out, ~todo
+    self._ring.appendleft(entry)
+    return out, todo
+
+  def _past_candidates(self, entry):
+    h, w = entry["hole"].shape
+    chain = _Chain(_grid(h, w), np.ones((h, w), bool))
+    newer = entry
+    for past in self._ring:
+      if newer["link"] is None:
+        return
+      chain = chain.step(*newer["link"])
+      if not chain.ok.any():
+        return
+      yield [_candidates(chain, past["values"], past["known"])]
+      newer = past

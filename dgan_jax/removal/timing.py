@@ -1,0 +1,46 @@
+"""Wall time per pipeline stage, accumulated over a run and printed as one small table."""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from typing import Iterator
+
+# The table's row order; a stage that never ran is left out.
+STAGES = ("read", "masks", "propagate", "telea", "refine", "composite", "write")
+
+
+class StageTimer:
+  """Accumulates exclusive wall time per stage name.
+
+  Stages nest (reading a frame may run propagation); time spent in an inner stage is counted
+  for it alone, so that the shares add up to the total.
+  """
+
+  def __init__(self):
+    self.seconds: dict[str, float] = {}
+    self._children: list[float] = []  # per open stage: time spent in its inner stages
+
+  @contextlib.contextmanager
+  def stage(self, name: str) -> Iterator[None]:
+    start = time.perf_counter()
+    self._children.append(0.0)
+    try:
+      yield
+    finally:
+      elapsed = time.perf_counter() - start
+      inner = self._children.pop()
+      self.seconds[name] = self.seconds.get(name, 0.0) + elapsed - inner
+      if self._children:
+        self._children[-1] += elapsed
+
+  def table(self, frames: int) -> str:
+    """Rows 'stage  ms/frame  share' in pipeline order, then the total."""
+    total = sum(self.seconds.values())
+    names = [s for s in STAGES if s in self.seconds] + sorted(set(self.seconds) - set(STAGES))
+    lines = [f"{'stage':<10} {'ms/frame':>9} {'share':>7}"]
+    for name in names + ["total"]:
+      seconds = total if name == "total" else self.seconds[name]
+      share = 100.0 * seconds / total if total > 0 else 0.0
+      lines.append(f"{name:<10} {1e3 * seconds / max(frames, 1):>9.1f} {share:>6.1f}%")
+    return "\n".join(lines)

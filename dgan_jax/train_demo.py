@@ -1,0 +1,119 @@
+"""`make train-demo`: synthetic data -> train the tiny config on CPU -> held-out hole L1 vs Telea.
+
+`python -m dgan_jax.train_demo --workdir demo_out/train [--steps N] [--config.x=y ...]`. Rerunning
+resumes the same workdir (a finished run only re-evaluates). Hole L1 is on the 0..1 intensity scale:
+sum |pred - gt| * m / sum m over the held-out clips' hole pixels (the training loss's formula).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from typing import Sequence
+
+import numpy as np
+
+from dgan_jax.config import ConfigError, load_config, split_config_args
+
+DEMO_STEPS = 180  # about three minutes of a 2-core CPU at the tiny size (~1 s/step)
+
+
+def telea_hole_l1(clips: dict) -> float:
+  """Telea (cv2.inpaint) on each held-out clip, scored like the network."""
+  from dgan_jax.eval.baselines import telea
+  from dgan_jax.train.logging import to_uint8
+  from dgan_jax.train.loop import hole_l1_01
+  target01 = (clips.get("clean", clips["frames"]) + 1.0) / 2.0
+  preds = [telea(to_uint8(frames), masks[..., 0] > 0.5).astype(np.float64) / 255.0
+           for frames, masks in zip(clips["frames"], clips["masks"])]
+  return hole_l1_01(np.stack(preds), target01, clips["masks"])
+
+
+def run_demo(config, workdir: str) -> dict:
+  """Trains in `workdir` and returns {'step_0', 'final', 'telea'} held-out hole L1 (0..1)."""
+  from dgan_jax import parallel
+  from dgan_jax.train import loop, step, workdir_checkpoint
+  os.makedirs(workdir, exist_ok=True)
+  root = loop.dataset_root(config, workdir)
+  clips = loop.load_eval_clips(config, root)
+  if clips is None:
+    raise ValueError(f"{root}: no valid split to evaluate on")
+  mesh = parallel.make_mesh(config.mesh)
+  initial = parallel.to_host(step.create_state(config, mesh).g_params)
+  step_0 = loop.eval_hole_l1(config, initial, clips)
+  print(f"held-out hole L1 at step 0: {step_0:.4f}", flush=True)
+  loop.train(config, workdir, eval_data=clips)
+  variables = workdir_checkpoint.load_model_variables_from_workdir(workdir, config)
+  final = loop.eval_hole_l1(config, variables["generator"]["params"], clips)
+  return {"step_0": step_0, "final": final, "telea": telea_hole_l1(clips),
+          "steps": config.train.steps, "clips": int(clips["frames"].shape[0])}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+  from dgan_jax.demo import quiet
+  quiet()
+  argv = list(sys.argv[1:] if argv is None else argv)
+  parser = argparse.ArgumentParser(prog="python -m dgan_jax.train_demo",
+                                   description=__doc__.splitlines()[0])
+  parser.add_argument("--workdir", default="demo_out/train")
+  parser.add_argument("--steps", type=int, default=DEMO_STEPS)
+  try:
+    config_args, rest = split_config_args(argv)
+    args = parser.parse_args(rest)
+    if not any(a.startswith("--config=") for a in config_args):
+      config_args = ["--config=configs/tiny.py"] + config_args
+    config = load_config(config_args + [f"--config.train.steps={args.steps}"])
+  except ConfigError as e:
+    print(f"demo: error: {e}", file=sys.stderr)
+    return 2
+  results = run_demo(config, args.workdir)
+  path = os.path.join(args.workdir, "demo_results.json")
+  with open(path + ".tmp", "w") as f:
+    json.dump(results, f, indent=2)
+  os.replace(path + ".tmp", path)
+  print(f"\nheld-out hole L1 (0..1 scale, {results['clips']} clips, lower is better)")
+  print(f"  dgan at step 0      : {results['step_0']:.4f}")
+  print(f"  dgan after {results['steps']:>4} steps: {results['final']:.4f}")
+  print(f"  Telea (cv2.inpaint) : {results['telea']:.4f}")
+  print(f"sample grids: {os.path.join(args.workdir, 'samples')}; numbers: {path}")
+  export_and_check(config, args.workdir)
+  return 0
+
+
+def export_and_check(config, workdir: str) -> dict:
+  """Exports the trained workdir to safetensors and ONNX; checks onnxruntime against JAX.
+
+  Returns:
+    {'safetensors': path, 'onnx': path, 'onnx_max_abs_diff': float} on one held-out clip.
+  """
+  try:
+    import onnxruntime
+    from dgan_jax.export.exporters import export_safetensors
+    from dgan_jax.export.onnx_export import export_onnx
+  except ImportError as e:  # the `export` extra is not installed
+    print(f"export skipped: {e} (pip install -e '.[export]')")
+    return {}
+  from dgan_jax.demo import quiet
+  quiet()  # again: importing torch resets its loggers' levels
+  from dgan_jax.train import loop, workdir_checkpoint
+  variables = workdir_checkpoint.load_model_variables_from_workdir(workdir, config)
+  out = os.path.join(workdir, "export")
+  st_path = export_safetensors(variables, os.path.join(out, "dgan.safetensors"), config)
+  onnx_path = export_onnx(config, variables["generator"]["params"], os.path.join(out, "dgan.onnx"))
+  clips = loop.load_eval_clips(config, loop.dataset_root(config, workdir))
+  frames, masks = clips["frames"][:1], clips["masks"][:1]
+  jax_pred = loop.predict(config, variables["generator"]["params"], {"frames": frames, "masks": masks})
+  to_nctw = lambda a: np.ascontiguousarray(a.transpose(0, 1, 4, 2, 3), np.float32)
+  session = onnxruntime.InferenceSession(onnx_path, providers=["CPUExecutionProvider"])
+  (ort_pred,) = session.run(["pred"], {"masked_frames": to_nctw(frames * (1.0 - masks)),
+                                       "masks": to_nctw(masks)})
+  diff = float(np.abs(ort_pred.transpose(0, 1, 3, 4, 2) - jax_pred).max())
+  print(f"exported: {st_path}\n          {onnx_path}")
+  print(f"onnxruntime vs JAX on a held-out clip: max |diff| = {diff:.2e}")
+  return {"safetensors": st_path, "onnx": onnx_path, "onnx_max_abs_diff": diff}
+
+
+if __name__ == "__main__":
+  sys.exit(main())

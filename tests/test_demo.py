@@ -1,0 +1,42 @@
+"""`make demo` (dgan_jax/demo.py): outputs, the protocol's one mask, and a run without the model."""
+
+import json
+import os
+
+import cv2
+import numpy as np
+
+from dgan_jax import demo
+from removal_helpers import prior_config, zero_correction_generator
+
+
+def test_demo_writes_video_side_by_side_and_scores(tmp_path):
+  config = prior_config("model.height=128", "model.width=128")
+  model = (config, {"generator": zero_correction_generator(config)})
+  results = demo.run_demo(str(tmp_path), frames=8, size=(64, 48), seed=1, model=model)
+  assert set(results["methods"]) == {"telea", "propagate", "dgan", demo.AUTO_ROW}
+  assert 0 <= results["automatic_masks"]["iou"] <= 1
+  # An untrained residual model returns its prior: dgan equals propagate exactly.
+  assert results["methods"]["dgan"]["hole_l1_percent"] == results["methods"]["propagate"]["hole_l1_percent"]
+  assert json.loads((tmp_path / "demo_results.json").read_text()) == json.loads(json.dumps(results))
+  image = cv2.imread(str(tmp_path / "side_by_side.png"))
+  assert image.shape == (18 + demo.ROWS * 48, 6 * 64, 3)  # input, mask, 4 methods
+  assert int(cv2.VideoCapture(str(tmp_path / "removed.mp4")).get(cv2.CAP_PROP_FRAME_COUNT)) == 8
+  assert [n for n in os.listdir(tmp_path) if "partial" in n or n.endswith(".tmp")] == []
+
+
+def test_demo_scores_are_hole_l1_and_psnr_against_the_clean_background():
+  frames, clean, masks = demo.make_sample(6, (64, 48), seed=2)
+  assert masks.any() and np.array_equal(frames[~masks], clean[~masks])
+  scores = demo.hole_scores(frames, clean, masks)  # the walkers themselves, unremoved
+  diff = frames[masks].astype(float) - clean[masks]
+  assert np.isclose(scores["hole_l1_percent"], np.abs(diff).mean() / 255 * 100)
+  assert np.isclose(scores["hole_psnr_db"], 10 * np.log10(255 ** 2 / (diff ** 2).mean()))
+
+
+def test_demo_without_the_model_file_still_runs_the_baselines(tmp_path, capsys):
+  assert demo.main(["--out", str(tmp_path / "out"), "--frames", "5", "--size", "64x48",
+                    "--model", str(tmp_path / "absent.safetensors")]) == 0
+  printed = capsys.readouterr().out
+  assert "dgan skipped" in printed and "absent.safetensors" in printed and "propagate" in printed
+  assert sorted(os.listdir(tmp_path / "out")) == ["demo_results.json", "side_by_side.png"]

@@ -1,0 +1,185 @@
+"""`dgan remove` (dgan_jax/removal/command.py, run.py): methods, flags, output, clear errors."""
+
+import os
+
+import cv2
+import numpy as np
+import pytest
+
+from dgan_jax import removal
+from dgan_jax.cli import main
+from dgan_jax.removal.propagation import CausalPropagator, propagate
+from removal_helpers import (clip, cross_dilate, init_generator, panning_clip, prior_config, read_pngs,
+                             tiny_config, write_images, write_video)
+
+
+def save_checkpoint(tmp_path_factory, config):
+  from dgan_jax.train.checkpoint import save_model_checkpoint
+  path = str(tmp_path_factory.mktemp("ckpt") / "model")
+  save_model_checkpoint(path, {"generator": init_generator(config)}, config)
+  return path
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+  return save_checkpoint(tmp_path_factory, tiny_config())
+
+
+@pytest.fixture(scope="module")
+def prior_checkpoint(tmp_path_factory):
+  return save_checkpoint(tmp_path_factory, prior_config())
+
+
+def frame_folder(tmp_path, frames, masks, palette=False):
+  write_images(tmp_path / "frames", frames)
+  write_images(tmp_path / "masks", masks.astype(np.uint8) * (1 if palette else 255), palette=palette)
+  return ["--frames", str(tmp_path / "frames"), "--masks", str(tmp_path / "masks")]
+
+
+def stage_rows(printed):
+  """{stage: (ms/frame, share %)} of the timing table at the end of the output."""
+  lines = printed.splitlines()
+  start = max(i for i, l in enumerate(lines) if l.split() == ["stage", "ms/frame", "share"])
+  return {l.split()[0]: (float(l.split()[1]), float(l.split()[2].rstrip("%"))) for l in lines[start + 1:]}
+
+
+def test_size_and_dilate_flags(checkpoint, tmp_path):
+  config = removal.resolve_config([], checkpoint, (128, 64), 3)
+  assert (config.model.width, config.model.height, config.inference.dilate) == (128, 64, 3)
+  args = frame_folder(tmp_path, *clip(2, 16, 16)) + ["--checkpoint", checkpoint, "--out", str(tmp_path / "o")]
+  with pytest.raises(SystemExit, match="height must be a multiple of 64"):
+    main(["remove", *args, "--size", "64x40"])
+  assert main(["remove", *args, "--size", "64by40"]) == 2  # one line: --size must look like ...
+  assert main(["remove", *args, "--dilate", "-1"]) == 2
+  assert not os.path.exists(tmp_path / "o")
+
+
+def test_remove_frames_folder_to_pngs_with_stage_table(checkpoint, tmp_path, capsys):
+  frames, masks = clip(6, height=40, width=72, seed=4)
+  out = tmp_path / "out"
+  assert main(["remove", *frame_folder(tmp_path, frames, masks, palette=True), "--checkpoint", checkpoint,
+               "--out", str(out), "--dilate", "2"]) == 0
+  got = read_pngs(out, 6)
+  dil = cross_dilate(masks, 2)
+  np.testing.assert_array_equal(got[~dil], frames[~dil])
+  assert (got[dil] != frames[dil]).mean() > 0.5
+  assert not os.path.exists(str(out) + ".partial")
+  rows = stage_rows(capsys.readouterr().out)
+  assert set(rows) == {"read", "masks", "refine", "composite", "write", "total"}
+  assert abs(sum(share for name, (_, share) in rows.items() if name != "total") - 100) < 0.5
+  assert rows["total"][0] > 0
+
+
+def test_methods_propagate_and_telea_need_no_model(tmp_path, capsys):
+  frames, masks = panning_clip(7, height=40, width=72, seed=5)
+  args = frame_folder(tmp_path, frames, masks)
+  dil = cross_dilate(masks, 2)
+  want = {"propagate": propagate(frames, dil).frames,
+          "telea": np.stack([cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA)
+                             for f, m in zip(frames, dil)])}
+  for method in ("propagate", "telea"):
+    out = tmp_path / method
+    assert main(["remove", *args, "--method", method, "--dilate", "2", "--out", str(out)]) == 0
+    np.testing.assert_array_equal(read_pngs(out, 7), want[method])
+    assert method in stage_rows(capsys.readouterr().out)
+  out = tmp_path / "online"
+  assert main(["remove", *args, "--method", "propagate", "--online", "--dilate", "2", "--out", str(out)]) == 0
+  propagator = CausalPropagator()
+  causal = np.stack([propagator.push(f, m)[0] for f, m in zip(frames, dil)])
+  np.testing.assert_array_equal(read_pngs(out, 7), causal)
+  printed = capsys.readouterr().out
+  assert "mean" in printed and "p95" in printed and "propagate" in stage_rows(printed)
+
+
+def test_remove_with_a_prior_checkpoint(prior_checkpoint, tmp_path, capsys):
+  frames, masks = panning_clip(6, height=48, width=80, seed=6)
+  out = tmp_path / "out.mp4"
+  assert main(["remove", *frame_folder(tmp_path, frames, masks), "--checkpoint", prior_checkpoint,
+               "--out", str(out)]) == 0
+  rows = stage_rows(capsys.readouterr().out)
+  assert {"propagate", "refine", "composite"} <= set(rows)
+  assert int(cv2.VideoCapture(str(out)).get(cv2.CAP_PROP_FRAME_COUNT)) == 6
+
+
+def test_remove_video_online_to_mp4(checkpoint, tmp_path, capsys):
+  frames, masks = clip(9, seed=5)
+  write_video(tmp_path / "in.mp4", frames)
+  write_images(tmp_path / "masks", masks.astype(np.uint8) * 255)
+  out = tmp_path / "out.mp4"
+  assert main(["remove", "--video", str(tmp_path / "in.mp4"), "--masks", str(tmp_path / "masks"),
+               "--checkpoint", checkpoint, "--out", str(out), "--online",
+               "--config=configs/tiny.py", "--config.model.blocks=1"]) == 0
+  printed = capsys.readouterr().out
+  assert "mean" in printed and "p95" in printed
+  cap = cv2.VideoCapture(str(out))
+  assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 9
+  assert [f for f in os.listdir(tmp_path) if "partial" in f] == []
+
+
+def test_remove_bad_inputs_are_clear_errors(checkpoint, tmp_path):
+  frames, masks = clip(8, seed=6)
+  write_images(tmp_path / "frames", frames)
+  write_images(tmp_path / "masks", masks.astype(np.uint8) * 255)
+  write_images(tmp_path / "few", masks[:6].astype(np.uint8) * 255)
+  run = ["remove", "--frames", str(tmp_path / "frames"), "--checkpoint", checkpoint]
+  with pytest.raises(SystemExit, match="no mask for 2 of 8 frames: 00006, 00007"):
+    main(run + ["--masks", str(tmp_path / "few"), "--out", str(tmp_path / "o1")])
+  (tmp_path / "bad.mp4").write_bytes(b"not a video")
+  with pytest.raises(SystemExit, match="bad.mp4"):
+    main(["remove", "--video", str(tmp_path / "bad.mp4"), "--masks", str(tmp_path / "masks"),
+          "--checkpoint", checkpoint, "--out", str(tmp_path / "o2")])
+  with pytest.raises(SystemExit, match=r"does not fit the config[\s\S]*checkpoint \(3, 3, 128, 32\) vs config \(3, 3, 128, 16\)"):
+    main(run + ["--masks", str(tmp_path / "masks"), "--out", str(tmp_path / "o3"),
+                "--config=configs/tiny.py", "--config.model.channels=16", "--config.model.blocks=1"])
+  # A corrupt last frame fails after frames 0..3 were written: the partial output is removed.
+  (tmp_path / "frames" / "00007.png").write_bytes(b"corrupt")
+  with pytest.raises(SystemExit, match="00007.png"):
+    main(run + ["--masks", str(tmp_path / "masks"), "--out", str(tmp_path / "o4")])
+  assert not any(p.startswith("o") for p in os.listdir(tmp_path))  # nothing half-written
+
+
+def test_cli_methods_are_the_pipelines():
+  from dgan_jax.cli import build_parser
+  base = ["remove", "--frames", "f", "--masks", "m", "--out", "o"]
+  assert build_parser().parse_args(base).method == "dgan"
+  for method in removal.METHODS:
+    assert build_parser().parse_args(base + ["--method", method]).method == method
+  with pytest.raises(SystemExit):
+    build_parser().parse_args(base + ["--method", "sttn"])
+
+
+def test_without_checkpoint_dgan_uses_the_shipped_model(tmp_path, capsys):
+  from dgan_jax.removal import default_model
+  frames, masks = clip(4, height=32, width=48, seed=7)
+  args = ["remove", *frame_folder(tmp_path, frames, masks), "--out", str(tmp_path / "out")]
+  if not os.path.exists(default_model.ASSET):  # not built yet (`make train-default`)
+    with pytest.raises(SystemExit, match="shipped model is missing"):
+      main(args)
+    assert not os.path.exists(tmp_path / "out")
+    return
+  assert main(args) == 0
+  dil = cross_dilate(masks, default_model.load_default_model()[0].inference.dilate)
+  np.testing.assert_array_equal(read_pngs(tmp_path / "out", 4)[~dil], frames[~dil])
+  assert "refine" in stage_rows(capsys.readouterr().out)
+
+
+@pytest.mark.parametrize("online", [False, True])
+def test_automatic_masks_remove_a_walker(tmp_path, online):
+  """`--masks motion`: the segmenter finds the walker, the output differs only around it."""
+  from dgan_jax.data.synthetic import render_video
+  rng = np.random.default_rng(np.random.SeedSequence([11, 22]))
+  video = render_video(rng, 24, 96, 96, close_up=False)
+  write_images(tmp_path / "frames", video.frames)
+  out = tmp_path / "out"
+  args = ["remove", "--frames", str(tmp_path / "frames"), "--masks", "motion", "--method",
+          "propagate", "--out", str(out), "--dilate", "0"] + (["--online"] if online else [])
+  assert main(args) == 0
+  result = read_pngs(out, len(video.frames))
+  changed = np.any(result != video.frames, axis=-1)
+  walker = video.ids > 0
+  grown = np.stack([cv2.dilate(w.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0 for w in walker])
+  assert changed[8:].sum() > 0.3 * walker[8:].sum()  # after the segmenter's warm-up
+  assert (changed & ~grown).sum() < 0.03 * changed.size  # little far from the walker
+  # The removal brings the frames closer to the clean background.
+  err = lambda x: np.abs(x[8:].astype(float) - video.clean[8:]).mean()
+  assert err(result) < err(video.frames)

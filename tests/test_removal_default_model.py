@@ -1,0 +1,71 @@
+"""The shipped model: its file, its recipe, and that it does its job on a clip it never saw."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from dgan_jax.config import config_from_file
+from dgan_jax.removal import default_model
+
+needs_asset = pytest.mark.skipif(not os.path.isfile(default_model.ASSET),
+                                 reason="no shipped model file in this checkout")
+
+
+@needs_asset
+def test_shipped_model_is_small_and_follows_its_recipe():
+  assert os.path.getsize(default_model.ASSET) < 20e6
+  config, variables = default_model.load_default_model()
+  recipe = config_from_file("configs/default_model.py")
+  assert json.loads(config.model.to_json()) == json.loads(recipe.model.to_json())
+  metadata = default_model.read_metadata()
+  assert int(metadata["step"]) > 0 and metadata["recipe"] == default_model.RECIPE
+  kernel = variables["generator"]["params"]["encoder"]["conv_0"]["kernel"]
+  assert kernel.shape[2] == 8  # masked RGB + mask + prior RGB + unseen
+
+
+@needs_asset
+def test_shipped_model_beats_telea_on_an_unseen_synthetic_clip():
+  from dgan_jax.data.synthetic import render_video
+  from dgan_jax.eval import baselines
+  from dgan_jax.removal import complete_frames
+  rng = np.random.default_rng(np.random.SeedSequence([987, 654]))  # no training seed
+  video = render_video(rng, 16, 128, 128, close_up=False)
+  masks = video.ids > 0
+  config, variables = default_model.load_default_model()
+  config.inference.dilate = 0
+  out = complete_frames(config, variables, video.frames, masks)
+  telea = baselines.telea(video.frames, masks)
+  hole = np.broadcast_to(masks[..., None], video.frames.shape)
+  err = lambda x: np.abs(x.astype(float) - video.clean)[hole].mean()
+  assert err(out) < 0.8 * err(telea), (err(out), err(telea))
+  np.testing.assert_array_equal(out[~masks], video.frames[~masks])
+
+
+def test_missing_and_damaged_files_are_named(tmp_path):
+  missing = str(tmp_path / "none.safetensors")
+  with pytest.raises(default_model.DefaultModelError, match="none.safetensors.*make train-default"):
+    default_model.load_default_model(missing)
+  damaged = tmp_path / "bad.safetensors"
+  damaged.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{not json")
+  with pytest.raises(default_model.DefaultModelError, match="bad.safetensors"):
+    default_model.load_default_model(str(damaged))
+
+
+def test_written_file_round_trips_a_training_workdir(tmp_path):
+  """A 1-step run of a tiny prior model -> the asset format -> the same generator params."""
+  import jax
+  from dgan_jax.train import loop, workdir_checkpoint
+  from train_helpers import small_config
+  config = small_config("model.prior=propagation", "train.steps=1", "train.eval_clips=0",
+                        "data.synth_videos=8", "data.synth_frames=4", "data.sampling=consecutive")
+  workdir = str(tmp_path / "run")
+  loop.train(config, workdir)
+  path = default_model.write_default_model(workdir, str(tmp_path / "model.safetensors"))
+  loaded_config, loaded = default_model.load_default_model(path)
+  assert json.loads(loaded_config.model.to_json()) == json.loads(config.model.to_json())
+  want = workdir_checkpoint.load_model_variables_from_workdir(workdir, config)["generator"]
+  for a, b in zip(jax.tree.leaves(want["params"]), jax.tree.leaves(loaded["generator"]["params"])):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  assert json.loads(default_model.read_metadata(path)["config"])["model"]["prior"] == "propagation"

@@ -1,0 +1,62 @@
+"""The propagation stage in the pipeline (dgan_jax/removal/prior.py): chunks equal the whole clip."""
+
+import numpy as np
+import pytest
+
+from dgan_jax.data.readers import ArrayVideo
+from dgan_jax.removal.masks import ArrayMasks
+from dgan_jax.removal.prior import CausalPropagation, ChunkedPropagation
+from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
+from dgan_jax.removal.sources import MaskedFrames
+from dgan_jax.removal.timing import StageTimer
+from removal_helpers import cross_dilate, panning_clip
+
+
+def provider(frames, masks, dilate=1):
+  return MaskedFrames(ArrayVideo(frames), ArrayMasks(masks), dilate, StageTimer())
+
+
+@pytest.mark.parametrize("chunk", [3, 5, 40])
+def test_chunks_with_reach_context_equal_propagating_the_whole_clip(chunk):
+  frames, masks = panning_clip(14, seed=0)
+  params = PropagationParams(reach=3)
+  want = propagate(frames, cross_dilate(masks, 1), params)
+  stage = ChunkedPropagation(provider(frames, masks), params, chunk=chunk)
+  got = [stage.read(i) for i in range(14)]
+  np.testing.assert_array_equal(np.stack([g.prior for g in got]), want.frames)
+  np.testing.assert_array_equal(np.stack([g.unseen for g in got]), want.unseen)
+  np.testing.assert_array_equal(np.stack([g.rgb for g in got]), frames)
+  assert stage.timer.seconds["propagate"] > 0
+
+
+def test_chunks_are_read_once_in_order_and_held_only_up_to_the_furthest_ask():
+  frames, masks = panning_clip(20, seed=1)
+  source = provider(frames, masks)
+  reads = []
+  read = source.read
+  source.read = lambda i: reads.append(i) or read(i)
+  stage = ChunkedPropagation(source, PropagationParams(reach=2), chunk=4)
+  stage.read(9)  # ahead: chunks 0..2 (frames 0..11), context to 13
+  assert sorted(stage.done) == list(range(12)) and reads == list(range(14))
+  for i in range(10):
+    stage.read(i)
+    stage.release(i)
+  assert sorted(stage.done) == [10, 11] and len(stage.context) <= 4 + 2 * 2
+  stage.read(19)
+  assert reads == list(range(20))  # each frame read once, in order
+  with pytest.raises(RuntimeError, match="after its release"):
+    stage.read(3)
+
+
+def test_causal_stage_is_the_propagator_frame_after_frame():
+  frames, masks = panning_clip(8, seed=2)
+  params = PropagationParams(reach=4)
+  propagator = CausalPropagator(params)
+  stage = CausalPropagation(provider(frames, masks), params)
+  for t in range(8):
+    want = propagator.push(frames[t], cross_dilate(masks[t], 1))
+    got = stage.read(t)
+    np.testing.assert_array_equal(got.prior, want[0])
+    np.testing.assert_array_equal(got.unseen, want[1])
+  with pytest.raises(RuntimeError, match="in order"):
+    CausalPropagation(provider(frames, masks), params).read(2)

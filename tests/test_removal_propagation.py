@@ -1,0 +1,185 @@
+"""Flow-guided propagation checked against analytic scenes whose hidden background is known.
+
+References: a still camera (the hidden pixels are exactly the background, visible in other
+frames), a camera translating by whole pixels (the background at known shifted places), a flow
+field generated from a known homography, OpenCV's own Telea for the no-evidence fallback.
+"""
+
+import cv2
+import numpy as np
+import pytest
+
+from dgan_jax.removal import propagation
+from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
+
+
+def texture(height, width, seed=0):
+  """A smooth-but-detailed RGB texture (sum of random low-frequency blobs), uint8."""
+  rng = np.random.default_rng(seed)
+  base = rng.integers(0, 256, (height // 4 + 2, width // 4 + 2, 3), dtype=np.uint8)
+  return cv2.resize(base, (width + 8, height + 8), interpolation=cv2.INTER_CUBIC)[:height, :width]
+
+
+def moving_box_clip(length=8, size=64, box=16, still=True, seed=0):
+  """(frames, masks, truth): a box sliding right over a background; the box shows noise."""
+  rng = np.random.default_rng(seed)
+  background = texture(size, size + 4 * length, seed)
+  frames, masks, truth = [], [], []
+  for t in range(length):
+    shift = 0 if still else 2 * t
+    clean = np.ascontiguousarray(background[:, shift:shift + size])
+    mask = np.zeros((size, size), bool)
+    left = 4 + 5 * t
+    mask[20:20 + box, left:left + box] = True
+    frame = clean.copy()
+    frame[mask] = rng.integers(0, 256, (mask.sum(), 3), dtype=np.uint8)  # the "person"
+    frames.append(frame)
+    masks.append(mask)
+    truth.append(clean)
+  return np.stack(frames), np.stack(masks), np.stack(truth)
+
+
+def _with(values, keep, other):
+  """values where keep, other elsewhere (what Telea sees around the unseen part)."""
+  return np.where(keep[..., None], values, other)
+
+
+def hole_mae(pred, truth, masks):
+  return float(np.abs(pred.astype(np.float64) - truth)[masks].mean())
+
+
+def test_still_camera_recovers_the_hidden_background():
+  frames, masks, truth = moving_box_clip(still=True)
+  result = propagate(frames, masks)
+  # Every box position is uncovered a frame or two later: nothing stays unseen.
+  assert not result.unseen.any()
+  # DIS reports a few hundredths of a pixel of motion on a still scene; bilinear sampling at
+  # those places is off by a level or two on this texture, never more than a few.
+  diff = np.abs(result.frames.astype(int) - truth)[masks]
+  assert diff.mean() < 1.0 and diff.max() <= 8, (diff.mean(), diff.max())
+  np.testing.assert_array_equal(result.frames[~masks], frames[~masks])
+
+
+def test_pixels_hidden_in_every_frame_are_unseen_and_filled_by_telea():
+  frames, masks, truth = moving_box_clip(still=True)
+  masks[:, 30:34, 40:44] = True  # covered in every frame: no frame shows it
+  result = propagate(frames, masks)
+  hidden = np.zeros_like(masks)
+  hidden[:, 30:34, 40:44] = True
+  # Unseen: the hidden block, plus at most the one-pixel ring whose bilinear taps (the flow
+  # is a few hundredths of a pixel off zero) would touch it.
+  ring = np.zeros_like(masks)
+  ring[:, 29:35, 39:45] = True
+  assert np.all(result.unseen[hidden]) and not np.any(result.unseen & ~ring)
+  np.testing.assert_array_equal(
+      result.frames[0], cv2.inpaint(_with(result.frames[0], ~result.unseen[0], frames[0]),
+                                    result.unseen[0].astype(np.uint8), 3, cv2.INPAINT_TELEA))
+
+
+def test_translating_camera_is_followed_by_the_flow():
+  frames, masks, truth = moving_box_clip(length=10, still=False)
+  result = propagate(frames, masks)
+  telea = np.stack([cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA)
+                    for f, m in zip(frames, masks)])
+  prop_err, telea_err = hole_mae(result.frames, truth, masks), hole_mae(telea, truth, masks)
+  assert prop_err < 3.0, prop_err  # gray levels, over the whole hole
+  assert prop_err < 0.3 * telea_err, (prop_err, telea_err)
+
+
+def test_hole_content_is_never_read():
+  frames, masks, _ = moving_box_clip(still=False)
+  other = frames.copy()
+  other[masks] = 255 - other[masks]
+  np.testing.assert_array_equal(propagate(frames, masks).frames, propagate(other, masks).frames)
+
+
+def test_same_input_same_output():
+  frames, masks, _ = moving_box_clip(still=False, seed=3)
+  a, b = propagate(frames, masks), propagate(frames, masks)
+  np.testing.assert_array_equal(a.frames, b.frames)
+  np.testing.assert_array_equal(a.unseen, b.unseen)
+
+
+def test_complete_flow_recovers_a_homography_inside_the_hole():
+  h, w = 48, 64
+  homography = np.array([[1.02, 0.01, 1.5], [-0.01, 0.99, -0.8], [1e-4, 0.0, 1.0]])
+  ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+  ones = np.ones_like(xs)
+  p = np.stack([xs, ys, ones], -1) @ homography.T
+  truth = (p[..., :2] / p[..., 2:]) - np.stack([xs, ys], -1)
+  unreliable = np.zeros((h, w), bool)
+  unreliable[10:30, 20:45] = True
+  corrupted = truth.astype(np.float32).copy()
+  corrupted[unreliable] = np.array([9.0, -7.0], np.float32)  # the object's own motion
+  completed = propagation.complete_flow(corrupted, unreliable, PropagationParams())
+  np.testing.assert_allclose(completed[unreliable], truth[unreliable], atol=0.05)
+  np.testing.assert_array_equal(completed[~unreliable], corrupted[~unreliable])
+
+
+def test_single_frame_falls_back_to_telea():
+  frames, masks, _ = moving_box_clip(length=1)
+  result = propagate(frames, masks)
+  np.testing.assert_array_equal(result.unseen, masks)
+  expected = cv2.inpaint(frames[0], masks[0].astype(np.uint8), 3, cv2.INPAINT_TELEA)
+  np.testing.assert_array_equal(result.frames[0], expected)
+
+
+def test_all_hole_frames_give_no_crash_and_no_nan():
+  frames, masks, truth = moving_box_clip(still=True)
+  masks[3] = True  # one frame entirely hidden: filled from its neighbours
+  result = propagate(frames, masks)
+  assert not result.unseen[3].any()
+  assert np.abs(result.frames[3].astype(int) - truth[3]).mean() < 1.0
+  masks[:] = True  # nothing visible anywhere: Telea has nothing either, but returns a frame
+  result = propagate(frames, masks)
+  assert result.unseen.all() and result.frames.dtype == np.uint8
+
+
+@pytest.mark.parametrize("bad", ["dtype", "shape", "empty"])
+def test_bad_inputs_are_named(bad):
+  frames, masks, _ = moving_box_clip(length=3)
+  if bad == "dtype":
+    frames = frames.astype(np.float32)
+  elif bad == "shape":
+    masks = masks[:, :10]
+  else:
+    frames, masks = frames[:0], masks[:0]
+  with pytest.raises(ValueError, match="frames|masks"):
+    propagate(frames, masks)
+
+
+def test_causal_propagator_uses_only_the_past():
+  frames, masks, truth = moving_box_clip(length=8, still=True)
+  online = CausalPropagator()
+  outputs = [online.push(f, m) for f, m in zip(frames, masks)]
+  perturbed = frames.copy()
+  perturbed[5:] = 255 - perturbed[5:]
+  online = CausalPropagator()
+  again = [online.push(f, m) for f, m in zip(perturbed, masks)]
+  for t in range(5):
+    np.testing.assert_array_equal(outputs[t][0], again[t][0])
+  # The first frame has no past: all Telea; later frames see the uncovered background.
+  np.testing.assert_array_equal(outputs[0][1], masks[0])
+  seen = masks[4] & ~outputs[4][1]
+  assert seen.sum() > 0.5 * masks[4].sum()
+  assert np.abs(outputs[4][0][seen].astype(int) - truth[4][seen]).mean() < 1.0
+
+
+def test_causal_propagator_carries_propagated_pixels_beyond_its_ring():
+  # A still camera, a box that stops: its pixels were seen long ago, further than `reach`.
+  frames, masks, truth = moving_box_clip(length=12, still=True)
+  masks[6:] = masks[5]
+  frames[6:] = np.where(masks[5][..., None], frames[5], truth[6:])
+  online = CausalPropagator(PropagationParams(reach=2))
+  out = [online.push(f, m) for f, m in zip(frames, masks)]
+  # Frame 11 is 6 frames after the box stopped; with reach 2 only carried pixels can reach it.
+  seen = masks[11] & ~out[11][1]
+  assert seen.sum() > 0.5 * masks[11].sum()
+  assert np.abs(out[11][0][seen].astype(int) - truth[11][seen]).mean() < 2.0
+
+
+def test_causal_propagator_refuses_a_change_of_size():
+  online = CausalPropagator()
+  online.push(np.zeros((16, 16, 3), np.uint8), np.zeros((16, 16), bool))
+  with pytest.raises(ValueError, match="16x16"):
+    online.push(np.zeros((16, 20, 3), np.uint8), np.zeros((16, 20), bool))

@@ -1,0 +1,28 @@
+"""Stage timings (dgan_jax/removal/timing.py): exclusive nesting, the table."""
+
+import itertools
+
+from dgan_jax.removal import timing
+
+
+def test_nested_stages_count_their_own_time_only(monkeypatch):
+  clock = itertools.count()  # one second per perf_counter call
+  monkeypatch.setattr(timing.time, "perf_counter", lambda: float(next(clock)))
+  timer = timing.StageTimer()
+  with timer.stage("read"):  # t = 0
+    with timer.stage("propagate"):  # 1 .. 2
+      pass
+    with timer.stage("masks"):  # 3 .. 4
+      pass
+  with timer.stage("read"):  # read closes at 5; again 6 .. 7
+    pass
+  assert timer.seconds == {"read": 5 - 2 + 1, "propagate": 1, "masks": 1}
+
+
+def test_table_lists_stages_in_pipeline_order_with_shares():
+  timer = timing.StageTimer()
+  timer.seconds = {"write": 1.0, "read": 2.0, "refine": 5.0}  # 8 s over 10 frames
+  lines = timer.table(frames=10).splitlines()
+  assert lines[0].split() == ["stage", "ms/frame", "share"]
+  assert [l.split() for l in lines[1:]] == [["read", "200.0", "25.0%"], ["refine", "500.0", "62.5%"],
+                                            ["write", "100.0", "12.5%"], ["total", "800.0", "100.0%"]]
