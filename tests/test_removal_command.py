@@ -183,3 +183,17 @@ def test_automatic_masks_remove_a_walker(tmp_path, online):
   # The removal brings the frames closer to the clean background.
   err = lambda x: np.abs(x[8:].astype(float) - video.clean[8:]).mean()
   assert err(result) < err(video.frames)
+
+
+def test_checkpoint_whose_prior_setting_differs_from_the_config_is_named(checkpoint, tmp_path):
+  """A prior='none' checkpoint asked to run as a prior model: one line naming the layer."""
+  from dgan_jax.train.checkpoint import CheckpointError
+  with pytest.raises(CheckpointError, match=r"encoder.*conv_0.*kernel.*\(3, 3, 4, \d+\) vs config \(3, 3, 8"):
+    removal.resolve_model("dgan", checkpoint, ["--config=configs/tiny.py", "--config.model.blocks=1",
+                                               "--config.model.prior=propagation"], None, None)
+  args = frame_folder(tmp_path, *clip(2, 64, 64)) + [
+      "--checkpoint", checkpoint, "--out", str(tmp_path / "o"), "--config=configs/tiny.py",
+      "--config.model.blocks=1", "--config.model.prior=propagation"]
+  with pytest.raises(SystemExit, match=r"dgan remove: error: .*does not fit the config"):
+    main(["remove"] + args)
+  assert not os.path.exists(tmp_path / "o")
