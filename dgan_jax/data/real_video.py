@@ -47,6 +47,7 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
+from dgan_jax.data.atomic import write_split_atomically
 from dgan_jax.data.errors import DataError
 
 _VERSION = 1
@@ -317,25 +318,14 @@ def write_split(out: str, split: str, videos: dict[str, str], size=DEFAULT_SIZE,
     return info
   if os.path.exists(split_dir) and info is None:
     raise DataError(split_dir, "exists and was not written by `dgan real-data`; not overwriting it")
-  os.makedirs(out, exist_ok=True)
-  partial = os.path.join(out, f".{split}.partial-{os.getpid()}")
-  shutil.rmtree(partial, ignore_errors=True)
-  os.makedirs(partial)
-  try:
+
+  def write(partial: str) -> dict:
     info = {**wanted, **_write_split(partial, split, videos, size, max_frames, progress)}
     with open(os.path.join(partial, "real_video.json"), "w") as f:
       json.dump(info, f, indent=1, sort_keys=True)
-  except BaseException:
-    shutil.rmtree(partial, ignore_errors=True)  # interrupted: leave nothing half-written
-    raise
-  if os.path.exists(split_dir):
-    old = os.path.join(out, f".{split}.old-{os.getpid()}")
-    os.replace(split_dir, old)
-    os.replace(partial, split_dir)
-    shutil.rmtree(old)
-  else:
-    os.replace(partial, split_dir)
-  return info
+    return info
+
+  return write_split_atomically(out, split, write)
 
 
 def write_dataset(out: str, source: str | None = None, size=DEFAULT_SIZE,

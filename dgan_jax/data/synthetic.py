@@ -25,7 +25,6 @@ import dataclasses
 import functools
 import json
 import os
-import shutil
 import zlib
 
 import cv2
@@ -33,6 +32,7 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
+from dgan_jax.data.atomic import write_split_atomically
 from dgan_jax.data.errors import DataError
 
 _VERSION = 1
@@ -424,23 +424,9 @@ def write_dataset(out: str, *, videos: int, frames: int, size: tuple[int, int], 
   split_dir = os.path.join(out, split)
   if os.path.exists(split_dir) and _read_info(split_dir) is None:
     raise DataError(split_dir, "exists and was not written by `dgan synth`; not overwriting it")
-  os.makedirs(out, exist_ok=True)
-  partial = os.path.join(out, f".{split}.partial-{os.getpid()}")
-  shutil.rmtree(partial, ignore_errors=True)
-  os.makedirs(partial)
-  try:
-    _write_split(partial, videos=videos, frames=frames, size=(width, height), seed=seed,
-                 split=split, progress=progress)
-  except BaseException:
-    shutil.rmtree(partial, ignore_errors=True)  # interrupted: leave nothing half-written
-    raise
-  if os.path.exists(split_dir):
-    old = os.path.join(out, f".{split}.old-{os.getpid()}")
-    os.replace(split_dir, old)
-    os.replace(partial, split_dir)
-    shutil.rmtree(old)
-  else:
-    os.replace(partial, split_dir)
+  write_split_atomically(out, split, lambda partial: _write_split(
+      partial, videos=videos, frames=frames, size=(width, height), seed=seed, split=split,
+      progress=progress))
   return split_dir
 
 

@@ -218,25 +218,40 @@ class _Chain:
     return _Chain(moved, self.ok & trusted & inside)
 
 
-def _candidates(chain: _Chain, source: np.ndarray, source_known: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
+@dataclasses.dataclass
+class _Source:
+  """A frame pixels are taken from, prepared once (it serves many targets and distances).
+
+  Attributes:
+    values: float32 (H, W, 3).
+    taps_known: bool (H, W): all four bilinear taps at floor(x), floor(x) + 1 on each axis show
+      background (a position on the last row/column has weight 0 on the tap beyond it).
+  """
+  values: np.ndarray
+  taps_known: np.ndarray
+
+  @classmethod
+  def of(cls, frame: np.ndarray, known: np.ndarray) -> "_Source":
+    h, w = known.shape
+    taps = np.zeros((h + 1, w + 1), bool)  # taps outside the frame count as unknown
+    taps[:h, :w] = known
+    taps = taps[:-1, :-1] & taps[1:, :-1] & taps[:-1, 1:] & taps[1:, 1:]
+    taps[h - 1, :] |= known[h - 1, :] & np.append(known[h - 1, 1:], True)
+    taps[:, w - 1] |= known[:, w - 1] & np.append(known[1:, w - 1], True)
+    return cls(frame.astype(np.float32), taps)
+
+
+def _candidates(chain: _Chain, source: _Source) -> tuple[np.ndarray, np.ndarray]:
   """(values float32 (H, W, 3), usable bool (H, W)) from one source frame along a chain.
 
-  A value is usable where the chain is trusted and all four bilinear taps (floor(x) and
-  floor(x) + 1 on each axis) show background, so hole pixels never enter the interpolation.
+  A value is usable where the chain is trusted and all four bilinear taps show background, so
+  hole pixels never enter the interpolation.
   """
-  h, w = source_known.shape
-  taps_known = np.zeros((h + 1, w + 1), bool)  # taps outside the frame count as unknown
-  taps_known[:h, :w] = source_known
-  taps_known = (taps_known[:-1, :-1] & taps_known[1:, :-1] & taps_known[:-1, 1:]
-                & taps_known[1:, 1:])
-  # A position on the last row/column has weight 0 on the tap beyond it.
-  taps_known[h - 1, :] |= source_known[h - 1, :] & np.append(source_known[h - 1, 1:], True)
-  taps_known[:, w - 1] |= source_known[:, w - 1] & np.append(source_known[1:, w - 1], True)
+  h, w = source.taps_known.shape
   ix = np.clip(np.floor(chain.pos[..., 0]).astype(np.int64), 0, w - 1)
   iy = np.clip(np.floor(chain.pos[..., 1]).astype(np.int64), 0, h - 1)
-  usable = chain.ok & taps_known[iy, ix]
-  return _sample(source.astype(np.float32), chain.pos), usable
+  usable = chain.ok & source.taps_known[iy, ix]
+  return _sample(source.values, chain.pos), usable
 
 
 def _fill_from_chains(frame: np.ndarray, hole: np.ndarray, steps) -> tuple[np.ndarray, np.ndarray]:
@@ -315,11 +330,12 @@ def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams |
   out = frames.copy()
   unseen = np.zeros_like(masks)
   identity = _grid(h, w)
+  sources = _LazySources(frames, masks)
   for t in range(t_len):
     if not masks[t].any():
       continue
     filled, todo = _fill_from_chains(frames[t], masks[t],
-                                     _both_directions(t, frames, masks, forward, backward,
+                                     _both_directions(t, sources, masks, forward, backward,
                                                       identity, params.reach))
     out[t] = _finish(filled, todo, params.inpaint_radius)
     unseen[t] = todo
@@ -332,9 +348,21 @@ def _needs_pair(masks: np.ndarray, t: int, reach: int) -> bool:
   return bool(masks[lo:hi].any())
 
 
-def _both_directions(t, frames, masks, forward, backward, identity, reach):
+class _LazySources:
+  """`_Source` of each frame, made the first time a chain reaches it."""
+
+  def __init__(self, frames: np.ndarray, masks: np.ndarray):
+    self.frames, self.masks, self.made = frames, masks, {}
+
+  def __getitem__(self, s: int) -> _Source:
+    if s not in self.made:
+      self.made[s] = _Source.of(self.frames[s], ~self.masks[s])
+    return self.made[s]
+
+
+def _both_directions(t, sources, masks, forward, backward, identity, reach):
   """Candidates at distance 1, 2, ... from the frames before and after t (see propagate)."""
-  t_len = len(frames)
+  t_len = len(masks)
   chains = {-1: _Chain(identity, np.ones(masks.shape[1:], bool)),
             +1: _Chain(identity, np.ones(masks.shape[1:], bool))}
   for k in range(1, reach + 1):
@@ -353,7 +381,7 @@ def _both_directions(t, frames, masks, forward, backward, identity, reach):
       if not chain.ok.any():
         chains.pop(d)
         continue
-      candidates.append(_candidates(chain, frames[s], ~masks[s]))
+      candidates.append(_candidates(chain, sources[s]))
     if not chains:
       break
     yield candidates
@@ -373,7 +401,7 @@ class CausalPropagator:
 
   def reset(self) -> None:
     self._flows = _FlowEstimator(self.params)
-    # (values uint8 (H, W, 3), known bool (H, W), gray, hole, F_{t->t-1}, consistent), newest first
+    # {'gray', 'hole', 'link': (F_{t->t-1}, consistent), 'source': what was known}, newest first
     self._ring: collections.deque = collections.deque(maxlen=self.params.reach)
 
   def push(self, frame: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -403,7 +431,7 @@ class CausalPropagator:
       out = _finish(filled, todo, self.params.inpaint_radius)
     else:
       out, todo = frame.copy(), np.zeros_like(mask)
-    entry["values"], entry["known"] = out, ~todo
+    entry["source"] = _Source.of(out, ~todo)
     self._ring.appendleft(entry)
     return out, todo
 
@@ -417,5 +445,5 @@ class CausalPropagator:
       chain = chain.step(*newer["link"])
       if not chain.ok.any():
         return
-      yield [_candidates(chain, past["values"], past["known"])]
+      yield [_candidates(chain, past["source"])]
       newer = past
