@@ -40,7 +40,8 @@ def stage_rows(printed):
   """{stage: (ms/frame, share %)} of the timing table at the end of the output."""
   lines = printed.splitlines()
   start = max(i for i, l in enumerate(lines) if l.split() == ["stage", "ms/frame", "share"])
-  return {l.split()[0]: (float(l.split()[1]), float(l.split()[2].rstrip("%"))) for l in lines[start + 1:]}
+  return {l.split()[0]: (float(l.split()[1]), float(l.split()[2].rstrip("%"))) for l in lines[start + 1:]
+          if l.endswith("%")}
 
 
 def test_size_and_dilate_flags(checkpoint, tmp_path):
@@ -64,8 +65,8 @@ def test_remove_frames_folder_to_pngs_with_stage_table(checkpoint, tmp_path, cap
   np.testing.assert_array_equal(got[~dil], frames[~dil])
   assert (got[dil] != frames[dil]).mean() > 0.5
   assert not os.path.exists(str(out) + ".partial")
-  rows = stage_rows(capsys.readouterr().out)
-  assert set(rows) == {"read", "masks", "refine", "composite", "write", "total"}
+  rows = stage_rows(capsys.readouterr().err)
+  assert set(rows) == {"read", "masks", "letterbox", "compile", "refine", "composite", "write", "total"}
   assert abs(sum(share for name, (_, share) in rows.items() if name != "total") - 100) < 0.5
   assert rows["total"][0] > 0
 
@@ -81,13 +82,13 @@ def test_methods_propagate_and_telea_need_no_model(tmp_path, capsys):
     out = tmp_path / method
     assert main(["remove", *args, "--method", method, "--dilate", "2", "--out", str(out)]) == 0
     np.testing.assert_array_equal(read_pngs(out, 7), want[method])
-    assert method in stage_rows(capsys.readouterr().out)
+    assert method in stage_rows(capsys.readouterr().err)
   out = tmp_path / "online"
   assert main(["remove", *args, "--method", "propagate", "--online", "--dilate", "2", "--out", str(out)]) == 0
   propagator = CausalPropagator()
   causal = np.stack([propagator.push(f, m)[0] for f, m in zip(frames, dil)])
   np.testing.assert_array_equal(read_pngs(out, 7), causal)
-  printed = capsys.readouterr().out
+  printed = capsys.readouterr().err
   assert "mean" in printed and "p95" in printed and "propagate" in stage_rows(printed)
 
 
@@ -96,7 +97,7 @@ def test_remove_with_a_prior_checkpoint(prior_checkpoint, tmp_path, capsys):
   out = tmp_path / "out.mp4"
   assert main(["remove", *frame_folder(tmp_path, frames, masks), "--checkpoint", prior_checkpoint,
                "--out", str(out)]) == 0
-  rows = stage_rows(capsys.readouterr().out)
+  rows = stage_rows(capsys.readouterr().err)
   assert {"propagate", "refine", "composite"} <= set(rows)
   assert int(cv2.VideoCapture(str(out)).get(cv2.CAP_PROP_FRAME_COUNT)) == 6
 
@@ -109,7 +110,7 @@ def test_remove_video_online_to_mp4(checkpoint, tmp_path, capsys):
   assert main(["remove", "--video", str(tmp_path / "in.mp4"), "--masks", str(tmp_path / "masks"),
                "--checkpoint", checkpoint, "--out", str(out), "--online",
                "--config=configs/tiny.py", "--config.model.blocks=1"]) == 0
-  printed = capsys.readouterr().out
+  printed = capsys.readouterr().err
   assert "mean" in printed and "p95" in printed
   cap = cv2.VideoCapture(str(out))
   assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 9
@@ -160,7 +161,7 @@ def test_without_checkpoint_dgan_uses_the_shipped_model(tmp_path, capsys):
   assert main(args) == 0
   dil = cross_dilate(masks, default_model.load_default_model()[0].inference.dilate)
   np.testing.assert_array_equal(read_pngs(tmp_path / "out", 4)[~dil], frames[~dil])
-  assert "refine" in stage_rows(capsys.readouterr().out)
+  assert "refine" in stage_rows(capsys.readouterr().err)
 
 
 @pytest.mark.parametrize("online", [False, True])

@@ -75,8 +75,9 @@ def test_online_uses_no_future_frame_offline_does():
   changed[t + 1:] = 255 - changed[t + 1:]
   refine.jitted_stages.cache_clear()
   online_a, online_b = (run_online(config, variables, f, masks) for f in (frames, changed))
-  # One window shape from the first frame on (hole-mode padding): each stage compiled once.
-  assert [f._cache_size() for f in refine.jitted_stages(generator_from_config(config.model))] == [1, 1, 1]
+  # Window sizes 1, 2, 3, 4, then 5 (ring 3; frame 0 becomes a keyframe): 30 real slots; one
+  # size (5) pads to 40 > 1.3 * 30, two (2 and 5) to 34; decoded: always 1 slot.
+  assert [f._cache_size() for f in refine.jitted_stages(generator_from_config(config.model))] == [1, 2, 1]
   np.testing.assert_array_equal(online_a[:t + 1], online_b[:t + 1])
   offline_a, offline_b = (removal.complete_frames(config, variables, f, masks) for f in (frames, changed))
   assert (offline_a[t] != offline_b[t]).any()  # the check above could have failed
@@ -105,4 +106,5 @@ def test_online_latency_stats_after_warm_up():
   assert len(stats.latencies) == 6 and stats.warmup == 3  # ring 2 + the frame + 0 keyframe steps
   summary = stats.summary()
   assert summary["steady_from"] == 3 and summary["mean_ms"] > 0
-  assert summary["first_s"] >= max(stats.latencies[1:])  # the first frame compiles
+  # the first frame compiles every window shape of the clip: no later frame stalls
+  assert summary["first_s"] >= 5 * max(stats.latencies[1:])

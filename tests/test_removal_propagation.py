@@ -183,3 +183,28 @@ def test_causal_propagator_refuses_a_change_of_size():
   online.push(np.zeros((16, 16, 3), np.uint8), np.zeros((16, 16), bool))
   with pytest.raises(ValueError, match="16x16"):
     online.push(np.zeros((16, 20, 3), np.uint8), np.zeros((16, 20), bool))
+
+
+@pytest.mark.parametrize("radius", [1, 3, 5])
+def test_telea_on_the_hole_box_equals_telea_on_the_whole_frame(radius):
+  rng = np.random.default_rng(radius)
+  image = texture(96, 128, seed=radius)
+  for _ in range(4):
+    hole = np.zeros((96, 128), bool)
+    for _ in range(rng.integers(1, 4)):  # a few blobs, some touching the border
+      y, x = rng.integers(0, 96), rng.integers(0, 128)
+      hole[max(0, y - 9):y + rng.integers(2, 14), max(0, x - 7):x + rng.integers(2, 20)] = True
+    want = cv2.inpaint(image, hole.astype(np.uint8), radius, cv2.INPAINT_TELEA)
+    np.testing.assert_array_equal(propagation._telea(image, hole, radius), want)
+
+
+@pytest.mark.parametrize("nearest", [False, True])
+def test_sampling_a_list_of_points_equals_remap_on_the_full_map(nearest):
+  rng = np.random.default_rng(0)
+  image = rng.uniform(-3, 3, (70, 90, 2)).astype(np.float32)
+  pos = rng.uniform(-2, 92, (70, 90, 2)).astype(np.float32)
+  want = cv2.remap(image, pos[..., 0], pos[..., 1], cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
+                   borderMode=cv2.BORDER_REPLICATE)
+  pick = rng.random((70, 90)) < 0.9  # > 4096 points: several rows of the point map
+  got = propagation._sample_points(image, pos[pick], nearest)
+  np.testing.assert_array_equal(got, want[pick])

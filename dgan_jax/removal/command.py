@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from typing import Sequence
 
 import ml_collections
@@ -84,9 +85,15 @@ def remove_cli(args, config_args: Sequence[str]) -> dict:
   result = remove_to_output(config, variables, frames, masks, args.out, method=args.method,
                             online=args.online)
   print(f"wrote {result['frames']} frames to {result['out']} (method {args.method})")
-  if args.online:
-    print(f"online latency per frame (frames {result['steady_from']}..{result['frames'] - 1}): "
-          f"mean {result['mean_ms']:.1f} ms, p95 {result['p95_ms']:.1f} ms "
-          f"(first frame, with compilation: {result['first_s']:.2f} s)")
-  print(result["stage_table"])
+  print_timings(result, args.online)
   return result
+
+
+def print_timings(result: dict, online: bool) -> None:
+  """The stage table (and, online, the latency summary) on stderr: stdout stays the result."""
+  if online:
+    print(f"online latency per frame (frames {result['steady_from']}..{result['frames'] - 1}): "
+          f"mean {result['mean_ms']:.1f} ms, p50 {result['p50_ms']:.1f} ms, p95 "
+          f"{result['p95_ms']:.1f} ms (first frame, with compilation: {result['first_s']:.2f} s)",
+          file=sys.stderr)
+  print(result["stage_table"], file=sys.stderr)

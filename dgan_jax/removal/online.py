@@ -26,13 +26,14 @@ class OnlineStats:
   warmup: int = 0  # frames before the cost per frame is constant (the first includes compilation)
 
   def summary(self) -> dict:
-    """Mean and p95 in ms over the frames from `steady_from` on (after warm-up; or, in a clip
+    """Mean, p50 and p95 in ms over the frames from `steady_from` on (after warm-up; or, in a clip
     shorter than the warm-up, after the first frame, which includes the compilation)."""
     n = len(self.latencies)
     start = self.warmup if n > self.warmup else min(1, n - 1)
     steady = np.asarray(self.latencies[start:])
     return {"frames": n, "first_s": self.latencies[0], "steady_from": start,
-            "mean_ms": float(steady.mean() * 1e3), "p95_ms": float(np.percentile(steady, 95) * 1e3)}
+            "mean_ms": float(steady.mean() * 1e3), "p50_ms": float(np.percentile(steady, 50) * 1e3),
+            "p95_ms": float(np.percentile(steady, 95) * 1e3)}
 
 
 def online_warmup(ring_size: int, ref_step: int, num_refs: int) -> int:

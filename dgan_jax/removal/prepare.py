@@ -36,7 +36,7 @@ class FrameReader:
     frames: a frame provider (`sources.MaskedFrames`, or `prior.*Propagation` for a prior).
     model_size: (height, width) of the model.
     use_prior: pass each frame's prior and unseen mask to the model.
-    timer: the letterboxing counts as 'refine', the compositing as 'composite'.
+    timer: accumulates the 'letterbox' and 'composite' stages.
   """
 
   def __init__(self, frames, model_size: tuple[int, int], use_prior: bool, timer):
@@ -63,7 +63,7 @@ class FrameReader:
 
   def read(self, index: int) -> PreparedFrame:
     frame = self.frames.read(index)
-    with self.timer.stage("refine"):
+    with self.timer.stage("letterbox"):
       box = self._box(frame.rgb.shape[:2])
       prepared = PreparedFrame(frame, box.frame_to_model(frame.rgb), box.mask_to_model(frame.mask))
       if self.use_prior:

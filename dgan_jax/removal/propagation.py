@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import functools
 
 import cv2
 import numpy as np
@@ -114,10 +115,13 @@ def _flow_input(frame: np.ndarray, hole: np.ndarray) -> np.ndarray:
   return np.clip(np.rint(filled), 0, 255).astype(np.uint8)
 
 
+@functools.lru_cache(maxsize=4)
 def _grid(h: int, w: int) -> np.ndarray:
-  """Pixel coordinates (x, y), float32 (H, W, 2)."""
+  """Pixel coordinates (x, y), float32 (H, W, 2), read-only (made once per size)."""
   ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
-  return np.stack([xs, ys], axis=-1)
+  grid = np.stack([xs, ys], axis=-1)
+  grid.flags.writeable = False
+  return grid
 
 
 def _sample(image: np.ndarray, pos: np.ndarray, nearest: bool = False) -> np.ndarray:
@@ -177,6 +181,16 @@ class _FlowEstimator:
   def pair(self, a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(F_ab, F_ba, consistent_ab, consistent_ba) for a = (gray_a, hole_a), b likewise."""
+    f_ab, f_ba = self._completed(a, b)
+    return f_ab, f_ba, self._consistent(f_ab, f_ba), self._consistent(f_ba, f_ab)
+
+  def link(self, a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """(F_ab, consistent_ab): `pair`'s one direction (the causal stage never goes back)."""
+    f_ab, f_ba = self._completed(a, b)
+    return f_ab, self._consistent(f_ab, f_ba)
+
+  def _completed(self, a, b) -> tuple[np.ndarray, np.ndarray]:
     (gray_a, hole_a), (gray_b, hole_b) = a, b
     f_ab = self.dis.calc(gray_a, gray_b, None)
     f_ba = self.dis.calc(gray_b, gray_a, None)
@@ -184,7 +198,7 @@ class _FlowEstimator:
     near_b = _dilate(hole_b, self.params.hole_margin)
     f_ab = complete_flow(f_ab, near_a | self._lands_in(f_ab, near_b), self.params)
     f_ba = complete_flow(f_ba, near_b | self._lands_in(f_ba, near_a), self.params)
-    return f_ab, f_ba, self._consistent(f_ab, f_ba), self._consistent(f_ba, f_ab)
+    return f_ab, f_ba
 
   @staticmethod
   def _lands_in(flow: np.ndarray, region: np.ndarray) -> np.ndarray:
@@ -202,20 +216,58 @@ class _FlowEstimator:
 
 
 # ------------------------------------------------------------------ carrying pixels
+# Chains follow only the hole pixels still to be filled (a pixel's chain never depends on its
+# neighbours'), as flat lists: the cost is the hole's size, not the frame's. remap takes maps
+# under SHRT_MAX wide, so the lists are laid out in rows of at most this many points.
+_POINTS_PER_ROW = 4096
+
+
+def _sample_points(image: np.ndarray, pts: np.ndarray, nearest: bool = False) -> np.ndarray:
+  """image sampled at points pts (N, 2) = (x, y), as (N, C); the same values as `_sample`."""
+  n = len(pts)
+  cols = max(1, min(n, _POINTS_PER_ROW))
+  rows = -(-n // cols) if n else 1
+  grid = np.zeros((rows * cols, 2), np.float32)
+  grid[:n] = pts
+  grid = grid.reshape(rows, cols, 2)
+  out = _sample(image, grid, nearest)
+  return out.reshape(rows * cols, -1)[:n]
+
+
 @dataclasses.dataclass
 class _Chain:
-  """Where the target frame's pixels lie in the frame reached so far, and if still trusted."""
-  pos: np.ndarray  # float32 (H, W, 2)
-  ok: np.ndarray  # bool (H, W)
+  """Where some of the target frame's pixels lie in the frame reached so far (trusted ones only:
+  a pixel whose chain was cut is dropped, it never becomes trusted again).
+
+  Attributes:
+    idx: int (N,) flat indices of the target's pixels still followed.
+    pos: float32 (N, 2) their (x, y) in the frame reached.
+  """
+  idx: np.ndarray
+  pos: np.ndarray
+
+  @classmethod
+  def start(cls, pixels: np.ndarray) -> "_Chain":
+    """At the target frame itself, for the pixels where `pixels` (bool (H, W)) is True."""
+    w = pixels.shape[1]
+    idx = np.flatnonzero(pixels)
+    pos = np.stack([idx % w, idx // w], axis=-1).astype(np.float32)
+    return cls(idx, pos)
+
+  def keep(self, wanted: np.ndarray) -> "_Chain":
+    """Only the pixels where the flat bool `wanted` is True."""
+    sel = wanted[self.idx]
+    return self if sel.all() else _Chain(self.idx[sel], self.pos[sel])
 
   def step(self, flow: np.ndarray, consistent: np.ndarray) -> "_Chain":
     """Follows one more flow (from the reached frame to the next)."""
-    h, w = self.ok.shape
-    moved = self.pos + _sample(flow, self.pos)
-    trusted = _sample(consistent.astype(np.uint8), self.pos, nearest=True) > 0
-    inside = ((moved[..., 0] >= 0) & (moved[..., 0] <= w - 1) &
-              (moved[..., 1] >= 0) & (moved[..., 1] <= h - 1))
-    return _Chain(moved, self.ok & trusted & inside)
+    h, w = consistent.shape
+    moved = self.pos + _sample_points(flow, self.pos)
+    trusted = _sample_points(consistent.astype(np.uint8), self.pos, nearest=True)[:, 0] > 0
+    inside = ((moved[:, 0] >= 0) & (moved[:, 0] <= w - 1) &
+              (moved[:, 1] >= 0) & (moved[:, 1] <= h - 1))
+    ok = trusted & inside
+    return _Chain(self.idx[ok], moved[ok])
 
 
 @dataclasses.dataclass
@@ -241,17 +293,17 @@ class _Source:
     return cls(frame.astype(np.float32), taps)
 
 
-def _candidates(chain: _Chain, source: _Source) -> tuple[np.ndarray, np.ndarray]:
-  """(values float32 (H, W, 3), usable bool (H, W)) from one source frame along a chain.
+def _candidates(chain: _Chain, source: _Source) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+  """(target pixels int (N,), values float32 (N, 3), usable bool (N,)) from one source frame.
 
-  A value is usable where the chain is trusted and all four bilinear taps show background, so
-  hole pixels never enter the interpolation.
+  A value is usable where all four bilinear taps show background, so hole pixels never enter
+  the interpolation (the chain holds trusted pixels only).
   """
   h, w = source.taps_known.shape
-  ix = np.clip(np.floor(chain.pos[..., 0]).astype(np.int64), 0, w - 1)
-  iy = np.clip(np.floor(chain.pos[..., 1]).astype(np.int64), 0, h - 1)
-  usable = chain.ok & source.taps_known[iy, ix]
-  return _sample(source.values, chain.pos), usable
+  ix = np.clip(np.floor(chain.pos[:, 0]).astype(np.int64), 0, w - 1)
+  iy = np.clip(np.floor(chain.pos[:, 1]).astype(np.int64), 0, h - 1)
+  usable = source.taps_known[iy, ix]
+  return chain.idx, _sample_points(source.values, chain.pos), usable
 
 
 def _fill_from_chains(frame: np.ndarray, hole: np.ndarray, steps) -> tuple[np.ndarray, np.ndarray]:
@@ -260,35 +312,55 @@ def _fill_from_chains(frame: np.ndarray, hole: np.ndarray, steps) -> tuple[np.nd
   Args:
     frame: uint8 (H, W, 3), the target frame.
     hole: bool (H, W).
-    steps: an iterable over distances k = 1, 2, ...; each item is a list of
-      (values, usable) candidates at that distance (one per direction).
+    steps: a function of the flat bool `todo` (the hole pixels not filled yet, updated in
+      place after each distance) returning an iterable over distances k = 1, 2, ...; each item
+      is a list of (pixels, values, usable) candidates at that distance (one per direction).
 
   Returns:
     (filled float32 (H, W, 3), unseen bool (H, W)).
   """
   out = frame.astype(np.float32)
-  todo = hole.copy()
-  for candidates in steps:
+  flat = out.reshape(-1, 3)
+  todo = hole.ravel().copy()
+  for candidates in steps(todo):
     if not todo.any():
       break
-    total = np.zeros_like(out)
-    count = np.zeros(hole.shape, np.float32)
-    for values, usable in candidates:
-      use = usable & todo
-      total[use] += values[use]
-      count[use] += 1
+    total = np.zeros_like(flat)
+    count = np.zeros(todo.shape, np.float32)
+    for idx, values, usable in candidates:
+      use = usable & todo[idx]
+      total[idx[use]] += values[use]
+      count[idx[use]] += 1
     got = count > 0
-    out[got] = total[got] / count[got][:, None]
+    flat[got] = total[got] / count[got][:, None]
     todo &= ~got
-  return out, todo
+  return out, todo.reshape(hole.shape)
 
 
 def _finish(filled: np.ndarray, unseen: np.ndarray, radius: int) -> np.ndarray:
   """uint8 frame with the unseen part filled by Telea."""
   image = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
   if unseen.any():
-    image = cv2.inpaint(image, unseen.astype(np.uint8), radius, cv2.INPAINT_TELEA)
+    image = _telea(image, unseen, radius)
   return image
+
+
+def _telea(image: np.ndarray, hole: np.ndarray, radius: int) -> np.ndarray:
+  """cv2.inpaint(TELEA) of `hole`, run on the hole's bounding box plus a margin.
+
+  Telea reads known pixels within `radius` of the hole and OpenCV's outside-distance pass
+  spans 2 * radius + 1 more, so a box with a margin beyond both gives the same pixels as the
+  whole frame (checked against it in the tests) at the cost of the hole's size.
+  """
+  margin = 3 * radius + 4
+  ys, xs = np.nonzero(hole.any(axis=1))[0], np.nonzero(hole.any(axis=0))[0]
+  top, bottom = max(0, ys[0] - margin), min(hole.shape[0], ys[-1] + margin + 1)
+  left, right = max(0, xs[0] - margin), min(hole.shape[1], xs[-1] + margin + 1)
+  crop = np.ascontiguousarray(image[top:bottom, left:right])
+  mask = np.ascontiguousarray(hole[top:bottom, left:right]).astype(np.uint8)
+  out = image.copy()
+  out[top:bottom, left:right] = cv2.inpaint(crop, mask, radius, cv2.INPAINT_TELEA)
+  return out
 
 
 def _check(frames: np.ndarray, masks: np.ndarray) -> None:
@@ -329,14 +401,13 @@ def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams |
     forward[t], backward[t + 1] = (f_ab, c_ab), (f_ba, c_ba)
   out = frames.copy()
   unseen = np.zeros_like(masks)
-  identity = _grid(h, w)
   sources = _LazySources(frames, masks)
   for t in range(t_len):
     if not masks[t].any():
       continue
-    filled, todo = _fill_from_chains(frames[t], masks[t],
-                                     _both_directions(t, sources, masks, forward, backward,
-                                                      identity, params.reach))
+    filled, todo = _fill_from_chains(
+        frames[t], masks[t],
+        lambda todo: _both_directions(t, todo, sources, masks, forward, backward, params.reach))
     out[t] = _finish(filled, todo, params.inpaint_radius)
     unseen[t] = todo
   return Propagated(out, unseen)
@@ -360,11 +431,11 @@ class _LazySources:
     return self.made[s]
 
 
-def _both_directions(t, sources, masks, forward, backward, identity, reach):
-  """Candidates at distance 1, 2, ... from the frames before and after t (see propagate)."""
+def _both_directions(t, todo, sources, masks, forward, backward, reach):
+  """Candidates at distance 1, 2, ... from the frames before and after t (see propagate) for
+  the pixels still `todo`."""
   t_len = len(masks)
-  chains = {-1: _Chain(identity, np.ones(masks.shape[1:], bool)),
-            +1: _Chain(identity, np.ones(masks.shape[1:], bool))}
+  chains = {-1: _Chain.start(masks[t]), +1: _Chain.start(masks[t])}
   for k in range(1, reach + 1):
     candidates = []
     for d in (-1, +1):
@@ -377,8 +448,8 @@ def _both_directions(t, sources, masks, forward, backward, identity, reach):
       if link is None:
         chains.pop(d)
         continue
-      chain = chains[d] = chain.step(*link)
-      if not chain.ok.any():
+      chain = chains[d] = chain.keep(todo).step(*link)
+      if not len(chain.idx):
         chains.pop(d)
         continue
       candidates.append(_candidates(chain, sources[s]))
@@ -424,10 +495,10 @@ class CausalPropagator:
     entry = {"gray": gray, "hole": mask, "link": None}
     if self._ring:
       prev = self._ring[0]
-      f_back, f_fwd, c_back, c_fwd = self._flows.pair((gray, mask), (prev["gray"], prev["hole"]))
-      entry["link"] = (f_back, c_back)  # from this frame to the previous one
+      # from this frame to the previous one
+      entry["link"] = self._flows.link((gray, mask), (prev["gray"], prev["hole"]))
     if mask.any():
-      filled, todo = _fill_from_chains(frame, mask, self._past_candidates(entry))
+      filled, todo = _fill_from_chains(frame, mask, lambda todo: self._past_candidates(entry, todo))
       out = _finish(filled, todo, self.params.inpaint_radius)
     else:
       out, todo = frame.copy(), np.zeros_like(mask)
@@ -435,15 +506,14 @@ class CausalPropagator:
     self._ring.appendleft(entry)
     return out, todo
 
-  def _past_candidates(self, entry):
-    h, w = entry["hole"].shape
-    chain = _Chain(_grid(h, w), np.ones((h, w), bool))
+  def _past_candidates(self, entry, todo: np.ndarray):
+    chain = _Chain.start(entry["hole"])
     newer = entry
     for past in self._ring:
       if newer["link"] is None:
         return
-      chain = chain.step(*newer["link"])
-      if not chain.ok.any():
+      chain = chain.keep(todo).step(*newer["link"])
+      if not len(chain.idx):
         return
       yield [_candidates(chain, past["source"])]
       newer = past

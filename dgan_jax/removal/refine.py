@@ -5,14 +5,16 @@ through the attention blocks and the decoder (`predict`). With `model.prior='pro
 encoder also takes the frame's letterboxed prior and unseen mask, and a residual decoder adds
 its correction to the prior. With `model.mask_mode='hole'` short windows are padded with
 all-hole slots, whose keys get exactly zero attention weight, so one compilation serves every
-window.
+shorter window: to the steady-state size, or to the smallest of a few bucket sizes
+(`dgan_jax.removal.buckets`, chosen from the clip). The first call of each compiled shape is
+timed as the 'compile' stage (start-up), the others as 'refine'.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Callable, Sequence
+from typing import Callable, Iterable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -56,25 +58,64 @@ class StagedGenerator:
     window: the number of frames per transform call; with mask_mode='hole' shorter windows are
       padded to it with all-hole slots (zero attention weight) so that one compilation serves all.
     outputs: how many leading window slots are decoded (the padded decode shape).
-    timer: accumulates the 'refine' stage (device time shows where a result is waited for).
+    timer: accumulates the 'refine' and 'compile' stages (device time shows where a result is
+      waited for).
+    window_buckets, output_buckets: sizes windows and decoded slots are padded up to (the
+      smallest that holds them; with mask_mode='hole'); None pads to `window` / `outputs`.
+    warm_up: (window size, outputs) of the calls to come: all their shapes are compiled at the
+      first `encode`, so that no later frame stalls for a compilation.
   """
 
   def __init__(self, config: ml_collections.ConfigDict, variables: dict, window: int, outputs: int,
-               timer: StageTimer | None = None):
+               timer: StageTimer | None = None, window_buckets: Sequence[int] | None = None,
+               output_buckets: Sequence[int] | None = None,
+               warm_up: Iterable[tuple[int, int]] = ()):
     gen = generator_from_config(config.model)
+    self.size = (config.model.height, config.model.width)
     self.timer = timer or StageTimer()
     self.variables = jax.device_put(generator_variables(variables))
     self.window, self.outputs = window, outputs
+    self.window_buckets = sorted(window_buckets or [window])
+    self.output_buckets = sorted(output_buckets or [outputs])
     self.pad = config.model.mask_mode == "hole"
     self.uses_prior = config.model.prior == "propagation"
     self._encode, self._transform, self._decode = jitted_stages(gen)
+    self._compiled: set = set()  # shapes run before (their next call is not 'compile')
+    self._warm_up = sorted(set(warm_up))
+
+  def compile_calls(self, calls: Iterable[tuple[int, int]]) -> None:
+    """Runs encode and each (window size, outputs) call once on an all-hole frame."""
+    h, w = self.size
+    hole = np.ones((h, w, 1), np.float32)
+    zeros = np.zeros((h, w, 3), np.float32)
+    frame = PreparedFrame(None, zeros, hole, zeros if self.uses_prior else None,
+                          hole if self.uses_prior else None)
+    encoded = self._encode_now(frame)
+    shapes = {}
+    for size, outputs in calls:
+      shapes.setdefault(self._shape(size, outputs), (size, outputs))
+    for size, outputs in shapes.values():
+      self.predict([encoded] * size, outputs)
+
+  def _stage(self, key) -> str:
+    """'compile' for the first call of a shape, 'refine' after."""
+    if key in self._compiled:
+      return "refine"
+    self._compiled.add(key)
+    return "compile"
 
   def encode(self, frame: PreparedFrame) -> Encoded:
     """Features of one frame (and its mask and prior, kept for the windows it joins)."""
+    if self._warm_up:
+      calls, self._warm_up = self._warm_up, []
+      self.compile_calls(calls)
+    return self._encode_now(frame)
+
+  def _encode_now(self, frame: PreparedFrame) -> Encoded:
     prior = unseen = None
     if self.uses_prior:
       prior, unseen = frame.model_prior[None, None], frame.model_unseen[None, None]
-    with self.timer.stage("refine"):
+    with self.timer.stage(self._stage("encode")):
       feats = self._encode(self.variables, frame.model_frame[None, None],
                            frame.model_mask[None, None], prior, unseen)[0, 0]
     return Encoded(feats, frame.model_mask, frame.model_prior if self.uses_prior else None)
@@ -85,18 +126,24 @@ class StagedGenerator:
     Returns:
       float32 (outputs, H, W, 3) in [-1, 1] units.
     """
-    with self.timer.stage("refine"):
-      return self._predict(window, outputs)
+    slots, decoded = self._shape(len(window), outputs)
+    with self.timer.stage(self._stage((slots, decoded))):
+      return self._predict(window, outputs, slots, decoded)
 
-  def _predict(self, window: Sequence[Encoded], outputs: int) -> np.ndarray:
+  def _shape(self, size: int, outputs: int) -> tuple[int, int]:
+    """(slots, decoded slots) a call of `size` frames and `outputs` outputs is computed at."""
+    if not self.pad:
+      return size, outputs
+    slots = _bucket(self.window_buckets, size)
+    return slots, min(slots, _bucket(self.output_buckets, outputs))
+
+  def _predict(self, window: Sequence[Encoded], outputs: int, slots: int, decoded: int) -> np.ndarray:
     feats = jnp.stack([w.feats for w in window])
     masks = np.stack([w.mask for w in window])
     priors = np.stack([w.prior for w in window]) if self.uses_prior else None
-    decoded = outputs
     if self.pad:
-      decoded = self.outputs
-      if len(window) < self.window:
-        extra = self.window - len(window)
+      if len(window) < slots:
+        extra = slots - len(window)
         feats = jnp.concatenate([feats, jnp.zeros((extra,) + feats.shape[1:], feats.dtype)])
         masks = np.concatenate([masks, np.ones((extra,) + masks.shape[1:], masks.dtype)])
         if priors is not None:  # decoded but never used
@@ -104,3 +151,8 @@ class StagedGenerator:
     out = self._transform(self.variables, feats[None], masks[None])
     prior_slots = None if priors is None else priors[None, :decoded]
     return np.asarray(self._decode(self.variables, out[:, :decoded], prior_slots))[0, :outputs]
+
+
+def _bucket(sizes: Sequence[int], n: int) -> int:
+  """The smallest of `sizes` (sorted) that holds n; n itself beyond the largest."""
+  return next((s for s in sizes if s >= n), n)

@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from dgan_jax.data import readers
 from dgan_jax.models import check_input_size
+from dgan_jax.removal import buckets
 from dgan_jax.removal import composite as composite_lib
 from dgan_jax.removal.errors import InputError
 from dgan_jax.removal.masks import ArrayMasks
@@ -49,13 +50,27 @@ def frame_provider(config: ml_collections.ConfigDict, frames, masks, *, prior: b
 
 
 def make_model(config: ml_collections.ConfigDict, variables: dict, online: bool,
-               timer: StageTimer) -> StagedGenerator:
-  """The staged generator with the window shape of the offline or the online driver."""
-  inf = config.inference
+               timer: StageTimer, length: int | None = None) -> StagedGenerator:
+  """The staged generator with the window shape of the offline or the online driver.
+
+  Given the clip's `length`, its windows are padded to bucket sizes chosen from the windows it
+  will run (`buckets.choose_buckets`); without, to the steady-state window.
+  """
+  inf, num_refs = config.inference, config.data.num_refs
   if online:
-    return StagedGenerator(config, variables, 1 + inf.online_ring + config.data.num_refs, 1, timer)
-  nbr = 2 * inf.neighbor_stride + 1
-  return StagedGenerator(config, variables, nbr + config.data.num_refs, nbr, timer)
+    window, outputs = 1 + inf.online_ring + num_refs, 1
+  else:
+    outputs = 2 * inf.neighbor_stride + 1
+    window = outputs + num_refs
+  if length is None:
+    return StagedGenerator(config, variables, window, outputs, timer)
+  if online:
+    slots = buckets.online_window_sizes(length, inf.online_ring, inf.ref_step, num_refs)
+    decoded = [1] * len(slots)
+  else:
+    slots, decoded = buckets.offline_window_sizes(length, inf.neighbor_stride, inf.ref_step, num_refs)
+  return StagedGenerator(config, variables, window, outputs, timer, buckets.choose_buckets(slots),
+                         buckets.choose_buckets(decoded), warm_up=zip(slots, decoded))
 
 
 def fill_each_frame(provider, fill: Callable[[SourceFrame], np.ndarray],
@@ -81,7 +96,8 @@ def telea_fill(timer: StageTimer) -> Callable[[SourceFrame], np.ndarray]:
 
 def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frames, masks, *,
                 method: str = "dgan", online: bool = False, timer: StageTimer | None = None,
-                stats: OnlineStats | None = None, propagation=None) -> Iterator[tuple[int, np.ndarray]]:
+                stats: OnlineStats | None = None, propagation=None,
+                bucketed: bool = True) -> Iterator[tuple[int, np.ndarray]]:
   """(index, completed frame) for every frame of a source, offline or online, in order.
 
   Args:
@@ -97,6 +113,8 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
     timer: accumulates wall time per stage.
     stats: filled with per-frame latencies (meant for online mode).
     propagation: `PropagationParams` of the propagation stage (default: its defaults).
+    bucketed: pad model windows to a few sizes chosen from the clip (`buckets`), not all to the
+      steady-state window (the same result with mask_mode='hole', less work on short clips).
   """
   if method not in METHODS:
     raise ValueError(f"unknown removal method {method!r}; choose from {', '.join(METHODS)}")
@@ -109,21 +127,22 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
   elif method == "propagate":
     out, warmup = fill_each_frame(provider, lambda f: f.prior, timer), 1
   else:
-    out, warmup = _run_model(config, variables, provider, prior, online, timer)
+    out, warmup = _run_model(config, variables, provider, prior, online, timer, bucketed)
   if stats is None:
     return out
   stats.warmup = warmup
   return timed(out, stats)
 
 
-def _run_model(config, variables, provider, prior: bool, online: bool, timer: StageTimer):
+def _run_model(config, variables, provider, prior: bool, online: bool, timer: StageTimer,
+               bucketed: bool):
   """The 'dgan' pipeline and its online warm-up (frames before a full window)."""
   if variables is None:
     raise ValueError("method 'dgan' needs the model's variables")
   m, inf = config.model, config.inference
   check_input_size((m.height, m.width), tuple(tuple(p) for p in m.patch_sizes))
   reader = FrameReader(provider, (m.height, m.width), prior, timer)
-  model = make_model(config, variables, online, timer)
+  model = make_model(config, variables, online, timer, len(provider) if bucketed else None)
   num_refs = config.data.num_refs
   if online:
     return (remove_online(model, reader, inf.online_ring, inf.ref_step, num_refs),

@@ -1,4 +1,9 @@
-"""Wall time per pipeline stage, accumulated over a run and printed as one small table."""
+"""Wall time per pipeline stage, accumulated over a run and printed as one small table.
+
+Stages: read (decode frames), masks (given masks read, or the segmenter run), propagate, telea,
+letterbox (source <-> model geometry), compile (the first call of each compiled model shape:
+start-up, not per-frame cost), refine (the model), composite, write.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,8 @@ import time
 from typing import Iterator
 
 # The table's row order; a stage that never ran is left out.
-STAGES = ("read", "masks", "propagate", "telea", "refine", "composite", "write")
+STAGES = ("read", "masks", "propagate", "telea", "letterbox", "compile", "refine", "composite",
+          "write")
 
 
 class StageTimer:
@@ -35,7 +41,7 @@ class StageTimer:
         self._children[-1] += elapsed
 
   def table(self, frames: int) -> str:
-    """Rows 'stage  ms/frame  share' in pipeline order, then the total."""
+    """Rows 'stage  ms/frame  share' in pipeline order, then the total and its frames/s."""
     total = sum(self.seconds.values())
     names = [s for s in STAGES if s in self.seconds] + sorted(set(self.seconds) - set(STAGES))
     lines = [f"{'stage':<10} {'ms/frame':>9} {'share':>7}"]
@@ -43,4 +49,8 @@ class StageTimer:
       seconds = total if name == "total" else self.seconds[name]
       share = 100.0 * seconds / total if total > 0 else 0.0
       lines.append(f"{name:<10} {1e3 * seconds / max(frames, 1):>9.1f} {share:>6.1f}%")
+    steady = total - self.seconds.get("compile", 0.0)
+    if frames and steady > 0:
+      lines.append(f"{frames} frames: {frames / total:.2f} frames/s, {frames / steady:.2f} "
+                   "without compile")
     return "\n".join(lines)
