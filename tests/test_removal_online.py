@@ -16,9 +16,9 @@ from removal_helpers import (assert_close_uint8, clip, cross_dilate, forward_fn,
                              online_window, panning_clip, prior_config, tiny_config, to_uint8)
 
 
-def run_online(config, variables, frames, masks, method="dgan", stats=None):
+def run_online(config, variables, frames, masks, method="dgan", stats=None, prefetch=True):
   out = dict(removal.run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks),
-                                 method=method, online=True, stats=stats))
+                                 method=method, online=True, stats=stats, prefetch=prefetch))
   return np.stack([out[i] for i in range(len(frames))])
 
 
@@ -102,7 +102,8 @@ def test_online_latency_stats_after_warm_up():
   config = tiny_config("inference.online_ring=2", "inference.ref_step=2", "data.num_refs=1")
   frames, masks = clip(6, seed=5)
   stats = online.OnlineStats()
-  run_online(config, init_generator(config), frames, masks, stats=stats)
+  # without the read-ahead thread: frames read while the first one compiles would wait for it
+  run_online(config, init_generator(config), frames, masks, stats=stats, prefetch=False)
   assert len(stats.latencies) == 6 and stats.warmup == 3  # ring 2 + the frame + 0 keyframe steps
   summary = stats.summary()
   assert summary["steady_from"] == 3 and summary["mean_ms"] > 0

@@ -80,6 +80,8 @@ def resolve_model(method: str, checkpoint: str | None, config_args: Sequence[str
 
 def remove_cli(args, config_args: Sequence[str]) -> dict:
   """`dgan remove`: parses nothing itself; see `dgan remove --help`."""
+  from dgan_jax.removal.compile_cache import enable_compile_cache
+  enable_compile_cache()
   config, variables = resolve_model(args.method, args.checkpoint, config_args, args.size, args.dilate)
   frames, masks = open_sources(args.video, args.frames, args.masks)
   result = remove_to_output(config, variables, frames, masks, args.out, method=args.method,

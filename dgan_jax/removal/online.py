@@ -41,14 +41,21 @@ def online_warmup(ring_size: int, ref_step: int, num_refs: int) -> int:
   return ring_size + 1 + max(0, num_refs - 1) * ref_step
 
 
-def timed(frames: Iterator[tuple[int, np.ndarray]], stats: OnlineStats) -> Iterator[tuple[int, np.ndarray]]:
-  """Passes `frames` on, recording how long each took to produce (not the consumer's time)."""
+def timed(frames: Iterator[tuple[int, np.ndarray]], stats: OnlineStats,
+          started: dict[int, float] | None = None) -> Iterator[tuple[int, np.ndarray]]:
+  """Passes `frames` on, recording how long each took to produce (not the consumer's time).
+
+  With `started` ({index: perf_counter when its read began}, from a reader that reads ahead)
+  a frame's latency counts from its read instead of from asking for it.
+  """
   while True:
     start = time.perf_counter()
     try:
       item = next(frames)
     except StopIteration:
       return
+    if started is not None:
+      start = started.pop(item[0], start)
     stats.latencies.append(time.perf_counter() - start)
     yield item
 

@@ -25,6 +25,7 @@ from dgan_jax.removal.errors import InputError
 from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.offline import remove_offline
 from dgan_jax.removal.online import OnlineStats, online_warmup, remove_online, timed
+from dgan_jax.removal.prefetch import PrefetchReader
 from dgan_jax.removal.prepare import FrameReader
 from dgan_jax.removal.prior import CausalPropagation, ChunkedPropagation
 from dgan_jax.removal.refine import StagedGenerator
@@ -97,7 +98,7 @@ def telea_fill(timer: StageTimer) -> Callable[[SourceFrame], np.ndarray]:
 def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frames, masks, *,
                 method: str = "dgan", online: bool = False, timer: StageTimer | None = None,
                 stats: OnlineStats | None = None, propagation=None,
-                bucketed: bool = True) -> Iterator[tuple[int, np.ndarray]]:
+                bucketed: bool = True, prefetch: bool = True) -> Iterator[tuple[int, np.ndarray]]:
   """(index, completed frame) for every frame of a source, offline or online, in order.
 
   Args:
@@ -115,10 +116,13 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
     propagation: `PropagationParams` of the propagation stage (default: its defaults).
     bucketed: pad model windows to a few sizes chosen from the clip (`buckets`), not all to the
       steady-state window (the same result with mask_mode='hole', less work on short clips).
+    prefetch: online 'dgan', run the stages before the model one frame ahead on a second
+      thread (`prefetch`; the same result). Latencies then count from each frame's read.
   """
   if method not in METHODS:
     raise ValueError(f"unknown removal method {method!r}; choose from {', '.join(METHODS)}")
   timer = timer or StageTimer()
+  started = None
   prior = uses_prior(config, method)
   provider = frame_provider(config, frames, masks, prior=prior, online=online, timer=timer,
                             propagation=propagation)
@@ -127,16 +131,18 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
   elif method == "propagate":
     out, warmup = fill_each_frame(provider, lambda f: f.prior, timer), 1
   else:
-    out, warmup = _run_model(config, variables, provider, prior, online, timer, bucketed)
+    out, warmup, started = _run_model(config, variables, provider, prior, online, timer, bucketed,
+                                      prefetch)
   if stats is None:
     return out
   stats.warmup = warmup
-  return timed(out, stats)
+  return timed(out, stats, started)
 
 
 def _run_model(config, variables, provider, prior: bool, online: bool, timer: StageTimer,
-               bucketed: bool):
-  """The 'dgan' pipeline and its online warm-up (frames before a full window)."""
+               bucketed: bool, prefetch: bool):
+  """(the 'dgan' pipeline, its online warm-up (frames before a full window), the read start
+  times of a prefetching reader or None)."""
   if variables is None:
     raise ValueError("method 'dgan' needs the model's variables")
   m, inf = config.model, config.inference
@@ -144,10 +150,22 @@ def _run_model(config, variables, provider, prior: bool, online: bool, timer: St
   reader = FrameReader(provider, (m.height, m.width), prior, timer)
   model = make_model(config, variables, online, timer, len(provider) if bucketed else None)
   num_refs = config.data.num_refs
-  if online:
-    return (remove_online(model, reader, inf.online_ring, inf.ref_step, num_refs),
-            online_warmup(inf.online_ring, inf.ref_step, num_refs))
-  return remove_offline(model, reader, inf.neighbor_stride, inf.ref_step, num_refs), 0
+  if not online:
+    return remove_offline(model, reader, inf.neighbor_stride, inf.ref_step, num_refs), 0, None
+  warmup = online_warmup(inf.online_ring, inf.ref_step, num_refs)
+  if not prefetch:
+    return remove_online(model, reader, inf.online_ring, inf.ref_step, num_refs), warmup, None
+  ahead = PrefetchReader(reader)
+  frames = _closing(remove_online(model, ahead, inf.online_ring, inf.ref_step, num_refs), ahead)
+  return frames, warmup, ahead.started
+
+
+def _closing(frames: Iterator, reader: PrefetchReader) -> Iterator:
+  """`frames`, then (also when abandoned or failed) the prefetching thread stopped."""
+  try:
+    yield from frames
+  finally:
+    reader.close()
 
 
 def complete_frames(config: ml_collections.ConfigDict, variables: dict | None, frames: np.ndarray,

@@ -8,6 +8,7 @@ start-up, not per-frame cost), refine (the model), composite, write.
 from __future__ import annotations
 
 import contextlib
+import threading
 import time
 from typing import Iterator
 
@@ -20,28 +21,36 @@ class StageTimer:
   """Accumulates exclusive wall time per stage name.
 
   Stages nest (reading a frame may run propagation); time spent in an inner stage is counted
-  for it alone, so that the shares add up to the total.
+  for it alone, so that the shares add up to the total. Stages may run on several threads
+  (`prefetch`): each thread nests its own, and the total is then busy time, not wall time.
   """
 
   def __init__(self):
     self.seconds: dict[str, float] = {}
-    self._children: list[float] = []  # per open stage: time spent in its inner stages
+    self._open = threading.local()  # per thread: per open stage, time spent in inner stages
+    self._lock = threading.Lock()
+    self.span: tuple[float, float] | None = None  # (first stage start, last stage end)
 
   @contextlib.contextmanager
   def stage(self, name: str) -> Iterator[None]:
+    children = self._open.__dict__.setdefault("children", [])
     start = time.perf_counter()
-    self._children.append(0.0)
+    children.append(0.0)
     try:
       yield
     finally:
       elapsed = time.perf_counter() - start
-      inner = self._children.pop()
-      self.seconds[name] = self.seconds.get(name, 0.0) + elapsed - inner
-      if self._children:
-        self._children[-1] += elapsed
+      inner = children.pop()
+      with self._lock:
+        self.seconds[name] = self.seconds.get(name, 0.0) + elapsed - inner
+        first = start if self.span is None else min(self.span[0], start)
+        self.span = (first, start + elapsed if self.span is None else max(self.span[1], start + elapsed))
+      if children:
+        children[-1] += elapsed
 
   def table(self, frames: int) -> str:
-    """Rows 'stage  ms/frame  share' in pipeline order, then the total and its frames/s."""
+    """Rows 'stage  ms/frame  share' in pipeline order, the total, then frames/s over the wall
+    time from the first stage to the last (below the total when stages overlap on threads)."""
     total = sum(self.seconds.values())
     names = [s for s in STAGES if s in self.seconds] + sorted(set(self.seconds) - set(STAGES))
     lines = [f"{'stage':<10} {'ms/frame':>9} {'share':>7}"]
@@ -49,8 +58,9 @@ class StageTimer:
       seconds = total if name == "total" else self.seconds[name]
       share = 100.0 * seconds / total if total > 0 else 0.0
       lines.append(f"{name:<10} {1e3 * seconds / max(frames, 1):>9.1f} {share:>6.1f}%")
-    steady = total - self.seconds.get("compile", 0.0)
+    wall = self.span[1] - self.span[0] if self.span else total
+    steady = wall - self.seconds.get("compile", 0.0)
     if frames and steady > 0:
-      lines.append(f"{frames} frames: {frames / total:.2f} frames/s, {frames / steady:.2f} "
-                   "without compile")
+      lines.append(f"{frames} frames in {wall:.2f} s: {frames / wall:.2f} frames/s, "
+                   f"{frames / steady:.2f} without compile")
     return "\n".join(lines)

@@ -1,0 +1,80 @@
+"""The online read-ahead thread (dgan_jax/removal/prefetch.py): same frames, same order, one
+cursor on the worker thread, errors raised to the consumer, the thread stopped when done."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from dgan_jax import removal
+from dgan_jax.data.readers import ArrayVideo
+from dgan_jax.removal.masks import ArrayMasks
+from dgan_jax.removal.prefetch import PrefetchReader
+from removal_helpers import clip, init_generator, prior_config
+
+
+class Recorder:
+  """A frame provider that records which thread called what, in order."""
+
+  def __init__(self, length, fail_at=None):
+    self.length, self.fail_at, self.calls = length, fail_at, []
+
+  def __len__(self):
+    return self.length
+
+  def read(self, i):
+    self.calls.append(("read", i, threading.current_thread().name))
+    if i == self.fail_at:
+      raise OSError(f"frame {i}: unreadable")
+    return i
+
+  def release(self, i):
+    self.calls.append(("release", i, threading.current_thread().name))
+
+  def finish(self, frame, pred):
+    return (frame, pred)
+
+
+def test_frames_come_in_order_and_the_provider_is_only_touched_by_the_worker():
+  source = Recorder(5)
+  ahead = PrefetchReader(source)
+  got = []
+  for t in range(5):
+    got.append(ahead.read(t))
+    ahead.release(t)
+  ahead.close()
+  assert got == list(range(5))
+  assert [c[:2] for c in source.calls if c[0] == "read"] == [("read", t) for t in range(5)]
+  assert sorted(c[1] for c in source.calls if c[0] == "release") == list(range(5))
+  assert {c[2] for c in source.calls if c[0] == "read"} == {"dgan-prefetch"}  # releases too, or
+  # (the last ones) after the worker stopped: never two threads at once
+  with pytest.raises(RuntimeError, match="in order"):
+    PrefetchReader(Recorder(3)).read(1)
+
+
+def test_a_read_error_reaches_the_consumer():
+  ahead = PrefetchReader(Recorder(4, fail_at=2))
+  assert [ahead.read(0), ahead.read(1)] == [0, 1]
+  with pytest.raises(OSError, match="frame 2: unreadable"):
+    ahead.read(2)
+  assert not ahead._thread.is_alive()
+
+
+def test_online_removal_with_prefetch_is_the_same_and_stops_its_thread():
+  config = prior_config("inference.online_ring=2")
+  variables = init_generator(config)
+  frames, masks = clip(7, seed=8)
+  def run(prefetch, stop_after=None):
+    out = removal.run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks), online=True,
+                              prefetch=prefetch)
+    got = []
+    for i, frame in out:
+      got.append(frame)
+      if stop_after is not None and i == stop_after:
+        out.close()  # a consumer that stops early
+        break
+    return np.stack(got)
+  np.testing.assert_array_equal(run(True), run(False))
+  before = threading.active_count()
+  run(True, stop_after=2)
+  assert threading.active_count() == before
