@@ -188,6 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--online", action="store_true", help="causal mode: frame t uses frames <= t")
   p.add_argument("--size", default=None, help="model WIDTHxHEIGHT (default: the config's)")
   p.add_argument("--dilate", type=int, default=None, help="mask dilation iterations")
+  p.add_argument("--backend", choices=("jax", "onnx", "auto"), default="jax",
+                 help="where the model runs: jax, onnxruntime on the exported graph (needs the "
+                 "export extra once per model), or auto: the faster, measured once per model")
   p.set_defaults(func=_cmd_remove)
 
   p = sub.add_parser("import-sttn", help="convert a PyTorch STTN checkpoint to a dgan checkpoint",

@@ -34,6 +34,7 @@ from dgan_jax.removal.timing import StageTimer
 from dgan_jax.removal.writer import FrameWriter
 
 METHODS = ("dgan", "propagate", "telea")
+BACKENDS = ("jax", "onnx", "auto")  # where method 'dgan' refines (see `run_removal`)
 
 
 def uses_prior(config: ml_collections.ConfigDict, method: str) -> bool:
@@ -98,7 +99,8 @@ def telea_fill(timer: StageTimer) -> Callable[[SourceFrame], np.ndarray]:
 def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frames, masks, *,
                 method: str = "dgan", online: bool = False, timer: StageTimer | None = None,
                 stats: OnlineStats | None = None, propagation=None,
-                bucketed: bool = True, prefetch: bool = True) -> Iterator[tuple[int, np.ndarray]]:
+                bucketed: bool = True, prefetch: bool = True,
+                backend: str = "jax") -> Iterator[tuple[int, np.ndarray]]:
   """(index, completed frame) for every frame of a source, offline or online, in order.
 
   Args:
@@ -118,9 +120,13 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
       steady-state window (the same result with mask_mode='hole', less work on short clips).
     prefetch: online 'dgan', run the stages before the model one frame ahead on a second
       thread (`prefetch`; the same result). Latencies then count from each frame's read.
+    backend: where 'dgan' refines: 'jax' (the jitted stages), 'onnx' (onnxruntime on the
+      exported graph, `onnx_refine`) or 'auto' (the faster, measured once: `resolve_backend`).
   """
   if method not in METHODS:
     raise ValueError(f"unknown removal method {method!r}; choose from {', '.join(METHODS)}")
+  if backend not in BACKENDS:
+    raise ValueError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
   timer = timer or StageTimer()
   started = None
   prior = uses_prior(config, method)
@@ -131,16 +137,29 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
   elif method == "propagate":
     out, warmup = fill_each_frame(provider, lambda f: f.prior, timer), 1
   else:
+    backend = resolve_backend(config, variables, backend, online)
     out, warmup, started = _run_model(config, variables, provider, prior, online, timer, bucketed,
-                                      prefetch)
+                                      prefetch, backend)
   if stats is None:
     return out
   stats.warmup = warmup
   return timed(out, stats, started)
 
 
+def resolve_backend(config: ml_collections.ConfigDict, variables: dict | None, backend: str,
+                    online: bool) -> str:
+  """'jax' or 'onnx': `backend` itself, or for 'auto' the one measured faster on this model's
+  steady-state window (`onnx_refine.choose_backend`, measured once and cached)."""
+  if backend != "auto" or variables is None:
+    return "jax" if backend == "auto" else backend
+  from dgan_jax.removal.onnx_refine import choose_backend
+  chosen, _ = choose_backend(config, variables, lambda: make_model(config, variables, online,
+                                                                   StageTimer()), online)
+  return chosen
+
+
 def _run_model(config, variables, provider, prior: bool, online: bool, timer: StageTimer,
-               bucketed: bool, prefetch: bool):
+               bucketed: bool, prefetch: bool, backend: str = "jax"):
   """(the 'dgan' pipeline, its online warm-up (frames before a full window), the read start
   times of a prefetching reader or None)."""
   if variables is None:
@@ -148,7 +167,11 @@ def _run_model(config, variables, provider, prior: bool, online: bool, timer: St
   m, inf = config.model, config.inference
   check_input_size((m.height, m.width), tuple(tuple(p) for p in m.patch_sizes))
   reader = FrameReader(provider, (m.height, m.width), prior, timer)
-  model = make_model(config, variables, online, timer, len(provider) if bucketed else None)
+  if backend == "onnx":
+    from dgan_jax.removal.onnx_refine import OnnxGenerator
+    model = OnnxGenerator(config, variables, timer)
+  else:
+    model = make_model(config, variables, online, timer, len(provider) if bucketed else None)
   num_refs = config.data.num_refs
   if not online:
     return remove_offline(model, reader, inf.neighbor_stride, inf.ref_step, num_refs), 0, None
@@ -197,13 +220,16 @@ def complete_frames(config: ml_collections.ConfigDict, variables: dict | None, f
 
 def remove_to_output(config: ml_collections.ConfigDict, variables: dict | None, frames, masks,
                      out: str, *, method: str = "dgan", online: bool = False, progress: bool = True,
-                     propagation=None) -> dict:
+                     propagation=None, backend: str = "jax") -> dict:
   """Removes the masked objects of a source and writes the result to `out` (never half-written).
 
   Returns:
-    {'frames': n, 'out': path, 'method', 'stage_seconds': {stage: s}, 'stage_table': str} plus,
-    online, the latency summary (mean, p95 in ms).
+    {'frames': n, 'out': path, 'method', 'backend' (the one used, 'auto' resolved),
+    'stage_seconds': {stage: s}, 'stage_table': str} plus, online, the latency summary (mean,
+    p50, p95 in ms).
   """
+  if method == "dgan":
+    backend = resolve_backend(config, variables, backend, online)
   writer = FrameWriter(out, frames.names, frames.fps)
   timer = StageTimer()
   stats = OnlineStats() if online else None
@@ -211,7 +237,8 @@ def remove_to_output(config: ml_collections.ConfigDict, variables: dict | None, 
   try:
     with tqdm(total=len(frames), desc=desc, unit="frame", disable=not progress) as bar:
       for i, frame in run_removal(config, variables, frames, masks, method=method, online=online,
-                                  timer=timer, stats=stats, propagation=propagation):
+                                  timer=timer, stats=stats, propagation=propagation,
+                                  backend=backend):
         with timer.stage("write"):
           writer.write(i, frame)
         bar.update(1)
@@ -220,7 +247,7 @@ def remove_to_output(config: ml_collections.ConfigDict, variables: dict | None, 
   except BaseException:
     writer.abort()
     raise
-  result = {"frames": len(frames), "out": writer.out, "method": method,
+  result = {"frames": len(frames), "out": writer.out, "method": method, "backend": backend,
             "stage_seconds": dict(timer.seconds), "stage_table": timer.table(len(frames))}
   if stats is not None:
     result.update(stats.summary())
