@@ -1,0 +1,312 @@
+"""`dgan remove` end to end: frames/s and latency per method, mode, input size and model.
+
+Table 1 (end to end, `removal.remove_to_output`: read PNGs, masks, propagation, letterbox,
+refinement, compositing, MP4 writing; the stage table of each row is printed too):
+- input: OpenCV's vtest.avi (people walking, still camera; from the cache `dgan real-data`
+  fills, frames 100.. resized) or, without it, synthetic walkers; at 256x256 and 640x480;
+- masks: `--masks auto` (person model + motion, the segmenter run per frame), or the given
+  synthetic masks with `--given-masks`;
+- methods: 'dgan' with the shipped model and with the paper-size model (configs/default.py,
+  random init: speed only), 'propagate' and 'telea' (no model), offline and online;
+- frames/s: steady state, frames / (wall - compile) (compilation is start-up: its own column);
+  online latency: read -> output per frame after warm-up, p50 / p95 (with the read-ahead
+  thread a frame's latency counts from its read, so it includes waiting behind the one before).
+
+Table 2 (the issue's comparison, side by side in one run): on clips of 3, 12 and 200 frames at
+model resolution with given masks, offline and online, `dgan remove`'s pipeline
+(`run_removal`, best backend = `--backend auto`'s choice, compositing included) against the
+plain JAX forward (the whole generator jitted, every window) and onnxruntime on the exported
+graph (every window), the same windows (`benchmarks/inference.py`). Model: the shipped
+architecture without its prior input (a prior would give the pipeline the propagation stage the
+plain forwards skip), random init, 128x128 (small so that 200 frames stay affordable on 2 cores);
+`--compare-config configs/default.py` runs the paper size instead (slow). Each backend runs
+every window shape once untimed first (compilation); the pipeline's own compilation is
+subtracted from its time.
+
+  python benchmarks/pipeline.py                     # both tables (minutes on 2 busy cores)
+  python benchmarks/pipeline.py --quick             # CPU smoke run: tiny clips, one size
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import importlib.util
+import os
+import platform
+import tempfile
+import time
+
+import cv2
+import jax
+import numpy as np
+
+from dgan_jax import removal
+from dgan_jax.config import config_from_file
+from dgan_jax.data import readers
+from dgan_jax.removal.masks import ArrayMasks
+from dgan_jax.removal.online import OnlineStats
+from dgan_jax.removal.timing import StageTimer
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _inference_bench():
+  """benchmarks/inference.py as a module (its window lists and forward runners)."""
+  spec = importlib.util.spec_from_file_location("inference_bench", os.path.join(_HERE, "inference.py"))
+  module = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(module)
+  return module
+
+
+# ------------------------------------------------------------------ inputs
+def source_frames(length: int, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray | None, str]:
+  """(uint8 (T, h, w, 3) RGB, given masks or None, description) at size (width, height)."""
+  from dgan_jax.data import real_video
+  found = real_video.find_videos(real_video.cache_dir(), ["vtest.avi"]) \
+      if os.path.isdir(real_video.cache_dir()) else {}
+  if "vtest.avi" in found:
+    cap = cv2.VideoCapture(found["vtest.avi"])
+    cap.set(cv2.CAP_PROP_POS_FRAMES, 100)
+    frames = []
+    while len(frames) < length:
+      ok, bgr = cap.read()
+      if not ok:
+        break
+      frames.append(cv2.cvtColor(cv2.resize(bgr, size, interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB))
+    if len(frames) == length:
+      return np.stack(frames), None, "vtest.avi frames 100.."
+  return synthetic_frames(length, size) + ("synthetic walkers",)
+
+
+def synthetic_frames(length: int, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+  """Synthetic walkers (`dgan synth`, seed 3) resized to size, and their object masks."""
+  from dgan_jax.data import synthetic
+  with tempfile.TemporaryDirectory() as folder:
+    synthetic.write_dataset(folder, videos=1, frames=length, size=(256, 256), seed=3, split="valid",
+                            progress=False)
+    data = readers.YouTubeVOS(folder, "valid")
+    video = data.video(data.videos[0])
+    frames = np.stack([video.frame(i) for i in range(length)])
+    masks = np.stack([video.mask(i) for i in range(length)])
+  frames = np.stack([cv2.resize(f, size, interpolation=cv2.INTER_AREA) for f in frames])
+  masks = np.stack([cv2.resize(m.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0 for m in masks])
+  return frames, masks
+
+
+def write_folder(folder: str, frames: np.ndarray, masks: np.ndarray | None) -> tuple[str, str | None]:
+  os.makedirs(os.path.join(folder, "frames"))
+  for i, f in enumerate(frames):
+    cv2.imwrite(os.path.join(folder, "frames", f"{i:05d}.png"), cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+  if masks is None:
+    return os.path.join(folder, "frames"), None
+  os.makedirs(os.path.join(folder, "masks"))
+  for i, m in enumerate(masks):
+    cv2.imwrite(os.path.join(folder, "masks", f"{i:05d}.png"), m.astype(np.uint8) * 255)
+  return os.path.join(folder, "frames"), os.path.join(folder, "masks")
+
+
+def paper_model(seed: int = 0):
+  """configs/default.py with random weights (for speed only)."""
+  config = config_from_file(os.path.join(_HERE, "..", "configs", "default.py"))
+  return config, {"params": _inference_bench().load_variables(config, None, seed)["params"]}
+
+
+# ------------------------------------------------------------------ table 1
+def end_to_end(config, variables, frames_dir: str, masks_arg: str, out: str, method: str,
+               online: bool, backend: str) -> dict:
+  frames, masks = removal.open_sources(None, frames_dir, masks_arg)
+  start = time.perf_counter()
+  result = removal.remove_to_output(config, variables, frames, masks, out, method=method,
+                                    online=online, progress=False, backend=backend)
+  wall = time.perf_counter() - start
+  compile_s = result["stage_seconds"].get("compile", 0.0)
+  row = {"frames": result["frames"], "wall_s": wall, "compile_s": compile_s,
+         "fps": result["frames"] / max(wall - compile_s, 1e-9), "backend": result["backend"],
+         "stages": result["stage_table"]}
+  if online:
+    row.update(p50_ms=result["p50_ms"], p95_ms=result["p95_ms"])
+  return row
+
+
+def table_end_to_end(args) -> list[dict]:
+  shipped = removal.resolve_model("dgan", None, [], None, None)
+  models = {"shipped": shipped}
+  if args.paper_frames > 0:
+    models["paper"] = paper_model()
+  rows = []
+  for size in args.sizes:
+    with tempfile.TemporaryDirectory() as folder:
+      longest = max(args.frames, args.paper_frames)
+      frames, given, what = source_frames(longest, size)
+      if args.given_masks and given is None:
+        frames, given = synthetic_frames(longest, size)
+        what = "synthetic walkers"
+      frames_dir, masks_dir = write_folder(folder, frames, given if args.given_masks else None)
+      masks_arg = masks_dir or "auto"
+      cases = [("dgan", name) for name in models] + [("propagate", None), ("telea", None)]
+      for mode in args.modes:
+        for method, model in cases:
+          length = args.paper_frames if model == "paper" else args.frames
+          clip_dir = frames_dir if length == longest else _prefix(folder, frames_dir, length)
+          clip_masks = masks_arg if masks_dir is None or length == longest else \
+              _prefix(folder, masks_dir, length)
+          config, variables = models[model] if model else (shipped[0], None)
+          row = end_to_end(config, variables, clip_dir, clip_masks,
+                           os.path.join(folder, f"out-{method}-{model}-{mode}.mp4"), method,
+                           mode == "online", args.paper_backend if model == "paper" else args.backend)
+          row.update(size=f"{size[0]}x{size[1]}", mode=mode, method=method, model=model or "-",
+                     input=what, masks="given" if masks_dir else "auto")
+          rows.append(row)
+          print(f"  {row['size']} {mode} {method} {row['model']}: {row['fps']:.2f} frames/s",
+                flush=True)
+          if args.stages:
+            print(row["stages"])
+  return rows
+
+
+def _prefix(folder: str, source: str, length: int) -> str:
+  """A folder of links to the first `length` files of `source`."""
+  dest = os.path.join(folder, f"{os.path.basename(source)}-{length}")
+  if not os.path.isdir(dest):
+    os.makedirs(dest)
+    for path in sorted(glob.glob(os.path.join(source, "*.png")))[:length]:
+      os.symlink(path, os.path.join(dest, os.path.basename(path)))
+  return dest
+
+
+def print_end_to_end(rows: list[dict]) -> None:
+  print(f"{'input':>8} {'mode':>8} {'method':>10} {'model':>8} {'backend':>8} {'frames':>6} "
+        f"{'frames/s':>9} {'p50 ms':>8} {'p95 ms':>8} {'start s':>8}")
+  for r in rows:
+    lat = (f"{r['p50_ms']:>8.1f} {r['p95_ms']:>8.1f}" if "p50_ms" in r else f"{'-':>8} {'-':>8}")
+    backend = r["backend"] if r["method"] == "dgan" else "-"
+    print(f"{r['size']:>8} {r['mode']:>8} {r['method']:>10} {r['model']:>8} {backend:>8} "
+          f"{r['frames']:>6} {r['fps']:>9.2f} {lat} {r['compile_s']:>8.2f}")
+
+
+# ------------------------------------------------------------------ table 2
+def comparison_model(args):
+  if args.compare_config:
+    config = config_from_file(args.compare_config)
+  else:
+    config = removal.resolve_model("dgan", None, [], None, None)[0]
+    config.model.prior = "none"
+  return config, _inference_bench().load_variables(config, None, args.seed)
+
+
+def _warm(run_window, windows) -> None:
+  """Runs each distinct window shape once (the compilation / session planning)."""
+  seen = set()
+  for ids, keep in windows:
+    if (len(ids), keep) not in seen:
+      seen.add((len(ids), keep))
+      run_window(ids, keep)
+
+
+def table_comparison(args) -> list[dict]:
+  bench = _inference_bench()
+  config, variables = comparison_model(args)
+  m = config.model
+  rows = []
+  with tempfile.TemporaryDirectory() as folder:
+    for length in args.compare_frames:
+      frames, masks = bench.clip(config, length, args.seed)
+      x, k = bench.model_inputs(config, frames, masks)
+      for mode in args.modes:
+        online = mode == "online"
+        windows = bench.window_ids(config, length, mode)
+        times = {}
+        # dgan remove's pipeline: compositing included, compilation subtracted
+        backend = removal.run.resolve_backend(config, variables, args.backend, online)
+        timer = StageTimer()
+        start = time.perf_counter()
+        for _ in removal.run_removal(config, variables, readers.ArrayVideo(frames), ArrayMasks(masks),
+                                     online=online, timer=timer, backend=backend):
+          pass
+        times[f"dgan remove ({backend})"] = (time.perf_counter() - start
+                                             - timer.seconds.get("compile", 0.0))
+        forward = jax.jit(bench.generator_from_config(m).apply)
+        run_jax = lambda ids, keep: np.asarray(forward(variables, x[None, ids], k[None, ids])[:, :keep])
+        times["jax forward"] = _timed_windows(run_jax, windows)
+        try:
+          import onnxruntime
+          from dgan_jax.removal.onnx_refine import exported_model
+          session = onnxruntime.InferenceSession(exported_model(config, variables["params"]),
+                                                 providers=["CPUExecutionProvider"])
+          def run_ort(ids, keep):
+            masked, mk = bench.torch_inputs(x, k, ids)
+            session.run(["pred"], {"masked_frames": masked, "masks": mk})[0][:, :keep]
+          times["onnxruntime"] = _timed_windows(run_ort, windows)
+        except ImportError as e:
+          print(f"onnxruntime row skipped: {e}")
+        best_other = min(v for n, v in times.items() if not n.startswith("dgan"))
+        for name, seconds in times.items():
+          rows.append({"frames": length, "mode": mode, "runner": name, "seconds": seconds,
+                       "fps": length / seconds, "x_best_forward": best_other / seconds})
+        print(f"  {length} frames {mode} done", flush=True)
+  print(f"comparison model: {args.compare_config or 'shipped architecture, prior off'}, "
+        f"{m.width}x{m.height}, {m.blocks} blocks, channels {m.channels}, random init")
+  return rows
+
+
+def _timed_windows(run_window, windows) -> float:
+  _warm(run_window, windows)
+  start = time.perf_counter()
+  for ids, keep in windows:
+    run_window(ids, keep)
+  return time.perf_counter() - start
+
+
+def print_comparison(rows: list[dict]) -> None:
+  print(f"{'frames':>6} {'mode':>8} {'runner':>22} {'frames/s':>9} {'x fastest forward':>18}")
+  for r in rows:
+    print(f"{r['frames']:>6} {r['mode']:>8} {r['runner']:>22} {r['fps']:>9.2f} {r['x_best_forward']:>18.2f}")
+
+
+def _size(text: str) -> tuple[int, int]:
+  w, h = (int(v) for v in text.lower().split("x"))
+  return w, h
+
+
+def main(argv=None) -> None:
+  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  parser.add_argument("--sizes", default="256x256,640x480", help="input sizes, WxH,...")
+  parser.add_argument("--frames", type=int, default=40, help="clip length (shipped model, no model)")
+  parser.add_argument("--paper-frames", type=int, default=6, help="clip length, paper-size model "
+                      "(0: no paper-size rows)")
+  parser.add_argument("--modes", default="offline,online")
+  parser.add_argument("--backend", default="auto", choices=removal.run.BACKENDS)
+  parser.add_argument("--paper-backend", default="jax", choices=removal.run.BACKENDS,
+                      help="backend of the paper-size rows ('auto' measures it first: minutes)")
+  parser.add_argument("--given-masks", action="store_true", help="synthetic clip, its own masks")
+  parser.add_argument("--compare-frames", default="3,12,200", help="clip lengths of table 2 "
+                      "('' to skip)")
+  parser.add_argument("--compare-config", default=None, help="model of table 2 (a config file)")
+  parser.add_argument("--skip-end-to-end", action="store_true")
+  parser.add_argument("--stages", action="store_true", help="print each row's stage table")
+  parser.add_argument("--seed", type=int, default=0)
+  parser.add_argument("--quick", action="store_true", help="tiny run: 256x256, 6 frames, no paper "
+                      "model, comparison on 3 frames (a CPU smoke test)")
+  args = parser.parse_args(argv)
+  if args.quick:
+    args.sizes, args.frames, args.paper_frames, args.compare_frames = "256x256", 6, 0, "3"
+  args.sizes = [_size(s) for s in args.sizes.split(",") if s]
+  args.modes = args.modes.split(",")
+  args.compare_frames = [int(n) for n in args.compare_frames.split(",") if n]
+  load = os.getloadavg()[0]
+  print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"{jax.devices()[0].platform}, load average {load:.2f} at start")
+  if not args.skip_end_to_end:
+    rows = table_end_to_end(args)
+    print("\nend to end (dgan remove): frames/s without compilation; 'start s' = compilation")
+    print_end_to_end(rows)
+  if args.compare_frames:
+    rows = table_comparison(args)
+    print("\ndgan remove's pipeline vs the plain forwards (the same windows, model resolution)")
+    print_comparison(rows)
+  print(f"load average {os.getloadavg()[0]:.2f} at the end")
+
+
+if __name__ == "__main__":
+  main()
