@@ -34,6 +34,19 @@ from dgan_jax.removal.refine import generator_variables
 from dgan_jax.removal.timing import StageTimer
 
 
+class BackendError(ValueError):
+  """The onnx backend cannot run here (a missing package, named with how to install it)."""
+
+
+def _require(module: str, why: str):
+  import importlib
+  try:
+    return importlib.import_module(module)
+  except ImportError:
+    raise BackendError(f"--backend onnx: {why} needs {module}; install the export extra "
+                       "(pip install 'dgan_jax[export]')") from None
+
+
 def cache_dir() -> str:
   root = os.environ.get(CACHE_ENV) or os.path.join(os.path.expanduser("~"), ".cache", "dgan_jax")
   return os.path.join(root, "onnx")
@@ -51,9 +64,10 @@ def model_digest(config: ml_collections.ConfigDict, params: dict) -> str:
 
 def exported_model(config: ml_collections.ConfigDict, params: dict) -> str:
   """The path of the model's ONNX graph in the cache, exported there first if missing."""
-  from dgan_jax.export.onnx_export import export_onnx
   path = os.path.join(cache_dir(), f"generator-{model_digest(config, params)}.onnx")
   if not os.path.isfile(path):
+    _require("torch", "exporting this model (once; then it is cached)")
+    from dgan_jax.export.onnx_export import export_onnx
     os.makedirs(os.path.dirname(path), exist_ok=True)
     export_onnx(config, params, path)
   return path
@@ -77,7 +91,7 @@ class OnnxGenerator:
 
   def __init__(self, config: ml_collections.ConfigDict, variables: dict,
                timer: StageTimer | None = None, path: str | None = None):
-    import onnxruntime
+    onnxruntime = _require("onnxruntime", "running the graph")
     from dgan_jax.export.onnx_export import input_names
     self.timer = timer or StageTimer()
     self.uses_prior = config.model.prior == "propagation"
