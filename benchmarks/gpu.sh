@@ -11,6 +11,7 @@
 #   benchmarks/gpu.sh                 # on the GPU machine, from the repository root
 #   benchmarks/gpu.sh --tiny          # CPU dry run of every step: tiny config, small clips
 #   benchmarks/gpu.sh --json out.json # also write the rows
+#   PYTHON=/path/to/python benchmarks/gpu.sh   # an environment other than .venv
 #
 # MFU = achieved FLOP/s (XLA's cost analysis of the compiled program) / the card's dense peak
 # for the dtype (bf16 tensor cores; for float32, the TF32 tensor-core peak, which XLA uses for
@@ -32,7 +33,7 @@ while [[ $# -gt 0 ]]; do
   shift
 done
 
-PY=.venv/bin/python
+PY="${PYTHON:-.venv/bin/python}"  # PYTHON=... picks another environment
 [[ -x "$PY" ]] || PY=python3
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 export DGAN_JAX_COMPILE_CACHE="${DGAN_JAX_COMPILE_CACHE:-off}"  # measure compilation honestly
@@ -170,7 +171,8 @@ with tempfile.TemporaryDirectory() as folder:
   paper = pipeline.paper_model() if not TINY else (config_from_file(base),
                                                    pipeline._inference_bench().load_variables(
                                                        config_from_file(base), None, 0))
-  cases = [("shipped", shipped, False), ("shipped", shipped, True), ("paper size", paper, True)]
+  cases = [("shipped", shipped, False), ("shipped", shipped, True),
+           ("tiny config" if TINY else "paper size", paper, True)]
   for name, (config, variables), online in cases:
     r = pipeline.end_to_end(config, variables, frames_dir, masks_dir,
                             os.path.join(folder, f"out-{len(rows)}.mp4"), "dgan", online, "jax")

@@ -109,3 +109,17 @@ def test_online_latency_stats_after_warm_up():
   assert summary["steady_from"] == 3 and summary["mean_ms"] > 0
   # the first frame compiles every window shape of the clip: no later frame stalls
   assert summary["first_s"] >= 5 * max(stats.latencies[1:])
+
+
+def test_read_ahead_frames_that_waited_for_start_up_are_not_steady_state(monkeypatch):
+  # frames 0, 1, 2 read at t = 0, 0.1, 0.2; frame 0 out at 5 s (compiling), then one per 0.1 s
+  stats = online.OnlineStats(warmup=10)
+  started = {0: 0.0, 1: 0.1, 2: 0.2, 3: 5.05, 4: 5.15}
+  clock = iter([0.0, 5.0, 5.0, 5.1, 5.1, 5.2, 5.2, 5.3, 5.3, 5.4, 5.4])
+  monkeypatch.setattr(online.time, "perf_counter", lambda: next(clock))
+  items = iter([(i, None) for i in range(5)])
+  assert [i for i, _ in online.timed(items, stats, started)] == [0, 1, 2, 3, 4]
+  assert stats.behind_start == 3  # frames 0, 1 and 2 were read before frame 0 came out
+  assert np.allclose(stats.latencies, [5.0, 5.0, 5.0, 0.25, 0.25])
+  summary = stats.summary()
+  assert summary["steady_from"] == 3 and abs(summary["mean_ms"] - 250) < 1e-6

@@ -24,12 +24,16 @@ class OnlineStats:
   """Per-frame latency of online removal (seconds, from reading a frame to its output)."""
   latencies: list[float] = dataclasses.field(default_factory=list)
   warmup: int = 0  # frames before the cost per frame is constant (the first includes compilation)
+  behind_start: int = 1  # frames read before the first was output (they waited for start-up)
 
   def summary(self) -> dict:
     """Mean, p50 and p95 in ms over the frames from `steady_from` on (after warm-up; or, in a clip
-    shorter than the warm-up, after the first frame, which includes the compilation)."""
+    shorter than the warm-up, after the first frame, which includes the compilation, and after
+    the frames a read-ahead thread took while it compiled)."""
     n = len(self.latencies)
     start = self.warmup if n > self.warmup else min(1, n - 1)
+    if n > self.behind_start:  # a read-ahead frame that waited for the first one's compilation
+      start = max(start, self.behind_start)
     steady = np.asarray(self.latencies[start:])
     return {"frames": n, "first_s": self.latencies[0], "steady_from": start,
             "mean_ms": float(steady.mean() * 1e3), "p50_ms": float(np.percentile(steady, 50) * 1e3),
@@ -48,15 +52,20 @@ def timed(frames: Iterator[tuple[int, np.ndarray]], stats: OnlineStats,
   With `started` ({index: perf_counter when its read began}, from a reader that reads ahead)
   a frame's latency counts from its read instead of from asking for it.
   """
+  first_out = None
   while True:
     start = time.perf_counter()
     try:
       item = next(frames)
     except StopIteration:
       return
+    now = time.perf_counter()
     if started is not None:
       start = started.pop(item[0], start)
-    stats.latencies.append(time.perf_counter() - start)
+      if first_out is not None and start < first_out:
+        stats.behind_start += 1
+    first_out = now if first_out is None else first_out
+    stats.latencies.append(now - start)
     yield item
 
 
