@@ -1,0 +1,308 @@
+"""Depth stage: the removed region's depth completed from the background depth of other frames.
+
+Zeroing the depth under the mask keeps the person out of the map but leaves the filled colour
+without depth, so RGB-D ORB-SLAM can only use it as depth-less points. This stage carries the
+background's measured depth into the hole with the colour propagation's machinery
+(`dgan_jax.removal.propagation`: DIS flow completed in and near the holes, forward-backward
+consistency, chained flows to frames 1, 2, ... `reach` away):
+
+1. Each hole pixel follows the chained flows to the nearest frame (in either direction, offline)
+   where that place showed background with a valid depth; the depth is taken at the nearest
+   pixel (never interpolated: bilinear depth across an edge is a point in mid-air).
+2. A depth belongs to the camera it was measured by. For a rigid scene a point at source pixel
+   (x, y) with source depth z_s has target depth z_t = z_s (a x + b y + c) + d (the third row of
+   the relative pose applied to z_s K^-1 (x, y, 1)), so the four numbers are fitted by robust
+   least squares on the pixels both frames measured (outside both holes, along the same chain)
+   and applied to the carried depth. A still camera gives (0, 0, 1, 0).
+3. Confidence in [0, 1]: 1 where the depth was measured, 0 where it is invalid or nothing could
+   be carried; carried depth gets `0.5 ** (k / half_life)` for a source k frames away, times the
+   source's own confidence (online, propagated depth is carried again), times the fit's quality
+   `max(0, 1 - relative rms residual / max_fit_error)`. Equally near sources are averaged.
+
+What no frame showed stays 0 (TUM's "no depth"), with confidence 0.
+
+`fill_depth` is the offline form (past and future frames); `CausalDepthCompleter.push` uses past
+frames only at a constant cost per frame (two DIS flows, at most `reach` chained lookups), for
+the ROS node. Both take the colour frames only to compute the flow.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+
+import numpy as np
+
+from dgan_jax.removal import propagation as prop
+
+_FIT_STEP = 4  # pixels between the correspondences the depth correction is fitted on
+_MIN_FIT_POINTS = 30
+
+
+@dataclasses.dataclass(frozen=True)
+class DepthParams:
+  """Settings of the depth stage.
+
+  Attributes:
+    flow: the propagation stage's settings (flow preset, reach, consistency test).
+    half_life: frames of temporal distance that halve a carried depth's confidence.
+    max_fit_error: relative rms residual of the motion correction at which confidence is 0.
+  """
+  flow: prop.PropagationParams = dataclasses.field(default_factory=prop.PropagationParams)
+  half_life: float = 10.0
+  max_fit_error: float = 0.05
+
+  def __post_init__(self):
+    if self.half_life <= 0:
+      raise ValueError(f"half_life must be > 0 frames, got {self.half_life}")
+    if self.max_fit_error <= 0:
+      raise ValueError(f"max_fit_error must be > 0, got {self.max_fit_error}")
+
+
+@dataclasses.dataclass
+class _DepthSource:
+  """A frame depth is carried from: depth float32 (0 = unknown) and its confidence."""
+  depth: np.ndarray
+  confidence: np.ndarray
+
+
+def _valid(depth: np.ndarray) -> np.ndarray:
+  return np.isfinite(depth) & (depth > 0)
+
+
+def _as_float(depth: np.ndarray) -> np.ndarray:
+  depth = np.asarray(depth).astype(np.float32)
+  return np.where(_valid(depth), depth, 0).astype(np.float32)
+
+
+def _nearest_index(pos: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray]:
+  h, w = shape
+  ix = np.clip(np.rint(pos[..., 0]).astype(np.int64), 0, w - 1)
+  iy = np.clip(np.rint(pos[..., 1]).astype(np.int64), 0, h - 1)
+  return iy, ix
+
+
+def fit_depth_motion(z_source, x, y, z_target) -> tuple[np.ndarray, float]:
+  """Robust least squares of z_target = z_source (a x + b y + c) + d.
+
+  Args:
+    z_source, x, y, z_target: float arrays (N,) of corresponding samples.
+
+  Returns:
+    ((a, b, c, d), relative rms residual of the inliers); the identity and inf when there are
+    too few samples or the fit is degenerate.
+  """
+  identity = np.array([0.0, 0.0, 1.0, 0.0])
+  if len(z_source) < _MIN_FIT_POINTS:
+    return identity, float("inf")
+  z_s, z_t = z_source.astype(np.float64), z_target.astype(np.float64)
+  design = np.stack([z_s * x, z_s * y, z_s, np.ones_like(z_s)], axis=1)
+  keep = np.ones(len(z_s), bool)
+  coef = identity
+  for _ in range(3):  # refit without the gross outliers (flow errors at depth edges)
+    if keep.sum() < _MIN_FIT_POINTS:
+      return identity, float("inf")
+    coef, *_ = np.linalg.lstsq(design[keep], z_t[keep], rcond=None)
+    residual = np.abs(design @ coef - z_t)
+    keep = residual <= max(3.0 * np.median(residual[keep]), 1e-6 * np.median(z_t))
+  if not np.all(np.isfinite(coef)):
+    return identity, float("inf")
+  relative = (design[keep] @ coef - z_t[keep]) / z_t[keep]
+  return coef, float(np.sqrt(np.mean(relative ** 2)))
+
+
+def _carry(chain: "prop._Chain", source: _DepthSource, target_depth: np.ndarray,
+           target_hole: np.ndarray, distance: int, params: DepthParams):
+  """(depth, confidence) carried along `chain` from `source`, 0 where unusable."""
+  iy, ix = _nearest_index(chain.pos, target_hole.shape)
+  z_s = source.depth[iy, ix]
+  usable = chain.ok & (z_s > 0) & (source.confidence[iy, ix] > 0)
+  x, y = ix.astype(np.float64), iy.astype(np.float64)
+  both = usable & ~target_hole & (target_depth > 0)
+  sample = np.zeros_like(both)
+  sample[::_FIT_STEP, ::_FIT_STEP] = both[::_FIT_STEP, ::_FIT_STEP]
+  coef, error = fit_depth_motion(z_s[sample], x[sample], y[sample], target_depth[sample])
+  quality = max(0.0, 1.0 - error / params.max_fit_error) if np.isfinite(error) else 0.0
+  a, b, c, d = coef
+  depth = (z_s * (a * x + b * y + c) + d).astype(np.float32)
+  usable &= depth > 0
+  confidence = source.confidence[iy, ix] * (quality * 0.5 ** (distance / params.half_life))
+  usable &= confidence > 0
+  return np.where(usable, depth, 0), np.where(usable, confidence, 0).astype(np.float32)
+
+
+def _fill(depth: np.ndarray, hole: np.ndarray, steps) -> tuple[np.ndarray, np.ndarray]:
+  """Fills `hole` from the candidates at distance 1, 2, ... (lists of (depth, confidence)).
+
+  Returns:
+    (depth float32 (H, W), confidence float32 (H, W)): measured depth and confidence 1 outside
+    the hole (0 where invalid), the mean of the nearest usable candidates inside.
+  """
+  out = np.where(hole, 0, depth).astype(np.float32)
+  confidence = np.where(hole, 0, (depth > 0)).astype(np.float32)
+  todo = hole.copy()
+  for candidates in steps:
+    if not todo.any():
+      break
+    total = np.zeros_like(out)
+    weight = np.zeros_like(out)
+    count = np.zeros_like(out)
+    for values, conf in candidates:
+      use = todo & (conf > 0)
+      total[use] += values[use]
+      weight[use] += conf[use]
+      count[use] += 1
+    got = count > 0
+    out[got] = total[got] / count[got]
+    confidence[got] = weight[got] / count[got]
+    todo &= ~got
+  return out, confidence
+
+
+def _restore_dtype(filled: np.ndarray, like: np.ndarray) -> np.ndarray:
+  if np.issubdtype(like.dtype, np.integer):
+    info = np.iinfo(like.dtype)
+    return np.clip(np.rint(filled), 0, info.max).astype(like.dtype)
+  return filled.astype(like.dtype)
+
+
+def _check(depths: np.ndarray, masks: np.ndarray, frames: np.ndarray) -> None:
+  if depths.ndim != 3:
+    raise ValueError(f"depths must be (T, H, W), got {depths.shape}")
+  if masks.shape != depths.shape:
+    raise ValueError(f"masks must be (T, H, W) = {depths.shape}, got {masks.shape}")
+  if frames.shape[:3] != depths.shape:
+    raise ValueError(f"frames must be (T, H, W, 3) with (T, H, W) = {depths.shape}, "
+                     f"got {frames.shape}")
+  if len(depths) == 0:
+    raise ValueError("no frames to complete")
+
+
+def fill_depth(depths, masks, frames, params: DepthParams | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+  """Offline depth completion over a clip (sources in past and future frames).
+
+  Args:
+    depths: (T, H, W) depth, any dtype (TUM: uint16 at 5000 per metre); 0 or NaN = no depth.
+    masks: bool (T, H, W), True = removed (its depth is never read).
+    frames: uint8 (T, H, W, 3) RGB, for the flow only (the hole's content is never read).
+    params: settings; default `DepthParams()`.
+
+  Returns:
+    (depth (T, H, W) in the input's dtype, confidence float32 (T, H, W) in [0, 1]).
+  """
+  params = params or DepthParams()
+  depths, frames = np.asarray(depths), np.asarray(frames)
+  masks = np.asarray(masks).astype(bool)
+  _check(depths, masks, frames)
+  prop._check(frames, masks)
+  reach = params.flow.reach
+  flows = prop._FlowEstimator(params.flow)
+  grays = [prop._flow_input(f, m) for f, m in zip(frames, masks)]
+  t_len, h, w = masks.shape
+  forward, backward = [None] * t_len, [None] * t_len
+  for t in range(t_len - 1):
+    if not prop._needs_pair(masks, t, reach):
+      continue
+    f_ab, f_ba, c_ab, c_ba = flows.pair((grays[t], masks[t]), (grays[t + 1], masks[t + 1]))
+    forward[t], backward[t + 1] = (f_ab, c_ab), (f_ba, c_ba)
+  metric = [_as_float(d) for d in depths]
+  sources = [_DepthSource(np.where(m, 0, d), (~m & (d > 0)).astype(np.float32))
+             for d, m in zip(metric, masks)]
+  out = np.empty_like(depths)
+  confidence = np.empty(masks.shape, np.float32)
+  identity = prop._grid(h, w)
+  for t in range(t_len):
+    steps = _both_directions(t, sources, metric[t], masks, forward, backward, identity, params)
+    filled, confidence[t] = _fill(metric[t], masks[t], steps)
+    out[t] = _restore_dtype(filled, depths)
+  return out, confidence
+
+
+def _both_directions(t, sources, target_depth, masks, forward, backward, identity, params):
+  """Candidates at distance 1, 2, ... from the frames before and after t."""
+  if not masks[t].any():
+    return
+  t_len = len(masks)
+  chains = {d: prop._Chain(identity, np.ones(masks.shape[1:], bool)) for d in (-1, +1)}
+  for k in range(1, params.flow.reach + 1):
+    candidates = []
+    for d in (-1, +1):
+      s = t + d * k
+      link = None
+      if d in chains and 0 <= s < t_len:
+        link = backward[s + 1] if d < 0 else forward[s - 1]
+      if link is None:
+        chains.pop(d, None)
+        continue
+      chains[d] = chains[d].step(*link)
+      if not chains[d].ok.any():
+        chains.pop(d)
+        continue
+      candidates.append(_carry(chains[d], sources[s], target_depth, masks[t], k, params))
+    if not chains:
+      return
+    yield candidates
+
+
+class CausalDepthCompleter:
+  """Online depth completion: frame t from frames < t only, at a constant cost per frame.
+
+  Keeps the last `reach` frames' flow inputs, links to their predecessor and completed depth
+  with confidence (so propagated depth is carried on, its confidence decaying with distance).
+  """
+
+  def __init__(self, params: DepthParams | None = None):
+    self.params = params or DepthParams()
+    self.reset()
+
+  def reset(self) -> None:
+    self._flows = prop._FlowEstimator(self.params.flow)
+    self._ring: collections.deque = collections.deque(maxlen=self.params.flow.reach)
+
+  def push(self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Completes one frame's depth from the past.
+
+    Args:
+      depth: (H, W) depth, any dtype; 0 or NaN = no depth.
+      mask: bool (H, W), True = removed.
+      rgb: uint8 (H, W, 3), the colour frame (for the flow).
+
+    Returns:
+      (depth (H, W) in the input's dtype, confidence float32 (H, W) in [0, 1]).
+    """
+    depth, rgb = np.asarray(depth), np.asarray(rgb)
+    mask = np.asarray(mask).astype(bool)
+    _check(depth[None], mask[None], rgb[None])
+    prop._check(rgb[None], mask[None])
+    if self._ring and self._ring[0]["gray"].shape != mask.shape:
+      raise ValueError(f"depth is {mask.shape[1]}x{mask.shape[0]}, the previous frames' "
+                       f"{self._ring[0]['gray'].shape[1]}x{self._ring[0]['gray'].shape[0]}")
+    metric = _as_float(depth)
+    gray = prop._flow_input(rgb, mask)
+    entry = {"gray": gray, "hole": mask, "link": None}
+    if self._ring:
+      prev = self._ring[0]
+      f_back, _, c_back, _ = self._flows.pair((gray, mask), (prev["gray"], prev["hole"]))
+      entry["link"] = (f_back, c_back)  # from this frame to the previous one
+    filled, confidence = _fill(metric, mask, self._past_candidates(entry, metric))
+    entry["source"] = _DepthSource(filled, confidence)
+    self._ring.appendleft(entry)
+    return _restore_dtype(filled, depth), confidence
+
+  def _past_candidates(self, entry, metric):
+    hole = entry["hole"]
+    if not hole.any():
+      return
+    h, w = hole.shape
+    chain = prop._Chain(prop._grid(h, w), np.ones((h, w), bool))
+    newer = entry
+    for k, past in enumerate(self._ring, start=1):
+      if newer["link"] is None:
+        return
+      chain = chain.step(*newer["link"])
+      if not chain.ok.any():
+        return
+      yield [_carry(chain, past["source"], metric, hole, k, self.params)]
+      newer = past

@@ -1,0 +1,133 @@
+"""The depth stage against analytic scenes whose hidden depth is known.
+
+References: a still camera over a tilted plane (the hidden depth is the plane's, visible in
+other frames; numpy says which pixels any other frame showed), and a camera moving towards a
+fronto-parallel plane (the image scales about the principal point and the depth of every pixel
+is the plane's distance at that frame, so depth carried from another frame must be corrected).
+"""
+
+import cv2
+import numpy as np
+import pytest
+
+from dgan_jax.removal.depth import CausalDepthCompleter, DepthParams, fill_depth, fit_depth_motion
+
+
+def texture(height, width, seed=0):
+  rng = np.random.default_rng(seed)
+  base = rng.integers(0, 256, (height // 4 + 2, width // 4 + 2, 3), dtype=np.uint8)
+  return cv2.resize(base, (width + 8, height + 8), interpolation=cv2.INTER_CUBIC)[:height, :width]
+
+
+def still_scene(length=10, height=48, width=64, box=14, speed=5):
+  """(frames, depths uint16, masks, truth depth): a box with its own depth slides over a plane."""
+  rng = np.random.default_rng(1)
+  background = texture(height, width)
+  plane = (6000 + 40 * np.arange(width)[None, :] + 15 * np.arange(height)[:, None]).astype(np.uint16)
+  plane = np.broadcast_to(plane, (height, width))
+  frames, depths, masks = [], [], []
+  for t in range(length):
+    mask = np.zeros((height, width), bool)
+    mask[16:16 + box, 2 + speed * t:2 + speed * t + box] = True
+    frame = background.copy()
+    frame[mask] = rng.integers(0, 256, (mask.sum(), 3), dtype=np.uint8)
+    frames.append(frame)
+    depths.append(np.where(mask, 3000, plane).astype(np.uint16))
+    masks.append(mask)
+  return np.stack(frames), np.stack(depths), np.stack(masks), np.array(plane)
+
+
+def test_still_camera_fills_the_plane_depth_where_any_frame_saw_it():
+  frames, depths, masks, plane = still_scene()
+  filled, confidence = fill_depth(depths, masks, frames)
+  seen_elsewhere = np.stack([(~np.delete(masks, t, axis=0)).any(axis=0) for t in range(len(masks))])
+  filled_part = masks & seen_elsewhere
+  assert filled_part.sum() > 500
+  np.testing.assert_array_equal(filled[filled_part], np.broadcast_to(plane, masks.shape)[filled_part])
+  np.testing.assert_array_equal(filled[~masks], depths[~masks])
+  assert np.all(confidence[~masks] == 1.0)
+  assert np.all((confidence[filled_part] > 0) & (confidence[filled_part] < 1))
+  never = masks & ~seen_elsewhere
+  assert np.all(filled[never] == 0) and np.all(confidence[never] == 0)
+  assert filled.dtype == np.uint16 and confidence.dtype == np.float32
+
+
+def test_causal_fills_from_the_past_only():
+  frames, depths, masks, plane = still_scene()
+  completer = CausalDepthCompleter()
+  seen_before = np.zeros_like(masks[0])
+  for t in range(len(frames)):
+    filled, confidence = completer.push(depths[t], masks[t], frames[t])
+    part = masks[t] & seen_before
+    np.testing.assert_array_equal(filled[part], plane[part])
+    unseen = masks[t] & ~seen_before
+    assert np.all(filled[unseen] == 0) and np.all(confidence[unseen] == 0)
+    if t >= 3:
+      assert part.sum() > 50
+    assert np.all((confidence >= 0) & (confidence <= 1))
+    seen_before |= ~masks[t]
+
+
+def test_confidence_decays_with_temporal_distance():
+  frames, depths, masks, _ = still_scene(length=8, speed=2)
+  _, near = fill_depth(depths, masks, frames, DepthParams(half_life=10.0))
+  _, nearer_decay = fill_depth(depths, masks, frames, DepthParams(half_life=2.0))
+  part = masks & (near > 0)
+  assert np.all(nearer_decay[part] < near[part])
+  # A source k frames away gives 0.5 ** (k / half_life) on an exact fit.
+  ks = np.round(np.log(near[part]) / np.log(0.5) * 10.0, 3)
+  assert set(np.unique(ks)) <= set(range(1, 8))
+
+
+def zoom_scene(length=12, height=60, width=80, z0=2.0, step=0.02):
+  """A camera moving `step` m per frame towards a fronto-parallel plane z0 away; depth raw mm."""
+  background = texture(2 * height, 2 * width, seed=3)
+  c = np.array([width / 2, height / 2])
+  frames, depths, masks, truth = [], [], [], []
+  for t in range(length):
+    z = z0 - step * t
+    s = z / z0  # image pixel u shows texture at c + (u - c) * z / z0 (pinhole, same focal length)
+    warp = np.array([[s, 0, (1 - s) * c[0] + width / 2], [0, s, (1 - s) * c[1] + height / 2]])
+    frame = cv2.warpAffine(background, warp, (width, height),
+                           flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    mask = np.zeros((height, width), bool)
+    mask[20:40, 4 + 5 * t:24 + 5 * t] = True
+    frame[mask] = 30
+    frames.append(frame)
+    depths.append(np.where(mask, 500.0, 1000 * z).astype(np.float32))
+    masks.append(mask)
+    truth.append(np.full((height, width), 1000 * z, np.float32))
+  return np.stack(frames), np.stack(depths), np.stack(masks), np.stack(truth)
+
+
+def test_moving_camera_depth_is_corrected_to_the_target_frame():
+  frames, depths, masks, truth = zoom_scene()
+  filled, confidence = fill_depth(depths, masks, frames)
+  part = masks & (confidence > 0)
+  assert part.sum() > 0.5 * masks.sum()
+  relative = np.abs(filled[part] - truth[part]) / truth[part]
+  # Uncorrected, a source 4 frames away would be 80 mm (4%) off.
+  assert np.median(relative) < 0.003 and relative.max() < 0.02, (np.median(relative), relative.max())
+  assert filled.dtype == np.float32
+
+
+def test_fit_recovers_a_known_relative_pose():
+  rng = np.random.default_rng(0)
+  x, y = rng.uniform(0, 640, 500), rng.uniform(0, 480, 500)
+  z_s = rng.uniform(1.0, 4.0, 500)
+  a, b, c, d = 1e-4, -2e-4, 0.98, 0.05
+  z_t = z_s * (a * x + b * y + c) + d
+  z_t[:20] += 1.0  # outliers
+  coef, error = fit_depth_motion(z_s, x, y, z_t)
+  np.testing.assert_allclose(coef, [a, b, c, d], rtol=1e-6, atol=1e-9)
+  assert error < 1e-9
+
+
+def test_bad_shapes_are_named():
+  frames, depths, masks, _ = still_scene(length=2)
+  with pytest.raises(ValueError, match="masks must be"):
+    fill_depth(depths, masks[:, :-1], frames)
+  completer = CausalDepthCompleter()
+  completer.push(depths[0], masks[0], frames[0])
+  with pytest.raises(ValueError, match="previous frames"):
+    completer.push(depths[0][:-2], masks[0][:-2], frames[0][:-2])
