@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: install demo train-demo train-default test test-all bench clean data-real
+.PHONY: install ros demo train-demo train-default test test-all bench clean data-real
 
 install: $(STAMP)
 
@@ -18,6 +18,24 @@ $(STAMP): pyproject.toml
 	-$(BIN)/pip install --quiet -e '.[slam]' || echo "pyorbslam3 unavailable: SLAM evaluation will be skipped"
 	-$(BIN)/dgan fetch-models || echo "person segmentation model unavailable: run 'dgan fetch-models' later"
 	touch $(STAMP)
+
+# ROS 1 from Debian bookworm's own packages (~7 MB) for `dgan ros` and the ROS tests (a real
+# roscore, Debian's rosbag tools). The venv sees only the ROS modules: symlinks in
+# .venv/ros-packages, a path that a .pth file puts after the venv's own site-packages, so that
+# Debian's numpy, cffi, ... never shadow the venv's. `dgan remove --bag` needs none of this.
+ROS_DEBS := python3-rospy python3-rosbag python3-roslaunch python3-sensor-msgs rosout
+ROS_PY := catkin catkin_pkg genmsg genpy geometry_msgs roscpp rosgraph rosgraph_msgs roslib \
+	rospkg rospy sensor_msgs std_msgs netifaces.cpython-311-x86_64-linux-gnu.so yaml _yaml
+DEBIAN_PY := /usr/lib/python3/dist-packages
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+ros: install
+	dpkg -s $(ROS_DEBS) >/dev/null 2>&1 || { $(SUDO) apt-get update -q && \
+	  DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q --no-install-recommends $(ROS_DEBS); }
+	rm -rf $(VENV)/ros-packages && mkdir -p $(VENV)/ros-packages
+	for p in $(ROS_PY); do ln -s $(DEBIAN_PY)/$$p $(VENV)/ros-packages/$$p; done
+	$(BIN)/python -c "import os, site; open(os.path.join(site.getsitepackages()[0], 'dgan_ros.pth'), 'w').write(os.path.abspath('$(VENV)/ros-packages') + '\n')"
+	$(BIN)/python -c "import rospy, sensor_msgs.msg, numpy; print('rospy from', rospy.__file__, '- numpy from', numpy.__file__)"
 
 # Removal with the shipped model beside Telea and propagation on a synthetic clip (< 1 CPU-minute).
 demo: install

@@ -65,12 +65,19 @@ def _cmd_slam_eval(args, config_args):
 def _cmd_remove(args, config_args):
   from dgan_jax import removal
   args.size = None if args.size is None else _parse_size(args.size)  # removal takes (w, h)
+  from dgan_jax.ros import command as ros_command
   try:  # bad frames, masks, output or checkpoint: one clear line, no traceback
-    removal.remove_cli(args, config_args)
+    ros_command.check_bag_arguments(args)
+    (ros_command.remove_bag_cli if args.bag else removal.remove_cli)(args, config_args)
   except ConfigError:
     raise
   except ValueError as e:
     raise SystemExit(f"dgan remove: error: {e}") from None
+
+
+def _cmd_ros(args, config_args):
+  from dgan_jax.ros import command as ros_command
+  ros_command.ros_cli(args, config_args)
 
 
 def _cmd_import_sttn(args, config_args):
@@ -122,6 +129,7 @@ def _parse_size(text: str) -> tuple[int, int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
+  from dgan_jax.ros import command as ros_command
   parser = argparse.ArgumentParser(
       prog="dgan", description="Dynamic-GAN in JAX: dynamic object removal for visual SLAM. "
       "Commands that use a config take --config=FILE[:ARG] and --config.key=value overrides.")
@@ -188,7 +196,14 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--online", action="store_true", help="causal mode: frame t uses frames <= t")
   p.add_argument("--size", default=None, help="model WIDTHxHEIGHT (default: the config's)")
   p.add_argument("--dilate", type=int, default=None, help="mask dilation iterations")
+  ros_command.add_remove_arguments(p, src)
   p.set_defaults(func=_cmd_remove)
+
+  p = sub.add_parser("ros", help="ROS 1 node: the camera's frames with dynamic objects removed",
+                     description="Online removal of a sensor_msgs/Image topic (and aligned depth) "
+                     "for ORB-SLAM's node; settings are ROS parameters (see dgan_jax.ros.node).")
+  ros_command.add_ros_arguments(p)
+  p.set_defaults(func=_cmd_ros)
 
   p = sub.add_parser("import-sttn", help="convert a PyTorch STTN checkpoint to a dgan checkpoint",
                      description="Needs --config=FILE (configs/sttn.py for the public sttn.pth).")

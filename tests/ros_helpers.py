@@ -10,28 +10,71 @@ import numpy as np
 
 COLOR_TOPIC = "/camera/rgb/image_color"
 DEPTH_TOPIC = "/camera/depth/image"
+MASK_TOPIC = "/camera/rgb/mask"
 IMU_TOPIC = "/imu"
 TF_TOPIC = "/tf"
 START_NS = 1_305_031_102_175_304_000  # a TUM-like epoch stamp
 PERIOD_NS = 33_333_333
 DEPTH_OFFSET_NS = 4_000_000  # TUM's depth lags colour by a few ms
 
-ROS_PATH = "/usr/lib/python3/dist-packages"
 
 
 def ros_installed() -> bool:
-  return shutil.which("roscore") is not None and shutil.which("rosbag") is not None
+  """Debian's ROS tools, and rospy importable from this Python (`make ros`)."""
+  import importlib.util
+  return (shutil.which("roscore") is not None and shutil.which("rosbag") is not None
+          and importlib.util.find_spec("rospy") is not None)
 
 
-def ros_env(port: int | None = None) -> dict:
-  """The environment of a ROS subprocess: Debian's ROS python path, a master on `port`."""
+def ros_env(port: int | None = None, home: str | None = None) -> dict:
+  """The environment of a ROS subprocess, with its master on `port`. (Debian's tools find their
+  modules themselves; the venv finds rospy through `make ros`'s .pth file.)"""
   env = dict(os.environ)
-  env["PYTHONPATH"] = os.pathsep.join(p for p in (env.get("PYTHONPATH", ""), ROS_PATH) if p)
   if port is not None:
     env["ROS_MASTER_URI"] = f"http://127.0.0.1:{port}"
     env["ROS_HOSTNAME"] = "127.0.0.1"
-  env.setdefault("ROS_HOME", "/tmp/dgan_ros_home")
+  env["ROS_HOME"] = home or os.path.join(os.environ.get("TMPDIR", "/tmp"), "dgan_ros_home")
   return env
+
+
+def free_port() -> int:
+  import socket
+  with socket.socket() as s:
+    s.bind(("127.0.0.1", 0))
+    return s.getsockname()[1]
+
+
+def start_roscore(home: str, timeout: float = 30):
+  """A real roscore (rosmaster + rosout) on a free localhost port: (process, port)."""
+  import time
+  import rosgraph
+  port = free_port()
+  proc = subprocess.Popen(["roscore", "-p", str(port)], env=ros_env(port, home),
+                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                          start_new_session=True)
+  uri = f"http://127.0.0.1:{port}"
+  deadline = time.monotonic() + timeout
+  while not rosgraph.is_master_online(uri):
+    if proc.poll() is not None or time.monotonic() > deadline:
+      stop(proc)
+      raise RuntimeError(f"roscore on port {port} did not start")
+    time.sleep(0.2)
+  return proc, port
+
+
+def stop(proc: subprocess.Popen, timeout: float = 10) -> None:
+  """Ends a process started in its own session (roscore's children too) by its group id."""
+  import signal
+  if proc.poll() is None:
+    try:
+      os.killpg(proc.pid, signal.SIGINT)
+      proc.wait(timeout)
+    except (ProcessLookupError, subprocess.TimeoutExpired):
+      try:
+        os.killpg(proc.pid, signal.SIGKILL)
+      except ProcessLookupError:
+        pass
+      proc.wait(timeout)
 
 
 def scene(n: int, height: int, width: int, seed: int = 0):
@@ -63,8 +106,10 @@ def image_msg(typestore, stamp: int, frame_id: str, encoding: str, pixels: np.nd
                step=pixels.nbytes // h, data=np.frombuffer(pixels.tobytes(), np.uint8))
 
 
-def write_tum_bag(path: str, rgb: np.ndarray, depth: np.ndarray | None = None, imu: bool = True):
-  """A ROS 1 bag with /camera/rgb/image_color (rgb8), /camera/depth/image (32FC1), /imu and /tf."""
+def write_tum_bag(path: str, rgb: np.ndarray, depth: np.ndarray | None = None,
+                  masks: np.ndarray | None = None, imu: bool = True):
+  """A ROS 1 bag with /camera/rgb/image_color (rgb8), /camera/depth/image (32FC1), /imu and /tf
+  (TUM's layout) and, with `masks`, /camera/rgb/mask (mono8, 255 = remove)."""
   from rosbags.rosbag1 import Writer
   from rosbags.typesys import Stores, get_typestore
   from rosbags.typesys import get_types_from_msg
@@ -81,10 +126,14 @@ def write_tum_bag(path: str, rgb: np.ndarray, depth: np.ndarray | None = None, i
     dconn = writer.add_connection(DEPTH_TOPIC, "sensor_msgs/msg/Image", typestore=ts) if depth is not None else None
     iconn = writer.add_connection(IMU_TOPIC, "sensor_msgs/msg/Imu", typestore=ts) if imu else None
     tconn = writer.add_connection(TF_TOPIC, "tf2_msgs/msg/TFMessage", typestore=ts)
+    mconn = writer.add_connection(MASK_TOPIC, "sensor_msgs/msg/Image", typestore=ts) if masks is not None else None
     for t in range(len(rgb)):
       stamp = START_NS + t * PERIOD_NS
       msg = image_msg(ts, stamp, "/openni_rgb_optical_frame", "rgb8", rgb[t], t)
       writer.write(color, stamp + 1_000_000, ts.serialize_ros1(msg, msg.__msgtype__))
+      if mconn is not None:
+        msg = image_msg(ts, stamp, "/openni_rgb_optical_frame", "mono8", masks[t].astype(np.uint8) * 255, t)
+        writer.write(mconn, stamp + 2_000_000, ts.serialize_ros1(msg, msg.__msgtype__))
       if dconn is not None:
         dstamp = stamp + DEPTH_OFFSET_NS
         msg = image_msg(ts, dstamp, "/openni_depth_optical_frame", "32FC1", depth[t], t)

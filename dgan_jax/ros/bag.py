@@ -19,7 +19,9 @@ from typing import Iterator
 
 from dgan_jax.removal.errors import InputError
 from dgan_jax.ros import image_msg
-from dgan_jax.ros.streams import PAIR_TOLERANCE_NS, StampPairing, StreamFrame, stamp_ns
+from dgan_jax.ros.options import OUT_COLOR, OUT_CONFIDENCE, OUT_DEPTH, OUT_MASK, PAIR_TOLERANCE_NS
+from dgan_jax.ros.streams import (StampPairing, StreamFrame, StreamFrames, StreamMasks,
+                                  removed_outputs, stamp_ns)
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/Image")
 REORDER = 32  # messages of a topic held to put them in stamp order (recorders lag by a few)
@@ -81,58 +83,226 @@ def _decoded(reader, messages, topics: dict) -> Iterator[tuple[int, int, tuple]]
 
 
 def read_frames(bag_path: str, color_topic: str, depth_topic: str | None = None, *,
-                tolerance_ns: int = PAIR_TOLERANCE_NS, on_message=None) -> Iterator[StreamFrame]:
+                mask_topic: str | None = None, tolerance_ns: int = PAIR_TOLERANCE_NS,
+                on_message=None) -> Iterator[StreamFrame]:
   """The colour frames of a bag in stamp order, each with the nearest depth within tolerance.
 
   Args:
     bag_path: a ROS 1 .bag file or a ROS 2 bag folder.
     color_topic: a sensor_msgs/Image topic (rgb8, bgr8, rgba8, bgra8, mono8).
     depth_topic: an aligned sensor_msgs/Image depth topic (32FC1 metres, 16UC1 millimetres).
+    mask_topic: a mono8 mask topic (non-zero = remove), paired like the depth.
     tolerance_ns: the largest stamp difference of a colour and a depth image paired (TUM's 20 ms).
-    on_message: called with (connection, record time, raw bytes) for every message of the
-      other topics, in record order (`remove_bag` copies them).
+    on_message: called with (connection, record time, raw bytes) for every message of the bag
+      (these topics' too), in record order (`remove_bag` copies them).
 
   Yields:
     `StreamFrame`s: `stamp_ns, header, rgb, depth` (depth in metres, None when no depth image
-    was within the tolerance), `depth_header`, `depth_encoding`, `time_ns` (record time).
+    was within the tolerance), `depth_header`, `depth_encoding`, `mask`, `time_ns` (record time).
 
   Raises:
     InputError: a missing bag or topic (the topics the bag has named), a topic that is not an
       Image, an unsupported encoding (the supported ones named), depth without colour.
   """
+  roles = {color_topic: "colour"}
+  roles.update({topic: role for topic, role in ((depth_topic, "depth"), (mask_topic, "mask")) if topic})
   with open_reader(bag_path) as reader:
-    roles = {color_topic: "colour"}
-    if depth_topic is not None:
-      roles[depth_topic] = "depth"
     wanted = [c for topic, role in roles.items() for c in _connections(reader, bag_path, topic, role)]
-    if depth_topic is not None and not sum(c.msgcount for c in wanted if c.topic == color_topic):
-      raise InputError(f"{bag_path}: depth topic {depth_topic} without colour: {color_topic} has "
-                       "no messages")
+    if len(roles) > 1 and not sum(c.msgcount for c in wanted if c.topic == color_topic):
+      raise InputError(f"{bag_path}: {' and '.join(t for t in roles if t != color_topic)} without "
+                       f"colour: {color_topic} has no messages")
     images = {c.id for c in wanted}
 
     def image_messages():
       for connection, time_ns, raw in reader.messages():
+        if on_message is not None:
+          on_message(connection, time_ns, raw)
         if connection.id in images:
           yield connection, time_ns, raw
-        elif on_message is not None:
-          on_message(connection, time_ns, raw)
 
-    pairing = StampPairing(["depth"] if depth_topic else [], tolerance_ns)
+    pairing = StampPairing([r for r in roles.values() if r != "colour"], tolerance_ns)
+    topics = {role: topic for topic, role in roles.items()}
     for _, _, (role, msg, time_ns) in _in_stamp_order(_decoded(reader, image_messages(), roles)):
       if role == "colour":
         ready = pairing.push_color(stamp_ns(msg.header), (msg, time_ns))
       else:
-        ready = pairing.push("depth", stamp_ns(msg.header), msg)
-      yield from (_frame(r, color_topic, depth_topic) for r in ready)
-    yield from (_frame(r, color_topic, depth_topic) for r in pairing.flush())
+        ready = pairing.push(role, stamp_ns(msg.header), msg)
+      yield from (_frame(r, topics) for r in ready)
+    yield from (_frame(r, topics) for r in pairing.flush())
 
 
-def _frame(ready, color_topic: str, depth_topic: str | None) -> StreamFrame:
+def _frame(ready, topics: dict) -> StreamFrame:
+  """The `StreamFrame` of a colour message and its matches ({role: (stamp, msg) or None})."""
   stamp, (msg, time_ns), matches = ready
-  depth = matches.get("depth")
-  frame = StreamFrame(stamp, msg.header, image_msg.rgb_from_msg(msg, color_topic), time_ns=time_ns)
-  if depth is None:
-    return frame
-  depth_msg = depth[1]
-  return frame._replace(depth=image_msg.depth_from_msg(depth_msg, depth_topic),
-                        depth_header=depth_msg.header, depth_encoding=depth_msg.encoding)
+  frame = StreamFrame(stamp, msg.header, image_msg.rgb_from_msg(msg, topics["colour"]), time_ns=time_ns)
+  if matches.get("mask") is not None:
+    frame = frame._replace(mask=image_msg.mask_from_msg(matches["mask"][1], topics["mask"]))
+  if matches.get("depth") is not None:
+    depth = matches["depth"][1]
+    frame = frame._replace(depth=image_msg.depth_from_msg(depth, topics["depth"]),
+                           depth_header=depth.header, depth_encoding=depth.encoding)
+  return frame
+
+
+class BagWriter:
+  """A bag of the input's kind at a temporary name, renamed to `out` by `commit()`.
+
+  Every input connection is copied (`copy`: the same bytes at the same record time) and
+  `write_image` adds Image messages to the output topics.
+  """
+
+  def __init__(self, out: str, ros2: bool):
+    from rosbags.typesys import Stores, get_typestore
+    self.out, self.ros2 = os.path.abspath(out), ros2
+    parent, name = os.path.split(self.out)
+    if not os.path.isdir(parent):
+      raise InputError(f"{out}: the folder {parent} does not exist")
+    if os.path.exists(self.out):
+      raise InputError(f"{out}: exists; choose a new output bag")
+    self.tmp = os.path.join(parent, f".{name}.partial" + ("" if ros2 else ".bag"))
+    self._remove_tmp()
+    self.typestore = get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
+    if ros2:
+      from rosbags.rosbag2 import Writer
+      self.writer = Writer(self.tmp, version=Writer.VERSION_LATEST)
+    else:
+      from rosbags.rosbag1 import Writer
+      self.writer = Writer(self.tmp)
+    self.writer.open()
+    self.copied: dict[int, object] = {}  # input connection id -> output connection
+    self.added: dict[str, object] = {}  # output topic -> connection
+
+  def copy(self, connection, time_ns: int, raw) -> None:
+    if connection.id not in self.copied:
+      self.copied[connection.id] = self._copy_connection(connection)
+    self.writer.write(self.copied[connection.id], time_ns, raw)
+
+  def _copy_connection(self, c):
+    if self.ros2:
+      ext = c.ext
+      if c.msgdef.data:
+        return self.writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest,
+                                          serialization_format=ext.serialization_format,
+                                          offered_qos_profiles=ext.offered_qos_profiles)
+      return self.writer.add_connection(c.topic, c.msgtype, typestore=self.typestore,
+                                        serialization_format=ext.serialization_format,
+                                        offered_qos_profiles=ext.offered_qos_profiles)
+    return self.writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest,
+                                      callerid=c.ext.callerid, latching=c.ext.latching)
+
+  def header(self, header):
+    """A header of the output's message types with the stamp and frame id of `header`."""
+    types = self.typestore.types
+    stamp = types["builtin_interfaces/msg/Time"](
+        sec=int(header.stamp.sec), nanosec=int(header.stamp.nanosec))
+    fields = {"stamp": stamp, "frame_id": header.frame_id}
+    if not self.ros2:
+      fields["seq"] = int(getattr(header, "seq", 0))
+    return types["std_msgs/msg/Header"](**fields)
+
+  def write_image(self, topic: str, time_ns: int, header, fields: dict) -> None:
+    image = self.typestore.types["sensor_msgs/msg/Image"]
+    if topic not in self.added:
+      self.added[topic] = self.writer.add_connection(topic, image.__msgtype__, typestore=self.typestore)
+    msg = image(header=self.header(header), **fields)
+    raw = (self.typestore.serialize_cdr if self.ros2 else self.typestore.serialize_ros1)(
+        msg, image.__msgtype__)
+    self.writer.write(self.added[topic], time_ns, raw)
+
+  def commit(self) -> None:
+    self.writer.close()
+    os.replace(self.tmp, self.out)
+
+  def abort(self) -> None:
+    try:
+      self.writer.close()
+    except Exception:  # a writer that failed half-way may not close; the file goes anyway
+      pass
+    self._remove_tmp()
+
+  def _remove_tmp(self) -> None:
+    if os.path.isdir(self.tmp):
+      shutil.rmtree(self.tmp)
+    elif os.path.exists(self.tmp):
+      os.remove(self.tmp)
+
+
+def write_outputs(writer: BagWriter, frame) -> None:
+  """A `streams.RemovedFrame`'s messages: colour, mask and, with depth, depth and confidence."""
+  source = frame.source
+  writer.write_image(OUT_COLOR, source.time_ns, source.header, image_msg.rgb_fields(frame.static))
+  writer.write_image(OUT_MASK, source.time_ns, source.header, image_msg.mask_fields(frame.mask))
+  if frame.depth is not None:
+    writer.write_image(OUT_DEPTH, source.time_ns, source.depth_header,
+                       image_msg.depth_fields(frame.depth, source.depth_encoding))
+    writer.write_image(OUT_CONFIDENCE, source.time_ns, source.depth_header,
+                       image_msg.confidence_fields(frame.confidence))
+
+
+def stream_keep(config) -> int:
+  """Frames the bag's stream holds for the pipeline's look-ahead (offline references and
+  propagation chunks; online it needs one)."""
+  from dgan_jax.removal.prior import CHUNK
+  inf = config.inference
+  return CHUNK + 2 * inf.neighbor_stride + (config.data.num_refs + 2) * inf.ref_step + 16
+
+
+def bag_masks(name: str, frames: StreamFrames, mask_topic: str | None):
+  """The mask source of `--masks auto|person|motion|topic`."""
+  if name == "topic":
+    return StreamMasks(frames, mask_topic)
+  from dgan_jax.removal.masks import SegmenterMasks
+  from dgan_jax.segmentation import build_segmenter
+  return SegmenterMasks(build_segmenter(name), frames)
+
+
+def remove_bag(config, variables, bag: str, out: str, color_topic: str, *,
+               depth_topic: str | None = None, mask_topic: str | None = None, masks: str = "auto",
+               method: str = "dgan", online: bool = False, depth_mode: str = "zero",
+               progress: bool = True, propagation=None) -> dict:
+  """Removes the dynamic objects of a bag's colour topic and writes a new bag (never half).
+
+  Args:
+    config, variables, method, online, propagation: see `dgan_jax.removal.run.run_removal`.
+    bag: the input, a ROS 1 .bag file or a ROS 2 bag folder; `out` is of the same kind.
+    color_topic, depth_topic, mask_topic: see `read_frames`.
+    masks: one of `options.MASK_SOURCES` ('topic': the mask topic's messages).
+    depth_mode: one of `options.DEPTH_MODES`.
+
+  Returns:
+    {'frames', 'with_depth', 'out', 'method', 'topics': the added topics, 'stage_seconds'}.
+
+  Raises:
+    InputError: see `read_frames`; an output that exists or whose folder does not; a mask
+      source 'topic' without a mask topic.
+  """
+  from tqdm import tqdm
+  from dgan_jax.removal.timing import StageTimer
+  if masks == "topic" and not mask_topic:
+    raise InputError(f"{bag}: --masks topic needs --mask-topic")
+  if os.path.abspath(out) == os.path.abspath(bag):
+    raise InputError(f"{out}: the output must not be the input bag")
+  length = color_count(bag, color_topic)
+  writer = BagWriter(out, is_ros2(bag))
+  timer, with_depth = StageTimer(), 0
+  try:
+    frames = StreamFrames(read_frames(bag, color_topic, depth_topic, mask_topic=mask_topic,
+                                      on_message=writer.copy), length, keep=stream_keep(config))
+    outputs = removed_outputs(config, variables, frames, bag_masks(masks, frames, mask_topic),
+                              method=method, online=online, depth_mode=depth_mode, timer=timer,
+                              propagation=propagation)
+    for frame in tqdm(outputs, total=length, desc=f"remove {method} (bag)", unit="frame",
+                      disable=not progress):
+      with timer.stage("write"):
+        write_outputs(writer, frame)
+      with_depth += frame.depth is not None
+    for _ in frames.frames:  # the rest of the bag's messages (after the last colour frame)
+      pass
+    with timer.stage("write"):
+      writer.commit()
+  except BaseException:
+    writer.abort()
+    raise
+  return {"frames": length, "with_depth": with_depth, "out": writer.out, "method": method,
+          "topics": sorted(writer.added), "stage_seconds": dict(timer.seconds),
+          "stage_table": timer.table(length)}

@@ -18,17 +18,8 @@ from typing import Iterator, NamedTuple, Sequence
 import numpy as np
 
 from dgan_jax.data import masks as mask_lib
+from dgan_jax.ros.options import DEPTH_MODES, PAIR_TOLERANCE_NS
 
-# The output topics, beside the input ones (ORB-SLAM3's RGB-D node subscribes to the first and
-# third after remapping).
-OUT_COLOR = "/dgan/rgb/image"
-OUT_MASK = "/dgan/mask"
-OUT_DEPTH = "/dgan/depth/image"
-OUT_CONFIDENCE = "/dgan/depth/confidence"
-DEPTH_MODES = ("zero", "complete")  # the removed region's depth: 0 (no depth), or completed
-# TUM's associate.py pairs colour and depth within 20 ms; a RealSense's aligned depth has the
-# colour's stamp exactly.
-PAIR_TOLERANCE_NS = 20_000_000
 
 
 def stamp_ns(header) -> int:

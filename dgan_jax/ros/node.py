@@ -1,0 +1,295 @@
+"""`dgan ros`: the ROS 1 node (rospy) that publishes each camera frame with its dynamic objects
+removed, for a SLAM node that subscribes to it instead of the camera.
+
+Subscribes `color` (sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8, mono8), with `~depth` the
+aligned `depth` (32FC1 m, 16UC1 mm) and with `~masks: topic` a mono8 `mask`, paired with the
+colour by stamp (exact, or the nearest within `~pair_tolerance` seconds). Publishes, with the
+input's headers (stamp, frame id), `/dgan/rgb/image` (rgb8), `/dgan/mask` (mono8, 255 =
+replaced) and with depth `/dgan/depth/image` (the input's encoding; the removed region zeroed or
+completed, `~depth_mode`) and `/dgan/depth/confidence` (32FC1 in [0, 1]). Remap them as usual.
+
+Removal is the online pipeline (`dgan remove --online`: frame t from frames <= t, a bounded
+ring), compiled before the first subscription. When removal is slower than the camera, the
+oldest waiting frames are dropped (`~queue_size` frames wait at most), counted, and logged.
+If roscore goes away the node says so and exits (status 1); an unsupported encoding stops it
+with a one-line error naming the topic (status 2).
+
+Private parameters: ~checkpoint (default: the shipped model), ~method (dgan | propagate |
+telea), ~masks (auto | person | motion | topic), ~size (model WIDTHxHEIGHT), ~dilate,
+~depth (bool), ~depth_mode (zero | complete), ~queue_size (1), ~pair_tolerance (0.02 s),
+~master_check (seconds between checks that roscore is there, 1.0).
+"""
+
+from __future__ import annotations
+
+import collections
+import sys
+import threading
+import time
+
+import numpy as np
+
+from dgan_jax.removal.errors import InputError
+from dgan_jax.ros import image_msg
+from dgan_jax.ros.options import (DEPTH_MODES, MASK_SOURCES, OUT_COLOR, OUT_CONFIDENCE, OUT_DEPTH,
+                                  OUT_MASK)
+from dgan_jax.ros.streams import (RemovedFrame, StampPairing, StreamFrame, StreamFrames,
+                                  StreamMasks, removed_outputs, stamp_ns)
+
+MASTER_LOST = 1  # exit status when roscore went away
+BAD_INPUT = 2  # the project's exit status of bad input
+
+
+class StreamEnded(Exception):
+  """The node's input ended: shutdown, roscore gone, or bad input (`status`, `reason`)."""
+
+  def __init__(self, reason: str, status: int):
+    super().__init__(reason)
+    self.reason, self.status = reason, status
+
+
+class DropOldest:
+  """The frames waiting for removal: at most `size`; a new frame pushes out the oldest.
+
+  `get` blocks until a frame or `close` comes (checking `alive()` every `poll` seconds).
+  """
+
+  def __init__(self, size: int, alive, poll: float = 0.1):
+    if size < 1:
+      raise InputError(f"~queue_size must be >= 1, got {size}")
+    self.frames: collections.deque = collections.deque()
+    self.size, self.alive, self.poll = size, alive, poll
+    self.cond = threading.Condition()
+    self.dropped = self.received = 0
+    self.ended: StreamEnded | None = None
+
+  def put(self, frame) -> int:
+    """Adds a frame; returns how many were dropped for it (0 or 1)."""
+    with self.cond:
+      self.received += 1
+      dropped = int(len(self.frames) >= self.size)
+      if dropped:
+        self.frames.popleft()
+        self.dropped += 1
+      self.frames.append(frame)
+      self.cond.notify()
+      return dropped
+
+  def close(self, reason: str, status: int) -> None:
+    with self.cond:
+      if self.ended is None:
+        self.ended = StreamEnded(reason, status)
+      self.cond.notify_all()
+
+  def get(self):
+    with self.cond:
+      while not self.frames:
+        if self.ended is not None:
+          raise self.ended
+        if not self.alive():
+          raise StreamEnded("shutdown requested", 0)
+        self.cond.wait(self.poll)
+      return self.frames.popleft()
+
+  def __iter__(self):
+    while True:
+      yield self.get()
+
+
+def parse_params(get_param) -> dict:
+  """The node's private parameters (`get_param(name, default)`), checked.
+
+  Raises:
+    InputError: a value out of its choices (named, with the choices).
+  """
+  p = {"checkpoint": get_param("~checkpoint", "") or None, "method": get_param("~method", "dgan"),
+       "masks": get_param("~masks", "auto"), "size": get_param("~size", "") or None,
+       "dilate": get_param("~dilate", -1), "depth": bool(get_param("~depth", False)),
+       "depth_mode": get_param("~depth_mode", "zero"), "queue_size": int(get_param("~queue_size", 1)),
+       "pair_tolerance": float(get_param("~pair_tolerance", 0.02)),
+       "master_check": float(get_param("~master_check", 1.0))}
+  from dgan_jax.removal.run import METHODS
+  for name, choices in (("method", METHODS), ("masks", MASK_SOURCES), ("depth_mode", DEPTH_MODES)):
+    if p[name] not in choices:
+      raise InputError(f"~{name} {p[name]!r}: one of {', '.join(choices)}")
+  p["dilate"] = None if int(p["dilate"]) < 0 else int(p["dilate"])
+  if p["size"] is not None:
+    from dgan_jax.cli import _parse_size
+    p["size"] = _parse_size(p["size"])
+  return p
+
+
+def warm_up(config, variables, method: str) -> float:
+  """Runs the online pipeline once on blank frames at the model size, so that the jitted stages
+  (cached per generator, `refine.jitted_stages`) are compiled before the first camera frame.
+  Returns the seconds it took."""
+  from dgan_jax.data.readers import ArrayVideo
+  from dgan_jax.removal.masks import ArrayMasks
+  from dgan_jax.removal.run import run_removal
+  start = time.perf_counter()
+  if method == "dgan":
+    h, w = config.model.height, config.model.width
+    frames = np.zeros((2, h, w, 3), np.uint8)
+    masks = np.zeros((2, h, w), bool)
+    masks[:, h // 4:h // 2, w // 4:w // 2] = True
+    for _ in run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks), method=method,
+                         online=True):
+      pass
+  return time.perf_counter() - start
+
+
+class RemovalNode:
+  """The node: subscribers pair messages into `StreamFrame`s, the main thread removes and
+  publishes them.
+
+  Args:
+    rospy: the rospy module (imported by `main`, so this module imports without ROS).
+    params: `parse_params`'s dict.
+    config, variables: the model (`dgan_jax.removal.command.resolve_model`).
+  """
+
+  def __init__(self, rospy, params: dict, config, variables):
+    from sensor_msgs.msg import Image
+    self.rospy, self.Image, self.params = rospy, Image, params
+    self.config, self.variables = config, variables
+    self.queue = DropOldest(params["queue_size"], lambda: not rospy.is_shutdown())
+    others = (["depth"] if params["depth"] else []) + (["mask"] if params["masks"] == "topic" else [])
+    self.pairing = StampPairing(others, int(params["pair_tolerance"] * 1e9), max_pending=5)
+    self.lock = threading.Lock()
+    self.topics = {"colour": rospy.resolve_name("color"), "depth": rospy.resolve_name("depth"),
+                   "mask": rospy.resolve_name("mask")}
+    self.colour_seen = self.depth_seen = 0
+    self.latencies: list[float] = []
+    self.pubs = {topic: rospy.Publisher(topic, Image, queue_size=5)
+                 for topic in (OUT_COLOR, OUT_MASK) + ((OUT_DEPTH, OUT_CONFIDENCE) if params["depth"] else ())}
+    big = 2 ** 26  # rospy's default socket buffer delays large images by a frame or more
+    self.subs = [rospy.Subscriber("color", Image, self._on_color, queue_size=10, buff_size=big)]
+    for name in others:
+      self.subs.append(rospy.Subscriber(name, Image, self._on_other, callback_args=name,
+                                        queue_size=10, buff_size=big))
+
+  # -- subscriber threads ---------------------------------------------------------------------
+
+  def _on_color(self, msg) -> None:
+    with self.lock:
+      self.colour_seen += 1
+      self._deliver(self.pairing.push_color(stamp_ns(msg.header), (msg, time.perf_counter())))
+
+  def _on_other(self, msg, name: str) -> None:
+    with self.lock:
+      if name == "depth":
+        self.depth_seen += 1
+        if self.depth_seen == 30 and not self.colour_seen:
+          self.rospy.logwarn(f"dgan ros: depth on {self.topics['depth']} without colour: nothing "
+                             f"received on {self.topics['colour']}")
+      self._deliver(self.pairing.push(name, stamp_ns(msg.header), msg))
+
+  def _deliver(self, ready) -> None:
+    for stamp, (msg, received), matches in ready:
+      try:
+        frame = self._frame(stamp, msg, received, matches)
+      except InputError as e:
+        self.queue.close(str(e), BAD_INPUT)
+        return
+      if self.queue.put(frame):
+        self.rospy.logwarn_throttle(
+            5.0, f"dgan ros: removal is slower than the camera: dropped {self.queue.dropped} of "
+            f"{self.queue.received} frames so far (the oldest waiting go first)")
+
+  def _frame(self, stamp, msg, received, matches) -> StreamFrame:
+    frame = StreamFrame(stamp, msg.header, image_msg.rgb_from_msg(msg, self.topics["colour"]),
+                        time_ns=int(received * 1e9))
+    if matches.get("mask") is not None:
+      frame = frame._replace(mask=image_msg.mask_from_msg(matches["mask"][1], self.topics["mask"]))
+    if matches.get("depth") is not None:
+      depth = matches["depth"][1]
+      frame = frame._replace(depth=image_msg.depth_from_msg(depth, self.topics["depth"]),
+                             depth_header=depth.header, depth_encoding=depth.encoding)
+    return frame
+
+  # -- main thread ----------------------------------------------------------------------------
+
+  def watch_master(self) -> None:
+    """Closes the input when roscore stops answering (checked every ~master_check seconds)."""
+    import rosgraph
+    uri = rosgraph.get_master_uri()
+    while not self.rospy.is_shutdown() and self.queue.ended is None:
+      if not rosgraph.is_master_online(uri):
+        self.queue.close(f"roscore at {uri} went away", MASTER_LOST)
+        return
+      time.sleep(self.params["master_check"])
+
+  def masks(self, frames: StreamFrames):
+    if self.params["masks"] == "topic":
+      return StreamMasks(frames, self.topics["mask"])
+    from dgan_jax.removal.masks import SegmenterMasks
+    from dgan_jax.segmentation import build_segmenter
+    return SegmenterMasks(build_segmenter(self.params["masks"]), frames)
+
+  def publish(self, out: RemovedFrame) -> None:
+    source, Image = out.source, self.Image
+
+    def send(topic, header, fields):
+      fields = dict(fields, data=fields["data"].tobytes())
+      self.pubs[topic].publish(Image(header=header, **fields))
+    send(OUT_COLOR, source.header, image_msg.rgb_fields(out.static))
+    send(OUT_MASK, source.header, image_msg.mask_fields(out.mask))
+    if out.depth is not None:
+      send(OUT_DEPTH, source.depth_header, image_msg.depth_fields(out.depth, source.depth_encoding))
+      send(OUT_CONFIDENCE, source.depth_header, image_msg.confidence_fields(out.confidence))
+    self.latencies.append(time.perf_counter() - source.time_ns / 1e9)
+
+  def run(self) -> int:
+    """Removes and publishes until the input ends; the exit status (0, MASTER_LOST, BAD_INPUT)."""
+    threading.Thread(target=self.watch_master, daemon=True).start()
+    frames = StreamFrames(iter(self.queue), keep=2)
+    outputs = removed_outputs(self.config, self.variables, frames, self.masks(frames),
+                              method=self.params["method"], online=True,
+                              depth_mode=self.params["depth_mode"])
+    try:
+      for out in outputs:
+        self.publish(out)
+    except StreamEnded as e:
+      ended = e
+    self.report(ended)
+    return ended.status
+
+  def report(self, ended: StreamEnded) -> None:
+    line = f"dgan ros: {ended.reason}; " + self.summary()
+    print(line, file=sys.stderr, flush=True)  # rosout may be gone with roscore
+
+  def summary(self) -> str:
+    n = len(self.latencies)
+    text = f"published {n} frames, dropped {self.queue.dropped} of {self.queue.received}"
+    if n > 1:
+      steady = np.asarray(self.latencies[1:]) * 1e3
+      text += f"; latency mean {steady.mean():.1f} ms, p95 {np.percentile(steady, 95):.1f} ms"
+    return text
+
+
+def import_rospy():
+  """rospy from Debian's packages (`make ros`), or a one-line error saying how to get it."""
+  try:
+    import rospy
+    import sensor_msgs.msg  # noqa: F401
+  except ImportError as e:
+    raise InputError(f"dgan ros needs ROS 1's rospy and sensor_msgs ({e}); run `make ros`") from None
+  return rospy
+
+
+def main(config_args=()) -> int:
+  """Starts the node (rospy.init_node reads the remappings and _param:= from sys.argv)."""
+  rospy = import_rospy()
+  from dgan_jax.removal.command import resolve_model
+  rospy.init_node("dgan_remove", anonymous=False)
+  params = parse_params(rospy.get_param)
+  config, variables = resolve_model(params["method"], params["checkpoint"], config_args,
+                                    params["size"], params["dilate"])
+  seconds = warm_up(config, variables, params["method"])
+  node = RemovalNode(rospy, params, config, variables)
+  print(f"dgan ros: ready ({params['method']}, masks {params['masks']}, model "
+        f"{config.model.width}x{config.model.height}, compiled in {seconds:.1f} s); "
+        f"{node.topics['colour']} -> {OUT_COLOR}", file=sys.stderr, flush=True)
+  status = node.run()
+  rospy.signal_shutdown("input ended")
+  return status

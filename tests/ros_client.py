@@ -1,0 +1,104 @@
+"""A ROS test client (run as a subprocess): publishes camera frames, records what the node sends.
+
+python tests/ros_client.py IN.npz OUT.npz --rate HZ [--depth] [--mask] [--encoding rgb8]
+
+IN.npz: rgb uint8 (N, H, W, 3), depth float32 (N, H, W) metres, masks bool (N, H, W). Frame t is
+stamped START_NS + t * PERIOD_NS with frame ids /openni_rgb_optical_frame and
+/openni_depth_optical_frame (depth at the same stamp), published on TUM's topics. OUT.npz: for
+every message received on /dgan/rgb/image, /dgan/mask, /dgan/depth/image: its stamp, frame id,
+pixels (as sent, decoded here with plain numpy) and receive time; the publish times.
+"""
+
+import argparse
+import sys
+import time
+
+import numpy as np
+import rospy
+from sensor_msgs.msg import Image
+
+import ros_helpers as h
+
+
+def make_image(stamp_ns, frame_id, encoding, pixels):
+  msg = Image()
+  msg.header.stamp = rospy.Time(stamp_ns // 10**9, stamp_ns % 10**9)
+  msg.header.frame_id = frame_id
+  pixels = np.ascontiguousarray(pixels)
+  msg.height, msg.width = pixels.shape[:2]
+  msg.encoding, msg.is_bigendian = encoding, 0
+  msg.step = pixels.nbytes // msg.height
+  msg.data = pixels.tobytes()
+  return msg
+
+
+def decode(msg):
+  dtype, channels = {"rgb8": (np.uint8, 3), "mono8": (np.uint8, 1), "32FC1": (np.float32, 1)}[msg.encoding]
+  flat = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.step)
+  return flat[:, :msg.width * channels * np.dtype(dtype).itemsize].copy().view(dtype).reshape(
+      msg.height, msg.width, channels).squeeze(-1 if channels == 1 else None)
+
+
+def main():
+  parser = argparse.ArgumentParser()
+  parser.add_argument("inp")
+  parser.add_argument("out")
+  parser.add_argument("--rate", type=float, default=10.0)
+  parser.add_argument("--depth", action="store_true")
+  parser.add_argument("--mask", action="store_true")
+  parser.add_argument("--encoding", default="rgb8")
+  parser.add_argument("--timeout", type=float, default=60.0)
+  args = parser.parse_args(rospy.myargv()[1:])
+  data = np.load(args.inp)
+  rgb, n = data["rgb"], len(data["rgb"])
+  rospy.init_node("dgan_test_client", disable_signals=True)
+  received = {"color": [], "mask": [], "depth": []}
+
+  def record(name):
+    return lambda msg: received[name].append((msg.header.stamp.to_nsec(), msg.header.frame_id,
+                                              decode(msg), time.perf_counter()))
+  subs = [rospy.Subscriber("/dgan/rgb/image", Image, record("color"), queue_size=1000, buff_size=2**26),
+          rospy.Subscriber("/dgan/mask", Image, record("mask"), queue_size=1000, buff_size=2**26)]
+  if args.depth:
+    subs.append(rospy.Subscriber("/dgan/depth/image", Image, record("depth"), queue_size=1000,
+                                 buff_size=2**26))
+  pubs = {"color": rospy.Publisher(h.COLOR_TOPIC, Image, queue_size=100)}
+  if args.depth:
+    pubs["depth"] = rospy.Publisher(h.DEPTH_TOPIC, Image, queue_size=100)
+  if args.mask:
+    pubs["mask"] = rospy.Publisher(h.MASK_TOPIC, Image, queue_size=100)
+  deadline = time.monotonic() + args.timeout
+  while not all(p.get_num_connections() for p in pubs.values()) or \
+      not all(s.get_num_connections() for s in subs):
+    if time.monotonic() > deadline:
+      sys.exit("the node never connected")
+    time.sleep(0.05)
+  time.sleep(0.5)  # the connection headers' round trip
+  sent = []
+  for t in range(n):
+    stamp = h.START_NS + t * h.PERIOD_NS
+    if args.mask:
+      pubs["mask"].publish(make_image(stamp, "/openni_rgb_optical_frame", "mono8",
+                                      data["masks"][t].astype(np.uint8) * 255))
+    if args.depth:
+      pubs["depth"].publish(make_image(stamp, "/openni_depth_optical_frame", "32FC1", data["depth"][t]))
+    pixels = rgb[t] if args.encoding == "rgb8" else np.zeros(rgb[t].shape[:2] + (2,), np.uint8)
+    sent.append(time.perf_counter())
+    pubs["color"].publish(make_image(stamp, "/openni_rgb_optical_frame", args.encoding, pixels))
+    time.sleep(1.0 / args.rate)
+  while len(received["color"]) < n and time.monotonic() < deadline:
+    time.sleep(0.05)
+  time.sleep(0.3)
+  out = {"sent": np.asarray(sent)}
+  for name, items in received.items():
+    out[f"{name}_stamps"] = np.asarray([i[0] for i in items], np.int64)
+    out[f"{name}_frame_ids"] = np.asarray([i[1] for i in items])
+    out[f"{name}_times"] = np.asarray([i[3] for i in items])
+    if items:
+      out[f"{name}_pixels"] = np.stack([i[2] for i in items])
+  np.savez(args.out, **out)
+  rospy.signal_shutdown("done")
+
+
+if __name__ == "__main__":
+  main()
