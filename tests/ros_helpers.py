@@ -101,7 +101,8 @@ def image_msg(typestore, stamp: int, frame_id: str, encoding: str, pixels: np.nd
   Image = typestore.types["sensor_msgs/msg/Image"]
   pixels = np.ascontiguousarray(pixels)
   h, w = pixels.shape[:2]
-  header = Header(seq=seq, stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id=frame_id)
+  fields = {"seq": seq} if "seq" in Header.__dataclass_fields__ else {}  # ROS 1 only
+  header = Header(stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id=frame_id, **fields)
   return Image(header=header, height=h, width=w, encoding=encoding, is_bigendian=0,
                step=pixels.nbytes // h, data=np.frombuffer(pixels.tobytes(), np.uint8))
 

@@ -1,0 +1,69 @@
+"""Pairing by stamp, the stream frame source, and the depth of the removed region."""
+
+import numpy as np
+import pytest
+
+from dgan_jax.ros.streams import DepthHandler, StampPairing, StreamFrame, StreamFrames
+
+MS = 1_000_000
+
+
+def test_pairs_nearest_within_tolerance_and_waits_only_as_needed():
+  pairing = StampPairing(["depth"], tolerance_ns=20 * MS)
+  assert pairing.push_color(100 * MS, "c0") == []  # no depth seen yet: wait
+  assert pairing.push("depth", 96 * MS, "d-4") == []  # a nearer one may still come
+  assert pairing.push("depth", 103 * MS, "d+3") == []
+  ready = pairing.push("depth", 125 * MS, "d+25")  # past 100 + 20 ms: decided
+  assert [(s, c, m["depth"][1]) for s, c, m in ready] == [(100 * MS, "c0", "d+3")]
+  ready = pairing.push_color(125 * MS, "c1")  # an exact match is ready at once
+  assert [(c, m["depth"][1]) for _, c, m in ready] == [("c1", "d+25")]
+  assert pairing.push_color(200 * MS, "c2") == []
+  ready = pairing.push("depth", 260 * MS, "late")  # none within 20 ms of 200 ms
+  assert [(c, m["depth"]) for _, c, m in ready] == [("c2", None)]
+
+
+def test_waiting_colour_is_bounded_and_flushed():
+  pairing = StampPairing(["depth"], max_pending=3)
+  out = [pairing.push_color(t * 33 * MS, t) for t in range(5)]  # depth never comes
+  assert [len(o) for o in out] == [0, 0, 0, 1, 1]
+  assert [c for _, c, m in pairing.flush()] == [2, 3, 4]
+
+
+def frames(n):
+  for t in range(n):
+    yield StreamFrame(t, None, np.full((2, 2, 3), t, np.uint8))
+
+
+def test_stream_frames_hold_a_bounded_window():
+  stream = StreamFrames(frames(10), length=10, keep=3)
+  assert stream.frame(4)[0, 0, 0] == 4  # reads ahead
+  assert stream.fork().frame(2)[0, 0, 0] == 2  # still held
+  with pytest.raises(RuntimeError, match="frame 1 was asked for after it left the last 3"):
+    stream.frame(1)
+  assert stream.take(0).stamp_ns == 0  # the consumer gets every frame once
+  assert len(stream.cache) <= 3
+
+
+def test_depth_zero_and_complete_keep_the_measured_depth_outside():
+  rng = np.random.default_rng(0)
+  depth = rng.uniform(1, 3, (24, 32)).astype(np.float32)
+  depth[0, 0] = np.nan
+  mask = np.zeros((24, 32), bool)
+  mask[8:16, 8:16] = True
+  rgb = rng.integers(0, 256, (24, 32, 3), dtype=np.uint8)
+  out, conf = DepthHandler("zero")(depth, mask, rgb)
+  assert (out[mask] == 0).all() and (conf[mask] == 0).all()
+  np.testing.assert_array_equal(out[~mask], depth[~mask])  # NaN kept as the camera sent it
+  assert conf[0, 0] == 0 and (conf[~mask].sum() == (~mask).sum() - 1)
+  complete = DepthHandler("complete")
+  complete(depth, np.zeros_like(mask), rgb)  # a frame that saw the background
+  out, conf = complete(depth, mask, rgb)  # still camera: the same background depth comes back
+  np.testing.assert_array_equal(out[~mask], depth[~mask])
+  filled = mask & (conf > 0)
+  assert filled.mean() > 0.5 * mask.mean()
+  np.testing.assert_allclose(out[filled], depth[filled], rtol=0.05)
+
+
+def test_unknown_depth_mode():
+  with pytest.raises(ValueError, match="zero, complete"):
+    DepthHandler("fill")
