@@ -47,9 +47,10 @@ def _cmd_real_data(args, config_args):
 
 
 def _cmd_synth_rgbd(args, config_args):
-  from dgan_jax.eval import synth_rgbd
+  from dgan_jax.data import synth_rgbd
   synth_rgbd.write_sequence(args.out, frames=args.frames, seed=args.seed,
-                            max_coverage=args.max_coverage)
+                            max_coverage=args.max_coverage, size=_parse_size(args.size),
+                            scenario=args.scenario)
 
 
 def _cmd_vocab(args, config_args):
@@ -59,6 +60,8 @@ def _cmd_vocab(args, config_args):
 
 def _cmd_slam_eval(args, config_args):
   from dgan_jax.eval import slam
+  if args.synthetic_seeds:
+    args.size = _parse_size(args.size)
   slam.slam_eval_cli(args, config_args)
 
 
@@ -155,6 +158,10 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--frames", type=int, default=300)
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--max-coverage", type=float, default=0.6, help="largest occluded fraction")
+  p.add_argument("--size", default="640x480", help="WIDTHxHEIGHT (fr3 intrinsics scaled)")
+  p.add_argument("--scenario", choices=("walkers", "crowd"), default="walkers",
+                 help="walkers: two people pacing; crowd: a group covering most of the view "
+                 "after the first second (as TUM walking_xyz)")
   p.set_defaults(func=_cmd_synth_rgbd)
 
   p = sub.add_parser("real-data", help="real video (Debian opencv-doc samples) as a YouTube-VOS-"
@@ -172,11 +179,29 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--seed", type=int, default=0)
   p.set_defaults(func=_cmd_vocab)
 
-  p = sub.add_parser("slam-eval", help="ORB-SLAM3 RGB-D ATE/RPE on TUM sequences, Table II shape")
-  p.add_argument("--data", required=True, help="a TUM-layout sequence (with masks/)")
+  p = sub.add_parser("slam-eval", help="ORB-SLAM3 ATE/RPE per method (RGB-D with depth zeroed or "
+                     "completed, monocular), Table II shape")
+  src = p.add_mutually_exclusive_group(required=True)
+  src.add_argument("--data", help="a TUM-layout sequence (with masks/)")
+  src.add_argument("--bag", help="a TUM rosbag (ROS 1 .bag or ROS 2 folder); needs --groundtruth")
+  src.add_argument("--synthetic-seeds", help="comma-separated seeds of synth-rgbd sequences "
+                   "(mean over seeds), e.g. 0,1,2")
   p.add_argument("--out", required=True)
-  p.add_argument("--checkpoint", default=None, help="dgan checkpoint (omit to skip the dgan row)")
-  p.add_argument("--methods", default="dynamic,masked,telea,dgan")
+  p.add_argument("--checkpoint", default=None, help="dgan checkpoint (default: the shipped model)")
+  p.add_argument("--methods", default="clean,dynamic,masked,telea,propagate,dgan")
+  p.add_argument("--sensors", default="rgbd,rgbd+depth,mono")
+  p.add_argument("--groundtruth", default=None, help="with --bag: the sequence's groundtruth.txt")
+  p.add_argument("--masks", default="auto", help="with --bag: auto|person|motion (segmenter) or "
+                 "a folder of <stamp>.png masks")
+  p.add_argument("--color-topic", default="/camera/rgb/image_color")
+  p.add_argument("--depth-topic", default="/camera/depth/image")
+  p.add_argument("--mask-topic", default=None, help="with --bag: a mono8 mask topic instead of "
+                 "--masks")
+  p.add_argument("--frames", type=int, default=200, help="with --synthetic-seeds")
+  p.add_argument("--size", default="640x480", help="with --synthetic-seeds: WIDTHxHEIGHT")
+  p.add_argument("--scenario", choices=("walkers", "crowd"), default="crowd",
+                 help="with --synthetic-seeds")
+  p.add_argument("--max-coverage", type=float, default=0.7, help="with --synthetic-seeds")
   p.set_defaults(func=_cmd_slam_eval)
 
   p = sub.add_parser("remove", help="remove masked dynamic objects from a video or frame folder",

@@ -130,3 +130,18 @@ def test_trajectory_errors_needs_matching_stamps():
                          timestamps=t + 500.0)
   with pytest.raises(Exception):
     metrics.trajectory_errors(ref, far, fps=10.0)
+
+
+def test_sim3_alignment_undoes_a_monocular_scale():
+  """A similarity (scale 0.3, as a monocular map's) is undone by correct_scale, not by SE(3)."""
+  t, xyz, rot, ref = _trajectory(120, 10.0)
+  from evo.core.trajectory import PoseTrajectory3D
+  rigid = Rotation.from_euler("zyx", [0.4, 0.1, -0.2])
+  est = PoseTrajectory3D(positions_xyz=0.3 * rigid.apply(xyz) + [1.0, 0.0, 2.0],
+                         orientations_quat_wxyz=(rigid * rot).as_quat()[:, [3, 0, 1, 2]],
+                         timestamps=t + 100.0)
+  assert metrics.trajectory_errors(ref, est, fps=10.0, correct_scale=True)["ate_rmse_m"] < 1e-6
+  # Without scale the best rigid fit of a 0.3x copy leaves about 70% of the path's spread.
+  centred = xyz - xyz.mean(axis=0)
+  spread = np.sqrt(np.mean(np.sum(centred ** 2, axis=1)))
+  assert metrics.trajectory_errors(ref, est, fps=10.0)["ate_rmse_m"] > 0.5 * spread

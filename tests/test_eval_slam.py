@@ -1,4 +1,5 @@
-"""ORB-SLAM3 (pyorbslam3, optional) on a short synthetic sequence with the project's vocabulary."""
+"""ORB-SLAM3 (pyorbslam3, optional) on a short synthetic sequence with the project's vocabulary,
+and the seed summary of the Table II evaluation against numpy."""
 
 import csv
 import os
@@ -6,7 +7,8 @@ import os
 import numpy as np
 import pytest
 
-from dgan_jax.eval import slam, synth_rgbd, tum, vocab
+from dgan_jax.data import synth_rgbd
+from dgan_jax.eval import slam, tum, vocab
 
 pyorbslam3 = pytest.importorskip("pyorbslam3", reason="pyorbslam3 (optional 'slam' extra) is not installed")
 
@@ -37,26 +39,27 @@ def evaluated(tmp_path_factory):
   old = os.environ.get(slam.VOCAB_ENV)
   os.environ[slam.VOCAB_ENV] = voc
   try:
-    rows = slam.slam_eval(seq, str(root / "out"), ["clean", "dynamic", "masked", "telea"])
+    rows = slam.slam_eval(seq, str(root / "out"), ["clean", "dynamic", "masked", "telea"],
+                          sensors=["rgbd", "rgbd+depth"])
   finally:
     if old is None:
       del os.environ[slam.VOCAB_ENV]
     else:
       os.environ[slam.VOCAB_ENV] = old
-  return root, {r["method"]: r for r in rows}
+  return root, {(r["sensor"], r["method"]): r for r in rows}
 
 
 @pytest.mark.slow  # one fixture: 20 frames, three ORB-SLAM3 runs (~1 min)
 def test_clean_sequence_tracks_with_small_ate(evaluated):
   _, rows = evaluated
-  assert rows["clean"]["tracked_percent"] >= 90
-  assert rows["clean"]["ate_rmse_cm"] < 2.0
+  assert rows["rgbd", "clean"]["tracked_percent"] >= 90
+  assert rows["rgbd", "clean"]["ate_rmse_cm"] < 2.0
 
 
 @pytest.mark.slow  # one fixture: 20 frames, three ORB-SLAM3 runs (~1 min)
 def test_dynamic_sequence_is_worse_than_clean(evaluated):
   _, rows = evaluated
-  assert rows["dynamic"]["ate_rmse_cm"] > rows["clean"]["ate_rmse_cm"]
+  assert rows["rgbd", "dynamic"]["ate_rmse_cm"] > rows["rgbd", "clean"]["ate_rmse_cm"]
 
 
 @pytest.mark.slow  # one fixture: 20 frames, three ORB-SLAM3 runs (~1 min)
@@ -65,13 +68,34 @@ def test_outputs_table_sequences_and_plot(evaluated):
   out = root / "out"
   with open(out / "table2.csv") as f:
     table = list(csv.DictReader(f))
-  assert [r["method"] for r in table] == ["clean", "dynamic", "masked", "telea"]
+  assert [(r["sensor"], r["method"]) for r in table] == [
+      ("rgbd", "clean"), ("rgbd", "dynamic"), ("rgbd", "masked"), ("rgbd", "telea"),
+      ("rgbd+depth", "masked"), ("rgbd+depth", "telea")]
   assert "| telea |" in (out / "table2.md").read_text()
-  assert (out / "trajectories.png").stat().st_size > 0
+  assert (out / "trajectories_rgbd.png").stat().st_size > 0
+  assert (out / "trajectories_rgbd_depth.png").stat().st_size > 0
   masked = tum.read_sequence(str(out / "sequences" / "masked"))
   frame = masked.frames[5]
   mask = tum.load_mask(frame.mask)
   assert mask.any() and np.all(tum.load_depth(frame.depth)[mask] == 0)
+  completed = tum.read_sequence(str(out / "sequences" / "masked+depth"))
+  depth = tum.load_depth(completed.frames[5].depth)
+  clean = tum.load_depth(completed.frames[5].depth.replace("masked+depth", "masked"))
+  np.testing.assert_array_equal(depth[~mask], clean[~mask])
+  assert (depth[mask] > 0).any()  # the depth stage filled part of the hole
+
+
+@pytest.mark.slow  # rendering 45 frames at 640x480 and a monocular run (~1 min)
+def test_monocular_run_tracks_clean_frames(tmp_path):
+  seq = str(tmp_path / "seq")
+  synth_rgbd.write_sequence(seq, frames=45, seed=1)
+  sequence = tum.read_sequence(seq)
+  run = slam.run_orbslam3(slam.frame_pairs(sequence, clean=True), slam.read_camera(seq),
+                          small_vocabulary(str(tmp_path / "voc.txt")), str(tmp_path / "run"),
+                          sensor="mono")
+  assert run["error"] is None and run["tracked"] > 0.5
+  row = slam.evaluate_run(sequence, run, fps=30.0, correct_scale=True)
+  assert row["ate_rmse_cm"] < 5.0
 
 
 def test_vocabulary_env_must_exist(tmp_path, monkeypatch):
@@ -87,3 +111,38 @@ def test_sequence_without_masks_is_named(tmp_path):
     writer.close(np.array([[1.0, 0, 0, 0, 0, 0, 0, 1]]))
   with pytest.raises(tum.TumFormatError, match="masks.txt"):
     slam.slam_eval(seq, str(tmp_path / "out"), ["dynamic"])
+
+
+def _row(sensor, method, seed, ate, tracked=100.0):
+  return dict(sensor=sensor, method=method, seed=seed, ate_rmse_cm=ate, rpe_rmse_cm_per_s=2 * ate,
+              tracked_percent=tracked, note="")
+
+
+def test_aggregate_over_seeds_matches_numpy():
+  rows = [_row("mono", "telea", 0, 4.0), _row("mono", "telea", 1, 6.0, 50.0),
+          _row("mono", "dgan", 0, 2.0), _row("mono", "dgan", 1, float("nan"), 10.0),
+          _row("mono", "dgan", 2, 4.0)]
+  summary = {r["method"]: r for r in slam.aggregate(rows)}
+  assert summary["telea"]["ate_mean_cm"] == np.mean([4.0, 6.0])
+  assert summary["telea"]["ate_std_cm"] == np.std([4.0, 6.0])
+  assert summary["telea"]["tracked_percent"] == 75.0
+  assert summary["dgan"]["ate_mean_cm"] == 3.0 and summary["dgan"]["evaluable"] == 2
+  assert summary["dgan"]["seeds"] == 3
+  # dgan's mean ATE 3.0 against telea's 5.0: 40% lower.
+  assert abs(slam.relative_to(list(summary.values()), "mono", "dgan") - 0.4) < 1e-12
+  text = slam.summary_markdown(list(summary.values()), "t")
+  assert "| dgan | 70.0 | 3.00 ± 1.00 |" in text and "-40%" in text
+
+
+def test_flat_masked_paints_only_the_mask():
+  rgb = np.random.default_rng(0).integers(0, 256, (2, 8, 8, 3), dtype=np.uint8)
+  masks = np.zeros((2, 8, 8), bool)
+  masks[1, 2:5, 3:6] = True
+  out = slam.flat_masked(rgb, masks)
+  np.testing.assert_array_equal(out[~masks], rgb[~masks])
+  assert np.all(out[masks] == slam.FLAT_GREY)
+
+
+def test_unknown_sensor_is_named():
+  with pytest.raises(ValueError, match="stereo"):
+    slam._check_methods(["telea"], ["stereo"])

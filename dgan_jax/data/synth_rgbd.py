@@ -1,11 +1,20 @@
 """`dgan synth-rgbd`: a synthetic TUM-layout RGB-D sequence with walking occluders and ground truth.
 
 The scene is a room of six planes textured with real photographs that ship with scikit-image;
-the camera (TUM freiburg3 intrinsics, 640x480, 30 fps) follows a smooth trajectory written to
-groundtruth.txt. Person-like occluders (head, torso, swinging arms and legs, textured with a
-photograph so they carry ORB features as real people do) walk across the room on billboards with
-their own depth; they are pushed back along the viewing direction when a frame would be
-occluded by more than `max_coverage`.
+the camera (TUM freiburg3 intrinsics at 640x480, scaled for other sizes; 30 fps) follows a smooth
+trajectory written to groundtruth.txt. Person-like occluders (head, torso, swinging arms and legs,
+textured with a photograph so they carry ORB features as real people do) walk in the room on
+billboards with their own depth; they are pushed back along the viewing direction when a frame
+would be occluded by more than `max_coverage`. Two scenarios:
+
+- 'walkers': two people pacing across the view at 0.6-1.9 m (often a third of the frame or less);
+- 'crowd': as in TUM's walking_xyz, a group of four walks in after `CROWD_ENTRY_S` and then
+  stays in front of the camera, close (about 0.6-1.2 m), covering more than half of the frame
+  (and of the room's ORB features) for the rest of the sequence; the camera's first second is
+  unoccluded so monocular SLAM can initialise on the room.
+
+The people are billboards in the world (metric depth, occlusion by z), which is why this module
+does not reuse `dgan_jax.data.synthetic`'s image-space figures.
 
 Rendering is one ray-plane intersection per pixel and plane (numpy, vectorised) and texture
 lookup with `cv2.remap`. Depth is the z-depth of the nearest hit at 5000 per metre.
@@ -26,7 +35,10 @@ from tqdm import tqdm
 
 from dgan_jax.eval import tum
 
-WIDTH, HEIGHT = 640, 480
+WIDTH, HEIGHT = 640, 480  # the size of TUM's intrinsics
+SCENARIOS = ("walkers", "crowd")
+CROWD_ENTRY_S = 1.0  # the crowd is out of view before this time (seconds) ...
+CROWD_WALK_S = 1.2  # ... and walks in for this long
 FPS = 30.0
 START_TIME = 1_305_031_102.0  # TUM-like epoch seconds
 DEPTH_DELAY = 0.004  # depth stamps lag rgb a little, as in TUM, so association is exercised
@@ -57,9 +69,14 @@ ROOM = (
 PERSON_TEXTURES = ("immunohistochemistry", "hubble_deep_field", "coffee")
 
 
-def intrinsics_matrix() -> np.ndarray:
+def camera_model(size: tuple[int, int] = (WIDTH, HEIGHT)) -> dict:
+  """camera.json's content: fr3 intrinsics scaled to `size` = (width, height), fps, depth scale."""
+  width, height = size
+  sx, sy = width / WIDTH, height / HEIGHT
   k = tum.FR3_INTRINSICS
-  return np.array([[k["fx"], 0, k["cx"]], [0, k["fy"], k["cy"]], [0, 0, 1]])
+  return dict(fx=k["fx"] * sx, fy=k["fy"] * sy, cx=(k["cx"] + 0.5) * sx - 0.5,
+              cy=(k["cy"] + 0.5) * sy - 0.5, width=width, height=height, fps=FPS,
+              depth_scale=tum.DEPTH_SCALE)
 
 
 def load_texture(name: str) -> np.ndarray:
@@ -93,10 +110,10 @@ def camera_trajectory(frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
   return position, rotation
 
 
-def camera_rays(rotation: np.ndarray) -> np.ndarray:
+def camera_rays(rotation: np.ndarray, k: dict) -> np.ndarray:
   """World directions (H, W, 3) of every pixel's ray, scaled so that the camera z-depth = t."""
-  u, v = np.meshgrid(np.arange(WIDTH, dtype=np.float64), np.arange(HEIGHT, dtype=np.float64))
-  k = tum.FR3_INTRINSICS
+  u, v = np.meshgrid(np.arange(k["width"], dtype=np.float64),
+                     np.arange(k["height"], dtype=np.float64))
   rays = np.stack([(u - k["cx"]) / k["fx"], (v - k["cy"]) / k["fy"], np.ones_like(u)], axis=-1)
   return rays @ rotation.T
 
@@ -120,7 +137,7 @@ def render_room(center: np.ndarray, rays: np.ndarray, textures: dict) -> tuple[n
   hits = np.stack([intersect(p.normal, p.offset, center, rays) for p in ROOM])
   nearest = np.argmin(hits, axis=0)
   depth = np.min(hits, axis=0)
-  image = np.zeros((HEIGHT, WIDTH, 3), np.uint8)
+  image = np.zeros(rays.shape[:2] + (3,), np.uint8)
   point = center + rays * depth[..., None]
   for i, plane in enumerate(ROOM):
     texture = textures[plane.texture]
@@ -143,6 +160,8 @@ class Walker:
   speed: float  # m/s, sign = initial direction
   start: float  # x at t = 0
   texture: str
+  group: bool = False  # walks in with the others, then stays (`group_x`); else paces
+  lateral: float = 0.0  # place in the group (metres along x)
 
 
 WALK_HALF = 0.8  # metres either side of the camera's look point
@@ -158,8 +177,31 @@ def walkers(seed: int) -> list[Walker]:
           for i in range(2)]
 
 
+def crowd(seed: int) -> list[Walker]:
+  """Three people side by side, about 0.7-1.4 m from the camera (world z 0.65 to 0.8)."""
+  rng = np.random.default_rng(seed + 1)
+  spacing = 0.34
+  return [Walker(z=float(rng.uniform(0.65, 0.8)), speed=float(rng.uniform(0.9, 1.1)),
+                 start=0.0, texture=PERSON_TEXTURES[i % len(PERSON_TEXTURES)],
+                 group=True, lateral=float((i - 1) * spacing + rng.uniform(-0.04, 0.04)))
+          for i in range(3)]
+
+
+def group_x(walker: Walker, time: float) -> tuple[float, float]:
+  """A group member's x (walks in from the left, then sways in front) and distance walked."""
+  entry = -2.0  # far enough left that the whole group is out of view
+  if time < CROWD_ENTRY_S:
+    return entry + walker.lateral, 0.0
+  walking = min(time - CROWD_ENTRY_S, CROWD_WALK_S) / CROWD_WALK_S
+  sway = 0.12 * np.sin(2 * np.pi * max(0.0, time - CROWD_ENTRY_S - CROWD_WALK_S) / 3.0)
+  x = entry * (1 - walking) + sway + walker.lateral
+  return float(x), abs(walker.speed) * (time - CROWD_ENTRY_S)
+
+
 def walker_x(walker: Walker, time: float) -> tuple[float, float]:
   """Position along x (ping-pong between the ends) and distance walked (for the leg swing)."""
+  if walker.group:
+    return group_x(walker, time)
   span = 2 * WALK_HALF
   walked = abs(walker.speed) * time
   s = (walker.start + WALK_HALF + np.sign(walker.speed) * walked) % (2 * span)
@@ -191,7 +233,7 @@ def person_silhouette(px: np.ndarray, py: np.ndarray, swing: float) -> np.ndarra
 def render_walker(walker: Walker, time: float, z: float, center, rays, textures):
   """Ray parameter (inf outside the person) and RGB of one walker at world depth `z`."""
   offset, distance = walker_x(walker, time)
-  axis = rays[HEIGHT // 2, WIDTH // 2]
+  axis = rays[rays.shape[0] // 2, rays.shape[1] // 2]
   x = center[0] + (z - center[2]) * axis[0] / axis[2] + offset
   t = intersect((0, 0, -1), -z, center, rays)
   point = center + rays * np.where(np.isfinite(t), t, 0)[..., None]
@@ -234,26 +276,34 @@ def groundtruth_rows(stamps: np.ndarray, position: np.ndarray, rotation: np.ndar
   return np.concatenate([stamps[:, None], position, quat], axis=1)
 
 
-def write_sequence(out: str, *, frames: int, seed: int = 0, max_coverage: float = 0.6) -> str:
+def write_sequence(out: str, *, frames: int, seed: int = 0, max_coverage: float = 0.6,
+                   size: tuple[int, int] = (WIDTH, HEIGHT), scenario: str = "walkers") -> str:
   """Writes the synthetic TUM sequence to `out` (atomically); returns its path.
 
+  Args:
+    size: (width, height); the fr3 intrinsics are scaled to it.
+    scenario: one of SCENARIOS (see the module docstring).
+
   Raises:
-    ValueError: frames < 2 or max_coverage outside [0, 1].
+    ValueError: frames < 2, max_coverage outside [0, 1], a size under 32x24, unknown scenario.
   """
   if frames < 2:
     raise ValueError(f"--frames must be at least 2, got {frames}")
   if not 0.0 <= max_coverage <= 1.0:
     raise ValueError(f"--max-coverage must be in [0, 1], got {max_coverage}")
+  if size[0] < 32 or size[1] < 24:
+    raise ValueError(f"--size must be at least 32x24, got {size[0]}x{size[1]}")
+  if scenario not in SCENARIOS:
+    raise ValueError(f"--scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
   names = {p.texture for p in ROOM} | set(PERSON_TEXTURES)
   textures = {name: load_texture(name) for name in names}
   position, rotation = camera_trajectory(frames, seed)
   stamps = START_TIME + np.arange(frames) / FPS
-  people = walkers(seed)
-  camera = dict(tum.FR3_INTRINSICS, width=WIDTH, height=HEIGHT, fps=FPS,
-                depth_scale=tum.DEPTH_SCALE)
+  people = crowd(seed) if scenario == "crowd" else walkers(seed)
+  camera = camera_model(size)
   with tum.TumWriter(out) as writer:
     for i in tqdm(range(frames), desc="synth-rgbd", unit="frame"):
-      rays = camera_rays(rotation[i])
+      rays = camera_rays(rotation[i], camera)
       room_rgb, room_depth = render_room(position[i], rays, textures)
       occ_depth, occ_rgb, mask = render_occluders(i / FPS, position[i], rays, textures, people,
                                                   room_depth, max_coverage)

@@ -6,9 +6,9 @@
 - `orb`: ORB keypoints in the occluded region and the ORB feature percentage.
 - `inpainting`: the logic of `eval.py` (tables, CSV, figures).
 - `tum`: TUM RGB-D reader (association within 0.02 s) and writer.
-- `synth_rgbd`: `dgan synth-rgbd`, a synthetic TUM sequence with walking occluders.
 - `vocab`: `dgan vocab`, a DBoW2-format ORB vocabulary from the project's own images.
-- `slam`: `dgan slam-eval`, ORB-SLAM3 RGB-D via the optional, GPL-3.0 `pyorbslam3` (imported
-  only inside its worker process, never by the core package).
+- `slam`: `dgan slam-eval`, ORB-SLAM3 (RGB-D, RGB-D with completed depth, monocular) via the
+  optional, GPL-3.0 `pyorbslam3` (imported only inside its worker process, never by the core
+  package), on TUM sequences, several synthetic seeds (`dgan_jax.data.synth_rgbd`) or a rosbag.
 - `figures`: the PNG plots.
 """

@@ -20,8 +20,11 @@ def _save(fig, path: str) -> str:
   return path
 
 
-def trajectory_plot(groundtruth: np.ndarray, rows: list[dict], path: str) -> str:
-  """Top view (x, z) of the ground truth and every method's trajectory aligned to it (SE(3))."""
+def trajectory_plot(groundtruth: np.ndarray, rows: list[dict], path: str,
+                    title: str = "ORB-SLAM3 RGB-D trajectories (aligned)",
+                    correct_scale: bool = False) -> str:
+  """Top view (x, z) of the ground truth and every method's trajectory aligned to it (SE(3), or
+  Sim(3) with `correct_scale`)."""
   from evo.core import sync
   from evo.core.trajectory import PoseTrajectory3D
   from evo.tools import file_interface
@@ -35,14 +38,14 @@ def trajectory_plot(groundtruth: np.ndarray, rows: list[dict], path: str) -> str
       continue
     estimate = file_interface.read_tum_trajectory_file(row["trajectory"])
     ref, est = sync.associate_trajectories(reference, estimate, max_diff=0.02)
-    est.align(ref, correct_scale=False)
+    est.align(ref, correct_scale=correct_scale)
     ax.plot(est.positions_xyz[:, 0], est.positions_xyz[:, 2], lw=1,
             label=f"{row['method']} (ATE {row['ate_rmse_cm']:.1f} cm)")
   ax.set_xlabel("x (m)")
   ax.set_ylabel("z (m)")
   ax.set_aspect("equal", adjustable="datalim")
   ax.legend(fontsize=8)
-  ax.set_title("ORB-SLAM3 RGB-D trajectories (aligned)")
+  ax.set_title(title)
   return _save(fig, path)
 
 

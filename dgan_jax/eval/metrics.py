@@ -76,13 +76,15 @@ def frame_metrics(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> dict[st
   return result
 
 
-def trajectory_errors(reference, estimate, *, fps: float, max_diff: float = 0.02) -> dict:
+def trajectory_errors(reference, estimate, *, fps: float, max_diff: float = 0.02,
+                      correct_scale: bool = False) -> dict:
   """ATE RMSE (rigid SE(3) alignment, no scale) and RPE RMSE per second, translation parts.
 
   Args:
     reference, estimate: `evo.core.trajectory.PoseTrajectory3D`.
     fps: frames per second of the estimate; RPE uses a delta of round(fps) frames (1 s).
     max_diff: timestamp association tolerance in seconds.
+    correct_scale: Sim(3) alignment (Umeyama with scale) instead, for monocular estimates.
 
   Returns:
     {'ate_rmse_m', 'rpe_rmse_m_per_s', 'matched'}; ValueError if fewer than 3 poses match.
@@ -97,7 +99,7 @@ def trajectory_errors(reference, estimate, *, fps: float, max_diff: float = 0.02
     raise ValueError(f"only {ref.num_poses} poses of the estimate match the reference within "
                      f"{max_diff} s; cannot align")
   est = copy.deepcopy(est)
-  est.align(ref, correct_scale=False)
+  est.align(ref, correct_scale=correct_scale)
   ape = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
   ape.process_data((ref, est))
   delta = max(1, int(round(fps)))

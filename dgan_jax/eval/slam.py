@@ -1,19 +1,30 @@
-"""`dgan slam-eval`: ORB-SLAM3 (RGB-D) on a TUM sequence per method; ATE / RPE shaped like Table II.
+"""`dgan slam-eval`: ORB-SLAM3 on TUM sequences per method and sensor; ATE / RPE like Table II.
 
-Methods (rows):
+Methods (what the removed region holds):
 - clean: the occluder-free sequence (synthetic data only): the floor the others are judged by.
 - dynamic: the frames as recorded, people included.
-- masked: RGB unchanged, depth zeroed under the mask (the person's depth cannot enter the map).
-- telea: RGB inpainted by OpenCV's Telea under the mask, depth zeroed under the mask.
-- temporal: RGB from the temporal median baseline, depth zeroed under the mask.
-- dgan: RGB completed by the checkpoint (`dgan_jax.removal.complete_frames`), depth zeroed.
-Depth is zeroed under the mask for every completion method: only the RGB is inpainted (as in the
-paper), so ORB-SLAM3 uses the completed features as depth-less points matched to the map.
+- masked: RGB unchanged (RGB-D) or painted flat grey (monocular: no features, nothing to match).
+- telea: RGB inpainted by OpenCV's Telea under the mask.
+- temporal: RGB from the temporal median baseline (still cameras).
+- propagate: the removal pipeline's flow propagation alone (`dgan_jax.removal`, method 'propagate').
+- dgan: the removal pipeline with the model (the shipped one unless --checkpoint).
 
-Each completed sequence is written in TUM layout under `<out>/sequences/<method>/` so users can
-run their own ORB-SLAM2/3 on it. ORB-SLAM3 runs through `pyorbslam3` (GPL-3.0, optional extra
-`slam`), imported only inside the worker process (one per run: ORB-SLAM3 keeps global state, and
-a crash of one run must not take the evaluation down).
+Sensors (tables):
+- rgbd: ORB-SLAM3 RGB-D, depth zeroed under the mask: the person's depth cannot enter the map,
+  and the fill is used only as depth-less features matched to the map.
+- rgbd+depth: RGB-D with the removed region's depth completed from the background depth of
+  other frames (`dgan_jax.removal.depth.fill_depth`, the same for every method): filled features
+  can create and anchor map points, so the fill's quality reaches the tracker.
+- mono: ORB-SLAM3 monocular: every feature in the fill is used; ATE after a Sim(3) alignment
+  (monocular scale is arbitrary), trajectory from the per-frame tracked poses.
+
+Each method's input is written in TUM layout under `<out>/sequences/<method>/` (depth zeroed) and
+`<method>+depth/` (depth completed) so users can run their own ORB-SLAM2/3 on it. ORB-SLAM3 runs
+through `pyorbslam3` (GPL-3.0, optional extra `slam`), imported only inside the worker process
+(one per run: ORB-SLAM3 keeps global state, and a crash of one run must not take the evaluation
+down). `slam_eval_synthetic` runs it all on several seeds of `dgan_jax.data.synth_rgbd` and
+writes the mean over seeds; `--bag` converts a user's TUM rosbag to the layout first
+(`dgan_jax.eval.tum_bag`).
 """
 
 from __future__ import annotations
@@ -30,9 +41,16 @@ from tqdm import tqdm
 
 from dgan_jax.eval import tum
 
-METHODS = ("clean", "dynamic", "masked", "telea", "temporal", "dgan")
+METHODS = ("clean", "dynamic", "masked", "telea", "temporal", "propagate", "dgan")
+DEFAULT_METHODS = ("clean", "dynamic", "masked", "telea", "propagate", "dgan")
+SENSORS = ("rgbd", "rgbd+depth", "mono")
+SENSOR_TITLES = {"rgbd": "ORB-SLAM3 RGB-D, depth zeroed under the mask",
+                 "rgbd+depth": "ORB-SLAM3 RGB-D, depth completed under the mask",
+                 "mono": "ORB-SLAM3 monocular (Sim(3) alignment)"}
+_OWN_DEPTH = ("clean", "dynamic")  # methods that keep their own depth: no rgbd+depth row
 VOCAB_ENV = "PYORBSLAM3_VOCAB"
 RUN_TIMEOUT_S = 1800
+FLAT_GREY = 128
 
 
 class SlamUnavailable(RuntimeError):
@@ -60,7 +78,8 @@ def read_camera(root: str) -> dict:
 
 
 def settings_yaml(camera: dict, features: int = 1000) -> str:
-  """ORB-SLAM3 (settings version 1.0) RGB-D settings: TUM3.yaml's values with this camera."""
+  """ORB-SLAM3 (settings version 1.0) settings: TUM3.yaml's values with this camera (RGB-D keys
+  are ignored by the monocular tracker)."""
   return "\n".join([
       "%YAML:1.0",
       'File.version: "1.0"',
@@ -97,28 +116,45 @@ def vocabulary_file(out: str) -> str:
   return path
 
 
-def _track_worker(vocab_file, settings_file, pairs, trajectory_file, states_file, log_file):
-  """Runs in a fresh process: ORB-SLAM3 RGB-D over `pairs` [(t, rgb path, depth path)]."""
+def _track_worker(vocab_file, settings_file, sensor, pairs, trajectory_file, states_file, log_file):
+  """Runs in a fresh process: ORB-SLAM3 over `pairs` [(t, rgb path, depth path)]."""
   import cv2
   log = os.open(log_file, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
   os.dup2(log, 1)  # ORB-SLAM3 prints a lot on stdout/stderr
   os.dup2(log, 2)
   import pyorbslam3
-  slam = pyorbslam3.Slam(vocab_file, settings_file, pyorbslam3.Sensor.RGBD)
-  states = []
+  mono = sensor == "mono"
+  slam = pyorbslam3.Slam(vocab_file, settings_file,
+                         pyorbslam3.Sensor.MONOCULAR if mono else pyorbslam3.Sensor.RGBD)
+  states, poses = [], []
   for stamp, rgb_path, depth_path in pairs:
     rgb = cv2.cvtColor(cv2.imread(rgb_path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-    depth = cv2.imread(depth_path, cv2.IMREAD_UNCHANGED).astype(np.float32)  # raw units
-    result = slam.track_rgbd(rgb, depth, stamp)
+    if mono:
+      result = slam.track_monocular(rgb, stamp)
+    else:
+      depth = cv2.imread(depth_path, cv2.IMREAD_UNCHANGED).astype(np.float32)  # raw units
+      result = slam.track_rgbd(rgb, depth, stamp)
     states.append(f"{stamp:.6f} {result.state.name}")
+    if result.state.name == "OK" and result.pose_wc is not None:
+      poses.append((stamp, np.asarray(result.pose_wc, np.float64)))
   slam.shutdown()
-  slam.save_trajectory_tum(trajectory_file)
+  if mono:  # ORB-SLAM3's SaveTrajectoryTUM refuses monocular runs: write the tracked poses
+    from scipy.spatial.transform import Rotation
+    with open(trajectory_file, "w") as f:
+      for stamp, pose in poses:
+        q = Rotation.from_matrix(pose[:3, :3]).as_quat()
+        f.write(f"{stamp:.6f} " + " ".join(f"{v:.9f}" for v in (*pose[:3, 3], *q)) + "\n")
+  else:
+    slam.save_trajectory_tum(trajectory_file)
   with open(states_file, "w") as f:
     f.write("\n".join(states) + "\n")
 
 
-def run_orbslam3(pairs, camera: dict, vocab_file: str, workdir: str) -> dict:
+def run_orbslam3(pairs, camera: dict, vocab_file: str, workdir: str, sensor: str = "rgbd") -> dict:
   """Tracks one sequence in a worker process; returns paths and the fraction of frames tracked.
+
+  Args:
+    sensor: 'mono' for the monocular tracker, else RGB-D.
 
   Returns:
     {'trajectory': path or None, 'tracked': fraction of frames in state OK, 'error': text or None}.
@@ -135,7 +171,7 @@ def run_orbslam3(pairs, camera: dict, vocab_file: str, workdir: str) -> dict:
       os.remove(stale)
   ctx = multiprocessing.get_context("spawn")
   process = ctx.Process(target=_track_worker,
-                        args=(vocab_file, settings, pairs, trajectory, states, log))
+                        args=(vocab_file, settings, sensor, pairs, trajectory, states, log))
   process.start()
   process.join(RUN_TIMEOUT_S)
   if process.is_alive():
@@ -176,23 +212,39 @@ def complete_rgb(method: str, rgb, masks, config=None, variables=None) -> np.nda
     return baselines.telea(rgb, masks)
   if method == "temporal":
     return baselines.temporal_median(rgb, masks)
-  if method == "dgan":
+  if method in ("propagate", "dgan"):
     from dgan_jax import removal
-    return removal.complete_frames(config, variables, rgb, masks)
+    return removal.complete_frames(config, variables if method == "dgan" else None, rgb, masks,
+                                   method=method)
   raise ValueError(f"unknown method {method!r}; choose from {METHODS}")
 
 
-def write_method_sequence(seq: tum.TumSequence, method: str, rgb, depth, masks, out: str) -> str:
-  """Writes a method's input frames as a TUM sequence (depth zeroed under the mask except 'dynamic')."""
+def flat_masked(rgb, masks) -> np.ndarray:
+  """The monocular 'masked' input: the removed region painted one grey (no ORB features)."""
+  return np.where(masks[..., None], np.uint8(FLAT_GREY), rgb)
+
+
+def write_method_sequence(seq: tum.TumSequence, method: str, rgb, depth, masks, out: str,
+                          completed_depth=None) -> str:
+  """Writes a method's input frames as a TUM sequence.
+
+  Depth: as recorded for 'dynamic', `completed_depth` where given, else zeroed under the mask.
+  """
+  if os.path.isfile(os.path.join(out, "associations.txt")):
+    shutil.rmtree(out)  # an earlier run's output: never reuse a stale completion
   with tum.TumWriter(out) as writer:
     for i, frame in enumerate(tqdm(seq.frames, desc=f"write {method}", unit="frame")):
-      d = depth[i] if method == "dynamic" else np.where(masks[i], 0, depth[i]).astype(np.uint16)
+      if method == "dynamic":
+        d = depth[i]
+      elif completed_depth is not None:
+        d = completed_depth[i]
+      else:
+        d = np.where(masks[i], 0, depth[i]).astype(np.uint16)
       writer.add(frame.timestamp, rgb[i], d, depth_timestamp=frame.depth_timestamp, mask=masks[i])
-    gt = seq.groundtruth
-    return writer.close(gt)
+    return writer.close(seq.groundtruth)
 
 
-def evaluate_run(seq: tum.TumSequence, run: dict, fps: float) -> dict:
+def evaluate_run(seq: tum.TumSequence, run: dict, fps: float, correct_scale: bool = False) -> dict:
   from evo.core.trajectory import PoseTrajectory3D
   from evo.tools import file_interface
 
@@ -206,7 +258,7 @@ def evaluate_run(seq: tum.TumSequence, run: dict, fps: float) -> dict:
                                timestamps=gt[:, 0])
   try:
     estimate = file_interface.read_tum_trajectory_file(run["trajectory"])
-    errors = metrics.trajectory_errors(reference, estimate, fps=fps)
+    errors = metrics.trajectory_errors(reference, estimate, fps=fps, correct_scale=correct_scale)
   except Exception as e:  # evo raises its own types for empty or unmatched files
     row["note"] = f"no evaluable trajectory: {e}"
     return row
@@ -224,72 +276,257 @@ def table_markdown(rows: list[dict], title: str) -> str:
   return "\n".join(lines) + "\n"
 
 
-def write_table(rows: list[dict], out: str, title: str) -> str:
-  text = table_markdown(rows, title)
-  with open(os.path.join(out, "table2.md"), "w") as f:
-    f.write(text)
-  fields = ["method", "tracked_percent", "ate_rmse_cm", "rpe_rmse_cm_per_s", "note"]
-  with open(os.path.join(out, "table2.csv"), "w", newline="") as f:
+ROW_FIELDS = ["sensor", "method", "seed", "tracked_percent", "ate_rmse_cm", "rpe_rmse_cm_per_s",
+              "note"]
+
+
+def _write_csv(path: str, rows: list[dict], fields: list[str]) -> None:
+  with open(path, "w", newline="") as f:
     writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
     writer.writeheader()
     writer.writerows(rows)
+
+
+def write_table(rows: list[dict], out: str, title: str) -> str:
+  """table2.md (one table per sensor) and table2.csv of one sequence's rows."""
+  text = "\n".join(table_markdown([r for r in rows if r["sensor"] == sensor],
+                                  f"{SENSOR_TITLES[sensor]}: {title}")
+                   for sensor in SENSORS if any(r["sensor"] == sensor for r in rows))
+  with open(os.path.join(out, "table2.md"), "w") as f:
+    f.write(text)
+  _write_csv(os.path.join(out, "table2.csv"), rows, ROW_FIELDS)
   return text
 
 
-def slam_eval(data: str, out: str, methods, config=None, variables=None) -> list[dict]:
-  """Runs every method on the TUM sequence `data`; writes tables, sequences and a trajectory plot.
+def depth_stage_note(completed, confidence, masks, seq: tum.TumSequence) -> str:
+  """How much of the hole the depth stage filled and, with clean depth, how well."""
+  hole = masks.sum()
+  filled = masks & (confidence > 0)
+  note = f"depth filled {100 * filled.sum() / max(1, hole):.0f}% of the hole"
+  if seq.has_clean and filled.any():
+    truth = np.stack([tum.load_depth(f.depth_clean) for f in seq.frames]).astype(np.float64)
+    ok = filled & (truth > 0)
+    rel = np.abs(completed[ok] - truth[ok]) / truth[ok]
+    note += f", median error {100 * np.median(rel):.1f}%"
+  return note
+
+
+def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, variables, seed):
+  """Every (sensor, method) run of one sequence, in table order."""
+  rgb, depth, masks = load_frames(seq)
+  completed = confidence = None
+  if "rgbd+depth" in sensors and any(m not in _OWN_DEPTH for m in methods):
+    from dgan_jax.removal.depth import fill_depth
+    print("depth stage ...", file=sys.stderr)
+    completed, confidence = fill_depth(depth, masks, rgb)
+  inputs = {}  # (sensor, method) -> frame pairs
+  for method in methods:
+    if method == "clean":
+      for sensor in sensors:
+        if sensor != "rgbd+depth":
+          inputs[sensor, method] = frame_pairs(seq, clean=True)
+      continue
+    filled = complete_rgb(method, rgb, masks, config, variables)
+    base = os.path.join(out, "sequences", method)
+    write_method_sequence(seq, method, filled, depth, masks, base)
+    inputs["rgbd", method] = frame_pairs(tum.read_sequence(base))
+    if method not in _OWN_DEPTH and "rgbd+depth" in sensors:
+      path = write_method_sequence(seq, method, filled, depth, masks, base + "+depth", completed)
+      inputs["rgbd+depth", method] = frame_pairs(tum.read_sequence(path))
+    if "mono" in sensors:
+      if method == "masked":
+        path = write_method_sequence(seq, method, flat_masked(rgb, masks), depth, masks,
+                                     base + "-flat")
+        inputs["mono", method] = frame_pairs(tum.read_sequence(path))
+      else:
+        inputs["mono", method] = inputs["rgbd", method]
+  depth_note = "" if completed is None else depth_stage_note(completed, confidence, masks, seq)
+  rows = []
+  for sensor in sensors:
+    for method in methods:
+      if (sensor, method) not in inputs:
+        continue
+      pairs = inputs[sensor, method]
+      print(f"ORB-SLAM3 {sensor} on {method} ({len(pairs)} frames) ...", file=sys.stderr)
+      run = run_orbslam3(pairs, camera, vocab_file, os.path.join(out, "runs", sensor, method),
+                         sensor)
+      row = dict(sensor=sensor, method=method, seed=seed, trajectory=run["trajectory"],
+                 **evaluate_run(seq, run, camera["fps"], correct_scale=sensor == "mono"))
+      if sensor == "rgbd+depth" and not row["note"]:
+        row["note"] = depth_note
+      rows.append(row)
+  return rows
+
+
+def _check_methods(methods, sensors):
+  unknown = [m for m in methods if m not in METHODS]
+  if unknown:
+    raise ValueError(f"unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
+  unknown = [s for s in sensors if s not in SENSORS]
+  if unknown:
+    raise ValueError(f"unknown sensor(s) {unknown}; choose from {', '.join(SENSORS)}")
+
+
+def plot_trajectories(seq, rows, out) -> list[str]:
+  """trajectories_<sensor>.png: every method's trajectory aligned to the ground truth (evo)."""
+  from dgan_jax.eval import figures
+  paths = []
+  for sensor in SENSORS:
+    chosen = [r for r in rows if r["sensor"] == sensor]
+    if chosen:
+      paths.append(figures.trajectory_plot(
+          seq.groundtruth, chosen, os.path.join(out, f"trajectories_{sensor.replace('+', '_')}.png"),
+          title=SENSOR_TITLES[sensor], correct_scale=sensor == "mono"))
+  return paths
+
+
+def slam_eval(data: str, out: str, methods=DEFAULT_METHODS, config=None, variables=None,
+              sensors=SENSORS, seed=None, vocab_file: str | None = None) -> list[dict]:
+  """Runs every method and sensor on the TUM sequence `data`; writes tables, sequences, plots.
+
+  Args:
+    config, variables: the model of 'dgan' ('propagate' uses the config's inference settings);
+      None: the shipped model (`dgan_jax.removal.default_model`).
+    seed: the synthetic sequence's seed (a column of the rows).
+    vocab_file: the ORB vocabulary; default `vocabulary_file(out)`.
 
   Raises:
     SlamUnavailable: pyorbslam3 cannot be imported.
     TumFormatError: the sequence is malformed (named), lacks masks or ground truth.
   """
   require_pyorbslam3()
-  methods = list(methods)
-  unknown = [m for m in methods if m not in METHODS]
-  if unknown:
-    raise ValueError(f"unknown method(s) {unknown}; choose from {METHODS}")
+  methods, sensors = list(methods), list(sensors)
+  _check_methods(methods, sensors)
   seq = tum.read_sequence(data)
   if not seq.has_masks:
     raise tum.TumFormatError(f"{os.path.join(seq.root, 'masks.txt')}: slam-eval needs masks")
   if "clean" in methods and not seq.has_clean:
     methods.remove("clean")  # real sequences have no occluder-free version
-  if "dgan" in methods and variables is None:
-    raise ValueError("method 'dgan' needs --checkpoint")
+  if config is None and any(m in ("propagate", "dgan") for m in methods):
+    from dgan_jax.removal.default_model import load_default_model
+    config, variables = load_default_model()
   os.makedirs(out, exist_ok=True)
   camera = read_camera(seq.root)
-  vocab_file = vocabulary_file(out)
-  rgb, depth, masks = load_frames(seq)
-  rows = []
-  for method in methods:
-    if method == "clean":
-      pairs = frame_pairs(seq, clean=True)
-    else:
-      sequence_dir = os.path.join(out, "sequences", method)
-      if os.path.isfile(os.path.join(sequence_dir, "associations.txt")):
-        shutil.rmtree(sequence_dir)  # an earlier run's output: never reuse a stale completion
-      completed = complete_rgb(method, rgb, masks, config, variables)
-      write_method_sequence(seq, method, completed, depth, masks, sequence_dir)
-      pairs = frame_pairs(tum.read_sequence(sequence_dir))
-    print(f"ORB-SLAM3 on {method} ({len(pairs)} frames) ...", file=sys.stderr)
-    run = run_orbslam3(pairs, camera, vocab_file, os.path.join(out, "runs", method))
-    rows.append(dict(method=method, **evaluate_run(seq, run, camera["fps"]),
-                     trajectory=run["trajectory"]))
-  from dgan_jax.eval import figures
-  figures.trajectory_plot(seq.groundtruth, rows, os.path.join(out, "trajectories.png"))
-  text = write_table(rows, out, f"ORB-SLAM3 RGB-D on {os.path.basename(seq.root)}")
+  vocab_file = vocab_file or vocabulary_file(out)
+  rows = _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, variables, seed)
+  plot_trajectories(seq, rows, out)
+  text = write_table(rows, out, os.path.basename(seq.root))
   print(text)
   return rows
 
 
+# ------------------------------------------------------------------ several synthetic seeds
+def aggregate(rows: list[dict]) -> list[dict]:
+  """Per (sensor, method): mean and std over seeds of ATE / RPE (runs with a trajectory) and
+  tracked %, and how many seeds gave a trajectory."""
+  out = []
+  keys = list(dict.fromkeys((r["sensor"], r["method"]) for r in rows))
+  for sensor, method in keys:
+    group = [r for r in rows if (r["sensor"], r["method"]) == (sensor, method)]
+    ate = np.array([r["ate_rmse_cm"] for r in group], float)
+    rpe = np.array([r["rpe_rmse_cm_per_s"] for r in group], float)
+    ok = np.isfinite(ate)
+    out.append(dict(
+        sensor=sensor, method=method, seeds=len(group), evaluable=int(ok.sum()),
+        tracked_percent=float(np.mean([r["tracked_percent"] for r in group])),
+        ate_mean_cm=float(ate[ok].mean()) if ok.any() else float("nan"),
+        ate_std_cm=float(ate[ok].std()) if ok.any() else float("nan"),
+        rpe_mean_cm_per_s=float(np.nanmean(rpe)) if np.isfinite(rpe).any() else float("nan"),
+        ate_per_seed=" ".join(f"{v:.2f}" for v in ate)))
+  return out
+
+
+def relative_to(summary: list[dict], sensor: str, method: str, reference: str = "telea") -> float:
+  """How much lower `method`'s mean ATE is than `reference`'s (0.25 = 25% lower), one sensor."""
+  by = {r["method"]: r for r in summary if r["sensor"] == sensor}
+  if method not in by or reference not in by:
+    return float("nan")
+  return 1.0 - by[method]["ate_mean_cm"] / by[reference]["ate_mean_cm"]
+
+
+def summary_markdown(summary: list[dict], title: str) -> str:
+  lines = [f"## {title}", ""]
+  for sensor in SENSORS:
+    chosen = [r for r in summary if r["sensor"] == sensor]
+    if not chosen:
+      continue
+    lines += [f"### {SENSOR_TITLES[sensor]}", "",
+              "| method | tracked % | ATE RMSE (cm), mean ± std | RPE RMSE (cm/s) | ATE vs telea | "
+              "evaluable seeds | ATE per seed (cm) |", "|---|---:|---:|---:|---:|---:|---|"]
+    for r in chosen:
+      gain = relative_to(summary, sensor, r["method"])
+      gain_text = "" if not np.isfinite(gain) or r["method"] == "telea" else f"{-100 * gain:+.0f}%"
+      lines.append(f"| {r['method']} | {r['tracked_percent']:.1f} | {r['ate_mean_cm']:.2f} ± "
+                   f"{r['ate_std_cm']:.2f} | {r['rpe_mean_cm_per_s']:.2f} | {gain_text} | "
+                   f"{r['evaluable']}/{r['seeds']} | {r['ate_per_seed']} |")
+    lines.append("")
+  return "\n".join(lines)
+
+
+def slam_eval_synthetic(out: str, seeds, *, frames: int, size=(640, 480), scenario="crowd",
+                        max_coverage: float = 0.7, methods=DEFAULT_METHODS, sensors=SENSORS,
+                        config=None, variables=None) -> list[dict]:
+  """`slam_eval` on `dgan_jax.data.synth_rgbd` sequences of several seeds; summary over seeds.
+
+  Writes <out>/seed<k>/ (sequence, runs, tables, plots per seed), <out>/summary.md and
+  <out>/summary.csv (mean over seeds) and <out>/runs.csv (every run). Returns the summary rows.
+  """
+  from dgan_jax.data import synth_rgbd
+  require_pyorbslam3()
+  _check_methods(methods, sensors)
+  os.makedirs(out, exist_ok=True)
+  vocab_file = vocabulary_file(out)
+  if config is None and any(m in ("propagate", "dgan") for m in methods):
+    from dgan_jax.removal.default_model import load_default_model
+    config, variables = load_default_model()
+  rows = []
+  for seed in seeds:
+    seq_dir = os.path.join(out, f"seed{seed}", "sequence")
+    if not os.path.isfile(os.path.join(seq_dir, "associations.txt")):
+      synth_rgbd.write_sequence(seq_dir, frames=frames, seed=seed, max_coverage=max_coverage,
+                                size=size, scenario=scenario)
+    rows += slam_eval(seq_dir, os.path.join(out, f"seed{seed}"), methods, config, variables,
+                      sensors, seed=seed, vocab_file=vocab_file)
+  _write_csv(os.path.join(out, "runs.csv"), rows, ROW_FIELDS)
+  summary = aggregate(rows)
+  _write_csv(os.path.join(out, "summary.csv"), summary, list(summary[0]))
+  text = summary_markdown(summary, f"synth-rgbd '{scenario}', {frames} frames at "
+                                   f"{size[0]}x{size[1]}, seeds {', '.join(map(str, seeds))}")
+  with open(os.path.join(out, "summary.md"), "w") as f:
+    f.write(text)
+  print(text)
+  return summary
+
+
 def slam_eval_cli(args, config_args) -> None:
-  """`dgan slam-eval --data SEQ --out DIR [--checkpoint CKPT --config ...] [--methods ...]`."""
+  """`dgan slam-eval (--data SEQ | --bag BAG --groundtruth GT | --synthetic-seeds 0,1,2) --out DIR`."""
   methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+  sensors = [s.strip() for s in args.sensors.split(",") if s.strip()]
+  _check_methods(methods, sensors)
+  require_pyorbslam3()
   config = variables = None
   if args.checkpoint:
     from dgan_jax.eval import inpainting
     config, variables = inpainting.load_dgan(args.checkpoint, config_args)
-  elif "dgan" in methods:
-    print("slam-eval: no --checkpoint, skipping the dgan row", file=sys.stderr)
-    methods.remove("dgan")
-  slam_eval(args.data, args.out, ["clean"] + [m for m in methods if m != "clean"], config,
-            variables)
+  if args.synthetic_seeds:
+    try:
+      seeds = [int(s) for s in args.synthetic_seeds.split(",") if s.strip()]
+    except ValueError:
+      raise ValueError(f"--synthetic-seeds must be comma-separated integers, got "
+                       f"{args.synthetic_seeds!r}") from None
+    slam_eval_synthetic(args.out, seeds, frames=args.frames, size=args.size,
+                        scenario=args.scenario, max_coverage=args.max_coverage, methods=methods,
+                        sensors=sensors, config=config, variables=variables)
+    return
+  data = args.data
+  if args.bag:
+    if not args.groundtruth:
+      raise ValueError(f"{args.bag}: --bag needs --groundtruth (the sequence's groundtruth.txt)")
+    from dgan_jax.eval import tum_bag
+    data = os.path.join(args.out, "bag_sequence")
+    if os.path.isdir(data):
+      shutil.rmtree(data)  # converted by an earlier run: the bag or the masks may have changed
+    tum_bag.bag_to_sequence(args.bag, data, args.groundtruth, args.masks,
+                            color_topic=args.color_topic, depth_topic=args.depth_topic,
+                            mask_topic=args.mask_topic)
+  slam_eval(data, args.out, methods, config, variables, sensors)
