@@ -22,10 +22,12 @@ $(STAMP): pyproject.toml
 # ROS 1 from Debian bookworm's own packages (~7 MB) for `dgan ros` and the ROS tests (a real
 # roscore, Debian's rosbag tools). The venv sees only the ROS modules: symlinks in
 # .venv/ros-packages, a path that a .pth file puts after the venv's own site-packages, so that
-# Debian's numpy, cffi, ... never shadow the venv's. `dgan remove --bag` needs none of this.
+# Debian's numpy, cffi, ... never shadow the venv's (yaml and pyparsing are fallbacks for a
+# venv without them). `dgan remove --bag` needs none of this.
 ROS_DEBS := python3-rospy python3-rosbag python3-roslaunch python3-sensor-msgs rosout
 ROS_PY := catkin catkin_pkg genmsg genpy geometry_msgs roscpp rosgraph rosgraph_msgs roslib \
-	rospkg rospy sensor_msgs std_msgs netifaces.cpython-311-x86_64-linux-gnu.so yaml _yaml
+	rospkg rospy sensor_msgs std_msgs netifaces.cpython-311-x86_64-linux-gnu.so yaml _yaml \
+	pyparsing
 DEBIAN_PY := /usr/lib/python3/dist-packages
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 

@@ -167,6 +167,8 @@ class RemovalNode:
     for name in others:
       self.subs.append(rospy.Subscriber(name, Image, self._on_other, callback_args=name,
                                         queue_size=10, buff_size=big))
+    self.frames = StreamFrames(iter(self.queue), keep=2)
+    self.mask_source = self.masks(self.frames)  # a segmenter's model is loaded (or refused) now
 
   # -- subscriber threads ---------------------------------------------------------------------
 
@@ -242,8 +244,7 @@ class RemovalNode:
   def run(self) -> int:
     """Removes and publishes until the input ends; the exit status (0, MASTER_LOST, BAD_INPUT)."""
     threading.Thread(target=self.watch_master, daemon=True).start()
-    frames = StreamFrames(iter(self.queue), keep=2)
-    outputs = removed_outputs(self.config, self.variables, frames, self.masks(frames),
+    outputs = removed_outputs(self.config, self.variables, self.frames, self.mask_source,
                               method=self.params["method"], online=True,
                               depth_mode=self.params["depth_mode"])
     try:
@@ -251,6 +252,8 @@ class RemovalNode:
         self.publish(out)
     except StreamEnded as e:
       ended = e
+    except KeyboardInterrupt:  # rospy chains SIGINT to Python's handler after its shutdown
+      ended = StreamEnded("interrupted", 0)
     self.report(ended)
     return ended.status
 

@@ -1,0 +1,187 @@
+"""Latency of the `dgan ros` node through a real roscore, and the highest camera rate it keeps up with.
+
+For each input size and method: starts roscore on a free localhost port and the node (the
+shipped model unless --checkpoint; masks from a mask topic, so that the numbers are removal's,
+not segmentation's; `--masks motion` measures with the segmenter), then publishes frames of a
+textured background with a walking box (about 12% of the view) in two phases:
+
+1. `--frames` frames at `--slow-rate` Hz (far below what the node can do, so nothing queues):
+   latency = publish -> receipt of /dgan/rgb/image here, per frame; mean and p95 after the first
+   `--skip` frames (online warm-up). The node's rate ceiling is 1000 / mean latency.
+2. the same number of frames at 90% of that ceiling (the node's default drop-oldest queue of 1):
+   how many come back, i.e. whether it keeps up.
+
+  .venv/bin/python benchmarks/ros_node.py                       # 256x256 and 640x480, dgan
+  .venv/bin/python benchmarks/ros_node.py --methods dgan,propagate --sizes 640x480
+Needs ROS 1 (`make ros`). Prints the machine load beside the table: compare rows of one run only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def scene(n: int, width: int, height: int, seed: int = 0):
+  """(rgb uint8 (n, H, W, 3), masks bool (n, H, W)): a texture panning, a box walking across."""
+  rng = np.random.default_rng(seed)
+  import cv2
+  big = cv2.resize(rng.integers(0, 256, (height // 8, (width + 4 * n) // 8, 3), dtype=np.uint8),
+                   (width + 4 * n, height), interpolation=cv2.INTER_LINEAR)
+  rgb = np.stack([big[:, 4 * t:4 * t + width] for t in range(n)])
+  masks = np.zeros((n, height, width), bool)
+  bw, bh = width // 4, height // 2
+  for t in range(n):
+    x = (t * width // 40) % (width - bw)
+    masks[t, height // 4:height // 4 + bh, x:x + bw] = True
+  rgb[masks] = (230, 60, 60)
+  return rgb, masks
+
+
+def free_port() -> int:
+  with socket.socket() as s:
+    s.bind(("127.0.0.1", 0))
+    return s.getsockname()[1]
+
+
+def stop(proc: subprocess.Popen) -> None:
+  if proc.poll() is None:
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+      proc.wait(15)
+    except subprocess.TimeoutExpired:
+      os.killpg(proc.pid, signal.SIGKILL)
+      proc.wait()
+
+
+class Client:
+  """Publishes colour + mask, records when each output frame comes back."""
+
+  def __init__(self, rospy, Image):
+    self.rospy, self.Image = rospy, Image
+    self.back: dict[int, float] = {}
+    self.sub = rospy.Subscriber("/dgan/rgb/image", Image, self._on, queue_size=100, buff_size=2**26)
+    self.color = rospy.Publisher("/camera/rgb/image_color", Image, queue_size=10)
+    self.mask = rospy.Publisher("/camera/mask", Image, queue_size=10)
+
+  def _on(self, msg) -> None:
+    self.back[msg.header.stamp.to_nsec()] = time.perf_counter()
+
+  def image(self, stamp: int, encoding: str, pixels: np.ndarray):
+    msg = self.Image()
+    msg.header.stamp = self.rospy.Time(stamp // 10**9, stamp % 10**9)
+    msg.header.frame_id = "camera"
+    msg.height, msg.width = pixels.shape[:2]
+    msg.encoding, msg.step = encoding, pixels.nbytes // pixels.shape[0]
+    msg.data = np.ascontiguousarray(pixels).tobytes()
+    return msg
+
+  def wait_connected(self, timeout: float = 300) -> None:
+    deadline = time.monotonic() + timeout
+    while not (self.color.get_num_connections() and self.mask.get_num_connections()
+               and self.sub.get_num_connections()):
+      if time.monotonic() > deadline:
+        raise RuntimeError("the node never connected")
+      time.sleep(0.1)
+    time.sleep(0.5)
+
+  def run(self, rgb, masks, rate: float, first_stamp: int) -> dict[int, float]:
+    """Publishes at `rate` Hz; {stamp: publish time}. Waits for stragglers."""
+    sent = {}
+    start = time.perf_counter()
+    for t in range(len(rgb)):
+      stamp = first_stamp + t * 33_333_333
+      self.mask.publish(self.image(stamp, "mono8", masks[t].astype(np.uint8) * 255))
+      sent[stamp] = time.perf_counter()
+      self.color.publish(self.image(stamp, "rgb8", rgb[t]))
+      time.sleep(max(0.0, start + (t + 1) / rate - time.perf_counter()))
+    deadline = time.monotonic() + 10 + 3 / rate
+    while time.monotonic() < deadline and not all(s in self.back for s in sent):
+      time.sleep(0.05)
+    return sent
+
+
+def measure(args, method: str, size: tuple[int, int], rospy, Image, port: int) -> dict:
+  width, height = size
+  env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_HOSTNAME="127.0.0.1")
+  node_args = [sys.executable, "-m", "dgan_jax.cli", "ros", "color:=/camera/rgb/image_color",
+               "mask:=/camera/mask", f"_method:={method}", f"_masks:={args.masks}"]
+  if args.checkpoint:
+    node_args.append(f"_checkpoint:={args.checkpoint}")
+  node = subprocess.Popen(node_args, env=env, stderr=subprocess.PIPE, text=True,
+                          start_new_session=True)
+  try:
+    while True:
+      line = node.stderr.readline()
+      if not line:
+        raise RuntimeError(f"node exited: {node.wait()}")
+      if line.startswith("dgan ros: ready"):
+        break
+    client = Client(rospy, Image)
+    client.wait_connected()
+    rgb, masks = scene(args.frames, width, height)
+    sent = client.run(rgb, masks, args.slow_rate, 10**18)
+    lat = np.asarray([client.back[s] - t for s, t in sent.items() if s in client.back][args.skip:]) * 1e3
+    ceiling = 1000.0 / lat.mean()
+    fast = client.run(rgb, masks, 0.9 * ceiling, 2 * 10**18)
+    kept = sum(s in client.back for s in fast)
+    client.sub.unregister()
+  finally:
+    stop(node)
+  return {"method": method, "size": f"{width}x{height}", "mean": lat.mean(),
+          "p95": float(np.percentile(lat, 95)), "ceiling": ceiling, "fast_rate": 0.9 * ceiling,
+          "kept": kept, "sent": len(fast)}
+
+
+def main() -> int:
+  parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+  parser.add_argument("--sizes", default="256x256,640x480")
+  parser.add_argument("--methods", default="dgan")
+  parser.add_argument("--masks", default="topic", help="topic (given masks) | motion | auto")
+  parser.add_argument("--checkpoint", default=None)
+  parser.add_argument("--frames", type=int, default=30)
+  parser.add_argument("--skip", type=int, default=8, help="frames of online warm-up not timed")
+  parser.add_argument("--slow-rate", type=float, default=2.0)
+  args = parser.parse_args()
+  import rospy
+  from sensor_msgs.msg import Image
+  port = free_port()
+  core = subprocess.Popen(["roscore", "-p", str(port)], stdout=subprocess.DEVNULL,
+                          stderr=subprocess.DEVNULL, start_new_session=True,
+                          env=dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}"))
+  os.environ.update(ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_HOSTNAME="127.0.0.1")
+  import rosgraph
+  while not rosgraph.is_master_online():
+    time.sleep(0.2)
+  rospy.init_node("dgan_benchmark", disable_signals=True)
+  load_before = os.getloadavg()
+  rows = []
+  try:
+    for method in args.methods.split(","):
+      for size in args.sizes.split(","):
+        w, h = (int(v) for v in size.split("x"))
+        rows.append(measure(args, method, (w, h), rospy, Image, port))
+        print(f"  {rows[-1]}", file=sys.stderr, flush=True)
+  finally:
+    rospy.signal_shutdown("done")
+    stop(core)
+  print(f"dgan ros node, masks from a topic ({args.masks}), {args.frames} frames per phase, "
+        f"first {args.skip} untimed; load average before {load_before[0]:.2f}, after "
+        f"{os.getloadavg()[0]:.2f} ({os.cpu_count()} CPUs)")
+  print("| method | input | mean ms/frame | p95 ms/frame | keeps up to (Hz) | at 90% of it: frames back |")
+  print("|---|---|---|---|---|---|")
+  for r in rows:
+    print(f"| {r['method']} | {r['size']} | {r['mean']:.1f} | {r['p95']:.1f} | {r['ceiling']:.1f} | "
+          f"{r['kept']}/{r['sent']} at {r['fast_rate']:.1f} Hz |")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,157 @@
+"""`dgan ros` against a real roscore on localhost: frames published, what comes back checked.
+
+The node and the test client run as subprocesses (rospy allows one node per process); each test
+has its own roscore on a free port (ROS_MASTER_URI set per test).
+"""
+
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import ros_helpers as h
+from dgan_jax.removal.errors import InputError
+from dgan_jax.ros.node import DropOldest, StreamEnded, parse_params
+
+HERE = os.path.dirname(__file__)
+needs_ros = pytest.mark.skipif(not h.ros_installed(), reason="ROS 1 not installed (make ros)")
+
+
+def test_queue_drops_the_oldest_and_counts():
+  queue = DropOldest(2, alive=lambda: True)
+  dropped = [queue.put(i) for i in range(5)]
+  assert dropped == [0, 0, 1, 1, 1] and queue.dropped == 3 and queue.received == 5
+  assert [queue.get(), queue.get()] == [3, 4]
+  threading.Timer(0.2, queue.close, ("roscore gone", 1)).start()
+  with pytest.raises(StreamEnded, match="roscore gone"):
+    queue.get()  # blocks until closed
+
+
+def test_params_are_checked():
+  params = {"~masks": "everything"}
+  with pytest.raises(InputError, match="~masks 'everything': one of auto, person, motion, topic"):
+    parse_params(lambda name, default: params.get(name, default))
+  p = parse_params(lambda name, default: {"~size": "64x64", "~depth": True}.get(name, default))
+  assert p["size"] == (64, 64) and p["depth"] and p["dilate"] is None and p["queue_size"] == 1
+
+
+def start_node(port, home, *params):
+  args = [sys.executable, "-m", "dgan_jax.cli", "ros", f"color:={h.COLOR_TOPIC}",
+          f"depth:={h.DEPTH_TOPIC}", f"mask:={h.MASK_TOPIC}", *params]
+  return subprocess.Popen(args, env=h.ros_env(port, home), stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def wait_ready(stream, timeout=120):
+  """Reads the node's output until its 'ready' line (or its exit); the lines read."""
+  lines = []
+  deadline = time.monotonic() + timeout
+  while time.monotonic() < deadline:
+    line = stream.readline()
+    if not line:
+      break
+    lines.append(line)
+    if line.startswith("dgan ros: ready"):
+      return lines
+  raise AssertionError("node never got ready: " + "".join(lines))
+
+
+def run_client(tmp_path, port, n_rate, *flags, timeout=60):
+  rgb, depth, masks = h.scene(*n_rate[:1], 32, 48)
+  np.savez(tmp_path / "in.npz", rgb=rgb, depth=depth, masks=masks)
+  client = subprocess.run([sys.executable, os.path.join(HERE, "ros_client.py"), str(tmp_path / "in.npz"),
+                           str(tmp_path / "out.npz"), "--rate", str(n_rate[1]), "--timeout",
+                           str(timeout), *flags],
+                          env=h.ros_env(port, str(tmp_path)), capture_output=True, text=True,
+                          timeout=timeout + 30)
+  assert client.returncode == 0, client.stderr[-2000:]
+  return (rgb, depth, masks), dict(np.load(tmp_path / "out.npz"))
+
+
+@needs_ros
+def test_node_publishes_every_frame_with_its_header_and_the_background_kept(tmp_path, record_property):
+  n = 15
+  core, port = h.start_roscore(str(tmp_path))
+  node = start_node(port, str(tmp_path), "_method:=propagate", "_masks:=topic", "_depth:=true",
+                    "_queue_size:=100")  # this test checks pixels of every frame: no drops
+  try:
+    wait_ready(node.stderr)
+    (rgb, depth, masks), got = run_client(tmp_path, port, (n, 10), "--depth", "--mask")
+  finally:
+    h.stop(node)
+    h.stop(core)
+  stamps = [h.START_NS + t * h.PERIOD_NS for t in range(n)]
+  assert got["color_stamps"].tolist() == stamps  # count and order
+  assert got["mask_stamps"].tolist() == stamps and got["depth_stamps"].tolist() == stamps
+  assert set(got["color_frame_ids"]) == {"/openni_rgb_optical_frame"}
+  assert set(got["depth_frame_ids"]) == {"/openni_depth_optical_frame"}
+  for t in range(n):
+    removed = got["mask_pixels"][t] > 0
+    assert removed[masks[t]].all()  # the given mask (grown by the dilation)
+    np.testing.assert_array_equal(got["color_pixels"][t][~removed], rgb[t][~removed])
+    assert (got["color_pixels"][t][masks[t]] != 250).any(axis=-1).mean() > 0.9  # walker gone
+    np.testing.assert_array_equal(got["depth_pixels"][t][~removed], depth[t][~removed])
+    assert (got["depth_pixels"][t][removed] == 0).all()
+  latency_ms = (got["color_times"] - got["sent"]) * 1e3
+  record_property("latency_ms_mean", float(latency_ms[1:].mean()))
+  print(f"node latency at 48x32 (propagate): mean {latency_ms[1:].mean():.1f} ms, "
+        f"max {latency_ms[1:].max():.1f} ms")
+
+
+@needs_ros
+def test_node_says_so_and_exits_when_roscore_goes_away(tmp_path):
+  core, port = h.start_roscore(str(tmp_path))
+  node = start_node(port, str(tmp_path), "_method:=telea", "_masks:=motion", "_master_check:=0.2")
+  try:
+    wait_ready(node.stderr)
+    h.stop(core)  # rosmaster and rosout killed mid-run
+    _, err = node.communicate(timeout=30)
+  finally:
+    h.stop(node)
+    h.stop(core)
+  assert node.returncode == 1, err
+  assert f"dgan ros: roscore at http://127.0.0.1:{port} went away" in err
+  assert "Traceback" not in err
+
+
+@needs_ros
+def test_node_stops_on_an_unsupported_encoding_naming_it(tmp_path):
+  core, port = h.start_roscore(str(tmp_path))
+  node = start_node(port, str(tmp_path), "_method:=telea", "_masks:=motion")
+  try:
+    wait_ready(node.stderr)
+    rgb, depth, masks = h.scene(2, 8, 8)
+    np.savez(tmp_path / "in.npz", rgb=rgb, depth=depth, masks=masks)
+    subprocess.run([sys.executable, os.path.join(HERE, "ros_client.py"), str(tmp_path / "in.npz"),
+                    str(tmp_path / "out.npz"), "--encoding", "yuv422", "--timeout", "3"],
+                   env=h.ros_env(port, str(tmp_path)), capture_output=True, timeout=60)
+    _, err = node.communicate(timeout=30)
+  finally:
+    h.stop(node)
+    h.stop(core)
+  assert node.returncode == 2, err
+  assert (f"{h.COLOR_TOPIC}: encoding 'yuv422' is not supported for colour; supported: rgb8, "
+          "bgr8, rgba8, bgra8, mono8") in err
+  assert "Traceback" not in err
+
+
+@needs_ros
+def test_launch_file_starts_the_node(tmp_path):
+  import dgan_jax.ros
+  package = os.path.dirname(dgan_jax.ros.__file__)
+  port = h.free_port()
+  env = dict(h.ros_env(port, str(tmp_path)), ROS_PACKAGE_PATH=package, DGAN_PYTHON=sys.executable)
+  launch = subprocess.Popen(
+      ["roslaunch", "-p", str(port), os.path.join(package, "launch", "dgan_remove.launch"),
+       f"color:={h.COLOR_TOPIC}", "use_depth:=false", "method:=telea", "masks:=motion"],
+      env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+  try:
+    wait_ready(launch.stdout)
+    _, got = run_client(tmp_path, port, (4, 10))
+  finally:
+    h.stop(launch)
+  assert got["color_stamps"].tolist() == [h.START_NS + t * h.PERIOD_NS for t in range(4)]
