@@ -204,3 +204,9 @@ def test_existing_output_is_refused(tum):
   err = run_cli("--bag", tum["in"], "--topic", h.COLOR_TOPIC, "--masks", "motion", "--out",
                 tum["out"])
   assert f"{tum['out']}: exists" in err
+
+
+def test_a_dgan_output_is_refused_as_input(tum, tmp_path):
+  err = run_cli("--bag", tum["out"], "--topic", h.COLOR_TOPIC, "--masks", "motion", "--out",
+                str(tmp_path / "again.bag"))
+  assert "already has /dgan/depth/confidence, /dgan/depth/image, /dgan/mask, /dgan/rgb/image" in err

@@ -24,6 +24,7 @@ from dgan_jax.ros.streams import (StampPairing, StreamFrame, StreamFrames, Strea
                                   removed_outputs, stamp_ns)
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/Image")
+OUTPUT_TOPICS = (OUT_COLOR, OUT_MASK, OUT_DEPTH, OUT_CONFIDENCE)
 REORDER = 32  # messages of a topic held to put them in stamp order (recorders lag by a few)
 
 
@@ -59,8 +60,16 @@ def _connections(reader, path: str, topic: str, role: str) -> list:
 
 
 def color_count(path: str, color_topic: str) -> int:
-  """How many colour messages a bag holds (the frames `read_frames` yields)."""
+  """How many colour messages a bag holds (the frames `read_frames` yields).
+
+  Raises:
+    InputError: no such topic; a bag that already has the output topics (a dgan output).
+  """
   with open_reader(path) as reader:
+    taken = sorted({c.topic for c in reader.connections} & set(OUTPUT_TOPICS))
+    if taken:
+      raise InputError(f"{path}: already has {', '.join(taken)} (written by dgan?); the output "
+                       "would mix them")
     return sum(c.msgcount for c in _connections(reader, path, color_topic, "colour"))
 
 
@@ -170,11 +179,16 @@ class BagWriter:
       self.writer = Writer(self.tmp)
     self.writer.open()
     self.copied: dict[int, object] = {}  # input connection id -> output connection
+    self._by_fields: dict[tuple, object] = {}
     self.added: dict[str, object] = {}  # output topic -> connection
 
   def copy(self, connection, time_ns: int, raw) -> None:
     if connection.id not in self.copied:
-      self.copied[connection.id] = self._copy_connection(connection)
+      # Input connections that differ only in their id (merged bags) share one output connection.
+      same = (connection.topic, connection.msgtype, connection.digest, repr(connection.ext))
+      if same not in self._by_fields:
+        self._by_fields[same] = self._copy_connection(connection)
+      self.copied[connection.id] = self._by_fields[same]
     self.writer.write(self.copied[connection.id], time_ns, raw)
 
   def _copy_connection(self, c):
