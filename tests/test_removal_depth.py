@@ -131,3 +131,15 @@ def test_bad_shapes_are_named():
   completer.push(depths[0], masks[0], frames[0])
   with pytest.raises(ValueError, match="previous frames"):
     completer.push(depths[0][:-2], masks[0][:-2], frames[0][:-2])
+
+
+def test_a_frame_depends_on_frames_within_reach_only():
+  """What bounds the offline form's memory: frame t's result from the clip t - reach .. t + reach."""
+  from dgan_jax.removal.propagation import PropagationParams
+  frames, depths, masks, _ = still_scene(length=10, speed=2)
+  params = DepthParams(flow=PropagationParams(reach=3))
+  whole, whole_conf = fill_depth(depths, masks, frames, params)
+  t = 5
+  part, part_conf = fill_depth(depths[t - 3:t + 4], masks[t - 3:t + 4], frames[t - 3:t + 4], params)
+  np.testing.assert_array_equal(whole[t], part[3])
+  np.testing.assert_array_equal(whole_conf[t], part_conf[3])

@@ -182,6 +182,9 @@ def fill_depth(depths, masks, frames, params: DepthParams | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
   """Offline depth completion over a clip (sources in past and future frames).
 
+  Memory is bounded by `reach`, not by the clip: flows and sources are kept for the frames
+  within `reach` of the one being filled.
+
   Args:
     depths: (T, H, W) depth, any dtype (TUM: uint16 at 5000 per metre); 0 or NaN = no depth.
     masks: bool (T, H, W), True = removed (its depth is never read).
@@ -196,50 +199,78 @@ def fill_depth(depths, masks, frames, params: DepthParams | None = None
   masks = np.asarray(masks).astype(bool)
   _check(depths, masks, frames)
   prop._check(frames, masks)
-  reach = params.flow.reach
-  flows = prop._FlowEstimator(params.flow)
-  grays = [prop._flow_input(f, m) for f, m in zip(frames, masks)]
-  t_len, h, w = masks.shape
-  forward, backward = [None] * t_len, [None] * t_len
-  for t in range(t_len - 1):
-    if not prop._needs_pair(masks, t, reach):
-      continue
-    f_ab, f_ba, c_ab, c_ba = flows.pair((grays[t], masks[t]), (grays[t + 1], masks[t + 1]))
-    forward[t], backward[t + 1] = (f_ab, c_ab), (f_ba, c_ba)
-  metric = [_as_float(d) for d in depths]
-  sources = [_DepthSource(np.where(m, 0, d), (~m & (d > 0)).astype(np.float32))
-             for d, m in zip(metric, masks)]
+  window = _Window(depths, masks, frames, params)
   out = np.empty_like(depths)
   confidence = np.empty(masks.shape, np.float32)
-  identity = prop._grid(h, w)
-  for t in range(t_len):
-    steps = _both_directions(t, sources, metric[t], masks, forward, backward, identity, params)
-    filled, confidence[t] = _fill(metric[t], masks[t], steps)
+  for t in range(len(masks)):
+    window.move_to(t)
+    steps = _both_directions(t, window, masks, params)
+    filled, confidence[t] = _fill(window.metric(t), masks[t], steps)
     out[t] = _restore_dtype(filled, depths)
   return out, confidence
 
 
-def _both_directions(t, sources, target_depth, masks, forward, backward, identity, params):
+class _Window:
+  """Flows between neighbours and depth sources of the frames within `reach` of the target."""
+
+  def __init__(self, depths, masks, frames, params: DepthParams):
+    self.depths, self.masks, self.frames, self.reach = depths, masks, frames, params.flow.reach
+    self.flows = prop._FlowEstimator(params.flow)
+    self.identity = prop._grid(*masks.shape[1:])
+    self.grays, self.links, self.sources = {}, {}, {}  # links[t]: flows t <-> t + 1
+
+  def metric(self, t: int) -> np.ndarray:
+    return _as_float(self.depths[t])
+
+  def _gray(self, t: int) -> np.ndarray:
+    if t not in self.grays:
+      self.grays[t] = prop._flow_input(self.frames[t], self.masks[t])
+    return self.grays[t]
+
+  def move_to(self, t: int) -> None:
+    """Keeps what frame t's chains can reach, computes the new links, frees the rest."""
+    lo, hi = max(0, t - self.reach), min(len(self.masks) - 1, t + self.reach)
+    for cache in (self.grays, self.links, self.sources):
+      for old in [k for k in cache if k < lo]:
+        del cache[old]
+    if not self.masks[t].any():
+      return
+    for p in range(lo, hi):
+      if p not in self.links:
+        f_ab, f_ba, c_ab, c_ba = self.flows.pair((self._gray(p), self.masks[p]),
+                                                 (self._gray(p + 1), self.masks[p + 1]))
+        self.links[p] = ((f_ab, c_ab), (f_ba, c_ba))
+
+  def link(self, s: int, d: int):
+    """The flow from frame s - d to frame s (one step of a chain going in direction d)."""
+    return self.links[s - 1][0] if d > 0 else self.links[s][1]
+
+  def source(self, s: int) -> _DepthSource:
+    if s not in self.sources:
+      d, m = self.metric(s), self.masks[s]
+      self.sources[s] = _DepthSource(np.where(m, 0, d), (~m & (d > 0)).astype(np.float32))
+    return self.sources[s]
+
+
+def _both_directions(t, window: _Window, masks, params):
   """Candidates at distance 1, 2, ... from the frames before and after t."""
   if not masks[t].any():
     return
   t_len = len(masks)
-  chains = {d: prop._Chain(identity, np.ones(masks.shape[1:], bool)) for d in (-1, +1)}
+  target = window.metric(t)
+  chains = {d: prop._Chain(window.identity, np.ones(masks.shape[1:], bool)) for d in (-1, +1)}
   for k in range(1, params.flow.reach + 1):
     candidates = []
     for d in (-1, +1):
       s = t + d * k
-      link = None
-      if d in chains and 0 <= s < t_len:
-        link = backward[s + 1] if d < 0 else forward[s - 1]
-      if link is None:
+      if d not in chains or not 0 <= s < t_len:
         chains.pop(d, None)
         continue
-      chains[d] = chains[d].step(*link)
+      chains[d] = chains[d].step(*window.link(s, d))
       if not chains[d].ok.any():
         chains.pop(d)
         continue
-      candidates.append(_carry(chains[d], sources[s], target_depth, masks[t], k, params))
+      candidates.append(_carry(chains[d], window.source(s), target, masks[t], k, params))
     if not chains:
       return
     yield candidates
