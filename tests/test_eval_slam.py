@@ -74,6 +74,7 @@ def test_outputs_table_sequences_and_plot(evaluated):
   assert "| telea |" in (out / "table2.md").read_text()
   assert (out / "trajectories_rgbd.png").stat().st_size > 0
   assert (out / "trajectories_rgbd_depth.png").stat().st_size > 0
+  assert (out / "trajectories.png").stat().st_size > 0  # both sensors' panels
   masked = tum.read_sequence(str(out / "sequences" / "masked"))
   frame = masked.frames[5]
   mask = tum.load_mask(frame.mask)

@@ -20,15 +20,12 @@ def _save(fig, path: str) -> str:
   return path
 
 
-def trajectory_plot(groundtruth: np.ndarray, rows: list[dict], path: str,
-                    title: str = "ORB-SLAM3 RGB-D trajectories (aligned)",
-                    correct_scale: bool = False) -> str:
-  """Top view (x, z) of the ground truth and every method's trajectory aligned to it (SE(3), or
-  Sim(3) with `correct_scale`)."""
+def _draw_trajectories(ax, groundtruth: np.ndarray, rows: list[dict], title: str,
+                       correct_scale: bool) -> None:
+  """Top view (x, z) of the ground truth and every row's trajectory aligned to it with evo."""
   from evo.core import sync
   from evo.core.trajectory import PoseTrajectory3D
   from evo.tools import file_interface
-  fig, ax = plt.subplots(figsize=(6, 5))
   ax.plot(groundtruth[:, 1], groundtruth[:, 3], "k-", lw=2, label="ground truth")
   reference = PoseTrajectory3D(positions_xyz=groundtruth[:, 1:4],
                                orientations_quat_wxyz=groundtruth[:, [7, 4, 5, 6]],
@@ -44,9 +41,31 @@ def trajectory_plot(groundtruth: np.ndarray, rows: list[dict], path: str,
   ax.set_xlabel("x (m)")
   ax.set_ylabel("z (m)")
   ax.set_aspect("equal", adjustable="datalim")
-  ax.legend(fontsize=8)
-  ax.set_title(title)
+  ax.legend(fontsize=7)
+  ax.set_title(title, fontsize=9)
+
+
+def trajectory_plot(groundtruth: np.ndarray, rows: list[dict], path: str,
+                    title: str = "ORB-SLAM3 RGB-D trajectories (aligned)",
+                    correct_scale: bool = False) -> str:
+  """Top view (x, z) of the ground truth and every method's trajectory aligned to it (SE(3), or
+  Sim(3) with `correct_scale`)."""
+  fig, ax = plt.subplots(figsize=(6, 5))
+  _draw_trajectories(ax, groundtruth, rows, title, correct_scale)
   return _save(fig, path)
+
+
+def trajectory_panels(groundtruth: np.ndarray, panels: list[tuple[str, list[dict], bool]],
+                      path: str, dpi: int = 80) -> str:
+  """One `trajectory_plot` panel per (title, rows, correct_scale), side by side."""
+  fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4.6), squeeze=False)
+  for ax, (title, rows, correct_scale) in zip(axes[0], panels):
+    _draw_trajectories(ax, groundtruth, rows, title, correct_scale)
+  tmp = path + ".tmp.png"
+  fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+  plt.close(fig)
+  os.replace(tmp, path)
+  return path
 
 
 def l1_vs_orb_plot(rows: list[dict], methods, path: str) -> str:

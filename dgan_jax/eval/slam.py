@@ -368,15 +368,19 @@ def _check_methods(methods, sensors):
 
 
 def plot_trajectories(seq, rows, out) -> list[str]:
-  """trajectories_<sensor>.png: every method's trajectory aligned to the ground truth (evo)."""
+  """trajectories_<sensor>.png: every method's trajectory aligned to the ground truth (evo), and
+  trajectories.png with one panel per sensor."""
   from dgan_jax.eval import figures
-  paths = []
+  paths, panels = [], []
   for sensor in SENSORS:
     chosen = [r for r in rows if r["sensor"] == sensor]
     if chosen:
       paths.append(figures.trajectory_plot(
           seq.groundtruth, chosen, os.path.join(out, f"trajectories_{sensor.replace('+', '_')}.png"),
           title=SENSOR_TITLES[sensor], correct_scale=sensor == "mono"))
+      panels.append((SENSOR_TITLES[sensor], chosen, sensor == "mono"))
+  paths.append(figures.trajectory_panels(seq.groundtruth, panels,
+                                         os.path.join(out, "trajectories.png")))
   return paths
 
 
