@@ -5,9 +5,9 @@ shipped model unless --checkpoint; masks from a mask topic, so that the numbers 
 not segmentation's; `--masks motion` measures with the segmenter), then publishes frames of a
 textured background with a walking box (about 12% of the view) in two phases:
 
-1. `--frames` frames at `--slow-rate` Hz (far below what the node can do, so nothing queues):
-   latency = publish -> receipt of /dgan/rgb/image here, per frame; mean and p95 after the first
-   `--skip` frames (online warm-up). The node's rate ceiling is 1000 / mean latency.
+1. `--frames` frames, each published when the previous one came back (one frame in flight, so
+   nothing queues): latency = publish -> receipt of /dgan/rgb/image here, per frame; mean and
+   p95 after the first `--skip` frames (online warm-up). The rate ceiling is 1000 / mean latency.
 2. the same number of frames at 90% of that ceiling (the node's default drop-oldest queue of 1):
    how many come back, i.e. whether it keeps up.
 
@@ -92,8 +92,9 @@ class Client:
       time.sleep(0.1)
     time.sleep(0.5)
 
-  def run(self, rgb, masks, rate: float, first_stamp: int) -> dict[int, float]:
-    """Publishes at `rate` Hz; {stamp: publish time}. Waits for stragglers."""
+  def run(self, rgb, masks, rate: float | None, first_stamp: int) -> dict[int, float]:
+    """Publishes at `rate` Hz, or (None) each frame once the previous one is back;
+    {stamp: publish time}. Waits for stragglers."""
     sent = {}
     start = time.perf_counter()
     for t in range(len(rgb)):
@@ -101,8 +102,14 @@ class Client:
       self.mask.publish(self.image(stamp, "mono8", masks[t].astype(np.uint8) * 255))
       sent[stamp] = time.perf_counter()
       self.color.publish(self.image(stamp, "rgb8", rgb[t]))
-      time.sleep(max(0.0, start + (t + 1) / rate - time.perf_counter()))
-    deadline = time.monotonic() + 10 + 3 / rate
+      if rate is None:
+        deadline = time.monotonic() + 30
+        while stamp not in self.back and time.monotonic() < deadline:
+          time.sleep(0.002)
+        time.sleep(0.02)
+      else:
+        time.sleep(max(0.0, start + (t + 1) / rate - time.perf_counter()))
+    deadline = time.monotonic() + 10 + 3 / (rate or 1)
     while time.monotonic() < deadline and not all(s in self.back for s in sent):
       time.sleep(0.05)
     return sent
@@ -127,7 +134,7 @@ def measure(args, method: str, size: tuple[int, int], rospy, Image, port: int) -
     client = Client(rospy, Image)
     client.wait_connected()
     rgb, masks = scene(args.frames, width, height)
-    sent = client.run(rgb, masks, args.slow_rate, 10**18)
+    sent = client.run(rgb, masks, None, 10**18)
     lat = np.asarray([client.back[s] - t for s, t in sent.items() if s in client.back][args.skip:]) * 1e3
     ceiling = 1000.0 / lat.mean()
     fast = client.run(rgb, masks, 0.9 * ceiling, 2 * 10**18)
@@ -148,7 +155,6 @@ def main() -> int:
   parser.add_argument("--checkpoint", default=None)
   parser.add_argument("--frames", type=int, default=30)
   parser.add_argument("--skip", type=int, default=8, help="frames of online warm-up not timed")
-  parser.add_argument("--slow-rate", type=float, default=2.0)
   args = parser.parse_args()
   import rospy
   from sensor_msgs.msg import Image

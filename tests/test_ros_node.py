@@ -155,3 +155,13 @@ def test_launch_file_starts_the_node(tmp_path):
   finally:
     h.stop(launch)
   assert got["color_stamps"].tolist() == [h.START_NS + t * h.PERIOD_NS for t in range(4)]
+
+
+@needs_ros
+def test_node_without_roscore_says_so(tmp_path):
+  port = h.free_port()  # nothing listens there
+  node = subprocess.run([sys.executable, "-m", "dgan_jax.cli", "ros"], env=h.ros_env(port, str(tmp_path)),
+                        capture_output=True, text=True, timeout=120)
+  assert node.returncode == 2
+  assert node.stderr.strip() == (f"dgan ros: error: no roscore at http://127.0.0.1:{port}: start "
+                                 "one (roscore) or set ROS_MASTER_URI")

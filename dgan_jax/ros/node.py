@@ -283,7 +283,11 @@ def import_rospy():
 def main(config_args=()) -> int:
   """Starts the node (rospy.init_node reads the remappings and _param:= from sys.argv)."""
   rospy = import_rospy()
+  import rosgraph
   from dgan_jax.removal.command import resolve_model
+  uri = rosgraph.get_master_uri()
+  if not rosgraph.is_master_online(uri):  # init_node would wait for it without a word
+    raise InputError(f"no roscore at {uri}: start one (roscore) or set ROS_MASTER_URI")
   rospy.init_node("dgan_remove", anonymous=False)
   params = parse_params(rospy.get_param)
   config, variables = resolve_model(params["method"], params["checkpoint"], config_args,
