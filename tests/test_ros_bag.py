@@ -210,3 +210,23 @@ def test_a_dgan_output_is_refused_as_input(tum, tmp_path):
   err = run_cli("--bag", tum["out"], "--topic", h.COLOR_TOPIC, "--masks", "motion", "--out",
                 str(tmp_path / "again.bag"))
   assert "already has /dgan/depth/confidence, /dgan/depth/image, /dgan/mask, /dgan/rgb/image" in err
+
+
+def test_completed_depth_fills_the_hole_with_background_depth(tum, tmp_path):
+  out = str(tmp_path / "complete.bag")
+  assert main(["remove", "--bag", tum["in"], "--topic", h.COLOR_TOPIC, "--depth-topic",
+               h.DEPTH_TOPIC, "--masks", "topic", "--mask-topic", h.MASK_TOPIC, "--method",
+               "propagate", "--depth-mode", "complete", "--out", out]) == 0
+  after = read_bag(out)
+  masks = [pixels(m) > 0 for _, _, m in after["/dgan/mask"]]
+  depth = [pixels(m) for _, _, m in after["/dgan/depth/image"]]
+  conf = [pixels(m) for _, _, m in after["/dgan/depth/confidence"]]
+  filled = 0
+  for t in range(N):
+    np.testing.assert_array_equal(depth[t][~masks[t]], tum["depth"][t][~masks[t]])
+    assert ((conf[t] >= 0) & (conf[t] <= 1)).all()
+    hole = masks[t] & (conf[t] > 0)
+    assert (depth[t][hole] > 2.4).all()  # the background's 2.5-3 m, not the walker's 1 m
+    assert (depth[t][masks[t] & (conf[t] == 0)] == 0).all()
+    filled += hole.sum()
+  assert filled > 0.3 * sum(m.sum() for m in masks[1:])  # frame 0 has no past to carry from
