@@ -230,3 +230,10 @@ def test_completed_depth_fills_the_hole_with_background_depth(tum, tmp_path):
     assert (depth[t][masks[t] & (conf[t] == 0)] == 0).all()
     filled += hole.sum()
   assert filled > 0.3 * sum(m.sum() for m in masks[1:])  # frame 0 has no past to carry from
+
+
+def test_not_a_bag(tmp_path):
+  (tmp_path / "notes.bag").write_text("hello")
+  err = run_cli("--bag", str(tmp_path / "notes.bag"), "--topic", h.COLOR_TOPIC, "--masks",
+                "motion", "--out", str(tmp_path / "o.bag"))
+  assert f"{tmp_path / 'notes.bag'}: not a bag that can be read" in err

@@ -11,6 +11,7 @@ time. The output is written beside the target and renamed into place when comple
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import os
 import shutil
@@ -33,18 +34,28 @@ def is_ros2(path: str) -> bool:
   return os.path.isdir(path)
 
 
+@contextlib.contextmanager
 def open_reader(path: str):
-  """An opened-later `rosbags.highlevel.AnyReader` of a ROS 1 or ROS 2 bag.
+  """`with open_reader(path) as reader`: an open `rosbags.highlevel.AnyReader` of a ROS 1 or
+  ROS 2 bag (types from the bag, else ROS 1 Noetic's or ROS 2 Humble's).
 
   Raises:
-    InputError: the path does not exist.
+    InputError: the path does not exist or is not a bag rosbags can read.
   """
-  from rosbags.highlevel import AnyReader
+  from rosbags.highlevel import AnyReader, AnyReaderError
   from rosbags.typesys import Stores, get_typestore
   if not os.path.exists(path):
     raise InputError(f"{path}: no such bag")
   store = Stores.ROS2_HUMBLE if is_ros2(path) else Stores.ROS1_NOETIC
-  return AnyReader([Path(path)], default_typestore=get_typestore(store))
+  reader = AnyReader([Path(path)], default_typestore=get_typestore(store))
+  try:
+    reader.open()
+  except AnyReaderError as e:
+    raise InputError(f"{path}: not a bag that can be read ({e})") from None
+  try:
+    yield reader
+  finally:
+    reader.close()
 
 
 def _connections(reader, path: str, topic: str, role: str) -> list:
@@ -63,14 +74,19 @@ def color_count(path: str, color_topic: str) -> int:
   """How many colour messages a bag holds (the frames `read_frames` yields).
 
   Raises:
-    InputError: no such topic; a bag that already has the output topics (a dgan output).
+    InputError: see `open_reader`; no such topic (the bag's topics named).
   """
   with open_reader(path) as reader:
-    taken = sorted({c.topic for c in reader.connections} & set(OUTPUT_TOPICS))
-    if taken:
-      raise InputError(f"{path}: already has {', '.join(taken)} (written by dgan?); the output "
-                       "would mix them")
     return sum(c.msgcount for c in _connections(reader, path, color_topic, "colour"))
+
+
+def check_no_outputs(path: str) -> None:
+  """Refuses a bag that already has the output topics (a dgan output: the new bag would mix)."""
+  with open_reader(path) as reader:
+    taken = sorted({c.topic for c in reader.connections} & set(OUTPUT_TOPICS))
+  if taken:
+    raise InputError(f"{path}: already has {', '.join(taken)} (written by dgan?); the output "
+                     "would mix them")
 
 
 def _in_stamp_order(items: Iterator[tuple[int, int, object]]) -> Iterator[tuple[int, int, object]]:
@@ -296,6 +312,7 @@ def remove_bag(config, variables, bag: str, out: str, color_topic: str, *,
     raise InputError(f"{bag}: --masks topic needs --mask-topic")
   if os.path.abspath(out) == os.path.abspath(bag):
     raise InputError(f"{out}: the output must not be the input bag")
+  check_no_outputs(bag)
   length = color_count(bag, color_topic)
   writer = BagWriter(out, is_ros2(bag))
   timer, with_depth = StageTimer(), 0
