@@ -120,17 +120,20 @@ def parse_params(get_param) -> dict:
 
 
 def warm_up(config, variables, method: str) -> float:
-  """Runs the online pipeline once on blank frames at the model size, so that the jitted stages
-  (cached per generator, `refine.jitted_stages`) are compiled before the first camera frame.
-  Returns the seconds it took."""
+  """Runs the online pipeline once on blank frames at the model size until its window is full,
+  so that every jitted stage and window shape (cached per generator, `refine.jitted_stages`) is
+  compiled before the first camera frame. Returns the seconds it took."""
   from dgan_jax.data.readers import ArrayVideo
   from dgan_jax.removal.masks import ArrayMasks
+  from dgan_jax.removal.online import online_warmup
   from dgan_jax.removal.run import run_removal
   start = time.perf_counter()
   if method == "dgan":
-    h, w = config.model.height, config.model.width
-    frames = np.zeros((2, h, w, 3), np.uint8)
-    masks = np.zeros((2, h, w), bool)
+    inf, h, w = config.inference, config.model.height, config.model.width
+    n = 1 if config.model.mask_mode == "hole" else (  # 'hole' pads every window to one shape
+        online_warmup(inf.online_ring, inf.ref_step, config.data.num_refs) + 1)
+    frames = np.zeros((n, h, w, 3), np.uint8)
+    masks = np.zeros((n, h, w), bool)
     masks[:, h // 4:h // 2, w // 4:w // 2] = True
     for _ in run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks), method=method,
                          online=True):
