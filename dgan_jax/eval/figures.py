@@ -36,7 +36,7 @@ def _draw_trajectories(ax, groundtruth: np.ndarray, rows: list[dict], title: str
     estimate = file_interface.read_tum_trajectory_file(row["trajectory"])
     ref, est = sync.associate_trajectories(reference, estimate, max_diff=0.02)
     est.align(ref, correct_scale=correct_scale)
-    ax.plot(est.positions_xyz[:, 0], est.positions_xyz[:, 2], lw=1,
+    ax.plot(est.positions_xyz[:, 0], est.positions_xyz[:, 2], lw=1, color=row.get("color"),
             label=f"{row['method']} (ATE {row['ate_rmse_cm']:.1f} cm)")
   ax.set_xlabel("x (m)")
   ax.set_ylabel("z (m)")

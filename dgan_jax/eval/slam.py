@@ -373,7 +373,8 @@ def plot_trajectories(seq, rows, out) -> list[str]:
   from dgan_jax.eval import figures
   paths, panels = [], []
   for sensor in SENSORS:
-    chosen = [r for r in rows if r["sensor"] == sensor]
+    # one colour per method in every panel
+    chosen = [dict(r, color=f"C{METHODS.index(r['method'])}") for r in rows if r["sensor"] == sensor]
     if chosen:
       paths.append(figures.trajectory_plot(
           seq.groundtruth, chosen, os.path.join(out, f"trajectories_{sensor.replace('+', '_')}.png"),
