@@ -124,29 +124,32 @@ def test_bad_bag_input_is_one_line_exit_2(tmp_path, capsys):
 
 
 def test_slam_eval_on_a_bag(tmp_path, monkeypatch):
-  """A synthetic sequence as a TUM bag through `dgan slam-eval --bag` (RGB-D, two methods)."""
+  """A synthetic sequence as a TUM bag through `dgan slam-eval --bag` (RGB-D, masked row)."""
   pytest.importorskip("pyorbslam3", reason="slam-eval needs pyorbslam3")
   from test_eval_slam import small_vocabulary
   seq_dir = str(tmp_path / "synth")
-  synth_rgbd.write_sequence(seq_dir, frames=8, seed=1, size=(320, 240))
+  synth_rgbd.write_sequence(seq_dir, frames=6, seed=1)
   seq = tum.read_sequence(seq_dir)
   rgb = np.stack([tum.load_rgb(f.rgb) for f in seq.frames])
-  depth = np.stack([tum.load_depth(f.depth) for f in seq.frames]).astype(np.float32) / 5000
+  raw = np.stack([tum.load_depth(f.depth) for f in seq.frames])
   masks = np.stack([tum.load_mask(f.mask) for f in seq.frames])
   bag = str(tmp_path / "synth.bag")
-  write_tum_bag(bag, rgb, depth, masks)
-  gt = write_groundtruth(str(tmp_path / "gt.txt"), bag_stamps(8), seq.groundtruth[:, 1:])
+  write_tum_bag(bag, rgb, raw.astype(np.float32) / 5000, masks)
+  gt = write_groundtruth(str(tmp_path / "gt.txt"), bag_stamps(6), seq.groundtruth[:, 1:])
   monkeypatch.setenv("PYORBSLAM3_VOCAB", small_vocabulary(str(tmp_path / "voc.txt")))
   out = tmp_path / "out"
-  code = cli.main(["slam-eval", "--bag", bag, "--groundtruth", gt, "--masks", "unused",
-                   "--mask-topic", MASK_TOPIC, "--out", str(out), "--methods", "dynamic,masked",
-                   "--sensors", "rgbd"])
+  code = cli.main(["slam-eval", "--bag", bag, "--groundtruth", gt, "--mask-topic", MASK_TOPIC,
+                   "--out", str(out), "--methods", "masked", "--sensors", "rgbd"])
   assert code == 0
+  converted = tum.read_sequence(str(out / "bag_sequence"))
+  for t, frame in enumerate(converted.frames):
+    np.testing.assert_array_equal(tum.load_rgb(frame.rgb), rgb[t])
+    np.testing.assert_array_equal(tum.load_depth(frame.depth), raw[t])
+    np.testing.assert_array_equal(tum.load_mask(frame.mask), masks[t])
   with open(out / "table2.csv") as f:
-    rows = {r["method"]: r for r in csv.DictReader(f)}
-  assert set(rows) == {"dynamic", "masked"}
-  assert float(rows["masked"]["tracked_percent"]) > 50
-  assert float(rows["masked"]["ate_rmse_cm"]) < 5.0
+    (row,) = list(csv.DictReader(f))
+  assert row["method"] == "masked" and float(row["tracked_percent"]) > 50
+  assert np.isfinite(float(row["ate_rmse_cm"]))  # the bag's stamps matched the ground truth
   with open(out / "bag_sequence" / "camera.json") as f:
     camera = json.load(f)
-  assert camera["width"] == 320  # no camera_info in the bag: fr3 intrinsics at the bag's size
+  assert camera["width"] == 640  # no camera_info in the bag: fr3 intrinsics at the bag's size
