@@ -1,4 +1,7 @@
-"""Inpainting evaluation (Table I, Fig. 2-4): see dgan_jax/eval/inpainting.py and `--help`."""
+"""Inpainting evaluation (Table I, Fig. 2-4): `dgan eval` (`eval.py curves`: `dgan curves`).
+
+See dgan_jax/eval/inpainting.py and `--help`.
+"""
 
 import sys
 

@@ -1,7 +1,13 @@
-"""The `dgan` command: parses flags and calls library functions; no logic of its own.
+"""The `dgan` command, the project's one front door: parses flags and calls library functions.
 
-Each sub-command imports its library module lazily, so `dgan info` does not pay for OpenCV or
-torch and a missing optional extra only affects the command that needs it.
+`dgan train|eval|curves|sweep|demo|train-demo|remove|...`; `train.py`, `eval.py` and the
+`python -m dgan_jax.<module>` entry points all come here. Each sub-command imports its library
+module lazily, so `dgan info` does not pay for OpenCV or torch and a missing optional extra only
+affects the command that needs it.
+
+Errors: one handler, in `main`. The project's input errors (`dgan_jax.errors.InputError` and
+its subclasses) print one line, `dgan <command>: error: ...`, and exit 2; anything else is a bug
+and propagates with its traceback (exit 1).
 """
 
 from __future__ import annotations
@@ -12,6 +18,45 @@ import sys
 from typing import Sequence
 
 from dgan_jax.config import ConfigError, load_config, split_config_args
+from dgan_jax.errors import InputError
+
+
+def _cmd_train(args, config_args):
+  config = load_config(config_args)  # unknown keys and wrong types fail here, before JAX runs
+  from dgan_jax import parallel
+  from dgan_jax.train import loop
+  parallel.maybe_initialize_distributed(args.distributed)
+  try:
+    result = loop.train(config, args.workdir)
+  except loop.TrainingDivergedError as e:  # an outcome of training, not a bug: no traceback
+    print(f"dgan train: training stopped: {e}", file=sys.stderr)
+    return 1
+  print("final: " + ", ".join(f"{k}={v:.4g}" for k, v in sorted(result.items())))
+
+
+def _cmd_eval(args, config_args):
+  from dgan_jax.eval import inpainting
+  inpainting.eval_cli(args, config_args)
+
+
+def _cmd_curves(args, config_args):
+  from dgan_jax.eval import curves
+  curves.curves_cli(args, config_args)
+
+
+def _cmd_sweep(args, config_args):
+  from dgan_jax import sweep
+  sweep.sweep_cli(args, config_args)
+
+
+def _cmd_demo(args, config_args):
+  from dgan_jax import demo
+  demo.demo_cli(args, config_args)
+
+
+def _cmd_train_demo(args, config_args):
+  from dgan_jax import train_demo
+  train_demo.train_demo_cli(args, config_args)
 
 
 def _cmd_info(args, config_args):
@@ -27,18 +72,14 @@ def _cmd_info(args, config_args):
 
 def _cmd_synth(args, config_args):
   from dgan_jax.data import synthetic
-  width, height = _parse_size(args.size)
-  try:  # a foreign folder in the way or bad sizes: one clear line, no traceback
-    split_dir = synthetic.write_dataset(args.out, videos=args.videos, frames=args.frames,
-                                        size=(width, height), seed=args.seed, split=args.split)
-  except ValueError as e:
-    raise SystemExit(f"dgan synth: error: {e}") from None
+  split_dir = synthetic.write_dataset(args.out, videos=args.videos, frames=args.frames,
+                                      size=parse_size(args.size), seed=args.seed, split=args.split)
   print(split_dir)
 
 
 def _cmd_real_data(args, config_args):
   from dgan_jax.data import real_video
-  infos = real_video.write_dataset(args.out, source=args.source, size=_parse_size(args.size),
+  infos = real_video.write_dataset(args.out, source=args.source, size=parse_size(args.size),
                                    max_frames=args.max_frames)
   for split, info in infos.items():
     print(f"{split}: {len(info['clips'])} clips, "
@@ -64,31 +105,18 @@ def _cmd_slam_eval(args, config_args):
 
 def _cmd_remove(args, config_args):
   from dgan_jax import removal
-  args.size = None if args.size is None else _parse_size(args.size)  # removal takes (w, h)
-  try:  # bad frames, masks, output or checkpoint: one clear line, no traceback
-    removal.remove_cli(args, config_args)
-  except ConfigError:
-    raise
-  except ValueError as e:
-    raise SystemExit(f"dgan remove: error: {e}") from None
+  args.size = None if args.size is None else parse_size(args.size)  # removal takes (w, h)
+  removal.remove_cli(args, config_args)
 
 
 def _cmd_import_sttn(args, config_args):
   from dgan_jax.export import sttn_import
-  from dgan_jax.train.checkpoint import CheckpointError
-  try:  # unreadable file, no netG, shapes of another config: one clear message, no traceback
-    sttn_import.import_sttn_cli(args, config_args)
-  except CheckpointError as e:
-    raise SystemExit(f"dgan import-sttn: error: {e}") from None
+  sttn_import.import_sttn_cli(args, config_args)
 
 
 def _cmd_export(args, config_args):
   from dgan_jax.export import exporters
-  from dgan_jax.train.checkpoint import CheckpointError
-  try:
-    exporters.export_cli(args, config_args)
-  except CheckpointError as e:
-    raise SystemExit(f"dgan export: error: {e}") from None
+  exporters.export_cli(args, config_args)
 
 
 def _cmd_fetch_models(args, config_args):
@@ -106,7 +134,7 @@ def _cmd_segment_eval(args, config_args):
   metrics.segment_eval_cli(args)
 
 
-def _parse_size(text: str) -> tuple[int, int]:
+def parse_size(text: str) -> tuple[int, int]:
   """'WIDTHxHEIGHT' -> (width, height): the one parser of every command's --size.
 
   Raises:
@@ -121,11 +149,62 @@ def _parse_size(text: str) -> tuple[int, int]:
   return w, h
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _eval_arguments(p):
+  from dgan_jax.eval import inpainting
+  p.description = inpainting.DESCRIPTION
+  inpainting.add_arguments(p)
+
+
+def _curves_arguments(p):
+  from dgan_jax.eval import curves
+  curves.add_arguments(p)
+
+
+def _sweep_arguments(p):
+  from dgan_jax import sweep
+  sweep.add_arguments(p)
+
+
+def _demo_arguments(p):
+  from dgan_jax import demo
+  demo.add_arguments(p)
+
+
+def _train_demo_arguments(p):
+  from dgan_jax import train_demo
+  train_demo.add_arguments(p)
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+  """The parser of every sub-command; `command` (the one being run) gets its full flags."""
   parser = argparse.ArgumentParser(
       prog="dgan", description="Dynamic-GAN in JAX: dynamic object removal for visual SLAM. "
       "Commands that use a config take --config=FILE[:ARG] and --config.key=value overrides.")
   sub = parser.add_subparsers(dest="command", required=True)
+
+  p = sub.add_parser("train", help="train Dynamic-GAN (rerun the same command to resume)",
+                     description="Multi-host: pass --distributed (or set JAX_COORDINATOR_ADDRESS "
+                     "/ DGAN_DISTRIBUTED); every host runs the same command.")
+  p.add_argument("--workdir", required=True, help="checkpoints, logs and samples go here")
+  p.add_argument("--distributed", action="store_true",
+                 help="call jax.distributed.initialize() (multi-host)")
+  p.set_defaults(func=_cmd_train)
+
+  # These commands' flags live beside their code; their modules (OpenCV, scikit-image) are
+  # imported only when the command is the one being run.
+  for name, help_text, func, add_arguments in (
+      ("eval", "inpainting metrics of dgan and baselines (Table I, Fig. 2-4)", _cmd_eval,
+       _eval_arguments),
+      ("curves", "learning curves of training runs as one PNG", _cmd_curves, _curves_arguments),
+      ("sweep", "ablation sweep: one training run per override set", _cmd_sweep, _sweep_arguments),
+      ("demo", "remove walkers from a synthetic clip with the shipped model", _cmd_demo,
+       _demo_arguments),
+      ("train-demo", "train the tiny config on synthetic data, evaluate it, export it",
+       _cmd_train_demo, _train_demo_arguments)):
+    p = sub.add_parser(name, help=help_text)
+    if name == command:
+      add_arguments(p)
+    p.set_defaults(func=func)
 
   p = sub.add_parser("info", help="parameter counts and FLOPs of a config")
   p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -240,20 +319,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+  """Runs one sub-command; returns the exit code (2: bad input, reported in one line).
+
+  Only `InputError` is caught: any other exception (a bug here, in JAX or in numpy) propagates
+  with its traceback, so Python exits 1 and the cause is not disguised as the user's mistake.
+  """
   argv = list(sys.argv[1:] if argv is None else argv)
+  command = None
   try:
     config_args, rest = split_config_args(argv)
-  except ConfigError as e:
-    print(f"dgan: error: {e}", file=sys.stderr)
+    command = next((a for a in rest if not a.startswith("-")), None)
+    args = build_parser(command).parse_args(rest)
+    return args.func(args, config_args) or 0
+  except InputError as e:
+    print(f"{'dgan ' + command if command else 'dgan'}: error: {e}", file=sys.stderr)
     return 2
-  args = build_parser().parse_args(rest)
-  try:
-    args.func(args, config_args)
-  except ValueError as e:  # ConfigError, CheckpointError, DataError, TumFormatError, ...
-    # Bad input is reported in one line naming the file and the problem, not a traceback.
-    print(f"dgan {args.command}: error: {e}", file=sys.stderr)
-    return 2
-  return 0
 
 
 if __name__ == "__main__":

@@ -13,8 +13,10 @@ import ml_collections
 from absl import flags
 from ml_collections import config_flags
 
+from dgan_jax.errors import InputError
 
-class ConfigError(ValueError):
+
+class ConfigError(InputError):
   """A config file or override that cannot be applied."""
 
 

@@ -54,9 +54,10 @@ def load_model(path: str | None = None):
   """(config, variables) of the shipped model (or the model file `path`), or None with the
   reason printed."""
   from dgan_jax.removal.default_model import ASSET, load_default_model
+  from dgan_jax.errors import InputError
   try:
     return load_default_model(path or ASSET)
-  except ValueError as e:  # missing or damaged asset: the baselines still run
+  except InputError as e:  # missing or damaged asset: the baselines still run
     print(f"dgan skipped: {e}")
     return None
 
@@ -181,29 +182,31 @@ def run_demo(out: str, frames: int, size: tuple[int, int], seed: int, model) -> 
   return results
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-  quiet()
-  parser = argparse.ArgumentParser(prog="python -m dgan_jax.demo", description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+  """The flags of `dgan demo`."""
   parser.add_argument("--out", default="demo_out")
   parser.add_argument("--frames", type=int, default=40)
   parser.add_argument("--size", default="128x128", help="WIDTHxHEIGHT of the sample")
   parser.add_argument("--seed", type=int, default=3)
   parser.add_argument("--model", default=None,
                       help="a model file like the shipped one (default: the shipped model)")
-  args = parser.parse_args(argv)
-  from dgan_jax.cli import _parse_size
-  try:
-    size = _parse_size(args.size)
-    results = run_demo(args.out, args.frames, size, args.seed, load_model(args.model))
-  except ValueError as e:
-    print(f"demo: error: {e}", file=sys.stderr)
-    return 2
+
+
+def demo_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
+  from dgan_jax.cli import parse_size
+  quiet()
+  results = run_demo(args.out, args.frames, parse_size(args.size), args.seed, load_model(args.model))
   print_table(results)
   written = ["side_by_side.png", "demo_results.json"]
   if "dgan" in results["methods"]:
     written.insert(0, "removed.mp4")
   print("wrote " + ", ".join(os.path.join(args.out, name) for name in written))
-  return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+  """`python -m dgan_jax.demo ARGS` is `dgan demo ARGS`."""
+  from dgan_jax import cli
+  return cli.main(["demo", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ import ml_collections
 import numpy as np
 from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+from dgan_jax.errors import InputError
 
 DATA_AXIS = "data"
 MODEL_AXIS = "model"
@@ -62,13 +63,13 @@ def mesh_shape(mesh_cfg: ml_collections.ConfigDict, num_devices: int) -> tuple[i
   model = int(mesh_cfg.model)
   data = int(mesh_cfg.data)
   if model < 1:
-    raise ValueError(f"mesh.model must be >= 1, got {model}")
+    raise InputError(f"mesh.model must be >= 1, got {model}")
   if data == -1:
     if num_devices % model:
-      raise ValueError(f"mesh.model={model} does not divide the {num_devices} devices")
+      raise InputError(f"mesh.model={model} does not divide the {num_devices} devices")
     data = num_devices // model
   if data < 1 or data * model != num_devices:
-    raise ValueError(f"mesh data={mesh_cfg.data} x model={model} does not match the "
+    raise InputError(f"mesh data={mesh_cfg.data} x model={model} does not match the "
                      f"{num_devices} devices (set mesh.data=-1 to use all of them)")
   return data, model
 
@@ -85,10 +86,10 @@ def check_batch_fits(batch_size: int, mesh: Mesh, process_count: int | None = No
   process_count = jax.process_count() if process_count is None else process_count
   data = mesh.shape[DATA_AXIS]
   if batch_size % data:
-    raise ValueError(f"train.batch_size={batch_size} is not divisible by the mesh's data axis "
+    raise InputError(f"train.batch_size={batch_size} is not divisible by the mesh's data axis "
                      f"({data} devices); use a multiple of {data} or set mesh.data")
   if batch_size % process_count:
-    raise ValueError(f"train.batch_size={batch_size} is not divisible by the "
+    raise InputError(f"train.batch_size={batch_size} is not divisible by the "
                      f"{process_count} processes")
 
 

@@ -1,4 +1,4 @@
-"""Ablation sweeps: `python -m dgan_jax.sweep SWEEP_FILE --workdir DIR [--config FILE] [--config.x=y]`.
+"""Ablation sweeps: `dgan sweep SWEEP_FILE --workdir DIR [--config FILE] [--config.x=y]`.
 
 A sweep file (configs/sweeps/*.py) defines `SWEEP`, a list of override sets: dicts of config
 key -> value, where the optional key 'name' names the run's subfolder, and optionally
@@ -19,7 +19,8 @@ from typing import Any, Callable, Sequence
 
 import ml_collections
 
-from dgan_jax.config import ConfigError, load_config, split_config_args
+from dgan_jax.config import ConfigError, load_config
+from dgan_jax.errors import InputError
 
 SUMMARY_COLUMNS = ("run", "step", "d_loss", "g_loss", "hole_l1", "valid_l1", "eval/hole_l1")
 
@@ -31,14 +32,14 @@ def load_sweep(path: str) -> tuple[str | None, list[dict[str, Any]]]:
     ValueError: a missing file, no SWEEP list, or an entry that is not a dict.
   """
   if not os.path.isfile(path):
-    raise ValueError(f"{path}: no such sweep file")
+    raise InputError(f"{path}: no such sweep file")
   module = runpy.run_path(path)
   sweep = module.get("SWEEP")
   if not isinstance(sweep, list) or not sweep:
-    raise ValueError(f"{path}: must define SWEEP, a non-empty list of override dicts")
+    raise InputError(f"{path}: must define SWEEP, a non-empty list of override dicts")
   for i, entry in enumerate(sweep):
     if not isinstance(entry, dict):
-      raise ValueError(f"{path}: SWEEP[{i}] must be a dict of config key -> value, got {entry!r}")
+      raise InputError(f"{path}: SWEEP[{i}] must be a dict of config key -> value, got {entry!r}")
   return module.get("CONFIG"), sweep
 
 
@@ -109,29 +110,26 @@ def write_summary(workdir: str, rows: list[dict[str, Any]]) -> tuple[str, str]:
   return paths[0], paths[1]
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-  argv = list(sys.argv[1:] if argv is None else argv)
-  parser = argparse.ArgumentParser(prog="python -m dgan_jax.sweep", description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+  """The flags of `dgan sweep`."""
   parser.add_argument("sweep", help="a sweep file, e.g. configs/sweeps/lambdas.py")
   parser.add_argument("--workdir", required=True)
-  try:
-    config_args, rest = split_config_args(argv)
-    args = parser.parse_args(rest)
-    base, sweep = load_sweep(args.sweep)
-    if not any(a.startswith("--config=") for a in config_args):
-      if base is None:
-        raise ConfigError(f"{args.sweep} has no CONFIG: pass --config=FILE")
-      config_args = [f"--config={base}"] + config_args
-    runs = build_runs(config_args, sweep, args.sweep)
-  except ValueError as e:  # ConfigError included
-    print(f"sweep: error: {e}", file=sys.stderr)
-    return 2
+
+
+def sweep_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
+  """`dgan sweep`: every run checked before the first starts, then trained one after another."""
+  base, sweep = load_sweep(args.sweep)
+  if not any(a.startswith("--config=") for a in config_args):
+    if base is None:
+      raise ConfigError(f"{args.sweep} has no CONFIG: pass --config=FILE")
+    config_args = [f"--config={base}"] + list(config_args)
+  runs = build_runs(config_args, sweep, args.sweep)
   rows = run_sweep(runs, args.workdir)
   md, _ = write_summary(args.workdir, rows)
   with open(md) as f:
     print(f.read())
-  return 0
 
 
-if __name__ == "__main__":
-  sys.exit(main())
+if __name__ == "__main__":  # `python -m dgan_jax.sweep ...` is `dgan sweep ...`
+  from dgan_jax import cli
+  sys.exit(cli.main(["sweep", *sys.argv[1:]]))

@@ -1,6 +1,6 @@
 """`make train-demo`: synthetic data -> train the tiny config on CPU -> held-out hole L1 vs Telea.
 
-`python -m dgan_jax.train_demo --workdir demo_out/train [--steps N] [--config.x=y ...]`. Rerunning
+`dgan train-demo --workdir demo_out/train [--steps N] [--config.x=y ...]`. Rerunning
 resumes the same workdir (a finished run only re-evaluates). Hole L1 is on the 0..1 intensity scale:
 sum |pred - gt| * m / sum m over the held-out clips' hole pixels (the training loss's formula).
 """
@@ -15,7 +15,8 @@ from typing import Sequence
 
 import numpy as np
 
-from dgan_jax.config import ConfigError, load_config, split_config_args
+from dgan_jax.config import load_config
+from dgan_jax.errors import InputError
 
 DEMO_STEPS = 180  # about three minutes of a 2-core CPU at the tiny size (~1 s/step)
 
@@ -39,7 +40,7 @@ def run_demo(config, workdir: str) -> dict:
   root = loop.dataset_root(config, workdir)
   clips = loop.load_eval_clips(config, root)
   if clips is None:
-    raise ValueError(f"{root}: no valid split to evaluate on")
+    raise InputError(f"{root}: no valid split to evaluate on")
   mesh = parallel.make_mesh(config.mesh)
   initial = parallel.to_host(step.create_state(config, mesh).g_params)
   step_0 = loop.eval_hole_l1(config, initial, clips)
@@ -51,23 +52,18 @@ def run_demo(config, workdir: str) -> dict:
           "steps": config.train.steps, "clips": int(clips["frames"].shape[0])}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-  from dgan_jax.demo import quiet
-  quiet()
-  argv = list(sys.argv[1:] if argv is None else argv)
-  parser = argparse.ArgumentParser(prog="python -m dgan_jax.train_demo",
-                                   description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+  """The flags of `dgan train-demo`."""
   parser.add_argument("--workdir", default="demo_out/train")
   parser.add_argument("--steps", type=int, default=DEMO_STEPS)
-  try:
-    config_args, rest = split_config_args(argv)
-    args = parser.parse_args(rest)
-    if not any(a.startswith("--config=") for a in config_args):
-      config_args = ["--config=configs/tiny.py"] + config_args
-    config = load_config(config_args + [f"--config.train.steps={args.steps}"])
-  except ConfigError as e:
-    print(f"demo: error: {e}", file=sys.stderr)
-    return 2
+
+
+def train_demo_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
+  from dgan_jax.demo import quiet
+  quiet()
+  if not any(a.startswith("--config=") for a in config_args):
+    config_args = ["--config=configs/tiny.py"] + list(config_args)
+  config = load_config(list(config_args) + [f"--config.train.steps={args.steps}"])
   results = run_demo(config, args.workdir)
   path = os.path.join(args.workdir, "demo_results.json")
   with open(path + ".tmp", "w") as f:
@@ -79,7 +75,6 @@ def main(argv: Sequence[str] | None = None) -> int:
   print(f"  Telea (cv2.inpaint) : {results['telea']:.4f}")
   print(f"sample grids: {os.path.join(args.workdir, 'samples')}; numbers: {path}")
   export_and_check(config, args.workdir)
-  return 0
 
 
 def export_and_check(config, workdir: str) -> dict:
@@ -115,5 +110,6 @@ def export_and_check(config, workdir: str) -> dict:
   return {"safetensors": st_path, "onnx": onnx_path, "onnx_max_abs_diff": diff}
 
 
-if __name__ == "__main__":
-  sys.exit(main())
+if __name__ == "__main__":  # `python -m dgan_jax.train_demo ...` is `dgan train-demo ...`
+  from dgan_jax import cli
+  sys.exit(cli.main(["train-demo", *sys.argv[1:]]))

@@ -149,14 +149,15 @@ def test_ensure_synthetic_dataset_reuses_complete_splits(tmp_path):
   assert len(os.listdir(os.path.join(root, "train", "JPEGImages", "video_0000"))) == 6
 
 
-def test_refuses_foreign_folders_and_bad_sizes(tmp_path):
+def test_refuses_foreign_folders_and_bad_sizes(tmp_path, capsys):
   (tmp_path / "train").mkdir()
   (tmp_path / "train" / "mine.txt").write_text("precious")
   with pytest.raises(DataError, match="not written by"):
     synthetic.write_dataset(str(tmp_path), videos=1, frames=2, size=(32, 32), seed=0,
                             progress=False)
-  with pytest.raises(SystemExit, match="dgan synth: error: .*not written by"):
-    cli.main(["synth", "--out", str(tmp_path), "--videos", "1", "--frames", "2"])
+  assert cli.main(["synth", "--out", str(tmp_path), "--videos", "1", "--frames", "2"]) == 2
+  err = capsys.readouterr().err
+  assert err.startswith("dgan synth: error: ") and "not written by" in err and err.count("\n") == 1
   assert (tmp_path / "train" / "mine.txt").read_text() == "precious"
   with pytest.raises(ValueError, match="too small"):
     synthetic.write_dataset(str(tmp_path / "x"), videos=1, frames=2, size=(8, 8), seed=0)

@@ -1,6 +1,7 @@
 """`dgan remove` (dgan_jax/removal/command.py, run.py): methods, flags, output, clear errors."""
 
 import os
+import re
 
 import cv2
 import numpy as np
@@ -43,12 +44,20 @@ def stage_rows(printed):
   return {l.split()[0]: (float(l.split()[1]), float(l.split()[2].rstrip("%"))) for l in lines[start + 1:]}
 
 
-def test_size_and_dilate_flags(checkpoint, tmp_path):
+def assert_input_error(capsys, pattern: str, argv: list) -> None:
+  """`dgan ARGV` exits 2 with `dgan remove: error: ...` matching `pattern`, and no traceback."""
+  assert main(argv) == 2
+  err = capsys.readouterr().err
+  message = err[err.index("dgan remove: error: "):]  # after the progress bar, if one started
+  assert re.search(pattern, message), err
+  assert "Traceback" not in err
+
+
+def test_size_and_dilate_flags(checkpoint, tmp_path, capsys):
   config = removal.resolve_config([], checkpoint, (128, 64), 3)
   assert (config.model.width, config.model.height, config.inference.dilate) == (128, 64, 3)
   args = frame_folder(tmp_path, *clip(2, 16, 16)) + ["--checkpoint", checkpoint, "--out", str(tmp_path / "o")]
-  with pytest.raises(SystemExit, match="height must be a multiple of 64"):
-    main(["remove", *args, "--size", "64x40"])
+  assert_input_error(capsys, "height must be a multiple of 64", ["remove", *args, "--size", "64x40"])
   assert main(["remove", *args, "--size", "64by40"]) == 2  # one line: --size must look like ...
   assert main(["remove", *args, "--dilate", "-1"]) == 2
   assert not os.path.exists(tmp_path / "o")
@@ -116,25 +125,26 @@ def test_remove_video_online_to_mp4(checkpoint, tmp_path, capsys):
   assert [f for f in os.listdir(tmp_path) if "partial" in f] == []
 
 
-def test_remove_bad_inputs_are_clear_errors(checkpoint, tmp_path):
+def test_remove_bad_inputs_are_clear_errors(checkpoint, tmp_path, capsys):
   frames, masks = clip(8, seed=6)
   write_images(tmp_path / "frames", frames)
   write_images(tmp_path / "masks", masks.astype(np.uint8) * 255)
   write_images(tmp_path / "few", masks[:6].astype(np.uint8) * 255)
   run = ["remove", "--frames", str(tmp_path / "frames"), "--checkpoint", checkpoint]
-  with pytest.raises(SystemExit, match="no mask for 2 of 8 frames: 00006, 00007"):
-    main(run + ["--masks", str(tmp_path / "few"), "--out", str(tmp_path / "o1")])
+  assert_input_error(capsys, "no mask for 2 of 8 frames: 00006, 00007",
+                     run + ["--masks", str(tmp_path / "few"), "--out", str(tmp_path / "o1")])
   (tmp_path / "bad.mp4").write_bytes(b"not a video")
-  with pytest.raises(SystemExit, match="bad.mp4"):
-    main(["remove", "--video", str(tmp_path / "bad.mp4"), "--masks", str(tmp_path / "masks"),
-          "--checkpoint", checkpoint, "--out", str(tmp_path / "o2")])
-  with pytest.raises(SystemExit, match=r"does not fit the config[\s\S]*checkpoint \(3, 3, 128, 32\) vs config \(3, 3, 128, 16\)"):
-    main(run + ["--masks", str(tmp_path / "masks"), "--out", str(tmp_path / "o3"),
-                "--config=configs/tiny.py", "--config.model.channels=16", "--config.model.blocks=1"])
+  assert_input_error(capsys, "bad.mp4", [
+      "remove", "--video", str(tmp_path / "bad.mp4"), "--masks", str(tmp_path / "masks"),
+      "--checkpoint", checkpoint, "--out", str(tmp_path / "o2")])
+  assert_input_error(
+      capsys, r"does not fit the config[\s\S]*checkpoint \(3, 3, 128, 32\) vs config \(3, 3, 128, 16\)",
+      run + ["--masks", str(tmp_path / "masks"), "--out", str(tmp_path / "o3"),
+             "--config=configs/tiny.py", "--config.model.channels=16", "--config.model.blocks=1"])
   # A corrupt last frame fails after frames 0..3 were written: the partial output is removed.
   (tmp_path / "frames" / "00007.png").write_bytes(b"corrupt")
-  with pytest.raises(SystemExit, match="00007.png"):
-    main(run + ["--masks", str(tmp_path / "masks"), "--out", str(tmp_path / "o4")])
+  assert_input_error(capsys, "00007.png",
+                     run + ["--masks", str(tmp_path / "masks"), "--out", str(tmp_path / "o4")])
   assert not any(p.startswith("o") for p in os.listdir(tmp_path))  # nothing half-written
 
 
@@ -153,8 +163,7 @@ def test_without_checkpoint_dgan_uses_the_shipped_model(tmp_path, capsys):
   frames, masks = clip(4, height=32, width=48, seed=7)
   args = ["remove", *frame_folder(tmp_path, frames, masks), "--out", str(tmp_path / "out")]
   if not os.path.exists(default_model.ASSET):  # not built yet (`make train-default`)
-    with pytest.raises(SystemExit, match="shipped model is missing"):
-      main(args)
+    assert_input_error(capsys, "shipped model is missing", args)
     assert not os.path.exists(tmp_path / "out")
     return
   assert main(args) == 0
@@ -185,7 +194,8 @@ def test_automatic_masks_remove_a_walker(tmp_path, online):
   assert err(result) < err(video.frames)
 
 
-def test_checkpoint_whose_prior_setting_differs_from_the_config_is_named(checkpoint, tmp_path):
+def test_checkpoint_whose_prior_setting_differs_from_the_config_is_named(checkpoint, tmp_path,
+                                                                       capsys):
   """A prior='none' checkpoint asked to run as a prior model: one line naming the layer."""
   from dgan_jax.train.checkpoint import CheckpointError
   with pytest.raises(CheckpointError, match=r"encoder.*conv_0.*kernel.*\(3, 3, 4, \d+\) vs config \(3, 3, 8"):
@@ -194,6 +204,5 @@ def test_checkpoint_whose_prior_setting_differs_from_the_config_is_named(checkpo
   args = frame_folder(tmp_path, *clip(2, 64, 64)) + [
       "--checkpoint", checkpoint, "--out", str(tmp_path / "o"), "--config=configs/tiny.py",
       "--config.model.blocks=1", "--config.model.prior=propagation"]
-  with pytest.raises(SystemExit, match=r"dgan remove: error: .*does not fit the config"):
-    main(["remove"] + args)
+  assert_input_error(capsys, r"does not fit the config", ["remove"] + args)
   assert not os.path.exists(tmp_path / "o")

@@ -27,7 +27,7 @@ def _train_py(*args, tmp_path):
 def test_train_py_reports_bad_overrides_without_a_traceback(override, message, tmp_path):
   result = _train_py("--config=configs/tiny.py", override, tmp_path=tmp_path)
   assert result.returncode == 2
-  assert "train.py: error:" in result.stderr and message in result.stderr
+  assert "dgan train: error:" in result.stderr and message in result.stderr
   assert "Traceback" not in result.stderr
   assert not os.path.exists(tmp_path / "w")
 

@@ -5,10 +5,12 @@ from __future__ import annotations
 import logging
 import os
 
+from dgan_jax.errors import InputError
+
 log = logging.getLogger("dgan_jax.data")
 
 
-class DataError(ValueError):
+class DataError(InputError):
   """A dataset file or folder that cannot be used (corrupt, missing, wrong size or depth).
 
   Attributes:
@@ -27,6 +29,6 @@ class DataError(ValueError):
 
 
 def check_on_error(on_error: str) -> None:
-  """Raises ValueError unless `on_error` is one of the two policies."""
+  """Raises InputError unless `on_error` is one of the two policies."""
   if on_error not in ("raise", "skip"):
-    raise ValueError(f"data.on_error must be 'raise' or 'skip', got {on_error!r}")
+    raise InputError(f"data.on_error must be 'raise' or 'skip', got {on_error!r}")

@@ -30,6 +30,7 @@ import numpy as np
 from dgan_jax.data import masks as masks_lib
 from dgan_jax.data import readers, sampling
 from dgan_jax.data.errors import DataError, check_on_error, log
+from dgan_jax.errors import InputError
 
 _FORMATS = ("youtube_vos", "davis", "frames")
 _MAX_SKIPS_IN_A_ROW = 1000  # then the data is broken beyond skipping: stop instead of spinning
@@ -65,13 +66,13 @@ class ClipSpec:
     """Reads and checks the config; raises ValueError on values that cannot work."""
     d = config.data
     if d.sampling not in ("sttn", "eq10", "consecutive"):
-      raise ValueError(
+      raise InputError(
           f"data.sampling must be 'sttn', 'eq10' or 'consecutive', got {d.sampling!r}")
     if d.sampling == "eq10" and d.num_neighbors + d.num_refs != d.num_frames:
-      raise ValueError(f"data.sampling='eq10' makes clips of data.num_neighbors + data.num_refs = "
+      raise InputError(f"data.sampling='eq10' makes clips of data.num_neighbors + data.num_refs = "
                        f"{d.num_neighbors + d.num_refs} frames but data.num_frames={d.num_frames}")
     if d.mask_source not in ("random", "objects", "mix"):
-      raise ValueError(
+      raise InputError(
           f"data.mask_source must be 'random', 'objects' or 'mix', got {d.mask_source!r}")
     check_on_error(d.on_error)
     return cls(num_frames=d.num_frames, height=config.model.height, width=config.model.width,
@@ -95,7 +96,7 @@ def open_dataset(config, root: str, split: str):
     return readers.DAVIS(root, split, config.data.davis_resolution)
   if fmt == "frames":
     return readers.FrameFolders(root)
-  raise ValueError(f"data.format must be one of {_FORMATS}, got {fmt!r}")
+  raise InputError(f"data.format must be one of {_FORMATS}, got {fmt!r}")
 
 
 def index_videos(dataset, spec: ClipSpec) -> list[readers.ImageFolderVideo]:
@@ -359,10 +360,10 @@ def train_iterator(config, *, root: str, seed: int, process_index: int = 0,
   """
   spec = ClipSpec.from_config(config)
   if config.train.batch_size % process_count:
-    raise ValueError(f"train.batch_size={config.train.batch_size} is not divisible by "
+    raise InputError(f"train.batch_size={config.train.batch_size} is not divisible by "
                      f"{process_count} processes")
   if not 0 <= seed < 2 ** 31:
-    raise ValueError(f"seed must be in [0, 2**31), got {seed}")
+    raise InputError(f"seed must be in [0, 2**31), got {seed}")
   datasets = [open_dataset(config, r, config.data.split) for r in (root, *config.data.extra_roots)]
   videos = [v for dataset in datasets for v in index_videos(dataset, spec)]
   dataset = " + ".join(repr(d) for d in datasets)

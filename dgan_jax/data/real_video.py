@@ -49,6 +49,7 @@ from tqdm import tqdm
 
 from dgan_jax.data.atomic import write_split_atomically
 from dgan_jax.data.errors import DataError
+from dgan_jax.errors import InputError
 
 _VERSION = 1
 PACKAGE = "opencv-doc"
@@ -350,9 +351,9 @@ def write_dataset(out: str, source: str | None = None, size=DEFAULT_SIZE,
   """
   width, height = int(size[0]), int(size[1])
   if width < 16 or height < 16:
-    raise ValueError(f"size {width}x{height} is too small (at least 16x16)")
+    raise InputError(f"size {width}x{height} is too small (at least 16x16)")
   if max_frames < MIN_CLIP_FRAMES:
-    raise ValueError(f"max_frames {max_frames} is under the shortest clip kept ({MIN_CLIP_FRAMES})")
+    raise InputError(f"max_frames {max_frames} is under the shortest clip kept ({MIN_CLIP_FRAMES})")
   splits = splits or SPLITS
   paths = obtain_videos(source, [n for names in splits.values() for n in names])
   return {split: write_split(out, split, {n: paths[n] for n in names}, (width, height),

@@ -34,6 +34,7 @@ from tqdm import tqdm
 
 from dgan_jax.data.atomic import write_split_atomically
 from dgan_jax.data.errors import DataError
+from dgan_jax.errors import InputError
 
 _VERSION = 1
 _PHOTOS = ("astronaut", "coffee", "chelsea", "rocket")  # RGB photographs in skimage.data
@@ -418,9 +419,9 @@ def write_dataset(out: str, *, videos: int, frames: int, size: tuple[int, int], 
   """
   width, height = int(size[0]), int(size[1])
   if videos < 1 or frames < 1:
-    raise ValueError(f"need at least one video and one frame, got videos={videos} frames={frames}")
+    raise InputError(f"need at least one video and one frame, got videos={videos} frames={frames}")
   if width < 16 or height < 16:
-    raise ValueError(f"size {width}x{height} is too small (at least 16x16)")
+    raise InputError(f"size {width}x{height} is too small (at least 16x16)")
   split_dir = os.path.join(out, split)
   if os.path.exists(split_dir) and _read_info(split_dir) is None:
     raise DataError(split_dir, "exists and was not written by `dgan synth`; not overwriting it")

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 from typing import Sequence
 
 from dgan_jax.train.logging import METRICS_FILE
+from dgan_jax.errors import InputError
 
 
 def collect_workdirs(specs: Sequence[str]) -> dict[str, str]:
@@ -30,24 +30,21 @@ def collect_workdirs(specs: Sequence[str]) -> dict[str, str]:
       runs = sorted(d for d in os.listdir(spec)
                     if os.path.isfile(os.path.join(spec, d, METRICS_FILE)))
       if not runs:
-        raise ValueError(f"{spec}: neither a training workdir nor a folder of them "
+        raise InputError(f"{spec}: neither a training workdir nor a folder of them "
                          f"(no {METRICS_FILE})")
       workdirs.update({d: os.path.join(spec, d) for d in runs})
     else:
-      raise ValueError(f"{spec}: no such workdir (or LABEL=WORKDIR)")
+      raise InputError(f"{spec}: no such workdir (or LABEL=WORKDIR)")
   return workdirs
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-  from dgan_jax.eval import figures
-  p = argparse.ArgumentParser(prog="eval.py curves", description=__doc__.splitlines()[0])
+def add_arguments(p: argparse.ArgumentParser) -> None:
+  """The flags of `dgan curves` (and `eval.py curves`)."""
   p.add_argument("runs", nargs="+", help="LABEL=WORKDIR, a workdir, or a sweep workdir")
   p.add_argument("--out", required=True, help="the PNG to write")
   p.add_argument("--metric", default="eval/hole_l1", help="a metrics.jsonl key (eval_x = eval/x)")
-  args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
-  try:
-    print(figures.learning_curves(collect_workdirs(args.runs), args.out, args.metric))
-  except ValueError as e:
-    print(f"eval.py curves: error: {e}", file=sys.stderr)
-    return 2
-  return 0
+
+
+def curves_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
+  from dgan_jax.eval import figures
+  print(figures.learning_curves(collect_workdirs(args.runs), args.out, args.metric))

@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from dgan_jax.errors import InputError
 
 
 def _save(fig, path: str) -> str:
@@ -180,10 +181,10 @@ def learning_curves(workdirs: dict, out_png: str, metric: str = "eval_hole_l1") 
   fig, ax = plt.subplots(figsize=(6.5, 4))
   for label, workdir in workdirs.items():
     if not os.path.isfile(os.path.join(workdir, METRICS_FILE)):
-      raise ValueError(f"{workdir}: no {METRICS_FILE} (not a training workdir)")
+      raise InputError(f"{workdir}: no {METRICS_FILE} (not a training workdir)")
     points = sorted((r["step"], r[key]) for r in read_metrics(workdir) if key in r)
     if not points:
-      raise ValueError(f"{os.path.join(workdir, METRICS_FILE)}: no {key!r} records")
+      raise InputError(f"{os.path.join(workdir, METRICS_FILE)}: no {key!r} records")
     steps, values = zip(*points)
     ax.plot(steps, values, "o-" if len(points) < 30 else "-", ms=3, label=label)
   ax.set_xlabel("training step")

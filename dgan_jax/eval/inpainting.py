@@ -41,6 +41,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dgan_jax.eval import metrics, orb, protocol
+from dgan_jax.errors import InputError
 
 BASELINES = protocol.BASELINES
 DEFAULT_METHODS = BASELINES + ("dgan",)
@@ -108,7 +109,7 @@ def read_video_file(path: str, max_frames: int) -> np.ndarray:
     frames.append(np.ascontiguousarray(bgr[..., ::-1]))
   capture.release()
   if not frames:
-    raise ValueError(f"{path}: OpenCV decodes no frame of this video")
+    raise InputError(f"{path}: OpenCV decodes no frame of this video")
   return np.stack(frames)
 
 
@@ -135,7 +136,7 @@ def load_sequences(data: str, split: str = "valid", max_frames: int = 200, seed:
     return load_youtube_vos(data, split, max_frames, seed, max_videos)
   if os.path.isdir(data) and _video_files(data):
     return load_video_files(_video_files(data), max_frames, seed, max_videos)
-  raise ValueError(f"{data}: neither a TUM sequence (rgb.txt), a YouTube-VOS-layout root "
+  raise InputError(f"{data}: neither a TUM sequence (rgb.txt), a YouTube-VOS-layout root "
                    f"({split}/JPEGImages), a video file nor a folder of video files")
 
 
@@ -149,7 +150,7 @@ def load_dgan(checkpoint: str, config_args: Sequence[str] = ()):
   """
   from dgan_jax.removal.command import resolve_model
   if not os.path.exists(checkpoint):
-    raise ValueError(f"{checkpoint}: no such checkpoint or workdir")
+    raise InputError(f"{checkpoint}: no such checkpoint or workdir")
   return resolve_model("dgan", checkpoint, list(config_args), None, None)
 
 
@@ -166,9 +167,9 @@ def parse_models(specs: Sequence[str]) -> dict[str, str]:
     label, sep, checkpoint = spec.partition("=")
     label = label.strip()
     if not sep or not label or not checkpoint:
-      raise ValueError(f"--model wants LABEL=CHECKPOINT, got {spec!r}")
+      raise InputError(f"--model wants LABEL=CHECKPOINT, got {spec!r}")
     if label in BASELINES or label in models or "," in label:
-      raise ValueError(f"--model label {label!r} is a baseline's name, repeated or has a comma")
+      raise InputError(f"--model label {label!r} is a baseline's name, repeated or has a comma")
     models[label] = checkpoint
   return models
 
@@ -183,12 +184,12 @@ def resolve_methods(methods: Sequence[str], checkpoint: str | None,
   models = dict(models)
   if checkpoint:
     if "dgan" in models:
-      raise ValueError("give the dgan checkpoint once: --checkpoint or --model dgan=..., not both")
+      raise InputError("give the dgan checkpoint once: --checkpoint or --model dgan=..., not both")
     models["dgan"] = checkpoint
   rows = list(dict.fromkeys(methods)) + [m for m in models if m not in methods]
   unknown = [m for m in rows if m not in BASELINES and m not in models and m != "dgan"]
   if unknown:
-    raise ValueError(f"unknown method(s) {unknown}; choose from {DEFAULT_METHODS} or --model "
+    raise InputError(f"unknown method(s) {unknown}; choose from {DEFAULT_METHODS} or --model "
                      "labels")
   wanted = {m: models.get(m) for m in rows if m not in BASELINES}
   return rows, wanted
@@ -223,7 +224,7 @@ def sequence_metrics(completed: np.ndarray, seq: EvalSequence) -> dict[str, floa
     kp_pred += orb.keypoints_in_mask(pred, mask)
     pixels += int(mask.sum())
   if not per_frame:
-    raise ValueError(f"sequence {seq.name}: no frame has a mask; nothing to evaluate")
+    raise InputError(f"sequence {seq.name}: no frame has a mask; nothing to evaluate")
   result = {k: _sequence_mean(k, [f[k] for f in per_frame]) for k in METRIC_KEYS}
   n = len(per_frame)
   result.update(frames=n, occluded_pixels=pixels / n, orb_kp_truth=kp_truth / n,
@@ -373,11 +374,13 @@ def run(data: str, out: str, methods: Sequence[str] = DEFAULT_METHODS,
   return rows
 
 
-def build_parser() -> argparse.ArgumentParser:
-  p = argparse.ArgumentParser(
-      prog="eval.py", description="Inpainting metrics of Dynamic-GAN and baselines (Table I, "
-      "Fig. 2-4). Config: --config=FILE and --config.key=value overrides (default: each "
-      "checkpoint's config.json). `eval.py curves --help`: training curves.")
+DESCRIPTION = ("Inpainting metrics of Dynamic-GAN and baselines (Table I, Fig. 2-4). Config: "
+               "--config=FILE and --config.key=value overrides (default: each checkpoint's "
+               "config.json). `dgan curves --help`: training curves.")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+  """The flags of `dgan eval` (and `eval.py`)."""
   p.add_argument("--checkpoint", default=None,
                  help="the 'dgan' row's checkpoint or workdir (default: the shipped model)")
   p.add_argument("--model", action="append", default=[], metavar="LABEL=CHECKPOINT",
@@ -393,22 +396,17 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--seed", type=int, default=0, help="random masks (video-completion protocol)")
   p.add_argument("--dilate", type=int, default=protocol.DILATE,
                  help="grow the evaluation mask (3x3 cross iterations) for every method alike")
-  return p
+
+
+def eval_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
+  """`dgan eval`: the parsed flags to `run`."""
+  methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+  run(args.data, args.out, methods, args.checkpoint, config_args, args.split, args.max_frames,
+      args.max_videos, args.seed, parse_models(args.model), args.dilate)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-  from dgan_jax.config import ConfigError, split_config_args
+  """`eval.py ARGS` is `dgan eval ARGS`; `eval.py curves ARGS` is `dgan curves ARGS`."""
+  from dgan_jax import cli
   argv = list(sys.argv[1:] if argv is None else argv)
-  if argv[:1] == ["curves"]:
-    from dgan_jax.eval import curves
-    return curves.main(argv[1:])
-  try:
-    config_args, rest = split_config_args(argv)
-    args = build_parser().parse_args(rest)
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    run(args.data, args.out, methods, args.checkpoint, config_args, args.split, args.max_frames,
-        args.max_videos, args.seed, parse_models(args.model), args.dilate)
-  except (ConfigError, ValueError) as e:
-    print(f"eval.py: error: {e}", file=sys.stderr)
-    return 2
-  return 0
+  return cli.main(argv if argv[:1] == ["curves"] else ["eval", *argv])

@@ -25,6 +25,7 @@ import numpy as np
 
 from dgan_jax.data import masks as mask_lib
 from dgan_jax.eval import baselines
+from dgan_jax.errors import InputError
 
 DILATE = 0
 BASELINES = ("telea", "ns", "temporal", "propagate")
@@ -33,7 +34,7 @@ BASELINES = ("telea", "ns", "temporal", "propagate")
 def evaluation_masks(masks: np.ndarray, dilate: int = DILATE) -> np.ndarray:
   """The mask every method gets and the metrics use: bool (T, H, W), grown by `dilate`."""
   if dilate < 0:
-    raise ValueError(f"dilate must be >= 0, got {dilate}")
+    raise InputError(f"dilate must be >= 0, got {dilate}")
   return mask_lib.dilate(np.asarray(masks, bool), dilate)
 
 
@@ -73,7 +74,7 @@ def _run(method: str, frames: np.ndarray, masks: np.ndarray, model) -> np.ndarra
     return baselines.temporal_median(frames, masks)
   if method == "propagate":
     return propagate(frames, masks)
-  raise ValueError(f"unknown method {method!r}; choose from {BASELINES} or a dgan model")
+  raise InputError(f"unknown method {method!r}; choose from {BASELINES} or a dgan model")
 
 
 def complete(method: str, frames: np.ndarray, masks: np.ndarray, model=None) -> np.ndarray:

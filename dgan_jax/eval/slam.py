@@ -29,6 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dgan_jax.eval import tum
+from dgan_jax.errors import InputError
 
 METHODS = ("clean", "dynamic", "masked", "telea", "temporal", "dgan")
 VOCAB_ENV = "PYORBSLAM3_VOCAB"
@@ -179,7 +180,7 @@ def complete_rgb(method: str, rgb, masks, config=None, variables=None) -> np.nda
   if method == "dgan":
     from dgan_jax import removal
     return removal.complete_frames(config, variables, rgb, masks)
-  raise ValueError(f"unknown method {method!r}; choose from {METHODS}")
+  raise InputError(f"unknown method {method!r}; choose from {METHODS}")
 
 
 def write_method_sequence(seq: tum.TumSequence, method: str, rgb, depth, masks, out: str) -> str:
@@ -247,14 +248,14 @@ def slam_eval(data: str, out: str, methods, config=None, variables=None) -> list
   methods = list(methods)
   unknown = [m for m in methods if m not in METHODS]
   if unknown:
-    raise ValueError(f"unknown method(s) {unknown}; choose from {METHODS}")
+    raise InputError(f"unknown method(s) {unknown}; choose from {METHODS}")
   seq = tum.read_sequence(data)
   if not seq.has_masks:
     raise tum.TumFormatError(f"{os.path.join(seq.root, 'masks.txt')}: slam-eval needs masks")
   if "clean" in methods and not seq.has_clean:
     methods.remove("clean")  # real sequences have no occluder-free version
   if "dgan" in methods and variables is None:
-    raise ValueError("method 'dgan' needs --checkpoint")
+    raise InputError("method 'dgan' needs --checkpoint")
   os.makedirs(out, exist_ok=True)
   camera = read_camera(seq.root)
   vocab_file = vocabulary_file(out)

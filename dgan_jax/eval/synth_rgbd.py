@@ -25,6 +25,7 @@ from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from dgan_jax.eval import tum
+from dgan_jax.errors import InputError
 
 WIDTH, HEIGHT = 640, 480
 FPS = 30.0
@@ -241,9 +242,9 @@ def write_sequence(out: str, *, frames: int, seed: int = 0, max_coverage: float 
     ValueError: frames < 2 or max_coverage outside [0, 1].
   """
   if frames < 2:
-    raise ValueError(f"--frames must be at least 2, got {frames}")
+    raise InputError(f"--frames must be at least 2, got {frames}")
   if not 0.0 <= max_coverage <= 1.0:
-    raise ValueError(f"--max-coverage must be in [0, 1], got {max_coverage}")
+    raise InputError(f"--max-coverage must be in [0, 1], got {max_coverage}")
   names = {p.texture for p in ROOM} | set(PERSON_TEXTURES)
   textures = {name: load_texture(name) for name in names}
   position, rotation = camera_trajectory(frames, seed)

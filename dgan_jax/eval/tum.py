@@ -21,12 +21,14 @@ import tempfile
 import cv2
 import numpy as np
 
+from dgan_jax.errors import InputError
+
 DEPTH_SCALE = 5000.0  # raw depth units per metre
 MAX_DIFFERENCE = 0.02  # seconds
 FR3_INTRINSICS = {"fx": 535.4, "fy": 539.2, "cx": 320.1, "cy": 247.6}
 
 
-class TumFormatError(ValueError):
+class TumFormatError(InputError):
   """A TUM folder or file that is missing, malformed, or cannot be associated."""
 
 

@@ -23,6 +23,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dgan_jax.eval import orb
+from dgan_jax.errors import InputError
 
 DESCRIPTOR_BYTES = 32
 SCORING_L1 = 0
@@ -50,12 +51,12 @@ def folder_images(folder: str) -> list[np.ndarray]:
   paths = sorted(p for ext in ("png", "jpg", "jpeg") for p in
                  glob.glob(os.path.join(folder, "**", f"*.{ext}"), recursive=True))
   if not paths:
-    raise ValueError(f"{folder}: no .png/.jpg images for the vocabulary")
+    raise InputError(f"{folder}: no .png/.jpg images for the vocabulary")
   images = []
   for path in paths:
     image = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
     if image is None:
-      raise ValueError(f"{path}: not a readable image")
+      raise InputError(f"{path}: not a readable image")
     images.append(image)
   return images
 
@@ -155,12 +156,12 @@ def build_vocabulary(images: list[np.ndarray], out: str, *, k: int = 10, levels:
     {'images', 'descriptors', 'nodes', 'words'}.
   """
   if not 2 <= k <= 20 or not 1 <= levels <= 10:
-    raise ValueError(f"DBoW2 needs 2 <= k <= 20 and 1 <= L <= 10, got k={k}, L={levels}")
+    raise InputError(f"DBoW2 needs 2 <= k <= 20 and 1 <= L <= 10, got k={k}, L={levels}")
   per_image = [orb.descriptors(image, features_per_image) for image in
                tqdm(images, desc="ORB descriptors", unit="image")]
   per_image = [d for d in per_image if d is not None and len(d)]
   if not per_image:
-    raise ValueError("no ORB descriptors in the vocabulary images (all blank?)")
+    raise InputError("no ORB descriptors in the vocabulary images (all blank?)")
   descriptors = np.concatenate(per_image)
   image_of = np.concatenate([np.full(len(d), i) for i, d in enumerate(per_image)])
   nodes = build_tree(unpack_bits(descriptors), k, levels, seed)

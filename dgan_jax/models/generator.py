@@ -24,6 +24,7 @@ import ml_collections
 
 from dgan_jax.models.attention import TransformerBlock
 from dgan_jax.models.layers import conv3x3, leaky_relu, upsample2x_align_corners
+from dgan_jax.errors import InputError
 
 FEATURE_STRIDE = 4  # two stride-2 encoder convs
 
@@ -39,7 +40,7 @@ def check_input_size(size: tuple[int, int], patch_sizes: Sequence[tuple[int, int
   mh = FEATURE_STRIDE * math.lcm(*[ph for _, ph in patch_sizes])
   mw = FEATURE_STRIDE * math.lcm(*[pw for pw, _ in patch_sizes])
   if height <= 0 or width <= 0 or height % mh or width % mw:
-    raise ValueError(
+    raise InputError(
         f"input size (height={height}, width={width}) does not fit patch_sizes (w, h) = "
         f"{[tuple(p) for p in patch_sizes]}: every patch must tile the 1/{FEATURE_STRIDE} feature "
         f"map, so height must be a multiple of {mh} (e.g. {mh}, {2 * mh}) and width a multiple "

@@ -17,12 +17,14 @@ import sys
 
 import ml_collections
 
+from dgan_jax.errors import InputError
+
 ASSET = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets",
                      "default_model.safetensors")
 RECIPE = "make train-default"
 
 
-class DefaultModelError(ValueError):
+class DefaultModelError(InputError):
   """The shipped model file is missing or unreadable."""
 
 

@@ -1,5 +1,3 @@
-"""The error of object removal's inputs."""
+"""The error of object removal's inputs: the project's one input-error class."""
 
-
-class InputError(ValueError):
-  """Frames, masks or an output path that removal cannot use (the message names the file)."""
+from dgan_jax.errors import InputError  # noqa: F401  (re-exported: removal's modules import it here)

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from dgan_jax.errors import InputError
+
 FETCH_COMMAND = "dgan fetch-models"
 
 
-class SegmentationError(ValueError):
+class SegmentationError(InputError):
   """Input that a segmenter cannot use (a frame of the wrong type, a bad model, bad options)."""
 
 

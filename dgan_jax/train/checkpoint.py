@@ -17,10 +17,11 @@ import ml_collections
 import numpy as np
 import orbax.checkpoint as ocp
 
+from dgan_jax.errors import InputError
 from dgan_jax.info import abstract_variables
 
 
-class CheckpointError(ValueError):
+class CheckpointError(InputError):
   """A checkpoint that is missing, unreadable, or does not fit the config."""
 
 

@@ -23,6 +23,7 @@ from dgan_jax.models import generator_from_config
 from dgan_jax.train import logging as train_logging
 from dgan_jax.train import step as train_step_lib
 from dgan_jax.train import workdir_checkpoint
+from dgan_jax.errors import InputError
 
 EVAL_BATCH = 4  # clips per generator call in the held-out evaluation
 
@@ -224,9 +225,9 @@ def check_train_config(train_cfg: ml_collections.ConfigDict) -> None:
   """Raises ValueError for step counts and intervals that cannot work (before compiling)."""
   for key in ("steps", "log_every", "ckpt_every", "sample_every", "keep_checkpoints"):
     if int(train_cfg[key]) < 1:
-      raise ValueError(f"train.{key} must be >= 1, got {train_cfg[key]}")
+      raise InputError(f"train.{key} must be >= 1, got {train_cfg[key]}")
   if train_cfg.eval_clips < 0:
-    raise ValueError(f"train.eval_clips must be >= 0, got {train_cfg.eval_clips}")
+    raise InputError(f"train.eval_clips must be >= 0, got {train_cfg.eval_clips}")
 
 
 def train(config: ml_collections.ConfigDict, workdir: str, *,
