@@ -21,11 +21,11 @@ $(STAMP): pyproject.toml
 
 # Removal with the shipped model beside Telea and propagation on a synthetic clip (< 1 CPU-minute).
 demo: install
-	$(BIN)/python -m dgan_jax.demo --out demo_out
+	$(BIN)/python -m dgan_jax.cli demo --out demo_out
 
 # The from-scratch training demo: synthetic data, 180 tiny-config steps, eval vs Telea, export.
 train-demo: install
-	$(BIN)/python -m dgan_jax.train_demo --workdir demo_out/train
+	$(BIN)/python -m dgan_jax.cli train-demo --workdir demo_out/train
 
 test: install
 	$(BIN)/python -m pytest -q -n 2 -m "not slow" tests

@@ -132,7 +132,7 @@ def torch_runner(config, params, x, k, windows):
 
 def load_variables(config, checkpoint: str | None, seed: int) -> dict:
   if checkpoint:
-    from dgan_jax.train.checkpoint import load_model_variables
+    from dgan_jax.checkpoints import load_model_variables
     return generator_variables(load_model_variables(checkpoint, config))
   m = config.model
   x = np.zeros((1, 2, m.height, m.width, 3), np.float32)

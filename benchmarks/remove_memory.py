@@ -57,7 +57,7 @@ def random_checkpoint(path: str, config_file: str, overrides: list[str]) -> str:
   import jax
   from dgan_jax.config import config_from_file
   from dgan_jax.models import example_inputs, generator_from_config
-  from dgan_jax.train.checkpoint import save_model_checkpoint
+  from dgan_jax.checkpoints import save_model_checkpoint
   config = config_from_file(config_file, *overrides)
   m = config.model
   g_vars = generator_from_config(m).init(jax.random.key(0), **example_inputs(m, frames=2))

@@ -17,7 +17,7 @@ import json
 import sys
 from typing import Sequence
 
-from dgan_jax.config import ConfigError, load_config, split_config_args
+from dgan_jax.config import load_config, parse_size, split_config_args
 from dgan_jax.errors import InputError
 
 
@@ -132,21 +132,6 @@ def _cmd_segment(args, config_args):
 def _cmd_segment_eval(args, config_args):
   from dgan_jax.segmentation import metrics
   metrics.segment_eval_cli(args)
-
-
-def parse_size(text: str) -> tuple[int, int]:
-  """'WIDTHxHEIGHT' -> (width, height): the one parser of every command's --size.
-
-  Raises:
-    ConfigError: anything else (reported in one line by `main`).
-  """
-  try:
-    w, h = (int(v) for v in text.lower().split("x"))
-  except ValueError:
-    raise ConfigError(f"--size must look like WIDTHxHEIGHT (e.g. 64x64), got {text!r}") from None
-  if w <= 0 or h <= 0:
-    raise ConfigError(f"--size must be positive, got {text!r}")
-  return w, h
 
 
 def _eval_arguments(p):
@@ -281,7 +266,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                      description="--config=FILE is optional (default: the checkpoint's "
                      "config.json).")
   p.add_argument("--checkpoint", required=True, help="model checkpoint or training workdir")
-  p.add_argument("--to", required=True, choices=("torch", "safetensors", "onnx"))
+  p.add_argument("--to", required=True, choices=("torch", "safetensors", "onnx"))  # exporters.FORMATS
   p.add_argument("--out", required=True)
   p.set_defaults(func=_cmd_export)
 

@@ -47,6 +47,21 @@ def split_config_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
   return config_args, rest
 
 
+def parse_size(text: str) -> tuple[int, int]:
+  """'WIDTHxHEIGHT' -> (width, height): the one parser of every command's --size.
+
+  Raises:
+    ConfigError: anything else (reported in one line by `dgan_jax.cli.main`).
+  """
+  try:
+    w, h = (int(v) for v in text.lower().split("x"))
+  except ValueError:
+    raise ConfigError(f"--size must look like WIDTHxHEIGHT (e.g. 64x64), got {text!r}") from None
+  if w <= 0 or h <= 0:
+    raise ConfigError(f"--size must be positive, got {text!r}")
+  return w, h
+
+
 def load_config(config_args: Sequence[str]) -> ml_collections.ConfigDict:
   """Builds the locked config from `--config=FILE[:ARG]` and `--config.key=value` arguments.
 

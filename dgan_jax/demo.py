@@ -1,6 +1,6 @@
 """`make demo`: remove walking people from a synthetic clip with the shipped model, beside baselines.
 
-`python -m dgan_jax.demo [--out demo_out] [--frames 40] [--size 128x128] [--seed 3]` renders one
+`dgan demo [--out demo_out] [--frames 40] [--size 128x128] [--seed 3]` renders one
 clip of person-like walkers over a photographed scene under camera motion
 (`dgan_jax.data.synthetic`, with its clean background and object masks), fills the masks with
 Telea (`cv2.inpaint`), the propagation stage alone and the shipped dgan model
@@ -20,7 +20,6 @@ import argparse
 import json
 import logging
 import os
-import sys
 import time
 import warnings
 from typing import Sequence
@@ -193,7 +192,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def demo_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
-  from dgan_jax.cli import parse_size
+  from dgan_jax.config import parse_size
   quiet()
   results = run_demo(args.out, args.frames, parse_size(args.size), args.seed, load_model(args.model))
   print_table(results)
@@ -202,12 +201,3 @@ def demo_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
     written.insert(0, "removed.mp4")
   print("wrote " + ", ".join(os.path.join(args.out, name) for name in written))
 
-
-def main(argv: Sequence[str] | None = None) -> int:
-  """`python -m dgan_jax.demo ARGS` is `dgan demo ARGS`."""
-  from dgan_jax import cli
-  return cli.main(["demo", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-  sys.exit(main())

@@ -8,20 +8,11 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from dgan_jax.models import discriminator_from_config, example_inputs, generator_from_config
+from dgan_jax.models import abstract_variables, example_inputs, generator_from_config
 
 
 def count_params(tree) -> int:
   return int(sum(x.size for x in jax.tree.leaves(tree)))
-
-
-def abstract_variables(config: ml_collections.ConfigDict, frames: int = 2):
-  """Shapes of the generator and discriminator variables, without allocating or computing them."""
-  m = config.model
-  inputs = example_inputs(m, frames=frames, size=(m.height, m.width), shapes_only=True)
-  g_vars = jax.eval_shape(lambda kw: generator_from_config(m).init(jax.random.key(0), **kw), inputs)
-  d_vars = jax.eval_shape(discriminator_from_config(m).init, jax.random.key(0), inputs["frames"])
-  return g_vars, d_vars
 
 
 def generator_flops(config: ml_collections.ConfigDict, frames: int, batch: int = 1) -> float:

@@ -14,7 +14,6 @@ import csv
 import io
 import os
 import runpy
-import sys
 from typing import Any, Callable, Sequence
 
 import ml_collections
@@ -129,7 +128,3 @@ def sweep_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
   with open(md) as f:
     print(f.read())
 
-
-if __name__ == "__main__":  # `python -m dgan_jax.sweep ...` is `dgan sweep ...`
-  from dgan_jax import cli
-  sys.exit(cli.main(["sweep", *sys.argv[1:]]))

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from typing import Sequence
 
 import numpy as np
@@ -23,8 +22,8 @@ DEMO_STEPS = 180  # about three minutes of a 2-core CPU at the tiny size (~1 s/s
 
 def telea_hole_l1(clips: dict) -> float:
   """Telea (cv2.inpaint) on each held-out clip, scored like the network."""
-  from dgan_jax.eval.baselines import telea
-  from dgan_jax.train.logging import to_uint8
+  from dgan_jax.removal.baselines import telea
+  from dgan_jax.metrics_log import to_uint8
   from dgan_jax.train.loop import hole_l1_01
   target01 = (clips.get("clean", clips["frames"]) + 1.0) / 2.0
   preds = [telea(to_uint8(frames), masks[..., 0] > 0.5).astype(np.float64) / 255.0
@@ -35,7 +34,8 @@ def telea_hole_l1(clips: dict) -> float:
 def run_demo(config, workdir: str) -> dict:
   """Trains in `workdir` and returns {'step_0', 'final', 'telea'} held-out hole L1 (0..1)."""
   from dgan_jax import parallel
-  from dgan_jax.train import loop, step, workdir_checkpoint
+  from dgan_jax.checkpoints import training as workdir_checkpoint
+  from dgan_jax.train import loop, step
   os.makedirs(workdir, exist_ok=True)
   root = loop.dataset_root(config, workdir)
   clips = loop.load_eval_clips(config, root)
@@ -84,19 +84,20 @@ def export_and_check(config, workdir: str) -> dict:
     {'safetensors': path, 'onnx': path, 'onnx_max_abs_diff': float} on one held-out clip.
   """
   try:
+    import onnx  # noqa: F401  (what the ONNX export needs)
     import onnxruntime
-    from dgan_jax.export.exporters import export_safetensors
-    from dgan_jax.export.onnx_export import export_onnx
+    from dgan_jax.export import exporters
   except ImportError as e:  # the `export` extra is not installed
     print(f"export skipped: {e} (pip install -e '.[export]')")
     return {}
   from dgan_jax.demo import quiet
   quiet()  # again: importing torch resets its loggers' levels
-  from dgan_jax.train import loop, workdir_checkpoint
+  from dgan_jax.checkpoints import training as workdir_checkpoint
+  from dgan_jax.train import loop
   variables = workdir_checkpoint.load_model_variables_from_workdir(workdir, config)
   out = os.path.join(workdir, "export")
-  st_path = export_safetensors(variables, os.path.join(out, "dgan.safetensors"), config)
-  onnx_path = export_onnx(config, variables["generator"]["params"], os.path.join(out, "dgan.onnx"))
+  st_path = exporters.export(variables, config, "safetensors", os.path.join(out, "dgan.safetensors"))
+  onnx_path = exporters.export(variables, config, "onnx", os.path.join(out, "dgan.onnx"))
   clips = loop.load_eval_clips(config, loop.dataset_root(config, workdir))
   frames, masks = clips["frames"][:1], clips["masks"][:1]
   jax_pred = loop.predict(config, variables["generator"]["params"], {"frames": frames, "masks": masks})
@@ -109,7 +110,3 @@ def export_and_check(config, workdir: str) -> dict:
   print(f"onnxruntime vs JAX on a held-out clip: max |diff| = {diff:.2e}")
   return {"safetensors": st_path, "onnx": onnx_path, "onnx_max_abs_diff": diff}
 
-
-if __name__ == "__main__":  # `python -m dgan_jax.train_demo ...` is `dgan train-demo ...`
-  from dgan_jax import cli
-  sys.exit(cli.main(["train-demo", *sys.argv[1:]]))

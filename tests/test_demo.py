@@ -6,7 +6,7 @@ import os
 import cv2
 import numpy as np
 
-from dgan_jax import demo
+from dgan_jax import cli, demo
 from removal_helpers import prior_config, zero_correction_generator
 
 
@@ -35,7 +35,7 @@ def test_demo_scores_are_hole_l1_and_psnr_against_the_clean_background():
 
 
 def test_demo_without_the_model_file_still_runs_the_baselines(tmp_path, capsys):
-  assert demo.main(["--out", str(tmp_path / "out"), "--frames", "5", "--size", "64x48",
+  assert cli.main(["demo", "--out", str(tmp_path / "out"), "--frames", "5", "--size", "64x48",
                     "--model", str(tmp_path / "absent.safetensors")]) == 0
   printed = capsys.readouterr().out
   assert "dgan skipped" in printed and "absent.safetensors" in printed and "propagate" in printed

@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from dgan_jax import cli
 from dgan_jax.config import config_from_file
 from dgan_jax.eval import inpainting
 from dgan_jax.models import discriminator_from_config, generator_from_config
-from dgan_jax.train.checkpoint import CheckpointError, save_model_checkpoint
+from dgan_jax.checkpoints import CheckpointError, save_model_checkpoint
 
 
 def make_checkpoint(path):
@@ -136,7 +137,7 @@ def test_dgan_without_checkpoint_names_the_missing_default_model(tmp_path, monke
   missing = str(tmp_path / "gone.safetensors")  # as if the package lost its model file
   monkeypatch.setattr(default_model, "ASSET", missing)
   monkeypatch.setattr(default_model.load_default_model, "__defaults__", (missing,))
-  assert inpainting.main(["--data", str(tmp_path), "--out", str(tmp_path / "o"),
+  assert cli.main(["eval", "--data", str(tmp_path), "--out", str(tmp_path / "o"),
                           "--methods", "telea,dgan"]) == 2
   with pytest.raises(ValueError, match="gone.safetensors: the shipped model is missing"):
     inpainting.run(str(tmp_path), str(tmp_path / "o"), ["telea", "dgan"])
@@ -190,7 +191,7 @@ def test_propagate_runs_in_eval_py(tmp_path):
   synthetic.write_dataset(str(tmp_path / "data"), videos=1, frames=6, size=(48, 48), seed=2,
                           split="valid", progress=False)
   out = tmp_path / "out"
-  assert inpainting.main(["--data", str(tmp_path / "data"), "--out", str(out),
+  assert cli.main(["eval", "--data", str(tmp_path / "data"), "--out", str(out),
                           "--methods", "telea,propagate"]) == 0
   with open(out / "summary.csv") as f:
     summary = {r["method"]: r for r in csv.DictReader(f)}
@@ -224,13 +225,13 @@ def test_learning_curves_from_metrics_jsonl(tmp_path):
                                                    "01_none": str(sweep / "01_none")}
   assert curves.collect_workdirs(["x=" + str(sweep / "01_none")]) == {"x": str(sweep / "01_none")}
   os.remove(png)
-  assert inpainting.main(["curves", str(sweep), "--out", png, "--metric", "eval_hole_l1"]) == 0
+  assert cli.main(["curves", str(sweep), "--out", png, "--metric", "eval_hole_l1"]) == 0
   assert os.path.isfile(png)
   with pytest.raises(ValueError, match="no 'valid_l1' records"):
     figures.learning_curves({"a": str(sweep / "00_prior")}, png, metric="valid_l1")
   with pytest.raises(ValueError, match="not a training workdir"):
     figures.learning_curves({"a": str(tmp_path)}, png)
-  assert inpainting.main(["curves", str(tmp_path / "none"), "--out", png]) == 2
+  assert cli.main(["curves", str(tmp_path / "none"), "--out", png]) == 2
 
 
 def test_sequence_psnr_is_the_psnr_of_the_mean_squared_error():

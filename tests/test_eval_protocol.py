@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from dgan_jax.eval import baselines, inpainting, protocol
+from dgan_jax.eval import inpainting, protocol
+from dgan_jax.removal import baselines
 
 CROSS = ndimage.generate_binary_structure(2, 1)
 

@@ -14,9 +14,9 @@ from dgan_jax.config import ConfigError, config_from_file
 from dgan_jax.export import exporters, sttn_import, sttn_layout
 from dgan_jax.export.torch_model import (build_torch_discriminator, build_torch_generator,
                                          load_torch_generator)
-from dgan_jax.info import abstract_variables
+from dgan_jax.models import abstract_variables
 from dgan_jax.models import discriminator_from_config, generator_from_config
-from dgan_jax.train.checkpoint import load_model_variables, save_model_checkpoint
+from dgan_jax.checkpoints import checkpoint_config, load_model_variables, save_model_checkpoint
 
 jax.config.update("jax_default_matmul_precision", "highest")
 
@@ -181,7 +181,7 @@ def test_export_safetensors(config, checkpoint, inputs, tmp_path):
 def test_export_needs_a_config(tmp_path, config):
   (tmp_path / "empty").mkdir()
   with pytest.raises(ConfigError, match="no config.json"):
-    exporters.export_config(str(tmp_path / "empty"), [])
+    checkpoint_config(str(tmp_path / "empty"), [])
 
 
 def test_failed_write_leaves_nothing(tmp_path):

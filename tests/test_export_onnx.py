@@ -7,9 +7,9 @@ import onnxruntime as ort
 
 from dgan_jax import cli
 from dgan_jax.config import config_from_file
-from dgan_jax.info import abstract_variables
+from dgan_jax.models import abstract_variables
 from dgan_jax.models import generator_from_config
-from dgan_jax.train.checkpoint import save_model_checkpoint
+from dgan_jax.checkpoints import save_model_checkpoint
 
 jax.config.update("jax_default_matmul_precision", "highest")
 

@@ -14,7 +14,7 @@ from dgan_jax.config import config_from_file
 from dgan_jax.export import sttn_layout
 from dgan_jax.export.torch_model import (TorchTPatchGAN, build_torch_discriminator,
                                          build_torch_generator, torch_generator_from_params)
-from dgan_jax.info import abstract_variables
+from dgan_jax.models import abstract_variables
 from dgan_jax.models import discriminator_from_config, generator_from_config
 
 jax.config.update("jax_default_matmul_precision", "highest")

@@ -14,7 +14,7 @@ from hypothesis import given, settings, strategies as st
 from dgan_jax import parallel
 from dgan_jax.config import config_from_file
 from dgan_jax.train import step as step_lib
-from dgan_jax.train import workdir_checkpoint
+from dgan_jax.checkpoints import training as workdir_checkpoint
 from train_helpers import ArrayIterator, small_config
 
 HERE = os.path.dirname(os.path.abspath(__file__))

@@ -15,7 +15,7 @@ from removal_helpers import (clip, cross_dilate, init_generator, panning_clip, p
 
 
 def save_checkpoint(tmp_path_factory, config):
-  from dgan_jax.train.checkpoint import save_model_checkpoint
+  from dgan_jax.checkpoints import save_model_checkpoint
   path = str(tmp_path_factory.mktemp("ckpt") / "model")
   save_model_checkpoint(path, {"generator": init_generator(config)}, config)
   return path
@@ -197,7 +197,7 @@ def test_automatic_masks_remove_a_walker(tmp_path, online):
 def test_checkpoint_whose_prior_setting_differs_from_the_config_is_named(checkpoint, tmp_path,
                                                                        capsys):
   """A prior='none' checkpoint asked to run as a prior model: one line naming the layer."""
-  from dgan_jax.train.checkpoint import CheckpointError
+  from dgan_jax.checkpoints import CheckpointError
   with pytest.raises(CheckpointError, match=r"encoder.*conv_0.*kernel.*\(3, 3, 4, \d+\) vs config \(3, 3, 8"):
     removal.resolve_model("dgan", checkpoint, ["--config=configs/tiny.py", "--config.model.blocks=1",
                                                "--config.model.prior=propagation"], None, None)

@@ -28,7 +28,7 @@ def test_shipped_model_is_small_and_follows_its_recipe():
 @needs_asset
 def test_shipped_model_beats_telea_on_an_unseen_synthetic_clip():
   from dgan_jax.data.synthetic import render_video
-  from dgan_jax.eval import baselines
+  from dgan_jax.removal import baselines
   from dgan_jax.removal import complete_frames
   rng = np.random.default_rng(np.random.SeedSequence([987, 654]))  # no training seed
   video = render_video(rng, 16, 128, 128, close_up=False)
@@ -56,7 +56,8 @@ def test_missing_and_damaged_files_are_named(tmp_path):
 def test_written_file_round_trips_a_training_workdir(tmp_path):
   """A 1-step run of a tiny prior model -> the asset format -> the same generator params."""
   import jax
-  from dgan_jax.train import loop, workdir_checkpoint
+  from dgan_jax.checkpoints import training as workdir_checkpoint
+  from dgan_jax.train import loop
   from train_helpers import small_config
   config = small_config("model.prior=propagation", "train.steps=1", "train.eval_clips=0",
                         "data.synth_videos=8", "data.synth_frames=4", "data.sampling=consecutive")

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from dgan_jax.config import load_config
-from dgan_jax.train import workdir_checkpoint
+from dgan_jax.checkpoints import training as workdir_checkpoint
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STEPS = 12

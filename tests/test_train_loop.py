@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from dgan_jax.train import checkpoint as model_checkpoint
-from dgan_jax.train import loop, workdir_checkpoint
-from dgan_jax.train import logging as train_logging
+from dgan_jax import checkpoints as model_checkpoint
+from dgan_jax import metrics_log
+from dgan_jax.checkpoints import training as workdir_checkpoint
+from dgan_jax.train import loop
 from train_helpers import ArrayIterator, small_config
 
 ONE_DEVICE = None  # set per test: the loop runs on one device here (1 vs 8 is test_train_step's)
@@ -66,7 +67,7 @@ def test_interrupted_and_resumed_run_is_bitwise_the_uninterrupted_one(tmp_path):
     np.testing.assert_array_equal(x, y)
   assert resumed["g_loss"] == full["g_loss"]
   # Each step is logged once even though steps 3 ran twice.
-  steps = [r["step"] for r in train_logging.read_metrics(str(tmp_path / "cut")) if "g_loss" in r]
+  steps = [r["step"] for r in metrics_log.read_metrics(str(tmp_path / "cut")) if "g_loss" in r]
   assert steps == [1, 2, 3, 4, 5]
   # keep_checkpoints=2: saves at 2, 4, 5 leave 4 and 5.
   assert sorted(os.listdir(tmp_path / "full" / "checkpoints")) == ["4", "5"]
@@ -123,7 +124,7 @@ def test_sample_grid_columns_are_masked_input_output_composite_truth():
   masks = np.array([1, 0, 0, 0], np.float32).reshape(1, 1, 2, 2, 1)
   pred = np.full_like(frames, -1.0)
   truth = np.full_like(frames, 1.0)
-  grid = train_logging.sample_grid(frames, masks, pred, truth)
+  grid = metrics_log.sample_grid(frames, masks, pred, truth)
   assert grid.shape == (2, 8, 3)
   assert grid[0, 0, 0] == 128 and grid[0, 1, 0] == 191  # hole shown as 0 = mid grey
   assert grid[0, 2, 0] == 0  # output

@@ -1,7 +1,7 @@
 """Attention mask and encoder input: the release (unmasked attention, RGB input) against the
 corrected hole-masked attention and the Dynamic-GAN RGB + mask input, all four combinations.
 
-`python -m dgan_jax.sweep configs/sweeps/attention.py --workdir runs/attention [--config FILE]`
+`dgan sweep configs/sweeps/attention.py --workdir runs/attention [--config FILE]`
 """
 
 CONFIG = "configs/tiny.py"  # base config unless --config is given

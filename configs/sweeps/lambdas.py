@@ -1,7 +1,7 @@
 """Loss weights: STTN's (adversarial 0.01, L1 1.0), which the paper says it adopts, against the
 paper's printed eq. 9 weights (GAN 1.0, L1 0.01), which look swapped.
 
-`python -m dgan_jax.sweep configs/sweeps/lambdas.py --workdir runs/lambdas [--config FILE]`
+`dgan sweep configs/sweeps/lambdas.py --workdir runs/lambdas [--config FILE]`
 """
 
 CONFIG = "configs/tiny.py"  # base config unless --config is given

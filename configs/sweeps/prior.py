@@ -1,7 +1,7 @@
 """The propagation prior's ablation at an equal training budget: prior on/off, residual output
 on/off, and a half-width transformer, all on the shipped model's recipe.
 
-`python -m dgan_jax.sweep configs/sweeps/prior.py --workdir runs/prior [--config.train.steps=N]`
+`dgan sweep configs/sweeps/prior.py --workdir runs/prior [--config.train.steps=N]`
 then `python eval.py curves runs/prior --out runs/prior/curves.png` (held-out hole L1 per step)
 and `python eval.py --data data/real --out eval_real --model prior=runs/prior/00_prior_residual
 --model noprior=runs/prior/02_no_prior ...` for the table. Every run has the same steps and

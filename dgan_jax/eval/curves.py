@@ -13,7 +13,7 @@ import argparse
 import os
 from typing import Sequence
 
-from dgan_jax.train.logging import METRICS_FILE
+from dgan_jax.metrics_log import METRICS_FILE
 from dgan_jax.errors import InputError
 
 

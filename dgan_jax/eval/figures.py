@@ -176,7 +176,7 @@ def learning_curves(workdirs: dict, out_png: str, metric: str = "eval_hole_l1") 
   Raises:
     ValueError: a workdir without metrics.jsonl or without a single record of the metric.
   """
-  from dgan_jax.train.logging import METRICS_FILE, read_metrics
+  from dgan_jax.metrics_log import METRICS_FILE, read_metrics
   key = _metric_key(metric)
   fig, ax = plt.subplots(figsize=(6.5, 4))
   for label, workdir in workdirs.items():

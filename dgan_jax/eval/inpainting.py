@@ -33,7 +33,6 @@ import argparse
 import csv
 import dataclasses
 import os
-import sys
 import time
 from typing import Mapping, Sequence
 
@@ -404,9 +403,3 @@ def eval_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
   run(args.data, args.out, methods, args.checkpoint, config_args, args.split, args.max_frames,
       args.max_videos, args.seed, parse_models(args.model), args.dilate)
 
-
-def main(argv: Sequence[str] | None = None) -> int:
-  """`eval.py ARGS` is `dgan eval ARGS`; `eval.py curves ARGS` is `dgan curves ARGS`."""
-  from dgan_jax import cli
-  argv = list(sys.argv[1:] if argv is None else argv)
-  return cli.main(argv if argv[:1] == ["curves"] else ["eval", *argv])

@@ -24,7 +24,7 @@ import dataclasses
 import numpy as np
 
 from dgan_jax.data import masks as mask_lib
-from dgan_jax.eval import baselines
+from dgan_jax.removal import baselines
 from dgan_jax.errors import InputError
 
 DILATE = 0

@@ -170,7 +170,7 @@ def load_frames(seq: tum.TumSequence) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def complete_rgb(method: str, rgb, masks, config=None, variables=None) -> np.ndarray:
   """The RGB frames a method feeds ORB-SLAM3 (see the module docstring)."""
-  from dgan_jax.eval import baselines
+  from dgan_jax.removal import baselines
   if method in ("dynamic", "masked"):
     return rgb
   if method == "telea":

@@ -11,16 +11,13 @@ Every file is written under a temporary name in the target folder, then renamed.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections import OrderedDict
-from typing import Callable
 
 import ml_collections
 
-from dgan_jax.config import ConfigError, check_config, load_config
+from dgan_jax.checkpoints import checkpoint_config, load_model_variables
 from dgan_jax.export import sttn_layout
-from dgan_jax.train.checkpoint import load_model_variables, read_checkpoint_config
+from dgan_jax.export.files import write_atomically
 
 
 def release_state_dicts(variables: dict) -> dict[str, dict]:
@@ -29,22 +26,6 @@ def release_state_dicts(variables: dict) -> dict[str, dict]:
   if "discriminator" in variables:
     out["netD"] = sttn_layout.discriminator_to_state_dict(variables["discriminator"], bake=True)
   return out
-
-
-def write_atomically(path: str, write: Callable[[str], None]) -> str:
-  """Calls write(tmp) on a temporary file beside `path`, then renames it to `path`."""
-  path = os.path.abspath(path)
-  os.makedirs(os.path.dirname(path), exist_ok=True)
-  fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.splitext(path)[1],
-                             dir=os.path.dirname(path))
-  os.close(fd)
-  try:
-    write(tmp)
-    os.replace(tmp, path)
-  finally:
-    if os.path.exists(tmp):
-      os.remove(tmp)
-  return path
 
 
 def export_torch(variables: dict, path: str) -> str:
@@ -65,26 +46,23 @@ def export_safetensors(variables: dict, path: str, config: ml_collections.Config
   return write_atomically(path, lambda tmp: save_file(flat, tmp, metadata=metadata))
 
 
-def export_config(checkpoint: str, config_args) -> ml_collections.ConfigDict:
-  """The config given with --config, else the one stored with the checkpoint."""
-  if config_args:
-    return load_config(config_args)
-  config = read_checkpoint_config(checkpoint)
-  if config is None:
-    raise ConfigError(f"{checkpoint}: no config.json there; pass --config=FILE")
-  check_config(config)
-  return config
+FORMATS = ("torch", "safetensors", "onnx")
+
+
+def export(variables: dict, config: ml_collections.ConfigDict, to: str, path: str) -> str:
+  """Writes `variables` as format `to` (one of FORMATS) to `path`; returns the path written."""
+  if to == "torch":
+    return export_torch(variables, path)
+  if to == "safetensors":
+    return export_safetensors(variables, path, config)
+  if to == "onnx":
+    from dgan_jax.export.onnx_export import export_onnx  # torch.onnx: only when asked for
+    return export_onnx(config, variables["generator"]["params"], path)
+  raise ValueError(f"unknown export format {to!r}; choose from {FORMATS}")
 
 
 def export_cli(args, config_args) -> None:
   """`dgan export --checkpoint CKPT --to torch|safetensors|onnx --out FILE [--config CFG]`."""
-  config = export_config(args.checkpoint, config_args)
+  config = checkpoint_config(args.checkpoint, config_args)
   variables = load_model_variables(args.checkpoint, config)
-  if args.to == "torch":
-    path = export_torch(variables, args.out)
-  elif args.to == "safetensors":
-    path = export_safetensors(variables, args.out, config)
-  else:
-    from dgan_jax.export.onnx_export import export_onnx
-    path = export_onnx(config, variables["generator"]["params"], args.out)
-  print(f"wrote {path}")
+  print(f"wrote {export(variables, config, args.to, args.out)}")

@@ -43,7 +43,7 @@ def export_onnx(config: ml_collections.ConfigDict, params: dict, path: str,
   """
   import onnx
   import torch
-  from dgan_jax.export.exporters import write_atomically
+  from dgan_jax.export.files import write_atomically
   from dgan_jax.export.torch_model import torch_generator_from_params
 
   model = torch_generator_from_params(config, params)

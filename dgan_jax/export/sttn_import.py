@@ -17,7 +17,7 @@ import numpy as np
 from dgan_jax.config import load_config
 from dgan_jax.export import sttn_layout
 from dgan_jax.export.sttn_layout import StateDictError
-from dgan_jax.train.checkpoint import save_model_checkpoint
+from dgan_jax.checkpoints import save_model_checkpoint
 
 NETWORKS = ("netG", "netD")
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 import ml_collections
 import numpy as np
 
-from dgan_jax.train.checkpoint import CheckpointError
+from dgan_jax.checkpoints import CheckpointError
 
 # Flax kernel axes -> PyTorch weight axes, by kernel rank.
 _TO_TORCH = {4: (3, 2, 0, 1), 5: (4, 3, 0, 1, 2)}
@@ -115,7 +115,7 @@ def _natural_key(key: str):
 
 
 def _abstract(config: ml_collections.ConfigDict):
-  from dgan_jax.info import abstract_variables  # imports the models (and JAX) only when needed
+  from dgan_jax.models import abstract_variables  # imports the models (and JAX) only when needed
   return abstract_variables(config)
 
 

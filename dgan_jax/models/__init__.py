@@ -3,9 +3,10 @@
 from dgan_jax.models.discriminator import TPatchGAN, discriminator_from_config
 from dgan_jax.models.generator import (Generator, check_inputs, check_input_size, example_inputs,
                                        generator_from_config)
+from dgan_jax.models.variables import abstract_variables
 
 __all__ = [
-    "Generator", "TPatchGAN", "check_input_size", "check_inputs", "discriminator_from_config",
+    "Generator", "TPatchGAN", "abstract_variables", "check_input_size", "check_inputs", "discriminator_from_config",
     "example_inputs",
     "generator_from_config",
 ]

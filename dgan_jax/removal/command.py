@@ -43,7 +43,7 @@ def resolve_config(config_args: Sequence[str], checkpoint: str | None, size: tup
     dilate: mask dilation iterations instead of the config's.
   """
   from dgan_jax.base_config import base_config
-  from dgan_jax.train.checkpoint import read_checkpoint_config
+  from dgan_jax.checkpoints import read_checkpoint_config
   if config_args:
     config = load_config(config_args)
   elif checkpoint is not None:
@@ -72,7 +72,7 @@ def resolve_model(method: str, checkpoint: str | None, config_args: Sequence[str
     from dgan_jax.removal.default_model import load_default_model
     config, variables = load_default_model()
     return adjust_config(config, size, dilate), variables
-  from dgan_jax.train.checkpoint import load_model_variables
+  from dgan_jax.checkpoints import load_model_variables
   config = resolve_config(config_args, checkpoint, size, dilate)
   return config, load_model_variables(checkpoint, config)
 

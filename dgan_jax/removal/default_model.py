@@ -66,8 +66,8 @@ def write_default_model(workdir: str, out: str = ASSET) -> str:
   import numpy as np
   from safetensors.numpy import save_file
   from dgan_jax.export import exporters, sttn_layout
-  from dgan_jax.train import workdir_checkpoint
-  from dgan_jax.train.checkpoint import read_checkpoint_config
+  from dgan_jax.checkpoints import training as workdir_checkpoint
+  from dgan_jax.checkpoints import read_checkpoint_config
   config = read_checkpoint_config(workdir)
   if config is None:
     raise DefaultModelError(f"{workdir}: no config.json; is it a training workdir?")

@@ -71,7 +71,7 @@ def fill_each_frame(provider, fill: Callable[[SourceFrame], np.ndarray],
 
 
 def telea_fill(timer: StageTimer) -> Callable[[SourceFrame], np.ndarray]:
-  from dgan_jax.eval.baselines import telea
+  from dgan_jax.removal.baselines import telea
 
   def fill(frame: SourceFrame) -> np.ndarray:
     with timer.stage("telea"):

@@ -20,9 +20,9 @@ import numpy as np
 
 from dgan_jax import parallel
 from dgan_jax.models import generator_from_config
-from dgan_jax.train import logging as train_logging
+from dgan_jax import metrics_log
 from dgan_jax.train import step as train_step_lib
-from dgan_jax.train import workdir_checkpoint
+from dgan_jax.checkpoints import training as workdir_checkpoint
 from dgan_jax.errors import InputError
 
 EVAL_BATCH = 4  # clips per generator call in the held-out evaluation
@@ -124,7 +124,7 @@ class _Trainer:
         config, workdir, data, eval_data, mesh)
     self.is_main = jax.process_index() == 0
     self.manager = workdir_checkpoint.make_manager(workdir, config.train.keep_checkpoints)
-    self.writer = train_logging.MetricsWriter(workdir, enabled=self.is_main)
+    self.writer = metrics_log.MetricsWriter(workdir, enabled=self.is_main)
     self.last_local_batch = None
 
   def initial_state(self):
@@ -137,7 +137,7 @@ class _Trainer:
     state, data_state = workdir_checkpoint.restore(self.manager, abstract)
     self.data.set_state(data_state)
     if self.is_main:
-      train_logging.truncate_metrics(self.workdir, int(jax.device_get(state.step)))
+      metrics_log.truncate_metrics(self.workdir, int(jax.device_get(state.step)))
     return state
 
   def evaluate(self, state, step: int) -> dict[str, float]:
@@ -154,8 +154,8 @@ class _Trainer:
       shown = {k: v[:2] for k, v in clips.items()}
       pred = predict(self.config, g_params, shown)
       target = shown.get("clean", shown["frames"])
-      grid = train_logging.sample_grid(shown["frames"], shown["masks"], pred, target)
-      train_logging.save_png(train_logging.sample_path(self.workdir, step), grid)
+      grid = metrics_log.sample_grid(shown["frames"], shown["masks"], pred, target)
+      metrics_log.save_png(metrics_log.sample_path(self.workdir, step), grid)
       self.writer.image(step, "samples", grid)
     if result:
       self.writer.scalars(step, result)
@@ -191,7 +191,7 @@ class _Trainer:
     final: dict[str, float] = {}
     if start == 0:
       final.update(self.evaluate(state, 0))
-    progress = train_logging.Progress(c.steps, start, enabled=self.is_main)
+    progress = metrics_log.Progress(c.steps, start, enabled=self.is_main)
     window, tick = [], time.perf_counter()
     try:
       for step in range(start + 1, c.steps + 1):
@@ -279,7 +279,7 @@ def train(config: ml_collections.ConfigDict, workdir: str, *,
 def finished_metrics(workdir: str, step: int) -> dict[str, float]:
   """The last value of every metric logged in `<workdir>/metrics.jsonl`."""
   final: dict[str, float] = {}
-  for record in train_logging.read_metrics(workdir):
+  for record in metrics_log.read_metrics(workdir):
     final.update(record)
   final["step"] = step
   return final

@@ -1,9 +1,9 @@
-"""Checkpoints of model variables, shared by training, import, removal, export and evaluation.
+"""Model checkpoint folders: `config.json` beside an Orbax `variables/` item, and shape checks.
 
 A *model checkpoint* is a folder holding `config.json` (the config it was made with) and an
 Orbax `variables/` item: {'generator': {'params': ...}, 'discriminator': {'params': ...,
-'batch_stats': ...}}. `dgan import-sttn` writes one; a training workdir is accepted wherever a
-model checkpoint is (its latest step is used).
+'batch_stats': ...}}. `dgan import-sttn` writes one. Training workdirs are `training.py`'s;
+`loading.py` accepts either.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from dgan_jax.errors import InputError
-from dgan_jax.info import abstract_variables
+from dgan_jax.models import abstract_variables
 
 
 class CheckpointError(InputError):
@@ -66,21 +66,17 @@ def check_shapes(restored: Any, expected: Any, where: str) -> None:
     raise CheckpointError(f"{where} does not fit the config ({len(problems)} mismatches):\n  {shown}{more}")
 
 
-def load_model_variables(path: str, config: ml_collections.ConfigDict) -> dict:
-  """Restores {'generator': ..., 'discriminator': ...} as numpy arrays, checked against `config`.
+def is_model_checkpoint(path: str) -> bool:
+  return os.path.isdir(os.path.join(path, "variables"))
 
-  Args:
-    path: a model checkpoint folder, or a training workdir (its latest checkpoint).
-    config: the config the variables must fit.
+
+def load_model_checkpoint(path: str, config: ml_collections.ConfigDict) -> dict:
+  """Restores a model checkpoint folder's variables as numpy arrays, checked against `config`.
 
   Raises:
-    CheckpointError: nothing restorable at `path`, or shapes that do not fit (all named).
+    CheckpointError: an unreadable item, or shapes that do not fit (all named).
   """
-  path = os.path.abspath(path)
-  item = os.path.join(path, "variables")
-  if not os.path.isdir(item):
-    from dgan_jax.train import workdir_checkpoint  # training workdirs (issue 4)
-    return workdir_checkpoint.load_model_variables_from_workdir(path, config)
+  item = os.path.join(os.path.abspath(path), "variables")
   try:
     with ocp.StandardCheckpointer() as ckptr:
       restored = ckptr.restore(item)

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dgan_jax.eval import baselines
+from dgan_jax.removal import baselines
 
 ALL = (baselines.telea, baselines.navier_stokes, baselines.temporal_median)
 

@@ -1,5 +1,8 @@
 """What training tells the user: JSON-lines metrics, TensorBoard events, tqdm, PNG sample grids.
 
+The workdir's record of a run: written by training (`dgan_jax.train.loop`), read by evaluation
+(`dgan_jax.eval.curves`, `figures`), so it sits below both.
+
 Only process 0 writes (the loop passes `enabled=False` elsewhere). TensorBoard files come from
 tensorboardX, so no TensorFlow is needed.
 """

@@ -20,8 +20,8 @@ import orbax.checkpoint as ocp
 from jax.experimental import multihost_utils
 
 from dgan_jax import parallel
-from dgan_jax.info import abstract_variables
-from dgan_jax.train.checkpoint import CheckpointError, check_shapes
+from dgan_jax.checkpoints.model import CheckpointError, check_shapes
+from dgan_jax.models import abstract_variables
 
 CHECKPOINT_DIR = "checkpoints"
 
