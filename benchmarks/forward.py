@@ -21,6 +21,9 @@ import numpy as np
 from dgan_jax.config import config_from_file
 from dgan_jax.info import cost_flops, measured_matmul_gflops
 from dgan_jax.models import generator_from_config
+from dgan_jax import xla_flags
+
+xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
 
 def best_time(fn, repeats: int) -> float:

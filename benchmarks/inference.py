@@ -36,6 +36,9 @@ from dgan_jax.removal.offline import offline_windows
 from dgan_jax.removal.refine import generator_variables
 from dgan_jax.config import config_from_file
 from dgan_jax.models import generator_from_config
+from dgan_jax import xla_flags
+
+xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
 
 def clip(config, length: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -21,6 +21,9 @@ import numpy as np
 
 from dgan_jax.config import config_from_file
 from dgan_jax.data import pipeline, synthetic
+from dgan_jax import xla_flags
+
+xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
 
 def make_dataset(config, directory: str, videos: int) -> str:

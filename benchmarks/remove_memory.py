@@ -24,6 +24,9 @@ import time
 
 import cv2
 import numpy as np
+from dgan_jax import xla_flags
+
+xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
 # Runs one command and reports the peak RSS of that child alone, in KiB (Linux ru_maxrss).
 _WRAPPER = ("import resource, subprocess, sys; "

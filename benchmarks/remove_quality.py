@@ -26,6 +26,9 @@ from dgan_jax.data.readers import YouTubeVOS
 from dgan_jax.data.synthetic import write_dataset
 from dgan_jax.eval import inpainting, protocol
 from dgan_jax.eval.metrics import masked_l1_percent
+from dgan_jax import xla_flags
+
+xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
 
 def load_clip(video) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

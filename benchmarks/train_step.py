@@ -8,9 +8,12 @@
 FLOPs come from XLA's cost analysis of the compiled step. Side by side in the same run, the
 release's PyTorch training step (benchmarks/torch_train_step.py, on the dgan_jax.export.torch_model
 mirror modules, same config and batch) is timed after the JAX one; the table's speed ratio is
-torch s/step / JAX s/step. `--no-torch` skips it. A printed reference line keeps the release's
-own figure: its step for the sttn-size model at 128x128, 5 frames, batch 1 takes about 4.8 s on
-a 2-core CPU machine of the kind this project is developed on.
+torch s/step / JAX s/step. `--no-torch` skips it. On the one config the release was timed at
+(the sttn-size model at 128x128, 5 frames, batch 1: about 4.8 s per step on a 2-core CPU machine
+of the kind this project is developed on) a line also compares with that stored figure; on any
+other config there is nothing to compare it with and the line is left out.
+`--config.model.impl=reference` times the plain model (see benchmarks/train_step_variants.py
+for both side by side).
 """
 
 from __future__ import annotations
@@ -27,8 +30,14 @@ from dgan_jax import parallel
 from dgan_jax.config import load_config, split_config_args
 from dgan_jax.info import cost_flops, measured_matmul_gflops
 from dgan_jax.train import step as step_lib
+from dgan_jax import xla_flags
+
+xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
 TORCH_RELEASE_SECONDS = 4.8  # sttn-size, 128x128, T=5, batch 1, 2-core CPU
+# The config that figure belongs to: configs/sttn.py with these overrides.
+RELEASE_SHAPE = {"height": 128, "width": 128, "channels": 256, "blocks": 8, "num_frames": 5,
+                 "batch_size": 1, "patch_sizes": ((32, 32), (16, 16), (8, 8), (4, 4))}
 # XLA's CPU thread pool keeps spinning briefly after the last step; let it settle before torch.
 SETTLE_SECONDS = 2.0
 
@@ -89,7 +98,7 @@ def main(argv=None) -> int:
         f"config: {config_args}")
   print(f"model {m.height}x{m.width}, channels {m.channels}, blocks {m.blocks}, "
         f"T={config.data.num_frames}, batch {config.train.batch_size}, dtype {m.dtype}, "
-        f"remat {m.remat}")
+        f"remat {m.remat}, impl {m.impl}")
   print("| step | compile s | s/step | clips/s | GFLOP/step | GFLOP/s | matmul GFLOP/s "
         "| % of matmul | JAX / torch speed ratio |")
   print("|---|---|---|---|---|---|---|---|---|")
@@ -105,10 +114,20 @@ def main(argv=None) -> int:
           f"{peak:.1f} | {100 * torch_gflops / peak:.0f}% | 1.00 |")
   else:
     print(f"torch step: {torch_note}")
-  print(f"PyTorch release reference (sttn-size, 128x128, T=5, batch 1, 2-core CPU): "
-        f"{TORCH_RELEASE_SECONDS} s/step; ratio release / JAX = "
-        f"{TORCH_RELEASE_SECONDS / r['s_per_step']:.2f} (meaningful only for that config)")
+  if is_release_shape(config):
+    print(f"PyTorch release reference (sttn-size, 128x128, T=5, batch 1, 2-core CPU): "
+          f"{TORCH_RELEASE_SECONDS} s/step; ratio release / JAX = "
+          f"{TORCH_RELEASE_SECONDS / r['s_per_step']:.2f}")
   return 0
+
+
+def is_release_shape(config) -> bool:
+  """Whether `config` is the model and batch the stored release figure was measured at."""
+  m = config.model
+  shape = {"height": m.height, "width": m.width, "channels": m.channels, "blocks": m.blocks,
+           "num_frames": config.data.num_frames, "batch_size": config.train.batch_size,
+           "patch_sizes": tuple(tuple(p) for p in m.patch_sizes)}
+  return shape == RELEASE_SHAPE
 
 
 def run_torch(config, steps: int, warmup: int,

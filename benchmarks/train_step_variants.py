@@ -1,10 +1,11 @@
-"""What each of the discriminator's computation paths buys the train step, measured A/B.
+"""What the fast computation paths buy the train step: `model.impl` 'fast' vs 'reference', A/B.
 
-The T-PatchGAN's 3-D convs run as one of three equivalent forms (dgan_jax/models/
-discriminator.py): patches x kernel for the tiny last layers, stacked temporal taps for wide
-inputs, shifted 2-D convs otherwise. Each variant below switches one choice off; all variants
-are compiled in one process and their steps alternate, round by round, so machine drift hits
-them alike. Prints median and min seconds per step.
+Both variants are the same model (same parameters, same function; dgan_jax/models/layers.py):
+'reference' is written with Flax's nn.Conv / nn.SpectralNorm and unfused q/k/v; 'fast' adds the
+CPU speed work (fused q/k/v, custom-VJP bias add, the T-PatchGAN's 3-D convs as 2-D convs or one
+matmul, D(real) and D(fake) in one pass). Each variant is a config (`--config.model.impl=...`);
+both are compiled in one process and their steps alternate, round by round, so machine drift
+hits them alike. Prints median and min seconds per step.
 
     python benchmarks/train_step_variants.py [--rounds 5] [--config.k=v ...]
 
@@ -22,31 +23,15 @@ import numpy as np
 
 from dgan_jax import parallel
 from dgan_jax.config import load_config, split_config_args
-from dgan_jax.models import discriminator
 from dgan_jax.train import step as step_lib
+from dgan_jax import xla_flags
+
+xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
 STTN_128 = ["--config=configs/sttn.py", "--config.model.height=128", "--config.model.width=128",
             "--config.model.patch_sizes=((32,32),(16,16),(8,8),(4,4))",
             "--config.train.batch_size=1", "--config.data.num_frames=5"]
-
-# variant -> module constants it overrides while its step is traced.
-VARIANTS = {
-    "all paths (default)": {},
-    "no stacked taps": {"STACKED_TAPS_MIN_IN_CHANNELS": 10**9},
-    "no patches x kernel": {"IM2COL_MAX_OUTPUT_PIXELS": 0},
-}
-
-
-def compile_variant(config, mesh, overrides: dict):
-  saved = {name: getattr(discriminator, name) for name in overrides}
-  try:
-    for name, value in overrides.items():
-      setattr(discriminator, name, value)
-    # Bypass the per-config cache: the switches are not part of the config.
-    return step_lib._compiled_step.__wrapped__(step_lib._config_key(config), mesh)
-  finally:
-    for name, value in saved.items():
-      setattr(discriminator, name, value)
+IMPLS = ("fast", "reference")
 
 
 def main(argv=None) -> int:
@@ -57,31 +42,35 @@ def main(argv=None) -> int:
   args = parser.parse_args(rest)
   if not any(a.startswith("--config=") for a in config_args):
     config_args = STTN_128 + config_args
-  config = load_config(config_args)
-  mesh = parallel.make_mesh(config.mesh)
-  steps = {name: compile_variant(config, mesh, o) for name, o in VARIANTS.items()}
+  configs = {impl: load_config(config_args + [f"--config.model.impl={impl}"]) for impl in IMPLS}
+  mesh = parallel.make_mesh(configs["fast"].mesh)
+  steps = {impl: step_lib.compile_train_step(c, mesh) for impl, c in configs.items()}
+  config = configs["fast"]
   m = config.model
   rng = np.random.default_rng(0)
   shape = (config.train.batch_size // jax.process_count(), config.data.num_frames, m.height,
            m.width)
-  batch = parallel.global_batch({
-      "frames": rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
-      "masks": (rng.uniform(size=shape + (1,)) < 0.3).astype(np.float32)}, mesh)
-  states = {name: step_lib.create_state(config, mesh) for name in steps}
-  times = {name: [] for name in steps}
+  local = {"frames": rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
+           "masks": (rng.uniform(size=shape + (1,)) < 0.3).astype(np.float32)}
+  if m.prior == "propagation":
+    local.update(prior=rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
+                 unseen=(rng.uniform(size=shape + (1,)) < 0.1).astype(np.float32))
+  batch = parallel.global_batch(local, mesh)
+  states = {impl: step_lib.create_state(configs["fast"], mesh) for impl in steps}
+  times = {impl: [] for impl in steps}
   for round_ in range(args.rounds + 1):  # round 0 warms up
-    for name, step in steps.items():
+    for impl, step in steps.items():
       start = time.perf_counter()
-      states[name], metrics = step(states[name], batch)
+      states[impl], metrics = step(states[impl], batch)
       jax.block_until_ready(metrics)
       if round_:
-        times[name].append(time.perf_counter() - start)
-  base = float(np.median(times["all paths (default)"]))
+        times[impl].append(time.perf_counter() - start)
+  base = float(np.median(times["fast"]))
   print(f"device: {jax.devices()[0].platform} x{jax.device_count()}  config: {config_args}")
-  print("| variant | median s/step | min s/step | vs default |")
+  print("| model.impl | median s/step | min s/step | vs fast |")
   print("|---|---|---|---|")
-  for name, ts in times.items():
-    print(f"| {name} | {np.median(ts):.3f} | {min(ts):.3f} | {np.median(ts) / base:.2f}x |")
+  for impl, ts in times.items():
+    print(f"| {impl} | {np.median(ts):.3f} | {min(ts):.3f} | {np.median(ts) / base:.2f}x |")
   return 0
 
 

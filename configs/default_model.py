@@ -15,6 +15,7 @@ from dgan_jax.base_config import base_config
 def get_config(arg=None):
   del arg
   c = base_config()
+  c.model.impl = "fast"  # the CPU speed work; the same function as "reference"
   c.model.height = 128
   c.model.width = 128
   c.model.channels = 64

@@ -6,6 +6,7 @@ from dgan_jax.base_config import base_config
 def get_config(arg=None):
   del arg
   c = base_config()
+  c.model.impl = "fast"  # the CPU speed work; the same function as "reference"
   c.model.height = 64
   c.model.width = 64
   c.model.channels = 32

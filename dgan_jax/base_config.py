@@ -24,6 +24,10 @@ def base_config() -> ml_collections.ConfigDict:
   c.model.mask_mode = "hole"  # 'none' (as the released weights were trained) or 'hole'
   c.model.dtype = "float32"  # compute dtype: 'float32' or 'bfloat16'; params stay float32
   c.model.remat = False  # rematerialise each transformer block in the backward pass
+  # How the networks compute, not what (same parameters, same function; dgan_jax/models/
+  # layers.py): 'reference' = Flax's nn.Conv / nn.SpectralNorm, as the paper reads; 'fast' =
+  # the CPU speed work (fused q/k/v, 3-D convs as 2-D, grouped D calls). Shipped configs: fast.
+  c.model.impl = "reference"
   # 'none' (the paper's network) or 'propagation': the generator also sees the flow-propagated
   # frames and the never-seen mask (dgan_jax/removal/propagation.py) and refines them.
   c.model.prior = "none"

@@ -18,6 +18,7 @@ import sys
 from typing import Sequence
 
 from dgan_jax.config import load_config, parse_size, split_config_args
+from dgan_jax import xla_flags
 from dgan_jax.errors import InputError
 
 
@@ -310,6 +311,7 @@ def main(argv: Sequence[str] | None = None) -> int:
   with its traceback, so Python exits 1 and the cause is not disguised as the user's mistake.
   """
   argv = list(sys.argv[1:] if argv is None else argv)
+  xla_flags.enable_ynnpack_dots()  # before any command creates the JAX backend
   command = None
   try:
     config_args, rest = split_config_args(argv)

@@ -14,6 +14,7 @@ from absl import flags
 from ml_collections import config_flags
 
 from dgan_jax.errors import InputError
+from dgan_jax.models.layers import IMPLS
 
 
 class ConfigError(InputError):
@@ -98,6 +99,8 @@ def check_config(config: ml_collections.ConfigDict) -> None:
     raise ConfigError(f"model.mask_mode must be 'none' or 'hole', got {m.mask_mode!r}")
   if m.prior not in ("none", "propagation"):
     raise ConfigError(f"model.prior must be 'none' or 'propagation', got {m.prior!r}")
+  if m.get("impl", "fast") not in IMPLS:
+    raise ConfigError(f"model.impl must be one of {IMPLS}, got {m.impl!r}")
   if m.dtype not in ("float32", "bfloat16"):
     raise ConfigError(f"model.dtype must be 'float32' or 'bfloat16', got {m.dtype!r}")
   if m.channels % len(m.patch_sizes):

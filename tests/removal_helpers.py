@@ -16,7 +16,6 @@ from PIL import Image
 from dgan_jax.config import config_from_file
 from dgan_jax.models import example_inputs, generator_from_config
 
-jax.config.update("jax_default_matmul_precision", "highest")
 
 
 def tiny_config(*overrides):

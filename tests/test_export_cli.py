@@ -18,7 +18,8 @@ from dgan_jax.models import abstract_variables
 from dgan_jax.models import discriminator_from_config, generator_from_config
 from dgan_jax.checkpoints import checkpoint_config, load_model_variables, save_model_checkpoint
 
-jax.config.update("jax_default_matmul_precision", "highest")
+# Compared against torch / onnxruntime: full precision for this module's tests only.
+pytestmark = pytest.mark.usefixtures("highest_precision")
 
 CONFIG = "configs/tiny.py"
 TOL = 1e-4

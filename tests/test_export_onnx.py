@@ -2,6 +2,7 @@
 
 import jax
 import numpy as np
+import pytest
 import onnx
 import onnxruntime as ort
 
@@ -11,7 +12,8 @@ from dgan_jax.models import abstract_variables
 from dgan_jax.models import generator_from_config
 from dgan_jax.checkpoints import save_model_checkpoint
 
-jax.config.update("jax_default_matmul_precision", "highest")
+# Compared against torch / onnxruntime: full precision for this module's tests only.
+pytestmark = pytest.mark.usefixtures("highest_precision")
 
 
 def _random_checkpoint(root):

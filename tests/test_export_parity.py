@@ -17,7 +17,8 @@ from dgan_jax.export.torch_model import (TorchTPatchGAN, build_torch_discriminat
 from dgan_jax.models import abstract_variables
 from dgan_jax.models import discriminator_from_config, generator_from_config
 
-jax.config.update("jax_default_matmul_precision", "highest")
+# Compared against torch / onnxruntime: full precision for this module's tests only.
+pytestmark = pytest.mark.usefixtures("highest_precision")
 
 # Random weights with per-layer std gain / sqrt(fan_in): large enough that no layer is close to
 # the identity or to zero, small enough that the attention softmax is not chaotically sharp

@@ -10,7 +10,9 @@ from dgan_jax.models import Generator, TPatchGAN
 from dgan_jax.models.attention import PatchAttention
 from dgan_jax.models.layers import upsample2x_align_corners
 
-jax.config.update("jax_default_matmul_precision", "highest")
+# Comparisons against float64 numpy: every test of this module computes at full precision
+# (the fixture sets it for the test only, not for the rest of the suite).
+pytestmark = pytest.mark.usefixtures("highest_precision")
 
 
 # ---------------------------------------------------------------- numpy references
@@ -357,31 +359,12 @@ def test_temporal_tap_conv_matches_3d_convolution(size, channels, path, t, first
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-3)
 
 
-def _flax_spectral_norm_reference(base):
-  """The T-PatchGAN written with Flax's own nn.SpectralNorm (the independent reference)."""
-  import flax.linen as nn
-  from dgan_jax.models.discriminator import TemporalTapConv
-  from dgan_jax.models.layers import leaky_relu
-
-  class Reference(nn.Module):
-    @nn.compact
-    def __call__(self, clips, update_stats=False):
-      x = clips
-      for i, width in enumerate([base * m for m in (1, 2, 4, 4, 4)]):
-        pad = ((1, 1), (1, 1), (1, 1)) if i == 0 else ((1, 1), (2, 2), (2, 2))
-        conv = TemporalTapConv(width, (3, 5, 5), (2, 2), pad, use_bias=False, name=f"conv_{2 * i}")
-        x = leaky_relu(nn.SpectralNorm(conv, name=f"sn_conv_{2 * i}")(x, update_stats=update_stats))
-      return TemporalTapConv(4 * base, (3, 5, 5), (2, 2), ((1, 1), (2, 2), (2, 2)),
-                             name="conv_10")(x)
-
-  return Reference()
-
-
 def test_grouped_discriminator_equals_successive_flax_spectral_norm_calls():
-  """D(real ++ fake, groups=2) == D(real) then D(fake) with Flax's nn.SpectralNorm: logits,
-  updated u and sigma, and parameter gradients (same variables, same key names)."""
-  d = TPatchGAN(base=4)
-  reference = _flax_spectral_norm_reference(4)
+  """Fast D(real ++ fake, groups=2) == reference D (Flax's nn.Conv + nn.SpectralNorm) on real,
+  then on fake: logits, updated u and sigma, and parameter gradients (same variables, same key
+  names)."""
+  d = TPatchGAN(base=4, impl="fast")
+  reference = TPatchGAN(base=4, impl="reference")
   rng = np.random.default_rng(12)
   real = rng.uniform(-1, 1, (2, 3, 64, 64, 3)).astype(np.float32)
   fake = rng.uniform(-1, 1, (2, 3, 64, 64, 3)).astype(np.float32)
@@ -419,6 +402,82 @@ def test_grouped_discriminator_equals_successive_flax_spectral_norm_calls():
   one, _ = d.apply(variables, np.concatenate([real, fake]), update_stats=True,
                    mutable=["batch_stats"])
   assert np.abs(np.asarray(one)[2:] - np.asarray(want)[2:]).max() > 0
+
+
+# ---------------------------------------------------------------- model.impl: reference vs fast
+def _impl_pair(config_file, *overrides):
+  from dgan_jax.config import config_from_file
+  return [config_from_file(config_file, *overrides, f"model.impl={impl}")
+          for impl in ("reference", "fast")]
+
+
+@pytest.mark.parametrize("config_file, overrides", [
+    ("configs/tiny.py", ("model.blocks=1",)),
+    ("configs/tiny.py", ("model.blocks=1", "model.mask_mode=none", "model.encoder_input=rgb")),
+    ("configs/default_model.py", ("model.blocks=1",))])
+def test_reference_and_fast_generators_agree(config_file, overrides, highest_precision):
+  """One parameter tree, one function: forward and parameter gradients of the two impls."""
+  from dgan_jax.models import example_inputs, generator_from_config
+  ref_cfg, fast_cfg = _impl_pair(config_file, *overrides)
+  m = ref_cfg.model
+  rng = np.random.default_rng(3)
+  inputs = {k: rng.uniform(0, 1, v.shape).astype(np.float32)
+            for k, v in example_inputs(m, 2, 3, (m.height, m.width)).items()}
+  inputs["masks"] = (inputs["masks"] > 0.6).astype(np.float32)
+  ref, fast = generator_from_config(ref_cfg.model), generator_from_config(fast_cfg.model)
+  variables = fast.init(jax.random.key(1), **inputs)
+  assert (jax.tree.map(np.shape, ref.init(jax.random.key(1), **inputs))
+          == jax.tree.map(np.shape, variables))
+  weights = rng.standard_normal((2, 3, m.height, m.width, 3)).astype(np.float32)
+  outs = [jax.jit(jax.value_and_grad(
+      lambda p, g=g: jnp.sum(g.apply({"params": p}, **inputs) * weights)))(variables["params"])
+      for g in (ref, fast)]
+  (ref_loss, ref_grads), (fast_loss, fast_grads) = outs
+  np.testing.assert_allclose(fast_loss, ref_loss, rtol=1e-5)
+  np.testing.assert_allclose(fast.apply(variables, **inputs), ref.apply(variables, **inputs),
+                             atol=1e-5)
+  # Relative error of each leaf's gradient as a whole: float32 rounding moves a few LeakyReLU
+  # inputs across 0, so single entries can differ by ~1e-3 of the leaf, a wrong path by O(1).
+  # Leaves whose true gradient is 0 (the key embedding's bias: softmax ignores a constant
+  # added to every score) hold rounding noise only and are left out.
+  largest = max(float(np.linalg.norm(b)) for b in jax.tree.leaves(ref_grads))
+  for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(fast_grads),
+                          jax.tree.leaves(ref_grads)):
+    if np.linalg.norm(b) > 1e-6 * largest:
+      assert np.linalg.norm(a - b) <= 5e-3 * np.linalg.norm(b), jax.tree_util.keystr(path)
+
+
+def test_reference_and_fast_discriminators_agree_in_eval_mode(highest_precision):
+  ref_cfg, fast_cfg = _impl_pair("configs/tiny.py")
+  from dgan_jax.models import discriminator_from_config
+  ref, fast = discriminator_from_config(ref_cfg.model), discriminator_from_config(fast_cfg.model)
+  clips = np.random.default_rng(4).uniform(-1, 1, (2, 5, 64, 64, 3)).astype(np.float32)
+  variables = fast.init(jax.random.key(2), clips)
+  assert (jax.tree.map(np.shape, ref.init(jax.random.key(2), clips))
+          == jax.tree.map(np.shape, variables))
+  np.testing.assert_allclose(fast.apply(variables, clips), ref.apply(variables, clips),
+                             rtol=1e-5, atol=1e-6)
+
+
+def test_one_train_step_is_the_same_under_both_impls(highest_precision):
+  """The whole step (G and D updates, the spectral-norm state) from one state, both impls.
+
+  (A fresh init differs in D's kernels: nn.SpectralNorm draws them under another RNG path.)
+  """
+  from dgan_jax import parallel
+  from dgan_jax.train import step as step_lib
+  from train_helpers import ArrayIterator, SMALL
+  ref_cfg, fast_cfg = _impl_pair("configs/tiny.py", *SMALL)
+  mesh = parallel.make_mesh(fast_cfg.mesh)
+  batch = parallel.global_batch(next(iter(ArrayIterator(fast_cfg))), mesh)
+  # The same start for both (the compiled step donates its input state: one each).
+  results = [step_lib.compile_train_step(config, mesh)(step_lib.create_state(fast_cfg, mesh), batch)
+             for config in (ref_cfg, fast_cfg)]
+  (ref_state, ref_metrics), (fast_state, fast_metrics) = results
+  for key in ("d_loss", "g_loss", "hole_l1", "g_grad_norm", "d_grad_norm"):
+    np.testing.assert_allclose(fast_metrics[key], ref_metrics[key], rtol=1e-4)
+  for a, b in zip(jax.tree.leaves(fast_state), jax.tree.leaves(ref_state)):
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-3, atol=1e-5)
 
 
 @settings(max_examples=10, deadline=None)

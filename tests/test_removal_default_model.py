@@ -3,6 +3,7 @@
 import json
 import os
 
+import jax
 import numpy as np
 import pytest
 
@@ -70,3 +71,26 @@ def test_written_file_round_trips_a_training_workdir(tmp_path):
   for a, b in zip(jax.tree.leaves(want["params"]), jax.tree.leaves(loaded["generator"]["params"])):
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
   assert json.loads(default_model.read_metadata(path)["config"])["model"]["prior"] == "propagation"
+
+
+def test_shipped_model_gives_the_same_output_under_both_impls():
+  """The shipped asset (written before model.impl existed: it runs the fast path) loads into the
+  reference model too, with the same output."""
+  from dgan_jax.models import example_inputs, generator_from_config
+  if not os.path.exists(default_model.ASSET):
+    pytest.skip("shipped model not built (make train-default)")
+  config, variables = default_model.load_default_model()
+  fast = config.copy_and_resolve_references()
+  reference = config.copy_and_resolve_references()
+  fast.model.impl, reference.model.impl = "fast", "reference"
+  m = config.model
+  rng = np.random.default_rng(5)
+  inputs = {k: rng.uniform(0, 1, v.shape).astype(np.float32)
+            for k, v in example_inputs(m, 1, 2, (m.height, m.width)).items()}
+  inputs["masks"] = (inputs["masks"] > 0.7).astype(np.float32)
+  params = {"params": variables["generator"]["params"]}
+  with jax.default_matmul_precision("highest"):
+    outs = [np.asarray(generator_from_config(c.model).apply(params, **inputs))
+            for c in (config, fast, reference)]
+  np.testing.assert_array_equal(outs[0], outs[1])  # no key = the fast path, as before
+  np.testing.assert_allclose(outs[2], outs[1], atol=1e-5)

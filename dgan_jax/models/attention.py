@@ -14,7 +14,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from dgan_jax.models.layers import PointwiseParams, add_bias, conv3x3, leaky_relu
+from dgan_jax.models.layers import KERNEL_INIT, PointwiseParams, add_bias, conv3x3, leaky_relu
 
 
 def patchify(x: jax.Array, pw: int, ph: int) -> jax.Array:
@@ -73,24 +73,31 @@ class PatchAttention(nn.Module):
     patch_sizes: one (width, height) per head.
     mask_mode: 'none' (ignore the mask) or 'hole' (exclude hole keys).
     dtype: compute dtype.
+    impl: 'reference' or 'fast' (`layers.IMPLS`).
   """
   channels: int
   patch_sizes: Sequence[tuple[int, int]]
   mask_mode: str = "hole"
   dtype: jnp.dtype = jnp.float32
+  impl: str = "reference"
 
   @nn.compact
   def __call__(self, x: jax.Array, mask: jax.Array) -> jax.Array:
     """x: (B, T, h, w, C) features; mask: (B, T, h, w) at feature resolution, 1 = hole."""
     b, t, h, w, c = x.shape
-    # The three 1x1 embeddings keep their own parameters (release keys) but run as one matmul:
-    # on XLA:CPU that makes the attention's forward+backward ~1.4x faster than three convs.
-    embeddings = [PointwiseParams(c, self.channels, name=name)()
-                  for name in ("query_embedding", "key_embedding", "value_embedding")]
-    kernel = jnp.concatenate([k for k, _ in embeddings], axis=-1).astype(self.dtype)
-    bias = jnp.concatenate([b_ for _, b_ in embeddings]).astype(self.dtype)
-    qkv = add_bias(jnp.dot(x.astype(self.dtype).reshape(-1, c), kernel), bias)
-    qkv = jnp.moveaxis(qkv.reshape(b, t, h, w, 3, self.channels), 4, 0)  # (3, B, T, h, w, C)
+    names = ("query_embedding", "key_embedding", "value_embedding")
+    if self.impl == "reference":
+      qkv = jnp.stack([nn.Conv(self.channels, (1, 1), dtype=self.dtype, param_dtype=jnp.float32,
+                               kernel_init=KERNEL_INIT, name=name)(x) for name in names])
+    else:
+      # The three 1x1 embeddings keep their own parameters (release keys) but run as one
+      # matmul: on XLA:CPU that makes the attention's forward+backward ~1.4x faster.
+      embeddings = [PointwiseParams(c, self.channels, name=name)() for name in names]
+      kernel = jnp.concatenate([k for k, _ in embeddings], axis=-1).astype(self.dtype)
+      bias = jnp.concatenate([b_ for _, b_ in embeddings]).astype(self.dtype)
+      qkv = add_bias(jnp.dot(x.astype(self.dtype).reshape(-1, c), kernel), bias)
+      qkv = jnp.moveaxis(qkv.reshape(b, t, h, w, 3, self.channels), 4, 0)
+    # qkv: (3, B, T, h, w, C)
     d = self.channels // len(self.patch_sizes)
     outs = []
     for j, (pw, ph) in enumerate(self.patch_sizes):
@@ -101,7 +108,7 @@ class PatchAttention(nn.Module):
       self.sow("intermediates", f"attention_head{j}", weights)
       outs.append(unpatchify(out, t, h, w, pw, ph))
     y = jnp.concatenate(outs, axis=-1).reshape(b * t, h, w, self.channels)
-    y = leaky_relu(conv3x3(self.channels, "output_linear", self.dtype)(y))
+    y = leaky_relu(conv3x3(self.channels, "output_linear", self.dtype, self.impl)(y))
     return y.reshape(b, t, h, w, self.channels)
 
 
@@ -109,13 +116,14 @@ class FeedForward(nn.Module):
   """STTN's `feed_forward`: dilated 3x3 conv + LeakyReLU, 3x3 conv + LeakyReLU."""
   channels: int
   dtype: jnp.dtype = jnp.float32
+  impl: str = "reference"
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
     b, t, h, w, c = x.shape
     y = x.reshape(b * t, h, w, c)
-    y = leaky_relu(conv3x3(self.channels, "conv_0", self.dtype, dilation=2)(y))
-    y = leaky_relu(conv3x3(self.channels, "conv_2", self.dtype)(y))
+    y = leaky_relu(conv3x3(self.channels, "conv_0", self.dtype, self.impl, dilation=2)(y))
+    y = leaky_relu(conv3x3(self.channels, "conv_2", self.dtype, self.impl)(y))
     return y.reshape(b, t, h, w, c)
 
 
@@ -125,10 +133,11 @@ class TransformerBlock(nn.Module):
   patch_sizes: Sequence[tuple[int, int]]
   mask_mode: str = "hole"
   dtype: jnp.dtype = jnp.float32
+  impl: str = "reference"
 
   @nn.compact
   def __call__(self, x: jax.Array, mask: jax.Array) -> jax.Array:
     x = x + PatchAttention(self.channels, self.patch_sizes, self.mask_mode, self.dtype,
-                           name="attention")(x, mask)
-    x = x + FeedForward(self.channels, self.dtype, name="feed_forward")(x)
+                           self.impl, name="attention")(x, mask)
+    x = x + FeedForward(self.channels, self.dtype, self.impl, name="feed_forward")(x)
     return x

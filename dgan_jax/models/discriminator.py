@@ -2,10 +2,14 @@
 
 Each clip is judged on its own: (B, T, H, W, 3) -> per-clip 3D convolution. (The release
 flattens the batch to one long clip, so its temporal kernels mix neighbouring clips; that is a
-quirk not reproduced here.) Spectral norm keeps Flax `nn.SpectralNorm`'s state and key names
-(`batch_stats/sn_conv_N/conv_N/kernel/{u,sigma}`) and arithmetic, but divides each layer's
-output by sigma instead of its kernel (the same function: these convs have no bias), so that
-several clip groups, each with its own sigma, share one convolution (see `TPatchGAN`).
+quirk not reproduced here.)
+
+`impl='reference'`: Flax's `nn.Conv` (3-D) wrapped in `nn.SpectralNorm`, as written in the paper.
+`impl='fast'`: the same variables and function: the 3-D convs as 2-D convs or one matmul
+(`TemporalTapConv`), and spectral norm by `PowerIteration`, which keeps `nn.SpectralNorm`'s
+state and key names (`batch_stats/sn_conv_N/conv_N/kernel/{u,sigma}`) and arithmetic but
+divides each layer's output by sigma instead of its kernel (the same function: these convs have
+no bias), so that several clip groups, each with its own sigma, share one convolution (`groups`).
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from dgan_jax.models.layers import KERNEL_INIT, add_bias, conv2d, leaky_relu
+from dgan_jax.models.layers import KERNEL_INIT, add_bias, conv2d, leaky_relu, model_impl
 
 _KERNEL = (3, 5, 5)
 _STRIDES = (1, 2, 2)
@@ -42,7 +46,7 @@ class TemporalTapConv(nn.Module):
     * at least STACKED_TAPS_MIN_IN_CHANNELS input channels: one 2-D conv of every frame with
       all kt taps as output channels, then the taps' outputs are summed with temporal shifts
       (frames in the temporal padding are zero, so their convs are skipped: 3-25% faster per
-      layer on one clip, ~1% on the whole train step; benchmarks/train_step_variants.py);
+      layer on one clip, ~1% on the whole train step);
     * otherwise kt shifted 2-D convs, summed.
   Temporal stride 1 only (all T-PatchGAN layers).
   """
@@ -159,10 +163,12 @@ class TPatchGAN(nn.Module):
     base: width of the first layer; the widths are base * (1, 2, 4, 4, 4, 4).
     spectral_norm: normalise conv.0..8 by their largest singular value (the release does).
     dtype: compute dtype.
+    impl: 'reference' or 'fast' (`layers.IMPLS`); only 'fast' takes `groups` > 1.
   """
   base: int = 64
   spectral_norm: bool = True
   dtype: jnp.dtype = jnp.float32
+  impl: str = "reference"
 
   @nn.compact
   def __call__(self, clips: jax.Array, update_stats: bool = False, groups: int = 1) -> jax.Array:
@@ -180,6 +186,10 @@ class TPatchGAN(nn.Module):
       raise ValueError(f"discriminator input must be (B, T, H, W, 3), got {tuple(clips.shape)}")
     if groups < 1 or clips.shape[0] % groups:
       raise ValueError(f"groups={groups} must divide the batch of {clips.shape[0]} clips")
+    if self.impl == "reference":
+      if groups != 1:
+        raise ValueError("groups > 1 is the fast path's; call the reference D once per group")
+      return self._reference(clips, update_stats)
     widths = [self.base * m for m in (1, 2, 4, 4, 4)]
     x = clips.astype(self.dtype)
     for i, width in enumerate(widths):
@@ -198,7 +208,27 @@ class TPatchGAN(nn.Module):
                         dtype=self.dtype, name="conv_10")(x)
     return x.astype(jnp.float32)
 
+  def _reference(self, clips: jax.Array, update_stats: bool) -> jax.Array:
+    def conv(features, padding, use_bias, name):
+      return nn.Conv(features, _KERNEL, _STRIDES, padding=padding, use_bias=use_bias,
+                     dtype=self.dtype, param_dtype=jnp.float32, kernel_init=KERNEL_INIT,
+                     name=name)
+
+    x = clips.astype(self.dtype)
+    for i, m in enumerate((1, 2, 4, 4, 4)):
+      # conv.0 pads 1 in every dim (as released); the others pad (1, 2, 2).
+      pad = ((1, 1), (1, 1), (1, 1)) if i == 0 else ((1, 1), (2, 2), (2, 2))
+      layer = conv(self.base * m, pad, False, f"conv_{2 * i}")
+      if self.spectral_norm:
+        x = nn.SpectralNorm(layer, name=f"sn_conv_{2 * i}")(x, update_stats=update_stats)
+      else:
+        x = layer(x)
+      x = leaky_relu(x)
+    x = conv(4 * self.base, ((1, 1), (2, 2), (2, 2)), True, "conv_10")(x)
+    return x.astype(jnp.float32)
+
 
 def discriminator_from_config(model: ml_collections.ConfigDict) -> TPatchGAN:
   return TPatchGAN(base=model.disc_channels,
-                   dtype=jnp.bfloat16 if model.dtype == "bfloat16" else jnp.float32)
+                   dtype=jnp.bfloat16 if model.dtype == "bfloat16" else jnp.float32,
+                   impl=model_impl(model))

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import ml_collections
 
 from dgan_jax.models.attention import TransformerBlock
-from dgan_jax.models.layers import conv3x3, leaky_relu, upsample2x_align_corners
+from dgan_jax.models.layers import conv3x3, leaky_relu, model_impl, upsample2x_align_corners
 from dgan_jax.errors import InputError
 
 FEATURE_STRIDE = 4  # two stride-2 encoder convs
@@ -64,14 +64,15 @@ class Encoder(nn.Module):
   channels: int
   dtype: jnp.dtype = jnp.float32
   width: int = 64
+  impl: str = "reference"
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
-    w = self.width
-    x = leaky_relu(conv3x3(w, "conv_0", self.dtype, stride=2)(x))
-    x = leaky_relu(conv3x3(w, "conv_2", self.dtype)(x))
-    x = leaky_relu(conv3x3(2 * w, "conv_4", self.dtype, stride=2)(x))
-    return leaky_relu(conv3x3(self.channels, "conv_6", self.dtype)(x))
+    w, impl = self.width, self.impl
+    x = leaky_relu(conv3x3(w, "conv_0", self.dtype, impl, stride=2)(x))
+    x = leaky_relu(conv3x3(w, "conv_2", self.dtype, impl)(x))
+    x = leaky_relu(conv3x3(2 * w, "conv_4", self.dtype, impl, stride=2)(x))
+    return leaky_relu(conv3x3(self.channels, "conv_6", self.dtype, impl)(x))
 
 
 class Decoder(nn.Module):
@@ -83,16 +84,17 @@ class Decoder(nn.Module):
   dtype: jnp.dtype = jnp.float32
   residual: bool = False
   width: int = 64
+  impl: str = "reference"
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
-    w = self.width
-    x = leaky_relu(conv3x3(2 * w, "conv_0", self.dtype)(upsample2x_align_corners(x)))
-    x = leaky_relu(conv3x3(w, "conv_2", self.dtype)(x))
-    x = leaky_relu(conv3x3(w, "conv_4", self.dtype)(upsample2x_align_corners(x)))
+    w, impl = self.width, self.impl
+    x = leaky_relu(conv3x3(2 * w, "conv_0", self.dtype, impl)(upsample2x_align_corners(x)))
+    x = leaky_relu(conv3x3(w, "conv_2", self.dtype, impl)(x))
+    x = leaky_relu(conv3x3(w, "conv_4", self.dtype, impl)(upsample2x_align_corners(x)))
     if self.residual:
-      return conv3x3(3, "conv_6", self.dtype, kernel_init=nn.initializers.zeros)(x)
-    return jnp.tanh(conv3x3(3, "conv_6", self.dtype)(x))
+      return conv3x3(3, "conv_6", self.dtype, impl, kernel_init=nn.initializers.zeros)(x)
+    return jnp.tanh(conv3x3(3, "conv_6", self.dtype, impl)(x))
 
 
 class Generator(nn.Module):
@@ -113,6 +115,8 @@ class Generator(nn.Module):
     remat: rematerialise each block in the backward pass.
     prior: 'none' (the paper's network) or 'propagation' (refines propagated frames).
     residual: with a prior, predict a zero-initialised correction added to the prior.
+    impl: 'reference' (Flax's layers, as the paper reads) or 'fast' (the CPU speed work; the
+      same parameters and function, see `layers.py`).
   """
   channels: int = 256
   conv_width: int = 64
@@ -124,14 +128,15 @@ class Generator(nn.Module):
   remat: bool = False
   prior: str = "none"
   residual: bool = True
+  impl: str = "reference"
 
   def setup(self):
-    self.encoder = Encoder(self.channels, self.dtype, self.conv_width)
+    self.encoder = Encoder(self.channels, self.dtype, self.conv_width, self.impl)
     block = nn.remat(TransformerBlock) if self.remat else TransformerBlock
-    self.transformer = [block(self.channels, tuple(self.patch_sizes), self.mask_mode, self.dtype)
-                        for _ in range(self.blocks)]
+    self.transformer = [block(self.channels, tuple(self.patch_sizes), self.mask_mode, self.dtype,
+                              self.impl) for _ in range(self.blocks)]
     self.decoder = Decoder(self.dtype, residual=self.uses_prior and self.residual,
-                           width=self.conv_width)
+                           width=self.conv_width, impl=self.impl)
 
   @property
   def uses_prior(self) -> bool:
@@ -199,7 +204,8 @@ def generator_from_config(model: ml_collections.ConfigDict) -> Generator:
       patch_sizes=tuple(tuple(p) for p in model.patch_sizes),
       encoder_input=model.encoder_input, mask_mode=model.mask_mode,
       dtype=jnp.bfloat16 if model.dtype == "bfloat16" else jnp.float32, remat=model.remat,
-      prior=model.prior, residual=model.residual)
+      prior=model.prior, residual=model.residual, impl=model_impl(model))
+
 
 
 def example_inputs(model: ml_collections.ConfigDict, batch: int = 1, frames: int = 1,

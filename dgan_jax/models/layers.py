@@ -1,4 +1,12 @@
-"""Small building blocks shared by the networks, laid out to match PyTorch's padding semantics."""
+"""Small building blocks shared by the networks, laid out to match PyTorch's padding semantics.
+
+`config.model.impl` picks how the networks compute, never what: 'reference' is written with
+Flax's own layers (`nn.Conv`, `nn.SpectralNorm`, one 1x1 conv per q/k/v embedding) and reads
+like the paper; 'fast' is the same function with the CPU speed work (a custom-VJP bias add,
+fused q/k/v, the 3-D convs as 2-D convs or a matmul, spectral norm applied to the output, both
+discriminator calls of a step in one pass). Both build identical parameter trees, so every
+checkpoint loads under either; tests/test_models.py checks they agree.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +19,12 @@ import numpy as np
 
 # STTN's init_weights('normal'): N(0, 0.02) weights, zero biases.
 KERNEL_INIT = nn.initializers.normal(stddev=0.02)
+IMPLS = ("reference", "fast")  # config.model.impl
+
+
+def model_impl(model) -> str:
+  """`config.model.impl`; 'fast' for configs stored before the key existed (they ran it)."""
+  return model.get("impl", "fast")
 
 
 def leaky_relu(x: jax.Array) -> jax.Array:
@@ -79,10 +93,19 @@ class Conv2D(nn.Module):
     return add_bias(y, bias.astype(self.dtype))
 
 
-def conv3x3(features: int, name: str, dtype, stride: int = 1, dilation: int = 1,
-            kernel_init: nn.initializers.Initializer = KERNEL_INIT) -> Conv2D:
-  """3x3 conv with PyTorch's symmetric `padding=dilation` (XLA 'SAME' is asymmetric at stride 2)."""
-  return Conv2D(features, (3, 3), strides=(stride, stride), padding=((dilation, dilation),) * 2,
+def conv3x3(features: int, name: str, dtype, impl: str, stride: int = 1, dilation: int = 1,
+            kernel_init: nn.initializers.Initializer = KERNEL_INIT) -> nn.Module:
+  """3x3 conv with PyTorch's symmetric `padding=dilation` (XLA 'SAME' is asymmetric at stride 2).
+
+  `impl` 'reference': Flax's `nn.Conv`; 'fast': `Conv2D` (the same parameters and function, its
+  bias gradient as a matmul).
+  """
+  padding = ((dilation, dilation),) * 2
+  if impl == "reference":
+    return nn.Conv(features, (3, 3), strides=(stride, stride), padding=padding,
+                   kernel_dilation=(dilation, dilation), dtype=dtype, param_dtype=jnp.float32,
+                   kernel_init=kernel_init, name=name)
+  return Conv2D(features, (3, 3), strides=(stride, stride), padding=padding,
                 dilation=(dilation, dilation), dtype=dtype, kernel_init=kernel_init, name=name)
 
 

@@ -33,6 +33,21 @@ def _discriminate(d_model, d_params, batch_stats, clips, groups=1):
   return logits, updated["batch_stats"]
 
 
+def _discriminate_real_then_fake(d_model, d_params, batch_stats, real, fake):
+  """D(real) then D(fake) as the release calls them: (real logits, fake logits, new stats).
+
+  The fast path runs both in one pass over the batch (two spectral-norm groups); the reference
+  path makes the two calls.
+  """
+  if d_model.impl == "fast":
+    logits, stats = _discriminate(d_model, d_params, batch_stats,
+                                  jnp.concatenate([real, fake]), groups=2)
+    return *jnp.split(logits, 2), stats
+  real_logits, stats = _discriminate(d_model, d_params, batch_stats, real)
+  fake_logits, stats = _discriminate(d_model, d_params, stats, fake)
+  return real_logits, fake_logits, stats
+
+
 def train_step(config: ml_collections.ConfigDict, state: TrainState,
                batch: dict[str, jax.Array]) -> tuple[TrainState, dict[str, jax.Array]]:
   """D update, then G update. Pure: the same inputs give bitwise the same outputs on CPU.
@@ -61,10 +76,8 @@ def train_step(config: ml_collections.ConfigDict, state: TrainState,
   comp = losses.composite(pred, frames, masks)
 
   def d_loss_fn(d_params):
-    # D(real) then D(fake) as the release calls them, in one pass (two spectral-norm groups).
-    clips = jnp.concatenate([frames, jax.lax.stop_gradient(comp)])
-    logits, stats = _discriminate(d_model, d_params, state.d_batch_stats, clips, groups=2)
-    real, fake = jnp.split(logits, 2)
+    real, fake, stats = _discriminate_real_then_fake(d_model, d_params, state.d_batch_stats,
+                                                     frames, jax.lax.stop_gradient(comp))
     return losses.discriminator_loss(kind, real, fake), stats
 
   (d_loss, d_stats), d_grads = jax.value_and_grad(d_loss_fn, has_aux=True)(state.d_params)
