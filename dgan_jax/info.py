@@ -8,7 +8,8 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from dgan_jax.models import abstract_variables, example_inputs, generator_from_config
+from dgan_jax.models import (FEATURE_STRIDE, abstract_variables, example_inputs,
+                             generator_from_config)
 
 
 def count_params(tree) -> int:
@@ -45,7 +46,7 @@ def model_info(config: ml_collections.ConfigDict, frames: int | None = None) -> 
       "gflops_per_frame": flops / frames / 1e9,
       "frames": frames,
       "input_size": [m.height, m.width],
-      "feature_size": [m.height // 4, m.width // 4],
+      "feature_size": [m.height // FEATURE_STRIDE, m.width // FEATURE_STRIDE],
       "heads": len(m.patch_sizes),
       "patch_sizes": [list(p) for p in m.patch_sizes],
       "channels": m.channels,

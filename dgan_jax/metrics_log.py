@@ -17,6 +17,8 @@ import numpy as np
 import tqdm
 from PIL import Image
 
+from dgan_jax.pixels import to_uint8
+
 METRICS_FILE = "metrics.jsonl"
 TENSORBOARD_DIR = "tensorboard"
 SAMPLES_DIR = "samples"
@@ -79,11 +81,6 @@ class MetricsWriter:
   def close(self) -> None:
     if self._tb is not None:
       self._tb.close()
-
-
-def to_uint8(frames: np.ndarray) -> np.ndarray:
-  """[-1, 1] float -> [0, 255] uint8."""
-  return np.clip(np.round((np.asarray(frames) + 1.0) * 127.5), 0, 255).astype(np.uint8)
 
 
 def sample_grid(frames: np.ndarray, masks: np.ndarray, pred: np.ndarray, target: np.ndarray,

@@ -22,13 +22,13 @@ DEMO_STEPS = 180  # about three minutes of a 2-core CPU at the tiny size (~1 s/s
 
 def telea_hole_l1(clips: dict) -> float:
   """Telea (cv2.inpaint) on each held-out clip, scored like the network."""
+  from dgan_jax.losses import hole_l1
+  from dgan_jax.pixels import to_model_range, to_uint8
   from dgan_jax.removal.baselines import telea
-  from dgan_jax.metrics_log import to_uint8
-  from dgan_jax.train.loop import hole_l1_01
-  target01 = (clips.get("clean", clips["frames"]) + 1.0) / 2.0
-  preds = [telea(to_uint8(frames), masks[..., 0] > 0.5).astype(np.float64) / 255.0
+  preds = [to_model_range(telea(to_uint8(frames), masks[..., 0] > 0.5))
            for frames, masks in zip(clips["frames"], clips["masks"])]
-  return hole_l1_01(np.stack(preds), target01, clips["masks"])
+  target = clips.get("clean", clips["frames"])
+  return float(hole_l1(np.stack(preds), target, clips["masks"])) / 2.0  # [-1, 1] -> 0..1
 
 
 def run_demo(config, workdir: str) -> dict:

@@ -115,8 +115,15 @@ def sttn_windows(length, stride, ref_step):
 
 
 def nearest_refs(windows, stride, num_refs):
-  """STTN's windows with the references cut to the `num_refs` grid frames nearest the centre."""
-  return [(n, sorted(sorted(r, key=lambda g: (abs(g - f), g))[:num_refs]))
+  """STTN's windows with the references cut to the `num_refs` grid frames nearest the centre.
+
+  Written as a count, not a sort (the library sorts): a grid frame is kept when fewer than
+  `num_refs` others are nearer to the centre f, or as near and earlier.
+  """
+  def kept(g, f, grid):
+    return sum(abs(h - f) < abs(g - f) or (abs(h - f) == abs(g - f) and h < g)
+               for h in grid) < num_refs
+  return [(n, [g for g in r if kept(g, f, r)])
           for f, (n, r) in zip(range(0, 10**9, stride), windows)]
 
 

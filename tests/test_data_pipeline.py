@@ -162,10 +162,13 @@ def test_restored_state_gives_the_same_batches(synth_root):
     np.testing.assert_array_equal(got["frames"], want["frames"])
     np.testing.assert_array_equal(got["masks"], want["masks"])
   restored.close()
-  other = pipeline.train_iterator(config, root=synth_root, seed=5)
-  assert not np.array_equal(next(other)["frames"], next(pipeline.train_iterator(
-      config, root=synth_root, seed=4))["frames"])
-  other.close()
+  with pipeline.train_iterator(config, root=synth_root, seed=5) as other, \
+       pipeline.train_iterator(config, root=synth_root, seed=4) as again:
+    assert not np.array_equal(next(other)["frames"], next(again)["frames"])
+  # A position saved for another seed (or dataset, shard, workers) is refused, not misread.
+  with pipeline.train_iterator(config, root=synth_root, seed=5) as other:
+    with pytest.raises(DataError, match="the data position was saved for"):
+      other.set_state(state)
 
 
 def test_two_workers_give_the_same_batches_and_restore(synth_root):

@@ -212,6 +212,23 @@ def test_grayscale_and_16_bit_images(tmp_path):
     readers.read_ids(_jpeg(tmp_path / "colour.jpg"))
 
 
+def test_palette_frames_are_read_as_their_rgb_colours(tmp_path):
+  """A frame stored as a palette PNG (mode P) reads as the RGB of each pixel's palette entry."""
+  rng = np.random.default_rng(9)
+  palette = rng.integers(0, 256, (256, 3), dtype=np.uint8)
+  index = rng.integers(0, 256, (H, W), dtype=np.uint8)
+  path = tmp_path / "palette.png"
+  image = Image.frombytes("P", (W, H), index.tobytes())
+  image.putpalette(palette.reshape(-1).tolist())
+  image.save(path)
+  assert Image.open(path).mode == "P"
+  np.testing.assert_array_equal(readers.read_rgb(str(path)), palette[index])  # numpy lookup
+  # A palette with a transparent entry has an alpha channel: refused like RGBA.
+  image.save(tmp_path / "transparent.png", transparency=0)
+  with pytest.raises(DataError, match="mode P"):
+    readers.read_rgb(str(tmp_path / "transparent.png"))
+
+
 def test_missing_annotation_and_count_mismatch(tmp_path):
   ds = readers.YouTubeVOS(make_youtube_vos(str(tmp_path)), "train")
   missing = os.path.join(str(tmp_path), "train", "Annotations", "vid_a", "00005.png")

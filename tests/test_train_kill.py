@@ -88,3 +88,8 @@ def test_kill_9_at_random_moments_then_resume_gives_the_uninterrupted_result(tmp
   assert _latest(cut) == STEPS
   for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
     np.testing.assert_array_equal(x, y)
+  # Run again: it says where it resumed, in steps and in the data order.
+  again = subprocess.run(_command(cut), env=env, check=True, capture_output=True, text=True,
+                         timeout=300)
+  assert f"resumed from step {STEPS} (" in again.stdout
+  assert f"data: {STEPS * 2} clips into this process's sample order, 0 skipped" in again.stdout

@@ -53,14 +53,16 @@ def _run(config, workdir, data):
   return loop.train(config, str(workdir), data=data, devices=jax.devices()[:1])
 
 
-def test_interrupted_and_resumed_run_is_bitwise_the_uninterrupted_one(tmp_path):
+def test_interrupted_and_resumed_run_is_bitwise_the_uninterrupted_one(tmp_path, capsys):
   config = small_config("train.steps=5", "train.ckpt_every=2", "train.sample_every=4",
                         "train.keep_checkpoints=2")
   full = _run(config, tmp_path / "full", ArrayIterator(config))
   with pytest.raises(Preempted):  # dies while fetching batch 3 (0-based): last save at step 2
     _run(config, tmp_path / "cut", StopAfter(config, stop_at=3))
   assert workdir_checkpoint.make_manager(str(tmp_path / "cut")).latest_step() == 2
+  capsys.readouterr()
   resumed = _run(config, tmp_path / "cut", ArrayIterator(config))  # restores the data position
+  assert "resumed from step 2 (" in capsys.readouterr().out
   a = workdir_checkpoint.load_model_variables_from_workdir(str(tmp_path / "full"), config)
   b = workdir_checkpoint.load_model_variables_from_workdir(str(tmp_path / "cut"), config)
   for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
@@ -116,7 +118,8 @@ def test_eval_hole_l1_is_the_mean_hole_error_on_a_0_1_scale(monkeypatch):
   fake = clean + np.where(masks > 0, 0.3, 5.0).astype(np.float32)
   monkeypatch.setattr(loop, "predict", lambda *args, **kwargs: fake)
   clips = {"frames": clean * 0, "masks": masks, "clean": clean}
-  assert loop.eval_hole_l1(config, None, clips) == pytest.approx(0.15, rel=1e-6)
+  # float32, as the training loss (losses.hole_l1) computes it.
+  assert loop.eval_hole_l1(config, None, clips) == pytest.approx(0.15, rel=1e-5)
 
 
 def test_sample_grid_columns_are_masked_input_output_composite_truth():

@@ -1,11 +1,11 @@
 """The training input pipeline on grain, and fixed held-out clips for evaluation.
 
-One grain record is one video; the record's own random generator (grain derives it from the
-seed and the record's global position) picks the clip's frames, the mask and the flip, so a
-clip depends only on the seed and its position in the sample order: the same with 0 or 2
-decoding workers, and the same again after restoring an iterator state. `grain.python.
-IndexSampler` shuffles the videos every epoch and shards them across processes (each process a
-disjoint block of videos); `DataLoader` decodes in `config.data.workers` worker processes.
+On grain's dataset API: `MapDataset.range(videos)`, this process's shard of the videos, a
+shuffle (a different order every epoch of the infinite `repeat`), then `random_map` decodes
+one clip per video with a generator grain derives from the seed and the element's position,
+so a clip depends only on the seed and its position in the sample order: the same with 0 or 2
+decoding workers, and the same again after restoring an iterator state. `to_iter_dataset`
+and `mp_prefetch` decode in `config.data.workers` worker processes.
 
 Workers emit uint8 clips (a quarter of the bytes of float32 through shared memory); the main
 process stacks a batch and scales it to float32 [-1, 1]. A clip whose files turn out to be
@@ -15,18 +15,15 @@ iterator state; it is never replaced by another video's clip in silence.
 
 from __future__ import annotations
 
-import atexit
 import dataclasses
-import gc
-import json
 import os
-import weakref
 from typing import Sequence
 
 import cv2
 import grain.python as grain
 import numpy as np
 
+from dgan_jax.pixels import to_model_range
 from dgan_jax.data import masks as masks_lib
 from dgan_jax.data import readers, sampling
 from dgan_jax.data.errors import DataError, check_on_error, log
@@ -37,7 +34,6 @@ _MAX_SKIPS_IN_A_ROW = 1000  # then the data is broken beyond skipping: stop inst
 # Records are bare video numbers, so grain's reader threads have nothing to overlap; its default
 # of 16 threads and 500 prefetched records only contends with the decoding (measured 3x slower).
 _READ_OPTIONS = grain.ReadOptions(num_threads=1, prefetch_buffer_size=16)
-_LIVE_ITERATORS: "weakref.WeakSet[TrainIterator]" = weakref.WeakSet()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -234,23 +230,6 @@ def prior_inputs(frames: np.ndarray, masks: np.ndarray) -> dict[str, np.ndarray]
   return {"prior": result.frames, "unseen": result.unseen[..., None].astype(np.uint8)}
 
 
-class _VideoIndices(grain.RandomAccessDataSource):
-  """Record i is just the video number i; decoding happens in the map transform."""
-
-  def __init__(self, dataset_repr: str, count: int):
-    self._repr, self._count = dataset_repr, count
-
-  def __len__(self) -> int:
-    return self._count
-
-  def __getitem__(self, index: int) -> int:
-    return int(index)
-
-  def __repr__(self) -> str:
-    # grain compares this text when a state is restored: it must name the dataset, not an id().
-    return f"VideoIndices({self._repr})"
-
-
 class _DecodeClip(grain.RandomMapTransform):
   """Decodes one training clip in a worker; a broken clip raises, or becomes a skip record."""
 
@@ -267,17 +246,6 @@ class _DecodeClip(grain.RandomMapTransform):
       return {"skipped": np.asarray(f"video {video.name}: {e}")}
 
 
-@atexit.register
-def _close_live_iterators() -> None:
-  for iterator in list(_LIVE_ITERATORS):
-    iterator.close()
-
-
-def to_model_range(frames_uint8: np.ndarray) -> np.ndarray:
-  """uint8 [0, 255] -> float32 [-1, 1]."""
-  return frames_uint8.astype(np.float32) / np.float32(127.5) - np.float32(1.0)
-
-
 class TrainIterator:
   """Infinite iterator of training batches with a JSON-serialisable, restorable state.
 
@@ -286,24 +254,26 @@ class TrainIterator:
   `skipped` counts the clips dropped under `on_error='skip'` (also part of the state).
   """
 
-  def __init__(self, loader: grain.DataLoader, batch_size: int):
-    self._loader = loader
-    self._iterator = iter(loader)
+  def __init__(self, dataset: grain.IterDataset, batch_size: int, description: str):
+    self._clips = iter(dataset)
     self.batch_size = batch_size
+    self.description = description
     self.skipped = 0
-    _LIVE_ITERATORS.add(self)
+    self.clips_read = 0  # kept and skipped: the position in this process's sample order
 
   def close(self) -> None:
     """Stops the worker processes and frees grain's shared memory (idempotent).
 
-    Also run at interpreter exit: grain's own finalisers fail noisily once modules are torn down.
+    Close every iterator (or use it as a context manager): grain's own finalisers, left to the
+    garbage collector at interpreter exit, fail noisily once modules are torn down.
     """
-    iterator = self.__dict__.pop("_iterator", None)
-    inner = getattr(iterator, "_iterator", None)  # DataLoaderIterator has no public close
-    if inner is not None and hasattr(inner, "close"):
-      inner.close()
-    del iterator, inner
-    gc.collect()
+    self._clips.close()
+
+  def __enter__(self) -> "TrainIterator":
+    return self
+
+  def __exit__(self, *exc) -> None:
+    self.close()
 
   def __iter__(self) -> "TrainIterator":
     return self
@@ -311,7 +281,8 @@ class TrainIterator:
   def __next__(self) -> dict[str, np.ndarray]:
     clips, in_a_row = [], 0
     while len(clips) < self.batch_size:
-      clip = next(self._iterator)
+      clip = next(self._clips)
+      self.clips_read += 1
       if "skipped" in clip:
         self.skipped += 1
         in_a_row += 1
@@ -329,17 +300,30 @@ class TrainIterator:
     return batch
 
   def get_state(self) -> dict:
-    """The position in the sample order (grain's state, as JSON data) and the skip count."""
-    return {"grain": json.loads(self._iterator.get_state()), "skipped": self.skipped}
+    """The position in the sample order (grain's state, JSON data), the skip count and what the
+    position is a position in (the dataset, seed, shard and workers)."""
+    return {"grain": self._clips.get_state(), "skipped": self.skipped,
+            "clips_read": self.clips_read, "dataset": self.description}
+
+  @staticmethod
+  def describe_state(state: dict) -> str:
+    """A `get_state()` result in words: how far into the sample order it is."""
+    return (f"{state['clips_read']} clips into this process's sample order, "
+            f"{state['skipped']} skipped")
 
   def set_state(self, state: dict) -> None:
     """Continues from a `get_state()` result.
 
-    The iterator must be built the same way (dataset path, seed, shard, data.workers): grain
-    checks this and raises ValueError otherwise.
+    Raises:
+      DataError: the state belongs to an iterator built another way (dataset, usable videos,
+        seed, shard or data.workers): its position would mean other clips here.
     """
-    self._iterator.set_state(json.dumps(state["grain"]).encode())
-    self.skipped = int(state["skipped"])
+    if state["dataset"] != self.description:
+      raise DataError(state["dataset"].split(" | ")[0],
+                      f"the data position was saved for {state['dataset']!r}, not "
+                      f"{self.description!r}: resume with the same data, seed and data.workers")
+    self._clips.set_state(state["grain"])
+    self.skipped, self.clips_read = int(state["skipped"]), int(state["clips_read"])
 
 
 def train_iterator(config, *, root: str, seed: int, process_index: int = 0,
@@ -369,15 +353,18 @@ def train_iterator(config, *, root: str, seed: int, process_index: int = 0,
   dataset = " + ".join(repr(d) for d in datasets)
   if len(videos) < process_count:
     raise DataError(root, f"{len(videos)} videos cannot be shared by {process_count} processes")
-  sampler = grain.IndexSampler(
-      len(videos), shard_options=grain.ShardOptions(process_index, process_count,
-                                                    drop_remainder=True),
-      shuffle=True, num_epochs=None, seed=seed)
-  loader = grain.DataLoader(
-      data_source=_VideoIndices(f"{dataset}, {len(videos)} usable", len(videos)),
-      sampler=sampler, operations=[_DecodeClip(videos, spec)],
-      worker_count=int(config.data.workers), read_options=_READ_OPTIONS)
-  return TrainIterator(loader, config.train.batch_size // process_count)
+  workers = int(config.data.workers)
+  # Every process the same number of videos (the remainder is dropped), each its own.
+  shard = grain.MapDataset.range(len(videos) - len(videos) % process_count)[
+      process_index::process_count]
+  clips = (shard.shuffle(seed=seed).repeat(None)
+           .random_map(_DecodeClip(videos, spec), seed=seed)
+           .to_iter_dataset(_READ_OPTIONS))
+  if workers:
+    clips = clips.mp_prefetch(grain.MultiprocessingOptions(num_workers=workers))
+  description = (f"{dataset} | {len(videos)} usable videos, seed {seed}, process "
+                 f"{process_index} of {process_count}, {workers} workers")
+  return TrainIterator(clips, config.train.batch_size // process_count, description)
 
 
 def eval_clips(config, *, root: str, split: str = "valid", num_clips: int, seed: int = 0

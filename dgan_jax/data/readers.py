@@ -87,15 +87,18 @@ def image_size(path: str) -> tuple[int, int]:
 
 
 def read_rgb(path: str) -> np.ndarray:
-  """An 8-bit RGB frame as uint8 (H, W, 3).
+  """An 8-bit RGB frame as uint8 (H, W, 3); a palette image (mode P) is read as its RGB colours.
 
   Raises:
-    DataError: missing, corrupt or truncated file, or not 8-bit RGB (grayscale, 16-bit, alpha,
-      palette colour).
+    DataError: missing, corrupt or truncated file, or not 8-bit colour (grayscale, 16-bit,
+      alpha).
   """
   image = _open_image(path)
   if image.mode in ("L", "LA", "1"):
     raise DataError(path, f"grayscale image (mode {image.mode}); frames must be 8-bit RGB")
+  if image.mode == "P" and "transparency" not in image.info:
+    # Some public example clips store frames as palette PNGs: their colours are the frame.
+    image = image.convert("RGB")
   if image.mode != "RGB":
     raise DataError(path, f"image mode {image.mode}; frames must be 8-bit RGB")
   return np.asarray(image)

@@ -105,13 +105,14 @@ def attention_weights(config, variables, frames: np.ndarray, masks: np.ndarray, 
   import cv2
   import jax
 
-  from dgan_jax.models import generator_from_config
+  from dgan_jax.models import FEATURE_STRIDE, generator_from_config
+  from dgan_jax.pixels import to_model_range
   m = config.model
   size = (m.width, m.height)
   small = np.stack([cv2.resize(f, size, interpolation=cv2.INTER_AREA) for f in frames])
   small_masks = np.stack([cv2.resize(k.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
                           for k in masks]).astype(bool)
-  x = small.astype(np.float32)[None] / 127.5 - 1.0
+  x = to_model_range(small)[None]
   k = small_masks.astype(np.float32)[None, ..., None]
   g_vars = variables["generator"] if "generator" in variables else variables
   _, state = generator_from_config(m).apply(g_vars, x, k, mutable=["intermediates"])
@@ -123,7 +124,7 @@ def attention_weights(config, variables, frames: np.ndarray, masks: np.ndarray, 
   block = max(found, key=lambda kv: int(kv[0].split("transformer_")[1].split("'")[0]))
   weights = np.asarray(block[1])[0]
   pw, ph = m.patch_sizes[head]
-  grid = (len(frames), m.height // 4 // ph, m.width // 4 // pw)
+  grid = (len(frames), m.height // FEATURE_STRIDE // ph, m.width // FEATURE_STRIDE // pw)
   return weights, grid, small, small_masks
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from skimage.metrics import peak_signal_noise_ratio, structural_similarity
 
+from dgan_jax import losses
+
 
 def _check(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> None:
   if pred.shape != gt.shape:
@@ -24,8 +26,8 @@ def masked_l1_percent(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> flo
   mask = np.asarray(mask, bool)
   if not mask.any():
     return float("nan")
-  diff = np.abs(pred.astype(np.float64) - gt.astype(np.float64))
-  return float(diff[mask].mean() / 255.0 * 100.0)
+  l1 = losses.hole_l1(pred.astype(np.float32), gt.astype(np.float32), mask[..., None])
+  return float(l1) / 255.0 * 100.0
 
 
 def psnr(pred: np.ndarray, gt: np.ndarray) -> float:

@@ -18,12 +18,11 @@ import jax
 import ml_collections
 import numpy as np
 
-from dgan_jax import parallel
-from dgan_jax.models import generator_from_config
-from dgan_jax import metrics_log
-from dgan_jax.train import step as train_step_lib
+from dgan_jax import losses, metrics_log, parallel
 from dgan_jax.checkpoints import training as workdir_checkpoint
 from dgan_jax.errors import InputError
+from dgan_jax.models import generator_from_config
+from dgan_jax.train import step as train_step_lib
 
 EVAL_BATCH = 4  # clips per generator call in the held-out evaluation
 
@@ -86,13 +85,7 @@ def eval_hole_l1(config: ml_collections.ConfigDict, g_params: Any, clips: dict) 
   """
   target = clips.get("clean", clips["frames"])
   pred = predict(config, g_params, clips)
-  return hole_l1_01((pred + 1.0) / 2.0, (target + 1.0) / 2.0, clips["masks"])
-
-
-def hole_l1_01(pred01: np.ndarray, target01: np.ndarray, masks: np.ndarray) -> float:
-  """sum |pred - gt| * m / sum m, images on 0..1, masks (..., 1) broadcast over channels."""
-  m = np.broadcast_to(masks, pred01.shape).astype(np.float64)
-  return float(np.sum(np.abs(pred01 - target01) * m) / max(np.sum(m), 1e-8))
+  return float(losses.hole_l1(pred, target, clips["masks"])) / 2.0
 
 
 def load_eval_clips(config: ml_collections.ConfigDict, root: str) -> dict | None:
@@ -136,8 +129,13 @@ class _Trainer:
                             train_step_lib.abstract_train_state(self.config), shardings)
     state, data_state = workdir_checkpoint.restore(self.manager, abstract)
     self.data.set_state(data_state)
+    step = int(jax.device_get(state.step))
     if self.is_main:
-      metrics_log.truncate_metrics(self.workdir, int(jax.device_get(state.step)))
+      metrics_log.truncate_metrics(self.workdir, step)
+      where = getattr(self.data, "describe_state", None)
+      position = f"; data: {where(data_state)}" if where else ""
+      print(f"resumed from step {step} ({workdir_checkpoint.checkpoint_dir(self.workdir)})"
+            f"{position}", flush=True)
     return state
 
   def evaluate(self, state, step: int) -> dict[str, float]:
@@ -259,21 +257,26 @@ def train(config: ml_collections.ConfigDict, workdir: str, *,
     os.makedirs(workdir, exist_ok=True)
     write_config(workdir, config)
   parallel.sync("workdir created")
-  if data is None:
+  owned = data is None  # an iterator made here is closed here; a caller's stays open
+  if owned:
     from dgan_jax.data.pipeline import train_iterator
     root = dataset_root(config, workdir)
     data = train_iterator(config, root=root, seed=config.seed,
                           process_index=jax.process_index(), process_count=jax.process_count())
     if eval_data is None:
       eval_data = load_eval_clips(config, root)
-  trainer = _Trainer(config, workdir, data, eval_data, mesh)
   try:
-    latest = trainer.manager.latest_step()
-    if latest is not None and latest >= config.train.steps:
-      return finished_metrics(workdir, latest)
-    return trainer.run()
+    trainer = _Trainer(config, workdir, data, eval_data, mesh)
+    try:
+      latest = trainer.manager.latest_step()
+      if latest is not None and latest >= config.train.steps:
+        return finished_metrics(workdir, latest)
+      return trainer.run()
+    finally:
+      trainer.close()
   finally:
-    trainer.close()
+    if owned:
+      data.close()
 
 
 def finished_metrics(workdir: str, step: int) -> dict[str, float]:
