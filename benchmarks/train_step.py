@@ -49,15 +49,7 @@ def benchmark(config, steps: int, warmup: int = 1) -> dict:
   compile_s = time.perf_counter() - start
   flops = cost_flops(step_fn)
   state = step_lib.create_state(config, mesh)
-  m = config.model
-  rng = np.random.default_rng(0)
-  shape = (config.train.batch_size // jax.process_count(), config.data.num_frames, m.height, m.width)
-  local = {"frames": rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
-           "masks": (rng.uniform(size=shape + (1,)) < 0.3).astype(np.float32)}
-  if m.prior == "propagation":
-    local.update(prior=rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
-                 unseen=(rng.uniform(size=shape + (1,)) < 0.1).astype(np.float32))
-  batch = parallel.global_batch(local, mesh)
+  batch = random_batch(config, mesh)
   for _ in range(warmup):
     state, metrics = step_fn(state, batch)
   jax.block_until_ready(metrics)
@@ -71,6 +63,19 @@ def benchmark(config, steps: int, warmup: int = 1) -> dict:
   return {"compile_s": compile_s, "s_per_step": seconds,
           "clips_per_s": config.train.batch_size / seconds, "gflop_per_step": flops / 1e9,
           "gflop_per_s": flops / seconds / 1e9}
+
+
+def random_batch(config, mesh) -> dict:
+  """One global batch of random clips and masks (and a prior) of the config's shape."""
+  m = config.model
+  rng = np.random.default_rng(0)
+  shape = (config.train.batch_size // jax.process_count(), config.data.num_frames, m.height, m.width)
+  local = {"frames": rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
+           "masks": (rng.uniform(size=shape + (1,)) < 0.3).astype(np.float32)}
+  if m.prior == "propagation":
+    local.update(prior=rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
+                 unseen=(rng.uniform(size=shape + (1,)) < 0.1).astype(np.float32))
+  return parallel.global_batch(local, mesh)
 
 
 def main(argv=None) -> int:

@@ -24,6 +24,7 @@ import numpy as np
 from dgan_jax import parallel
 from dgan_jax.config import load_config, split_config_args
 from dgan_jax.train import step as step_lib
+from train_step import random_batch  # benchmarks/ is on sys.path when this file runs as a script
 from dgan_jax import xla_flags
 
 xla_flags.enable_ynnpack_dots()  # before the first JAX computation
@@ -45,17 +46,7 @@ def main(argv=None) -> int:
   configs = {impl: load_config(config_args + [f"--config.model.impl={impl}"]) for impl in IMPLS}
   mesh = parallel.make_mesh(configs["fast"].mesh)
   steps = {impl: step_lib.compile_train_step(c, mesh) for impl, c in configs.items()}
-  config = configs["fast"]
-  m = config.model
-  rng = np.random.default_rng(0)
-  shape = (config.train.batch_size // jax.process_count(), config.data.num_frames, m.height,
-           m.width)
-  local = {"frames": rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
-           "masks": (rng.uniform(size=shape + (1,)) < 0.3).astype(np.float32)}
-  if m.prior == "propagation":
-    local.update(prior=rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
-                 unseen=(rng.uniform(size=shape + (1,)) < 0.1).astype(np.float32))
-  batch = parallel.global_batch(local, mesh)
+  batch = random_batch(configs["fast"], mesh)
   states = {impl: step_lib.create_state(configs["fast"], mesh) for impl in steps}
   times = {impl: [] for impl in steps}
   for round_ in range(args.rounds + 1):  # round 0 warms up

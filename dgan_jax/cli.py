@@ -35,31 +35,6 @@ def _cmd_train(args, config_args):
   print("final: " + ", ".join(f"{k}={v:.4g}" for k, v in sorted(result.items())))
 
 
-def _cmd_eval(args, config_args):
-  from dgan_jax.eval import inpainting
-  inpainting.eval_cli(args, config_args)
-
-
-def _cmd_curves(args, config_args):
-  from dgan_jax.eval import curves
-  curves.curves_cli(args, config_args)
-
-
-def _cmd_sweep(args, config_args):
-  from dgan_jax import sweep
-  sweep.sweep_cli(args, config_args)
-
-
-def _cmd_demo(args, config_args):
-  from dgan_jax import demo
-  demo.demo_cli(args, config_args)
-
-
-def _cmd_train_demo(args, config_args):
-  from dgan_jax import train_demo
-  train_demo.train_demo_cli(args, config_args)
-
-
 def _cmd_info(args, config_args):
   from dgan_jax import info
   config = load_config(config_args)
@@ -135,30 +110,36 @@ def _cmd_segment_eval(args, config_args):
   metrics.segment_eval_cli(args)
 
 
-def _eval_arguments(p):
+# The commands whose flags live beside their code: each sets up its parser and handler.
+def _eval_command(p):
   from dgan_jax.eval import inpainting
   p.description = inpainting.DESCRIPTION
   inpainting.add_arguments(p)
+  p.set_defaults(func=inpainting.eval_cli)
 
 
-def _curves_arguments(p):
+def _curves_command(p):
   from dgan_jax.eval import curves
   curves.add_arguments(p)
+  p.set_defaults(func=curves.curves_cli)
 
 
-def _sweep_arguments(p):
+def _sweep_command(p):
   from dgan_jax import sweep
   sweep.add_arguments(p)
+  p.set_defaults(func=sweep.sweep_cli)
 
 
-def _demo_arguments(p):
+def _demo_command(p):
   from dgan_jax import demo
   demo.add_arguments(p)
+  p.set_defaults(func=demo.demo_cli)
 
 
-def _train_demo_arguments(p):
+def _train_demo_command(p):
   from dgan_jax import train_demo
   train_demo.add_arguments(p)
+  p.set_defaults(func=train_demo.train_demo_cli)
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -178,19 +159,16 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
   # These commands' flags live beside their code; their modules (OpenCV, scikit-image) are
   # imported only when the command is the one being run.
-  for name, help_text, func, add_arguments in (
-      ("eval", "inpainting metrics of dgan and baselines (Table I, Fig. 2-4)", _cmd_eval,
-       _eval_arguments),
-      ("curves", "learning curves of training runs as one PNG", _cmd_curves, _curves_arguments),
-      ("sweep", "ablation sweep: one training run per override set", _cmd_sweep, _sweep_arguments),
-      ("demo", "remove walkers from a synthetic clip with the shipped model", _cmd_demo,
-       _demo_arguments),
+  for name, help_text, set_up in (
+      ("eval", "inpainting metrics of dgan and baselines (Table I, Fig. 2-4)", _eval_command),
+      ("curves", "learning curves of training runs as one PNG", _curves_command),
+      ("sweep", "ablation sweep: one training run per override set", _sweep_command),
+      ("demo", "remove walkers from a synthetic clip with the shipped model", _demo_command),
       ("train-demo", "train the tiny config on synthetic data, evaluate it, export it",
-       _cmd_train_demo, _train_demo_arguments)):
+       _train_demo_command)):
     p = sub.add_parser(name, help=help_text)
     if name == command:
-      add_arguments(p)
-    p.set_defaults(func=func)
+      set_up(p)
 
   p = sub.add_parser("info", help="parameter counts and FLOPs of a config")
   p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -40,3 +40,18 @@ def test_demo_without_the_model_file_still_runs_the_baselines(tmp_path, capsys):
   printed = capsys.readouterr().out
   assert "dgan skipped" in printed and "absent.safetensors" in printed and "propagate" in printed
   assert sorted(os.listdir(tmp_path / "out")) == ["demo_results.json", "side_by_side.png"]
+
+
+def test_make_demo_output_is_only_the_demos_own(tmp_path):
+  """`make demo` as a new user runs it: no library warnings (absl, Orbax, torch) on the screen."""
+  import subprocess
+  import sys
+  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+  result = subprocess.run([sys.executable, "-m", "dgan_jax.cli", "demo", "--out",
+                           str(tmp_path / "out"), "--frames", "6", "--size", "64x64"],
+                          capture_output=True, text=True, cwd=root, env=env, timeout=600)
+  assert result.returncode == 0, result.stderr
+  for noise in ("WARNING", "Warning", "read only", "read-only", "torchvision", "absl"):
+    assert noise not in result.stdout + result.stderr, (result.stdout + result.stderr)[-2000:]
+  assert "hole error on 6 frames" in result.stdout
