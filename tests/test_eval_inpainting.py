@@ -3,7 +3,6 @@
 import csv
 import json
 import os
-import sys
 
 import cv2
 import jax

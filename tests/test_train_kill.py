@@ -61,8 +61,8 @@ def test_kill_9_at_random_moments_then_resume_gives_the_uninterrupted_result(tmp
   rng = np.random.default_rng(0)
   kills = mid_save = 0
   for attempt in range(20):
-    process = subprocess.Popen(_command(cut), env=env, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
+    log = open(tmp_path / f"restart_{attempt}.log", "w")  # to a file: no pipe to fill up
+    process = subprocess.Popen(_command(cut), env=env, stdout=log, stderr=subprocess.DEVNULL)
     # Kill once a new checkpoint folder appears (often in the middle of writing the next one)
     # or after a random delay, whichever comes first.
     start_step, deadline = _latest(cut), time.time() + rng.uniform(3, 25)
@@ -72,11 +72,13 @@ def test_kill_9_at_random_moments_then_resume_gives_the_uninterrupted_result(tmp
         break
       time.sleep(0.05)
     if process.poll() is not None:
+      log.close()
       assert process.returncode == 0
       break
     mid_save += _saving(cut)
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
+    log.close()
     kills += 1
   else:
     pytest.fail("the interrupted run never finished")
@@ -88,8 +90,10 @@ def test_kill_9_at_random_moments_then_resume_gives_the_uninterrupted_result(tmp
   assert _latest(cut) == STEPS
   for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
     np.testing.assert_array_equal(x, y)
-  # Run again: it says where it resumed, in steps and in the data order.
-  again = subprocess.run(_command(cut), env=env, check=True, capture_output=True, text=True,
-                         timeout=300)
-  assert f"resumed from step {STEPS} (" in again.stdout
-  assert f"data: {STEPS * 2} clips into this process's sample order, 0 skipped" in again.stdout
+  # A restart says where it resumed, in steps and in the data order (batch 2: 2 clips a step).
+  said = [line for f in sorted(os.listdir(tmp_path)) if f.startswith("restart_")
+          for line in open(tmp_path / f) if line.startswith("resumed from step")]
+  assert said
+  for line in said:
+    step = int(line.split()[3])
+    assert f"data: {2 * step} clips into this process's sample order, 0 skipped" in line
