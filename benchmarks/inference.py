@@ -36,6 +36,9 @@ from dgan_jax.removal.offline import offline_windows
 from dgan_jax.removal.refine import generator_variables
 from dgan_jax.config import config_from_file
 from dgan_jax.models import generator_from_config
+from dgan_jax import xla_flags
+
+xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
 
 def clip(config, length: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -132,7 +135,7 @@ def torch_runner(config, params, x, k, windows):
 
 def load_variables(config, checkpoint: str | None, seed: int) -> dict:
   if checkpoint:
-    from dgan_jax.train.checkpoint import load_model_variables
+    from dgan_jax.checkpoints import load_model_variables
     return generator_variables(load_model_variables(checkpoint, config))
   m = config.model
   x = np.zeros((1, 2, m.height, m.width, 3), np.float32)

@@ -13,8 +13,11 @@ import ml_collections
 from absl import flags
 from ml_collections import config_flags
 
+from dgan_jax.errors import InputError
+from dgan_jax.models.layers import IMPLS
 
-class ConfigError(ValueError):
+
+class ConfigError(InputError):
   """A config file or override that cannot be applied."""
 
 
@@ -43,6 +46,21 @@ def split_config_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
       rest.append(arg)
     i += 1
   return config_args, rest
+
+
+def parse_size(text: str) -> tuple[int, int]:
+  """'WIDTHxHEIGHT' -> (width, height): the one parser of every command's --size.
+
+  Raises:
+    ConfigError: anything else (reported in one line by `dgan_jax.cli.main`).
+  """
+  try:
+    w, h = (int(v) for v in text.lower().split("x"))
+  except ValueError:
+    raise ConfigError(f"--size must look like WIDTHxHEIGHT (e.g. 64x64), got {text!r}") from None
+  if w <= 0 or h <= 0:
+    raise ConfigError(f"--size must be positive, got {text!r}")
+  return w, h
 
 
 def load_config(config_args: Sequence[str]) -> ml_collections.ConfigDict:
@@ -81,6 +99,8 @@ def check_config(config: ml_collections.ConfigDict) -> None:
     raise ConfigError(f"model.mask_mode must be 'none' or 'hole', got {m.mask_mode!r}")
   if m.prior not in ("none", "propagation"):
     raise ConfigError(f"model.prior must be 'none' or 'propagation', got {m.prior!r}")
+  if m.get("impl", "fast") not in IMPLS:
+    raise ConfigError(f"model.impl must be one of {IMPLS}, got {m.impl!r}")
   if m.dtype not in ("float32", "bfloat16"):
     raise ConfigError(f"model.dtype must be 'float32' or 'bfloat16', got {m.dtype!r}")
   if m.channels % len(m.patch_sizes):

@@ -8,20 +8,12 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from dgan_jax.models import discriminator_from_config, example_inputs, generator_from_config
+from dgan_jax.models import (FEATURE_STRIDE, abstract_variables, example_inputs,
+                             generator_from_config)
 
 
 def count_params(tree) -> int:
   return int(sum(x.size for x in jax.tree.leaves(tree)))
-
-
-def abstract_variables(config: ml_collections.ConfigDict, frames: int = 2):
-  """Shapes of the generator and discriminator variables, without allocating or computing them."""
-  m = config.model
-  inputs = example_inputs(m, frames=frames, size=(m.height, m.width), shapes_only=True)
-  g_vars = jax.eval_shape(lambda kw: generator_from_config(m).init(jax.random.key(0), **kw), inputs)
-  d_vars = jax.eval_shape(discriminator_from_config(m).init, jax.random.key(0), inputs["frames"])
-  return g_vars, d_vars
 
 
 def generator_flops(config: ml_collections.ConfigDict, frames: int, batch: int = 1) -> float:
@@ -54,7 +46,7 @@ def model_info(config: ml_collections.ConfigDict, frames: int | None = None) -> 
       "gflops_per_frame": flops / frames / 1e9,
       "frames": frames,
       "input_size": [m.height, m.width],
-      "feature_size": [m.height // 4, m.width // 4],
+      "feature_size": [m.height // FEATURE_STRIDE, m.width // FEATURE_STRIDE],
       "heads": len(m.patch_sizes),
       "patch_sizes": [list(p) for p in m.patch_sizes],
       "channels": m.channels,

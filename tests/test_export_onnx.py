@@ -2,16 +2,18 @@
 
 import jax
 import numpy as np
+import pytest
 import onnx
 import onnxruntime as ort
 
 from dgan_jax import cli
 from dgan_jax.config import config_from_file
-from dgan_jax.info import abstract_variables
+from dgan_jax.models import abstract_variables
 from dgan_jax.models import generator_from_config
-from dgan_jax.train.checkpoint import save_model_checkpoint
+from dgan_jax.checkpoints import save_model_checkpoint
 
-jax.config.update("jax_default_matmul_precision", "highest")
+# Compared against torch / onnxruntime: full precision for this module's tests only.
+pytestmark = pytest.mark.usefixtures("highest_precision")
 
 
 def _random_checkpoint(root):

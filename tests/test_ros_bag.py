@@ -3,6 +3,8 @@
 The bags are written and read back here with rosbags directly and decoded with plain numpy.
 """
 
+import contextlib
+import io
 import json
 import os
 import subprocess
@@ -148,11 +150,12 @@ def test_ros2_bag_round_trip(tmp_path):
 
 
 def run_cli(*args) -> str:
-  """The one-line error of `dgan remove` (its convention: SystemExit with the message)."""
-  with pytest.raises(SystemExit) as e:
-    main(["remove", *args])
-  message = str(e.value.code)
-  assert message.startswith("dgan remove: error: ") and "\n" not in message
+  """The one-line error of `dgan remove`: exit code 2 and `dgan remove: error: ...` on stderr."""
+  err = io.StringIO()
+  with contextlib.redirect_stderr(err):
+    assert main(["remove", *args]) == 2
+  message = err.getvalue().strip().splitlines()[-1]
+  assert message.startswith("dgan remove: error: ") and "Traceback" not in err.getvalue()
   return message
 
 

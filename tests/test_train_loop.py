@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from dgan_jax.train import checkpoint as model_checkpoint
-from dgan_jax.train import loop, workdir_checkpoint
-from dgan_jax.train import logging as train_logging
+from dgan_jax import checkpoints as model_checkpoint
+from dgan_jax import metrics_log
+from dgan_jax.checkpoints import training as workdir_checkpoint
+from dgan_jax.train import loop
 from train_helpers import ArrayIterator, small_config
 
 ONE_DEVICE = None  # set per test: the loop runs on one device here (1 vs 8 is test_train_step's)
@@ -52,21 +53,23 @@ def _run(config, workdir, data):
   return loop.train(config, str(workdir), data=data, devices=jax.devices()[:1])
 
 
-def test_interrupted_and_resumed_run_is_bitwise_the_uninterrupted_one(tmp_path):
+def test_interrupted_and_resumed_run_is_bitwise_the_uninterrupted_one(tmp_path, capsys):
   config = small_config("train.steps=5", "train.ckpt_every=2", "train.sample_every=4",
                         "train.keep_checkpoints=2")
   full = _run(config, tmp_path / "full", ArrayIterator(config))
   with pytest.raises(Preempted):  # dies while fetching batch 3 (0-based): last save at step 2
     _run(config, tmp_path / "cut", StopAfter(config, stop_at=3))
   assert workdir_checkpoint.make_manager(str(tmp_path / "cut")).latest_step() == 2
+  capsys.readouterr()
   resumed = _run(config, tmp_path / "cut", ArrayIterator(config))  # restores the data position
+  assert "resumed from step 2 (" in capsys.readouterr().out
   a = workdir_checkpoint.load_model_variables_from_workdir(str(tmp_path / "full"), config)
   b = workdir_checkpoint.load_model_variables_from_workdir(str(tmp_path / "cut"), config)
   for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
     np.testing.assert_array_equal(x, y)
   assert resumed["g_loss"] == full["g_loss"]
   # Each step is logged once even though steps 3 ran twice.
-  steps = [r["step"] for r in train_logging.read_metrics(str(tmp_path / "cut")) if "g_loss" in r]
+  steps = [r["step"] for r in metrics_log.read_metrics(str(tmp_path / "cut")) if "g_loss" in r]
   assert steps == [1, 2, 3, 4, 5]
   # keep_checkpoints=2: saves at 2, 4, 5 leave 4 and 5.
   assert sorted(os.listdir(tmp_path / "full" / "checkpoints")) == ["4", "5"]
@@ -115,7 +118,8 @@ def test_eval_hole_l1_is_the_mean_hole_error_on_a_0_1_scale(monkeypatch):
   fake = clean + np.where(masks > 0, 0.3, 5.0).astype(np.float32)
   monkeypatch.setattr(loop, "predict", lambda *args, **kwargs: fake)
   clips = {"frames": clean * 0, "masks": masks, "clean": clean}
-  assert loop.eval_hole_l1(config, None, clips) == pytest.approx(0.15, rel=1e-6)
+  # float32, as the training loss (losses.hole_l1) computes it.
+  assert loop.eval_hole_l1(config, None, clips) == pytest.approx(0.15, rel=1e-5)
 
 
 def test_sample_grid_columns_are_masked_input_output_composite_truth():
@@ -123,7 +127,7 @@ def test_sample_grid_columns_are_masked_input_output_composite_truth():
   masks = np.array([1, 0, 0, 0], np.float32).reshape(1, 1, 2, 2, 1)
   pred = np.full_like(frames, -1.0)
   truth = np.full_like(frames, 1.0)
-  grid = train_logging.sample_grid(frames, masks, pred, truth)
+  grid = metrics_log.sample_grid(frames, masks, pred, truth)
   assert grid.shape == (2, 8, 3)
   assert grid[0, 0, 0] == 128 and grid[0, 1, 0] == 191  # hole shown as 0 = mid grey
   assert grid[0, 2, 0] == 0  # output

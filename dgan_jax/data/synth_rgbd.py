@@ -34,6 +34,7 @@ from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from dgan_jax.eval import tum
+from dgan_jax.errors import InputError
 
 WIDTH, HEIGHT = 640, 480  # the size of TUM's intrinsics
 SCENARIOS = ("walkers", "crowd")
@@ -288,13 +289,13 @@ def write_sequence(out: str, *, frames: int, seed: int = 0, max_coverage: float 
     ValueError: frames < 2, max_coverage outside [0, 1], a size under 32x24, unknown scenario.
   """
   if frames < 2:
-    raise ValueError(f"--frames must be at least 2, got {frames}")
+    raise InputError(f"--frames must be at least 2, got {frames}")
   if not 0.0 <= max_coverage <= 1.0:
-    raise ValueError(f"--max-coverage must be in [0, 1], got {max_coverage}")
+    raise InputError(f"--max-coverage must be in [0, 1], got {max_coverage}")
   if size[0] < 32 or size[1] < 24:
-    raise ValueError(f"--size must be at least 32x24, got {size[0]}x{size[1]}")
+    raise InputError(f"--size must be at least 32x24, got {size[0]}x{size[1]}")
   if scenario not in SCENARIOS:
-    raise ValueError(f"--scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
+    raise InputError(f"--scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
   names = {p.texture for p in ROOM} | set(PERSON_TEXTURES)
   textures = {name: load_texture(name) for name in names}
   position, rotation = camera_trajectory(frames, seed)

@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from dgan_jax.errors import InputError
 
 
 def _save(fig, path: str) -> str:
@@ -126,13 +127,14 @@ def attention_weights(config, variables, frames: np.ndarray, masks: np.ndarray, 
   import cv2
   import jax
 
-  from dgan_jax.models import generator_from_config
+  from dgan_jax.models import FEATURE_STRIDE, generator_from_config
+  from dgan_jax.pixels import to_model_range
   m = config.model
   size = (m.width, m.height)
   small = np.stack([cv2.resize(f, size, interpolation=cv2.INTER_AREA) for f in frames])
   small_masks = np.stack([cv2.resize(k.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
                           for k in masks]).astype(bool)
-  x = small.astype(np.float32)[None] / 127.5 - 1.0
+  x = to_model_range(small)[None]
   k = small_masks.astype(np.float32)[None, ..., None]
   g_vars = variables["generator"] if "generator" in variables else variables
   _, state = generator_from_config(m).apply(g_vars, x, k, mutable=["intermediates"])
@@ -144,7 +146,7 @@ def attention_weights(config, variables, frames: np.ndarray, masks: np.ndarray, 
   block = max(found, key=lambda kv: int(kv[0].split("transformer_")[1].split("'")[0]))
   weights = np.asarray(block[1])[0]
   pw, ph = m.patch_sizes[head]
-  grid = (len(frames), m.height // 4 // ph, m.width // 4 // pw)
+  grid = (len(frames), m.height // FEATURE_STRIDE // ph, m.width // FEATURE_STRIDE // pw)
   return weights, grid, small, small_masks
 
 
@@ -197,15 +199,15 @@ def learning_curves(workdirs: dict, out_png: str, metric: str = "eval_hole_l1") 
   Raises:
     ValueError: a workdir without metrics.jsonl or without a single record of the metric.
   """
-  from dgan_jax.train.logging import METRICS_FILE, read_metrics
+  from dgan_jax.metrics_log import METRICS_FILE, read_metrics
   key = _metric_key(metric)
   fig, ax = plt.subplots(figsize=(6.5, 4))
   for label, workdir in workdirs.items():
     if not os.path.isfile(os.path.join(workdir, METRICS_FILE)):
-      raise ValueError(f"{workdir}: no {METRICS_FILE} (not a training workdir)")
+      raise InputError(f"{workdir}: no {METRICS_FILE} (not a training workdir)")
     points = sorted((r["step"], r[key]) for r in read_metrics(workdir) if key in r)
     if not points:
-      raise ValueError(f"{os.path.join(workdir, METRICS_FILE)}: no {key!r} records")
+      raise InputError(f"{os.path.join(workdir, METRICS_FILE)}: no {key!r} records")
     steps, values = zip(*points)
     ax.plot(steps, values, "o-" if len(points) < 30 else "-", ms=3, label=label)
   ax.set_xlabel("training step")

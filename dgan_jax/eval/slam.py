@@ -40,6 +40,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dgan_jax.eval import tum
+from dgan_jax.errors import InputError
 
 METHODS = ("clean", "dynamic", "masked", "telea", "temporal", "propagate", "dgan")
 DEFAULT_METHODS = ("clean", "dynamic", "masked", "telea", "propagate", "dgan")
@@ -205,7 +206,7 @@ def load_frames(seq: tum.TumSequence) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def complete_rgb(method: str, rgb, masks, config=None, variables=None) -> np.ndarray:
   """The RGB frames a method feeds ORB-SLAM3 (see the module docstring)."""
-  from dgan_jax.eval import baselines
+  from dgan_jax.removal import baselines
   if method in ("dynamic", "masked"):
     return rgb
   if method == "telea":
@@ -216,7 +217,7 @@ def complete_rgb(method: str, rgb, masks, config=None, variables=None) -> np.nda
     from dgan_jax import removal
     return removal.complete_frames(config, variables if method == "dgan" else None, rgb, masks,
                                    method=method)
-  raise ValueError(f"unknown method {method!r}; choose from {METHODS}")
+  raise InputError(f"unknown method {method!r}; choose from {METHODS}")
 
 
 def flat_masked(rgb, masks) -> np.ndarray:
@@ -361,10 +362,10 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
 def _check_methods(methods, sensors):
   unknown = [m for m in methods if m not in METHODS]
   if unknown:
-    raise ValueError(f"unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
+    raise InputError(f"unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
   unknown = [s for s in sensors if s not in SENSORS]
   if unknown:
-    raise ValueError(f"unknown sensor(s) {unknown}; choose from {', '.join(SENSORS)}")
+    raise InputError(f"unknown sensor(s) {unknown}; choose from {', '.join(SENSORS)}")
 
 
 def plot_trajectories(seq, rows, out) -> list[str]:
@@ -517,7 +518,7 @@ def slam_eval_cli(args, config_args) -> None:
     try:
       seeds = [int(s) for s in args.synthetic_seeds.split(",") if s.strip()]
     except ValueError:
-      raise ValueError(f"--synthetic-seeds must be comma-separated integers, got "
+      raise InputError(f"--synthetic-seeds must be comma-separated integers, got "
                        f"{args.synthetic_seeds!r}") from None
     slam_eval_synthetic(args.out, seeds, frames=args.frames, size=args.size,
                         scenario=args.scenario, max_coverage=args.max_coverage, methods=methods,
@@ -526,7 +527,7 @@ def slam_eval_cli(args, config_args) -> None:
   data = args.data
   if args.bag:
     if not args.groundtruth:
-      raise ValueError(f"{args.bag}: --bag needs --groundtruth (the sequence's groundtruth.txt)")
+      raise InputError(f"{args.bag}: --bag needs --groundtruth (the sequence's groundtruth.txt)")
     from dgan_jax.eval import tum_bag
     data = os.path.join(args.out, "bag_sequence")
     if os.path.isdir(data):

@@ -111,7 +111,27 @@ def fit_depth_motion(z_source, x, y, z_target) -> tuple[np.ndarray, float]:
   return coef, float(np.sqrt(np.mean(relative ** 2)))
 
 
-def _carry(chain: "prop._Chain", source: _DepthSource, target_depth: np.ndarray,
+@dataclasses.dataclass
+class _DenseChain:
+  """Where every pixel of the target frame lies in the frame reached so far, and if still trusted.
+
+  Depth follows the whole frame (its camera-motion fit needs pixels outside the hole too), where
+  the colour stage's `_Chain` follows only the hole's pixels.
+  """
+  pos: np.ndarray  # float32 (H, W, 2)
+  ok: np.ndarray  # bool (H, W)
+
+  def step(self, flow: np.ndarray, consistent: np.ndarray) -> "_DenseChain":
+    """Follows one more flow (from the reached frame to the next)."""
+    h, w = self.ok.shape
+    moved = self.pos + prop._sample(flow, self.pos)
+    trusted = prop._sample(consistent.astype(np.uint8), self.pos, nearest=True) > 0
+    inside = ((moved[..., 0] >= 0) & (moved[..., 0] <= w - 1) &
+              (moved[..., 1] >= 0) & (moved[..., 1] <= h - 1))
+    return _DenseChain(moved, self.ok & trusted & inside)
+
+
+def _carry(chain: "_DenseChain", source: _DepthSource, target_depth: np.ndarray,
            target_hole: np.ndarray, distance: int, params: DepthParams):
   """(depth, confidence) carried along `chain` from `source`, 0 where unusable."""
   iy, ix = _nearest_index(chain.pos, target_hole.shape)
@@ -258,7 +278,7 @@ def _both_directions(t, window: _Window, masks, params):
     return
   t_len = len(masks)
   target = window.metric(t)
-  chains = {d: prop._Chain(window.identity, np.ones(masks.shape[1:], bool)) for d in (-1, +1)}
+  chains = {d: _DenseChain(window.identity, np.ones(masks.shape[1:], bool)) for d in (-1, +1)}
   for k in range(1, params.flow.reach + 1):
     candidates = []
     for d in (-1, +1):
@@ -327,7 +347,7 @@ class CausalDepthCompleter:
     if not hole.any():
       return
     h, w = hole.shape
-    chain = prop._Chain(prop._grid(h, w), np.ones((h, w), bool))
+    chain = _DenseChain(prop._grid(h, w), np.ones((h, w), bool))
     newer = entry
     for k, past in enumerate(self._ring, start=1):
       if newer["link"] is None:

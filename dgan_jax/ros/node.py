@@ -114,8 +114,8 @@ def parse_params(get_param) -> dict:
       raise InputError(f"~{name} {p[name]!r}: one of {', '.join(choices)}")
   p["dilate"] = None if int(p["dilate"]) < 0 else int(p["dilate"])
   if p["size"] is not None:
-    from dgan_jax.cli import _parse_size
-    p["size"] = _parse_size(p["size"])
+    from dgan_jax.config import parse_size
+    p["size"] = parse_size(p["size"])
   return p
 
 

@@ -1,5 +1,8 @@
 """What training tells the user: JSON-lines metrics, TensorBoard events, tqdm, PNG sample grids.
 
+The workdir's record of a run: written by training (`dgan_jax.train.loop`), read by evaluation
+(`dgan_jax.eval.curves`, `figures`), so it sits below both.
+
 Only process 0 writes (the loop passes `enabled=False` elsewhere). TensorBoard files come from
 tensorboardX, so no TensorFlow is needed.
 """
@@ -13,6 +16,8 @@ from typing import Mapping
 import numpy as np
 import tqdm
 from PIL import Image
+
+from dgan_jax.pixels import to_uint8
 
 METRICS_FILE = "metrics.jsonl"
 TENSORBOARD_DIR = "tensorboard"
@@ -76,11 +81,6 @@ class MetricsWriter:
   def close(self) -> None:
     if self._tb is not None:
       self._tb.close()
-
-
-def to_uint8(frames: np.ndarray) -> np.ndarray:
-  """[-1, 1] float -> [0, 255] uint8."""
-  return np.clip(np.round((np.asarray(frames) + 1.0) * 127.5), 0, 255).astype(np.uint8)
 
 
 def sample_grid(frames: np.ndarray, masks: np.ndarray, pred: np.ndarray, target: np.ndarray,
