@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from dgan_jax.data import synth_rgbd
-from dgan_jax.eval import tum
+from dgan_jax.data import tum
 
 
 @pytest.fixture(scope="module")

@@ -121,7 +121,7 @@ def test_bad_data_folder_is_named(tmp_path):
 
 def test_tum_sequence_with_clean_frames(tmp_path):
   from dgan_jax.data import synth_rgbd
-  from dgan_jax.eval import tum
+  from dgan_jax.data import tum
   synth_rgbd.write_sequence(str(tmp_path / "seq"), frames=2, seed=0)
   (seq,) = inpainting.load_sequences(str(tmp_path / "seq"))
   assert seq.protocol == "objects" and seq.frames.shape == (2, 480, 640, 3)

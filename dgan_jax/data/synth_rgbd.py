@@ -33,7 +33,7 @@ import skimage.data
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
-from dgan_jax.eval import tum
+from dgan_jax.data import tum
 from dgan_jax.errors import InputError
 
 WIDTH, HEIGHT = 640, 480  # the size of TUM's intrinsics

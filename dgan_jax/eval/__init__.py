@@ -5,7 +5,6 @@
   `dgan_jax.removal.complete_frames` minus config and variables.
 - `orb`: ORB keypoints in the occluded region and the ORB feature percentage.
 - `inpainting`: the logic of `eval.py` (tables, CSV, figures).
-- `tum`: TUM RGB-D reader (association within 0.02 s) and writer.
 - `vocab`: `dgan vocab`, a DBoW2-format ORB vocabulary from the project's own images.
 - `slam`: `dgan slam-eval`, ORB-SLAM3 (RGB-D, RGB-D with completed depth, monocular) via the
   optional, GPL-3.0 `pyorbslam3` (imported only inside its worker process, never by the core

@@ -85,7 +85,7 @@ def load_youtube_vos(root: str, split: str, max_frames: int, seed: int,
 
 
 def load_tum(root: str, max_frames: int, seed: int) -> list[EvalSequence]:
-  from dgan_jax.eval import tum
+  from dgan_jax.data import tum
   seq = tum.read_sequence(root, require_groundtruth=False)
   chosen = seq.frames[:max_frames]
   frames = np.stack([tum.load_rgb(f.rgb) for f in chosen])

@@ -16,7 +16,7 @@ import os
 
 import numpy as np
 
-from dgan_jax.eval import tum
+from dgan_jax.data import tum
 from dgan_jax.removal.errors import InputError
 
 COLOR_TOPIC = "/camera/rgb/image_color"

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dgan_jax.eval import tum
+from dgan_jax.data import tum
 
 
 def associate_reference(first, second, max_difference):
