@@ -67,7 +67,8 @@ def test_every_method_gets_the_protocol_mask_and_is_measured_in_it(monkeypatch):
   for row in rows:  # zeros inside the mask: L1 % = mean of the truth there / 255 x 100
     truth = seq.truth.astype(np.float64)
     want = np.mean([truth[t][expected[t]].mean() / 2.55 for t in range(4)])
-    assert row["l1_percent"] == pytest.approx(want, rel=1e-9), row["method"]
+    # float32 (losses.hole_l1, the one hole-L1 formula) against this float64 reference.
+    assert row["l1_percent"] == pytest.approx(want, rel=1e-6), row["method"]
 
 
 def test_a_method_that_grows_the_mask_is_refused(monkeypatch):
@@ -117,5 +118,5 @@ def test_remove_quality_measures_telea_in_the_same_dilated_mask(tmp_path, monkey
     if hole.any():
       filled = cv2.inpaint(video.frame(i), hole.astype(np.uint8), 3, cv2.INPAINT_TELEA)
       errors.append(np.abs(filled.astype(float) - video.clean(i))[hole].mean() / 2.55)
-  assert total["telea"] == pytest.approx(np.mean(errors), rel=1e-9)
+  assert total["telea"] == pytest.approx(np.mean(errors), rel=1e-6)  # float32 vs float64
   assert json.load(open(out / "quality.json"))["dilate"] == 2

@@ -19,7 +19,9 @@ def test_shipped_model_is_small_and_follows_its_recipe():
   assert os.path.getsize(default_model.ASSET) < 20e6
   config, variables = default_model.load_default_model()
   recipe = config_from_file("configs/default_model.py")
-  assert json.loads(config.model.to_json()) == json.loads(recipe.model.to_json())
+  # The asset predates model.impl; a stored config without it runs the fast path, the recipe's.
+  shipped = {"impl": "fast", **json.loads(config.model.to_json())}
+  assert shipped == json.loads(recipe.model.to_json())
   metadata = default_model.read_metadata()
   assert int(metadata["step"]) > 0 and metadata["recipe"] == default_model.RECIPE
   kernel = variables["generator"]["params"]["encoder"]["conv_0"]["kernel"]
