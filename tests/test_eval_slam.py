@@ -7,8 +7,8 @@ import os
 import numpy as np
 import pytest
 
-from dgan_jax.data import synth_rgbd
-from dgan_jax.eval import slam, tum, vocab
+from dgan_jax.data import synth_rgbd, tum
+from dgan_jax.eval import slam, vocab
 
 pyorbslam3 = pytest.importorskip("pyorbslam3", reason="pyorbslam3 (optional 'slam' extra) is not installed")
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from dgan_jax import cli
-from dgan_jax.data import synth_rgbd
-from dgan_jax.data import tum, tum_bag
+from dgan_jax.data import synth_rgbd, tum
+from dgan_jax.eval import tum_bag
 from ros_helpers import (COLOR_TOPIC, DEPTH_TOPIC, MASK_TOPIC, PERIOD_NS, START_NS, image_msg,
                          scene, write_tum_bag)
 

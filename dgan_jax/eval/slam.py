@@ -24,7 +24,7 @@ through `pyorbslam3` (GPL-3.0, optional extra `slam`), imported only inside the 
 (one per run: ORB-SLAM3 keeps global state, and a crash of one run must not take the evaluation
 down). `slam_eval_synthetic` runs it all on several seeds of `dgan_jax.data.synth_rgbd` and
 writes the mean over seeds; `--bag` converts a user's TUM rosbag to the layout first
-(`dgan_jax.data.tum_bag`).
+(`dgan_jax.eval.tum_bag`).
 """
 
 from __future__ import annotations
@@ -528,7 +528,7 @@ def slam_eval_cli(args, config_args) -> None:
   if args.bag:
     if not args.groundtruth:
       raise InputError(f"{args.bag}: --bag needs --groundtruth (the sequence's groundtruth.txt)")
-    from dgan_jax.data import tum_bag
+    from dgan_jax.eval import tum_bag
     data = os.path.join(args.out, "bag_sequence")
     if os.path.isdir(data):
       shutil.rmtree(data)  # converted by an earlier run: the bag or the masks may have changed

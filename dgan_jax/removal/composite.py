@@ -11,17 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from dgan_jax.pixels import to_uint8
 from dgan_jax.removal.letterbox import Letterbox
 
 
 def composite(frame: np.ndarray, fill: np.ndarray, mask: np.ndarray) -> np.ndarray:
   """`fill` inside `mask`, `frame` (bit-exact) everywhere else."""
   return np.where(mask[..., None], fill, frame)
-
-
-def to_uint8(image: np.ndarray) -> np.ndarray:
-  """float in [-1, 1] -> uint8 in 0..255 (rounded, clipped)."""
-  return np.clip(np.rint((image + 1.0) * 127.5), 0, 255).astype(np.uint8)
 
 
 def fill_from_prediction(box: Letterbox, pred: np.ndarray) -> np.ndarray:

@@ -7,6 +7,8 @@ import dataclasses
 import cv2
 import numpy as np
 
+from dgan_jax.pixels import to_model_range
+
 
 @dataclasses.dataclass(frozen=True)
 class Letterbox:
@@ -42,7 +44,7 @@ class Letterbox:
     shrink = self.scaled[0] < self.source[0]
     resized = cv2.resize(rgb, (self.scaled[1], self.scaled[0]),
                          interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-    return self._pad(resized, cv2.BORDER_REPLICATE).astype(np.float32) / 127.5 - 1.0
+    return to_model_range(self._pad(resized, cv2.BORDER_REPLICATE))
 
   def mask_to_model(self, mask: np.ndarray) -> np.ndarray:
     """bool (h, w) -> float32 (H, W, 1): a model pixel is a hole if any of its source is one."""
