@@ -13,6 +13,7 @@ from scipy import ndimage, stats
 from dgan_jax.config import config_from_file
 from dgan_jax.data import pipeline, synthetic
 from dgan_jax.data.errors import DataError
+from dgan_jax.removal.propagation import prior_inputs
 
 COLOURS = 8  # videos of the constant-colour dataset
 
@@ -271,9 +272,16 @@ def _prior_config(**data):
   return c
 
 
+def test_a_prior_model_needs_the_prior_function_and_only_it(synth_root):
+  with pytest.raises(ValueError, match="prior_fn"):
+    pipeline.train_iterator(_prior_config(), root=synth_root, seed=1)
+  with pytest.raises(ValueError, match="prior_fn"):
+    pipeline.train_iterator(_config(), root=synth_root, seed=1, prior_fn=prior_inputs)
+
+
 def test_prior_batches_carry_the_propagated_frames(synth_root):
   """The prior equals the ground truth outside the hole, is filled inside, and is blind to it."""
-  it = pipeline.train_iterator(_prior_config(), root=synth_root, seed=1)
+  it = pipeline.train_iterator(_prior_config(), root=synth_root, seed=1, prior_fn=prior_inputs)
   index, _ = _clean_index(synth_root)
   for _ in range(2):
     batch = next(it)
@@ -290,12 +298,12 @@ def test_prior_batches_carry_the_propagated_frames(synth_root):
 
 def test_prior_batches_restore_exactly(synth_root):
   config = _prior_config()
-  it = pipeline.train_iterator(config, root=synth_root, seed=2)
+  it = pipeline.train_iterator(config, root=synth_root, seed=2, prior_fn=prior_inputs)
   next(it)
   state = it.get_state()
   want = next(it)
   it.close()
-  again = pipeline.train_iterator(config, root=synth_root, seed=2)
+  again = pipeline.train_iterator(config, root=synth_root, seed=2, prior_fn=prior_inputs)
   again.set_state(state)
   got = next(again)
   again.close()

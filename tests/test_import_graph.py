@@ -16,10 +16,9 @@ import sys
 PACKAGE = pathlib.Path(__file__).resolve().parent.parent / "dgan_jax"
 # Packages that sit downstream of training and must never reach back into it.
 DOWNSTREAM_OF_TRAIN = ("export", "eval", "removal", "segmentation", "checkpoints", "models", "data")
-# The one known circle, left for after the parallel removal work merges: the data pipeline
-# computes the training clips' propagation prior with `removal.propagation` (a video operation
-# that belongs below both; moving it is a change to removal/propagation.py itself).
-KNOWN_EDGES = {("data", "removal")}
+# Edges allowed against the data flow; none: the data pipeline gets the training clips'
+# propagation prior as a function from its caller (`ClipSpec.prior_fn`).
+KNOWN_EDGES: set[tuple[str, str]] = set()
 
 
 def unit_of(module: str) -> str:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Sequence
+from typing import Callable, Sequence
 
 import cv2
 import grain.python as grain
@@ -55,11 +55,20 @@ class ClipSpec:
   categories: tuple[str, ...]
   recipe: masks_lib.RandomMaskRecipe
   on_error: str
-  prior: bool = False  # also emit the flow-propagated frames and the unseen mask
+  # With a prior: (frames uint8 (T, H, W, 3), masks bool (T, H, W)) -> {"prior", "unseen"} uint8,
+  # a picklable top-level function (workers receive it), given by the consumer of the data
+  # (`dgan_jax.removal.propagation.prior_inputs`): data never imports the removal stages.
+  prior_fn: Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]] | None = None
 
   @classmethod
-  def from_config(cls, config) -> "ClipSpec":
-    """Reads and checks the config; raises ValueError on values that cannot work."""
+  def from_config(cls, config, prior_fn=None) -> "ClipSpec":
+    """Reads and checks the config; raises ValueError on values that cannot work.
+
+    `prior_fn` is required exactly when `config.model.prior` is 'propagation'.
+    """
+    if (config.model.prior == "propagation") != (prior_fn is not None):
+      raise ValueError(f"model.prior={config.model.prior!r}: pass prior_fn exactly when the model "
+                       "refines a prior (dgan_jax.removal.propagation.prior_inputs)")
     d = config.data
     if d.sampling not in ("sttn", "eq10", "consecutive"):
       raise InputError(
@@ -76,7 +85,7 @@ class ClipSpec:
                flip=bool(d.flip), mask_source=d.mask_source, mask_mix=float(d.mask_mix),
                dilate=int(d.dilate), categories=tuple(d.categories),
                recipe=masks_lib.RandomMaskRecipe.from_config(d), on_error=d.on_error,
-               prior=config.model.prior == "propagation")
+               prior_fn=prior_fn)
 
   @property
   def needs_labels(self) -> bool:
@@ -214,20 +223,9 @@ def make_train_clip(video: readers.ImageFolderVideo, rng: np.random.Generator, s
     frames, masks = frames[:, :, ::-1], masks[:, :, ::-1]
   clip = {"frames": np.ascontiguousarray(frames),
           "masks": np.ascontiguousarray(masks[..., None].astype(np.uint8))}
-  if spec.prior:
-    clip.update(prior_inputs(clip["frames"], masks))
+  if spec.prior_fn is not None:
+    clip.update(spec.prior_fn(clip["frames"], masks))
   return clip
-
-
-def prior_inputs(frames: np.ndarray, masks: np.ndarray) -> dict[str, np.ndarray]:
-  """The propagation prior of a clip, uint8: `prior` (T, H, W, 3) and `unseen` (T, H, W, 1).
-
-  Deterministic (OpenCV's DIS and RANSAC draw no random numbers of their own), and blind to the
-  content under the mask, so computing it from the ground truth leaks nothing.
-  """
-  from dgan_jax.removal.propagation import propagate
-  result = propagate(np.ascontiguousarray(frames), np.ascontiguousarray(masks.astype(bool)))
-  return {"prior": result.frames, "unseen": result.unseen[..., None].astype(np.uint8)}
 
 
 class _DecodeClip(grain.RandomMapTransform):
@@ -327,7 +325,7 @@ class TrainIterator:
 
 
 def train_iterator(config, *, root: str, seed: int, process_index: int = 0,
-                   process_count: int = 1) -> TrainIterator:
+                   process_count: int = 1, prior_fn=None) -> TrainIterator:
   """The infinite training batch iterator of this process.
 
   Args:
@@ -337,12 +335,13 @@ def train_iterator(config, *, root: str, seed: int, process_index: int = 0,
     seed: the sample-order seed, a non-negative 32-bit integer.
     process_index: this process (`jax.process_index()`); it reads a disjoint block of videos.
     process_count: `jax.process_count()`; the global batch is split evenly across processes.
+    prior_fn: with `model.prior='propagation'`, the prior of a clip (see `ClipSpec.prior_fn`).
 
   Raises:
     ValueError: a batch size not divisible by the process count, a bad seed or config value.
     DataError: unusable dataset files (see `index_videos`).
   """
-  spec = ClipSpec.from_config(config)
+  spec = ClipSpec.from_config(config, prior_fn)
   if config.train.batch_size % process_count:
     raise InputError(f"train.batch_size={config.train.batch_size} is not divisible by "
                      f"{process_count} processes")
@@ -367,8 +366,8 @@ def train_iterator(config, *, root: str, seed: int, process_index: int = 0,
   return TrainIterator(clips, config.train.batch_size // process_count, description)
 
 
-def eval_clips(config, *, root: str, split: str = "valid", num_clips: int, seed: int = 0
-               ) -> dict[str, np.ndarray]:
+def eval_clips(config, *, root: str, split: str = "valid", num_clips: int, seed: int = 0,
+               prior_fn=None) -> dict[str, np.ndarray]:
   """Fixed held-out clips, the same for the same arguments.
 
   Clip i comes from video i mod V with frames chosen by `config.data.sampling` from a generator
@@ -380,9 +379,9 @@ def eval_clips(config, *, root: str, split: str = "valid", num_clips: int, seed:
     `frames` float32 (N, T, H, W, 3) in [-1, 1] (the recorded frames), `masks` float32
     (N, T, H, W, 1) in {0, 1}, and `clean` float32 (N, T, H, W, 3) in [-1, 1] when the dataset has
     the clean background (then the ground truth to compare with); with a propagation prior also
-    `prior` and `unseen` (see `prior_inputs`).
+    `prior` and `unseen` (from `prior_fn`, see `ClipSpec.prior_fn`).
   """
-  spec = ClipSpec.from_config(config)
+  spec = ClipSpec.from_config(config, prior_fn)
   spec = dataclasses.replace(spec, flip=False)
   dataset = open_dataset(config, root, split)
   videos = index_videos(dataset, spec)
@@ -398,8 +397,8 @@ def eval_clips(config, *, root: str, split: str = "valid", num_clips: int, seed:
     out["masks"].append(masks[..., None].astype(np.float32))
     frames = read_frames(video, indices, spec.width, spec.height)
     out["frames"].append(to_model_range(frames))
-    if spec.prior:
-      prior = prior_inputs(frames, masks)
+    if spec.prior_fn is not None:
+      prior = spec.prior_fn(frames, masks)
       out.setdefault("prior", []).append(to_model_range(prior["prior"]))
       out.setdefault("unseen", []).append(prior["unseen"].astype(np.float32))
     if has_clean:

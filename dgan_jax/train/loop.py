@@ -88,13 +88,21 @@ def eval_hole_l1(config: ml_collections.ConfigDict, g_params: Any, clips: dict) 
   return float(losses.hole_l1(pred, target, clips["masks"])) / 2.0
 
 
+def clip_prior_fn(config: ml_collections.ConfigDict):
+  """The data pipeline's `prior_fn` for this model: the removal stage's propagation, or None."""
+  if config.model.prior != "propagation":
+    return None
+  from dgan_jax.removal.propagation import prior_inputs
+  return prior_inputs
+
+
 def load_eval_clips(config: ml_collections.ConfigDict, root: str) -> dict | None:
   """The held-out clips of `<root>/valid`, or None when there is no such split."""
   if config.train.eval_clips <= 0 or not os.path.isdir(os.path.join(root, "valid")):
     return None
   from dgan_jax.data.pipeline import eval_clips
   return eval_clips(config, root=root, split="valid", num_clips=config.train.eval_clips,
-                    seed=config.seed)
+                    seed=config.seed, prior_fn=clip_prior_fn(config))
 
 
 def _first_non_finite(window: list[tuple[int, dict]]) -> tuple[int, str, float] | None:
@@ -261,8 +269,8 @@ def train(config: ml_collections.ConfigDict, workdir: str, *,
   if owned:
     from dgan_jax.data.pipeline import train_iterator
     root = dataset_root(config, workdir)
-    data = train_iterator(config, root=root, seed=config.seed,
-                          process_index=jax.process_index(), process_count=jax.process_count())
+    data = train_iterator(config, root=root, seed=config.seed, process_index=jax.process_index(),
+                          process_count=jax.process_count(), prior_fn=clip_prior_fn(config))
     if eval_data is None:
       eval_data = load_eval_clips(config, root)
   try:
