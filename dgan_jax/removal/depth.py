@@ -124,8 +124,8 @@ class _DenseChain:
   def step(self, flow: np.ndarray, consistent: np.ndarray) -> "_DenseChain":
     """Follows one more flow (from the reached frame to the next)."""
     h, w = self.ok.shape
-    moved = self.pos + prop._sample(flow, self.pos)
-    trusted = prop._sample(consistent.astype(np.uint8), self.pos, nearest=True) > 0
+    moved = self.pos + prop.sample_at(flow, self.pos)
+    trusted = prop.sample_at(consistent.astype(np.uint8), self.pos, nearest=True) > 0
     inside = ((moved[..., 0] >= 0) & (moved[..., 0] <= w - 1) &
               (moved[..., 1] >= 0) & (moved[..., 1] <= h - 1))
     return _DenseChain(moved, self.ok & trusted & inside)
@@ -218,7 +218,7 @@ def fill_depth(depths, masks, frames, params: DepthParams | None = None
   depths, frames = np.asarray(depths), np.asarray(frames)
   masks = np.asarray(masks).astype(bool)
   _check(depths, masks, frames)
-  prop._check(frames, masks)
+  prop.check_clip(frames, masks)
   window = _Window(depths, masks, frames, params)
   out = np.empty_like(depths)
   confidence = np.empty(masks.shape, np.float32)
@@ -235,8 +235,8 @@ class _Window:
 
   def __init__(self, depths, masks, frames, params: DepthParams):
     self.depths, self.masks, self.frames, self.reach = depths, masks, frames, params.flow.reach
-    self.flows = prop._FlowEstimator(params.flow)
-    self.identity = prop._grid(*masks.shape[1:])
+    self.flows = prop.FlowEstimator(params.flow)
+    self.identity = prop.pixel_grid(*masks.shape[1:])
     self.grays, self.links, self.sources = {}, {}, {}  # links[t]: flows t <-> t + 1
 
   def metric(self, t: int) -> np.ndarray:
@@ -244,7 +244,7 @@ class _Window:
 
   def _gray(self, t: int) -> np.ndarray:
     if t not in self.grays:
-      self.grays[t] = prop._flow_input(self.frames[t], self.masks[t])
+      self.grays[t] = prop.flow_input(self.frames[t], self.masks[t])
     return self.grays[t]
 
   def move_to(self, t: int) -> None:
@@ -308,7 +308,7 @@ class CausalDepthCompleter:
     self.reset()
 
   def reset(self) -> None:
-    self._flows = prop._FlowEstimator(self.params.flow)
+    self._flows = prop.FlowEstimator(self.params.flow)
     self._ring: collections.deque = collections.deque(maxlen=self.params.flow.reach)
 
   def push(self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray
@@ -326,12 +326,12 @@ class CausalDepthCompleter:
     depth, rgb = np.asarray(depth), np.asarray(rgb)
     mask = np.asarray(mask).astype(bool)
     _check(depth[None], mask[None], rgb[None])
-    prop._check(rgb[None], mask[None])
+    prop.check_clip(rgb[None], mask[None])
     if self._ring and self._ring[0]["gray"].shape != mask.shape:
       raise ValueError(f"depth is {mask.shape[1]}x{mask.shape[0]}, the previous frames' "
                        f"{self._ring[0]['gray'].shape[1]}x{self._ring[0]['gray'].shape[0]}")
     metric = _as_float(depth)
-    gray = prop._flow_input(rgb, mask)
+    gray = prop.flow_input(rgb, mask)
     entry = {"gray": gray, "hole": mask, "link": None}
     if self._ring:
       prev = self._ring[0]
@@ -347,7 +347,7 @@ class CausalDepthCompleter:
     if not hole.any():
       return
     h, w = hole.shape
-    chain = _DenseChain(prop._grid(h, w), np.ones((h, w), bool))
+    chain = _DenseChain(prop.pixel_grid(h, w), np.ones((h, w), bool))
     newer = entry
     for k, past in enumerate(self._ring, start=1):
       if newer["link"] is None:

@@ -105,7 +105,7 @@ def _smooth_fill(values: np.ndarray, known: np.ndarray, sigma: float) -> np.ndar
   return np.where(known[..., None], values.reshape(h, w, -1), mean).astype(np.float32)
 
 
-def _flow_input(frame: np.ndarray, hole: np.ndarray) -> np.ndarray:
+def flow_input(frame: np.ndarray, hole: np.ndarray) -> np.ndarray:
   """Grayscale uint8 with the hole replaced by a smooth fill of its surroundings."""
   gray = cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY)
   if not hole.any():
@@ -116,7 +116,7 @@ def _flow_input(frame: np.ndarray, hole: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=4)
-def _grid(h: int, w: int) -> np.ndarray:
+def pixel_grid(h: int, w: int) -> np.ndarray:
   """Pixel coordinates (x, y), float32 (H, W, 2), read-only (made once per size)."""
   ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
   grid = np.stack([xs, ys], axis=-1)
@@ -124,7 +124,7 @@ def _grid(h: int, w: int) -> np.ndarray:
   return grid
 
 
-def _sample(image: np.ndarray, pos: np.ndarray, nearest: bool = False) -> np.ndarray:
+def sample_at(image: np.ndarray, pos: np.ndarray, nearest: bool = False) -> np.ndarray:
   """image sampled at positions pos (H', W', 2) = (x, y); out of bounds replicates the border."""
   return cv2.remap(image, pos[..., 0], pos[..., 1],
                    cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
@@ -153,7 +153,7 @@ def complete_flow(flow: np.ndarray, unreliable: np.ndarray, params: PropagationP
     return flow
   h, w = unreliable.shape
   known = ~unreliable
-  grid = _grid(h, w)
+  grid = pixel_grid(h, w)
   motion = np.zeros_like(flow)
   ys, xs = np.nonzero(known[::_SAMPLE_STEP, ::_SAMPLE_STEP])
   if len(ys) >= _MIN_HOMOGRAPHY_POINTS:
@@ -171,7 +171,7 @@ def complete_flow(flow: np.ndarray, unreliable: np.ndarray, params: PropagationP
   return np.where(unreliable[..., None], motion + residual, flow).astype(np.float32)
 
 
-class _FlowEstimator:
+class FlowEstimator:
   """DIS flow between two frames, completed in and near both frames' holes."""
 
   def __init__(self, params: PropagationParams):
@@ -205,11 +205,11 @@ class _FlowEstimator:
     """Pixels whose flow target falls into `region` of the other frame (where DIS guessed)."""
     if not region.any():
       return np.zeros(region.shape, bool)
-    pos = _grid(*region.shape) + flow
-    return _sample(region.astype(np.uint8), pos, nearest=True) > 0
+    pos = pixel_grid(*region.shape) + flow
+    return sample_at(region.astype(np.uint8), pos, nearest=True) > 0
 
   def _consistent(self, f_ab: np.ndarray, f_ba: np.ndarray) -> np.ndarray:
-    back = _sample(f_ba, _grid(*f_ab.shape[:2]) + f_ab)
+    back = sample_at(f_ba, pixel_grid(*f_ab.shape[:2]) + f_ab)
     err = np.sum((f_ab + back) ** 2, axis=-1)
     bound = self.params.fb_alpha * (np.sum(f_ab ** 2, -1) + np.sum(back ** 2, -1)) + self.params.fb_beta
     return err < bound
@@ -223,14 +223,14 @@ _POINTS_PER_ROW = 4096
 
 
 def _sample_points(image: np.ndarray, pts: np.ndarray, nearest: bool = False) -> np.ndarray:
-  """image sampled at points pts (N, 2) = (x, y), as (N, C); the same values as `_sample`."""
+  """image sampled at points pts (N, 2) = (x, y), as (N, C); the same values as `sample_at`."""
   n = len(pts)
   cols = max(1, min(n, _POINTS_PER_ROW))
   rows = -(-n // cols) if n else 1
   grid = np.zeros((rows * cols, 2), np.float32)
   grid[:n] = pts
   grid = grid.reshape(rows, cols, 2)
-  out = _sample(image, grid, nearest)
+  out = sample_at(image, grid, nearest)
   return out.reshape(rows * cols, -1)[:n]
 
 
@@ -363,7 +363,8 @@ def _telea(image: np.ndarray, hole: np.ndarray, radius: int) -> np.ndarray:
   return out
 
 
-def _check(frames: np.ndarray, masks: np.ndarray) -> None:
+def check_clip(frames: np.ndarray, masks: np.ndarray) -> None:
+  """Raises ValueError unless frames are uint8 (T, H, W, 3) and masks (T, H, W), at least one."""
   if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
     raise ValueError(f"frames must be uint8 (T, H, W, 3), got {frames.dtype} {frames.shape}")
   if masks.shape != frames.shape[:3]:
@@ -388,10 +389,10 @@ def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams |
   params = params or PropagationParams()
   frames = np.asarray(frames)
   masks = np.asarray(masks).astype(bool)
-  _check(frames, masks)
+  check_clip(frames, masks)
   t_len, h, w = masks.shape
-  flows = _FlowEstimator(params)
-  grays = [_flow_input(f, m) for f, m in zip(frames, masks)]
+  flows = FlowEstimator(params)
+  grays = [flow_input(f, m) for f, m in zip(frames, masks)]
   # forward[t]: (F_{t->t+1}, consistent); backward[t]: (F_{t->t-1}, consistent)
   forward, backward = [None] * t_len, [None] * t_len
   for t in range(t_len - 1):
@@ -471,7 +472,7 @@ class CausalPropagator:
     self.reset()
 
   def reset(self) -> None:
-    self._flows = _FlowEstimator(self.params)
+    self._flows = FlowEstimator(self.params)
     # {'gray', 'hole', 'link': (F_{t->t-1}, consistent), 'source': what was known}, newest first
     self._ring: collections.deque = collections.deque(maxlen=self.params.reach)
 
@@ -487,11 +488,11 @@ class CausalPropagator:
     """
     frame = np.asarray(frame)
     mask = np.asarray(mask).astype(bool)
-    _check(frame[None], mask[None])
+    check_clip(frame[None], mask[None])
     if self._ring and self._ring[0]["gray"].shape != mask.shape:
       raise ValueError(f"frame is {mask.shape[1]}x{mask.shape[0]}, the previous ones "
                        f"{self._ring[0]['gray'].shape[1]}x{self._ring[0]['gray'].shape[0]}")
-    gray = _flow_input(frame, mask)
+    gray = flow_input(frame, mask)
     entry = {"gray": gray, "hole": mask, "link": None}
     if self._ring:
       prev = self._ring[0]
