@@ -16,10 +16,10 @@ def provider(frames, masks, dilate=1):
   return MaskedFrames(ArrayVideo(frames), ArrayMasks(masks), dilate, StageTimer())
 
 
-@pytest.mark.parametrize("chunk", [3, 5, 40])
-def test_chunks_with_reach_context_equal_propagating_the_whole_clip(chunk):
+@pytest.mark.parametrize("chunk,far_reach", [(3, 0), (5, 0), (40, 0), (3, 5), (5, 2)])
+def test_chunks_with_context_equal_propagating_the_whole_clip(chunk, far_reach):
   frames, masks = panning_clip(14, seed=0)
-  params = PropagationParams(reach=3)
+  params = PropagationParams(reach=3, far_reach=far_reach)
   want = propagate(frames, cross_dilate(masks, 1), params)
   stage = ChunkedPropagation(provider(frames, masks), params, chunk=chunk)
   got = [stage.read(i) for i in range(14)]
@@ -35,7 +35,7 @@ def test_chunks_are_read_once_in_order_and_held_only_up_to_the_furthest_ask():
   reads = []
   read = source.read
   source.read = lambda i: reads.append(i) or read(i)
-  stage = ChunkedPropagation(source, PropagationParams(reach=2), chunk=4)
+  stage = ChunkedPropagation(source, PropagationParams(reach=1, far_reach=2), chunk=4)  # context 2
   stage.read(9)  # ahead: chunks 0..2 (frames 0..11), context to 13
   assert sorted(stage.done) == list(range(12)) and reads == list(range(14))
   for i in range(10):

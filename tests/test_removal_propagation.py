@@ -11,6 +11,7 @@ import pytest
 
 from dgan_jax.removal import propagation
 from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
+from dgan_jax.removal import sampling
 
 
 def texture(height, width, seed=0):
@@ -206,5 +207,5 @@ def test_sampling_a_list_of_points_equals_remap_on_the_full_map(nearest):
   want = cv2.remap(image, pos[..., 0], pos[..., 1], cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
                    borderMode=cv2.BORDER_REPLICATE)
   pick = rng.random((70, 90)) < 0.9  # > 4096 points: several rows of the point map
-  got = propagation._sample_points(image, pos[pick], nearest)
+  got = sampling.sample_points(image, pos[pick], nearest)
   np.testing.assert_array_equal(got, want[pick])

@@ -4,10 +4,10 @@ The algorithm is `dgan_jax.removal.propagation`; this module streams it over a v
 bounded memory. Both providers wrap the read stage (`sources.MaskedFrames`) and return its
 `SourceFrame`s with `prior` and `unseen` filled in, from the dilated masks:
 
-- `ChunkedPropagation` (offline): `propagate` on chunks of `chunk` frames plus `params.reach`
-  frames of context on each side, keeping the results of the chunk's own frames. A frame's
-  result depends on frames within `reach` of it only, so this equals propagating the whole video
-  at once. Frames are read once, in order; chunks are kept from the sequential cursor's frame to
+- `ChunkedPropagation` (offline): `propagate` on chunks of `chunk` frames plus `params.context`
+  frames of context on each side, completing the chunk's own frames (the context frames are
+  sources only). A frame's result depends on frames within `context` of it only, so this
+  equals propagating the whole video at once. Frames are read once, in order; chunks are kept from the sequential cursor's frame to
   the furthest one asked for (offline references look ahead), so memory is bounded by that
   look-ahead plus a chunk, never by the video's length.
 - `CausalPropagation` (online): `CausalPropagator.push`, one frame after the other.
@@ -22,7 +22,9 @@ import numpy as np
 from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
 from dgan_jax.removal.sources import MaskedFrames, SourceFrame
 
-CHUNK = 48  # frames per offline `propagate` call (plus 2 * reach frames of context)
+# Frames completed per offline `propagate` call, which also computes the flows of 2 * context
+# frames around them: twice the default context keeps that overhead at 2x.
+CHUNK = 120
 
 
 class ChunkedPropagation:
@@ -31,7 +33,8 @@ class ChunkedPropagation:
   Args:
     source: the read stage's provider (frames and dilated masks); read in order, once each.
       Its timer also gets the 'propagate' stage.
-    params: `PropagationParams` (its `reach` sets the context); default `PropagationParams()`.
+    params: `PropagationParams` (its `context` sets the frames read around a chunk); default
+      `PropagationParams()`.
     chunk: frames whose results one `propagate` call keeps.
   """
 
@@ -62,22 +65,20 @@ class ChunkedPropagation:
       del self.done[i]
 
   def _run_chunk(self) -> None:
-    """Propagates the next chunk with `reach` frames of context on each side."""
+    """Propagates the next chunk with `context` frames around it on each side."""
     start = self.next_chunk * self.chunk
     stop = min(len(self.source), start + self.chunk)
-    reach = self.params.reach
-    self._read_until(min(len(self.source), stop + reach))
-    while self.context and self.context[0][0] < start - reach:
+    context = self.params.context
+    self._read_until(min(len(self.source), stop + context))
+    while self.context and self.context[0][0] < start - context:
       self.context.popleft()
     first = self.context[0][0]
     frames = [f for _, f in self.context]
     with self.timer.stage("propagate"):
       result = propagate(np.stack([f.rgb for f in frames]), np.stack([f.mask for f in frames]),
-                         self.params)
-    own = slice(start - first, stop - first)
-    priors, unseen = result.frames[own].copy(), result.unseen[own].copy()  # drop the context's
-    for k, frame in enumerate(frames[own]):
-      self.done[start + k] = SourceFrame(frame.rgb, frame.mask, priors[k], unseen[k])
+                         self.params, targets=range(start - first, stop - first))
+    for k, frame in enumerate(frames[start - first:stop - first]):
+      self.done[start + k] = SourceFrame(frame.rgb, frame.mask, result.frames[k], result.unseen[k])
     self.next_chunk += 1
 
   def _read_until(self, stop: int) -> None:

@@ -13,7 +13,9 @@ stage finds it without learning anything (the prior that the generator refines):
    directions and takes the first place where that frame shows background (outside its hole,
    reliable all along the chain); equally near sources on both sides are averaged. Chaining
    positions rather than warping images means each value is interpolated once, never re-blurred.
-5. What no frame showed (`unseen`) is filled by Telea on the propagated frame.
+5. What no chain reached is taken from the nearest frame up to `far_reach` away that shows it
+   once aligned by the composed background homographies (`dgan_jax.removal.far`).
+6. What no frame showed (`unseen`) is filled by Telea on the propagated frame.
 
 `propagate` is the offline form (past and future frames); `CausalPropagator` uses past frames
 only, at a constant cost per frame (two flows and at most `reach` chained lookups), and also
@@ -24,10 +26,12 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import functools
 
 import cv2
 import numpy as np
+
+from dgan_jax.removal import far
+from dgan_jax.removal.sampling import pixel_grid, sample_at, sample_points
 
 _PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
             "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
@@ -48,6 +52,14 @@ class PropagationParams:
     fb_alpha, fb_beta: a flow pair is consistent where |F_ab + F_ba(p + F_ab)|^2 <
       fb_alpha * (|F_ab|^2 + |F_ba|^2) + fb_beta (Sundaram et al.'s occlusion test).
     inpaint_radius: Telea's radius for what no frame showed.
+    far_reach: largest temporal distance (frames) of the far fallback (0: off). Two seconds of
+      video at 30 fps: a person standing in front of the camera that long still leaves the
+      background it hides to be found.
+    far_min_inliers: least fraction of a pair's background flow its homography must explain
+      for the far fallback to align across that pair.
+    far_max_ring_error: a far frame is used for a target only where, aligned, it matches the
+      target's own background around the pixels to fill to within this many gray levels (mean
+      absolute, RGB).
   """
   reach: int = 20
   flow_preset: str = "fast"
@@ -59,12 +71,22 @@ class PropagationParams:
   fb_alpha: float = 0.1
   fb_beta: float = 8.0
   inpaint_radius: int = 3
+  far_reach: int = 60
+  far_min_inliers: float = 0.5
+  far_max_ring_error: float = 12.0
+
+  @property
+  def context(self) -> int:
+    """How far (frames) a frame's result may look: its result depends on these frames only."""
+    return max(self.reach, self.far_reach)
 
   def __post_init__(self):
     if self.flow_preset not in _PRESETS:
       raise ValueError(f"flow_preset must be one of {sorted(_PRESETS)}, got {self.flow_preset!r}")
     if self.reach < 1:
       raise ValueError(f"reach must be >= 1 frame, got {self.reach}")
+    if self.far_reach < 0:
+      raise ValueError(f"far_reach must be >= 0 frames, got {self.far_reach}")
 
 
 @dataclasses.dataclass
@@ -113,22 +135,6 @@ def flow_input(frame: np.ndarray, hole: np.ndarray) -> np.ndarray:
   sigma = max(gray.shape) / 16
   filled = _smooth_fill(gray[..., None].astype(np.float32), ~hole, sigma)[..., 0]
   return np.clip(np.rint(filled), 0, 255).astype(np.uint8)
-
-
-@functools.lru_cache(maxsize=4)
-def pixel_grid(h: int, w: int) -> np.ndarray:
-  """Pixel coordinates (x, y), float32 (H, W, 2), read-only (made once per size)."""
-  ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
-  grid = np.stack([xs, ys], axis=-1)
-  grid.flags.writeable = False
-  return grid
-
-
-def sample_at(image: np.ndarray, pos: np.ndarray, nearest: bool = False) -> np.ndarray:
-  """image sampled at positions pos (H', W', 2) = (x, y); out of bounds replicates the border."""
-  return cv2.remap(image, pos[..., 0], pos[..., 1],
-                   cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
-                   borderMode=cv2.BORDER_REPLICATE)
 
 
 def _dilate(mask: np.ndarray, radius: int) -> np.ndarray:
@@ -217,21 +223,7 @@ class FlowEstimator:
 
 # ------------------------------------------------------------------ carrying pixels
 # Chains follow only the hole pixels still to be filled (a pixel's chain never depends on its
-# neighbours'), as flat lists: the cost is the hole's size, not the frame's. remap takes maps
-# under SHRT_MAX wide, so the lists are laid out in rows of at most this many points.
-_POINTS_PER_ROW = 4096
-
-
-def _sample_points(image: np.ndarray, pts: np.ndarray, nearest: bool = False) -> np.ndarray:
-  """image sampled at points pts (N, 2) = (x, y), as (N, C); the same values as `sample_at`."""
-  n = len(pts)
-  cols = max(1, min(n, _POINTS_PER_ROW))
-  rows = -(-n // cols) if n else 1
-  grid = np.zeros((rows * cols, 2), np.float32)
-  grid[:n] = pts
-  grid = grid.reshape(rows, cols, 2)
-  out = sample_at(image, grid, nearest)
-  return out.reshape(rows * cols, -1)[:n]
+# neighbours'), as flat lists: the cost is the hole's size, not the frame's.
 
 
 @dataclasses.dataclass
@@ -262,8 +254,8 @@ class _Chain:
   def step(self, flow: np.ndarray, consistent: np.ndarray) -> "_Chain":
     """Follows one more flow (from the reached frame to the next)."""
     h, w = consistent.shape
-    moved = self.pos + _sample_points(flow, self.pos)
-    trusted = _sample_points(consistent.astype(np.uint8), self.pos, nearest=True)[:, 0] > 0
+    moved = self.pos + sample_points(flow, self.pos)
+    trusted = sample_points(consistent.astype(np.uint8), self.pos, nearest=True)[:, 0] > 0
     inside = ((moved[:, 0] >= 0) & (moved[:, 0] <= w - 1) &
               (moved[:, 1] >= 0) & (moved[:, 1] <= h - 1))
     ok = trusted & inside
@@ -303,7 +295,7 @@ def _candidates(chain: _Chain, source: _Source) -> tuple[np.ndarray, np.ndarray,
   ix = np.clip(np.floor(chain.pos[:, 0]).astype(np.int64), 0, w - 1)
   iy = np.clip(np.floor(chain.pos[:, 1]).astype(np.int64), 0, h - 1)
   usable = source.taps_known[iy, ix]
-  return chain.idx, _sample_points(source.values, chain.pos), usable
+  return chain.idx, sample_points(source.values, chain.pos), usable
 
 
 def _fill_from_chains(frame: np.ndarray, hole: np.ndarray, steps) -> tuple[np.ndarray, np.ndarray]:
@@ -373,51 +365,91 @@ def check_clip(frames: np.ndarray, masks: np.ndarray) -> None:
     raise ValueError("no frames to propagate")
 
 
-def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams | None = None
-              ) -> Propagated:
+def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams | None = None,
+              targets: range | None = None) -> Propagated:
   """Offline propagation over a clip (every frame may take pixels from past and future frames).
 
   Args:
     frames: uint8 (T, H, W, 3) RGB; content inside the hole is never read.
     masks: bool (T, H, W), True = hole (already dilated as wanted).
     params: settings; default `PropagationParams()`.
+    targets: the frames to complete (default all); the others only serve as sources.
 
   Returns:
-    Propagated frames and the unseen mask. A single frame, or holes no frame shows, fall back
-    to Telea for those pixels (never NaN).
+    Propagated frames and the unseen mask of the targets. A single frame, or holes no frame
+    shows, fall back to Telea for those pixels (never NaN).
   """
   params = params or PropagationParams()
   frames = np.asarray(frames)
   masks = np.asarray(masks).astype(bool)
   check_clip(frames, masks)
-  t_len, h, w = masks.shape
-  flows = FlowEstimator(params)
-  grays = [flow_input(f, m) for f, m in zip(frames, masks)]
-  # forward[t]: (F_{t->t+1}, consistent); backward[t]: (F_{t->t-1}, consistent)
-  forward, backward = [None] * t_len, [None] * t_len
-  for t in range(t_len - 1):
-    if not _needs_pair(masks, t, params.reach):
-      continue
-    f_ab, f_ba, c_ab, c_ba = flows.pair((grays[t], masks[t]), (grays[t + 1], masks[t + 1]))
-    forward[t], backward[t + 1] = (f_ab, c_ab), (f_ba, c_ba)
-  out = frames.copy()
-  unseen = np.zeros_like(masks)
+  t_len = len(masks)
+  targets = range(t_len) if targets is None else targets
+  if targets and (targets[0] < 0 or targets[-1] >= t_len):
+    raise ValueError(f"targets {targets} lie outside the clip's {t_len} frames")
+  links = _links(frames, masks, params, targets)
+  out = np.stack([frames[t] for t in targets]) if targets else frames[:0].copy()
+  unseen = np.zeros((len(targets),) + masks.shape[1:], bool)
   sources = _LazySources(frames, masks)
-  for t in range(t_len):
+  for i, t in enumerate(targets):
+    sources.drop_before(t - params.context)
     if not masks[t].any():
       continue
     filled, todo = _fill_from_chains(
         frames[t], masks[t],
-        lambda todo: _both_directions(t, todo, sources, masks, forward, backward, params.reach))
-    out[t] = _finish(filled, todo, params.inpaint_radius)
-    unseen[t] = todo
+        lambda todo: _both_directions(t, todo, sources, masks, links.forward, links.backward,
+                                      params.reach))
+    if todo.any() and params.far_reach:
+      filled, todo = far.fill(t, filled, todo, sources, links.homographies, params.far_reach,
+                              params.far_max_ring_error)
+    out[i] = _finish(filled, todo, params.inpaint_radius)
+    unseen[i] = todo
   return Propagated(out, unseen)
 
 
-def _needs_pair(masks: np.ndarray, t: int, reach: int) -> bool:
-  """Whether the flow t <-> t+1 lies on a chain from some holed frame within `reach`."""
-  lo, hi = max(0, t + 1 - reach), min(len(masks), t + reach + 1)
-  return bool(masks[lo:hi].any())
+@dataclasses.dataclass
+class _Links:
+  """What connects neighbouring frames: forward[t] = (F_{t->t+1}, consistent), backward[t] =
+  (F_{t->t-1}, consistent), homographies[t] = frame t -> t+1 for the far fallback (None where
+  not computed or not trusted)."""
+  forward: list
+  backward: list
+  homographies: list
+
+
+def _links(frames, masks, params: PropagationParams, targets: range) -> _Links:
+  """The flows (and homographies) of the pairs some target's chains or far fallback can use."""
+  t_len = len(masks)
+  flows = FlowEstimator(params)
+  grays = {}
+  forward, backward, homographies = [None] * t_len, [None] * t_len, [None] * max(0, t_len - 1)
+  holed = np.zeros(t_len + 1, np.int64)  # prefix counts of the holed targets
+  for t in targets:
+    holed[t + 1] = masks[t].any()
+  holed = np.cumsum(holed)
+
+  def near_holed_target(t: int, reach: int) -> bool:  # a chain from one can cross t <-> t+1
+    lo, hi = max(0, t + 1 - reach), min(t_len, t + reach + 1)
+    return bool(holed[hi] - holed[lo])
+
+  for t in range(t_len - 1):
+    chains = near_holed_target(t, params.reach)
+    aligns = params.far_reach > 0 and near_holed_target(t, params.far_reach)
+    if not (chains or aligns):
+      continue
+    for u in (t, t + 1):
+      if u not in grays:
+        grays[u] = flow_input(frames[u], masks[u])
+    grays.pop(t - 1, None)
+    f_ab, f_ba, c_ab, c_ba = flows.pair((grays[t], masks[t]), (grays[t + 1], masks[t + 1]))
+    if chains:  # beyond `reach` only the homography is kept: the flows are the memory
+      forward[t], backward[t + 1] = (f_ab, c_ab), (f_ba, c_ba)
+    if aligns:
+      background = ~(_dilate(masks[t], params.hole_margin) |
+                     _dilate(masks[t + 1], params.hole_margin))
+      homographies[t] = far.pair_homography(f_ab, background, params.ransac_threshold,
+                                            params.far_min_inliers)
+  return _Links(forward, backward, homographies)
 
 
 class _LazySources:
@@ -430,6 +462,11 @@ class _LazySources:
     if s not in self.made:
       self.made[s] = _Source.of(self.frames[s], ~self.masks[s])
     return self.made[s]
+
+  def drop_before(self, s: int) -> None:
+    """Frees the sources of frames before s (targets come in order; none looks further back)."""
+    for old in [k for k in self.made if k < s]:
+      del self.made[old]
 
 
 def _both_directions(t, todo, sources, masks, forward, backward, reach):

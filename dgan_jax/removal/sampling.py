@@ -1,0 +1,39 @@
+"""Sampling images at sub-pixel positions (OpenCV's remap), shared by the propagation stages."""
+
+from __future__ import annotations
+
+import functools
+
+import cv2
+import numpy as np
+
+# remap takes maps under SHRT_MAX wide, so point lists are laid out in rows of at most this many.
+_POINTS_PER_ROW = 4096
+
+
+@functools.lru_cache(maxsize=4)
+def pixel_grid(h: int, w: int) -> np.ndarray:
+  """Pixel coordinates (x, y), float32 (H, W, 2), read-only (made once per size)."""
+  ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+  grid = np.stack([xs, ys], axis=-1)
+  grid.flags.writeable = False
+  return grid
+
+
+def sample_at(image: np.ndarray, pos: np.ndarray, nearest: bool = False) -> np.ndarray:
+  """image sampled at positions pos (H', W', 2) = (x, y); out of bounds replicates the border."""
+  return cv2.remap(image, pos[..., 0], pos[..., 1],
+                   cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
+                   borderMode=cv2.BORDER_REPLICATE)
+
+
+def sample_points(image: np.ndarray, pts: np.ndarray, nearest: bool = False) -> np.ndarray:
+  """image sampled at points pts (N, 2) = (x, y), as (N, C); the same values as `sample_at`."""
+  n = len(pts)
+  cols = max(1, min(n, _POINTS_PER_ROW))
+  rows = -(-n // cols) if n else 1
+  grid = np.zeros((rows * cols, 2), np.float32)
+  grid[:n] = pts
+  grid = grid.reshape(rows, cols, 2)
+  out = sample_at(image, grid, nearest)
+  return out.reshape(rows * cols, -1)[:n]
