@@ -10,7 +10,9 @@ refinement, compositing, MP4 writing; the stage table of each row is printed too
   random init: speed only), 'propagate' and 'telea' (no model), offline and online;
 - frames/s: steady state, frames / (wall - compile) (compilation is start-up: its own column);
   online latency: read -> output per frame after warm-up, p50 / p95 (with the read-ahead
-  thread a frame's latency counts from its read, so it includes waiting behind the one before).
+  thread a frame's latency counts from its read, so it includes waiting behind the one before);
+- 'ahead': the online 'dgan' rows' read-ahead threads (`--online-threads 1,2` gives a row each:
+  1 = segmenting and propagating on one thread beside the model, 2 = each on its own);
 
 Table 2 (the issue's comparison, side by side in one run): on clips of 3, 12 and 200 frames at
 model resolution with given masks, offline and online, `dgan remove`'s pipeline
@@ -114,11 +116,12 @@ def paper_model(seed: int = 0):
 
 # ------------------------------------------------------------------ table 1
 def end_to_end(config, variables, frames_dir: str, masks_arg: str, out: str, method: str,
-               online: bool, backend: str) -> dict:
+               online: bool, backend: str, prefetch: int = 2) -> dict:
   frames, masks = removal.open_sources(None, frames_dir, masks_arg)
   start = time.perf_counter()
   result = removal.remove_to_output(config, variables, frames, masks, out, method=method,
-                                    online=online, progress=False, backend=backend)
+                                    online=online, progress=False, backend=backend,
+                                    prefetch=prefetch)
   wall = time.perf_counter() - start
   compile_s = result["stage_seconds"].get("compile", 0.0)
   row = {"frames": result["frames"], "wall_s": wall, "compile_s": compile_s,
@@ -146,7 +149,7 @@ def table_end_to_end(args) -> list[dict]:
       masks_arg = masks_dir or "auto"
       cases = [("dgan", name) for name in models] + [("propagate", None), ("telea", None)]
       for mode in args.modes:
-        for method, model in cases:
+        for method, model, threads in _with_threads(cases, mode, args.online_threads):
           length = args.paper_frames if model == "paper" else args.frames
           clip_dir = frames_dir if length == longest else _prefix(folder, frames_dir, length)
           clip_masks = masks_arg if masks_dir is None or length == longest else \
@@ -154,15 +157,25 @@ def table_end_to_end(args) -> list[dict]:
           config, variables = models[model] if model else (shipped[0], None)
           row = end_to_end(config, variables, clip_dir, clip_masks,
                            os.path.join(folder, f"out-{method}-{model}-{mode}.mp4"), method,
-                           mode == "online", args.paper_backend if model == "paper" else args.backend)
+                           mode == "online", args.paper_backend if model == "paper" else args.backend,
+                           threads)
           row.update(size=f"{size[0]}x{size[1]}", mode=mode, method=method, model=model or "-",
-                     input=what, masks="given" if masks_dir else "auto")
+                     input=what, masks="given" if masks_dir else "auto",
+                     threads=threads if mode == "online" and method == "dgan" else "-")
           rows.append(row)
           print(f"  {row['size']} {mode} {method} {row['model']}: {row['fps']:.2f} frames/s",
                 flush=True)
           if args.stages:
             print(row["stages"])
   return rows
+
+
+def _with_threads(cases, mode: str, online_threads: list[int]):
+  """(method, model, read-ahead threads) per row: online 'dgan' once per thread count."""
+  for method, model in cases:
+    counts = online_threads if mode == "online" and method == "dgan" else [2]
+    for threads in counts:
+      yield method, model, threads
 
 
 def _prefix(folder: str, source: str, length: int) -> str:
@@ -176,13 +189,13 @@ def _prefix(folder: str, source: str, length: int) -> str:
 
 
 def print_end_to_end(rows: list[dict]) -> None:
-  print(f"{'input':>8} {'mode':>8} {'method':>10} {'model':>8} {'backend':>8} {'frames':>6} "
-        f"{'frames/s':>9} {'p50 ms':>8} {'p95 ms':>8} {'start s':>8}")
+  print(f"{'input':>8} {'mode':>8} {'method':>10} {'model':>8} {'backend':>8} {'ahead':>5} "
+        f"{'frames':>6} {'frames/s':>9} {'p50 ms':>8} {'p95 ms':>8} {'start s':>8}")
   for r in rows:
     lat = (f"{r['p50_ms']:>8.1f} {r['p95_ms']:>8.1f}" if "p50_ms" in r else f"{'-':>8} {'-':>8}")
     backend = r["backend"] if r["method"] == "dgan" else "-"
     print(f"{r['size']:>8} {r['mode']:>8} {r['method']:>10} {r['model']:>8} {backend:>8} "
-          f"{r['frames']:>6} {r['fps']:>9.2f} {lat} {r['compile_s']:>8.2f}")
+          f"{r['threads']:>5} {r['frames']:>6} {r['fps']:>9.2f} {lat} {r['compile_s']:>8.2f}")
 
 
 # ------------------------------------------------------------------ table 2
@@ -280,6 +293,9 @@ def main(argv=None) -> None:
   parser.add_argument("--paper-backend", default="jax", choices=removal.run.BACKENDS,
                       help="backend of the paper-size rows ('auto' measures it first: minutes)")
   parser.add_argument("--given-masks", action="store_true", help="synthetic clip, its own masks")
+  parser.add_argument("--online-threads", default="2", help="read-ahead threads of the online "
+                      "'dgan' rows, one row each (1: segment and propagate on one thread, 2: "
+                      "each on its own; `run_removal(prefetch=...)`)")
   parser.add_argument("--compare-frames", default="3,12,200", help="clip lengths of table 2 "
                       "('' to skip)")
   parser.add_argument("--compare-config", default=None, help="model of table 2 (a config file)")
@@ -293,6 +309,7 @@ def main(argv=None) -> None:
     args.sizes, args.frames, args.paper_frames, args.compare_frames = "256x256", 6, 0, "3"
   args.sizes = [_size(s) for s in args.sizes.split(",") if s]
   args.modes = args.modes.split(",")
+  args.online_threads = [int(n) for n in args.online_threads.split(",")]
   args.compare_frames = [int(n) for n in args.compare_frames.split(",") if n]
   load = os.getloadavg()[0]
   print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "

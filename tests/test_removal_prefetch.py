@@ -78,3 +78,45 @@ def test_online_removal_with_prefetch_is_the_same_and_stops_its_thread():
   before = threading.active_count()
   run(True, stop_after=2)
   assert threading.active_count() == before
+
+
+class ThreadRecordingMasks(ArrayMasks):
+  """Given masks that note the thread each one was asked for on."""
+
+  def __init__(self, masks):
+    super().__init__(masks)
+    self.threads = []
+
+  def mask(self, index, rgb):
+    self.threads.append(threading.current_thread().name)
+    return super().mask(index, rgb)
+
+
+@pytest.mark.parametrize("stop_after", [None, 3])
+def test_two_read_ahead_threads_give_the_same_frames_and_both_stop(stop_after):
+  config = prior_config("inference.online_ring=2")
+  variables = init_generator(config)
+  frames, masks = clip(8, seed=9)
+  def run(prefetch):
+    given = ThreadRecordingMasks(masks)
+    out = removal.run_removal(config, variables, ArrayVideo(frames), given, online=True,
+                              prefetch=prefetch)
+    got = []
+    for i, frame in out:
+      got.append(frame)
+      if i == stop_after:
+        out.close()
+        break
+    return np.stack(got), given.threads
+  before = threading.active_count()
+  two, threads_two = run(2)
+  assert threading.active_count() == before
+  one, threads_one = run(1)
+  none, threads_none = run(0)
+  np.testing.assert_array_equal(two, none)
+  np.testing.assert_array_equal(one, none)
+  # the masks stage runs on its own thread with 2, beside propagation with 1, in the caller with 0
+  assert set(threads_none) == {threading.current_thread().name}
+  assert set(threads_one) == {"dgan-prefetch-0"}  # the one thread before the model
+  assert set(threads_two) == {"dgan-prefetch-0"}  # the first of two (propagation on the second)
+  assert len(threads_two) >= len(two)

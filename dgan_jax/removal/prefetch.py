@@ -2,7 +2,9 @@
 
 Reading, segmenting, propagating and letterboxing frame t + 1 (OpenCV and numpy, mostly one
 core) overlap the model's refinement of frame t (XLA), so a frame costs about the slower of
-the two instead of their sum. The wrapped provider is only ever called from the worker thread
+the two instead of their sum. With a prior, `run.run_removal` puts a second reader in front of
+the propagation stage too (reading and segmenting frame t + 2 on a third thread: the segmenter
+is the slowest stage, so propagation no longer adds to it). The wrapped provider is only ever called from the worker thread
 (releases are queued to it), so the causal stages keep their one-cursor, in-order contract.
 Results are the same as without the thread: the same calls happen in the same order.
 """
@@ -24,13 +26,13 @@ class PrefetchReader:
       `read_started` (the online latency counts from there).
   """
 
-  def __init__(self, reader, depth: int = 1):
+  def __init__(self, reader, depth: int = 1, name: str = "dgan-prefetch"):
     self.reader, self.started = reader, {}
     self._frames: queue.Queue = queue.Queue(maxsize=depth)
     self._releases: queue.SimpleQueue = queue.SimpleQueue()
     self._stop = threading.Event()
     self._next = 0
-    self._thread = threading.Thread(target=self._work, name="dgan-prefetch", daemon=True)
+    self._thread = threading.Thread(target=self._work, name=name, daemon=True)
 
   def __len__(self) -> int:
     return len(self.reader)

@@ -91,12 +91,13 @@ class CausalPropagation:
   """Online frame provider: frame t with its prior from frames <= t (`CausalPropagator`).
 
   Args:
-    source: the read stage's provider; read in order. Its timer also gets the 'propagate' stage.
+    source: the read stage's provider (or a read-ahead thread's over it); read in order.
     params: `PropagationParams`; default `PropagationParams()`.
+    timer: gets the 'propagate' stage; default the source's.
   """
 
-  def __init__(self, source: MaskedFrames, params=None):
-    self.source, self.timer = source, source.timer
+  def __init__(self, source: MaskedFrames, params=None, timer=None):
+    self.source, self.timer = source, timer or source.timer
     self.propagator = CausalPropagator(params or PropagationParams())
     self.next = 0
 

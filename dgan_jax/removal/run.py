@@ -43,12 +43,19 @@ def uses_prior(config: ml_collections.ConfigDict, method: str) -> bool:
 
 
 def frame_provider(config: ml_collections.ConfigDict, frames, masks, *, prior: bool, online: bool,
-                   timer: StageTimer, propagation=None):
-  """The read and masks stages, followed by the propagation stage when `prior`."""
+                   timer: StageTimer, propagation=None, read_ahead=None):
+  """The read and masks stages, followed by the propagation stage when `prior`.
+
+  `read_ahead` (online with a prior): a function wrapping the read and masks stages' provider
+  in a read-ahead thread (`PrefetchReader`), so that segmenting frame t + 1 overlaps
+  propagating frame t (the same calls in the same order: the same result).
+  """
   source = MaskedFrames(frames, masks, config.inference.dilate, timer)
   if not prior:
     return source
-  return CausalPropagation(source, propagation) if online else ChunkedPropagation(source, propagation)
+  if not online:
+    return ChunkedPropagation(source, propagation)
+  return CausalPropagation(read_ahead(source) if read_ahead else source, propagation, timer)
 
 
 def make_model(config: ml_collections.ConfigDict, variables: dict, online: bool,
@@ -99,7 +106,7 @@ def telea_fill(timer: StageTimer) -> Callable[[SourceFrame], np.ndarray]:
 def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frames, masks, *,
                 method: str = "dgan", online: bool = False, timer: StageTimer | None = None,
                 stats: OnlineStats | None = None, propagation=None,
-                bucketed: bool = True, prefetch: bool = True,
+                bucketed: bool = True, prefetch: int = 2,
                 backend: str = "jax") -> Iterator[tuple[int, np.ndarray]]:
   """(index, completed frame) for every frame of a source, offline or online, in order.
 
@@ -118,8 +125,10 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
     propagation: `PropagationParams` of the propagation stage (default: its defaults).
     bucketed: pad model windows to a few sizes chosen from the clip (`buckets`), not all to the
       steady-state window (the same result with mask_mode='hole', less work on short clips).
-    prefetch: online 'dgan', run the stages before the model one frame ahead on a second
-      thread (`prefetch`; the same result). Latencies then count from each frame's read.
+    prefetch: online 'dgan', the read-ahead threads (`prefetch`; the same result either way):
+      0 none; 1 the stages before the model run one frame ahead on a second thread; 2 (with a
+      prior) also the read and masks stages (the segmenter) apart from the propagation, on a
+      third. Latencies then count from each frame's first read.
     backend: where 'dgan' refines: 'jax' (the jitted stages), 'onnx' (onnxruntime on the
       exported graph, `onnx_refine`) or 'auto' (the faster, measured once: `resolve_backend`).
   """
@@ -130,8 +139,14 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
   timer = timer or StageTimer()
   started = None
   prior = uses_prior(config, method)
+  threads = []  # online 'dgan' with prefetch: the read-ahead readers, first stage first
+  def read_ahead(provider):
+    threads.append(PrefetchReader(provider, name=f"dgan-prefetch-{len(threads)}"))
+    return threads[-1]
+  pipelined = online and method == "dgan" and prefetch >= 1
   provider = frame_provider(config, frames, masks, prior=prior, online=online, timer=timer,
-                            propagation=propagation)
+                            propagation=propagation,
+                            read_ahead=read_ahead if pipelined and prefetch >= 2 else None)
   if method == "telea":
     out, warmup = fill_each_frame(provider, telea_fill(timer), timer), 1
   elif method == "propagate":
@@ -139,7 +154,9 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
   else:
     backend = resolve_backend(config, variables, backend, online)
     out, warmup, started = _run_model(config, variables, provider, prior, online, timer, bucketed,
-                                      prefetch, backend)
+                                      read_ahead if pipelined else None, backend)
+    if threads:
+      out, started = _closing(out, threads), threads[0].started  # latency from the first read
   if stats is None:
     return out
   stats.warmup = warmup
@@ -159,9 +176,11 @@ def resolve_backend(config: ml_collections.ConfigDict, variables: dict | None, b
 
 
 def _run_model(config, variables, provider, prior: bool, online: bool, timer: StageTimer,
-               bucketed: bool, prefetch: bool, backend: str = "jax"):
-  """(the 'dgan' pipeline, its online warm-up (frames before a full window), the read start
-  times of a prefetching reader or None)."""
+               bucketed: bool, read_ahead=None, backend: str = "jax"):
+  """(the 'dgan' pipeline, its online warm-up (frames before a full window), None).
+
+  `read_ahead` (online): wraps the model's reader in a read-ahead thread (the caller stops it).
+  """
   if variables is None:
     raise ValueError("method 'dgan' needs the model's variables")
   m, inf = config.model, config.inference
@@ -176,19 +195,18 @@ def _run_model(config, variables, provider, prior: bool, online: bool, timer: St
   if not online:
     return remove_offline(model, reader, inf.neighbor_stride, inf.ref_step, num_refs), 0, None
   warmup = online_warmup(inf.online_ring, inf.ref_step, num_refs)
-  if not prefetch:
-    return remove_online(model, reader, inf.online_ring, inf.ref_step, num_refs), warmup, None
-  ahead = PrefetchReader(reader)
-  frames = _closing(remove_online(model, ahead, inf.online_ring, inf.ref_step, num_refs), ahead)
-  return frames, warmup, ahead.started
+  reader = read_ahead(reader) if read_ahead else reader
+  return remove_online(model, reader, inf.online_ring, inf.ref_step, num_refs), warmup, None
 
 
-def _closing(frames: Iterator, reader: PrefetchReader) -> Iterator:
-  """`frames`, then (also when abandoned or failed) the prefetching thread stopped."""
+def _closing(frames: Iterator, readers_ahead: list[PrefetchReader]) -> Iterator:
+  """`frames`, then (also when abandoned or failed) the read-ahead threads stopped, the last
+  stage's first (its worker may be waiting for a frame of the one before)."""
   try:
     yield from frames
   finally:
-    reader.close()
+    for reader in reversed(readers_ahead):
+      reader.close()
 
 
 def complete_frames(config: ml_collections.ConfigDict, variables: dict | None, frames: np.ndarray,
@@ -220,7 +238,7 @@ def complete_frames(config: ml_collections.ConfigDict, variables: dict | None, f
 
 def remove_to_output(config: ml_collections.ConfigDict, variables: dict | None, frames, masks,
                      out: str, *, method: str = "dgan", online: bool = False, progress: bool = True,
-                     propagation=None, backend: str = "jax") -> dict:
+                     propagation=None, backend: str = "jax", prefetch: int = 2) -> dict:
   """Removes the masked objects of a source and writes the result to `out` (never half-written).
 
   Returns:
@@ -238,7 +256,7 @@ def remove_to_output(config: ml_collections.ConfigDict, variables: dict | None, 
     with tqdm(total=len(frames), desc=desc, unit="frame", disable=not progress) as bar:
       for i, frame in run_removal(config, variables, frames, masks, method=method, online=online,
                                   timer=timer, stats=stats, propagation=propagation,
-                                  backend=backend):
+                                  backend=backend, prefetch=prefetch):
         with timer.stage("write"):
           writer.write(i, frame)
         bar.update(1)
