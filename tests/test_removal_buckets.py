@@ -26,6 +26,8 @@ def test_offline_window_sizes_are_neighbours_plus_references():
   slots, outputs = buckets.offline_window_sizes(5, stride=1, ref_step=3, num_refs=1)
   assert outputs == [2, 3, 3, 3, 2]
   assert slots == [3, 4, 4, 4, 3]
+  # stride 2, 3 frames: the windows at f=0 and f=2 both hold 0..2; the second is not run again
+  assert buckets.offline_window_sizes(3, stride=2, ref_step=5, num_refs=2) == ([3], [3])
 
 
 @pytest.mark.parametrize("sizes, want", [

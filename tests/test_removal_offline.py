@@ -10,7 +10,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from dgan_jax import removal
+from dgan_jax.data.readers import ArrayVideo
 from dgan_jax.removal import offline
+from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.propagation import propagate
 from removal_helpers import (assert_close_uint8, clip, cross_dilate, init_generator, nearest_refs,
                              panning_clip, prior_config, reference_offline, sttn_windows, tiny_config,
@@ -110,3 +112,24 @@ def test_methods_without_a_model():
     removal.complete_frames(config, None, frames, masks)
   with pytest.raises(ValueError, match="unknown removal method 'sttn'"):
     removal.complete_frames(config, None, frames, masks, method="sttn")
+
+
+def test_a_window_equal_to_the_one_before_is_run_once(monkeypatch):
+  """A clip of stride + 1 frames: every window holds the whole clip; the result is still the
+  reference's (equal predictions averaged), from one model call."""
+  config = tiny_config()
+  variables = init_generator(config)
+  s, rs = config.inference.neighbor_stride, config.inference.ref_step
+  frames, masks = clip(s + 1, seed=4)
+  windows = sttn_windows(s + 1, s, rs)
+  assert len(windows) >= 2 and all(w == windows[0] for w in windows)
+  calls = []
+  predict = removal.refine.StagedGenerator.predict
+  monkeypatch.setattr(removal.refine.StagedGenerator, "predict",
+                      lambda self, window, outputs: calls.append(len(window)) or
+                      predict(self, window, outputs))
+  want, _ = reference_offline(config, variables, frames, masks, windows)
+  got = removal.run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks),
+                            bucketed=False)  # no warm-up calls: only the windows' own
+  assert_close_uint8(np.stack([f for _, f in got]), want)
+  assert calls == [s + 1]

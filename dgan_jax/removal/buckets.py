@@ -38,11 +38,14 @@ def online_window_sizes(length: int, ring_size: int, ref_step: int, num_refs: in
 
 def offline_window_sizes(length: int, stride: int, ref_step: int, num_refs: int
                          ) -> tuple[list[int], list[int]]:
-  """(slots, decoded outputs) of each offline window: neighbours plus references, neighbours."""
-  slots, outputs = [], []
+  """(slots, decoded outputs) of each offline model call: neighbours plus references,
+  neighbours. A window equal to the one before is not run again (`offline.remove_offline`)."""
+  slots, outputs, last = [], [], None
   for _, nbr, refs in offline_windows(length, stride, ref_step, num_refs):
-    slots.append(len(nbr) + len(refs))
-    outputs.append(len(nbr))
+    if (nbr, refs) != last:
+      slots.append(len(nbr) + len(refs))
+      outputs.append(len(nbr))
+    last = (nbr, refs)
   return slots, outputs
 
 

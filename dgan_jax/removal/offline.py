@@ -79,6 +79,7 @@ def remove_offline(model: StagedGenerator, reader: FrameReader, stride: int, ref
   pred_sum: dict[int, np.ndarray] = {}
   pred_count: collections.Counter = collections.Counter()
   next_read = next_emit = 0
+  last_window, preds = None, None
   for f, nbr, refs in offline_windows(length, stride, ref_step, num_refs):
     while next_read <= nbr[-1]:
       frames[next_read] = frame = reader.read(next_read)
@@ -88,8 +89,11 @@ def remove_offline(model: StagedGenerator, reader: FrameReader, stride: int, ref
     for r in refs:  # outside the window: either kept from an earlier window or ahead of it
       if r not in refs_encoded:
         refs_encoded[r] = model.encode(ahead.read(r))
-    preds = model.predict([encoded[i] for i in nbr] + [refs_encoded[r] for r in refs],
-                          outputs=len(nbr))
+    if (nbr, refs) != last_window:  # a window equal to the one before (a clip of at most
+      # stride + 1 frames) has the same predictions: the mean of equal values is that value
+      preds = model.predict([encoded[i] for i in nbr] + [refs_encoded[r] for r in refs],
+                            outputs=len(nbr))
+      last_window = (nbr, refs)
     for r in [r for r in refs_encoded if r < nbr[0] and last_use[r] <= f]:
       del refs_encoded[r]  # behind the window and no later window's reference
     for i, p in zip(nbr, preds):
