@@ -21,9 +21,10 @@ plain JAX forward (the whole generator jitted, every window) and onnxruntime on 
 graph (every window), the same windows (`benchmarks/inference.py`). Model: the shipped
 architecture without its prior input (a prior would give the pipeline the propagation stage the
 plain forwards skip), random init, 128x128 (small so that 200 frames stay affordable on 2 cores);
-`--compare-config configs/default.py` runs the paper size instead (slow). Each backend runs
-every window shape once untimed first (compilation); the pipeline's own compilation is
-subtracted from its time.
+`--compare-config configs/default.py` runs the paper size instead (slow). Every runner runs the
+whole clip once untimed first (and the plain forwards each window shape: compilation), then the
+runners take turns, best of `--repeats`; the pipeline's own compilation (its 'compile' stage:
+first calls, warm-up calls, the onnxruntime session) is subtracted from its time.
 
   python benchmarks/pipeline.py                     # both tables (minutes on 2 busy cores)
   python benchmarks/pipeline.py --quick             # CPU smoke run: tiny clips, one size
@@ -222,53 +223,79 @@ def table_comparison(args) -> list[dict]:
   config, variables = comparison_model(args)
   m = config.model
   rows = []
-  with tempfile.TemporaryDirectory() as folder:
-    for length in args.compare_frames:
-      frames, masks = bench.clip(config, length, args.seed)
-      x, k = bench.model_inputs(config, frames, masks)
-      for mode in args.modes:
-        online = mode == "online"
-        windows = bench.window_ids(config, length, mode)
-        times = {}
-        # dgan remove's pipeline: compositing included, compilation subtracted
-        backend = removal.run.resolve_backend(config, variables, args.backend, online)
-        timer = StageTimer()
-        start = time.perf_counter()
-        for _ in removal.run_removal(config, variables, readers.ArrayVideo(frames), ArrayMasks(masks),
-                                     online=online, timer=timer, backend=backend):
-          pass
-        times[f"dgan remove ({backend})"] = (time.perf_counter() - start
-                                             - timer.seconds.get("compile", 0.0))
-        forward = jax.jit(bench.generator_from_config(m).apply)
-        run_jax = lambda ids, keep: np.asarray(forward(variables, x[None, ids], k[None, ids])[:, :keep])
-        times["jax forward"] = _timed_windows(run_jax, windows)
-        try:
-          import onnxruntime
-          from dgan_jax.removal.onnx_refine import exported_model
-          session = onnxruntime.InferenceSession(exported_model(config, variables["params"]),
-                                                 providers=["CPUExecutionProvider"])
-          def run_ort(ids, keep):
-            masked, mk = bench.torch_inputs(x, k, ids)
-            session.run(["pred"], {"masked_frames": masked, "masks": mk})[0][:, :keep]
-          times["onnxruntime"] = _timed_windows(run_ort, windows)
-        except ImportError as e:
-          print(f"onnxruntime row skipped: {e}")
-        best_other = min(v for n, v in times.items() if not n.startswith("dgan"))
-        for name, seconds in times.items():
-          rows.append({"frames": length, "mode": mode, "runner": name, "seconds": seconds,
-                       "fps": length / seconds, "x_best_forward": best_other / seconds})
-        print(f"  {length} frames {mode} done", flush=True)
+  for length in args.compare_frames:
+    frames, masks = bench.clip(config, length, args.seed)
+    x, k = bench.model_inputs(config, frames, masks)
+    for mode in args.modes:
+      online = mode == "online"
+      windows = bench.window_ids(config, length, mode)
+      record = {}
+      backend = removal.run.resolve_backend(config, variables, args.backend, online, length,
+                                            record=record)
+      runners = {f"dgan remove ({backend})": _pipeline_runner(config, variables, frames, masks,
+                                                              online, backend)}
+      forward = jax.jit(bench.generator_from_config(m).apply)
+      run_jax = lambda ids, keep: np.asarray(forward(variables, x[None, ids], k[None, ids])[:, :keep])
+      runners["jax forward"] = _windows_runner(run_jax, windows)
+      try:
+        import onnxruntime
+        from dgan_jax.removal.onnx_refine import exported_model
+        session = onnxruntime.InferenceSession(exported_model(config, variables["params"]),
+                                               providers=["CPUExecutionProvider"])
+        def run_ort(ids, keep):
+          masked, mk = bench.torch_inputs(x, k, ids)
+          session.run(["pred"], {"masked_frames": masked, "masks": mk})[0][:, :keep]
+        runners["onnxruntime"] = _windows_runner(run_ort, windows)
+      except ImportError as e:
+        print(f"onnxruntime row skipped: {e}")
+      times = _best_of(runners, args.repeats if length <= 12 else max(1, args.repeats // 3))
+      best_other = min(v for n, v in times.items() if not n.startswith("dgan"))
+      for name, seconds in times.items():
+        rows.append({"frames": length, "mode": mode, "runner": name, "seconds": seconds,
+                     "fps": length / seconds, "x_best_forward": best_other / seconds})
+      auto = record.get("seconds")
+      print(f"  {length} frames {mode} done" + (
+          f" (auto: measured jax {auto['jax']:.3f} s, onnx {auto['onnx']:.3f} s)" if auto else ""),
+          flush=True)
   print(f"comparison model: {args.compare_config or 'shipped architecture, prior off'}, "
         f"{m.width}x{m.height}, {m.blocks} blocks, channels {m.channels}, random init")
   return rows
 
 
-def _timed_windows(run_window, windows) -> float:
+def _pipeline_runner(config, variables, frames, masks, online: bool, backend: str):
+  """A function running `dgan remove`'s pipeline once; returns its seconds without compilation
+  (the 'compile' stage: each shape's first call, the warm-up calls, the session)."""
+  def run() -> float:
+    timer = StageTimer()
+    start = time.perf_counter()
+    for _ in removal.run_removal(config, variables, readers.ArrayVideo(frames), ArrayMasks(masks),
+                                 online=online, timer=timer, backend=backend):
+      pass
+    return time.perf_counter() - start - timer.seconds.get("compile", 0.0)
+  return run
+
+
+def _windows_runner(run_window, windows):
+  """A function running every window once (the shapes run once untimed first); returns seconds."""
   _warm(run_window, windows)
-  start = time.perf_counter()
-  for ids, keep in windows:
-    run_window(ids, keep)
-  return time.perf_counter() - start
+  def run() -> float:
+    start = time.perf_counter()
+    for ids, keep in windows:
+      run_window(ids, keep)
+    return time.perf_counter() - start
+  return run
+
+
+def _best_of(runners: dict, repeats: int) -> dict[str, float]:
+  """{name: best seconds of `repeats` runs}, after one untimed run each; the runners take turns
+  in every repeat, so that a change in the machine's load hits them alike."""
+  for run in runners.values():
+    run()
+  best = {name: float("inf") for name in runners}
+  for _ in range(repeats):
+    for name, run in runners.items():
+      best[name] = min(best[name], run())
+  return best
 
 
 def print_comparison(rows: list[dict]) -> None:
@@ -299,6 +326,8 @@ def main(argv=None) -> None:
   parser.add_argument("--compare-frames", default="3,12,200", help="clip lengths of table 2 "
                       "('' to skip)")
   parser.add_argument("--compare-config", default=None, help="model of table 2 (a config file)")
+  parser.add_argument("--repeats", type=int, default=5, help="table 2: best of this many runs per "
+                      "runner (a third of it beyond 12 frames), after an untimed one")
   parser.add_argument("--skip-end-to-end", action="store_true")
   parser.add_argument("--stages", action="store_true", help="print each row's stage table")
   parser.add_argument("--seed", type=int, default=0)

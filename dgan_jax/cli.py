@@ -266,7 +266,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
   p.add_argument("--dilate", type=int, default=None, help="mask dilation iterations")
   p.add_argument("--backend", choices=("jax", "onnx", "auto"), default="jax",
                  help="where the model runs: jax, onnxruntime on the exported graph (needs the "
-                 "export extra once per model), or auto: the faster, measured once per model")
+                 "export extra once per model), or auto: the faster on this clip's window shapes, measured "
+                 "(cached per model and shapes; measured again after a week or a new version)")
   ros_command.add_remove_arguments(p, src)
   p.set_defaults(func=_cmd_remove)
 

@@ -10,20 +10,23 @@ The exported file is kept in the user cache (`$DGAN_JAX_CACHE/onnx`, default
 `~/.cache/dgan_jax/onnx`), named by a hash of the model config and weights, so only the first
 run with a model pays the export (it needs the `export` extra: PyTorch).
 
-`--backend auto` picks the faster backend by measuring: one steady-state window of the driver
-on each backend (after a warm-up call), the result kept in the same cache folder per model,
-window shape, mode and machine (`choose_backend`), so later runs just read it.
+`--backend auto` picks the faster backend by measuring this clip's model calls on both (every
+shape they are computed at, backends taking turns: `plan_seconds`), the result kept in the same
+cache folder per model, mode, the clip's exact calls, machine and versions, with its date
+(`choose_backend`): later runs of the same shapes read it, and an old one is measured again.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import functools
 import hashlib
 import json
 import os
 import platform
 import time
-from typing import Sequence
+from typing import Iterable, Sequence
 
 import ml_collections
 import numpy as np
@@ -79,27 +82,46 @@ class OnnxEncoded:
   inputs: dict[str, np.ndarray]
 
 
+@functools.lru_cache(maxsize=4)
+def _session(path: str):
+  """One onnxruntime session per graph file in a process (`auto`'s measurement and the run, or
+  many clips of an evaluation, share it)."""
+  onnxruntime = _require("onnxruntime", "running the graph")
+  return onnxruntime.InferenceSession(path, providers=["CPUExecutionProvider"])
+
+
 class OnnxGenerator:
   """`refine.StagedGenerator`'s interface (encode, predict) on an onnxruntime session.
 
   Args:
     config: the model config.
     variables: checkpoint variables ({'generator': ...}) or the generator's own.
-    timer: accumulates 'compile' (the export and the session's first run) and 'refine'.
+    timer: accumulates 'compile' (the export, the session and each window length's first run,
+      where onnxruntime plans its memory) and 'refine'.
     path: an exported graph to use instead of the cached export.
+    warm_up: the window lengths of the calls to come: each runs once on an all-hole window at
+      the first `predict` ('compile'), so that every window of the clip counts as 'refine'.
   """
 
   def __init__(self, config: ml_collections.ConfigDict, variables: dict,
-               timer: StageTimer | None = None, path: str | None = None):
-    onnxruntime = _require("onnxruntime", "running the graph")
+               timer: StageTimer | None = None, path: str | None = None,
+               warm_up: Iterable[int] = ()):
+    _require("onnxruntime", "running the graph")
     from dgan_jax.export.onnx_export import input_names
     self.timer = timer or StageTimer()
     self.uses_prior = config.model.prior == "propagation"
     self.names = input_names(config)
+    self.size = (config.model.height, config.model.width)
     with self.timer.stage("compile"):
       path = path or exported_model(config, generator_variables(variables)["params"])
-      self.session = onnxruntime.InferenceSession(path, providers=["CPUExecutionProvider"])
+      self.session = _session(path)
     self._seen: set = set()
+    self._warm_up = sorted(set(warm_up))
+
+  def call_shape(self, size: int, outputs: int) -> int:
+    """What a call of `size` frames is computed at: its length (T is dynamic, nothing padded)."""
+    del outputs  # the graph decodes every slot
+    return size
 
   def encode(self, frame: PreparedFrame) -> OnnxEncoded:
     """The frame's graph inputs (the graph encodes; nothing to run yet)."""
@@ -113,37 +135,96 @@ class OnnxGenerator:
 
   def predict(self, window: Sequence[OnnxEncoded], outputs: int) -> np.ndarray:
     """The generator on the window; float32 (outputs, H, W, 3) of its first `outputs` slots."""
+    if self._warm_up:
+      sizes, self._warm_up = self._warm_up, []
+      self._run_once(sizes)
     stage = "refine" if len(window) in self._seen else "compile"  # the first run plans memory
     self._seen.add(len(window))
     with self.timer.stage(stage):
-      feed = {n: np.stack([w.inputs[n] for w in window])[None] for n in self.names}
-      (pred,) = self.session.run(["pred"], feed)
-      return np.ascontiguousarray(pred[0, :outputs].transpose(0, 2, 3, 1))
+      return self._run(window, outputs)
+
+  def _run(self, window: Sequence[OnnxEncoded], outputs: int) -> np.ndarray:
+    feed = {n: np.stack([w.inputs[n] for w in window])[None] for n in self.names}
+    (pred,) = self.session.run(["pred"], feed)
+    return np.ascontiguousarray(pred[0, :outputs].transpose(0, 2, 3, 1))
+
+  def _run_once(self, sizes: Sequence[int]) -> None:
+    h, w = self.size
+    hole, zeros = np.ones((h, w, 1), np.float32), np.zeros((h, w, 3), np.float32)
+    frame = self.encode(PreparedFrame(None, zeros, hole, zeros, hole))
+    with self.timer.stage("compile"):
+      for size in sizes:
+        self._run([frame] * size, 1)
+        self._seen.add(size)
 
 
 # ------------------------------------------------------------------ auto
-def _seconds_per_call(model, frame: PreparedFrame, size: int, outputs: int, repeats: int) -> float:
-  encoded = [model.encode(frame) for _ in range(size)]
-  model.predict(encoded, outputs)  # compiles / plans
-  best = float("inf")
-  for _ in range(repeats):
-    start = time.perf_counter()
-    model.encode(frame)  # a step encodes its new frame(s) and runs the window
-    model.predict(encoded, outputs)
-    best = min(best, time.perf_counter() - start)
-  return best
+CHOICE_MAX_AGE_S = 7 * 24 * 3600  # a measured choice older than this is measured again
 
 
-def choose_backend(config: ml_collections.ConfigDict, variables: dict, make_jax, online: bool,
-                   repeats: int = 3) -> tuple[str, dict]:
-  """('jax' or 'onnx', {backend: seconds}) for this model's steady-state window, measured.
+def _calls_digest(calls: Sequence[tuple[int, int]], length: int) -> str:
+  """A short hash of a clip's model calls ((window size, outputs) each, in any order)."""
+  counts = sorted(collections.Counter(calls).items())
+  return hashlib.sha256(json.dumps([length, counts]).encode()).hexdigest()[:12]
 
-  The measurement (one steady-state window per backend, best of `repeats`, after a warm-up
-  call) is kept in the cache per model, mode, window, machine and onnxruntime/JAX versions, so
-  it runs once. Without onnxruntime or the export extra the answer is 'jax'.
+
+def plan_seconds(models: dict, calls: Sequence[tuple[int, int]], length: int,
+                 frame: PreparedFrame, clock=time.perf_counter, repeats: int = 2) -> dict[str, float]:
+  """{name: estimated model seconds of a clip} for each backend in `models`.
+
+  Each distinct shape a backend computes the clip's calls at (`call_shape`) is timed (after one
+  untimed call: compilation, memory planning), best of `repeats`, and weighted by how many calls
+  it serves; plus one `encode` per frame. The backends take turns within every repeat, so a
+  change in the machine's load hits them alike instead of deciding the choice.
 
   Args:
-    make_jax: a function returning the driver's `StagedGenerator`.
+    models: {name: a model with encode, predict, call_shape}.
+    calls: (window size, outputs) of every model call of the clip.
+    length: the clip's frames (each encoded once).
+    frame: a model-resolution frame to run on.
+    clock: seconds (a fake one in tests).
+  """
+  counts = collections.Counter(calls)
+  shapes = {}  # name -> {shape: [(size, outputs) to run it with, calls it serves]}
+  encoded = {}
+  for name, model in models.items():
+    encoded[name] = model.encode(frame)
+    shapes[name] = {}
+    for (size, outputs), n in counts.items():
+      entry = shapes[name].setdefault(model.call_shape(size, outputs), [(size, outputs), 0])
+      entry[1] += n
+    for (size, outputs), _ in shapes[name].values():
+      model.predict([encoded[name]] * size, outputs)  # compiles / plans
+  best: dict = collections.defaultdict(lambda: float("inf"))
+  for _ in range(repeats):
+    for name, model in models.items():
+      start = clock()
+      model.encode(frame)
+      best[name, "encode"] = min(best[name, "encode"], clock() - start)
+      for shape, ((size, outputs), _) in shapes[name].items():
+        start = clock()
+        model.predict([encoded[name]] * size, outputs)
+        best[name, shape] = min(best[name, shape], clock() - start)
+  return {name: length * best[name, "encode"] +
+          sum(n * best[name, shape] for shape, (_, n) in shapes[name].items())
+          for name in models}
+
+
+def choose_backend(config: ml_collections.ConfigDict, variables: dict, make_jax, make_onnx,
+                   calls: Sequence[tuple[int, int]], length: int, online: bool, *,
+                   clock=time.perf_counter, now=time.time, repeats: int = 2) -> tuple[str, dict]:
+  """('jax' or 'onnx', the record) for this clip's model calls, measured (`plan_seconds`).
+
+  The record is kept in the cache per model, mode, the clip's exact calls, machine and
+  dgan_jax/JAX/onnxruntime versions, with when it was measured: one older than
+  `CHOICE_MAX_AGE_S` (or damaged) is measured again, so a choice made under other conditions
+  does not stay forever. Without onnxruntime or the export extra the answer is 'jax'.
+
+  Args:
+    make_jax, make_onnx: functions returning the driver's `StagedGenerator` / `OnnxGenerator`.
+    calls: (window size, outputs) of every model call of the clip, as the driver makes them.
+    length: the clip's frames.
+    clock, now: the measurement's and the record's clocks (fakes in tests).
   """
   try:
     import onnxruntime
@@ -151,28 +232,37 @@ def choose_backend(config: ml_collections.ConfigDict, variables: dict, make_jax,
   except ImportError:
     return "jax", {}
   import jax
-  inf, m = config.inference, config.model
-  outputs = 1 if online else 2 * inf.neighbor_stride + 1
-  size = (1 + inf.online_ring if online else outputs) + config.data.num_refs
+  import dgan_jax
   params = generator_variables(variables)["params"]
-  key = "|".join([model_digest(config, params), "online" if online else "offline", str(size),
-                  platform.machine(), str(os.cpu_count()), jax.__version__, onnxruntime.__version__])
-  record = os.path.join(cache_dir(), "backend_choice.json")
-  known = _read_json(record)
-  if key not in known:
+  key = "|".join([model_digest(config, params), "online" if online else "offline",
+                  _calls_digest(calls, length), platform.machine(), str(os.cpu_count()),
+                  dgan_jax.__version__, jax.__version__, onnxruntime.__version__])
+  path = os.path.join(cache_dir(), "backend_choice.json")
+  known = _read_json(path)
+  record = known.get(key)
+  if not _fresh(record, now()):
+    m = config.model
     rng = np.random.default_rng(0)
-    h, w = m.height, m.width
-    hole = (rng.random((h, w, 1)) < 0.1).astype(np.float32)
-    image = rng.uniform(-1, 1, (h, w, 3)).astype(np.float32)
-    frame = PreparedFrame(None, image, hole, image if m.prior == "propagation" else None,
-                          hole if m.prior == "propagation" else None)
-    known[key] = {"jax": _seconds_per_call(make_jax(), frame, size, outputs, repeats),
-                  "onnx": _seconds_per_call(OnnxGenerator(config, variables), frame, size, outputs,
-                                            repeats)}
+    hole = (rng.random((m.height, m.width, 1)) < 0.1).astype(np.float32)
+    image = rng.uniform(-1, 1, (m.height, m.width, 3)).astype(np.float32)
+    prior = m.prior == "propagation"
+    frame = PreparedFrame(None, image, hole, image if prior else None, hole if prior else None)
+    seconds = plan_seconds({"jax": make_jax(), "onnx": make_onnx()}, calls, length, frame, clock,
+                           repeats)
+    record = known[key] = {"seconds": seconds, "measured_at": now(),
+                           "load": os.getloadavg()[0], "calls": len(calls)}
     os.makedirs(cache_dir(), exist_ok=True)
-    _write_json(record, known)
-  seconds = known[key]
-  return min(seconds, key=seconds.get), seconds
+    _write_json(path, known)
+  seconds = record["seconds"]
+  return min(seconds, key=seconds.get), record
+
+
+def _fresh(record, now: float) -> bool:
+  try:
+    return (now - float(record["measured_at"]) <= CHOICE_MAX_AGE_S
+            and set(record["seconds"]) == {"jax", "onnx"})
+  except (TypeError, KeyError, ValueError):
+    return False
 
 
 def _read_json(path: str) -> dict:

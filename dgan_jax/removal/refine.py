@@ -130,8 +130,11 @@ class StagedGenerator:
     with self.timer.stage(self._stage((slots, decoded))):
       return self._predict(window, outputs, slots, decoded)
 
-  def _shape(self, size: int, outputs: int) -> tuple[int, int]:
+  def call_shape(self, size: int, outputs: int) -> tuple[int, int]:
     """(slots, decoded slots) a call of `size` frames and `outputs` outputs is computed at."""
+    return self._shape(size, outputs)
+
+  def _shape(self, size: int, outputs: int) -> tuple[int, int]:
     if not self.pad:
       return size, outputs
     slots = _bucket(self.window_buckets, size)

@@ -58,6 +58,17 @@ def frame_provider(config: ml_collections.ConfigDict, frames, masks, *, prior: b
   return CausalPropagation(read_ahead(source) if read_ahead else source, propagation, timer)
 
 
+def model_calls(config: ml_collections.ConfigDict, online: bool,
+                length: int) -> list[tuple[int, int]]:
+  """(window size, outputs) of every model call the offline or online driver makes on a clip."""
+  inf, num_refs = config.inference, config.data.num_refs
+  if online:
+    sizes = buckets.online_window_sizes(length, inf.online_ring, inf.ref_step, num_refs)
+    return [(size, 1) for size in sizes]
+  slots, decoded = buckets.offline_window_sizes(length, inf.neighbor_stride, inf.ref_step, num_refs)
+  return list(zip(slots, decoded))
+
+
 def make_model(config: ml_collections.ConfigDict, variables: dict, online: bool,
                timer: StageTimer, length: int | None = None) -> StagedGenerator:
   """The staged generator with the window shape of the offline or the online driver.
@@ -73,13 +84,19 @@ def make_model(config: ml_collections.ConfigDict, variables: dict, online: bool,
     window = outputs + num_refs
   if length is None:
     return StagedGenerator(config, variables, window, outputs, timer)
-  if online:
-    slots = buckets.online_window_sizes(length, inf.online_ring, inf.ref_step, num_refs)
-    decoded = [1] * len(slots)
-  else:
-    slots, decoded = buckets.offline_window_sizes(length, inf.neighbor_stride, inf.ref_step, num_refs)
+  calls = model_calls(config, online, length)
+  slots, decoded = [c[0] for c in calls], [c[1] for c in calls]
   return StagedGenerator(config, variables, window, outputs, timer, buckets.choose_buckets(slots),
-                         buckets.choose_buckets(decoded), warm_up=zip(slots, decoded))
+                         buckets.choose_buckets(decoded), warm_up=calls)
+
+
+def make_onnx_model(config: ml_collections.ConfigDict, variables: dict, online: bool,
+                    timer: StageTimer, length: int | None = None):
+  """The refine stage on onnxruntime (`onnx_refine.OnnxGenerator`), warmed up on the clip's
+  window lengths when `length` is given."""
+  from dgan_jax.removal.onnx_refine import OnnxGenerator
+  sizes = [size for size, _ in model_calls(config, online, length)] if length else ()
+  return OnnxGenerator(config, variables, timer, warm_up=sizes)
 
 
 def fill_each_frame(provider, fill: Callable[[SourceFrame], np.ndarray],
@@ -130,7 +147,8 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
       prior) also the read and masks stages (the segmenter) apart from the propagation, on a
       third. Latencies then count from each frame's first read.
     backend: where 'dgan' refines: 'jax' (the jitted stages), 'onnx' (onnxruntime on the
-      exported graph, `onnx_refine`) or 'auto' (the faster, measured once: `resolve_backend`).
+      exported graph, `onnx_refine`) or 'auto' (the faster on this clip's calls, measured:
+      `resolve_backend`).
   """
   if method not in METHODS:
     raise ValueError(f"unknown removal method {method!r}; choose from {', '.join(METHODS)}")
@@ -152,7 +170,7 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
   elif method == "propagate":
     out, warmup = fill_each_frame(provider, lambda f: f.prior, timer), 1
   else:
-    backend = resolve_backend(config, variables, backend, online)
+    backend = resolve_backend(config, variables, backend, online, len(provider), timer)
     out, warmup, started = _run_model(config, variables, provider, prior, online, timer, bucketed,
                                       read_ahead if pipelined else None, backend)
     if threads:
@@ -164,14 +182,27 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
 
 
 def resolve_backend(config: ml_collections.ConfigDict, variables: dict | None, backend: str,
-                    online: bool) -> str:
-  """'jax' or 'onnx': `backend` itself, or for 'auto' the one measured faster on this model's
-  steady-state window (`onnx_refine.choose_backend`, measured once and cached)."""
+                    online: bool, length: int | None = None, timer: StageTimer | None = None,
+                    record: dict | None = None) -> str:
+  """'jax' or 'onnx': `backend` itself, or for 'auto' the one measured faster on this clip's
+  model calls (`onnx_refine.choose_backend`: measured on both, cached per clip shape and date).
+
+  Args:
+    length: the clip's frames (its calls decide); None: a 12-frame clip's.
+    timer: gets the measurement as 'compile' (start-up).
+    record: filled with the measurement ({'seconds': {backend: s}, 'measured_at', ...}).
+  """
   if backend != "auto" or variables is None:
     return "jax" if backend == "auto" else backend
   from dgan_jax.removal.onnx_refine import choose_backend
-  chosen, _ = choose_backend(config, variables, lambda: make_model(config, variables, online,
-                                                                   StageTimer()), online)
+  length = length or 12
+  with (timer or StageTimer()).stage("compile"):
+    chosen, measured = choose_backend(
+        config, variables, lambda: make_model(config, variables, online, StageTimer(), length),
+        lambda: make_onnx_model(config, variables, online, StageTimer(), length),
+        model_calls(config, online, length), length, online)
+  if record is not None:
+    record.update(measured)
   return chosen
 
 
@@ -186,11 +217,11 @@ def _run_model(config, variables, provider, prior: bool, online: bool, timer: St
   m, inf = config.model, config.inference
   check_input_size((m.height, m.width), tuple(tuple(p) for p in m.patch_sizes))
   reader = FrameReader(provider, (m.height, m.width), prior, timer)
+  length = len(provider) if bucketed else None
   if backend == "onnx":
-    from dgan_jax.removal.onnx_refine import OnnxGenerator
-    model = OnnxGenerator(config, variables, timer)
+    model = make_onnx_model(config, variables, online, timer, length)
   else:
-    model = make_model(config, variables, online, timer, len(provider) if bucketed else None)
+    model = make_model(config, variables, online, timer, length)
   num_refs = config.data.num_refs
   if not online:
     return remove_offline(model, reader, inf.neighbor_stride, inf.ref_step, num_refs), 0, None
@@ -246,10 +277,10 @@ def remove_to_output(config: ml_collections.ConfigDict, variables: dict | None, 
     'stage_seconds': {stage: s}, 'stage_table': str} plus, online, the latency summary (mean,
     p50, p95 in ms).
   """
-  if method == "dgan":
-    backend = resolve_backend(config, variables, backend, online)
-  writer = FrameWriter(out, frames.names, frames.fps)
   timer = StageTimer()
+  if method == "dgan":
+    backend = resolve_backend(config, variables, backend, online, len(frames), timer)
+  writer = FrameWriter(out, frames.names, frames.fps)
   stats = OnlineStats() if online else None
   desc = f"remove {method}" + (" (online)" if online else "")
   try:
