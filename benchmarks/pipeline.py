@@ -148,6 +148,11 @@ def table_end_to_end(args) -> list[dict]:
         what = "synthetic walkers"
       frames_dir, masks_dir = write_folder(folder, frames, given if args.given_masks else None)
       masks_arg = masks_dir or "auto"
+      if not rows:  # the process's first removal also pays one-off set-up (OpenCV's DNN, XLA's
+        # thread pools, the compilation cache): untimed, so that no row's order decides it
+        end_to_end(shipped[0], shipped[1], _prefix(folder, frames_dir, 6),
+                   masks_arg if masks_dir is None else _prefix(folder, masks_dir, 6),
+                   os.path.join(folder, "warm-up.mp4"), "dgan", True, args.backend)
       cases = [("dgan", name) for name in models] + [("propagate", None), ("telea", None)]
       for mode in args.modes:
         for method, model, threads in _with_threads(cases, mode, args.online_threads):

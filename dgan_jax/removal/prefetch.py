@@ -19,7 +19,8 @@ _STOP = object()
 
 
 class PrefetchReader:
-  """A `prepare.FrameReader` read ahead in order by a worker thread (`depth` frames at most).
+  """A `prepare.FrameReader` read ahead in order by a worker thread (`depth` frames at most,
+  the one being read included: with 1, frame t + 1 is read while the consumer works on t).
 
   Attributes:
     started: {frame index: perf_counter when its read began} for frames not yet claimed by
@@ -28,7 +29,10 @@ class PrefetchReader:
 
   def __init__(self, reader, depth: int = 1, name: str = "dgan-prefetch"):
     self.reader, self.started = reader, {}
-    self._frames: queue.Queue = queue.Queue(maxsize=depth)
+    self._frames: queue.Queue = queue.Queue()
+    # Frames read ahead and not yet claimed (the one in progress included) are at most `depth`:
+    # a frame finished before the consumer wants it only waits, adding to its latency.
+    self._ahead = threading.Semaphore(depth)
     self._releases: queue.SimpleQueue = queue.SimpleQueue()
     self._stop = threading.Event()
     self._next = 0
@@ -43,24 +47,16 @@ class PrefetchReader:
   def _work(self) -> None:
     try:
       for t in range(len(self.reader)):
-        self._apply_releases()
-        self.started[t] = time.perf_counter()
-        item = (t, self.reader.read(t), None)
-        while not self._put(item):
+        while not self._ahead.acquire(timeout=0.1):
           if self._stop.is_set():
             return
         if self._stop.is_set():
           return
+        self._apply_releases()
+        self.started[t] = time.perf_counter()
+        self._frames.put((t, self.reader.read(t), None))
     except BaseException as e:  # handed to the consumer, which raises it with its traceback
-      while not self._put((None, None, e)):
-        pass
-
-  def _put(self, item) -> bool:
-    try:
-      self._frames.put(item, timeout=0.1)
-      return True
-    except queue.Full:
-      return self._stop.is_set()
+      self._frames.put((None, None, e))
 
   def _apply_releases(self) -> None:
     while True:
@@ -75,6 +71,7 @@ class PrefetchReader:
     if index == 0:
       self._thread.start()
     t, frame, error = self._frames.get()
+    self._ahead.release()
     if error is not None:
       self.close()
       raise error
