@@ -117,7 +117,7 @@ def paper_model(seed: int = 0):
 
 # ------------------------------------------------------------------ table 1
 def end_to_end(config, variables, frames_dir: str, masks_arg: str, out: str, method: str,
-               online: bool, backend: str, prefetch: int = 2) -> dict:
+               online: bool, backend: str, prefetch: int = 1) -> dict:
   frames, masks = removal.open_sources(None, frames_dir, masks_arg)
   start = time.perf_counter()
   result = removal.remove_to_output(config, variables, frames, masks, out, method=method,
@@ -179,7 +179,7 @@ def table_end_to_end(args) -> list[dict]:
 def _with_threads(cases, mode: str, online_threads: list[int]):
   """(method, model, read-ahead threads) per row: online 'dgan' once per thread count."""
   for method, model in cases:
-    counts = online_threads if mode == "online" and method == "dgan" else [2]
+    counts = online_threads if mode == "online" and method == "dgan" else [1]
     for threads in counts:
       yield method, model, threads
 
@@ -325,7 +325,7 @@ def main(argv=None) -> None:
   parser.add_argument("--paper-backend", default="jax", choices=removal.run.BACKENDS,
                       help="backend of the paper-size rows ('auto' measures it first: minutes)")
   parser.add_argument("--given-masks", action="store_true", help="synthetic clip, its own masks")
-  parser.add_argument("--online-threads", default="2", help="read-ahead threads of the online "
+  parser.add_argument("--online-threads", default="1", help="read-ahead threads of the online "
                       "'dgan' rows, one row each (1: segment and propagate on one thread, 2: "
                       "each on its own; `run_removal(prefetch=...)`)")
   parser.add_argument("--compare-frames", default="3,12,200", help="clip lengths of table 2 "

@@ -2,9 +2,9 @@
 
 Reading, segmenting, propagating and letterboxing frame t + 1 (OpenCV and numpy, mostly one
 core) overlap the model's refinement of frame t (XLA), so a frame costs about the slower of
-the two instead of their sum. With a prior, `run.run_removal` puts a second reader in front of
-the propagation stage too (reading and segmenting frame t + 2 on a third thread: the segmenter
-is the slowest stage, so propagation no longer adds to it). The wrapped provider is only ever called from the worker thread
+the two instead of their sum. With a prior, `run.run_removal(prefetch=2)` puts a second reader
+in front of the propagation stage too (reading and segmenting frame t + 2 on a third thread:
+the segmenter is the slowest stage, so propagation no longer adds to it, where a core is free). The wrapped provider is only ever called from the worker thread
 (releases are queued to it), so the causal stages keep their one-cursor, in-order contract.
 Results are the same as without the thread: the same calls happen in the same order.
 """

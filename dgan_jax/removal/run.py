@@ -123,7 +123,7 @@ def telea_fill(timer: StageTimer) -> Callable[[SourceFrame], np.ndarray]:
 def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frames, masks, *,
                 method: str = "dgan", online: bool = False, timer: StageTimer | None = None,
                 stats: OnlineStats | None = None, propagation=None,
-                bucketed: bool = True, prefetch: int = 2,
+                bucketed: bool = True, prefetch: int = 1,
                 backend: str = "jax") -> Iterator[tuple[int, np.ndarray]]:
   """(index, completed frame) for every frame of a source, offline or online, in order.
 
@@ -145,7 +145,9 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
     prefetch: online 'dgan', the read-ahead threads (`prefetch`; the same result either way):
       0 none; 1 the stages before the model run one frame ahead on a second thread; 2 (with a
       prior) also the read and masks stages (the segmenter) apart from the propagation, on a
-      third. Latencies then count from each frame's first read.
+      third. Latencies then count from each frame's first read. 2 measured faster only with
+      cores to spare, and adds latency (benchmarks/pipeline.py --online-threads 1,2), so 1 is
+      the default.
     backend: where 'dgan' refines: 'jax' (the jitted stages), 'onnx' (onnxruntime on the
       exported graph, `onnx_refine`) or 'auto' (the faster on this clip's calls, measured:
       `resolve_backend`).
@@ -269,7 +271,7 @@ def complete_frames(config: ml_collections.ConfigDict, variables: dict | None, f
 
 def remove_to_output(config: ml_collections.ConfigDict, variables: dict | None, frames, masks,
                      out: str, *, method: str = "dgan", online: bool = False, progress: bool = True,
-                     propagation=None, backend: str = "jax", prefetch: int = 2) -> dict:
+                     propagation=None, backend: str = "jax", prefetch: int = 1) -> dict:
   """Removes the masked objects of a source and writes the result to `out` (never half-written).
 
   Returns:
