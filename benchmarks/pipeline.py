@@ -10,7 +10,9 @@ refinement, compositing, MP4 writing; the stage table of each row is printed too
   random init: speed only), 'propagate' and 'telea' (no model), offline and online;
 - frames/s: steady state, frames / (wall - compile) (compilation is start-up: its own column);
   online latency: read -> output per frame after warm-up, p50 / p95 (with the read-ahead
-  thread a frame's latency counts from its read, so it includes waiting behind the one before).
+  thread a frame's latency counts from its read, so it includes waiting behind the one before);
+- 'ahead': the online 'dgan' rows' read-ahead threads (`--online-threads 1,2` gives a row each:
+  1 = segmenting and propagating on one thread beside the model, 2 = each on its own);
 
 Table 2 (the issue's comparison, side by side in one run): on clips of 3, 12 and 200 frames at
 model resolution with given masks, offline and online, `dgan remove`'s pipeline
@@ -19,9 +21,10 @@ plain JAX forward (the whole generator jitted, every window) and onnxruntime on 
 graph (every window), the same windows (`benchmarks/inference.py`). Model: the shipped
 architecture without its prior input (a prior would give the pipeline the propagation stage the
 plain forwards skip), random init, 128x128 (small so that 200 frames stay affordable on 2 cores);
-`--compare-config configs/default.py` runs the paper size instead (slow). Each backend runs
-every window shape once untimed first (compilation); the pipeline's own compilation is
-subtracted from its time.
+`--compare-config configs/default.py` runs the paper size instead (slow). Every runner runs the
+whole clip once untimed first (and the plain forwards each window shape: compilation), then the
+runners take turns, best of `--repeats`; the pipeline's own compilation (its 'compile' stage:
+first calls, warm-up calls, the onnxruntime session) is subtracted from its time.
 
   python benchmarks/pipeline.py                     # both tables (minutes on 2 busy cores)
   python benchmarks/pipeline.py --quick             # CPU smoke run: tiny clips, one size
@@ -114,11 +117,12 @@ def paper_model(seed: int = 0):
 
 # ------------------------------------------------------------------ table 1
 def end_to_end(config, variables, frames_dir: str, masks_arg: str, out: str, method: str,
-               online: bool, backend: str) -> dict:
+               online: bool, backend: str, prefetch: int = 1) -> dict:
   frames, masks = removal.open_sources(None, frames_dir, masks_arg)
   start = time.perf_counter()
   result = removal.remove_to_output(config, variables, frames, masks, out, method=method,
-                                    online=online, progress=False, backend=backend)
+                                    online=online, progress=False, backend=backend,
+                                    prefetch=prefetch)
   wall = time.perf_counter() - start
   compile_s = result["stage_seconds"].get("compile", 0.0)
   row = {"frames": result["frames"], "wall_s": wall, "compile_s": compile_s,
@@ -144,9 +148,14 @@ def table_end_to_end(args) -> list[dict]:
         what = "synthetic walkers"
       frames_dir, masks_dir = write_folder(folder, frames, given if args.given_masks else None)
       masks_arg = masks_dir or "auto"
+      if not rows:  # the process's first removal also pays one-off set-up (OpenCV's DNN, XLA's
+        # thread pools, the compilation cache): untimed, so that no row's order decides it
+        end_to_end(shipped[0], shipped[1], _prefix(folder, frames_dir, 6),
+                   masks_arg if masks_dir is None else _prefix(folder, masks_dir, 6),
+                   os.path.join(folder, "warm-up.mp4"), "dgan", True, args.backend)
       cases = [("dgan", name) for name in models] + [("propagate", None), ("telea", None)]
       for mode in args.modes:
-        for method, model in cases:
+        for method, model, threads in _with_threads(cases, mode, args.online_threads):
           length = args.paper_frames if model == "paper" else args.frames
           clip_dir = frames_dir if length == longest else _prefix(folder, frames_dir, length)
           clip_masks = masks_arg if masks_dir is None or length == longest else \
@@ -154,15 +163,25 @@ def table_end_to_end(args) -> list[dict]:
           config, variables = models[model] if model else (shipped[0], None)
           row = end_to_end(config, variables, clip_dir, clip_masks,
                            os.path.join(folder, f"out-{method}-{model}-{mode}.mp4"), method,
-                           mode == "online", args.paper_backend if model == "paper" else args.backend)
+                           mode == "online", args.paper_backend if model == "paper" else args.backend,
+                           threads)
           row.update(size=f"{size[0]}x{size[1]}", mode=mode, method=method, model=model or "-",
-                     input=what, masks="given" if masks_dir else "auto")
+                     input=what, masks="given" if masks_dir else "auto",
+                     threads=threads if mode == "online" and method == "dgan" else "-")
           rows.append(row)
           print(f"  {row['size']} {mode} {method} {row['model']}: {row['fps']:.2f} frames/s",
                 flush=True)
           if args.stages:
             print(row["stages"])
   return rows
+
+
+def _with_threads(cases, mode: str, online_threads: list[int]):
+  """(method, model, read-ahead threads) per row: online 'dgan' once per thread count."""
+  for method, model in cases:
+    counts = online_threads if mode == "online" and method == "dgan" else [1]
+    for threads in counts:
+      yield method, model, threads
 
 
 def _prefix(folder: str, source: str, length: int) -> str:
@@ -176,13 +195,13 @@ def _prefix(folder: str, source: str, length: int) -> str:
 
 
 def print_end_to_end(rows: list[dict]) -> None:
-  print(f"{'input':>8} {'mode':>8} {'method':>10} {'model':>8} {'backend':>8} {'frames':>6} "
-        f"{'frames/s':>9} {'p50 ms':>8} {'p95 ms':>8} {'start s':>8}")
+  print(f"{'input':>8} {'mode':>8} {'method':>10} {'model':>8} {'backend':>8} {'ahead':>5} "
+        f"{'frames':>6} {'frames/s':>9} {'p50 ms':>8} {'p95 ms':>8} {'start s':>8}")
   for r in rows:
     lat = (f"{r['p50_ms']:>8.1f} {r['p95_ms']:>8.1f}" if "p50_ms" in r else f"{'-':>8} {'-':>8}")
     backend = r["backend"] if r["method"] == "dgan" else "-"
     print(f"{r['size']:>8} {r['mode']:>8} {r['method']:>10} {r['model']:>8} {backend:>8} "
-          f"{r['frames']:>6} {r['fps']:>9.2f} {lat} {r['compile_s']:>8.2f}")
+          f"{r['threads']:>5} {r['frames']:>6} {r['fps']:>9.2f} {lat} {r['compile_s']:>8.2f}")
 
 
 # ------------------------------------------------------------------ table 2
@@ -209,53 +228,79 @@ def table_comparison(args) -> list[dict]:
   config, variables = comparison_model(args)
   m = config.model
   rows = []
-  with tempfile.TemporaryDirectory() as folder:
-    for length in args.compare_frames:
-      frames, masks = bench.clip(config, length, args.seed)
-      x, k = bench.model_inputs(config, frames, masks)
-      for mode in args.modes:
-        online = mode == "online"
-        windows = bench.window_ids(config, length, mode)
-        times = {}
-        # dgan remove's pipeline: compositing included, compilation subtracted
-        backend = removal.run.resolve_backend(config, variables, args.backend, online)
-        timer = StageTimer()
-        start = time.perf_counter()
-        for _ in removal.run_removal(config, variables, readers.ArrayVideo(frames), ArrayMasks(masks),
-                                     online=online, timer=timer, backend=backend):
-          pass
-        times[f"dgan remove ({backend})"] = (time.perf_counter() - start
-                                             - timer.seconds.get("compile", 0.0))
-        forward = jax.jit(bench.generator_from_config(m).apply)
-        run_jax = lambda ids, keep: np.asarray(forward(variables, x[None, ids], k[None, ids])[:, :keep])
-        times["jax forward"] = _timed_windows(run_jax, windows)
-        try:
-          import onnxruntime
-          from dgan_jax.removal.onnx_refine import exported_model
-          session = onnxruntime.InferenceSession(exported_model(config, variables["params"]),
-                                                 providers=["CPUExecutionProvider"])
-          def run_ort(ids, keep):
-            masked, mk = bench.torch_inputs(x, k, ids)
-            session.run(["pred"], {"masked_frames": masked, "masks": mk})[0][:, :keep]
-          times["onnxruntime"] = _timed_windows(run_ort, windows)
-        except ImportError as e:
-          print(f"onnxruntime row skipped: {e}")
-        best_other = min(v for n, v in times.items() if not n.startswith("dgan"))
-        for name, seconds in times.items():
-          rows.append({"frames": length, "mode": mode, "runner": name, "seconds": seconds,
-                       "fps": length / seconds, "x_best_forward": best_other / seconds})
-        print(f"  {length} frames {mode} done", flush=True)
+  for length in args.compare_frames:
+    frames, masks = bench.clip(config, length, args.seed)
+    x, k = bench.model_inputs(config, frames, masks)
+    for mode in args.modes:
+      online = mode == "online"
+      windows = bench.window_ids(config, length, mode)
+      record = {}
+      backend = removal.run.resolve_backend(config, variables, args.backend, online, length,
+                                            record=record)
+      runners = {f"dgan remove ({backend})": _pipeline_runner(config, variables, frames, masks,
+                                                              online, backend)}
+      forward = jax.jit(bench.generator_from_config(m).apply)
+      run_jax = lambda ids, keep: np.asarray(forward(variables, x[None, ids], k[None, ids])[:, :keep])
+      runners["jax forward"] = _windows_runner(run_jax, windows)
+      try:
+        import onnxruntime
+        from dgan_jax.removal.onnx_refine import exported_model
+        session = onnxruntime.InferenceSession(exported_model(config, variables["params"]),
+                                               providers=["CPUExecutionProvider"])
+        def run_ort(ids, keep):
+          masked, mk = bench.torch_inputs(x, k, ids)
+          session.run(["pred"], {"masked_frames": masked, "masks": mk})[0][:, :keep]
+        runners["onnxruntime"] = _windows_runner(run_ort, windows)
+      except ImportError as e:
+        print(f"onnxruntime row skipped: {e}")
+      times = _best_of(runners, args.repeats if length <= 12 else max(1, args.repeats // 3))
+      best_other = min(v for n, v in times.items() if not n.startswith("dgan"))
+      for name, seconds in times.items():
+        rows.append({"frames": length, "mode": mode, "runner": name, "seconds": seconds,
+                     "fps": length / seconds, "x_best_forward": best_other / seconds})
+      auto = record.get("seconds")
+      print(f"  {length} frames {mode} done" + (
+          f" (auto: measured jax {auto['jax']:.3f} s, onnx {auto['onnx']:.3f} s)" if auto else ""),
+          flush=True)
   print(f"comparison model: {args.compare_config or 'shipped architecture, prior off'}, "
         f"{m.width}x{m.height}, {m.blocks} blocks, channels {m.channels}, random init")
   return rows
 
 
-def _timed_windows(run_window, windows) -> float:
+def _pipeline_runner(config, variables, frames, masks, online: bool, backend: str):
+  """A function running `dgan remove`'s pipeline once; returns its seconds without compilation
+  (the 'compile' stage: each shape's first call, the warm-up calls, the session)."""
+  def run() -> float:
+    timer = StageTimer()
+    start = time.perf_counter()
+    for _ in removal.run_removal(config, variables, readers.ArrayVideo(frames), ArrayMasks(masks),
+                                 online=online, timer=timer, backend=backend):
+      pass
+    return time.perf_counter() - start - timer.seconds.get("compile", 0.0)
+  return run
+
+
+def _windows_runner(run_window, windows):
+  """A function running every window once (the shapes run once untimed first); returns seconds."""
   _warm(run_window, windows)
-  start = time.perf_counter()
-  for ids, keep in windows:
-    run_window(ids, keep)
-  return time.perf_counter() - start
+  def run() -> float:
+    start = time.perf_counter()
+    for ids, keep in windows:
+      run_window(ids, keep)
+    return time.perf_counter() - start
+  return run
+
+
+def _best_of(runners: dict, repeats: int) -> dict[str, float]:
+  """{name: best seconds of `repeats` runs}, after one untimed run each; the runners take turns
+  in every repeat, so that a change in the machine's load hits them alike."""
+  for run in runners.values():
+    run()
+  best = {name: float("inf") for name in runners}
+  for _ in range(repeats):
+    for name, run in runners.items():
+      best[name] = min(best[name], run())
+  return best
 
 
 def print_comparison(rows: list[dict]) -> None:
@@ -280,9 +325,14 @@ def main(argv=None) -> None:
   parser.add_argument("--paper-backend", default="jax", choices=removal.run.BACKENDS,
                       help="backend of the paper-size rows ('auto' measures it first: minutes)")
   parser.add_argument("--given-masks", action="store_true", help="synthetic clip, its own masks")
+  parser.add_argument("--online-threads", default="1", help="read-ahead threads of the online "
+                      "'dgan' rows, one row each (1: segment and propagate on one thread, 2: "
+                      "each on its own; `run_removal(prefetch=...)`)")
   parser.add_argument("--compare-frames", default="3,12,200", help="clip lengths of table 2 "
                       "('' to skip)")
   parser.add_argument("--compare-config", default=None, help="model of table 2 (a config file)")
+  parser.add_argument("--repeats", type=int, default=5, help="table 2: best of this many runs per "
+                      "runner (a third of it beyond 12 frames), after an untimed one")
   parser.add_argument("--skip-end-to-end", action="store_true")
   parser.add_argument("--stages", action="store_true", help="print each row's stage table")
   parser.add_argument("--seed", type=int, default=0)
@@ -293,6 +343,7 @@ def main(argv=None) -> None:
     args.sizes, args.frames, args.paper_frames, args.compare_frames = "256x256", 6, 0, "3"
   args.sizes = [_size(s) for s in args.sizes.split(",") if s]
   args.modes = args.modes.split(",")
+  args.online_threads = [int(n) for n in args.online_threads.split(",")]
   args.compare_frames = [int(n) for n in args.compare_frames.split(",") if n]
   load = os.getloadavg()[0]
   print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
