@@ -22,9 +22,14 @@ import numpy as np
 from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
 from dgan_jax.removal.sources import MaskedFrames, SourceFrame
 
-# Frames completed per offline `propagate` call, which also computes the flows of 2 * context
-# frames around them: twice the default context keeps that overhead at 2x.
-CHUNK = 120
+# Frames completed per offline `propagate` call (at least), which also computes the flows of
+# 2 * context frames around them: a chunk of twice the context keeps that overhead at 2x.
+MIN_CHUNK = 48
+
+
+def chunk_frames(params: PropagationParams) -> int:
+  """Frames one offline `propagate` call completes by default."""
+  return max(MIN_CHUNK, 2 * params.context)
 
 
 class ChunkedPropagation:
@@ -35,11 +40,12 @@ class ChunkedPropagation:
       Its timer also gets the 'propagate' stage.
     params: `PropagationParams` (its `context` sets the frames read around a chunk); default
       `PropagationParams()`.
-    chunk: frames whose results one `propagate` call keeps.
+    chunk: frames one `propagate` call completes; default `chunk_frames(params)`.
   """
 
-  def __init__(self, source: MaskedFrames, params=None, chunk: int = CHUNK):
-    self.source, self.params, self.chunk = source, params or PropagationParams(), chunk
+  def __init__(self, source: MaskedFrames, params=None, chunk: int | None = None):
+    self.source, self.params = source, params or PropagationParams()
+    self.chunk = chunk or chunk_frames(self.params)
     self.timer = source.timer
     self.context: collections.deque[tuple[int, SourceFrame]] = collections.deque()  # read, in order
     self.done: dict[int, SourceFrame] = {}  # propagated, not yet released

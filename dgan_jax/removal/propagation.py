@@ -13,8 +13,9 @@ stage finds it without learning anything (the prior that the generator refines):
    directions and takes the first place where that frame shows background (outside its hole,
    reliable all along the chain); equally near sources on both sides are averaged. Chaining
    positions rather than warping images means each value is interpolated once, never re-blurred.
-5. What no chain reached is taken from the nearest frame up to `far_reach` away that shows it
-   once aligned by the composed background homographies (`dgan_jax.removal.far`).
+5. Optionally (`far_reach` > 0), what no chain reached is taken from the nearest frame up to
+   `far_reach` away that shows it once aligned by the composed background homographies
+   (`dgan_jax.removal.far`).
 6. What no frame showed (`unseen`) is filled by Telea on the propagated frame.
 
 `propagate` is the offline form (past and future frames); `CausalPropagator` uses past frames
@@ -52,9 +53,12 @@ class PropagationParams:
     fb_alpha, fb_beta: a flow pair is consistent where |F_ab + F_ba(p + F_ab)|^2 <
       fb_alpha * (|F_ab|^2 + |F_ba|^2) + fb_beta (Sundaram et al.'s occlusion test).
     inpaint_radius: Telea's radius for what no frame showed.
-    far_reach: largest temporal distance (frames) of the far fallback (0: off). Two seconds of
-      video at 30 fps: a person standing in front of the camera that long still leaves the
-      background it hides to be found.
+    far_reach: largest temporal distance (frames) of the far fallback (0: off, the default).
+      Off by default because its plane-induced alignment misplaces a 3D scene's background
+      under a translating camera: measured on the SLAM 'crowd' sequence (640x480, seed 0,
+      far_reach=60) it raised ORB-SLAM3's RGB-D ATE from about 3 to 5.2 cm for propagate and
+      to 20 cm for dgan, while it lowered hole L1 on held-out real video (still camera) by
+      only 2% (8.87 -> 8.70). 60 (two seconds at 30 fps) is the setting measured.
     far_min_inliers: least fraction of a pair's background flow its homography must explain
       for the far fallback to align across that pair.
     far_max_ring_error: a far frame is used for a target only where, aligned, it matches the
@@ -71,7 +75,7 @@ class PropagationParams:
   fb_alpha: float = 0.1
   fb_beta: float = 8.0
   inpaint_radius: int = 3
-  far_reach: int = 60
+  far_reach: int = 0
   far_min_inliers: float = 0.5
   far_max_ring_error: float = 12.0
 

@@ -272,9 +272,10 @@ def write_outputs(writer: BagWriter, frame) -> None:
 def stream_keep(config) -> int:
   """Frames the bag's stream holds for the pipeline's look-ahead (offline references and
   propagation chunks; online it needs one)."""
-  from dgan_jax.removal.prior import CHUNK
+  from dgan_jax.removal.prior import chunk_frames
+  from dgan_jax.removal.propagation import PropagationParams
   inf = config.inference
-  return CHUNK + 2 * inf.neighbor_stride + (config.data.num_refs + 2) * inf.ref_step + 16
+  return chunk_frames(PropagationParams()) + 2 * inf.neighbor_stride + (config.data.num_refs + 2) * inf.ref_step + 16
 
 
 def bag_masks(name: str, frames: StreamFrames, mask_topic: str | None):
