@@ -53,14 +53,11 @@ def make_torch_step(config: ml_collections.ConfigDict):
   return step
 
 
-def benchmark_torch(config: ml_collections.ConfigDict, steps: int, warmup: int = 1,
-                    threads: int | None = None) -> dict:
-  """Median seconds per release-style PyTorch training step on random clips of `config`'s size.
+def torch_step_runner(config: ml_collections.ConfigDict, threads: int | None = None):
+  """A no-argument callable running one release-style step on fixed random clips of `config`'s size.
 
   Args:
     config: the model / data / train config (batch size, frames, height, width).
-    steps: timed steps; the median is reported.
-    warmup: untimed steps first.
     threads: torch intra-op threads; None = os.cpu_count().
   """
   torch.set_num_threads(threads or os.cpu_count())
@@ -72,12 +69,26 @@ def benchmark_torch(config: ml_collections.ConfigDict, steps: int, warmup: int =
   masks = torch.from_numpy(
       (rng.uniform(size=shape + (1, m.height, m.width)) < 0.3).astype(np.float32))
   step = make_torch_step(config)
+  return lambda: step(frames, masks)
+
+
+def benchmark_torch(config: ml_collections.ConfigDict, steps: int, warmup: int = 1,
+                    threads: int | None = None) -> dict:
+  """Median seconds per release-style PyTorch training step on random clips of `config`'s size.
+
+  Args:
+    config: the model / data / train config (batch size, frames, height, width).
+    steps: timed steps; the median is reported.
+    warmup: untimed steps first.
+    threads: torch intra-op threads; None = os.cpu_count().
+  """
+  run = torch_step_runner(config, threads)
   for _ in range(warmup):
-    step(frames, masks)
+    run()
   times = []
   for _ in range(steps):
     t = time.perf_counter()
-    step(frames, masks)
+    run()
     times.append(time.perf_counter() - t)
   seconds = float(np.median(times))
   return {"s_per_step": seconds, "clips_per_s": config.train.batch_size / seconds,

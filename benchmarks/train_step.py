@@ -7,8 +7,10 @@
 
 FLOPs come from XLA's cost analysis of the compiled step. Side by side in the same run, the
 release's PyTorch training step (benchmarks/torch_train_step.py, on the dgan_jax.export.torch_model
-mirror modules, same config and batch) is timed after the JAX one; the table's speed ratio is
-torch s/step / JAX s/step. `--no-torch` skips it. On the one config the release was timed at
+mirror modules, same config and batch) is timed interleaved with the JAX one: each of `--steps`
+rounds runs one JAX step, then one torch step, so load from other jobs on a shared machine
+hits both alike. The table's speed ratio is torch s/step / JAX s/step (medians), beside the
+median of the rounds' own ratios. `--no-torch` skips it. On the one config the release was timed at
 (the sttn-size model at 128x128, 5 frames, batch 1: about 4.8 s per step on a 2-core CPU machine
 of the kind this project is developed on) a line also compares with that stored figure; on any
 other config there is nothing to compare it with and the line is left out.
@@ -19,6 +21,7 @@ for both side by side).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -37,31 +40,65 @@ TORCH_RELEASE_SECONDS = 4.8  # sttn-size, 128x128, T=5, batch 1, 2-core CPU
 # The config that figure belongs to: configs/sttn.py with these overrides.
 RELEASE_SHAPE = {"height": 128, "width": 128, "channels": 256, "blocks": 8, "num_frames": 5,
                  "batch_size": 1, "patch_sizes": ((32, 32), (16, 16), (8, 8), (4, 4))}
-# XLA's CPU thread pool keeps spinning briefly after the last step; let it settle before torch.
-SETTLE_SECONDS = 2.0
+# XLA's CPU thread pool keeps spinning briefly after its last step (and torch's OpenMP threads
+# after theirs): a pause before each timed step keeps one framework's spin out of the other's time.
+SETTLE_SECONDS = 0.5
 
 
 def benchmark(config, steps: int, warmup: int = 1) -> dict:
+  """The JAX step alone: compile time, median s/step, GFLOP per step and GFLOP/s."""
+  run, r = jax_step_runner(config)
+  for _ in range(warmup):
+    run()
+  return summarize(config, r, [timed(run) for _ in range(steps)])
+
+
+def jax_step_runner(config):
+  """(a no-argument callable running one compiled train step, {compile_s, flops})."""
   mesh = parallel.make_mesh(config.mesh)
   start = time.perf_counter()
   step_fn = step_lib.compile_train_step(config, mesh)
-  compile_s = time.perf_counter() - start
-  flops = cost_flops(step_fn)
-  state = step_lib.create_state(config, mesh)
+  info = {"compile_s": time.perf_counter() - start, "flops": cost_flops(step_fn)}
+  holder = {"state": step_lib.create_state(config, mesh)}
   batch = random_batch(config, mesh)
-  for _ in range(warmup):
-    state, metrics = step_fn(state, batch)
-  jax.block_until_ready(metrics)
-  times = []
-  for _ in range(steps):
-    t = time.perf_counter()
-    state, metrics = step_fn(state, batch)
-    jax.block_until_ready((state, metrics))
-    times.append(time.perf_counter() - t)
+
+  def run():
+    holder["state"], metrics = step_fn(holder["state"], batch)
+    jax.block_until_ready((holder["state"], metrics))
+
+  return run, info
+
+
+def timed(run) -> float:
+  start = time.perf_counter()
+  run()
+  return time.perf_counter() - start
+
+
+def summarize(config, info: dict, times: list[float]) -> dict:
   seconds = float(np.median(times))
-  return {"compile_s": compile_s, "s_per_step": seconds,
-          "clips_per_s": config.train.batch_size / seconds, "gflop_per_step": flops / 1e9,
-          "gflop_per_s": flops / seconds / 1e9}
+  return {"compile_s": info["compile_s"], "s_per_step": seconds, "min_s": min(times),
+          "clips_per_s": config.train.batch_size / seconds,
+          "gflop_per_step": info["flops"] / 1e9, "gflop_per_s": info["flops"] / seconds / 1e9}
+
+
+def interleaved(config, rounds: int, warmup: int, torch_run) -> tuple[dict, dict, float]:
+  """JAX and torch steps alternating round by round: (JAX summary, torch summary, median of
+  the rounds' torch / JAX ratios)."""
+  run, info = jax_step_runner(config)
+  for _ in range(warmup):
+    run()
+    torch_run()
+  jax_times, torch_times = [], []
+  for _ in range(rounds):
+    time.sleep(SETTLE_SECONDS)
+    jax_times.append(timed(run))
+    time.sleep(SETTLE_SECONDS)
+    torch_times.append(timed(torch_run))
+  ratios = [t / j for j, t in zip(jax_times, torch_times)]
+  torch_r = {"s_per_step": float(np.median(torch_times)), "min_s": min(torch_times),
+             "clips_per_s": config.train.batch_size / float(np.median(torch_times))}
+  return summarize(config, info, jax_times), torch_r, float(np.median(ratios))
 
 
 def random_batch(config, mesh) -> dict:
@@ -81,7 +118,7 @@ def main(argv=None) -> int:
   argv = list(sys.argv[1:] if argv is None else argv)
   config_args, rest = split_config_args(argv)
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  parser.add_argument("--steps", type=int, default=5, help="timed steps (median reported)")
+  parser.add_argument("--steps", type=int, default=5, help="timed steps, or interleaved JAX + torch rounds (medians reported)")
   parser.add_argument("--warmup", type=int, default=1)
   parser.add_argument("--no-torch", action="store_true",
                       help="skip the side-by-side PyTorch step")
@@ -92,30 +129,36 @@ def main(argv=None) -> int:
   if not any(a.startswith("--config=") for a in config_args):
     config_args = ["--config=configs/tiny.py"] + config_args
   config = load_config(config_args)
+  load_before = os.getloadavg()
   peak = measured_matmul_gflops()
-  r = benchmark(config, args.steps, args.warmup)
-  torch_r, torch_note = None, "skipped (--no-torch)"
+  torch_run, torch_note = None, "skipped (--no-torch)"
   if not args.no_torch:
-    torch_r, torch_note = run_torch(config, args.steps, args.warmup, args.torch_threads)
+    torch_run, torch_note = torch_runner(config, args.torch_threads)
+  if torch_run is None:
+    r, torch_r = benchmark(config, args.steps, args.warmup), None
+  else:
+    r, torch_r, round_ratio = interleaved(config, args.steps, args.warmup, torch_run)
   m = config.model
   print(f"device: {jax.devices()[0].device_kind} x{jax.device_count()}  "
         f"config: {config_args}")
   print(f"model {m.height}x{m.width}, channels {m.channels}, blocks {m.blocks}, "
         f"T={config.data.num_frames}, batch {config.train.batch_size}, dtype {m.dtype}, "
-        f"remat {m.remat}, impl {m.impl}")
-  print("| step | compile s | s/step | clips/s | GFLOP/step | GFLOP/s | matmul GFLOP/s "
-        "| % of matmul | JAX / torch speed ratio |")
-  print("|---|---|---|---|---|---|---|---|---|")
+        f"remat {m.remat}, impl {m.impl}; load average before: {load_before}")
+  print("| step | compile s | s/step (median) | min s | clips/s | GFLOP/step | GFLOP/s "
+        "| matmul GFLOP/s | % of matmul | JAX / torch speed ratio |")
+  print("|---|---|---|---|---|---|---|---|---|---|")
   ratio = f"{torch_r['s_per_step'] / r['s_per_step']:.2f}" if torch_r else "-"
-  print(f"| JAX | {r['compile_s']:.1f} | {r['s_per_step']:.3f} | {r['clips_per_s']:.2f} | "
-        f"{r['gflop_per_step']:.1f} | {r['gflop_per_s']:.1f} | {peak:.1f} | "
-        f"{100 * r['gflop_per_s'] / peak:.0f}% | {ratio} |")
+  print(f"| JAX | {r['compile_s']:.1f} | {r['s_per_step']:.3f} | {r['min_s']:.3f} | "
+        f"{r['clips_per_s']:.2f} | {r['gflop_per_step']:.1f} | {r['gflop_per_s']:.1f} | "
+        f"{peak:.1f} | {100 * r['gflop_per_s'] / peak:.0f}% | {ratio} |")
   if torch_r:
     # Same model, so the same FLOPs per step: torch's GFLOP/s follows from its time.
     torch_gflops = r['gflop_per_step'] / torch_r['s_per_step']
-    print(f"| torch ({torch_r['threads']} threads) | - | {torch_r['s_per_step']:.3f} | "
-          f"{torch_r['clips_per_s']:.2f} | {r['gflop_per_step']:.1f} | {torch_gflops:.1f} | "
-          f"{peak:.1f} | {100 * torch_gflops / peak:.0f}% | 1.00 |")
+    print(f"| torch ({torch_threads()} threads) | - | {torch_r['s_per_step']:.3f} | "
+          f"{torch_r['min_s']:.3f} | {torch_r['clips_per_s']:.2f} | {r['gflop_per_step']:.1f} | "
+          f"{torch_gflops:.1f} | {peak:.1f} | {100 * torch_gflops / peak:.0f}% | 1.00 |")
+    print(f"{args.steps} interleaved rounds; median of the rounds' torch / JAX ratios: "
+          f"{round_ratio:.2f}; load average after: {os.getloadavg()}")
   else:
     print(f"torch step: {torch_note}")
   if is_release_shape(config):
@@ -134,16 +177,19 @@ def is_release_shape(config) -> bool:
   return shape == RELEASE_SHAPE
 
 
-def run_torch(config, steps: int, warmup: int,
-              threads: int | None = None) -> tuple[dict | None, str]:
-  """The side-by-side PyTorch step's timings, or None and why it was skipped."""
+def torch_runner(config, threads: int | None = None):
+  """(a callable running one PyTorch mirror step, "") or (None, why torch was skipped)."""
   try:
     import torch  # noqa: F401  (only to learn whether it is there)
   except ImportError as e:
     return None, f"skipped, torch not importable ({e})"
   import torch_train_step  # benchmarks/ is on sys.path when this file runs as a script
-  time.sleep(SETTLE_SECONDS)
-  return torch_train_step.benchmark_torch(config, steps, warmup, threads), ""
+  return torch_train_step.torch_step_runner(config, threads), ""
+
+
+def torch_threads() -> int:
+  import torch
+  return torch.get_num_threads()
 
 
 if __name__ == "__main__":
