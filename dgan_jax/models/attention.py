@@ -74,12 +74,14 @@ class PatchAttention(nn.Module):
     mask_mode: 'none' (ignore the mask) or 'hole' (exclude hole keys).
     dtype: compute dtype.
     impl: 'reference' or 'fast' (`layers.IMPLS`).
+    winograd: the output conv by Winograd (`layers.conv3x3`).
   """
   channels: int
   patch_sizes: Sequence[tuple[int, int]]
   mask_mode: str = "hole"
   dtype: jnp.dtype = jnp.float32
   impl: str = "reference"
+  winograd: bool = False
 
   @nn.compact
   def __call__(self, x: jax.Array, mask: jax.Array) -> jax.Array:
@@ -108,7 +110,8 @@ class PatchAttention(nn.Module):
       self.sow("intermediates", f"attention_head{j}", weights)
       outs.append(unpatchify(out, t, h, w, pw, ph))
     y = jnp.concatenate(outs, axis=-1).reshape(b * t, h, w, self.channels)
-    y = leaky_relu(conv3x3(self.channels, "output_linear", self.dtype, self.impl)(y))
+    y = leaky_relu(conv3x3(self.channels, "output_linear", self.dtype, self.impl,
+                           winograd=self.winograd)(y))
     return y.reshape(b, t, h, w, self.channels)
 
 
@@ -117,13 +120,16 @@ class FeedForward(nn.Module):
   channels: int
   dtype: jnp.dtype = jnp.float32
   impl: str = "reference"
+  winograd: bool = False
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
     b, t, h, w, c = x.shape
     y = x.reshape(b * t, h, w, c)
-    y = leaky_relu(conv3x3(self.channels, "conv_0", self.dtype, self.impl, dilation=2)(y))
-    y = leaky_relu(conv3x3(self.channels, "conv_2", self.dtype, self.impl)(y))
+    conv_args = (self.dtype, self.impl)
+    y = leaky_relu(conv3x3(self.channels, "conv_0", *conv_args, dilation=2,
+                           winograd=self.winograd)(y))
+    y = leaky_relu(conv3x3(self.channels, "conv_2", *conv_args, winograd=self.winograd)(y))
     return y.reshape(b, t, h, w, c)
 
 
@@ -134,10 +140,12 @@ class TransformerBlock(nn.Module):
   mask_mode: str = "hole"
   dtype: jnp.dtype = jnp.float32
   impl: str = "reference"
+  winograd: bool = False
 
   @nn.compact
   def __call__(self, x: jax.Array, mask: jax.Array) -> jax.Array:
     x = x + PatchAttention(self.channels, self.patch_sizes, self.mask_mode, self.dtype,
-                           self.impl, name="attention")(x, mask)
-    x = x + FeedForward(self.channels, self.dtype, self.impl, name="feed_forward")(x)
+                           self.impl, self.winograd, name="attention")(x, mask)
+    x = x + FeedForward(self.channels, self.dtype, self.impl, self.winograd,
+                        name="feed_forward")(x)
     return x

@@ -65,14 +65,15 @@ class Encoder(nn.Module):
   dtype: jnp.dtype = jnp.float32
   width: int = 64
   impl: str = "reference"
+  winograd: bool = False
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
-    w, impl = self.width, self.impl
+    w, impl, wino = self.width, self.impl, self.winograd
     x = leaky_relu(conv3x3(w, "conv_0", self.dtype, impl, stride=2)(x))
-    x = leaky_relu(conv3x3(w, "conv_2", self.dtype, impl)(x))
+    x = leaky_relu(conv3x3(w, "conv_2", self.dtype, impl, winograd=wino)(x))
     x = leaky_relu(conv3x3(2 * w, "conv_4", self.dtype, impl, stride=2)(x))
-    return leaky_relu(conv3x3(self.channels, "conv_6", self.dtype, impl)(x))
+    return leaky_relu(conv3x3(self.channels, "conv_6", self.dtype, impl, winograd=wino)(x))
 
 
 class Decoder(nn.Module):
@@ -85,13 +86,16 @@ class Decoder(nn.Module):
   residual: bool = False
   width: int = 64
   impl: str = "reference"
+  winograd: bool = False
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
-    w, impl = self.width, self.impl
-    x = leaky_relu(conv3x3(2 * w, "conv_0", self.dtype, impl)(upsample2x_align_corners(x)))
-    x = leaky_relu(conv3x3(w, "conv_2", self.dtype, impl)(x))
-    x = leaky_relu(conv3x3(w, "conv_4", self.dtype, impl)(upsample2x_align_corners(x)))
+    w, impl, wino = self.width, self.impl, self.winograd
+    x = upsample2x_align_corners(x)
+    x = leaky_relu(conv3x3(2 * w, "conv_0", self.dtype, impl, winograd=wino)(x))
+    x = leaky_relu(conv3x3(w, "conv_2", self.dtype, impl, winograd=wino)(x))
+    x = upsample2x_align_corners(x)
+    x = leaky_relu(conv3x3(w, "conv_4", self.dtype, impl, winograd=wino)(x))
     if self.residual:
       return conv3x3(3, "conv_6", self.dtype, impl, kernel_init=nn.initializers.zeros)(x)
     return jnp.tanh(conv3x3(3, "conv_6", self.dtype, impl)(x))
@@ -117,6 +121,7 @@ class Generator(nn.Module):
     residual: with a prior, predict a zero-initialised correction added to the prior.
     impl: 'reference' (Flax's layers, as the paper reads) or 'fast' (the CPU speed work; the
       same parameters and function, see `layers.py`).
+    winograd: with impl 'fast', wide 3x3 stride-1 convs by Winograd F(4x4, 3x3) (`winograd.py`).
   """
   channels: int = 256
   conv_width: int = 64
@@ -129,14 +134,15 @@ class Generator(nn.Module):
   prior: str = "none"
   residual: bool = True
   impl: str = "reference"
+  winograd: bool = False
 
   def setup(self):
-    self.encoder = Encoder(self.channels, self.dtype, self.conv_width, self.impl)
+    self.encoder = Encoder(self.channels, self.dtype, self.conv_width, self.impl, self.winograd)
     block = nn.remat(TransformerBlock) if self.remat else TransformerBlock
     self.transformer = [block(self.channels, tuple(self.patch_sizes), self.mask_mode, self.dtype,
-                              self.impl) for _ in range(self.blocks)]
+                              self.impl, self.winograd) for _ in range(self.blocks)]
     self.decoder = Decoder(self.dtype, residual=self.uses_prior and self.residual,
-                           width=self.conv_width, impl=self.impl)
+                           width=self.conv_width, impl=self.impl, winograd=self.winograd)
 
   @property
   def uses_prior(self) -> bool:
@@ -204,7 +210,8 @@ def generator_from_config(model: ml_collections.ConfigDict) -> Generator:
       patch_sizes=tuple(tuple(p) for p in model.patch_sizes),
       encoder_input=model.encoder_input, mask_mode=model.mask_mode,
       dtype=jnp.bfloat16 if model.dtype == "bfloat16" else jnp.float32, remat=model.remat,
-      prior=model.prior, residual=model.residual, impl=model_impl(model))
+      prior=model.prior, residual=model.residual, impl=model_impl(model),
+      winograd=model.get("winograd", False))
 
 
 

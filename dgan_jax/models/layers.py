@@ -17,9 +17,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dgan_jax.models.winograd import conv3x3_winograd
+
 # STTN's init_weights('normal'): N(0, 0.02) weights, zero biases.
 KERNEL_INIT = nn.initializers.normal(stddev=0.02)
 IMPLS = ("reference", "fast")  # config.model.impl
+# `model.winograd` runs a fast-path 3x3 stride-1 conv by Winograd F(4x4, 3x3) only when both its
+# input and output have at least this many channels: measured on the sttn-128 train step's
+# layers (2-core CPU, forward and backward), 256->256 and 128->256 at 32x32 and 256->128 at
+# 64x64 run 1.4-2x faster, 128->64 and 64->64 at 64x64 and 128x128 not faster or slower.
+WINOGRAD_MIN_CHANNELS = 128
 
 
 def model_impl(model) -> str:
@@ -74,6 +81,7 @@ class Conv2D(nn.Module):
     dilation: (dh, dw) kernel dilation.
     dtype: compute dtype (params stay float32).
     kernel_init: the kernel's initializer (STTN's N(0, 0.02) by default).
+    winograd: compute by `winograd.conv3x3_winograd` where `uses_winograd` says it pays off.
   """
   features: int
   kernel_size: tuple[int, int]
@@ -82,23 +90,39 @@ class Conv2D(nn.Module):
   dilation: tuple[int, int] = (1, 1)
   dtype: jnp.dtype = jnp.float32
   kernel_init: nn.initializers.Initializer = KERNEL_INIT
+  winograd: bool = False
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
     kernel = self.param("kernel", self.kernel_init, (*self.kernel_size, x.shape[-1], self.features),
                         jnp.float32)
     bias = self.param("bias", nn.initializers.zeros, (self.features,), jnp.float32)
-    y = conv2d(x.astype(self.dtype), kernel.astype(self.dtype), self.strides, self.padding,
-               self.dilation)
+    if self.winograd and self.uses_winograd(x.shape[-1]):
+      y = conv3x3_winograd(x.astype(self.dtype), kernel, self.dilation[0])
+    else:
+      y = conv2d(x.astype(self.dtype), kernel.astype(self.dtype), self.strides, self.padding,
+                 self.dilation)
     return add_bias(y, bias.astype(self.dtype))
+
+  def uses_winograd(self, in_features: int) -> bool:
+    """A float32 3x3 stride-1 conv padded by its (square) dilation, wide enough to gain.
+
+    Not in bfloat16: the transforms' constants (up to 8) cost more than its 8 mantissa bits hold.
+    """
+    d = self.dilation[0]
+    return (self.kernel_size == (3, 3) and self.strides == (1, 1) and self.dilation == (d, d)
+            and self.padding == ((d, d), (d, d)) and jnp.dtype(self.dtype) == jnp.float32
+            and min(in_features, self.features) >= WINOGRAD_MIN_CHANNELS)
 
 
 def conv3x3(features: int, name: str, dtype, impl: str, stride: int = 1, dilation: int = 1,
-            kernel_init: nn.initializers.Initializer = KERNEL_INIT) -> nn.Module:
+            kernel_init: nn.initializers.Initializer = KERNEL_INIT,
+            winograd: bool = False) -> nn.Module:
   """3x3 conv with PyTorch's symmetric `padding=dilation` (XLA 'SAME' is asymmetric at stride 2).
 
   `impl` 'reference': Flax's `nn.Conv`; 'fast': `Conv2D` (the same parameters and function, its
-  bias gradient as a matmul).
+  bias gradient as a matmul; with `winograd` (`config.model.winograd`, fast only), wide
+  stride-1 layers by Winograd F(4x4, 3x3)).
   """
   padding = ((dilation, dilation),) * 2
   if impl == "reference":
@@ -106,7 +130,8 @@ def conv3x3(features: int, name: str, dtype, impl: str, stride: int = 1, dilatio
                    kernel_dilation=(dilation, dilation), dtype=dtype, param_dtype=jnp.float32,
                    kernel_init=kernel_init, name=name)
   return Conv2D(features, (3, 3), strides=(stride, stride), padding=padding,
-                dilation=(dilation, dilation), dtype=dtype, kernel_init=kernel_init, name=name)
+                dilation=(dilation, dilation), dtype=dtype, kernel_init=kernel_init,
+                winograd=winograd, name=name)
 
 
 class PointwiseParams(nn.Module):
