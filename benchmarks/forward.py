@@ -6,6 +6,12 @@ generator (export extra) is importable, its frames/s on the same weights and sha
 side by side and the ratio printed.
 
   python benchmarks/forward.py [--configs default,tiny] [--frames 10] [--repeats 3] [--torch]
+      [--winograd]
+
+`--winograd` adds a row per config with `model.winograd=True` (dgan_jax/models/winograd.py). Its
+GFLOP/frame and GFLOP/s count the model's direct-convolution FLOPs (XLA's count of the plain
+row), so they compare with the plain row and the matmul peak as "effective" rates; the
+Winograd path itself multiplies less.
 """
 
 from __future__ import annotations
@@ -74,6 +80,8 @@ def main():
   parser.add_argument("--frames", type=int, default=10)
   parser.add_argument("--repeats", type=int, default=3)
   parser.add_argument("--no-torch", action="store_true")
+  parser.add_argument("--winograd", action="store_true",
+                      help="also time each config with model.winograd=True")
   args = parser.parse_args()
 
   peak = measured_matmul_gflops()
@@ -84,17 +92,23 @@ def main():
   print(header)
   print("|" + "---|" * 9)
   for name in args.configs.split(","):
-    config = config_from_file(f"configs/{name}.py")
-    variables, inputs, sec, flops = bench_jax(config, args.frames, args.repeats)
-    fps = args.frames / sec
-    achieved = flops / sec / 1e9
-    torch_sec = None if args.no_torch else bench_torch(config, variables, inputs, args.repeats)
-    torch_fps = f"{args.frames / torch_sec:.3f}" if torch_sec else "n/a"
-    ratio = f"{torch_sec / sec:.2f}x" if torch_sec else "n/a"
-    m = config.model
-    print(f"| {name} | {m.width}x{m.height} | {args.frames} | {fps:.3f} | "
-          f"{flops / args.frames / 1e9:.2f} | {achieved:.1f} | {100 * achieved / peak:.0f}% | "
-          f"{torch_fps} | {ratio} |", flush=True)
+    variants = [(name, ())] + ([(f"{name} +winograd", ("model.winograd=True",))]
+                               if args.winograd else [])
+    model_flops = None
+    for label, overrides in variants:
+      config = config_from_file(f"configs/{name}.py", *overrides)
+      variables, inputs, sec, flops = bench_jax(config, args.frames, args.repeats)
+      model_flops = model_flops or flops  # the plain row's count: the model's FLOPs
+      fps = args.frames / sec
+      achieved = model_flops / sec / 1e9
+      torch_sec = None if args.no_torch else bench_torch(config, variables, inputs, args.repeats)
+      torch_fps = f"{args.frames / torch_sec:.3f}" if torch_sec else "n/a"
+      ratio = f"{torch_sec / sec:.2f}x" if torch_sec else "n/a"
+      m = config.model
+      print(f"| {label} | {m.width}x{m.height} | {args.frames} | {fps:.3f} | "
+            f"{model_flops / args.frames / 1e9:.2f} | {achieved:.1f} | "
+            f"{100 * achieved / peak:.0f}% | {torch_fps} | {ratio} |", flush=True)
+  print(f"\nload average after: {os.getloadavg()}")
 
 
 if __name__ == "__main__":

@@ -161,6 +161,9 @@ def main(argv=None) -> int:
           f"{round_ratio:.2f}; load average after: {os.getloadavg()}")
   else:
     print(f"torch step: {torch_note}")
+  if m.get("winograd", False):
+    print("GFLOP/step is XLA's count of what runs: the Winograd convs multiply less than the "
+          "direct-conv model (run without --config.model.winograd=True for the model's count)")
   if is_release_shape(config):
     print(f"PyTorch release reference (sttn-size, 128x128, T=5, batch 1, 2-core CPU): "
           f"{TORCH_RELEASE_SECONDS} s/step; ratio release / JAX = "
