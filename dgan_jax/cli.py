@@ -268,6 +268,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                  help="where the model runs: jax, onnxruntime on the exported graph (needs the "
                  "export extra once per model), or auto: the faster on this clip's window shapes, measured "
                  "(cached per model and shapes; measured again after a week or a new version)")
+  p.add_argument("--prefetch", type=int, choices=(0, 1, 2), default=1,
+                 help="online dgan: 0 no read-ahead; 1 the stages before the model one frame "
+                 "ahead on a second thread; 2 also the segmenter on a third (faster with a free "
+                 "core, e.g. a robot's idle CPU; slower on a loaded one). Same output either way")
   ros_command.add_remove_arguments(p, src)
   p.set_defaults(func=_cmd_remove)
 

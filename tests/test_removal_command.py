@@ -111,6 +111,18 @@ def test_remove_with_a_prior_checkpoint(prior_checkpoint, tmp_path, capsys):
   assert int(cv2.VideoCapture(str(out)).get(cv2.CAP_PROP_FRAME_COUNT)) == 6
 
 
+def test_prefetch_threads_flag_changes_no_pixel(prior_checkpoint, tmp_path):
+  frames, masks = panning_clip(6, height=48, width=80, seed=7)
+  outs = []
+  for threads in ("0", "2"):
+    out = tmp_path / f"out{threads}"
+    assert main(["remove", *frame_folder(tmp_path, frames, masks), "--checkpoint", prior_checkpoint,
+                 "--online", "--prefetch", threads, "--out", str(out)]) == 0
+    outs.append(np.stack([cv2.imread(str(out / n)) for n in sorted(os.listdir(out))]))
+  assert len(outs[0]) == 6
+  np.testing.assert_array_equal(outs[0], outs[1])
+
+
 def test_remove_video_online_to_mp4(checkpoint, tmp_path, capsys):
   frames, masks = clip(9, seed=5)
   write_video(tmp_path / "in.mp4", frames)

@@ -85,7 +85,8 @@ def remove_cli(args, config_args: Sequence[str]) -> dict:
   config, variables = resolve_model(args.method, args.checkpoint, config_args, args.size, args.dilate)
   frames, masks = open_sources(args.video, args.frames, args.masks)
   result = remove_to_output(config, variables, frames, masks, args.out, method=args.method,
-                            online=args.online, backend=getattr(args, "backend", "jax"))
+                            online=args.online, backend=getattr(args, "backend", "jax"),
+                            prefetch=getattr(args, "prefetch", 1))
   backend = f", backend {result['backend']}" if args.method == "dgan" else ""
   print(f"wrote {result['frames']} frames to {result['out']} (method {args.method}{backend})")
   print_timings(result, args.online)
