@@ -87,7 +87,11 @@ def _session(path: str):
   """One onnxruntime session per graph file in a process (`auto`'s measurement and the run, or
   many clips of an evaluation, share it)."""
   onnxruntime = _require("onnxruntime", "running the graph")
-  return onnxruntime.InferenceSession(path, providers=["CPUExecutionProvider"])
+  options = onnxruntime.SessionOptions()
+  # The pipeline's other stages (segmenter, propagation) run on other threads meanwhile: idle
+  # onnxruntime workers that spin-wait for the next op would take their cores.
+  options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+  return onnxruntime.InferenceSession(path, options, providers=["CPUExecutionProvider"])
 
 
 class OnnxGenerator:
