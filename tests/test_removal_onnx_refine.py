@@ -99,9 +99,10 @@ def test_auto_follows_the_clip_s_shapes_and_measures_again_when_old_or_new(model
   # jax: a fixed cost per call plus a little per frame; onnx: more per frame (it re-encodes)
   make_jax, make_onnx = maker("jax", lambda size: 2.0 + 0.1 * size), maker("onnx", lambda size: 0.6 * size)
   short, long = [(1, 1), (2, 1)], [(7, 1)] * 50
-  def choose(calls, now=1000.0):
+  def choose(calls, now=1000.0, load=0.5):
     return onnx_refine.choose_backend(config, variables, make_jax, make_onnx, calls, len(calls),
-                                      online=True, clock=clock, now=lambda: now)[0]
+                                      online=True, clock=clock, now=lambda: now,
+                                      load=lambda: load)[0]
   assert choose(short) == "onnx" and choose(long) == "jax"  # the clip's own windows decide
   assert made == ["jax", "onnx"] * 2
   assert choose(short) == "onnx" and choose(long) == "jax" and len(made) == 4  # cached
@@ -109,9 +110,14 @@ def test_auto_follows_the_clip_s_shapes_and_measures_again_when_old_or_new(model
   assert choose(short, now=1000.0 + onnx_refine.CHOICE_MAX_AGE_S - 1) == "onnx"  # still fresh
   assert choose(short, now=1000.0 + onnx_refine.CHOICE_MAX_AGE_S + 1) == "jax"  # measured again
   assert len(made) == 6
+  make_jax = maker("jax", lambda size: 100.0)  # a loaded machine: measured again, not reused
+  assert choose(short, now=1000.0 + onnx_refine.CHOICE_MAX_AGE_S + 2, load=0.5 + 0.9) == "jax"
+  assert choose(short, now=1000.0 + onnx_refine.CHOICE_MAX_AGE_S + 2, load=0.5 + 1.1) == "onnx"
+  assert len(made) == 8
+  make_jax = maker("jax", lambda size: 2.0 + 0.1 * size)
   monkeypatch.setattr(dgan_jax, "__version__", "0.0.0-other")
   make_onnx = maker("onnx", lambda size: 0.001)
-  assert choose(long) == "onnx" and len(made) == 8  # another version: its own measurement
+  assert choose(long) == "onnx" and len(made) == 10  # another version: its own measurement
 
 
 def test_auto_measures_the_real_backends_on_the_clip_s_windows(model):

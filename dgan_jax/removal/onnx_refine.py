@@ -164,6 +164,9 @@ class OnnxGenerator:
 
 # ------------------------------------------------------------------ auto
 CHOICE_MAX_AGE_S = 7 * 24 * 3600  # a measured choice older than this is measured again
+# A choice measured at a 1-minute load average further than this from today's is measured
+# again: onnxruntime measured 2x faster than JAX here at load 1.6 and slower at load 6.
+CHOICE_LOAD_TOLERANCE = 1.0
 
 
 def _calls_digest(calls: Sequence[tuple[int, int]], length: int) -> str:
@@ -216,19 +219,21 @@ def plan_seconds(models: dict, calls: Sequence[tuple[int, int]], length: int,
 
 def choose_backend(config: ml_collections.ConfigDict, variables: dict, make_jax, make_onnx,
                    calls: Sequence[tuple[int, int]], length: int, online: bool, *,
-                   clock=time.perf_counter, now=time.time, repeats: int = 2) -> tuple[str, dict]:
+                   clock=time.perf_counter, now=time.time, load=lambda: os.getloadavg()[0],
+                   repeats: int = 2) -> tuple[str, dict]:
   """('jax' or 'onnx', the record) for this clip's model calls, measured (`plan_seconds`).
 
   The record is kept in the cache per model, mode, the clip's exact calls, machine and
   dgan_jax/JAX/onnxruntime versions, with when it was measured: one older than
-  `CHOICE_MAX_AGE_S` (or damaged) is measured again, so a choice made under other conditions
-  does not stay forever. Without onnxruntime or the export extra the answer is 'jax'.
+  `CHOICE_MAX_AGE_S`, made at a load average more than `CHOICE_LOAD_TOLERANCE` from today's,
+  or damaged is measured again, so a choice made under other conditions does not stay. Without onnxruntime or the export extra the answer is 'jax'.
 
   Args:
     make_jax, make_onnx: functions returning the driver's `StagedGenerator` / `OnnxGenerator`.
     calls: (window size, outputs) of every model call of the clip, as the driver makes them.
     length: the clip's frames.
-    clock, now: the measurement's and the record's clocks (fakes in tests).
+    clock, now, load: the measurement's and the record's clocks and the load average (fakes in
+      tests).
   """
   try:
     import onnxruntime
@@ -244,7 +249,7 @@ def choose_backend(config: ml_collections.ConfigDict, variables: dict, make_jax,
   path = os.path.join(cache_dir(), "backend_choice.json")
   known = _read_json(path)
   record = known.get(key)
-  if not _fresh(record, now()):
+  if not _fresh(record, now(), load()):
     m = config.model
     rng = np.random.default_rng(0)
     hole = (rng.random((m.height, m.width, 1)) < 0.1).astype(np.float32)
@@ -254,16 +259,17 @@ def choose_backend(config: ml_collections.ConfigDict, variables: dict, make_jax,
     seconds = plan_seconds({"jax": make_jax(), "onnx": make_onnx()}, calls, length, frame, clock,
                            repeats)
     record = known[key] = {"seconds": seconds, "measured_at": now(),
-                           "load": os.getloadavg()[0], "calls": len(calls)}
+                           "load": load(), "calls": len(calls)}
     os.makedirs(cache_dir(), exist_ok=True)
     _write_json(path, known)
   seconds = record["seconds"]
   return min(seconds, key=seconds.get), record
 
 
-def _fresh(record, now: float) -> bool:
+def _fresh(record, now: float, load: float) -> bool:
   try:
     return (now - float(record["measured_at"]) <= CHOICE_MAX_AGE_S
+            and abs(load - float(record["load"])) <= CHOICE_LOAD_TOLERANCE
             and set(record["seconds"]) == {"jax", "onnx"})
   except (TypeError, KeyError, ValueError):
     return False
