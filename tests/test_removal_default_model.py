@@ -19,8 +19,9 @@ def test_shipped_model_is_small_and_follows_its_recipe():
   assert os.path.getsize(default_model.ASSET) < 20e6
   config, variables = default_model.load_default_model()
   recipe = config_from_file("configs/default_model.py")
-  # The asset predates model.impl; a stored config without it runs the fast path, the recipe's.
-  shipped = {"impl": "fast", **json.loads(config.model.to_json())}
+  # The asset predates model.impl and model.winograd; a stored config without them runs the
+  # fast path without Winograd (`generator_from_config`), the recipe's.
+  shipped = {"impl": "fast", "winograd": False, **json.loads(config.model.to_json())}
   assert shipped == json.loads(recipe.model.to_json())
   metadata = default_model.read_metadata()
   assert int(metadata["step"]) > 0 and metadata["recipe"] == default_model.RECIPE
