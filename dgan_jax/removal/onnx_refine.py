@@ -83,14 +83,13 @@ class OnnxEncoded:
 
 
 @functools.lru_cache(maxsize=4)
-def _session(path: str):
-  """One onnxruntime session per graph file in a process (`auto`'s measurement and the run, or
-  many clips of an evaluation, share it)."""
+def _session(path: str, spin: bool):
+  """One onnxruntime session per graph file and spin setting in a process (`auto`'s measurement
+  and the run, or many clips of an evaluation, share it)."""
   onnxruntime = _require("onnxruntime", "running the graph")
   options = onnxruntime.SessionOptions()
-  # The pipeline's other stages (segmenter, propagation) run on other threads meanwhile: idle
-  # onnxruntime workers that spin-wait for the next op would take their cores.
-  options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+  if not spin:
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
   return onnxruntime.InferenceSession(path, options, providers=["CPUExecutionProvider"])
 
 
@@ -105,11 +104,15 @@ class OnnxGenerator:
     path: an exported graph to use instead of the cached export.
     warm_up: the window lengths of the calls to come: each runs once on an all-hole window at
       the first `predict` ('compile'), so that every window of the clip counts as 'refine'.
+    spin: whether onnxruntime's idle workers spin-wait for the next op (its default). Online,
+      the stages before the model run on other threads meanwhile and spinning workers would
+      take their cores: `dgan remove --online --masks auto --backend onnx` at 256x256 measured
+      7.2 frames/s spinning, 8.6 not.
   """
 
   def __init__(self, config: ml_collections.ConfigDict, variables: dict,
                timer: StageTimer | None = None, path: str | None = None,
-               warm_up: Iterable[int] = ()):
+               warm_up: Iterable[int] = (), spin: bool = True):
     _require("onnxruntime", "running the graph")
     from dgan_jax.export.onnx_export import input_names
     self.timer = timer or StageTimer()
@@ -118,7 +121,7 @@ class OnnxGenerator:
     self.size = (config.model.height, config.model.width)
     with self.timer.stage("compile"):
       path = path or exported_model(config, generator_variables(variables)["params"])
-      self.session = _session(path)
+      self.session = _session(path, spin)
     self._seen: set = set()
     self._warm_up = sorted(set(warm_up))
 

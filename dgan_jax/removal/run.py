@@ -96,7 +96,7 @@ def make_onnx_model(config: ml_collections.ConfigDict, variables: dict, online: 
   window lengths when `length` is given."""
   from dgan_jax.removal.onnx_refine import OnnxGenerator
   sizes = [size for size, _ in model_calls(config, online, length)] if length else ()
-  return OnnxGenerator(config, variables, timer, warm_up=sizes)
+  return OnnxGenerator(config, variables, timer, warm_up=sizes, spin=not online)
 
 
 def fill_each_frame(provider, fill: Callable[[SourceFrame], np.ndarray],
