@@ -411,6 +411,15 @@ def _impl_pair(config_file, *overrides):
           for impl in ("reference", "fast")]
 
 
+def random_generator_inputs(m, batch, frames, rng):
+  """Uniform random inputs of every generator input (`example_inputs`' shapes), binary masks."""
+  from dgan_jax.models import example_inputs
+  inputs = {k: rng.uniform(0, 1, v.shape).astype(np.float32)
+            for k, v in example_inputs(m, batch, frames, (m.height, m.width)).items()}
+  inputs["masks"] = (inputs["masks"] > 0.6).astype(np.float32)
+  return inputs
+
+
 @pytest.mark.parametrize("config_file, overrides", [
     ("configs/tiny.py", ("model.blocks=1",)),
     ("configs/tiny.py", ("model.blocks=1", "model.mask_mode=none", "model.encoder_input=rgb")),
@@ -421,9 +430,7 @@ def test_reference_and_fast_generators_agree(config_file, overrides, highest_pre
   ref_cfg, fast_cfg = _impl_pair(config_file, *overrides)
   m = ref_cfg.model
   rng = np.random.default_rng(3)
-  inputs = {k: rng.uniform(0, 1, v.shape).astype(np.float32)
-            for k, v in example_inputs(m, 2, 3, (m.height, m.width)).items()}
-  inputs["masks"] = (inputs["masks"] > 0.6).astype(np.float32)
+  inputs = random_generator_inputs(m, 2, 3, rng)
   ref, fast = generator_from_config(ref_cfg.model), generator_from_config(fast_cfg.model)
   variables = fast.init(jax.random.key(1), **inputs)
   assert (jax.tree.map(np.shape, ref.init(jax.random.key(1), **inputs))

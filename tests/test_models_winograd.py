@@ -121,7 +121,8 @@ def test_generator_with_winograd_matches_the_reference_generator(overrides, high
   decoder's widest) take the Winograd path: forward and parameter gradients against
   impl='reference' (Flax's nn.Conv)."""
   from dgan_jax.config import config_from_file
-  from dgan_jax.models import example_inputs, generator_from_config
+  from dgan_jax.models import generator_from_config
+  from test_models import random_generator_inputs
   from dgan_jax.models.layers import WINOGRAD_MIN_CHANNELS
   common = ("model.blocks=1", f"model.channels={WINOGRAD_MIN_CHANNELS}",
             f"model.conv_width={WINOGRAD_MIN_CHANNELS}", *overrides)
@@ -129,9 +130,7 @@ def test_generator_with_winograd_matches_the_reference_generator(overrides, high
   win_cfg = config_from_file("configs/tiny.py", *common, "model.impl=fast", "model.winograd=True")
   m = ref_cfg.model
   rng = np.random.default_rng(7)
-  inputs = {k: rng.uniform(0, 1, v.shape).astype(np.float32)
-            for k, v in example_inputs(m, 1, 2, (m.height, m.width)).items()}
-  inputs["masks"] = (inputs["masks"] > 0.6).astype(np.float32)
+  inputs = random_generator_inputs(m, 1, 2, rng)
   ref, win = generator_from_config(ref_cfg.model), generator_from_config(win_cfg.model)
   assert win.winograd
   variables = win.init(jax.random.key(1), **inputs)

@@ -23,34 +23,38 @@ import numpy as np
 from dgan_jax.removal.sampling import sample_points
 
 _MIN_POINTS = 12  # fewer background samples than this fit no homography
-_SAMPLE_STEP = 4  # pixels between the flow samples a pair's homography is fitted on
+_SAMPLE_STEP = 4  # pixels between the flow samples a homography is fitted on
 
 
-def pair_homography(flow: np.ndarray, background: np.ndarray, ransac_threshold: float,
-                    min_inliers: float) -> np.ndarray | None:
-  """The homography mapping frame a's pixels to frame b's, or None where it cannot be trusted.
+def background_homography(flow: np.ndarray, background: np.ndarray, ransac_threshold: float
+                          ) -> tuple[np.ndarray | None, float]:
+  """RANSAC homography of the flow on a grid of background samples, and its inlier fraction.
 
   Args:
     flow: float32 (H, W, 2), F_ab.
-    background: bool (H, W): pixels of a whose flow is measured background (outside both holes).
+    background: bool (H, W): pixels of a whose flow is measured background (outside the holes).
     ransac_threshold: inlier distance (pixels).
-    min_inliers: least fraction of the background samples the homography must explain.
 
   Returns:
-    float64 (3, 3), or None.
+    (float64 (3, 3) mapping a's pixels to b's, or None where too few samples or no finite fit;
+    the fraction of samples it explains).
   """
-  h, w = background.shape
   ys, xs = np.nonzero(background[::_SAMPLE_STEP, ::_SAMPLE_STEP])
   if len(ys) < _MIN_POINTS:
-    return None
+    return None, 0.0
   src = np.stack([xs, ys], axis=-1).astype(np.float32) * _SAMPLE_STEP
   dst = src + flow[::_SAMPLE_STEP, ::_SAMPLE_STEP][ys, xs]
   homography, inliers = cv2.findHomography(src, dst, cv2.RANSAC, ransac_threshold)
   if homography is None or not np.all(np.isfinite(homography)):
-    return None
-  if float(inliers.mean()) < min_inliers:
-    return None
-  return homography
+    return None, 0.0
+  return homography, float(inliers.mean())
+
+
+def pair_homography(flow: np.ndarray, background: np.ndarray, ransac_threshold: float,
+                    min_inliers: float) -> np.ndarray | None:
+  """`background_homography`, or None unless it explains `min_inliers` of the samples."""
+  homography, inliers = background_homography(flow, background, ransac_threshold)
+  return homography if homography is not None and inliers >= min_inliers else None
 
 
 def _aligned(homographies, t: int, direction: int, far_reach: int):

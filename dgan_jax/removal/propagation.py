@@ -37,8 +37,6 @@ from dgan_jax.removal.sampling import pixel_grid, sample_at, sample_points
 _PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
             "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
             "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
-_MIN_HOMOGRAPHY_POINTS = 12
-_SAMPLE_STEP = 4  # pixels between the flow samples the homography is fitted on
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,16 +163,12 @@ def complete_flow(flow: np.ndarray, unreliable: np.ndarray, params: PropagationP
   known = ~unreliable
   grid = pixel_grid(h, w)
   motion = np.zeros_like(flow)
-  ys, xs = np.nonzero(known[::_SAMPLE_STEP, ::_SAMPLE_STEP])
-  if len(ys) >= _MIN_HOMOGRAPHY_POINTS:
-    src = grid[::_SAMPLE_STEP, ::_SAMPLE_STEP][ys, xs]
-    dst = src + flow[::_SAMPLE_STEP, ::_SAMPLE_STEP][ys, xs]
-    homography, _ = cv2.findHomography(src, dst, cv2.RANSAC, params.ransac_threshold)
-    if homography is not None and np.all(np.isfinite(homography)):
-      warped = cv2.perspectiveTransform(grid.reshape(-1, 1, 2), homography).reshape(h, w, 2)
-      motion = warped - grid
-      if not np.all(np.isfinite(motion)) or np.abs(motion).max() > 4 * max(h, w):
-        motion = np.zeros_like(flow)  # a degenerate fit: trust the smooth residual alone
+  homography, _ = far.background_homography(flow, known, params.ransac_threshold)
+  if homography is not None:
+    warped = cv2.perspectiveTransform(grid.reshape(-1, 1, 2), homography).reshape(h, w, 2)
+    motion = warped - grid
+    if not np.all(np.isfinite(motion)) or np.abs(motion).max() > 4 * max(h, w):
+      motion = np.zeros_like(flow)  # a degenerate fit: trust the smooth residual alone
   if not known.any():
     return motion.astype(np.float32)
   residual = _smooth_fill(flow - motion, known, sigma=max(h, w) / 8)
