@@ -16,17 +16,21 @@ from dgan_jax.checkpoints import save_model_checkpoint
 pytestmark = pytest.mark.usefixtures("highest_precision")
 
 
-def _random_checkpoint(root):
-  """(config, generator variables, checkpoint path) of a random tiny model (hole attention)."""
-  config = config_from_file("configs/tiny.py")
-  rng = np.random.default_rng(0)
+def _random_generator(config, seed):
+  """Random generator variables of `config`, scaled so that activations stay O(1)."""
+  rng = np.random.default_rng(seed)
 
   def draw(leaf):
     scale = 0.1 if len(leaf.shape) <= 1 else 1.2 / np.sqrt(np.prod(leaf.shape[:-1]))
     return (scale * rng.standard_normal(leaf.shape)).astype(np.float32)
 
-  g_abs, _ = abstract_variables(config)
-  g_vars = jax.tree.map(draw, g_abs)
+  return jax.tree.map(draw, abstract_variables(config)[0])
+
+
+def _random_checkpoint(root):
+  """(config, generator variables, checkpoint path) of a random tiny model (hole attention)."""
+  config = config_from_file("configs/tiny.py")
+  g_vars = _random_generator(config, 0)
   save_model_checkpoint(str(root / "ckpt"), {"generator": g_vars}, config)
   return config, g_vars, str(root / "ckpt")
 
@@ -76,5 +80,41 @@ def test_onnx_export_runs_in_onnxruntime_like_jax(tmp_path):
     (got,) = session.run(["pred"], {"masked_frames": masked.transpose(0, 1, 4, 2, 3).copy(),
                                     "masks": masks.transpose(0, 1, 4, 2, 3).copy()})
     assert got.dtype == np.float32 and got.shape == (batch, frames, 3) + masked.shape[2:4]
+    assert want.std() > 0.05
+    np.testing.assert_allclose(got.transpose(0, 1, 3, 4, 2), want, atol=1e-4, rtol=0)
+
+
+@pytest.mark.parametrize("prior", ["none", "propagation"])
+def test_stage_graphs_run_in_onnxruntime_like_jax(tmp_path, prior):
+  """The encoder graph (frames one by one) and the window graph (decoding only the slots asked
+  for, in the order asked for) give the JAX generator's output on those slots."""
+  from dgan_jax.export.onnx_export import export_onnx_stages
+  config = config_from_file("configs/tiny.py")
+  with config.unlocked():
+    config.model.prior = prior
+  rng = np.random.default_rng(1)
+  g_vars = _random_generator(config, 1)
+  enc_path, win_path = export_onnx_stages(config, g_vars["params"], str(tmp_path / "enc.onnx"),
+                                          str(tmp_path / "win.onnx"))
+  assert sorted(p.name for p in tmp_path.iterdir()) == ["enc.onnx", "win.onnx"]
+  encoder = ort.InferenceSession(enc_path, providers=["CPUExecutionProvider"])
+  window = ort.InferenceSession(win_path, providers=["CPUExecutionProvider"])
+  apply = jax.jit(generator_from_config(config.model).apply)
+  first = lambda a: a.transpose(0, 1, 4, 2, 3).copy()  # channels first
+  for frames, decode in ((4, [0]), (5, [3, 0, 1])):
+    masked, masks = random_inputs(config, 1, frames, seed=frames)
+    extra = {}
+    if prior == "propagation":
+      extra = {"prior": rng.uniform(-1, 1, masked.shape[:-1] + (3,)).astype(np.float32),
+               "unseen": masks * (rng.uniform(size=masks.shape) < 0.5).astype(np.float32)}
+    want = np.asarray(apply(g_vars, masked, masks, **extra))[:, decode]
+    feed = {"masked_frames": first(masked)[0], "masks": first(masks)[0]}
+    feed.update({k: first(v)[0] for k, v in extra.items()})
+    (feats,) = encoder.run(["feats"], feed)
+    win_feed = {"feats": feats[None], "masks": first(masks), "decode": np.array(decode, np.int64)}
+    if prior == "propagation":  # residual: the prior of the decoded slots
+      win_feed["prior"] = first(extra["prior"])[:, decode]
+    (got,) = window.run(["pred"], win_feed)
+    assert got.shape == (1, len(decode), 3) + masked.shape[2:4]
     assert want.std() > 0.05
     np.testing.assert_allclose(got.transpose(0, 1, 3, 4, 2), want, atol=1e-4, rtol=0)

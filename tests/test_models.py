@@ -173,6 +173,25 @@ def test_none_mode_output_does_not_depend_on_mask():
   assert np.abs(np.asarray(a) - np.asarray(b)).max() > 0
 
 
+@pytest.mark.parametrize("impl, remat", [("reference", False), ("fast", False), ("fast", True)])
+def test_transform_of_leading_outputs_equals_the_full_transform_s_rows(impl, remat):
+  """transform(outputs=K): the last block computes only the first K frames' queries and
+  feed-forward; their rows equal the plain path's (every frame is still a key)."""
+  gen = make_generator(impl=impl, remat=remat)
+  frames, masks = random_clip(b=2, t=5, seed=3)
+  variables = gen.init(jax.random.key(0), frames, masks)
+  feats = gen.apply(variables, frames, masks, method=Generator.encode)
+  full = np.asarray(gen.apply(variables, feats, masks, method=Generator.transform))
+  for k in (1, 3):
+    part = gen.apply(variables, feats, masks, k, method=Generator.transform)
+    assert part.shape == (2, k) + full.shape[2:]
+    np.testing.assert_allclose(np.asarray(part), full[:, :k], rtol=1e-5, atol=1e-5)
+  # the other frames are keys: changing frame 4 changes frame 0's output
+  other = feats.at[:, 4].add(10.0)
+  moved = np.asarray(gen.apply(variables, other, masks, 1, method=Generator.transform))
+  assert np.abs(moved - full[:, :1]).max() > 0.1 * np.abs(full[:, :1]).max()
+
+
 # ---------------------------------------------------------------- upsampling
 def np_upsample_align_corners(x):
   """Direct per-pixel bilinear with align_corners=True: src = dst * (in - 1) / (out - 1)."""

@@ -41,8 +41,9 @@ def test_onnx_backend_matches_jax(model, online):
   assert diff.max() <= 1 and (diff > 0).mean() < 0.01  # uint8 rounding of ~1e-5 differences
   assert (want != frames).any()  # the model changed the holes: the comparison means something
   files = os.listdir(onnx_refine.cache_dir())
-  assert [f for f in files if f.endswith(".onnx")] == [
-      f"generator-{onnx_refine.model_digest(config, variables['params'])}.onnx"]  # exported once
+  stem = f"generator-{onnx_refine.model_digest(config, variables['params'])}"
+  assert sorted(f for f in files if f.endswith(".onnx")) == [
+      f"{stem}-encoder.onnx", f"{stem}-window.onnx"]  # exported once
 
 
 class FakeClock:

@@ -21,11 +21,21 @@ OPSET = 18
 INPUT_NAMES = ("masked_frames", "masks")
 PRIOR_INPUT_NAMES = ("prior", "unseen")
 OUTPUT_NAME = "pred"
+FEATURES_NAME = "feats"  # the encoder graph's output, the window graph's first input
+DECODE_NAME = "decode"  # the window graph's int64 (K,) slots to decode
 
 
 def input_names(config: ml_collections.ConfigDict) -> tuple[str, ...]:
   """The graph's input names for `config.model` (channels-first (B, T, C, H, W) each)."""
   return INPUT_NAMES + (PRIOR_INPUT_NAMES if config.model.prior == "propagation" else ())
+
+
+def window_input_names(config: ml_collections.ConfigDict) -> tuple[str, ...]:
+  """The window graph's inputs (`export_onnx_stages`): features, masks, the slots to decode and,
+  for a residual prior model, the prior of those slots."""
+  m = config.model
+  residual = m.prior == "propagation" and m.residual
+  return (FEATURES_NAME, "masks", DECODE_NAME) + (("prior",) if residual else ())
 
 
 def export_onnx(config: ml_collections.ConfigDict, params: dict, path: str,
@@ -63,3 +73,58 @@ def export_onnx(config: ml_collections.ConfigDict, params: dict, path: str,
     onnx.checker.check_model(tmp)
 
   return write_atomically(path, write)
+
+
+def export_onnx_stages(config: ml_collections.ConfigDict, params: dict, encoder_path: str,
+                       window_path: str) -> tuple[str, str]:
+  """Writes the generator as two ONNX graphs (opset 18), atomically, for staged inference.
+
+  - encoder: the `input_names(config)` inputs of N single frames, (N, C, H, W) each ->
+    `feats` (N, channels, H/4, W/4); a frame is encoded once however many windows it joins.
+  - window: `window_input_names(config)`: feats (B, T, channels, H/4, W/4), masks (B, T, 1, H,
+    W), decode int64 (K,) and, residual, prior (B, K, 3, H, W) -> `pred` (B, K, 3, H, W): the
+    attention blocks on the window and the decoder on the K slots asked for only.
+  N, B, T and K are dynamic; together they equal `export_onnx`'s graph on those slots.
+
+  Returns:
+    The absolute paths written (encoder, window).
+  """
+  import onnx
+  import torch
+  from dgan_jax.export.files import write_atomically
+  from dgan_jax.export.torch_model import (TorchEncoderStage, TorchWindowStage,
+                                           torch_generator_from_params)
+
+  generator = torch_generator_from_params(config, params)
+  m = config.model
+  h, w = m.height, m.width
+  channels = {"masked_frames": 3, "masks": 1, "prior": 3, "unseen": 1}
+  n = torch.export.Dim("frames")
+  enc_names = input_names(config)
+  enc_example = tuple(torch.zeros(2, channels[k], h, w) for k in enc_names)
+  win_names = window_input_names(config)
+  batch, slots, k = torch.export.Dim("batch"), torch.export.Dim("slots"), torch.export.Dim("outputs")
+  feats = torch.zeros(1, 3, m.channels, h // 4, w // 4)
+  win_example = (feats, torch.zeros(1, 3, 1, h, w), torch.arange(2, dtype=torch.int64))
+  win_dynamic = {FEATURES_NAME: {0: batch, 1: slots}, "masks": {0: batch, 1: slots},
+                 DECODE_NAME: {0: k}}
+  if "prior" in win_names:
+    win_example += (torch.zeros(1, 2, 3, h, w),)
+    win_dynamic["prior"] = {0: batch, 1: k}
+
+  def writer(module, example, names, dynamic, output):
+    def write(tmp: str) -> None:
+      with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(module.eval(), example, tmp, input_names=list(names),
+                          output_names=[output], opset_version=OPSET, dynamo=True,
+                          dynamic_shapes=dynamic, external_data=False, verbose=False)
+      onnx.checker.check_model(tmp)
+    return write
+
+  enc = write_atomically(encoder_path, writer(
+      TorchEncoderStage(generator), enc_example, enc_names, {k_: {0: n} for k_ in enc_names},
+      FEATURES_NAME))
+  win = write_atomically(window_path, writer(
+      TorchWindowStage(generator), win_example, win_names, win_dynamic, OUTPUT_NAME))
+  return enc, win

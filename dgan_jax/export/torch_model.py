@@ -79,23 +79,34 @@ class MultiHeadPatchAttention(nn.Module):
     patch_mean = F.avg_pool2d(feat_mask, kernel_size=(ph, pw), stride=(ph, pw))
     return (patch_mean > 0.5).reshape(-1, t * patch_mean.shape[2] * patch_mean.shape[3])
 
-  def forward(self, x: torch.Tensor, feat_mask: torch.Tensor, t: int) -> torch.Tensor:
-    """x (B*T, C, h, w); feat_mask (B*T, 1, h, w), 1 = hole; t frames per clip."""
+  def forward(self, x: torch.Tensor, feat_mask: torch.Tensor, t: int,
+              queries: torch.Tensor | None = None) -> torch.Tensor:
+    """x (B*T, C, h, w); feat_mask (B*T, 1, h, w), 1 = hole; t frames per clip.
+
+    With `queries` (int64 (K,) frame indices) only those frames attend (all stay keys): the
+    output is (B*K, C, h, w), the rows of those frames in that order.
+    """
     _, c, h, w = x.shape
     d = c // len(self.patch_sizes)
-    queries = torch.split(self.query_embedding(x), d, dim=1)
+    tq = t
+    q_in = x
+    if queries is not None:
+      tq = queries.shape[0]
+      q_in = x.reshape(-1, t, c, h, w).index_select(1, queries).reshape(-1, c, h, w)
+    queries_ = torch.split(self.query_embedding(q_in), d, dim=1)
     keys = torch.split(self.key_embedding(x), d, dim=1)
     values = torch.split(self.value_embedding(x), d, dim=1)
     heads = []
-    for (pw, ph), q, k, v in zip(self.patch_sizes, queries, keys, values):
-      q, k, v = (self._tokens(a, t, pw, ph) for a in (q, k, v))
+    for (pw, ph), q, k, v in zip(self.patch_sizes, queries_, keys, values):
+      q = self._tokens(q, tq, pw, ph)
+      k, v = (self._tokens(a, t, pw, ph) for a in (k, v))
       scores = torch.matmul(q, k.transpose(1, 2)) / float(d * ph * pw) ** 0.5
       if self.mask_mode == "hole":
         hole = self._key_is_hole(feat_mask, t, pw, ph)
         exclude = hole & ~hole.all(dim=1, keepdim=True)  # all holes: plain attention instead of 0/0
         scores = scores.masked_fill(exclude.unsqueeze(1), float("-inf"))
       weights = torch.softmax(scores, dim=-1)
-      heads.append(self._untokens(torch.matmul(weights, v), t, d, h, w, pw, ph))
+      heads.append(self._untokens(torch.matmul(weights, v), tq, d, h, w, pw, ph))
     return self.output_linear(torch.cat(heads, dim=1))
 
 
@@ -120,8 +131,13 @@ class TransformerBlock(nn.Module):
     self.attention = MultiHeadPatchAttention(channels, patch_sizes, mask_mode)
     self.feed_forward = FeedForward(channels)
 
-  def forward(self, x: torch.Tensor, feat_mask: torch.Tensor, t: int) -> torch.Tensor:
-    x = x + self.attention(x, feat_mask, t)
+  def forward(self, x: torch.Tensor, feat_mask: torch.Tensor, t: int,
+              queries: torch.Tensor | None = None) -> torch.Tensor:
+    """With `queries` (frame indices), the output of those frames only (see the attention)."""
+    attended = self.attention(x, feat_mask, t, queries)
+    if queries is not None:
+      x = x.reshape(-1, t, *x.shape[1:]).index_select(1, queries).reshape(attended.shape)
+    x = x + attended
     return x + self.feed_forward(x)
 
 
@@ -179,22 +195,81 @@ class TorchGenerator(nn.Module):
     Returns:
       The output (B, T, 3, H, W) before compositing: tanh, or prior + correction (residual).
     """
-    _, t, _, h, w = masked_frames.shape
-    x = masked_frames.reshape(-1, 3, h, w)
-    m = masks.reshape(-1, 1, h, w)
+    b, t, _, h, w = masked_frames.shape
+    flat = lambda a: None if a is None else a.reshape(b * t, -1, h, w)
+    feats = self.encode(flat(masked_frames), flat(masks), flat(prior), flat(unseen))
+    feats = self.transform(feats, flat(masks), t)
+    return self.decode(feats, t, prior)
+
+  def encode(self, masked_frames: torch.Tensor, masks: torch.Tensor,
+             prior: torch.Tensor | None = None, unseen: torch.Tensor | None = None
+             ) -> torch.Tensor:
+    """Frames one by one: (N, 3, H, W), (N, 1, H, W) [, (N, 3, H, W), (N, 1, H, W)] -> features
+    (N, C, H/4, W/4)."""
+    x = masked_frames
     if self.encoder_input == "rgb+mask":
-      x = torch.cat([x, m], dim=1)
+      x = torch.cat([x, masks], dim=1)
     if self.uses_prior:
       if prior is None or unseen is None:
         raise ValueError("this generator refines a prior: pass `prior` and `unseen`")
-      x = torch.cat([x, prior.reshape(-1, 3, h, w), unseen.reshape(-1, 1, h, w)], dim=1)
-    feats = self.encoder(x)
+      x = torch.cat([x, prior, unseen], dim=1)
+    return self.encoder(x)
+
+  def transform(self, feats: torch.Tensor, masks: torch.Tensor, t: int,
+                outputs: torch.Tensor | None = None) -> torch.Tensor:
+    """The attention blocks on (B*T, C, h, w) features of clips of t frames; masks (B*T, 1, H, W).
+
+    With `outputs` (int64 (K,) frame indices) the last block computes those frames only and the
+    result is (B*K, C, h, w).
+    """
+    h, w = masks.shape[-2:]
     # Nearest 1/4: feature pixel (i, j) takes mask pixel (4i, 4j).
-    feat_mask = F.interpolate(m, size=(h // FEATURE_STRIDE, w // FEATURE_STRIDE), mode="nearest")
-    for block in self.transformer:
-      feats = block(feats, feat_mask, t)
-    out = self.decoder(feats).reshape(-1, t, 3, h, w)
+    feat_mask = F.interpolate(masks, size=(h // FEATURE_STRIDE, w // FEATURE_STRIDE), mode="nearest")
+    for i, block in enumerate(self.transformer):
+      feats = block(feats, feat_mask, t, outputs if i == len(self.transformer) - 1 else None)
+    return feats
+
+  def decode(self, feats: torch.Tensor, k: int, prior: torch.Tensor | None = None
+             ) -> torch.Tensor:
+    """(B*K, C, h, w) features of clips of k frames -> (B, K, 3, H, W): tanh, or (residual)
+    `prior` (B, K, 3, H, W) + the correction."""
+    out = self.decoder(feats)
+    out = out.reshape(-1, k, *out.shape[1:])
     return prior + out if self.residual else torch.tanh(out)
+
+
+class TorchEncoderStage(nn.Module):
+  """The generator's encoder as a graph of its own: frames one by one (N, C, H, W) -> features."""
+
+  def __init__(self, generator: TorchGenerator):
+    super().__init__()
+    self.generator = generator
+
+  def forward(self, masked_frames: torch.Tensor, masks: torch.Tensor,
+              prior: torch.Tensor | None = None, unseen: torch.Tensor | None = None
+              ) -> torch.Tensor:
+    return self.generator.encode(masked_frames, masks, prior, unseen)
+
+
+class TorchWindowStage(nn.Module):
+  """The generator after its encoder, on a window of encoded frames, computing only some slots
+  (the last block's queries and feed-forward, and the decoder, on those slots only).
+
+  forward: feats (B, T, C, h, w) from `TorchEncoderStage`, masks (B, T, 1, H, W), decode int64
+  (K,) the slots to decode, and with a residual prior the prior of those slots (B, K, 3, H, W)
+  -> (B, K, 3, H, W), equal to `TorchGenerator.forward`'s slots `decode`.
+  """
+
+  def __init__(self, generator: TorchGenerator):
+    super().__init__()
+    self.generator = generator
+
+  def forward(self, feats: torch.Tensor, masks: torch.Tensor, decode: torch.Tensor,
+              prior: torch.Tensor | None = None) -> torch.Tensor:
+    b, t = feats.shape[:2]
+    x = self.generator.transform(feats.reshape(b * t, *feats.shape[2:]),
+                                 masks.reshape(b * t, *masks.shape[2:]), t, decode)
+    return self.generator.decode(x, decode.shape[0], prior)
 
 
 class TorchTPatchGAN(nn.Module):

@@ -47,12 +47,12 @@ def attend(q: jax.Array, k: jax.Array, v: jax.Array, key_is_hole: jax.Array | No
   """Scaled dot-product attention over tokens.
 
   Args:
-    q, k, v: (B, L, D).
+    q: (B, Lq, D) queries; k, v: (B, L, D).
     key_is_hole: (B, L) bool, or None for unmasked attention. Hole keys get exactly zero
       weight; a clip whose keys are all holes falls back to unmasked attention instead of 0/0.
 
   Returns:
-    (output (B, L, D) in q's dtype, weights (B, L, L) float32).
+    (output (B, Lq, D) in q's dtype, weights (B, Lq, L) float32).
   """
   scores = jnp.einsum("bqd,bkd->bqk", q, k) / jnp.sqrt(jnp.asarray(q.shape[-1], q.dtype))
   scores = scores.astype(jnp.float32)  # softmax in float32 whatever the compute dtype
@@ -84,9 +84,14 @@ class PatchAttention(nn.Module):
   winograd: bool = False
 
   @nn.compact
-  def __call__(self, x: jax.Array, mask: jax.Array) -> jax.Array:
-    """x: (B, T, h, w, C) features; mask: (B, T, h, w) at feature resolution, 1 = hole."""
+  def __call__(self, x: jax.Array, mask: jax.Array, queries: int | None = None) -> jax.Array:
+    """x: (B, T, h, w, C) features; mask: (B, T, h, w) at feature resolution, 1 = hole.
+
+    With `queries`, only the first `queries` frames attend (every frame is still a key): the
+    output is (B, queries, h, w, C), those frames' rows of the full output.
+    """
     b, t, h, w, c = x.shape
+    tq = t if queries is None else queries
     names = ("query_embedding", "key_embedding", "value_embedding")
     if self.impl == "reference":
       qkv = jnp.stack([nn.Conv(self.channels, (1, 1), dtype=self.dtype, param_dtype=jnp.float32,
@@ -104,15 +109,17 @@ class PatchAttention(nn.Module):
     outs = []
     for j, (pw, ph) in enumerate(self.patch_sizes):
       holes = hole_tokens(mask, pw, ph) if self.mask_mode == "hole" else None
-      q, k, v = patchify(qkv[..., j * d:(j + 1) * d], pw, ph)
+      head = qkv[..., j * d:(j + 1) * d]
+      k, v = patchify(head[1:], pw, ph)
+      q = patchify(head[0, :, :tq], pw, ph)  # tokens are frame-major: the first tq frames'
       out, weights = attend(q, k, v, holes)
       # Visualisation (paper Fig. 4): `apply(..., mutable=['intermediates'])` collects these.
       self.sow("intermediates", f"attention_head{j}", weights)
-      outs.append(unpatchify(out, t, h, w, pw, ph))
-    y = jnp.concatenate(outs, axis=-1).reshape(b * t, h, w, self.channels)
+      outs.append(unpatchify(out, tq, h, w, pw, ph))
+    y = jnp.concatenate(outs, axis=-1).reshape(b * tq, h, w, self.channels)
     y = leaky_relu(conv3x3(self.channels, "output_linear", self.dtype, self.impl,
                            winograd=self.winograd)(y))
-    return y.reshape(b, t, h, w, self.channels)
+    return y.reshape(b, tq, h, w, self.channels)
 
 
 class FeedForward(nn.Module):
@@ -143,9 +150,12 @@ class TransformerBlock(nn.Module):
   winograd: bool = False
 
   @nn.compact
-  def __call__(self, x: jax.Array, mask: jax.Array) -> jax.Array:
-    x = x + PatchAttention(self.channels, self.patch_sizes, self.mask_mode, self.dtype,
-                           self.impl, self.winograd, name="attention")(x, mask)
+  def __call__(self, x: jax.Array, mask: jax.Array, queries: int | None = None) -> jax.Array:
+    """With `queries`, the first `queries` frames' output only (`PatchAttention`): what the
+    last block of a window needs when only those frames are decoded."""
+    attended = PatchAttention(self.channels, self.patch_sizes, self.mask_mode, self.dtype,
+                              self.impl, self.winograd, name="attention")(x, mask, queries)
+    x = x[:, :attended.shape[1]] + attended
     x = x + FeedForward(self.channels, self.dtype, self.impl, self.winograd,
                         name="feed_forward")(x)
     return x

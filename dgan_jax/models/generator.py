@@ -138,7 +138,8 @@ class Generator(nn.Module):
 
   def setup(self):
     self.encoder = Encoder(self.channels, self.dtype, self.conv_width, self.impl, self.winograd)
-    block = nn.remat(TransformerBlock) if self.remat else TransformerBlock
+    # `queries` (argument 3, counting self) is a Python int: static under remat.
+    block = nn.remat(TransformerBlock, static_argnums=(3,)) if self.remat else TransformerBlock
     self.transformer = [block(self.channels, tuple(self.patch_sizes), self.mask_mode, self.dtype,
                               self.impl, self.winograd) for _ in range(self.blocks)]
     self.decoder = Decoder(self.dtype, residual=self.uses_prior and self.residual,
@@ -175,11 +176,16 @@ class Generator(nn.Module):
     feats = self.encoder(x)
     return feats.reshape(b, t, *feats.shape[1:])
 
-  def transform(self, feats: jax.Array, masks: jax.Array) -> jax.Array:
-    """Runs the attention blocks on features; masks at input resolution (nearest 1/4 inside)."""
+  def transform(self, feats: jax.Array, masks: jax.Array, outputs: int | None = None) -> jax.Array:
+    """Runs the attention blocks on features; masks at input resolution (nearest 1/4 inside).
+
+    With `outputs`, the features of the first `outputs` frames only (B, outputs, ...): the last
+    block computes just their queries and feed-forward (every frame stays a key), which is all
+    a window whose other slots are not decoded needs (the online ring, offline reference frames).
+    """
     feat_mask = masks[:, :, ::FEATURE_STRIDE, ::FEATURE_STRIDE, 0].astype(jnp.float32)
-    for block in self.transformer:
-      feats = block(feats, feat_mask)
+    for i, block in enumerate(self.transformer):
+      feats = block(feats, feat_mask, outputs if i == len(self.transformer) - 1 else None)
     return feats
 
   def decode(self, feats: jax.Array, prior: jax.Array | None = None) -> jax.Array:

@@ -1,12 +1,14 @@
 """The refine stage on onnxruntime: the exported generator graph instead of the jitted stages.
 
 `dgan remove --backend onnx` runs the same pipeline (read, masks, propagation, letterbox,
-compositing, the same windows) with the model's windows on onnxruntime. The graph is the whole
-generator (`dgan_jax.export.onnx_export`: masked frames, masks and, with a prior, the prior
-frames and unseen masks in; the prediction out; B and T dynamic), so every window re-encodes its
-frames (the JAX stages encode each frame once) and needs no padding (T is dynamic).
+compositing, the same windows) with the model's windows on onnxruntime, staged as the JAX
+backend is: the generator exported as two graphs (`onnx_export.export_onnx_stages`), an encoder
+run once per frame and a window graph (attention blocks, then the decoder on only the slots a
+window outputs), so a frame in many windows is encoded once and the slots nobody uses (the
+online ring's older frames, offline reference frames) are never decoded. No padding: every
+dimension is dynamic.
 
-The exported file is kept in the user cache (`$DGAN_JAX_CACHE/onnx`, default
+The exported files are kept in the user cache (`$DGAN_JAX_CACHE/onnx`, default
 `~/.cache/dgan_jax/onnx`), named by a hash of the model config and weights, so only the first
 run with a model pays the export (it needs the `export` extra: PyTorch).
 
@@ -66,23 +68,37 @@ def model_digest(config: ml_collections.ConfigDict, params: dict) -> str:
 
 
 def exported_model(config: ml_collections.ConfigDict, params: dict) -> str:
-  """The path of the model's ONNX graph in the cache, exported there first if missing."""
+  """The path of the model's whole-generator ONNX graph in the cache, exported there first if
+  missing (`export_onnx`; the benchmarks' plain onnxruntime forward)."""
   path = os.path.join(cache_dir(), f"generator-{model_digest(config, params)}.onnx")
   if not os.path.isfile(path):
     _require("torch", "exporting this model (once; then it is cached)")
     from dgan_jax.export.onnx_export import export_onnx
-    os.makedirs(os.path.dirname(path), exist_ok=True)
     export_onnx(config, params, path)
   return path
 
 
+def exported_stages(config: ml_collections.ConfigDict, params: dict) -> tuple[str, str]:
+  """The paths (encoder, window) of the model's staged ONNX graphs in the cache, exported there
+  first if missing (`export_onnx_stages`)."""
+  stem = os.path.join(cache_dir(), f"generator-{model_digest(config, params)}")
+  paths = (f"{stem}-encoder.onnx", f"{stem}-window.onnx")
+  if not all(os.path.isfile(p) for p in paths):
+    _require("torch", "exporting this model (once; then it is cached)")
+    from dgan_jax.export.onnx_export import export_onnx_stages
+    export_onnx_stages(config, params, *paths)
+  return paths
+
+
 @dataclasses.dataclass
 class OnnxEncoded:
-  """One frame's graph inputs, channels first (C, H, W) each, float32."""
-  inputs: dict[str, np.ndarray]
+  """One frame's features and what a window needs of it beside them, channels first, float32."""
+  feats: np.ndarray  # (C, H/4, W/4)
+  mask: np.ndarray  # (1, H, W)
+  prior: np.ndarray | None  # (3, H, W) for a residual prior model, else None
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=8)
 def _session(path: str, spin: bool):
   """One onnxruntime session per graph file and spin setting in a process (`auto`'s measurement
   and the run, or many clips of an evaluation, share it)."""
@@ -93,17 +109,21 @@ def _session(path: str, spin: bool):
   return onnxruntime.InferenceSession(path, options, providers=["CPUExecutionProvider"])
 
 
+def _channels_first(image: np.ndarray) -> np.ndarray:
+  return np.ascontiguousarray(image.transpose(2, 0, 1), np.float32)
+
+
 class OnnxGenerator:
-  """`refine.StagedGenerator`'s interface (encode, predict) on an onnxruntime session.
+  """`refine.StagedGenerator`'s interface (encode, predict) on onnxruntime sessions.
 
   Args:
     config: the model config.
     variables: checkpoint variables ({'generator': ...}) or the generator's own.
-    timer: accumulates 'compile' (the export, the session and each window length's first run,
+    timer: accumulates 'compile' (the export, the sessions and each call shape's first run,
       where onnxruntime plans its memory) and 'refine'.
-    path: an exported graph to use instead of the cached export.
-    warm_up: the window lengths of the calls to come: each runs once on an all-hole window at
-      the first `predict` ('compile'), so that every window of the clip counts as 'refine'.
+    paths: exported stage graphs (encoder, window) to use instead of the cached export.
+    warm_up: (window size, outputs) of the calls to come: each runs once on an all-hole window
+      at the first `encode` ('compile'), so that every window of the clip counts as 'refine'.
     spin: whether onnxruntime's idle workers spin-wait for the next op (its default). Online,
       the stages before the model run on other threads meanwhile and spinning workers would
       take their cores: `dgan remove --online --masks auto --backend onnx` at 256x256 measured
@@ -111,58 +131,74 @@ class OnnxGenerator:
   """
 
   def __init__(self, config: ml_collections.ConfigDict, variables: dict,
-               timer: StageTimer | None = None, path: str | None = None,
-               warm_up: Iterable[int] = (), spin: bool = True):
+               timer: StageTimer | None = None, paths: tuple[str, str] | None = None,
+               warm_up: Iterable[tuple[int, int]] = (), spin: bool = True):
     _require("onnxruntime", "running the graph")
-    from dgan_jax.export.onnx_export import input_names
+    from dgan_jax.export.onnx_export import input_names, window_input_names
     self.timer = timer or StageTimer()
     self.uses_prior = config.model.prior == "propagation"
-    self.names = input_names(config)
+    self.encoder_names = input_names(config)
+    self.residual = "prior" in window_input_names(config)
     self.size = (config.model.height, config.model.width)
     with self.timer.stage("compile"):
-      path = path or exported_model(config, generator_variables(variables)["params"])
-      self.session = _session(path, spin)
+      paths = paths or exported_stages(config, generator_variables(variables)["params"])
+      self.encoder, self.window = (_session(p, spin) for p in paths)
     self._seen: set = set()
     self._warm_up = sorted(set(warm_up))
 
-  def call_shape(self, size: int, outputs: int) -> int:
-    """What a call of `size` frames is computed at: its length (T is dynamic, nothing padded)."""
-    del outputs  # the graph decodes every slot
-    return size
+  def call_shape(self, size: int, outputs: int) -> tuple[int, int]:
+    """What a call is computed at: its own size and outputs (dynamic, nothing padded)."""
+    return size, outputs
 
   def encode(self, frame: PreparedFrame) -> OnnxEncoded:
-    """The frame's graph inputs (the graph encodes; nothing to run yet)."""
-    with self.timer.stage("refine"):
-      mask = frame.model_mask
-      inputs = {"masked_frames": frame.model_frame * (1.0 - mask), "masks": mask}
-      if self.uses_prior:
-        inputs.update(prior=frame.model_prior, unseen=frame.model_unseen)
-      return OnnxEncoded({k: np.ascontiguousarray(v.transpose(2, 0, 1), np.float32)
-                          for k, v in inputs.items()})
+    """The frame's features (the encoder graph on it, once)."""
+    if self._warm_up:
+      calls, self._warm_up = self._warm_up, []
+      self._run_once(calls)
+    stage = "refine" if "encode" in self._seen else "compile"
+    self._seen.add("encode")
+    with self.timer.stage(stage):
+      return self._encode_now(frame)
+
+  def _encode_now(self, frame: PreparedFrame) -> OnnxEncoded:
+    mask = frame.model_mask
+    inputs = {"masked_frames": frame.model_frame * (1.0 - mask), "masks": mask}
+    if self.uses_prior:
+      inputs.update(prior=frame.model_prior, unseen=frame.model_unseen)
+    feed = {n: _channels_first(inputs[n])[None] for n in self.encoder_names}
+    (feats,) = self.encoder.run(["feats"], feed)
+    return OnnxEncoded(feats[0], _channels_first(mask),
+                       _channels_first(frame.model_prior) if self.residual else None)
 
   def predict(self, window: Sequence[OnnxEncoded], outputs: int) -> np.ndarray:
-    """The generator on the window; float32 (outputs, H, W, 3) of its first `outputs` slots."""
+    """The window graph; float32 (outputs, H, W, 3) of the window's first `outputs` slots."""
     if self._warm_up:
-      sizes, self._warm_up = self._warm_up, []
-      self._run_once(sizes)
-    stage = "refine" if len(window) in self._seen else "compile"  # the first run plans memory
-    self._seen.add(len(window))
+      calls, self._warm_up = self._warm_up, []
+      self._run_once(calls)
+    shape = (len(window), outputs)
+    stage = "refine" if shape in self._seen else "compile"  # the first run plans memory
+    self._seen.add(shape)
     with self.timer.stage(stage):
       return self._run(window, outputs)
 
   def _run(self, window: Sequence[OnnxEncoded], outputs: int) -> np.ndarray:
-    feed = {n: np.stack([w.inputs[n] for w in window])[None] for n in self.names}
-    (pred,) = self.session.run(["pred"], feed)
-    return np.ascontiguousarray(pred[0, :outputs].transpose(0, 2, 3, 1))
+    feed = {"feats": np.stack([w.feats for w in window])[None],
+            "masks": np.stack([w.mask for w in window])[None],
+            "decode": np.arange(outputs, dtype=np.int64)}
+    if self.residual:
+      feed["prior"] = np.stack([w.prior for w in window[:outputs]])[None]
+    (pred,) = self.window.run(["pred"], feed)
+    return np.ascontiguousarray(pred[0].transpose(0, 2, 3, 1))
 
-  def _run_once(self, sizes: Sequence[int]) -> None:
+  def _run_once(self, calls: Sequence[tuple[int, int]]) -> None:
     h, w = self.size
     hole, zeros = np.ones((h, w, 1), np.float32), np.zeros((h, w, 3), np.float32)
-    frame = self.encode(PreparedFrame(None, zeros, hole, zeros, hole))
     with self.timer.stage("compile"):
-      for size in sizes:
-        self._run([frame] * size, 1)
-        self._seen.add(size)
+      frame = self._encode_now(PreparedFrame(None, zeros, hole, zeros, hole))
+      self._seen.add("encode")
+      for size, outputs in calls:
+        self._run([frame] * size, outputs)
+        self._seen.add((size, outputs))
 
 
 # ------------------------------------------------------------------ auto
@@ -170,6 +206,9 @@ CHOICE_MAX_AGE_S = 7 * 24 * 3600  # a measured choice older than this is measure
 # A choice measured at a 1-minute load average further than this from today's is measured
 # again: onnxruntime measured 2x faster than JAX here at load 1.6 and slower at load 6.
 CHOICE_LOAD_TOLERANCE = 1.0
+# Part of a choice's key: records measured with other graphs (the whole generator per window,
+# before the staged export) are measured again.
+GRAPHS = "encoder+window"
 
 
 def _calls_digest(calls: Sequence[tuple[int, int]], length: int) -> str:
@@ -246,7 +285,7 @@ def choose_backend(config: ml_collections.ConfigDict, variables: dict, make_jax,
   import jax
   import dgan_jax
   params = generator_variables(variables)["params"]
-  key = "|".join([model_digest(config, params), "online" if online else "offline",
+  key = "|".join([model_digest(config, params), GRAPHS, "online" if online else "offline",
                   _calls_digest(calls, length), platform.machine(), str(os.cpu_count()),
                   dgan_jax.__version__, jax.__version__, onnxruntime.__version__])
   path = os.path.join(cache_dir(), "backend_choice.json")

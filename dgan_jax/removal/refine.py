@@ -32,7 +32,8 @@ def jitted_stages(gen: Generator) -> tuple[Callable, Callable, Callable]:
   module (so evaluating many clips compiles once per shape). The prior arguments are None for
   a generator without a prior (an empty pytree to jit)."""
   return (jax.jit(lambda v, x, k, p, u: gen.apply(v, x, k, p, u, method=Generator.encode)),
-          jax.jit(lambda v, f, k: gen.apply(v, f, k, method=Generator.transform)),
+          jax.jit(lambda v, f, k, n: gen.apply(v, f, k, n, method=Generator.transform),
+                  static_argnums=3),
           jax.jit(lambda v, f, p: gen.apply(v, f, p, method=Generator.decode)))
 
 
@@ -151,9 +152,9 @@ class StagedGenerator:
         masks = np.concatenate([masks, np.ones((extra,) + masks.shape[1:], masks.dtype)])
         if priors is not None:  # decoded but never used
           priors = np.concatenate([priors, np.zeros((extra,) + priors.shape[1:], priors.dtype)])
-    out = self._transform(self.variables, feats[None], masks[None])
+    out = self._transform(self.variables, feats[None], masks[None], decoded)
     prior_slots = None if priors is None else priors[None, :decoded]
-    return np.asarray(self._decode(self.variables, out[:, :decoded], prior_slots))[0, :outputs]
+    return np.asarray(self._decode(self.variables, out, prior_slots))[0, :outputs]
 
 
 def _bucket(sizes: Sequence[int], n: int) -> int:

@@ -93,10 +93,10 @@ def make_model(config: ml_collections.ConfigDict, variables: dict, online: bool,
 def make_onnx_model(config: ml_collections.ConfigDict, variables: dict, online: bool,
                     timer: StageTimer, length: int | None = None):
   """The refine stage on onnxruntime (`onnx_refine.OnnxGenerator`), warmed up on the clip's
-  window lengths when `length` is given."""
+  calls when `length` is given."""
   from dgan_jax.removal.onnx_refine import OnnxGenerator
-  sizes = [size for size, _ in model_calls(config, online, length)] if length else ()
-  return OnnxGenerator(config, variables, timer, warm_up=sizes, spin=not online)
+  calls = model_calls(config, online, length) if length else ()
+  return OnnxGenerator(config, variables, timer, warm_up=calls, spin=not online)
 
 
 def fill_each_frame(provider, fill: Callable[[SourceFrame], np.ndarray],
