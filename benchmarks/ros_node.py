@@ -13,6 +13,7 @@ textured background with a walking box (about 12% of the view) in two phases:
 
   .venv/bin/python benchmarks/ros_node.py                       # 256x256 and 640x480, dgan
   .venv/bin/python benchmarks/ros_node.py --methods dgan,propagate --sizes 640x480
+  .venv/bin/python benchmarks/ros_node.py --backend onnx          # the model on onnxruntime
 Needs ROS 1 (`make ros`). Prints the machine load beside the table: compare rows of one run only.
 """
 
@@ -122,6 +123,8 @@ def measure(args, method: str, size: tuple[int, int], rospy, Image, port: int) -
                "mask:=/camera/mask", f"_method:={method}", f"_masks:={args.masks}"]
   if args.checkpoint:
     node_args.append(f"_checkpoint:={args.checkpoint}")
+  if method == "dgan":
+    node_args.append(f"_backend:={args.backend}")
   node = subprocess.Popen(node_args, env=env, stderr=subprocess.PIPE, text=True,
                           start_new_session=True)
   try:
@@ -153,6 +156,7 @@ def main() -> int:
   parser.add_argument("--methods", default="dgan")
   parser.add_argument("--masks", default="topic", help="topic (given masks) | motion | auto")
   parser.add_argument("--checkpoint", default=None)
+  parser.add_argument("--backend", default="jax", help="the dgan rows' ~backend: jax | onnx | auto")
   parser.add_argument("--frames", type=int, default=30)
   parser.add_argument("--skip", type=int, default=8, help="frames of online warm-up not timed")
   args = parser.parse_args()

@@ -67,3 +67,44 @@ def test_depth_zero_and_complete_keep_the_measured_depth_outside():
 def test_unknown_depth_mode():
   with pytest.raises(ValueError, match="zero, complete"):
     DepthHandler("fill")
+
+
+@pytest.mark.parametrize("backend", ["jax", "onnx"])
+def test_model_removal_over_a_live_stream_starts(backend):
+  """A live stream has no length (`StreamFrames` reports sys.maxsize): the model's windows are
+  not planned call by call for it (that never finished: the node's default method hung before its
+  first frame). Frames come out in order, the input kept outside the mask."""
+  import threading
+  if backend == "onnx":
+    pytest.importorskip("onnxruntime")
+    pytest.importorskip("torch")
+  from dgan_jax.ros.streams import removed_outputs
+  from removal_helpers import clip, init_generator, prior_config
+  config = prior_config("inference.online_ring=2")
+  variables = init_generator(config)
+  rgb, masks = clip(6, seed=4)
+  stream = StreamFrames(iter([StreamFrame(i, None, f) for i, f in enumerate(rgb)]), keep=2)
+
+  class Masks:
+    def mask(self, i, _):
+      return masks[i]
+
+    def release(self, i):
+      pass
+
+  got = []
+  def consume():
+    outputs = removed_outputs(config, variables, stream, Masks(), method="dgan", online=True,
+                              backend=backend)
+    for out in outputs:
+      got.append(out)
+      if len(got) == len(rgb):
+        return
+  worker = threading.Thread(target=consume, daemon=True)
+  worker.start()
+  worker.join(timeout=300)
+  assert not worker.is_alive(), f"no output after 300 s ({len(got)} frames)"
+  assert [o.source.stamp_ns for o in got] == list(range(len(rgb)))
+  for o, frame in zip(got, rgb):
+    np.testing.assert_array_equal(o.static[~o.mask], frame[~o.mask])
+    assert (o.static[o.mask] != frame[o.mask]).any()

@@ -99,13 +99,18 @@ class OnnxEncoded:
 
 
 @functools.lru_cache(maxsize=8)
-def _session(path: str, spin: bool):
-  """One onnxruntime session per graph file and spin setting in a process (`auto`'s measurement
-  and the run, or many clips of an evaluation, share it)."""
+def _session(path: str):
+  """One onnxruntime session per graph file in a process (`auto`'s measurement and the run, or
+  many clips of an evaluation, share it).
+
+  Its idle workers do not spin-wait for the next op (onnxruntime's default is to spin): the
+  encoder and window sessions take turns, and a spinning pool of one takes the cores the other
+  runs on (2 encodes + one 7-slot window here: 62 ms spinning, 40 ms not); online, the stages
+  before the model also run on other threads meanwhile.
+  """
   onnxruntime = _require("onnxruntime", "running the graph")
   options = onnxruntime.SessionOptions()
-  if not spin:
-    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+  options.add_session_config_entry("session.intra_op.allow_spinning", "0")
   return onnxruntime.InferenceSession(path, options, providers=["CPUExecutionProvider"])
 
 
@@ -124,15 +129,11 @@ class OnnxGenerator:
     paths: exported stage graphs (encoder, window) to use instead of the cached export.
     warm_up: (window size, outputs) of the calls to come: each runs once on an all-hole window
       at the first `encode` ('compile'), so that every window of the clip counts as 'refine'.
-    spin: whether onnxruntime's idle workers spin-wait for the next op (its default). Online,
-      the stages before the model run on other threads meanwhile and spinning workers would
-      take their cores: `dgan remove --online --masks auto --backend onnx` at 256x256 measured
-      7.2 frames/s spinning, 8.6 not.
   """
 
   def __init__(self, config: ml_collections.ConfigDict, variables: dict,
                timer: StageTimer | None = None, paths: tuple[str, str] | None = None,
-               warm_up: Iterable[tuple[int, int]] = (), spin: bool = True):
+               warm_up: Iterable[tuple[int, int]] = ()):
     _require("onnxruntime", "running the graph")
     from dgan_jax.export.onnx_export import input_names, window_input_names
     self.timer = timer or StageTimer()
@@ -142,7 +143,7 @@ class OnnxGenerator:
     self.size = (config.model.height, config.model.width)
     with self.timer.stage("compile"):
       paths = paths or exported_stages(config, generator_variables(variables)["params"])
-      self.encoder, self.window = (_session(p, spin) for p in paths)
+      self.encoder, self.window = (_session(p) for p in paths)
     self._seen: set = set()
     self._warm_up = sorted(set(warm_up))
 

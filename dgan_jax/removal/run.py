@@ -58,6 +58,19 @@ def frame_provider(config: ml_collections.ConfigDict, frames, masks, *, prior: b
   return CausalPropagation(read_ahead(source) if read_ahead else source, propagation, timer)
 
 
+# Clips longer than this are not planned call by call (bucket sizes, warm-up calls, the backend
+# measurement): a live stream (`ros.streams.StreamFrames` without a length) reports sys.maxsize
+# frames. Unplanned, windows are padded to the steady-state shape (online that is every window
+# after the first few frames).
+MAX_PLANNED_FRAMES = 1_000_000
+
+
+def planned_length(provider) -> int | None:
+  """The provider's frames when they can be planned for, else None (a live stream)."""
+  length = len(provider)
+  return length if length <= MAX_PLANNED_FRAMES else None
+
+
 def model_calls(config: ml_collections.ConfigDict, online: bool,
                 length: int) -> list[tuple[int, int]]:
   """(window size, outputs) of every model call the offline or online driver makes on a clip."""
@@ -96,7 +109,7 @@ def make_onnx_model(config: ml_collections.ConfigDict, variables: dict, online: 
   calls when `length` is given."""
   from dgan_jax.removal.onnx_refine import OnnxGenerator
   calls = model_calls(config, online, length) if length else ()
-  return OnnxGenerator(config, variables, timer, warm_up=calls, spin=not online)
+  return OnnxGenerator(config, variables, timer, warm_up=calls)
 
 
 def fill_each_frame(provider, fill: Callable[[SourceFrame], np.ndarray],
@@ -172,7 +185,7 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
   elif method == "propagate":
     out, warmup = fill_each_frame(provider, lambda f: f.prior, timer), 1
   else:
-    backend = resolve_backend(config, variables, backend, online, len(provider), timer)
+    backend = resolve_backend(config, variables, backend, online, planned_length(provider), timer)
     out, warmup, started = _run_model(config, variables, provider, prior, online, timer, bucketed,
                                       read_ahead if pipelined else None, backend)
     if threads:
@@ -219,7 +232,7 @@ def _run_model(config, variables, provider, prior: bool, online: bool, timer: St
   m, inf = config.model, config.inference
   check_input_size((m.height, m.width), tuple(tuple(p) for p in m.patch_sizes))
   reader = FrameReader(provider, (m.height, m.width), prior, timer)
-  length = len(provider) if bucketed else None
+  length = planned_length(provider) if bucketed else None
   if backend == "onnx":
     model = make_onnx_model(config, variables, online, timer, length)
   else:

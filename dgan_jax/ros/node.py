@@ -17,7 +17,9 @@ with a one-line error naming the topic (status 2).
 Private parameters: ~checkpoint (default: the shipped model), ~method (dgan | propagate |
 telea), ~masks (auto | person | motion | topic), ~size (model WIDTHxHEIGHT), ~dilate,
 ~depth (bool), ~depth_mode (zero | complete), ~queue_size (1), ~pair_tolerance (0.02 s),
-~master_check (seconds between checks that roscore is there, 1.0).
+~master_check (seconds between checks that roscore is there, 1.0), ~backend (jax | onnx |
+auto: where the model runs, `dgan remove --backend`; auto is measured once at start-up),
+~prefetch (0 | 1 | 2: read-ahead threads, `dgan remove --prefetch`; 1).
 """
 
 from __future__ import annotations
@@ -107,11 +109,13 @@ def parse_params(get_param) -> dict:
        "dilate": get_param("~dilate", -1), "depth": bool(get_param("~depth", False)),
        "depth_mode": get_param("~depth_mode", "zero"), "queue_size": int(get_param("~queue_size", 1)),
        "pair_tolerance": float(get_param("~pair_tolerance", 0.02)),
-       "master_check": float(get_param("~master_check", 1.0))}
-  from dgan_jax.removal.run import METHODS
-  for name, choices in (("method", METHODS), ("masks", MASK_SOURCES), ("depth_mode", DEPTH_MODES)):
+       "master_check": float(get_param("~master_check", 1.0)),
+       "backend": get_param("~backend", "jax"), "prefetch": int(get_param("~prefetch", 1))}
+  from dgan_jax.removal.run import BACKENDS, METHODS
+  for name, choices in (("method", METHODS), ("masks", MASK_SOURCES), ("depth_mode", DEPTH_MODES),
+                        ("backend", BACKENDS), ("prefetch", (0, 1, 2))):
     if p[name] not in choices:
-      raise InputError(f"~{name} {p[name]!r}: one of {', '.join(choices)}")
+      raise InputError(f"~{name} {p[name]!r}: one of {', '.join(map(str, choices))}")
   p["dilate"] = None if int(p["dilate"]) < 0 else int(p["dilate"])
   if p["size"] is not None:
     from dgan_jax.config import parse_size
@@ -119,7 +123,7 @@ def parse_params(get_param) -> dict:
   return p
 
 
-def warm_up(config, variables, method: str) -> float:
+def warm_up(config, variables, method: str, backend: str = "jax") -> float:
   """Runs the online pipeline once on blank frames at the model size until its window is full,
   so that every jitted stage and window shape (cached per generator, `refine.jitted_stages`) is
   compiled before the first camera frame. Returns the seconds it took."""
@@ -136,7 +140,7 @@ def warm_up(config, variables, method: str) -> float:
     masks = np.zeros((n, h, w), bool)
     masks[:, h // 4:h // 2, w // 4:w // 2] = True
     for _ in run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks), method=method,
-                         online=True):
+                         online=True, backend=backend):
       pass
   return time.perf_counter() - start
 
@@ -249,7 +253,8 @@ class RemovalNode:
     threading.Thread(target=self.watch_master, daemon=True).start()
     outputs = removed_outputs(self.config, self.variables, self.frames, self.mask_source,
                               method=self.params["method"], online=True,
-                              depth_mode=self.params["depth_mode"])
+                              depth_mode=self.params["depth_mode"],
+                              backend=self.params["backend"], prefetch=self.params["prefetch"])
     try:
       for out in outputs:
         self.publish(out)
@@ -295,9 +300,13 @@ def main(config_args=()) -> int:
   params = parse_params(rospy.get_param)
   config, variables = resolve_model(params["method"], params["checkpoint"], config_args,
                                     params["size"], params["dilate"])
-  seconds = warm_up(config, variables, params["method"])
+  if params["method"] == "dgan":  # 'auto': measured once, here (a live stream's calls: 12 frames')
+    from dgan_jax.removal.run import resolve_backend
+    params["backend"] = resolve_backend(config, variables, params["backend"], online=True)
+  seconds = warm_up(config, variables, params["method"], params["backend"])
   node = RemovalNode(rospy, params, config, variables)
-  print(f"dgan ros: ready ({params['method']}, masks {params['masks']}, model "
+  print(f"dgan ros: ready ({params['method']}, backend {params['backend']}, masks "
+        f"{params['masks']}, model "
         f"{config.model.width}x{config.model.height}, compiled in {seconds:.1f} s); "
         f"{node.topics['colour']} -> {OUT_COLOR}", file=sys.stderr, flush=True)
   status = node.run()

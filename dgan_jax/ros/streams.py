@@ -230,11 +230,12 @@ class DepthHandler:
 
 def removed_outputs(config, variables, frames: StreamFrames, masks, *, method: str, online: bool,
                     depth_mode: str = "zero", timer=None, stats=None,
-                    propagation=None) -> Iterator[RemovedFrame]:
+                    propagation=None, backend: str = "jax",
+                    prefetch: int = 1) -> Iterator[RemovedFrame]:
   """The removal pipeline over a stream: each frame's outputs, in order.
 
   Args:
-    config, variables, method, online, timer, stats, propagation: see
+    config, variables, method, online, timer, stats, propagation, backend, prefetch: see
       `dgan_jax.removal.run.run_removal`.
     frames: the stream.
     masks: a mask source (`StreamMasks`, `SegmenterMasks`, ...).
@@ -244,7 +245,8 @@ def removed_outputs(config, variables, frames: StreamFrames, masks, *, method: s
   recorded = RecordedMasks(masks, config.inference.dilate)
   depth = DepthHandler(depth_mode)
   for index, static in run_removal(config, variables, frames, recorded, method=method,
-                                   online=online, timer=timer, stats=stats, propagation=propagation):
+                                   online=online, timer=timer, stats=stats, propagation=propagation,
+                                   backend=backend, prefetch=prefetch):
     source, mask = frames.take(index), recorded.dilated.pop(index)
     out = RemovedFrame(source, static, mask)
     if source.depth is not None:
