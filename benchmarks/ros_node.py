@@ -156,7 +156,7 @@ def main() -> int:
   parser.add_argument("--methods", default="dgan")
   parser.add_argument("--masks", default="topic", help="topic (given masks) | motion | auto")
   parser.add_argument("--checkpoint", default=None)
-  parser.add_argument("--backend", default="jax", help="the dgan rows' ~backend: jax | onnx | auto")
+  parser.add_argument("--backend", default="auto", help="the dgan rows' ~backend: auto | jax | onnx")
   parser.add_argument("--frames", type=int, default=30)
   parser.add_argument("--skip", type=int, default=8, help="frames of online warm-up not timed")
   args = parser.parse_args()

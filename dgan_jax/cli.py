@@ -264,10 +264,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
   p.add_argument("--online", action="store_true", help="causal mode: frame t uses frames <= t")
   p.add_argument("--size", default=None, help="model WIDTHxHEIGHT (default: the config's)")
   p.add_argument("--dilate", type=int, default=None, help="mask dilation iterations")
-  p.add_argument("--backend", choices=("jax", "onnx", "auto"), default="jax",
-                 help="where the model runs: jax, onnxruntime on the exported graph (needs the "
-                 "export extra once per model), or auto: the faster on this clip's window shapes, measured "
-                 "(cached per model and shapes; measured again after a week or a new version)")
+  p.add_argument("--backend", choices=("jax", "onnx", "auto"), default="auto",
+                 help="where the model runs: jax, onnxruntime on the exported stage graphs (needs "
+                 "the export extra once per model), or auto (default): the faster on this clip's "
+                 "window shapes, measured (cached per model and shapes; measured again after a "
+                 "week, at another load or with a new version); jax without the export extra")
   p.add_argument("--prefetch", type=int, choices=(0, 1, 2), default=1,
                  help="online dgan: 0 no read-ahead; 1 the stages before the model one frame "
                  "ahead on a second thread; 2 also the segmenter on a third (faster with a free "

@@ -290,11 +290,12 @@ def bag_masks(name: str, frames: StreamFrames, mask_topic: str | None):
 def remove_bag(config, variables, bag: str, out: str, color_topic: str, *,
                depth_topic: str | None = None, mask_topic: str | None = None, masks: str = "auto",
                method: str = "dgan", online: bool = False, depth_mode: str = "zero",
-               progress: bool = True, propagation=None) -> dict:
+               progress: bool = True, propagation=None, backend: str = "jax") -> dict:
   """Removes the dynamic objects of a bag's colour topic and writes a new bag (never half).
 
   Args:
-    config, variables, method, online, propagation: see `dgan_jax.removal.run.run_removal`.
+    config, variables, method, online, propagation, backend: see
+      `dgan_jax.removal.run.run_removal`.
     bag: the input, a ROS 1 .bag file or a ROS 2 bag folder; `out` is of the same kind.
     color_topic, depth_topic, mask_topic: see `read_frames`.
     masks: one of `options.MASK_SOURCES` ('topic': the mask topic's messages).
@@ -322,7 +323,7 @@ def remove_bag(config, variables, bag: str, out: str, color_topic: str, *,
                                       on_message=writer.copy), length, keep=stream_keep(config))
     outputs = removed_outputs(config, variables, frames, bag_masks(masks, frames, mask_topic),
                               method=method, online=online, depth_mode=depth_mode, timer=timer,
-                              propagation=propagation)
+                              propagation=propagation, backend=backend)
     for frame in tqdm(outputs, total=length, desc=f"remove {method} (bag)", unit="frame",
                       disable=not progress):
       with timer.stage("write"):

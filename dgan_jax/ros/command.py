@@ -48,7 +48,8 @@ def remove_bag_cli(args, config_args: Sequence[str]) -> dict:
   config, variables = resolve_model(args.method, args.checkpoint, config_args, args.size, args.dilate)
   result = remove_bag(config, variables, args.bag, args.out, args.topic,
                       depth_topic=args.depth_topic, mask_topic=args.mask_topic, masks=args.masks,
-                      method=args.method, online=args.online, depth_mode=args.depth_mode)
+                      method=args.method, online=args.online, depth_mode=args.depth_mode,
+                      backend=getattr(args, "backend", "jax"))
   print(f"wrote {result['out']}: every input message, and {result['frames']} frames "
         f"({result['with_depth']} with depth) on {', '.join(result['topics'])} (method {args.method})")
   print(result["stage_table"])

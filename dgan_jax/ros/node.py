@@ -17,8 +17,8 @@ with a one-line error naming the topic (status 2).
 Private parameters: ~checkpoint (default: the shipped model), ~method (dgan | propagate |
 telea), ~masks (auto | person | motion | topic), ~size (model WIDTHxHEIGHT), ~dilate,
 ~depth (bool), ~depth_mode (zero | complete), ~queue_size (1), ~pair_tolerance (0.02 s),
-~master_check (seconds between checks that roscore is there, 1.0), ~backend (jax | onnx |
-auto: where the model runs, `dgan remove --backend`; auto is measured once at start-up),
+~master_check (seconds between checks that roscore is there, 1.0), ~backend (auto | jax |
+onnx: where the model runs, `dgan remove --backend`; auto is measured once at start-up),
 ~prefetch (0 | 1 | 2: read-ahead threads, `dgan remove --prefetch`; 1).
 """
 
@@ -110,7 +110,7 @@ def parse_params(get_param) -> dict:
        "depth_mode": get_param("~depth_mode", "zero"), "queue_size": int(get_param("~queue_size", 1)),
        "pair_tolerance": float(get_param("~pair_tolerance", 0.02)),
        "master_check": float(get_param("~master_check", 1.0)),
-       "backend": get_param("~backend", "jax"), "prefetch": int(get_param("~prefetch", 1))}
+       "backend": get_param("~backend", "auto"), "prefetch": int(get_param("~prefetch", 1))}
   from dgan_jax.removal.run import BACKENDS, METHODS
   for name, choices in (("method", METHODS), ("masks", MASK_SOURCES), ("depth_mode", DEPTH_MODES),
                         ("backend", BACKENDS), ("prefetch", (0, 1, 2))):

@@ -20,7 +20,7 @@
   <arg name="size" default="" doc="model WIDTHxHEIGHT (empty: the model's)"/>
   <arg name="depth_mode" default="zero" doc="zero | complete: the removed region's depth"/>
   <arg name="queue_size" default="1" doc="frames waiting at most; older ones are dropped"/>
-  <arg name="backend" default="jax" doc="jax | onnx | auto: where the model runs"/>
+  <arg name="backend" default="auto" doc="auto | jax | onnx: where the model runs"/>
   <arg name="prefetch" default="1" doc="0 | 1 | 2: read-ahead threads before the model"/>
 
   <node name="dgan_remove" pkg="dgan_jax" type="dgan_ros" output="screen" required="true">
