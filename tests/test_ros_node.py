@@ -77,10 +77,13 @@ def run_client(tmp_path, port, n_rate, *flags, timeout=60):
 
 
 @needs_ros
-def test_node_publishes_every_frame_with_its_header_and_the_background_kept(tmp_path, record_property):
+@pytest.mark.parametrize("method", [("_method:=propagate",),
+                                    ("_method:=dgan", "_backend:=jax")])  # the default method
+def test_node_publishes_every_frame_with_its_header_and_the_background_kept(tmp_path, method,
+                                                                           record_property):
   n = 15
   core, port = h.start_roscore(str(tmp_path))
-  node = start_node(port, str(tmp_path), "_method:=propagate", "_masks:=topic", "_depth:=true",
+  node = start_node(port, str(tmp_path), *method, "_masks:=topic", "_depth:=true",
                     "_queue_size:=100")  # this test checks pixels of every frame: no drops
   try:
     wait_ready(node.stderr)
@@ -102,7 +105,7 @@ def test_node_publishes_every_frame_with_its_header_and_the_background_kept(tmp_
     assert (got["depth_pixels"][t][removed] == 0).all()
   latency_ms = (got["color_times"] - got["sent"]) * 1e3
   record_property("latency_ms_mean", float(latency_ms[1:].mean()))
-  print(f"node latency at 48x32 (propagate): mean {latency_ms[1:].mean():.1f} ms, "
+  print(f"node latency at 48x32 ({method[0]}): mean {latency_ms[1:].mean():.1f} ms, "
         f"max {latency_ms[1:].max():.1f} ms")
 
 
