@@ -105,12 +105,14 @@ class Conv2D(nn.Module):
     return add_bias(y, bias.astype(self.dtype))
 
   def uses_winograd(self, in_features: int) -> bool:
-    """A float32 3x3 stride-1 conv padded by its (square) dilation, wide enough to gain.
+    """A float32 3x3 stride-1 conv padded by its (square) dilation, wide enough to gain, on the
+    CPU backend (it was measured there; a GPU's cuDNN convs are not Winograd-in-jnp's to beat).
 
     Not in bfloat16: the transforms' constants (up to 8) cost more than its 8 mantissa bits hold.
     """
     d = self.dilation[0]
-    return (self.kernel_size == (3, 3) and self.strides == (1, 1) and self.dilation == (d, d)
+    return (jax.default_backend() == "cpu"
+            and self.kernel_size == (3, 3) and self.strides == (1, 1) and self.dilation == (d, d)
             and self.padding == ((d, d), (d, d)) and jnp.dtype(self.dtype) == jnp.float32
             and min(in_features, self.features) >= WINOGRAD_MIN_CHANNELS)
 
