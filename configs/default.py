@@ -10,7 +10,6 @@ from dgan_jax.base_config import base_config
 def get_config(arg=None):
   c = base_config()
   c.model.impl = "fast"  # the CPU speed work; the same function as "reference"
-  c.model.winograd = True  # on the CPU: wide 3x3 convs by Winograd (benchmarks/train_step.py)
   if arg == "paper_lambdas":
     c.loss.adversarial_weight = 1.0
     c.loss.hole_weight = 0.01

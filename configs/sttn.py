@@ -7,7 +7,6 @@ def get_config(arg=None):
   del arg
   c = base_config()
   c.model.impl = "fast"  # the CPU speed work; the same function as "reference"
-  c.model.winograd = True  # on the CPU: wide 3x3 convs by Winograd (benchmarks/train_step.py)
   c.model.height = 240
   c.model.width = 432
   c.model.patch_sizes = ((108, 60), (36, 20), (18, 10), (9, 5))

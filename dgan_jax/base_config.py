@@ -31,7 +31,7 @@ def base_config() -> ml_collections.ConfigDict:
   # With impl 'fast', on the CPU backend: the wide (>= 128 channels in and out) 3x3 stride-1
   # float32 convs by Winograd F(4x4, 3x3) (dgan_jax/models/winograd.py): the same function up to
   # float32 rounding (~1e-5 relative instead of ~1e-6), fewer multiplies;
-  # benchmarks/train_step_variants.py. On in configs/default.py and configs/sttn.py.
+  # benchmarks/train_step_variants.py (its gain there varies from run to run: see the README).
   c.model.winograd = False
   # 'none' (the paper's network) or 'propagation': the generator also sees the flow-propagated
   # frames and the never-seen mask (dgan_jax/removal/propagation.py) and refines them.
