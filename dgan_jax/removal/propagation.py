@@ -9,14 +9,17 @@ stage finds it without learning anything (the prior that the generator refines):
    patches straddle the object's edge there), and refilled by the background's motion: a RANSAC
    homography of the remaining flow plus a smooth fill of its residual (normalised convolution).
 3. A forward-backward consistency check of the completed flows marks unreliable pixels.
-4. Each hole pixel follows the chained flows to the frames at distance 1, 2, ... `reach` in both
+4. Still background first (`dgan_jax.removal.still`): hole pixels shown by at least
+   `still_min_frames` frames within `reach` whose background around the hole matches the
+   target's (no camera motion between them) get the per-pixel median of those frames.
+5. Each other hole pixel follows the chained flows to the frames at distance 1, 2, ... `reach` in both
    directions and takes the first place where that frame shows background (outside its hole,
    reliable all along the chain); equally near sources on both sides are averaged. Chaining
    positions rather than warping images means each value is interpolated once, never re-blurred.
-5. Optionally (`far_reach` > 0), what no chain reached is taken from the nearest frame up to
+6. Optionally (`far_reach` > 0), what no chain reached is taken from the nearest frame up to
    `far_reach` away that shows it once aligned by the composed background homographies
    (`dgan_jax.removal.far`).
-6. What no frame showed (`unseen`) is filled by Telea on the propagated frame.
+7. What no frame showed (`unseen`) is filled by Telea on the propagated frame.
 
 `propagate` is the offline form (past and future frames); `CausalPropagator` uses past frames
 only, at a constant cost per frame (two flows and at most `reach` chained lookups), and also
@@ -31,7 +34,7 @@ import dataclasses
 import cv2
 import numpy as np
 
-from dgan_jax.removal import far
+from dgan_jax.removal import far, still
 from dgan_jax.removal.sampling import pixel_grid, sample_at, sample_points
 
 _PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
@@ -62,6 +65,11 @@ class PropagationParams:
     far_max_ring_error: a far frame is used for a target only where, aligned, it matches the
       target's own background around the pixels to fill to within this many gray levels (mean
       absolute, RGB).
+    still_ratio, still_margin, still_min_frames: the still-background fill before the flow
+      chains (`dgan_jax.removal.still`): frames within `reach` whose background around the
+      hole matches the target's within still_ratio x or still_margin gray levels + of its
+      nearest neighbour's are co-registered; hole pixels at least still_min_frames of them show
+      get their per-pixel median. still_ratio 0 turns it off.
   """
   reach: int = 20
   flow_preset: str = "fast"
@@ -76,6 +84,9 @@ class PropagationParams:
   far_reach: int = 0
   far_min_inliers: float = 0.5
   far_max_ring_error: float = 12.0
+  still_ratio: float = 1.25
+  still_margin: float = 1.0
+  still_min_frames: int = 3
 
   @property
   def context(self) -> int:
@@ -89,6 +100,9 @@ class PropagationParams:
       raise ValueError(f"reach must be >= 1 frame, got {self.reach}")
     if self.far_reach < 0:
       raise ValueError(f"far_reach must be >= 0 frames, got {self.far_reach}")
+    if self.still_ratio < 0 or self.still_min_frames < 1:
+      raise ValueError(f"still_ratio must be >= 0 and still_min_frames >= 1, got "
+                       f"{self.still_ratio}, {self.still_min_frames}")
 
 
 @dataclasses.dataclass
@@ -389,12 +403,19 @@ def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams |
   out = np.stack([frames[t] for t in targets]) if targets else frames[:0].copy()
   unseen = np.zeros((len(targets),) + masks.shape[1:], bool)
   sources = _LazySources(frames, masks)
+  grays = _Grays(frames)
   for i, t in enumerate(targets):
     sources.drop_before(t - params.context)
+    grays.drop_before(t - params.reach)
     if not masks[t].any():
       continue
+    filled, todo = frames[t], masks[t]
+    if params.still_ratio > 0:
+      near = range(max(0, t - params.reach), min(t_len, t + params.reach + 1))
+      filled, todo = _still_fill(t, [s for s in near if s != t], frames[t], masks[t],
+                                 lambda s: (grays[s], frames[s], masks[s]), grays[t], params)
     filled, todo = _fill_from_chains(
-        frames[t], masks[t],
+        filled, todo,
         lambda todo: _both_directions(t, todo, sources, masks, links.forward, links.backward,
                                       params.reach))
     if todo.any() and params.far_reach:
@@ -467,6 +488,37 @@ class _LazySources:
       del self.made[old]
 
 
+class _Grays:
+  """Grayscale of each frame (for the still fill's comparisons), made when first asked for."""
+
+  def __init__(self, frames: np.ndarray):
+    self.frames, self.made = frames, {}
+
+  def __getitem__(self, s: int) -> np.ndarray:
+    if s not in self.made:
+      self.made[s] = cv2.cvtColor(self.frames[s], cv2.COLOR_RGB2GRAY)
+    return self.made[s]
+
+  def drop_before(self, s: int) -> None:
+    for old in [k for k in self.made if k < s]:
+      del self.made[old]
+
+
+def _still_fill(t: int, others: list[int], frame: np.ndarray, hole: np.ndarray, get,
+                gray: np.ndarray, params: PropagationParams) -> tuple[np.ndarray, np.ndarray]:
+  """`still.median_fill` of frame t's hole from the frames of `others` co-registered with it.
+
+  Args:
+    get: s -> (gray, RGB values, hole) of frame s (RGB real outside its hole).
+  """
+  band = still.ring(hole)
+  data = {s: get(s) for s in others}
+  errors = {s: still.ring_error(gray, g, band, h) for s, (g, _, h) in data.items()}
+  chosen = still.co_registered(errors, [t - 1, t + 1], params.still_ratio, params.still_margin)
+  return still.median_fill(frame, hole, [data[s][1] for s in chosen], [data[s][2] for s in chosen],
+                           params.still_min_frames)
+
+
 def _both_directions(t, todo, sources, masks, forward, backward, reach):
   """Candidates at distance 1, 2, ... from the frames before and after t (see propagate) for
   the pixels still `todo`."""
@@ -534,7 +586,17 @@ class CausalPropagator:
       # from this frame to the previous one
       entry["link"] = self._flows.link((gray, mask), (prev["gray"], prev["hole"]))
     if mask.any():
-      filled, todo = _fill_from_chains(frame, mask, lambda todo: self._past_candidates(entry, todo))
+      filled, todo = frame, mask
+      if self.params.still_ratio > 0 and self._ring:
+        past = {-1 - k: e for k, e in enumerate(self._ring)}  # t - 1, t - 2, ...: offsets from t
+        # flow_input's grays equal the frame's outside its hole, all that is compared; a past
+        # frame's source values are its real pixels outside its hole, all that is used
+        filled, todo = _still_fill(
+            0, list(past), frame, mask,
+            lambda k: (past[k]["gray"], past[k]["source"].values, past[k]["hole"]), gray,
+            self.params)
+      filled, todo = _fill_from_chains(filled, todo,
+                                       lambda todo: self._past_candidates(entry, todo))
       out = _finish(filled, todo, self.params.inpaint_radius)
     else:
       out, todo = frame.copy(), np.zeros_like(mask)

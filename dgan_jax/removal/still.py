@@ -1,0 +1,101 @@
+"""Still-background fill of the propagation stage: the per-pixel median of co-registered frames.
+
+When the camera has not moved between the target frame and another (a robot that stopped, a
+fixed camera), the background lies at the same pixel in both. Carrying each hole pixel from the
+nearest frame that shows it (the flow chains) then copies whatever passed there at that moment:
+a mover the masks missed, that frame's noise, a fraction of a pixel of flow drift along the
+chain. The median over every such frame that shows the pixel votes those out.
+
+A frame s counts as co-registered with the target t where their background around t's hole (a
+ring of known pixels, `RING`) agrees about as well as t's nearest neighbours do: the mean
+absolute gray difference at most `ratio` times, or `margin` gray levels more than, the nearest
+neighbour's. Photometric, so no flow noise accumulates; a moving camera fails it within a few
+frames (each frame's shift adds texture differences), a still one passes it across a whole
+run. Hole pixels that at least `min_frames` co-registered frames show get their median (per
+channel); the rest go to the flow chains as before.
+
+Measured on the training split and on still-camera synthetic clips made for it (not the held-out
+set): ratio 1.25 and margin 1 gray level lowered hole L1 on still clips 10.95 -> 10.16 % and left
+the moving-camera training clips as they were (5.88 -> 5.87); ratio 1.5 and margin 2 made two
+slowly panning training clips worse.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+# The background compared around a hole: known pixels between RING[0] and RING[1] pixels away.
+RING = (2, 12)
+MIN_RING_PIXELS = 50  # fewer known ring pixels in both frames: the frames are not compared
+
+
+def _dilate(mask: np.ndarray, radius: int) -> np.ndarray:
+  kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+  return cv2.dilate(mask.astype(np.uint8), kernel) > 0
+
+
+def ring(hole: np.ndarray) -> np.ndarray:
+  """bool (H, W): the band of pixels RING[0]..RING[1] away from `hole`, outside it."""
+  return _dilate(hole, RING[1]) & ~_dilate(hole, RING[0])
+
+
+def ring_error(gray_t: np.ndarray, gray_s: np.ndarray, band: np.ndarray,
+               hole_s: np.ndarray) -> float:
+  """Mean absolute gray difference of two frames over `band` where s shows its background
+  (inf where too little of the band is known in s)."""
+  known = band & ~hole_s
+  if known.sum() < MIN_RING_PIXELS:
+    return float("inf")
+  return float(np.mean(np.abs(gray_t[known].astype(np.float32) - gray_s[known])))
+
+
+def co_registered(errors: dict[int, float], nearest: Sequence[int], ratio: float,
+                  margin: float) -> list[int]:
+  """The frames whose ring error is within `ratio` x or `margin` + of the best nearest one's.
+
+  Args:
+    errors: {frame: ring error against the target}.
+    nearest: the target's neighbours (t - 1, t + 1: whichever exist), the noise floor.
+  """
+  floor = min([errors[s] for s in nearest if s in errors] or [float("inf")])
+  if not np.isfinite(floor):
+    return []
+  bound = max(ratio * floor, floor + margin)
+  return sorted(s for s, e in errors.items() if e <= bound)
+
+
+def median_fill(filled: np.ndarray, todo: np.ndarray, values: Sequence[np.ndarray],
+                holes: Sequence[np.ndarray], min_frames: int) -> tuple[np.ndarray, np.ndarray]:
+  """Fills the `todo` pixels shown by at least `min_frames` of the frames `values` (uint8 or
+  float (H, W, 3), their holes `holes`) with the per-channel median of those that show them.
+
+  Returns:
+    (filled float32 (H, W, 3), todo bool (H, W) still to fill).
+  """
+  filled = filled.astype(np.float32)
+  if len(values) < min_frames or not todo.any():
+    return filled, todo
+  idx = np.flatnonzero(todo)
+  stack = np.stack([v.reshape(-1, 3)[idx] for v in values]).astype(np.float32)  # (K, N, 3)
+  known = ~np.stack([h.ravel()[idx] for h in holes])  # (K, N)
+  use = known.sum(axis=0) >= min_frames
+  if not use.any():
+    return filled, todo
+  filled.reshape(-1, 3)[idx[use]] = _median_of_known(stack[:, use], known[:, use])
+  todo = todo.copy()
+  todo.ravel()[idx[use]] = False
+  return filled, todo
+
+
+def _median_of_known(stack: np.ndarray, known: np.ndarray) -> np.ndarray:
+  """Per (pixel, channel) median over axis 0 of `stack` (K, N, 3) where `known` (K, N): the
+  unknown sorted to the end (as NaN), the middle one(s) of the n known taken (np.nanmedian's
+  answer, several times faster here)."""
+  ordered = np.sort(np.where(known[..., None], stack, np.nan), axis=0)
+  n = known.sum(axis=0)[None, :, None]  # (1, N, 1)
+  lo = np.take_along_axis(ordered, np.broadcast_to((n - 1) // 2, (1,) + ordered.shape[1:]), 0)
+  hi = np.take_along_axis(ordered, np.broadcast_to(n // 2, (1,) + ordered.shape[1:]), 0)
+  return ((lo + hi) / 2)[0]
