@@ -38,7 +38,8 @@ def test_params_are_checked():
   p = parse_params(lambda name, default: {"~size": "64x64", "~depth": True}.get(name, default))
   assert p["size"] == (64, 64) and p["depth"] and p["dilate"] is None and p["queue_size"] == 1
   assert p["backend"] == "auto" and p["prefetch"] == 1
-  for name, value, choices in (("~backend", "tpu", "jax, onnx, auto"), ("~prefetch", 3, "0, 1, 2")):
+  for name, value, choices in (("~backend", "tpu", "jax, onnx, auto"), ("~prefetch", 3, "0, 1, 2"),
+                               ("~prefetch", "two", "0, 1, 2")):
     with pytest.raises(InputError, match=f"{name} {value!r}: one of {choices}"):
       parse_params(lambda n, default: {name: value}.get(n, default))
 

@@ -59,11 +59,11 @@ class PrefetchReader:
       self._frames.put((None, None, e))
 
   def _apply_releases(self) -> None:
-    while True:
-      try:
-        self.reader.release(self._releases.get_nowait())
-      except queue.Empty:
-        return
+    # One consumer at a time (the worker, or `close` after joining it), so a queue that is not
+    # empty has an item; no exception class is looked up, which a generator closed at
+    # interpreter exit could no longer do.
+    while not self._releases.empty():
+      self.reader.release(self._releases.get_nowait())
 
   def read(self, index: int):
     if index != self._next:

@@ -110,7 +110,11 @@ def parse_params(get_param) -> dict:
        "depth_mode": get_param("~depth_mode", "zero"), "queue_size": int(get_param("~queue_size", 1)),
        "pair_tolerance": float(get_param("~pair_tolerance", 0.02)),
        "master_check": float(get_param("~master_check", 1.0)),
-       "backend": get_param("~backend", "auto"), "prefetch": int(get_param("~prefetch", 1))}
+       "backend": get_param("~backend", "auto"), "prefetch": get_param("~prefetch", 1)}
+  try:
+    p["prefetch"] = int(p["prefetch"])
+  except (TypeError, ValueError):
+    raise InputError(f"~prefetch {p['prefetch']!r}: one of 0, 1, 2") from None
   from dgan_jax.removal.run import BACKENDS, METHODS
   for name, choices in (("method", METHODS), ("masks", MASK_SOURCES), ("depth_mode", DEPTH_MODES),
                         ("backend", BACKENDS), ("prefetch", (0, 1, 2))):
