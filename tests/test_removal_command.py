@@ -117,7 +117,8 @@ def test_prefetch_threads_flag_changes_no_pixel(prior_checkpoint, tmp_path):
   for threads in ("0", "2"):
     out = tmp_path / f"out{threads}"
     assert main(["remove", *frame_folder(tmp_path, frames, masks), "--checkpoint", prior_checkpoint,
-                 "--online", "--prefetch", threads, "--out", str(out)]) == 0
+                 "--online", "--prefetch", threads, "--backend", "jax",  # auto could pick either
+                 "--out", str(out)]) == 0
     outs.append(np.stack([cv2.imread(str(out / n)) for n in sorted(os.listdir(out))]))
   assert len(outs[0]) == 6
   np.testing.assert_array_equal(outs[0], outs[1])

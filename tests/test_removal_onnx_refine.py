@@ -19,10 +19,14 @@ from removal_helpers import clip, init_generator, prior_config
 
 @pytest.fixture(scope="module")
 def model(tmp_path_factory):
-  os.environ["DGAN_JAX_CACHE"] = str(tmp_path_factory.mktemp("cache"))
+  before = os.environ.get("DGAN_JAX_CACHE")
+  os.environ["DGAN_JAX_CACHE"] = str(tmp_path_factory.mktemp("cache"))  # empty: exported here
   config = prior_config("inference.online_ring=2")
   yield config, init_generator(config)
-  del os.environ["DGAN_JAX_CACHE"]
+  if before is None:
+    del os.environ["DGAN_JAX_CACHE"]
+  else:
+    os.environ["DGAN_JAX_CACHE"] = before
 
 
 def run(config, variables, frames, masks, online, backend):
