@@ -439,6 +439,13 @@ def random_generator_inputs(m, batch, frames, rng):
   return inputs
 
 
+def loss_and_grads(generators, variables, inputs, weights):
+  """(sum(output * weights), its parameter gradients) of each generator, on one parameter tree."""
+  return [jax.jit(jax.value_and_grad(
+      lambda p, g=g: jnp.sum(g.apply({"params": p}, **inputs) * weights)))(variables["params"])
+      for g in generators]
+
+
 @pytest.mark.parametrize("config_file, overrides", [
     ("configs/tiny.py", ("model.blocks=1",)),
     ("configs/tiny.py", ("model.blocks=1", "model.mask_mode=none", "model.encoder_input=rgb")),
@@ -455,10 +462,8 @@ def test_reference_and_fast_generators_agree(config_file, overrides, highest_pre
   assert (jax.tree.map(np.shape, ref.init(jax.random.key(1), **inputs))
           == jax.tree.map(np.shape, variables))
   weights = rng.standard_normal((2, 3, m.height, m.width, 3)).astype(np.float32)
-  outs = [jax.jit(jax.value_and_grad(
-      lambda p, g=g: jnp.sum(g.apply({"params": p}, **inputs) * weights)))(variables["params"])
-      for g in (ref, fast)]
-  (ref_loss, ref_grads), (fast_loss, fast_grads) = outs
+  (ref_loss, ref_grads), (fast_loss, fast_grads) = loss_and_grads((ref, fast), variables,
+                                                                  inputs, weights)
   np.testing.assert_allclose(fast_loss, ref_loss, rtol=1e-5)
   np.testing.assert_allclose(fast.apply(variables, **inputs), ref.apply(variables, **inputs),
                              atol=1e-5)

@@ -122,7 +122,7 @@ def test_generator_with_winograd_matches_the_reference_generator(overrides, high
   impl='reference' (Flax's nn.Conv)."""
   from dgan_jax.config import config_from_file
   from dgan_jax.models import generator_from_config
-  from test_models import random_generator_inputs
+  from test_models import loss_and_grads, random_generator_inputs
   from dgan_jax.models.layers import WINOGRAD_MIN_CHANNELS
   common = ("model.blocks=1", f"model.channels={WINOGRAD_MIN_CHANNELS}",
             f"model.conv_width={WINOGRAD_MIN_CHANNELS}", *overrides)
@@ -135,10 +135,8 @@ def test_generator_with_winograd_matches_the_reference_generator(overrides, high
   assert win.winograd
   variables = win.init(jax.random.key(1), **inputs)
   weights = rng.standard_normal((1, 2, m.height, m.width, 3)).astype(np.float32)
-  outs = [jax.jit(jax.value_and_grad(
-      lambda p, g=g: jnp.sum(g.apply({"params": p}, **inputs) * weights)))(variables["params"])
-      for g in (ref, win)]
-  (ref_loss, ref_grads), (win_loss, win_grads) = outs
+  (ref_loss, ref_grads), (win_loss, win_grads) = loss_and_grads((ref, win), variables, inputs,
+                                                                weights)
   np.testing.assert_allclose(win_loss, ref_loss, rtol=1e-4)
   assert_close(win.apply(variables, **inputs), ref.apply(variables, **inputs), rel=1e-4)
   # Per leaf as a whole (as tests/test_models.py's fast-vs-reference check, there at 5e-3):

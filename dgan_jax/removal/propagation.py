@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 
 from dgan_jax.removal import far, still
-from dgan_jax.removal.sampling import pixel_grid, sample_at, sample_points
+from dgan_jax.removal.sampling import dilate, pixel_grid, sample_at, sample_points
 
 _PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
             "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
@@ -153,13 +153,6 @@ def flow_input(frame: np.ndarray, hole: np.ndarray) -> np.ndarray:
   return np.clip(np.rint(filled), 0, 255).astype(np.uint8)
 
 
-def _dilate(mask: np.ndarray, radius: int) -> np.ndarray:
-  if radius <= 0 or not mask.any():
-    return mask
-  kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-  return cv2.dilate(mask.astype(np.uint8), kernel) > 0
-
-
 def complete_flow(flow: np.ndarray, unreliable: np.ndarray, params: PropagationParams) -> np.ndarray:
   """Replaces `flow` where `unreliable` by the background's motion (homography + smooth residual).
 
@@ -212,8 +205,8 @@ class FlowEstimator:
     (gray_a, hole_a), (gray_b, hole_b) = a, b
     f_ab = self.dis.calc(gray_a, gray_b, None)
     f_ba = self.dis.calc(gray_b, gray_a, None)
-    near_a = _dilate(hole_a, self.params.hole_margin)
-    near_b = _dilate(hole_b, self.params.hole_margin)
+    near_a = dilate(hole_a, self.params.hole_margin)
+    near_b = dilate(hole_b, self.params.hole_margin)
     f_ab = complete_flow(f_ab, near_a | self._lands_in(f_ab, near_b), self.params)
     f_ba = complete_flow(f_ba, near_b | self._lands_in(f_ba, near_a), self.params)
     return f_ab, f_ba
@@ -402,8 +395,8 @@ def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams |
   links = _links(frames, masks, params, targets)
   out = np.stack([frames[t] for t in targets]) if targets else frames[:0].copy()
   unseen = np.zeros((len(targets),) + masks.shape[1:], bool)
-  sources = _LazySources(frames, masks)
-  grays = _Grays(frames)
+  sources = _PerFrame(lambda s: _Source.of(frames[s], ~masks[s]))
+  grays = _PerFrame(lambda s: cv2.cvtColor(frames[s], cv2.COLOR_RGB2GRAY))
   for i, t in enumerate(targets):
     sources.drop_before(t - params.context)
     grays.drop_before(t - params.reach)
@@ -464,42 +457,27 @@ def _links(frames, masks, params: PropagationParams, targets: range) -> _Links:
     if chains:  # beyond `reach` only the homography is kept: the flows are the memory
       forward[t], backward[t + 1] = (f_ab, c_ab), (f_ba, c_ba)
     if aligns:
-      background = ~(_dilate(masks[t], params.hole_margin) |
-                     _dilate(masks[t + 1], params.hole_margin))
+      background = ~(dilate(masks[t], params.hole_margin) |
+                     dilate(masks[t + 1], params.hole_margin))
       homographies[t] = far.pair_homography(f_ab, background, params.ransac_threshold,
                                             params.far_min_inliers)
   return _Links(forward, backward, homographies)
 
 
-class _LazySources:
-  """`_Source` of each frame, made the first time a chain reaches it."""
+class _PerFrame:
+  """What `make(s)` gives for frame s, made the first time it is asked for (a chain reaches the
+  frame, the still fill compares it) and kept until `drop_before` passes it."""
 
-  def __init__(self, frames: np.ndarray, masks: np.ndarray):
-    self.frames, self.masks, self.made = frames, masks, {}
+  def __init__(self, make):
+    self.make, self.made = make, {}
 
-  def __getitem__(self, s: int) -> _Source:
+  def __getitem__(self, s: int):
     if s not in self.made:
-      self.made[s] = _Source.of(self.frames[s], ~self.masks[s])
+      self.made[s] = self.make(s)
     return self.made[s]
 
   def drop_before(self, s: int) -> None:
-    """Frees the sources of frames before s (targets come in order; none looks further back)."""
-    for old in [k for k in self.made if k < s]:
-      del self.made[old]
-
-
-class _Grays:
-  """Grayscale of each frame (for the still fill's comparisons), made when first asked for."""
-
-  def __init__(self, frames: np.ndarray):
-    self.frames, self.made = frames, {}
-
-  def __getitem__(self, s: int) -> np.ndarray:
-    if s not in self.made:
-      self.made[s] = cv2.cvtColor(self.frames[s], cv2.COLOR_RGB2GRAY)
-    return self.made[s]
-
-  def drop_before(self, s: int) -> None:
+    """Frees the frames before s (targets come in order; none looks further back)."""
     for old in [k for k in self.made if k < s]:
       del self.made[old]
 

@@ -1,4 +1,5 @@
-"""Sampling images at sub-pixel positions (OpenCV's remap), shared by the propagation stages."""
+"""Pixel-grid helpers shared by the propagation stages: sampling images at sub-pixel positions
+(OpenCV's remap) and growing masks by a disc."""
 
 from __future__ import annotations
 
@@ -37,3 +38,11 @@ def sample_points(image: np.ndarray, pts: np.ndarray, nearest: bool = False) -> 
   grid = grid.reshape(rows, cols, 2)
   out = sample_at(image, grid, nearest)
   return out.reshape(rows * cols, -1)[:n]
+
+
+def dilate(mask: np.ndarray, radius: int) -> np.ndarray:
+  """bool (H, W): `mask` grown by a disc of `radius` pixels (itself for radius <= 0)."""
+  if radius <= 0 or not mask.any():
+    return mask
+  kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+  return cv2.dilate(mask.astype(np.uint8), kernel) > 0

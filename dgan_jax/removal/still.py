@@ -24,22 +24,18 @@ from __future__ import annotations
 
 from typing import Sequence
 
-import cv2
 import numpy as np
+
+from dgan_jax.removal.sampling import dilate
 
 # The background compared around a hole: known pixels between RING[0] and RING[1] pixels away.
 RING = (2, 12)
 MIN_RING_PIXELS = 50  # fewer known ring pixels in both frames: the frames are not compared
 
 
-def _dilate(mask: np.ndarray, radius: int) -> np.ndarray:
-  kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-  return cv2.dilate(mask.astype(np.uint8), kernel) > 0
-
-
 def ring(hole: np.ndarray) -> np.ndarray:
   """bool (H, W): the band of pixels RING[0]..RING[1] away from `hole`, outside it."""
-  return _dilate(hole, RING[1]) & ~_dilate(hole, RING[0])
+  return dilate(hole, RING[1]) & ~dilate(hole, RING[0])
 
 
 def ring_error(gray_t: np.ndarray, gray_s: np.ndarray, band: np.ndarray,
