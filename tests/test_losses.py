@@ -41,11 +41,13 @@ def test_adversarial_losses_match_numpy(seed):
   }
   expected_g = {"hinge": -fake.mean(), "nsgan": -np.log(sig(fake)).mean(),
                 "lsgan": ((fake - 1) ** 2).mean()}
+  # float32 means of O(1) values: ~1e-7 absolute rounding, so a mean near 0 (hinge's -mean(fake);
+  # hypothesis found one at -0.0023, seed 681) needs an absolute tolerance beside the relative one
   for kind in expected_d:
     np.testing.assert_allclose(float(losses.discriminator_loss(kind, real, fake)), expected_d[kind],
-                               rtol=1e-5)
+                               rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(float(losses.generator_adversarial_loss(kind, fake)),
-                               expected_g[kind], rtol=1e-5)
+                               expected_g[kind], rtol=1e-5, atol=1e-6)
 
 
 def test_generator_loss_uses_config_weights():
