@@ -122,8 +122,9 @@ def _still_then_leaving_clip(length=30, size=48, stay=24):
 
 def test_propagate_finds_what_the_chains_cannot_reach():
   frames, masks, clean = _still_then_leaving_clip()
-  near_only = propagate(frames, masks, PropagationParams(reach=4, far_reach=0))
-  with_far = propagate(frames, masks, PropagationParams(reach=4, far_reach=30))
+  # the still fill off: it would find these pixels too (a still camera), the far fallback alone
+  near_only = propagate(frames, masks, PropagationParams(reach=4, far_reach=0, still_ratio=0))
+  with_far = propagate(frames, masks, PropagationParams(reach=4, far_reach=30, still_ratio=0))
   early = masks[:10]  # these frames are more than `reach` away from the first clear frame
   assert near_only.unseen[:10][early].all()
   assert not with_far.unseen.any()

@@ -98,3 +98,71 @@ def test_panning_camera_is_never_co_registered(seed):
   on = propagate(frames, masks).frames
   off = propagate(frames, masks, PropagationParams(still_ratio=0)).frames
   np.testing.assert_array_equal(on, off)
+
+
+def test_ring_error_drops_the_largest_tenth_of_the_differences():
+  rng = np.random.default_rng(3)
+  a, b = rng.integers(0, 256, (2, 20, 20)).astype(np.float32)
+  band = rng.random((20, 20)) < 0.6
+  hole_s = rng.random((20, 20)) < 0.2
+  diff = np.sort(np.abs(a - b)[band & ~hole_s])
+  want = diff[:int(0.9 * len(diff))].mean()
+  assert still.ring_error(a, b, band, hole_s) == pytest.approx(want, rel=1e-6)
+
+
+def test_a_mover_crossing_the_ring_does_not_fail_a_still_frame():
+  """A still camera (noise sd 3); a white square covers 5% of frame 7's ring around frame 0's
+  hole: the mean error jumps there, the trimmed one stays with the other still frames'."""
+  frames, masks, _ = still_clip(length=9)
+  hole = masks[0]
+  band = still.ring(hole)
+  ys, xs = np.nonzero(band)
+  cover = np.zeros_like(band)
+  cover[ys[: int(0.05 * band.sum())], xs[: int(0.05 * band.sum())]] = True
+  gray = frames.mean(-1).astype(np.float32)
+  gray[7][cover] = 255
+  errors = {s: still.ring_error(gray[0], gray[s], band, masks[s]) for s in range(1, 9)}
+  assert still.co_registered(errors, [1], 1.25, 1.0) == list(range(1, 9))
+
+
+def test_still_frames_beyond_the_chains_reach_fill_what_no_chain_reached():
+  """A still camera; the box over frames 0..11 hides the same place, frames 12.. show it. With
+  reach 2 no chain from frame 0 gets there (Telea with the fill off); the still fill compares
+  frames up to still_reach away and takes their median: the background, not Telea's guess."""
+  rng = np.random.default_rng(2)
+  size, length = 48, 20
+  background = texture(size, size, 4).astype(np.float32)
+  frames = np.rint(np.clip(background + rng.normal(0, 2, (length, size, size, 3)), 0, 255))
+  frames = frames.astype(np.uint8)
+  masks = np.zeros((length, size, size), bool)
+  masks[:12, 14:30, 14:30] = True
+  err = lambda out: np.abs(out.frames[0].astype(np.float32) - background)[masks[0]].mean()
+  off = propagate(frames, masks, PropagationParams(reach=2, still_ratio=0))
+  near = propagate(frames, masks, PropagationParams(reach=2, still_reach=2))
+  far = propagate(frames, masks, PropagationParams(reach=2, still_reach=19))
+  assert off.unseen[0][masks[0]].all() and near.unseen[0][masks[0]].all()
+  assert not far.unseen[0].any()
+  assert err(far) < 2.5 and err(off) > 4 * err(far), (err(far), err(off))
+  shown = np.arange(12, 20)  # the median of the frames that show it, numpy's
+  want = np.clip(np.rint(np.median(frames[shown].astype(np.float32), axis=0)), 0, 255)
+  np.testing.assert_array_equal(far.frames[0][masks[0]], want[masks[0]])
+
+
+def test_what_one_still_frame_shows_replaces_telea_s_guess():
+  """A still camera; frame 0's hole is shown by frame 9 only (every other frame hides it, and
+  reach 1 keeps the chains away): with at least still_min_frames frames co-registered, frame
+  9's pixels are taken as they are. (The causal stage's chains carry propagated pixels, so
+  they reach any distance on a still camera; there this fill only catches what they drop.)"""
+  rng = np.random.default_rng(5)
+  size, length = 48, 10
+  background = texture(size, size, 6)
+  frames = np.repeat(background[None], length, axis=0)
+  masks = np.zeros((length, size, size), bool)
+  masks[:9, 14:30, 14:30] = True
+  masks[9, 2:8, 2:8] = True  # frame 9 has a hole of its own elsewhere
+  frames[:9][masks[:9]] = rng.integers(0, 256, (masks[:9].sum(), 3))
+  off = propagate(frames, masks, PropagationParams(reach=1, still_ratio=0)).frames
+  got = propagate(frames, masks, PropagationParams(reach=1)).frames
+  hole = masks[0]
+  np.testing.assert_array_equal(got[0][hole], background[hole])
+  assert np.abs(off[0].astype(int) - background)[hole].mean() > 5

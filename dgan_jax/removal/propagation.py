@@ -10,7 +10,7 @@ stage finds it without learning anything (the prior that the generator refines):
    homography of the remaining flow plus a smooth fill of its residual (normalised convolution).
 3. A forward-backward consistency check of the completed flows marks unreliable pixels.
 4. Still background first (`dgan_jax.removal.still`): hole pixels shown by at least
-   `still_min_frames` frames within `reach` whose background around the hole matches the
+   `still_min_frames` frames within `still_reach` whose background around the hole matches the
    target's (no camera motion between them) get the per-pixel median of those frames.
 5. Each other hole pixel follows the chained flows to the frames at distance 1, 2, ... `reach` in both
    directions and takes the first place where that frame shows background (outside its hole,
@@ -19,7 +19,9 @@ stage finds it without learning anything (the prior that the generator refines):
 6. Optionally (`far_reach` > 0), what no chain reached is taken from the nearest frame up to
    `far_reach` away that shows it once aligned by the composed background homographies
    (`dgan_jax.removal.far`).
-7. What no frame showed (`unseen`) is filled by Telea on the propagated frame.
+7. What is left and any of those still frames shows gets their median too (a still camera:
+   at least `still_min_frames` frames co-registered); what no frame showed (`unseen`) is
+   filled by Telea on the propagated frame.
 
 `propagate` is the offline form (past and future frames); `CausalPropagator` uses past frames
 only, at a constant cost per frame (two flows and at most `reach` chained lookups), and also
@@ -65,11 +67,13 @@ class PropagationParams:
     far_max_ring_error: a far frame is used for a target only where, aligned, it matches the
       target's own background around the pixels to fill to within this many gray levels (mean
       absolute, RGB).
-    still_ratio, still_margin, still_min_frames: the still-background fill before the flow
-      chains (`dgan_jax.removal.still`): frames within `reach` whose background around the
-      hole matches the target's within still_ratio x or still_margin gray levels + of its
-      nearest neighbour's are co-registered; hole pixels at least still_min_frames of them show
-      get their per-pixel median. still_ratio 0 turns it off.
+    still_ratio, still_margin, still_min_frames, still_reach: the still-background fill before
+      the flow chains (`dgan_jax.removal.still`): frames within `still_reach` whose background
+      around the hole matches the target's within still_ratio x or still_margin gray levels +
+      of its nearest neighbour's are co-registered; hole pixels at least still_min_frames of
+      them show get their per-pixel median, and what no chain reached, the median of those
+      that show it. still_ratio 0 turns it off. The causal stage keeps the last still_reach
+      frames (their grays, colours and holes; about 4 bytes a pixel each).
   """
   reach: int = 20
   flow_preset: str = "fast"
@@ -87,11 +91,12 @@ class PropagationParams:
   still_ratio: float = 1.25
   still_margin: float = 1.0
   still_min_frames: int = 3
+  still_reach: int = 60
 
   @property
   def context(self) -> int:
     """How far (frames) a frame's result may look: its result depends on these frames only."""
-    return max(self.reach, self.far_reach)
+    return max(self.reach, self.far_reach, self.still_reach if self.still_ratio > 0 else 0)
 
   def __post_init__(self):
     if self.flow_preset not in _PRESETS:
@@ -100,9 +105,9 @@ class PropagationParams:
       raise ValueError(f"reach must be >= 1 frame, got {self.reach}")
     if self.far_reach < 0:
       raise ValueError(f"far_reach must be >= 0 frames, got {self.far_reach}")
-    if self.still_ratio < 0 or self.still_min_frames < 1:
-      raise ValueError(f"still_ratio must be >= 0 and still_min_frames >= 1, got "
-                       f"{self.still_ratio}, {self.still_min_frames}")
+    if self.still_ratio < 0 or self.still_min_frames < 1 or self.still_reach < 1:
+      raise ValueError(f"still_ratio must be >= 0, still_min_frames and still_reach >= 1, got "
+                       f"{self.still_ratio}, {self.still_min_frames}, {self.still_reach}")
 
 
 @dataclasses.dataclass
@@ -399,14 +404,15 @@ def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams |
   grays = _PerFrame(lambda s: cv2.cvtColor(frames[s], cv2.COLOR_RGB2GRAY))
   for i, t in enumerate(targets):
     sources.drop_before(t - params.context)
-    grays.drop_before(t - params.reach)
+    grays.drop_before(t - params.still_reach)
     if not masks[t].any():
       continue
-    filled, todo = frames[t], masks[t]
+    filled, todo, still_frames = frames[t], masks[t], _StillFrames()
     if params.still_ratio > 0:
-      near = range(max(0, t - params.reach), min(t_len, t + params.reach + 1))
-      filled, todo = _still_fill(t, [s for s in near if s != t], frames[t], masks[t],
-                                 lambda s: (grays[s], frames[s], masks[s]), grays[t], params)
+      near = range(max(0, t - params.still_reach), min(t_len, t + params.still_reach + 1))
+      still_frames = _StillFrames.of(t, [s for s in near if s != t], masks[t], grays[t],
+                                     lambda s: (grays[s], frames[s], masks[s]), params)
+      filled, todo = still_frames.fill(frames[t], masks[t], params.still_min_frames)
     filled, todo = _fill_from_chains(
         filled, todo,
         lambda todo: _both_directions(t, todo, sources, masks, links.forward, links.backward,
@@ -414,6 +420,7 @@ def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams |
     if todo.any() and params.far_reach:
       filled, todo = far.fill(t, filled, todo, sources, links.homographies, params.far_reach,
                               params.far_max_ring_error)
+    filled, todo = still_frames.fill(filled, todo, 1)
     out[i] = _finish(filled, todo, params.inpaint_radius)
     unseen[i] = todo
   return Propagated(out, unseen)
@@ -482,19 +489,31 @@ class _PerFrame:
       del self.made[old]
 
 
-def _still_fill(t: int, others: list[int], frame: np.ndarray, hole: np.ndarray, get,
-                gray: np.ndarray, params: PropagationParams) -> tuple[np.ndarray, np.ndarray]:
-  """`still.median_fill` of frame t's hole from the frames of `others` co-registered with it.
+@dataclasses.dataclass
+class _StillFrames:
+  """The frames co-registered with a target (`still.co_registered`): their RGB values and holes;
+  none where fewer than `still_min_frames` were (no still camera, only near neighbours)."""
+  values: list = dataclasses.field(default_factory=list)
+  holes: list = dataclasses.field(default_factory=list)
 
-  Args:
-    get: s -> (gray, RGB values, hole) of frame s (RGB real outside its hole).
-  """
-  band = still.ring(hole)
-  data = {s: get(s) for s in others}
-  errors = {s: still.ring_error(gray, g, band, h) for s, (g, _, h) in data.items()}
-  chosen = still.co_registered(errors, [t - 1, t + 1], params.still_ratio, params.still_margin)
-  return still.median_fill(frame, hole, [data[s][1] for s in chosen], [data[s][2] for s in chosen],
-                           params.still_min_frames)
+  @classmethod
+  def of(cls, t: int, others: list[int], hole: np.ndarray, gray: np.ndarray, get,
+         params: PropagationParams) -> "_StillFrames":
+    """Args: get: s -> (gray, RGB values, hole) of frame s (RGB real outside its hole)."""
+    band = still.ring(hole)
+    data = {s: get(s) for s in others}
+    errors = {s: still.ring_error(gray, g, band, h) for s, (g, _, h) in data.items()}
+    chosen = still.co_registered(errors, [t - 1, t + 1], params.still_ratio, params.still_margin)
+    if len(chosen) < params.still_min_frames:
+      return cls()
+    return cls([data[s][1] for s in chosen], [data[s][2] for s in chosen])
+
+  def fill(self, filled: np.ndarray, todo: np.ndarray, min_frames: int
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """`still.median_fill` of the `todo` pixels at least `min_frames` of the frames show."""
+    if not self.values:
+      return filled, todo
+    return still.median_fill(filled, todo, self.values, self.holes, min_frames)
 
 
 def _both_directions(t, todo, sources, masks, forward, backward, reach):
@@ -540,6 +559,8 @@ class CausalPropagator:
     self._flows = FlowEstimator(self.params)
     # {'gray', 'hole', 'link': (F_{t->t-1}, consistent), 'source': what was known}, newest first
     self._ring: collections.deque = collections.deque(maxlen=self.params.reach)
+    # (gray, RGB uint8, hole) of the last still_reach frames for the still fill, newest first
+    self._still: collections.deque = collections.deque(maxlen=self.params.still_reach)
 
   def push(self, frame: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Completes one frame from the past.
@@ -564,22 +585,22 @@ class CausalPropagator:
       # from this frame to the previous one
       entry["link"] = self._flows.link((gray, mask), (prev["gray"], prev["hole"]))
     if mask.any():
-      filled, todo = frame, mask
-      if self.params.still_ratio > 0 and self._ring:
-        past = {-1 - k: e for k, e in enumerate(self._ring)}  # t - 1, t - 2, ...: offsets from t
-        # flow_input's grays equal the frame's outside its hole, all that is compared; a past
-        # frame's source values are its real pixels outside its hole, all that is used
-        filled, todo = _still_fill(
-            0, list(past), frame, mask,
-            lambda k: (past[k]["gray"], past[k]["source"].values, past[k]["hole"]), gray,
-            self.params)
+      filled, todo, still_frames = frame, mask, _StillFrames()
+      if self.params.still_ratio > 0 and self._still:
+        past = {-1 - k: e for k, e in enumerate(self._still)}  # t - 1, t - 2, ...: offsets from t
+        # flow_input's grays equal the frame's outside its hole, all that is compared
+        still_frames = _StillFrames.of(0, list(past), mask, gray, past.__getitem__, self.params)
+        filled, todo = still_frames.fill(frame, mask, self.params.still_min_frames)
       filled, todo = _fill_from_chains(filled, todo,
                                        lambda todo: self._past_candidates(entry, todo))
+      filled, todo = still_frames.fill(filled, todo, 1)
       out = _finish(filled, todo, self.params.inpaint_radius)
     else:
       out, todo = frame.copy(), np.zeros_like(mask)
     entry["source"] = _Source.of(out, ~todo)
     self._ring.appendleft(entry)
+    if self.params.still_ratio > 0:
+      self._still.appendleft((gray, frame.copy(), mask))
     return out, todo
 
   def _past_candidates(self, entry, todo: np.ndarray):

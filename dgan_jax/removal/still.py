@@ -8,16 +8,23 @@ chain. The median over every such frame that shows the pixel votes those out.
 
 A frame s counts as co-registered with the target t where their background around t's hole (a
 ring of known pixels, `RING`) agrees about as well as t's nearest neighbours do: the mean
-absolute gray difference at most `ratio` times, or `margin` gray levels more than, the nearest
-neighbour's. Photometric, so no flow noise accumulates; a moving camera fails it within a few
-frames (each frame's shift adds texture differences), a still one passes it across a whole
-run. Hole pixels that at least `min_frames` co-registered frames show get their median (per
-channel); the rest go to the flow chains as before.
+absolute gray difference (of the best `TRIM_SHARE` of the ring's pixels, so that a mover the
+masks missed crossing the ring does not fail a still frame) at most `ratio` times, or `margin`
+gray levels more than, the nearest neighbour's. Photometric, so no flow noise accumulates; a
+moving camera fails it within a few frames (each frame's shift adds texture differences), a
+still one passes it across a whole run. Hole pixels that at least `min_frames` co-registered
+frames show get their median (per channel); the rest go to the flow chains as before. What no
+chain reaches either is taken from the co-registered frames that show it, even one (before
+Telea's guess), as long as at least `min_frames` frames were co-registered at all (a still
+camera, not just the nearest neighbours of a moving one).
 
 Measured on the training split and on still-camera synthetic clips made for it (not the held-out
 set): ratio 1.25 and margin 1 gray level lowered hole L1 on still clips 10.95 -> 10.16 % and left
 the moving-camera training clips as they were (5.88 -> 5.87); ratio 1.5 and margin 2 made two
-slowly panning training clips worse.
+slowly panning training clips worse. Comparing frames up to 60 away instead of 20, the trimmed
+ring error and the fill of what no chain reached then took the still clips to 8.8 and the
+training clips to 5.75 (see the README's propagation notes); an untrimmed median of the ring's
+differences let moving frames of flat scenes pass (a training clip 0.78 -> 1.58).
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ from dgan_jax.removal.sampling import dilate
 # The background compared around a hole: known pixels between RING[0] and RING[1] pixels away.
 RING = (2, 12)
 MIN_RING_PIXELS = 50  # fewer known ring pixels in both frames: the frames are not compared
+TRIM_SHARE = 0.9  # the ring error averages this share of the smallest differences
 
 
 def ring(hole: np.ndarray) -> np.ndarray:
@@ -40,12 +48,15 @@ def ring(hole: np.ndarray) -> np.ndarray:
 
 def ring_error(gray_t: np.ndarray, gray_s: np.ndarray, band: np.ndarray,
                hole_s: np.ndarray) -> float:
-  """Mean absolute gray difference of two frames over `band` where s shows its background
-  (inf where too little of the band is known in s)."""
+  """Mean absolute gray difference of two frames over `band` where s shows its background, of
+  the smallest `TRIM_SHARE` of the differences (inf where too little of the band is known in s)."""
   known = band & ~hole_s
-  if known.sum() < MIN_RING_PIXELS:
+  count = int(known.sum())
+  if count < MIN_RING_PIXELS:
     return float("inf")
-  return float(np.mean(np.abs(gray_t[known].astype(np.float32) - gray_s[known])))
+  diff = np.abs(gray_t[known].astype(np.float32) - gray_s[known])
+  keep = max(1, int(TRIM_SHARE * count))
+  return float(np.mean(np.partition(diff, keep - 1)[:keep]))
 
 
 def co_registered(errors: dict[int, float], nearest: Sequence[int], ratio: float,
