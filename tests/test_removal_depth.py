@@ -37,16 +37,25 @@ def still_scene(length=10, height=48, width=64, box=14, speed=5):
   return np.stack(frames), np.stack(depths), np.stack(masks), np.array(plane)
 
 
-def test_still_camera_fills_the_plane_depth_where_any_frame_saw_it():
+@pytest.mark.parametrize("still_fill", [True, False])
+def test_still_camera_fills_the_plane_depth_where_any_frame_saw_it(still_fill):
+  """With the still fill the hole gets the median of what the co-registered frames measured
+  (confidence 1: the same camera, the same pixel); without it, the chains' nearest source
+  (confidence decayed with distance)."""
+  from dgan_jax.removal.propagation import PropagationParams
   frames, depths, masks, plane = still_scene()
-  filled, confidence = fill_depth(depths, masks, frames)
+  params = DepthParams(flow=PropagationParams(still_ratio=1.25 if still_fill else 0))
+  filled, confidence = fill_depth(depths, masks, frames, params)
   seen_elsewhere = np.stack([(~np.delete(masks, t, axis=0)).any(axis=0) for t in range(len(masks))])
   filled_part = masks & seen_elsewhere
   assert filled_part.sum() > 500
   np.testing.assert_array_equal(filled[filled_part], np.broadcast_to(plane, masks.shape)[filled_part])
   np.testing.assert_array_equal(filled[~masks], depths[~masks])
   assert np.all(confidence[~masks] == 1.0)
-  assert np.all((confidence[filled_part] > 0) & (confidence[filled_part] < 1))
+  if still_fill:
+    assert np.all(confidence[filled_part] == 1.0)
+  else:
+    assert np.all((confidence[filled_part] > 0) & (confidence[filled_part] < 1))
   never = masks & ~seen_elsewhere
   assert np.all(filled[never] == 0) and np.all(confidence[never] == 0)
   assert filled.dtype == np.uint16 and confidence.dtype == np.float32
@@ -69,9 +78,11 @@ def test_causal_fills_from_the_past_only():
 
 
 def test_confidence_decays_with_temporal_distance():
+  from dgan_jax.removal.propagation import PropagationParams
   frames, depths, masks, _ = still_scene(length=8, speed=2)
-  _, near = fill_depth(depths, masks, frames, DepthParams(half_life=10.0))
-  _, nearer_decay = fill_depth(depths, masks, frames, DepthParams(half_life=2.0))
+  chains_only = PropagationParams(still_ratio=0)  # the still fill's depths have confidence 1
+  _, near = fill_depth(depths, masks, frames, DepthParams(chains_only, half_life=10.0))
+  _, nearer_decay = fill_depth(depths, masks, frames, DepthParams(chains_only, half_life=2.0))
   part = masks & (near > 0)
   assert np.all(nearer_decay[part] < near[part])
   # A source k frames away gives 0.5 ** (k / half_life) on an exact fit.
@@ -134,12 +145,28 @@ def test_bad_shapes_are_named():
 
 
 def test_a_frame_depends_on_frames_within_reach_only():
-  """What bounds the offline form's memory: frame t's result from the clip t - reach .. t + reach."""
+  """What bounds the offline form's memory: frame t's result from the clip t - reach .. t + reach
+  (the still fill's still_reach no further here)."""
   from dgan_jax.removal.propagation import PropagationParams
   frames, depths, masks, _ = still_scene(length=10, speed=2)
-  params = DepthParams(flow=PropagationParams(reach=3))
+  params = DepthParams(flow=PropagationParams(reach=3, still_reach=3))
   whole, whole_conf = fill_depth(depths, masks, frames, params)
   t = 5
   part, part_conf = fill_depth(depths[t - 3:t + 4], masks[t - 3:t + 4], frames[t - 3:t + 4], params)
   np.testing.assert_array_equal(whole[t], part[3])
   np.testing.assert_array_equal(whole_conf[t], part_conf[3])
+
+
+def test_still_fill_skips_frames_whose_depth_around_the_hole_differs():
+  """The picture stays the same while the depth grows 2% per frame (a camera backing away
+  from a flat, far scene changes depth before pixels): colour co-registers every frame, but the
+  still fill must not take their depths; the chains' fitted correction gives frame t's own."""
+  frames, depths, masks, plane = still_scene(length=10, speed=2)
+  scale = 1 + 0.02 * np.arange(len(frames))[:, None, None]
+  depths = np.where(masks, depths, np.rint(plane[None] * scale)).astype(np.uint16)
+  filled, confidence = fill_depth(depths, masks, frames)
+  part = masks & (confidence > 0)
+  assert part.sum() > 0.5 * masks.sum()
+  truth = np.broadcast_to(plane[None] * scale, masks.shape)
+  relative = np.abs(filled[part].astype(np.float64) - truth[part]) / truth[part]
+  assert np.median(relative) < 0.003 and relative.max() < 0.01, (np.median(relative), relative.max())

@@ -19,7 +19,13 @@ consistency, chained flows to frames 1, 2, ... `reach` away):
    source's own confidence (online, propagated depth is carried again), times the fit's quality
    `max(0, 1 - relative rms residual / max_fit_error)`. Equally near sources are averaged.
 
-What no frame showed stays 0 (TUM's "no depth"), with confidence 0.
+Before the chains, as for colour (`dgan_jax.removal.still`): where frames up to `still_reach`
+away are co-registered with the target (a still camera) and measured the same depth around the
+hole (median relative difference at most `STILL_DEPTH_AGREEMENT`: a camera moving along its
+axis changes the depth, not the picture), hole pixels at least
+`still_min_frames` of them measured get the per-pixel median of those depths, and what no
+chain reached the median of any that measured it; confidence 1 (the same camera measured the
+same pixel). What no frame showed stays 0 (TUM's "no depth"), with confidence 0.
 
 `fill_depth` is the offline form (past and future frames); `CausalDepthCompleter.push` uses past
 frames only at a constant cost per frame (two DIS flows, at most `reach` chained lookups), for
@@ -35,7 +41,12 @@ import numpy as np
 
 from dgan_jax.removal import propagation as prop
 
+import cv2
+
+from dgan_jax.removal import still
+
 _FIT_STEP = 4  # pixels between the correspondences the depth correction is fitted on
+STILL_DEPTH_AGREEMENT = 0.005  # relative; 1 cm at 2 m
 _MIN_FIT_POINTS = 30
 
 
@@ -151,16 +162,23 @@ def _carry(chain: "_DenseChain", source: _DepthSource, target_depth: np.ndarray,
   return np.where(usable, depth, 0), np.where(usable, confidence, 0).astype(np.float32)
 
 
-def _fill(depth: np.ndarray, hole: np.ndarray, steps) -> tuple[np.ndarray, np.ndarray]:
+def _fill(depth: np.ndarray, hole: np.ndarray, steps, still_frames=None, min_frames: int = 1
+          ) -> tuple[np.ndarray, np.ndarray]:
   """Fills `hole` from the candidates at distance 1, 2, ... (lists of (depth, confidence)).
+
+  Args:
+    still_frames: `propagation.StillFrames` of depths (C = 1) co-registered with this frame:
+      the pixels at least `min_frames` of them measured are filled first (their median), what
+      the chains leave and any of them measured last.
 
   Returns:
     (depth float32 (H, W), confidence float32 (H, W)): measured depth and confidence 1 outside
-    the hole (0 where invalid), the mean of the nearest usable candidates inside.
+    the hole (0 where invalid), inside the still median (confidence 1) or the mean of the
+    nearest usable candidates.
   """
   out = np.where(hole, 0, depth).astype(np.float32)
   confidence = np.where(hole, 0, (depth > 0)).astype(np.float32)
-  todo = hole.copy()
+  todo = _still_median(out, confidence, hole, still_frames, min_frames)
   for candidates in steps:
     if not todo.any():
       break
@@ -176,7 +194,37 @@ def _fill(depth: np.ndarray, hole: np.ndarray, steps) -> tuple[np.ndarray, np.nd
     out[got] = total[got] / count[got]
     confidence[got] = weight[got] / count[got]
     todo &= ~got
+  _still_median(out, confidence, todo, still_frames, 1)
   return out, confidence
+
+
+def _still_median(out, confidence, todo, still_frames, min_frames: int) -> np.ndarray:
+  """Fills `out` and `confidence` (in place) where at least `min_frames` of `still_frames`
+  measured a `todo` pixel; returns what is left to fill (a new array: the caller updates it)."""
+  if still_frames is None or not todo.any():
+    return todo.copy()
+  filled, left = still_frames.fill(out[..., None], todo, min_frames)
+  got = todo & ~left
+  out[got] = filled[..., 0][got]
+  confidence[got] = 1.0
+  return left.copy()
+
+
+def _same_depth(target: np.ndarray, target_unknown: np.ndarray):
+  """The still fill's depth test against a target's depth (H, W): `StillFrames.of`'s `agrees`."""
+  def agrees(values: np.ndarray, unknown: np.ndarray, band: np.ndarray) -> bool:
+    both = band & ~unknown & ~target_unknown
+    if both.sum() < still.MIN_RING_PIXELS:
+      return False
+    z_t = target[both].astype(np.float64)
+    return bool(np.median(np.abs(values[..., 0][both] - z_t) / z_t) <= STILL_DEPTH_AGREEMENT)
+  return agrees
+
+
+def _measured_depth(depth: np.ndarray, hole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+  """(depth (H, W, 1), unknown bool (H, W)) of a frame as a still-fill source: the hole and
+  the pixels without a valid depth are unknown."""
+  return depth[..., None], hole | ~_valid(depth)
 
 
 def _restore_dtype(filled: np.ndarray, like: np.ndarray) -> np.ndarray:
@@ -225,7 +273,8 @@ def fill_depth(depths, masks, frames, params: DepthParams | None = None
   for t in range(len(masks)):
     window.move_to(t)
     steps = _both_directions(t, window, masks, params)
-    filled, confidence[t] = _fill(window.metric(t), masks[t], steps)
+    filled, confidence[t] = _fill(window.metric(t), masks[t], steps, window.still_frames(t),
+                                  params.flow.still_min_frames)
     out[t] = _restore_dtype(filled, depths)
   return out, confidence
 
@@ -238,6 +287,8 @@ class _Window:
     self.flows = prop.FlowEstimator(params.flow)
     self.identity = prop.pixel_grid(*masks.shape[1:])
     self.grays, self.links, self.sources = {}, {}, {}  # links[t]: flows t <-> t + 1
+    self.params = params.flow
+    self.plain_grays = {}  # the still fill's (within still_reach)
 
   def metric(self, t: int) -> np.ndarray:
     return _as_float(self.depths[t])
@@ -253,6 +304,8 @@ class _Window:
     for cache in (self.grays, self.links, self.sources):
       for old in [k for k in cache if k < lo]:
         del cache[old]
+    for old in [k for k in self.plain_grays if k < t - self.params.still_reach]:
+      del self.plain_grays[old]
     if not self.masks[t].any():
       return
     for p in range(lo, hi):
@@ -260,6 +313,22 @@ class _Window:
         f_ab, f_ba, c_ab, c_ba = self.flows.pair((self._gray(p), self.masks[p]),
                                                  (self._gray(p + 1), self.masks[p + 1]))
         self.links[p] = ((f_ab, c_ab), (f_ba, c_ba))
+
+  def _plain_gray(self, t: int) -> np.ndarray:
+    if t not in self.plain_grays:
+      self.plain_grays[t] = cv2.cvtColor(self.frames[t], cv2.COLOR_RGB2GRAY)
+    return self.plain_grays[t]
+
+  def still_frames(self, t: int):
+    """The depths of the frames co-registered with t (`propagation.StillFrames`), or None."""
+    p = self.params
+    if p.still_ratio <= 0 or not self.masks[t].any():
+      return None
+    near = range(max(0, t - p.still_reach), min(len(self.masks), t + p.still_reach + 1))
+    return prop.StillFrames.of(
+        t, [s for s in near if s != t], self.masks[t], self._plain_gray(t),
+        lambda s: (self._plain_gray(s),) + _measured_depth(self.depths[s], self.masks[s]), p,
+        _same_depth(self.depths[t], _measured_depth(self.depths[t], self.masks[t])[1]))
 
   def link(self, s: int, d: int):
     """The flow from frame s - d to frame s (one step of a chain going in direction d)."""
@@ -310,6 +379,8 @@ class CausalDepthCompleter:
   def reset(self) -> None:
     self._flows = prop.FlowEstimator(self.params.flow)
     self._ring: collections.deque = collections.deque(maxlen=self.params.flow.reach)
+    # (gray, depth (H, W, 1), unknown) of the last still_reach frames, newest first
+    self._still: collections.deque = collections.deque(maxlen=self.params.flow.still_reach)
 
   def push(self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray
            ) -> tuple[np.ndarray, np.ndarray]:
@@ -337,9 +408,18 @@ class CausalDepthCompleter:
       prev = self._ring[0]
       f_back, _, c_back, _ = self._flows.pair((gray, mask), (prev["gray"], prev["hole"]))
       entry["link"] = (f_back, c_back)  # from this frame to the previous one
-    filled, confidence = _fill(metric, mask, self._past_candidates(entry, metric))
+    flow = self.params.flow
+    still_frames = None
+    if flow.still_ratio > 0 and self._still and mask.any():
+      past = {-1 - k: e for k, e in enumerate(self._still)}  # t - 1, t - 2, ...: offsets from t
+      still_frames = prop.StillFrames.of(0, list(past), mask, gray, past.__getitem__, flow,
+                                         _same_depth(depth, _measured_depth(depth, mask)[1]))
+    filled, confidence = _fill(metric, mask, self._past_candidates(entry, metric), still_frames,
+                               flow.still_min_frames)
     entry["source"] = _DepthSource(filled, confidence)
     self._ring.appendleft(entry)
+    if flow.still_ratio > 0:
+      self._still.appendleft((gray,) + _measured_depth(np.array(depth), mask))  # as recorded
     return _restore_dtype(filled, depth), confidence
 
   def _past_candidates(self, entry, metric):

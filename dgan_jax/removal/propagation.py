@@ -407,10 +407,10 @@ def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams |
     grays.drop_before(t - params.still_reach)
     if not masks[t].any():
       continue
-    filled, todo, still_frames = frames[t], masks[t], _StillFrames()
+    filled, todo, still_frames = frames[t], masks[t], StillFrames()
     if params.still_ratio > 0:
       near = range(max(0, t - params.still_reach), min(t_len, t + params.still_reach + 1))
-      still_frames = _StillFrames.of(t, [s for s in near if s != t], masks[t], grays[t],
+      still_frames = StillFrames.of(t, [s for s in near if s != t], masks[t], grays[t],
                                      lambda s: (grays[s], frames[s], masks[s]), params)
       filled, todo = still_frames.fill(frames[t], masks[t], params.still_min_frames)
     filled, todo = _fill_from_chains(
@@ -490,7 +490,7 @@ class _PerFrame:
 
 
 @dataclasses.dataclass
-class _StillFrames:
+class StillFrames:
   """The frames co-registered with a target (`still.co_registered`): their RGB values and holes;
   none where fewer than `still_min_frames` were (no still camera, only near neighbours)."""
   values: list = dataclasses.field(default_factory=list)
@@ -498,12 +498,18 @@ class _StillFrames:
 
   @classmethod
   def of(cls, t: int, others: list[int], hole: np.ndarray, gray: np.ndarray, get,
-         params: PropagationParams) -> "_StillFrames":
-    """Args: get: s -> (gray, RGB values, hole) of frame s (RGB real outside its hole)."""
+         params: PropagationParams, agrees=None) -> "StillFrames":
+    """Args:
+      get: s -> (gray, values, hole) of frame s (values real outside its hole).
+      agrees: optional (values, hole, band) -> bool: a further test of a co-registered frame
+        on the band around the target's hole (the depth stage's: the same depth there).
+    """
     band = still.ring(hole)
     data = {s: get(s) for s in others}
     errors = {s: still.ring_error(gray, g, band, h) for s, (g, _, h) in data.items()}
     chosen = still.co_registered(errors, [t - 1, t + 1], params.still_ratio, params.still_margin)
+    if agrees is not None:
+      chosen = [s for s in chosen if agrees(data[s][1], data[s][2], band)]
     if len(chosen) < params.still_min_frames:
       return cls()
     return cls([data[s][1] for s in chosen], [data[s][2] for s in chosen])
@@ -585,11 +591,11 @@ class CausalPropagator:
       # from this frame to the previous one
       entry["link"] = self._flows.link((gray, mask), (prev["gray"], prev["hole"]))
     if mask.any():
-      filled, todo, still_frames = frame, mask, _StillFrames()
+      filled, todo, still_frames = frame, mask, StillFrames()
       if self.params.still_ratio > 0 and self._still:
         past = {-1 - k: e for k, e in enumerate(self._still)}  # t - 1, t - 2, ...: offsets from t
         # flow_input's grays equal the frame's outside its hole, all that is compared
-        still_frames = _StillFrames.of(0, list(past), mask, gray, past.__getitem__, self.params)
+        still_frames = StillFrames.of(0, list(past), mask, gray, past.__getitem__, self.params)
         filled, todo = still_frames.fill(frame, mask, self.params.still_min_frames)
       filled, todo = _fill_from_chains(filled, todo,
                                        lambda todo: self._past_candidates(entry, todo))

@@ -77,28 +77,30 @@ def co_registered(errors: dict[int, float], nearest: Sequence[int], ratio: float
 def median_fill(filled: np.ndarray, todo: np.ndarray, values: Sequence[np.ndarray],
                 holes: Sequence[np.ndarray], min_frames: int) -> tuple[np.ndarray, np.ndarray]:
   """Fills the `todo` pixels shown by at least `min_frames` of the frames `values` (uint8 or
-  float (H, W, 3), their holes `holes`) with the per-channel median of those that show them.
+  float (H, W, C): RGB, or depth with C = 1), their holes `holes`) with the per-channel median
+  of those that show them.
 
   Returns:
-    (filled float32 (H, W, 3), todo bool (H, W) still to fill).
+    (filled float32 (H, W, C), todo bool (H, W) still to fill).
   """
   filled = filled.astype(np.float32)
   if len(values) < min_frames or not todo.any():
     return filled, todo
   idx = np.flatnonzero(todo)
-  stack = np.stack([v.reshape(-1, 3)[idx] for v in values]).astype(np.float32)  # (K, N, 3)
+  channels = filled.shape[-1]
+  stack = np.stack([v.reshape(-1, channels)[idx] for v in values]).astype(np.float32)  # (K, N, C)
   known = ~np.stack([h.ravel()[idx] for h in holes])  # (K, N)
   use = known.sum(axis=0) >= min_frames
   if not use.any():
     return filled, todo
-  filled.reshape(-1, 3)[idx[use]] = _median_of_known(stack[:, use], known[:, use])
+  filled.reshape(-1, channels)[idx[use]] = _median_of_known(stack[:, use], known[:, use])
   todo = todo.copy()
   todo.ravel()[idx[use]] = False
   return filled, todo
 
 
 def _median_of_known(stack: np.ndarray, known: np.ndarray) -> np.ndarray:
-  """Per (pixel, channel) median over axis 0 of `stack` (K, N, 3) where `known` (K, N): the
+  """Per (pixel, channel) median over axis 0 of `stack` (K, N, C) where `known` (K, N): the
   unknown sorted to the end (as NaN), the middle one(s) of the n known taken (np.nanmedian's
   answer, several times faster here)."""
   ordered = np.sort(np.where(known[..., None], stack, np.nan), axis=0)
