@@ -1,0 +1,88 @@
+"""Are the fills' ORB features where the clean frame has them? The SLAM evaluation's question,
+asked of the fill alone.
+
+On a synthetic RGB-D sequence (`dgan synth-rgbd`: it keeps the clean frames), fills the dilated
+masks with each method and, on every `--every`-th frame, detects ORB features inside the hole of
+the filled frame. A feature is consistent where the clean frame has one within `--radius` px
+and `--hamming` bits of descriptor distance; the others are corners the tracker will match to
+nothing real. Prints hole L1 % beside the two counts.
+
+    python benchmarks/slam_fill_features.py --data SLAM_OUT/sequence --frames 100
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import cv2
+import numpy as np
+
+from dgan_jax.data import tum
+from dgan_jax.removal import baselines
+from dgan_jax.removal.propagation import PropagationParams, propagate
+from dgan_jax.removal.sampling import dilate
+
+
+def load(root: str, frames: int, dilation: int):
+  seq = tum.read_sequence(root)
+  if not seq.has_clean:
+    raise SystemExit(f"{root}: no rgb_clean/ stream (a `dgan synth-rgbd` sequence has one)")
+  chosen = seq.frames[:frames]
+  rgb = np.stack([tum.load_rgb(f.rgb) for f in chosen])
+  clean = np.stack([tum.load_rgb(f.rgb_clean) for f in chosen])
+  masks = np.stack([dilate(tum.load_mask(f.mask), dilation) for f in chosen])
+  return rgb, clean, masks
+
+
+def feature_counts(filled, clean, masks, every: int, radius: float, hamming: int):
+  """(consistent, inconsistent) ORB features inside the holes of every `every`-th frame."""
+  orb = cv2.ORB_create(1000)
+  good = bad = 0
+  for t in range(0, len(filled), every):
+    if not masks[t].any():
+      continue
+    keys, desc = orb.detectAndCompute(cv2.cvtColor(filled[t], cv2.COLOR_RGB2GRAY),
+                                      masks[t].astype(np.uint8))
+    ref_keys, ref_desc = orb.detectAndCompute(cv2.cvtColor(clean[t], cv2.COLOR_RGB2GRAY), None)
+    if desc is None:
+      continue
+    if ref_desc is None:
+      bad += len(keys)
+      continue
+    ref_pts = np.array([k.pt for k in ref_keys])
+    for key, d in zip(keys, desc):
+      near = np.flatnonzero(np.linalg.norm(ref_pts - key.pt, axis=1) < radius)
+      ok = any(cv2.norm(d, ref_desc[i], cv2.NORM_HAMMING) < hamming for i in near)
+      good, bad = good + ok, bad + (not ok)
+  return good, bad
+
+
+def main(argv=None) -> None:
+  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  parser.add_argument("--data", required=True, help="a synthetic TUM-layout sequence")
+  parser.add_argument("--frames", type=int, default=100)
+  parser.add_argument("--every", type=int, default=5)
+  parser.add_argument("--dilate", type=int, default=3, help="mask dilation (px), as removal's")
+  parser.add_argument("--radius", type=float, default=3.0)
+  parser.add_argument("--hamming", type=int, default=64)
+  parser.add_argument("--reaches", default="20,5,2", help="propagate rows: chain reach (frames)")
+  args = parser.parse_args(argv)
+  rgb, clean, masks = load(args.data, args.frames, args.dilate)
+  rows = {"telea": baselines.telea(rgb, masks)}
+  unseen_share = None
+  for reach in (int(r) for r in args.reaches.split(",") if r):
+    result = propagate(rgb, masks, PropagationParams(reach=reach))
+    rows[f"propagate (reach {reach})"] = result.frames
+    unseen_share = unseen_share or float(result.unseen[masks].mean())
+  print(f"{len(rgb)} frames {rgb.shape[2]}x{rgb.shape[1]}, hole {masks.mean():.1%} of the pixels"
+        + (f", unseen by the first propagate row {unseen_share:.1%} of it" if unseen_share else ""))
+  print("| fill | hole L1 % | consistent ORB features | inconsistent |")
+  print("|---|---:|---:|---:|")
+  for name, filled in rows.items():
+    l1 = 100 * np.abs(filled.astype(np.float32) - clean).mean(-1)[masks].mean() / 255
+    good, bad = feature_counts(filled, clean, masks, args.every, args.radius, args.hamming)
+    print(f"| {name} | {l1:.2f} | {good} | {bad} |", flush=True)
+
+
+if __name__ == "__main__":
+  main()
