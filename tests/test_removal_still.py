@@ -139,13 +139,15 @@ def test_still_frames_beyond_the_chains_reach_fill_what_no_chain_reached():
   err = lambda out: np.abs(out.frames[0].astype(np.float32) - background)[masks[0]].mean()
   off = propagate(frames, masks, PropagationParams(reach=2, still_ratio=0))
   near = propagate(frames, masks, PropagationParams(reach=2, still_reach=2))
-  far = propagate(frames, masks, PropagationParams(reach=2, still_reach=19))
+  far = propagate(frames, masks, PropagationParams(reach=2, still_reach=19, still_max_frames=19))
   assert off.unseen[0][masks[0]].all() and near.unseen[0][masks[0]].all()
   assert not far.unseen[0].any()
   assert err(far) < 2.5 and err(off) > 4 * err(far), (err(far), err(off))
-  shown = np.arange(12, 20)  # the median of the frames that show it, numpy's
-  want = np.clip(np.rint(np.median(frames[shown].astype(np.float32), axis=0)), 0, 255)
-  np.testing.assert_array_equal(far.frames[0][masks[0]], want[masks[0]])
+  median = lambda shown: np.clip(np.rint(np.median(frames[shown].astype(np.float32), axis=0)), 0, 255)
+  np.testing.assert_array_equal(far.frames[0][masks[0]], median(np.arange(12, 20))[masks[0]])
+  # At most 4 of the 19 co-registered frames, evenly spread: 1, 7, 13, 19; 13 and 19 show it.
+  few = propagate(frames, masks, PropagationParams(reach=2, still_reach=19, still_max_frames=4))
+  np.testing.assert_array_equal(few.frames[0][masks[0]], median([13, 19])[masks[0]])
 
 
 def test_what_one_still_frame_shows_replaces_telea_s_guess():

@@ -23,13 +23,14 @@ from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, pr
 from dgan_jax.removal.sources import MaskedFrames, SourceFrame
 
 # Frames completed per offline `propagate` call (at least), which also computes the flows of
-# 2 * context frames around them: a chunk of twice the context keeps that overhead at 2x.
+# 2 * flow_context frames around them: a chunk of twice that keeps the overhead at 2x (the
+# still fill's wider context costs only reading pixels, not flows).
 MIN_CHUNK = 48
 
 
 def chunk_frames(params: PropagationParams) -> int:
   """Frames one offline `propagate` call completes by default."""
-  return max(MIN_CHUNK, 2 * params.context)
+  return max(MIN_CHUNK, 2 * params.flow_context)
 
 
 class ChunkedPropagation:

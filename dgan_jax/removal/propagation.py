@@ -73,7 +73,10 @@ class PropagationParams:
       of its nearest neighbour's are co-registered; hole pixels at least still_min_frames of
       them show get their per-pixel median, and what no chain reached, the median of those
       that show it. still_ratio 0 turns it off. The causal stage keeps the last still_reach
-      frames (their grays, colours and holes; about 4 bytes a pixel each).
+      frames (their grays, colours and holes; about 4 bytes a pixel each). Of more than
+      still_max_frames co-registered frames, that many evenly spread over them are used (the
+      median's cost grows with their number; a still 640x480 camera measured 1.7x slower
+      online with all 60).
   """
   reach: int = 20
   flow_preset: str = "fast"
@@ -92,11 +95,18 @@ class PropagationParams:
   still_margin: float = 1.0
   still_min_frames: int = 3
   still_reach: int = 60
+  still_max_frames: int = 16
 
   @property
   def context(self) -> int:
     """How far (frames) a frame's result may look: its result depends on these frames only."""
-    return max(self.reach, self.far_reach, self.still_reach if self.still_ratio > 0 else 0)
+    return max(self.flow_context, self.still_reach if self.still_ratio > 0 else 0)
+
+  @property
+  def flow_context(self) -> int:
+    """How far the flow chains and the far fallback look (the frames whose flows and float
+    sources are kept; beyond it, up to `context`, the still fill reads only pixels)."""
+    return max(self.reach, self.far_reach)
 
   def __post_init__(self):
     if self.flow_preset not in _PRESETS:
@@ -105,9 +115,11 @@ class PropagationParams:
       raise ValueError(f"reach must be >= 1 frame, got {self.reach}")
     if self.far_reach < 0:
       raise ValueError(f"far_reach must be >= 0 frames, got {self.far_reach}")
-    if self.still_ratio < 0 or self.still_min_frames < 1 or self.still_reach < 1:
-      raise ValueError(f"still_ratio must be >= 0, still_min_frames and still_reach >= 1, got "
-                       f"{self.still_ratio}, {self.still_min_frames}, {self.still_reach}")
+    if (self.still_ratio < 0 or self.still_min_frames < 1 or self.still_reach < 1 or
+        self.still_max_frames < self.still_min_frames):
+      raise ValueError(f"still_ratio must be >= 0, still_min_frames and still_reach >= 1 and "
+                       f"still_max_frames >= still_min_frames, got {self.still_ratio}, "
+                       f"{self.still_min_frames}, {self.still_reach}, {self.still_max_frames}")
 
 
 @dataclasses.dataclass
@@ -403,7 +415,7 @@ def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams |
   sources = _PerFrame(lambda s: _Source.of(frames[s], ~masks[s]))
   grays = _PerFrame(lambda s: cv2.cvtColor(frames[s], cv2.COLOR_RGB2GRAY))
   for i, t in enumerate(targets):
-    sources.drop_before(t - params.context)
+    sources.drop_before(t - params.flow_context)
     grays.drop_before(t - params.still_reach)
     if not masks[t].any():
       continue
@@ -510,6 +522,9 @@ class StillFrames:
     chosen = still.co_registered(errors, [t - 1, t + 1], params.still_ratio, params.still_margin)
     if agrees is not None:
       chosen = [s for s in chosen if agrees(data[s][1], data[s][2], band)]
+    if len(chosen) > params.still_max_frames:  # evenly spread: near and far frames both count
+      picks = np.linspace(0, len(chosen) - 1, params.still_max_frames).round().astype(int)
+      chosen = [chosen[i] for i in np.unique(picks)]
     if len(chosen) < params.still_min_frames:
       return cls()
     return cls([data[s][1] for s in chosen], [data[s][2] for s in chosen])
