@@ -23,7 +23,8 @@ set): ratio 1.25 and margin 1 gray level lowered hole L1 on still clips 10.95 ->
 the moving-camera training clips as they were (5.88 -> 5.87); ratio 1.5 and margin 2 made two
 slowly panning training clips worse. Comparing frames up to 60 away instead of 20, the trimmed
 ring error and the fill of what no chain reached then took the still clips to 8.8 and the
-training clips to 5.75 (see the README's propagation notes); an untrimmed median of the ring's
+training clips to 5.83, and at most 16 of the co-registered frames (for speed) to 8.98 and 5.83
+(see the README's propagation notes); an untrimmed median of the ring's
 differences let moving frames of flat scenes pass (a training clip 0.78 -> 1.58).
 """
 
