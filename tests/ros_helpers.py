@@ -44,11 +44,11 @@ def free_port() -> int:
     return s.getsockname()[1]
 
 
-def start_roscore(home: str, timeout: float = 30):
-  """A real roscore (rosmaster + rosout) on a free localhost port: (process, port)."""
+def start_roscore(home: str, timeout: float = 30, port: int | None = None):
+  """A real roscore (rosmaster + rosout) on localhost, on `port` or a free one: (process, port)."""
   import time
   import rosgraph
-  port = free_port()
+  port = port or free_port()
   proc = subprocess.Popen(["roscore", "-p", str(port)], env=ros_env(port, home),
                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                           start_new_session=True)

@@ -37,11 +37,13 @@ def test_params_are_checked():
     parse_params(lambda name, default: params.get(name, default))
   p = parse_params(lambda name, default: {"~size": "64x64", "~depth": True}.get(name, default))
   assert p["size"] == (64, 64) and p["depth"] and p["dilate"] is None and p["queue_size"] == 1
-  assert p["backend"] == "auto" and p["prefetch"] == 1
+  assert p["backend"] == "auto" and p["prefetch"] == 1 and p["reconnect"] == 0
   for name, value, choices in (("~backend", "tpu", "jax, onnx, auto"), ("~prefetch", 3, "0, 1, 2"),
                                ("~prefetch", "two", "0, 1, 2")):
     with pytest.raises(InputError, match=f"{name} {value!r}: one of {choices}"):
       parse_params(lambda n, default: {name: value}.get(n, default))
+  with pytest.raises(InputError, match="~reconnect -1.0: seconds to wait for roscore, >= 0"):
+    parse_params(lambda n, default: {"~reconnect": -1}.get(n, default))
 
 
 def start_node(port, home, *params):
@@ -124,6 +126,37 @@ def test_node_says_so_and_exits_when_roscore_goes_away(tmp_path):
   assert node.returncode == 1, err
   assert f"dgan ros: roscore at http://127.0.0.1:{port} went away" in err
   assert "Traceback" not in err
+
+
+@needs_ros
+def test_node_reconnects_to_a_roscore_that_comes_back(tmp_path):
+  """roscore killed mid-run and started again on the same port: with ~reconnect the node waits,
+  starts over with the parameters it had (the new roscore has none) and publishes again."""
+  core, port = h.start_roscore(str(tmp_path))
+  node = start_node(port, str(tmp_path), "_method:=telea", "_masks:=topic", "_master_check:=0.2",
+                    "_reconnect:=60", "_queue_size:=100")
+  try:
+    wait_ready(node.stderr)
+    h.stop(core)
+    lines = []
+    while not any("waiting up to 60 s for roscore" in line for line in lines):
+      line = node.stderr.readline()
+      assert line, "node exited: " + "".join(lines)
+      lines.append(line)
+    core, _ = h.start_roscore(str(tmp_path), port=port)
+    lines += wait_ready(node.stderr)
+    (rgb, _, masks), got = run_client(tmp_path, port, (6, 10), "--mask")
+  finally:
+    h.stop(node)
+    h.stop(core)
+  err = "".join(lines)
+  assert f"roscore at http://127.0.0.1:{port} went away" in err
+  assert f"roscore at http://127.0.0.1:{port} is back: starting over" in err, err
+  assert "dgan ros: ready (telea" in err and "masks topic" in err  # its parameters, kept
+  assert len(got["color_stamps"]) == 6
+  for t in range(6):
+    removed = got["mask_pixels"][t] > 0
+    np.testing.assert_array_equal(got["color_pixels"][t][~removed], rgb[t][~removed])
 
 
 @needs_ros

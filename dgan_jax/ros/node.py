@@ -11,13 +11,16 @@ completed, `~depth_mode`) and `/dgan/depth/confidence` (32FC1 in [0, 1]). Remap 
 Removal is the online pipeline (`dgan remove --online`: frame t from frames <= t, a bounded
 ring), compiled before the first subscription. When removal is slower than the camera, the
 oldest waiting frames are dropped (`~queue_size` frames wait at most), counted, and logged.
-If roscore goes away the node says so and exits (status 1); an unsupported encoding stops it
-with a one-line error naming the topic (status 2).
+If roscore goes away the node says so and exits (status 1), or with `~reconnect` > 0 waits that
+many seconds for it to come back and then starts over in the same process (`os.execv` of its
+own command line plus the private parameters it read: a restarted roscore has lost them);
+an unsupported encoding stops it with a one-line error naming the topic (status 2).
 
 Private parameters: ~checkpoint (default: the shipped model), ~method (dgan | propagate |
 telea), ~masks (auto | person | motion | topic), ~size (model WIDTHxHEIGHT), ~dilate,
 ~depth (bool), ~depth_mode (zero | complete), ~queue_size (1), ~pair_tolerance (0.02 s),
-~master_check (seconds between checks that roscore is there, 1.0), ~backend (auto | jax |
+~master_check (seconds between checks that roscore is there, 1.0), ~reconnect (seconds to
+wait for a roscore that went away to come back; 0, the default: exit), ~backend (auto | jax |
 onnx: where the model runs, `dgan remove --backend`; auto is measured once at start-up),
 ~prefetch (0 | 1 | 2: read-ahead threads, `dgan remove --prefetch`; 1).
 """
@@ -110,6 +113,7 @@ def parse_params(get_param) -> dict:
        "depth_mode": get_param("~depth_mode", "zero"), "queue_size": int(get_param("~queue_size", 1)),
        "pair_tolerance": float(get_param("~pair_tolerance", 0.02)),
        "master_check": float(get_param("~master_check", 1.0)),
+       "reconnect": float(get_param("~reconnect", 0.0)),
        "backend": get_param("~backend", "auto"), "prefetch": get_param("~prefetch", 1)}
   try:
     p["prefetch"] = int(p["prefetch"])
@@ -120,6 +124,8 @@ def parse_params(get_param) -> dict:
                         ("backend", BACKENDS), ("prefetch", (0, 1, 2))):
     if p[name] not in choices:
       raise InputError(f"~{name} {p[name]!r}: one of {', '.join(map(str, choices))}")
+  if p["reconnect"] < 0:
+    raise InputError(f"~reconnect {p['reconnect']}: seconds to wait for roscore, >= 0")
   p["dilate"] = None if int(p["dilate"]) < 0 else int(p["dilate"])
   if p["size"] is not None:
     from dgan_jax.config import parse_size
@@ -302,6 +308,7 @@ def main(config_args=()) -> int:
     raise InputError(f"no roscore at {uri}: start one (roscore) or set ROS_MASTER_URI")
   rospy.init_node("dgan_remove", anonymous=False)
   params = parse_params(rospy.get_param)
+  private_params = rospy.get_param("~", {})  # read now: a roscore that goes away takes them
   config, variables = resolve_model(params["method"], params["checkpoint"], config_args,
                                     params["size"], params["dilate"])
   if params["method"] == "dgan":  # 'auto': measured once, here (a live stream's calls: 12 frames')
@@ -315,4 +322,29 @@ def main(config_args=()) -> int:
         f"{node.topics['colour']} -> {OUT_COLOR}", file=sys.stderr, flush=True)
   status = node.run()
   rospy.signal_shutdown("input ended")
+  if status == MASTER_LOST and params["reconnect"] > 0:
+    restart_when_master_returns(uri, params["reconnect"], private_params)
   return status
+
+
+def restart_when_master_returns(uri: str, wait: float, private_params: dict) -> None:
+  """Waits up to `wait` seconds for roscore at `uri`; once it answers, replaces this process by
+  the node's own command line again, with `private_params` (what the old roscore held, from the
+  command line or a launch file) given as `_name:=value`. Returns if roscore stays away."""
+  import os
+  import rosgraph
+  import yaml
+  print(f"dgan ros: waiting up to {wait:g} s for roscore at {uri} to come back", file=sys.stderr,
+        flush=True)
+  deadline = time.monotonic() + wait
+  while time.monotonic() < deadline:
+    if rosgraph.is_master_online(uri):
+      print(f"dgan ros: roscore at {uri} is back: starting over", file=sys.stderr, flush=True)
+      given = [a for a in sys.orig_argv[1:]  # remappings and __name-style arguments stay
+               if not (a.startswith("_") and not a.startswith("__") and ":=" in a)]
+      params = [f"_{name}:={yaml.safe_dump(value, default_flow_style=True).splitlines()[0]}"
+                for name, value in sorted(private_params.items())]
+      os.execv(sys.executable, [sys.executable] + given + params)
+    time.sleep(0.2)
+  print(f"dgan ros: roscore at {uri} did not come back within {wait:g} s", file=sys.stderr,
+        flush=True)

@@ -22,6 +22,7 @@
   <arg name="queue_size" default="1" doc="frames waiting at most; older ones are dropped"/>
   <arg name="backend" default="auto" doc="auto | jax | onnx: where the model runs"/>
   <arg name="prefetch" default="1" doc="0 | 1 | 2: read-ahead threads before the model"/>
+  <arg name="reconnect" default="0" doc="seconds to wait for a roscore that went away (0: exit)"/>
 
   <node name="dgan_remove" pkg="dgan_jax" type="dgan_ros" output="screen" required="true">
     <remap from="color" to="$(arg color)"/>
@@ -36,5 +37,6 @@
     <param name="queue_size" value="$(arg queue_size)"/>
     <param name="backend" value="$(arg backend)"/>
     <param name="prefetch" value="$(arg prefetch)"/>
+    <param name="reconnect" value="$(arg reconnect)"/>
   </node>
 </launch>
