@@ -133,3 +133,23 @@ def test_a_window_equal_to_the_one_before_is_run_once(monkeypatch):
                             bucketed=False)  # no warm-up calls: only the windows' own
   assert_close_uint8(np.stack([f for _, f in got]), want)
   assert calls == [s + 1]
+
+
+def test_given_priors_give_the_same_removal_as_propagating_again():
+  """`propagated_frames` once, then propagate and dgan from it: both equal their own runs."""
+  config = prior_config()
+  variables = init_generator(config)
+  frames, masks = panning_clip(11)
+  given = removal.propagated_frames(config, frames, masks)
+  dil = cross_dilate(masks, config.inference.dilate)
+  np.testing.assert_array_equal(given[0], propagate(frames, dil).frames)  # numpy-side reference
+  for method, params in (("propagate", None), ("dgan", variables)):
+    want = removal.complete_frames(config, params, frames, masks, method=method)
+    got = removal.complete_frames(config, params, frames, masks, method=method, given_prior=given)
+    np.testing.assert_array_equal(got, want)
+  black = (np.zeros_like(given[0]), given[1])  # what is given is what is used, not recomputed
+  got = removal.complete_frames(config, None, frames, masks, method="propagate", given_prior=black)
+  assert (got[dil] == 0).all() and (got[~dil] == frames[~dil]).all()
+  with pytest.raises(ValueError, match="3 priors and 3 unseen masks for 11 frames"):
+    removal.complete_frames(config, variables, frames, masks,
+                            given_prior=(given[0][:3], given[1][:3]))

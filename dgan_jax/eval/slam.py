@@ -204,8 +204,10 @@ def load_frames(seq: tum.TumSequence) -> tuple[np.ndarray, np.ndarray, np.ndarra
   return rgb, depth, masks
 
 
-def complete_rgb(method: str, rgb, masks, config=None, variables=None) -> np.ndarray:
-  """The RGB frames a method feeds ORB-SLAM3 (see the module docstring)."""
+def complete_rgb(method: str, rgb, masks, config=None, variables=None, given_prior=None
+                 ) -> np.ndarray:
+  """The RGB frames a method feeds ORB-SLAM3 (see the module docstring); `given_prior`:
+  `removal.propagated_frames` of these frames (propagate and dgan then share one propagation)."""
   from dgan_jax.removal import baselines
   if method in ("dynamic", "masked"):
     return rgb
@@ -216,7 +218,7 @@ def complete_rgb(method: str, rgb, masks, config=None, variables=None) -> np.nda
   if method in ("propagate", "dgan"):
     from dgan_jax import removal
     return removal.complete_frames(config, variables if method == "dgan" else None, rgb, masks,
-                                   method=method)
+                                   method=method, given_prior=given_prior)
   raise InputError(f"unknown method {method!r}; choose from {METHODS}")
 
 
@@ -320,6 +322,11 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
     from dgan_jax.removal.depth import fill_depth
     print("depth stage ...", file=sys.stderr)
     completed, confidence = fill_depth(depth, masks, rgb)
+  given_prior = None
+  if "propagate" in methods and "dgan" in methods:  # one propagation for both rows
+    from dgan_jax import removal
+    print("propagation stage ...", file=sys.stderr)
+    given_prior = removal.propagated_frames(config, rgb, masks)
   inputs = {}  # (sensor, method) -> frame pairs
   for method in methods:
     if method == "clean":
@@ -327,7 +334,7 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
         if sensor != "rgbd+depth":
           inputs[sensor, method] = frame_pairs(seq, clean=True)
       continue
-    filled = complete_rgb(method, rgb, masks, config, variables)
+    filled = complete_rgb(method, rgb, masks, config, variables, given_prior)
     base = os.path.join(out, "sequences", method)
     write_method_sequence(seq, method, filled, depth, masks, base)
     inputs["rgbd", method] = frame_pairs(tum.read_sequence(base))

@@ -11,6 +11,8 @@ bounded memory. Both providers wrap the read stage (`sources.MaskedFrames`) and 
   the furthest one asked for (offline references look ahead), so memory is bounded by that
   look-ahead plus a chunk, never by the video's length.
 - `CausalPropagation` (online): `CausalPropagator.push`, one frame after the other.
+- `GivenPropagation` (offline): priors computed before (`run.propagated_frames`), so that two
+  methods on the same clip (propagate and dgan in an evaluation) propagate it once.
 """
 
 from __future__ import annotations
@@ -124,6 +126,39 @@ class CausalPropagation:
       prior, unseen = self.propagator.push(frame.rgb, frame.mask)
     self.next += 1
     return SourceFrame(frame.rgb, frame.mask, prior, unseen)
+
+  def release(self, index: int) -> None:
+    self.source.release(index)
+
+
+class GivenPropagation:
+  """Offline frame provider: frame i of the read stage with `priors[i]` and `unseen[i]`.
+
+  Args:
+    source: the read stage's provider (frames and dilated masks).
+    priors: uint8 (T, h, w, 3) and unseen: bool (T, h, w) at the source resolution, computed
+      on the same frames and dilated masks (`run.propagated_frames`).
+  """
+
+  def __init__(self, source: MaskedFrames, priors: np.ndarray, unseen: np.ndarray):
+    if len(priors) != len(source) or len(unseen) != len(source):
+      raise ValueError(f"{len(priors)} priors and {len(unseen)} unseen masks for "
+                       f"{len(source)} frames")
+    self.source, self.priors, self.unseen = source, priors, unseen
+    self.timer = source.timer
+
+  def __len__(self) -> int:
+    return len(self.source)
+
+  def fork(self) -> "GivenPropagation":
+    return GivenPropagation(self.source.fork(), self.priors, self.unseen)
+
+  def read(self, index: int) -> SourceFrame:
+    frame = self.source.read(index)
+    if self.priors[index].shape[:2] != frame.mask.shape:
+      raise ValueError(f"prior {index} is {self.priors[index].shape[:2]}, the frame "
+                       f"{frame.mask.shape}")
+    return SourceFrame(frame.rgb, frame.mask, self.priors[index], self.unseen[index])
 
   def release(self, index: int) -> None:
     self.source.release(index)

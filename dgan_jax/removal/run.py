@@ -27,7 +27,7 @@ from dgan_jax.removal.offline import remove_offline
 from dgan_jax.removal.online import OnlineStats, online_warmup, remove_online, timed
 from dgan_jax.removal.prefetch import PrefetchReader
 from dgan_jax.removal.prepare import FrameReader
-from dgan_jax.removal.prior import CausalPropagation, ChunkedPropagation
+from dgan_jax.removal.prior import CausalPropagation, ChunkedPropagation, GivenPropagation
 from dgan_jax.removal.refine import StagedGenerator
 from dgan_jax.removal.sources import MaskedFrames, SourceFrame
 from dgan_jax.removal.timing import StageTimer
@@ -43,16 +43,21 @@ def uses_prior(config: ml_collections.ConfigDict, method: str) -> bool:
 
 
 def frame_provider(config: ml_collections.ConfigDict, frames, masks, *, prior: bool, online: bool,
-                   timer: StageTimer, propagation=None, read_ahead=None):
+                   timer: StageTimer, propagation=None, read_ahead=None, given_prior=None):
   """The read and masks stages, followed by the propagation stage when `prior`.
 
   `read_ahead` (online with a prior): a function wrapping the read and masks stages' provider
   in a read-ahead thread (`PrefetchReader`), so that segmenting frame t + 1 overlaps
   propagating frame t (the same calls in the same order: the same result).
+  `given_prior` (offline): (priors, unseen) from `propagated_frames` instead of propagating.
   """
   source = MaskedFrames(frames, masks, config.inference.dilate, timer)
   if not prior:
     return source
+  if given_prior is not None:
+    if online:
+      raise ValueError("given priors are for offline removal (online propagates causally)")
+    return GivenPropagation(source, *given_prior)
   if not online:
     return ChunkedPropagation(source, propagation)
   return CausalPropagation(read_ahead(source) if read_ahead else source, propagation, timer)
@@ -136,8 +141,8 @@ def telea_fill(timer: StageTimer) -> Callable[[SourceFrame], np.ndarray]:
 def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frames, masks, *,
                 method: str = "dgan", online: bool = False, timer: StageTimer | None = None,
                 stats: OnlineStats | None = None, propagation=None,
-                bucketed: bool = True, prefetch: int = 1,
-                backend: str = "jax") -> Iterator[tuple[int, np.ndarray]]:
+                bucketed: bool = True, prefetch: int = 1, backend: str = "jax",
+                given_prior=None) -> Iterator[tuple[int, np.ndarray]]:
   """(index, completed frame) for every frame of a source, offline or online, in order.
 
   Args:
@@ -164,6 +169,8 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
     backend: where 'dgan' refines: 'jax' (the jitted stages), 'onnx' (onnxruntime on the
       exported graph, `onnx_refine`) or 'auto' (the faster on this clip's calls, measured:
       `resolve_backend`).
+    given_prior: offline, (priors, unseen) of these frames from `propagated_frames` (the same
+      config's dilation and `propagation`), used instead of propagating again.
   """
   if method not in METHODS:
     raise ValueError(f"unknown removal method {method!r}; choose from {', '.join(METHODS)}")
@@ -179,7 +186,8 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
   pipelined = online and method == "dgan" and prefetch >= 1
   provider = frame_provider(config, frames, masks, prior=prior, online=online, timer=timer,
                             propagation=propagation,
-                            read_ahead=read_ahead if pipelined and prefetch >= 2 else None)
+                            read_ahead=read_ahead if pipelined and prefetch >= 2 else None,
+                            given_prior=given_prior)
   if method == "telea":
     out, warmup = fill_each_frame(provider, telea_fill(timer), timer), 1
   elif method == "propagate":
@@ -255,8 +263,27 @@ def _closing(frames: Iterator, readers_ahead: list[PrefetchReader]) -> Iterator:
       reader.close()
 
 
+def propagated_frames(config: ml_collections.ConfigDict, frames: np.ndarray, masks: np.ndarray,
+                      propagation=None) -> tuple[np.ndarray, np.ndarray]:
+  """The offline propagation stage alone on in-memory frames: (priors uint8 (T, H, W, 3), unseen
+  bool (T, H, W)) at the source resolution, on the masks dilated by `config.inference.dilate`;
+  `complete_frames(..., given_prior=...)` takes them (one propagation for several methods)."""
+  frames, masks = np.asarray(frames), np.asarray(masks)
+  if masks.shape != frames.shape[:3]:
+    raise InputError(f"masks {masks.shape} do not match frames {frames.shape}")
+  provider = frame_provider(config, readers.ArrayVideo(frames), ArrayMasks(masks), prior=True,
+                            online=False, timer=StageTimer(), propagation=propagation)
+  priors, unseen = np.empty_like(frames), np.empty(masks.shape, bool)
+  for i in range(len(frames)):
+    frame = provider.read(i)
+    priors[i], unseen[i] = frame.prior, frame.unseen
+    provider.release(i)
+  return priors, unseen
+
+
 def complete_frames(config: ml_collections.ConfigDict, variables: dict | None, frames: np.ndarray,
-                    masks: np.ndarray, *, method: str = "dgan", propagation=None) -> np.ndarray:
+                    masks: np.ndarray, *, method: str = "dgan", propagation=None,
+                    given_prior=None) -> np.ndarray:
   """Offline removal of in-memory frames (the evaluation's 'dgan' method).
 
   Args:
@@ -267,6 +294,8 @@ def complete_frames(config: ml_collections.ConfigDict, variables: dict | None, f
     masks: bool (T, H, W), True = remove.
     method: one of METHODS.
     propagation: `PropagationParams` of the propagation stage.
+    given_prior: (priors, unseen) from `propagated_frames` on the same frames, masks, config
+      and `propagation`: used instead of propagating again.
 
   Returns:
     uint8 (T, H, W, 3): the fill inside the dilated mask, the input elsewhere.
@@ -277,7 +306,7 @@ def complete_frames(config: ml_collections.ConfigDict, variables: dict | None, f
     raise InputError(f"masks {masks.shape} do not match frames {frames.shape}")
   out = np.empty_like(frames)
   for i, frame in run_removal(config, variables, readers.ArrayVideo(frames), ArrayMasks(masks),
-                              method=method, propagation=propagation):
+                              method=method, propagation=propagation, given_prior=given_prior):
     out[i] = frame
   return out
 
