@@ -73,7 +73,7 @@ class PropagationParams:
       of its nearest neighbour's are co-registered; hole pixels at least still_min_frames of
       them show get their per-pixel median, and what no chain reached, the median of those
       that show it. still_ratio 0 turns it off. The causal stage keeps the last still_reach
-      frames (their grays, colours and holes; about 4 bytes a pixel each). Of more than
+      frames (their grays, colours and holes; about 5 bytes a pixel each). Of more than
       still_max_frames co-registered frames, that many evenly spread over them are used (the
       median's cost grows with their number; a still 640x480 camera measured 1.7x slower
       online with all 60).
