@@ -288,7 +288,7 @@ class _Window:
     self.identity = prop.pixel_grid(*masks.shape[1:])
     self.grays, self.links, self.sources = {}, {}, {}  # links[t]: flows t <-> t + 1
     self.params = params.flow
-    self.plain_grays = {}  # the still fill's (within still_reach)
+    self.still_sources = {}  # the still fill's (gray, depth, unknown) within still_reach
 
   def metric(self, t: int) -> np.ndarray:
     return _as_float(self.depths[t])
@@ -304,8 +304,8 @@ class _Window:
     for cache in (self.grays, self.links, self.sources):
       for old in [k for k in cache if k < lo]:
         del cache[old]
-    for old in [k for k in self.plain_grays if k < t - self.params.still_reach]:
-      del self.plain_grays[old]
+    for old in [k for k in self.still_sources if k < t - self.params.still_reach]:
+      del self.still_sources[old]
     if not self.masks[t].any():
       return
     for p in range(lo, hi):
@@ -314,10 +314,12 @@ class _Window:
                                                  (self._gray(p + 1), self.masks[p + 1]))
         self.links[p] = ((f_ab, c_ab), (f_ba, c_ba))
 
-  def _plain_gray(self, t: int) -> np.ndarray:
-    if t not in self.plain_grays:
-      self.plain_grays[t] = cv2.cvtColor(self.frames[t], cv2.COLOR_RGB2GRAY)
-    return self.plain_grays[t]
+  def _still_source(self, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(gray, depth (H, W, 1), unknown) of frame t, made once (it serves many targets)."""
+    if t not in self.still_sources:
+      self.still_sources[t] = ((cv2.cvtColor(self.frames[t], cv2.COLOR_RGB2GRAY),) +
+                               _measured_depth(self.depths[t], self.masks[t]))
+    return self.still_sources[t]
 
   def still_frames(self, t: int):
     """The depths of the frames co-registered with t (`propagation.StillFrames`), or None."""
@@ -325,10 +327,9 @@ class _Window:
     if p.still_ratio <= 0 or not self.masks[t].any():
       return None
     near = range(max(0, t - p.still_reach), min(len(self.masks), t + p.still_reach + 1))
-    return prop.StillFrames.of(
-        t, [s for s in near if s != t], self.masks[t], self._plain_gray(t),
-        lambda s: (self._plain_gray(s),) + _measured_depth(self.depths[s], self.masks[s]), p,
-        _same_depth(self.depths[t], _measured_depth(self.depths[t], self.masks[t])[1]))
+    gray, _, unknown = self._still_source(t)
+    return prop.StillFrames.of(t, [s for s in near if s != t], self.masks[t], gray,
+                               self._still_source, p, _same_depth(self.depths[t], unknown))
 
   def link(self, s: int, d: int):
     """The flow from frame s - d to frame s (one step of a chain going in direction d)."""

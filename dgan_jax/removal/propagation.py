@@ -518,7 +518,8 @@ class StillFrames:
     """
     band = still.ring(hole)
     data = {s: get(s) for s in others}
-    errors = {s: still.ring_error(gray, g, band, h) for s, (g, _, h) in data.items()}
+    ring = still.RingComparison(gray, band)
+    errors = {s: ring.error(g, h) for s, (g, _, h) in data.items()}
     chosen = still.co_registered(errors, [t - 1, t + 1], params.still_ratio, params.still_margin)
     if agrees is not None:
       chosen = [s for s in chosen if agrees(data[s][1], data[s][2], band)]

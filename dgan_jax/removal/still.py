@@ -51,13 +51,29 @@ def ring_error(gray_t: np.ndarray, gray_s: np.ndarray, band: np.ndarray,
                hole_s: np.ndarray) -> float:
   """Mean absolute gray difference of two frames over `band` where s shows its background, of
   the smallest `TRIM_SHARE` of the differences (inf where too little of the band is known in s)."""
-  known = band & ~hole_s
-  count = int(known.sum())
-  if count < MIN_RING_PIXELS:
-    return float("inf")
-  diff = np.abs(gray_t[known].astype(np.float32) - gray_s[known])
-  keep = max(1, int(TRIM_SHARE * count))
-  return float(np.mean(np.partition(diff, keep - 1)[:keep]))
+  return RingComparison(gray_t, band).error(gray_s, hole_s)
+
+
+class RingComparison:
+  """A target's gray values on its band, to compare other frames with (`ring_error`).
+
+  A target is compared with up to 2 * still_reach frames: each comparison reads the band's
+  pixels only, so it costs the band's size, not the frame's.
+  """
+
+  def __init__(self, gray_t: np.ndarray, band: np.ndarray):
+    self.ys, self.xs = np.nonzero(band)
+    self.values = gray_t[self.ys, self.xs].astype(np.float32)
+
+  def error(self, gray_s: np.ndarray, hole_s: np.ndarray) -> float:
+    """`ring_error` of frame s (its gray, its hole) against the target."""
+    known = ~hole_s[self.ys, self.xs]
+    count = int(known.sum())
+    if count < MIN_RING_PIXELS:
+      return float("inf")
+    diff = np.abs(self.values[known] - gray_s[self.ys[known], self.xs[known]])
+    keep = max(1, int(TRIM_SHARE * count))
+    return float(np.mean(np.partition(diff, keep - 1)[:keep]))
 
 
 def co_registered(errors: dict[int, float], nearest: Sequence[int], ratio: float,
