@@ -1,6 +1,9 @@
 """Are the fills' ORB features where the clean frame has them? The SLAM evaluation's question,
 asked of the fill alone.
 
+Rows: Telea, flow propagation at several reaches, and the RGB-D reprojection stage (the hole
+filled from other frames' colour and depth by the estimated camera motion).
+
 On a synthetic RGB-D sequence (`dgan synth-rgbd`: it keeps the clean frames), fills the dilated
 masks with each method and, on every `--every`-th frame, detects ORB features inside the hole of
 the filled frame. A feature is consistent where the clean frame has one within `--radius` px
@@ -18,12 +21,14 @@ import cv2
 import numpy as np
 
 from dgan_jax.data import tum
-from dgan_jax.removal import baselines
+from dgan_jax.eval.slam import read_camera
+from dgan_jax.removal import baselines, reproject
 from dgan_jax.removal.propagation import PropagationParams, propagate
 from dgan_jax.removal.sampling import dilate
 
 
 def load(root: str, frames: int, dilation: int):
+  """(rgb, clean, dilated masks, depth in metres) of the first `frames` frames."""
   seq = tum.read_sequence(root)
   if not seq.has_clean:
     raise SystemExit(f"{root}: no rgb_clean/ stream (a `dgan synth-rgbd` sequence has one)")
@@ -31,7 +36,8 @@ def load(root: str, frames: int, dilation: int):
   rgb = np.stack([tum.load_rgb(f.rgb) for f in chosen])
   clean = np.stack([tum.load_rgb(f.rgb_clean) for f in chosen])
   masks = np.stack([dilate(tum.load_mask(f.mask), dilation) for f in chosen])
-  return rgb, clean, masks
+  depth = np.stack([tum.load_depth(f.depth) for f in chosen]).astype(np.float32) / tum.DEPTH_SCALE
+  return rgb, clean, masks, depth
 
 
 def feature_counts(filled, clean, masks, every: int, radius: float, hamming: int):
@@ -66,9 +72,15 @@ def main(argv=None) -> None:
   parser.add_argument("--radius", type=float, default=3.0)
   parser.add_argument("--hamming", type=int, default=64)
   parser.add_argument("--reaches", default="20,5,2", help="propagate rows: chain reach (frames)")
+  parser.add_argument("--no-reproject", action="store_true",
+                      help="skip the RGB-D reprojection row (removal/reproject.py)")
   args = parser.parse_args(argv)
-  rgb, clean, masks = load(args.data, args.frames, args.dilate)
+  rgb, clean, masks, depth = load(args.data, args.frames, args.dilate)
   rows = {"telea": baselines.telea(rgb, masks)}
+  if not args.no_reproject:
+    camera = read_camera(args.data)
+    k = np.array([[camera["fx"], 0, camera["cx"]], [0, camera["fy"], camera["cy"]], [0, 0, 1]])
+    rows["reproject (RGB-D)"] = reproject.reproject(rgb, depth, masks, k).frames
   unseen_share = None
   for reach in (int(r) for r in args.reaches.split(",") if r):
     result = propagate(rgb, masks, PropagationParams(reach=reach))

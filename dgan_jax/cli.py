@@ -231,7 +231,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                    "(mean over seeds), e.g. 0,1,2")
   p.add_argument("--out", required=True)
   p.add_argument("--checkpoint", default=None, help="dgan checkpoint (default: the shipped model)")
-  p.add_argument("--methods", default="clean,dynamic,masked,telea,propagate,dgan")
+  p.add_argument("--methods", default="clean,dynamic,masked,telea,propagate,reproject,dgan",
+                 help="comma-separated: clean, dynamic, masked, telea, temporal, propagate, "
+                 "reproject (RGB-D only), dgan")
   p.add_argument("--sensors", default="rgbd,rgbd+depth,mono")
   p.add_argument("--groundtruth", default=None, help="with --bag: the sequence's groundtruth.txt")
   p.add_argument("--masks", default="auto", help="with --bag: auto|person|motion (segmenter) or "

@@ -61,3 +61,9 @@ def test_a_bug_shows_its_traceback_and_exits_1(tmp_path):
 def test_every_entry_point_is_a_dgan_sub_command():
   commands = cli.build_parser()._subparsers._group_actions[0].choices
   assert {"train", "eval", "curves", "sweep", "demo", "train-demo"} <= set(commands)
+
+
+def test_slam_eval_defaults_to_the_evaluation_s_own_method_list():
+  from dgan_jax.eval import slam
+  args = cli.build_parser("slam-eval").parse_args(["slam-eval", "--data", "x", "--out", "y"])
+  assert tuple(args.methods.split(",")) == slam.DEFAULT_METHODS

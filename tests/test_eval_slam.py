@@ -8,9 +8,15 @@ import numpy as np
 import pytest
 
 from dgan_jax.data import synth_rgbd, tum
+from dgan_jax.data.masks import dilate
 from dgan_jax.eval import slam, vocab
 
 pyorbslam3 = pytest.importorskip("pyorbslam3", reason="pyorbslam3 (optional 'slam' extra) is not installed")
+
+
+def default_config():
+  from dgan_jax.base_config import base_config
+  return base_config()
 
 
 def small_vocabulary(path):
@@ -39,8 +45,9 @@ def evaluated(tmp_path_factory):
   old = os.environ.get(slam.VOCAB_ENV)
   os.environ[slam.VOCAB_ENV] = voc
   try:
-    rows = slam.slam_eval(seq, str(root / "out"), ["clean", "dynamic", "masked", "telea"],
-                          sensors=["rgbd", "rgbd+depth"])
+    rows = slam.slam_eval(seq, str(root / "out"), ["clean", "dynamic", "masked", "telea",
+                                                   "reproject"],
+                          config=default_config(), sensors=["rgbd", "rgbd+depth"])
   finally:
     if old is None:
       del os.environ[slam.VOCAB_ENV]
@@ -49,20 +56,20 @@ def evaluated(tmp_path_factory):
   return root, {(r["sensor"], r["method"]): r for r in rows}
 
 
-@pytest.mark.slow  # one fixture: 20 frames, three ORB-SLAM3 runs (~1 min)
+@pytest.mark.slow  # one fixture: 20 frames, seven ORB-SLAM3 runs (~2 min)
 def test_clean_sequence_tracks_with_small_ate(evaluated):
   _, rows = evaluated
   assert rows["rgbd", "clean"]["tracked_percent"] >= 90
   assert rows["rgbd", "clean"]["ate_rmse_cm"] < 2.0
 
 
-@pytest.mark.slow  # one fixture: 20 frames, three ORB-SLAM3 runs (~1 min)
+@pytest.mark.slow  # one fixture: 20 frames, seven ORB-SLAM3 runs (~2 min)
 def test_dynamic_sequence_is_worse_than_clean(evaluated):
   _, rows = evaluated
   assert rows["rgbd", "dynamic"]["ate_rmse_cm"] > rows["rgbd", "clean"]["ate_rmse_cm"]
 
 
-@pytest.mark.slow  # one fixture: 20 frames, three ORB-SLAM3 runs (~1 min)
+@pytest.mark.slow  # one fixture: 20 frames, seven ORB-SLAM3 runs (~2 min)
 def test_outputs_table_sequences_and_plot(evaluated):
   root, rows = evaluated
   out = root / "out"
@@ -70,7 +77,8 @@ def test_outputs_table_sequences_and_plot(evaluated):
     table = list(csv.DictReader(f))
   assert [(r["sensor"], r["method"]) for r in table] == [
       ("rgbd", "clean"), ("rgbd", "dynamic"), ("rgbd", "masked"), ("rgbd", "telea"),
-      ("rgbd+depth", "masked"), ("rgbd+depth", "telea")]
+      ("rgbd", "reproject"), ("rgbd+depth", "masked"), ("rgbd+depth", "telea"),
+      ("rgbd+depth", "reproject")]
   assert "| telea |" in (out / "table2.md").read_text()
   assert (out / "trajectories_rgbd.png").stat().st_size > 0
   assert (out / "trajectories_rgbd_depth.png").stat().st_size > 0
@@ -84,6 +92,17 @@ def test_outputs_table_sequences_and_plot(evaluated):
   clean = tum.load_depth(completed.frames[5].depth.replace("masked+depth", "masked"))
   np.testing.assert_array_equal(depth[~mask], clean[~mask])
   assert (depth[mask] > 0).any()  # the depth stage filled part of the hole
+  # reproject: its own colour and reprojected depth under the (dilated) mask; the rest as recorded
+  reprojected = tum.read_sequence(str(out / "sequences" / "reproject+depth"))
+  depth = tum.load_depth(reprojected.frames[5].depth)
+  outside = ~dilate(mask, default_config().inference.dilate)
+  np.testing.assert_array_equal(depth[outside], clean[outside])
+  assert (depth[mask] > 0).mean() > 0.5
+  recorded = tum.read_sequence(str(root / "seq"))
+  truth = tum.load_depth(recorded.frames[5].depth_clean).astype(float)
+  ok = mask & (depth > 0) & (truth > 0)
+  assert np.median(np.abs(depth[ok] - truth[ok]) / truth[ok]) < 0.02
+  assert not (out / "sequences" / "reproject-mono").exists()  # no monocular row: it needs depth
 
 
 @pytest.mark.slow  # rendering 45 frames at 640x480 and a monocular run (~1 min)

@@ -7,7 +7,12 @@ Methods (what the removed region holds):
 - telea: RGB inpainted by OpenCV's Telea under the mask.
 - temporal: RGB from the temporal median baseline (still cameras).
 - propagate: the removal pipeline's flow propagation alone (`dgan_jax.removal`, method 'propagate').
-- dgan: the removal pipeline with the model (the shipped one unless --checkpoint).
+- reproject: RGB-D only (no monocular row: a monocular camera has no depth): the hole filled from
+  other frames' colour and depth by the estimated camera motion (`dgan_jax.removal.reproject`);
+  its depth rows use its own reprojected depth.
+- dgan: the removal pipeline with the model (the shipped one unless --checkpoint). In the RGB-D
+  rows its prior is the reprojection (what RGB-D input makes possible) and its depth the
+  reprojected depth; the monocular row refines the flow propagation.
 
 Sensors (tables):
 - rgbd: ORB-SLAM3 RGB-D, depth zeroed under the mask: the person's depth cannot enter the map,
@@ -42,13 +47,14 @@ from tqdm import tqdm
 from dgan_jax.data import tum
 from dgan_jax.errors import InputError
 
-METHODS = ("clean", "dynamic", "masked", "telea", "temporal", "propagate", "dgan")
-DEFAULT_METHODS = ("clean", "dynamic", "masked", "telea", "propagate", "dgan")
+METHODS = ("clean", "dynamic", "masked", "telea", "temporal", "propagate", "reproject", "dgan")
+DEFAULT_METHODS = ("clean", "dynamic", "masked", "telea", "propagate", "reproject", "dgan")
 SENSORS = ("rgbd", "rgbd+depth", "mono")
 SENSOR_TITLES = {"rgbd": "ORB-SLAM3 RGB-D, depth zeroed under the mask",
                  "rgbd+depth": "ORB-SLAM3 RGB-D, depth completed under the mask",
                  "mono": "ORB-SLAM3 monocular (Sim(3) alignment)"}
 _OWN_DEPTH = ("clean", "dynamic")  # methods that keep their own depth: no rgbd+depth row
+_REPROJECTED = ("reproject", "dgan")  # RGB-D rows filled from the reprojection (colour, depth)
 VOCAB_ENV = "PYORBSLAM3_VOCAB"
 RUN_TIMEOUT_S = 1800
 FLAT_GREY = 128
@@ -314,41 +320,79 @@ def depth_stage_note(completed, confidence, masks, seq: tum.TumSequence) -> str:
   return note
 
 
+def reprojected_frames(seq: tum.TumSequence, camera: dict, rgb, depth, masks, config):
+  """`dgan_jax.removal.reproject` of the sequence on the masks dilated as removal dilates them:
+  (frames uint8, depth uint16 in the sequence's units, unseen bool)."""
+  from dgan_jax.data.masks import dilate
+  from dgan_jax.removal import reproject
+  scale = camera.get("depth_scale", tum.DEPTH_SCALE)
+  k = np.array([[camera["fx"], 0, camera["cx"]], [0, camera["fy"], camera["cy"]], [0, 0, 1]])
+  dilated = dilate(masks, config.inference.dilate)  # as the removal pipeline's read stage
+  bar = tqdm(total=len(rgb), desc="reproject", unit="frame")
+  result = reproject.reproject(rgb, depth.astype(np.float32) / scale, dilated, k,
+                               progress=lambda done, total: bar.update(1))
+  bar.close()
+  raw = np.where(dilated, np.clip(np.rint(result.depth * scale), 0, 65535), depth)
+  return result.frames, raw.astype(np.uint16), result.unseen
+
+
 def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, variables, seed):
   """Every (sensor, method) run of one sequence, in table order."""
   rgb, depth, masks = load_frames(seq)
   completed = confidence = None
-  if "rgbd+depth" in sensors and any(m not in _OWN_DEPTH for m in methods):
+  if "rgbd+depth" in sensors and any(m not in _OWN_DEPTH + _REPROJECTED for m in methods):
     from dgan_jax.removal.depth import fill_depth
     print("depth stage ...", file=sys.stderr)
     completed, confidence = fill_depth(depth, masks, rgb)
+  rgbd_sensors = [s for s in sensors if s != "mono"]
+  reprojected = None
+  if rgbd_sensors and any(m in _REPROJECTED for m in methods):
+    print("reprojection stage ...", file=sys.stderr)
+    reprojected = reprojected_frames(seq, camera, rgb, depth, masks, config)
   given_prior = None
-  if "propagate" in methods and "dgan" in methods:  # one propagation for both rows
+  flow_users = [m for m in methods
+                if m == "propagate" or (m == "dgan" and ("mono" in sensors or reprojected is None))]
+  if len(flow_users) == 2:  # one propagation for both rows
     from dgan_jax import removal
     print("propagation stage ...", file=sys.stderr)
     given_prior = removal.propagated_frames(config, rgb, masks)
   inputs = {}  # (sensor, method) -> frame pairs
+
+  def add_sequence(method, sensor_list, filled, name, completed_depth=None):
+    if not any(sensor in sensors for sensor in sensor_list):
+      return
+    pairs = frame_pairs(tum.read_sequence(write_method_sequence(
+        seq, method, filled, depth, masks, os.path.join(out, "sequences", name),
+        completed_depth)))
+    inputs.update({(sensor, method): pairs for sensor in sensor_list if sensor in sensors})
+
   for method in methods:
     if method == "clean":
       for sensor in sensors:
         if sensor != "rgbd+depth":
           inputs[sensor, method] = frame_pairs(seq, clean=True)
       continue
+    if method in _REPROJECTED and reprojected is not None:
+      frames, reprojected_depth, unseen = reprojected
+      filled = frames if method == "reproject" else complete_rgb(
+          method, rgb, masks, config, variables, (frames, unseen))
+      add_sequence(method, ["rgbd"], filled, method)
+      add_sequence(method, ["rgbd+depth"], filled, method + "+depth", reprojected_depth)
+    if method == "reproject" or (method == "dgan" and reprojected is not None
+                                 and "mono" not in sensors):
+      continue  # reproject has no monocular row; dgan's RGB-D rows are done
     filled = complete_rgb(method, rgb, masks, config, variables, given_prior)
-    base = os.path.join(out, "sequences", method)
-    write_method_sequence(seq, method, filled, depth, masks, base)
-    inputs["rgbd", method] = frame_pairs(tum.read_sequence(base))
-    if method not in _OWN_DEPTH and "rgbd+depth" in sensors:
-      path = write_method_sequence(seq, method, filled, depth, masks, base + "+depth", completed)
-      inputs["rgbd+depth", method] = frame_pairs(tum.read_sequence(path))
-    if "mono" in sensors:
-      if method == "masked":
-        path = write_method_sequence(seq, method, flat_masked(rgb, masks), depth, masks,
-                                     base + "-flat")
-        inputs["mono", method] = frame_pairs(tum.read_sequence(path))
-      else:
-        inputs["mono", method] = inputs["rgbd", method]
+    if method in _REPROJECTED and reprojected is not None:  # dgan's monocular input (no depth)
+      add_sequence(method, ["mono"], filled, method + "-mono")
+      continue
+    add_sequence(method, ["rgbd"] + (["mono"] if method != "masked" else []), filled, method)
+    if method not in _OWN_DEPTH:
+      add_sequence(method, ["rgbd+depth"], filled, method + "+depth", completed)
+    if method == "masked":
+      add_sequence(method, ["mono"], flat_masked(rgb, masks), method + "-flat")
   depth_note = "" if completed is None else depth_stage_note(completed, confidence, masks, seq)
+  reprojected_note = "" if reprojected is None else "reprojection: " + depth_stage_note(
+      reprojected[1], ~reprojected[2], masks, seq)
   rows = []
   for sensor in sensors:
     for method in methods:
@@ -361,7 +405,7 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
       row = dict(sensor=sensor, method=method, seed=seed, trajectory=run["trajectory"],
                  **evaluate_run(seq, run, camera["fps"], correct_scale=sensor == "mono"))
       if sensor == "rgbd+depth" and not row["note"]:
-        row["note"] = depth_note
+        row["note"] = reprojected_note if method in _REPROJECTED else depth_note
       rows.append(row)
   return rows
 
@@ -415,7 +459,7 @@ def slam_eval(data: str, out: str, methods=DEFAULT_METHODS, config=None, variabl
     raise tum.TumFormatError(f"{os.path.join(seq.root, 'masks.txt')}: slam-eval needs masks")
   if "clean" in methods and not seq.has_clean:
     methods.remove("clean")  # real sequences have no occluder-free version
-  if config is None and any(m in ("propagate", "dgan") for m in methods):
+  if config is None and any(m in ("propagate", "reproject", "dgan") for m in methods):
     from dgan_jax.removal.default_model import load_default_model
     config, variables = load_default_model()
   os.makedirs(out, exist_ok=True)
@@ -489,7 +533,7 @@ def slam_eval_synthetic(out: str, seeds, *, frames: int, size=(640, 480), scenar
   _check_methods(methods, sensors)
   os.makedirs(out, exist_ok=True)
   vocab_file = vocabulary_file(out)
-  if config is None and any(m in ("propagate", "dgan") for m in methods):
+  if config is None and any(m in ("propagate", "reproject", "dgan") for m in methods):
     from dgan_jax.removal.default_model import load_default_model
     config, variables = load_default_model()
   rows = []

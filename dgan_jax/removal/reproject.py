@@ -1,0 +1,367 @@
+"""RGB-D reprojection stage: the hole filled by the camera's own motion, from other frames' colour
+and depth (a static background seen from elsewhere is a 3-D point, not a flow vector).
+
+Flow propagation (`dgan_jax.removal.propagation`) completes the flow inside the hole with a
+homography plus a smooth residual: right for a plane or a still camera, wrong for a room seen by a
+moving camera, where the background behind a person has parallax. The fills are then shifted by
+a few pixels, and a SLAM tracker finds corners in them that match nothing real (the README's
+SLAM section). With depth and the intrinsics the geometry is known, as in DynaSLAM's background
+inpainting: a source frame's background pixel with depth z is the 3-D point z K^-1 (u, v, 1),
+which the relative pose maps into the target's camera.
+
+1. Camera motion (`estimate_motion`): for each consecutive pair, DIS flow on a grid of background
+   pixels (away from both masks, forward-backward consistent) gives 2-D correspondences of the
+   earlier frame's 3-D points; `cv2.solvePnPRansac` + `solvePnPRefineLM` give the relative pose,
+   and the poses are chained. Chains drift (about 4 cm after 60 frames on the synthetic crowd
+   sequence), so every (target, source) pose is refined on its own (`refine_pose`): the source
+   is warped into the target's view with the chained pose, DIS flow between the target and that
+   warp measures what is left, and PnP on those correspondences corrects the pose (twice).
+2. Fill (`reproject_frame`): the source's background pixels are splatted into the target
+   (nearest pixel, z-buffer, cracks closed by a 3x3 minimum) to get the target's background
+   depth in the hole; a hole pixel is accepted when that depth is behind what the target measured
+   there (the person) and the source, looked up at the point's projection, saw the same depth
+   (`depth_tolerance`) outside its own mask, i.e. saw that point and not something in front of
+   it. Its colour is the source's (bilinear) and its depth the reprojected one. Sources are tried
+   nearest first (`source_order`: past and future, denser near the target); what none showed
+   is `unseen`.
+
+Depth in metres (0 = no measurement), intrinsics as a 3x3 K. Offline only: `reproject` reads past
+and future frames.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class ReprojectParams:
+  """Settings of the reprojection stage.
+
+  Attributes:
+    max_sources: source frames tried per target, nearest first (`source_order`).
+    dense_reach: every frame up to this far is a source.
+    spread: beyond `dense_reach`, each source distance is the last one times this.
+    depth_tolerance: relative depth difference at which a source still saw the same point.
+    occluder_margin_m: a reprojected point must lie at least this far behind the depth the
+      target measured in its hole (the occluder), or where the target measured nothing.
+    flow_step: grid spacing (px) of the flow correspondences the poses are fitted on.
+    refine_passes: direct (target, source) pose refinements after chaining (0 = chained only).
+    inpaint_radius: Telea's radius for what no source showed.
+  """
+  max_sources: int = 32
+  dense_reach: int = 4
+  spread: float = 1.35
+  depth_tolerance: float = 0.03
+  occluder_margin_m: float = 0.05
+  flow_step: int = 6
+  refine_passes: int = 2
+  inpaint_radius: int = 3
+
+  def __post_init__(self):
+    if (self.max_sources < 1 or self.dense_reach < 1 or self.flow_step < 1
+        or self.refine_passes < 0 or self.spread < 1):
+      raise ValueError(f"max_sources, dense_reach, flow_step, spread must be >= 1 and "
+                       f"refine_passes >= 0, got {self.max_sources}, {self.dense_reach}, "
+                       f"{self.flow_step}, {self.spread}, {self.refine_passes}")
+    if self.depth_tolerance <= 0 or self.occluder_margin_m < 0:
+      raise ValueError(f"depth_tolerance must be > 0 and occluder_margin_m >= 0, got "
+                       f"{self.depth_tolerance}, {self.occluder_margin_m}")
+
+
+@dataclasses.dataclass
+class Reprojected:
+  """The stage's output.
+
+  Attributes:
+    frames: uint8 (T, H, W, 3): the input outside the hole; inside, other frames' colour where
+      one saw the background, Telea where none did.
+    depth: float32 (T, H, W) metres: the input outside the hole, the reprojected depth inside, 0
+      where no source showed the background.
+    unseen: bool (T, H, W): hole pixels no source showed.
+    poses: (T, 4, 4) camera-to-first-frame poses of the chained estimate.
+  """
+  frames: np.ndarray
+  depth: np.ndarray
+  unseen: np.ndarray
+  poses: np.ndarray
+
+
+# The points behind the camera (or closer than this, in metres) are not projected.
+_MIN_Z = 0.1
+# Correspondences this close (px) to either mask are left out of the pose fits: the occluder's
+# boundary is where flow and depth mix the person with the background.
+_MASK_MARGIN = 4
+_MIN_POINTS = 30
+
+
+# Points are float32 (3, N) arrays (one row per coordinate): numpy's (N, 3) @ (3, 3) matmul is
+# about 10x slower than three rows of multiply-adds at 640x480.
+def pixel_rays(height: int, width: int, k: np.ndarray) -> np.ndarray:
+  """(3, H*W) K^-1 (u, v, 1) of every pixel, row-major: a pixel's 3-D point is ray * depth."""
+  v, u = np.divmod(np.arange(height * width, dtype=np.float64), width)
+  rays = np.linalg.inv(k) @ np.stack([u, v, np.ones_like(u)])
+  return rays.astype(np.float32)
+
+
+def project(points: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+  """(3, N) camera points -> pixel (u, v); z must be > 0."""
+  return (points[0] / points[2] * np.float32(k[0, 0]) + np.float32(k[0, 2]),
+          points[1] / points[2] * np.float32(k[1, 1]) + np.float32(k[1, 2]))
+
+
+def transform(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+  """pose (4x4) applied to (3, N) points."""
+  r, t = pose[:3, :3].astype(np.float32), pose[:3, 3].astype(np.float32)
+  return np.stack([r[i, 0] * points[0] + r[i, 1] * points[1] + r[i, 2] * points[2] + t[i]
+                   for i in range(3)])
+
+
+def _away_from(mask: np.ndarray) -> np.ndarray:
+  size = 2 * _MASK_MARGIN + 1
+  return cv2.erode((~mask).astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool)
+
+
+class DisFlow:
+  """DIS flow (OpenCV's medium preset) on uint8 gray frames."""
+
+  def __init__(self):
+    self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+
+  def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return self._dis.calc(a, b, None)
+
+
+def _solve_pnp(points, pixels, k, guess=None):
+  """Pose (4x4, points' frame -> camera) from 3-D points and their pixels, or None."""
+  if len(points) < _MIN_POINTS:
+    return None
+  kwargs = dict(reprojectionError=1.0, iterationsCount=200)
+  if guess is None:
+    found, rvec, tvec, inliers = cv2.solvePnPRansac(points, pixels, k, None,
+                                                    flags=cv2.SOLVEPNP_EPNP, **kwargs)
+  else:
+    rvec, tvec = cv2.Rodrigues(guess[:3, :3])[0], guess[:3, 3].reshape(3, 1).copy()
+    found, rvec, tvec, inliers = cv2.solvePnPRansac(points, pixels, k, None, rvec, tvec,
+                                                    useExtrinsicGuess=True, **kwargs)
+  if not found or inliers is None or len(inliers) < _MIN_POINTS:
+    return None
+  inliers = inliers[:, 0]
+  rvec, tvec = cv2.solvePnPRefineLM(points[inliers], pixels[inliers], k, None, rvec, tvec)
+  pose = np.eye(4)
+  pose[:3, :3], pose[:3, 3] = cv2.Rodrigues(rvec)[0], tvec[:, 0]
+  return pose
+
+
+def _sample(image: np.ndarray, u: np.ndarray, v: np.ndarray, interpolation=cv2.INTER_LINEAR):
+  """image at float pixels (u, v), (N,) or (N, C)."""
+  n = len(u)
+  # cv2.remap's maps are images (each side under 32767): lay the N points out as rows of 1024.
+  rows = max(1, -(-n // 1024))
+  grid = lambda a: np.pad(a.astype(np.float32), (0, rows * 1024 - n)).reshape(rows, 1024)
+  out = cv2.remap(image, grid(u), grid(v), interpolation)
+  return out.reshape(rows * 1024, *image.shape[2:])[:n]
+
+
+def pair_pose(flow: DisFlow, gray_a, mask_a, depth_a, gray_b, mask_b, k, step: int):
+  """Pose mapping camera a's points into camera b (4x4), from DIS flow a -> b, or None."""
+  h, w = gray_a.shape
+  forward, backward = flow(gray_a, gray_b), flow(gray_b, gray_a)
+  ys, xs = np.mgrid[step // 2:h:step, step // 2:w:step]
+  ys, xs = ys.ravel(), xs.ravel()
+  keep = _away_from(mask_a)[ys, xs] & (depth_a[ys, xs] > 0)
+  ys, xs = ys[keep], xs[keep]
+  ub, vb = xs + forward[ys, xs, 0], ys + forward[ys, xs, 1]
+  inside = (ub >= 0) & (ub < w - 1) & (vb >= 0) & (vb < h - 1)
+  ys, xs, ub, vb = ys[inside], xs[inside], ub[inside], vb[inside]
+  back = _sample(backward, ub, vb)
+  consistent = np.hypot(ub + back[:, 0] - xs, vb + back[:, 1] - ys) < 0.5
+  consistent &= _away_from(mask_b)[np.rint(vb).astype(int), np.rint(ub).astype(int)]
+  ys, xs, ub, vb = ys[consistent], xs[consistent], ub[consistent], vb[consistent]
+  points = (np.stack([xs, ys, np.ones_like(xs)], 1) @ np.linalg.inv(k).T) * depth_a[ys, xs, None]
+  return _solve_pnp(points.astype(np.float64), np.stack([ub, vb], 1).astype(np.float64), k)
+
+
+def estimate_motion(gray: np.ndarray, depth: np.ndarray, masks: np.ndarray, k: np.ndarray,
+                    params: ReprojectParams = ReprojectParams()) -> np.ndarray:
+  """(T, 4, 4) camera-to-first-frame poses, chained from consecutive pairs (identity where a
+  pair has too few background correspondences)."""
+  flow = DisFlow()
+  poses = [np.eye(4)]
+  for t in range(1, len(gray)):
+    step = pair_pose(flow, gray[t - 1], masks[t - 1], depth[t - 1], gray[t], masks[t], k,
+                     params.flow_step)
+    poses.append(poses[-1] @ np.linalg.inv(step if step is not None else np.eye(4)))
+  return np.stack(poses)
+
+
+def refine_pose(flow: DisFlow, target_to_source: np.ndarray, gray_t, mask_t, points_t, gray_s,
+                mask_s, k, step: int) -> np.ndarray:
+  """The pose mapping target points into the source, corrected by the flow between the target and
+  the source warped into its view; the input pose where too little overlaps.
+
+  Args:
+    points_t: (3, H*W) the target's 3-D points (rays * depth; z 0 where depth is missing).
+  """
+  h, w = gray_t.shape
+  in_source = transform(target_to_source, points_t)
+  measured = ~mask_t.reshape(-1) & (points_t[2] > 0) & (in_source[2] > _MIN_Z)
+  z = np.where(measured, in_source[2], 1.0)
+  us = np.where(measured, in_source[0] / z * k[0, 0] + k[0, 2], -1).reshape(h, w)
+  vs = np.where(measured, in_source[1] / z * k[1, 1] + k[1, 2], -1).reshape(h, w)
+  us, vs = us.astype(np.float32), vs.astype(np.float32)
+  warped = cv2.remap(gray_s, us, vs, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+  source_hole = cv2.remap(mask_s.astype(np.uint8), us, vs, cv2.INTER_NEAREST,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=1).astype(bool)
+  usable = (us >= 0) & (us < w - 1) & (vs >= 0) & (vs < h - 1) & ~source_hole
+  usable = _away_from(~(usable & measured.reshape(h, w)))
+  if usable.sum() < 10 * _MIN_POINTS:
+    return target_to_source
+  # Outside the overlap the warp shows the target itself, so the flow there is zero.
+  residual = flow(gray_t, np.where(usable, warped, gray_t))
+  ys, xs = np.mgrid[step // 2:h:step, step // 2:w:step]
+  ys, xs = ys.ravel(), xs.ravel()
+  ys, xs = ys[usable[ys, xs]], xs[usable[ys, xs]]
+  pu, pv = xs + residual[ys, xs, 0], ys + residual[ys, xs, 1]
+  inside = (pu >= 0) & (pu < w - 1) & (pv >= 0) & (pv < h - 1)
+  ys, xs, pu, pv = ys[inside], xs[inside], pu[inside], pv[inside]
+  landed = usable[np.rint(pv).astype(int), np.rint(pu).astype(int)]
+  ys, xs, pu, pv = ys[landed], xs[landed], pu[landed], pv[landed]
+  # Target pixel (xs, ys) shows what the warp shows at (pu, pv): the source pixel it came from.
+  source_pixels = np.stack([_sample(us, pu, pv), _sample(vs, pu, pv)], 1).astype(np.float64)
+  refined = _solve_pnp(points_t[:, ys * w + xs].T.astype(np.float64), source_pixels, k,
+                       guess=target_to_source)
+  return target_to_source if refined is None else refined
+
+
+def _splat_depth(source_to_target, depth_s, mask_s, k, rays, shape) -> np.ndarray:
+  """The source's background as z in the target (H, W), inf where nothing landed."""
+  h, w = shape
+  measured = np.flatnonzero(~mask_s.reshape(-1) & (depth_s.reshape(-1) > 0))
+  points = transform(source_to_target, rays[:, measured] * depth_s.reshape(-1)[measured])
+  points = points[:, points[2] > _MIN_Z]
+  u, v = project(points, k)
+  ui, vi = np.rint(u).astype(np.int64), np.rint(v).astype(np.int64)
+  inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+  z = np.full(h * w, np.inf, np.float32)
+  np.minimum.at(z, vi[inside] * w + ui[inside], points[2, inside])
+  z = z.reshape(h, w)
+  # Cracks between splatted pixels (the source saw the surface at a coarser scale): the nearest
+  # neighbouring depth, never across a larger gap.
+  closed = cv2.erode(np.where(np.isinf(z), 1e9, z).astype(np.float32), np.ones((3, 3), np.uint8))
+  return np.where(np.isinf(z) & (closed < 1e8), closed, z)
+
+
+def reproject_frame(target: int, sources, poses_to_target, frames, depth, masks, k, rays,
+                    params: ReprojectParams):
+  """(colour float32 (H, W, 3), depth (H, W), still-unseen (H, W)) of one target frame.
+
+  Args:
+    sources: source frame indices, tried in order.
+    poses_to_target: callable (s, refined) -> 4x4 pose mapping source s's points into the
+      target: the chained estimate (refined=False, cheap) or the refined one. A source whose
+      chained splat lands on no remaining hole pixel is skipped before the refinement.
+  """
+  h, w = masks.shape[1:]
+  colour = frames[target].astype(np.float32)
+  out_depth = np.where(masks[target], 0.0, depth[target]).astype(np.float32)
+  todo = masks[target].copy()
+  occluder = depth[target]
+  for s in sources:
+    if not todo.any():
+      break
+    ys = ()
+    for refined in (False, True):
+      source_to_target = poses_to_target(s, refined)
+      z = _splat_depth(source_to_target, depth[s], masks[s], k, rays, (h, w))
+      candidate = todo & np.isfinite(z)
+      candidate &= ~((occluder > 0) & (z < occluder - params.occluder_margin_m))
+      ys, xs = np.nonzero(candidate)
+      if not len(ys):
+        break
+    if not len(ys):
+      continue
+    in_source = transform(np.linalg.inv(source_to_target), rays[:, ys * w + xs] * z[ys, xs])
+    u, v = project(in_source, k)
+    ui, vi = np.rint(u).astype(np.int64), np.rint(v).astype(np.int64)
+    seen = (ui >= 0) & (ui < w - 1) & (vi >= 0) & (vi < h - 1)
+    idx = np.flatnonzero(seen)
+    source_z, expected = depth[s][vi[idx], ui[idx]], in_source[2, idx]
+    seen[idx] = (~masks[s][vi[idx], ui[idx]] & (source_z > 0)
+                 & (np.abs(source_z - expected) < params.depth_tolerance * expected))
+    if not seen.any():
+      continue
+    ys, xs = ys[seen], xs[seen]
+    colour[ys, xs] = _sample(frames[s], u[seen], v[seen])
+    out_depth[ys, xs] = z[ys, xs]
+    todo[ys, xs] = False
+  return colour, out_depth, todo
+
+
+def source_order(target: int, length: int, params: ReprojectParams) -> list[int]:
+  """Source frames for `target`, nearest first: every frame up to `dense_reach` away, then
+  distances growing by `spread` (the far frames show what a slow occluder hid nearby), at most
+  `max_sources`, past before future at equal distance."""
+  distances, d = [], 1
+  while len(distances) < params.max_sources and d < length:
+    distances.append(d)
+    d = d + 1 if d < params.dense_reach else max(d + 1, int(round(d * params.spread)))
+  order = [s for d in distances for s in (target - d, target + d) if 0 <= s < length]
+  return order[:params.max_sources]
+
+
+def check_inputs(frames, depth, masks, k) -> None:
+  if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
+    raise ValueError(f"frames must be uint8 (T, H, W, 3), got {frames.dtype} {frames.shape}")
+  if depth.shape != frames.shape[:3] or masks.shape != frames.shape[:3]:
+    raise ValueError(f"depth {depth.shape} and masks {masks.shape} must be (T, H, W) = "
+                     f"{frames.shape[:3]}")
+  if np.asarray(k).shape != (3, 3):
+    raise ValueError(f"intrinsics must be a 3x3 K, got shape {np.asarray(k).shape}")
+
+
+def reproject(frames: np.ndarray, depth: np.ndarray, masks: np.ndarray, k: np.ndarray,
+              params: ReprojectParams = ReprojectParams(), progress=None,
+              targets=None) -> Reprojected:
+  """Fills every frame's hole from the other frames' colour and depth (module docstring).
+
+  Args:
+    frames: uint8 (T, H, W, 3) RGB; depth: (T, H, W) metres, 0 = none; masks: bool (T, H, W).
+    k: 3x3 intrinsics.
+    progress: optional callable(done, total) after each frame.
+    targets: the frames to fill (default all); the others are returned as given.
+  """
+  check_inputs(frames, depth, masks, k)
+  k = np.asarray(k, np.float64)
+  masks = masks.astype(bool)
+  depth = depth.astype(np.float32)
+  t_len, h, w = masks.shape
+  gray = np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in frames])
+  poses = estimate_motion(gray, depth, masks, k, params)
+  rays = pixel_rays(h, w, k)
+  flow = DisFlow()
+  out, out_depth = frames.copy(), depth.copy()
+  unseen = np.zeros_like(masks)
+  targets = set(range(t_len) if targets is None else targets)
+  for t in range(t_len):
+    if t in targets and masks[t].any():
+      points_t = rays * depth[t].reshape(-1)
+
+      def to_target(s, refined, t=t, points_t=points_t):
+        target_to_source = np.linalg.inv(poses[s]) @ poses[t]
+        for _ in range(params.refine_passes if refined else 0):
+          target_to_source = refine_pose(flow, target_to_source, gray[t], masks[t], points_t,
+                                         gray[s], masks[s], k, params.flow_step)
+        return np.linalg.inv(target_to_source)
+
+      colour, out_depth[t], unseen[t] = reproject_frame(
+          t, source_order(t, t_len, params), to_target, frames, depth, masks, k, rays, params)
+      image = np.clip(np.rint(colour), 0, 255).astype(np.uint8)
+      out[t] = (cv2.inpaint(image, unseen[t].astype(np.uint8), params.inpaint_radius,
+                            cv2.INPAINT_TELEA) if unseen[t].any() else image)
+    if progress is not None:
+      progress(t + 1, t_len)
+  return Reprojected(out, out_depth, unseen, poses)
