@@ -145,3 +145,9 @@ def test_bad_inputs_are_named():
     reproject.reproject(frames, np.zeros((3, 8, 8)), np.zeros((3, 8, 8), bool), np.eye(4))
   with pytest.raises(ValueError, match="max_sources"):
     reproject.ReprojectParams(max_sources=0)
+
+
+def test_the_same_input_gives_the_same_output(room, filled):
+  again = reproject.reproject(room["rgb"], room["depth"], room["masks"], room["k"])
+  np.testing.assert_array_equal(again.frames, filled.frames)
+  np.testing.assert_array_equal(again.depth, filled.depth)
