@@ -16,6 +16,7 @@ nothing real. Prints hole L1 % beside the two counts.
 from __future__ import annotations
 
 import argparse
+import time
 
 import cv2
 import numpy as np
@@ -76,24 +77,36 @@ def main(argv=None) -> None:
                       help="skip the RGB-D reprojection row (removal/reproject.py)")
   args = parser.parse_args(argv)
   rgb, clean, masks, depth = load(args.data, args.frames, args.dilate)
-  rows = {"telea": baselines.telea(rgb, masks)}
+  rows, seconds = {}, {}
+
+  def timed(name, fill):
+    start = time.perf_counter()
+    rows[name] = fill()
+    seconds[name] = (time.perf_counter() - start) / len(rgb)
+
+  timed("telea", lambda: baselines.telea(rgb, masks))
   if not args.no_reproject:
     camera = read_camera(args.data)
     k = np.array([[camera["fx"], 0, camera["cx"]], [0, camera["fy"], camera["cy"]], [0, 0, 1]])
-    rows["reproject (RGB-D)"] = reproject.reproject(rgb, depth, masks, k).frames
+    timed("reproject (RGB-D)", lambda: reproject.reproject(rgb, depth, masks, k).frames)
   unseen_share = None
   for reach in (int(r) for r in args.reaches.split(",") if r):
-    result = propagate(rgb, masks, PropagationParams(reach=reach))
-    rows[f"propagate (reach {reach})"] = result.frames
-    unseen_share = unseen_share or float(result.unseen[masks].mean())
+    result = {}
+
+    def fill(reach=reach):
+      result["r"] = propagate(rgb, masks, PropagationParams(reach=reach))
+      return result["r"].frames
+
+    timed(f"propagate (reach {reach})", fill)
+    unseen_share = unseen_share or float(result["r"].unseen[masks].mean())
   print(f"{len(rgb)} frames {rgb.shape[2]}x{rgb.shape[1]}, hole {masks.mean():.1%} of the pixels"
         + (f", unseen by the first propagate row {unseen_share:.1%} of it" if unseen_share else ""))
-  print("| fill | hole L1 % | consistent ORB features | inconsistent |")
-  print("|---|---:|---:|---:|")
+  print("| fill | hole L1 % | consistent ORB features | inconsistent | s per frame |")
+  print("|---|---:|---:|---:|---:|")
   for name, filled in rows.items():
     l1 = 100 * np.abs(filled.astype(np.float32) - clean).mean(-1)[masks].mean() / 255
     good, bad = feature_counts(filled, clean, masks, args.every, args.radius, args.hamming)
-    print(f"| {name} | {l1:.2f} | {good} | {bad} |", flush=True)
+    print(f"| {name} | {l1:.2f} | {good} | {bad} | {seconds[name]:.2f} |", flush=True)
 
 
 if __name__ == "__main__":
