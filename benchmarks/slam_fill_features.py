@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from dgan_jax.data import tum
-from dgan_jax.eval.slam import read_camera
+from dgan_jax.eval.slam import intrinsics_matrix, read_camera
 from dgan_jax.removal import baselines, reproject
 from dgan_jax.removal.propagation import PropagationParams, propagate
 from dgan_jax.removal.sampling import dilate
@@ -86,8 +86,7 @@ def main(argv=None) -> None:
 
   timed("telea", lambda: baselines.telea(rgb, masks))
   if not args.no_reproject:
-    camera = read_camera(args.data)
-    k = np.array([[camera["fx"], 0, camera["cx"]], [0, camera["fy"], camera["cy"]], [0, 0, 1]])
+    k = intrinsics_matrix(read_camera(args.data))
     timed("reproject (RGB-D)", lambda: reproject.reproject(rgb, depth, masks, k).frames)
   unseen_share = None
   for reach in (int(r) for r in args.reaches.split(",") if r):

@@ -84,6 +84,12 @@ def read_camera(root: str) -> dict:
   return dict(tum.FR3_INTRINSICS, width=640, height=480, fps=30.0, depth_scale=tum.DEPTH_SCALE)
 
 
+def intrinsics_matrix(camera: dict) -> np.ndarray:
+  """The 3x3 K of a `read_camera` dict."""
+  return np.array([[camera["fx"], 0.0, camera["cx"]], [0.0, camera["fy"], camera["cy"]],
+                   [0.0, 0.0, 1.0]])
+
+
 def settings_yaml(camera: dict, features: int = 1000) -> str:
   """ORB-SLAM3 (settings version 1.0) settings: TUM3.yaml's values with this camera (RGB-D keys
   are ignored by the monocular tracker)."""
@@ -213,7 +219,8 @@ def load_frames(seq: tum.TumSequence) -> tuple[np.ndarray, np.ndarray, np.ndarra
 def complete_rgb(method: str, rgb, masks, config=None, variables=None, given_prior=None
                  ) -> np.ndarray:
   """The RGB frames a method feeds ORB-SLAM3 (see the module docstring); `given_prior`:
-  `removal.propagated_frames` of these frames (propagate and dgan then share one propagation)."""
+  (priors, unseen) made before on these frames and dilated masks: `removal.propagated_frames`
+  (propagate and dgan then share one propagation) or, for dgan's RGB-D rows, the reprojection."""
   from dgan_jax.removal import baselines
   if method in ("dynamic", "masked"):
     return rgb
@@ -326,10 +333,10 @@ def reprojected_frames(seq: tum.TumSequence, camera: dict, rgb, depth, masks, co
   from dgan_jax.data.masks import dilate
   from dgan_jax.removal import reproject
   scale = camera.get("depth_scale", tum.DEPTH_SCALE)
-  k = np.array([[camera["fx"], 0, camera["cx"]], [0, camera["fy"], camera["cy"]], [0, 0, 1]])
   dilated = dilate(masks, config.inference.dilate)  # as the removal pipeline's read stage
   bar = tqdm(total=len(rgb), desc="reproject", unit="frame")
-  result = reproject.reproject(rgb, depth.astype(np.float32) / scale, dilated, k,
+  result = reproject.reproject(rgb, depth.astype(np.float32) / scale, dilated,
+                               intrinsics_matrix(camera),
                                progress=lambda done, total: bar.update(1))
   bar.close()
   raw = np.where(dilated, np.clip(np.rint(result.depth * scale), 0, 65535), depth)

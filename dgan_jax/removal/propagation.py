@@ -351,8 +351,9 @@ def _fill_from_chains(frame: np.ndarray, hole: np.ndarray, steps) -> tuple[np.nd
   return out, todo.reshape(hole.shape)
 
 
-def _finish(filled: np.ndarray, unseen: np.ndarray, radius: int) -> np.ndarray:
-  """uint8 frame with the unseen part filled by Telea."""
+def finish_unseen(filled: np.ndarray, unseen: np.ndarray, radius: int) -> np.ndarray:
+  """uint8 frame (the float fill rounded) with the unseen part filled by Telea (on the hole's
+  bounding box: `_telea`)."""
   image = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
   if unseen.any():
     image = _telea(image, unseen, radius)
@@ -433,7 +434,7 @@ def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams |
       filled, todo = far.fill(t, filled, todo, sources, links.homographies, params.far_reach,
                               params.far_max_ring_error)
     filled, todo = still_frames.fill(filled, todo, 1)
-    out[i] = _finish(filled, todo, params.inpaint_radius)
+    out[i] = finish_unseen(filled, todo, params.inpaint_radius)
     unseen[i] = todo
   return Propagated(out, unseen)
 
@@ -616,7 +617,7 @@ class CausalPropagator:
       filled, todo = _fill_from_chains(filled, todo,
                                        lambda todo: self._past_candidates(entry, todo))
       filled, todo = still_frames.fill(filled, todo, 1)
-      out = _finish(filled, todo, self.params.inpaint_radius)
+      out = finish_unseen(filled, todo, self.params.inpaint_radius)
     else:
       out, todo = frame.copy(), np.zeros_like(mask)
     entry["source"] = _Source.of(out, ~todo)

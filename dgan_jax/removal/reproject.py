@@ -36,6 +36,9 @@ import dataclasses
 import cv2
 import numpy as np
 
+from dgan_jax.removal.propagation import finish_unseen
+from dgan_jax.removal.sampling import sample_points
+
 
 @dataclasses.dataclass(frozen=True)
 class ReprojectParams:
@@ -156,16 +159,6 @@ def _solve_pnp(points, pixels, k, guess=None):
   return pose
 
 
-def _sample(image: np.ndarray, u: np.ndarray, v: np.ndarray, interpolation=cv2.INTER_LINEAR):
-  """image at float pixels (u, v), (N,) or (N, C)."""
-  n = len(u)
-  # cv2.remap's maps are images (each side under 32767): lay the N points out as rows of 1024.
-  rows = max(1, -(-n // 1024))
-  grid = lambda a: np.pad(a.astype(np.float32), (0, rows * 1024 - n)).reshape(rows, 1024)
-  out = cv2.remap(image, grid(u), grid(v), interpolation)
-  return out.reshape(rows * 1024, *image.shape[2:])[:n]
-
-
 def pair_pose(flow: DisFlow, gray_a, mask_a, depth_a, gray_b, mask_b, k, step: int):
   """Pose mapping camera a's points into camera b (4x4), from DIS flow a -> b, or None."""
   h, w = gray_a.shape
@@ -177,7 +170,7 @@ def pair_pose(flow: DisFlow, gray_a, mask_a, depth_a, gray_b, mask_b, k, step: i
   ub, vb = xs + forward[ys, xs, 0], ys + forward[ys, xs, 1]
   inside = (ub >= 0) & (ub < w - 1) & (vb >= 0) & (vb < h - 1)
   ys, xs, ub, vb = ys[inside], xs[inside], ub[inside], vb[inside]
-  back = _sample(backward, ub, vb)
+  back = sample_points(backward, np.stack([ub, vb], 1))
   consistent = np.hypot(ub + back[:, 0] - xs, vb + back[:, 1] - ys) < 0.5
   consistent &= _away_from(mask_b)[np.rint(vb).astype(int), np.rint(ub).astype(int)]
   ys, xs, ub, vb = ys[consistent], xs[consistent], ub[consistent], vb[consistent]
@@ -231,7 +224,9 @@ def refine_pose(flow: DisFlow, target_to_source: np.ndarray, gray_t, mask_t, poi
   landed = usable[np.rint(pv).astype(int), np.rint(pu).astype(int)]
   ys, xs, pu, pv = ys[landed], xs[landed], pu[landed], pv[landed]
   # Target pixel (xs, ys) shows what the warp shows at (pu, pv): the source pixel it came from.
-  source_pixels = np.stack([_sample(us, pu, pv), _sample(vs, pu, pv)], 1).astype(np.float64)
+  landed_at = np.stack([pu, pv], 1)
+  source_pixels = np.concatenate([sample_points(us, landed_at), sample_points(vs, landed_at)],
+                                 1).astype(np.float64)
   refined = _solve_pnp(points_t[:, ys * w + xs].T.astype(np.float64), source_pixels, k,
                        guess=target_to_source)
   return target_to_source if refined is None else refined
@@ -274,7 +269,9 @@ def reproject_frame(target: int, sources, poses_to_target, frames, depth, masks,
     if not todo.any():
       break
     ys = ()
-    for refined in (False, True):
+    # The chained pose first (cheap): a source whose splat lands on no remaining hole pixel is
+    # skipped before its refinement.
+    for refined in (False, True) if params.refine_passes else (False,):
       source_to_target = poses_to_target(s, refined)
       z = _splat_depth(source_to_target, depth[s], masks[s], k, rays, (h, w))
       candidate = todo & np.isfinite(z)
@@ -295,7 +292,8 @@ def reproject_frame(target: int, sources, poses_to_target, frames, depth, masks,
     if not seen.any():
       continue
     ys, xs = ys[seen], xs[seen]
-    colour[ys, xs] = _sample(frames[s], u[seen], v[seen])
+    colour[ys, xs] = sample_points(frames[s], np.stack([u[seen], v[seen]], 1),
+                                   border=cv2.BORDER_CONSTANT)
     out_depth[ys, xs] = z[ys, xs]
     todo[ys, xs] = False
   return colour, out_depth, todo
@@ -359,9 +357,7 @@ def reproject(frames: np.ndarray, depth: np.ndarray, masks: np.ndarray, k: np.nd
 
       colour, out_depth[t], unseen[t] = reproject_frame(
           t, source_order(t, t_len, params), to_target, frames, depth, masks, k, rays, params)
-      image = np.clip(np.rint(colour), 0, 255).astype(np.uint8)
-      out[t] = (cv2.inpaint(image, unseen[t].astype(np.uint8), params.inpaint_radius,
-                            cv2.INPAINT_TELEA) if unseen[t].any() else image)
+      out[t] = finish_unseen(colour, unseen[t], params.inpaint_radius)
     if progress is not None:
       progress(t + 1, t_len)
   return Reprojected(out, out_depth, unseen, poses)
