@@ -16,6 +16,8 @@ of the kind this project is developed on) a line also compares with that stored 
 other config there is nothing to compare it with and the line is left out.
 `--config.model.impl=reference` times the plain model (see benchmarks/train_step_variants.py
 for both side by side).
+Like `dgan train`, it first applies `train.reuse_host_memory` (dgan_jax/host_memory.py) to the
+whole process, torch's step included; `--config.train.reuse_host_memory=False` times without.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import time
 import jax
 import numpy as np
 
-from dgan_jax import parallel
+from dgan_jax import host_memory, parallel
 from dgan_jax.config import load_config, split_config_args
 from dgan_jax.info import cost_flops, measured_matmul_gflops
 from dgan_jax.train import step as step_lib
@@ -129,6 +131,8 @@ def main(argv=None) -> int:
   if not any(a.startswith("--config=") for a in config_args):
     config_args = ["--config=configs/tiny.py"] + config_args
   config = load_config(config_args)
+  # As `dgan train` does (process-wide, so the torch step beside it runs under it too).
+  host = host_memory.reuse_step_memory() if config.train.reuse_host_memory else {}
   load_before = os.getloadavg()
   peak = measured_matmul_gflops()
   torch_run, torch_note = None, "skipped (--no-torch)"
@@ -144,6 +148,8 @@ def main(argv=None) -> int:
   print(f"model {m.height}x{m.width}, channels {m.channels}, blocks {m.blocks}, "
         f"T={config.data.num_frames}, batch {config.train.batch_size}, dtype {m.dtype}, "
         f"remat {m.remat}, impl {m.impl}; load average before: {load_before}")
+  print(f"host memory reuse (train.reuse_host_memory, dgan_jax/host_memory.py): "
+        f"{', '.join(k for k, v in host.items() if v) or 'off'}")
   print("| step | compile s | s/step (median) | min s | clips/s | GFLOP/step | GFLOP/s "
         "| matmul GFLOP/s | % of matmul | JAX / torch speed ratio |")
   print("|---|---|---|---|---|---|---|---|---|---|")

@@ -101,6 +101,9 @@ def base_config() -> ml_collections.ConfigDict:
   c.train.keep_checkpoints = 3
   c.train.sample_every = 5_000  # PNG grid of masked input | output | composite | ground truth
   c.train.eval_clips = 8  # held-out clips for the hole-L1 number
+  # Keep each step's freed host memory for the next one and run single-device steps on the
+  # calling thread (dgan_jax/host_memory.py): fewer page faults on CPU.
+  c.train.reuse_host_memory = True
 
   c.mesh = ml_collections.ConfigDict()
   c.mesh.data = -1  # devices on the batch axis; -1 = all that the other axes leave

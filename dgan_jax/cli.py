@@ -26,6 +26,9 @@ def _cmd_train(args, config_args):
   config = load_config(config_args)  # unknown keys and wrong types fail here, before JAX runs
   from dgan_jax import parallel
   from dgan_jax.train import loop
+  if config.train.reuse_host_memory:
+    from dgan_jax import host_memory
+    host_memory.reuse_step_memory()  # before the backend exists
   parallel.maybe_initialize_distributed(args.distributed)
   try:
     result = loop.train(config, args.workdir)

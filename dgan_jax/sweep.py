@@ -123,6 +123,9 @@ def sweep_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
       raise ConfigError(f"{args.sweep} has no CONFIG: pass --config=FILE")
     config_args = [f"--config={base}"] + list(config_args)
   runs = build_runs(config_args, sweep, args.sweep)
+  if all(config.train.reuse_host_memory for _, config in runs):
+    from dgan_jax import host_memory
+    host_memory.reuse_step_memory()  # one process trains every run: before the first
   rows = run_sweep(runs, args.workdir)
   md, _ = write_summary(args.workdir, rows)
   with open(md) as f:
