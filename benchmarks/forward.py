@@ -8,7 +8,8 @@ side by side and the ratio printed.
   python benchmarks/forward.py [--configs default,tiny] [--frames 10] [--repeats 3] [--torch]
       [--winograd]
 
-`--winograd` adds a row per config with `model.winograd=True` (dgan_jax/models/winograd.py). Its
+The plain row of each config runs the direct convolutions (`model.winograd=False`, whatever the
+config sets); `--winograd` adds a row with `model.winograd=True` (dgan_jax/models/winograd.py). Its
 GFLOP/frame and GFLOP/s count the model's direct-convolution FLOPs (XLA's count of the plain
 row), so they compare with the plain row and the matmul peak as "effective" rates; the
 Winograd path itself multiplies less.
@@ -92,8 +93,10 @@ def main():
   print(header)
   print("|" + "---|" * 9)
   for name in args.configs.split(","):
-    variants = [(name, ())] + ([(f"{name} +winograd", ("model.winograd=True",))]
-                               if args.winograd else [])
+    # The plain row runs the direct convs whatever the config says: its XLA count is the
+    # model's FLOPs, which the Winograd row's effective rate is measured in.
+    variants = [(name, ("model.winograd=False",))] + (
+        [(f"{name} +winograd", ("model.winograd=True",))] if args.winograd else [])
     model_flops = None
     for label, overrides in variants:
       config = config_from_file(f"configs/{name}.py", *overrides)

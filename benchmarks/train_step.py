@@ -14,8 +14,8 @@ median of the rounds' own ratios. `--no-torch` skips it. On the one config the r
 (the sttn-size model at 128x128, 5 frames, batch 1: about 4.8 s per step on a 2-core CPU machine
 of the kind this project is developed on) a line also compares with that stored figure; on any
 other config there is nothing to compare it with and the line is left out.
-`--config.model.impl=reference` times the plain model (see benchmarks/train_step_variants.py
-for both side by side).
+`--config.model.impl=reference --config.model.winograd=False` times the plain model (see
+benchmarks/train_step_variants.py for both side by side).
 Like `dgan train`, it first applies `train.reuse_host_memory` (dgan_jax/host_memory.py) to the
 whole process, torch's step included; `--config.train.reuse_host_memory=False` times without.
 """
@@ -169,7 +169,7 @@ def main(argv=None) -> int:
     print(f"torch step: {torch_note}")
   if m.get("winograd", False):
     print("GFLOP/step is XLA's count of what runs: the Winograd convs multiply less than the "
-          "direct-conv model (run without --config.model.winograd=True for the model's count)")
+          "direct-conv model (run with --config.model.winograd=False for the model's count)")
   if is_release_shape(config):
     print(f"PyTorch release reference (sttn-size, 128x128, T=5, batch 1, 2-core CPU): "
           f"{TORCH_RELEASE_SECONDS} s/step; ratio release / JAX = "

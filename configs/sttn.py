@@ -7,6 +7,9 @@ def get_config(arg=None):
   del arg
   c = base_config()
   c.model.impl = "fast"  # the CPU speed work; the same function as "reference"
+  # Wide 3x3 convs by Winograd F(4x4, 3x3) on CPU (off by itself on GPU/TPU): the same function
+  # to ~1e-5; the CPU train step 1.27x faster (README, train-step table).
+  c.model.winograd = True
   c.model.height = 240
   c.model.width = 432
   c.model.patch_sizes = ((108, 60), (36, 20), (18, 10), (9, 5))

@@ -102,7 +102,8 @@ def check_config(config: ml_collections.ConfigDict) -> None:
   if m.get("impl", "fast") not in IMPLS:
     raise ConfigError(f"model.impl must be one of {IMPLS}, got {m.impl!r}")
   if m.get("winograd", False) and m.get("impl", "fast") != "fast":
-    raise ConfigError("model.winograd=True computes the fast path's convs: set model.impl='fast'")
+    raise ConfigError("model.winograd=True computes the fast path's convs: set model.impl='fast' "
+                      "or model.winograd=False")
   if m.dtype not in ("float32", "bfloat16"):
     raise ConfigError(f"model.dtype must be 'float32' or 'bfloat16', got {m.dtype!r}")
   if m.channels % len(m.patch_sizes):

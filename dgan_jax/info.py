@@ -17,8 +17,15 @@ def count_params(tree) -> int:
 
 
 def generator_flops(config: ml_collections.ConfigDict, frames: int, batch: int = 1) -> float:
-  """FLOPs of one generator forward on (batch, frames) clips, from the compiled XLA program."""
+  """FLOPs of one generator forward on (batch, frames) clips, from the compiled XLA program.
+
+  Counted with the direct convolutions (`model.winograd` off): the model's FLOPs, whichever way
+  the convs are computed.
+  """
   m = config.model
+  if m.get("winograd", False):
+    m = ml_collections.ConfigDict(m.to_dict())
+    m.winograd = False
   g = generator_from_config(m)
   g_vars, _ = abstract_variables(config)
   inputs = example_inputs(m, batch, frames, (m.height, m.width), shapes_only=True)
