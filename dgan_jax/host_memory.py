@@ -17,8 +17,8 @@ before JAX creates its CPU backend:
 
 Measured with `benchmarks/train_step.py` (which applies it as the train command does): see the
 README's train-step table. The price: the process's resident memory does not shrink after a
-peak, and Python cannot queue the next step while one runs (the train loop waits for each
-step's metrics anyway). `config.train.reuse_host_memory=False` leaves both alone.
+peak, and Python cannot queue the next step while one runs (`dgan train` measured no slower
+for it: the README has the runs). `config.train.reuse_host_memory=False` leaves both alone.
 Multi-device CPU computations still run on XLA's threads (the malloc part alone applies).
 """
 
