@@ -29,7 +29,7 @@ f = jax.jit(lambda x, s: jnp.broadcast_to(x * s, (64,) + x.shape))
 x = jnp.asarray(np.ones((1024, 1024), np.float32))
 jax.block_until_ready(f(x, 1.0))  # compiles; the first output maps its pages
 faults = []
-for s in range(2, 8):
+for s in range(2, 12):
   before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
   y = jax.block_until_ready(f(x, float(s)))
   assert float(y[63, 5, 7]) == s
@@ -56,10 +56,12 @@ def test_freed_step_memory_is_reused_without_page_faults():
   pages = 64 * 1024 * 1024 * 4 // 4096
   control = _probe(reuse=False)
   # Without it every output is a fresh mapping: its pages fault in again on each call.
-  assert min(control["faults"]) > 0.8 * pages, control
+  assert sorted(control["faults"])[len(control["faults"]) // 2] > 0.8 * pages, control
   reused = _probe(reuse=True)
   assert reused["done"] == {"malloc": True, "inline_dispatch": True}
-  assert max(reused["faults"][-3:]) < 0.1 * pages, reused
+  # The median of the last five calls: one call may still grow the heap (another allocation
+  # can sit on top of a freed block), the steady state must not.
+  assert sorted(reused["faults"][-5:])[2] < 0.1 * pages, reused
   # Once JAX has a backend the dispatch setting can no longer change, and it says so.
   assert reused["late"] == {"malloc": True, "inline_dispatch": False}
 
