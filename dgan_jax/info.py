@@ -24,7 +24,7 @@ def generator_flops(config: ml_collections.ConfigDict, frames: int, batch: int =
   """
   m = config.model
   if m.get("winograd", False):
-    m = ml_collections.ConfigDict(m.to_dict())
+    m = m.copy_and_resolve_references()  # the caller's config stays as it is
     m.winograd = False
   g = generator_from_config(m)
   g_vars, _ = abstract_variables(config)
