@@ -151,3 +151,24 @@ def test_the_same_input_gives_the_same_output(room, filled):
   again = reproject.reproject(room["rgb"], room["depth"], room["masks"], room["k"])
   np.testing.assert_array_equal(again.frames, filled.frames)
   np.testing.assert_array_equal(again.depth, filled.depth)
+
+
+def test_a_point_beyond_the_source_edge_is_not_taken():
+  """A source shifted 0.3 px: the target's left column lands just outside the source (u = -0.3),
+  where a bilinear read would blend in the border's black; it must stay to fill, and every
+  pixel that is taken keeps the flat frame's colour."""
+  h, w, z, fx = 24, 32, 2.0, 100.0
+  frames = np.full((2, h, w, 3), 200, np.uint8)
+  depth = np.full((2, h, w), z, np.float32)
+  masks = np.zeros((2, h, w), bool)
+  masks[0, 8:16, 0:6] = True
+  k = np.array([[fx, 0, w / 2], [0, fx, h / 2], [0, 0, 1]])
+  source_to_target = np.eye(4)
+  source_to_target[0, 3] = 0.3 * z / fx  # a target point lies 0.3 px left of itself in the source
+  colour, out_depth, todo = reproject.reproject_frame(
+      0, [1], lambda s, refined: source_to_target, frames, depth, masks, k,
+      reproject.pixel_rays(h, w, k), reproject.ReprojectParams(refine_passes=0))
+  taken = masks[0] & ~todo
+  assert taken[8:16, 1:6].all()  # u = 0.7 .. 4.7: inside the source
+  assert todo[8:16, 0].all()  # u = -0.3: beyond its edge
+  np.testing.assert_allclose(colour[taken], 200, atol=1e-3)

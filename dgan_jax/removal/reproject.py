@@ -283,8 +283,11 @@ def reproject_frame(target: int, sources, poses_to_target, frames, depth, masks,
       continue
     in_source = transform(np.linalg.inv(source_to_target), rays[:, ys * w + xs] * z[ys, xs])
     u, v = project(in_source, k)
-    ui, vi = np.rint(u).astype(np.int64), np.rint(v).astype(np.int64)
-    seen = (ui >= 0) & (ui < w - 1) & (vi >= 0) & (vi < h - 1)
+    # Inside the source, not just rounding into it: a position up to half a pixel beyond the
+    # top or left edge would blend the border's black into the bilinear colour.
+    seen = (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+    ui = np.rint(np.where(seen, u, 0)).astype(np.int64)
+    vi = np.rint(np.where(seen, v, 0)).astype(np.int64)
     idx = np.flatnonzero(seen)
     source_z, expected = depth[s][vi[idx], ui[idx]], in_source[2, idx]
     seen[idx] = (~masks[s][vi[idx], ui[idx]] & (source_z > 0)
