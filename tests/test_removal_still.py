@@ -52,7 +52,8 @@ def test_co_registered_follows_the_nearest_neighbours_error():
   assert still.co_registered(errors, [3, 5], ratio=2.0, margin=0.0) == [3, 5, 6, 7]
   assert still.co_registered({7: 1.0}, [3, 5], 1.25, 1.0) == []  # no neighbour: no floor
   band = np.ones((8, 8), bool)
-  assert still.ring_error(np.zeros((8, 8)), np.zeros((8, 8)), band, np.ones((8, 8), bool)) == np.inf
+  assert still.ring_error(np.zeros((8, 8)), np.zeros((8, 8)), band, np.ones((8, 8), bool),
+                          0.9) == np.inf
 
 
 def test_still_camera_hole_gets_the_median_and_votes_out_an_unmasked_mover():
@@ -100,29 +101,39 @@ def test_panning_camera_is_never_co_registered(seed):
   np.testing.assert_array_equal(on, off)
 
 
-def test_ring_error_drops_the_largest_tenth_of_the_differences():
+@pytest.mark.parametrize("trim", [0.9, 0.7])
+def test_ring_error_drops_the_largest_differences(trim):
   rng = np.random.default_rng(3)
   a, b = rng.integers(0, 256, (2, 20, 20)).astype(np.float32)
   band = rng.random((20, 20)) < 0.6
   hole_s = rng.random((20, 20)) < 0.2
   diff = np.sort(np.abs(a - b)[band & ~hole_s])
-  want = diff[:int(0.9 * len(diff))].mean()
-  assert still.ring_error(a, b, band, hole_s) == pytest.approx(want, rel=1e-6)
+  want = diff[:int(trim * len(diff))].mean()
+  assert still.ring_error(a, b, band, hole_s, trim) == pytest.approx(want, rel=1e-6)
 
 
-def test_a_mover_crossing_the_ring_does_not_fail_a_still_frame():
-  """A still camera (noise sd 3); a white square covers 5% of frame 7's ring around frame 0's
-  hole: the mean error jumps there, the trimmed one stays with the other still frames'."""
+@pytest.mark.parametrize("params, cover_share, passes", [
+    (PropagationParams.strict_still(), 0.05, True),
+    (PropagationParams.strict_still(), 0.2, False),
+    (PropagationParams(), 0.2, True),  # the offline test: the smallest 70% are averaged
+])
+def test_a_mover_crossing_the_ring_does_not_fail_a_still_frame(params, cover_share, passes):
+  """A still camera (noise sd 3); a white square covers part of frame 7's ring around frame 0's
+  hole: the mean error jumps there; the trimmed one stays with the other still frames' while
+  the cover is below the share the trim drops."""
   frames, masks, _ = still_clip(length=9)
   hole = masks[0]
-  band = still.ring(hole)
+  band = still.ring(hole, params.still_ring)
   ys, xs = np.nonzero(band)
   cover = np.zeros_like(band)
-  cover[ys[: int(0.05 * band.sum())], xs[: int(0.05 * band.sum())]] = True
+  n = int(cover_share * band.sum())
+  cover[ys[:n], xs[:n]] = True
   gray = frames.mean(-1).astype(np.float32)
   gray[7][cover] = 255
-  errors = {s: still.ring_error(gray[0], gray[s], band, masks[s]) for s in range(1, 9)}
-  assert still.co_registered(errors, [1], 1.25, 1.0) == list(range(1, 9))
+  errors = {s: still.ring_error(gray[0], gray[s], band, masks[s], params.still_trim)
+            for s in range(1, 9)}
+  chosen = still.co_registered(errors, [1], params.still_ratio, params.still_margin)
+  assert chosen == (list(range(1, 9)) if passes else [s for s in range(1, 9) if s != 7])
 
 
 def test_still_frames_beyond_the_chains_reach_fill_what_no_chain_reached():

@@ -77,6 +77,12 @@ class PropagationParams:
       still_max_frames co-registered frames, that many evenly spread over them are used (the
       median's cost grows with their number; a still 640x480 camera measured 1.7x slower
       online with all 60).
+    still_ring: the band compared lies 2 to this many pixels around the target's hole.
+    still_trim: the ring error averages this share of the smallest gray differences, so a mover
+      the masks missed crossing up to the rest of the ring does not fail a still frame.
+      The defaults are the offline stage's, chosen on the training split and still-camera
+      synthetic clips (`dgan_jax.removal.still`); `strict_still()` gives the causal and depth
+      stages' settings.
   """
   reach: int = 20
   flow_preset: str = "fast"
@@ -95,7 +101,17 @@ class PropagationParams:
   still_margin: float = 1.0
   still_min_frames: int = 3
   still_reach: int = 60
-  still_max_frames: int = 16
+  still_max_frames: int = 24
+  still_ring: int = 24
+  still_trim: float = 0.7
+
+  @classmethod
+  def strict_still(cls, **overrides) -> "PropagationParams":
+    """The still test of the causal stage and the depth stage: a 12 px ring, the smallest 90%
+    of its differences, at most 16 frames. The looser offline test measured no gain online
+    (still clips 8.71 -> 8.70 hole L1 %, training clips 6.49 -> 6.53) at a higher cost, and
+    the depth stage's SLAM runs were measured with this one."""
+    return cls(**{"still_ring": 12, "still_trim": 0.9, "still_max_frames": 16, **overrides})
 
   @property
   def context(self) -> int:
@@ -120,6 +136,9 @@ class PropagationParams:
       raise ValueError(f"still_ratio must be >= 0, still_min_frames and still_reach >= 1 and "
                        f"still_max_frames >= still_min_frames, got {self.still_ratio}, "
                        f"{self.still_min_frames}, {self.still_reach}, {self.still_max_frames}")
+    if self.still_ring <= still.RING_INNER or not 0 < self.still_trim <= 1:
+      raise ValueError(f"still_ring must be > {still.RING_INNER} px and 0 < still_trim <= 1, "
+                       f"got {self.still_ring}, {self.still_trim}")
 
 
 @dataclasses.dataclass
@@ -517,9 +536,9 @@ class StillFrames:
       agrees: optional (values, hole, band) -> bool: a further test of a co-registered frame
         on the band around the target's hole (the depth stage's: the same depth there).
     """
-    band = still.ring(hole)
+    band = still.ring(hole, params.still_ring)
     data = {s: get(s) for s in others}
-    ring = still.RingComparison(gray, band)
+    ring = still.RingComparison(gray, band, params.still_trim)
     errors = {s: ring.error(g, h) for s, (g, _, h) in data.items()}
     chosen = still.co_registered(errors, [t - 1, t + 1], params.still_ratio, params.still_margin)
     if agrees is not None:
@@ -575,7 +594,7 @@ class CausalPropagator:
   """
 
   def __init__(self, params: PropagationParams | None = None):
-    self.params = params or PropagationParams()
+    self.params = params or PropagationParams.strict_still()
     self.reset()
 
   def reset(self) -> None:

@@ -7,9 +7,10 @@ a mover the masks missed, that frame's noise, a fraction of a pixel of flow drif
 chain. The median over every such frame that shows the pixel votes those out.
 
 A frame s counts as co-registered with the target t where their background around t's hole (a
-ring of known pixels, `RING`) agrees about as well as t's nearest neighbours do: the mean
-absolute gray difference (of the best `TRIM_SHARE` of the ring's pixels, so that a mover the
-masks missed crossing the ring does not fail a still frame) at most `ratio` times, or `margin`
+ring of known pixels `RING_INNER` to `still_ring` pixels away) agrees about as well as t's
+nearest neighbours do: the mean absolute gray difference (of the smallest `still_trim` share of
+the ring's differences, so that a mover the masks missed crossing the ring does not fail a
+still frame) at most `ratio` times, or `margin`
 gray levels more than, the nearest neighbour's. Photometric, so no flow noise accumulates; a
 moving camera fails it within a few frames (each frame's shift adds texture differences), a
 still one passes it across a whole run. Hole pixels that at least `min_frames` co-registered
@@ -25,7 +26,11 @@ slowly panning training clips worse. Comparing frames up to 60 away instead of 2
 ring error and the fill of what no chain reached then took the still clips to 8.8 and the
 training clips to 5.83, and at most 16 of the co-registered frames (for speed) to 8.98 and 5.83
 (see the README's propagation notes); an untrimmed median of the ring's
-differences let moving frames of flat scenes pass (a training clip 0.78 -> 1.58).
+differences let moving frames of flat scenes pass (a training clip 0.78 -> 1.58). Offline, a
+24 px ring, the smallest 70% of its differences and at most 24 frames then took the still clips
+8.98 -> 8.16 with the training clips unchanged (5.83); the causal stage measured no gain from
+it (still 8.71 -> 8.70, training 6.49 -> 6.53) and keeps the 12 px ring, 90% and 16 frames
+(`PropagationParams.strict_still`).
 """
 
 from __future__ import annotations
@@ -36,22 +41,22 @@ import numpy as np
 
 from dgan_jax.removal.sampling import dilate
 
-# The background compared around a hole: known pixels between RING[0] and RING[1] pixels away.
-RING = (2, 12)
+# The background compared around a hole: known pixels from RING_INNER pixels away to the
+# stage's `still_ring` (`PropagationParams`).
+RING_INNER = 2
 MIN_RING_PIXELS = 50  # fewer known ring pixels in both frames: the frames are not compared
-TRIM_SHARE = 0.9  # the ring error averages this share of the smallest differences
 
 
-def ring(hole: np.ndarray) -> np.ndarray:
-  """bool (H, W): the band of pixels RING[0]..RING[1] away from `hole`, outside it."""
-  return dilate(hole, RING[1]) & ~dilate(hole, RING[0])
+def ring(hole: np.ndarray, outer: int) -> np.ndarray:
+  """bool (H, W): the band of pixels RING_INNER..outer away from `hole`, outside it."""
+  return dilate(hole, outer) & ~dilate(hole, RING_INNER)
 
 
 def ring_error(gray_t: np.ndarray, gray_s: np.ndarray, band: np.ndarray,
-               hole_s: np.ndarray) -> float:
+               hole_s: np.ndarray, trim: float) -> float:
   """Mean absolute gray difference of two frames over `band` where s shows its background, of
-  the smallest `TRIM_SHARE` of the differences (inf where too little of the band is known in s)."""
-  return RingComparison(gray_t, band).error(gray_s, hole_s)
+  the smallest `trim` share of the differences (inf where too little of the band is known in s)."""
+  return RingComparison(gray_t, band, trim).error(gray_s, hole_s)
 
 
 class RingComparison:
@@ -61,9 +66,10 @@ class RingComparison:
   pixels only, so it costs the band's size, not the frame's.
   """
 
-  def __init__(self, gray_t: np.ndarray, band: np.ndarray):
+  def __init__(self, gray_t: np.ndarray, band: np.ndarray, trim: float):
     self.ys, self.xs = np.nonzero(band)
     self.values = gray_t[self.ys, self.xs].astype(np.float32)
+    self.trim = trim
 
   def error(self, gray_s: np.ndarray, hole_s: np.ndarray) -> float:
     """`ring_error` of frame s (its gray, its hole) against the target."""
@@ -72,7 +78,7 @@ class RingComparison:
     if count < MIN_RING_PIXELS:
       return float("inf")
     diff = np.abs(self.values[known] - gray_s[self.ys[known], self.xs[known]])
-    keep = max(1, int(TRIM_SHARE * count))
+    keep = max(1, int(self.trim * count))
     return float(np.mean(np.partition(diff, keep - 1)[:keep]))
 
 
