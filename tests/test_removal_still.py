@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from dgan_jax.removal import still
-from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
+from dgan_jax.removal.propagation import (LOOSE_STILL, CausalPropagator, PropagationParams,
+                                          propagate)
 from test_removal_propagation import texture
 
 
@@ -113,9 +114,9 @@ def test_ring_error_drops_the_largest_differences(trim):
 
 
 @pytest.mark.parametrize("params, cover_share, passes", [
-    (PropagationParams.strict_still(), 0.05, True),
-    (PropagationParams.strict_still(), 0.2, False),
-    (PropagationParams(), 0.2, True),  # the offline test: the smallest 70% are averaged
+    (PropagationParams(), 0.05, True),
+    (PropagationParams(), 0.2, False),
+    (PropagationParams(**LOOSE_STILL), 0.2, True),  # the smallest 70% are averaged
 ])
 def test_a_mover_crossing_the_ring_does_not_fail_a_still_frame(params, cover_share, passes):
   """A still camera (noise sd 3); a white square covers part of frame 7's ring around frame 0's

@@ -55,13 +55,11 @@ class DepthParams:
   """Settings of the depth stage.
 
   Attributes:
-    flow: the propagation stage's settings (flow preset, reach, consistency test); the still
-      test is the strict one (`PropagationParams.strict_still`), as in the SLAM runs measured.
+    flow: the propagation stage's settings (flow preset, reach, consistency test).
     half_life: frames of temporal distance that halve a carried depth's confidence.
     max_fit_error: relative rms residual of the motion correction at which confidence is 0.
   """
-  flow: prop.PropagationParams = dataclasses.field(
-      default_factory=prop.PropagationParams.strict_still)
+  flow: prop.PropagationParams = dataclasses.field(default_factory=prop.PropagationParams)
   half_life: float = 10.0
   max_fit_error: float = 0.05
 

@@ -102,13 +102,13 @@ class CausalPropagation:
 
   Args:
     source: the read stage's provider (or a read-ahead thread's over it); read in order.
-    params: `PropagationParams`; default `PropagationParams.strict_still()` (the causal stage's).
+    params: `PropagationParams`; default `PropagationParams()`.
     timer: gets the 'propagate' stage; default the source's.
   """
 
   def __init__(self, source: MaskedFrames, params=None, timer=None):
     self.source, self.timer = source, timer or source.timer
-    self.propagator = CausalPropagator(params or PropagationParams.strict_still())
+    self.propagator = CausalPropagator(params or PropagationParams())
     self.next = 0
 
   def __len__(self) -> int:

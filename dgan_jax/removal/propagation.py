@@ -80,9 +80,9 @@ class PropagationParams:
     still_ring: the band compared lies 2 to this many pixels around the target's hole.
     still_trim: the ring error averages this share of the smallest gray differences, so a mover
       the masks missed crossing up to the rest of the ring does not fail a still frame.
-      The defaults are the offline stage's, chosen on the training split and still-camera
-      synthetic clips (`dgan_jax.removal.still`); `strict_still()` gives the causal and depth
-      stages' settings.
+      `LOOSE_STILL` is a looser test for still cameras, not the default: offline it lowered
+      hole L1 on still-camera clips and raised it on moving-camera ones (the README's
+      propagation notes).
   """
   reach: int = 20
   flow_preset: str = "fast"
@@ -101,17 +101,9 @@ class PropagationParams:
   still_margin: float = 1.0
   still_min_frames: int = 3
   still_reach: int = 60
-  still_max_frames: int = 24
-  still_ring: int = 24
-  still_trim: float = 0.7
-
-  @classmethod
-  def strict_still(cls, **overrides) -> "PropagationParams":
-    """The still test of the causal stage and the depth stage: a 12 px ring, the smallest 90%
-    of its differences, at most 16 frames. The looser offline test measured no gain online
-    (still clips 8.71 -> 8.70 hole L1 %, training clips 6.49 -> 6.53) at a higher cost, and
-    the depth stage's SLAM runs were measured with this one."""
-    return cls(**{"still_ring": 12, "still_trim": 0.9, "still_max_frames": 16, **overrides})
+  still_max_frames: int = 16
+  still_ring: int = 12
+  still_trim: float = 0.9
 
   @property
   def context(self) -> int:
@@ -139,6 +131,13 @@ class PropagationParams:
     if self.still_ring <= still.RING_INNER or not 0 < self.still_trim <= 1:
       raise ValueError(f"still_ring must be > {still.RING_INNER} px and 0 < still_trim <= 1, "
                        f"got {self.still_ring}, {self.still_trim}")
+
+
+# A looser still test for still cameras (`PropagationParams(**LOOSE_STILL)`): a 24 px ring, the
+# smallest 70% of its differences, at most 24 frames. Offline, measured once on each set: held-out
+# real (still cameras) 7.80 -> 7.54 hole L1 %, held-out synthetic (moving camera) 2.12 -> 2.33,
+# the demo clip 1.20 -> 2.16; so it is not the default.
+LOOSE_STILL = {"still_ring": 24, "still_trim": 0.7, "still_max_frames": 24}
 
 
 @dataclasses.dataclass
@@ -594,7 +593,7 @@ class CausalPropagator:
   """
 
   def __init__(self, params: PropagationParams | None = None):
-    self.params = params or PropagationParams.strict_still()
+    self.params = params or PropagationParams()
     self.reset()
 
   def reset(self) -> None:

@@ -157,8 +157,7 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
     online: causal mode (frame t from frames <= t).
     timer: accumulates wall time per stage.
     stats: filled with per-frame latencies (meant for online mode).
-    propagation: `PropagationParams` of the propagation stage (default: offline
-      `PropagationParams()`, online `PropagationParams.strict_still()`).
+    propagation: `PropagationParams` of the propagation stage (default: its defaults).
     bucketed: pad model windows to a few sizes chosen from the clip (`buckets`), not all to the
       steady-state window (the same result with mask_mode='hole', less work on short clips).
     prefetch: online 'dgan', the read-ahead threads (`prefetch`; the same result either way):

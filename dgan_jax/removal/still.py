@@ -26,11 +26,10 @@ slowly panning training clips worse. Comparing frames up to 60 away instead of 2
 ring error and the fill of what no chain reached then took the still clips to 8.8 and the
 training clips to 5.83, and at most 16 of the co-registered frames (for speed) to 8.98 and 5.83
 (see the README's propagation notes); an untrimmed median of the ring's
-differences let moving frames of flat scenes pass (a training clip 0.78 -> 1.58). Offline, a
-24 px ring, the smallest 70% of its differences and at most 24 frames then took the still clips
-8.98 -> 8.16 with the training clips unchanged (5.83); the causal stage measured no gain from
-it (still 8.71 -> 8.70, training 6.49 -> 6.53) and keeps the 12 px ring, 90% and 16 frames
-(`PropagationParams.strict_still`).
+differences let moving frames of flat scenes pass (a training clip 0.78 -> 1.58). The looser
+`propagation.LOOSE_STILL` (24 px ring, smallest 70%, 24 frames) took the still clips 8.98 ->
+8.16 offline, the training clips' mean unchanged, but one moving-camera clip of a flat scene
+0.96 -> 1.52; it is an option for still cameras, not the default.
 """
 
 from __future__ import annotations
