@@ -180,3 +180,9 @@ def test_what_one_still_frame_shows_replaces_telea_s_guess():
   hole = masks[0]
   np.testing.assert_array_equal(got[0][hole], background[hole])
   assert np.abs(off[0].astype(int) - background)[hole].mean() > 5
+
+
+@pytest.mark.parametrize("bad", [{"still_ring": 2}, {"still_trim": 0.0}, {"still_trim": 1.5}])
+def test_bad_still_test_settings_are_named(bad):
+  with pytest.raises(ValueError, match="still_ring|still_trim"):
+    PropagationParams(**bad)
