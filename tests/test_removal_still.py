@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from dgan_jax.removal import still
-from dgan_jax.removal.propagation import (LOOSE_STILL, CausalPropagator, PropagationParams,
-                                          propagate)
+from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
 from test_removal_propagation import texture
 
 
@@ -113,26 +112,26 @@ def test_ring_error_drops_the_largest_differences(trim):
   assert still.ring_error(a, b, band, hole_s, trim) == pytest.approx(want, rel=1e-6)
 
 
-@pytest.mark.parametrize("params, cover_share, passes", [
-    (PropagationParams(), 0.05, True),
-    (PropagationParams(), 0.2, False),
-    (PropagationParams(**LOOSE_STILL), 0.2, True),  # the smallest 70% are averaged
+@pytest.mark.parametrize("ring_trim, cover_share, passes", [
+    ((12, 0.9), 0.05, True),
+    ((12, 0.9), 0.2, False),
+    ((24, 0.7), 0.2, True),  # the loose test: the smallest 70% are averaged
 ])
-def test_a_mover_crossing_the_ring_does_not_fail_a_still_frame(params, cover_share, passes):
+def test_a_mover_crossing_the_ring_does_not_fail_a_still_frame(ring_trim, cover_share, passes):
   """A still camera (noise sd 3); a white square covers part of frame 7's ring around frame 0's
   hole: the mean error jumps there; the trimmed one stays with the other still frames' while
   the cover is below the share the trim drops."""
+  (ring_px, trim), params = ring_trim, PropagationParams()
   frames, masks, _ = still_clip(length=9)
   hole = masks[0]
-  band = still.ring(hole, params.still_ring)
+  band = still.ring(hole, ring_px)
   ys, xs = np.nonzero(band)
   cover = np.zeros_like(band)
   n = int(cover_share * band.sum())
   cover[ys[:n], xs[:n]] = True
   gray = frames.mean(-1).astype(np.float32)
   gray[7][cover] = 255
-  errors = {s: still.ring_error(gray[0], gray[s], band, masks[s], params.still_trim)
-            for s in range(1, 9)}
+  errors = {s: still.ring_error(gray[0], gray[s], band, masks[s], trim) for s in range(1, 9)}
   chosen = still.co_registered(errors, [1], params.still_ratio, params.still_margin)
   assert chosen == (list(range(1, 9)) if passes else [s for s in range(1, 9) if s != 7])
 
@@ -158,7 +157,8 @@ def test_still_frames_beyond_the_chains_reach_fill_what_no_chain_reached():
   median = lambda shown: np.clip(np.rint(np.median(frames[shown].astype(np.float32), axis=0)), 0, 255)
   np.testing.assert_array_equal(far.frames[0][masks[0]], median(np.arange(12, 20))[masks[0]])
   # At most 4 of the 19 co-registered frames, evenly spread: 1, 7, 13, 19; 13 and 19 show it.
-  few = propagate(frames, masks, PropagationParams(reach=2, still_reach=19, still_max_frames=4))
+  few = propagate(frames, masks, PropagationParams(reach=2, still_reach=19, still_max_frames=4,
+                                                  loose_max_frames=4))
   np.testing.assert_array_equal(few.frames[0][masks[0]], median([13, 19])[masks[0]])
 
 
@@ -182,7 +182,55 @@ def test_what_one_still_frame_shows_replaces_telea_s_guess():
   assert np.abs(off[0].astype(int) - background)[hole].mean() > 5
 
 
-@pytest.mark.parametrize("bad", [{"still_ring": 2}, {"still_trim": 0.0}, {"still_trim": 1.5}])
+@pytest.mark.parametrize("bad", [{"still_ring": 2}, {"still_trim": 0.0}, {"loose_trim": 1.5},
+                                 {"loose_ring": 1}, {"loose_shift": -1}, {"loose_max_frames": 2}])
 def test_bad_still_test_settings_are_named(bad):
-  with pytest.raises(ValueError, match="still_ring|still_trim"):
+  with pytest.raises(ValueError, match=next(iter(bad))):
     PropagationParams(**bad)
+
+
+def test_shift_error_is_the_smallest_trimmed_difference_to_the_shifted_target():
+  rng = np.random.default_rng(4)
+  gray = rng.integers(0, 256, (30, 40)).astype(np.float32)
+  hole = np.zeros((30, 40), bool)
+  hole[10:20, 12:26] = True
+  band = still.ring(hole, 6)
+  want = np.inf
+  for dy, dx in ((0, 2), (2, 0), (0, -2), (-2, 0)):
+    diffs = [abs(gray[y, x] - gray[y + dy, x + dx]) for y, x in zip(*np.nonzero(band))
+             if 0 <= y + dy < 30 and 0 <= x + dx < 40 and not hole[y + dy, x + dx]]
+    diffs = np.sort(diffs)
+    want = min(want, diffs[:int(0.7 * len(diffs))].mean())
+  got = still.RingComparison(gray, band, 0.7).shift_error(gray, hole, 2)
+  assert got == pytest.approx(want, rel=1e-6)
+
+
+@pytest.mark.parametrize("textured", [True, False])
+def test_the_loose_test_decides_only_where_the_ring_would_show_motion(textured):
+  """A still camera; a white cover over a fifth of frame 7's strict ring (2-12 px) around frame
+  0's hole, which is less than a tenth of the loose ring (2-24 px). On a textured background a
+  3 px shift of the ring is plain, so the loose test (smallest 70%) decides and frame 7 is
+  co-registered; on a flat one (noise only) the loose test could not see a moved camera either,
+  so the strict one (smallest 90%) decides and frame 7 is not."""
+  frames, masks, _ = still_clip(length=9)
+  if not textured:
+    rng = np.random.default_rng(9)
+    frames = np.rint(np.clip(128 + rng.normal(0, 3, frames.shape), 0, 255)).astype(np.uint8)
+  params = PropagationParams()
+  hole = masks[0]
+  ys, xs = np.nonzero(still.ring(hole, params.still_ring))
+  gray = frames.mean(-1).astype(np.float32)
+  n = int(0.2 * len(ys))
+  gray[7][ys[:n], xs[:n]] = 255
+  chosen = propagation_still_frames(0, gray, frames, masks, params)
+  assert (7 in chosen) == textured
+  assert set(chosen) - {7} == set(range(1, 9)) - {7}
+
+
+def propagation_still_frames(t, gray, frames, masks, params):
+  """The frames `StillFrames.of` co-registers with t, recovered from the values it keeps."""
+  from dgan_jax.removal.propagation import StillFrames
+  others = [s for s in range(len(frames)) if s != t]
+  kept = StillFrames.of(t, others, masks[t], gray[t], lambda s: (gray[s], frames[s], masks[s]),
+                        params)
+  return [s for s in others if any(np.array_equal(v, frames[s]) for v in kept.values)]

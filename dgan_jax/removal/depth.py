@@ -55,11 +55,14 @@ class DepthParams:
   """Settings of the depth stage.
 
   Attributes:
-    flow: the propagation stage's settings (flow preset, reach, consistency test).
+    flow: the propagation stage's settings (flow preset, reach, consistency test); by default
+      without the loose still test (`loose_shift=0`): the SLAM runs were measured so, and a
+      depth median from a moved camera misplaces geometry.
     half_life: frames of temporal distance that halve a carried depth's confidence.
     max_fit_error: relative rms residual of the motion correction at which confidence is 0.
   """
-  flow: prop.PropagationParams = dataclasses.field(default_factory=prop.PropagationParams)
+  flow: prop.PropagationParams = dataclasses.field(
+      default_factory=lambda: prop.PropagationParams(loose_shift=0))
   half_life: float = 10.0
   max_fit_error: float = 0.05
 

@@ -80,9 +80,12 @@ class PropagationParams:
     still_ring: the band compared lies 2 to this many pixels around the target's hole.
     still_trim: the ring error averages this share of the smallest gray differences, so a mover
       the masks missed crossing up to the rest of the ring does not fail a still frame.
-      `LOOSE_STILL` is a looser test for still cameras, not the default: offline it lowered
-      hole L1 on still-camera clips and raised it on moving-camera ones (the README's
-      propagation notes).
+    loose_shift, loose_ring, loose_trim, loose_max_frames: a looser still test (a wider ring,
+      a smaller share averaged, so larger movers the masks missed do not fail a still frame),
+      used for a target only where it can still see the camera move: where the target's own
+      ring shifted by `loose_shift` pixels gives a larger error than the test accepts (a
+      textured ring). Elsewhere (a flat ring, where a moved camera would pass it) the strict
+      test above decides. 0 turns it off.
   """
   reach: int = 20
   flow_preset: str = "fast"
@@ -104,6 +107,10 @@ class PropagationParams:
   still_max_frames: int = 16
   still_ring: int = 12
   still_trim: float = 0.9
+  loose_shift: int = 3
+  loose_ring: int = 24
+  loose_trim: float = 0.7
+  loose_max_frames: int = 24
 
   @property
   def context(self) -> int:
@@ -128,16 +135,14 @@ class PropagationParams:
       raise ValueError(f"still_ratio must be >= 0, still_min_frames and still_reach >= 1 and "
                        f"still_max_frames >= still_min_frames, got {self.still_ratio}, "
                        f"{self.still_min_frames}, {self.still_reach}, {self.still_max_frames}")
-    if self.still_ring <= still.RING_INNER or not 0 < self.still_trim <= 1:
-      raise ValueError(f"still_ring must be > {still.RING_INNER} px and 0 < still_trim <= 1, "
-                       f"got {self.still_ring}, {self.still_trim}")
-
-
-# A looser still test for still cameras (`PropagationParams(**LOOSE_STILL)`): a 24 px ring, the
-# smallest 70% of its differences, at most 24 frames. Offline, measured once on each set: held-out
-# real (still cameras) 7.80 -> 7.54 hole L1 %, held-out synthetic (moving camera) 2.12 -> 2.33,
-# the demo clip 1.20 -> 2.16; so it is not the default.
-LOOSE_STILL = {"still_ring": 24, "still_trim": 0.7, "still_max_frames": 24}
+    for ring, trim, name in ((self.still_ring, self.still_trim, "still"),
+                             (self.loose_ring, self.loose_trim, "loose")):
+      if ring <= still.RING_INNER or not 0 < trim <= 1:
+        raise ValueError(f"{name}_ring must be > {still.RING_INNER} px and 0 < {name}_trim <= 1,"
+                         f" got {ring}, {trim}")
+    if self.loose_shift < 0 or self.loose_max_frames < self.still_min_frames:
+      raise ValueError(f"loose_shift must be >= 0 and loose_max_frames >= still_min_frames, got "
+                       f"{self.loose_shift}, {self.loose_max_frames}")
 
 
 @dataclasses.dataclass
@@ -535,15 +540,29 @@ class StillFrames:
       agrees: optional (values, hole, band) -> bool: a further test of a co-registered frame
         on the band around the target's hole (the depth stage's: the same depth there).
     """
-    band = still.ring(hole, params.still_ring)
     data = {s: get(s) for s in others}
-    ring = still.RingComparison(gray, band, params.still_trim)
-    errors = {s: ring.error(g, h) for s, (g, _, h) in data.items()}
-    chosen = still.co_registered(errors, [t - 1, t + 1], params.still_ratio, params.still_margin)
+    nearest = [t - 1, t + 1]
+
+    def compared(ring_px: int, trim: float):
+      band = still.ring(hole, ring_px)
+      ring = still.RingComparison(gray, band, trim)
+      return band, ring, {s: ring.error(g, h) for s, (g, _, h) in data.items()}
+
+    chosen = None
+    if params.loose_shift:  # the loose test, where the ring would show the camera move
+      band, ring, errors = compared(params.loose_ring, params.loose_trim)
+      bound = still.noise_bound(errors, nearest, params.still_ratio, params.still_margin)
+      if ring.shift_error(gray, hole, params.loose_shift) > bound:
+        chosen = still.co_registered(errors, nearest, params.still_ratio, params.still_margin)
+        max_frames = params.loose_max_frames
+    if chosen is None:
+      band, _, errors = compared(params.still_ring, params.still_trim)
+      chosen = still.co_registered(errors, nearest, params.still_ratio, params.still_margin)
+      max_frames = params.still_max_frames
     if agrees is not None:
       chosen = [s for s in chosen if agrees(data[s][1], data[s][2], band)]
-    if len(chosen) > params.still_max_frames:  # evenly spread: near and far frames both count
-      picks = np.linspace(0, len(chosen) - 1, params.still_max_frames).round().astype(int)
+    if len(chosen) > max_frames:  # evenly spread: near and far frames both count
+      picks = np.linspace(0, len(chosen) - 1, max_frames).round().astype(int)
       chosen = [chosen[i] for i in np.unique(picks)]
     if len(chosen) < params.still_min_frames:
       return cls()

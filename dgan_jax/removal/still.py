@@ -26,10 +26,13 @@ slowly panning training clips worse. Comparing frames up to 60 away instead of 2
 ring error and the fill of what no chain reached then took the still clips to 8.8 and the
 training clips to 5.83, and at most 16 of the co-registered frames (for speed) to 8.98 and 5.83
 (see the README's propagation notes); an untrimmed median of the ring's
-differences let moving frames of flat scenes pass (a training clip 0.78 -> 1.58). The looser
-`propagation.LOOSE_STILL` (24 px ring, smallest 70%, 24 frames) took the still clips 8.98 ->
-8.16 offline, the training clips' mean unchanged, but one moving-camera clip of a flat scene
-0.96 -> 1.52; it is an option for still cameras, not the default.
+differences let moving frames of flat scenes pass (a training clip 0.78 -> 1.58). A looser test
+(a 24 px ring, the smallest 70%, at most 24 frames: `PropagationParams.loose_*`) took the still
+clips 8.98 -> 8.16 offline with the training clips' mean unchanged, but one moving-camera clip
+of a flat scene 0.96 -> 1.52: on a mostly flat ring, the best 70% of the differences do not see
+the camera move. So it decides only where they would (`RingComparison.shift_error`: the
+target's ring against itself shifted `loose_shift` px exceeds what the test accepts); the
+strict test decides elsewhere. Gated: still clips 8.32, training clips 5.78 (the flat one 0.96).
 """
 
 from __future__ import annotations
@@ -77,7 +80,25 @@ class RingComparison:
     if count < MIN_RING_PIXELS:
       return float("inf")
     diff = np.abs(self.values[known] - gray_s[self.ys[known], self.xs[known]])
-    keep = max(1, int(self.trim * count))
+    return self._trimmed_mean(diff)
+
+  def shift_error(self, gray_t: np.ndarray, hole_t: np.ndarray, shift: int) -> float:
+    """The error a camera shift of `shift` pixels would give: the smallest, over the four
+    axis directions, of the trimmed mean of the band's differences to the target itself
+    shifted (ring pixels whose shifted place is in the hole or off the frame not counted)."""
+    h, w = hole_t.shape
+    best = float("inf")
+    for dy, dx in ((0, shift), (shift, 0), (0, -shift), (-shift, 0)):
+      ys, xs = self.ys + dy, self.xs + dx
+      inside = (ys >= 0) & (ys < h) & (xs >= 0) & (xs < w)
+      inside[inside] = ~hole_t[ys[inside], xs[inside]]
+      if inside.sum() >= MIN_RING_PIXELS:
+        diff = np.abs(self.values[inside] - gray_t[ys[inside], xs[inside]])
+        best = min(best, self._trimmed_mean(diff))
+    return best
+
+  def _trimmed_mean(self, diff: np.ndarray) -> float:
+    keep = max(1, int(self.trim * len(diff)))
     return float(np.mean(np.partition(diff, keep - 1)[:keep]))
 
 
@@ -89,11 +110,18 @@ def co_registered(errors: dict[int, float], nearest: Sequence[int], ratio: float
     errors: {frame: ring error against the target}.
     nearest: the target's neighbours (t - 1, t + 1: whichever exist), the noise floor.
   """
-  floor = min([errors[s] for s in nearest if s in errors] or [float("inf")])
-  if not np.isfinite(floor):
+  bound = noise_bound(errors, nearest, ratio, margin)
+  if not np.isfinite(bound):
     return []
-  bound = max(ratio * floor, floor + margin)
   return sorted(s for s, e in errors.items() if e <= bound)
+
+
+def noise_bound(errors: dict[int, float], nearest: Sequence[int], ratio: float,
+                margin: float) -> float:
+  """The largest ring error `co_registered` accepts: `ratio` x or `margin` + the best nearest
+  neighbour's (inf where no neighbour was compared)."""
+  floor = min([errors[s] for s in nearest if s in errors] or [float("inf")])
+  return max(ratio * floor, floor + margin) if np.isfinite(floor) else float("inf")
 
 
 def median_fill(filled: np.ndarray, todo: np.ndarray, values: Sequence[np.ndarray],
