@@ -82,6 +82,9 @@ def base_config() -> ml_collections.ConfigDict:
   c.loss.hole_weight = 1.0
   c.loss.valid_weight = 1.0
   c.loss.unseen_weight = 0.0  # with a prior: extra L1 over the hole pixels no frame showed
+  # The hole and unseen terms' distance: 'l1' (the paper's) or 'l2' (squared; its gradient
+  # scales with the error, where L1's is a full-size sign even for a pixel one level off).
+  c.loss.reconstruction = "l1"
 
   c.optim = ml_collections.ConfigDict()
   c.optim.lr = 1e-4  # G and D

@@ -16,6 +16,15 @@ def hole_l1(pred: jax.Array, target: jax.Array, masks: jax.Array) -> jax.Array:
   return jnp.mean(jnp.abs(pred - target) * m) / jnp.maximum(jnp.mean(m), 1e-8)
 
 
+def hole_l2(pred: jax.Array, target: jax.Array, masks: jax.Array) -> jax.Array:
+  """mean (pred*m - gt*m)^2 / mean(m): the squared error inside the holes, normalised likewise."""
+  m = jnp.broadcast_to(masks, pred.shape)
+  return jnp.mean(jnp.square(pred - target) * m) / jnp.maximum(jnp.mean(m), 1e-8)
+
+
+RECONSTRUCTION = {"l1": hole_l1, "l2": hole_l2}
+
+
 def valid_l1(pred: jax.Array, target: jax.Array, masks: jax.Array) -> jax.Array:
   """mean |pred*(1-m) - gt*(1-m)| / mean(1-m): the L1 outside the holes."""
   v = 1.0 - jnp.broadcast_to(masks, pred.shape)
@@ -60,15 +69,20 @@ def generator_loss(loss_cfg: ml_collections.ConfigDict, pred, target, masks, fak
 
   Args:
     unseen: with a propagation prior, the hole pixels no frame showed (B, T, H, W, 1); their
-      own L1 (`hole_l1` over them) is added with `loss.unseen_weight`.
+      own term (`loss.reconstruction` over them) is added with `loss.unseen_weight`.
 
   Returns:
-    (total, {'hole_l1', 'valid_l1', 'g_adv'[, 'unseen_l1']}).
+    (total, {'hole_l1', 'valid_l1', 'g_adv'[, 'unseen_l1']}): the parts are always L1 (what is
+    logged and compared); the hole and unseen terms of the total use `loss.reconstruction`.
   """
+  if loss_cfg.reconstruction not in RECONSTRUCTION:
+    raise ValueError(f"unknown loss.reconstruction {loss_cfg.reconstruction!r}: use "
+                     f"{' or '.join(RECONSTRUCTION)}")
+  distance = RECONSTRUCTION[loss_cfg.reconstruction]
   hole = hole_l1(pred, target, masks)
   valid = valid_l1(pred, target, masks)
   adv = generator_adversarial_loss(loss_cfg.adversarial, fake_logits)
-  total = (loss_cfg.hole_weight * hole + loss_cfg.valid_weight * valid
+  total = (loss_cfg.hole_weight * distance(pred, target, masks) + loss_cfg.valid_weight * valid
            + loss_cfg.adversarial_weight * adv)
   parts = {"hole_l1": hole, "valid_l1": valid, "g_adv": adv}
   if unseen is not None and loss_cfg.unseen_weight:
@@ -76,5 +90,5 @@ def generator_loss(loss_cfg: ml_collections.ConfigDict, pred, target, masks, fak
     # gradient is a full-size random sign; this term keeps what propagation could not fill
     # from drowning in that noise.
     parts["unseen_l1"] = hole_l1(pred, target, unseen)
-    total = total + loss_cfg.unseen_weight * parts["unseen_l1"]
+    total = total + loss_cfg.unseen_weight * distance(pred, target, unseen)
   return total, parts

@@ -60,6 +60,27 @@ def test_generator_loss_uses_config_weights():
     np.testing.assert_allclose(float(total), expected, rtol=1e-5)
 
 
+def test_l2_reconstruction_weights_the_squared_hole_error():
+  """loss.reconstruction='l2': the hole and unseen terms are numpy's squared-error means, the
+  logged parts stay L1."""
+  pred, gt, m = clip(3)
+  unseen = m * (np.random.default_rng(4).random(m.shape) > 0.5)
+  fake = np.zeros((2, 3, 1, 1, 4))
+  cfg = config_from_file("configs/default.py")
+  with cfg.unlocked():
+    cfg.loss.reconstruction, cfg.loss.unseen_weight, cfg.loss.adversarial_weight = "l2", 0.5, 0.0
+  total, parts = losses.generator_loss(cfg.loss, pred, gt, m, fake, unseen=unseen)
+  sq = lambda mask: (np.mean((pred - gt) ** 2 * np.broadcast_to(mask, pred.shape))
+                     / np.mean(np.broadcast_to(mask, pred.shape)))
+  valid = float(parts["valid_l1"])
+  np.testing.assert_allclose(float(total), sq(m) + valid + 0.5 * sq(unseen), rtol=1e-5)
+  np.testing.assert_allclose(float(parts["hole_l1"]), float(losses.hole_l1(pred, gt, m)))
+  with cfg.unlocked():
+    cfg.loss.reconstruction = "l3"
+  with pytest.raises(ValueError, match="l1 or l2"):
+    losses.generator_loss(cfg.loss, pred, gt, m, fake)
+
+
 def test_unknown_adversarial_kind():
   with pytest.raises(ValueError, match="unknown adversarial loss"):
     losses.discriminator_loss("wgan", np.zeros(2), np.zeros(2))
