@@ -10,16 +10,20 @@ import jax.numpy as jnp
 import ml_collections
 
 
+def _hole_mean(per_value: jax.Array, masks: jax.Array) -> jax.Array:
+  """mean(per_value * m) / mean(m): a per-value error averaged over the holes' area."""
+  m = jnp.broadcast_to(masks, per_value.shape)
+  return jnp.mean(per_value * m) / jnp.maximum(jnp.mean(m), 1e-8)
+
+
 def hole_l1(pred: jax.Array, target: jax.Array, masks: jax.Array) -> jax.Array:
   """mean |pred*m - gt*m| / mean(m): the L1 inside the holes, normalised by hole area."""
-  m = jnp.broadcast_to(masks, pred.shape)
-  return jnp.mean(jnp.abs(pred - target) * m) / jnp.maximum(jnp.mean(m), 1e-8)
+  return _hole_mean(jnp.abs(pred - target), masks)
 
 
 def hole_l2(pred: jax.Array, target: jax.Array, masks: jax.Array) -> jax.Array:
   """mean (pred*m - gt*m)^2 / mean(m): the squared error inside the holes, normalised likewise."""
-  m = jnp.broadcast_to(masks, pred.shape)
-  return jnp.mean(jnp.square(pred - target) * m) / jnp.maximum(jnp.mean(m), 1e-8)
+  return _hole_mean(jnp.square(pred - target), masks)
 
 
 RECONSTRUCTION = {"l1": hole_l1, "l2": hole_l2}

@@ -541,24 +541,27 @@ class StillFrames:
         on the band around the target's hole (the depth stage's: the same depth there).
     """
     data = {s: get(s) for s in others}
-    nearest = [t - 1, t + 1]
+    nearest = [s for s in (t - 1, t + 1) if s in data]
 
-    def compared(ring_px: int, trim: float):
-      band = still.ring(hole, ring_px)
-      ring = still.RingComparison(gray, band, trim)
-      return band, ring, {s: ring.error(g, h) for s, (g, _, h) in data.items()}
+    def errors_of(ring, frames) -> dict[int, float]:
+      return {s: ring.error(data[s][0], data[s][2]) for s in frames}
 
-    chosen = None
-    if params.loose_shift:  # the loose test, where the ring would show the camera move
-      band, ring, errors = compared(params.loose_ring, params.loose_trim)
+    # The loose test where the ring would show the camera move, else the strict one. The gate
+    # needs only the neighbours' errors, so all frames are compared once, by the test chosen.
+    band, max_frames, errors = None, params.loose_max_frames, {}
+    if params.loose_shift:
+      band = still.ring(hole, params.loose_ring)
+      ring = still.RingComparison(gray, band, params.loose_trim)
+      errors = errors_of(ring, nearest)
       bound = still.noise_bound(errors, nearest, params.still_ratio, params.still_margin)
-      if ring.shift_error(gray, hole, params.loose_shift) > bound:
-        chosen = still.co_registered(errors, nearest, params.still_ratio, params.still_margin)
-        max_frames = params.loose_max_frames
-    if chosen is None:
-      band, _, errors = compared(params.still_ring, params.still_trim)
-      chosen = still.co_registered(errors, nearest, params.still_ratio, params.still_margin)
-      max_frames = params.still_max_frames
+      if not ring.shift_error(gray, hole, params.loose_shift) > bound:
+        band = None
+    if band is None:
+      band, max_frames = still.ring(hole, params.still_ring), params.still_max_frames
+      ring = still.RingComparison(gray, band, params.still_trim)
+      errors = errors_of(ring, nearest)
+    errors.update(errors_of(ring, [s for s in data if s not in errors]))
+    chosen = still.co_registered(errors, nearest, params.still_ratio, params.still_margin)
     if agrees is not None:
       chosen = [s for s in chosen if agrees(data[s][1], data[s][2], band)]
     if len(chosen) > max_frames:  # evenly spread: near and far frames both count
