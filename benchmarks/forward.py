@@ -25,10 +25,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dgan_jax import xla_flags
 from dgan_jax.config import config_from_file
 from dgan_jax.info import cost_flops, measured_matmul_gflops
 from dgan_jax.models import generator_from_config
-from dgan_jax import xla_flags
 
 xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
@@ -60,6 +60,7 @@ def bench_torch(config, variables, inputs, repeats: int):
   """Same weights in the PyTorch mirror (dgan_jax.export); None when torch is not installed."""
   try:
     import torch
+
     from dgan_jax.export.sttn_layout import generator_to_state_dict
     from dgan_jax.export.torch_model import build_torch_generator
   except ImportError:
@@ -67,7 +68,10 @@ def bench_torch(config, variables, inputs, repeats: int):
   torch.set_num_threads(os.cpu_count() or 1)
   time.sleep(2.0)  # XLA's CPU thread pool spins briefly after its last run; let it settle
   net = build_torch_generator(config).eval()
-  sd = {k: torch.from_numpy(np.asarray(v)) for k, v in generator_to_state_dict(variables["params"]).items()}
+  sd = {
+    k: torch.from_numpy(np.asarray(v))
+    for k, v in generator_to_state_dict(variables["params"]).items()
+  }
   net.load_state_dict(sd)
   x, k = (torch.from_numpy(np.asarray(a)).permute(0, 1, 4, 2, 3).contiguous() for a in inputs)
   masked = x * (1 - k)
@@ -81,22 +85,26 @@ def main():
   parser.add_argument("--frames", type=int, default=10)
   parser.add_argument("--repeats", type=int, default=3)
   parser.add_argument("--no-torch", action="store_true")
-  parser.add_argument("--winograd", action="store_true",
-                      help="also time each config with model.winograd=True")
+  parser.add_argument(
+    "--winograd", action="store_true", help="also time each config with model.winograd=True"
+  )
   args = parser.parse_args()
 
   peak = measured_matmul_gflops()
   print(f"device: {jax.devices()[0].device_kind} x{jax.device_count()}, cores: {os.cpu_count()}")
   print(f"measured fp32 matmul peak (2048^3): {peak:.1f} GFLOP/s\n")
-  header = (f"| config | input | T | JAX frames/s | GFLOP/frame | JAX GFLOP/s | % of matmul peak "
-            f"| torch frames/s | JAX / torch |")
+  header = (
+    "| config | input | T | JAX frames/s | GFLOP/frame | JAX GFLOP/s | % of matmul peak "
+    "| torch frames/s | JAX / torch |"
+  )
   print(header)
   print("|" + "---|" * 9)
   for name in args.configs.split(","):
     # The plain row runs the direct convs whatever the config says: its XLA count is the
     # model's FLOPs, which the Winograd row's effective rate is measured in.
     variants = [(name, ("model.winograd=False",))] + (
-        [(f"{name} +winograd", ("model.winograd=True",))] if args.winograd else [])
+      [(f"{name} +winograd", ("model.winograd=True",))] if args.winograd else []
+    )
     model_flops = None
     for label, overrides in variants:
       config = config_from_file(f"configs/{name}.py", *overrides)
@@ -108,9 +116,12 @@ def main():
       torch_fps = f"{args.frames / torch_sec:.3f}" if torch_sec else "n/a"
       ratio = f"{torch_sec / sec:.2f}x" if torch_sec else "n/a"
       m = config.model
-      print(f"| {label} | {m.width}x{m.height} | {args.frames} | {fps:.3f} | "
-            f"{model_flops / args.frames / 1e9:.2f} | {achieved:.1f} | "
-            f"{100 * achieved / peak:.0f}% | {torch_fps} | {ratio} |", flush=True)
+      print(
+        f"| {label} | {m.width}x{m.height} | {args.frames} | {fps:.3f} | "
+        f"{model_flops / args.frames / 1e9:.2f} | {achieved:.1f} | "
+        f"{100 * achieved / peak:.0f}% | {torch_fps} | {ratio} |",
+        flush=True,
+      )
   print(f"\nload average after: {os.getloadavg()}")
 
 

@@ -28,15 +28,14 @@ import time
 import jax
 import numpy as np
 
-from dgan_jax import removal
+from dgan_jax import removal, xla_flags
+from dgan_jax.config import config_from_file
 from dgan_jax.data import masks as mask_lib
 from dgan_jax.data.readers import ArrayVideo
+from dgan_jax.models import generator_from_config
 from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.offline import offline_windows
 from dgan_jax.removal.refine import generator_variables
-from dgan_jax.config import config_from_file
-from dgan_jax.models import generator_from_config
-from dgan_jax import xla_flags
 
 xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
@@ -44,14 +43,16 @@ xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 def clip(config, length: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
   """Random smooth frames at model resolution and a moving box mask (uint8, bool)."""
   import cv2
+
   h, w = config.model.height, config.model.width
   rng = np.random.default_rng(seed)
-  frames = np.stack([cv2.resize(rng.integers(0, 256, (8, 8, 3), dtype=np.uint8), (w, h))
-                     for _ in range(length)])
+  frames = np.stack(
+    [cv2.resize(rng.integers(0, 256, (8, 8, 3), dtype=np.uint8), (w, h)) for _ in range(length)]
+  )
   masks = np.zeros((length, h, w), bool)
   for t in range(length):
     top, left = (3 * t) % (h // 2), (5 * t) % (w // 2)
-    masks[t, top:top + h // 3, left:left + w // 3] = True
+    masks[t, top : top + h // 3, left : left + w // 3] = True
   return frames, masks
 
 
@@ -65,10 +66,16 @@ def window_ids(config, length: int, mode: str) -> list[tuple[list[int], int]]:
   """(frame ids of the window, how many leading ones are kept) for each model call."""
   inf = config.inference
   if mode == "offline":
-    return [(nbr + refs, len(nbr)) for _, nbr, refs in
-            offline_windows(length, inf.neighbor_stride, inf.ref_step, config.data.num_refs)]
-  return [(online_window_ids(t, inf.online_ring, inf.ref_step, config.data.num_refs), 1)
-          for t in range(length)]
+    return [
+      (nbr + refs, len(nbr))
+      for _, nbr, refs in offline_windows(
+        length, inf.neighbor_stride, inf.ref_step, config.data.num_refs
+      )
+    ]
+  return [
+    (online_window_ids(t, inf.online_ring, inf.ref_step, config.data.num_refs), 1)
+    for t in range(length)
+  ]
 
 
 def model_inputs(config, frames: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -87,17 +94,21 @@ def timed(run) -> float:
 
 def jax_staged(config, variables, frames, masks, mode):
   def run():
-    for _ in removal.run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks),
-                                 online=mode == "online"):
+    for _ in removal.run_removal(
+      config, variables, ArrayVideo(frames), ArrayMasks(masks), online=mode == "online"
+    ):
       pass
+
   return run
 
 
 def jax_full(config, variables, x, k, windows):
   forward = jax.jit(generator_from_config(config.model).apply)
+
   def run():
     for ids, keep in windows:
       np.asarray(forward(variables, x[None, ids], k[None, ids])[:, :keep])
+
   return run
 
 
@@ -109,33 +120,44 @@ def torch_inputs(x, k, ids):
 
 def onnx_runner(config, params, x, k, windows, folder):
   import onnxruntime
+
   from dgan_jax.export.onnx_export import export_onnx
+
   path = export_onnx(config, params, os.path.join(folder, "generator.onnx"))
   session = onnxruntime.InferenceSession(path, providers=["CPUExecutionProvider"])
   inputs = [torch_inputs(x, k, ids) for ids, _ in windows]
+
   def run():
     for (masked, mk), (_, keep) in zip(inputs, windows):
       session.run(["pred"], {"masked_frames": masked, "masks": mk})[0][:, :keep]
+
   return run
 
 
 def torch_runner(config, params, x, k, windows):
   import torch
+
   from dgan_jax.export.sttn_layout import generator_to_state_dict
   from dgan_jax.export.torch_model import build_torch_generator
+
   model = build_torch_generator(config)
-  model.load_state_dict({n: torch.from_numpy(np.asarray(v)) for n, v in generator_to_state_dict(params).items()})
+  model.load_state_dict(
+    {n: torch.from_numpy(np.asarray(v)) for n, v in generator_to_state_dict(params).items()}
+  )
   inputs = [tuple(torch.from_numpy(a) for a in torch_inputs(x, k, ids)) for ids, _ in windows]
+
   def run():
     with torch.inference_mode():
       for (masked, mk), (_, keep) in zip(inputs, windows):
         model(masked, mk)[:, :keep].numpy()
+
   return run
 
 
 def load_variables(config, checkpoint: str | None, seed: int) -> dict:
   if checkpoint:
     from dgan_jax.checkpoints import load_model_variables
+
     return generator_variables(load_model_variables(checkpoint, config))
   m = config.model
   x = np.zeros((1, 2, m.height, m.width, 3), np.float32)
@@ -146,7 +168,9 @@ def load_variables(config, checkpoint: str | None, seed: int) -> dict:
 def main(argv=None) -> list[dict]:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--config", default="configs/default.py")
-  parser.add_argument("--override", action="append", default=[], help="config override, e.g. model.blocks=2")
+  parser.add_argument(
+    "--override", action="append", default=[], help="config override, e.g. model.blocks=2"
+  )
   parser.add_argument("--checkpoint", default=None)
   parser.add_argument("--frames", type=int, default=12, help="clip length")
   parser.add_argument("--modes", default="offline,online")
@@ -163,10 +187,10 @@ def main(argv=None) -> list[dict]:
     for mode in args.modes.split(","):
       windows = window_ids(config, args.frames, mode)
       makers = {
-          "jax_staged": lambda: jax_staged(config, variables, frames, masks, mode),
-          "jax_full": lambda: jax_full(config, variables, x, k, windows),
-          "onnxruntime": lambda: onnx_runner(config, variables["params"], x, k, windows, folder),
-          "torch": lambda: torch_runner(config, variables["params"], x, k, windows),
+        "jax_staged": lambda: jax_staged(config, variables, frames, masks, mode),
+        "jax_full": lambda: jax_full(config, variables, x, k, windows),
+        "onnxruntime": lambda: onnx_runner(config, variables["params"], x, k, windows, folder),
+        "torch": lambda: torch_runner(config, variables["params"], x, k, windows),
       }
       for backend in args.backends.split(","):
         try:
@@ -175,16 +199,28 @@ def main(argv=None) -> list[dict]:
           missing.append(f"{mode}/{backend}: {e}")
           continue
         seconds = timed(run)
-        rows.append({"mode": mode, "backend": backend, "frames": args.frames, "seconds": seconds,
-                     "fps": args.frames / seconds, "window_calls": len(windows)})
+        rows.append(
+          {
+            "mode": mode,
+            "backend": backend,
+            "frames": args.frames,
+            "seconds": seconds,
+            "fps": args.frames / seconds,
+            "window_calls": len(windows),
+          }
+        )
   m = config.model
-  print(f"{args.config} {args.override or ''}: {m.width}x{m.height}, {m.blocks} blocks, channels "
-        f"{m.channels}, N stride {config.inference.neighbor_stride}, u {config.data.num_refs}, ring "
-        f"{config.inference.online_ring}; {args.frames} frames; {jax.devices()[0].platform} "
-        f"({platform.processor() or platform.machine()}, {os.cpu_count()} cores)")
+  print(
+    f"{args.config} {args.override or ''}: {m.width}x{m.height}, {m.blocks} blocks, channels "
+    f"{m.channels}, N stride {config.inference.neighbor_stride}, u {config.data.num_refs}, ring "
+    f"{config.inference.online_ring}; {args.frames} frames; {jax.devices()[0].platform} "
+    f"({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
+  )
   print(f"{'mode':>8} {'backend':>12} {'frames/s':>10} {'x jax_full':>11} {'s':>8}")
   for r in rows:
-    base = next((b["fps"] for b in rows if b["mode"] == r["mode"] and b["backend"] == "jax_full"), None)
+    base = next(
+      (b["fps"] for b in rows if b["mode"] == r["mode"] and b["backend"] == "jax_full"), None
+    )
     r["ratio_to_jax_full"] = r["fps"] / base if base else None
     ratio = f"{r['ratio_to_jax_full']:.2f}" if base else "-"
     print(f"{r['mode']:>8} {r['backend']:>12} {r['fps']:>10.2f} {ratio:>11} {r['seconds']:>8.2f}")

@@ -19,17 +19,23 @@ import time
 
 import numpy as np
 
+from dgan_jax import xla_flags
 from dgan_jax.config import config_from_file
 from dgan_jax.data import pipeline, synthetic
-from dgan_jax import xla_flags
 
 xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
 
 def make_dataset(config, directory: str, videos: int) -> str:
   """A synthetic train split at the config's model size; returns the dataset root."""
-  synthetic.write_dataset(directory, videos=videos, frames=config.data.synth_frames,
-                          size=(config.model.width, config.model.height), seed=0, progress=False)
+  synthetic.write_dataset(
+    directory,
+    videos=videos,
+    frames=config.data.synth_frames,
+    size=(config.model.width, config.model.height),
+    seed=0,
+    progress=False,
+  )
   return directory
 
 
@@ -50,6 +56,7 @@ def train_step_clips_per_second(config, root: str, steps: int = 5) -> float | No
   """The compiled train step's rate in clips/s, or None when training is not importable."""
   try:
     import jax
+
     from dgan_jax import parallel
     from dgan_jax.train import step as step_lib
   except ImportError as e:
@@ -89,10 +96,21 @@ def main() -> None:
         step_rate = train_step_clips_per_second(config, root)
       for workers in (int(w) for w in args.workers.split(",")):
         rate = loader_clips_per_second(config, root, workers, args.batches)
-        rows.append((name, f"{config.model.width}x{config.model.height}",
-                     config.data.num_frames, config.train.batch_size, workers, rate, step_rate))
-  print(f"\n{'config':>8} {'size':>8} {'T':>3} {'batch':>5} {'workers':>7} {'loader clips/s':>15} "
-        f"{'train step clips/s':>19}")
+        rows.append(
+          (
+            name,
+            f"{config.model.width}x{config.model.height}",
+            config.data.num_frames,
+            config.train.batch_size,
+            workers,
+            rate,
+            step_rate,
+          )
+        )
+  print(
+    f"\n{'config':>8} {'size':>8} {'T':>3} {'batch':>5} {'workers':>7} {'loader clips/s':>15} "
+    f"{'train step clips/s':>19}"
+  )
   for name, size, t, batch, workers, rate, step_rate in rows:
     step_text = "-" if step_rate is None else f"{step_rate:.1f}"
     print(f"{name:>8} {size:>8} {t:>3} {batch:>5} {workers:>7} {rate:>15.1f} {step_text:>19}")

@@ -48,7 +48,6 @@ from dgan_jax import removal
 from dgan_jax.config import config_from_file
 from dgan_jax.data import readers
 from dgan_jax.removal.masks import ArrayMasks
-from dgan_jax.removal.online import OnlineStats
 from dgan_jax.removal.timing import StageTimer
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
@@ -56,7 +55,9 @@ _HERE = os.path.dirname(os.path.abspath(__file__))
 
 def _inference_bench():
   """benchmarks/inference.py as a module (its window lists and forward runners)."""
-  spec = importlib.util.spec_from_file_location("inference_bench", os.path.join(_HERE, "inference.py"))
+  spec = importlib.util.spec_from_file_location(
+    "inference_bench", os.path.join(_HERE, "inference.py")
+  )
   module = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(module)
   return module
@@ -66,8 +67,12 @@ def _inference_bench():
 def source_frames(length: int, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray | None, str]:
   """(uint8 (T, h, w, 3) RGB, given masks or None, description) at size (width, height)."""
   from dgan_jax.data import real_video
-  found = real_video.find_videos(real_video.cache_dir(), ["vtest.avi"]) \
-      if os.path.isdir(real_video.cache_dir()) else {}
+
+  found = (
+    real_video.find_videos(real_video.cache_dir(), ["vtest.avi"])
+    if os.path.isdir(real_video.cache_dir())
+    else {}
+  )
   if "vtest.avi" in found:
     cap = cv2.VideoCapture(found["vtest.avi"])
     cap.set(cv2.CAP_PROP_POS_FRAMES, 100)
@@ -76,7 +81,9 @@ def source_frames(length: int, size: tuple[int, int]) -> tuple[np.ndarray, np.nd
       ok, bgr = cap.read()
       if not ok:
         break
-      frames.append(cv2.cvtColor(cv2.resize(bgr, size, interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB))
+      frames.append(
+        cv2.cvtColor(cv2.resize(bgr, size, interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
+      )
     if len(frames) == length:
       return np.stack(frames), None, "vtest.avi frames 100.."
   return synthetic_frames(length, size) + ("synthetic walkers",)
@@ -85,19 +92,25 @@ def source_frames(length: int, size: tuple[int, int]) -> tuple[np.ndarray, np.nd
 def synthetic_frames(length: int, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
   """Synthetic walkers (`dgan synth`, seed 3) resized to size, and their object masks."""
   from dgan_jax.data import synthetic
+
   with tempfile.TemporaryDirectory() as folder:
-    synthetic.write_dataset(folder, videos=1, frames=length, size=(256, 256), seed=3, split="valid",
-                            progress=False)
+    synthetic.write_dataset(
+      folder, videos=1, frames=length, size=(256, 256), seed=3, split="valid", progress=False
+    )
     data = readers.YouTubeVOS(folder, "valid")
     video = data.video(data.videos[0])
     frames = np.stack([video.frame(i) for i in range(length)])
     masks = np.stack([video.mask(i) for i in range(length)])
   frames = np.stack([cv2.resize(f, size, interpolation=cv2.INTER_AREA) for f in frames])
-  masks = np.stack([cv2.resize(m.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0 for m in masks])
+  masks = np.stack(
+    [cv2.resize(m.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0 for m in masks]
+  )
   return frames, masks
 
 
-def write_folder(folder: str, frames: np.ndarray, masks: np.ndarray | None) -> tuple[str, str | None]:
+def write_folder(
+  folder: str, frames: np.ndarray, masks: np.ndarray | None
+) -> tuple[str, str | None]:
   os.makedirs(os.path.join(folder, "frames"))
   for i, f in enumerate(frames):
     cv2.imwrite(os.path.join(folder, "frames", f"{i:05d}.png"), cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
@@ -116,18 +129,41 @@ def paper_model(seed: int = 0):
 
 
 # ------------------------------------------------------------------ table 1
-def end_to_end(config, variables, frames_dir: str, masks_arg: str, out: str, method: str,
-               online: bool, backend: str, prefetch: int = 1) -> dict:
+def end_to_end(
+  config,
+  variables,
+  frames_dir: str,
+  masks_arg: str,
+  out: str,
+  method: str,
+  online: bool,
+  backend: str,
+  prefetch: int = 1,
+) -> dict:
   frames, masks = removal.open_sources(None, frames_dir, masks_arg)
   start = time.perf_counter()
-  result = removal.remove_to_output(config, variables, frames, masks, out, method=method,
-                                    online=online, progress=False, backend=backend,
-                                    prefetch=prefetch)
+  result = removal.remove_to_output(
+    config,
+    variables,
+    frames,
+    masks,
+    out,
+    method=method,
+    online=online,
+    progress=False,
+    backend=backend,
+    prefetch=prefetch,
+  )
   wall = time.perf_counter() - start
   compile_s = result["stage_seconds"].get("compile", 0.0)
-  row = {"frames": result["frames"], "wall_s": wall, "compile_s": compile_s,
-         "fps": result["frames"] / max(wall - compile_s, 1e-9), "backend": result["backend"],
-         "stages": result["stage_table"]}
+  row = {
+    "frames": result["frames"],
+    "wall_s": wall,
+    "compile_s": compile_s,
+    "fps": result["frames"] / max(wall - compile_s, 1e-9),
+    "backend": result["backend"],
+    "stages": result["stage_table"],
+  }
   if online:
     row.update(p50_ms=result["p50_ms"], p95_ms=result["p95_ms"])
   return row
@@ -150,27 +186,51 @@ def table_end_to_end(args) -> list[dict]:
       masks_arg = masks_dir or "auto"
       if not rows:  # the process's first removal also pays one-off set-up (OpenCV's DNN, XLA's
         # thread pools, the compilation cache): untimed, so that no row's order decides it
-        end_to_end(shipped[0], shipped[1], _prefix(folder, frames_dir, 6),
-                   masks_arg if masks_dir is None else _prefix(folder, masks_dir, 6),
-                   os.path.join(folder, "warm-up.mp4"), "dgan", True, args.backend)
+        end_to_end(
+          shipped[0],
+          shipped[1],
+          _prefix(folder, frames_dir, 6),
+          masks_arg if masks_dir is None else _prefix(folder, masks_dir, 6),
+          os.path.join(folder, "warm-up.mp4"),
+          "dgan",
+          True,
+          args.backend,
+        )
       cases = [("dgan", name) for name in models] + [("propagate", None), ("telea", None)]
       for mode in args.modes:
         for method, model, threads in _with_threads(cases, mode, args.online_threads):
           length = args.paper_frames if model == "paper" else args.frames
           clip_dir = frames_dir if length == longest else _prefix(folder, frames_dir, length)
-          clip_masks = masks_arg if masks_dir is None or length == longest else \
-              _prefix(folder, masks_dir, length)
+          clip_masks = (
+            masks_arg
+            if masks_dir is None or length == longest
+            else _prefix(folder, masks_dir, length)
+          )
           config, variables = models[model] if model else (shipped[0], None)
-          row = end_to_end(config, variables, clip_dir, clip_masks,
-                           os.path.join(folder, f"out-{method}-{model}-{mode}.mp4"), method,
-                           mode == "online", args.paper_backend if model == "paper" else args.backend,
-                           threads)
-          row.update(size=f"{size[0]}x{size[1]}", mode=mode, method=method, model=model or "-",
-                     input=what, masks="given" if masks_dir else "auto",
-                     threads=threads if mode == "online" and method == "dgan" else "-")
+          row = end_to_end(
+            config,
+            variables,
+            clip_dir,
+            clip_masks,
+            os.path.join(folder, f"out-{method}-{model}-{mode}.mp4"),
+            method,
+            mode == "online",
+            args.paper_backend if model == "paper" else args.backend,
+            threads,
+          )
+          row.update(
+            size=f"{size[0]}x{size[1]}",
+            mode=mode,
+            method=method,
+            model=model or "-",
+            input=what,
+            masks="given" if masks_dir else "auto",
+            threads=threads if mode == "online" and method == "dgan" else "-",
+          )
           rows.append(row)
-          print(f"  {row['size']} {mode} {method} {row['model']}: {row['fps']:.2f} frames/s",
-                flush=True)
+          print(
+            f"  {row['size']} {mode} {method} {row['model']}: {row['fps']:.2f} frames/s", flush=True
+          )
           if args.stages:
             print(row["stages"])
   return rows
@@ -195,13 +255,17 @@ def _prefix(folder: str, source: str, length: int) -> str:
 
 
 def print_end_to_end(rows: list[dict]) -> None:
-  print(f"{'input':>8} {'mode':>8} {'method':>10} {'model':>8} {'backend':>8} {'ahead':>5} "
-        f"{'frames':>6} {'frames/s':>9} {'p50 ms':>8} {'p95 ms':>8} {'start s':>8}")
+  print(
+    f"{'input':>8} {'mode':>8} {'method':>10} {'model':>8} {'backend':>8} {'ahead':>5} "
+    f"{'frames':>6} {'frames/s':>9} {'p50 ms':>8} {'p95 ms':>8} {'start s':>8}"
+  )
   for r in rows:
-    lat = (f"{r['p50_ms']:>8.1f} {r['p95_ms']:>8.1f}" if "p50_ms" in r else f"{'-':>8} {'-':>8}")
+    lat = f"{r['p50_ms']:>8.1f} {r['p95_ms']:>8.1f}" if "p50_ms" in r else f"{'-':>8} {'-':>8}"
     backend = r["backend"] if r["method"] == "dgan" else "-"
-    print(f"{r['size']:>8} {r['mode']:>8} {r['method']:>10} {r['model']:>8} {backend:>8} "
-          f"{r['threads']:>5} {r['frames']:>6} {r['fps']:>9.2f} {lat} {r['compile_s']:>8.2f}")
+    print(
+      f"{r['size']:>8} {r['mode']:>8} {r['method']:>10} {r['model']:>8} {backend:>8} "
+      f"{r['threads']:>5} {r['frames']:>6} {r['fps']:>9.2f} {lat} {r['compile_s']:>8.2f}"
+    )
 
 
 # ------------------------------------------------------------------ table 2
@@ -235,59 +299,93 @@ def table_comparison(args) -> list[dict]:
       online = mode == "online"
       windows = bench.window_ids(config, length, mode)
       record = {}
-      backend = removal.run.resolve_backend(config, variables, args.backend, online, length,
-                                            record=record)
-      runners = {f"dgan remove ({backend})": _pipeline_runner(config, variables, frames, masks,
-                                                              online, backend)}
+      backend = removal.run.resolve_backend(
+        config, variables, args.backend, online, length, record=record
+      )
+      runners = {
+        f"dgan remove ({backend})": _pipeline_runner(
+          config, variables, frames, masks, online, backend
+        )
+      }
       forward = jax.jit(bench.generator_from_config(m).apply)
-      run_jax = lambda ids, keep: np.asarray(forward(variables, x[None, ids], k[None, ids])[:, :keep])
+      run_jax = lambda ids, keep: np.asarray(
+        forward(variables, x[None, ids], k[None, ids])[:, :keep]
+      )
       runners["jax forward"] = _windows_runner(run_jax, windows)
       try:
         import onnxruntime
+
         from dgan_jax.removal.onnx_refine import exported_model
-        session = onnxruntime.InferenceSession(exported_model(config, variables["params"]),
-                                               providers=["CPUExecutionProvider"])
+
+        session = onnxruntime.InferenceSession(
+          exported_model(config, variables["params"]), providers=["CPUExecutionProvider"]
+        )
+
         def run_ort(ids, keep):
           masked, mk = bench.torch_inputs(x, k, ids)
           session.run(["pred"], {"masked_frames": masked, "masks": mk})[0][:, :keep]
+
         runners["onnxruntime"] = _windows_runner(run_ort, windows)
       except ImportError as e:
         print(f"onnxruntime row skipped: {e}")
       times = _best_of(runners, args.repeats if length <= 12 else max(1, args.repeats // 3))
       best_other = min(v for n, v in times.items() if not n.startswith("dgan"))
       for name, seconds in times.items():
-        rows.append({"frames": length, "mode": mode, "runner": name, "seconds": seconds,
-                     "fps": length / seconds, "x_best_forward": best_other / seconds})
+        rows.append(
+          {
+            "frames": length,
+            "mode": mode,
+            "runner": name,
+            "seconds": seconds,
+            "fps": length / seconds,
+            "x_best_forward": best_other / seconds,
+          }
+        )
       auto = record.get("seconds")
-      print(f"  {length} frames {mode} done" + (
-          f" (auto: measured jax {auto['jax']:.3f} s, onnx {auto['onnx']:.3f} s)" if auto else ""),
-          flush=True)
-  print(f"comparison model: {args.compare_config or 'shipped architecture, prior off'}, "
-        f"{m.width}x{m.height}, {m.blocks} blocks, channels {m.channels}, random init")
+      print(
+        f"  {length} frames {mode} done"
+        + (f" (auto: measured jax {auto['jax']:.3f} s, onnx {auto['onnx']:.3f} s)" if auto else ""),
+        flush=True,
+      )
+  print(
+    f"comparison model: {args.compare_config or 'shipped architecture, prior off'}, "
+    f"{m.width}x{m.height}, {m.blocks} blocks, channels {m.channels}, random init"
+  )
   return rows
 
 
 def _pipeline_runner(config, variables, frames, masks, online: bool, backend: str):
   """A function running `dgan remove`'s pipeline once; returns its seconds without compilation
   (the 'compile' stage: each shape's first call, the warm-up calls, the session)."""
+
   def run() -> float:
     timer = StageTimer()
     start = time.perf_counter()
-    for _ in removal.run_removal(config, variables, readers.ArrayVideo(frames), ArrayMasks(masks),
-                                 online=online, timer=timer, backend=backend):
+    for _ in removal.run_removal(
+      config,
+      variables,
+      readers.ArrayVideo(frames),
+      ArrayMasks(masks),
+      online=online,
+      timer=timer,
+      backend=backend,
+    ):
       pass
     return time.perf_counter() - start - timer.seconds.get("compile", 0.0)
+
   return run
 
 
 def _windows_runner(run_window, windows):
   """A function running every window once (the shapes run once untimed first); returns seconds."""
   _warm(run_window, windows)
+
   def run() -> float:
     start = time.perf_counter()
     for ids, keep in windows:
       run_window(ids, keep)
     return time.perf_counter() - start
+
   return run
 
 
@@ -306,7 +404,9 @@ def _best_of(runners: dict, repeats: int) -> dict[str, float]:
 def print_comparison(rows: list[dict]) -> None:
   print(f"{'frames':>6} {'mode':>8} {'runner':>22} {'frames/s':>9} {'x fastest forward':>18}")
   for r in rows:
-    print(f"{r['frames']:>6} {r['mode']:>8} {r['runner']:>22} {r['fps']:>9.2f} {r['x_best_forward']:>18.2f}")
+    print(
+      f"{r['frames']:>6} {r['mode']:>8} {r['runner']:>22} {r['fps']:>9.2f} {r['x_best_forward']:>18.2f}"
+    )
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -317,27 +417,50 @@ def _size(text: str) -> tuple[int, int]:
 def main(argv=None) -> None:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--sizes", default="256x256,640x480", help="input sizes, WxH,...")
-  parser.add_argument("--frames", type=int, default=40, help="clip length (shipped model, no model)")
-  parser.add_argument("--paper-frames", type=int, default=6, help="clip length, paper-size model "
-                      "(0: no paper-size rows)")
+  parser.add_argument(
+    "--frames", type=int, default=40, help="clip length (shipped model, no model)"
+  )
+  parser.add_argument(
+    "--paper-frames",
+    type=int,
+    default=6,
+    help="clip length, paper-size model (0: no paper-size rows)",
+  )
   parser.add_argument("--modes", default="offline,online")
   parser.add_argument("--backend", default="auto", choices=removal.run.BACKENDS)
-  parser.add_argument("--paper-backend", default="jax", choices=removal.run.BACKENDS,
-                      help="backend of the paper-size rows ('auto' measures it first: minutes)")
+  parser.add_argument(
+    "--paper-backend",
+    default="jax",
+    choices=removal.run.BACKENDS,
+    help="backend of the paper-size rows ('auto' measures it first: minutes)",
+  )
   parser.add_argument("--given-masks", action="store_true", help="synthetic clip, its own masks")
-  parser.add_argument("--online-threads", default="1", help="read-ahead threads of the online "
-                      "'dgan' rows, one row each (1: segment and propagate on one thread, 2: "
-                      "each on its own; `run_removal(prefetch=...)`)")
-  parser.add_argument("--compare-frames", default="3,12,200", help="clip lengths of table 2 "
-                      "('' to skip)")
+  parser.add_argument(
+    "--online-threads",
+    default="1",
+    help="read-ahead threads of the online "
+    "'dgan' rows, one row each (1: segment and propagate on one thread, 2: "
+    "each on its own; `run_removal(prefetch=...)`)",
+  )
+  parser.add_argument(
+    "--compare-frames", default="3,12,200", help="clip lengths of table 2 ('' to skip)"
+  )
   parser.add_argument("--compare-config", default=None, help="model of table 2 (a config file)")
-  parser.add_argument("--repeats", type=int, default=5, help="table 2: best of this many runs per "
-                      "runner (a third of it beyond 12 frames), after an untimed one")
+  parser.add_argument(
+    "--repeats",
+    type=int,
+    default=5,
+    help="table 2: best of this many runs per "
+    "runner (a third of it beyond 12 frames), after an untimed one",
+  )
   parser.add_argument("--skip-end-to-end", action="store_true")
   parser.add_argument("--stages", action="store_true", help="print each row's stage table")
   parser.add_argument("--seed", type=int, default=0)
-  parser.add_argument("--quick", action="store_true", help="tiny run: 256x256, 6 frames, no paper "
-                      "model, comparison on 3 frames (a CPU smoke test)")
+  parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="tiny run: 256x256, 6 frames, no paper model, comparison on 3 frames (a CPU smoke test)",
+  )
   args = parser.parse_args(argv)
   if args.quick:
     args.sizes, args.frames, args.paper_frames, args.compare_frames = "256x256", 6, 0, "3"
@@ -346,8 +469,10 @@ def main(argv=None) -> None:
   args.online_threads = [int(n) for n in args.online_threads.split(",")]
   args.compare_frames = [int(n) for n in args.compare_frames.split(",") if n]
   load = os.getloadavg()[0]
-  print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"{jax.devices()[0].platform}, load average {load:.2f} at start")
+  print(
+    f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+    f"{jax.devices()[0].platform}, load average {load:.2f} at start"
+  )
   if not args.skip_end_to_end:
     rows = table_end_to_end(args)
     print("\nend to end (dgan remove): frames/s without compilation; 'start s' = compilation")

@@ -34,14 +34,18 @@ def scene(n: int, width: int, height: int, seed: int = 0):
   """(rgb uint8 (n, H, W, 3), masks bool (n, H, W)): a texture panning, a box walking across."""
   rng = np.random.default_rng(seed)
   import cv2
-  big = cv2.resize(rng.integers(0, 256, (height // 8, (width + 4 * n) // 8, 3), dtype=np.uint8),
-                   (width + 4 * n, height), interpolation=cv2.INTER_LINEAR)
-  rgb = np.stack([big[:, 4 * t:4 * t + width] for t in range(n)])
+
+  big = cv2.resize(
+    rng.integers(0, 256, (height // 8, (width + 4 * n) // 8, 3), dtype=np.uint8),
+    (width + 4 * n, height),
+    interpolation=cv2.INTER_LINEAR,
+  )
+  rgb = np.stack([big[:, 4 * t : 4 * t + width] for t in range(n)])
   masks = np.zeros((n, height, width), bool)
   bw, bh = width // 4, height // 2
   for t in range(n):
     x = (t * width // 40) % (width - bw)
-    masks[t, height // 4:height // 4 + bh, x:x + bw] = True
+    masks[t, height // 4 : height // 4 + bh, x : x + bw] = True
   rgb[masks] = (230, 60, 60)
   return rgb, masks
 
@@ -86,8 +90,11 @@ class Client:
 
   def wait_connected(self, timeout: float = 300) -> None:
     deadline = time.monotonic() + timeout
-    while not (self.color.get_num_connections() and self.mask.get_num_connections()
-               and self.sub.get_num_connections()):
+    while not (
+      self.color.get_num_connections()
+      and self.mask.get_num_connections()
+      and self.sub.get_num_connections()
+    ):
       if time.monotonic() > deadline:
         raise RuntimeError("the node never connected")
       time.sleep(0.1)
@@ -119,14 +126,23 @@ class Client:
 def measure(args, method: str, size: tuple[int, int], rospy, Image, port: int) -> dict:
   width, height = size
   env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_HOSTNAME="127.0.0.1")
-  node_args = [sys.executable, "-m", "dgan_jax.cli", "ros", "color:=/camera/rgb/image_color",
-               "mask:=/camera/mask", f"_method:={method}", f"_masks:={args.masks}"]
+  node_args = [
+    sys.executable,
+    "-m",
+    "dgan_jax.cli",
+    "ros",
+    "color:=/camera/rgb/image_color",
+    "mask:=/camera/mask",
+    f"_method:={method}",
+    f"_masks:={args.masks}",
+  ]
   if args.checkpoint:
     node_args.append(f"_checkpoint:={args.checkpoint}")
   if method == "dgan":
     node_args.append(f"_backend:={args.backend}")
-  node = subprocess.Popen(node_args, env=env, stderr=subprocess.PIPE, text=True,
-                          start_new_session=True)
+  node = subprocess.Popen(
+    node_args, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True
+  )
   try:
     while True:
       line = node.stderr.readline()
@@ -138,16 +154,26 @@ def measure(args, method: str, size: tuple[int, int], rospy, Image, port: int) -
     client.wait_connected()
     rgb, masks = scene(args.frames, width, height)
     sent = client.run(rgb, masks, None, 10**18)
-    lat = np.asarray([client.back[s] - t for s, t in sent.items() if s in client.back][args.skip:]) * 1e3
+    lat = (
+      np.asarray([client.back[s] - t for s, t in sent.items() if s in client.back][args.skip :])
+      * 1e3
+    )
     ceiling = 1000.0 / lat.mean()
     fast = client.run(rgb, masks, 0.9 * ceiling, 2 * 10**18)
     kept = sum(s in client.back for s in fast)
     client.sub.unregister()
   finally:
     stop(node)
-  return {"method": method, "size": f"{width}x{height}", "mean": lat.mean(),
-          "p95": float(np.percentile(lat, 95)), "ceiling": ceiling, "fast_rate": 0.9 * ceiling,
-          "kept": kept, "sent": len(fast)}
+  return {
+    "method": method,
+    "size": f"{width}x{height}",
+    "mean": lat.mean(),
+    "p95": float(np.percentile(lat, 95)),
+    "ceiling": ceiling,
+    "fast_rate": 0.9 * ceiling,
+    "kept": kept,
+    "sent": len(fast),
+  }
 
 
 def main() -> int:
@@ -156,18 +182,26 @@ def main() -> int:
   parser.add_argument("--methods", default="dgan")
   parser.add_argument("--masks", default="topic", help="topic (given masks) | motion | auto")
   parser.add_argument("--checkpoint", default=None)
-  parser.add_argument("--backend", default="auto", help="the dgan rows' ~backend: auto | jax | onnx")
+  parser.add_argument(
+    "--backend", default="auto", help="the dgan rows' ~backend: auto | jax | onnx"
+  )
   parser.add_argument("--frames", type=int, default=30)
   parser.add_argument("--skip", type=int, default=8, help="frames of online warm-up not timed")
   args = parser.parse_args()
   import rospy
   from sensor_msgs.msg import Image
+
   port = free_port()
-  core = subprocess.Popen(["roscore", "-p", str(port)], stdout=subprocess.DEVNULL,
-                          stderr=subprocess.DEVNULL, start_new_session=True,
-                          env=dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}"))
+  core = subprocess.Popen(
+    ["roscore", "-p", str(port)],
+    stdout=subprocess.DEVNULL,
+    stderr=subprocess.DEVNULL,
+    start_new_session=True,
+    env=dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}"),
+  )
   os.environ.update(ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_HOSTNAME="127.0.0.1")
   import rosgraph
+
   while not rosgraph.is_master_online():
     time.sleep(0.2)
   rospy.init_node("dgan_benchmark", disable_signals=True)
@@ -182,14 +216,20 @@ def main() -> int:
   finally:
     rospy.signal_shutdown("done")
     stop(core)
-  print(f"dgan ros node, masks from a topic ({args.masks}), {args.frames} frames per phase, "
-        f"first {args.skip} untimed; load average before {load_before[0]:.2f}, after "
-        f"{os.getloadavg()[0]:.2f} ({os.cpu_count()} CPUs)")
-  print("| method | input | mean ms/frame | p95 ms/frame | keeps up to (Hz) | at 90% of it: frames back |")
+  print(
+    f"dgan ros node, masks from a topic ({args.masks}), {args.frames} frames per phase, "
+    f"first {args.skip} untimed; load average before {load_before[0]:.2f}, after "
+    f"{os.getloadavg()[0]:.2f} ({os.cpu_count()} CPUs)"
+  )
+  print(
+    "| method | input | mean ms/frame | p95 ms/frame | keeps up to (Hz) | at 90% of it: frames back |"
+  )
   print("|---|---|---|---|---|---|")
   for r in rows:
-    print(f"| {r['method']} | {r['size']} | {r['mean']:.1f} | {r['p95']:.1f} | {r['ceiling']:.1f} | "
-          f"{r['kept']}/{r['sent']} at {r['fast_rate']:.1f} Hz |")
+    print(
+      f"| {r['method']} | {r['size']} | {r['mean']:.1f} | {r['p95']:.1f} | {r['ceiling']:.1f} | "
+      f"{r['kept']}/{r['sent']} at {r['fast_rate']:.1f} Hz |"
+    )
   return 0
 
 

@@ -38,8 +38,11 @@ from dgan_jax.segmentation.person import PersonModel, PersonSegmenter
 VTEST_FRAMES = (50, 130, 210, 290, 370, 450, 530, 610, 690, 770)
 TREE_EMPTY = 48  # tree.avi: a hand enters at frame ~51
 METHODS = ("motion", "person", "auto", "hold", "onnx")
-_NOTES = {"auto": "person + motion (union)", "hold": "motion + stopped people",
-          "onnx": "random weights: plumbing"}
+_NOTES = {
+  "auto": "person + motion (union)",
+  "hold": "motion + stopped people",
+  "onnx": "random weights: plumbing",
+}
 
 
 def cache_root() -> str:
@@ -54,8 +57,9 @@ def find_video(name: str) -> str | None:
 # ------------------------------------------------------------------ test sets
 def synthetic_set(folder: str):
   """8 clips (256x256, 40 frames, seed 1, split valid) as the `dgan synth` command writes."""
-  split = synthetic.write_dataset(folder, videos=8, frames=40, size=(256, 256), seed=1,
-                                  split="valid", progress=False)
+  split = synthetic.write_dataset(
+    folder, videos=8, frames=40, size=(256, 256), seed=1, split="valid", progress=False
+  )
   data = readers.YouTubeVOS(folder, "valid")
   return [data.video(name) for name in data.videos], split
 
@@ -88,6 +92,7 @@ def vtest_labels(path: str, folder: str) -> dict[int, np.ndarray]:
     labels[i] = label_frame(frame, plate)
     Image.fromarray(labels[i].astype(np.uint8) * 255).save(files[i])
     from dgan_jax.segmentation.video import overlay
+
     sheet.append(overlay(frame, labels[i]))
   Image.fromarray(np.concatenate(sheet, 0)).save(os.path.join(folder, "review.png"))
   return labels
@@ -97,15 +102,21 @@ def random_onnx(path: str) -> str:
   """A randomly initialised 2-layer conv net, 3 -> 4 classes, as a user's model would be."""
   import onnx
   from onnx import TensorProto, helper
+
   rng = np.random.default_rng(0)
   w1, w2 = rng.normal(0, 0.3, (8, 3, 3, 3)), rng.normal(0, 0.3, (4, 8, 1, 1))
   tensor = lambda n, a: helper.make_tensor(n, TensorProto.FLOAT, a.shape, a.ravel())  # noqa
   graph = helper.make_graph(
-      [helper.make_node("Conv", ["x", "w1"], ["h"], pads=[1, 1, 1, 1]),
-       helper.make_node("Relu", ["h"], ["r"]), helper.make_node("Conv", ["r", "w2"], ["y"])],
-      "random", [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 3, 256, 256])],
-      [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 4, 256, 256])],
-      [tensor("w1", w1.astype(np.float32)), tensor("w2", w2.astype(np.float32))])
+    [
+      helper.make_node("Conv", ["x", "w1"], ["h"], pads=[1, 1, 1, 1]),
+      helper.make_node("Relu", ["h"], ["r"]),
+      helper.make_node("Conv", ["r", "w2"], ["y"]),
+    ],
+    "random",
+    [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 3, 256, 256])],
+    [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 4, 256, 256])],
+    [tensor("w1", w1.astype(np.float32)), tensor("w2", w2.astype(np.float32))],
+  )
   onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]), path)
   return path
 
@@ -124,17 +135,30 @@ class AllMethods:
   def push(self, frame) -> dict[str, np.ndarray]:
     people = self.person.push(frame)
     motion = self.person.motion_mask
-    stopped = cv2.resize(self.person.stopped.astype(np.uint8), frame.shape[1::-1],
-                         interpolation=cv2.INTER_NEAREST) > 0
-    return {"motion": motion, "person": people, "auto": people | motion,
-            "hold": motion | stopped, "onnx": self.onnx.push(frame)}
+    stopped = (
+      cv2.resize(
+        self.person.stopped.astype(np.uint8), frame.shape[1::-1], interpolation=cv2.INTER_NEAREST
+      )
+      > 0
+    )
+    return {
+      "motion": motion,
+      "person": people,
+      "auto": people | motion,
+      "hold": motion | stopped,
+      "onnx": self.onnx.push(frame),
+    }
 
 
 def _score(results, pred: dict, truth: np.ndarray) -> None:
   for name, mask in pred.items():
     results.setdefault(name, []).append(
-        (metrics.jaccard(mask, truth), metrics.boundary_f(mask, truth),
-         100.0 * float((mask & ~truth).mean())))
+      (
+        metrics.jaccard(mask, truth),
+        metrics.boundary_f(mask, truth),
+        100.0 * float((mask & ~truth).mean()),
+      )
+    )
 
 
 def quality(out: str) -> dict:
@@ -162,8 +186,10 @@ def quality(out: str) -> dict:
       pred = runner.push(video.frame(i))
       if i in labels:
         _score(real, pred, labels[i])
-    print(f"vtest 768x576, all five methods in one pass: "
-          f"{(max(VTEST_FRAMES) + 1) / (time.perf_counter() - start):.1f} frames/s")
+    print(
+      f"vtest 768x576, all five methods in one pass: "
+      f"{(max(VTEST_FRAMES) + 1) / (time.perf_counter() - start):.1f} frames/s"
+    )
     table["vtest.avi people, still camera"] = real
   tree = find_video("tree.avi")
   if tree:
@@ -188,7 +214,9 @@ def print_quality(table: dict) -> None:
       if "FP" in s:
         cells.append(f"FP {rows[:, 2].mean():6.3f}%  max {rows[:, 2].max():6.2f}%")
       else:
-        cells.append(f"J {rows[:, 0].mean():.3f} (F {rows[:, 1].mean():.3f}) FP {rows[:, 2].mean():.2f}%")
+        cells.append(
+          f"J {rows[:, 0].mean():.3f} (F {rows[:, 1].mean():.3f}) FP {rows[:, 2].mean():.2f}%"
+        )
     note = f"  [{_NOTES[method]}]" if method in _NOTES else ""
     print(f"{method:<10}" + "".join(f" | {c:>34}" for c in cells) + note)
 
@@ -201,8 +229,7 @@ def speed(frames: int = 30) -> dict:
     for w, h in ((256, 256), (640, 480)):
       clip = synthetic.render_video(np.random.default_rng(3), frames + 5, w, h, close_up=False)
       for method in ("motion", "person", "auto", "onnx"):
-        seg = build_segmenter(method, onnx=onnx_path if method == "onnx" else None,
-                              classes="1")
+        seg = build_segmenter(method, onnx=onnx_path if method == "onnx" else None, classes="1")
         for f in clip.frames[:5]:  # warm-up: first-frame set-up, OpenCV's lazy init
           seg.push(f)
         start = time.perf_counter()
@@ -232,8 +259,9 @@ def main():
   if args.quality or both:
     table = quality(args.out)
     print_quality(table)
-    report["quality"] = {s: {m: np.array(v).mean(0).tolist() for m, v in r.items()}
-                         for s, r in table.items()}
+    report["quality"] = {
+      s: {m: np.array(v).mean(0).tolist() for m, v in r.items()} for s, r in table.items()
+    }
   if args.speed or both:
     rows = speed()
     print_speed(rows)

@@ -48,8 +48,9 @@ def feature_counts(filled, clean, masks, every: int, radius: float, hamming: int
   for t in range(0, len(filled), every):
     if not masks[t].any():
       continue
-    keys, desc = orb.detectAndCompute(cv2.cvtColor(filled[t], cv2.COLOR_RGB2GRAY),
-                                      masks[t].astype(np.uint8))
+    keys, desc = orb.detectAndCompute(
+      cv2.cvtColor(filled[t], cv2.COLOR_RGB2GRAY), masks[t].astype(np.uint8)
+    )
     ref_keys, ref_desc = orb.detectAndCompute(cv2.cvtColor(clean[t], cv2.COLOR_RGB2GRAY), None)
     if desc is None:
       continue
@@ -73,8 +74,11 @@ def main(argv=None) -> None:
   parser.add_argument("--radius", type=float, default=3.0)
   parser.add_argument("--hamming", type=int, default=64)
   parser.add_argument("--reaches", default="20,5,2", help="propagate rows: chain reach (frames)")
-  parser.add_argument("--no-reproject", action="store_true",
-                      help="skip the RGB-D reprojection row (removal/reproject.py)")
+  parser.add_argument(
+    "--no-reproject",
+    action="store_true",
+    help="skip the RGB-D reprojection row (removal/reproject.py)",
+  )
   args = parser.parse_args(argv)
   rgb, clean, masks, depth = load(args.data, args.frames, args.dilate)
   rows, seconds = {}, {}
@@ -98,8 +102,10 @@ def main(argv=None) -> None:
 
     timed(f"propagate (reach {reach})", fill)
     unseen_share = unseen_share or float(result["r"].unseen[masks].mean())
-  print(f"{len(rgb)} frames {rgb.shape[2]}x{rgb.shape[1]}, hole {masks.mean():.1%} of the pixels"
-        + (f", unseen by the first propagate row {unseen_share:.1%} of it" if unseen_share else ""))
+  print(
+    f"{len(rgb)} frames {rgb.shape[2]}x{rgb.shape[1]}, hole {masks.mean():.1%} of the pixels"
+    + (f", unseen by the first propagate row {unseen_share:.1%} of it" if unseen_share else "")
+  )
   print("| fill | hole L1 % | consistent ORB features | inconsistent | s per frame |")
   print("|---|---:|---:|---:|---:|")
   for name, filled in rows.items():

@@ -42,9 +42,11 @@ def make_torch_step(config: ml_collections.ConfigDict):
     d_loss.backward()
     opt_d.step()
     # G step: adversarial term plus hole and valid L1.
-    g_loss = (-netd(comp).mean() * loss.adversarial_weight
-              + loss.hole_weight * _masked_l1(pred, frames, masks)
-              + loss.valid_weight * _masked_l1(pred, frames, 1 - masks))
+    g_loss = (
+      -netd(comp).mean() * loss.adversarial_weight
+      + loss.hole_weight * _masked_l1(pred, frames, masks)
+      + loss.valid_weight * _masked_l1(pred, frames, 1 - masks)
+    )
     opt_g.zero_grad()
     g_loss.backward()
     opt_g.step()
@@ -67,13 +69,15 @@ def torch_step_runner(config: ml_collections.ConfigDict, threads: int | None = N
   shape = (config.train.batch_size, config.data.num_frames)
   frames = torch.from_numpy(rng.uniform(-1, 1, shape + (3, m.height, m.width)).astype(np.float32))
   masks = torch.from_numpy(
-      (rng.uniform(size=shape + (1, m.height, m.width)) < 0.3).astype(np.float32))
+    (rng.uniform(size=shape + (1, m.height, m.width)) < 0.3).astype(np.float32)
+  )
   step = make_torch_step(config)
   return lambda: step(frames, masks)
 
 
-def benchmark_torch(config: ml_collections.ConfigDict, steps: int, warmup: int = 1,
-                    threads: int | None = None) -> dict:
+def benchmark_torch(
+  config: ml_collections.ConfigDict, steps: int, warmup: int = 1, threads: int | None = None
+) -> dict:
   """Median seconds per release-style PyTorch training step on random clips of `config`'s size.
 
   Args:
@@ -91,5 +95,8 @@ def benchmark_torch(config: ml_collections.ConfigDict, steps: int, warmup: int =
     run()
     times.append(time.perf_counter() - t)
   seconds = float(np.median(times))
-  return {"s_per_step": seconds, "clips_per_s": config.train.batch_size / seconds,
-          "threads": torch.get_num_threads()}
+  return {
+    "s_per_step": seconds,
+    "clips_per_s": config.train.batch_size / seconds,
+    "threads": torch.get_num_threads(),
+  }

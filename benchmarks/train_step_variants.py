@@ -23,22 +23,28 @@ import time
 
 import jax
 import numpy as np
+from train_step import random_batch  # benchmarks/ is on sys.path when this file runs as a script
 
-from dgan_jax import parallel
+from dgan_jax import parallel, xla_flags
 from dgan_jax.config import load_config, split_config_args
 from dgan_jax.train import step as step_lib
-from train_step import random_batch  # benchmarks/ is on sys.path when this file runs as a script
-from dgan_jax import xla_flags
 
 xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
-STTN_128 = ["--config=configs/sttn.py", "--config.model.height=128", "--config.model.width=128",
-            "--config.model.patch_sizes=((32,32),(16,16),(8,8),(4,4))",
-            "--config.train.batch_size=1", "--config.data.num_frames=5"]
+STTN_128 = [
+  "--config=configs/sttn.py",
+  "--config.model.height=128",
+  "--config.model.width=128",
+  "--config.model.patch_sizes=((32,32),(16,16),(8,8),(4,4))",
+  "--config.train.batch_size=1",
+  "--config.data.num_frames=5",
+]
 # Variant name -> its config overrides (the first is the table's baseline).
-VARIANTS = {"fast": ["--config.model.impl=fast", "--config.model.winograd=False"],
-            "reference": ["--config.model.impl=reference", "--config.model.winograd=False"],
-            "fast+winograd": ["--config.model.impl=fast", "--config.model.winograd=True"]}
+VARIANTS = {
+  "fast": ["--config.model.impl=fast", "--config.model.winograd=False"],
+  "reference": ["--config.model.impl=reference", "--config.model.winograd=False"],
+  "fast+winograd": ["--config.model.impl=fast", "--config.model.winograd=True"],
+}
 
 
 def main(argv=None) -> int:
@@ -46,8 +52,11 @@ def main(argv=None) -> int:
   config_args, rest = split_config_args(argv)
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--rounds", type=int, default=5)
-  parser.add_argument("--variants", default=",".join(VARIANTS),
-                      help=f"comma-separated, the first is the baseline; of {list(VARIANTS)}")
+  parser.add_argument(
+    "--variants",
+    default=",".join(VARIANTS),
+    help=f"comma-separated, the first is the baseline; of {list(VARIANTS)}",
+  )
   args = parser.parse_args(rest)
   names = args.variants.split(",")
   unknown = [n for n in names if n not in VARIANTS]

@@ -15,10 +15,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
-from dgan_jax.config import load_config, parse_size, split_config_args
 from dgan_jax import xla_flags
+from dgan_jax.config import load_config, parse_size, split_config_args
 from dgan_jax.errors import InputError
 
 
@@ -26,8 +26,10 @@ def _cmd_train(args, config_args):
   config = load_config(config_args)  # unknown keys and wrong types fail here, before JAX runs
   from dgan_jax import parallel
   from dgan_jax.train import loop
+
   if config.train.reuse_host_memory:
     from dgan_jax import host_memory
+
     host_memory.reuse_step_memory()  # before the backend exists
   parallel.maybe_initialize_distributed(args.distributed)
   try:
@@ -40,6 +42,7 @@ def _cmd_train(args, config_args):
 
 def _cmd_info(args, config_args):
   from dgan_jax import info
+
   config = load_config(config_args)
   result = info.model_info(config, frames=args.frames)
   if args.json:
@@ -51,35 +54,54 @@ def _cmd_info(args, config_args):
 
 def _cmd_synth(args, config_args):
   from dgan_jax.data import synthetic
-  split_dir = synthetic.write_dataset(args.out, videos=args.videos, frames=args.frames,
-                                      size=parse_size(args.size), seed=args.seed, split=args.split)
+
+  split_dir = synthetic.write_dataset(
+    args.out,
+    videos=args.videos,
+    frames=args.frames,
+    size=parse_size(args.size),
+    seed=args.seed,
+    split=args.split,
+  )
   print(split_dir)
 
 
 def _cmd_real_data(args, config_args):
   from dgan_jax.data import real_video
-  infos = real_video.write_dataset(args.out, source=args.source, size=parse_size(args.size),
-                                   max_frames=args.max_frames)
+
+  infos = real_video.write_dataset(
+    args.out, source=args.source, size=parse_size(args.size), max_frames=args.max_frames
+  )
   for split, info in infos.items():
-    print(f"{split}: {len(info['clips'])} clips, "
-          f"{sum(c['stop'] - c['start'] for c in info['clips'].values())} frames from "
-          f"{', '.join(info['videos'])}")
+    print(
+      f"{split}: {len(info['clips'])} clips, "
+      f"{sum(c['stop'] - c['start'] for c in info['clips'].values())} frames from "
+      f"{', '.join(info['videos'])}"
+    )
 
 
 def _cmd_synth_rgbd(args, config_args):
   from dgan_jax.data import synth_rgbd
-  synth_rgbd.write_sequence(args.out, frames=args.frames, seed=args.seed,
-                            max_coverage=args.max_coverage, size=parse_size(args.size),
-                            scenario=args.scenario)
+
+  synth_rgbd.write_sequence(
+    args.out,
+    frames=args.frames,
+    seed=args.seed,
+    max_coverage=args.max_coverage,
+    size=parse_size(args.size),
+    scenario=args.scenario,
+  )
 
 
 def _cmd_vocab(args, config_args):
   from dgan_jax.eval import vocab
+
   vocab.build_vocabulary_cli(args)
 
 
 def _cmd_slam_eval(args, config_args):
   from dgan_jax.eval import slam
+
   if args.synthetic_seeds:
     args.size = parse_size(args.size)
   slam.slam_eval_cli(args, config_args)
@@ -88,6 +110,7 @@ def _cmd_slam_eval(args, config_args):
 def _cmd_remove(args, config_args):
   from dgan_jax import removal
   from dgan_jax.ros import command as ros_command
+
   args.size = None if args.size is None else parse_size(args.size)  # removal takes (w, h)
   ros_command.check_bag_arguments(args)
   (ros_command.remove_bag_cli if args.bag else removal.remove_cli)(args, config_args)
@@ -95,37 +118,44 @@ def _cmd_remove(args, config_args):
 
 def _cmd_ros(args, config_args):
   from dgan_jax.ros import command as ros_command
+
   ros_command.ros_cli(args, config_args)
 
 
 def _cmd_import_sttn(args, config_args):
   from dgan_jax.export import sttn_import
+
   sttn_import.import_sttn_cli(args, config_args)
 
 
 def _cmd_export(args, config_args):
   from dgan_jax.export import exporters
+
   exporters.export_cli(args, config_args)
 
 
 def _cmd_fetch_models(args, config_args):
   from dgan_jax.segmentation import models
+
   models.fetch_models_cli(args)
 
 
 def _cmd_segment(args, config_args):
   from dgan_jax.segmentation import video
+
   video.segment_cli(args)
 
 
 def _cmd_segment_eval(args, config_args):
   from dgan_jax.segmentation import metrics
+
   metrics.segment_eval_cli(args)
 
 
 # The commands whose flags live beside their code: each sets up its parser and handler.
 def _eval_command(p):
   from dgan_jax.eval import inpainting
+
   p.description = inpainting.DESCRIPTION
   inpainting.add_arguments(p)
   p.set_defaults(func=inpainting.eval_cli)
@@ -133,24 +163,28 @@ def _eval_command(p):
 
 def _curves_command(p):
   from dgan_jax.eval import curves
+
   curves.add_arguments(p)
   p.set_defaults(func=curves.curves_cli)
 
 
 def _sweep_command(p):
   from dgan_jax import sweep
+
   sweep.add_arguments(p)
   p.set_defaults(func=sweep.sweep_cli)
 
 
 def _demo_command(p):
   from dgan_jax import demo
+
   demo.add_arguments(p)
   p.set_defaults(func=demo.demo_cli)
 
 
 def _train_demo_command(p):
   from dgan_jax import train_demo
+
   train_demo.add_arguments(p)
   p.set_defaults(func=train_demo.train_demo_cli)
 
@@ -158,36 +192,51 @@ def _train_demo_command(p):
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
   """The parser of every sub-command; `command` (the one being run) gets its full flags."""
   from dgan_jax.ros import command as ros_command
+
   parser = argparse.ArgumentParser(
-      prog="dgan", description="Dynamic-GAN in JAX: dynamic object removal for visual SLAM. "
-      "Commands that use a config take --config=FILE[:ARG] and --config.key=value overrides.")
+    prog="dgan",
+    description="Dynamic-GAN in JAX: dynamic object removal for visual SLAM. "
+    "Commands that use a config take --config=FILE[:ARG] and --config.key=value overrides.",
+  )
   sub = parser.add_subparsers(dest="command", required=True)
 
-  p = sub.add_parser("train", help="train Dynamic-GAN (rerun the same command to resume)",
-                     description="Multi-host: pass --distributed (or set JAX_COORDINATOR_ADDRESS "
-                     "/ DGAN_DISTRIBUTED); every host runs the same command.")
+  p = sub.add_parser(
+    "train",
+    help="train Dynamic-GAN (rerun the same command to resume)",
+    description="Multi-host: pass --distributed (or set JAX_COORDINATOR_ADDRESS "
+    "/ DGAN_DISTRIBUTED); every host runs the same command.",
+  )
   p.add_argument("--workdir", required=True, help="checkpoints, logs and samples go here")
-  p.add_argument("--distributed", action="store_true",
-                 help="call jax.distributed.initialize() (multi-host)")
+  p.add_argument(
+    "--distributed", action="store_true", help="call jax.distributed.initialize() (multi-host)"
+  )
   p.set_defaults(func=_cmd_train)
 
   # These commands' flags live beside their code; their modules (OpenCV, scikit-image) are
   # imported only when the command is the one being run.
   for name, help_text, set_up in (
-      ("eval", "inpainting metrics of dgan and baselines (Table I, Fig. 2-4)", _eval_command),
-      ("curves", "learning curves of training runs as one PNG", _curves_command),
-      ("sweep", "ablation sweep: one training run per override set", _sweep_command),
-      ("demo", "remove walkers from a synthetic clip with the shipped model", _demo_command),
-      ("train-demo", "train the tiny config on synthetic data, evaluate it, export it",
-       _train_demo_command)):
+    ("eval", "inpainting metrics of dgan and baselines (Table I, Fig. 2-4)", _eval_command),
+    ("curves", "learning curves of training runs as one PNG", _curves_command),
+    ("sweep", "ablation sweep: one training run per override set", _sweep_command),
+    ("demo", "remove walkers from a synthetic clip with the shipped model", _demo_command),
+    (
+      "train-demo",
+      "train the tiny config on synthetic data, evaluate it, export it",
+      _train_demo_command,
+    ),
+  ):
     p = sub.add_parser(name, help=help_text)
     if name == command:
       set_up(p)
 
   p = sub.add_parser("info", help="parameter counts and FLOPs of a config")
   p.add_argument("--json", action="store_true", help="print one JSON object")
-  p.add_argument("--frames", type=int, default=None,
-                 help="frames per forward for the FLOP count (default: data.num_frames)")
+  p.add_argument(
+    "--frames",
+    type=int,
+    default=None,
+    help="frames per forward for the FLOP count (default: data.num_frames)",
+  )
   p.set_defaults(func=_cmd_info)
 
   p = sub.add_parser("synth", help="write a synthetic YouTube-VOS-layout dataset with ground truth")
@@ -199,22 +248,35 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
   p.add_argument("--split", choices=("train", "valid"), default="train")
   p.set_defaults(func=_cmd_synth)
 
-  p = sub.add_parser("synth-rgbd", help="write a synthetic TUM-layout RGB-D sequence with occluders")
+  p = sub.add_parser(
+    "synth-rgbd", help="write a synthetic TUM-layout RGB-D sequence with occluders"
+  )
   p.add_argument("--out", required=True)
   p.add_argument("--frames", type=int, default=300)
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--max-coverage", type=float, default=0.6, help="largest occluded fraction")
   p.add_argument("--size", default="640x480", help="WIDTHxHEIGHT (fr3 intrinsics scaled)")
-  p.add_argument("--scenario", choices=("walkers", "crowd"), default="walkers",
-                 help="walkers: two people pacing; crowd: a group covering most of the view "
-                 "after the first second (as TUM walking_xyz)")
+  p.add_argument(
+    "--scenario",
+    choices=("walkers", "crowd"),
+    default="walkers",
+    help="walkers: two people pacing; crowd: a group covering most of the view "
+    "after the first second (as TUM walking_xyz)",
+  )
   p.set_defaults(func=_cmd_synth_rgbd)
 
-  p = sub.add_parser("real-data", help="real video (Debian opencv-doc samples) as a YouTube-VOS-"
-                     "layout dataset: train = Megamind.avi, valid = vtest.avi + tree.avi")
+  p = sub.add_parser(
+    "real-data",
+    help="real video (Debian opencv-doc samples) as a YouTube-VOS-"
+    "layout dataset: train = Megamind.avi, valid = vtest.avi + tree.avi",
+  )
   p.add_argument("--out", required=True, help="dataset root (keep it under the git-ignored data/)")
-  p.add_argument("--source", default=None, help="folder of the videos or the opencv-doc .deb "
-                 "(default: the cache, $DGAN_JAX_CACHE or ~/.cache/dgan_jax; downloads if missing)")
+  p.add_argument(
+    "--source",
+    default=None,
+    help="folder of the videos or the opencv-doc .deb "
+    "(default: the cache, $DGAN_JAX_CACHE or ~/.cache/dgan_jax; downloads if missing)",
+  )
   p.add_argument("--size", default="128x128", help="WIDTHxHEIGHT (centre crop, area resize)")
   p.add_argument("--max-frames", type=int, default=60, help="longest clip in frames")
   p.set_defaults(func=_cmd_real_data)
@@ -225,89 +287,143 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
   p.add_argument("--seed", type=int, default=0)
   p.set_defaults(func=_cmd_vocab)
 
-  p = sub.add_parser("slam-eval", help="ORB-SLAM3 ATE/RPE per method (RGB-D with depth zeroed or "
-                     "completed, monocular), Table II shape")
+  p = sub.add_parser(
+    "slam-eval",
+    help="ORB-SLAM3 ATE/RPE per method (RGB-D with depth zeroed or "
+    "completed, monocular), Table II shape",
+  )
   src = p.add_mutually_exclusive_group(required=True)
   src.add_argument("--data", help="a TUM-layout sequence (with masks/)")
   src.add_argument("--bag", help="a TUM rosbag (ROS 1 .bag or ROS 2 folder); needs --groundtruth")
-  src.add_argument("--synthetic-seeds", help="comma-separated seeds of synth-rgbd sequences "
-                   "(mean over seeds), e.g. 0,1,2")
+  src.add_argument(
+    "--synthetic-seeds",
+    help="comma-separated seeds of synth-rgbd sequences (mean over seeds), e.g. 0,1,2",
+  )
   p.add_argument("--out", required=True)
   p.add_argument("--checkpoint", default=None, help="dgan checkpoint (default: the shipped model)")
-  p.add_argument("--methods", default="clean,dynamic,masked,telea,propagate,reproject,dgan",
-                 help="comma-separated: clean, dynamic, masked, telea, temporal, propagate, "
-                 "reproject (RGB-D only), dgan")
+  p.add_argument(
+    "--methods",
+    default="clean,dynamic,masked,telea,propagate,reproject,dgan",
+    help="comma-separated: clean, dynamic, masked, telea, temporal, propagate, "
+    "reproject (RGB-D only), dgan",
+  )
   p.add_argument("--sensors", default="rgbd,rgbd+depth,mono")
   p.add_argument("--groundtruth", default=None, help="with --bag: the sequence's groundtruth.txt")
-  p.add_argument("--masks", default="auto", help="with --bag: auto|person|motion (segmenter) or "
-                 "a folder of <stamp>.png masks")
+  p.add_argument(
+    "--masks",
+    default="auto",
+    help="with --bag: auto|person|motion (segmenter) or a folder of <stamp>.png masks",
+  )
   p.add_argument("--color-topic", default="/camera/rgb/image_color")
   p.add_argument("--depth-topic", default="/camera/depth/image")
-  p.add_argument("--mask-topic", default=None, help="with --bag: a mono8 mask topic instead of "
-                 "--masks")
+  p.add_argument(
+    "--mask-topic", default=None, help="with --bag: a mono8 mask topic instead of --masks"
+  )
   p.add_argument("--frames", type=int, default=200, help="with --synthetic-seeds")
   p.add_argument("--size", default="640x480", help="with --synthetic-seeds: WIDTHxHEIGHT")
-  p.add_argument("--scenario", choices=("walkers", "crowd"), default="crowd",
-                 help="with --synthetic-seeds")
+  p.add_argument(
+    "--scenario", choices=("walkers", "crowd"), default="crowd", help="with --synthetic-seeds"
+  )
   p.add_argument("--max-coverage", type=float, default=0.7, help="with --synthetic-seeds")
   p.set_defaults(func=_cmd_slam_eval)
 
-  p = sub.add_parser("remove", help="remove masked dynamic objects from a video or frame folder",
-                     description="Prints a table of wall time per stage at the end.")
+  p = sub.add_parser(
+    "remove",
+    help="remove masked dynamic objects from a video or frame folder",
+    description="Prints a table of wall time per stage at the end.",
+  )
   src = p.add_mutually_exclusive_group(required=True)
   src.add_argument("--video")
   src.add_argument("--frames")
-  p.add_argument("--masks", required=True,
-                 help="a folder with one mask image per frame, or auto|person|motion: segment "
-                 "the dynamic objects on the fly (`dgan segment`; causal, also with --online)")
-  p.add_argument("--method", choices=("dgan", "propagate", "telea"), default="dgan",
-                 help="dgan: the model; propagate: pixels carried from other frames (Telea for "
-                 "what no frame showed); telea: cv2.inpaint per frame (default: dgan)")
-  p.add_argument("--checkpoint", default=None,
-                 help="model checkpoint or training workdir (default: the shipped model)")
+  p.add_argument(
+    "--masks",
+    required=True,
+    help="a folder with one mask image per frame, or auto|person|motion: segment "
+    "the dynamic objects on the fly (`dgan segment`; causal, also with --online)",
+  )
+  p.add_argument(
+    "--method",
+    choices=("dgan", "propagate", "telea"),
+    default="dgan",
+    help="dgan: the model; propagate: pixels carried from other frames (Telea for "
+    "what no frame showed); telea: cv2.inpaint per frame (default: dgan)",
+  )
+  p.add_argument(
+    "--checkpoint",
+    default=None,
+    help="model checkpoint or training workdir (default: the shipped model)",
+  )
   p.add_argument("--out", required=True, help="FILE.mp4 or a folder for PNG frames")
   p.add_argument("--online", action="store_true", help="causal mode: frame t uses frames <= t")
   p.add_argument("--size", default=None, help="model WIDTHxHEIGHT (default: the config's)")
   p.add_argument("--dilate", type=int, default=None, help="mask dilation iterations")
-  p.add_argument("--backend", choices=("jax", "onnx", "auto"), default="auto",
-                 help="where the model runs: jax, onnxruntime on the exported stage graphs (needs "
-                 "the export extra once per model), or auto (default): the faster on this clip's "
-                 "window shapes, measured (cached per model and shapes; measured again after a "
-                 "week, at another load or with a new version); jax without the export extra")
-  p.add_argument("--prefetch", type=int, choices=(0, 1, 2), default=1,
-                 help="online dgan: 0 no read-ahead; 1 the stages before the model one frame "
-                 "ahead on a second thread; 2 also the segmenter on a third (faster with a free "
-                 "core, e.g. a robot's idle CPU; slower on a loaded one). Same output either way")
+  p.add_argument(
+    "--backend",
+    choices=("jax", "onnx", "auto"),
+    default="auto",
+    help="where the model runs: jax, onnxruntime on the exported stage graphs (needs "
+    "the export extra once per model), or auto (default): the faster on this clip's "
+    "window shapes, measured (cached per model and shapes; measured again after a "
+    "week, at another load or with a new version); jax without the export extra",
+  )
+  p.add_argument(
+    "--prefetch",
+    type=int,
+    choices=(0, 1, 2),
+    default=1,
+    help="online dgan: 0 no read-ahead; 1 the stages before the model one frame "
+    "ahead on a second thread; 2 also the segmenter on a third (faster with a free "
+    "core, e.g. a robot's idle CPU; slower on a loaded one). Same output either way",
+  )
   ros_command.add_remove_arguments(p, src)
   p.set_defaults(func=_cmd_remove)
 
-  p = sub.add_parser("ros", help="ROS 1 node: the camera's frames with dynamic objects removed",
-                     description="Online removal of a sensor_msgs/Image topic (and aligned depth) "
-                     "for ORB-SLAM's node; settings are ROS parameters (see dgan_jax.ros.node).")
+  p = sub.add_parser(
+    "ros",
+    help="ROS 1 node: the camera's frames with dynamic objects removed",
+    description="Online removal of a sensor_msgs/Image topic (and aligned depth) "
+    "for ORB-SLAM's node; settings are ROS parameters (see dgan_jax.ros.node).",
+  )
   ros_command.add_ros_arguments(p)
   p.set_defaults(func=_cmd_ros)
 
-  p = sub.add_parser("import-sttn", help="convert a PyTorch STTN checkpoint to a dgan checkpoint",
-                     description="Needs --config=FILE (configs/sttn.py for the public sttn.pth).")
+  p = sub.add_parser(
+    "import-sttn",
+    help="convert a PyTorch STTN checkpoint to a dgan checkpoint",
+    description="Needs --config=FILE (configs/sttn.py for the public sttn.pth).",
+  )
   p.add_argument("--pth", required=True, help="{'netG': state_dict} file (sttn.pth, gen_XXXXX.pth)")
-  p.add_argument("--dis-pth", default=None,
-                 help="dis_XXXXX.pth with {'netD': ...} (default: the one beside gen_XXXXX.pth)")
+  p.add_argument(
+    "--dis-pth",
+    default=None,
+    help="dis_XXXXX.pth with {'netD': ...} (default: the one beside gen_XXXXX.pth)",
+  )
   p.add_argument("--out", required=True, help="model checkpoint folder to create")
   p.set_defaults(func=_cmd_import_sttn)
 
-  p = sub.add_parser("export", help="export a checkpoint to torch, safetensors or onnx",
-                     description="--config=FILE is optional (default: the checkpoint's "
-                     "config.json).")
+  p = sub.add_parser(
+    "export",
+    help="export a checkpoint to torch, safetensors or onnx",
+    description="--config=FILE is optional (default: the checkpoint's config.json).",
+  )
   p.add_argument("--checkpoint", required=True, help="model checkpoint or training workdir")
-  p.add_argument("--to", required=True, choices=("torch", "safetensors", "onnx"))  # exporters.FORMATS
+  p.add_argument(
+    "--to", required=True, choices=("torch", "safetensors", "onnx")
+  )  # exporters.FORMATS
   p.add_argument("--out", required=True)
   p.set_defaults(func=_cmd_export)
 
-  p = sub.add_parser("fetch-models", help="fetch the person segmentation model into the cache",
-                     description="Takes selfie_segmentation.tflite out of the mediapipe==0.10.21 "
-                     "wheel (pip download, no install) and checks its SHA-256.")
-  p.add_argument("--dir", default=None, help="cache folder (default: $DGAN_JAX_CACHE/models or "
-                 "~/.cache/dgan_jax/models)")
+  p = sub.add_parser(
+    "fetch-models",
+    help="fetch the person segmentation model into the cache",
+    description="Takes selfie_segmentation.tflite out of the mediapipe==0.10.21 "
+    "wheel (pip download, no install) and checks its SHA-256.",
+  )
+  p.add_argument(
+    "--dir",
+    default=None,
+    help="cache folder (default: $DGAN_JAX_CACHE/models or ~/.cache/dgan_jax/models)",
+  )
   p.add_argument("--wheel", default=None, help="a local mediapipe-0.10.21 wheel (offline)")
   p.add_argument("--force", action="store_true", help="fetch even when the file is there")
   p.set_defaults(func=_cmd_fetch_models)
@@ -317,8 +433,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
   src.add_argument("--video")
   src.add_argument("--frames")
   p.add_argument("--out", required=True, help="mask folder to create (or replace)")
-  p.add_argument("--method", default="auto", choices=("auto", "person", "motion", "onnx"),
-                 help="auto = people (network) + whatever else moves")
+  p.add_argument(
+    "--method",
+    default="auto",
+    choices=("auto", "person", "motion", "onnx"),
+    help="auto = people (network) + whatever else moves",
+  )
   p.add_argument("--dilate", type=int, default=0, help="grow masks by K pixels")
   p.add_argument("--segmenter", default=None, help="an ONNX semantic-segmentation model")
   p.add_argument("--classes", default=None, help="its dynamic class ids, e.g. 11,12")

@@ -7,7 +7,7 @@ and it works the same from `train.py`, `eval.py` and the `dgan` CLI.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import ml_collections
 from absl import flags
@@ -74,8 +74,9 @@ def load_config(config_args: Sequence[str]) -> ml_collections.ConfigDict:
   values = flags.FlagValues()
   argv = ["dgan"] + list(config_args)
   # sys_argv: ml_collections finds the overrides there (it would read sys.argv otherwise).
-  config_flags.DEFINE_config_file("config", None, "config file", flag_values=values, lock_config=True,
-                                  sys_argv=argv)
+  config_flags.DEFINE_config_file(
+    "config", None, "config file", flag_values=values, lock_config=True, sys_argv=argv
+  )
   try:
     values(argv)
   except (flags.Error, KeyError, AttributeError, TypeError, ValueError) as e:
@@ -102,16 +103,22 @@ def check_config(config: ml_collections.ConfigDict) -> None:
   if m.get("impl", "fast") not in IMPLS:
     raise ConfigError(f"model.impl must be one of {IMPLS}, got {m.impl!r}")
   if m.get("winograd", False) and m.get("impl", "fast") != "fast":
-    raise ConfigError("model.winograd=True computes the fast path's convs: set model.impl='fast' "
-                      "or model.winograd=False")
+    raise ConfigError(
+      "model.winograd=True computes the fast path's convs: set model.impl='fast' "
+      "or model.winograd=False"
+    )
   if m.dtype not in ("float32", "bfloat16"):
     raise ConfigError(f"model.dtype must be 'float32' or 'bfloat16', got {m.dtype!r}")
   if m.channels % len(m.patch_sizes):
     raise ConfigError(
-        f"model.channels={m.channels} must be divisible by the number of heads "
-        f"(len(model.patch_sizes)={len(m.patch_sizes)})")
+      f"model.channels={m.channels} must be divisible by the number of heads "
+      f"(len(model.patch_sizes)={len(m.patch_sizes)})"
+    )
   if config.loss.adversarial not in ("hinge", "nsgan", "lsgan"):
-    raise ConfigError(f"loss.adversarial must be hinge, nsgan or lsgan, got {config.loss.adversarial!r}")
+    raise ConfigError(
+      f"loss.adversarial must be hinge, nsgan or lsgan, got {config.loss.adversarial!r}"
+    )
   # Raises ValueError naming the sizes that work.
   from dgan_jax.models.generator import check_input_size
+
   check_input_size((m.height, m.width), tuple(tuple(p) for p in m.patch_sizes))

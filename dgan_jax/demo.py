@@ -22,7 +22,7 @@ import logging
 import os
 import time
 import warnings
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -38,12 +38,14 @@ def quiet() -> None:
   warnings.filterwarnings("ignore")
   logging.getLogger("torch").setLevel(logging.ERROR)
   from absl import logging as absl_logging
+
   absl_logging.set_verbosity(absl_logging.ERROR)
 
 
 def make_sample(frames: int, size: tuple[int, int], seed: int):
   """(frames uint8 (T, H, W, 3), clean background, masks bool (T, H, W)) of walkers crossing."""
   from dgan_jax.data.synthetic import render_video
+
   rng = np.random.default_rng(np.random.SeedSequence([seed, 0xDE30]))
   video = render_video(rng, frames, size[0], size[1], close_up=False)
   return video.frames, video.clean, video.ids > 0
@@ -52,8 +54,9 @@ def make_sample(frames: int, size: tuple[int, int], seed: int):
 def load_model(path: str | None = None):
   """(config, variables) of the shipped model (or the model file `path`), or None with the
   reason printed."""
-  from dgan_jax.removal.default_model import ASSET, load_default_model
   from dgan_jax.errors import InputError
+  from dgan_jax.removal.default_model import ASSET, load_default_model
+
   try:
     return load_default_model(path or ASSET)
   except InputError as e:  # missing or damaged asset: the baselines still run
@@ -64,12 +67,15 @@ def load_model(path: str | None = None):
 def run_methods(frames: np.ndarray, masks: np.ndarray, model) -> tuple[dict, dict]:
   """({method: completed frames}, {method: seconds}) under the evaluation protocol."""
   from dgan_jax.eval import protocol
+
   completed, seconds = {}, {}
   for method in METHODS:
     if method == "dgan" and model is None:
       continue
     start = time.perf_counter()
-    completed[method] = protocol.complete(method, frames, masks, model if method == "dgan" else None)
+    completed[method] = protocol.complete(
+      method, frames, masks, model if method == "dgan" else None
+    )
     seconds[method] = time.perf_counter() - start
   return completed, seconds
 
@@ -78,6 +84,7 @@ def automatic_masks(frames: np.ndarray) -> tuple[np.ndarray, str]:
   """Masks of the walkers found by the segmentation stage (`dgan remove --masks auto`), and the
   method used: 'auto' (person model + motion), or 'motion' when the person model is missing."""
   from dgan_jax.segmentation import ModelFileError, build_segmenter
+
   try:
     segmenter, method = build_segmenter("auto"), "auto"
   except ModelFileError as e:
@@ -94,34 +101,47 @@ def iou(pred: np.ndarray, truth: np.ndarray) -> float:
 def hole_scores(completed: np.ndarray, clean: np.ndarray, masks: np.ndarray) -> dict:
   """Hole L1 % (0-255 scale / 255 x 100) and PSNR (dB) over all hole pixels of the clip."""
   from dgan_jax.eval import metrics
-  return {"hole_l1_percent": metrics.masked_l1_percent(completed.reshape(-1, 1, 3),
-                                                       clean.reshape(-1, 1, 3), masks.reshape(-1, 1)),
-          "hole_psnr_db": metrics.psnr(completed[masks], clean[masks])}
+
+  return {
+    "hole_l1_percent": metrics.masked_l1_percent(
+      completed.reshape(-1, 1, 3), clean.reshape(-1, 1, 3), masks.reshape(-1, 1)
+    ),
+    "hole_psnr_db": metrics.psnr(completed[masks], clean[masks]),
+  }
 
 
-def side_by_side(frames: np.ndarray, masks: np.ndarray, completed: dict, rows: int = ROWS) -> np.ndarray:
+def side_by_side(
+  frames: np.ndarray, masks: np.ndarray, completed: dict, rows: int = ROWS
+) -> np.ndarray:
   """uint8 image: a header, then per shown frame input | mask | each method (most-masked frames)."""
   import cv2
+
   coverage = masks.reshape(len(masks), -1).mean(1)
   candidates = np.flatnonzero(coverage > 0)
   if len(candidates) == 0:
     candidates = np.arange(len(frames))
-  shown = candidates[np.linspace(0, len(candidates) - 1, min(rows, len(candidates))).round().astype(int)]
+  shown = candidates[
+    np.linspace(0, len(candidates) - 1, min(rows, len(candidates))).round().astype(int)
+  ]
   mask_rgb = np.repeat(masks[..., None].astype(np.uint8) * 255, 3, axis=-1)
   columns = [("input", frames), ("mask", mask_rgb)] + list(completed.items())
   h, w = frames.shape[1:3]
   header = np.full((18, w * len(columns), 3), 255, np.uint8)
   for c, (name, _) in enumerate(columns):
-    cv2.putText(header, name, (c * w + 4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(
+      header, name, (c * w + 4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA
+    )
   body = [np.concatenate([images[t] for _, images in columns], axis=1) for t in shown]
   return np.concatenate([header] + body, axis=0)
 
 
-def write_outputs(out: str, frames: np.ndarray, masks: np.ndarray, completed: dict,
-                  results: dict) -> None:
+def write_outputs(
+  out: str, frames: np.ndarray, masks: np.ndarray, completed: dict, results: dict
+) -> None:
   import cv2
 
   from dgan_jax.removal.writer import FrameWriter
+
   os.makedirs(out, exist_ok=True)
   if "dgan" in completed:
     writer = FrameWriter(os.path.join(out, "removed.mp4"), [], fps=10.0)
@@ -143,14 +163,20 @@ def write_outputs(out: str, frames: np.ndarray, masks: np.ndarray, completed: di
 
 
 def print_table(results: dict) -> None:
-  print(f"\nhole error on {results['frames']} frames ({results['size']}, {results['hole_percent']:.1f}% "
-        "of pixels masked), against the clean background; lower L1 / higher PSNR is better")
+  print(
+    f"\nhole error on {results['frames']} frames ({results['size']}, {results['hole_percent']:.1f}% "
+    "of pixels masked), against the clean background; lower L1 / higher PSNR is better"
+  )
   print(f"{'method':<10} {'hole L1 %':>10} {'hole PSNR dB':>13} {'seconds':>8}")
   for method, row in results["methods"].items():
-    print(f"{method:<10} {row['hole_l1_percent']:>10.2f} {row['hole_psnr_db']:>13.2f} {row['seconds']:>8.1f}")
+    print(
+      f"{method:<10} {row['hole_l1_percent']:>10.2f} {row['hole_psnr_db']:>13.2f} {row['seconds']:>8.1f}"
+    )
   auto = results["automatic_masks"]
-  print(f"{AUTO_ROW}: dgan on masks from the segmentation stage ('{auto['method']}', IoU "
-        f"{auto['iou']:.2f} with the true walkers); the other rows get the true masks")
+  print(
+    f"{AUTO_ROW}: dgan on masks from the segmentation stage ('{auto['method']}', IoU "
+    f"{auto['iou']:.2f} with the true walkers); the other rows get the true masks"
+  )
 
 
 def run_demo(out: str, frames: int, size: tuple[int, int], seed: int, model) -> dict:
@@ -162,6 +188,7 @@ def run_demo(out: str, frames: int, size: tuple[int, int], seed: int, model) -> 
     model: (config, variables) of the dgan model (`load_model()`), or None to skip it.
   """
   from dgan_jax.eval import protocol
+
   video, clean, masks = make_sample(frames, size, seed)
   holes = protocol.evaluation_masks(masks)
   completed, seconds = run_methods(video, holes, model)
@@ -172,11 +199,16 @@ def run_demo(out: str, frames: int, size: tuple[int, int], seed: int, model) -> 
   if model is not None:
     completed[AUTO_ROW] = protocol.complete("dgan", video, auto, model)
     seconds[AUTO_ROW] = time.perf_counter() - start
-  results = {"frames": frames, "size": f"{size[0]}x{size[1]}", "seed": seed,
-             "hole_percent": 100.0 * float(holes.mean()),
-             "automatic_masks": {"method": auto_method, "iou": iou(auto, holes)},
-             "methods": {m: {**hole_scores(c, clean, holes), "seconds": seconds[m]}
-                         for m, c in completed.items()}}
+  results = {
+    "frames": frames,
+    "size": f"{size[0]}x{size[1]}",
+    "seed": seed,
+    "hole_percent": 100.0 * float(holes.mean()),
+    "automatic_masks": {"method": auto_method, "iou": iou(auto, holes)},
+    "methods": {
+      m: {**hole_scores(c, clean, holes), "seconds": seconds[m]} for m, c in completed.items()
+    },
+  }
   write_outputs(out, video, holes, completed, results)
   return results
 
@@ -187,17 +219,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument("--frames", type=int, default=40)
   parser.add_argument("--size", default="128x128", help="WIDTHxHEIGHT of the sample")
   parser.add_argument("--seed", type=int, default=3)
-  parser.add_argument("--model", default=None,
-                      help="a model file like the shipped one (default: the shipped model)")
+  parser.add_argument(
+    "--model", default=None, help="a model file like the shipped one (default: the shipped model)"
+  )
 
 
 def demo_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
   from dgan_jax.config import parse_size
+
   quiet()
-  results = run_demo(args.out, args.frames, parse_size(args.size), args.seed, load_model(args.model))
+  results = run_demo(
+    args.out, args.frames, parse_size(args.size), args.seed, load_model(args.model)
+  )
   print_table(results)
   written = ["side_by_side.png", "demo_results.json"]
   if "dgan" in results["methods"]:
     written.insert(0, "removed.mp4")
   print("wrote " + ", ".join(os.path.join(args.out, name) for name in written))
-

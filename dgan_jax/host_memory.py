@@ -45,8 +45,10 @@ def reuse_step_memory() -> dict[str, bool]:
   if platform.system() == "Linux" and platform.libc_ver()[0] == "glibc":
     libc = ctypes.CDLL("libc.so.6")
     done["malloc"] = bool(libc.mallopt(M_MMAP_MAX, 0)) and bool(
-        libc.mallopt(M_TRIM_THRESHOLD, INT_MAX))
+      libc.mallopt(M_TRIM_THRESHOLD, INT_MAX)
+    )
   from jax._src import xla_bridge  # no public way to ask whether a backend exists yet
+
   if not xla_bridge.backends_are_initialized():
     jax.config.update("jax_cpu_enable_async_dispatch", False)
     done["inline_dispatch"] = True

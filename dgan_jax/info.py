@@ -8,8 +8,12 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from dgan_jax.models import (FEATURE_STRIDE, abstract_variables, example_inputs,
-                             generator_from_config)
+from dgan_jax.models import (
+  FEATURE_STRIDE,
+  abstract_variables,
+  example_inputs,
+  generator_from_config,
+)
 
 
 def count_params(tree) -> int:
@@ -48,21 +52,21 @@ def model_info(config: ml_collections.ConfigDict, frames: int | None = None) -> 
   flops = generator_flops(config, frames)
   m = config.model
   return {
-      "generator_params": count_params(g_vars["params"]),
-      "discriminator_params": count_params(d_vars["params"]),
-      "gflops_per_frame": flops / frames / 1e9,
-      "frames": frames,
-      "input_size": [m.height, m.width],
-      "feature_size": [m.height // FEATURE_STRIDE, m.width // FEATURE_STRIDE],
-      "heads": len(m.patch_sizes),
-      "patch_sizes": [list(p) for p in m.patch_sizes],
-      "channels": m.channels,
-      "blocks": m.blocks,
-      "mask_mode": m.mask_mode,
-      "encoder_input": m.encoder_input,
-      "prior": m.prior,
-      "residual": m.residual,
-      "dtype": m.dtype,
+    "generator_params": count_params(g_vars["params"]),
+    "discriminator_params": count_params(d_vars["params"]),
+    "gflops_per_frame": flops / frames / 1e9,
+    "frames": frames,
+    "input_size": [m.height, m.width],
+    "feature_size": [m.height // FEATURE_STRIDE, m.width // FEATURE_STRIDE],
+    "heads": len(m.patch_sizes),
+    "patch_sizes": [list(p) for p in m.patch_sizes],
+    "channels": m.channels,
+    "blocks": m.blocks,
+    "mask_mode": m.mask_mode,
+    "encoder_input": m.encoder_input,
+    "prior": m.prior,
+    "residual": m.residual,
+    "dtype": m.dtype,
   }
 
 
@@ -79,4 +83,4 @@ def measured_matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
     start = time.perf_counter()
     dot(a, a).block_until_ready()
     best = min(best, time.perf_counter() - start)
-  return 2 * n ** 3 / best / 1e9
+  return 2 * n**3 / best / 1e9

@@ -45,7 +45,7 @@ def discriminator_loss(kind: str, real_logits: jax.Array, fake_logits: jax.Array
     fake = jnp.mean(jax.nn.softplus(fake_logits))
   elif kind == "lsgan":
     real = jnp.mean((real_logits - 1.0) ** 2)
-    fake = jnp.mean(fake_logits ** 2)
+    fake = jnp.mean(fake_logits**2)
   else:
     raise ValueError(f"unknown adversarial loss {kind!r}: use hinge, nsgan or lsgan")
   return (real + fake) / 2.0
@@ -67,8 +67,9 @@ def composite(pred: jax.Array, target: jax.Array, masks: jax.Array) -> jax.Array
   return target * (1.0 - masks) + pred * masks
 
 
-def generator_loss(loss_cfg: ml_collections.ConfigDict, pred, target, masks, fake_logits,
-                   unseen=None):
+def generator_loss(
+  loss_cfg: ml_collections.ConfigDict, pred, target, masks, fake_logits, unseen=None
+):
   """Total G loss and its parts, weighted by `config.loss`.
 
   Args:
@@ -80,14 +81,18 @@ def generator_loss(loss_cfg: ml_collections.ConfigDict, pred, target, masks, fak
     logged and compared); the hole and unseen terms of the total use `loss.reconstruction`.
   """
   if loss_cfg.reconstruction not in RECONSTRUCTION:
-    raise ValueError(f"unknown loss.reconstruction {loss_cfg.reconstruction!r}: use "
-                     f"{' or '.join(RECONSTRUCTION)}")
+    raise ValueError(
+      f"unknown loss.reconstruction {loss_cfg.reconstruction!r}: use {' or '.join(RECONSTRUCTION)}"
+    )
   distance = RECONSTRUCTION[loss_cfg.reconstruction]
   hole = hole_l1(pred, target, masks)
   valid = valid_l1(pred, target, masks)
   adv = generator_adversarial_loss(loss_cfg.adversarial, fake_logits)
-  total = (loss_cfg.hole_weight * distance(pred, target, masks) + loss_cfg.valid_weight * valid
-           + loss_cfg.adversarial_weight * adv)
+  total = (
+    loss_cfg.hole_weight * distance(pred, target, masks)
+    + loss_cfg.valid_weight * valid
+    + loss_cfg.adversarial_weight * adv
+  )
   parts = {"hole_l1": hole, "valid_l1": valid, "g_adv": adv}
   if unseen is not None and loss_cfg.unseen_weight:
     # Over a good prior most of the hole is already right to a level or two, where L1's

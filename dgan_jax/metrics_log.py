@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 import tqdm
@@ -59,6 +59,7 @@ class MetricsWriter:
     self._tb = None
     if enabled:
       from tensorboardX import SummaryWriter  # imported lazily: only process 0 needs it
+
       self._path = os.path.join(workdir, METRICS_FILE)
       self._tb = SummaryWriter(logdir=os.path.join(workdir, TENSORBOARD_DIR))
 
@@ -83,8 +84,9 @@ class MetricsWriter:
       self._tb.close()
 
 
-def sample_grid(frames: np.ndarray, masks: np.ndarray, pred: np.ndarray, target: np.ndarray,
-                max_clips: int = 2) -> np.ndarray:
+def sample_grid(
+  frames: np.ndarray, masks: np.ndarray, pred: np.ndarray, target: np.ndarray, max_clips: int = 2
+) -> np.ndarray:
   """One row per (clip, frame): masked input | output | composite | ground truth.
 
   Args:
@@ -102,8 +104,11 @@ def sample_grid(frames: np.ndarray, masks: np.ndarray, pred: np.ndarray, target:
   # What removal returns: the input outside the hole, the prediction inside.
   comp = frames[:n] * (1.0 - masks[:n]) + pred[:n] * masks[:n]
   columns = [masked, pred[:n], comp, target[:n]]
-  rows = [np.concatenate([to_uint8(col[i, t]) for col in columns], axis=1)
-          for i in range(n) for t in range(frames.shape[1])]
+  rows = [
+    np.concatenate([to_uint8(col[i, t]) for col in columns], axis=1)
+    for i in range(n)
+    for t in range(frames.shape[1])
+  ]
   return np.concatenate(rows, axis=0)
 
 
@@ -123,14 +128,24 @@ class Progress:
   """A tqdm bar over the steps with the latest losses and clips/s (tqdm adds the ETA)."""
 
   def __init__(self, total: int, initial: int, enabled: bool = True):
-    self._bar = tqdm.tqdm(total=total, initial=initial, desc="train", unit="step",
-                          disable=not enabled, dynamic_ncols=True)
+    self._bar = tqdm.tqdm(
+      total=total,
+      initial=initial,
+      desc="train",
+      unit="step",
+      disable=not enabled,
+      dynamic_ncols=True,
+    )
 
   def update(self, steps: int, metrics: Mapping[str, float], clips_per_second: float) -> None:
     self._bar.update(steps)
     self._bar.set_postfix(
-        d=f"{metrics['d_loss']:.3f}", g=f"{metrics['g_loss']:.3f}",
-        hole=f"{metrics['hole_l1']:.3f}", clips_s=f"{clips_per_second:.1f}", refresh=False)
+      d=f"{metrics['d_loss']:.3f}",
+      g=f"{metrics['g_loss']:.3f}",
+      hole=f"{metrics['hole_l1']:.3f}",
+      clips_s=f"{clips_per_second:.1f}",
+      refresh=False,
+    )
 
   def write(self, text: str) -> None:
     self._bar.write(text)

@@ -9,20 +9,23 @@ or many hosts (GSPMD inserts the collectives).
 from __future__ import annotations
 
 import os
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import jax
 import ml_collections
 import numpy as np
 from jax.experimental import multihost_utils
-from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
 from dgan_jax.errors import InputError
 
 DATA_AXIS = "data"
 MODEL_AXIS = "model"
 # Parameters smaller than this stay replicated on the 'model' axis: splitting them saves no
 # memory worth the extra collectives.
-MIN_SHARDED_SIZE = 2 ** 16
+MIN_SHARDED_SIZE = 2**16
 # Environment variables that ask for jax.distributed.initialize() without the --distributed flag.
 DISTRIBUTED_ENV = ("DGAN_DISTRIBUTED", "JAX_COORDINATOR_ADDRESS")
 
@@ -69,8 +72,10 @@ def mesh_shape(mesh_cfg: ml_collections.ConfigDict, num_devices: int) -> tuple[i
       raise InputError(f"mesh.model={model} does not divide the {num_devices} devices")
     data = num_devices // model
   if data < 1 or data * model != num_devices:
-    raise InputError(f"mesh data={mesh_cfg.data} x model={model} does not match the "
-                     f"{num_devices} devices (set mesh.data=-1 to use all of them)")
+    raise InputError(
+      f"mesh data={mesh_cfg.data} x model={model} does not match the "
+      f"{num_devices} devices (set mesh.data=-1 to use all of them)"
+    )
   return data, model
 
 
@@ -86,11 +91,14 @@ def check_batch_fits(batch_size: int, mesh: Mesh, process_count: int | None = No
   process_count = jax.process_count() if process_count is None else process_count
   data = mesh.shape[DATA_AXIS]
   if batch_size % data:
-    raise InputError(f"train.batch_size={batch_size} is not divisible by the mesh's data axis "
-                     f"({data} devices); use a multiple of {data} or set mesh.data")
+    raise InputError(
+      f"train.batch_size={batch_size} is not divisible by the mesh's data axis "
+      f"({data} devices); use a multiple of {data} or set mesh.data"
+    )
   if batch_size % process_count:
-    raise InputError(f"train.batch_size={batch_size} is not divisible by the "
-                     f"{process_count} processes")
+    raise InputError(
+      f"train.batch_size={batch_size} is not divisible by the {process_count} processes"
+    )
 
 
 def replicated(mesh: Mesh) -> NamedSharding:
@@ -108,8 +116,12 @@ def leaf_spec(shape: Sequence[int], model_size: int) -> P:
   Params and their Adam moments have the same shapes, so one shape-based rule gives them the
   same layout and the optimizer update needs no resharding.
   """
-  if (model_size > 1 and len(shape) >= 2 and int(np.prod(shape)) >= MIN_SHARDED_SIZE
-      and shape[-1] % model_size == 0):
+  if (
+    model_size > 1
+    and len(shape) >= 2
+    and int(np.prod(shape)) >= MIN_SHARDED_SIZE
+    and shape[-1] % model_size == 0
+  ):
     return P(*([None] * (len(shape) - 1)), MODEL_AXIS)
   return P()
 
@@ -117,8 +129,9 @@ def leaf_spec(shape: Sequence[int], model_size: int) -> P:
 def tree_shardings(mesh: Mesh, abstract_tree: Any) -> Any:
   """NamedShardings for every leaf of a pytree of arrays / ShapeDtypeStructs."""
   model_size = mesh.shape[MODEL_AXIS]
-  return jax.tree.map(lambda x: NamedSharding(mesh, leaf_spec(np.shape(x), model_size)),
-                      abstract_tree)
+  return jax.tree.map(
+    lambda x: NamedSharding(mesh, leaf_spec(np.shape(x), model_size)), abstract_tree
+  )
 
 
 def global_batch(local_batch: dict[str, np.ndarray], mesh: Mesh) -> dict[str, jax.Array]:

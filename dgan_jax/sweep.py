@@ -14,7 +14,8 @@ import csv
 import io
 import os
 import runpy
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import ml_collections
 
@@ -44,8 +45,10 @@ def load_sweep(path: str) -> tuple[str | None, list[dict[str, Any]]]:
 
 def override_args(entry: dict[str, Any]) -> list[str]:
   """`--config.key=value` arguments for one override set (the 'name' key left out)."""
+
   def text(value):
     return value if isinstance(value, str) else repr(value)
+
   return [f"--config.{key}={text(value)}" for key, value in entry.items() if key != "name"]
 
 
@@ -55,8 +58,9 @@ def run_name(index: int, entry: dict[str, Any]) -> str:
   return f"{index:02d}_{safe}"
 
 
-def build_runs(config_args: Sequence[str], sweep: list[dict[str, Any]], where: str
-               ) -> list[tuple[str, ml_collections.ConfigDict]]:
+def build_runs(
+  config_args: Sequence[str], sweep: list[dict[str, Any]], where: str
+) -> list[tuple[str, ml_collections.ConfigDict]]:
   """Every run's (subfolder name, config), all loaded before any training starts.
 
   Raises:
@@ -125,9 +129,9 @@ def sweep_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
   runs = build_runs(config_args, sweep, args.sweep)
   if all(config.train.reuse_host_memory for _, config in runs):
     from dgan_jax import host_memory
+
     host_memory.reuse_step_memory()  # one process trains every run: before the first
   rows = run_sweep(runs, args.workdir)
   md, _ = write_summary(args.workdir, rows)
   with open(md) as f:
     print(f.read())
-

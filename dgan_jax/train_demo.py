@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -25,8 +25,11 @@ def telea_hole_l1(clips: dict) -> float:
   from dgan_jax.losses import hole_l1
   from dgan_jax.pixels import to_model_range, to_uint8
   from dgan_jax.removal.baselines import telea
-  preds = [to_model_range(telea(to_uint8(frames), masks[..., 0] > 0.5))
-           for frames, masks in zip(clips["frames"], clips["masks"])]
+
+  preds = [
+    to_model_range(telea(to_uint8(frames), masks[..., 0] > 0.5))
+    for frames, masks in zip(clips["frames"], clips["masks"])
+  ]
   target = clips.get("clean", clips["frames"])
   return float(hole_l1(np.stack(preds), target, clips["masks"])) / 2.0  # [-1, 1] -> 0..1
 
@@ -36,6 +39,7 @@ def run_demo(config, workdir: str) -> dict:
   from dgan_jax import parallel
   from dgan_jax.checkpoints import training as workdir_checkpoint
   from dgan_jax.train import loop, step
+
   os.makedirs(workdir, exist_ok=True)
   root = loop.dataset_root(config, workdir)
   clips = loop.load_eval_clips(config, root)
@@ -48,8 +52,13 @@ def run_demo(config, workdir: str) -> dict:
   loop.train(config, workdir, eval_data=clips)
   variables = workdir_checkpoint.load_model_variables_from_workdir(workdir, config)
   final = loop.eval_hole_l1(config, variables["generator"]["params"], clips)
-  return {"step_0": step_0, "final": final, "telea": telea_hole_l1(clips),
-          "steps": config.train.steps, "clips": int(clips["frames"].shape[0])}
+  return {
+    "step_0": step_0,
+    "final": final,
+    "telea": telea_hole_l1(clips),
+    "steps": config.train.steps,
+    "clips": int(clips["frames"].shape[0]),
+  }
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,6 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def train_demo_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
   from dgan_jax.demo import quiet
+
   quiet()
   if not any(a.startswith("--config=") for a in config_args):
     config_args = ["--config=configs/tiny.py"] + list(config_args)
@@ -86,27 +96,34 @@ def export_and_check(config, workdir: str) -> dict:
   try:
     import onnx  # noqa: F401  (what the ONNX export needs)
     import onnxruntime
+
     from dgan_jax.export import exporters
   except ImportError as e:  # the `export` extra is not installed
     print(f"export skipped: {e} (pip install -e '.[export]')")
     return {}
   from dgan_jax.demo import quiet
+
   quiet()  # again: importing torch resets its loggers' levels
   from dgan_jax.checkpoints import training as workdir_checkpoint
   from dgan_jax.train import loop
+
   variables = workdir_checkpoint.load_model_variables_from_workdir(workdir, config)
   out = os.path.join(workdir, "export")
-  st_path = exporters.export(variables, config, "safetensors", os.path.join(out, "dgan.safetensors"))
+  st_path = exporters.export(
+    variables, config, "safetensors", os.path.join(out, "dgan.safetensors")
+  )
   onnx_path = exporters.export(variables, config, "onnx", os.path.join(out, "dgan.onnx"))
   clips = loop.load_eval_clips(config, loop.dataset_root(config, workdir))
   frames, masks = clips["frames"][:1], clips["masks"][:1]
-  jax_pred = loop.predict(config, variables["generator"]["params"], {"frames": frames, "masks": masks})
+  jax_pred = loop.predict(
+    config, variables["generator"]["params"], {"frames": frames, "masks": masks}
+  )
   to_nctw = lambda a: np.ascontiguousarray(a.transpose(0, 1, 4, 2, 3), np.float32)
   session = onnxruntime.InferenceSession(onnx_path, providers=["CPUExecutionProvider"])
-  (ort_pred,) = session.run(["pred"], {"masked_frames": to_nctw(frames * (1.0 - masks)),
-                                       "masks": to_nctw(masks)})
+  (ort_pred,) = session.run(
+    ["pred"], {"masked_frames": to_nctw(frames * (1.0 - masks)), "masks": to_nctw(masks)}
+  )
   diff = float(np.abs(ort_pred.transpose(0, 1, 3, 4, 2) - jax_pred).max())
   print(f"exported: {st_path}\n          {onnx_path}")
   print(f"onnxruntime vs JAX on a held-out clip: max |diff| = {diff:.2e}")
   return {"safetensors": st_path, "onnx": onnx_path, "onnx_max_abs_diff": diff}
-

@@ -17,7 +17,6 @@ from dgan_jax.config import config_from_file
 from dgan_jax.models import example_inputs, generator_from_config
 
 
-
 def tiny_config(*overrides):
   return config_from_file("configs/tiny.py", "model.blocks=1", "inference.dilate=1", *overrides)
 
@@ -33,10 +32,12 @@ def init_generator(config, seed=0, gain=3.0):
   here it gets random weights too, so that the output depends on every input.
   """
   m = config.model
-  variables = generator_from_config(m).init(jax.random.key(seed),
-                                           **example_inputs(m, frames=2, size=(m.height, m.width)))
+  variables = generator_from_config(m).init(
+    jax.random.key(seed), **example_inputs(m, frames=2, size=(m.height, m.width))
+  )
   variables = jax.tree_util.tree_map_with_path(
-      lambda p, a: a * gain if "kernel" in jax.tree_util.keystr(p) else a, variables)
+    lambda p, a: a * gain if "kernel" in jax.tree_util.keystr(p) else a, variables
+  )
   last = variables["params"]["decoder"]["conv_6"]
   if not np.any(last["kernel"]):
     last["kernel"] = 0.05 * jax.random.normal(jax.random.key(seed + 1), last["kernel"].shape)
@@ -46,8 +47,9 @@ def init_generator(config, seed=0, gain=3.0):
 def zero_correction_generator(config, seed=0):
   """A residual prior generator exactly as initialised: its output is its prior."""
   m = config.model
-  return generator_from_config(m).init(jax.random.key(seed),
-                                       **example_inputs(m, frames=2, size=(m.height, m.width)))
+  return generator_from_config(m).init(
+    jax.random.key(seed), **example_inputs(m, frames=2, size=(m.height, m.width))
+  )
 
 
 def clip(length, height=64, width=64, seed=0):
@@ -58,7 +60,7 @@ def clip(length, height=64, width=64, seed=0):
   masks = np.zeros((length, height, width), bool)
   for t in range(length):
     top, left = (3 * t) % (height // 2), (5 * t) % (width // 2)
-    masks[t, top:top + height // 3, left:left + width // 3] = True
+    masks[t, top : top + height // 3, left : left + width // 3] = True
   return frames, masks
 
 
@@ -69,13 +71,16 @@ def panning_clip(length, height=64, width=64, seed=0):
     (frames uint8 (T, H, W, 3), masks bool (T, H, W): the box).
   """
   rng = np.random.default_rng(seed)
-  scene = cv2.resize(rng.integers(0, 256, (12, 24, 3), dtype=np.uint8), (width + 2 * length, height),
-                     interpolation=cv2.INTER_CUBIC)
-  frames = np.stack([scene[:, 2 * t:2 * t + width] for t in range(length)])
+  scene = cv2.resize(
+    rng.integers(0, 256, (12, 24, 3), dtype=np.uint8),
+    (width + 2 * length, height),
+    interpolation=cv2.INTER_CUBIC,
+  )
+  frames = np.stack([scene[:, 2 * t : 2 * t + width] for t in range(length)])
   masks = np.zeros((length, height, width), bool)
   for t in range(length):
     left = (3 * t) % (width // 2)
-    masks[t, height // 4:height // 4 + height // 3, left:left + width // 4] = True
+    masks[t, height // 4 : height // 4 + height // 3, left : left + width // 4] = True
   frames[masks] = (230, 20, 20)
   return frames, masks
 
@@ -120,11 +125,15 @@ def nearest_refs(windows, stride, num_refs):
   Written as a count, not a sort (the library sorts): a grid frame is kept when fewer than
   `num_refs` others are nearer to the centre f, or as near and earlier.
   """
+
   def kept(g, f, grid):
-    return sum(abs(h - f) < abs(g - f) or (abs(h - f) == abs(g - f) and h < g)
-               for h in grid) < num_refs
-  return [(n, [g for g in r if kept(g, f, r)])
-          for f, (n, r) in zip(range(0, 10**9, stride), windows)]
+    return (
+      sum(abs(h - f) < abs(g - f) or (abs(h - f) == abs(g - f) and h < g) for h in grid) < num_refs
+    )
+
+  return [
+    (n, [g for g in r if kept(g, f, r)]) for f, (n, r) in zip(range(0, 10**9, stride), windows)
+  ]
 
 
 def forward_fn(config):
@@ -154,7 +163,7 @@ def reference_offline(config, variables, frames, masks, windows, prior=None):
     ids = list(nbr) + list(refs)
     extra = {} if prior is None else {"prior": p[None, ids], "unseen": u[None, ids]}
     pred = np.asarray(forward(variables, x[None, ids], k[None, ids], **extra))[0]
-    total[nbr] += pred[:len(nbr)]
+    total[nbr] += pred[: len(nbr)]
     count[nbr] += 1
   mean = total / count[:, None, None, None]
   if prior is None:
@@ -203,4 +212,6 @@ def write_video(path, frames, fps=10):
 
 
 def read_pngs(folder, count):
-  return np.stack([cv2.imread(os.path.join(folder, f"{i:05d}.png"))[..., ::-1] for i in range(count)])
+  return np.stack(
+    [cv2.imread(os.path.join(folder, f"{i:05d}.png"))[..., ::-1] for i in range(count)]
+  )

@@ -14,10 +14,9 @@ import sys
 import time
 
 import numpy as np
+import ros_helpers as h
 import rospy
 from sensor_msgs.msg import Image
-
-import ros_helpers as h
 
 
 def make_image(stamp_ns, frame_id, encoding, pixels):
@@ -33,10 +32,17 @@ def make_image(stamp_ns, frame_id, encoding, pixels):
 
 
 def decode(msg):
-  dtype, channels = {"rgb8": (np.uint8, 3), "mono8": (np.uint8, 1), "32FC1": (np.float32, 1)}[msg.encoding]
+  dtype, channels = {"rgb8": (np.uint8, 3), "mono8": (np.uint8, 1), "32FC1": (np.float32, 1)}[
+    msg.encoding
+  ]
   flat = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.step)
-  return flat[:, :msg.width * channels * np.dtype(dtype).itemsize].copy().view(dtype).reshape(
-      msg.height, msg.width, channels).squeeze(-1 if channels == 1 else None)
+  return (
+    flat[:, : msg.width * channels * np.dtype(dtype).itemsize]
+    .copy()
+    .view(dtype)
+    .reshape(msg.height, msg.width, channels)
+    .squeeze(-1 if channels == 1 else None)
+  )
 
 
 def main():
@@ -55,21 +61,29 @@ def main():
   received = {"color": [], "mask": [], "depth": []}
 
   def record(name):
-    return lambda msg: received[name].append((msg.header.stamp.to_nsec(), msg.header.frame_id,
-                                              decode(msg), time.perf_counter()))
-  subs = [rospy.Subscriber("/dgan/rgb/image", Image, record("color"), queue_size=1000, buff_size=2**26),
-          rospy.Subscriber("/dgan/mask", Image, record("mask"), queue_size=1000, buff_size=2**26)]
+    return lambda msg: received[name].append(
+      (msg.header.stamp.to_nsec(), msg.header.frame_id, decode(msg), time.perf_counter())
+    )
+
+  subs = [
+    rospy.Subscriber("/dgan/rgb/image", Image, record("color"), queue_size=1000, buff_size=2**26),
+    rospy.Subscriber("/dgan/mask", Image, record("mask"), queue_size=1000, buff_size=2**26),
+  ]
   if args.depth:
-    subs.append(rospy.Subscriber("/dgan/depth/image", Image, record("depth"), queue_size=1000,
-                                 buff_size=2**26))
+    subs.append(
+      rospy.Subscriber(
+        "/dgan/depth/image", Image, record("depth"), queue_size=1000, buff_size=2**26
+      )
+    )
   pubs = {"color": rospy.Publisher(h.COLOR_TOPIC, Image, queue_size=100)}
   if args.depth:
     pubs["depth"] = rospy.Publisher(h.DEPTH_TOPIC, Image, queue_size=100)
   if args.mask:
     pubs["mask"] = rospy.Publisher(h.MASK_TOPIC, Image, queue_size=100)
   deadline = time.monotonic() + args.timeout
-  while not all(p.get_num_connections() for p in pubs.values()) or \
-      not all(s.get_num_connections() for s in subs):
+  while not all(p.get_num_connections() for p in pubs.values()) or not all(
+    s.get_num_connections() for s in subs
+  ):
     if time.monotonic() > deadline:
       sys.exit("the node never connected")
     time.sleep(0.05)
@@ -78,10 +92,15 @@ def main():
   for t in range(n):
     stamp = h.START_NS + t * h.PERIOD_NS
     if args.mask:
-      pubs["mask"].publish(make_image(stamp, "/openni_rgb_optical_frame", "mono8",
-                                      data["masks"][t].astype(np.uint8) * 255))
+      pubs["mask"].publish(
+        make_image(
+          stamp, "/openni_rgb_optical_frame", "mono8", data["masks"][t].astype(np.uint8) * 255
+        )
+      )
     if args.depth:
-      pubs["depth"].publish(make_image(stamp, "/openni_depth_optical_frame", "32FC1", data["depth"][t]))
+      pubs["depth"].publish(
+        make_image(stamp, "/openni_depth_optical_frame", "32FC1", data["depth"][t])
+      )
     pixels = rgb[t] if args.encoding == "rgb8" else np.zeros(rgb[t].shape[:2] + (2,), np.uint8)
     sent.append(time.perf_counter())
     pubs["color"].publish(make_image(stamp, "/openni_rgb_optical_frame", args.encoding, pixels))

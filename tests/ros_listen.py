@@ -21,8 +21,16 @@ def main():
   args = parser.parse_args(rospy.myargv()[1:])
   rospy.init_node("dgan_test_listener", disable_signals=True)
   stamps = {t: [] for t in args.topics}
-  subs = [rospy.Subscriber(t, Image, lambda m, t=t: stamps[t].append(m.header.stamp.to_nsec()),
-                           queue_size=1000, buff_size=2**26) for t in args.topics]
+  subs = [
+    rospy.Subscriber(
+      t,
+      Image,
+      lambda m, t=t: stamps[t].append(m.header.stamp.to_nsec()),
+      queue_size=1000,
+      buff_size=2**26,
+    )
+    for t in args.topics
+  ]
   print("listening", flush=True)
   deadline = time.monotonic() + args.timeout
   while time.monotonic() < deadline and any(len(s) < args.count for s in stamps.values()):

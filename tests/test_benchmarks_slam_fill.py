@@ -15,8 +15,9 @@ def bench():
 
 def scene(shift=0):
   rng = np.random.default_rng(0)
-  base = cv2.resize(rng.integers(0, 256, (24, 32, 3), dtype=np.uint8), (256, 192),
-                    interpolation=cv2.INTER_NEAREST)  # blocks: many sharp corners
+  base = cv2.resize(
+    rng.integers(0, 256, (24, 32, 3), dtype=np.uint8), (256, 192), interpolation=cv2.INTER_NEAREST
+  )  # blocks: many sharp corners
   return np.roll(base, shift, axis=1)[None]
 
 

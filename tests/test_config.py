@@ -41,7 +41,9 @@ def test_bad_values_are_errors():
 
 
 def test_split_config_args():
-  cfg, rest = split_config_args(["info", "--config", "a.py", "--config.x", "1", "--config.y=2", "--json"])
+  cfg, rest = split_config_args(
+    ["info", "--config", "a.py", "--config.x", "1", "--config.y=2", "--json"]
+  )
   assert cfg == ["--config=a.py", "--config.x=1", "--config.y=2"] and rest == ["info", "--json"]
   with pytest.raises(ConfigError):
     load_config(["--config.model.blocks=2"])
@@ -49,8 +51,12 @@ def test_split_config_args():
 
 def test_dgan_info_matches_the_release_parameter_counts():
   # 16,556,163 and 17,832,256: the counts of the public STTN netG / netD (FACTS §2).
-  out = subprocess.run([sys.executable, "-m", "dgan_jax.cli", "info", "--config", "configs/sttn.py",
-                        "--json"], capture_output=True, text=True, check=True)
+  out = subprocess.run(
+    [sys.executable, "-m", "dgan_jax.cli", "info", "--config", "configs/sttn.py", "--json"],
+    capture_output=True,
+    text=True,
+    check=True,
+  )
   info = json.loads(out.stdout)
   assert info["generator_params"] == 16556163
   assert info["discriminator_params"] == 17832256
@@ -58,6 +64,17 @@ def test_dgan_info_matches_the_release_parameter_counts():
 
 
 def test_dgan_info_reports_bad_override():
-  out = subprocess.run([sys.executable, "-m", "dgan_jax.cli", "info", "--config", "configs/tiny.py",
-                        "--config.model.blokcs=2"], capture_output=True, text=True)
+  out = subprocess.run(
+    [
+      sys.executable,
+      "-m",
+      "dgan_jax.cli",
+      "info",
+      "--config",
+      "configs/tiny.py",
+      "--config.model.blokcs=2",
+    ],
+    capture_output=True,
+    text=True,
+  )
   assert out.returncode == 2 and "blokcs" in out.stderr

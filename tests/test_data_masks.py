@@ -30,10 +30,13 @@ def _reference_first_step(rng, count, max_speed):
   return np.hypot(np.round(speed * np.cos(angle)), np.round(speed * np.sin(angle)))
 
 
-@pytest.mark.parametrize("recipe", [
+@pytest.mark.parametrize(
+  "recipe",
+  [
     masks_lib.RandomMaskRecipe(),
     masks_lib.RandomMaskRecipe(still_prob=0.2, size=(0.2, 0.6), max_speed=6.0),
-])
+  ],
+)
 def test_random_masks_follow_the_recipe(recipe):
   videos = _draws(recipe, 700, seed=3)
   still = np.array([all((v[t] == v[0]).all() for t in range(T)) for v in videos])
@@ -103,8 +106,10 @@ def test_recipe_from_config():
   c.data.mask_accel = (1.0, 0.1)
   r = masks_lib.RandomMaskRecipe.from_config(c.data)
   assert (r.still_prob, r.size, r.max_speed, r.accel) == (0.25, (0.1, 0.5), 5.0, (1.0, 0.1))
-  assert masks_lib.RandomMaskRecipe.from_config(config_from_file("configs/tiny.py").data) == \
-      masks_lib.RandomMaskRecipe()
+  assert (
+    masks_lib.RandomMaskRecipe.from_config(config_from_file("configs/tiny.py").data)
+    == masks_lib.RandomMaskRecipe()
+  )
 
 
 def test_random_shape_fills_its_box():
@@ -116,10 +121,13 @@ def test_random_shape_fills_its_box():
 
 
 @settings(max_examples=40, deadline=None)
-@given(hnp.arrays(bool, st.tuples(st.integers(1, 3), st.integers(1, 20), st.integers(1, 20))),
-       st.integers(0, 4))
+@given(
+  hnp.arrays(bool, st.tuples(st.integers(1, 3), st.integers(1, 20), st.integers(1, 20))),
+  st.integers(0, 4),
+)
 def test_dilate_matches_scipy(masks, iterations):
   cross = ndimage.generate_binary_structure(2, 1)
-  expected = np.stack([ndimage.binary_dilation(m, cross, iterations=iterations) if iterations
-                       else m for m in masks])
+  expected = np.stack(
+    [ndimage.binary_dilation(m, cross, iterations=iterations) if iterations else m for m in masks]
+  )
   np.testing.assert_array_equal(masks_lib.dilate(masks, iterations), expected)

@@ -105,8 +105,9 @@ def test_batches_follow_the_contract(synth_root):
 def test_object_masks_are_the_annotations(synth_root):
   index, ann = _clean_index(synth_root)
   for dilate in (0, 2):
-    it = pipeline.train_iterator(_config(mask_source="objects", dilate=dilate), root=synth_root,
-                                 seed=1)
+    it = pipeline.train_iterator(
+      _config(mask_source="objects", dilate=dilate), root=synth_root, seed=1
+    )
     for _ in range(2):
       batch = next(it)
       for clip, masks in zip(_identify(batch, index), batch["masks"][..., 0]):
@@ -114,23 +115,27 @@ def test_object_masks_are_the_annotations(synth_root):
         for t, mask in zip(frames, masks):
           expected = ann[video, t] > 0
           if dilate:
-            expected = ndimage.binary_dilation(expected, ndimage.generate_binary_structure(2, 1),
-                                               iterations=dilate)
-          np.testing.assert_array_equal(mask.astype(bool),
-                                        expected[:, ::-1] if flipped else expected)
+            expected = ndimage.binary_dilation(
+              expected, ndimage.generate_binary_structure(2, 1), iterations=dilate
+            )
+          np.testing.assert_array_equal(
+            mask.astype(bool), expected[:, ::-1] if flipped else expected
+          )
     it.close()
 
 
 def test_mix_uses_object_masks_at_the_configured_rate(synth_root):
   index, ann = _clean_index(synth_root)
-  it = pipeline.train_iterator(_config(mask_source="mix", mask_mix=0.3, flip=False),
-                               root=synth_root, seed=2)
+  it = pipeline.train_iterator(
+    _config(mask_source="mix", mask_mix=0.3, flip=False), root=synth_root, seed=2
+  )
   objects = []
   for _ in range(15):
     batch = next(it)
     for (video, frames, _), masks in zip(_identify(batch, index), batch["masks"][..., 0]):
-      objects.append(all((m.astype(bool) == (ann[video, t] > 0)).all()
-                         for t, m in zip(frames, masks)))
+      objects.append(
+        all((m.astype(bool) == (ann[video, t] > 0)).all() for t, m in zip(frames, masks))
+      )
   assert stats.binomtest(int(np.sum(objects)), len(objects), 0.3).pvalue > 1e-3
   it.close()
 
@@ -163,8 +168,10 @@ def test_restored_state_gives_the_same_batches(synth_root):
     np.testing.assert_array_equal(got["frames"], want["frames"])
     np.testing.assert_array_equal(got["masks"], want["masks"])
   restored.close()
-  with pipeline.train_iterator(config, root=synth_root, seed=5) as other, \
-       pipeline.train_iterator(config, root=synth_root, seed=4) as again:
+  with (
+    pipeline.train_iterator(config, root=synth_root, seed=5) as other,
+    pipeline.train_iterator(config, root=synth_root, seed=4) as again,
+  ):
     assert not np.array_equal(next(other)["frames"], next(again)["frames"])
   # A position saved for another seed (or dataset, shard, workers) is refused, not misread.
   with pipeline.train_iterator(config, root=synth_root, seed=5) as other:
@@ -203,8 +210,9 @@ def test_processes_read_disjoint_shards_that_cover_the_data(colour_root):
   config = _config()  # global batch 4 -> 2 per process
   shards = []
   for process in range(2):
-    it = pipeline.train_iterator(config, root=colour_root, seed=0, process_index=process,
-                                 process_count=2)
+    it = pipeline.train_iterator(
+      config, root=colour_root, seed=0, process_index=process, process_count=2
+    )
     seen = _videos_seen(it, 2)  # 4 clips: one epoch of a 4-video shard
     assert len(set(seen)) == 4  # each of its videos once per epoch
     shards.append(set(seen))

@@ -16,21 +16,26 @@ from dgan_jax.data.errors import DataError
 
 W, H = 40, 32
 # Objects of the fixture: id -> (category, box (top, bottom, left, right) at frame 0).
-OBJECTS = {1: ("person", (2, 14, 3, 15)), 2: ("dog", (16, 30, 20, 38)),
-           3: ("person", (4, 10, 24, 34))}
+OBJECTS = {
+  1: ("person", (2, 14, 3, 15)),
+  2: ("dog", (16, 30, 20, 38)),
+  3: ("person", (4, 10, 24, 34)),
+}
 
 
 def _frame(index):
   """A smooth, index-dependent RGB frame (JPEG keeps it close)."""
   yy, xx = np.mgrid[0:H, 0:W]
-  return np.stack([(xx * 5 + index * 40) % 256, (yy * 6 + index * 25) % 256,
-                   np.full_like(xx, 60 + index * 30)], -1).astype(np.uint8)
+  return np.stack(
+    [(xx * 5 + index * 40) % 256, (yy * 6 + index * 25) % 256, np.full_like(xx, 60 + index * 30)],
+    -1,
+  ).astype(np.uint8)
 
 
 def _ids(index):
   ids = np.zeros((H, W), np.uint8)
   for obj, (_, (top, bottom, left, right)) in OBJECTS.items():
-    ids[top:bottom, left + index:right + index] = obj  # objects move one pixel per frame
+    ids[top:bottom, left + index : right + index] = obj  # objects move one pixel per frame
   return ids
 
 
@@ -51,10 +56,14 @@ def _write_video_folders(frames_dir, labels_dir, count):
 def make_youtube_vos(root, split="train", counts=(("vid_a", 4), ("vid_b", 3))):
   meta = {"videos": {}}
   for name, count in counts:
-    _write_video_folders(os.path.join(root, split, "JPEGImages", name),
-                         os.path.join(root, split, "Annotations", name), count)
-    meta["videos"][name] = {"objects": {str(k): {"category": c, "frames": []}
-                                        for k, (c, _) in OBJECTS.items()}}
+    _write_video_folders(
+      os.path.join(root, split, "JPEGImages", name),
+      os.path.join(root, split, "Annotations", name),
+      count,
+    )
+    meta["videos"][name] = {
+      "objects": {str(k): {"category": c, "frames": []} for k, (c, _) in OBJECTS.items()}
+    }
   with open(os.path.join(root, split, "meta.json"), "w") as f:
     json.dump(meta, f)
   return root
@@ -63,8 +72,11 @@ def make_youtube_vos(root, split="train", counts=(("vid_a", 4), ("vid_b", 3))):
 def make_davis(root, counts=(("bear", 3), ("car", 4))):
   os.makedirs(os.path.join(root, "ImageSets", "2017"))
   for name, count in counts:
-    _write_video_folders(os.path.join(root, "JPEGImages", "480p", name),
-                         os.path.join(root, "Annotations", "480p", name), count)
+    _write_video_folders(
+      os.path.join(root, "JPEGImages", "480p", name),
+      os.path.join(root, "Annotations", "480p", name),
+      count,
+    )
   with open(os.path.join(root, "ImageSets", "2017", "train.txt"), "w") as f:
     f.write(counts[0][0] + "\n")
   with open(os.path.join(root, "ImageSets", "2017", "val.txt"), "w") as f:
@@ -165,8 +177,11 @@ def test_video_file_random_access(tmp_path):
 
 
 @settings(max_examples=25, deadline=None)
-@given(hnp.arrays(np.uint8, st.tuples(st.integers(1, 12), st.integers(1, 12)),
-                  elements=st.integers(0, 255)))
+@given(
+  hnp.arrays(
+    np.uint8, st.tuples(st.integers(1, 12), st.integers(1, 12)), elements=st.integers(0, 255)
+  )
+)
 def test_palette_ids_round_trip(tmp_path_factory, ids):
   path = str(tmp_path_factory.mktemp("ids") / "ids.png")
   _save_palette(path, ids)
@@ -174,6 +189,7 @@ def test_palette_ids_round_trip(tmp_path_factory, ids):
 
 
 # --- bad input -------------------------------------------------------------------------------
+
 
 def _jpeg(path, image=None):
   Image.fromarray(_frame(0) if image is None else image).save(path, quality=90)

@@ -68,8 +68,14 @@ def clip_frames(split_dir, clip):
 
 def test_clips_split_at_the_cuts_in_chunks_and_lossless(video_dir, tmp_path):
   out = tmp_path / "data"
-  infos = real_video.write_dataset(str(out), source=str(video_dir), size=(48, 48), max_frames=10,
-                                   splits={"train": ("cut.avi",)}, progress=False)
+  infos = real_video.write_dataset(
+    str(out),
+    source=str(video_dir),
+    size=(48, 48),
+    max_frames=10,
+    splits={"train": ("cut.avi",)},
+    progress=False,
+  )
   info = infos["train"]
   assert info["videos"]["cut.avi"] == {"frames": 30, "cuts": [12, 15]}
   ranges = sorted((c["start"], c["stop"]) for c in info["clips"].values())
@@ -88,14 +94,20 @@ def test_clips_split_at_the_cuts_in_chunks_and_lossless(video_dir, tmp_path):
   for clip, c in info["clips"].items():
     frames = clip_frames(split, clip)
     assert frames.shape == (c["stop"] - c["start"], 48, 48, 3)
-    np.testing.assert_array_equal(frames, reference[c["start"]:c["stop"]])
+    np.testing.assert_array_equal(frames, reference[c["start"] : c["stop"]])
 
 
 def test_area_resize_after_the_centre_crop(video_dir, tmp_path):
-  infos = real_video.write_dataset(str(tmp_path / "data"), source=str(video_dir), size=(24, 24),
-                                   max_frames=30, splits={"valid": ("cut.avi",)}, progress=False)
+  infos = real_video.write_dataset(
+    str(tmp_path / "data"),
+    source=str(video_dir),
+    size=(24, 24),
+    max_frames=30,
+    splits={"valid": ("cut.avi",)},
+    progress=False,
+  )
   clip, c = sorted(infos["valid"]["clips"].items())[0]
-  crop = decoded(str(video_dir / "cut.avi"))[c["start"]:c["stop"], :, 8:56].astype(np.float64)
+  crop = decoded(str(video_dir / "cut.avi"))[c["start"] : c["stop"], :, 8:56].astype(np.float64)
   means = crop.reshape(len(crop), 24, 2, 24, 2, 3).mean(axis=(2, 4))  # 2x2 area average
   frames = clip_frames(tmp_path / "data" / "valid", clip)
   assert frames.shape[1:] == (24, 24, 3)
@@ -104,8 +116,13 @@ def test_area_resize_after_the_centre_crop(video_dir, tmp_path):
 
 def test_rerun_reuses_and_foreign_folder_is_refused(video_dir, tmp_path):
   out = tmp_path / "data"
-  args = dict(source=str(video_dir), size=(32, 32), max_frames=10, splits={"train": ("cut.avi",)},
-              progress=False)
+  args = dict(
+    source=str(video_dir),
+    size=(32, 32),
+    max_frames=10,
+    splits={"train": ("cut.avi",)},
+    progress=False,
+  )
   real_video.write_dataset(str(out), **args)
   first = out / "train" / "JPEGImages" / "cut_000" / "00000.png"
   stamp = os.stat(first).st_mtime_ns
@@ -122,8 +139,22 @@ def test_cli_writes_the_fixed_splits(video_dir, tmp_path, capsys):
   for name in ("Megamind.avi", "vtest.avi", "tree.avi"):
     shutil.copy(video_dir / "cut.avi", video_dir / name)
   out = tmp_path / "data"
-  assert cli.main(["real-data", "--out", str(out), "--source", str(video_dir), "--size", "32x32",
-                   "--max-frames", "10"]) == 0
+  assert (
+    cli.main(
+      [
+        "real-data",
+        "--out",
+        str(out),
+        "--source",
+        str(video_dir),
+        "--size",
+        "32x32",
+        "--max-frames",
+        "10",
+      ]
+    )
+    == 0
+  )
   printed = capsys.readouterr().out
   assert "train: 4 clips" in printed and "valid: 8 clips" in printed
   train = sorted(os.listdir(out / "train" / "JPEGImages"))
@@ -151,8 +182,8 @@ def test_only_the_avi_files_are_extracted_from_the_deb(tmp_path, monkeypatch):
   (data / "lena.jpg").write_bytes(b"an image")
   (root / "DEBIAN").mkdir()
   (root / "DEBIAN" / "control").write_text(
-      "Package: opencv-doc\nVersion: 1.0\nArchitecture: all\nMaintainer: t <t@t>\n"
-      "Description: test\n")
+    "Package: opencv-doc\nVersion: 1.0\nArchitecture: all\nMaintainer: t <t@t>\nDescription: test\n"
+  )
   deb = tmp_path / "opencv-doc_1.0_all.deb"
   subprocess.run(["dpkg-deb", "--build", str(root), str(deb)], check=True, capture_output=True)
   dest = tmp_path / "out"
@@ -165,8 +196,9 @@ def test_only_the_avi_files_are_extracted_from_the_deb(tmp_path, monkeypatch):
   # An empty cache downloads the package (here: hands over the one built above) and extracts it.
   monkeypatch.setenv("DGAN_JAX_CACHE", str(tmp_path / "empty"))
   downloads = []
-  monkeypatch.setattr(real_video, "download_deb",
-                      lambda folder: downloads.append(folder) or str(deb))
+  monkeypatch.setattr(
+    real_video, "download_deb", lambda folder: downloads.append(folder) or str(deb)
+  )
   found = real_video.obtain_videos(None, ["vtest.avi"])
   assert downloads == [str(tmp_path / "empty" / "opencv-doc")]
   assert found == {"vtest.avi": str(tmp_path / "empty" / "opencv-doc" / "videos" / "vtest.avi")}

@@ -14,8 +14,13 @@ from dgan_jax.data import sampling
 @st.composite
 def _windows(draw):
   length = draw(st.integers(1, 80))
-  return (length, draw(st.integers(0, length - 1)), draw(st.integers(1, 12)),
-          draw(st.integers(0, 12)), draw(st.integers(0, 2 ** 32 - 1)))
+  return (
+    length,
+    draw(st.integers(0, length - 1)),
+    draw(st.integers(1, 12)),
+    draw(st.integers(0, 12)),
+    draw(st.integers(0, 2**32 - 1)),
+  )
 
 
 @settings(max_examples=300, deadline=None)

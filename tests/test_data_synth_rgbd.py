@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dgan_jax.data import synth_rgbd
-from dgan_jax.data import tum
+from dgan_jax.data import synth_rgbd, tum
 
 
 @pytest.fixture(scope="module")
@@ -94,6 +93,7 @@ def test_bad_arguments():
 def test_smaller_size_scales_the_intrinsics(tmp_path):
   """At 160x120 the depth still backprojects onto the walls with camera.json's intrinsics."""
   import json
+
   out = str(tmp_path / "small")
   synth_rgbd.write_sequence(out, frames=2, seed=0, size=(160, 120))
   with open(os.path.join(out, "camera.json")) as f:
@@ -107,15 +107,18 @@ def test_smaller_size_scales_the_intrinsics(tmp_path):
   rotation = Rotation.from_quat(row[4:8]).as_matrix()
   for v, u in ((10, 10), (60, 80), (110, 150), (30, 120)):
     z = depth[v, u]
-    world = rotation @ np.array([(u - k["cx"]) / k["fx"] * z, (v - k["cy"]) / k["fy"] * z, z]) + row[1:4]
+    world = (
+      rotation @ np.array([(u - k["cx"]) / k["fx"] * z, (v - k["cy"]) / k["fy"] * z, z]) + row[1:4]
+    )
     assert min(abs(n @ world - offset) for n, offset in walls) < 2e-3
 
 
 @pytest.fixture(scope="module")
 def crowd_sequence(tmp_path_factory):
   out = str(tmp_path_factory.mktemp("crowd") / "seq")
-  synth_rgbd.write_sequence(out, frames=96, seed=2, size=(320, 240), scenario="crowd",
-                            max_coverage=0.7)
+  synth_rgbd.write_sequence(
+    out, frames=96, seed=2, size=(320, 240), scenario="crowd", max_coverage=0.7
+  )
   return tum.read_sequence(out)
 
 
@@ -123,8 +126,11 @@ def test_crowd_covers_most_of_the_view_and_its_features(crowd_sequence):
   """After the walk-in the people hide more than half of the frame and more than half of the ORB
   keypoints the occluder-free view has (the feature-rich part), in every frame of the stretch."""
   import cv2
+
   orb = cv2.ORB_create(nfeatures=1000)
-  stretch_start = int(np.ceil((synth_rgbd.CROWD_ENTRY_S + synth_rgbd.CROWD_WALK_S) * synth_rgbd.FPS))
+  stretch_start = int(
+    np.ceil((synth_rgbd.CROWD_ENTRY_S + synth_rgbd.CROWD_WALK_S) * synth_rgbd.FPS)
+  )
   covered, features = [], []
   for i, frame in enumerate(crowd_sequence.frames):
     mask = tum.load_mask(frame.mask)
@@ -135,8 +141,10 @@ def test_crowd_covers_most_of_the_view_and_its_features(crowd_sequence):
     gray = cv2.cvtColor(tum.load_rgb(frame.rgb_clean), cv2.COLOR_RGB2GRAY)
     points = np.array([kp.pt for kp in orb.detect(gray, None)])
     assert len(points) > 100
-    inside = mask[np.round(points[:, 1]).astype(int).clip(0, 239),
-                  np.round(points[:, 0]).astype(int).clip(0, 319)]
+    inside = mask[
+      np.round(points[:, 1]).astype(int).clip(0, 239),
+      np.round(points[:, 0]).astype(int).clip(0, 319),
+    ]
     covered.append(mask.mean())
     features.append(inside.mean())
   assert len(covered) == 96 - stretch_start > 20

@@ -13,7 +13,9 @@ from dgan_jax.data import tum
 
 def associate_reference(first, second, max_difference):
   """TUM's associate.py, literally: all pairs within the limit, greedily by difference."""
-  potential = sorted((abs(a - b), a, b) for a in first for b in second if abs(a - b) < max_difference)
+  potential = sorted(
+    (abs(a - b), a, b) for a in first for b in second if abs(a - b) < max_difference
+  )
   first, second, matches = list(first), list(second), []
   for _, a, b in potential:
     if a in first and b in second:
@@ -24,8 +26,10 @@ def associate_reference(first, second, max_difference):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.lists(st.floats(0, 2), min_size=1, max_size=25, unique=True),
-       st.lists(st.floats(0, 2), min_size=1, max_size=25, unique=True))
+@given(
+  st.lists(st.floats(0, 2), min_size=1, max_size=25, unique=True),
+  st.lists(st.floats(0, 2), min_size=1, max_size=25, unique=True),
+)
 def test_associate_matches_tum_script(first, second):
   pairs = tum.associate(first, second, 0.02)
   got = sorted((first[i], second[j]) for i, j in pairs)
@@ -51,7 +55,9 @@ def make_sequence(root, rgb_stamps, depth_stamps, depth_value=7500, depth_dtype=
   with open(os.path.join(root, "depth.txt"), "w") as f:
     f.write("# depth maps\n")
     for t in depth_stamps:
-      _write_image(os.path.join(root, "depth", f"{t:.6f}.png"), np.full((6, 8), depth_value, depth_dtype))
+      _write_image(
+        os.path.join(root, "depth", f"{t:.6f}.png"), np.full((6, 8), depth_value, depth_dtype)
+      )
       f.write(f"{t:.6f} depth/{t:.6f}.png\n")
   with open(os.path.join(root, "groundtruth.txt"), "w") as f:
     f.write("# timestamp tx ty tz qx qy qz qw\n")

@@ -5,9 +5,9 @@ import os
 
 import cv2
 import numpy as np
+from removal_helpers import prior_config, zero_correction_generator
 
 from dgan_jax import cli, demo
-from removal_helpers import prior_config, zero_correction_generator
 
 
 def test_demo_writes_video_side_by_side_and_scores(tmp_path):
@@ -17,7 +17,10 @@ def test_demo_writes_video_side_by_side_and_scores(tmp_path):
   assert set(results["methods"]) == {"telea", "propagate", "dgan", demo.AUTO_ROW}
   assert 0 <= results["automatic_masks"]["iou"] <= 1
   # An untrained residual model returns its prior: dgan equals propagate exactly.
-  assert results["methods"]["dgan"]["hole_l1_percent"] == results["methods"]["propagate"]["hole_l1_percent"]
+  assert (
+    results["methods"]["dgan"]["hole_l1_percent"]
+    == results["methods"]["propagate"]["hole_l1_percent"]
+  )
   assert json.loads((tmp_path / "demo_results.json").read_text()) == json.loads(json.dumps(results))
   image = cv2.imread(str(tmp_path / "side_by_side.png"))
   assert image.shape == (18 + demo.ROWS * 48, 6 * 64, 3)  # input, mask, 4 methods
@@ -31,12 +34,26 @@ def test_demo_scores_are_hole_l1_and_psnr_against_the_clean_background():
   scores = demo.hole_scores(frames, clean, masks)  # the walkers themselves, unremoved
   diff = frames[masks].astype(float) - clean[masks]
   assert np.isclose(scores["hole_l1_percent"], np.abs(diff).mean() / 255 * 100)
-  assert np.isclose(scores["hole_psnr_db"], 10 * np.log10(255 ** 2 / (diff ** 2).mean()))
+  assert np.isclose(scores["hole_psnr_db"], 10 * np.log10(255**2 / (diff**2).mean()))
 
 
 def test_demo_without_the_model_file_still_runs_the_baselines(tmp_path, capsys):
-  assert cli.main(["demo", "--out", str(tmp_path / "out"), "--frames", "5", "--size", "64x48",
-                    "--model", str(tmp_path / "absent.safetensors")]) == 0
+  assert (
+    cli.main(
+      [
+        "demo",
+        "--out",
+        str(tmp_path / "out"),
+        "--frames",
+        "5",
+        "--size",
+        "64x48",
+        "--model",
+        str(tmp_path / "absent.safetensors"),
+      ]
+    )
+    == 0
+  )
   printed = capsys.readouterr().out
   assert "dgan skipped" in printed and "absent.safetensors" in printed and "propagate" in printed
   assert sorted(os.listdir(tmp_path / "out")) == ["demo_results.json", "side_by_side.png"]
@@ -46,11 +63,28 @@ def test_make_demo_output_is_only_the_demos_own(tmp_path):
   """`make demo` as a new user runs it: no library warnings (absl, Orbax, torch) on the screen."""
   import subprocess
   import sys
+
   root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
   env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-  result = subprocess.run([sys.executable, "-m", "dgan_jax.cli", "demo", "--out",
-                           str(tmp_path / "out"), "--frames", "6", "--size", "64x64"],
-                          capture_output=True, text=True, cwd=root, env=env, timeout=600)
+  result = subprocess.run(
+    [
+      sys.executable,
+      "-m",
+      "dgan_jax.cli",
+      "demo",
+      "--out",
+      str(tmp_path / "out"),
+      "--frames",
+      "6",
+      "--size",
+      "64x64",
+    ],
+    capture_output=True,
+    text=True,
+    cwd=root,
+    env=env,
+    timeout=600,
+  )
   assert result.returncode == 0, result.stderr
   for noise in ("WARNING", "Warning", "read only", "read-only", "torchvision", "absl"):
     assert noise not in result.stdout + result.stderr, (result.stdout + result.stderr)[-2000:]

@@ -11,18 +11,20 @@ import pytest
 from PIL import Image
 
 from dgan_jax import cli
+from dgan_jax.checkpoints import CheckpointError, save_model_checkpoint
 from dgan_jax.config import config_from_file
 from dgan_jax.eval import inpainting
 from dgan_jax.models import discriminator_from_config, generator_from_config
-from dgan_jax.checkpoints import CheckpointError, save_model_checkpoint
 
 
 def make_checkpoint(path):
   config = config_from_file("configs/tiny.py")
   x = np.zeros((1, 2, 64, 64, 3), np.float32)
   k = np.zeros((1, 2, 64, 64, 1), np.float32)
-  variables = {"generator": generator_from_config(config.model).init(jax.random.key(0), x, k),
-               "discriminator": discriminator_from_config(config.model).init(jax.random.key(1), x)}
+  variables = {
+    "generator": generator_from_config(config.model).init(jax.random.key(0), x, k),
+    "discriminator": discriminator_from_config(config.model).init(jax.random.key(1), x),
+  }
   save_model_checkpoint(path, variables, config)
   return path
 
@@ -46,9 +48,11 @@ def test_eval_end_to_end(tmp_path, monkeypatch):
   """One test (the model run dominates; a shared fixture would run once per xdist worker)."""
   from dgan_jax.data import synthetic
   from dgan_jax.eval import protocol
+
   ckpt = make_checkpoint(str(tmp_path / "ckpt"))
-  synthetic.write_dataset(str(tmp_path / "data"), videos=2, frames=6, size=(64, 64), seed=0,
-                          split="valid")
+  synthetic.write_dataset(
+    str(tmp_path / "data"), videos=2, frames=6, size=(64, 64), seed=0, split="valid"
+  )
   out = str(tmp_path / "out")
   calls = []
   real_complete = protocol.complete
@@ -102,8 +106,10 @@ def test_eval_end_to_end(tmp_path, monkeypatch):
 
 def test_random_mask_protocol_without_clean_images(tmp_path):
   from dgan_jax.data import synthetic
+
   synthetic.write_dataset(str(tmp_path), videos=1, frames=4, size=(32, 32), seed=1, split="valid")
   import shutil
+
   shutil.rmtree(tmp_path / "valid" / "CleanImages")
   a = inpainting.load_sequences(str(tmp_path), seed=3)
   b = inpainting.load_sequences(str(tmp_path), seed=3)
@@ -120,8 +126,8 @@ def test_bad_data_folder_is_named(tmp_path):
 
 
 def test_tum_sequence_with_clean_frames(tmp_path):
-  from dgan_jax.data import synth_rgbd
-  from dgan_jax.data import tum
+  from dgan_jax.data import synth_rgbd, tum
+
   synth_rgbd.write_sequence(str(tmp_path / "seq"), frames=2, seed=0)
   (seq,) = inpainting.load_sequences(str(tmp_path / "seq"))
   assert seq.protocol == "objects" and seq.frames.shape == (2, 480, 640, 3)
@@ -134,11 +140,16 @@ def test_tum_sequence_with_clean_frames(tmp_path):
 
 def test_dgan_without_checkpoint_names_the_missing_default_model(tmp_path, monkeypatch):
   from dgan_jax.removal import default_model
+
   missing = str(tmp_path / "gone.safetensors")  # as if the package lost its model file
   monkeypatch.setattr(default_model, "ASSET", missing)
   monkeypatch.setattr(default_model.load_default_model, "__defaults__", (missing,))
-  assert cli.main(["eval", "--data", str(tmp_path), "--out", str(tmp_path / "o"),
-                          "--methods", "telea,dgan"]) == 2
+  assert (
+    cli.main(
+      ["eval", "--data", str(tmp_path), "--out", str(tmp_path / "o"), "--methods", "telea,dgan"]
+    )
+    == 2
+  )
   with pytest.raises(ValueError, match="gone.safetensors: the shipped model is missing"):
     inpainting.run(str(tmp_path), str(tmp_path / "o"), ["telea", "dgan"])
 
@@ -159,8 +170,9 @@ def test_method_rows_and_model_labels():
 
 
 def write_avi(path, frames):
-  writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10,
-                           (frames.shape[2], frames.shape[1]))
+  writer = cv2.VideoWriter(
+    str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (frames.shape[2], frames.shape[1])
+  )
   for frame in frames:
     writer.write(frame[..., ::-1])
   writer.release()
@@ -188,11 +200,17 @@ def test_video_file_and_folder_of_videos_use_random_masks(tmp_path):
 def test_propagate_runs_in_eval_py(tmp_path):
   pytest.importorskip("dgan_jax.removal.propagation")
   from dgan_jax.data import synthetic
-  synthetic.write_dataset(str(tmp_path / "data"), videos=1, frames=6, size=(48, 48), seed=2,
-                          split="valid", progress=False)
+
+  synthetic.write_dataset(
+    str(tmp_path / "data"), videos=1, frames=6, size=(48, 48), seed=2, split="valid", progress=False
+  )
   out = tmp_path / "out"
-  assert cli.main(["eval", "--data", str(tmp_path / "data"), "--out", str(out),
-                          "--methods", "telea,propagate"]) == 0
+  assert (
+    cli.main(
+      ["eval", "--data", str(tmp_path / "data"), "--out", str(out), "--methods", "telea,propagate"]
+    )
+    == 0
+  )
   with open(out / "summary.csv") as f:
     summary = {r["method"]: r for r in csv.DictReader(f)}
   assert list(summary) == ["telea", "propagate"]
@@ -210,19 +228,31 @@ def write_metrics(workdir, records):
 
 def test_learning_curves_from_metrics_jsonl(tmp_path):
   from dgan_jax.eval import curves, figures
+
   sweep = tmp_path / "sweep"
-  write_metrics(sweep / "00_prior", [{"step": 0, "eval/hole_l1": 0.3}, {"step": 10, "g_loss": 1.0},
-                                     {"step": 20, "eval/hole_l1": 0.2}])
-  write_metrics(sweep / "01_none", [{"step": 0, "eval/hole_l1": 0.3},
-                                    {"step": 20, "eval/hole_l1": 0.25}])
+  write_metrics(
+    sweep / "00_prior",
+    [
+      {"step": 0, "eval/hole_l1": 0.3},
+      {"step": 10, "g_loss": 1.0},
+      {"step": 20, "eval/hole_l1": 0.2},
+    ],
+  )
+  write_metrics(
+    sweep / "01_none", [{"step": 0, "eval/hole_l1": 0.3}, {"step": 20, "eval/hole_l1": 0.25}]
+  )
   (sweep / "summary.md").write_text("not a run")
   png = str(tmp_path / "plots" / "curves.png")
-  assert figures.learning_curves({"prior": str(sweep / "00_prior"), "none": str(sweep / "01_none")},
-                                 png) == png
+  assert (
+    figures.learning_curves({"prior": str(sweep / "00_prior"), "none": str(sweep / "01_none")}, png)
+    == png
+  )
   image = cv2.imread(png)
   assert image is not None and image.shape[0] > 100 and image.std() > 0
-  assert curves.collect_workdirs([str(sweep)]) == {"00_prior": str(sweep / "00_prior"),
-                                                   "01_none": str(sweep / "01_none")}
+  assert curves.collect_workdirs([str(sweep)]) == {
+    "00_prior": str(sweep / "00_prior"),
+    "01_none": str(sweep / "01_none"),
+  }
   assert curves.collect_workdirs(["x=" + str(sweep / "01_none")]) == {"x": str(sweep / "01_none")}
   os.remove(png)
   assert cli.main(["curves", str(sweep), "--out", png, "--metric", "eval_hole_l1"]) == 0
@@ -237,7 +267,8 @@ def test_learning_curves_from_metrics_jsonl(tmp_path):
 def test_sequence_psnr_is_the_psnr_of_the_mean_squared_error():
   """A frame filled exactly (PSNR inf) must not make the sequence's PSNR inf."""
   from dgan_jax.eval.inpainting import _sequence_mean
+
   mse = [0.0, 4.0, 16.0]
-  psnrs = [float("inf") if m == 0 else 10 * np.log10(255.0 ** 2 / m) for m in mse]
-  np.testing.assert_allclose(_sequence_mean("psnr", psnrs), 10 * np.log10(255.0 ** 2 / np.mean(mse)))
+  psnrs = [float("inf") if m == 0 else 10 * np.log10(255.0**2 / m) for m in mse]
+  np.testing.assert_allclose(_sequence_mean("psnr", psnrs), 10 * np.log10(255.0**2 / np.mean(mse)))
   assert _sequence_mean("ssim", [0.5, 1.0]) == 0.75

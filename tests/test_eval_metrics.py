@@ -30,7 +30,7 @@ def test_masked_l1_empty_mask_is_nan():
 def test_psnr_hand_computed():
   gt = np.zeros((8, 8, 3), np.uint8)
   pred = np.full((8, 8, 3), 10, np.uint8)  # MSE = 100
-  assert metrics.psnr(pred, gt) == pytest.approx(10 * np.log10(255 ** 2 / 100))
+  assert metrics.psnr(pred, gt) == pytest.approx(10 * np.log10(255**2 / 100))
   assert metrics.psnr(gt, gt) == float("inf")
 
 
@@ -44,8 +44,8 @@ def numpy_ssim(a: np.ndarray, b: np.ndarray) -> float:
     x, y = a[..., ch].astype(np.float64), b[..., ch].astype(np.float64)
     f = lambda z: gaussian_filter(z, 1.5, truncate=3.5, mode="reflect")  # noqa: E731
     mx, my = f(x), f(y)
-    vx, vy, cxy = f(x * x) - mx ** 2, f(y * y) - my ** 2, f(x * y) - mx * my
-    s = ((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx ** 2 + my ** 2 + c1) * (vx + vy + c2))
+    vx, vy, cxy = f(x * x) - mx**2, f(y * y) - my**2, f(x * y) - mx * my
+    s = ((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx**2 + my**2 + c1) * (vx + vy + c2))
     values.append(s[pad:-pad, pad:-pad].mean())
   return float(np.mean(values))
 
@@ -65,11 +65,17 @@ def test_ssim_identical_is_one():
 
 
 @settings(max_examples=30, deadline=None)
-@given(h=st.integers(12, 40), w=st.integers(12, 40), r0=st.integers(0, 39), c0=st.integers(0, 39),
-       dh=st.integers(1, 6), dw=st.integers(1, 6))
+@given(
+  h=st.integers(12, 40),
+  w=st.integers(12, 40),
+  r0=st.integers(0, 39),
+  c0=st.integers(0, 39),
+  dh=st.integers(1, 6),
+  dw=st.integers(1, 6),
+)
 def test_mask_bbox_contains_mask_and_fits_ssim_window(h, w, r0, c0, dh, dw):
   mask = np.zeros((h, w), bool)
-  mask[r0 % h:r0 % h + dh, c0 % w:c0 % w + dw] = True
+  mask[r0 % h : r0 % h + dh, c0 % w : c0 % w + dw] = True
   rows, cols = metrics.mask_bbox(mask)
   assert mask[rows, cols].sum() == mask.sum()
   assert rows.stop - rows.start >= 11 and cols.stop - cols.start >= 11
@@ -77,20 +83,29 @@ def test_mask_bbox_contains_mask_and_fits_ssim_window(h, w, r0, c0, dh, dw):
 
 def _trajectory(n: int, fps: float):
   from evo.core.trajectory import PoseTrajectory3D
+
   t = np.arange(n) / fps
   xyz = np.stack([np.sin(t), 0.3 * np.cos(0.7 * t), 0.2 * t], axis=1)
   rot = Rotation.from_euler("xyz", np.stack([0.1 * np.sin(t), 0.5 * t, 0.05 * t], axis=1))
-  return t, xyz, rot, PoseTrajectory3D(positions_xyz=xyz, orientations_quat_wxyz=rot.as_quat()[:, [3, 0, 1, 2]],
-                                       timestamps=t + 100.0)
+  return (
+    t,
+    xyz,
+    rot,
+    PoseTrajectory3D(
+      positions_xyz=xyz, orientations_quat_wxyz=rot.as_quat()[:, [3, 0, 1, 2]], timestamps=t + 100.0
+    ),
+  )
 
 
 def _perturbed(t, xyz, rot, noise, rigid_rot, rigid_t):
   """Estimate = rigid motion applied to the poses whose translations carry `noise`."""
   from evo.core.trajectory import PoseTrajectory3D
+
   positions = rigid_rot.apply(xyz + noise) + rigid_t
   orientations = (rigid_rot * rot).as_quat()[:, [3, 0, 1, 2]]
-  return PoseTrajectory3D(positions_xyz=positions, orientations_quat_wxyz=orientations,
-                          timestamps=t + 100.0)
+  return PoseTrajectory3D(
+    positions_xyz=positions, orientations_quat_wxyz=orientations, timestamps=t + 100.0
+  )
 
 
 def test_ate_rpe_rigid_motion_only_is_zero():
@@ -109,9 +124,11 @@ def test_ate_rpe_known_noise(seed, sigma):
   n, fps = 300, 10.0
   t, xyz, rot, ref = _trajectory(n, fps)
   noise = rng.normal(0, sigma, (n, 3))
-  est = _perturbed(t, xyz, rot, noise, Rotation.from_euler("zyx", [1.0, 0.2, -0.4]), [3.0, 1.0, -1.0])
+  est = _perturbed(
+    t, xyz, rot, noise, Rotation.from_euler("zyx", [1.0, 0.2, -0.4]), [3.0, 1.0, -1.0]
+  )
   errors = metrics.trajectory_errors(ref, est, fps=fps)
-  noise_rmse = np.sqrt(np.mean(np.sum(noise ** 2, axis=1)))
+  noise_rmse = np.sqrt(np.mean(np.sum(noise**2, axis=1)))
   # The optimal alignment can only do better than undoing the known rigid motion, and fits 6
   # degrees of freedom to 3n noisy values, so the ATE lies just below the noise RMSE.
   assert errors["ate_rmse_m"] <= noise_rmse + 1e-9
@@ -126,8 +143,10 @@ def test_ate_rpe_known_noise(seed, sigma):
 def test_trajectory_errors_needs_matching_stamps():
   t, xyz, rot, ref = _trajectory(20, 10.0)
   from evo.core.trajectory import PoseTrajectory3D
-  far = PoseTrajectory3D(positions_xyz=xyz, orientations_quat_wxyz=rot.as_quat()[:, [3, 0, 1, 2]],
-                         timestamps=t + 500.0)
+
+  far = PoseTrajectory3D(
+    positions_xyz=xyz, orientations_quat_wxyz=rot.as_quat()[:, [3, 0, 1, 2]], timestamps=t + 500.0
+  )
   with pytest.raises(Exception):
     metrics.trajectory_errors(ref, far, fps=10.0)
 
@@ -136,12 +155,15 @@ def test_sim3_alignment_undoes_a_monocular_scale():
   """A similarity (scale 0.3, as a monocular map's) is undone by correct_scale, not by SE(3)."""
   t, xyz, rot, ref = _trajectory(120, 10.0)
   from evo.core.trajectory import PoseTrajectory3D
+
   rigid = Rotation.from_euler("zyx", [0.4, 0.1, -0.2])
-  est = PoseTrajectory3D(positions_xyz=0.3 * rigid.apply(xyz) + [1.0, 0.0, 2.0],
-                         orientations_quat_wxyz=(rigid * rot).as_quat()[:, [3, 0, 1, 2]],
-                         timestamps=t + 100.0)
+  est = PoseTrajectory3D(
+    positions_xyz=0.3 * rigid.apply(xyz) + [1.0, 0.0, 2.0],
+    orientations_quat_wxyz=(rigid * rot).as_quat()[:, [3, 0, 1, 2]],
+    timestamps=t + 100.0,
+  )
   assert metrics.trajectory_errors(ref, est, fps=10.0, correct_scale=True)["ate_rmse_m"] < 1e-6
   # Without scale the best rigid fit of a 0.3x copy leaves about 70% of the path's spread.
   centred = xyz - xyz.mean(axis=0)
-  spread = np.sqrt(np.mean(np.sum(centred ** 2, axis=1)))
+  spread = np.sqrt(np.mean(np.sum(centred**2, axis=1)))
   assert metrics.trajectory_errors(ref, est, fps=10.0)["ate_rmse_m"] > 0.5 * spread

@@ -16,8 +16,9 @@ CROSS = ndimage.generate_binary_structure(2, 1)
 
 
 def reference_dilation(masks, iterations):
-  return np.stack([ndimage.binary_dilation(m, CROSS, iterations=iterations) if iterations else m
-                   for m in masks])
+  return np.stack(
+    [ndimage.binary_dilation(m, CROSS, iterations=iterations) if iterations else m for m in masks]
+  )
 
 
 def small_sequence(seed=0):
@@ -25,7 +26,7 @@ def small_sequence(seed=0):
   frames = rng.integers(0, 256, (4, 32, 32, 3), dtype=np.uint8)
   masks = np.zeros((4, 32, 32), bool)
   for t in range(4):
-    masks[t, 10:16, 5 + 3 * t:12 + 3 * t] = True
+    masks[t, 10:16, 5 + 3 * t : 12 + 3 * t] = True
   return inpainting.EvalSequence("seq", frames, masks, frames.copy(), "random")
 
 
@@ -42,6 +43,7 @@ def test_every_method_gets_the_protocol_mask_and_is_measured_in_it(monkeypatch):
       out = frames.copy()
       out[masks] = 0  # fills exactly what it was given
       return out
+
     return fill
 
   for attr in ("telea", "navier_stokes", "temporal_median"):
@@ -87,8 +89,9 @@ def test_a_method_that_grows_the_mask_is_refused(monkeypatch):
 def test_default_mask_is_the_given_one_and_bad_dilation_refused():
   seq = small_sequence()
   np.testing.assert_array_equal(protocol.evaluation_masks(seq.masks), seq.masks)
-  np.testing.assert_array_equal(protocol.evaluation_masks(seq.masks, 3),
-                                reference_dilation(seq.masks, 3))
+  np.testing.assert_array_equal(
+    protocol.evaluation_masks(seq.masks, 3), reference_dilation(seq.masks, 3)
+  )
   with pytest.raises(ValueError, match="dilate"):
     protocol.evaluation_masks(seq.masks, -1)
   config = fake_config(4)
@@ -100,17 +103,33 @@ def test_remove_quality_measures_telea_in_the_same_dilated_mask(tmp_path, monkey
   """benchmarks/remove_quality.py against cv2.inpaint and numpy on the dilated masks."""
   from dgan_jax.data import synthetic
   from dgan_jax.data.readers import YouTubeVOS
+
   spec = importlib.util.spec_from_file_location("remove_quality", "benchmarks/remove_quality.py")
   bench = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(bench)
   config = ml_collections.ConfigDict({"model": {"width": 32, "height": 32}})
   monkeypatch.setattr(bench.inpainting, "load_default", lambda: (config, None))
   out = tmp_path / "out"
-  total = bench.main(["--methods", "telea", "--videos", "1", "--frames", "4", "--dilate", "2",
-                      "--seed", "5", "--out", str(out)])
+  total = bench.main(
+    [
+      "--methods",
+      "telea",
+      "--videos",
+      "1",
+      "--frames",
+      "4",
+      "--dilate",
+      "2",
+      "--seed",
+      "5",
+      "--out",
+      str(out),
+    ]
+  )
 
-  synthetic.write_dataset(str(tmp_path / "ref"), videos=1, frames=4, size=(32, 32), seed=5,
-                          split="valid", progress=False)
+  synthetic.write_dataset(
+    str(tmp_path / "ref"), videos=1, frames=4, size=(32, 32), seed=5, split="valid", progress=False
+  )
   video = YouTubeVOS(str(tmp_path / "ref"), "valid").video("video_0000")
   errors = []
   for i in range(len(video)):

@@ -11,11 +11,14 @@ from dgan_jax.data import synth_rgbd, tum
 from dgan_jax.data.masks import dilate
 from dgan_jax.eval import slam, vocab
 
-pyorbslam3 = pytest.importorskip("pyorbslam3", reason="pyorbslam3 (optional 'slam' extra) is not installed")
+pyorbslam3 = pytest.importorskip(
+  "pyorbslam3", reason="pyorbslam3 (optional 'slam' extra) is not installed"
+)
 
 
 def default_config():
   from dgan_jax.base_config import base_config
+
   return base_config()
 
 
@@ -29,8 +32,12 @@ def test_orbslam3_loads_the_vocabulary_and_tracks(tmp_path):
   seq = str(tmp_path / "seq")
   synth_rgbd.write_sequence(seq, frames=5, seed=1)
   sequence = tum.read_sequence(seq)
-  run = slam.run_orbslam3(slam.frame_pairs(sequence, clean=True), slam.read_camera(seq),
-                          small_vocabulary(str(tmp_path / "voc.txt")), str(tmp_path / "run"))
+  run = slam.run_orbslam3(
+    slam.frame_pairs(sequence, clean=True),
+    slam.read_camera(seq),
+    small_vocabulary(str(tmp_path / "voc.txt")),
+    str(tmp_path / "run"),
+  )
   assert run["error"] is None
   assert run["tracked"] == 1.0
   assert slam.evaluate_run(sequence, run, fps=30.0)["ate_rmse_cm"] < 2.0
@@ -45,9 +52,13 @@ def evaluated(tmp_path_factory):
   old = os.environ.get(slam.VOCAB_ENV)
   os.environ[slam.VOCAB_ENV] = voc
   try:
-    rows = slam.slam_eval(seq, str(root / "out"), ["clean", "dynamic", "masked", "telea",
-                                                   "reproject"],
-                          config=default_config(), sensors=["rgbd", "rgbd+depth"])
+    rows = slam.slam_eval(
+      seq,
+      str(root / "out"),
+      ["clean", "dynamic", "masked", "telea", "reproject"],
+      config=default_config(),
+      sensors=["rgbd", "rgbd+depth"],
+    )
   finally:
     if old is None:
       del os.environ[slam.VOCAB_ENV]
@@ -76,9 +87,15 @@ def test_outputs_table_sequences_and_plot(evaluated):
   with open(out / "table2.csv") as f:
     table = list(csv.DictReader(f))
   assert [(r["sensor"], r["method"]) for r in table] == [
-      ("rgbd", "clean"), ("rgbd", "dynamic"), ("rgbd", "masked"), ("rgbd", "telea"),
-      ("rgbd", "reproject"), ("rgbd+depth", "masked"), ("rgbd+depth", "telea"),
-      ("rgbd+depth", "reproject")]
+    ("rgbd", "clean"),
+    ("rgbd", "dynamic"),
+    ("rgbd", "masked"),
+    ("rgbd", "telea"),
+    ("rgbd", "reproject"),
+    ("rgbd+depth", "masked"),
+    ("rgbd+depth", "telea"),
+    ("rgbd+depth", "reproject"),
+  ]
   assert "| telea |" in (out / "table2.md").read_text()
   assert (out / "trajectories_rgbd.png").stat().st_size > 0
   assert (out / "trajectories_rgbd_depth.png").stat().st_size > 0
@@ -110,9 +127,13 @@ def test_monocular_run_tracks_clean_frames(tmp_path):
   seq = str(tmp_path / "seq")
   synth_rgbd.write_sequence(seq, frames=45, seed=1)
   sequence = tum.read_sequence(seq)
-  run = slam.run_orbslam3(slam.frame_pairs(sequence, clean=True), slam.read_camera(seq),
-                          small_vocabulary(str(tmp_path / "voc.txt")), str(tmp_path / "run"),
-                          sensor="mono")
+  run = slam.run_orbslam3(
+    slam.frame_pairs(sequence, clean=True),
+    slam.read_camera(seq),
+    small_vocabulary(str(tmp_path / "voc.txt")),
+    str(tmp_path / "run"),
+    sensor="mono",
+  )
   assert run["error"] is None and run["tracked"] > 0.5
   row = slam.evaluate_run(sequence, run, fps=30.0, correct_scale=True)
   assert row["ate_rmse_cm"] < 5.0
@@ -134,14 +155,25 @@ def test_sequence_without_masks_is_named(tmp_path):
 
 
 def _row(sensor, method, seed, ate, tracked=100.0):
-  return dict(sensor=sensor, method=method, seed=seed, ate_rmse_cm=ate, rpe_rmse_cm_per_s=2 * ate,
-              tracked_percent=tracked, note="")
+  return dict(
+    sensor=sensor,
+    method=method,
+    seed=seed,
+    ate_rmse_cm=ate,
+    rpe_rmse_cm_per_s=2 * ate,
+    tracked_percent=tracked,
+    note="",
+  )
 
 
 def test_aggregate_over_seeds_matches_numpy():
-  rows = [_row("mono", "telea", 0, 4.0), _row("mono", "telea", 1, 6.0, 50.0),
-          _row("mono", "dgan", 0, 2.0), _row("mono", "dgan", 1, float("nan"), 10.0),
-          _row("mono", "dgan", 2, 4.0)]
+  rows = [
+    _row("mono", "telea", 0, 4.0),
+    _row("mono", "telea", 1, 6.0, 50.0),
+    _row("mono", "dgan", 0, 2.0),
+    _row("mono", "dgan", 1, float("nan"), 10.0),
+    _row("mono", "dgan", 2, 4.0),
+  ]
   summary = {r["method"]: r for r in slam.aggregate(rows)}
   assert summary["telea"]["ate_mean_cm"] == np.mean([4.0, 6.0])
   assert summary["telea"]["ate_std_cm"] == np.std([4.0, 6.0])

@@ -7,12 +7,20 @@ import os
 
 import numpy as np
 import pytest
+from ros_helpers import (
+  COLOR_TOPIC,
+  DEPTH_TOPIC,
+  MASK_TOPIC,
+  PERIOD_NS,
+  START_NS,
+  image_msg,
+  scene,
+  write_tum_bag,
+)
 
 from dgan_jax import cli
 from dgan_jax.data import synth_rgbd, tum
 from dgan_jax.eval import tum_bag
-from ros_helpers import (COLOR_TOPIC, DEPTH_TOPIC, MASK_TOPIC, PERIOD_NS, START_NS, image_msg,
-                         scene, write_tum_bag)
 
 
 def bag_stamps(n):
@@ -58,6 +66,7 @@ def test_bag_with_a_mask_folder(tmp_path):
   folder = tmp_path / "masks"
   folder.mkdir()
   import cv2
+
   for stamp, mask in zip(bag_stamps(3), masks):
     cv2.imwrite(str(folder / tum.frame_name(stamp)), mask.astype(np.uint8) * 255)
   seq = tum.read_sequence(tum_bag.bag_to_sequence(bag, str(tmp_path / "seq"), gt, str(folder)))
@@ -71,15 +80,18 @@ def write_bag_with_camera_info(path, rgb, depth, k):
   """Colour (16UC1 depth in millimetres, as RealSense drivers publish) and a camera_info."""
   from rosbags.rosbag1 import Writer
   from rosbags.typesys import Stores, get_typestore
+
   ts = get_typestore(Stores.ROS1_NOETIC)
   info_type = ts.types["sensor_msgs/msg/CameraInfo"]
-  roi = ts.types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
-                                                     do_rectify=False)
+  roi = ts.types["sensor_msgs/msg/RegionOfInterest"](
+    x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+  )
   with Writer(path) as writer:
     color = writer.add_connection(COLOR_TOPIC, "sensor_msgs/msg/Image", typestore=ts)
     dconn = writer.add_connection(DEPTH_TOPIC, "sensor_msgs/msg/Image", typestore=ts)
-    iconn = writer.add_connection("/camera/rgb/camera_info", "sensor_msgs/msg/CameraInfo",
-                                  typestore=ts)
+    iconn = writer.add_connection(
+      "/camera/rgb/camera_info", "sensor_msgs/msg/CameraInfo", typestore=ts
+    )
     for t in range(len(rgb)):
       stamp = START_NS + t * PERIOD_NS
       msg = image_msg(ts, stamp, "/rgb", "rgb8", rgb[t], t)
@@ -87,9 +99,19 @@ def write_bag_with_camera_info(path, rgb, depth, k):
       mm = np.round(np.nan_to_num(depth[t]) * 1000).astype(np.uint16)
       msg = image_msg(ts, stamp, "/depth", "16UC1", mm, t)
       writer.write(dconn, stamp, ts.serialize_ros1(msg, msg.__msgtype__))
-      info = info_type(header=msg.header, height=48, width=64, distortion_model="plumb_bob",
-                       D=np.zeros(5), K=np.array(k, float), R=np.eye(3).ravel(),
-                       P=np.zeros(12), binning_x=0, binning_y=0, roi=roi)
+      info = info_type(
+        header=msg.header,
+        height=48,
+        width=64,
+        distortion_model="plumb_bob",
+        D=np.zeros(5),
+        K=np.array(k, float),
+        R=np.eye(3).ravel(),
+        P=np.zeros(12),
+        binning_x=0,
+        binning_y=0,
+        roi=roi,
+      )
       writer.write(iconn, stamp, ts.serialize_ros1(info, info.__msgtype__))
 
 
@@ -115,10 +137,23 @@ def test_bad_bag_input_is_one_line_exit_2(tmp_path, capsys):
   bag = str(tmp_path / "tum.bag")
   write_tum_bag(bag, rgb, depth)
   gt = write_groundtruth(str(tmp_path / "gt.txt"), bag_stamps(2))
-  code = cli.main(["slam-eval", "--bag", bag, "--groundtruth", gt, "--out", str(tmp_path / "o"),
-                   "--depth-topic", "/camera/depth_registered/image"])
+  code = cli.main(
+    [
+      "slam-eval",
+      "--bag",
+      bag,
+      "--groundtruth",
+      gt,
+      "--out",
+      str(tmp_path / "o"),
+      "--depth-topic",
+      "/camera/depth_registered/image",
+    ]
+  )
   err = capsys.readouterr().err
-  assert code == 2 and "/camera/depth_registered/image" in err and len(err.strip().splitlines()) == 1
+  assert (
+    code == 2 and "/camera/depth_registered/image" in err and len(err.strip().splitlines()) == 1
+  )
   code = cli.main(["slam-eval", "--bag", bag, "--out", str(tmp_path / "o")])
   assert code == 2 and "--groundtruth" in capsys.readouterr().err
 
@@ -127,6 +162,7 @@ def test_slam_eval_on_a_bag(tmp_path, monkeypatch):
   """A synthetic sequence as a TUM bag through `dgan slam-eval --bag` (RGB-D, masked row)."""
   pytest.importorskip("pyorbslam3", reason="slam-eval needs pyorbslam3")
   from test_eval_slam import small_vocabulary
+
   seq_dir = str(tmp_path / "synth")
   synth_rgbd.write_sequence(seq_dir, frames=6, seed=1)
   seq = tum.read_sequence(seq_dir)
@@ -138,8 +174,23 @@ def test_slam_eval_on_a_bag(tmp_path, monkeypatch):
   gt = write_groundtruth(str(tmp_path / "gt.txt"), bag_stamps(6), seq.groundtruth[:, 1:])
   monkeypatch.setenv("PYORBSLAM3_VOCAB", small_vocabulary(str(tmp_path / "voc.txt")))
   out = tmp_path / "out"
-  code = cli.main(["slam-eval", "--bag", bag, "--groundtruth", gt, "--mask-topic", MASK_TOPIC,
-                   "--out", str(out), "--methods", "masked", "--sensors", "rgbd"])
+  code = cli.main(
+    [
+      "slam-eval",
+      "--bag",
+      bag,
+      "--groundtruth",
+      gt,
+      "--mask-topic",
+      MASK_TOPIC,
+      "--out",
+      str(out),
+      "--methods",
+      "masked",
+      "--sensors",
+      "rgbd",
+    ]
+  )
   assert code == 0
   converted = tum.read_sequence(str(out / "bag_sequence"))
   for t, frame in enumerate(converted.frames):

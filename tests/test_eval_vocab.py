@@ -10,8 +10,11 @@ from dgan_jax.eval import orb, vocab
 
 def _images():
   import cv2
-  return [cv2.cvtColor(getattr(skimage.data, n)(), cv2.COLOR_RGB2GRAY)
-          for n in ("astronaut", "coffee", "chelsea")]
+
+  return [
+    cv2.cvtColor(getattr(skimage.data, n)(), cv2.COLOR_RGB2GRAY)
+    for n in ("astronaut", "coffee", "chelsea")
+  ]
 
 
 def parse(path):
@@ -26,8 +29,15 @@ def parse(path):
     assert len(fields) == 2 + 32 + 1
     parent, leaf = int(fields[0]), int(fields[1])
     assert parent < len(nodes)  # parents come first
-    nodes.append({"parent": parent, "leaf": leaf, "children": [],
-                  "desc": np.array([int(b) for b in fields[2:34]], np.uint8), "weight": float(fields[34])})
+    nodes.append(
+      {
+        "parent": parent,
+        "leaf": leaf,
+        "children": [],
+        "desc": np.array([int(b) for b in fields[2:34]], np.uint8),
+        "weight": float(fields[34]),
+      }
+    )
     nodes[parent]["children"].append(len(nodes) - 1)
   return header, nodes
 

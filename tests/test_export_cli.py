@@ -10,13 +10,15 @@ import torch
 from safetensors import safe_open
 
 from dgan_jax import cli
+from dgan_jax.checkpoints import checkpoint_config, load_model_variables, save_model_checkpoint
 from dgan_jax.config import ConfigError, config_from_file
 from dgan_jax.export import exporters, sttn_import, sttn_layout
-from dgan_jax.export.torch_model import (build_torch_discriminator, build_torch_generator,
-                                         load_torch_generator)
-from dgan_jax.models import abstract_variables
-from dgan_jax.models import discriminator_from_config, generator_from_config
-from dgan_jax.checkpoints import checkpoint_config, load_model_variables, save_model_checkpoint
+from dgan_jax.export.torch_model import (
+  build_torch_discriminator,
+  build_torch_generator,
+  load_torch_generator,
+)
+from dgan_jax.models import abstract_variables, discriminator_from_config, generator_from_config
 
 # Compared against torch / onnxruntime: full precision for this module's tests only.
 pytestmark = pytest.mark.usefixtures("highest_precision")
@@ -110,8 +112,9 @@ def test_import_gen_dis_pair_beside_each_other(config, inputs, tmp_path):
   got = jax.jit(discriminator_from_config(config.model).apply)(variables["discriminator"], frames)
   np.testing.assert_allclose(np.asarray(got), want, atol=TOL * want.std(), rtol=0)
   os.rename(tmp_path / "dis_00050.pth", tmp_path / "netD.pth")  # any name, given explicitly
-  explicit, _ = sttn_import.import_release(str(tmp_path / "gen_00050.pth"), config,
-                                           dis_path=str(tmp_path / "netD.pth"))
+  explicit, _ = sttn_import.import_release(
+    str(tmp_path / "gen_00050.pth"), config, dis_path=str(tmp_path / "netD.pth")
+  )
   for a, b in zip(jax.tree.leaves(variables), jax.tree.leaves(explicit)):
     np.testing.assert_array_equal(a, b)
 
@@ -127,8 +130,9 @@ def test_pth_without_netg_is_a_clear_error(config, tmp_path):
 
 
 def test_import_with_another_config_names_the_shapes(tmp_path):
-  torch.save({"netG": build_torch_generator(config_from_file(CONFIG)).state_dict()},
-             tmp_path / "g.pth")
+  torch.save(
+    {"netG": build_torch_generator(config_from_file(CONFIG)).state_dict()}, tmp_path / "g.pth"
+  )
   with pytest.raises(sttn_layout.StateDictError) as e:
     sttn_import.import_release(str(tmp_path / "g.pth"), config_from_file("configs/sttn.py"))
   assert "g.pth netG does not fit the config" in str(e.value)
@@ -167,8 +171,21 @@ def test_export_then_import_round_trip_is_bitwise(config, checkpoint, tmp_path):
 def test_export_safetensors(config, checkpoint, inputs, tmp_path):
   path, variables = checkpoint
   out = tmp_path / "model.safetensors"
-  assert cli.main(["export", "--checkpoint", path, "--to", "safetensors", "--out", str(out),
-                   f"--config={CONFIG}"]) == 0
+  assert (
+    cli.main(
+      [
+        "export",
+        "--checkpoint",
+        path,
+        "--to",
+        "safetensors",
+        "--out",
+        str(out),
+        f"--config={CONFIG}",
+      ]
+    )
+    == 0
+  )
   with safe_open(str(out), framework="pt") as f:
     assert f.metadata()["layout"] == "sttn-release"
     assert "netD.conv.0.weight" in f.keys() and "netG.encoder.0.weight" in f.keys()

@@ -2,15 +2,14 @@
 
 import jax
 import numpy as np
-import pytest
 import onnx
 import onnxruntime as ort
+import pytest
 
 from dgan_jax import cli
-from dgan_jax.config import config_from_file
-from dgan_jax.models import abstract_variables
-from dgan_jax.models import generator_from_config
 from dgan_jax.checkpoints import save_model_checkpoint
+from dgan_jax.config import config_from_file
+from dgan_jax.models import abstract_variables, generator_from_config
 
 # Compared against torch / onnxruntime: full precision for this module's tests only.
 pytestmark = pytest.mark.usefixtures("highest_precision")
@@ -45,8 +44,11 @@ def check_interface(path, height, width):
   inputs = {i.name: i for i in model.graph.input}
   assert list(inputs) == ["masked_frames", "masks"]
   assert [o.name for o in model.graph.output] == ["pred"]
-  for value, channels in ((inputs["masked_frames"], 3), (inputs["masks"], 1),
-                          (model.graph.output[0], 3)):
+  for value, channels in (
+    (inputs["masked_frames"], 3),
+    (inputs["masks"], 1),
+    (model.graph.output[0], 3),
+  ):
     assert value.type.tensor_type.elem_type == onnx.TensorProto.FLOAT
     dims = _dims(value)
     assert all(isinstance(d, str) for d in dims[:2]), dims  # B and T symbolic
@@ -77,8 +79,13 @@ def test_onnx_export_runs_in_onnxruntime_like_jax(tmp_path):
   for batch, frames in ((2, 3), (1, 5)):
     masked, masks = random_inputs(config, batch, frames, seed=batch * 10 + frames)
     want = np.asarray(apply(g_vars, masked, masks))
-    (got,) = session.run(["pred"], {"masked_frames": masked.transpose(0, 1, 4, 2, 3).copy(),
-                                    "masks": masks.transpose(0, 1, 4, 2, 3).copy()})
+    (got,) = session.run(
+      ["pred"],
+      {
+        "masked_frames": masked.transpose(0, 1, 4, 2, 3).copy(),
+        "masks": masks.transpose(0, 1, 4, 2, 3).copy(),
+      },
+    )
     assert got.dtype == np.float32 and got.shape == (batch, frames, 3) + masked.shape[2:4]
     assert want.std() > 0.05
     np.testing.assert_allclose(got.transpose(0, 1, 3, 4, 2), want, atol=1e-4, rtol=0)
@@ -89,13 +96,15 @@ def test_stage_graphs_run_in_onnxruntime_like_jax(tmp_path, prior):
   """The encoder graph (frames one by one) and the window graph (decoding only the slots asked
   for, in the order asked for) give the JAX generator's output on those slots."""
   from dgan_jax.export.onnx_export import export_onnx_stages
+
   config = config_from_file("configs/tiny.py")
   with config.unlocked():
     config.model.prior = prior
   rng = np.random.default_rng(1)
   g_vars = _random_generator(config, 1)
-  enc_path, win_path = export_onnx_stages(config, g_vars["params"], str(tmp_path / "enc.onnx"),
-                                          str(tmp_path / "win.onnx"))
+  enc_path, win_path = export_onnx_stages(
+    config, g_vars["params"], str(tmp_path / "enc.onnx"), str(tmp_path / "win.onnx")
+  )
   assert sorted(p.name for p in tmp_path.iterdir()) == ["enc.onnx", "win.onnx"]
   encoder = ort.InferenceSession(enc_path, providers=["CPUExecutionProvider"])
   window = ort.InferenceSession(win_path, providers=["CPUExecutionProvider"])
@@ -105,8 +114,10 @@ def test_stage_graphs_run_in_onnxruntime_like_jax(tmp_path, prior):
     masked, masks = random_inputs(config, 1, frames, seed=frames)
     extra = {}
     if prior == "propagation":
-      extra = {"prior": rng.uniform(-1, 1, masked.shape[:-1] + (3,)).astype(np.float32),
-               "unseen": masks * (rng.uniform(size=masks.shape) < 0.5).astype(np.float32)}
+      extra = {
+        "prior": rng.uniform(-1, 1, masked.shape[:-1] + (3,)).astype(np.float32),
+        "unseen": masks * (rng.uniform(size=masks.shape) < 0.5).astype(np.float32),
+      }
     want = np.asarray(apply(g_vars, masked, masks, **extra))[:, decode]
     feed = {"masked_frames": first(masked)[0], "masks": first(masks)[0]}
     feed.update({k: first(v)[0] for k, v in extra.items()})

@@ -8,14 +8,18 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dgan_jax.config import config_from_file
 from dgan_jax.export import sttn_layout
-from dgan_jax.export.torch_model import (TorchTPatchGAN, build_torch_discriminator,
-                                         build_torch_generator, torch_generator_from_params)
-from dgan_jax.models import abstract_variables
-from dgan_jax.models import discriminator_from_config, generator_from_config
+from dgan_jax.export.torch_model import (
+  TorchTPatchGAN,
+  build_torch_discriminator,
+  build_torch_generator,
+  torch_generator_from_params,
+)
+from dgan_jax.models import abstract_variables, discriminator_from_config, generator_from_config
 
 # Compared against torch / onnxruntime: full precision for this module's tests only.
 pytestmark = pytest.mark.usefixtures("highest_precision")
@@ -58,7 +62,7 @@ def random_clip(config, batch, frames, seed=0):
   masks = np.zeros((batch, frames, h, w, 1), np.float32)
   for t in range(frames):  # a box that moves from frame to frame
     top, left = (h // 8) * (1 + t % 3), (w // 8) * (1 + t % 4)
-    masks[0, t, top:top + h // 2, left:left + w // 3] = 1
+    masks[0, t, top : top + h // 2, left : left + w // 3] = 1
   masks[1:] = 1
   return clip * (1 - masks), masks
 
@@ -74,8 +78,9 @@ def torch_generator_output(config, params, frames, masks):
 
 
 def jax_generator_output(config, params, frames, masks):
-  return np.asarray(jax.jit(generator_from_config(config.model).apply)(
-      {"params": params}, frames, masks))
+  return np.asarray(
+    jax.jit(generator_from_config(config.model).apply)({"params": params}, frames, masks)
+  )
 
 
 def tiny(**model):
@@ -87,33 +92,61 @@ def tiny(**model):
 
 # ---------------------------------------------------------------- layout
 @settings(max_examples=12, deadline=None)
-@given(cin=st.integers(1, 5), cout=st.integers(1, 5), k=st.sampled_from([1, 3, 5]),
-       stride=st.integers(1, 2), dilation=st.integers(1, 2), seed=st.integers(0, 1000))
+@given(
+  cin=st.integers(1, 5),
+  cout=st.integers(1, 5),
+  k=st.sampled_from([1, 3, 5]),
+  stride=st.integers(1, 2),
+  dilation=st.integers(1, 2),
+  seed=st.integers(0, 1000),
+)
 def test_conv2d_kernel_layout_matches_torch(cin, cout, k, stride, dilation, seed):
   rng = np.random.default_rng(seed)
   x = rng.standard_normal((2, 9, 11, cin)).astype(np.float32)
   kernel = rng.standard_normal((k, k, cin, cout)).astype(np.float32)
   pad = dilation * (k // 2)
-  want = jax.lax.conv_general_dilated(x, kernel, (stride, stride), [(pad, pad)] * 2,
-                                      rhs_dilation=(dilation, dilation),
-                                      dimension_numbers=("NHWC", "HWIO", "NHWC"))
-  got = F.conv2d(torch.from_numpy(x).permute(0, 3, 1, 2),
-                 torch.from_numpy(sttn_layout.kernel_to_torch(kernel)), stride=stride,
-                 padding=pad, dilation=dilation).permute(0, 2, 3, 1).numpy()
+  want = jax.lax.conv_general_dilated(
+    x,
+    kernel,
+    (stride, stride),
+    [(pad, pad)] * 2,
+    rhs_dilation=(dilation, dilation),
+    dimension_numbers=("NHWC", "HWIO", "NHWC"),
+  )
+  got = (
+    F.conv2d(
+      torch.from_numpy(x).permute(0, 3, 1, 2),
+      torch.from_numpy(sttn_layout.kernel_to_torch(kernel)),
+      stride=stride,
+      padding=pad,
+      dilation=dilation,
+    )
+    .permute(0, 2, 3, 1)
+    .numpy()
+  )
   np.testing.assert_allclose(got, np.asarray(want), atol=1e-4)
-  np.testing.assert_array_equal(sttn_layout.kernel_from_torch(sttn_layout.kernel_to_torch(kernel)),
-                                kernel)
+  np.testing.assert_array_equal(
+    sttn_layout.kernel_from_torch(sttn_layout.kernel_to_torch(kernel)), kernel
+  )
 
 
 def test_conv3d_kernel_layout_matches_torch():
   rng = np.random.default_rng(0)
   x = rng.standard_normal((1, 4, 10, 12, 3)).astype(np.float32)
   kernel = rng.standard_normal((3, 5, 5, 3, 6)).astype(np.float32)
-  want = jax.lax.conv_general_dilated(x, kernel, (1, 2, 2), [(1, 1), (2, 2), (2, 2)],
-                                      dimension_numbers=("NDHWC", "DHWIO", "NDHWC"))
-  got = F.conv3d(torch.from_numpy(x).permute(0, 4, 1, 2, 3),
-                 torch.from_numpy(sttn_layout.kernel_to_torch(kernel)), stride=(1, 2, 2),
-                 padding=(1, 2, 2)).permute(0, 2, 3, 4, 1).numpy()
+  want = jax.lax.conv_general_dilated(
+    x, kernel, (1, 2, 2), [(1, 1), (2, 2), (2, 2)], dimension_numbers=("NDHWC", "DHWIO", "NDHWC")
+  )
+  got = (
+    F.conv3d(
+      torch.from_numpy(x).permute(0, 4, 1, 2, 3),
+      torch.from_numpy(sttn_layout.kernel_to_torch(kernel)),
+      stride=(1, 2, 2),
+      padding=(1, 2, 2),
+    )
+    .permute(0, 2, 3, 4, 1)
+    .numpy()
+  )
   np.testing.assert_allclose(got, np.asarray(want), atol=1e-4)
 
 
@@ -146,13 +179,15 @@ def test_discriminator_training_layout_round_trip_keeps_weights_and_u():
   config = tiny()
   d_vars = random_variables(config)[1]
   back = sttn_layout.discriminator_from_state_dict(
-      sttn_layout.discriminator_to_state_dict(d_vars, bake=False), config)
+    sttn_layout.discriminator_to_state_dict(d_vars, bake=False), config
+  )
   for a, b in zip(jax.tree.leaves(d_vars["params"]), jax.tree.leaves(back["params"])):
     np.testing.assert_array_equal(a, b)
   for n in (0, 2, 4, 6, 8):
     key = f"conv_{n}/kernel/u"
-    np.testing.assert_array_equal(back["batch_stats"][f"sn_conv_{n}"][key],
-                                  d_vars["batch_stats"][f"sn_conv_{n}"][key])
+    np.testing.assert_array_equal(
+      back["batch_stats"][f"sn_conv_{n}"][key], d_vars["batch_stats"][f"sn_conv_{n}"][key]
+    )
 
 
 def test_state_dict_of_another_config_names_keys_and_shapes():
@@ -197,10 +232,14 @@ def test_prior_generator_matches_torch(residual):
   unseen = masks * (rng.uniform(size=masks.shape) < 0.5).astype(np.float32)
   with torch.no_grad():
     want = torch_generator_from_params(config, params)(
-        to_nchw(frames), to_nchw(masks), to_nchw(prior), to_nchw(unseen))
+      to_nchw(frames), to_nchw(masks), to_nchw(prior), to_nchw(unseen)
+    )
   want = want.numpy().transpose(0, 1, 3, 4, 2)
-  got = np.asarray(jax.jit(generator_from_config(config.model).apply)(
-      {"params": params}, frames, masks, prior, unseen))
+  got = np.asarray(
+    jax.jit(generator_from_config(config.model).apply)(
+      {"params": params}, frames, masks, prior, unseen
+    )
+  )
   assert np.isfinite(want).all() and want.std() > 0.05
   np.testing.assert_allclose(got, want, atol=TOL, rtol=0)
 
@@ -209,8 +248,10 @@ def test_hole_mode_changes_the_output():
   """The parity above exercises the key mask: 'hole' and 'none' differ on a partial hole."""
   frames, masks = random_clip(tiny(), batch=1, frames=2)
   params = random_variables(tiny(), seed=1, gain=TINY_GAIN)[0]["params"]
-  out = {mode: torch_generator_output(tiny(mask_mode=mode), params, frames, masks)
-         for mode in ("none", "hole")}
+  out = {
+    mode: torch_generator_output(tiny(mask_mode=mode), params, frames, masks)
+    for mode in ("none", "hole")
+  }
   assert np.abs(out["none"] - out["hole"]).max() > 1e-2
 
 
@@ -232,8 +273,12 @@ def test_baked_discriminator_matches_jax():
   clips = np.random.default_rng(3).uniform(-1, 1, (2, 4, 64, 64, 3)).astype(np.float32)
   want = np.asarray(discriminator_from_config(config.model).apply(d_vars, clips))
   model = TorchTPatchGAN(base=config.model.disc_channels, spectral_norm=False).eval()
-  model.load_state_dict({k: torch.from_numpy(v) for k, v in
-                         sttn_layout.discriminator_to_state_dict(d_vars, bake=True).items()})
+  model.load_state_dict(
+    {
+      k: torch.from_numpy(v)
+      for k, v in sttn_layout.discriminator_to_state_dict(d_vars, bake=True).items()
+    }
+  )
   with torch.no_grad():
     got = model(to_nchw(clips)).numpy().transpose(0, 1, 3, 4, 2)
   assert want.std() > 1e-3

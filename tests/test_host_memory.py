@@ -46,8 +46,15 @@ print(json.dumps({"done": done, "late": late, "faults": faults}))
 def _probe(reuse: bool) -> dict:
   env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_PLATFORMS")}
   env["JAX_PLATFORMS"] = "cpu"
-  out = subprocess.run([sys.executable, "-c", _PROBE, "1" if reuse else "0"], cwd=ROOT, env=env,
-                       capture_output=True, text=True, check=True, timeout=300).stdout
+  out = subprocess.run(
+    [sys.executable, "-c", _PROBE, "1" if reuse else "0"],
+    cwd=ROOT,
+    env=env,
+    capture_output=True,
+    text=True,
+    check=True,
+    timeout=300,
+  ).stdout
   return json.loads(out.strip().splitlines()[-1])
 
 
@@ -69,11 +76,22 @@ def test_freed_step_memory_is_reused_without_page_faults():
 def test_the_train_command_applies_it_only_when_configured(monkeypatch):
   from dgan_jax import cli, host_memory
   from dgan_jax.train import loop
+
   calls = []
   monkeypatch.setattr(host_memory, "reuse_step_memory", lambda: calls.append(1) or {})
   monkeypatch.setattr(loop, "train", lambda config, workdir: {"step": 1.0})
   assert cli.main(["train", "--config=configs/tiny.py", "--workdir", "/nonexistent"]) == 0
   assert calls == [1]
-  assert cli.main(["train", "--config=configs/tiny.py", "--config.train.reuse_host_memory=False",
-                   "--workdir", "/nonexistent"]) == 0
+  assert (
+    cli.main(
+      [
+        "train",
+        "--config=configs/tiny.py",
+        "--config.train.reuse_host_memory=False",
+        "--workdir",
+        "/nonexistent",
+      ]
+    )
+    == 0
+  )
   assert calls == [1]

@@ -47,7 +47,7 @@ def imported_modules(path: pathlib.Path) -> set[str]:
     elif isinstance(node, ast.ImportFrom):
       if node.level:
         base = here if is_package else here[:-1]
-        base = base[:len(base) - node.level + 1]
+        base = base[: len(base) - node.level + 1]
         prefix = ".".join(base + ([node.module] if node.module else []))
       else:
         prefix = node.module or ""
@@ -88,7 +88,7 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
     stack.append(node)
     for nxt in sorted(graph.get(node, ())):
       if state.get(nxt) == "open":
-        return stack[stack.index(nxt):] + [nxt]
+        return stack[stack.index(nxt) :] + [nxt]
       if nxt not in state:
         cycle = visit(nxt)
         if cycle:
@@ -107,8 +107,10 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def module_graph() -> dict[str, set[str]]:
   modules = {module_name(p): p for p in PACKAGE.rglob("*.py")}
-  return {name: {t for t in imported_modules(path) if t in modules and t != name}
-          for name, path in modules.items()}
+  return {
+    name: {t for t in imported_modules(path) if t in modules and t != name}
+    for name, path in modules.items()
+  }
 
 
 def package_sizes() -> dict[str, tuple[int, int]]:
@@ -156,8 +158,10 @@ if __name__ == "__main__":
   print("package cycle:", find_cycle(graph))
   mg = {m: {t for t in ts if not m.startswith(t + ".")} for m, ts in module_graph().items()}
   print("module cycle:", find_cycle(mg))
-  print("upward edges into train:",
-        sorted(s for s in DOWNSTREAM_OF_TRAIN if "train" in graph.get(s, ())))
+  print(
+    "upward edges into train:",
+    sorted(s for s in DOWNSTREAM_OF_TRAIN if "train" in graph.get(s, ())),
+  )
   total = [0, 0]
   for key, (n, lines) in package_sizes().items():
     print(f"{key:>14}: {n:3d} modules {lines:6d} lines")

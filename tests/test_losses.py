@@ -2,7 +2,8 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dgan_jax import losses
 from dgan_jax.config import config_from_file
@@ -35,19 +36,24 @@ def test_adversarial_losses_match_numpy(seed):
   real, fake = rng.normal(0, 2, (2, 3, 1, 1, 4)), rng.normal(0, 2, (2, 3, 1, 1, 4))
   sig = lambda x: 1 / (1 + np.exp(-x))
   expected_d = {
-      "hinge": (np.maximum(0, 1 - real).mean() + np.maximum(0, 1 + fake).mean()) / 2,
-      "nsgan": (-np.log(sig(real)).mean() - np.log(1 - sig(fake)).mean()) / 2,
-      "lsgan": (((real - 1) ** 2).mean() + (fake ** 2).mean()) / 2,
+    "hinge": (np.maximum(0, 1 - real).mean() + np.maximum(0, 1 + fake).mean()) / 2,
+    "nsgan": (-np.log(sig(real)).mean() - np.log(1 - sig(fake)).mean()) / 2,
+    "lsgan": (((real - 1) ** 2).mean() + (fake**2).mean()) / 2,
   }
-  expected_g = {"hinge": -fake.mean(), "nsgan": -np.log(sig(fake)).mean(),
-                "lsgan": ((fake - 1) ** 2).mean()}
+  expected_g = {
+    "hinge": -fake.mean(),
+    "nsgan": -np.log(sig(fake)).mean(),
+    "lsgan": ((fake - 1) ** 2).mean(),
+  }
   # float32 means of O(1) values: ~1e-7 absolute rounding, so a mean near 0 (hinge's -mean(fake);
   # hypothesis found one at -0.0023, seed 681) needs an absolute tolerance beside the relative one
   for kind in expected_d:
-    np.testing.assert_allclose(float(losses.discriminator_loss(kind, real, fake)), expected_d[kind],
-                               rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(float(losses.generator_adversarial_loss(kind, fake)),
-                               expected_g[kind], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+      float(losses.discriminator_loss(kind, real, fake)), expected_d[kind], rtol=1e-5, atol=1e-6
+    )
+    np.testing.assert_allclose(
+      float(losses.generator_adversarial_loss(kind, fake)), expected_g[kind], rtol=1e-5, atol=1e-6
+    )
 
 
 def test_generator_loss_uses_config_weights():
@@ -70,8 +76,10 @@ def test_l2_reconstruction_weights_the_squared_hole_error():
   with cfg.unlocked():
     cfg.loss.reconstruction, cfg.loss.unseen_weight, cfg.loss.adversarial_weight = "l2", 0.5, 0.0
   total, parts = losses.generator_loss(cfg.loss, pred, gt, m, fake, unseen=unseen)
-  sq = lambda mask: (np.mean((pred - gt) ** 2 * np.broadcast_to(mask, pred.shape))
-                     / np.mean(np.broadcast_to(mask, pred.shape)))
+  sq = lambda mask: (
+    np.mean((pred - gt) ** 2 * np.broadcast_to(mask, pred.shape))
+    / np.mean(np.broadcast_to(mask, pred.shape))
+  )
   valid = float(parts["valid_l1"])
   np.testing.assert_allclose(float(total), sq(m) + valid + 0.5 * sq(unseen), rtol=1e-5)
   np.testing.assert_allclose(float(parts["hole_l1"]), float(losses.hole_l1(pred, gt, m)))

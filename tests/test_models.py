@@ -4,7 +4,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dgan_jax.models import Generator, TPatchGAN
 from dgan_jax.models.attention import PatchAttention
@@ -24,7 +25,7 @@ def np_conv2d(x, kernel, bias, pad=1, dilation=1):
   out = np.zeros((n, h, w, kernel.shape[-1]), np.float64)
   for i in range(kh):
     for j in range(kw):
-      patch = xp[:, i * dilation:i * dilation + h, j * dilation:j * dilation + w, :]
+      patch = xp[:, i * dilation : i * dilation + h, j * dilation : j * dilation + w, :]
       out += patch @ kernel[i, j]
   return out + bias
 
@@ -39,15 +40,16 @@ def np_head_attention(q, k, v, pw, ph, hole=None):
   coords = [(f, r, c) for f in range(t) for r in range(h // ph) for c in range(w // pw)]
 
   def token(a, f, r, c):
-    return a[f, r * ph:(r + 1) * ph, c * pw:(c + 1) * pw, :].transpose(2, 0, 1).reshape(-1)
+    return a[f, r * ph : (r + 1) * ph, c * pw : (c + 1) * pw, :].transpose(2, 0, 1).reshape(-1)
 
   qt = np.stack([token(q, *x) for x in coords])
   kt = np.stack([token(k, *x) for x in coords])
   vt = np.stack([token(v, *x) for x in coords])
   scores = qt @ kt.T / np.sqrt(d * ph * pw)
   if hole is not None:
-    hole_tok = np.array([hole[f, r * ph:(r + 1) * ph, c * pw:(c + 1) * pw].mean() > 0.5
-                         for f, r, c in coords])
+    hole_tok = np.array(
+      [hole[f, r * ph : (r + 1) * ph, c * pw : (c + 1) * pw].mean() > 0.5 for f, r, c in coords]
+    )
     if not hole_tok.all():
       scores = np.where(hole_tok[None, :], -np.inf, scores)
   p = np.exp(scores - scores.max(axis=1, keepdims=True))
@@ -55,7 +57,9 @@ def np_head_attention(q, k, v, pw, ph, hole=None):
   out_t = p @ vt
   out = np.zeros_like(q)
   for (f, r, c), vec in zip(coords, out_t):
-    out[f, r * ph:(r + 1) * ph, c * pw:(c + 1) * pw, :] = vec.reshape(d, ph, pw).transpose(1, 2, 0)
+    out[f, r * ph : (r + 1) * ph, c * pw : (c + 1) * pw, :] = vec.reshape(d, ph, pw).transpose(
+      1, 2, 0
+    )
   return out, p
 
 
@@ -74,8 +78,9 @@ def np_patch_attention(params, x, mask, patch_sizes, mask_mode):
     heads = []
     for j, (pw, ph) in enumerate(patch_sizes):
       sl = slice(j * d, (j + 1) * d)
-      o, p = np_head_attention(q[..., sl], k[..., sl], v[..., sl], pw, ph,
-                               mask[bi] if mask_mode == "hole" else None)
+      o, p = np_head_attention(
+        q[..., sl], k[..., sl], v[..., sl], pw, ph, mask[bi] if mask_mode == "hole" else None
+      )
       heads.append(o)
       if bi == 0:
         weights.append(p)
@@ -97,8 +102,12 @@ def init_attention(channels, patch_sizes, mask_mode, t, h, w, seed=0):
 
 # ---------------------------------------------------------------- attention
 @settings(max_examples=8, deadline=None)
-@given(t=st.integers(1, 3), patch=st.sampled_from([((4, 2), (2, 4)), ((8, 4), (2, 2)), ((1, 1), (4, 4))]),
-       mode=st.sampled_from(["none", "hole"]), seed=st.integers(0, 2**16))
+@given(
+  t=st.integers(1, 3),
+  patch=st.sampled_from([((4, 2), (2, 4)), ((8, 4), (2, 2)), ((1, 1), (4, 4))]),
+  mode=st.sampled_from(["none", "hole"]),
+  seed=st.integers(0, 2**16),
+)
 def test_patch_attention_matches_numpy(t, patch, mode, seed):
   h, w, channels = 8, 8, 8
   mod, params = init_attention(channels, patch, mode, t, h, w, seed)
@@ -204,8 +213,12 @@ def np_upsample_align_corners(x):
       y0, x0 = int(np.floor(y)), int(np.floor(xx))
       y1, x1 = min(y0 + 1, h - 1), min(x0 + 1, w - 1)
       dy, dx = y - y0, xx - x0
-      out[:, i, j] = ((1 - dy) * (1 - dx) * x[:, y0, x0] + (1 - dy) * dx * x[:, y0, x1]
-                      + dy * (1 - dx) * x[:, y1, x0] + dy * dx * x[:, y1, x1])
+      out[:, i, j] = (
+        (1 - dy) * (1 - dx) * x[:, y0, x0]
+        + (1 - dy) * dx * x[:, y0, x1]
+        + dy * (1 - dx) * x[:, y1, x0]
+        + dy * dx * x[:, y1, x1]
+      )
   return out
 
 
@@ -220,8 +233,9 @@ def test_upsample_matches_numpy_align_corners(h, w, seed):
 def test_upsample_matches_torch_if_available():
   torch = pytest.importorskip("torch")
   x = np.random.default_rng(3).normal(size=(1, 5, 7, 2)).astype(np.float32)
-  ref = torch.nn.functional.interpolate(torch.from_numpy(x).permute(0, 3, 1, 2), scale_factor=2,
-                                        mode="bilinear", align_corners=True)
+  ref = torch.nn.functional.interpolate(
+    torch.from_numpy(x).permute(0, 3, 1, 2), scale_factor=2, mode="bilinear", align_corners=True
+  )
   got = np.asarray(upsample2x_align_corners(jnp.asarray(x)))
   np.testing.assert_allclose(got, ref.permute(0, 2, 3, 1).numpy(), rtol=1e-5, atol=1e-5)
 
@@ -278,8 +292,10 @@ def test_encoder_sees_masked_frames_only():
   gen = make_generator()
   variables = gen.init(jax.random.key(4), frames, masks)
   other = np.where(masks > 0, np.random.default_rng(8).uniform(-1, 1, frames.shape), frames)
-  np.testing.assert_array_equal(np.asarray(gen.apply(variables, frames, masks)),
-                                np.asarray(gen.apply(variables, other.astype(np.float32), masks)))
+  np.testing.assert_array_equal(
+    np.asarray(gen.apply(variables, frames, masks)),
+    np.asarray(gen.apply(variables, other.astype(np.float32), masks)),
+  )
 
 
 def test_attention_weights_returned_by_forward():
@@ -298,12 +314,15 @@ def test_attention_weights_returned_by_forward():
 
 
 # ---------------------------------------------------------------- bad input
-@pytest.mark.parametrize("frames_shape,masks_shape,match", [
+@pytest.mark.parametrize(
+  "frames_shape,masks_shape,match",
+  [
     ((1, 2, 16, 16), (1, 2, 16, 16, 1), "frames must be"),
     ((1, 2, 16, 16, 3), (1, 2, 16, 16, 3), "masks must be"),
     ((1, 2, 16, 16, 3), (1, 3, 16, 16, 1), "does not match"),
     ((1, 2, 20, 16, 3), (1, 2, 20, 16, 1), "height must be a multiple of 16"),
-])
+  ],
+)
 def test_bad_input_shapes(frames_shape, masks_shape, match):
   gen = make_generator()
   with pytest.raises(ValueError, match=match):
@@ -320,8 +339,9 @@ def test_discriminator_shapes_and_spectral_norm_against_svd():
 
   @jax.jit
   def update(stats):
-    _, upd = d.apply({**variables, "batch_stats": stats}, small, update_stats=True,
-                     mutable=["batch_stats"])
+    _, upd = d.apply(
+      {**variables, "batch_stats": stats}, small, update_stats=True, mutable=["batch_stats"]
+    )
     return upd["batch_stats"]
 
   stats = variables["batch_stats"]
@@ -343,15 +363,24 @@ def test_discriminator_judges_each_clip_on_its_own():
   np.testing.assert_allclose(both[:1], first, rtol=1e-5, atol=1e-6)
 
 
-@pytest.mark.parametrize("size,channels,path", [
-    ((4, 4), 3, "matmul"), ((8, 8), 32, "matmul"), ((16, 12), 3, "shifted"),
-    ((20, 20), 3, "shifted"), ((16, 12), 32, "stacked"), ((10, 20), 32, "stacked")])
+@pytest.mark.parametrize(
+  "size,channels,path",
+  [
+    ((4, 4), 3, "matmul"),
+    ((8, 8), 32, "matmul"),
+    ((16, 12), 3, "shifted"),
+    ((20, 20), 3, "shifted"),
+    ((16, 12), 32, "stacked"),
+    ((10, 20), 32, "stacked"),
+  ],
+)
 @settings(max_examples=2, deadline=None)
 @given(t=st.integers(1, 4), first=st.booleans(), seed=st.integers(0, 2**16))
 def test_temporal_tap_conv_matches_3d_convolution(size, channels, path, t, first, seed):
   """All three computation paths (shifted 2-D convs; stacked taps; patches x kernel) equal
   XLA's own 3-D conv, values and gradients."""
   from dgan_jax.models import discriminator
+
   pad = ((1, 1), (1, 1), (1, 1)) if first else ((1, 1), (2, 2), (2, 2))
   conv = discriminator.TemporalTapConv(5, (3, 5, 5), (2, 2), pad)
   h_out, w_out = [(n + p[0] + p[1] - 5) // 2 + 1 for n, p in zip(size, pad[1:])]
@@ -367,13 +396,19 @@ def test_temporal_tap_conv_matches_3d_convolution(size, channels, path, t, first
     return conv.apply({"params": {"kernel": kernel, "bias": bias}}, x)
 
   def reference(x, kernel):
-    return jax.lax.conv_general_dilated(x, kernel, (1, 2, 2), pad,
-                                        dimension_numbers=("NDHWC", "DHWIO", "NDHWC")) + bias
+    return (
+      jax.lax.conv_general_dilated(
+        x, kernel, (1, 2, 2), pad, dimension_numbers=("NDHWC", "DHWIO", "NDHWC")
+      )
+      + bias
+    )
 
   np.testing.assert_allclose(ours(x, kernel), reference(x, kernel), rtol=1e-5, atol=1e-4)
   weights = rng.standard_normal(np.shape(reference(x, kernel))).astype(np.float32)
-  grads = [jax.grad(lambda a, b, f=f: jnp.sum(f(a, b) * weights), (0, 1))(x, kernel)
-           for f in (ours, reference)]
+  grads = [
+    jax.grad(lambda a, b, f=f: jnp.sum(f(a, b) * weights), (0, 1))(x, kernel)
+    for f in (ours, reference)
+  ]
   for got, want in zip(*grads):
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-3)
 
@@ -388,22 +423,28 @@ def test_grouped_discriminator_equals_successive_flax_spectral_norm_calls():
   real = rng.uniform(-1, 1, (2, 3, 64, 64, 3)).astype(np.float32)
   fake = rng.uniform(-1, 1, (2, 3, 64, 64, 3)).astype(np.float32)
   variables = d.init(jax.random.key(0), real)
-  assert (jax.tree.structure(variables)
-          == jax.tree.structure(reference.init(jax.random.key(0), real)))
+  assert jax.tree.structure(variables) == jax.tree.structure(
+    reference.init(jax.random.key(0), real)
+  )
   weights = rng.standard_normal((4, 3, 1, 1, 16)).astype(np.float32)
 
   def ours(params):
-    logits, upd = d.apply({"params": params, "batch_stats": variables["batch_stats"]},
-                          np.concatenate([real, fake]), update_stats=True, groups=2,
-                          mutable=["batch_stats"])
+    logits, upd = d.apply(
+      {"params": params, "batch_stats": variables["batch_stats"]},
+      np.concatenate([real, fake]),
+      update_stats=True,
+      groups=2,
+      mutable=["batch_stats"],
+    )
     return jnp.sum(logits * weights), (logits, upd["batch_stats"])
 
   def successive(params):
     stats = variables["batch_stats"]
     outs = []
     for clips in (real, fake):
-      logits, upd = reference.apply({"params": params, "batch_stats": stats}, clips,
-                                    update_stats=True, mutable=["batch_stats"])
+      logits, upd = reference.apply(
+        {"params": params, "batch_stats": stats}, clips, update_stats=True, mutable=["batch_stats"]
+      )
       outs.append(logits)
       stats = upd["batch_stats"]
     logits = jnp.concatenate(outs)
@@ -411,69 +452,89 @@ def test_grouped_discriminator_equals_successive_flax_spectral_norm_calls():
 
   (_, (got, got_stats)), got_grads = jax.value_and_grad(ours, has_aux=True)(variables["params"])
   (_, (want, want_stats)), want_grads = jax.value_and_grad(successive, has_aux=True)(
-      variables["params"])
+    variables["params"]
+  )
   np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
   for a, b in zip(jax.tree.leaves(got_stats), jax.tree.leaves(want_stats)):
     np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
   for a, b in zip(jax.tree.leaves(got_grads), jax.tree.leaves(want_grads)):
     np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
   # The two groups really use different sigmas: one call on the whole batch differs.
-  one, _ = d.apply(variables, np.concatenate([real, fake]), update_stats=True,
-                   mutable=["batch_stats"])
+  one, _ = d.apply(
+    variables, np.concatenate([real, fake]), update_stats=True, mutable=["batch_stats"]
+  )
   assert np.abs(np.asarray(one)[2:] - np.asarray(want)[2:]).max() > 0
 
 
 # ---------------------------------------------------------------- model.impl: reference vs fast
 def _impl_pair(config_file, *overrides):
   from dgan_jax.config import config_from_file
-  return [config_from_file(config_file, *overrides, f"model.impl={impl}")
-          for impl in ("reference", "fast")]
+
+  return [
+    config_from_file(config_file, *overrides, f"model.impl={impl}")
+    for impl in ("reference", "fast")
+  ]
 
 
 def random_generator_inputs(m, batch, frames, rng):
   """Uniform random inputs of every generator input (`example_inputs`' shapes), binary masks."""
   from dgan_jax.models import example_inputs
-  inputs = {k: rng.uniform(0, 1, v.shape).astype(np.float32)
-            for k, v in example_inputs(m, batch, frames, (m.height, m.width)).items()}
+
+  inputs = {
+    k: rng.uniform(0, 1, v.shape).astype(np.float32)
+    for k, v in example_inputs(m, batch, frames, (m.height, m.width)).items()
+  }
   inputs["masks"] = (inputs["masks"] > 0.6).astype(np.float32)
   return inputs
 
 
 def loss_and_grads(generators, variables, inputs, weights):
   """(sum(output * weights), its parameter gradients) of each generator, on one parameter tree."""
-  return [jax.jit(jax.value_and_grad(
-      lambda p, g=g: jnp.sum(g.apply({"params": p}, **inputs) * weights)))(variables["params"])
-      for g in generators]
+  return [
+    jax.jit(jax.value_and_grad(lambda p, g=g: jnp.sum(g.apply({"params": p}, **inputs) * weights)))(
+      variables["params"]
+    )
+    for g in generators
+  ]
 
 
-@pytest.mark.parametrize("config_file, overrides", [
+@pytest.mark.parametrize(
+  "config_file, overrides",
+  [
     ("configs/tiny.py", ("model.blocks=1",)),
     ("configs/tiny.py", ("model.blocks=1", "model.mask_mode=none", "model.encoder_input=rgb")),
-    ("configs/default_model.py", ("model.blocks=1",))])
+    ("configs/default_model.py", ("model.blocks=1",)),
+  ],
+)
 def test_reference_and_fast_generators_agree(config_file, overrides, highest_precision):
   """One parameter tree, one function: forward and parameter gradients of the two impls."""
-  from dgan_jax.models import example_inputs, generator_from_config
+  from dgan_jax.models import generator_from_config
+
   ref_cfg, fast_cfg = _impl_pair(config_file, *overrides)
   m = ref_cfg.model
   rng = np.random.default_rng(3)
   inputs = random_generator_inputs(m, 2, 3, rng)
   ref, fast = generator_from_config(ref_cfg.model), generator_from_config(fast_cfg.model)
   variables = fast.init(jax.random.key(1), **inputs)
-  assert (jax.tree.map(np.shape, ref.init(jax.random.key(1), **inputs))
-          == jax.tree.map(np.shape, variables))
+  assert jax.tree.map(np.shape, ref.init(jax.random.key(1), **inputs)) == jax.tree.map(
+    np.shape, variables
+  )
   weights = rng.standard_normal((2, 3, m.height, m.width, 3)).astype(np.float32)
-  (ref_loss, ref_grads), (fast_loss, fast_grads) = loss_and_grads((ref, fast), variables,
-                                                                  inputs, weights)
+  (ref_loss, ref_grads), (fast_loss, fast_grads) = loss_and_grads(
+    (ref, fast), variables, inputs, weights
+  )
   np.testing.assert_allclose(fast_loss, ref_loss, rtol=1e-5)
-  np.testing.assert_allclose(fast.apply(variables, **inputs), ref.apply(variables, **inputs),
-                             atol=1e-5)
+  np.testing.assert_allclose(
+    fast.apply(variables, **inputs), ref.apply(variables, **inputs), atol=1e-5
+  )
   # Relative error of each leaf's gradient as a whole: float32 rounding moves a few LeakyReLU
   # inputs across 0, so single entries can differ by ~1e-3 of the leaf, a wrong path by O(1).
   # Leaves whose true gradient is 0 (the key embedding's bias: softmax ignores a constant
   # added to every score) hold rounding noise only and are left out.
   largest = max(float(np.linalg.norm(b)) for b in jax.tree.leaves(ref_grads))
-  for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(fast_grads),
-                          jax.tree.leaves(ref_grads)):
+  for (path, a), b in zip(
+    jax.tree_util.tree_leaves_with_path(fast_grads), jax.tree.leaves(ref_grads)
+  ):
     if np.linalg.norm(b) > 1e-6 * largest:
       assert np.linalg.norm(a - b) <= 5e-3 * np.linalg.norm(b), jax.tree_util.keystr(path)
 
@@ -481,13 +542,16 @@ def test_reference_and_fast_generators_agree(config_file, overrides, highest_pre
 def test_reference_and_fast_discriminators_agree_in_eval_mode(highest_precision):
   ref_cfg, fast_cfg = _impl_pair("configs/tiny.py")
   from dgan_jax.models import discriminator_from_config
+
   ref, fast = discriminator_from_config(ref_cfg.model), discriminator_from_config(fast_cfg.model)
   clips = np.random.default_rng(4).uniform(-1, 1, (2, 5, 64, 64, 3)).astype(np.float32)
   variables = fast.init(jax.random.key(2), clips)
-  assert (jax.tree.map(np.shape, ref.init(jax.random.key(2), clips))
-          == jax.tree.map(np.shape, variables))
-  np.testing.assert_allclose(fast.apply(variables, clips), ref.apply(variables, clips),
-                             rtol=1e-5, atol=1e-6)
+  assert jax.tree.map(np.shape, ref.init(jax.random.key(2), clips)) == jax.tree.map(
+    np.shape, variables
+  )
+  np.testing.assert_allclose(
+    fast.apply(variables, clips), ref.apply(variables, clips), rtol=1e-5, atol=1e-6
+  )
 
 
 def test_one_train_step_is_the_same_under_both_impls(highest_precision):
@@ -495,15 +559,19 @@ def test_one_train_step_is_the_same_under_both_impls(highest_precision):
 
   (A fresh init differs in D's kernels: nn.SpectralNorm draws them under another RNG path.)
   """
+  from train_helpers import SMALL, ArrayIterator
+
   from dgan_jax import parallel
   from dgan_jax.train import step as step_lib
-  from train_helpers import ArrayIterator, SMALL
+
   ref_cfg, fast_cfg = _impl_pair("configs/tiny.py", *SMALL)
   mesh = parallel.make_mesh(fast_cfg.mesh)
   batch = parallel.global_batch(next(iter(ArrayIterator(fast_cfg))), mesh)
   # The same start for both (the compiled step donates its input state: one each).
-  results = [step_lib.compile_train_step(config, mesh)(step_lib.create_state(fast_cfg, mesh), batch)
-             for config in (ref_cfg, fast_cfg)]
+  results = [
+    step_lib.compile_train_step(config, mesh)(step_lib.create_state(fast_cfg, mesh), batch)
+    for config in (ref_cfg, fast_cfg)
+  ]
   (ref_state, ref_metrics), (fast_state, fast_metrics) = results
   for key in ("d_loss", "g_loss", "hole_l1", "g_grad_norm", "d_grad_norm"):
     np.testing.assert_allclose(fast_metrics[key], ref_metrics[key], rtol=1e-4)
@@ -516,6 +584,7 @@ def test_one_train_step_is_the_same_under_both_impls(highest_precision):
 def test_add_bias_gradient_matches_plain_autodiff(shape, seed):
   """add_bias's custom VJP (bias gradient as a ones-matmul) equals autodiff of x + b."""
   from dgan_jax.models.layers import add_bias
+
   rng = np.random.default_rng(seed)
   x = rng.standard_normal(shape).astype(np.float32)
   bias = rng.standard_normal(shape[-1]).astype(np.float32)
@@ -539,19 +608,22 @@ def _prior_inputs(seed=0, t=3, size=16):
 
 
 def _prior_generator(**kw):
-  return Generator(channels=8, blocks=1, patch_sizes=((4, 4), (2, 2)), conv_width=8,
-                   prior="propagation", **kw)
+  return Generator(
+    channels=8, blocks=1, patch_sizes=((4, 4), (2, 2)), conv_width=8, prior="propagation", **kw
+  )
 
 
 def test_untrained_residual_generator_returns_the_prior_exactly():
   frames, masks, prior, unseen = _prior_inputs()
   gen = _prior_generator()
   variables = gen.init(jax.random.key(0), frames, masks, prior, unseen)
-  np.testing.assert_array_equal(np.asarray(gen.apply(variables, frames, masks, prior, unseen)),
-                                prior)
+  np.testing.assert_array_equal(
+    np.asarray(gen.apply(variables, frames, masks, prior, unseen)), prior
+  )
   # ... and it learns: the zero-initialised last conv still gets a gradient.
   grads = jax.grad(lambda v: jnp.mean((gen.apply(v, frames, masks, prior, unseen) - frames) ** 2))(
-      variables)
+    variables
+  )
   assert np.abs(np.asarray(grads["params"]["decoder"]["conv_6"]["kernel"])).max() > 0
 
 
@@ -564,7 +636,9 @@ def test_prior_generator_reads_prior_and_unseen_but_not_the_hole():
   other = np.where(masks > 0, -frames, frames)
   np.testing.assert_array_equal(np.asarray(gen.apply(variables, other, masks, prior, unseen)), out)
   assert np.abs(np.asarray(gen.apply(variables, frames, masks, -prior, unseen)) - out).max() > 1e-3
-  assert np.abs(np.asarray(gen.apply(variables, frames, masks, prior, 1 - unseen)) - out).max() > 1e-3
+  assert (
+    np.abs(np.asarray(gen.apply(variables, frames, masks, prior, 1 - unseen)) - out).max() > 1e-3
+  )
 
 
 def test_prior_inputs_are_required_exactly_when_configured():

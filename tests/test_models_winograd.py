@@ -22,14 +22,20 @@ def numpy_conv3x3(x, kernel, dilation):
   y = np.zeros((n, h, w, kernel.shape[-1]))
   for i in range(3):
     for j in range(3):
-      y += np.einsum("nhwc,co->nhwo", xp[:, i * d:i * d + h, j * d:j * d + w], kernel[i, j])
+      y += np.einsum("nhwc,co->nhwo", xp[:, i * d : i * d + h, j * d : j * d + w], kernel[i, j])
   return y
 
 
 def xla_conv3x3(x, kernel, dilation):
   d = dilation
-  return jax.lax.conv_general_dilated(x, kernel, (1, 1), ((d, d), (d, d)), rhs_dilation=(d, d),
-                                      dimension_numbers=("NHWC", "HWIO", "NHWC"))
+  return jax.lax.conv_general_dilated(
+    x,
+    kernel,
+    (1, 1),
+    ((d, d), (d, d)),
+    rhs_dilation=(d, d),
+    dimension_numbers=("NHWC", "HWIO", "NHWC"),
+  )
 
 
 def assert_close(got, want, rel=REL):
@@ -39,8 +45,14 @@ def assert_close(got, want, rel=REL):
 
 
 # Sizes the 4 * dilation tiles divide, and sizes that need the bottom / right zero padding.
-SHAPES = [(2, 8, 8, 3, 5, 1), (1, 16, 24, 4, 6, 2), (2, 10, 6, 3, 2, 1), (1, 7, 9, 2, 3, 2),
-          (1, 1, 5, 2, 2, 1), (3, 12, 12, 8, 4, 3)]
+SHAPES = [
+  (2, 8, 8, 3, 5, 1),
+  (1, 16, 24, 4, 6, 2),
+  (2, 10, 6, 3, 2, 1),
+  (1, 7, 9, 2, 3, 2),
+  (1, 1, 5, 2, 2, 1),
+  (3, 12, 12, 8, 4, 3),
+]
 
 
 @pytest.mark.parametrize("n, h, w, c, co, d", SHAPES)
@@ -48,8 +60,9 @@ def test_forward_matches_float64_numpy_conv(n, h, w, c, co, d):
   rng = np.random.default_rng(h * w + d)
   x = rng.standard_normal((n, h, w, c)).astype(np.float32)
   kernel = rng.standard_normal((3, 3, c, co)).astype(np.float32)
-  assert_close(jax.jit(conv3x3_winograd, static_argnums=2)(x, kernel, d),
-               numpy_conv3x3(x, kernel, d))
+  assert_close(
+    jax.jit(conv3x3_winograd, static_argnums=2)(x, kernel, d), numpy_conv3x3(x, kernel, d)
+  )
 
 
 @pytest.mark.parametrize("n, h, w, c, co, d", SHAPES)
@@ -74,7 +87,8 @@ def test_gradient_of_the_input_matches_a_float64_finite_difference():
   cotangent = rng.standard_normal((1, 8, 8, 2))
   direction = rng.standard_normal(x.shape)
   (dx, dk) = jax.vjp(lambda a, k: conv3x3_winograd(a, k, 2), x, kernel)[1](
-      cotangent.astype(np.float32))
+    cotangent.astype(np.float32)
+  )
   # The conv is linear in x, so the difference quotient is exact up to float64 rounding.
   want = np.sum(cotangent * numpy_conv3x3(direction, kernel, 2))
   np.testing.assert_allclose(np.sum(np.asarray(dx, np.float64) * direction), want, rtol=1e-4)
@@ -84,12 +98,15 @@ def test_gradient_of_the_input_matches_a_float64_finite_difference():
 
 def test_conv2d_takes_winograd_only_where_it_applies():
   """Wide float32 3x3 stride-1 layers only: not narrow ones, not stride 2, not bfloat16."""
-  from dgan_jax.models.layers import WINOGRAD_MIN_CHANNELS as wide, conv3x3
+  from dgan_jax.models.layers import WINOGRAD_MIN_CHANNELS as wide
+  from dgan_jax.models.layers import conv3x3
+
   narrow = wide // 2
 
   def uses(features, in_features, **kw):
-    return conv3x3(features, "c", kw.pop("dtype", jnp.float32), "fast", winograd=True,
-                   **kw).uses_winograd(in_features)
+    return conv3x3(
+      features, "c", kw.pop("dtype", jnp.float32), "fast", winograd=True, **kw
+    ).uses_winograd(in_features)
 
   assert uses(wide, wide) and uses(wide, 2 * wide, dilation=2)
   assert not uses(narrow, wide) and not uses(wide, narrow)
@@ -99,17 +116,22 @@ def test_conv2d_takes_winograd_only_where_it_applies():
 
 def test_conv2d_with_winograd_equals_the_direct_conv_layer(highest_precision):
   """Same parameters, same function: the layer's output and parameter gradients."""
-  from dgan_jax.models.layers import WINOGRAD_MIN_CHANNELS as wide, conv3x3
+  from dgan_jax.models.layers import WINOGRAD_MIN_CHANNELS as wide
+  from dgan_jax.models.layers import conv3x3
+
   rng = np.random.default_rng(5)
   x = rng.standard_normal((2, 8, 12, wide)).astype(np.float32)
   weights = rng.standard_normal((2, 8, 12, wide)).astype(np.float32)
-  plain, winograd = (conv3x3(wide, "c", jnp.float32, "fast", dilation=2, winograd=w)
-                     for w in (False, True))
+  plain, winograd = (
+    conv3x3(wide, "c", jnp.float32, "fast", dilation=2, winograd=w) for w in (False, True)
+  )
   assert winograd.uses_winograd(wide)
   variables = plain.init(jax.random.key(0), x)
   variables = jax.tree.map(lambda v: v + 0.01, variables)  # a nonzero bias too
-  outs = [jax.value_and_grad(lambda v, m=m: jnp.sum(m.apply(v, x) * weights))(variables)
-          for m in (plain, winograd)]
+  outs = [
+    jax.value_and_grad(lambda v, m=m: jnp.sum(m.apply(v, x) * weights))(variables)
+    for m in (plain, winograd)
+  ]
   assert_close(winograd.apply(variables, x), plain.apply(variables, x))
   for a, b in zip(jax.tree.leaves(outs[1][1]), jax.tree.leaves(outs[0][1])):
     assert_close(a, b)
@@ -120,12 +142,18 @@ def test_generator_with_winograd_matches_the_reference_generator(overrides, high
   """The tiny config widened to 128 channels, so the transformer's convs (and the encoder's and
   decoder's widest) take the Winograd path: forward and parameter gradients against
   impl='reference' (Flax's nn.Conv)."""
+  from test_models import loss_and_grads, random_generator_inputs
+
   from dgan_jax.config import config_from_file
   from dgan_jax.models import generator_from_config
-  from test_models import loss_and_grads, random_generator_inputs
   from dgan_jax.models.layers import WINOGRAD_MIN_CHANNELS
-  common = ("model.blocks=1", f"model.channels={WINOGRAD_MIN_CHANNELS}",
-            f"model.conv_width={WINOGRAD_MIN_CHANNELS}", *overrides)
+
+  common = (
+    "model.blocks=1",
+    f"model.channels={WINOGRAD_MIN_CHANNELS}",
+    f"model.conv_width={WINOGRAD_MIN_CHANNELS}",
+    *overrides,
+  )
   ref_cfg = config_from_file("configs/tiny.py", *common, "model.impl=reference")
   win_cfg = config_from_file("configs/tiny.py", *common, "model.impl=fast", "model.winograd=True")
   m = ref_cfg.model
@@ -135,21 +163,24 @@ def test_generator_with_winograd_matches_the_reference_generator(overrides, high
   assert win.winograd
   variables = win.init(jax.random.key(1), **inputs)
   weights = rng.standard_normal((1, 2, m.height, m.width, 3)).astype(np.float32)
-  (ref_loss, ref_grads), (win_loss, win_grads) = loss_and_grads((ref, win), variables, inputs,
-                                                                weights)
+  (ref_loss, ref_grads), (win_loss, win_grads) = loss_and_grads(
+    (ref, win), variables, inputs, weights
+  )
   np.testing.assert_allclose(win_loss, ref_loss, rtol=1e-4)
   assert_close(win.apply(variables, **inputs), ref.apply(variables, **inputs), rel=1e-4)
   # Per leaf as a whole (as tests/test_models.py's fast-vs-reference check, there at 5e-3):
   # rounding moves a few LeakyReLU inputs across 0, and Winograd's ~10x larger rounding moves
   # more (measured: up to 6e-3 of a leaf); a wrong path is off by O(1).
   largest = max(float(np.linalg.norm(b)) for b in jax.tree.leaves(ref_grads))
-  for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(win_grads),
-                          jax.tree.leaves(ref_grads)):
+  for (path, a), b in zip(
+    jax.tree_util.tree_leaves_with_path(win_grads), jax.tree.leaves(ref_grads)
+  ):
     if np.linalg.norm(b) > 1e-6 * largest:
       assert np.linalg.norm(a - b) <= 2e-2 * np.linalg.norm(b), jax.tree_util.keystr(path)
 
 
 def test_winograd_needs_the_fast_impl():
   from dgan_jax.config import ConfigError, config_from_file
+
   with pytest.raises(ConfigError, match="model.winograd"):
     config_from_file("configs/tiny.py", "model.impl=reference", "model.winograd=True")

@@ -9,13 +9,14 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from train_helpers import ArrayIterator, small_config
 
 from dgan_jax import parallel
+from dgan_jax.checkpoints import training as workdir_checkpoint
 from dgan_jax.config import config_from_file
 from dgan_jax.train import step as step_lib
-from dgan_jax.checkpoints import training as workdir_checkpoint
-from train_helpers import ArrayIterator, small_config
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -46,7 +47,9 @@ def test_batch_that_the_mesh_does_not_divide_is_an_error_before_compiling():
 
 
 def test_large_kernels_shard_their_output_dim_on_model():
-  assert parallel.leaf_spec((3, 3, 256, 256), 2) == jax.sharding.PartitionSpec(None, None, None, "model")
+  assert parallel.leaf_spec((3, 3, 256, 256), 2) == jax.sharding.PartitionSpec(
+    None, None, None, "model"
+  )
   assert parallel.leaf_spec((3, 3, 256, 256), 1) == jax.sharding.PartitionSpec()
   assert parallel.leaf_spec((256,), 2) == jax.sharding.PartitionSpec()  # biases stay replicated
   assert parallel.leaf_spec((3, 3, 4, 3), 2) == jax.sharding.PartitionSpec()  # small / odd
@@ -73,17 +76,33 @@ def test_two_processes_with_jax_distributed_match_one_process(tmp_path):
   steps = 2
   port = _free_port()
   env = {**os.environ, "PYTHONPATH": os.path.dirname(HERE)}
-  workers = [subprocess.Popen(
-      [sys.executable, os.path.join(HERE, "train_multihost_worker.py"), str(i), "2", str(port),
-       str(tmp_path / "two"), str(steps)], env=env, stdout=subprocess.PIPE,
-      stderr=subprocess.STDOUT, text=True) for i in range(2)]
+  workers = [
+    subprocess.Popen(
+      [
+        sys.executable,
+        os.path.join(HERE, "train_multihost_worker.py"),
+        str(i),
+        "2",
+        str(port),
+        str(tmp_path / "two"),
+        str(steps),
+      ],
+      env=env,
+      stdout=subprocess.PIPE,
+      stderr=subprocess.STDOUT,
+      text=True,
+    )
+    for i in range(2)
+  ]
   logs = [w.communicate(timeout=600)[0] for w in workers]
   assert all(w.returncode == 0 for w in workers), "\n".join(logs)[-4000:]
   # One process, one device, fed the same global batch (both shards, in process order).
   from dgan_jax.train.loop import train
+
   config = small_config(f"train.steps={steps}", f"train.ckpt_every={steps}")
-  train(config, str(tmp_path / "one"), data=ArrayIterator(config, shards=2),
-        devices=jax.devices()[:1])
+  train(
+    config, str(tmp_path / "one"), data=ArrayIterator(config, shards=2), devices=jax.devices()[:1]
+  )
   two = workdir_checkpoint.load_model_variables_from_workdir(str(tmp_path / "two"), config)
   one = workdir_checkpoint.load_model_variables_from_workdir(str(tmp_path / "one"), config)
   for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(two)):

@@ -3,19 +3,27 @@ padding's promise: the same output as one steady-state shape, for less work."""
 
 import numpy as np
 import pytest
+from removal_helpers import clip, init_generator, tiny_config
 
 from dgan_jax import removal
 from dgan_jax.data.readers import ArrayVideo
 from dgan_jax.removal import buckets
 from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.timing import StageTimer
-from removal_helpers import clip, init_generator, tiny_config
 
 
 def test_online_window_sizes_follow_the_ring_and_keyframes():
   # ring 2, keyframes every 2nd frame leaving the ring, at most 1: frame 0 leaves at t = 2
   # (keyframe), frame 1 at t = 3 (not on the grid), frame 2 at t = 4 (replaces frame 0).
-  assert buckets.online_window_sizes(7, ring_size=2, ref_step=2, num_refs=1) == [1, 2, 3, 4, 4, 4, 4]
+  assert buckets.online_window_sizes(7, ring_size=2, ref_step=2, num_refs=1) == [
+    1,
+    2,
+    3,
+    4,
+    4,
+    4,
+    4,
+  ]
   assert buckets.online_window_sizes(4, ring_size=2, ref_step=2, num_refs=0) == [1, 2, 3, 3]
 
 
@@ -30,13 +38,16 @@ def test_offline_window_sizes_are_neighbours_plus_references():
   assert buckets.offline_window_sizes(3, stride=2, ref_step=5, num_refs=2) == ([3], [3])
 
 
-@pytest.mark.parametrize("sizes, want", [
+@pytest.mark.parametrize(
+  "sizes, want",
+  [
     ([7] * 10, (7,)),  # one size: nothing to pad
     ([1, 2, 3], (1, 3)),  # {3}: 9 / 6 = 1.5; {1, 3}: 7 / 6, {2, 3}: 7 / 6 (tie: the first)
     ([1, 2, 3, 4, 5, 6, 6, 6, 6, 6, 7, 7], (3, 7)),  # 59 real: {7} 84, {3, 7} 72, {5, 7} 74
     ([1] + [7] * 40, (7,)),  # 287 / 281: within 1.3
     ([], ()),
-])
+  ],
+)
 def test_fewest_buckets_within_the_padding_bound(sizes, want):
   assert buckets.choose_buckets(sizes) == want
   if sizes:
@@ -52,8 +63,15 @@ def test_no_clip_pays_more_than_the_bound():
 
 
 def run(config, variables, frames, masks, online, bucketed, timer=None):
-  out = removal.run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks), online=online,
-                            bucketed=bucketed, timer=timer)
+  out = removal.run_removal(
+    config,
+    variables,
+    ArrayVideo(frames),
+    ArrayMasks(masks),
+    online=online,
+    bucketed=bucketed,
+    timer=timer,
+  )
   return np.stack([f for _, f in out])
 
 

@@ -6,16 +6,26 @@ import re
 import cv2
 import numpy as np
 import pytest
+from removal_helpers import (
+  clip,
+  cross_dilate,
+  init_generator,
+  panning_clip,
+  prior_config,
+  read_pngs,
+  tiny_config,
+  write_images,
+  write_video,
+)
 
 from dgan_jax import removal
 from dgan_jax.cli import main
 from dgan_jax.removal.propagation import CausalPropagator, propagate
-from removal_helpers import (clip, cross_dilate, init_generator, panning_clip, prior_config, read_pngs,
-                             tiny_config, write_images, write_video)
 
 
 def save_checkpoint(tmp_path_factory, config):
   from dgan_jax.checkpoints import save_model_checkpoint
+
   path = str(tmp_path_factory.mktemp("ckpt") / "model")
   save_model_checkpoint(path, {"generator": init_generator(config)}, config)
   return path
@@ -33,7 +43,9 @@ def prior_checkpoint(tmp_path_factory):
 
 def frame_folder(tmp_path, frames, masks, palette=False):
   write_images(tmp_path / "frames", frames)
-  write_images(tmp_path / "masks", masks.astype(np.uint8) * (1 if palette else 255), palette=palette)
+  write_images(
+    tmp_path / "masks", masks.astype(np.uint8) * (1 if palette else 255), palette=palette
+  )
   return ["--frames", str(tmp_path / "frames"), "--masks", str(tmp_path / "masks")]
 
 
@@ -41,15 +53,18 @@ def stage_rows(printed):
   """{stage: (ms/frame, share %)} of the timing table at the end of the output."""
   lines = printed.splitlines()
   start = max(i for i, l in enumerate(lines) if l.split() == ["stage", "ms/frame", "share"])
-  return {l.split()[0]: (float(l.split()[1]), float(l.split()[2].rstrip("%"))) for l in lines[start + 1:]
-          if l.endswith("%")}
+  return {
+    l.split()[0]: (float(l.split()[1]), float(l.split()[2].rstrip("%")))
+    for l in lines[start + 1 :]
+    if l.endswith("%")
+  }
 
 
 def assert_input_error(capsys, pattern: str, argv: list) -> None:
   """`dgan ARGV` exits 2 with `dgan remove: error: ...` matching `pattern`, and no traceback."""
   assert main(argv) == 2
   err = capsys.readouterr().err
-  message = err[err.index("dgan remove: error: "):]  # after the progress bar, if one started
+  message = err[err.index("dgan remove: error: ") :]  # after the progress bar, if one started
   assert re.search(pattern, message), err
   assert "Traceback" not in err
 
@@ -57,8 +72,15 @@ def assert_input_error(capsys, pattern: str, argv: list) -> None:
 def test_size_and_dilate_flags(checkpoint, tmp_path, capsys):
   config = removal.resolve_config([], checkpoint, (128, 64), 3)
   assert (config.model.width, config.model.height, config.inference.dilate) == (128, 64, 3)
-  args = frame_folder(tmp_path, *clip(2, 16, 16)) + ["--checkpoint", checkpoint, "--out", str(tmp_path / "o")]
-  assert_input_error(capsys, "height must be a multiple of 64", ["remove", *args, "--size", "64x40"])
+  args = frame_folder(tmp_path, *clip(2, 16, 16)) + [
+    "--checkpoint",
+    checkpoint,
+    "--out",
+    str(tmp_path / "o"),
+  ]
+  assert_input_error(
+    capsys, "height must be a multiple of 64", ["remove", *args, "--size", "64x40"]
+  )
   assert main(["remove", *args, "--size", "64by40"]) == 2  # one line: --size must look like ...
   assert main(["remove", *args, "--dilate", "-1"]) == 2
   assert not os.path.exists(tmp_path / "o")
@@ -67,15 +89,37 @@ def test_size_and_dilate_flags(checkpoint, tmp_path, capsys):
 def test_remove_frames_folder_to_pngs_with_stage_table(checkpoint, tmp_path, capsys):
   frames, masks = clip(6, height=40, width=72, seed=4)
   out = tmp_path / "out"
-  assert main(["remove", *frame_folder(tmp_path, frames, masks, palette=True), "--checkpoint", checkpoint,
-               "--out", str(out), "--dilate", "2"]) == 0
+  assert (
+    main(
+      [
+        "remove",
+        *frame_folder(tmp_path, frames, masks, palette=True),
+        "--checkpoint",
+        checkpoint,
+        "--out",
+        str(out),
+        "--dilate",
+        "2",
+      ]
+    )
+    == 0
+  )
   got = read_pngs(out, 6)
   dil = cross_dilate(masks, 2)
   np.testing.assert_array_equal(got[~dil], frames[~dil])
   assert (got[dil] != frames[dil]).mean() > 0.5
   assert not os.path.exists(str(out) + ".partial")
   rows = stage_rows(capsys.readouterr().err)
-  assert set(rows) == {"read", "masks", "letterbox", "compile", "refine", "composite", "write", "total"}
+  assert set(rows) == {
+    "read",
+    "masks",
+    "letterbox",
+    "compile",
+    "refine",
+    "composite",
+    "write",
+    "total",
+  }
   assert abs(sum(share for name, (_, share) in rows.items() if name != "total") - 100) < 0.5
   assert rows["total"][0] > 0
 
@@ -84,16 +128,22 @@ def test_methods_propagate_and_telea_need_no_model(tmp_path, capsys):
   frames, masks = panning_clip(7, height=40, width=72, seed=5)
   args = frame_folder(tmp_path, frames, masks)
   dil = cross_dilate(masks, 2)
-  want = {"propagate": propagate(frames, dil).frames,
-          "telea": np.stack([cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA)
-                             for f, m in zip(frames, dil)])}
+  want = {
+    "propagate": propagate(frames, dil).frames,
+    "telea": np.stack(
+      [cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA) for f, m in zip(frames, dil)]
+    ),
+  }
   for method in ("propagate", "telea"):
     out = tmp_path / method
     assert main(["remove", *args, "--method", method, "--dilate", "2", "--out", str(out)]) == 0
     np.testing.assert_array_equal(read_pngs(out, 7), want[method])
     assert method in stage_rows(capsys.readouterr().err)
   out = tmp_path / "online"
-  assert main(["remove", *args, "--method", "propagate", "--online", "--dilate", "2", "--out", str(out)]) == 0
+  assert (
+    main(["remove", *args, "--method", "propagate", "--online", "--dilate", "2", "--out", str(out)])
+    == 0
+  )
   propagator = CausalPropagator()
   causal = np.stack([propagator.push(f, m)[0] for f, m in zip(frames, dil)])
   np.testing.assert_array_equal(read_pngs(out, 7), causal)
@@ -104,8 +154,19 @@ def test_methods_propagate_and_telea_need_no_model(tmp_path, capsys):
 def test_remove_with_a_prior_checkpoint(prior_checkpoint, tmp_path, capsys):
   frames, masks = panning_clip(6, height=48, width=80, seed=6)
   out = tmp_path / "out.mp4"
-  assert main(["remove", *frame_folder(tmp_path, frames, masks), "--checkpoint", prior_checkpoint,
-               "--out", str(out)]) == 0
+  assert (
+    main(
+      [
+        "remove",
+        *frame_folder(tmp_path, frames, masks),
+        "--checkpoint",
+        prior_checkpoint,
+        "--out",
+        str(out),
+      ]
+    )
+    == 0
+  )
   rows = stage_rows(capsys.readouterr().err)
   assert {"propagate", "refine", "composite"} <= set(rows)
   assert int(cv2.VideoCapture(str(out)).get(cv2.CAP_PROP_FRAME_COUNT)) == 6
@@ -116,9 +177,24 @@ def test_prefetch_threads_flag_changes_no_pixel(prior_checkpoint, tmp_path):
   outs = []
   for threads in ("0", "2"):
     out = tmp_path / f"out{threads}"
-    assert main(["remove", *frame_folder(tmp_path, frames, masks), "--checkpoint", prior_checkpoint,
-                 "--online", "--prefetch", threads, "--backend", "jax",  # auto could pick either
-                 "--out", str(out)]) == 0
+    assert (
+      main(
+        [
+          "remove",
+          *frame_folder(tmp_path, frames, masks),
+          "--checkpoint",
+          prior_checkpoint,
+          "--online",
+          "--prefetch",
+          threads,
+          "--backend",
+          "jax",  # auto could pick either
+          "--out",
+          str(out),
+        ]
+      )
+      == 0
+    )
     outs.append(np.stack([cv2.imread(str(out / n)) for n in sorted(os.listdir(out))]))
   assert len(outs[0]) == 6
   np.testing.assert_array_equal(outs[0], outs[1])
@@ -129,9 +205,25 @@ def test_remove_video_online_to_mp4(checkpoint, tmp_path, capsys):
   write_video(tmp_path / "in.mp4", frames)
   write_images(tmp_path / "masks", masks.astype(np.uint8) * 255)
   out = tmp_path / "out.mp4"
-  assert main(["remove", "--video", str(tmp_path / "in.mp4"), "--masks", str(tmp_path / "masks"),
-               "--checkpoint", checkpoint, "--out", str(out), "--online",
-               "--config=configs/tiny.py", "--config.model.blocks=1"]) == 0
+  assert (
+    main(
+      [
+        "remove",
+        "--video",
+        str(tmp_path / "in.mp4"),
+        "--masks",
+        str(tmp_path / "masks"),
+        "--checkpoint",
+        checkpoint,
+        "--out",
+        str(out),
+        "--online",
+        "--config=configs/tiny.py",
+        "--config.model.blocks=1",
+      ]
+    )
+    == 0
+  )
   printed = capsys.readouterr().err
   assert "mean" in printed and "p95" in printed
   cap = cv2.VideoCapture(str(out))
@@ -145,25 +237,52 @@ def test_remove_bad_inputs_are_clear_errors(checkpoint, tmp_path, capsys):
   write_images(tmp_path / "masks", masks.astype(np.uint8) * 255)
   write_images(tmp_path / "few", masks[:6].astype(np.uint8) * 255)
   run = ["remove", "--frames", str(tmp_path / "frames"), "--checkpoint", checkpoint]
-  assert_input_error(capsys, "no mask for 2 of 8 frames: 00006, 00007",
-                     run + ["--masks", str(tmp_path / "few"), "--out", str(tmp_path / "o1")])
-  (tmp_path / "bad.mp4").write_bytes(b"not a video")
-  assert_input_error(capsys, "bad.mp4", [
-      "remove", "--video", str(tmp_path / "bad.mp4"), "--masks", str(tmp_path / "masks"),
-      "--checkpoint", checkpoint, "--out", str(tmp_path / "o2")])
   assert_input_error(
-      capsys, r"does not fit the config[\s\S]*checkpoint \(3, 3, 128, 32\) vs config \(3, 3, 128, 16\)",
-      run + ["--masks", str(tmp_path / "masks"), "--out", str(tmp_path / "o3"),
-             "--config=configs/tiny.py", "--config.model.channels=16", "--config.model.blocks=1"])
+    capsys,
+    "no mask for 2 of 8 frames: 00006, 00007",
+    run + ["--masks", str(tmp_path / "few"), "--out", str(tmp_path / "o1")],
+  )
+  (tmp_path / "bad.mp4").write_bytes(b"not a video")
+  assert_input_error(
+    capsys,
+    "bad.mp4",
+    [
+      "remove",
+      "--video",
+      str(tmp_path / "bad.mp4"),
+      "--masks",
+      str(tmp_path / "masks"),
+      "--checkpoint",
+      checkpoint,
+      "--out",
+      str(tmp_path / "o2"),
+    ],
+  )
+  assert_input_error(
+    capsys,
+    r"does not fit the config[\s\S]*checkpoint \(3, 3, 128, 32\) vs config \(3, 3, 128, 16\)",
+    run
+    + [
+      "--masks",
+      str(tmp_path / "masks"),
+      "--out",
+      str(tmp_path / "o3"),
+      "--config=configs/tiny.py",
+      "--config.model.channels=16",
+      "--config.model.blocks=1",
+    ],
+  )
   # A corrupt last frame fails after frames 0..3 were written: the partial output is removed.
   (tmp_path / "frames" / "00007.png").write_bytes(b"corrupt")
-  assert_input_error(capsys, "00007.png",
-                     run + ["--masks", str(tmp_path / "masks"), "--out", str(tmp_path / "o4")])
+  assert_input_error(
+    capsys, "00007.png", run + ["--masks", str(tmp_path / "masks"), "--out", str(tmp_path / "o4")]
+  )
   assert not any(p.startswith("o") for p in os.listdir(tmp_path))  # nothing half-written
 
 
 def test_cli_methods_are_the_pipelines():
   from dgan_jax.cli import build_parser
+
   base = ["remove", "--frames", "f", "--masks", "m", "--out", "o"]
   assert build_parser().parse_args(base).method == "dgan"
   for method in removal.METHODS:
@@ -174,6 +293,7 @@ def test_cli_methods_are_the_pipelines():
 
 def test_without_checkpoint_dgan_uses_the_shipped_model(tmp_path, capsys):
   from dgan_jax.removal import default_model
+
   frames, masks = clip(4, height=32, width=48, seed=7)
   args = ["remove", *frame_folder(tmp_path, frames, masks), "--out", str(tmp_path / "out")]
   if not os.path.exists(default_model.ASSET):  # not built yet (`make train-default`)
@@ -190,12 +310,24 @@ def test_without_checkpoint_dgan_uses_the_shipped_model(tmp_path, capsys):
 def test_automatic_masks_remove_a_walker(tmp_path, online):
   """`--masks motion`: the segmenter finds the walker, the output differs only around it."""
   from dgan_jax.data.synthetic import render_video
+
   rng = np.random.default_rng(np.random.SeedSequence([11, 22]))
   video = render_video(rng, 24, 96, 96, close_up=False)
   write_images(tmp_path / "frames", video.frames)
   out = tmp_path / "out"
-  args = ["remove", "--frames", str(tmp_path / "frames"), "--masks", "motion", "--method",
-          "propagate", "--out", str(out), "--dilate", "0"] + (["--online"] if online else [])
+  args = [
+    "remove",
+    "--frames",
+    str(tmp_path / "frames"),
+    "--masks",
+    "motion",
+    "--method",
+    "propagate",
+    "--out",
+    str(out),
+    "--dilate",
+    "0",
+  ] + (["--online"] if online else [])
   assert main(args) == 0
   result = read_pngs(out, len(video.frames))
   changed = np.any(result != video.frames, axis=-1)
@@ -208,15 +340,30 @@ def test_automatic_masks_remove_a_walker(tmp_path, online):
   assert err(result) < err(video.frames)
 
 
-def test_checkpoint_whose_prior_setting_differs_from_the_config_is_named(checkpoint, tmp_path,
-                                                                       capsys):
+def test_checkpoint_whose_prior_setting_differs_from_the_config_is_named(
+  checkpoint, tmp_path, capsys
+):
   """A prior='none' checkpoint asked to run as a prior model: one line naming the layer."""
   from dgan_jax.checkpoints import CheckpointError
-  with pytest.raises(CheckpointError, match=r"encoder.*conv_0.*kernel.*\(3, 3, 4, \d+\) vs config \(3, 3, 8"):
-    removal.resolve_model("dgan", checkpoint, ["--config=configs/tiny.py", "--config.model.blocks=1",
-                                               "--config.model.prior=propagation"], None, None)
+
+  with pytest.raises(
+    CheckpointError, match=r"encoder.*conv_0.*kernel.*\(3, 3, 4, \d+\) vs config \(3, 3, 8"
+  ):
+    removal.resolve_model(
+      "dgan",
+      checkpoint,
+      ["--config=configs/tiny.py", "--config.model.blocks=1", "--config.model.prior=propagation"],
+      None,
+      None,
+    )
   args = frame_folder(tmp_path, *clip(2, 64, 64)) + [
-      "--checkpoint", checkpoint, "--out", str(tmp_path / "o"), "--config=configs/tiny.py",
-      "--config.model.blocks=1", "--config.model.prior=propagation"]
+    "--checkpoint",
+    checkpoint,
+    "--out",
+    str(tmp_path / "o"),
+    "--config=configs/tiny.py",
+    "--config.model.blocks=1",
+    "--config.model.prior=propagation",
+  ]
   assert_input_error(capsys, r"does not fit the config", ["remove"] + args)
   assert not os.path.exists(tmp_path / "o")

@@ -28,8 +28,9 @@ def test_folder_from_the_environment(monkeypatch, tmp_path):
 
 def test_a_compilation_is_written_to_the_cache_folder(tmp_path):
   env = dict(os.environ, PYTHONPATH=os.getcwd(), DGAN_JAX_COMPILE_CACHE=str(tmp_path / "jc"))
-  done = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True,
-                        timeout=120)
+  done = subprocess.run(
+    [sys.executable, "-c", CHILD], env=env, capture_output=True, text=True, timeout=120
+  )
   assert done.returncode == 0, done.stderr
   assert done.stdout.split()[-1] == str(tmp_path / "jc")
   assert any(name.startswith("jit_") for name in os.listdir(tmp_path / "jc"))

@@ -1,10 +1,10 @@
 """Compositing at the source resolution (dgan_jax/removal/composite.py) against numpy formulas."""
 
 import numpy as np
+from removal_helpers import bilinear
 
 from dgan_jax.removal import composite
 from dgan_jax.removal.letterbox import Letterbox
-from removal_helpers import bilinear
 
 
 def setting(seed=0):
@@ -21,7 +21,7 @@ def setting(seed=0):
 
 def crop(box, image):
   top, left = box.offset
-  return image[top:top + box.scaled[0], left:left + box.scaled[1]]
+  return image[top : top + box.scaled[0], left : left + box.scaled[1]]
 
 
 def test_composite_is_the_input_outside_and_the_fill_inside():
@@ -53,8 +53,9 @@ def test_correction_keeps_the_prior_detail():
   whereas upsampling the prediction itself loses the prior's detail."""
   box, _, _, prior, _ = setting(3)
   prior_model = box.frame_to_model(prior)
-  np.testing.assert_array_equal(composite.fill_from_correction(box, prior_model, prior_model, prior),
-                                prior)
+  np.testing.assert_array_equal(
+    composite.fill_from_correction(box, prior_model, prior_model, prior), prior
+  )
   shift = 10 / 127.5
   shifted = composite.fill_from_correction(box, prior_model + shift, prior_model, prior)
   np.testing.assert_array_equal(shifted, np.clip(prior.astype(int) + 10, 0, 255))

@@ -10,8 +10,9 @@ import pytest
 from dgan_jax.config import config_from_file
 from dgan_jax.removal import default_model
 
-needs_asset = pytest.mark.skipif(not os.path.isfile(default_model.ASSET),
-                                 reason="no shipped model file in this checkout")
+needs_asset = pytest.mark.skipif(
+  not os.path.isfile(default_model.ASSET), reason="no shipped model file in this checkout"
+)
 
 
 @needs_asset
@@ -32,8 +33,8 @@ def test_shipped_model_is_small_and_follows_its_recipe():
 @needs_asset
 def test_shipped_model_beats_telea_on_an_unseen_synthetic_clip():
   from dgan_jax.data.synthetic import render_video
-  from dgan_jax.removal import baselines
-  from dgan_jax.removal import complete_frames
+  from dgan_jax.removal import baselines, complete_frames
+
   rng = np.random.default_rng(np.random.SeedSequence([987, 654]))  # no training seed
   video = render_video(rng, 16, 128, 128, close_up=False)
   masks = video.ids > 0
@@ -60,11 +61,19 @@ def test_missing_and_damaged_files_are_named(tmp_path):
 def test_written_file_round_trips_a_training_workdir(tmp_path):
   """A 1-step run of a tiny prior model -> the asset format -> the same generator params."""
   import jax
+  from train_helpers import small_config
+
   from dgan_jax.checkpoints import training as workdir_checkpoint
   from dgan_jax.train import loop
-  from train_helpers import small_config
-  config = small_config("model.prior=propagation", "train.steps=1", "train.eval_clips=0",
-                        "data.synth_videos=8", "data.synth_frames=4", "data.sampling=consecutive")
+
+  config = small_config(
+    "model.prior=propagation",
+    "train.steps=1",
+    "train.eval_clips=0",
+    "data.synth_videos=8",
+    "data.synth_frames=4",
+    "data.sampling=consecutive",
+  )
   workdir = str(tmp_path / "run")
   loop.train(config, workdir)
   path = default_model.write_default_model(workdir, str(tmp_path / "model.safetensors"))
@@ -80,6 +89,7 @@ def test_shipped_model_gives_the_same_output_under_both_impls():
   """The shipped asset (written before model.impl existed: it runs the fast path) loads into the
   reference model too, with the same output."""
   from dgan_jax.models import example_inputs, generator_from_config
+
   if not os.path.exists(default_model.ASSET):
     pytest.skip("shipped model not built (make train-default)")
   config, variables = default_model.load_default_model()
@@ -88,12 +98,16 @@ def test_shipped_model_gives_the_same_output_under_both_impls():
   fast.model.impl, reference.model.impl = "fast", "reference"
   m = config.model
   rng = np.random.default_rng(5)
-  inputs = {k: rng.uniform(0, 1, v.shape).astype(np.float32)
-            for k, v in example_inputs(m, 1, 2, (m.height, m.width)).items()}
+  inputs = {
+    k: rng.uniform(0, 1, v.shape).astype(np.float32)
+    for k, v in example_inputs(m, 1, 2, (m.height, m.width)).items()
+  }
   inputs["masks"] = (inputs["masks"] > 0.7).astype(np.float32)
   params = {"params": variables["generator"]["params"]}
   with jax.default_matmul_precision("highest"):
-    outs = [np.asarray(generator_from_config(c.model).apply(params, **inputs))
-            for c in (config, fast, reference)]
+    outs = [
+      np.asarray(generator_from_config(c.model).apply(params, **inputs))
+      for c in (config, fast, reference)
+    ]
   np.testing.assert_array_equal(outs[0], outs[1])  # no key = the fast path, as before
   np.testing.assert_allclose(outs[2], outs[1], atol=1e-5)

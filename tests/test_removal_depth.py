@@ -23,12 +23,14 @@ def still_scene(length=10, height=48, width=64, box=14, speed=5):
   """(frames, depths uint16, masks, truth depth): a box with its own depth slides over a plane."""
   rng = np.random.default_rng(1)
   background = texture(height, width)
-  plane = (6000 + 40 * np.arange(width)[None, :] + 15 * np.arange(height)[:, None]).astype(np.uint16)
+  plane = (6000 + 40 * np.arange(width)[None, :] + 15 * np.arange(height)[:, None]).astype(
+    np.uint16
+  )
   plane = np.broadcast_to(plane, (height, width))
   frames, depths, masks = [], [], []
   for t in range(length):
     mask = np.zeros((height, width), bool)
-    mask[16:16 + box, 2 + speed * t:2 + speed * t + box] = True
+    mask[16 : 16 + box, 2 + speed * t : 2 + speed * t + box] = True
     frame = background.copy()
     frame[mask] = rng.integers(0, 256, (mask.sum(), 3), dtype=np.uint8)
     frames.append(frame)
@@ -43,13 +45,16 @@ def test_still_camera_fills_the_plane_depth_where_any_frame_saw_it(still_fill):
   (confidence 1: the same camera, the same pixel); without it, the chains' nearest source
   (confidence decayed with distance)."""
   from dgan_jax.removal.propagation import PropagationParams
+
   frames, depths, masks, plane = still_scene()
   params = DepthParams(flow=PropagationParams(still_ratio=1.25 if still_fill else 0))
   filled, confidence = fill_depth(depths, masks, frames, params)
   seen_elsewhere = np.stack([(~np.delete(masks, t, axis=0)).any(axis=0) for t in range(len(masks))])
   filled_part = masks & seen_elsewhere
   assert filled_part.sum() > 500
-  np.testing.assert_array_equal(filled[filled_part], np.broadcast_to(plane, masks.shape)[filled_part])
+  np.testing.assert_array_equal(
+    filled[filled_part], np.broadcast_to(plane, masks.shape)[filled_part]
+  )
   np.testing.assert_array_equal(filled[~masks], depths[~masks])
   assert np.all(confidence[~masks] == 1.0)
   if still_fill:
@@ -79,6 +84,7 @@ def test_causal_fills_from_the_past_only():
 
 def test_confidence_decays_with_temporal_distance():
   from dgan_jax.removal.propagation import PropagationParams
+
   frames, depths, masks, _ = still_scene(length=8, speed=2)
   chains_only = PropagationParams(still_ratio=0)  # the still fill's depths have confidence 1
   _, near = fill_depth(depths, masks, frames, DepthParams(chains_only, half_life=10.0))
@@ -99,10 +105,11 @@ def zoom_scene(length=12, height=60, width=80, z0=2.0, step=0.02):
     z = z0 - step * t
     s = z / z0  # image pixel u shows texture at c + (u - c) * z / z0 (pinhole, same focal length)
     warp = np.array([[s, 0, (1 - s) * c[0] + width / 2], [0, s, (1 - s) * c[1] + height / 2]])
-    frame = cv2.warpAffine(background, warp, (width, height),
-                           flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    frame = cv2.warpAffine(
+      background, warp, (width, height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    )
     mask = np.zeros((height, width), bool)
-    mask[20:40, 4 + 5 * t:24 + 5 * t] = True
+    mask[20:40, 4 + 5 * t : 24 + 5 * t] = True
     frame[mask] = 30
     frames.append(frame)
     depths.append(np.where(mask, 500.0, 1000 * z).astype(np.float32))
@@ -118,7 +125,10 @@ def test_moving_camera_depth_is_corrected_to_the_target_frame():
   assert part.sum() > 0.5 * masks.sum()
   relative = np.abs(filled[part] - truth[part]) / truth[part]
   # Uncorrected, a source 4 frames away would be 80 mm (4%) off.
-  assert np.median(relative) < 0.003 and relative.max() < 0.02, (np.median(relative), relative.max())
+  assert np.median(relative) < 0.003 and relative.max() < 0.02, (
+    np.median(relative),
+    relative.max(),
+  )
   assert filled.dtype == np.float32
 
 
@@ -148,11 +158,14 @@ def test_a_frame_depends_on_frames_within_reach_only():
   """What bounds the offline form's memory: frame t's result from the clip t - reach .. t + reach
   (the still fill's still_reach no further here)."""
   from dgan_jax.removal.propagation import PropagationParams
+
   frames, depths, masks, _ = still_scene(length=10, speed=2)
   params = DepthParams(flow=PropagationParams(reach=3, still_reach=3))
   whole, whole_conf = fill_depth(depths, masks, frames, params)
   t = 5
-  part, part_conf = fill_depth(depths[t - 3:t + 4], masks[t - 3:t + 4], frames[t - 3:t + 4], params)
+  part, part_conf = fill_depth(
+    depths[t - 3 : t + 4], masks[t - 3 : t + 4], frames[t - 3 : t + 4], params
+  )
   np.testing.assert_array_equal(whole[t], part[3])
   np.testing.assert_array_equal(whole_conf[t], part_conf[3])
 
@@ -169,4 +182,7 @@ def test_still_fill_skips_frames_whose_depth_around_the_hole_differs():
   assert part.sum() > 0.5 * masks.sum()
   truth = np.broadcast_to(plane[None] * scale, masks.shape)
   relative = np.abs(filled[part].astype(np.float64) - truth[part]) / truth[part]
-  assert np.median(relative) < 0.003 and relative.max() < 0.01, (np.median(relative), relative.max())
+  assert np.median(relative) < 0.003 and relative.max() < 0.01, (
+    np.median(relative),
+    relative.max(),
+  )

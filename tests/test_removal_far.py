@@ -7,13 +7,12 @@ which frame they came from.
 
 import dataclasses
 
-import cv2
 import numpy as np
 import pytest
+from test_removal_propagation import texture
 
 from dgan_jax.removal import far
 from dgan_jax.removal.propagation import PropagationParams, propagate
-from test_removal_propagation import texture
 
 
 @dataclasses.dataclass
@@ -48,7 +47,9 @@ def test_pair_homography_refuses_flow_no_homography_explains():
 
 
 def _sources(values_per_frame, known_per_frame, h=16, w=16):
-  return [Source(np.full((h, w, 3), v, np.float32), k) for v, k in zip(values_per_frame, known_per_frame)]
+  return [
+    Source(np.full((h, w, 3), v, np.float32), k) for v, k in zip(values_per_frame, known_per_frame)
+  ]
 
 
 def test_nearest_frame_that_shows_the_pixel_wins_and_ties_are_averaged():
@@ -65,7 +66,9 @@ def test_nearest_frame_that_shows_the_pixel_wins_and_ties_are_averaged():
   np.testing.assert_allclose(filled[8, 8], 20.0)
   assert not left.any()
   known[6] = np.ones((h, w), bool)
-  filled, _ = far.fill(4, np.zeros((h, w, 3), np.float32), todo, _sources([10 * s for s in range(9)], known), eye, 8)
+  filled, _ = far.fill(
+    4, np.zeros((h, w, 3), np.float32), todo, _sources([10 * s for s in range(9)], known), eye, 8
+  )
   np.testing.assert_allclose(filled[8, 8], (20.0 + 60.0) / 2)  # equally near: averaged
 
 
@@ -89,7 +92,7 @@ def test_composed_translations_fetch_the_background_from_where_it_moved():
   # camera pans: frame s shows background[:, 2s : 2s + w]; H_{s -> s+1} maps x to x - 2
   h, w, length = 32, 40, 12
   background = texture(h, w + 2 * length, seed=4).astype(np.float32)
-  frames = [background[:, 2 * s:2 * s + w] for s in range(length)]
+  frames = [background[:, 2 * s : 2 * s + w] for s in range(length)]
   known = [np.ones((h, w), bool) for _ in range(length)]
   for s in range(1, length - 1):
     known[s] = np.zeros((h, w), bool)  # only the first and the last frame show anything
@@ -98,8 +101,9 @@ def test_composed_translations_fetch_the_background_from_where_it_moved():
   todo = np.zeros((h, w), bool)
   todo[8:20, 10:30] = True
   target = 4  # the first frame is 4 away (x + 8 there), the last 7
-  filled, left = far.fill(target, np.zeros((h, w, 3), np.float32), todo, sources,
-                          [shift] * (length - 1), far_reach=20)
+  filled, left = far.fill(
+    target, np.zeros((h, w, 3), np.float32), todo, sources, [shift] * (length - 1), far_reach=20
+  )
   assert not left.any()
   np.testing.assert_allclose(filled[todo], frames[target][todo], atol=1e-3)
 
@@ -139,7 +143,7 @@ def test_completing_some_targets_equals_completing_all(targets):
   params = PropagationParams(reach=4, far_reach=30)
   whole = propagate(frames, masks, params)
   part = propagate(frames, masks, params, targets=targets)
-  np.testing.assert_array_equal(part.frames, whole.frames[targets.start:targets.stop])
-  np.testing.assert_array_equal(part.unseen, whole.unseen[targets.start:targets.stop])
+  np.testing.assert_array_equal(part.frames, whole.frames[targets.start : targets.stop])
+  np.testing.assert_array_equal(part.unseen, whole.unseen[targets.start : targets.stop])
   with pytest.raises(ValueError, match="outside the clip"):
     propagate(frames, masks, params, targets=range(28, 31))

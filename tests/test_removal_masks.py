@@ -3,13 +3,13 @@
 import cv2
 import numpy as np
 import pytest
+from removal_helpers import cross_dilate, init_generator, panning_clip, tiny_config, write_images
 
 from dgan_jax import removal
 from dgan_jax.data.readers import ArrayVideo
 from dgan_jax.removal import masks as mask_lib
 from dgan_jax.removal.sources import MaskedFrames
 from dgan_jax.removal.timing import StageTimer
-from removal_helpers import cross_dilate, init_generator, panning_clip, tiny_config, write_images
 
 
 def test_mask_binarisation_rules():
@@ -18,7 +18,9 @@ def test_mask_binarisation_rules():
   ids[2:4, 2:4], ids[5:7, 5:7] = 1, 2
   assert (mask_lib.binarize_mask(ids, True, "p", warned.append) == (ids > 0)).all()
   single = (ids > 0).astype(np.uint8) * 255
-  assert (mask_lib.binarize_mask(single, False, "s", warned.append) == (ids > 0)).all() and not warned
+  assert (
+    mask_lib.binarize_mask(single, False, "s", warned.append) == (ids > 0)
+  ).all() and not warned
   ramp = np.arange(64, dtype=np.uint8).reshape(8, 8) * 4
   assert (mask_lib.binarize_mask(ramp, False, "r", warned.append) == (ramp > 127)).all()
   assert len(warned) == 1 and "not binary" in warned[0]

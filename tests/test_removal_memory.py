@@ -13,16 +13,30 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def peak_rss_rows(tmp_path, *extra):
   report = tmp_path / "memory.json"
-  subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "remove_memory.py"),
-                  "--lengths", "200,2000", "--modes", "offline,online", "--json", str(report), *extra],
-                 cwd=ROOT, check=True)
+  subprocess.run(
+    [
+      sys.executable,
+      os.path.join(ROOT, "benchmarks", "remove_memory.py"),
+      "--lengths",
+      "200,2000",
+      "--modes",
+      "offline,online",
+      "--json",
+      str(report),
+      *extra,
+    ],
+    cwd=ROOT,
+    check=True,
+  )
   return json.loads(report.read_text())
 
 
 def assert_flat(rows):
   for method, mode in {(r["method"], r["mode"]) for r in rows}:
-    short, long = (next(r for r in rows if (r["method"], r["mode"], r["frames"]) == (method, mode, n))
-                   for n in (200, 2000))
+    short, long = (
+      next(r for r in rows if (r["method"], r["mode"], r["frames"]) == (method, mode, n))
+      for n in (200, 2000)
+    )
     assert long["peak_rss_mib"] <= 1.5 * short["peak_rss_mib"], rows
 
 

@@ -7,16 +7,27 @@ composited in numpy; with a prior, the forward also gets the whole clip's propag
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from removal_helpers import (
+  assert_close_uint8,
+  clip,
+  cross_dilate,
+  init_generator,
+  nearest_refs,
+  panning_clip,
+  prior_config,
+  reference_offline,
+  sttn_windows,
+  tiny_config,
+  zero_correction_generator,
+)
 
 from dgan_jax import removal
 from dgan_jax.data.readers import ArrayVideo
 from dgan_jax.removal import offline
 from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.propagation import propagate
-from removal_helpers import (assert_close_uint8, clip, cross_dilate, init_generator, nearest_refs,
-                             panning_clip, prior_config, reference_offline, sttn_windows, tiny_config,
-                             zero_correction_generator)
 
 
 # ------------------------------------------------------------------ window plans
@@ -28,11 +39,17 @@ def test_windows_are_sttn_when_refs_unbounded(length, stride, ref_step):
 
 
 @settings(max_examples=60, deadline=None)
-@given(length=st.integers(1, 400), stride=st.integers(1, 6), ref_step=st.integers(1, 12),
-       num_refs=st.integers(0, 6))
+@given(
+  length=st.integers(1, 400),
+  stride=st.integers(1, 6),
+  ref_step=st.integers(1, 12),
+  num_refs=st.integers(0, 6),
+)
 def test_bounded_refs_are_the_nearest_grid_frames(length, stride, ref_step, num_refs):
-  for (nbr, all_refs), (f, n, refs) in zip(sttn_windows(length, stride, ref_step),
-                                           offline.offline_windows(length, stride, ref_step, num_refs)):
+  for (nbr, all_refs), (f, n, refs) in zip(
+    sttn_windows(length, stride, ref_step),
+    offline.offline_windows(length, stride, ref_step, num_refs),
+  ):
     assert n == nbr and refs == sorted(refs) and set(refs) <= set(all_refs)
     assert len(refs) == min(num_refs, len(all_refs))
     if refs:  # no unchosen grid frame is nearer to the window than a chosen one
@@ -41,8 +58,9 @@ def test_bounded_refs_are_the_nearest_grid_frames(length, stride, ref_step, num_
 
 
 # ------------------------------------------------------------------ against the plain forward
-@pytest.mark.parametrize("overrides,num_refs", [((), None), (("model.mask_mode=none",), None),
-                                                (("data.num_refs=1",), 1)])
+@pytest.mark.parametrize(
+  "overrides,num_refs", [((), None), (("model.mask_mode=none",), None), (("data.num_refs=1",), 1)]
+)
 def test_offline_matches_forward_on_windows(overrides, num_refs):
   config = tiny_config(*overrides)
   variables = init_generator(config)
@@ -68,8 +86,9 @@ def test_prior_model_gets_each_window_frames_propagation():
   dil = cross_dilate(masks, config.inference.dilate)
   prop = propagate(frames, dil)
   windows = nearest_refs(sttn_windows(13, s, rs), s, config.data.num_refs)
-  want, _ = reference_offline(config, variables, frames, masks, windows,
-                              prior=(prop.frames, prop.unseen))
+  want, _ = reference_offline(
+    config, variables, frames, masks, windows, prior=(prop.frames, prop.unseen)
+  )
   got = removal.complete_frames(config, variables, frames, masks)
   np.testing.assert_array_equal(got[~dil], frames[~dil])
   assert_close_uint8(got, want)
@@ -100,11 +119,14 @@ def test_non_square_frames_unchanged_outside_dilated_mask():
 def test_methods_without_a_model():
   """'telea' is cv2.inpaint per frame; 'propagate' the whole clip's propagation."""
   import cv2
+
   config = tiny_config("inference.dilate=2")
   frames, masks = panning_clip(6, height=40, width=72, seed=2)
   dil = cross_dilate(masks, 2)
   telea = removal.complete_frames(config, None, frames, masks, method="telea")
-  want = np.stack([cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA) for f, m in zip(frames, dil)])
+  want = np.stack(
+    [cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA) for f, m in zip(frames, dil)]
+  )
   np.testing.assert_array_equal(telea, want)
   prop = removal.complete_frames(config, None, frames, masks, method="propagate")
   np.testing.assert_array_equal(prop, propagate(frames, dil).frames)
@@ -125,12 +147,15 @@ def test_a_window_equal_to_the_one_before_is_run_once(monkeypatch):
   assert len(windows) >= 2 and all(w == windows[0] for w in windows)
   calls = []
   predict = removal.refine.StagedGenerator.predict
-  monkeypatch.setattr(removal.refine.StagedGenerator, "predict",
-                      lambda self, window, outputs: calls.append(len(window)) or
-                      predict(self, window, outputs))
+  monkeypatch.setattr(
+    removal.refine.StagedGenerator,
+    "predict",
+    lambda self, window, outputs: calls.append(len(window)) or predict(self, window, outputs),
+  )
   want, _ = reference_offline(config, variables, frames, masks, windows)
-  got = removal.run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks),
-                            bucketed=False)  # no warm-up calls: only the windows' own
+  got = removal.run_removal(
+    config, variables, ArrayVideo(frames), ArrayMasks(masks), bucketed=False
+  )  # no warm-up calls: only the windows' own
   assert_close_uint8(np.stack([f for _, f in got]), want)
   assert calls == [s + 1]
 
@@ -151,5 +176,6 @@ def test_given_priors_give_the_same_removal_as_propagating_again():
   got = removal.complete_frames(config, None, frames, masks, method="propagate", given_prior=black)
   assert (got[dil] == 0).all() and (got[~dil] == frames[~dil]).all()
   with pytest.raises(ValueError, match="3 priors and 3 unseen masks for 11 frames"):
-    removal.complete_frames(config, variables, frames, masks,
-                            given_prior=(given[0][:3], given[1][:3]))
+    removal.complete_frames(
+      config, variables, frames, masks, given_prior=(given[0][:3], given[1][:3])
+    )

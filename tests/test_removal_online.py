@@ -5,6 +5,18 @@ driver (which does look ahead) changes, so the check could have failed.
 """
 
 import numpy as np
+from removal_helpers import (
+  assert_close_uint8,
+  clip,
+  cross_dilate,
+  forward_fn,
+  init_generator,
+  online_window,
+  panning_clip,
+  prior_config,
+  tiny_config,
+  to_uint8,
+)
 
 from dgan_jax import removal
 from dgan_jax.data.readers import ArrayVideo
@@ -12,13 +24,21 @@ from dgan_jax.models import generator_from_config
 from dgan_jax.removal import online, refine
 from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.propagation import CausalPropagator
-from removal_helpers import (assert_close_uint8, clip, cross_dilate, forward_fn, init_generator,
-                             online_window, panning_clip, prior_config, tiny_config, to_uint8)
 
 
 def run_online(config, variables, frames, masks, method="dgan", stats=None, prefetch=True):
-  out = dict(removal.run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks),
-                                 method=method, online=True, stats=stats, prefetch=prefetch))
+  out = dict(
+    removal.run_removal(
+      config,
+      variables,
+      ArrayVideo(frames),
+      ArrayMasks(masks),
+      method=method,
+      online=True,
+      stats=stats,
+      prefetch=prefetch,
+    )
+  )
   return np.stack([out[i] for i in range(len(frames))])
 
 
@@ -72,14 +92,20 @@ def test_online_uses_no_future_frame_offline_does():
   frames, masks = clip(8, seed=3)
   t = 4
   changed = frames.copy()
-  changed[t + 1:] = 255 - changed[t + 1:]
+  changed[t + 1 :] = 255 - changed[t + 1 :]
   refine.jitted_stages.cache_clear()
   online_a, online_b = (run_online(config, variables, f, masks) for f in (frames, changed))
   # Window sizes 1, 2, 3, 4, then 5 (ring 3; frame 0 becomes a keyframe): 30 real slots; one
   # size (5) pads to 40 > 1.3 * 30, two (2 and 5) to 34; decoded: always 1 slot.
-  assert [f._cache_size() for f in refine.jitted_stages(generator_from_config(config.model))] == [1, 2, 1]
-  np.testing.assert_array_equal(online_a[:t + 1], online_b[:t + 1])
-  offline_a, offline_b = (removal.complete_frames(config, variables, f, masks) for f in (frames, changed))
+  assert [f._cache_size() for f in refine.jitted_stages(generator_from_config(config.model))] == [
+    1,
+    2,
+    1,
+  ]
+  np.testing.assert_array_equal(online_a[: t + 1], online_b[: t + 1])
+  offline_a, offline_b = (
+    removal.complete_frames(config, variables, f, masks) for f in (frames, changed)
+  )
   assert (offline_a[t] != offline_b[t]).any()  # the check above could have failed
 
 
@@ -89,12 +115,13 @@ def test_online_prior_and_propagate_use_no_future_frame():
   frames, masks = panning_clip(8, seed=4)
   t = 4
   changed = frames.copy()
-  changed[t + 1:] = 255 - changed[t + 1:]
+  changed[t + 1 :] = 255 - changed[t + 1 :]
   for method, model in (("dgan", variables), ("propagate", None)):
     a, b = (run_online(config, model, f, masks, method) for f in (frames, changed))
-    np.testing.assert_array_equal(a[:t + 1], b[:t + 1])
-  offline_a, offline_b = (removal.complete_frames(config, None, f, masks, method="propagate")
-                          for f in (frames, changed))
+    np.testing.assert_array_equal(a[: t + 1], b[: t + 1])
+  offline_a, offline_b = (
+    removal.complete_frames(config, None, f, masks, method="propagate") for f in (frames, changed)
+  )
   assert (offline_a[t] != offline_b[t]).any()
 
 

@@ -10,11 +10,12 @@ import pytest
 pytest.importorskip("onnxruntime")
 pytest.importorskip("torch")
 
+from removal_helpers import clip, init_generator, prior_config
+
 from dgan_jax import removal
 from dgan_jax.data.readers import ArrayVideo
 from dgan_jax.removal import onnx_refine
 from dgan_jax.removal.masks import ArrayMasks
-from removal_helpers import clip, init_generator, prior_config
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +31,9 @@ def model(tmp_path_factory):
 
 
 def run(config, variables, frames, masks, online, backend):
-  out = removal.run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks), online=online,
-                            backend=backend)
+  out = removal.run_removal(
+    config, variables, ArrayVideo(frames), ArrayMasks(masks), online=online, backend=backend
+  )
   return np.stack([f for _, f in out])
 
 
@@ -47,7 +49,9 @@ def test_onnx_backend_matches_jax(model, online):
   files = os.listdir(onnx_refine.cache_dir())
   stem = f"generator-{onnx_refine.model_digest(config, variables['params'])}"
   assert sorted(f for f in files if f.endswith(".onnx")) == [
-      f"{stem}-encoder.onnx", f"{stem}-window.onnx"]  # exported once
+    f"{stem}-encoder.onnx",
+    f"{stem}-window.onnx",
+  ]  # exported once
 
 
 class FakeClock:
@@ -82,7 +86,9 @@ class FakeModel:
 
 def test_plan_seconds_weights_each_shape_by_its_calls_and_skips_compilation():
   clock = FakeClock()
-  padded = FakeModel(clock, cost=lambda shape: 1.0 * shape, shape=lambda size, outputs: 7 if size > 3 else 3)
+  padded = FakeModel(
+    clock, cost=lambda shape: 1.0 * shape, shape=lambda size, outputs: 7 if size > 3 else 3
+  )
   exact = FakeModel(clock, cost=lambda shape: 0.25 + 0.5 * shape)
   calls = [(1, 1), (2, 1), (3, 1)] + [(7, 1)] * 5 + [(5, 1)]
   got = onnx_refine.plan_seconds({"jax": padded, "onnx": exact}, calls, 9, None, clock, repeats=2)
@@ -94,20 +100,38 @@ def test_plan_seconds_weights_each_shape_by_its_calls_and_skips_compilation():
 
 def test_auto_follows_the_clip_s_shapes_and_measures_again_when_old_or_new(model, monkeypatch):
   import dgan_jax
+
   config, variables = model
   clock, made = FakeClock(), []
+
   def maker(name, cost):
     def make():
       made.append(name)
       return FakeModel(clock, cost)
+
     return make
+
   # jax: a fixed cost per call plus a little per frame; onnx: more per frame (it re-encodes)
-  make_jax, make_onnx = maker("jax", lambda size: 2.0 + 0.1 * size), maker("onnx", lambda size: 0.6 * size)
+  make_jax, make_onnx = (
+    maker("jax", lambda size: 2.0 + 0.1 * size),
+    maker("onnx", lambda size: 0.6 * size),
+  )
   short, long = [(1, 1), (2, 1)], [(7, 1)] * 50
+
   def choose(calls, now=1000.0, load=0.5):
-    return onnx_refine.choose_backend(config, variables, make_jax, make_onnx, calls, len(calls),
-                                      online=True, clock=clock, now=lambda: now,
-                                      load=lambda: load)[0]
+    return onnx_refine.choose_backend(
+      config,
+      variables,
+      make_jax,
+      make_onnx,
+      calls,
+      len(calls),
+      online=True,
+      clock=clock,
+      now=lambda: now,
+      load=lambda: load,
+    )[0]
+
   assert choose(short) == "onnx" and choose(long) == "jax"  # the clip's own windows decide
   assert made == ["jax", "onnx"] * 2
   assert choose(short) == "onnx" and choose(long) == "jax" and len(made) == 4  # cached
@@ -128,11 +152,17 @@ def test_auto_follows_the_clip_s_shapes_and_measures_again_when_old_or_new(model
 def test_auto_measures_the_real_backends_on_the_clip_s_windows(model):
   config, variables = model
   record = {}
-  chosen = removal.run.resolve_backend(config, variables, "auto", online=True, length=4,
-                                       record=record)
+  chosen = removal.run.resolve_backend(
+    config, variables, "auto", online=True, length=4, record=record
+  )
   assert chosen in ("jax", "onnx") and chosen == min(record["seconds"], key=record["seconds"].get)
   assert all(s > 0 for s in record["seconds"].values()) and record["calls"] == 4
   assert removal.run.resolve_backend(config, variables, "jax", online=True) == "jax"
   with pytest.raises(ValueError, match="unknown backend 'tpu'"):
-    removal.run_removal(config, variables, ArrayVideo(np.zeros((1, 8, 8, 3), np.uint8)),
-                        ArrayMasks(np.zeros((1, 8, 8), bool)), backend="tpu")
+    removal.run_removal(
+      config,
+      variables,
+      ArrayVideo(np.zeros((1, 8, 8, 3), np.uint8)),
+      ArrayMasks(np.zeros((1, 8, 8), bool)),
+      backend="tpu",
+    )

@@ -5,12 +5,12 @@ import threading
 
 import numpy as np
 import pytest
+from removal_helpers import clip, init_generator, prior_config
 
 from dgan_jax import removal
 from dgan_jax.data.readers import ArrayVideo
 from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.prefetch import PrefetchReader
-from removal_helpers import clip, init_generator, prior_config
 
 
 class Recorder:
@@ -64,9 +64,11 @@ def test_online_removal_with_prefetch_is_the_same_and_stops_its_thread():
   config = prior_config("inference.online_ring=2")
   variables = init_generator(config)
   frames, masks = clip(7, seed=8)
+
   def run(prefetch, stop_after=None):
-    out = removal.run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks), online=True,
-                              prefetch=prefetch)
+    out = removal.run_removal(
+      config, variables, ArrayVideo(frames), ArrayMasks(masks), online=True, prefetch=prefetch
+    )
     got = []
     for i, frame in out:
       got.append(frame)
@@ -74,6 +76,7 @@ def test_online_removal_with_prefetch_is_the_same_and_stops_its_thread():
         out.close()  # a consumer that stops early
         break
     return np.stack(got)
+
   np.testing.assert_array_equal(run(True), run(False))
   before = threading.active_count()
   run(True, stop_after=2)
@@ -97,10 +100,12 @@ def test_two_read_ahead_threads_give_the_same_frames_and_both_stop(stop_after):
   config = prior_config("inference.online_ring=2")
   variables = init_generator(config)
   frames, masks = clip(8, seed=9)
+
   def run(prefetch):
     given = ThreadRecordingMasks(masks)
-    out = removal.run_removal(config, variables, ArrayVideo(frames), given, online=True,
-                              prefetch=prefetch)
+    out = removal.run_removal(
+      config, variables, ArrayVideo(frames), given, online=True, prefetch=prefetch
+    )
     got = []
     for i, frame in out:
       got.append(frame)
@@ -108,6 +113,7 @@ def test_two_read_ahead_threads_give_the_same_frames_and_both_stop(stop_after):
         out.close()
         break
     return np.stack(got), given.threads
+
   before = threading.active_count()
   two, threads_two = run(2)
   assert threading.active_count() == before

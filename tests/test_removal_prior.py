@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from removal_helpers import cross_dilate, panning_clip
+from test_removal_still import still_clip
 
 from dgan_jax.data.readers import ArrayVideo
 from dgan_jax.removal.masks import ArrayMasks
@@ -9,16 +11,16 @@ from dgan_jax.removal.prior import CausalPropagation, ChunkedPropagation
 from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
 from dgan_jax.removal.sources import MaskedFrames
 from dgan_jax.removal.timing import StageTimer
-from removal_helpers import cross_dilate, panning_clip
-from test_removal_still import still_clip
 
 
 def provider(frames, masks, dilate=1):
   return MaskedFrames(ArrayVideo(frames), ArrayMasks(masks), dilate, StageTimer())
 
 
-@pytest.mark.parametrize("chunk,far_reach,still_reach", [(3, 0, 1), (5, 0, 1), (40, 0, 1), (3, 5, 1),
-                                                        (5, 2, 1), (3, 0, 5), (4, 0, 8)])
+@pytest.mark.parametrize(
+  "chunk,far_reach,still_reach",
+  [(3, 0, 1), (5, 0, 1), (40, 0, 1), (3, 5, 1), (5, 2, 1), (3, 0, 5), (4, 0, 8)],
+)
 def test_chunks_with_context_equal_propagating_the_whole_clip(chunk, far_reach, still_reach):
   if still_reach > 1:  # the still fill's context: a still camera, compared up to still_reach away
     frames, masks, _ = still_clip(14)
@@ -40,8 +42,9 @@ def test_chunks_are_read_once_in_order_and_held_only_up_to_the_furthest_ask():
   reads = []
   read = source.read
   source.read = lambda i: reads.append(i) or read(i)
-  stage = ChunkedPropagation(source, PropagationParams(reach=1, far_reach=2, still_reach=1),
-                             chunk=4)  # context 2
+  stage = ChunkedPropagation(
+    source, PropagationParams(reach=1, far_reach=2, still_reach=1), chunk=4
+  )  # context 2
   stage.read(9)  # ahead: chunks 0..2 (frames 0..11), context to 13
   assert sorted(stage.done) == list(range(12)) and reads == list(range(14))
   for i in range(10):

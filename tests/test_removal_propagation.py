@@ -9,9 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from dgan_jax.removal import propagation
+from dgan_jax.removal import propagation, sampling
 from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
-from dgan_jax.removal import sampling
 
 
 def texture(height, width, seed=0):
@@ -28,10 +27,10 @@ def moving_box_clip(length=8, size=64, box=16, still=True, seed=0):
   frames, masks, truth = [], [], []
   for t in range(length):
     shift = 0 if still else 2 * t
-    clean = np.ascontiguousarray(background[:, shift:shift + size])
+    clean = np.ascontiguousarray(background[:, shift : shift + size])
     mask = np.zeros((size, size), bool)
     left = 4 + 5 * t
-    mask[20:20 + box, left:left + box] = True
+    mask[20 : 20 + box, left : left + box] = True
     frame = clean.copy()
     frame[mask] = rng.integers(0, 256, (mask.sum(), 3), dtype=np.uint8)  # the "person"
     frames.append(frame)
@@ -73,15 +72,22 @@ def test_pixels_hidden_in_every_frame_are_unseen_and_filled_by_telea():
   ring[:, 29:35, 39:45] = True
   assert np.all(result.unseen[hidden]) and not np.any(result.unseen & ~ring)
   np.testing.assert_array_equal(
-      result.frames[0], cv2.inpaint(_with(result.frames[0], ~result.unseen[0], frames[0]),
-                                    result.unseen[0].astype(np.uint8), 3, cv2.INPAINT_TELEA))
+    result.frames[0],
+    cv2.inpaint(
+      _with(result.frames[0], ~result.unseen[0], frames[0]),
+      result.unseen[0].astype(np.uint8),
+      3,
+      cv2.INPAINT_TELEA,
+    ),
+  )
 
 
 def test_translating_camera_is_followed_by_the_flow():
   frames, masks, truth = moving_box_clip(length=10, still=False)
   result = propagate(frames, masks)
-  telea = np.stack([cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA)
-                    for f, m in zip(frames, masks)])
+  telea = np.stack(
+    [cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA) for f, m in zip(frames, masks)]
+  )
   prop_err, telea_err = hole_mae(result.frames, truth, masks), hole_mae(telea, truth, masks)
   assert prop_err < 3.0, prop_err  # gray levels, over the whole hole
   assert prop_err < 0.3 * telea_err, (prop_err, telea_err)
@@ -194,7 +200,7 @@ def test_telea_on_the_hole_box_equals_telea_on_the_whole_frame(radius):
     hole = np.zeros((96, 128), bool)
     for _ in range(rng.integers(1, 4)):  # a few blobs, some touching the border
       y, x = rng.integers(0, 96), rng.integers(0, 128)
-      hole[max(0, y - 9):y + rng.integers(2, 14), max(0, x - 7):x + rng.integers(2, 20)] = True
+      hole[max(0, y - 9) : y + rng.integers(2, 14), max(0, x - 7) : x + rng.integers(2, 20)] = True
     want = cv2.inpaint(image, hole.astype(np.uint8), radius, cv2.INPAINT_TELEA)
     np.testing.assert_array_equal(propagation._telea(image, hole, radius), want)
 
@@ -204,8 +210,13 @@ def test_sampling_a_list_of_points_equals_remap_on_the_full_map(nearest):
   rng = np.random.default_rng(0)
   image = rng.uniform(-3, 3, (70, 90, 2)).astype(np.float32)
   pos = rng.uniform(-2, 92, (70, 90, 2)).astype(np.float32)
-  want = cv2.remap(image, pos[..., 0], pos[..., 1], cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
-                   borderMode=cv2.BORDER_REPLICATE)
+  want = cv2.remap(
+    image,
+    pos[..., 0],
+    pos[..., 1],
+    cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
+    borderMode=cv2.BORDER_REPLICATE,
+  )
   pick = rng.random((70, 90)) < 0.9  # > 4096 points: several rows of the point map
   got = sampling.sample_points(image, pos[pick], nearest)
   np.testing.assert_array_equal(got, want[pick])

@@ -3,10 +3,10 @@ plain forward, with and without the prior inputs, padded or not."""
 
 import numpy as np
 import pytest
+from removal_helpers import forward_fn, init_generator, prior_config, tiny_config
 
 from dgan_jax.removal.prepare import PreparedFrame
 from dgan_jax.removal.refine import StagedGenerator
-from removal_helpers import forward_fn, init_generator, prior_config, tiny_config
 
 
 def window_inputs(config, length, seed=0):
@@ -14,8 +14,10 @@ def window_inputs(config, length, seed=0):
   rng = np.random.default_rng(seed)
   m = config.model
   shape = (length, m.height, m.width)
-  inputs = {"frames": rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
-            "masks": (rng.random(shape + (1,)) < 0.3).astype(np.float32)}
+  inputs = {
+    "frames": rng.uniform(-1, 1, shape + (3,)).astype(np.float32),
+    "masks": (rng.random(shape + (1,)) < 0.3).astype(np.float32),
+  }
   if m.prior == "propagation":
     inputs["prior"] = rng.uniform(-1, 1, shape + (3,)).astype(np.float32)
     inputs["unseen"] = (rng.random(shape + (1,)) < 0.1).astype(np.float32)
@@ -24,10 +26,16 @@ def window_inputs(config, length, seed=0):
 
 def staged(model, inputs, outputs):
   prior = inputs.get("prior")
-  frames = [PreparedFrame(None, inputs["frames"][i], inputs["masks"][i],
-                          None if prior is None else prior[i],
-                          None if prior is None else inputs["unseen"][i])
-            for i in range(len(inputs["frames"]))]
+  frames = [
+    PreparedFrame(
+      None,
+      inputs["frames"][i],
+      inputs["masks"][i],
+      None if prior is None else prior[i],
+      None if prior is None else inputs["unseen"][i],
+    )
+    for i in range(len(inputs["frames"]))
+  ]
   return model.predict([model.encode(f) for f in frames], outputs)
 
 

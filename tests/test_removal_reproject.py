@@ -37,8 +37,15 @@ def room(tmp_path_factory):
     pose = np.eye(4)
     pose[:3, :3], pose[:3, 3] = Rotation.from_quat(row[4:8]).as_matrix(), row[1:4]
     poses.append(pose)
-  return dict(rgb=rgb, clean=clean, depth=depth, clean_depth=clean_depth, masks=masks, k=k,
-              poses=np.stack(poses))
+  return dict(
+    rgb=rgb,
+    clean=clean,
+    depth=depth,
+    clean_depth=clean_depth,
+    masks=masks,
+    k=k,
+    poses=np.stack(poses),
+  )
 
 
 def relative(poses, a, b):
@@ -53,18 +60,25 @@ def reprojection_error_px(room, estimate, truth, frame):
   rays = reproject.pixel_rays(SIZE[1], SIZE[0], room["k"])
   points = rays * room["depth"][frame].reshape(-1)
   points = points[:, (points[2] > 0) & ~room["masks"][frame].reshape(-1)]
-  (u, v), (u0, v0) = (reproject.project(reproject.transform(p, points), room["k"])
-                      for p in (estimate, truth))
+  (u, v), (u0, v0) = (
+    reproject.project(reproject.transform(p, points), room["k"]) for p in (estimate, truth)
+  )
   return float(np.median(np.hypot(u - u0, v - v0)))
 
 
 def test_chained_motion_follows_the_ground_truth(room):
   gray = np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in room["rgb"]])
   poses = reproject.estimate_motion(gray, room["depth"], room["masks"], room["k"])
-  still = [reprojection_error_px(room, np.eye(4), relative(room["poses"], t - 1, t), t - 1)
-           for t in range(1, 30)]
-  errors = [reprojection_error_px(room, np.linalg.inv(poses[t]) @ poses[t - 1],
-                                  relative(room["poses"], t - 1, t), t - 1) for t in range(1, 30)]
+  still = [
+    reprojection_error_px(room, np.eye(4), relative(room["poses"], t - 1, t), t - 1)
+    for t in range(1, 30)
+  ]
+  errors = [
+    reprojection_error_px(
+      room, np.linalg.inv(poses[t]) @ poses[t - 1], relative(room["poses"], t - 1, t), t - 1
+    )
+    for t in range(1, 30)
+  ]
   assert np.median(still) > 0.8  # the camera moves: assuming it still is a pixel off
   assert max(errors) < 0.3, errors
 
@@ -83,8 +97,17 @@ def test_refinement_corrects_a_perturbed_far_pose(room):
   points = rays * room["depth"][t].reshape(-1)
   refined = guess
   for _ in range(2):
-    refined = reproject.refine_pose(reproject.DisFlow(), refined, gray[0], room["masks"][t],
-                                    points, gray[1], room["masks"][s], room["k"], step=4)
+    refined = reproject.refine_pose(
+      reproject.DisFlow(),
+      refined,
+      gray[0],
+      room["masks"][t],
+      points,
+      gray[1],
+      room["masks"][s],
+      room["k"],
+      step=4,
+    )
   assert reprojection_error_px(room, guess, truth, t) > 5
   assert reprojection_error_px(room, refined, truth, t) < 0.5
 
@@ -166,8 +189,16 @@ def test_a_point_beyond_the_source_edge_is_not_taken():
   source_to_target = np.eye(4)
   source_to_target[0, 3] = 0.3 * z / fx  # a target point lies 0.3 px left of itself in the source
   colour, out_depth, todo = reproject.reproject_frame(
-      0, [1], lambda s, refined: source_to_target, frames, depth, masks, k,
-      reproject.pixel_rays(h, w, k), reproject.ReprojectParams(refine_passes=0))
+    0,
+    [1],
+    lambda s, refined: source_to_target,
+    frames,
+    depth,
+    masks,
+    k,
+    reproject.pixel_rays(h, w, k),
+    reproject.ReprojectParams(refine_passes=0),
+  )
   taken = masks[0] & ~todo
   assert taken[8:16, 1:6].all()  # u = 0.7 .. 4.7: inside the source
   assert todo[8:16, 0].all()  # u = -0.3: beyond its edge

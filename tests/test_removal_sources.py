@@ -2,12 +2,12 @@
 
 import numpy as np
 import pytest
+from removal_helpers import clip, write_images, write_video
 
 from dgan_jax.data import readers
 from dgan_jax.removal import masks as mask_lib
 from dgan_jax.removal.sources import MaskedFrames, open_sources
 from dgan_jax.removal.timing import StageTimer
-from removal_helpers import clip, write_images, write_video
 
 
 def test_frame_folder_video_and_array_share_the_source_interface(tmp_path):
@@ -53,8 +53,9 @@ def test_frames_of_another_size_are_named_for_every_cursor():
     def frame(self, i):
       return odd[i]
 
-  source = MaskedFrames(Frames(frames), mask_lib.ArrayMasks(np.concatenate([masks[:3], masks[:1]])),
-                        0, StageTimer())
+  source = MaskedFrames(
+    Frames(frames), mask_lib.ArrayMasks(np.concatenate([masks[:3], masks[:1]])), 0, StageTimer()
+  )
   ahead = source.fork()
   source.read(0)
   with pytest.raises(ValueError, match="frame 00003 is 20x16, the first frame 24x16"):

@@ -7,10 +7,10 @@ panning camera), where no frame is co-registered with another.
 
 import numpy as np
 import pytest
+from test_removal_propagation import texture
 
 from dgan_jax.removal import still
 from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
-from test_removal_propagation import texture
 
 
 def still_clip(length=9, size=64, seed=0):
@@ -23,10 +23,10 @@ def still_clip(length=9, size=64, seed=0):
   frames = np.rint(frames).astype(np.uint8)
   masks = np.zeros((length, size, size), bool)
   for t in range(length):
-    masks[t, 20:40, 4 + 5 * t:20 + 5 * t] = True
+    masks[t, 20:40, 4 + 5 * t : 20 + 5 * t] = True
   mid = length // 2
   for t in (mid - 1, mid + 1):
-    frames[t, 24:32, 4 + 5 * mid:12 + 5 * mid] = 255  # where the middle frame's hole is
+    frames[t, 24:32, 4 + 5 * mid : 12 + 5 * mid] = 255  # where the middle frame's hole is
   return frames, masks, background
 
 
@@ -52,8 +52,9 @@ def test_co_registered_follows_the_nearest_neighbours_error():
   assert still.co_registered(errors, [3, 5], ratio=2.0, margin=0.0) == [3, 5, 6, 7]
   assert still.co_registered({7: 1.0}, [3, 5], 1.25, 1.0) == []  # no neighbour: no floor
   band = np.ones((8, 8), bool)
-  assert still.ring_error(np.zeros((8, 8)), np.zeros((8, 8)), band, np.ones((8, 8), bool),
-                          0.9) == np.inf
+  assert (
+    still.ring_error(np.zeros((8, 8)), np.zeros((8, 8)), band, np.ones((8, 8), bool), 0.9) == np.inf
+  )
 
 
 def test_still_camera_hole_gets_the_median_and_votes_out_an_unmasked_mover():
@@ -69,8 +70,9 @@ def test_still_camera_hole_gets_the_median_and_votes_out_an_unmasked_mover():
   shown = (~masks[others]).sum(axis=0)
   assert (shown[hole] >= 3).mean() > 0.9
   use = hole & (shown >= 3)
-  want = np.nanmedian(np.where((~masks[others])[..., None], frames[others].astype(np.float32),
-                               np.nan)[:, use], axis=0)
+  want = np.nanmedian(
+    np.where((~masks[others])[..., None], frames[others].astype(np.float32), np.nan)[:, use], axis=0
+  )
   np.testing.assert_array_equal(got[use], np.clip(np.rint(want), 0, 255))
 
 
@@ -93,7 +95,7 @@ def test_panning_camera_is_never_co_registered(seed):
   still_min_frames=3 nothing is filled by the median, so the output is the chains' alone."""
   size, length, step = 64, 8, 3
   wide = texture(size, size + step * length, seed)
-  frames = np.stack([wide[:, step * t:step * t + size] for t in range(length)])
+  frames = np.stack([wide[:, step * t : step * t + size] for t in range(length)])
   masks = np.zeros((length, size, size), bool)
   masks[:, 20:40, 20:36] = True
   on = propagate(frames, masks).frames
@@ -108,15 +110,18 @@ def test_ring_error_drops_the_largest_differences(trim):
   band = rng.random((20, 20)) < 0.6
   hole_s = rng.random((20, 20)) < 0.2
   diff = np.sort(np.abs(a - b)[band & ~hole_s])
-  want = diff[:int(trim * len(diff))].mean()
+  want = diff[: int(trim * len(diff))].mean()
   assert still.ring_error(a, b, band, hole_s, trim) == pytest.approx(want, rel=1e-6)
 
 
-@pytest.mark.parametrize("ring_trim, cover_share, passes", [
+@pytest.mark.parametrize(
+  "ring_trim, cover_share, passes",
+  [
     ((12, 0.9), 0.05, True),
     ((12, 0.9), 0.2, False),
     ((24, 0.7), 0.2, True),  # the loose test: the smallest 70% are averaged
-])
+  ],
+)
 def test_a_mover_crossing_the_ring_does_not_fail_a_still_frame(ring_trim, cover_share, passes):
   """A still camera (noise sd 3); a white square covers part of frame 7's ring around frame 0's
   hole: the mean error jumps there; the trimmed one stays with the other still frames' while
@@ -154,11 +159,16 @@ def test_still_frames_beyond_the_chains_reach_fill_what_no_chain_reached():
   assert off.unseen[0][masks[0]].all() and near.unseen[0][masks[0]].all()
   assert not far.unseen[0].any()
   assert err(far) < 2.5 and err(off) > 4 * err(far), (err(far), err(off))
-  median = lambda shown: np.clip(np.rint(np.median(frames[shown].astype(np.float32), axis=0)), 0, 255)
+  median = lambda shown: np.clip(
+    np.rint(np.median(frames[shown].astype(np.float32), axis=0)), 0, 255
+  )
   np.testing.assert_array_equal(far.frames[0][masks[0]], median(np.arange(12, 20))[masks[0]])
   # At most 4 of the 19 co-registered frames, evenly spread: 1, 7, 13, 19; 13 and 19 show it.
-  few = propagate(frames, masks, PropagationParams(reach=2, still_reach=19, still_max_frames=4,
-                                                  loose_max_frames=4))
+  few = propagate(
+    frames,
+    masks,
+    PropagationParams(reach=2, still_reach=19, still_max_frames=4, loose_max_frames=4),
+  )
   np.testing.assert_array_equal(few.frames[0][masks[0]], median([13, 19])[masks[0]])
 
 
@@ -182,8 +192,17 @@ def test_what_one_still_frame_shows_replaces_telea_s_guess():
   assert np.abs(off[0].astype(int) - background)[hole].mean() > 5
 
 
-@pytest.mark.parametrize("bad", [{"still_ring": 2}, {"still_trim": 0.0}, {"loose_trim": 1.5},
-                                 {"loose_ring": 1}, {"loose_shift": -1}, {"loose_max_frames": 2}])
+@pytest.mark.parametrize(
+  "bad",
+  [
+    {"still_ring": 2},
+    {"still_trim": 0.0},
+    {"loose_trim": 1.5},
+    {"loose_ring": 1},
+    {"loose_shift": -1},
+    {"loose_max_frames": 2},
+  ],
+)
 def test_bad_still_test_settings_are_named(bad):
   with pytest.raises(ValueError, match=next(iter(bad))):
     PropagationParams(**bad)
@@ -197,10 +216,13 @@ def test_shift_error_is_the_smallest_trimmed_difference_to_the_shifted_target():
   band = still.ring(hole, 6)
   want = np.inf
   for dy, dx in ((0, 2), (2, 0), (0, -2), (-2, 0)):
-    diffs = [abs(gray[y, x] - gray[y + dy, x + dx]) for y, x in zip(*np.nonzero(band))
-             if 0 <= y + dy < 30 and 0 <= x + dx < 40 and not hole[y + dy, x + dx]]
+    diffs = [
+      abs(gray[y, x] - gray[y + dy, x + dx])
+      for y, x in zip(*np.nonzero(band))
+      if 0 <= y + dy < 30 and 0 <= x + dx < 40 and not hole[y + dy, x + dx]
+    ]
     diffs = np.sort(diffs)
-    want = min(want, diffs[:int(0.7 * len(diffs))].mean())
+    want = min(want, diffs[: int(0.7 * len(diffs))].mean())
   got = still.RingComparison(gray, band, 0.7).shift_error(gray, hole, 2)
   assert got == pytest.approx(want, rel=1e-6)
 
@@ -230,7 +252,9 @@ def test_the_loose_test_decides_only_where_the_ring_would_show_motion(textured):
 def propagation_still_frames(t, gray, frames, masks, params):
   """The frames `StillFrames.of` co-registers with t, recovered from the values it keeps."""
   from dgan_jax.removal.propagation import StillFrames
+
   others = [s for s in range(len(frames)) if s != t]
-  kept = StillFrames.of(t, others, masks[t], gray[t], lambda s: (gray[s], frames[s], masks[s]),
-                        params)
+  kept = StillFrames.of(
+    t, others, masks[t], gray[t], lambda s: (gray[s], frames[s], masks[s]), params
+  )
   return [s for s in others if any(np.array_equal(v, frames[s]) for v in kept.values)]

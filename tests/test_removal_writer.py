@@ -5,12 +5,12 @@ import os
 import cv2
 import numpy as np
 import pytest
+from removal_helpers import clip, read_pngs, tiny_config
 
 from dgan_jax import removal
 from dgan_jax.data.readers import ArrayVideo
 from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.writer import FrameWriter
-from removal_helpers import clip, read_pngs, tiny_config
 
 
 def test_png_folder_appears_only_on_commit(tmp_path):
@@ -19,7 +19,11 @@ def test_png_folder_appears_only_on_commit(tmp_path):
   writer = FrameWriter(str(out), ["a", "b", "c"], 30.0)
   for i, f in enumerate(frames):
     writer.write(i, f)
-  assert not out.exists() and sorted(os.listdir(str(out) + ".partial")) == ["a.png", "b.png", "c.png"]
+  assert not out.exists() and sorted(os.listdir(str(out) + ".partial")) == [
+    "a.png",
+    "b.png",
+    "c.png",
+  ]
   writer.commit()
   assert not os.path.exists(str(out) + ".partial")
   got = np.stack([cv2.imread(str(out / f"{n}.png"))[..., ::-1] for n in "abc"])
@@ -64,9 +68,23 @@ def test_a_failure_midway_removes_the_partial_output(tmp_path):
       return super().frame(i)
 
   with pytest.raises(ValueError, match="frame 4: broken"):
-    removal.remove_to_output(tiny_config(), None, FailingFrames(frames), ArrayMasks(masks),
-                             str(tmp_path / "out"), method="telea", progress=False)
+    removal.remove_to_output(
+      tiny_config(),
+      None,
+      FailingFrames(frames),
+      ArrayMasks(masks),
+      str(tmp_path / "out"),
+      method="telea",
+      progress=False,
+    )
   assert os.listdir(tmp_path) == []
-  result = removal.remove_to_output(tiny_config(), None, ArrayVideo(frames), ArrayMasks(masks),
-                                    str(tmp_path / "out"), method="telea", progress=False)
+  result = removal.remove_to_output(
+    tiny_config(),
+    None,
+    ArrayVideo(frames),
+    ArrayMasks(masks),
+    str(tmp_path / "out"),
+    method="telea",
+    progress=False,
+  )
   assert result["frames"] == 6 and read_pngs(tmp_path / "out", 6).shape == frames.shape

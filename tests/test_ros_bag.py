@@ -12,11 +12,11 @@ import sys
 
 import numpy as np
 import pytest
-
 import ros_helpers as h
+
+from dgan_jax.base_config import base_config
 from dgan_jax.cli import main
 from dgan_jax.removal.run import complete_frames
-from dgan_jax.base_config import base_config
 
 N, HEIGHT, WIDTH = 12, 32, 48
 
@@ -24,8 +24,10 @@ N, HEIGHT, WIDTH = 12, 32, 48
 def read_bag(path):
   """{topic: [(record time, raw bytes, message)]} of every message."""
   from pathlib import Path
+
   from rosbags.highlevel import AnyReader
   from rosbags.typesys import Stores, get_typestore
+
   store = Stores.ROS2_HUMBLE if os.path.isdir(path) else Stores.ROS1_NOETIC
   out = {}
   with AnyReader([Path(path)], default_typestore=get_typestore(store)) as reader:
@@ -36,7 +38,9 @@ def read_bag(path):
 
 
 def pixels(msg):
-  dtype, ch = {"rgb8": (np.uint8, 3), "mono8": (np.uint8, 1), "32FC1": (np.float32, 1)}[msg.encoding]
+  dtype, ch = {"rgb8": (np.uint8, 3), "mono8": (np.uint8, 1), "32FC1": (np.float32, 1)}[
+    msg.encoding
+  ]
   rows = np.asarray(msg.data, np.uint8).reshape(msg.height, msg.step)
   return rows.view(dtype).reshape(msg.height, msg.width, ch).squeeze(-1 if ch == 1 else None)
 
@@ -51,20 +55,46 @@ def tum(tmp_path_factory):
   rgb, depth, masks = h.scene(N, HEIGHT, WIDTH)
   h.write_tum_bag(str(root / "in.bag"), rgb, depth, masks)
   out = root / "out.bag"
-  code = main(["remove", "--bag", str(root / "in.bag"), "--topic", h.COLOR_TOPIC, "--depth-topic",
-               h.DEPTH_TOPIC, "--masks", "topic", "--mask-topic", h.MASK_TOPIC,
-               "--method", "propagate", "--out", str(out)])
+  code = main(
+    [
+      "remove",
+      "--bag",
+      str(root / "in.bag"),
+      "--topic",
+      h.COLOR_TOPIC,
+      "--depth-topic",
+      h.DEPTH_TOPIC,
+      "--masks",
+      "topic",
+      "--mask-topic",
+      h.MASK_TOPIC,
+      "--method",
+      "propagate",
+      "--out",
+      str(out),
+    ]
+  )
   assert code == 0
-  return {"root": root, "in": str(root / "in.bag"), "out": str(out), "rgb": rgb, "depth": depth,
-          "masks": masks}
+  return {
+    "root": root,
+    "in": str(root / "in.bag"),
+    "out": str(out),
+    "rgb": rgb,
+    "depth": depth,
+    "masks": masks,
+  }
 
 
 def test_every_input_message_is_copied_unchanged(tum):
   before, after = read_bag(tum["in"]), read_bag(tum["out"])
   for topic, messages in before.items():
     assert [(t, raw) for t, raw, _ in after[topic]] == [(t, raw) for t, raw, _ in messages], topic
-  assert set(after) - set(before) == {"/dgan/rgb/image", "/dgan/mask", "/dgan/depth/image",
-                                      "/dgan/depth/confidence"}
+  assert set(after) - set(before) == {
+    "/dgan/rgb/image",
+    "/dgan/mask",
+    "/dgan/depth/image",
+    "/dgan/depth/confidence",
+  }
   assert not [p for p in os.listdir(tum["root"]) if "partial" in p]
 
 
@@ -78,8 +108,9 @@ def test_outputs_keep_headers_and_pixels_outside_the_mask(tum):
   in_depth = [m for _, _, m in read_bag(tum["in"])[h.DEPTH_TOPIC]]
   assert [stamp(m) for m in colour] == [stamp(m) for m in in_colour]
   assert {m.header.frame_id for m in colour} == {"/openni_rgb_optical_frame"}
-  assert [(stamp(m), m.header.frame_id) for m in depth] == \
-      [(stamp(m), m.header.frame_id) for m in in_depth]
+  assert [(stamp(m), m.header.frame_id) for m in depth] == [
+    (stamp(m), m.header.frame_id) for m in in_depth
+  ]
   # The static frames are offline propagation's, composited inside the (dilated) masks only.
   expected = complete_frames(base_config(), None, tum["rgb"], tum["masks"], method="propagate")
   for t in range(N):
@@ -97,21 +128,54 @@ def test_debian_rosbag_info_and_play_accept_the_output(tum, tmp_path):
   info = h.rosbag_tool("info", "--yaml", tum["out"])
   assert info.returncode == 0, info.stderr
   import yaml
+
   topics = {t["topic"]: t["messages"] for t in yaml.safe_load(info.stdout)["topics"]}
-  assert topics == {h.COLOR_TOPIC: N, h.DEPTH_TOPIC: N, h.MASK_TOPIC: N, h.IMU_TOPIC: N,
-                    h.TF_TOPIC: N, "/dgan/rgb/image": N, "/dgan/mask": N,
-                    "/dgan/depth/image": N, "/dgan/depth/confidence": N}
+  assert topics == {
+    h.COLOR_TOPIC: N,
+    h.DEPTH_TOPIC: N,
+    h.MASK_TOPIC: N,
+    h.IMU_TOPIC: N,
+    h.TF_TOPIC: N,
+    "/dgan/rgb/image": N,
+    "/dgan/mask": N,
+    "/dgan/depth/image": N,
+    "/dgan/depth/confidence": N,
+  }
   core, port = h.start_roscore(str(tmp_path))
   try:
     env = h.ros_env(port, str(tmp_path))
     listener = subprocess.Popen(
-        [sys.executable, os.path.join(os.path.dirname(__file__), "ros_listen.py"),
-         str(tmp_path / "got.json"), "--count", str(N), "/dgan/rgb/image", "/dgan/depth/image"],
-        env=env, stdout=subprocess.PIPE, text=True)
+      [
+        sys.executable,
+        os.path.join(os.path.dirname(__file__), "ros_listen.py"),
+        str(tmp_path / "got.json"),
+        "--count",
+        str(N),
+        "/dgan/rgb/image",
+        "/dgan/depth/image",
+      ],
+      env=env,
+      stdout=subprocess.PIPE,
+      text=True,
+    )
     assert listener.stdout.readline().strip() == "listening"
-    play = subprocess.run(["rosbag", "play", "--wait-for-subscribers", "-r", "10", "--topics",
-                           "/dgan/rgb/image", "/dgan/depth/image", f"--bags={tum['out']}"],
-                          env=env, capture_output=True, text=True, timeout=120)
+    play = subprocess.run(
+      [
+        "rosbag",
+        "play",
+        "--wait-for-subscribers",
+        "-r",
+        "10",
+        "--topics",
+        "/dgan/rgb/image",
+        "/dgan/depth/image",
+        f"--bags={tum['out']}",
+      ],
+      env=env,
+      capture_output=True,
+      text=True,
+      timeout=120,
+    )
     assert play.returncode == 0, play.stderr
     assert listener.wait(60) == 0
   finally:
@@ -125,6 +189,7 @@ def test_debian_rosbag_info_and_play_accept_the_output(tum, tmp_path):
 def test_ros2_bag_round_trip(tmp_path):
   from rosbags.rosbag2 import Writer
   from rosbags.typesys import Stores, get_typestore
+
   ts = get_typestore(Stores.ROS2_HUMBLE)
   rgb, _, masks = h.scene(6, 24, 32)
   String = ts.types["std_msgs/msg/String"]
@@ -138,8 +203,26 @@ def test_ros2_bag_round_trip(tmp_path):
         msg = h.image_msg(ts, s, "cam", enc, px, t)
         writer.write(conn, s, ts.serialize_cdr(msg, msg.__msgtype__))
       writer.write(note, s, ts.serialize_cdr(String(data=f"n{t}"), String.__msgtype__))
-  assert main(["remove", "--bag", str(tmp_path / "in"), "--topic", "/color", "--masks", "topic",
-               "--mask-topic", "/mask", "--method", "telea", "--out", str(tmp_path / "out")]) == 0
+  assert (
+    main(
+      [
+        "remove",
+        "--bag",
+        str(tmp_path / "in"),
+        "--topic",
+        "/color",
+        "--masks",
+        "topic",
+        "--mask-topic",
+        "/mask",
+        "--method",
+        "telea",
+        "--out",
+        str(tmp_path / "out"),
+      ]
+    )
+    == 0
+  )
   before, after = read_bag(str(tmp_path / "in")), read_bag(str(tmp_path / "out"))
   assert [raw for _, raw, _ in after["/note"]] == [raw for _, raw, _ in before["/note"]]
   out = [m for _, _, m in after["/dgan/rgb/image"]]
@@ -160,19 +243,36 @@ def run_cli(*args) -> str:
 
 
 def test_bag_without_the_topic_names_what_it_has(tum, tmp_path):
-  err = run_cli("--bag", tum["in"], "--topic", "/camera/rgb/image_raw", "--masks", "motion",
-                "--out", str(tmp_path / "o.bag"))
+  err = run_cli(
+    "--bag",
+    tum["in"],
+    "--topic",
+    "/camera/rgb/image_raw",
+    "--masks",
+    "motion",
+    "--out",
+    str(tmp_path / "o.bag"),
+  )
   assert "no colour topic /camera/rgb/image_raw; the bag has: /camera/depth/image" in err
   assert "/imu (sensor_msgs/msg/Imu)" in err
   assert not os.listdir(tmp_path)
 
 
 def test_depth_without_colour(tum, tmp_path):
-  err = run_cli("--bag", tum["in"], "--depth-topic", h.DEPTH_TOPIC, "--masks", "motion", "--out",
-                str(tmp_path / "o.bag"))
+  err = run_cli(
+    "--bag",
+    tum["in"],
+    "--depth-topic",
+    h.DEPTH_TOPIC,
+    "--masks",
+    "motion",
+    "--out",
+    str(tmp_path / "o.bag"),
+  )
   assert "depth without colour: --bag needs --topic" in err
   from rosbags.rosbag1 import Writer
   from rosbags.typesys import Stores, get_typestore
+
   ts = get_typestore(Stores.ROS1_NOETIC)
   _, depth, _ = h.scene(3, 8, 8)
   with Writer(tmp_path / "depth_only.bag") as writer:  # colour declared, never sent
@@ -181,8 +281,18 @@ def test_depth_without_colour(tum, tmp_path):
     for t in range(3):
       msg = h.image_msg(ts, h.START_NS + t, "d", "32FC1", depth[t], t)
       writer.write(conn, h.START_NS + t, ts.serialize_ros1(msg, msg.__msgtype__))
-  err = run_cli("--bag", str(tmp_path / "depth_only.bag"), "--topic", h.COLOR_TOPIC,
-                "--depth-topic", h.DEPTH_TOPIC, "--masks", "motion", "--out", str(tmp_path / "o.bag"))
+  err = run_cli(
+    "--bag",
+    str(tmp_path / "depth_only.bag"),
+    "--topic",
+    h.COLOR_TOPIC,
+    "--depth-topic",
+    h.DEPTH_TOPIC,
+    "--masks",
+    "motion",
+    "--out",
+    str(tmp_path / "o.bag"),
+  )
   assert f"{h.DEPTH_TOPIC} without colour: {h.COLOR_TOPIC} has no messages" in err
   assert not os.path.exists(tmp_path / "o.bag")
 
@@ -190,36 +300,79 @@ def test_depth_without_colour(tum, tmp_path):
 def test_unsupported_encoding_leaves_no_output(tmp_path):
   from rosbags.rosbag1 import Writer
   from rosbags.typesys import Stores, get_typestore
+
   ts = get_typestore(Stores.ROS1_NOETIC)
   with Writer(tmp_path / "yuv.bag") as writer:
     conn = writer.add_connection(h.COLOR_TOPIC, "sensor_msgs/msg/Image", typestore=ts)
     for t in range(3):
       msg = h.image_msg(ts, h.START_NS + t, "c", "yuv422", np.zeros((8, 8, 2), np.uint8), t)
       writer.write(conn, h.START_NS + t, ts.serialize_ros1(msg, msg.__msgtype__))
-  err = run_cli("--bag", str(tmp_path / "yuv.bag"), "--topic", h.COLOR_TOPIC, "--masks",
-                "motion", "--method", "telea", "--out", str(tmp_path / "o.bag"))
-  assert (f"{h.COLOR_TOPIC}: encoding 'yuv422' is not supported for colour; supported: rgb8, "
-          "bgr8, rgba8, bgra8, mono8") in err
+  err = run_cli(
+    "--bag",
+    str(tmp_path / "yuv.bag"),
+    "--topic",
+    h.COLOR_TOPIC,
+    "--masks",
+    "motion",
+    "--method",
+    "telea",
+    "--out",
+    str(tmp_path / "o.bag"),
+  )
+  assert (
+    f"{h.COLOR_TOPIC}: encoding 'yuv422' is not supported for colour; supported: rgb8, "
+    "bgr8, rgba8, bgra8, mono8"
+  ) in err
   assert sorted(os.listdir(tmp_path)) == ["yuv.bag"]  # no half-written bag, no temp file
 
 
 def test_existing_output_is_refused(tum):
-  err = run_cli("--bag", tum["in"], "--topic", h.COLOR_TOPIC, "--masks", "motion", "--out",
-                tum["out"])
+  err = run_cli(
+    "--bag", tum["in"], "--topic", h.COLOR_TOPIC, "--masks", "motion", "--out", tum["out"]
+  )
   assert f"{tum['out']}: exists" in err
 
 
 def test_a_dgan_output_is_refused_as_input(tum, tmp_path):
-  err = run_cli("--bag", tum["out"], "--topic", h.COLOR_TOPIC, "--masks", "motion", "--out",
-                str(tmp_path / "again.bag"))
+  err = run_cli(
+    "--bag",
+    tum["out"],
+    "--topic",
+    h.COLOR_TOPIC,
+    "--masks",
+    "motion",
+    "--out",
+    str(tmp_path / "again.bag"),
+  )
   assert "already has /dgan/depth/confidence, /dgan/depth/image, /dgan/mask, /dgan/rgb/image" in err
 
 
 def test_completed_depth_fills_the_hole_with_background_depth(tum, tmp_path):
   out = str(tmp_path / "complete.bag")
-  assert main(["remove", "--bag", tum["in"], "--topic", h.COLOR_TOPIC, "--depth-topic",
-               h.DEPTH_TOPIC, "--masks", "topic", "--mask-topic", h.MASK_TOPIC, "--method",
-               "propagate", "--depth-mode", "complete", "--out", out]) == 0
+  assert (
+    main(
+      [
+        "remove",
+        "--bag",
+        tum["in"],
+        "--topic",
+        h.COLOR_TOPIC,
+        "--depth-topic",
+        h.DEPTH_TOPIC,
+        "--masks",
+        "topic",
+        "--mask-topic",
+        h.MASK_TOPIC,
+        "--method",
+        "propagate",
+        "--depth-mode",
+        "complete",
+        "--out",
+        out,
+      ]
+    )
+    == 0
+  )
   after = read_bag(out)
   masks = [pixels(m) > 0 for _, _, m in after["/dgan/mask"]]
   depth = [pixels(m) for _, _, m in after["/dgan/depth/image"]]
@@ -237,6 +390,14 @@ def test_completed_depth_fills_the_hole_with_background_depth(tum, tmp_path):
 
 def test_not_a_bag(tmp_path):
   (tmp_path / "notes.bag").write_text("hello")
-  err = run_cli("--bag", str(tmp_path / "notes.bag"), "--topic", h.COLOR_TOPIC, "--masks",
-                "motion", "--out", str(tmp_path / "o.bag"))
+  err = run_cli(
+    "--bag",
+    str(tmp_path / "notes.bag"),
+    "--topic",
+    h.COLOR_TOPIC,
+    "--masks",
+    "motion",
+    "--out",
+    str(tmp_path / "o.bag"),
+  )
   assert f"{tmp_path / 'notes.bag'}: not a bag that can be read" in err

@@ -15,8 +15,14 @@ def message(pixels: np.ndarray, encoding: str, *, pad: int = 0, big: bool = Fals
   ordered = pixels.astype(pixels.dtype.newbyteorder(">" if big else "<"))
   rows = [ordered[r].tobytes() + bytes([0xAB] * pad) for r in range(h)]
   data = b"".join(rows)
-  return types.SimpleNamespace(height=h, width=w, encoding=encoding, is_bigendian=int(big),
-                               step=len(rows[0]), data=data if as_bytes else np.frombuffer(data, np.uint8))
+  return types.SimpleNamespace(
+    height=h,
+    width=w,
+    encoding=encoding,
+    is_bigendian=int(big),
+    step=len(rows[0]),
+    data=data if as_bytes else np.frombuffer(data, np.uint8),
+  )
 
 
 @pytest.fixture
@@ -29,8 +35,12 @@ def rgb():
 def test_colour_encodings_come_out_as_rgb(rgb, pad, as_bytes):
   r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
   alpha = np.full_like(r, 77)
-  cases = {"rgb8": np.dstack([r, g, b]), "bgr8": np.dstack([b, g, r]),
-           "rgba8": np.dstack([r, g, b, alpha]), "bgra8": np.dstack([b, g, r, alpha])}
+  cases = {
+    "rgb8": np.dstack([r, g, b]),
+    "bgr8": np.dstack([b, g, r]),
+    "rgba8": np.dstack([r, g, b, alpha]),
+    "bgra8": np.dstack([b, g, r, alpha]),
+  }
   for encoding, pixels in cases.items():
     msg = message(pixels, encoding, pad=pad, as_bytes=as_bytes)
     np.testing.assert_array_equal(image_msg.rgb_from_msg(msg, "/cam"), rgb, err_msg=encoding)
@@ -60,8 +70,11 @@ def test_mask_is_non_zero():
 
 def test_unsupported_encoding_names_topic_encoding_and_supported():
   msg = message(np.zeros((2, 2, 2), np.uint8), "yuv422")
-  with pytest.raises(InputError, match=r"/camera/rgb/image_color: encoding 'yuv422' .*colour.*"
-                     r"supported: rgb8, bgr8, rgba8, bgra8, mono8"):
+  with pytest.raises(
+    InputError,
+    match=r"/camera/rgb/image_color: encoding 'yuv422' .*colour.*"
+    r"supported: rgb8, bgr8, rgba8, bgra8, mono8",
+  ):
     image_msg.rgb_from_msg(msg, "/camera/rgb/image_color")
   with pytest.raises(InputError, match=r"/d: encoding 'rgb8' .*depth.*supported: 32FC1, 16UC1"):
     image_msg.depth_from_msg(message(np.zeros((2, 2, 3), np.uint8), "rgb8"), "/d")
@@ -79,7 +92,8 @@ def decode_fields(fields: dict, dtype, channels: int) -> np.ndarray:
   assert fields["is_bigendian"] == 0
   rows = np.asarray(fields["data"], np.uint8).reshape(fields["height"], fields["step"])
   return rows.view(np.dtype(dtype).newbyteorder("<")).reshape(
-      fields["height"], fields["width"], channels)
+    fields["height"], fields["width"], channels
+  )
 
 
 def test_written_fields_decode_independently(rgb):
@@ -93,8 +107,9 @@ def test_written_fields_decode_independently(rgb):
   f = decode_fields(image_msg.depth_fields(metres, "32FC1"), np.float32, 1)[..., 0]
   np.testing.assert_array_equal(f, metres)
   mask = np.array([[True, False]])
-  np.testing.assert_array_equal(decode_fields(image_msg.mask_fields(mask), np.uint8, 1)[..., 0],
-                                [[255, 0]])
+  np.testing.assert_array_equal(
+    decode_fields(image_msg.mask_fields(mask), np.uint8, 1)[..., 0], [[255, 0]]
+  )
 
 
 def test_16uc1_round_trip_is_exact():

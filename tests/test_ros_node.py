@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 import pytest
-
 import ros_helpers as h
+
 from dgan_jax.removal.errors import InputError
 from dgan_jax.ros.node import DropOldest, StreamEnded, parse_params
 
@@ -38,8 +38,11 @@ def test_params_are_checked():
   p = parse_params(lambda name, default: {"~size": "64x64", "~depth": True}.get(name, default))
   assert p["size"] == (64, 64) and p["depth"] and p["dilate"] is None and p["queue_size"] == 1
   assert p["backend"] == "auto" and p["prefetch"] == 1 and p["reconnect"] == 0
-  for name, value, choices in (("~backend", "tpu", "jax, onnx, auto"), ("~prefetch", 3, "0, 1, 2"),
-                               ("~prefetch", "two", "0, 1, 2")):
+  for name, value, choices in (
+    ("~backend", "tpu", "jax, onnx, auto"),
+    ("~prefetch", 3, "0, 1, 2"),
+    ("~prefetch", "two", "0, 1, 2"),
+  ):
     with pytest.raises(InputError, match=f"{name} {value!r}: one of {choices}"):
       parse_params(lambda n, default: {name: value}.get(n, default))
   with pytest.raises(InputError, match="~reconnect -1.0: seconds to wait for roscore, >= 0"):
@@ -47,10 +50,24 @@ def test_params_are_checked():
 
 
 def start_node(port, home, *params):
-  args = [sys.executable, "-m", "dgan_jax.cli", "ros", f"color:={h.COLOR_TOPIC}",
-          f"depth:={h.DEPTH_TOPIC}", f"mask:={h.MASK_TOPIC}", *params]
-  return subprocess.Popen(args, env=h.ros_env(port, home), stdout=subprocess.PIPE,
-                          stderr=subprocess.PIPE, text=True, start_new_session=True)
+  args = [
+    sys.executable,
+    "-m",
+    "dgan_jax.cli",
+    "ros",
+    f"color:={h.COLOR_TOPIC}",
+    f"depth:={h.DEPTH_TOPIC}",
+    f"mask:={h.MASK_TOPIC}",
+    *params,
+  ]
+  return subprocess.Popen(
+    args,
+    env=h.ros_env(port, home),
+    stdout=subprocess.PIPE,
+    stderr=subprocess.PIPE,
+    text=True,
+    start_new_session=True,
+  )
 
 
 def wait_ready(stream, timeout=120):
@@ -70,24 +87,39 @@ def wait_ready(stream, timeout=120):
 def run_client(tmp_path, port, n_rate, *flags, timeout=60):
   rgb, depth, masks = h.scene(*n_rate[:1], 32, 48)
   np.savez(tmp_path / "in.npz", rgb=rgb, depth=depth, masks=masks)
-  client = subprocess.run([sys.executable, os.path.join(HERE, "ros_client.py"), str(tmp_path / "in.npz"),
-                           str(tmp_path / "out.npz"), "--rate", str(n_rate[1]), "--timeout",
-                           str(timeout), *flags],
-                          env=h.ros_env(port, str(tmp_path)), capture_output=True, text=True,
-                          timeout=timeout + 30)
+  client = subprocess.run(
+    [
+      sys.executable,
+      os.path.join(HERE, "ros_client.py"),
+      str(tmp_path / "in.npz"),
+      str(tmp_path / "out.npz"),
+      "--rate",
+      str(n_rate[1]),
+      "--timeout",
+      str(timeout),
+      *flags,
+    ],
+    env=h.ros_env(port, str(tmp_path)),
+    capture_output=True,
+    text=True,
+    timeout=timeout + 30,
+  )
   assert client.returncode == 0, client.stderr[-2000:]
   return (rgb, depth, masks), dict(np.load(tmp_path / "out.npz"))
 
 
 @needs_ros
-@pytest.mark.parametrize("method", [("_method:=propagate",),
-                                    ("_method:=dgan", "_backend:=jax")])  # the default method
-def test_node_publishes_every_frame_with_its_header_and_the_background_kept(tmp_path, method,
-                                                                           record_property):
+@pytest.mark.parametrize(
+  "method", [("_method:=propagate",), ("_method:=dgan", "_backend:=jax")]
+)  # the default method
+def test_node_publishes_every_frame_with_its_header_and_the_background_kept(
+  tmp_path, method, record_property
+):
   n = 15
   core, port = h.start_roscore(str(tmp_path))
-  node = start_node(port, str(tmp_path), *method, "_masks:=topic", "_depth:=true",
-                    "_queue_size:=100")  # this test checks pixels of every frame: no drops
+  node = start_node(
+    port, str(tmp_path), *method, "_masks:=topic", "_depth:=true", "_queue_size:=100"
+  )  # this test checks pixels of every frame: no drops
   try:
     wait_ready(node.stderr)
     (rgb, depth, masks), got = run_client(tmp_path, port, (n, 10), "--depth", "--mask")
@@ -108,8 +140,10 @@ def test_node_publishes_every_frame_with_its_header_and_the_background_kept(tmp_
     assert (got["depth_pixels"][t][removed] == 0).all()
   latency_ms = (got["color_times"] - got["sent"]) * 1e3
   record_property("latency_ms_mean", float(latency_ms[1:].mean()))
-  print(f"node latency at 48x32 ({method[0]}): mean {latency_ms[1:].mean():.1f} ms, "
-        f"max {latency_ms[1:].max():.1f} ms")
+  print(
+    f"node latency at 48x32 ({method[0]}): mean {latency_ms[1:].mean():.1f} ms, "
+    f"max {latency_ms[1:].max():.1f} ms"
+  )
 
 
 @needs_ros
@@ -133,8 +167,15 @@ def test_node_reconnects_to_a_roscore_that_comes_back(tmp_path):
   """roscore killed mid-run and started again on the same port: with ~reconnect the node waits,
   starts over with the parameters it had (the new roscore has none) and publishes again."""
   core, port = h.start_roscore(str(tmp_path))
-  node = start_node(port, str(tmp_path), "_method:=telea", "_masks:=topic", "_master_check:=0.2",
-                    "_reconnect:=60", "_queue_size:=100")
+  node = start_node(
+    port,
+    str(tmp_path),
+    "_method:=telea",
+    "_masks:=topic",
+    "_master_check:=0.2",
+    "_reconnect:=60",
+    "_queue_size:=100",
+  )
   try:
     wait_ready(node.stderr)
     h.stop(core)
@@ -167,29 +208,57 @@ def test_node_stops_on_an_unsupported_encoding_naming_it(tmp_path):
     wait_ready(node.stderr)
     rgb, depth, masks = h.scene(2, 8, 8)
     np.savez(tmp_path / "in.npz", rgb=rgb, depth=depth, masks=masks)
-    subprocess.run([sys.executable, os.path.join(HERE, "ros_client.py"), str(tmp_path / "in.npz"),
-                    str(tmp_path / "out.npz"), "--encoding", "yuv422", "--timeout", "3"],
-                   env=h.ros_env(port, str(tmp_path)), capture_output=True, timeout=60)
+    subprocess.run(
+      [
+        sys.executable,
+        os.path.join(HERE, "ros_client.py"),
+        str(tmp_path / "in.npz"),
+        str(tmp_path / "out.npz"),
+        "--encoding",
+        "yuv422",
+        "--timeout",
+        "3",
+      ],
+      env=h.ros_env(port, str(tmp_path)),
+      capture_output=True,
+      timeout=60,
+    )
     _, err = node.communicate(timeout=30)
   finally:
     h.stop(node)
     h.stop(core)
   assert node.returncode == 2, err
-  assert (f"{h.COLOR_TOPIC}: encoding 'yuv422' is not supported for colour; supported: rgb8, "
-          "bgr8, rgba8, bgra8, mono8") in err
+  assert (
+    f"{h.COLOR_TOPIC}: encoding 'yuv422' is not supported for colour; supported: rgb8, "
+    "bgr8, rgba8, bgra8, mono8"
+  ) in err
   assert "Traceback" not in err
 
 
 @needs_ros
 def test_launch_file_starts_the_node(tmp_path):
   import dgan_jax.ros
+
   package = os.path.dirname(dgan_jax.ros.__file__)
   port = h.free_port()
   env = dict(h.ros_env(port, str(tmp_path)), ROS_PACKAGE_PATH=package, DGAN_PYTHON=sys.executable)
   launch = subprocess.Popen(
-      ["roslaunch", "-p", str(port), os.path.join(package, "launch", "dgan_remove.launch"),
-       f"color:={h.COLOR_TOPIC}", "use_depth:=false", "method:=telea", "masks:=motion"],
-      env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    [
+      "roslaunch",
+      "-p",
+      str(port),
+      os.path.join(package, "launch", "dgan_remove.launch"),
+      f"color:={h.COLOR_TOPIC}",
+      "use_depth:=false",
+      "method:=telea",
+      "masks:=motion",
+    ],
+    env=env,
+    stdout=subprocess.PIPE,
+    stderr=subprocess.STDOUT,
+    text=True,
+    start_new_session=True,
+  )
   try:
     wait_ready(launch.stdout)
     _, got = run_client(tmp_path, port, (4, 10))
@@ -201,8 +270,15 @@ def test_launch_file_starts_the_node(tmp_path):
 @needs_ros
 def test_node_without_roscore_says_so(tmp_path):
   port = h.free_port()  # nothing listens there
-  node = subprocess.run([sys.executable, "-m", "dgan_jax.cli", "ros"], env=h.ros_env(port, str(tmp_path)),
-                        capture_output=True, text=True, timeout=120)
+  node = subprocess.run(
+    [sys.executable, "-m", "dgan_jax.cli", "ros"],
+    env=h.ros_env(port, str(tmp_path)),
+    capture_output=True,
+    text=True,
+    timeout=120,
+  )
   assert node.returncode == 2
-  assert node.stderr.strip() == (f"dgan ros: error: no roscore at http://127.0.0.1:{port}: start "
-                                 "one (roscore) or set ROS_MASTER_URI")
+  assert node.stderr.strip() == (
+    f"dgan ros: error: no roscore at http://127.0.0.1:{port}: start "
+    "one (roscore) or set ROS_MASTER_URI"
+  )

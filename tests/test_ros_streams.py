@@ -75,11 +75,14 @@ def test_model_removal_over_a_live_stream_starts(backend):
   not planned call by call for it (that never finished: the node's default method hung before its
   first frame). Frames come out in order, the input kept outside the mask."""
   import threading
+
   if backend == "onnx":
     pytest.importorskip("onnxruntime")
     pytest.importorskip("torch")
-  from dgan_jax.ros.streams import removed_outputs
   from removal_helpers import clip, init_generator, prior_config
+
+  from dgan_jax.ros.streams import removed_outputs
+
   config = prior_config("inference.online_ring=2")
   variables = init_generator(config)
   rgb, masks = clip(6, seed=4)
@@ -93,13 +96,16 @@ def test_model_removal_over_a_live_stream_starts(backend):
       pass
 
   got = []
+
   def consume():
-    outputs = removed_outputs(config, variables, stream, Masks(), method="dgan", online=True,
-                              backend=backend)
+    outputs = removed_outputs(
+      config, variables, stream, Masks(), method="dgan", online=True, backend=backend
+    )
     for out in outputs:
       got.append(out)
       if len(got) == len(rgb):
         return
+
   worker = threading.Thread(target=consume, daemon=True)
   worker.start()
   worker.join(timeout=300)

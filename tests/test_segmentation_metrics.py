@@ -14,7 +14,7 @@ from dgan_jax.segmentation.errors import SegmentationError
 
 def _square(h, w, y0, x0, size):
   m = np.zeros((h, w), bool)
-  m[y0:y0 + size, x0:x0 + size] = True
+  m[y0 : y0 + size, x0 : x0 + size] = True
   return m
 
 
@@ -40,10 +40,10 @@ def test_boundary_of_a_square_is_its_outline():
   y0, x0, size = 10, 12, 8
   b = metrics.boundary(_square(30, 30, y0, x0, size))
   expected = np.zeros((30, 30), bool)
-  expected[y0 - 1, x0 - 1:x0 + size] = True
-  expected[y0:y0 + size, x0 - 1] = True
-  expected[y0 + size - 1, x0:x0 + size] = True
-  expected[y0:y0 + size, x0 + size - 1] = True
+  expected[y0 - 1, x0 - 1 : x0 + size] = True
+  expected[y0 : y0 + size, x0 - 1] = True
+  expected[y0 + size - 1, x0 : x0 + size] = True
+  expected[y0 : y0 + size, x0 + size - 1] = True
   np.testing.assert_array_equal(b, expected)
   assert b.sum() == 4 * size
 
@@ -76,8 +76,22 @@ def test_evaluate_folders_and_cli(tmp_path, capsys):
   for i, (t, p) in enumerate(zip(truths, preds)):
     _write(str(truth_dir), f"{i:05d}", t, palette=True)
     _write(str(pred_dir), f"{i:05d}", p)
-  assert cli.main(["segment-eval", "--pred", str(pred_dir), "--truth", str(truth_dir),
-                   "--out", str(out), "--worst", "2"]) == 0
+  assert (
+    cli.main(
+      [
+        "segment-eval",
+        "--pred",
+        str(pred_dir),
+        "--truth",
+        str(truth_dir),
+        "--out",
+        str(out),
+        "--worst",
+        "2",
+      ]
+    )
+    == 0
+  )
   result = json.loads((out / "metrics.json").read_text())
   expected_j = [np.sum(p & t) / np.sum(p | t) for p, t in zip(preds, truths)]
   assert result["mean"]["J_mean"] == pytest.approx(np.mean(expected_j))

@@ -11,8 +11,13 @@ from dgan_jax import cli
 from dgan_jax.segmentation import models
 from dgan_jax.segmentation.errors import ModelFileError, SegmentationError
 
-FAKE = models.ModelSpec(name="fake.tflite", requirement="fake==1.0", member="pkg/fake.tflite",
-                        sha256=hashlib.sha256(b"model bytes").hexdigest(), size=11)
+FAKE = models.ModelSpec(
+  name="fake.tflite",
+  requirement="fake==1.0",
+  member="pkg/fake.tflite",
+  sha256=hashlib.sha256(b"model bytes").hexdigest(),
+  size=11,
+)
 
 
 def _wheel(path, member, data):
@@ -25,8 +30,7 @@ def test_cache_dir_follows_environment(monkeypatch, tmp_path):
   monkeypatch.setenv("DGAN_JAX_CACHE", str(tmp_path))
   assert models.cache_dir() == os.path.join(str(tmp_path), "models")
   monkeypatch.delenv("DGAN_JAX_CACHE")
-  assert models.cache_dir() == os.path.join(os.path.expanduser("~"), ".cache", "dgan_jax",
-                                            "models")
+  assert models.cache_dir() == os.path.join(os.path.expanduser("~"), ".cache", "dgan_jax", "models")
 
 
 def test_extract_checks_sha_and_writes_atomically(tmp_path):

@@ -19,8 +19,10 @@ def _iou(pred, truth):
 @pytest.fixture(scope="module")
 def walkers():
   """Three synthetic clips (camera pans, rolls, zooms) with exact walker masks."""
-  return [synthetic.render_video(np.random.default_rng(seed), 24, 128, 96, close_up=False)
-          for seed in range(3)]
+  return [
+    synthetic.render_video(np.random.default_rng(seed), 24, 128, 96, close_up=False)
+    for seed in range(3)
+  ]
 
 
 def test_walkers_under_camera_motion(walkers):
@@ -44,7 +46,7 @@ def test_empty_scene_under_camera_motion(walkers):
 
 def _still_clip(frames=30, size=(96, 128), noise=3.0, patch=True):
   rng = np.random.default_rng(0)
-  background = data.coffee()[::4, ::4][:size[0], :size[1]].astype(np.float32)
+  background = data.coffee()[::4, ::4][: size[0], : size[1]].astype(np.float32)
   texture = data.astronaut()[100:124, 200:216].astype(np.float32)
   out, masks = [], []
   for t in range(frames):
@@ -52,8 +54,8 @@ def _still_clip(frames=30, size=(96, 128), noise=3.0, patch=True):
     mask = np.zeros(size, bool)
     if patch:
       x = 8 + 3 * t
-      frame[40:64, x:x + 16] = texture
-      mask[40:64, x:x + 16] = True
+      frame[40:64, x : x + 16] = texture
+      mask[40:64, x : x + 16] = True
     out.append(np.clip(frame, 0, 255).astype(np.uint8))
     masks.append(mask)
   return out, masks

@@ -19,11 +19,17 @@ def _conv_model(path, weight, bias, size=(32, 48), dynamic=False):
   classes = weight.shape[0]
   h, w = ("H", "W") if dynamic else size
   nodes = [helper.make_node("Conv", ["image", "w", "b"], ["scores"])]
-  inits = [helper.make_tensor("w", TensorProto.FLOAT, (classes, 3, 1, 1), weight.ravel()),
-           helper.make_tensor("b", TensorProto.FLOAT, (classes,), bias)]
-  graph = helper.make_graph(nodes, "seg", [helper.make_tensor_value_info(
-      "image", TensorProto.FLOAT, [1, 3, h, w])], [helper.make_tensor_value_info(
-          "scores", TensorProto.FLOAT, [1, classes, h, w])], inits)
+  inits = [
+    helper.make_tensor("w", TensorProto.FLOAT, (classes, 3, 1, 1), weight.ravel()),
+    helper.make_tensor("b", TensorProto.FLOAT, (classes,), bias),
+  ]
+  graph = helper.make_graph(
+    nodes,
+    "seg",
+    [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, h, w])],
+    [helper.make_tensor_value_info("scores", TensorProto.FLOAT, [1, classes, h, w])],
+    inits,
+  )
   model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
   onnx.save(model, str(path))
   return str(path)
@@ -54,8 +60,9 @@ def test_frames_of_other_sizes_and_dynamic_models(tmp_path):
   mask = seg.push(frame)
   assert mask.shape == (64, 96)
   assert mask[:, 50:].all() and not mask[:, :46].any()
-  dynamic = OnnxSegmenter(_red_model(tmp_path, dynamic=True), "1", input_size=(40, 24),
-                          normalise="unit")
+  dynamic = OnnxSegmenter(
+    _red_model(tmp_path, dynamic=True), "1", input_size=(40, 24), normalise="unit"
+  )
   assert dynamic.size == (40, 24)
   assert dynamic.push(frame)[:, 52:].all()
 
@@ -64,13 +71,17 @@ def test_random_network_exported_by_torch(tmp_path):
   """Plumbing with a randomly initialised conv net from torch.onnx.export."""
   torch = pytest.importorskip("torch")
   torch.manual_seed(0)
-  net = torch.nn.Sequential(torch.nn.Conv2d(3, 8, 3, padding=1), torch.nn.ReLU(),
-                            torch.nn.Conv2d(8, 5, 3, stride=2, padding=1))
+  net = torch.nn.Sequential(
+    torch.nn.Conv2d(3, 8, 3, padding=1),
+    torch.nn.ReLU(),
+    torch.nn.Conv2d(8, 5, 3, stride=2, padding=1),
+  )
   path = str(tmp_path / "random.onnx")
   with warnings.catch_warnings():  # the TorchScript exporter is deprecated, still the quickest
     warnings.simplefilter("ignore")
-    torch.onnx.export(net, torch.zeros(1, 3, 64, 64), path, input_names=["x"],
-                      output_names=["y"], dynamo=False)
+    torch.onnx.export(
+      net, torch.zeros(1, 3, 64, 64), path, input_names=["x"], output_names=["y"], dynamo=False
+    )
   seg = build_segmenter("onnx", onnx=path, classes="1,3")
   rng = np.random.default_rng(1)
   mask = seg.push(rng.integers(0, 256, (48, 80, 3), dtype=np.uint8))
@@ -86,11 +97,16 @@ def test_random_network_exported_by_torch(tmp_path):
 
 def _pooled_model(path):
   """Output (1, 3): global class scores, not per pixel."""
-  nodes = [helper.make_node("GlobalAveragePool", ["image"], ["pooled"]),
-           helper.make_node("Flatten", ["pooled"], ["scores"])]
-  graph = helper.make_graph(nodes, "cls", [helper.make_tensor_value_info(
-      "image", TensorProto.FLOAT, [1, 3, 16, 16])], [helper.make_tensor_value_info(
-          "scores", TensorProto.FLOAT, [1, 3])])
+  nodes = [
+    helper.make_node("GlobalAveragePool", ["image"], ["pooled"]),
+    helper.make_node("Flatten", ["pooled"], ["scores"]),
+  ]
+  graph = helper.make_graph(
+    nodes,
+    "cls",
+    [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, 16, 16])],
+    [helper.make_tensor_value_info("scores", TensorProto.FLOAT, [1, 3])],
+  )
   onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]), str(path))
   return str(path)
 

@@ -40,8 +40,8 @@ def _walk(model, frames=20, size=(192, 256), step=6):
     x0, y0 = 10 + step * t, size[0] - person.shape[0]
     width = min(person.shape[1], size[1] - x0)
     region = alpha[:, :width]
-    frame[y0:, x0:x0 + width][region] = person[:, :width][region]
-    mask[y0:, x0:x0 + width] = region
+    frame[y0:, x0 : x0 + width][region] = person[:, :width][region]
+    mask[y0:, x0 : x0 + width] = region
     out.append(frame)
     masks.append(mask)
   return out, masks
@@ -99,4 +99,6 @@ def test_crop_geometry():
   # Taller than the frame: the whole frame height.
   assert crop_box((0, 0, 50, 90), (100, 200), 1.5, 16)[1::2] == (0, 100)
   assert merge_boxes([(0, 0, 10, 10), (2, 2, 9, 9), (50, 50, 60, 60)]) == [
-      (0, 0, 10, 10), (50, 50, 60, 60)]
+    (0, 0, 10, 10),
+    (50, 50, 60, 60),
+  ]

@@ -42,11 +42,13 @@ def _leftovers(folder):
 def test_masks_named_like_frames_and_preview(tmp_path):
   frames = _frames()
   names = [f"/data/clip/frame_{i * 10:03d}.jpg" for i in range(len(frames))]
-  result = segment_video(frames, str(tmp_path / "masks"), Threshold(), names=names, fps=5,
-                         info={"method": "test"})
+  result = segment_video(
+    frames, str(tmp_path / "masks"), Threshold(), names=names, fps=5, info={"method": "test"}
+  )
   stored = sorted(os.listdir(tmp_path / "masks"))
-  assert stored == sorted([f"frame_{i * 10:03d}.png" for i in range(5)] +
-                          ["preview.mp4", "segment.json"])
+  assert stored == sorted(
+    [f"frame_{i * 10:03d}.png" for i in range(5)] + ["preview.mp4", "segment.json"]
+  )
   for i, frame in enumerate(frames):
     mask = np.asarray(Image.open(tmp_path / "masks" / f"frame_{i * 10:03d}.png"))
     np.testing.assert_array_equal(mask, np.where(frame[..., 0] > 127, 255, 0))
@@ -94,18 +96,36 @@ def test_cli_segment_frames_and_eval(tmp_path, capsys):
     f = np.full((60, 80, 3), 90, np.uint8)
     f[::4] = 60  # some texture
     m = np.zeros((60, 80), bool)
-    m[20:36, 5 + 3 * t:21 + 3 * t] = True
+    m[20:36, 5 + 3 * t : 21 + 3 * t] = True
     f[m] = (230, 200, 40)
     frames.append(f)
     Image.fromarray(m.astype(np.uint8) * 255).save(truth / f"img{t:03d}.png")
   _write_frames(tmp_path / "frames", frames)
   out = tmp_path / "masks"
-  assert cli.main(["segment", "--frames", str(tmp_path / "frames"), "--out", str(out),
-                   "--method", "motion", "--dilate", "1"]) == 0
+  assert (
+    cli.main(
+      [
+        "segment",
+        "--frames",
+        str(tmp_path / "frames"),
+        "--out",
+        str(out),
+        "--method",
+        "motion",
+        "--dilate",
+        "1",
+      ]
+    )
+    == 0
+  )
   assert "16 masks" in capsys.readouterr().out
   assert len([n for n in os.listdir(out) if n.endswith(".png")]) == 16
-  assert cli.main(["segment-eval", "--pred", str(out), "--truth", str(truth),
-                   "--out", str(tmp_path / "eval")]) == 0
+  assert (
+    cli.main(
+      ["segment-eval", "--pred", str(out), "--truth", str(truth), "--out", str(tmp_path / "eval")]
+    )
+    == 0
+  )
   frames_j = json.loads((tmp_path / "eval" / "metrics.json").read_text())["sequences"]["truth"]
   for t in range(16):  # segment-eval's J is the numpy IoU of the written PNGs
     p = np.asarray(Image.open(out / f"img{t:03d}.png")) > 0
@@ -118,8 +138,12 @@ def test_cli_segment_frames_and_eval(tmp_path, capsys):
 def test_cli_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):
   _write_frames(tmp_path / "grey", _frames(3), grey=True)
   out = tmp_path / "masks"
-  assert cli.main(["segment", "--frames", str(tmp_path / "grey"), "--out", str(out),
-                   "--method", "motion"]) == 2
+  assert (
+    cli.main(
+      ["segment", "--frames", str(tmp_path / "grey"), "--out", str(out), "--method", "motion"]
+    )
+    == 2
+  )
   err = capsys.readouterr().err
   assert err.startswith("dgan segment: error:") and "grayscale" in err and err.count("\n") == 1
   assert not out.exists() and not _leftovers(tmp_path)
@@ -133,11 +157,29 @@ def test_cli_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, monkeypa
 
   bad = tmp_path / "bad.onnx"
   bad.write_bytes(b"nope")
-  assert cli.main(["segment", "--frames", str(tmp_path / "rgb"), "--out", str(out),
-                   "--segmenter", str(bad), "--classes", "1"]) == 2
+  assert (
+    cli.main(
+      [
+        "segment",
+        "--frames",
+        str(tmp_path / "rgb"),
+        "--out",
+        str(out),
+        "--segmenter",
+        str(bad),
+        "--classes",
+        "1",
+      ]
+    )
+    == 2
+  )
   assert "not a readable ONNX model" in capsys.readouterr().err
-  assert cli.main(["segment", "--video", str(tmp_path / "none.mp4"), "--out", str(out),
-                   "--method", "motion"]) == 2
+  assert (
+    cli.main(
+      ["segment", "--video", str(tmp_path / "none.mp4"), "--out", str(out), "--method", "motion"]
+    )
+    == 2
+  )
   assert "does not exist" in capsys.readouterr().err
   assert not out.exists()
 
@@ -151,7 +193,20 @@ def test_cli_video_without_people(tmp_path, capsys):
   for _ in range(10):
     writer.write(scene)
   writer.release()
-  assert cli.main(["segment", "--video", path, "--out", str(tmp_path / "m"), "--method",
-                   "motion", "--no-preview"]) == 0
+  assert (
+    cli.main(
+      [
+        "segment",
+        "--video",
+        path,
+        "--out",
+        str(tmp_path / "m"),
+        "--method",
+        "motion",
+        "--no-preview",
+      ]
+    )
+    == 0
+  )
   masks = [np.asarray(Image.open(tmp_path / "m" / f"{i:05d}.png")) for i in range(10)]
   assert max(m.mean() for m in masks) < 0.01 * 255

@@ -6,24 +6,31 @@ import subprocess
 import sys
 
 import pytest
+from train_helpers import SMALL
 
 from dgan_jax import sweep
 from dgan_jax.config import ConfigError
-from train_helpers import SMALL
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _train_py(*args, tmp_path):
-  return subprocess.run([sys.executable, os.path.join(ROOT, "train.py"),
-                         f"--workdir={tmp_path / 'w'}", *args], capture_output=True, text=True,
-                        timeout=300, cwd=ROOT)
+  return subprocess.run(
+    [sys.executable, os.path.join(ROOT, "train.py"), f"--workdir={tmp_path / 'w'}", *args],
+    capture_output=True,
+    text=True,
+    timeout=300,
+    cwd=ROOT,
+  )
 
 
-@pytest.mark.parametrize("override, message", [
+@pytest.mark.parametrize(
+  "override, message",
+  [
     ("--config.model.blokcs=1", "blokcs"),
     ("--config.train.steps=many", "steps"),
-])
+  ],
+)
 def test_train_py_reports_bad_overrides_without_a_traceback(override, message, tmp_path):
   result = _train_py("--config=configs/tiny.py", override, tmp_path=tmp_path)
   assert result.returncode == 2
@@ -50,8 +57,10 @@ def test_shipped_sweeps_load_and_every_entry_is_a_valid_config():
   assert (sttn.loss.adversarial_weight, sttn.loss.hole_weight) == (0.01, 1.0)
   assert (paper.loss.adversarial_weight, paper.loss.hole_weight) == (1.0, 0.01)
   _, entries = sweep.load_sweep(os.path.join(ROOT, "configs", "sweeps", "attention.py"))
-  combos = {(c.model.mask_mode, c.model.encoder_input)
-            for _, c in sweep.build_runs(["--config=configs/tiny.py"], entries, "attention")}
+  combos = {
+    (c.model.mask_mode, c.model.encoder_input)
+    for _, c in sweep.build_runs(["--config=configs/tiny.py"], entries, "attention")
+  }
   assert combos == {("none", "rgb"), ("none", "rgb+mask"), ("hole", "rgb"), ("hole", "rgb+mask")}
 
 
@@ -68,14 +77,21 @@ def test_a_bad_sweep_entry_fails_before_any_run(tmp_path):
 
 def test_sweep_runs_each_entry_in_its_folder_and_writes_the_summary(tmp_path):
   entries = [{"name": "a", "loss.hole_weight": 1.0}, {"name": "b", "loss.hole_weight": 0.5}]
-  runs = sweep.build_runs(["--config=configs/tiny.py"] + [f"--config.{o}" for o in SMALL],
-                          entries, "test")
+  runs = sweep.build_runs(
+    ["--config=configs/tiny.py"] + [f"--config.{o}" for o in SMALL], entries, "test"
+  )
   seen = []
 
   def fake_train(config, workdir):  # the real loop is covered by test_train_loop.py
     seen.append((os.path.basename(workdir), config.loss.hole_weight))
-    return {"step": 3, "d_loss": 1.0, "g_loss": config.loss.hole_weight, "hole_l1": 0.2,
-            "valid_l1": 0.1, "eval/hole_l1": 0.3}
+    return {
+      "step": 3,
+      "d_loss": 1.0,
+      "g_loss": config.loss.hole_weight,
+      "hole_l1": 0.2,
+      "valid_l1": 0.1,
+      "eval/hole_l1": 0.3,
+    }
 
   rows = sweep.run_sweep(runs, str(tmp_path), train_fn=fake_train)
   assert seen == [("00_a", 1.0), ("01_b", 0.5)]

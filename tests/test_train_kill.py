@@ -14,20 +14,31 @@ import jax
 import numpy as np
 import pytest
 
-from dgan_jax.config import load_config
 from dgan_jax.checkpoints import training as workdir_checkpoint
+from dgan_jax.config import load_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STEPS = 12
-ARGS = ["--config=configs/tiny.py", "--config.model.channels=8", "--config.model.blocks=1",
-        "--config.model.height=32", "--config.model.width=32",
-        "--config.model.patch_sizes=((8, 8), (4, 4))", "--config.model.disc_channels=4",
-        "--config.data.num_frames=2", "--config.data.synth_videos=4",
-        "--config.data.synth_valid_videos=1", "--config.data.synth_frames=6",
-        "--config.train.batch_size=2", f"--config.train.steps={STEPS}",
-        "--config.train.ckpt_every=1", "--config.train.keep_checkpoints=2",
-        "--config.train.log_every=1", "--config.train.sample_every=4",
-        "--config.train.eval_clips=1"]
+ARGS = [
+  "--config=configs/tiny.py",
+  "--config.model.channels=8",
+  "--config.model.blocks=1",
+  "--config.model.height=32",
+  "--config.model.width=32",
+  "--config.model.patch_sizes=((8, 8), (4, 4))",
+  "--config.model.disc_channels=4",
+  "--config.data.num_frames=2",
+  "--config.data.synth_videos=4",
+  "--config.data.synth_valid_videos=1",
+  "--config.data.synth_frames=6",
+  "--config.train.batch_size=2",
+  f"--config.train.steps={STEPS}",
+  "--config.train.ckpt_every=1",
+  "--config.train.keep_checkpoints=2",
+  "--config.train.log_every=1",
+  "--config.train.sample_every=4",
+  "--config.train.eval_clips=1",
+]
 
 
 def _command(workdir):
@@ -36,9 +47,12 @@ def _command(workdir):
 
 def _env(tmp_path):
   # A persistent compilation cache keeps each restart from recompiling the same step.
-  return {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1",
-          "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jax_cache"),
-          "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
+  return {
+    **os.environ,
+    "XLA_FLAGS": "--xla_force_host_platform_device_count=1",
+    "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jax_cache"),
+    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+  }
 
 
 def _latest(workdir):
@@ -91,8 +105,13 @@ def test_kill_9_at_random_moments_then_resume_gives_the_uninterrupted_result(tmp
   for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
     np.testing.assert_array_equal(x, y)
   # A restart says where it resumed, in steps and in the data order (batch 2: 2 clips a step).
-  said = [line for f in sorted(os.listdir(tmp_path)) if f.startswith("restart_")
-          for line in open(tmp_path / f) if line.startswith("resumed from step")]
+  said = [
+    line
+    for f in sorted(os.listdir(tmp_path))
+    if f.startswith("restart_")
+    for line in open(tmp_path / f)
+    if line.startswith("resumed from step")
+  ]
   assert said
   for line in said:
     step = int(line.split()[3])

@@ -7,12 +7,12 @@ import jax
 import numpy as np
 import pytest
 from PIL import Image
+from train_helpers import ArrayIterator, small_config
 
 from dgan_jax import checkpoints as model_checkpoint
 from dgan_jax import metrics_log
 from dgan_jax.checkpoints import training as workdir_checkpoint
 from dgan_jax.train import loop
-from train_helpers import ArrayIterator, small_config
 
 ONE_DEVICE = None  # set per test: the loop runs on one device here (1 vs 8 is test_train_step's)
 
@@ -54,8 +54,9 @@ def _run(config, workdir, data):
 
 
 def test_interrupted_and_resumed_run_is_bitwise_the_uninterrupted_one(tmp_path, capsys):
-  config = small_config("train.steps=5", "train.ckpt_every=2", "train.sample_every=4",
-                        "train.keep_checkpoints=2")
+  config = small_config(
+    "train.steps=5", "train.ckpt_every=2", "train.sample_every=4", "train.keep_checkpoints=2"
+  )
   full = _run(config, tmp_path / "full", ArrayIterator(config))
   with pytest.raises(Preempted):  # dies while fetching batch 3 (0-based): last save at step 2
     _run(config, tmp_path / "cut", StopAfter(config, stop_at=3))
@@ -75,7 +76,9 @@ def test_interrupted_and_resumed_run_is_bitwise_the_uninterrupted_one(tmp_path, 
   assert sorted(os.listdir(tmp_path / "full" / "checkpoints")) == ["4", "5"]
   # Outputs: config, TensorBoard events, PNG grid of 2 clips x T frames rows, 4 columns.
   assert json.load(open(tmp_path / "full" / "config.json"))["model"]["channels"] == 8
-  assert any(f.startswith("events.out.tfevents") for f in os.listdir(tmp_path / "full" / "tensorboard"))
+  assert any(
+    f.startswith("events.out.tfevents") for f in os.listdir(tmp_path / "full" / "tensorboard")
+  )
   grid = np.asarray(Image.open(tmp_path / "full" / "samples" / "step_00000004.png"))
   m = config.model
   assert grid.shape == (2 * config.data.num_frames * m.height, 4 * m.width, 3)
@@ -85,8 +88,9 @@ def test_interrupted_and_resumed_run_is_bitwise_the_uninterrupted_one(tmp_path, 
 
 
 def test_non_finite_loss_stops_naming_the_step_and_keeps_the_last_good_checkpoint(tmp_path):
-  config = small_config("train.steps=5", "train.ckpt_every=2", "train.sample_every=100",
-                        "train.log_every=100")
+  config = small_config(
+    "train.steps=5", "train.ckpt_every=2", "train.sample_every=100", "train.log_every=100"
+  )
   with pytest.raises(loop.TrainingDivergedError, match="at step 3.*last good checkpoint is step 2"):
     _run(config, tmp_path, NaNAt(config, bad=2))  # batch 2 (0-based) is step 3
   assert sorted(os.listdir(tmp_path / "checkpoints")) == ["2"]

@@ -4,23 +4,33 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from train_helpers import ArrayIterator, small_config
 
 from dgan_jax import parallel
 from dgan_jax.config import config_from_file
 from dgan_jax.models import discriminator_from_config, generator_from_config
 from dgan_jax.train import state as state_lib
 from dgan_jax.train import step as step_lib
-from train_helpers import ArrayIterator, small_config
 
 
 @settings(max_examples=30, deadline=None)
-@given(step=st.integers(0, 2000), every=st.integers(1, 300), until_k=st.integers(0, 5),
-       rate=st.sampled_from([0.1, 0.5, 0.9]))
+@given(
+  step=st.integers(0, 2000),
+  every=st.integers(1, 300),
+  until_k=st.integers(0, 5),
+  rate=st.sampled_from([0.1, 0.5, 0.9]),
+)
 def test_schedule_is_the_release_step_decay(step, every, until_k, rate):
   until = every * until_k + (step % 7)  # also an `until` that is no multiple of `every`
-  c = config_from_file("configs/tiny.py", f"optim.decay_every={every}",
-                       f"optim.decay_until={until}", f"optim.decay_rate={rate}", "optim.lr=0.001")
+  c = config_from_file(
+    "configs/tiny.py",
+    f"optim.decay_every={every}",
+    f"optim.decay_until={until}",
+    f"optim.decay_rate={rate}",
+    "optim.lr=0.001",
+  )
   want = 0.001 * rate ** (min(step, until) // every)
   got = float(state_lib.learning_rate_schedule(c.optim)(step))
   assert got == pytest.approx(want, rel=1e-5)
@@ -33,10 +43,10 @@ def _numpy_adam(grads, lr, b1, b2, clip, eps=1e-8):
   updates = []
   for t, g in enumerate(grads, start=1):
     if clip > 0:
-      g = g * min(1.0, clip / np.sqrt(np.sum(g ** 2)))
+      g = g * min(1.0, clip / np.sqrt(np.sum(g**2)))
     m = b1 * m + (1 - b1) * g
-    v = b2 * v + (1 - b2) * g ** 2
-    m_hat, v_hat = m / (1 - b1 ** t), v / (1 - b2 ** t)
+    v = b2 * v + (1 - b2) * g**2
+    m_hat, v_hat = m / (1 - b1**t), v / (1 - b2**t)
     updates.append(-lr * m_hat / (np.sqrt(v_hat) + eps))
   return updates
 
@@ -67,8 +77,9 @@ def _reference_first_step(config, state, batch, d_params_for_g):
   comp = frames * (1 - masks) + jax.lax.stop_gradient(pred) * masks
 
   def d_apply(params, stats, x):
-    out, new = d_model.apply({"params": params, "batch_stats": stats}, x, update_stats=True,
-                             mutable=["batch_stats"])
+    out, new = d_model.apply(
+      {"params": params, "batch_stats": stats}, x, update_stats=True, mutable=["batch_stats"]
+    )
     return out, new["batch_stats"]
 
   def d_loss(params):
@@ -100,13 +111,16 @@ def _max_diff(a, b):
 
 def test_first_step_updates_d_then_g_through_the_updated_d():
   # Adversarial-only G loss and a large lr make G's update depend visibly on which D it sees.
-  config = small_config("loss.hole_weight=0.0", "loss.valid_weight=0.0",
-                        "loss.adversarial_weight=1.0", "optim.lr=0.01")
+  config = small_config(
+    "loss.hole_weight=0.0", "loss.valid_weight=0.0", "loss.adversarial_weight=1.0", "optim.lr=0.01"
+  )
   mesh = parallel.make_mesh(config.mesh, jax.devices()[:1])
   state0 = step_lib.create_state(config, mesh)
   before = jax.device_get(state0)
   batch = next(ArrayIterator(config))
-  state1, metrics = step_lib.compile_train_step(config, mesh)(state0, parallel.global_batch(batch, mesh))
+  state1, metrics = step_lib.compile_train_step(config, mesh)(
+    state0, parallel.global_batch(batch, mesh)
+  )
   d_delta, g_delta = _reference_first_step(config, before, batch, lambda new_d: new_d)
   _, g_delta_old_d = _reference_first_step(config, before, batch, lambda new_d: before.d_params)
   got_d = jax.tree.map(jnp.subtract, state1.d_params, before.d_params)
@@ -142,8 +156,11 @@ def test_one_device_and_eight_devices_agree(mesh_overrides):
   parallel.MIN_SHARDED_SIZE = 1
   try:
     mesh = parallel.make_mesh(many_config.mesh)
-    sharded = [s for s in jax.tree.leaves(step_lib.state_shardings(many_config, mesh))
-               if "model" in str(s.spec)]
+    sharded = [
+      s
+      for s in jax.tree.leaves(step_lib.state_shardings(many_config, mesh))
+      if "model" in str(s.spec)
+    ]
     assert (len(sharded) > 0) == ("mesh.model=2" in mesh_overrides)
     many_state, many_hist = _run_steps(many_config, jax.devices())
   finally:

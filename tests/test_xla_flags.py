@@ -12,17 +12,27 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def _run(code: str, **env) -> str:
   environ = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "DGAN_NO_YNNPACK")}
   environ.update(env)
-  return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                        cwd=ROOT, env=environ, timeout=120).stdout.strip()
+  return subprocess.run(
+    [sys.executable, "-c", code],
+    capture_output=True,
+    text=True,
+    check=True,
+    cwd=ROOT,
+    env=environ,
+    timeout=120,
+  ).stdout.strip()
 
 
 def test_importing_the_package_leaves_xla_flags_alone():
-  assert _run("import os, dgan_jax, dgan_jax.models, dgan_jax.cli; "
-              "print(os.environ.get('XLA_FLAGS'))") == "None"
+  assert (
+    _run("import os, dgan_jax, dgan_jax.models, dgan_jax.cli; print(os.environ.get('XLA_FLAGS'))")
+    == "None"
+  )
 
 
 def test_the_flag_is_set_only_when_asked_and_never_over_a_users_choice(monkeypatch):
   from importlib.metadata import version
+
   expected = version("jaxlib").startswith(xla_flags.YNNPACK_JAXLIB)
   monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
   monkeypatch.delenv("DGAN_NO_YNNPACK", raising=False)

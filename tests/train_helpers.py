@@ -11,14 +11,27 @@ import numpy as np
 from dgan_jax.config import config_from_file
 
 # Both xdist workers (and later runs) compile the same small programs: share them on disk.
-jax.config.update("jax_compilation_cache_dir", os.environ.get(
-    "JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), "dgan_jax_test_jit_cache")))
+jax.config.update(
+  "jax_compilation_cache_dir",
+  os.environ.get(
+    "JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), "dgan_jax_test_jit_cache")
+  ),
+)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 # 16x16 frames -> 4x4 features; two heads of patches (4, 4) and (2, 2); 8 channels, 1 block.
-SMALL = ("model.height=16", "model.width=16", "model.channels=8", "model.blocks=1",
-         "model.patch_sizes=((4, 4), (2, 2))", "model.disc_channels=4", "data.num_frames=2",
-         "train.batch_size=8", "train.log_every=1", "train.eval_clips=2")
+SMALL = (
+  "model.height=16",
+  "model.width=16",
+  "model.channels=8",
+  "model.blocks=1",
+  "model.patch_sizes=((4, 4), (2, 2))",
+  "model.disc_channels=4",
+  "data.num_frames=2",
+  "train.batch_size=8",
+  "train.log_every=1",
+  "train.eval_clips=2",
+)
 
 
 def small_config(*overrides: str):
@@ -34,8 +47,9 @@ class ArrayIterator:
   one-process iterator with `shards=process_count` gives exactly the same global batch.
   """
 
-  def __init__(self, config, seed: int = 0, process_index: int = 0, process_count: int = 1,
-               shards: int = 1):
+  def __init__(
+    self, config, seed: int = 0, process_index: int = 0, process_count: int = 1, shards: int = 1
+  ):
     self.config, self.seed = config, seed
     self.rows = config.train.batch_size // process_count
     self.first_shard = process_index * shards

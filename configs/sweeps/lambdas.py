@@ -7,8 +7,16 @@ paper's printed eq. 9 weights (GAN 1.0, L1 0.01), which look swapped.
 CONFIG = "configs/tiny.py"  # base config unless --config is given
 
 SWEEP = [
-    {"name": "sttn_weights", "loss.adversarial_weight": 0.01, "loss.hole_weight": 1.0,
-     "loss.valid_weight": 1.0},
-    {"name": "paper_printed_weights", "loss.adversarial_weight": 1.0, "loss.hole_weight": 0.01,
-     "loss.valid_weight": 0.01},
+  {
+    "name": "sttn_weights",
+    "loss.adversarial_weight": 0.01,
+    "loss.hole_weight": 1.0,
+    "loss.valid_weight": 1.0,
+  },
+  {
+    "name": "paper_printed_weights",
+    "loss.adversarial_weight": 1.0,
+    "loss.hole_weight": 0.01,
+    "loss.valid_weight": 0.01,
+  },
 ]

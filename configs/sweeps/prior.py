@@ -11,9 +11,13 @@ batch (the budget in steps; wall time grows with the width, see each run's clips
 CONFIG = "configs/default_model.py"  # base config unless --config is given
 
 SWEEP = [
-    {"name": "prior_residual", "model.prior": "propagation", "model.residual": True},
-    {"name": "prior_direct", "model.prior": "propagation", "model.residual": False},
-    {"name": "no_prior", "model.prior": "none", "model.residual": False},  # the paper's network
-    {"name": "prior_residual_c32", "model.prior": "propagation", "model.residual": True,
-     "model.channels": 32},
+  {"name": "prior_residual", "model.prior": "propagation", "model.residual": True},
+  {"name": "prior_direct", "model.prior": "propagation", "model.residual": False},
+  {"name": "no_prior", "model.prior": "none", "model.residual": False},  # the paper's network
+  {
+    "name": "prior_residual_c32",
+    "model.prior": "propagation",
+    "model.residual": True,
+    "model.channels": 32,
+  },
 ]

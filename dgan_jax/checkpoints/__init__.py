@@ -3,8 +3,18 @@ loading of either with its config (`loading`). Dependencies run one way:
 loading -> training -> model -> dgan_jax.models."""
 
 from dgan_jax.checkpoints.loading import checkpoint_config, load_model_variables
-from dgan_jax.checkpoints.model import (CheckpointError, check_shapes, read_checkpoint_config,
-                                        save_model_checkpoint)
+from dgan_jax.checkpoints.model import (
+  CheckpointError,
+  check_shapes,
+  read_checkpoint_config,
+  save_model_checkpoint,
+)
 
-__all__ = ["CheckpointError", "check_shapes", "checkpoint_config", "load_model_variables",
-           "read_checkpoint_config", "save_model_checkpoint"]
+__all__ = [
+  "CheckpointError",
+  "check_shapes",
+  "checkpoint_config",
+  "load_model_variables",
+  "read_checkpoint_config",
+  "save_model_checkpoint",
+]

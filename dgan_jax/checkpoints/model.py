@@ -50,8 +50,13 @@ def read_checkpoint_config(path: str) -> ml_collections.ConfigDict | None:
 
 def check_shapes(restored: Any, expected: Any, where: str) -> None:
   """Raises CheckpointError naming every parameter whose shape differs from the config's."""
-  got = {jax.tree_util.keystr(k): np.shape(v) for k, v in jax.tree_util.tree_leaves_with_path(restored)}
-  want = {jax.tree_util.keystr(k): tuple(v.shape) for k, v in jax.tree_util.tree_leaves_with_path(expected)}
+  got = {
+    jax.tree_util.keystr(k): np.shape(v) for k, v in jax.tree_util.tree_leaves_with_path(restored)
+  }
+  want = {
+    jax.tree_util.keystr(k): tuple(v.shape)
+    for k, v in jax.tree_util.tree_leaves_with_path(expected)
+  }
   problems = []
   for key in sorted(set(got) | set(want)):
     if key not in got:
@@ -63,7 +68,9 @@ def check_shapes(restored: Any, expected: Any, where: str) -> None:
   if problems:
     shown = "\n  ".join(problems[:20])
     more = f"\n  ... and {len(problems) - 20} more" if len(problems) > 20 else ""
-    raise CheckpointError(f"{where} does not fit the config ({len(problems)} mismatches):\n  {shown}{more}")
+    raise CheckpointError(
+      f"{where} does not fit the config ({len(problems)} mismatches):\n  {shown}{more}"
+    )
 
 
 def is_model_checkpoint(path: str) -> bool:

@@ -33,8 +33,11 @@ def checkpoint_dir(workdir: str) -> str:
 def make_manager(workdir: str, keep: int = 3, read_only: bool = False) -> ocp.CheckpointManager:
   """The workdir's CheckpointManager (keeps the last `keep` steps)."""
   options = ocp.CheckpointManagerOptions(
-      max_to_keep=None if read_only else keep, read_only=read_only, create=not read_only,
-      cleanup_tmp_directories=not read_only)
+    max_to_keep=None if read_only else keep,
+    read_only=read_only,
+    create=not read_only,
+    cleanup_tmp_directories=not read_only,
+  )
   # Explicit handlers let a read-only manager report the items' metadata (shapes, dtypes).
   handlers = {"state": ocp.StandardCheckpointHandler(), "data": ocp.JsonCheckpointHandler()}
   return ocp.CheckpointManager(checkpoint_dir(workdir), options=options, item_handlers=handlers)
@@ -48,9 +51,9 @@ def gather_data_states(local_state: Any) -> dict:
   raw = np.frombuffer(text.encode(), np.uint8)
   lengths = multihost_utils.process_allgather(np.array([raw.size], np.int32))
   padded = np.zeros(int(lengths.max()), np.uint8)
-  padded[:raw.size] = raw
+  padded[: raw.size] = raw
   every = multihost_utils.process_allgather(padded)
-  states = [json.loads(bytes(every[i][:int(n)]).decode()) for i, n in enumerate(lengths.ravel())]
+  states = [json.loads(bytes(every[i][: int(n)]).decode()) for i, n in enumerate(lengths.ravel())]
   return {"process_count": jax.process_count(), "states": states}
 
 
@@ -63,9 +66,10 @@ def local_data_state(saved: dict, where: str) -> Any:
   """
   if saved["process_count"] != jax.process_count():
     raise CheckpointError(
-        f"{where} was written by {saved['process_count']} processes but this run has "
-        f"{jax.process_count()}: the data order cannot be resumed exactly; resume with "
-        f"{saved['process_count']} processes or start a new workdir")
+      f"{where} was written by {saved['process_count']} processes but this run has "
+      f"{jax.process_count()}: the data order cannot be resumed exactly; resume with "
+      f"{saved['process_count']} processes or start a new workdir"
+    )
   return saved["states"][jax.process_index()]
 
 
@@ -73,8 +77,11 @@ def save(manager: ocp.CheckpointManager, state: Any, data_state: Any) -> None:
   """Saves `state` and the gathered iterator states at `state.step` (asynchronously)."""
   step = int(parallel.to_host(state.step))
   data = gather_data_states(data_state)
-  manager.save(step, args=ocp.args.Composite(
-      state=ocp.args.StandardSave(state), data=ocp.args.JsonSave(data)), force=True)
+  manager.save(
+    step,
+    args=ocp.args.Composite(state=ocp.args.StandardSave(state), data=ocp.args.JsonSave(data)),
+    force=True,
+  )
 
 
 def restore(manager: ocp.CheckpointManager, abstract_state: Any, step: int | None = None):
@@ -88,11 +95,17 @@ def restore(manager: ocp.CheckpointManager, abstract_state: Any, step: int | Non
   step = manager.latest_step() if step is None else step
   where = os.path.join(str(manager.directory), str(step))
   try:
-    restored = manager.restore(step, args=ocp.args.Composite(
-        state=ocp.args.StandardRestore(abstract_state), data=ocp.args.JsonRestore()))
+    restored = manager.restore(
+      step,
+      args=ocp.args.Composite(
+        state=ocp.args.StandardRestore(abstract_state), data=ocp.args.JsonRestore()
+      ),
+    )
   except Exception as e:  # Orbax raises several types (missing files, tree mismatch)
-    raise CheckpointError(f"{where}: cannot restore the train state (was it written with "
-                          f"another model or optimizer config?): {e}") from e
+    raise CheckpointError(
+      f"{where}: cannot restore the train state (was it written with "
+      f"another model or optimizer config?): {e}"
+    ) from e
   return restored.state, local_data_state(restored.data, where)
 
 
@@ -107,8 +120,10 @@ def load_model_variables_from_workdir(workdir: str, config: ml_collections.Confi
   """
   directory = checkpoint_dir(workdir)
   if not os.path.isdir(directory):
-    raise CheckpointError(f"{workdir}: neither a model checkpoint (no variables/) nor a "
-                          f"training workdir (no {CHECKPOINT_DIR}/)")
+    raise CheckpointError(
+      f"{workdir}: neither a model checkpoint (no variables/) nor a "
+      f"training workdir (no {CHECKPOINT_DIR}/)"
+    )
   with make_manager(workdir, read_only=True) as manager:
     step = manager.latest_step()
     if step is None:
@@ -117,14 +132,19 @@ def load_model_variables_from_workdir(workdir: str, config: ml_collections.Confi
       # Onto this process's first device, whatever the topology that wrote it (a pod's
       # checkpoint loads on a laptop).
       device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
-      target = jax.tree.map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=device),
-                            manager.item_metadata(step)["state"])
-      state = manager.restore(step, args=ocp.args.Composite(
-          state=ocp.args.StandardRestore(target))).state
+      target = jax.tree.map(
+        lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=device),
+        manager.item_metadata(step)["state"],
+      )
+      state = manager.restore(
+        step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target))
+      ).state
     except Exception as e:  # Orbax raises several types for unreadable folders
       raise CheckpointError(f"{directory}/{step}: cannot restore checkpoint: {e}") from e
-  variables = {"generator": {"params": state["g_params"]},
-               "discriminator": {"params": state["d_params"], "batch_stats": state["d_batch_stats"]}}
+  variables = {
+    "generator": {"params": state["g_params"]},
+    "discriminator": {"params": state["d_params"], "batch_stats": state["d_batch_stats"]},
+  }
   g_abs, d_abs = abstract_variables(config)
   check_shapes(variables, {"generator": g_abs, "discriminator": d_abs}, f"{directory}/{step}")
   return jax.tree.map(np.asarray, variables)

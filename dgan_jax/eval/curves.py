@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import argparse
 import os
-from typing import Sequence
+from collections.abc import Sequence
 
-from dgan_jax.metrics_log import METRICS_FILE
 from dgan_jax.errors import InputError
+from dgan_jax.metrics_log import METRICS_FILE
 
 
 def collect_workdirs(specs: Sequence[str]) -> dict[str, str]:
@@ -27,11 +27,13 @@ def collect_workdirs(specs: Sequence[str]) -> dict[str, str]:
     elif os.path.isfile(os.path.join(spec, METRICS_FILE)):
       workdirs[os.path.basename(os.path.normpath(spec))] = spec
     elif os.path.isdir(spec):
-      runs = sorted(d for d in os.listdir(spec)
-                    if os.path.isfile(os.path.join(spec, d, METRICS_FILE)))
+      runs = sorted(
+        d for d in os.listdir(spec) if os.path.isfile(os.path.join(spec, d, METRICS_FILE))
+      )
       if not runs:
-        raise InputError(f"{spec}: neither a training workdir nor a folder of them "
-                         f"(no {METRICS_FILE})")
+        raise InputError(
+          f"{spec}: neither a training workdir nor a folder of them (no {METRICS_FILE})"
+        )
       workdirs.update({d: os.path.join(spec, d) for d in runs})
     else:
       raise InputError(f"{spec}: no such workdir (or LABEL=WORKDIR)")
@@ -47,4 +49,5 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def curves_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
   from dgan_jax.eval import figures
+
   print(figures.learning_curves(collect_workdirs(args.runs), args.out, args.metric))

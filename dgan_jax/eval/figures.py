@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
 from dgan_jax.errors import InputError
 
 
@@ -21,24 +22,33 @@ def _save(fig, path: str) -> str:
   return path
 
 
-def _draw_trajectories(ax, groundtruth: np.ndarray, rows: list[dict], title: str,
-                       correct_scale: bool) -> None:
+def _draw_trajectories(
+  ax, groundtruth: np.ndarray, rows: list[dict], title: str, correct_scale: bool
+) -> None:
   """Top view (x, z) of the ground truth and every row's trajectory aligned to it with evo."""
   from evo.core import sync
   from evo.core.trajectory import PoseTrajectory3D
   from evo.tools import file_interface
+
   ax.plot(groundtruth[:, 1], groundtruth[:, 3], "k-", lw=2, label="ground truth")
-  reference = PoseTrajectory3D(positions_xyz=groundtruth[:, 1:4],
-                               orientations_quat_wxyz=groundtruth[:, [7, 4, 5, 6]],
-                               timestamps=groundtruth[:, 0])
+  reference = PoseTrajectory3D(
+    positions_xyz=groundtruth[:, 1:4],
+    orientations_quat_wxyz=groundtruth[:, [7, 4, 5, 6]],
+    timestamps=groundtruth[:, 0],
+  )
   for row in rows:
     if not row.get("trajectory") or not np.isfinite(row["ate_rmse_cm"]):
       continue
     estimate = file_interface.read_tum_trajectory_file(row["trajectory"])
     ref, est = sync.associate_trajectories(reference, estimate, max_diff=0.02)
     est.align(ref, correct_scale=correct_scale)
-    ax.plot(est.positions_xyz[:, 0], est.positions_xyz[:, 2], lw=1, color=row.get("color"),
-            label=f"{row['method']} (ATE {row['ate_rmse_cm']:.1f} cm)")
+    ax.plot(
+      est.positions_xyz[:, 0],
+      est.positions_xyz[:, 2],
+      lw=1,
+      color=row.get("color"),
+      label=f"{row['method']} (ATE {row['ate_rmse_cm']:.1f} cm)",
+    )
   ax.set_xlabel("x (m)")
   ax.set_ylabel("z (m)")
   ax.set_aspect("equal", adjustable="datalim")
@@ -46,9 +56,13 @@ def _draw_trajectories(ax, groundtruth: np.ndarray, rows: list[dict], title: str
   ax.set_title(title, fontsize=9)
 
 
-def trajectory_plot(groundtruth: np.ndarray, rows: list[dict], path: str,
-                    title: str = "ORB-SLAM3 RGB-D trajectories (aligned)",
-                    correct_scale: bool = False) -> str:
+def trajectory_plot(
+  groundtruth: np.ndarray,
+  rows: list[dict],
+  path: str,
+  title: str = "ORB-SLAM3 RGB-D trajectories (aligned)",
+  correct_scale: bool = False,
+) -> str:
   """Top view (x, z) of the ground truth and every method's trajectory aligned to it (SE(3), or
   Sim(3) with `correct_scale`)."""
   fig, ax = plt.subplots(figsize=(6, 5))
@@ -56,8 +70,9 @@ def trajectory_plot(groundtruth: np.ndarray, rows: list[dict], path: str,
   return _save(fig, path)
 
 
-def trajectory_panels(groundtruth: np.ndarray, panels: list[tuple[str, list[dict], bool]],
-                      path: str, dpi: int = 80) -> str:
+def trajectory_panels(
+  groundtruth: np.ndarray, panels: list[tuple[str, list[dict], bool]], path: str, dpi: int = 80
+) -> str:
   """One `trajectory_plot` panel per (title, rows, correct_scale), side by side."""
   fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4.6), squeeze=False)
   for ax, (title, rows, correct_scale) in zip(axes[0], panels):
@@ -96,13 +111,17 @@ def qualitative_grid(sequences, completed: dict, methods, path: str, max_rows: i
   """Fig. 2: per sequence (rows, the middle masked frame): input | each method | ground truth."""
   chosen = sequences[:max_rows]
   columns = ["input"] + list(methods) + ["ground truth"]
-  fig, axes = plt.subplots(len(chosen), len(columns), squeeze=False,
-                           figsize=(2.2 * len(columns), 2.0 * len(chosen)))
+  fig, axes = plt.subplots(
+    len(chosen), len(columns), squeeze=False, figsize=(2.2 * len(columns), 2.0 * len(chosen))
+  )
   for r, seq in enumerate(chosen):
     masked = [i for i in range(len(seq.masks)) if seq.masks[i].any()] or [0]
     i = masked[len(masked) // 2]
-    images = ([_masked_view(seq.frames[i], seq.masks[i])]
-              + [completed[(seq.name, m)][i] for m in methods] + [seq.truth[i]])
+    images = (
+      [_masked_view(seq.frames[i], seq.masks[i])]
+      + [completed[(seq.name, m)][i] for m in methods]
+      + [seq.truth[i]]
+    )
     for c, (image, title) in enumerate(zip(images, columns)):
       ax = axes[r][c]
       ax.imshow(image)
@@ -129,18 +148,23 @@ def attention_weights(config, variables, frames: np.ndarray, masks: np.ndarray, 
 
   from dgan_jax.models import FEATURE_STRIDE, generator_from_config
   from dgan_jax.pixels import to_model_range
+
   m = config.model
   size = (m.width, m.height)
   small = np.stack([cv2.resize(f, size, interpolation=cv2.INTER_AREA) for f in frames])
-  small_masks = np.stack([cv2.resize(k.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
-                          for k in masks]).astype(bool)
+  small_masks = np.stack(
+    [cv2.resize(k.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) for k in masks]
+  ).astype(bool)
   x = to_model_range(small)[None]
   k = small_masks.astype(np.float32)[None, ..., None]
   g_vars = variables["generator"] if "generator" in variables else variables
   _, state = generator_from_config(m).apply(g_vars, x, k, mutable=["intermediates"])
   name = f"attention_head{head}"
-  found = [(jax.tree_util.keystr(p), v) for p, v in
-           jax.tree_util.tree_leaves_with_path(state["intermediates"]) if name in jax.tree_util.keystr(p)]
+  found = [
+    (jax.tree_util.keystr(p), v)
+    for p, v in jax.tree_util.tree_leaves_with_path(state["intermediates"])
+    if name in jax.tree_util.keystr(p)
+  ]
   if not found:
     raise ValueError(f"the generator sowed no {name} weights")
   block = max(found, key=lambda kv: int(kv[0].split("transformer_")[1].split("'")[0]))
@@ -160,8 +184,9 @@ def attention_maps(config, variables, seq, path: str, head: int | None = None) -
   t = min(config.data.num_frames, len(seq.frames))
   start = max(0, len(seq.frames) // 2 - t // 2)
   clip = slice(start, start + t)
-  weights, grid, small, small_masks = attention_weights(config, variables, seq.frames[clip],
-                                                        seq.masks[clip], head)
+  weights, grid, small, small_masks = attention_weights(
+    config, variables, seq.frames[clip], seq.masks[clip], head
+  )
   target = t // 2
   per_frame = grid[1] * grid[2]
   height, width = small.shape[1:3]
@@ -185,7 +210,7 @@ def attention_maps(config, variables, seq, path: str, head: int | None = None) -
 
 def _metric_key(metric: str) -> str:
   """The metrics.jsonl key: 'eval_hole_l1' is accepted for the logged 'eval/hole_l1'."""
-  return "eval/" + metric[len("eval_"):] if metric.startswith("eval_") else metric
+  return "eval/" + metric[len("eval_") :] if metric.startswith("eval_") else metric
 
 
 def learning_curves(workdirs: dict, out_png: str, metric: str = "eval_hole_l1") -> str:
@@ -200,6 +225,7 @@ def learning_curves(workdirs: dict, out_png: str, metric: str = "eval_hole_l1") 
     ValueError: a workdir without metrics.jsonl or without a single record of the metric.
   """
   from dgan_jax.metrics_log import METRICS_FILE, read_metrics
+
   key = _metric_key(metric)
   fig, ax = plt.subplots(figsize=(6.5, 4))
   for label, workdir in workdirs.items():

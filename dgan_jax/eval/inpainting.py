@@ -34,13 +34,13 @@ import csv
 import dataclasses
 import os
 import time
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from tqdm import tqdm
 
-from dgan_jax.eval import metrics, orb, protocol
 from dgan_jax.errors import InputError
+from dgan_jax.eval import metrics, orb, protocol
 
 BASELINES = protocol.BASELINES
 DEFAULT_METHODS = BASELINES + ("dgan",)
@@ -52,6 +52,7 @@ VIDEO_EXTENSIONS = (".avi", ".mp4", ".mkv", ".mov", ".webm", ".m4v")
 @dataclasses.dataclass
 class EvalSequence:
   """One sequence to complete: input frames (occluders included), masks and ground truth."""
+
   name: str
   frames: np.ndarray  # uint8 (T, H, W, 3)
   masks: np.ndarray  # bool (T, H, W)
@@ -62,14 +63,17 @@ class EvalSequence:
 # ------------------------------------------------------------------------------------ data
 def random_mask_sequence(name: str, frames: np.ndarray, seed: int, index: int) -> EvalSequence:
   from dgan_jax.data import masks as mask_lib
+
   rng = np.random.default_rng([seed, index])
   t, h, w = frames.shape[:3]
   return EvalSequence(name, frames, mask_lib.random_masks(rng, t, h, w), frames, "random")
 
 
-def load_youtube_vos(root: str, split: str, max_frames: int, seed: int,
-                     max_videos: int | None = None) -> list[EvalSequence]:
+def load_youtube_vos(
+  root: str, split: str, max_frames: int, seed: int, max_videos: int | None = None
+) -> list[EvalSequence]:
   from dgan_jax.data import readers
+
   dataset = readers.YouTubeVOS(root, split)
   sequences = []
   for index, name in enumerate(dataset.videos[:max_videos]):
@@ -77,8 +81,15 @@ def load_youtube_vos(root: str, split: str, max_frames: int, seed: int,
     count = min(len(video), max_frames)
     frames = np.stack([video.frame(i) for i in range(count)])
     if video.clean_paths is not None:
-      sequences.append(EvalSequence(name, frames, np.stack([video.mask(i) for i in range(count)]),
-                                    np.stack([video.clean(i) for i in range(count)]), "objects"))
+      sequences.append(
+        EvalSequence(
+          name,
+          frames,
+          np.stack([video.mask(i) for i in range(count)]),
+          np.stack([video.clean(i) for i in range(count)]),
+          "objects",
+        )
+      )
     else:
       sequences.append(random_mask_sequence(name, frames, seed, index))
   return sequences
@@ -86,19 +97,28 @@ def load_youtube_vos(root: str, split: str, max_frames: int, seed: int,
 
 def load_tum(root: str, max_frames: int, seed: int) -> list[EvalSequence]:
   from dgan_jax.data import tum
+
   seq = tum.read_sequence(root, require_groundtruth=False)
   chosen = seq.frames[:max_frames]
   frames = np.stack([tum.load_rgb(f.rgb) for f in chosen])
   name = os.path.basename(os.path.normpath(root))
   if seq.has_masks and seq.has_clean:
-    return [EvalSequence(name, frames, np.stack([tum.load_mask(f.mask) for f in chosen]),
-                         np.stack([tum.load_rgb(f.rgb_clean) for f in chosen]), "objects")]
+    return [
+      EvalSequence(
+        name,
+        frames,
+        np.stack([tum.load_mask(f.mask) for f in chosen]),
+        np.stack([tum.load_rgb(f.rgb_clean) for f in chosen]),
+        "objects",
+      )
+    ]
   return [random_mask_sequence(name, frames, seed, 0)]
 
 
 def read_video_file(path: str, max_frames: int) -> np.ndarray:
   """Up to `max_frames` RGB frames of a video, until the decoder stops; ValueError if none."""
   import cv2
+
   capture = cv2.VideoCapture(path)
   frames = []
   while capture.isOpened() and len(frames) < max_frames:
@@ -112,20 +132,30 @@ def read_video_file(path: str, max_frames: int) -> np.ndarray:
   return np.stack(frames)
 
 
-def load_video_files(paths: Sequence[str], max_frames: int, seed: int,
-                     max_videos: int | None = None) -> list[EvalSequence]:
-  return [random_mask_sequence(os.path.splitext(os.path.basename(p))[0],
-                               read_video_file(p, max_frames), seed, index)
-          for index, p in enumerate(list(paths)[:max_videos])]
+def load_video_files(
+  paths: Sequence[str], max_frames: int, seed: int, max_videos: int | None = None
+) -> list[EvalSequence]:
+  return [
+    random_mask_sequence(
+      os.path.splitext(os.path.basename(p))[0], read_video_file(p, max_frames), seed, index
+    )
+    for index, p in enumerate(list(paths)[:max_videos])
+  ]
 
 
 def _video_files(folder: str) -> list[str]:
-  return sorted(os.path.join(folder, n) for n in os.listdir(folder)
-                if n.lower().endswith(VIDEO_EXTENSIONS))
+  return sorted(
+    os.path.join(folder, n) for n in os.listdir(folder) if n.lower().endswith(VIDEO_EXTENSIONS)
+  )
 
 
-def load_sequences(data: str, split: str = "valid", max_frames: int = 200, seed: int = 0,
-                   max_videos: int | None = None) -> list[EvalSequence]:
+def load_sequences(
+  data: str,
+  split: str = "valid",
+  max_frames: int = 200,
+  seed: int = 0,
+  max_videos: int | None = None,
+) -> list[EvalSequence]:
   """The sequences of `data` (see the module docstring); ValueError naming `data` otherwise."""
   if os.path.isfile(data) and data.lower().endswith(VIDEO_EXTENSIONS):
     return load_video_files([data], max_frames, seed)
@@ -135,8 +165,10 @@ def load_sequences(data: str, split: str = "valid", max_frames: int = 200, seed:
     return load_youtube_vos(data, split, max_frames, seed, max_videos)
   if os.path.isdir(data) and _video_files(data):
     return load_video_files(_video_files(data), max_frames, seed, max_videos)
-  raise InputError(f"{data}: neither a TUM sequence (rgb.txt), a YouTube-VOS-layout root "
-                   f"({split}/JPEGImages), a video file nor a folder of video files")
+  raise InputError(
+    f"{data}: neither a TUM sequence (rgb.txt), a YouTube-VOS-layout root "
+    f"({split}/JPEGImages), a video file nor a folder of video files"
+  )
 
 
 # ---------------------------------------------------------------------------------- models
@@ -148,6 +180,7 @@ def load_dgan(checkpoint: str, config_args: Sequence[str] = ()):
     CheckpointError: the checkpoint does not fit the config (every mismatch named).
   """
   from dgan_jax.removal.command import resolve_model
+
   if not os.path.exists(checkpoint):
     raise InputError(f"{checkpoint}: no such checkpoint or workdir")
   return resolve_model("dgan", checkpoint, list(config_args), None, None)
@@ -156,6 +189,7 @@ def load_dgan(checkpoint: str, config_args: Sequence[str] = ()):
 def load_default():
   """(config, variables) of the shipped model (`dgan_jax.removal.default_model`)."""
   from dgan_jax.removal.default_model import load_default_model
+
   return load_default_model()
 
 
@@ -173,8 +207,9 @@ def parse_models(specs: Sequence[str]) -> dict[str, str]:
   return models
 
 
-def resolve_methods(methods: Sequence[str], checkpoint: str | None,
-                    models: Mapping[str, str]) -> tuple[list[str], dict[str, str | None]]:
+def resolve_methods(
+  methods: Sequence[str], checkpoint: str | None, models: Mapping[str, str]
+) -> tuple[list[str], dict[str, str | None]]:
   """The rows in order and {model label: checkpoint or None for the shipped model}.
 
   `dgan` is `--checkpoint` (or `--model dgan=...`), else the shipped model; every other
@@ -188,16 +223,19 @@ def resolve_methods(methods: Sequence[str], checkpoint: str | None,
   rows = list(dict.fromkeys(methods)) + [m for m in models if m not in methods]
   unknown = [m for m in rows if m not in BASELINES and m not in models and m != "dgan"]
   if unknown:
-    raise InputError(f"unknown method(s) {unknown}; choose from {DEFAULT_METHODS} or --model "
-                     "labels")
+    raise InputError(
+      f"unknown method(s) {unknown}; choose from {DEFAULT_METHODS} or --model labels"
+    )
   wanted = {m: models.get(m) for m in rows if m not in BASELINES}
   return rows, wanted
 
 
 def load_models(wanted: Mapping[str, str | None], config_args: Sequence[str] = ()) -> dict:
   """{label: (config, variables)}; a None checkpoint is the shipped model."""
-  return {label: load_dgan(ckpt, config_args) if ckpt else load_default()
-          for label, ckpt in wanted.items()}
+  return {
+    label: load_dgan(ckpt, config_args) if ckpt else load_default()
+    for label, ckpt in wanted.items()
+  }
 
 
 # --------------------------------------------------------------------------------- metrics
@@ -208,8 +246,8 @@ def _sequence_mean(key: str, values: Sequence[float]) -> float:
   """
   if not key.startswith("psnr"):
     return float(np.mean(values))
-  mse = np.mean([255.0 ** 2 * 10 ** (-v / 10) for v in values])  # inf dB -> 0
-  return float("inf") if mse == 0 else float(10 * np.log10(255.0 ** 2 / mse))
+  mse = np.mean([255.0**2 * 10 ** (-v / 10) for v in values])  # inf dB -> 0
+  return float("inf") if mse == 0 else float(10 * np.log10(255.0**2 / mse))
 
 
 def sequence_metrics(completed: np.ndarray, seq: EvalSequence) -> dict[str, float]:
@@ -226,15 +264,23 @@ def sequence_metrics(completed: np.ndarray, seq: EvalSequence) -> dict[str, floa
     raise InputError(f"sequence {seq.name}: no frame has a mask; nothing to evaluate")
   result = {k: _sequence_mean(k, [f[k] for f in per_frame]) for k in METRIC_KEYS}
   n = len(per_frame)
-  result.update(frames=n, occluded_pixels=pixels / n, orb_kp_truth=kp_truth / n,
-                orb_kp_pred=kp_pred / n, orb_pct_truth=orb.feature_percentage(kp_truth, pixels),
-                orb_pct_pred=orb.feature_percentage(kp_pred, pixels))
+  result.update(
+    frames=n,
+    occluded_pixels=pixels / n,
+    orb_kp_truth=kp_truth / n,
+    orb_kp_pred=kp_pred / n,
+    orb_pct_truth=orb.feature_percentage(kp_truth, pixels),
+    orb_pct_pred=orb.feature_percentage(kp_pred, pixels),
+  )
   return result
 
 
-def evaluate(sequences: list[EvalSequence], methods: Sequence[str],
-             models: Mapping | None = None, dilate: int = protocol.DILATE
-             ) -> tuple[list[dict], dict]:
+def evaluate(
+  sequences: list[EvalSequence],
+  methods: Sequence[str],
+  models: Mapping | None = None,
+  dilate: int = protocol.DILATE,
+) -> tuple[list[dict], dict]:
   """Rows {'sequence', 'method', metrics...} and the completed frames {(seq, method): array}.
 
   Args:
@@ -252,8 +298,15 @@ def evaluate(sequences: list[EvalSequence], methods: Sequence[str],
       out = protocol.complete(method, seq.frames, seq.masks, models.get(method))
       seconds = time.perf_counter() - tick
       completed[(seq.name, method)] = out
-      rows.append(dict(sequence=seq.name, method=method, protocol=seq.protocol,
-                       **sequence_metrics(out, seq), seconds=seconds))
+      rows.append(
+        dict(
+          sequence=seq.name,
+          method=method,
+          protocol=seq.protocol,
+          **sequence_metrics(out, seq),
+          seconds=seconds,
+        )
+      )
   return rows, completed
 
 
@@ -263,10 +316,16 @@ def table1_markdown(rows: list[dict], methods: Sequence[str]) -> str:
   names = list(dict.fromkeys(r["sequence"] for r in rows))
   by = {(r["sequence"], r["method"]): r for r in rows}
   head = "| sequence | ORB feature % (gt) | " + " | ".join(f"L1 % {m}" for m in methods) + " |"
-  lines = ["### Table I: L1 error (%) inside the mask", "", head,
-           "|---|---:|" + "---:|" * len(methods)]
+  lines = [
+    "### Table I: L1 error (%) inside the mask",
+    "",
+    head,
+    "|---|---:|" + "---:|" * len(methods),
+  ]
   for name in names + ["mean"]:
-    pick = (lambda m: [by[(n, m)] for n in names]) if name == "mean" else (lambda m: [by[(name, m)]])
+    pick = (
+      (lambda m: [by[(n, m)] for n in names]) if name == "mean" else (lambda m: [by[(name, m)]])
+    )
     orb_pct = np.mean([r["orb_pct_truth"] for r in pick(methods[0])])
     cells = [f"{np.mean([r['l1_percent'] for r in pick(m)]):.2f}" for m in methods]
     label = f"**{name}**" if name == "mean" else name
@@ -274,8 +333,17 @@ def table1_markdown(rows: list[dict], methods: Sequence[str]) -> str:
   return "\n".join(lines) + "\n"
 
 
-SUMMARY_COLUMNS = ("method", "sequences", "l1_percent", "l1_vs_telea_percent", "psnr", "ssim",
-                   "psnr_bbox", "ssim_bbox", "seconds_per_frame")
+SUMMARY_COLUMNS = (
+  "method",
+  "sequences",
+  "l1_percent",
+  "l1_vs_telea_percent",
+  "psnr",
+  "ssim",
+  "psnr_bbox",
+  "ssim_bbox",
+  "seconds_per_frame",
+)
 
 
 def summary_rows(rows: list[dict], methods: Sequence[str]) -> list[dict]:
@@ -284,36 +352,65 @@ def summary_rows(rows: list[dict], methods: Sequence[str]) -> list[dict]:
   for m in methods:
     mine = [r for r in rows if r["method"] == m]
     frames = max(1, sum(r["frames"] for r in mine))
-    out.append({"method": m, "sequences": len(mine),
-                **{k: float(np.mean([r[k] for r in mine])) for k in METRIC_KEYS},
-                "seconds_per_frame": sum(r["seconds"] for r in mine) / frames})
+    out.append(
+      {
+        "method": m,
+        "sequences": len(mine),
+        **{k: float(np.mean([r[k] for r in mine])) for k in METRIC_KEYS},
+        "seconds_per_frame": sum(r["seconds"] for r in mine) / frames,
+      }
+    )
   telea = next((r["l1_percent"] for r in out if r["method"] == "telea"), None)
   for row in out:
-    row["l1_vs_telea_percent"] = (100.0 * (row["l1_percent"] / telea - 1.0)
-                                  if telea else float("nan"))
+    row["l1_vs_telea_percent"] = (
+      100.0 * (row["l1_percent"] / telea - 1.0) if telea else float("nan")
+    )
   return out
 
 
 def summary_markdown(summary: list[dict]) -> str:
-  lines = ["### Mean over sequences: L1 % in the mask (lower is better) beside PSNR / SSIM "
-           "(dB, whole frame and mask box; higher is better)", "",
-           "| method | L1 % | vs Telea | PSNR | SSIM | PSNR box | SSIM box | s/frame |",
-           "|---|---:|---:|---:|---:|---:|---:|---:|"]
+  lines = [
+    "### Mean over sequences: L1 % in the mask (lower is better) beside PSNR / SSIM "
+    "(dB, whole frame and mask box; higher is better)",
+    "",
+    "| method | L1 % | vs Telea | PSNR | SSIM | PSNR box | SSIM box | s/frame |",
+    "|---|---:|---:|---:|---:|---:|---:|---:|",
+  ]
   for r in summary:
-    lines.append(f"| {r['method']} | {r['l1_percent']:.2f} | {r['l1_vs_telea_percent']:+.1f}% | "
-                 f"{r['psnr']:.2f} | {r['ssim']:.4f} | {r['psnr_bbox']:.2f} | "
-                 f"{r['ssim_bbox']:.4f} | {r['seconds_per_frame']:.4f} |")
+    lines.append(
+      f"| {r['method']} | {r['l1_percent']:.2f} | {r['l1_vs_telea_percent']:+.1f}% | "
+      f"{r['psnr']:.2f} | {r['ssim']:.4f} | {r['psnr_bbox']:.2f} | "
+      f"{r['ssim_bbox']:.4f} | {r['seconds_per_frame']:.4f} |"
+    )
   return "\n".join(lines) + "\n"
 
 
-DETAIL_COLUMNS = ("sequence", "method", "protocol", "frames", "l1_percent", "psnr", "ssim",
-                  "psnr_bbox", "ssim_bbox", "occluded_pixels", "orb_kp_truth", "orb_kp_pred",
-                  "orb_pct_truth", "orb_pct_pred", "seconds")
+DETAIL_COLUMNS = (
+  "sequence",
+  "method",
+  "protocol",
+  "frames",
+  "l1_percent",
+  "psnr",
+  "ssim",
+  "psnr_bbox",
+  "ssim_bbox",
+  "occluded_pixels",
+  "orb_kp_truth",
+  "orb_kp_pred",
+  "orb_pct_truth",
+  "orb_pct_pred",
+  "seconds",
+)
 
 
 def detail_markdown(rows: list[dict]) -> str:
-  lines = ["### All metrics (means over masked frames; ORB counts per frame)", "",
-           "| " + " | ".join(DETAIL_COLUMNS) + " |", "|" + "---|" * len(DETAIL_COLUMNS)]
+  lines = [
+    "### All metrics (means over masked frames; ORB counts per frame)",
+    "",
+    "| " + " | ".join(DETAIL_COLUMNS) + " |",
+    "|" + "---|" * len(DETAIL_COLUMNS),
+  ]
   for r in rows:
     cells = [f"{r[c]:.3f}" if isinstance(r[c], float) else str(r[c]) for c in DETAIL_COLUMNS]
     lines.append("| " + " | ".join(cells) + " |")
@@ -338,10 +435,12 @@ def _attention_model(models: Mapping) -> tuple | None:
 def write_outputs(rows, completed, sequences, methods, out, config=None, variables=None) -> str:
   """table1.md, metrics.csv, summary.csv and the PNG figures; returns the Markdown text."""
   from dgan_jax.eval import figures
+
   os.makedirs(out, exist_ok=True)
   summary = summary_rows(rows, methods)
-  text = (table1_markdown(rows, methods) + "\n" + summary_markdown(summary) + "\n"
-          + detail_markdown(rows))
+  text = (
+    table1_markdown(rows, methods) + "\n" + summary_markdown(summary) + "\n" + detail_markdown(rows)
+  )
   with open(os.path.join(out, "table1.md"), "w") as f:
     f.write(text)
   _write_csv(os.path.join(out, "metrics.csv"), DETAIL_COLUMNS, rows)
@@ -353,10 +452,19 @@ def write_outputs(rows, completed, sequences, methods, out, config=None, variabl
   return text
 
 
-def run(data: str, out: str, methods: Sequence[str] = DEFAULT_METHODS,
-        checkpoint: str | None = None, config_args: Sequence[str] = (), split: str = "valid",
-        max_frames: int = 200, max_videos: int | None = None, seed: int = 0,
-        models: Mapping[str, str] | None = None, dilate: int = protocol.DILATE) -> list[dict]:
+def run(
+  data: str,
+  out: str,
+  methods: Sequence[str] = DEFAULT_METHODS,
+  checkpoint: str | None = None,
+  config_args: Sequence[str] = (),
+  split: str = "valid",
+  max_frames: int = 200,
+  max_videos: int | None = None,
+  seed: int = 0,
+  models: Mapping[str, str] | None = None,
+  dilate: int = protocol.DILATE,
+) -> list[dict]:
   """Loads, completes, measures and writes everything; returns the metric rows.
 
   Args:
@@ -373,33 +481,63 @@ def run(data: str, out: str, methods: Sequence[str] = DEFAULT_METHODS,
   return rows
 
 
-DESCRIPTION = ("Inpainting metrics of Dynamic-GAN and baselines (Table I, Fig. 2-4). Config: "
-               "--config=FILE and --config.key=value overrides (default: each checkpoint's "
-               "config.json). `dgan curves --help`: training curves.")
+DESCRIPTION = (
+  "Inpainting metrics of Dynamic-GAN and baselines (Table I, Fig. 2-4). Config: "
+  "--config=FILE and --config.key=value overrides (default: each checkpoint's "
+  "config.json). `dgan curves --help`: training curves."
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
   """The flags of `dgan eval` (and `eval.py`)."""
-  p.add_argument("--checkpoint", default=None,
-                 help="the 'dgan' row's checkpoint or workdir (default: the shipped model)")
-  p.add_argument("--model", action="append", default=[], metavar="LABEL=CHECKPOINT",
-                 help="a dgan row of its own (repeatable), e.g. noprior=runs/prior/02_no_prior")
-  p.add_argument("--data", required=True,
-                 help="YouTube-VOS-layout root, TUM sequence, video file or folder of videos")
+  p.add_argument(
+    "--checkpoint",
+    default=None,
+    help="the 'dgan' row's checkpoint or workdir (default: the shipped model)",
+  )
+  p.add_argument(
+    "--model",
+    action="append",
+    default=[],
+    metavar="LABEL=CHECKPOINT",
+    help="a dgan row of its own (repeatable), e.g. noprior=runs/prior/02_no_prior",
+  )
+  p.add_argument(
+    "--data",
+    required=True,
+    help="YouTube-VOS-layout root, TUM sequence, video file or folder of videos",
+  )
   p.add_argument("--out", required=True)
-  p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
-                 help=f"comma list of {DEFAULT_METHODS} and --model labels")
+  p.add_argument(
+    "--methods",
+    default=",".join(DEFAULT_METHODS),
+    help=f"comma list of {DEFAULT_METHODS} and --model labels",
+  )
   p.add_argument("--split", default="valid")
   p.add_argument("--max-frames", type=int, default=200, help="frames per sequence (paper: 200)")
   p.add_argument("--max-videos", type=int, default=None)
   p.add_argument("--seed", type=int, default=0, help="random masks (video-completion protocol)")
-  p.add_argument("--dilate", type=int, default=protocol.DILATE,
-                 help="grow the evaluation mask (3x3 cross iterations) for every method alike")
+  p.add_argument(
+    "--dilate",
+    type=int,
+    default=protocol.DILATE,
+    help="grow the evaluation mask (3x3 cross iterations) for every method alike",
+  )
 
 
 def eval_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
   """`dgan eval`: the parsed flags to `run`."""
   methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-  run(args.data, args.out, methods, args.checkpoint, config_args, args.split, args.max_frames,
-      args.max_videos, args.seed, parse_models(args.model), args.dilate)
-
+  run(
+    args.data,
+    args.out,
+    methods,
+    args.checkpoint,
+    config_args,
+    args.split,
+    args.max_frames,
+    args.max_videos,
+    args.seed,
+    parse_models(args.model),
+    args.dilate,
+  )

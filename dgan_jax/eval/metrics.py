@@ -35,18 +35,26 @@ def psnr(pred: np.ndarray, gt: np.ndarray) -> float:
   _check(pred, gt)
   if np.array_equal(pred, gt):
     return float("inf")
-  return float(peak_signal_noise_ratio(gt.astype(np.float64), pred.astype(np.float64),
-                                       data_range=255.0))
+  return float(
+    peak_signal_noise_ratio(gt.astype(np.float64), pred.astype(np.float64), data_range=255.0)
+  )
 
 
 def ssim(pred: np.ndarray, gt: np.ndarray) -> float:
   """SSIM (Gaussian window sigma 1.5, K1 0.01, K2 0.03, colour channels averaged)."""
   _check(pred, gt)
   channel_axis = 2 if gt.ndim == 3 else None
-  return float(structural_similarity(gt.astype(np.float64), pred.astype(np.float64),
-                                     data_range=255.0, channel_axis=channel_axis,
-                                     gaussian_weights=True, sigma=1.5,
-                                     use_sample_covariance=False))
+  return float(
+    structural_similarity(
+      gt.astype(np.float64),
+      pred.astype(np.float64),
+      data_range=255.0,
+      channel_axis=channel_axis,
+      gaussian_weights=True,
+      sigma=1.5,
+      use_sample_covariance=False,
+    )
+  )
 
 
 def mask_bbox(mask: np.ndarray, margin: int = 0, min_size: int = 11) -> tuple[slice, slice] | None:
@@ -68,8 +76,11 @@ def mask_bbox(mask: np.ndarray, margin: int = 0, min_size: int = 11) -> tuple[sl
 
 def frame_metrics(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> dict[str, float]:
   """Per-frame L1 % (mask), PSNR / SSIM of the whole frame and of the mask's bounding box."""
-  result = {"l1_percent": masked_l1_percent(pred, gt, mask), "psnr": psnr(pred, gt),
-            "ssim": ssim(pred, gt)}
+  result = {
+    "l1_percent": masked_l1_percent(pred, gt, mask),
+    "psnr": psnr(pred, gt),
+    "ssim": ssim(pred, gt),
+  }
   box = mask_bbox(mask)
   if box is None:
     result.update(psnr_bbox=float("nan"), ssim_bbox=float("nan"))
@@ -78,8 +89,9 @@ def frame_metrics(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> dict[st
   return result
 
 
-def trajectory_errors(reference, estimate, *, fps: float, max_diff: float = 0.02,
-                      correct_scale: bool = False) -> dict:
+def trajectory_errors(
+  reference, estimate, *, fps: float, max_diff: float = 0.02, correct_scale: bool = False
+) -> dict:
   """ATE RMSE (rigid SE(3) alignment, no scale) and RPE RMSE per second, translation parts.
 
   Args:
@@ -98,8 +110,10 @@ def trajectory_errors(reference, estimate, *, fps: float, max_diff: float = 0.02
 
   ref, est = sync.associate_trajectories(reference, estimate, max_diff=max_diff)
   if ref.num_poses < 3:
-    raise ValueError(f"only {ref.num_poses} poses of the estimate match the reference within "
-                     f"{max_diff} s; cannot align")
+    raise ValueError(
+      f"only {ref.num_poses} poses of the estimate match the reference within "
+      f"{max_diff} s; cannot align"
+    )
   est = copy.deepcopy(est)
   est.align(ref, correct_scale=correct_scale)
   ape = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
@@ -107,9 +121,16 @@ def trajectory_errors(reference, estimate, *, fps: float, max_diff: float = 0.02
   delta = max(1, int(round(fps)))
   rpe_value = float("nan")
   if ref.num_poses > delta:
-    rpe = evo_metrics.RPE(evo_metrics.PoseRelation.translation_part, delta=delta,
-                          delta_unit=evo_metrics.Unit.frames, all_pairs=True)
+    rpe = evo_metrics.RPE(
+      evo_metrics.PoseRelation.translation_part,
+      delta=delta,
+      delta_unit=evo_metrics.Unit.frames,
+      all_pairs=True,
+    )
     rpe.process_data((ref, est))
     rpe_value = float(rpe.get_statistic(evo_metrics.StatisticsType.rmse))
-  return {"ate_rmse_m": float(ape.get_statistic(evo_metrics.StatisticsType.rmse)),
-          "rpe_rmse_m_per_s": rpe_value, "matched": int(ref.num_poses)}
+  return {
+    "ate_rmse_m": float(ape.get_statistic(evo_metrics.StatisticsType.rmse)),
+    "rpe_rmse_m_per_s": rpe_value,
+    "matched": int(ref.num_poses),
+  }

@@ -11,8 +11,9 @@ import numpy as np
 
 
 def detector(features: int = 1000) -> cv2.ORB:
-  return cv2.ORB_create(nfeatures=features, scaleFactor=1.2, nlevels=8, edgeThreshold=19,
-                        patchSize=31, fastThreshold=20)
+  return cv2.ORB_create(
+    nfeatures=features, scaleFactor=1.2, nlevels=8, edgeThreshold=19, patchSize=31, fastThreshold=20
+  )
 
 
 def to_grey(image: np.ndarray) -> np.ndarray:

@@ -24,8 +24,8 @@ import dataclasses
 import numpy as np
 
 from dgan_jax.data import masks as mask_lib
-from dgan_jax.removal import baselines
 from dgan_jax.errors import InputError
+from dgan_jax.removal import baselines
 
 DILATE = 0
 BASELINES = ("telea", "ns", "temporal", "propagate")
@@ -53,12 +53,14 @@ def removal_config(config):
 def complete_frames_fn():
   """`dgan_jax.removal.complete_frames` (looked up at call time, so tests can substitute it)."""
   from dgan_jax.removal import complete_frames
+
   return complete_frames
 
 
 def propagate(frames: np.ndarray, masks: np.ndarray) -> np.ndarray:
   """Flow-guided propagation alone (Telea in what no frame showed)."""
   from dgan_jax.removal import propagation
+
   return propagation.propagate(frames, masks).frames
 
 
@@ -95,10 +97,13 @@ def complete(method: str, frames: np.ndarray, masks: np.ndarray, model=None) -> 
   """
   out = np.asarray(_run(method, frames, masks, model))
   if out.shape != frames.shape or out.dtype != np.uint8:
-    raise RuntimeError(f"method {method!r} returned {out.dtype} {out.shape}, not uint8 "
-                       f"{frames.shape}")
+    raise RuntimeError(
+      f"method {method!r} returned {out.dtype} {out.shape}, not uint8 {frames.shape}"
+    )
   outside = ~masks[..., None] & (out != frames)
   if outside.any():
-    raise RuntimeError(f"method {method!r} changed {int(outside.any(-1).sum())} pixels outside "
-                       "the evaluation mask; every method must fill exactly that mask")
+    raise RuntimeError(
+      f"method {method!r} changed {int(outside.any(-1).sum())} pixels outside "
+      "the evaluation mask; every method must fill exactly that mask"
+    )
   return out

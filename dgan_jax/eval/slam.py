@@ -50,9 +50,11 @@ from dgan_jax.errors import InputError
 METHODS = ("clean", "dynamic", "masked", "telea", "temporal", "propagate", "reproject", "dgan")
 DEFAULT_METHODS = ("clean", "dynamic", "masked", "telea", "propagate", "reproject", "dgan")
 SENSORS = ("rgbd", "rgbd+depth", "mono")
-SENSOR_TITLES = {"rgbd": "ORB-SLAM3 RGB-D, depth zeroed under the mask",
-                 "rgbd+depth": "ORB-SLAM3 RGB-D, depth completed under the mask",
-                 "mono": "ORB-SLAM3 monocular (Sim(3) alignment)"}
+SENSOR_TITLES = {
+  "rgbd": "ORB-SLAM3 RGB-D, depth zeroed under the mask",
+  "rgbd+depth": "ORB-SLAM3 RGB-D, depth completed under the mask",
+  "mono": "ORB-SLAM3 monocular (Sim(3) alignment)",
+}
 _OWN_DEPTH = ("clean", "dynamic")  # methods that keep their own depth: no rgbd+depth row
 _REPROJECTED = ("reproject", "dgan")  # RGB-D rows filled from the reprojection (colour, depth)
 VOCAB_ENV = "PYORBSLAM3_VOCAB"
@@ -86,33 +88,52 @@ def read_camera(root: str) -> dict:
 
 def intrinsics_matrix(camera: dict) -> np.ndarray:
   """The 3x3 K of a `read_camera` dict."""
-  return np.array([[camera["fx"], 0.0, camera["cx"]], [0.0, camera["fy"], camera["cy"]],
-                   [0.0, 0.0, 1.0]])
+  return np.array(
+    [[camera["fx"], 0.0, camera["cx"]], [0.0, camera["fy"], camera["cy"]], [0.0, 0.0, 1.0]]
+  )
 
 
 def settings_yaml(camera: dict, features: int = 1000) -> str:
   """ORB-SLAM3 (settings version 1.0) settings: TUM3.yaml's values with this camera (RGB-D keys
   are ignored by the monocular tracker)."""
-  return "\n".join([
+  return "\n".join(
+    [
       "%YAML:1.0",
       'File.version: "1.0"',
       'Camera.type: "PinHole"',
-      f"Camera1.fx: {camera['fx']:.6f}", f"Camera1.fy: {camera['fy']:.6f}",
-      f"Camera1.cx: {camera['cx']:.6f}", f"Camera1.cy: {camera['cy']:.6f}",
-      "Camera1.k1: 0.0", "Camera1.k2: 0.0", "Camera1.p1: 0.0", "Camera1.p2: 0.0",
-      f"Camera.width: {int(camera['width'])}", f"Camera.height: {int(camera['height'])}",
+      f"Camera1.fx: {camera['fx']:.6f}",
+      f"Camera1.fy: {camera['fy']:.6f}",
+      f"Camera1.cx: {camera['cx']:.6f}",
+      f"Camera1.cy: {camera['cy']:.6f}",
+      "Camera1.k1: 0.0",
+      "Camera1.k2: 0.0",
+      "Camera1.p1: 0.0",
+      "Camera1.p2: 0.0",
+      f"Camera.width: {int(camera['width'])}",
+      f"Camera.height: {int(camera['height'])}",
       f"Camera.fps: {int(round(camera['fps']))}",
       "Camera.RGB: 1",
       "Stereo.ThDepth: 40.0",
       "Stereo.b: 0.07732",
       f"RGBD.DepthMapFactor: {camera.get('depth_scale', tum.DEPTH_SCALE):.1f}",
       f"ORBextractor.nFeatures: {features}",
-      "ORBextractor.scaleFactor: 1.2", "ORBextractor.nLevels: 8",
-      "ORBextractor.iniThFAST: 20", "ORBextractor.minThFAST: 7",
-      "Viewer.KeyFrameSize: 0.05", "Viewer.KeyFrameLineWidth: 1.0", "Viewer.GraphLineWidth: 0.9",
-      "Viewer.PointSize: 2.0", "Viewer.CameraSize: 0.08", "Viewer.CameraLineWidth: 3.0",
-      "Viewer.ViewpointX: 0.0", "Viewer.ViewpointY: -0.7", "Viewer.ViewpointZ: -1.8",
-      "Viewer.ViewpointF: 500.0", ""])
+      "ORBextractor.scaleFactor: 1.2",
+      "ORBextractor.nLevels: 8",
+      "ORBextractor.iniThFAST: 20",
+      "ORBextractor.minThFAST: 7",
+      "Viewer.KeyFrameSize: 0.05",
+      "Viewer.KeyFrameLineWidth: 1.0",
+      "Viewer.GraphLineWidth: 0.9",
+      "Viewer.PointSize: 2.0",
+      "Viewer.CameraSize: 0.08",
+      "Viewer.CameraLineWidth: 3.0",
+      "Viewer.ViewpointX: 0.0",
+      "Viewer.ViewpointY: -0.7",
+      "Viewer.ViewpointZ: -1.8",
+      "Viewer.ViewpointF: 500.0",
+      "",
+    ]
+  )
 
 
 def vocabulary_file(out: str) -> str:
@@ -125,6 +146,7 @@ def vocabulary_file(out: str) -> str:
   path = os.path.join(out, "dgan_vocab.txt")
   if not os.path.isfile(path):
     from dgan_jax.eval import vocab
+
     vocab.build_vocabulary(vocab.builtin_images(), path)
   return path
 
@@ -132,13 +154,16 @@ def vocabulary_file(out: str) -> str:
 def _track_worker(vocab_file, settings_file, sensor, pairs, trajectory_file, states_file, log_file):
   """Runs in a fresh process: ORB-SLAM3 over `pairs` [(t, rgb path, depth path)]."""
   import cv2
+
   log = os.open(log_file, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
   os.dup2(log, 1)  # ORB-SLAM3 prints a lot on stdout/stderr
   os.dup2(log, 2)
   import pyorbslam3
+
   mono = sensor == "mono"
-  slam = pyorbslam3.Slam(vocab_file, settings_file,
-                         pyorbslam3.Sensor.MONOCULAR if mono else pyorbslam3.Sensor.RGBD)
+  slam = pyorbslam3.Slam(
+    vocab_file, settings_file, pyorbslam3.Sensor.MONOCULAR if mono else pyorbslam3.Sensor.RGBD
+  )
   states, poses = [], []
   for stamp, rgb_path, depth_path in pairs:
     rgb = cv2.cvtColor(cv2.imread(rgb_path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
@@ -153,6 +178,7 @@ def _track_worker(vocab_file, settings_file, sensor, pairs, trajectory_file, sta
   slam.shutdown()
   if mono:  # ORB-SLAM3's SaveTrajectoryTUM refuses monocular runs: write the tracked poses
     from scipy.spatial.transform import Rotation
+
     with open(trajectory_file, "w") as f:
       for stamp, pose in poses:
         q = Rotation.from_matrix(pose[:3, :3]).as_quat()
@@ -183,8 +209,9 @@ def run_orbslam3(pairs, camera: dict, vocab_file: str, workdir: str, sensor: str
     if os.path.exists(stale):
       os.remove(stale)
   ctx = multiprocessing.get_context("spawn")
-  process = ctx.Process(target=_track_worker,
-                        args=(vocab_file, settings, sensor, pairs, trajectory, states, log))
+  process = ctx.Process(
+    target=_track_worker, args=(vocab_file, settings, sensor, pairs, trajectory, states, log)
+  )
   process.start()
   process.join(RUN_TIMEOUT_S)
   if process.is_alive():
@@ -192,8 +219,11 @@ def run_orbslam3(pairs, camera: dict, vocab_file: str, workdir: str, sensor: str
     process.join()
     return {"trajectory": None, "tracked": 0.0, "error": f"timed out after {RUN_TIMEOUT_S} s"}
   if process.exitcode != 0 or not os.path.isfile(trajectory):
-    return {"trajectory": None, "tracked": 0.0,
-            "error": f"ORB-SLAM3 exited with code {process.exitcode} (see {log})"}
+    return {
+      "trajectory": None,
+      "tracked": 0.0,
+      "error": f"ORB-SLAM3 exited with code {process.exitcode} (see {log})",
+    }
   with open(states) as f:
     tracked = sum(line.split()[1] == "OK" for line in f if line.strip()) / max(1, len(pairs))
   return {"trajectory": trajectory, "tracked": tracked, "error": None}
@@ -211,17 +241,20 @@ def load_frames(seq: tum.TumSequence) -> tuple[np.ndarray, np.ndarray, np.ndarra
   depth = np.stack([tum.load_depth(f.depth) for f in seq.frames])
   masks = np.stack([tum.load_mask(f.mask) for f in seq.frames])
   if rgb.shape[:3] != masks.shape or depth.shape != masks.shape:
-    raise tum.TumFormatError(f"{seq.root}: rgb {rgb.shape}, depth {depth.shape} and masks "
-                             f"{masks.shape} differ in size")
+    raise tum.TumFormatError(
+      f"{seq.root}: rgb {rgb.shape}, depth {depth.shape} and masks {masks.shape} differ in size"
+    )
   return rgb, depth, masks
 
 
-def complete_rgb(method: str, rgb, masks, config=None, variables=None, given_prior=None
-                 ) -> np.ndarray:
+def complete_rgb(
+  method: str, rgb, masks, config=None, variables=None, given_prior=None
+) -> np.ndarray:
   """The RGB frames a method feeds ORB-SLAM3 (see the module docstring); `given_prior`:
   (priors, unseen) made before on these frames and dilated masks: `removal.propagated_frames`
   (propagate and dgan then share one propagation) or, for dgan's RGB-D rows, the reprojection."""
   from dgan_jax.removal import baselines
+
   if method in ("dynamic", "masked"):
     return rgb
   if method == "telea":
@@ -230,8 +263,15 @@ def complete_rgb(method: str, rgb, masks, config=None, variables=None, given_pri
     return baselines.temporal_median(rgb, masks)
   if method in ("propagate", "dgan"):
     from dgan_jax import removal
-    return removal.complete_frames(config, variables if method == "dgan" else None, rgb, masks,
-                                   method=method, given_prior=given_prior)
+
+    return removal.complete_frames(
+      config,
+      variables if method == "dgan" else None,
+      rgb,
+      masks,
+      method=method,
+      given_prior=given_prior,
+    )
   raise InputError(f"unknown method {method!r}; choose from {METHODS}")
 
 
@@ -240,8 +280,9 @@ def flat_masked(rgb, masks) -> np.ndarray:
   return np.where(masks[..., None], np.uint8(FLAT_GREY), rgb)
 
 
-def write_method_sequence(seq: tum.TumSequence, method: str, rgb, depth, masks, out: str,
-                          completed_depth=None) -> str:
+def write_method_sequence(
+  seq: tum.TumSequence, method: str, rgb, depth, masks, out: str, completed_depth=None
+) -> str:
   """Writes a method's input frames as a TUM sequence.
 
   Depth: as recorded for 'dynamic', `completed_depth` where given, else zeroed under the mask.
@@ -265,35 +306,57 @@ def evaluate_run(seq: tum.TumSequence, run: dict, fps: float, correct_scale: boo
   from evo.tools import file_interface
 
   from dgan_jax.eval import metrics
-  row = {"tracked_percent": 100.0 * run["tracked"], "ate_rmse_cm": float("nan"),
-         "rpe_rmse_cm_per_s": float("nan"), "note": run["error"] or ""}
+
+  row = {
+    "tracked_percent": 100.0 * run["tracked"],
+    "ate_rmse_cm": float("nan"),
+    "rpe_rmse_cm_per_s": float("nan"),
+    "note": run["error"] or "",
+  }
   if run["trajectory"] is None:
     return row
   gt = seq.groundtruth
-  reference = PoseTrajectory3D(positions_xyz=gt[:, 1:4], orientations_quat_wxyz=gt[:, [7, 4, 5, 6]],
-                               timestamps=gt[:, 0])
+  reference = PoseTrajectory3D(
+    positions_xyz=gt[:, 1:4], orientations_quat_wxyz=gt[:, [7, 4, 5, 6]], timestamps=gt[:, 0]
+  )
   try:
     estimate = file_interface.read_tum_trajectory_file(run["trajectory"])
     errors = metrics.trajectory_errors(reference, estimate, fps=fps, correct_scale=correct_scale)
   except Exception as e:  # evo raises its own types for empty or unmatched files
     row["note"] = f"no evaluable trajectory: {e}"
     return row
-  row.update(ate_rmse_cm=100 * errors["ate_rmse_m"], rpe_rmse_cm_per_s=100 * errors["rpe_rmse_m_per_s"],
-             matched=errors["matched"])
+  row.update(
+    ate_rmse_cm=100 * errors["ate_rmse_m"],
+    rpe_rmse_cm_per_s=100 * errors["rpe_rmse_m_per_s"],
+    matched=errors["matched"],
+  )
   return row
 
 
 def table_markdown(rows: list[dict], title: str) -> str:
-  lines = [f"### {title}", "", "| method | tracked % | ATE RMSE (cm) | RPE RMSE (cm/s) | note |",
-           "|---|---:|---:|---:|---|"]
+  lines = [
+    f"### {title}",
+    "",
+    "| method | tracked % | ATE RMSE (cm) | RPE RMSE (cm/s) | note |",
+    "|---|---:|---:|---:|---|",
+  ]
   for r in rows:
-    lines.append(f"| {r['method']} | {r['tracked_percent']:.1f} | {r['ate_rmse_cm']:.2f} | "
-                 f"{r['rpe_rmse_cm_per_s']:.2f} | {r['note']} |")
+    lines.append(
+      f"| {r['method']} | {r['tracked_percent']:.1f} | {r['ate_rmse_cm']:.2f} | "
+      f"{r['rpe_rmse_cm_per_s']:.2f} | {r['note']} |"
+    )
   return "\n".join(lines) + "\n"
 
 
-ROW_FIELDS = ["sensor", "method", "seed", "tracked_percent", "ate_rmse_cm", "rpe_rmse_cm_per_s",
-              "note"]
+ROW_FIELDS = [
+  "sensor",
+  "method",
+  "seed",
+  "tracked_percent",
+  "ate_rmse_cm",
+  "rpe_rmse_cm_per_s",
+  "note",
+]
 
 
 def _write_csv(path: str, rows: list[dict], fields: list[str]) -> None:
@@ -305,9 +368,11 @@ def _write_csv(path: str, rows: list[dict], fields: list[str]) -> None:
 
 def write_table(rows: list[dict], out: str, title: str) -> str:
   """table2.md (one table per sensor) and table2.csv of one sequence's rows."""
-  text = "\n".join(table_markdown([r for r in rows if r["sensor"] == sensor],
-                                  f"{SENSOR_TITLES[sensor]}: {title}")
-                   for sensor in SENSORS if any(r["sensor"] == sensor for r in rows))
+  text = "\n".join(
+    table_markdown([r for r in rows if r["sensor"] == sensor], f"{SENSOR_TITLES[sensor]}: {title}")
+    for sensor in SENSORS
+    if any(r["sensor"] == sensor for r in rows)
+  )
   with open(os.path.join(out, "table2.md"), "w") as f:
     f.write(text)
   _write_csv(os.path.join(out, "table2.csv"), rows, ROW_FIELDS)
@@ -332,12 +397,17 @@ def reprojected_frames(seq: tum.TumSequence, camera: dict, rgb, depth, masks, co
   (frames uint8, depth uint16 in the sequence's units, unseen bool)."""
   from dgan_jax.data.masks import dilate
   from dgan_jax.removal import reproject
+
   scale = camera.get("depth_scale", tum.DEPTH_SCALE)
   dilated = dilate(masks, config.inference.dilate)  # as the removal pipeline's read stage
   bar = tqdm(total=len(rgb), desc="reproject", unit="frame")
-  result = reproject.reproject(rgb, depth.astype(np.float32) / scale, dilated,
-                               intrinsics_matrix(camera),
-                               progress=lambda done, total: bar.update(1))
+  result = reproject.reproject(
+    rgb,
+    depth.astype(np.float32) / scale,
+    dilated,
+    intrinsics_matrix(camera),
+    progress=lambda done, total: bar.update(1),
+  )
   bar.close()
   raw = np.where(dilated, np.clip(np.rint(result.depth * scale), 0, 65535), depth)
   return result.frames, raw.astype(np.uint16), result.unseen
@@ -349,6 +419,7 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
   completed = confidence = None
   if "rgbd+depth" in sensors and any(m not in _OWN_DEPTH + _REPROJECTED for m in methods):
     from dgan_jax.removal.depth import fill_depth
+
     print("depth stage ...", file=sys.stderr)
     completed, confidence = fill_depth(depth, masks, rgb)
   rgbd_sensors = [s for s in sensors if s != "mono"]
@@ -357,10 +428,14 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
     print("reprojection stage ...", file=sys.stderr)
     reprojected = reprojected_frames(seq, camera, rgb, depth, masks, config)
   given_prior = None
-  flow_users = [m for m in methods
-                if m == "propagate" or (m == "dgan" and ("mono" in sensors or reprojected is None))]
+  flow_users = [
+    m
+    for m in methods
+    if m == "propagate" or (m == "dgan" and ("mono" in sensors or reprojected is None))
+  ]
   if len(flow_users) == 2:  # one propagation for both rows
     from dgan_jax import removal
+
     print("propagation stage ...", file=sys.stderr)
     given_prior = removal.propagated_frames(config, rgb, masks)
   inputs = {}  # (sensor, method) -> frame pairs
@@ -368,9 +443,13 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
   def add_sequence(method, sensor_list, filled, name, completed_depth=None):
     if not any(sensor in sensors for sensor in sensor_list):
       return
-    pairs = frame_pairs(tum.read_sequence(write_method_sequence(
-        seq, method, filled, depth, masks, os.path.join(out, "sequences", name),
-        completed_depth)))
+    pairs = frame_pairs(
+      tum.read_sequence(
+        write_method_sequence(
+          seq, method, filled, depth, masks, os.path.join(out, "sequences", name), completed_depth
+        )
+      )
+    )
     inputs.update({(sensor, method): pairs for sensor in sensor_list if sensor in sensors})
 
   for method in methods:
@@ -381,12 +460,16 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
       continue
     if method in _REPROJECTED and reprojected is not None:
       frames, reprojected_depth, unseen = reprojected
-      filled = frames if method == "reproject" else complete_rgb(
-          method, rgb, masks, config, variables, (frames, unseen))
+      filled = (
+        frames
+        if method == "reproject"
+        else complete_rgb(method, rgb, masks, config, variables, (frames, unseen))
+      )
       add_sequence(method, ["rgbd"], filled, method)
       add_sequence(method, ["rgbd+depth"], filled, method + "+depth", reprojected_depth)
-    if method == "reproject" or (method == "dgan" and reprojected is not None
-                                 and "mono" not in sensors):
+    if method == "reproject" or (
+      method == "dgan" and reprojected is not None and "mono" not in sensors
+    ):
       continue  # reproject has no monocular row; dgan's RGB-D rows are done
     filled = complete_rgb(method, rgb, masks, config, variables, given_prior)
     if method in _REPROJECTED and reprojected is not None:  # dgan's monocular input (no depth)
@@ -398,8 +481,11 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
     if method == "masked":
       add_sequence(method, ["mono"], flat_masked(rgb, masks), method + "-flat")
   depth_note = "" if completed is None else depth_stage_note(completed, confidence, masks, seq)
-  reprojected_note = "" if reprojected is None else "reprojection: " + depth_stage_note(
-      reprojected[1], ~reprojected[2], masks, seq)
+  reprojected_note = (
+    ""
+    if reprojected is None
+    else "reprojection: " + depth_stage_note(reprojected[1], ~reprojected[2], masks, seq)
+  )
   rows = []
   for sensor in sensors:
     for method in methods:
@@ -407,10 +493,16 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
         continue
       pairs = inputs[sensor, method]
       print(f"ORB-SLAM3 {sensor} on {method} ({len(pairs)} frames) ...", file=sys.stderr)
-      run = run_orbslam3(pairs, camera, vocab_file, os.path.join(out, "runs", sensor, method),
-                         sensor)
-      row = dict(sensor=sensor, method=method, seed=seed, trajectory=run["trajectory"],
-                 **evaluate_run(seq, run, camera["fps"], correct_scale=sensor == "mono"))
+      run = run_orbslam3(
+        pairs, camera, vocab_file, os.path.join(out, "runs", sensor, method), sensor
+      )
+      row = dict(
+        sensor=sensor,
+        method=method,
+        seed=seed,
+        trajectory=run["trajectory"],
+        **evaluate_run(seq, run, camera["fps"], correct_scale=sensor == "mono"),
+      )
       if sensor == "rgbd+depth" and not row["note"]:
         row["note"] = reprojected_note if method in _REPROJECTED else depth_note
       rows.append(row)
@@ -430,22 +522,40 @@ def plot_trajectories(seq, rows, out) -> list[str]:
   """trajectories_<sensor>.png: every method's trajectory aligned to the ground truth (evo), and
   trajectories.png with one panel per sensor."""
   from dgan_jax.eval import figures
+
   paths, panels = [], []
   for sensor in SENSORS:
     # one colour per method in every panel
-    chosen = [dict(r, color=f"C{METHODS.index(r['method'])}") for r in rows if r["sensor"] == sensor]
+    chosen = [
+      dict(r, color=f"C{METHODS.index(r['method'])}") for r in rows if r["sensor"] == sensor
+    ]
     if chosen:
-      paths.append(figures.trajectory_plot(
-          seq.groundtruth, chosen, os.path.join(out, f"trajectories_{sensor.replace('+', '_')}.png"),
-          title=SENSOR_TITLES[sensor], correct_scale=sensor == "mono"))
+      paths.append(
+        figures.trajectory_plot(
+          seq.groundtruth,
+          chosen,
+          os.path.join(out, f"trajectories_{sensor.replace('+', '_')}.png"),
+          title=SENSOR_TITLES[sensor],
+          correct_scale=sensor == "mono",
+        )
+      )
       panels.append((SENSOR_TITLES[sensor], chosen, sensor == "mono"))
-  paths.append(figures.trajectory_panels(seq.groundtruth, panels,
-                                         os.path.join(out, "trajectories.png")))
+  paths.append(
+    figures.trajectory_panels(seq.groundtruth, panels, os.path.join(out, "trajectories.png"))
+  )
   return paths
 
 
-def slam_eval(data: str, out: str, methods=DEFAULT_METHODS, config=None, variables=None,
-              sensors=SENSORS, seed=None, vocab_file: str | None = None) -> list[dict]:
+def slam_eval(
+  data: str,
+  out: str,
+  methods=DEFAULT_METHODS,
+  config=None,
+  variables=None,
+  sensors=SENSORS,
+  seed=None,
+  vocab_file: str | None = None,
+) -> list[dict]:
   """Runs every method and sensor on the TUM sequence `data`; writes tables, sequences, plots.
 
   Args:
@@ -468,6 +578,7 @@ def slam_eval(data: str, out: str, methods=DEFAULT_METHODS, config=None, variabl
     methods.remove("clean")  # real sequences have no occluder-free version
   if config is None and any(m in ("propagate", "reproject", "dgan") for m in methods):
     from dgan_jax.removal.default_model import load_default_model
+
     config, variables = load_default_model()
   os.makedirs(out, exist_ok=True)
   camera = read_camera(seq.root)
@@ -490,13 +601,19 @@ def aggregate(rows: list[dict]) -> list[dict]:
     ate = np.array([r["ate_rmse_cm"] for r in group], float)
     rpe = np.array([r["rpe_rmse_cm_per_s"] for r in group], float)
     ok = np.isfinite(ate)
-    out.append(dict(
-        sensor=sensor, method=method, seeds=len(group), evaluable=int(ok.sum()),
+    out.append(
+      dict(
+        sensor=sensor,
+        method=method,
+        seeds=len(group),
+        evaluable=int(ok.sum()),
         tracked_percent=float(np.mean([r["tracked_percent"] for r in group])),
         ate_mean_cm=float(ate[ok].mean()) if ok.any() else float("nan"),
         ate_std_cm=float(ate[ok].std()) if ok.any() else float("nan"),
         rpe_mean_cm_per_s=float(np.nanmean(rpe)) if np.isfinite(rpe).any() else float("nan"),
-        ate_per_seed=" ".join(f"{v:.2f}" for v in ate)))
+        ate_per_seed=" ".join(f"{v:.2f}" for v in ate),
+      )
+    )
   return out
 
 
@@ -514,48 +631,78 @@ def summary_markdown(summary: list[dict], title: str) -> str:
     chosen = [r for r in summary if r["sensor"] == sensor]
     if not chosen:
       continue
-    lines += [f"### {SENSOR_TITLES[sensor]}", "",
-              "| method | tracked % | ATE RMSE (cm), mean ± std | RPE RMSE (cm/s) | ATE vs telea | "
-              "evaluable seeds | ATE per seed (cm) |", "|---|---:|---:|---:|---:|---:|---|"]
+    lines += [
+      f"### {SENSOR_TITLES[sensor]}",
+      "",
+      "| method | tracked % | ATE RMSE (cm), mean ± std | RPE RMSE (cm/s) | ATE vs telea | "
+      "evaluable seeds | ATE per seed (cm) |",
+      "|---|---:|---:|---:|---:|---:|---|",
+    ]
     for r in chosen:
       gain = relative_to(summary, sensor, r["method"])
       gain_text = "" if not np.isfinite(gain) or r["method"] == "telea" else f"{-100 * gain:+.0f}%"
-      lines.append(f"| {r['method']} | {r['tracked_percent']:.1f} | {r['ate_mean_cm']:.2f} ± "
-                   f"{r['ate_std_cm']:.2f} | {r['rpe_mean_cm_per_s']:.2f} | {gain_text} | "
-                   f"{r['evaluable']}/{r['seeds']} | {r['ate_per_seed']} |")
+      lines.append(
+        f"| {r['method']} | {r['tracked_percent']:.1f} | {r['ate_mean_cm']:.2f} ± "
+        f"{r['ate_std_cm']:.2f} | {r['rpe_mean_cm_per_s']:.2f} | {gain_text} | "
+        f"{r['evaluable']}/{r['seeds']} | {r['ate_per_seed']} |"
+      )
     lines.append("")
   return "\n".join(lines)
 
 
-def slam_eval_synthetic(out: str, seeds, *, frames: int, size=(640, 480), scenario="crowd",
-                        max_coverage: float = 0.7, methods=DEFAULT_METHODS, sensors=SENSORS,
-                        config=None, variables=None) -> list[dict]:
+def slam_eval_synthetic(
+  out: str,
+  seeds,
+  *,
+  frames: int,
+  size=(640, 480),
+  scenario="crowd",
+  max_coverage: float = 0.7,
+  methods=DEFAULT_METHODS,
+  sensors=SENSORS,
+  config=None,
+  variables=None,
+) -> list[dict]:
   """`slam_eval` on `dgan_jax.data.synth_rgbd` sequences of several seeds; summary over seeds.
 
   Writes <out>/seed<k>/ (sequence, runs, tables, plots per seed), <out>/summary.md and
   <out>/summary.csv (mean over seeds) and <out>/runs.csv (every run). Returns the summary rows.
   """
   from dgan_jax.data import synth_rgbd
+
   require_pyorbslam3()
   _check_methods(methods, sensors)
   os.makedirs(out, exist_ok=True)
   vocab_file = vocabulary_file(out)
   if config is None and any(m in ("propagate", "reproject", "dgan") for m in methods):
     from dgan_jax.removal.default_model import load_default_model
+
     config, variables = load_default_model()
   rows = []
   for seed in seeds:
     seq_dir = os.path.join(out, f"seed{seed}", "sequence")
     if not os.path.isfile(os.path.join(seq_dir, "associations.txt")):
-      synth_rgbd.write_sequence(seq_dir, frames=frames, seed=seed, max_coverage=max_coverage,
-                                size=size, scenario=scenario)
-    rows += slam_eval(seq_dir, os.path.join(out, f"seed{seed}"), methods, config, variables,
-                      sensors, seed=seed, vocab_file=vocab_file)
+      synth_rgbd.write_sequence(
+        seq_dir, frames=frames, seed=seed, max_coverage=max_coverage, size=size, scenario=scenario
+      )
+    rows += slam_eval(
+      seq_dir,
+      os.path.join(out, f"seed{seed}"),
+      methods,
+      config,
+      variables,
+      sensors,
+      seed=seed,
+      vocab_file=vocab_file,
+    )
   _write_csv(os.path.join(out, "runs.csv"), rows, ROW_FIELDS)
   summary = aggregate(rows)
   _write_csv(os.path.join(out, "summary.csv"), summary, list(summary[0]))
-  text = summary_markdown(summary, f"synth-rgbd '{scenario}', {frames} frames at "
-                                   f"{size[0]}x{size[1]}, seeds {', '.join(map(str, seeds))}")
+  text = summary_markdown(
+    summary,
+    f"synth-rgbd '{scenario}', {frames} frames at "
+    f"{size[0]}x{size[1]}, seeds {', '.join(map(str, seeds))}",
+  )
   with open(os.path.join(out, "summary.md"), "w") as f:
     f.write(text)
   print(text)
@@ -571,26 +718,44 @@ def slam_eval_cli(args, config_args) -> None:
   config = variables = None
   if args.checkpoint:
     from dgan_jax.eval import inpainting
+
     config, variables = inpainting.load_dgan(args.checkpoint, config_args)
   if args.synthetic_seeds:
     try:
       seeds = [int(s) for s in args.synthetic_seeds.split(",") if s.strip()]
     except ValueError:
-      raise InputError(f"--synthetic-seeds must be comma-separated integers, got "
-                       f"{args.synthetic_seeds!r}") from None
-    slam_eval_synthetic(args.out, seeds, frames=args.frames, size=args.size,
-                        scenario=args.scenario, max_coverage=args.max_coverage, methods=methods,
-                        sensors=sensors, config=config, variables=variables)
+      raise InputError(
+        f"--synthetic-seeds must be comma-separated integers, got {args.synthetic_seeds!r}"
+      ) from None
+    slam_eval_synthetic(
+      args.out,
+      seeds,
+      frames=args.frames,
+      size=args.size,
+      scenario=args.scenario,
+      max_coverage=args.max_coverage,
+      methods=methods,
+      sensors=sensors,
+      config=config,
+      variables=variables,
+    )
     return
   data = args.data
   if args.bag:
     if not args.groundtruth:
       raise InputError(f"{args.bag}: --bag needs --groundtruth (the sequence's groundtruth.txt)")
     from dgan_jax.eval import tum_bag
+
     data = os.path.join(args.out, "bag_sequence")
     if os.path.isdir(data):
       shutil.rmtree(data)  # converted by an earlier run: the bag or the masks may have changed
-    tum_bag.bag_to_sequence(args.bag, data, args.groundtruth, args.masks,
-                            color_topic=args.color_topic, depth_topic=args.depth_topic,
-                            mask_topic=args.mask_topic)
+    tum_bag.bag_to_sequence(
+      args.bag,
+      data,
+      args.groundtruth,
+      args.masks,
+      color_topic=args.color_topic,
+      depth_topic=args.depth_topic,
+      mask_topic=args.mask_topic,
+    )
   slam_eval(data, args.out, methods, config, variables, sensors)

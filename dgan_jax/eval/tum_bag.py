@@ -32,6 +32,7 @@ def depth_png(depth_m: np.ndarray) -> np.ndarray:
 def camera_intrinsics(bag: str, color_topic: str) -> dict | None:
   """fx, fy, cx, cy of the first sensor_msgs/CameraInfo next to the colour topic, or None."""
   from dgan_jax.ros.bag import open_reader
+
   info_topic = color_topic.rsplit("/", 1)[0] + "/camera_info"
   with open_reader(bag) as reader:
     found = [c for c in reader.connections if c.topic == info_topic]
@@ -54,14 +55,23 @@ def _mask_of(source: str, frame, segmenter, where: str) -> np.ndarray:
     raise InputError(f"{where}: no mask {path} for the colour frame at {frame.stamp:.6f}")
   mask = tum.load_mask(path)
   if mask.shape != frame.rgb.shape[:2]:
-    raise InputError(f"{path}: mask is {mask.shape[1]}x{mask.shape[0]}, the frame "
-                     f"{frame.rgb.shape[1]}x{frame.rgb.shape[0]}")
+    raise InputError(
+      f"{path}: mask is {mask.shape[1]}x{mask.shape[0]}, the frame "
+      f"{frame.rgb.shape[1]}x{frame.rgb.shape[0]}"
+    )
   return mask
 
 
-def bag_to_sequence(bag: str, out: str, groundtruth: str, masks: str = "auto", *,
-                    color_topic: str = COLOR_TOPIC, depth_topic: str = DEPTH_TOPIC,
-                    mask_topic: str | None = None) -> str:
+def bag_to_sequence(
+  bag: str,
+  out: str,
+  groundtruth: str,
+  masks: str = "auto",
+  *,
+  color_topic: str = COLOR_TOPIC,
+  depth_topic: str = DEPTH_TOPIC,
+  mask_topic: str | None = None,
+) -> str:
   """Writes the bag's colour frames with depth, their masks and the ground truth in TUM layout.
 
   Colour frames without a depth image within the tolerance are left out (as TUM's associate.py).
@@ -73,11 +83,13 @@ def bag_to_sequence(bag: str, out: str, groundtruth: str, masks: str = "auto", *
   """
   from dgan_jax.removal.sources import AUTOMATIC_MASKS
   from dgan_jax.ros.bag import read_frames
+
   rows = tum.read_file_list(groundtruth, columns=7)
   gt = np.array([[t, *map(float, values)] for t, values in rows])
   segmenter = None
   if mask_topic is None and masks in AUTOMATIC_MASKS and not os.path.isdir(masks):
     from dgan_jax.segmentation import build_segmenter
+
     segmenter = build_segmenter(masks)
   elif mask_topic is None and not os.path.isdir(masks):
     raise InputError(f"{masks}: no such mask folder (or use auto, person, motion)")
@@ -88,14 +100,20 @@ def bag_to_sequence(bag: str, out: str, groundtruth: str, masks: str = "auto", *
       if frame.depth is None:
         continue
       depth_stamp = frame.depth_header.stamp.sec + 1e-9 * frame.depth_header.stamp.nanosec
-      writer.add(frame.stamp, frame.rgb, depth_png(frame.depth), depth_timestamp=depth_stamp,
-                 mask=mask)
+      writer.add(
+        frame.stamp, frame.rgb, depth_png(frame.depth), depth_timestamp=depth_stamp, mask=mask
+      )
       stamps.append(frame.stamp)
       size = frame.rgb.shape[1], frame.rgb.shape[0]
     if not stamps:
-      raise InputError(f"{bag}: no {color_topic} frame has a {depth_topic} image within the "
-                       f"pairing tolerance")
-    camera = dict(camera_intrinsics(bag, color_topic) or tum.FR3_INTRINSICS, width=size[0],
-                  height=size[1], depth_scale=tum.DEPTH_SCALE,
-                  fps=float(1.0 / np.median(np.diff(stamps))) if len(stamps) > 1 else 30.0)
+      raise InputError(
+        f"{bag}: no {color_topic} frame has a {depth_topic} image within the pairing tolerance"
+      )
+    camera = dict(
+      camera_intrinsics(bag, color_topic) or tum.FR3_INTRINSICS,
+      width=size[0],
+      height=size[1],
+      depth_scale=tum.DEPTH_SCALE,
+      fps=float(1.0 / np.median(np.diff(stamps))) if len(stamps) > 1 else 30.0,
+    )
     return writer.close(gt, {"camera.json": json.dumps(camera, indent=2) + "\n"})

@@ -22,19 +22,34 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from dgan_jax.eval import orb
 from dgan_jax.errors import InputError
+from dgan_jax.eval import orb
 
 DESCRIPTOR_BYTES = 32
 SCORING_L1 = 0
 WEIGHTING_TF_IDF = 0
-DEFAULT_PHOTOS = ("astronaut", "chelsea", "coffee", "rocket", "brick", "grass", "gravel", "camera",
-                  "coins", "immunohistochemistry", "hubble_deep_field", "moon", "clock", "page")
+DEFAULT_PHOTOS = (
+  "astronaut",
+  "chelsea",
+  "coffee",
+  "rocket",
+  "brick",
+  "grass",
+  "gravel",
+  "camera",
+  "coins",
+  "immunohistochemistry",
+  "hubble_deep_field",
+  "moon",
+  "clock",
+  "page",
+)
 
 
 def builtin_images() -> list[np.ndarray]:
   """Grey photographs from skimage.data at three scales and two rotations (more descriptors)."""
   import skimage.data
+
   images = []
   for name in DEFAULT_PHOTOS:
     image = getattr(skimage.data, name)()
@@ -48,8 +63,11 @@ def builtin_images() -> list[np.ndarray]:
 
 def folder_images(folder: str) -> list[np.ndarray]:
   """Grey images of a folder (png/jpg, recursive); ValueError naming the folder if none."""
-  paths = sorted(p for ext in ("png", "jpg", "jpeg") for p in
-                 glob.glob(os.path.join(folder, "**", f"*.{ext}"), recursive=True))
+  paths = sorted(
+    p
+    for ext in ("png", "jpg", "jpeg")
+    for p in glob.glob(os.path.join(folder, "**", f"*.{ext}"), recursive=True)
+  )
   if not paths:
     raise InputError(f"{folder}: no .png/.jpg images for the vocabulary")
   images = []
@@ -71,8 +89,9 @@ def hamming_to(bits: np.ndarray, centers: np.ndarray) -> np.ndarray:
   return bits.sum(1, keepdims=True) + centers.sum(1)[None, :] - 2.0 * bits @ centers.T
 
 
-def kmeans_hamming(bits: np.ndarray, k: int, rng: np.random.Generator, iterations: int = 10
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def kmeans_hamming(
+  bits: np.ndarray, k: int, rng: np.random.Generator, iterations: int = 10
+) -> tuple[np.ndarray, np.ndarray]:
   """k-medians of binary vectors: k-means++ seeds, assignment by Hamming, majority centres.
 
   Returns:
@@ -81,7 +100,7 @@ def kmeans_hamming(bits: np.ndarray, k: int, rng: np.random.Generator, iteration
   centers = [bits[rng.integers(len(bits))]]
   nearest = hamming_to(bits, np.stack(centers))[:, 0]
   while len(centers) < k and nearest.max() > 0:
-    probs = nearest ** 2 / np.sum(nearest ** 2)
+    probs = nearest**2 / np.sum(nearest**2)
     centers.append(bits[rng.choice(len(bits), p=probs)])
     nearest = np.minimum(nearest, hamming_to(bits, centers[-1][None])[:, 0])
   centers = np.stack(centers)
@@ -109,7 +128,9 @@ def build_tree(bits: np.ndarray, k: int, levels: int, seed: int) -> list[dict]:
   membership is what DBoW2's descent (`transform`) gives and the idf weights match it.
   """
   rng = np.random.default_rng(seed)
-  nodes = [{"parent": -1, "center": None, "members": np.arange(len(bits)), "level": 0, "leaf": False}]
+  nodes = [
+    {"parent": -1, "center": None, "members": np.arange(len(bits)), "level": 0, "leaf": False}
+  ]
   queue = collections.deque([0])
   while queue:
     nid = queue.popleft()
@@ -127,29 +148,49 @@ def build_tree(bits: np.ndarray, k: int, levels: int, seed: int) -> list[dict]:
       node["leaf"] = True
       continue
     for j, center in enumerate(centers):
-      nodes.append({"parent": nid, "center": center, "members": members[labels == j],
-                    "level": node["level"] + 1, "leaf": False})
+      nodes.append(
+        {
+          "parent": nid,
+          "center": center,
+          "members": members[labels == j],
+          "level": node["level"] + 1,
+          "leaf": False,
+        }
+      )
       queue.append(len(nodes) - 1)
   return nodes
 
 
 def idf_weights(nodes: list[dict], image_of: np.ndarray, num_images: int) -> dict[int, float]:
   """idf per leaf: log(N images / images with a descriptor in the leaf)."""
-  return {i: float(np.log(num_images / len(np.unique(image_of[n["members"]]))))
-          for i, n in enumerate(nodes) if n["leaf"] and i != 0}
+  return {
+    i: float(np.log(num_images / len(np.unique(image_of[n["members"]]))))
+    for i, n in enumerate(nodes)
+    if n["leaf"] and i != 0
+  }
 
 
 def vocabulary_text(nodes: list[dict], weights: dict[int, float], k: int, levels: int) -> str:
   lines = [f"{k} {levels} {SCORING_L1} {WEIGHTING_TF_IDF}"]
   for i, node in enumerate(nodes[1:], 1):
     packed = np.packbits(node["center"].astype(np.uint8))
-    lines.append(f"{node['parent']} {int(node['leaf'])} " + " ".join(str(int(b)) for b in packed)
-                 + f" {weights.get(i, 0.0):.6f}")
+    lines.append(
+      f"{node['parent']} {int(node['leaf'])} "
+      + " ".join(str(int(b)) for b in packed)
+      + f" {weights.get(i, 0.0):.6f}"
+    )
   return "\n".join(lines)
 
 
-def build_vocabulary(images: list[np.ndarray], out: str, *, k: int = 10, levels: int = 5,
-                     seed: int = 0, features_per_image: int = 1500) -> dict:
+def build_vocabulary(
+  images: list[np.ndarray],
+  out: str,
+  *,
+  k: int = 10,
+  levels: int = 5,
+  seed: int = 0,
+  features_per_image: int = 1500,
+) -> dict:
   """Extracts ORB descriptors of `images`, builds the tree and writes `out` atomically.
 
   Returns:
@@ -157,8 +198,10 @@ def build_vocabulary(images: list[np.ndarray], out: str, *, k: int = 10, levels:
   """
   if not 2 <= k <= 20 or not 1 <= levels <= 10:
     raise InputError(f"DBoW2 needs 2 <= k <= 20 and 1 <= L <= 10, got k={k}, L={levels}")
-  per_image = [orb.descriptors(image, features_per_image) for image in
-               tqdm(images, desc="ORB descriptors", unit="image")]
+  per_image = [
+    orb.descriptors(image, features_per_image)
+    for image in tqdm(images, desc="ORB descriptors", unit="image")
+  ]
   per_image = [d for d in per_image if d is not None and len(d)]
   if not per_image:
     raise InputError("no ORB descriptors in the vocabulary images (all blank?)")
@@ -170,13 +213,19 @@ def build_vocabulary(images: list[np.ndarray], out: str, *, k: int = 10, levels:
   with open(tmp, "w") as f:
     f.write(text)
   os.replace(tmp, out)
-  return {"images": len(per_image), "descriptors": len(descriptors), "nodes": len(nodes),
-          "words": sum(n["leaf"] for n in nodes[1:])}
+  return {
+    "images": len(per_image),
+    "descriptors": len(descriptors),
+    "nodes": len(nodes),
+    "words": sum(n["leaf"] for n in nodes[1:]),
+  }
 
 
 def build_vocabulary_cli(args) -> None:
   """`dgan vocab --out FILE [--images DIR] [--seed S]`."""
   images = folder_images(args.images) if args.images else builtin_images()
   stats = build_vocabulary(images, args.out, seed=args.seed)
-  print(f"wrote {args.out}: {stats['words']} words, {stats['nodes']} nodes from "
-        f"{stats['descriptors']} descriptors of {stats['images']} images")
+  print(
+    f"wrote {args.out}: {stats['words']} words, {stats['nodes']} nodes from "
+    f"{stats['descriptors']} descriptors of {stats['images']} images"
+  )

@@ -31,8 +31,11 @@ def release_state_dicts(variables: dict) -> dict[str, dict]:
 def export_torch(variables: dict, path: str) -> str:
   """Writes {'netG': ..., 'netD': ...} of torch tensors with `torch.save`."""
   import torch
-  state = {net: OrderedDict((k, torch.from_numpy(v)) for k, v in sd.items())
-           for net, sd in release_state_dicts(variables).items()}
+
+  state = {
+    net: OrderedDict((k, torch.from_numpy(v)) for k, v in sd.items())
+    for net, sd in release_state_dicts(variables).items()
+  }
   return write_atomically(path, lambda tmp: torch.save(state, tmp))
 
 
@@ -40,8 +43,12 @@ def export_safetensors(variables: dict, path: str, config: ml_collections.Config
   """Writes the release-layout tensors as one safetensors file (`netG.` / `netD.` key prefixes)."""
   import torch
   from safetensors.torch import save_file
-  flat = {f"{net}.{k}": torch.from_numpy(v)
-          for net, sd in release_state_dicts(variables).items() for k, v in sd.items()}
+
+  flat = {
+    f"{net}.{k}": torch.from_numpy(v)
+    for net, sd in release_state_dicts(variables).items()
+    for k, v in sd.items()
+  }
   metadata = {"format": "pt", "layout": "sttn-release", "config": config.to_json()}
   return write_atomically(path, lambda tmp: save_file(flat, tmp, metadata=metadata))
 
@@ -57,6 +64,7 @@ def export(variables: dict, config: ml_collections.ConfigDict, to: str, path: st
     return export_safetensors(variables, path, config)
   if to == "onnx":
     from dgan_jax.export.onnx_export import export_onnx  # torch.onnx: only when asked for
+
     return export_onnx(config, variables["generator"]["params"], path)
   raise ValueError(f"unknown export format {to!r}; choose from {FORMATS}")
 

@@ -8,15 +8,16 @@ from __future__ import annotations
 
 import os
 import tempfile
-from typing import Callable
+from collections.abc import Callable
 
 
 def write_atomically(path: str, write: Callable[[str], None]) -> str:
   """Calls write(tmp) on a temporary file beside `path`, then renames it to `path`."""
   path = os.path.abspath(path)
   os.makedirs(os.path.dirname(path), exist_ok=True)
-  fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.splitext(path)[1],
-                             dir=os.path.dirname(path))
+  fd, tmp = tempfile.mkstemp(
+    prefix=".tmp-", suffix=os.path.splitext(path)[1], dir=os.path.dirname(path)
+  )
   os.close(fd)
   try:
     write(tmp)

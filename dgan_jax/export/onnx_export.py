@@ -46,21 +46,32 @@ def _write_graph(path: str, module, example: tuple, names, dynamic: dict, output
   """`torch.onnx.export` of `module` (dynamo, opset 18, weights inside), checked, atomically."""
   import onnx
   import torch
+
   from dgan_jax.export.files import write_atomically
 
   def write(tmp: str) -> None:
     with warnings.catch_warnings():
       warnings.simplefilter("ignore")  # the exporter's FutureWarnings about its own internals
-      torch.onnx.export(module.eval(), example, tmp, input_names=list(names),
-                        output_names=[output], opset_version=OPSET, dynamo=True,
-                        dynamic_shapes=dynamic, external_data=False, verbose=False)
+      torch.onnx.export(
+        module.eval(),
+        example,
+        tmp,
+        input_names=list(names),
+        output_names=[output],
+        opset_version=OPSET,
+        dynamo=True,
+        dynamic_shapes=dynamic,
+        external_data=False,
+        verbose=False,
+      )
     onnx.checker.check_model(tmp)
 
   return write_atomically(path, write)
 
 
-def export_onnx(config: ml_collections.ConfigDict, params: dict, path: str,
-                example_frames: int = 2) -> str:
+def export_onnx(
+  config: ml_collections.ConfigDict, params: dict, path: str, example_frames: int = 2
+) -> str:
   """Writes the generator as an ONNX model (opset 18) to `path`, atomically.
 
   Args:
@@ -73,20 +84,23 @@ def export_onnx(config: ml_collections.ConfigDict, params: dict, path: str,
     The absolute path written.
   """
   import torch
+
   from dgan_jax.export.torch_model import torch_generator_from_params
 
   model = torch_generator_from_params(config, params)
   m = config.model
   names = input_names(config)
-  example = tuple(torch.zeros(1, example_frames, INPUT_CHANNELS[n], m.height, m.width)
-                  for n in names)
+  example = tuple(
+    torch.zeros(1, example_frames, INPUT_CHANNELS[n], m.height, m.width) for n in names
+  )
   batch, frames = torch.export.Dim("batch"), torch.export.Dim("frames")
   dynamic = {name: {0: batch, 1: frames} for name in names}
   return _write_graph(path, model, example, names, dynamic, OUTPUT_NAME)
 
 
-def export_onnx_stages(config: ml_collections.ConfigDict, params: dict, encoder_path: str,
-                       window_path: str) -> tuple[str, str]:
+def export_onnx_stages(
+  config: ml_collections.ConfigDict, params: dict, encoder_path: str, window_path: str
+) -> tuple[str, str]:
   """Writes the generator as two ONNX graphs (opset 18), atomically, for staged inference.
 
   - encoder: the `input_names(config)` inputs of N single frames, (N, C, H, W) each ->
@@ -100,8 +114,12 @@ def export_onnx_stages(config: ml_collections.ConfigDict, params: dict, encoder_
     The absolute paths written (encoder, window).
   """
   import torch
-  from dgan_jax.export.torch_model import (TorchEncoderStage, TorchWindowStage,
-                                           torch_generator_from_params)
+
+  from dgan_jax.export.torch_model import (
+    TorchEncoderStage,
+    TorchWindowStage,
+    torch_generator_from_params,
+  )
 
   generator = torch_generator_from_params(config, params)
   m = config.model
@@ -109,18 +127,35 @@ def export_onnx_stages(config: ml_collections.ConfigDict, params: dict, encoder_
   frames = torch.export.Dim("frames")
   enc_names = input_names(config)
   enc_example = tuple(torch.zeros(2, INPUT_CHANNELS[n], h, w) for n in enc_names)
-  enc = _write_graph(encoder_path, TorchEncoderStage(generator), enc_example, enc_names,
-                     {n: {0: frames} for n in enc_names}, FEATURES_NAME)
+  enc = _write_graph(
+    encoder_path,
+    TorchEncoderStage(generator),
+    enc_example,
+    enc_names,
+    {n: {0: frames} for n in enc_names},
+    FEATURES_NAME,
+  )
 
   win_names = window_input_names(config)
-  batch, slots, k = torch.export.Dim("batch"), torch.export.Dim("slots"), torch.export.Dim("outputs")
-  win_example = (torch.zeros(1, 3, m.channels, h // 4, w // 4), torch.zeros(1, 3, 1, h, w),
-                 torch.arange(2, dtype=torch.int64))
-  win_dynamic = {FEATURES_NAME: {0: batch, 1: slots}, "masks": {0: batch, 1: slots},
-                 DECODE_NAME: {0: k}}
+  batch, slots, k = (
+    torch.export.Dim("batch"),
+    torch.export.Dim("slots"),
+    torch.export.Dim("outputs"),
+  )
+  win_example = (
+    torch.zeros(1, 3, m.channels, h // 4, w // 4),
+    torch.zeros(1, 3, 1, h, w),
+    torch.arange(2, dtype=torch.int64),
+  )
+  win_dynamic = {
+    FEATURES_NAME: {0: batch, 1: slots},
+    "masks": {0: batch, 1: slots},
+    DECODE_NAME: {0: k},
+  }
   if "prior" in win_names:
     win_example += (torch.zeros(1, 2, 3, h, w),)
     win_dynamic["prior"] = {0: batch, 1: k}
-  win = _write_graph(window_path, TorchWindowStage(generator), win_example, win_names,
-                     win_dynamic, OUTPUT_NAME)
+  win = _write_graph(
+    window_path, TorchWindowStage(generator), win_example, win_names, win_dynamic, OUTPUT_NAME
+  )
   return enc, win

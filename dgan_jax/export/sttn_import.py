@@ -14,16 +14,17 @@ import re
 import ml_collections
 import numpy as np
 
+from dgan_jax.checkpoints import save_model_checkpoint
 from dgan_jax.config import load_config
 from dgan_jax.export import sttn_layout
 from dgan_jax.export.sttn_layout import StateDictError
-from dgan_jax.checkpoints import save_model_checkpoint
 
 NETWORKS = ("netG", "netD")
 
 
 def _to_numpy(sd, path: str, name: str) -> dict[str, np.ndarray]:
   import torch
+
   if not isinstance(sd, dict):
     raise StateDictError(f"{path}: '{name}' is a {type(sd).__name__}, not a state_dict")
   out = {}
@@ -37,6 +38,7 @@ def _to_numpy(sd, path: str, name: str) -> dict[str, np.ndarray]:
 
 def _read_pth(path: str) -> dict:
   import torch
+
   try:
     return torch.load(path, map_location="cpu", weights_only=True)
   except Exception as e:  # pickle, zip and weights_only errors all mean "not a readable state_dict"
@@ -45,6 +47,7 @@ def _read_pth(path: str) -> dict:
 
 def _read_safetensors(path: str) -> dict:
   from safetensors.torch import load_file
+
   try:
     flat = load_file(path)
   except Exception as e:
@@ -68,12 +71,16 @@ def read_state_dicts(path: str, require_generator: bool = True) -> dict[str, dic
     raise StateDictError(f"{path}: no such file")
   raw = _read_safetensors(path) if path.endswith(".safetensors") else _read_pth(path)
   if not isinstance(raw, dict):
-    raise StateDictError(f"{path}: holds a {type(raw).__name__}, expected a dict like "
-                         "{'netG': state_dict} (the release's gen_XXXXX.pth / sttn.pth)")
+    raise StateDictError(
+      f"{path}: holds a {type(raw).__name__}, expected a dict like "
+      "{'netG': state_dict} (the release's gen_XXXXX.pth / sttn.pth)"
+    )
   if require_generator and "netG" not in raw:
     keys = ", ".join(repr(k) for k in list(raw)[:8])
-    raise StateDictError(f"{path}: no 'netG' entry (top-level keys: {keys or 'none'}); expected "
-                         "the release's {'netG': state_dict} format (sttn.pth / gen_XXXXX.pth)")
+    raise StateDictError(
+      f"{path}: no 'netG' entry (top-level keys: {keys or 'none'}); expected "
+      "the release's {'netG': state_dict} format (sttn.pth / gen_XXXXX.pth)"
+    )
   return {name: _to_numpy(raw[name], path, name) for name in NETWORKS if name in raw}
 
 
@@ -104,8 +111,9 @@ def _discriminator_state(gen_path: str, state: dict, dis_path: str | None):
   return None, "no netD given"
 
 
-def import_release(path: str, config: ml_collections.ConfigDict,
-                   dis_path: str | None = None) -> tuple[dict, list[str]]:
+def import_release(
+  path: str, config: ml_collections.ConfigDict, dis_path: str | None = None
+) -> tuple[dict, list[str]]:
   """Reads a release checkpoint (and its discriminator, if any) into Flax variables.
 
   Args:
@@ -118,15 +126,19 @@ def import_release(path: str, config: ml_collections.ConfigDict,
     ({'generator': {'params'}, ['discriminator': {'params', 'batch_stats'}]}, notes for the log).
   """
   state = read_state_dicts(path)
-  variables = {"generator": {"params": sttn_layout.generator_from_state_dict(
-      state["netG"], config, where=f"{path} netG")}}
+  variables = {
+    "generator": {
+      "params": sttn_layout.generator_from_state_dict(state["netG"], config, where=f"{path} netG")
+    }
+  }
   notes = [f"generator from {path}"]
   netd, source = _discriminator_state(path, state, dis_path)
   if netd is None:
     notes.append(f"no discriminator imported ({source})")
   else:
     variables["discriminator"] = sttn_layout.discriminator_from_state_dict(
-        netd, config, where=f"{source} netD")
+      netd, config, where=f"{source} netD"
+    )
     notes.append(f"discriminator from {source}")
   return variables, notes
 

@@ -24,8 +24,12 @@ _TO_TORCH = {4: (3, 2, 0, 1), 5: (4, 3, 0, 1, 2)}
 _FROM_TORCH = {4: (2, 3, 1, 0), 5: (2, 3, 4, 1, 0)}
 
 _ENCODER = [(("encoder", f"conv_{i}"), f"encoder.{i}") for i in (0, 2, 4, 6)]
-_DECODER = [(("decoder", "conv_0"), "decoder.0.conv"), (("decoder", "conv_2"), "decoder.2"),
-            (("decoder", "conv_4"), "decoder.4.conv"), (("decoder", "conv_6"), "decoder.6")]
+_DECODER = [
+  (("decoder", "conv_0"), "decoder.0.conv"),
+  (("decoder", "conv_2"), "decoder.2"),
+  (("decoder", "conv_4"), "decoder.4.conv"),
+  (("decoder", "conv_6"), "decoder.6"),
+]
 _DISC_SN_LAYERS = (0, 2, 4, 6, 8)
 _SN_EPS = 1e-12  # the epsilon of both Flax's and torch's l2 normalisation
 
@@ -36,8 +40,10 @@ class StateDictError(CheckpointError):
 
 def _block_layers(i: int) -> list[tuple[tuple[str, ...], str]]:
   flax, torch = f"transformer_{i}", f"transformer.{i}"
-  attn = [((flax, "attention", n), f"{torch}.attention.{n}")
-          for n in ("query_embedding", "key_embedding", "value_embedding")]
+  attn = [
+    ((flax, "attention", n), f"{torch}.attention.{n}")
+    for n in ("query_embedding", "key_embedding", "value_embedding")
+  ]
   attn.append(((flax, "attention", "output_linear"), f"{torch}.attention.output_linear.0"))
   ff = [((flax, "feed_forward", f"conv_{j}"), f"{torch}.feed_forward.conv.{j}") for j in (0, 2)]
   return attn + ff
@@ -107,7 +113,8 @@ def check_state_dict(sd: dict, expected: dict[str, tuple[int, ...]], where: str)
     shown = "\n  ".join(problems[:20])
     more = f"\n  ... and {len(problems) - 20} more" if len(problems) > 20 else ""
     raise StateDictError(
-        f"{where} does not fit the config ({len(problems)} mismatches):\n  {shown}{more}")
+      f"{where} does not fit the config ({len(problems)} mismatches):\n  {shown}{more}"
+    )
 
 
 def _natural_key(key: str):
@@ -116,6 +123,7 @@ def _natural_key(key: str):
 
 def _abstract(config: ml_collections.ConfigDict):
   from dgan_jax.models import abstract_variables  # imports the models (and JAX) only when needed
+
   return abstract_variables(config)
 
 
@@ -130,8 +138,9 @@ def expected_generator_shapes(config: ml_collections.ConfigDict) -> dict[str, tu
   return shapes
 
 
-def generator_from_state_dict(sd: dict, config: ml_collections.ConfigDict,
-                              where: str = "netG state_dict") -> dict:
+def generator_from_state_dict(
+  sd: dict, config: ml_collections.ConfigDict, where: str = "netG state_dict"
+) -> dict:
   """The release's `netG` state_dict (numpy or torch tensors) -> Flax generator `params`.
 
   Raises:
@@ -141,8 +150,14 @@ def generator_from_state_dict(sd: dict, config: ml_collections.ConfigDict,
   check_state_dict(sd, expected_generator_shapes(config), where)
   params = {}
   for path, key in generator_layers(config.model.blocks):
-    _set(params, path, {"kernel": kernel_from_torch(sd[f"{key}.weight"]).astype(np.float32),
-                        "bias": sd[f"{key}.bias"].astype(np.float32)})
+    _set(
+      params,
+      path,
+      {
+        "kernel": kernel_from_torch(sd[f"{key}.weight"]).astype(np.float32),
+        "bias": sd[f"{key}.bias"].astype(np.float32),
+      },
+    )
   return params
 
 
@@ -209,8 +224,9 @@ def is_baked_discriminator(sd: dict) -> bool:
   return "conv.0.weight" in sd and "conv.0.weight_orig" not in sd
 
 
-def discriminator_from_state_dict(sd: dict, config: ml_collections.ConfigDict,
-                                  where: str = "netD state_dict") -> dict:
+def discriminator_from_state_dict(
+  sd: dict, config: ml_collections.ConfigDict, where: str = "netD state_dict"
+) -> dict:
   """The release's `netD` state_dict (spectral-norm layout) -> Flax {'params', 'batch_stats'}.
 
   `weight_v` is checked but not kept: Flax derives v from u at every step.
@@ -222,16 +238,21 @@ def discriminator_from_state_dict(sd: dict, config: ml_collections.ConfigDict,
   sd = {k: np.asarray(v) for k, v in sd.items()}
   if is_baked_discriminator(sd):
     raise StateDictError(
-        f"{where}: plain conv.N.weight keys (a baked export); importing a discriminator needs "
-        "the training layout conv.N.weight_orig / weight_u / weight_v")
+      f"{where}: plain conv.N.weight keys (a baked export); importing a discriminator needs "
+      "the training layout conv.N.weight_orig / weight_u / weight_v"
+    )
   check_state_dict(sd, expected_discriminator_shapes(config), where)
   params, stats = {}, {}
   for n in _DISC_SN_LAYERS:
     kernel = kernel_from_torch(sd[f"conv.{n}.weight_orig"]).astype(np.float32)
     u = sd[f"conv.{n}.weight_u"].astype(np.float32)[None, :]
     params[f"conv_{n}"] = {"kernel": kernel}
-    stats[f"sn_conv_{n}"] = {f"conv_{n}/kernel/u": u,
-                             f"conv_{n}/kernel/sigma": spectral_sigma(kernel, u)}
-  params["conv_10"] = {"kernel": kernel_from_torch(sd["conv.10.weight"]).astype(np.float32),
-                       "bias": sd["conv.10.bias"].astype(np.float32)}
+    stats[f"sn_conv_{n}"] = {
+      f"conv_{n}/kernel/u": u,
+      f"conv_{n}/kernel/sigma": spectral_sigma(kernel, u),
+    }
+  params["conv_10"] = {
+    "kernel": kernel_from_torch(sd["conv.10.weight"]).astype(np.float32),
+    "bias": sd["conv.10.bias"].astype(np.float32),
+  }
   return {"params": params, "batch_stats": stats}

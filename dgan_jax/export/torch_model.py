@@ -12,7 +12,7 @@ embedding`, `transformer.{i}.attention.output_linear.0`, `transformer.{i}.feed_f
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import ml_collections
 import torch
@@ -55,8 +55,9 @@ class MultiHeadPatchAttention(nn.Module):
     self.query_embedding = nn.Conv2d(channels, channels, kernel_size=1)
     self.key_embedding = nn.Conv2d(channels, channels, kernel_size=1)
     self.value_embedding = nn.Conv2d(channels, channels, kernel_size=1)
-    self.output_linear = nn.Sequential(nn.Conv2d(channels, channels, kernel_size=3, padding=1),
-                                       _leaky())
+    self.output_linear = nn.Sequential(
+      nn.Conv2d(channels, channels, kernel_size=3, padding=1), _leaky()
+    )
 
   @staticmethod
   def _tokens(x: torch.Tensor, t: int, pw: int, ph: int) -> torch.Tensor:
@@ -67,8 +68,9 @@ class MultiHeadPatchAttention(nn.Module):
     return x.reshape(x.shape[0], t * (h // ph) * (w // pw), d * ph * pw)
 
   @staticmethod
-  def _untokens(tokens: torch.Tensor, t: int, d: int, h: int, w: int, pw: int,
-                ph: int) -> torch.Tensor:
+  def _untokens(
+    tokens: torch.Tensor, t: int, d: int, h: int, w: int, pw: int, ph: int
+  ) -> torch.Tensor:
     """Inverse of `_tokens`: (B, L, d*ph*pw) -> (B*T, d, h, w)."""
     x = tokens.reshape(-1, t, h // ph, w // pw, d, ph, pw)
     x = x.permute(0, 1, 4, 2, 5, 3, 6)  # (B, T, d, patch row, ph, patch col, pw)
@@ -79,8 +81,9 @@ class MultiHeadPatchAttention(nn.Module):
     patch_mean = F.avg_pool2d(feat_mask, kernel_size=(ph, pw), stride=(ph, pw))
     return (patch_mean > 0.5).reshape(-1, t * patch_mean.shape[2] * patch_mean.shape[3])
 
-  def forward(self, x: torch.Tensor, feat_mask: torch.Tensor, t: int,
-              queries: torch.Tensor | None = None) -> torch.Tensor:
+  def forward(
+    self, x: torch.Tensor, feat_mask: torch.Tensor, t: int, queries: torch.Tensor | None = None
+  ) -> torch.Tensor:
     """x (B*T, C, h, w); feat_mask (B*T, 1, h, w), 1 = hole; t frames per clip.
 
     With `queries` (int64 (K,) frame indices) only those frames attend (all stay keys): the
@@ -116,8 +119,11 @@ class FeedForward(nn.Module):
   def __init__(self, channels: int):
     super().__init__()
     self.conv = nn.Sequential(
-        nn.Conv2d(channels, channels, kernel_size=3, padding=2, dilation=2), _leaky(),
-        nn.Conv2d(channels, channels, kernel_size=3, padding=1), _leaky())
+      nn.Conv2d(channels, channels, kernel_size=3, padding=2, dilation=2),
+      _leaky(),
+      nn.Conv2d(channels, channels, kernel_size=3, padding=1),
+      _leaky(),
+    )
 
   def forward(self, x: torch.Tensor) -> torch.Tensor:
     return self.conv(x)
@@ -131,8 +137,9 @@ class TransformerBlock(nn.Module):
     self.attention = MultiHeadPatchAttention(channels, patch_sizes, mask_mode)
     self.feed_forward = FeedForward(channels)
 
-  def forward(self, x: torch.Tensor, feat_mask: torch.Tensor, t: int,
-              queries: torch.Tensor | None = None) -> torch.Tensor:
+  def forward(
+    self, x: torch.Tensor, feat_mask: torch.Tensor, t: int, queries: torch.Tensor | None = None
+  ) -> torch.Tensor:
     """With `queries` (frame indices), the output of those frames only (see the attention)."""
     attended = self.attention(x, feat_mask, t, queries)
     if queries is not None:
@@ -156,10 +163,17 @@ class TorchGenerator(nn.Module):
     residual: with a prior, the output is prior + the last conv (no tanh).
   """
 
-  def __init__(self, channels: int = 256, blocks: int = 8,
-               patch_sizes: Sequence[tuple[int, int]] = ((64, 64), (32, 32), (16, 16), (8, 8)),
-               encoder_input: str = "rgb+mask", mask_mode: str = "hole", conv_width: int = 64,
-               prior: str = "none", residual: bool = True):
+  def __init__(
+    self,
+    channels: int = 256,
+    blocks: int = 8,
+    patch_sizes: Sequence[tuple[int, int]] = ((64, 64), (32, 32), (16, 16), (8, 8)),
+    encoder_input: str = "rgb+mask",
+    mask_mode: str = "hole",
+    conv_width: int = 64,
+    prior: str = "none",
+    residual: bool = True,
+  ):
     super().__init__()
     if encoder_input not in ("rgb", "rgb+mask"):
       raise ValueError(f"encoder_input must be 'rgb' or 'rgb+mask', got {encoder_input!r}")
@@ -173,22 +187,36 @@ class TorchGenerator(nn.Module):
     in_channels = (4 if encoder_input == "rgb+mask" else 3) + (4 if self.uses_prior else 0)
     w = conv_width
     self.encoder = nn.Sequential(
-        nn.Conv2d(in_channels, w, kernel_size=3, stride=2, padding=1), _leaky(),
-        nn.Conv2d(w, w, kernel_size=3, stride=1, padding=1), _leaky(),
-        nn.Conv2d(w, 2 * w, kernel_size=3, stride=2, padding=1), _leaky(),
-        nn.Conv2d(2 * w, channels, kernel_size=3, stride=1, padding=1), _leaky())
+      nn.Conv2d(in_channels, w, kernel_size=3, stride=2, padding=1),
+      _leaky(),
+      nn.Conv2d(w, w, kernel_size=3, stride=1, padding=1),
+      _leaky(),
+      nn.Conv2d(w, 2 * w, kernel_size=3, stride=2, padding=1),
+      _leaky(),
+      nn.Conv2d(2 * w, channels, kernel_size=3, stride=1, padding=1),
+      _leaky(),
+    )
     # A plain Sequential cannot pass the mask along; ModuleList keeps the keys `transformer.{i}`.
     self.transformer = nn.ModuleList(
-        [TransformerBlock(channels, patch_sizes, mask_mode) for _ in range(blocks)])
+      [TransformerBlock(channels, patch_sizes, mask_mode) for _ in range(blocks)]
+    )
     self.decoder = nn.Sequential(
-        Upsample2xConv(channels, 2 * w), _leaky(),
-        nn.Conv2d(2 * w, w, kernel_size=3, stride=1, padding=1), _leaky(),
-        Upsample2xConv(w, w), _leaky(),
-        nn.Conv2d(w, 3, kernel_size=3, stride=1, padding=1))
+      Upsample2xConv(channels, 2 * w),
+      _leaky(),
+      nn.Conv2d(2 * w, w, kernel_size=3, stride=1, padding=1),
+      _leaky(),
+      Upsample2xConv(w, w),
+      _leaky(),
+      nn.Conv2d(w, 3, kernel_size=3, stride=1, padding=1),
+    )
 
-  def forward(self, masked_frames: torch.Tensor, masks: torch.Tensor,
-              prior: torch.Tensor | None = None, unseen: torch.Tensor | None = None
-              ) -> torch.Tensor:
+  def forward(
+    self,
+    masked_frames: torch.Tensor,
+    masks: torch.Tensor,
+    prior: torch.Tensor | None = None,
+    unseen: torch.Tensor | None = None,
+  ) -> torch.Tensor:
     """masked_frames (B, T, 3, H, W) in [-1, 1] with holes already 0; masks (B, T, 1, H, W);
     with a prior also prior (B, T, 3, H, W) in [-1, 1] and unseen (B, T, 1, H, W).
 
@@ -201,9 +229,13 @@ class TorchGenerator(nn.Module):
     feats = self.transform(feats, flat(masks), t)
     return self.decode(feats, t, prior)
 
-  def encode(self, masked_frames: torch.Tensor, masks: torch.Tensor,
-             prior: torch.Tensor | None = None, unseen: torch.Tensor | None = None
-             ) -> torch.Tensor:
+  def encode(
+    self,
+    masked_frames: torch.Tensor,
+    masks: torch.Tensor,
+    prior: torch.Tensor | None = None,
+    unseen: torch.Tensor | None = None,
+  ) -> torch.Tensor:
     """Frames one by one: (N, 3, H, W), (N, 1, H, W) [, (N, 3, H, W), (N, 1, H, W)] -> features
     (N, C, H/4, W/4)."""
     x = masked_frames
@@ -215,8 +247,9 @@ class TorchGenerator(nn.Module):
       x = torch.cat([x, prior, unseen], dim=1)
     return self.encoder(x)
 
-  def transform(self, feats: torch.Tensor, masks: torch.Tensor, t: int,
-                outputs: torch.Tensor | None = None) -> torch.Tensor:
+  def transform(
+    self, feats: torch.Tensor, masks: torch.Tensor, t: int, outputs: torch.Tensor | None = None
+  ) -> torch.Tensor:
     """The attention blocks on (B*T, C, h, w) features of clips of t frames; masks (B*T, 1, H, W).
 
     With `outputs` (int64 (K,) frame indices) the last block computes those frames only and the
@@ -224,13 +257,14 @@ class TorchGenerator(nn.Module):
     """
     h, w = masks.shape[-2:]
     # Nearest 1/4: feature pixel (i, j) takes mask pixel (4i, 4j).
-    feat_mask = F.interpolate(masks, size=(h // FEATURE_STRIDE, w // FEATURE_STRIDE), mode="nearest")
+    feat_mask = F.interpolate(
+      masks, size=(h // FEATURE_STRIDE, w // FEATURE_STRIDE), mode="nearest"
+    )
     for i, block in enumerate(self.transformer):
       feats = block(feats, feat_mask, t, outputs if i == len(self.transformer) - 1 else None)
     return feats
 
-  def decode(self, feats: torch.Tensor, k: int, prior: torch.Tensor | None = None
-             ) -> torch.Tensor:
+  def decode(self, feats: torch.Tensor, k: int, prior: torch.Tensor | None = None) -> torch.Tensor:
     """(B*K, C, h, w) features of clips of k frames -> (B, K, 3, H, W): tanh, or (residual)
     `prior` (B, K, 3, H, W) + the correction."""
     out = self.decoder(feats)
@@ -245,9 +279,13 @@ class TorchEncoderStage(nn.Module):
     super().__init__()
     self.generator = generator
 
-  def forward(self, masked_frames: torch.Tensor, masks: torch.Tensor,
-              prior: torch.Tensor | None = None, unseen: torch.Tensor | None = None
-              ) -> torch.Tensor:
+  def forward(
+    self,
+    masked_frames: torch.Tensor,
+    masks: torch.Tensor,
+    prior: torch.Tensor | None = None,
+    unseen: torch.Tensor | None = None,
+  ) -> torch.Tensor:
     return self.generator.encode(masked_frames, masks, prior, unseen)
 
 
@@ -264,11 +302,17 @@ class TorchWindowStage(nn.Module):
     super().__init__()
     self.generator = generator
 
-  def forward(self, feats: torch.Tensor, masks: torch.Tensor, decode: torch.Tensor,
-              prior: torch.Tensor | None = None) -> torch.Tensor:
+  def forward(
+    self,
+    feats: torch.Tensor,
+    masks: torch.Tensor,
+    decode: torch.Tensor,
+    prior: torch.Tensor | None = None,
+  ) -> torch.Tensor:
     b, t = feats.shape[:2]
-    x = self.generator.transform(feats.reshape(b * t, *feats.shape[2:]),
-                                 masks.reshape(b * t, *masks.shape[2:]), t, decode)
+    x = self.generator.transform(
+      feats.reshape(b * t, *feats.shape[2:]), masks.reshape(b * t, *masks.shape[2:]), t, decode
+    )
     return self.generator.decode(x, decode.shape[0], prior)
 
 
@@ -288,11 +332,18 @@ class TorchTPatchGAN(nn.Module):
     layers = []
     for i in range(5):
       padding = 1 if i == 0 else (1, 2, 2)
-      conv = nn.Conv3d(widths[i], widths[i + 1], kernel_size=(3, 5, 5), stride=(1, 2, 2),
-                       padding=padding, bias=False)
+      conv = nn.Conv3d(
+        widths[i],
+        widths[i + 1],
+        kernel_size=(3, 5, 5),
+        stride=(1, 2, 2),
+        padding=padding,
+        bias=False,
+      )
       layers += [nn.utils.spectral_norm(conv) if spectral_norm else conv, _leaky()]
-    layers.append(nn.Conv3d(widths[5], 4 * base, kernel_size=(3, 5, 5), stride=(1, 2, 2),
-                            padding=(1, 2, 2)))
+    layers.append(
+      nn.Conv3d(widths[5], 4 * base, kernel_size=(3, 5, 5), stride=(1, 2, 2), padding=(1, 2, 2))
+    )
     self.conv = nn.Sequential(*layers)
 
   def forward(self, clips: torch.Tensor) -> torch.Tensor:
@@ -304,14 +355,21 @@ class TorchTPatchGAN(nn.Module):
 def build_torch_generator(config: ml_collections.ConfigDict) -> TorchGenerator:
   """The PyTorch generator for `config.model` (float32, eval mode, random weights)."""
   m = config.model
-  return TorchGenerator(channels=m.channels, blocks=m.blocks,
-                        patch_sizes=tuple(tuple(p) for p in m.patch_sizes),
-                        encoder_input=m.encoder_input, mask_mode=m.mask_mode,
-                        conv_width=m.conv_width, prior=m.prior, residual=m.residual).eval()
+  return TorchGenerator(
+    channels=m.channels,
+    blocks=m.blocks,
+    patch_sizes=tuple(tuple(p) for p in m.patch_sizes),
+    encoder_input=m.encoder_input,
+    mask_mode=m.mask_mode,
+    conv_width=m.conv_width,
+    prior=m.prior,
+    residual=m.residual,
+  ).eval()
 
 
-def build_torch_discriminator(config: ml_collections.ConfigDict,
-                              spectral_norm: bool = False) -> TorchTPatchGAN:
+def build_torch_discriminator(
+  config: ml_collections.ConfigDict, spectral_norm: bool = False
+) -> TorchTPatchGAN:
   """The PyTorch T-PatchGAN for `config.model`; spectral_norm=False loads baked exports."""
   return TorchTPatchGAN(base=config.model.disc_channels, spectral_norm=spectral_norm).eval()
 
@@ -319,6 +377,7 @@ def build_torch_discriminator(config: ml_collections.ConfigDict,
 def torch_generator_from_params(config: ml_collections.ConfigDict, params: dict) -> TorchGenerator:
   """The PyTorch generator holding the Flax generator `params` (eval mode, float32)."""
   from dgan_jax.export.sttn_layout import generator_to_state_dict
+
   model = build_torch_generator(config)
   state = generator_to_state_dict(params)
   model.load_state_dict({k: torch.from_numpy(v) for k, v in state.items()})
@@ -333,6 +392,7 @@ def load_torch_generator(path: str, config: ml_collections.ConfigDict) -> TorchG
   """
   from dgan_jax.export.sttn_import import read_state_dicts
   from dgan_jax.export.sttn_layout import check_state_dict, expected_generator_shapes
+
   state = read_state_dicts(path)
   check_state_dict(state["netG"], expected_generator_shapes(config), f"{path} netG")
   model = build_torch_generator(config)

@@ -8,7 +8,7 @@ scaled by sqrt(token dim) and softmaxed over all keys of the clip.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import flax.linen as nn
 import jax
@@ -76,6 +76,7 @@ class PatchAttention(nn.Module):
     impl: 'reference' or 'fast' (`layers.IMPLS`).
     winograd: the output conv by Winograd (`layers.conv3x3`).
   """
+
   channels: int
   patch_sizes: Sequence[tuple[int, int]]
   mask_mode: str = "hole"
@@ -94,8 +95,19 @@ class PatchAttention(nn.Module):
     tq = t if queries is None else queries
     names = ("query_embedding", "key_embedding", "value_embedding")
     if self.impl == "reference":
-      qkv = jnp.stack([nn.Conv(self.channels, (1, 1), dtype=self.dtype, param_dtype=jnp.float32,
-                               kernel_init=KERNEL_INIT, name=name)(x) for name in names])
+      qkv = jnp.stack(
+        [
+          nn.Conv(
+            self.channels,
+            (1, 1),
+            dtype=self.dtype,
+            param_dtype=jnp.float32,
+            kernel_init=KERNEL_INIT,
+            name=name,
+          )(x)
+          for name in names
+        ]
+      )
     else:
       # The three 1x1 embeddings keep their own parameters (release keys) but run as one
       # matmul: on XLA:CPU that makes the attention's forward+backward ~1.4x faster.
@@ -109,7 +121,7 @@ class PatchAttention(nn.Module):
     outs = []
     for j, (pw, ph) in enumerate(self.patch_sizes):
       holes = hole_tokens(mask, pw, ph) if self.mask_mode == "hole" else None
-      head = qkv[..., j * d:(j + 1) * d]
+      head = qkv[..., j * d : (j + 1) * d]
       k, v = patchify(head[1:], pw, ph)
       q = patchify(head[0, :, :tq], pw, ph)  # tokens are frame-major: the first tq frames'
       out, weights = attend(q, k, v, holes)
@@ -117,13 +129,15 @@ class PatchAttention(nn.Module):
       self.sow("intermediates", f"attention_head{j}", weights)
       outs.append(unpatchify(out, tq, h, w, pw, ph))
     y = jnp.concatenate(outs, axis=-1).reshape(b * tq, h, w, self.channels)
-    y = leaky_relu(conv3x3(self.channels, "output_linear", self.dtype, self.impl,
-                           winograd=self.winograd)(y))
+    y = leaky_relu(
+      conv3x3(self.channels, "output_linear", self.dtype, self.impl, winograd=self.winograd)(y)
+    )
     return y.reshape(b, tq, h, w, self.channels)
 
 
 class FeedForward(nn.Module):
   """STTN's `feed_forward`: dilated 3x3 conv + LeakyReLU, 3x3 conv + LeakyReLU."""
+
   channels: int
   dtype: jnp.dtype = jnp.float32
   impl: str = "reference"
@@ -134,14 +148,16 @@ class FeedForward(nn.Module):
     b, t, h, w, c = x.shape
     y = x.reshape(b * t, h, w, c)
     conv_args = (self.dtype, self.impl)
-    y = leaky_relu(conv3x3(self.channels, "conv_0", *conv_args, dilation=2,
-                           winograd=self.winograd)(y))
+    y = leaky_relu(
+      conv3x3(self.channels, "conv_0", *conv_args, dilation=2, winograd=self.winograd)(y)
+    )
     y = leaky_relu(conv3x3(self.channels, "conv_2", *conv_args, winograd=self.winograd)(y))
     return y.reshape(b, t, h, w, c)
 
 
 class TransformerBlock(nn.Module):
   """x = x + attention(x); x = x + feed_forward(x). No normalisation layers (as released)."""
+
   channels: int
   patch_sizes: Sequence[tuple[int, int]]
   mask_mode: str = "hole"
@@ -153,9 +169,15 @@ class TransformerBlock(nn.Module):
   def __call__(self, x: jax.Array, mask: jax.Array, queries: int | None = None) -> jax.Array:
     """With `queries`, the first `queries` frames' output only (`PatchAttention`): what the
     last block of a window needs when only those frames are decoded."""
-    attended = PatchAttention(self.channels, self.patch_sizes, self.mask_mode, self.dtype,
-                              self.impl, self.winograd, name="attention")(x, mask, queries)
-    x = x[:, :attended.shape[1]] + attended
-    x = x + FeedForward(self.channels, self.dtype, self.impl, self.winograd,
-                        name="feed_forward")(x)
+    attended = PatchAttention(
+      self.channels,
+      self.patch_sizes,
+      self.mask_mode,
+      self.dtype,
+      self.impl,
+      self.winograd,
+      name="attention",
+    )(x, mask, queries)
+    x = x[:, : attended.shape[1]] + attended
+    x = x + FeedForward(self.channels, self.dtype, self.impl, self.winograd, name="feed_forward")(x)
     return x

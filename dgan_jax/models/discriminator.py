@@ -50,6 +50,7 @@ class TemporalTapConv(nn.Module):
     * otherwise kt shifted 2-D convs, summed.
   Temporal stride 1 only (all T-PatchGAN layers).
   """
+
   features: int
   kernel_size: tuple[int, int, int]
   spatial_strides: tuple[int, int]
@@ -59,8 +60,9 @@ class TemporalTapConv(nn.Module):
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
-    kernel = self.param("kernel", KERNEL_INIT, (*self.kernel_size, x.shape[-1], self.features),
-                        jnp.float32).astype(self.dtype)
+    kernel = self.param(
+      "kernel", KERNEL_INIT, (*self.kernel_size, x.shape[-1], self.features), jnp.float32
+    ).astype(self.dtype)
     x = x.astype(self.dtype)
     (kh, kw), (sh, sw) = self.kernel_size[1:], self.spatial_strides
     (h0, h1), (w0, w1) = self.padding[1:]
@@ -73,8 +75,10 @@ class TemporalTapConv(nn.Module):
     else:
       out = self._as_shifted_convs(x, kernel)
     if self.use_bias:
-      out = add_bias(out, self.param("bias", nn.initializers.zeros, (self.features,),
-                                     jnp.float32).astype(self.dtype))
+      out = add_bias(
+        out,
+        self.param("bias", nn.initializers.zeros, (self.features,), jnp.float32).astype(self.dtype),
+      )
     return out
 
   def _as_shifted_convs(self, x: jax.Array, kernel: jax.Array) -> jax.Array:
@@ -84,7 +88,7 @@ class TemporalTapConv(nn.Module):
     t_out = x.shape[1] - kt + 1
     out = 0.0
     for k in range(kt):
-      frames = x[:, k:k + t_out].reshape(b * t_out, *x.shape[2:])
+      frames = x[:, k : k + t_out].reshape(b * t_out, *x.shape[2:])
       out = out + conv2d(frames, kernel[k], self.spatial_strides, self.padding[1:])
     return out.reshape(b, t_out, *out.shape[1:])
 
@@ -99,7 +103,7 @@ class TemporalTapConv(nn.Module):
     t_out = y.shape[1] - kt + 1
     out = y[:, 0:t_out, :, :, 0]
     for k in range(1, kt):
-      out = out + y[:, k:k + t_out, :, :, k]
+      out = out + y[:, k : k + t_out, :, :, k]
     return out
 
   def _as_matmul(self, x: jax.Array, kernel: jax.Array, h_out: int, w_out: int) -> jax.Array:
@@ -109,8 +113,14 @@ class TemporalTapConv(nn.Module):
     t_out = x.shape[1] - kt + 1
     # Patch features in (kt, kh, kw, in) order, matching the kernel's row-major layout.
     patches = jnp.concatenate(
-        [x[:, a:a + t_out, i:i + sh * (h_out - 1) + 1:sh, j:j + sw * (w_out - 1) + 1:sw]
-         for a in range(kt) for i in range(kh) for j in range(kw)], axis=-1)
+      [
+        x[:, a : a + t_out, i : i + sh * (h_out - 1) + 1 : sh, j : j + sw * (w_out - 1) + 1 : sw]
+        for a in range(kt)
+        for i in range(kh)
+        for j in range(kw)
+      ],
+      axis=-1,
+    )
     return jnp.einsum("bthwk,ko->bthwo", patches, kernel.reshape(-1, self.features))
 
 
@@ -128,6 +138,7 @@ class PowerIteration(nn.Module):
     layer: name of the layer whose kernel is normalised.
     epsilon: added under the square root of the l2 normalisation.
   """
+
   layer: str
   epsilon: float = 1e-12
 
@@ -140,9 +151,13 @@ class PowerIteration(nn.Module):
     w = kernel.reshape(-1, kernel.shape[-1]).astype(jnp.float32)
     name = f"{self.layer}/kernel"
     u_var = self.variable(
-        "batch_stats", f"{name}/u", jax.random.normal,
-        self.make_rng("params") if not self.has_variable("batch_stats", f"{name}/u") else None,
-        (1, w.shape[-1]), jnp.float32)
+      "batch_stats",
+      f"{name}/u",
+      jax.random.normal,
+      self.make_rng("params") if not self.has_variable("batch_stats", f"{name}/u") else None,
+      (1, w.shape[-1]),
+      jnp.float32,
+    )
     sigma_var = self.variable("batch_stats", f"{name}/sigma", jnp.ones, (), jnp.float32)
     u, sigmas = u_var.value, []
     for _ in range(steps):
@@ -165,6 +180,7 @@ class TPatchGAN(nn.Module):
     dtype: compute dtype.
     impl: 'reference' or 'fast' (`layers.IMPLS`); only 'fast' takes `groups` > 1.
   """
+
   base: int = 64
   spectral_norm: bool = True
   dtype: jnp.dtype = jnp.float32
@@ -195,24 +211,40 @@ class TPatchGAN(nn.Module):
     for i, width in enumerate(widths):
       # conv.0 pads 1 in every dim (as released); the others pad (1, 2, 2).
       pad = ((1, 1), (1, 1), (1, 1)) if i == 0 else ((1, 1), (2, 2), (2, 2))
-      conv = TemporalTapConv(width, _KERNEL, _STRIDES[1:], pad, use_bias=False,
-                             dtype=self.dtype, name=f"conv_{2 * i}")
+      conv = TemporalTapConv(
+        width, _KERNEL, _STRIDES[1:], pad, use_bias=False, dtype=self.dtype, name=f"conv_{2 * i}"
+      )
       x = conv(x)
       if self.spectral_norm:
         sigmas = PowerIteration(conv.name, name=f"sn_conv_{2 * i}")(
-            conv.variables["params"]["kernel"], groups, update_stats)
+          conv.variables["params"]["kernel"], groups, update_stats
+        )
         per_group = x.reshape(groups, -1, *x.shape[1:])
         x = (per_group / sigmas.astype(x.dtype).reshape(groups, 1, 1, 1, 1, 1)).reshape(x.shape)
       x = leaky_relu(x)
-    x = TemporalTapConv(4 * self.base, _KERNEL, _STRIDES[1:], ((1, 1), (2, 2), (2, 2)),
-                        dtype=self.dtype, name="conv_10")(x)
+    x = TemporalTapConv(
+      4 * self.base,
+      _KERNEL,
+      _STRIDES[1:],
+      ((1, 1), (2, 2), (2, 2)),
+      dtype=self.dtype,
+      name="conv_10",
+    )(x)
     return x.astype(jnp.float32)
 
   def _reference(self, clips: jax.Array, update_stats: bool) -> jax.Array:
     def conv(features, padding, use_bias, name):
-      return nn.Conv(features, _KERNEL, _STRIDES, padding=padding, use_bias=use_bias,
-                     dtype=self.dtype, param_dtype=jnp.float32, kernel_init=KERNEL_INIT,
-                     name=name)
+      return nn.Conv(
+        features,
+        _KERNEL,
+        _STRIDES,
+        padding=padding,
+        use_bias=use_bias,
+        dtype=self.dtype,
+        param_dtype=jnp.float32,
+        kernel_init=KERNEL_INIT,
+        name=name,
+      )
 
     x = clips.astype(self.dtype)
     for i, m in enumerate((1, 2, 4, 4, 4)):
@@ -229,6 +261,8 @@ class TPatchGAN(nn.Module):
 
 
 def discriminator_from_config(model: ml_collections.ConfigDict) -> TPatchGAN:
-  return TPatchGAN(base=model.disc_channels,
-                   dtype=jnp.bfloat16 if model.dtype == "bfloat16" else jnp.float32,
-                   impl=model_impl(model))
+  return TPatchGAN(
+    base=model.disc_channels,
+    dtype=jnp.bfloat16 if model.dtype == "bfloat16" else jnp.float32,
+    impl=model_impl(model),
+  )

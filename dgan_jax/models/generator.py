@@ -15,16 +15,16 @@ tanh), so the untrained network returns the prior exactly. `prior='none'` is the
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import ml_collections
 
+from dgan_jax.errors import InputError
 from dgan_jax.models.attention import TransformerBlock
 from dgan_jax.models.layers import conv3x3, leaky_relu, model_impl, upsample2x_align_corners
-from dgan_jax.errors import InputError
 
 FEATURE_STRIDE = 4  # two stride-2 encoder convs
 
@@ -41,10 +41,11 @@ def check_input_size(size: tuple[int, int], patch_sizes: Sequence[tuple[int, int
   mw = FEATURE_STRIDE * math.lcm(*[pw for pw, _ in patch_sizes])
   if height <= 0 or width <= 0 or height % mh or width % mw:
     raise InputError(
-        f"input size (height={height}, width={width}) does not fit patch_sizes (w, h) = "
-        f"{[tuple(p) for p in patch_sizes]}: every patch must tile the 1/{FEATURE_STRIDE} feature "
-        f"map, so height must be a multiple of {mh} (e.g. {mh}, {2 * mh}) and width a multiple "
-        f"of {mw} (e.g. {mw}, {2 * mw})")
+      f"input size (height={height}, width={width}) does not fit patch_sizes (w, h) = "
+      f"{[tuple(p) for p in patch_sizes]}: every patch must tile the 1/{FEATURE_STRIDE} feature "
+      f"map, so height must be a multiple of {mh} (e.g. {mh}, {2 * mh}) and width a multiple "
+      f"of {mw} (e.g. {mw}, {2 * mw})"
+    )
 
 
 def check_inputs(frames, masks, patch_sizes: Sequence[tuple[int, int]]) -> None:
@@ -54,13 +55,16 @@ def check_inputs(frames, masks, patch_sizes: Sequence[tuple[int, int]]) -> None:
   if masks.ndim != 5 or masks.shape[-1] != 1:
     raise ValueError(f"masks must be (B, T, H, W, 1), got shape {tuple(masks.shape)}")
   if tuple(masks.shape[:4]) != tuple(frames.shape[:4]):
-    raise ValueError(f"masks shape {tuple(masks.shape)} does not match frames shape "
-                     f"{tuple(frames.shape)} in (B, T, H, W)")
+    raise ValueError(
+      f"masks shape {tuple(masks.shape)} does not match frames shape "
+      f"{tuple(frames.shape)} in (B, T, H, W)"
+    )
   check_input_size(tuple(frames.shape[2:4]), patch_sizes)
 
 
 class Encoder(nn.Module):
   """encoder.0/2/4/6: 3x3 convs w (s2), w, 2w (s2), channels; LeakyReLU after each (w = 64)."""
+
   channels: int
   dtype: jnp.dtype = jnp.float32
   width: int = 64
@@ -82,6 +86,7 @@ class Decoder(nn.Module):
   With `residual` the last conv starts at zero and its output is returned as is: a correction
   to be added to the prior (a tanh would cap the sum's range and squash small corrections).
   """
+
   dtype: jnp.dtype = jnp.float32
   residual: bool = False
   width: int = 64
@@ -123,6 +128,7 @@ class Generator(nn.Module):
       same parameters and function, see `layers.py`).
     winograd: with impl 'fast', wide 3x3 stride-1 convs by Winograd F(4x4, 3x3) (`winograd.py`).
   """
+
   channels: int = 256
   conv_width: int = 64
   blocks: int = 8
@@ -140,10 +146,19 @@ class Generator(nn.Module):
     self.encoder = Encoder(self.channels, self.dtype, self.conv_width, self.impl, self.winograd)
     # `queries` (argument 3, counting self) is a Python int: static under remat.
     block = nn.remat(TransformerBlock, static_argnums=(3,)) if self.remat else TransformerBlock
-    self.transformer = [block(self.channels, tuple(self.patch_sizes), self.mask_mode, self.dtype,
-                              self.impl, self.winograd) for _ in range(self.blocks)]
-    self.decoder = Decoder(self.dtype, residual=self.uses_prior and self.residual,
-                           width=self.conv_width, impl=self.impl, winograd=self.winograd)
+    self.transformer = [
+      block(
+        self.channels, tuple(self.patch_sizes), self.mask_mode, self.dtype, self.impl, self.winograd
+      )
+      for _ in range(self.blocks)
+    ]
+    self.decoder = Decoder(
+      self.dtype,
+      residual=self.uses_prior and self.residual,
+      width=self.conv_width,
+      impl=self.impl,
+      winograd=self.winograd,
+    )
 
   @property
   def uses_prior(self) -> bool:
@@ -155,14 +170,23 @@ class Generator(nn.Module):
         raise ValueError("prior/unseen given to a generator built with prior='none'")
       return
     if prior is None or unseen is None:
-      raise ValueError("a generator with prior='propagation' needs the `prior` frames and the "
-                       "`unseen` mask (dgan_jax.removal.propagation)")
+      raise ValueError(
+        "a generator with prior='propagation' needs the `prior` frames and the "
+        "`unseen` mask (dgan_jax.removal.propagation)"
+      )
     if prior.shape != frames.shape or unseen.shape != frames.shape[:-1] + (1,):
-      raise ValueError(f"prior {tuple(prior.shape)} / unseen {tuple(unseen.shape)} do not match "
-                       f"frames {tuple(frames.shape)}")
+      raise ValueError(
+        f"prior {tuple(prior.shape)} / unseen {tuple(unseen.shape)} do not match "
+        f"frames {tuple(frames.shape)}"
+      )
 
-  def encode(self, frames: jax.Array, masks: jax.Array, prior: jax.Array | None = None,
-             unseen: jax.Array | None = None) -> jax.Array:
+  def encode(
+    self,
+    frames: jax.Array,
+    masks: jax.Array,
+    prior: jax.Array | None = None,
+    unseen: jax.Array | None = None,
+  ) -> jax.Array:
     """(B, T, H, W, 3), (B, T, H, W, 1) [, prior (B, T, H, W, 3), unseen (B, T, H, W, 1)]
     -> features (B, T, H/4, W/4, C)."""
     self._check_prior(prior, unseen, frames)
@@ -202,8 +226,13 @@ class Generator(nn.Module):
       return prior.astype(jnp.float32) + out
     return out
 
-  def __call__(self, frames: jax.Array, masks: jax.Array, prior: jax.Array | None = None,
-               unseen: jax.Array | None = None) -> jax.Array:
+  def __call__(
+    self,
+    frames: jax.Array,
+    masks: jax.Array,
+    prior: jax.Array | None = None,
+    unseen: jax.Array | None = None,
+  ) -> jax.Array:
     check_inputs(frames, masks, self.patch_sizes)
     feats = self.transform(self.encode(frames, masks, prior, unseen), masks)
     return self.decode(feats, prior)
@@ -212,17 +241,28 @@ class Generator(nn.Module):
 def generator_from_config(model: ml_collections.ConfigDict) -> Generator:
   """Builds the generator from `config.model`."""
   return Generator(
-      channels=model.channels, conv_width=model.conv_width, blocks=model.blocks,
-      patch_sizes=tuple(tuple(p) for p in model.patch_sizes),
-      encoder_input=model.encoder_input, mask_mode=model.mask_mode,
-      dtype=jnp.bfloat16 if model.dtype == "bfloat16" else jnp.float32, remat=model.remat,
-      prior=model.prior, residual=model.residual, impl=model_impl(model),
-      winograd=model.get("winograd", False))
+    channels=model.channels,
+    conv_width=model.conv_width,
+    blocks=model.blocks,
+    patch_sizes=tuple(tuple(p) for p in model.patch_sizes),
+    encoder_input=model.encoder_input,
+    mask_mode=model.mask_mode,
+    dtype=jnp.bfloat16 if model.dtype == "bfloat16" else jnp.float32,
+    remat=model.remat,
+    prior=model.prior,
+    residual=model.residual,
+    impl=model_impl(model),
+    winograd=model.get("winograd", False),
+  )
 
 
-
-def example_inputs(model: ml_collections.ConfigDict, batch: int = 1, frames: int = 1,
-                   size: tuple[int, int] | None = None, shapes_only: bool = False) -> dict:
+def example_inputs(
+  model: ml_collections.ConfigDict,
+  batch: int = 1,
+  frames: int = 1,
+  size: tuple[int, int] | None = None,
+  shapes_only: bool = False,
+) -> dict:
   """Zero keyword inputs of the generator for `config.model` (init, tracing, FLOP counts).
 
   Args:
@@ -234,11 +274,16 @@ def example_inputs(model: ml_collections.ConfigDict, batch: int = 1, frames: int
   """
   if size is None:
     patches = [tuple(p) for p in model.patch_sizes]
-    size = (FEATURE_STRIDE * math.lcm(*[ph for _, ph in patches]),
-            FEATURE_STRIDE * math.lcm(*[pw for pw, _ in patches]))
+    size = (
+      FEATURE_STRIDE * math.lcm(*[ph for _, ph in patches]),
+      FEATURE_STRIDE * math.lcm(*[pw for pw, _ in patches]),
+    )
   shapes = {"frames": 3, "masks": 1}
   if model.prior == "propagation":
     shapes.update(prior=3, unseen=1)
-  make = (lambda c: jax.ShapeDtypeStruct((batch, frames, *size, c), jnp.float32)) if shapes_only \
-      else (lambda c: jnp.zeros((batch, frames, *size, c), jnp.float32))
+  make = (
+    (lambda c: jax.ShapeDtypeStruct((batch, frames, *size, c), jnp.float32))
+    if shapes_only
+    else (lambda c: jnp.zeros((batch, frames, *size, c), jnp.float32))
+  )
   return {name: make(c) for name, c in shapes.items()}

@@ -62,12 +62,17 @@ def _add_bias_bwd(_, g):
 add_bias.defvjp(_add_bias_fwd, _add_bias_bwd)
 
 
-def conv2d(x: jax.Array, kernel: jax.Array, strides: tuple[int, int],
-           padding: tuple[tuple[int, int], tuple[int, int]],
-           dilation: tuple[int, int] = (1, 1)) -> jax.Array:
+def conv2d(
+  x: jax.Array,
+  kernel: jax.Array,
+  strides: tuple[int, int],
+  padding: tuple[tuple[int, int], tuple[int, int]],
+  dilation: tuple[int, int] = (1, 1),
+) -> jax.Array:
   """NHWC x HWIO cross-correlation with explicit (PyTorch-style) padding."""
-  return jax.lax.conv_general_dilated(x, kernel, strides, padding, rhs_dilation=dilation,
-                                      dimension_numbers=("NHWC", "HWIO", "NHWC"))
+  return jax.lax.conv_general_dilated(
+    x, kernel, strides, padding, rhs_dilation=dilation, dimension_numbers=("NHWC", "HWIO", "NHWC")
+  )
 
 
 class Conv2D(nn.Module):
@@ -83,6 +88,7 @@ class Conv2D(nn.Module):
     kernel_init: the kernel's initializer (STTN's N(0, 0.02) by default).
     winograd: compute by `winograd.conv3x3_winograd` where `uses_winograd` says it pays off.
   """
+
   features: int
   kernel_size: tuple[int, int]
   strides: tuple[int, int] = (1, 1)
@@ -94,14 +100,16 @@ class Conv2D(nn.Module):
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
-    kernel = self.param("kernel", self.kernel_init, (*self.kernel_size, x.shape[-1], self.features),
-                        jnp.float32)
+    kernel = self.param(
+      "kernel", self.kernel_init, (*self.kernel_size, x.shape[-1], self.features), jnp.float32
+    )
     bias = self.param("bias", nn.initializers.zeros, (self.features,), jnp.float32)
     if self.winograd and self.uses_winograd(x.shape[-1]):
       y = conv3x3_winograd(x.astype(self.dtype), kernel, self.dilation[0])
     else:
-      y = conv2d(x.astype(self.dtype), kernel.astype(self.dtype), self.strides, self.padding,
-                 self.dilation)
+      y = conv2d(
+        x.astype(self.dtype), kernel.astype(self.dtype), self.strides, self.padding, self.dilation
+      )
     return add_bias(y, bias.astype(self.dtype))
 
   def uses_winograd(self, in_features: int) -> bool:
@@ -111,15 +119,27 @@ class Conv2D(nn.Module):
     Not in bfloat16: the transforms' constants (up to 8) cost more than its 8 mantissa bits hold.
     """
     d = self.dilation[0]
-    return (jax.default_backend() == "cpu"
-            and self.kernel_size == (3, 3) and self.strides == (1, 1) and self.dilation == (d, d)
-            and self.padding == ((d, d), (d, d)) and jnp.dtype(self.dtype) == jnp.float32
-            and min(in_features, self.features) >= WINOGRAD_MIN_CHANNELS)
+    return (
+      jax.default_backend() == "cpu"
+      and self.kernel_size == (3, 3)
+      and self.strides == (1, 1)
+      and self.dilation == (d, d)
+      and self.padding == ((d, d), (d, d))
+      and jnp.dtype(self.dtype) == jnp.float32
+      and min(in_features, self.features) >= WINOGRAD_MIN_CHANNELS
+    )
 
 
-def conv3x3(features: int, name: str, dtype, impl: str, stride: int = 1, dilation: int = 1,
-            kernel_init: nn.initializers.Initializer = KERNEL_INIT,
-            winograd: bool = False) -> nn.Module:
+def conv3x3(
+  features: int,
+  name: str,
+  dtype,
+  impl: str,
+  stride: int = 1,
+  dilation: int = 1,
+  kernel_init: nn.initializers.Initializer = KERNEL_INIT,
+  winograd: bool = False,
+) -> nn.Module:
   """3x3 conv with PyTorch's symmetric `padding=dilation` (XLA 'SAME' is asymmetric at stride 2).
 
   `impl` 'reference': Flax's `nn.Conv`; 'fast': `Conv2D` (the same parameters and function, its
@@ -128,12 +148,28 @@ def conv3x3(features: int, name: str, dtype, impl: str, stride: int = 1, dilatio
   """
   padding = ((dilation, dilation),) * 2
   if impl == "reference":
-    return nn.Conv(features, (3, 3), strides=(stride, stride), padding=padding,
-                   kernel_dilation=(dilation, dilation), dtype=dtype, param_dtype=jnp.float32,
-                   kernel_init=kernel_init, name=name)
-  return Conv2D(features, (3, 3), strides=(stride, stride), padding=padding,
-                dilation=(dilation, dilation), dtype=dtype, kernel_init=kernel_init,
-                winograd=winograd, name=name)
+    return nn.Conv(
+      features,
+      (3, 3),
+      strides=(stride, stride),
+      padding=padding,
+      kernel_dilation=(dilation, dilation),
+      dtype=dtype,
+      param_dtype=jnp.float32,
+      kernel_init=kernel_init,
+      name=name,
+    )
+  return Conv2D(
+    features,
+    (3, 3),
+    strides=(stride, stride),
+    padding=padding,
+    dilation=(dilation, dilation),
+    dtype=dtype,
+    kernel_init=kernel_init,
+    winograd=winograd,
+    name=name,
+  )
 
 
 class PointwiseParams(nn.Module):
@@ -142,13 +178,13 @@ class PointwiseParams(nn.Module):
   Lets a layer own several 1x1 convs under their own names (checkpoint keys) and apply them as
   one fused matmul (see attention.PatchAttention).
   """
+
   in_features: int
   features: int
 
   @nn.compact
   def __call__(self) -> tuple[jax.Array, jax.Array]:
-    kernel = self.param("kernel", KERNEL_INIT, (1, 1, self.in_features, self.features),
-                        jnp.float32)
+    kernel = self.param("kernel", KERNEL_INIT, (1, 1, self.in_features, self.features), jnp.float32)
     bias = self.param("bias", nn.initializers.zeros, (self.features,), jnp.float32)
     return kernel[0, 0], bias
 

@@ -26,14 +26,31 @@ import numpy as np
 TILE = 4  # output tile side m of F(m x m, 3 x 3)
 SPAN = TILE + 2  # input tile side
 # B^T (6x6), G (6x3), A^T (4x6) for the interpolation points 0, +-1, +-2 and infinity.
-INPUT_MATRIX = np.array([[4, 0, -5, 0, 1, 0], [0, -4, -4, 1, 1, 0], [0, 4, -4, -1, 1, 0],
-                         [0, -2, -1, 2, 1, 0], [0, 2, -1, -2, 1, 0], [0, 4, 0, -5, 0, 1]],
-                        np.float64)
-KERNEL_MATRIX = np.array([[1 / 4, 0, 0], [-1 / 6, -1 / 6, -1 / 6], [-1 / 6, 1 / 6, -1 / 6],
-                          [1 / 24, 1 / 12, 1 / 6], [1 / 24, -1 / 12, 1 / 6], [0, 0, 1]],
-                         np.float64)
-OUTPUT_MATRIX = np.array([[1, 1, 1, 1, 1, 0], [0, 1, -1, 2, -2, 0], [0, 1, 1, 4, 4, 0],
-                          [0, 1, -1, 8, -8, 1]], np.float64)
+INPUT_MATRIX = np.array(
+  [
+    [4, 0, -5, 0, 1, 0],
+    [0, -4, -4, 1, 1, 0],
+    [0, 4, -4, -1, 1, 0],
+    [0, -2, -1, 2, 1, 0],
+    [0, 2, -1, -2, 1, 0],
+    [0, 4, 0, -5, 0, 1],
+  ],
+  np.float64,
+)
+KERNEL_MATRIX = np.array(
+  [
+    [1 / 4, 0, 0],
+    [-1 / 6, -1 / 6, -1 / 6],
+    [-1 / 6, 1 / 6, -1 / 6],
+    [1 / 24, 1 / 12, 1 / 6],
+    [1 / 24, -1 / 12, 1 / 6],
+    [0, 0, 1],
+  ],
+  np.float64,
+)
+OUTPUT_MATRIX = np.array(
+  [[1, 1, 1, 1, 1, 0], [0, 1, -1, 2, -2, 0], [0, 1, 1, 4, 4, 0], [0, 1, -1, 8, -8, 1]], np.float64
+)
 
 
 def _combine(matrix: np.ndarray, terms: list) -> list:
@@ -68,9 +85,9 @@ def input_tiles(x: jax.Array, d: int) -> jax.Array:
   xv = jnp.pad(xv, ((0, 0), (1, pad_h), (0, 0), (1, pad_w), (0, 0), (0, 0)))
   blocks = xv.reshape(n, th + 1, TILE, d, tw + 1, TILE, d, c)
   # Tile row t of every tile i is padded row TILE * i + t: block i + t // TILE, offset t % TILE.
-  rows = [blocks[:, t // TILE:t // TILE + th, t % TILE] for t in range(SPAN)]
+  rows = [blocks[:, t // TILE : t // TILE + th, t % TILE] for t in range(SPAN)]
   rows = jnp.stack(_combine(INPUT_MATRIX, rows))  # (6, n, th, d, tw + 1, TILE, d, c)
-  cols = [rows[:, :, :, :, t // TILE:t // TILE + tw, t % TILE] for t in range(SPAN)]
+  cols = [rows[:, :, :, :, t // TILE : t // TILE + tw, t % TILE] for t in range(SPAN)]
   tiles = jnp.stack(_combine(INPUT_MATRIX, cols), axis=1)  # (6, 6, n, th, d, tw, d, c)
   return tiles.reshape(SPAN * SPAN, -1, c)
 
@@ -87,8 +104,9 @@ def output_from_tiles(m: jax.Array, shape: tuple[int, ...], d: int) -> jax.Array
   th, tw = _tile_counts(h, w, d)
   m = m.reshape(SPAN, SPAN, n, th, d, tw, d, co)
   rows = _combine(OUTPUT_MATRIX, [m[i] for i in range(SPAN)])  # TILE x (6, n, th, d, tw, d, co)
-  y = jnp.stack([jnp.stack(_combine(OUTPUT_MATRIX, [r[j] for j in range(SPAN)]), axis=4)
-                 for r in rows], axis=2)  # (n, th, TILE, d, tw, TILE, d, co)
+  y = jnp.stack(
+    [jnp.stack(_combine(OUTPUT_MATRIX, [r[j] for j in range(SPAN)]), axis=4) for r in rows], axis=2
+  )  # (n, th, TILE, d, tw, TILE, d, co)
   return y.reshape(n, h, w, co)
 
 
@@ -97,9 +115,12 @@ def output_tiles_transposed(dy: jax.Array, d: int) -> jax.Array:
   n, h, w, co = dy.shape
   th, tw = _tile_counts(h, w, d)
   t = dy.reshape(n, th, TILE, d, tw, TILE, d, co)
-  rows = _combine(OUTPUT_MATRIX.T, [t[:, :, i] for i in range(TILE)])  # 6 x (n, th, d, tw, TILE, d, co)
-  dm = jnp.stack([jnp.stack(_combine(OUTPUT_MATRIX.T, [r[:, :, :, :, j] for j in range(TILE)]))
-                  for r in rows])
+  rows = _combine(
+    OUTPUT_MATRIX.T, [t[:, :, i] for i in range(TILE)]
+  )  # 6 x (n, th, d, tw, TILE, d, co)
+  dm = jnp.stack(
+    [jnp.stack(_combine(OUTPUT_MATRIX.T, [r[:, :, :, :, j] for j in range(TILE)])) for r in rows]
+  )
   return dm.reshape(SPAN * SPAN, -1, co)
 
 

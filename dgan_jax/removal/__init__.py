@@ -18,11 +18,25 @@ One module per stage, each with a plain array interface:
 
 from dgan_jax.removal.command import adjust_config, remove_cli, resolve_config, resolve_model
 from dgan_jax.removal.errors import InputError
-from dgan_jax.removal.run import (METHODS, complete_frames, propagated_frames, remove_to_output,
-                                  run_removal)
+from dgan_jax.removal.run import (
+  METHODS,
+  complete_frames,
+  propagated_frames,
+  remove_to_output,
+  run_removal,
+)
 from dgan_jax.removal.sources import open_sources
 
 __all__ = [
-    "InputError", "METHODS", "adjust_config", "complete_frames", "open_sources", "propagated_frames", "remove_cli",
-    "remove_to_output", "resolve_config", "resolve_model", "run_removal",
+  "InputError",
+  "METHODS",
+  "adjust_config",
+  "complete_frames",
+  "open_sources",
+  "propagated_frames",
+  "remove_cli",
+  "remove_to_output",
+  "resolve_config",
+  "resolve_model",
+  "run_removal",
 ]

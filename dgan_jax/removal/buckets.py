@@ -12,7 +12,7 @@ stay within `MAX_PADDING` of the real ones, over the whole clip.
 from __future__ import annotations
 
 import itertools
-from typing import Sequence
+from collections.abc import Sequence
 
 from dgan_jax.removal.offline import offline_windows
 
@@ -36,8 +36,9 @@ def online_window_sizes(length: int, ring_size: int, ref_step: int, num_refs: in
   return sizes
 
 
-def offline_window_sizes(length: int, stride: int, ref_step: int, num_refs: int
-                         ) -> tuple[list[int], list[int]]:
+def offline_window_sizes(
+  length: int, stride: int, ref_step: int, num_refs: int
+) -> tuple[list[int], list[int]]:
   """(slots, decoded outputs) of each offline model call: neighbours plus references,
   neighbours. A window equal to the one before is not run again (`offline.remove_offline`)."""
   slots, outputs, last = [], [], None

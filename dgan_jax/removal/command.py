@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 import ml_collections
 
@@ -13,8 +13,9 @@ from dgan_jax.removal.run import remove_to_output
 from dgan_jax.removal.sources import open_sources
 
 
-def adjust_config(config: ml_collections.ConfigDict, size: tuple[int, int] | None,
-                  dilate: int | None) -> ml_collections.ConfigDict:
+def adjust_config(
+  config: ml_collections.ConfigDict, size: tuple[int, int] | None, dilate: int | None
+) -> ml_collections.ConfigDict:
   """A resolved copy of `config` with the model size (width, height) and dilation if given.
 
   Raises:
@@ -33,8 +34,12 @@ def adjust_config(config: ml_collections.ConfigDict, size: tuple[int, int] | Non
   return config
 
 
-def resolve_config(config_args: Sequence[str], checkpoint: str | None, size: tuple[int, int] | None,
-                   dilate: int | None) -> ml_collections.ConfigDict:
+def resolve_config(
+  config_args: Sequence[str],
+  checkpoint: str | None,
+  size: tuple[int, int] | None,
+  dilate: int | None,
+) -> ml_collections.ConfigDict:
   """The config from --config (if given), else the checkpoint's config.json, else the defaults.
 
   Args:
@@ -45,6 +50,7 @@ def resolve_config(config_args: Sequence[str], checkpoint: str | None, size: tup
   """
   from dgan_jax.base_config import base_config
   from dgan_jax.checkpoints import read_checkpoint_config
+
   if config_args:
     config = load_config(config_args)
   elif checkpoint is not None:
@@ -57,8 +63,13 @@ def resolve_config(config_args: Sequence[str], checkpoint: str | None, size: tup
   return adjust_config(config, size, dilate)
 
 
-def resolve_model(method: str, checkpoint: str | None, config_args: Sequence[str],
-                  size: tuple[int, int] | None, dilate: int | None) -> tuple[ml_collections.ConfigDict, dict | None]:
+def resolve_model(
+  method: str,
+  checkpoint: str | None,
+  config_args: Sequence[str],
+  size: tuple[int, int] | None,
+  dilate: int | None,
+) -> tuple[ml_collections.ConfigDict, dict | None]:
   """(config, variables) for a method: the checkpoint's, the shipped model's, or no model.
 
   Raises:
@@ -69,11 +80,15 @@ def resolve_model(method: str, checkpoint: str | None, config_args: Sequence[str
     return resolve_config(config_args, checkpoint, size, dilate), None
   if checkpoint is None:
     if config_args:
-      raise ConfigError("--config needs --checkpoint (the shipped default model has its own config)")
+      raise ConfigError(
+        "--config needs --checkpoint (the shipped default model has its own config)"
+      )
     from dgan_jax.removal.default_model import load_default_model
+
     config, variables = load_default_model()
     return adjust_config(config, size, dilate), variables
   from dgan_jax.checkpoints import load_model_variables
+
   config = resolve_config(config_args, checkpoint, size, dilate)
   return config, load_model_variables(checkpoint, config)
 
@@ -81,12 +96,23 @@ def resolve_model(method: str, checkpoint: str | None, config_args: Sequence[str
 def remove_cli(args, config_args: Sequence[str]) -> dict:
   """`dgan remove`: parses nothing itself; see `dgan remove --help`."""
   from dgan_jax.removal.compile_cache import enable_compile_cache
+
   enable_compile_cache()
-  config, variables = resolve_model(args.method, args.checkpoint, config_args, args.size, args.dilate)
+  config, variables = resolve_model(
+    args.method, args.checkpoint, config_args, args.size, args.dilate
+  )
   frames, masks = open_sources(args.video, args.frames, args.masks)
-  result = remove_to_output(config, variables, frames, masks, args.out, method=args.method,
-                            online=args.online, backend=getattr(args, "backend", "jax"),
-                            prefetch=getattr(args, "prefetch", 1))
+  result = remove_to_output(
+    config,
+    variables,
+    frames,
+    masks,
+    args.out,
+    method=args.method,
+    online=args.online,
+    backend=getattr(args, "backend", "jax"),
+    prefetch=getattr(args, "prefetch", 1),
+  )
   backend = f", backend {result['backend']}" if args.method == "dgan" else ""
   print(f"wrote {result['frames']} frames to {result['out']} (method {args.method}{backend})")
   print_timings(result, args.online)
@@ -96,8 +122,10 @@ def remove_cli(args, config_args: Sequence[str]) -> dict:
 def print_timings(result: dict, online: bool) -> None:
   """The stage table (and, online, the latency summary) on stderr: stdout stays the result."""
   if online:
-    print(f"online latency per frame (frames {result['steady_from']}..{result['frames'] - 1}): "
-          f"mean {result['mean_ms']:.1f} ms, p50 {result['p50_ms']:.1f} ms, p95 "
-          f"{result['p95_ms']:.1f} ms (first frame, with compilation: {result['first_s']:.2f} s)",
-          file=sys.stderr)
+    print(
+      f"online latency per frame (frames {result['steady_from']}..{result['frames'] - 1}): "
+      f"mean {result['mean_ms']:.1f} ms, p50 {result['p50_ms']:.1f} ms, p95 "
+      f"{result['p95_ms']:.1f} ms (first frame, with compilation: {result['first_s']:.2f} s)",
+      file=sys.stderr,
+    )
   print(result["stage_table"], file=sys.stderr)

@@ -27,6 +27,7 @@ def enable_compile_cache() -> str | None:
   """Points JAX's persistent cache at `compile_cache_dir()` (every compilation, however short:
   the model's stages compile in about a second each on a small CPU). Returns the folder."""
   import jax
+
   folder = compile_cache_dir()
   if folder is None:
     return None

@@ -25,8 +25,9 @@ def fill_from_prediction(box: Letterbox, pred: np.ndarray) -> np.ndarray:
   return to_uint8(box.model_to_source(pred))
 
 
-def fill_from_correction(box: Letterbox, pred: np.ndarray, prior_model: np.ndarray,
-                         prior: np.ndarray) -> np.ndarray:
+def fill_from_correction(
+  box: Letterbox, pred: np.ndarray, prior_model: np.ndarray, prior: np.ndarray
+) -> np.ndarray:
   """clip(prior + upsample(pred - prior_model)): the model's correction on the full-size prior.
 
   Args:

@@ -19,8 +19,9 @@ import ml_collections
 
 from dgan_jax.errors import InputError
 
-ASSET = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets",
-                     "default_model.safetensors")
+ASSET = os.path.join(
+  os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets", "default_model.safetensors"
+)
 RECIPE = "make train-default"
 
 
@@ -31,9 +32,11 @@ class DefaultModelError(InputError):
 def read_metadata(path: str = ASSET) -> dict:
   """The safetensors metadata of a model file ({'config': json, 'step': ..., ...})."""
   from safetensors import safe_open
+
   if not os.path.isfile(path):
-    raise DefaultModelError(f"{path}: the shipped model is missing; reinstall the package or "
-                            f"rebuild it with `{RECIPE}`")
+    raise DefaultModelError(
+      f"{path}: the shipped model is missing; reinstall the package or rebuild it with `{RECIPE}`"
+    )
   try:
     with safe_open(path, framework="numpy") as f:
       return dict(f.metadata() or {})
@@ -48,15 +51,17 @@ def load_default_model(path: str = ASSET) -> tuple[ml_collections.ConfigDict, di
     DefaultModelError: the file is missing, damaged, or has no config in its metadata.
   """
   from safetensors.numpy import load_file
+
   from dgan_jax.config import check_config
   from dgan_jax.export import sttn_layout
+
   metadata = read_metadata(path)
   if "config" not in metadata:
     raise DefaultModelError(f"{path}: no config in the file's metadata")
   config = ml_collections.ConfigDict(json.loads(metadata["config"]))
   check_config(config)
   # numpy, not torch: removal on a robot needs no PyTorch.
-  state = {k[len("netG."):]: v for k, v in load_file(path).items() if k.startswith("netG.")}
+  state = {k[len("netG.") :]: v for k, v in load_file(path).items() if k.startswith("netG.")}
   params = sttn_layout.generator_from_state_dict(state, config, where=path)
   return config, {"generator": {"params": params}}
 
@@ -65,25 +70,36 @@ def write_default_model(workdir: str, out: str = ASSET) -> str:
   """Writes the generator of a training workdir's latest checkpoint as the shipped model file."""
   import numpy as np
   from safetensors.numpy import save_file
-  from dgan_jax.export import exporters, sttn_layout
-  from dgan_jax.checkpoints import training as workdir_checkpoint
+
   from dgan_jax.checkpoints import read_checkpoint_config
+  from dgan_jax.checkpoints import training as workdir_checkpoint
+  from dgan_jax.export import exporters, sttn_layout
+
   config = read_checkpoint_config(workdir)
   if config is None:
     raise DefaultModelError(f"{workdir}: no config.json; is it a training workdir?")
   variables = workdir_checkpoint.load_model_variables_from_workdir(workdir, config)
   with workdir_checkpoint.make_manager(workdir, read_only=True) as manager:
     step = manager.latest_step()
-  tensors = {f"netG.{k}": np.ascontiguousarray(v, np.float32) for k, v in
-             sttn_layout.generator_to_state_dict(variables["generator"]["params"]).items()}
-  metadata = {"format": "pt", "layout": "sttn-release", "config": config.to_json(),
-              "step": str(step), "recipe": RECIPE}
+  tensors = {
+    f"netG.{k}": np.ascontiguousarray(v, np.float32)
+    for k, v in sttn_layout.generator_to_state_dict(variables["generator"]["params"]).items()
+  }
+  metadata = {
+    "format": "pt",
+    "layout": "sttn-release",
+    "config": config.to_json(),
+    "step": str(step),
+    "recipe": RECIPE,
+  }
   return exporters.write_atomically(out, lambda tmp: save_file(tensors, tmp, metadata=metadata))
 
 
 def main(argv=None) -> int:
-  parser = argparse.ArgumentParser(prog="python -m dgan_jax.removal.default_model",
-                                   description="write the shipped model from a training workdir")
+  parser = argparse.ArgumentParser(
+    prog="python -m dgan_jax.removal.default_model",
+    description="write the shipped model from a training workdir",
+  )
   parser.add_argument("--workdir", required=True)
   parser.add_argument("--out", default=ASSET)
   args = parser.parse_args(argv)

@@ -37,12 +37,10 @@ from __future__ import annotations
 import collections
 import dataclasses
 
+import cv2
 import numpy as np
 
 from dgan_jax.removal import propagation as prop
-
-import cv2
-
 from dgan_jax.removal import still
 
 _FIT_STEP = 4  # pixels between the correspondences the depth correction is fitted on
@@ -61,8 +59,10 @@ class DepthParams:
     half_life: frames of temporal distance that halve a carried depth's confidence.
     max_fit_error: relative rms residual of the motion correction at which confidence is 0.
   """
+
   flow: prop.PropagationParams = dataclasses.field(
-      default_factory=lambda: prop.PropagationParams(loose_shift=0))
+    default_factory=lambda: prop.PropagationParams(loose_shift=0)
+  )
   half_life: float = 10.0
   max_fit_error: float = 0.05
 
@@ -76,6 +76,7 @@ class DepthParams:
 @dataclasses.dataclass
 class _DepthSource:
   """A frame depth is carried from: depth float32 (0 = unknown) and its confidence."""
+
   depth: np.ndarray
   confidence: np.ndarray
 
@@ -122,7 +123,7 @@ def fit_depth_motion(z_source, x, y, z_target) -> tuple[np.ndarray, float]:
   if not np.all(np.isfinite(coef)):
     return identity, float("inf")
   relative = (design[keep] @ coef - z_t[keep]) / z_t[keep]
-  return coef, float(np.sqrt(np.mean(relative ** 2)))
+  return coef, float(np.sqrt(np.mean(relative**2)))
 
 
 @dataclasses.dataclass
@@ -132,21 +133,32 @@ class _DenseChain:
   Depth follows the whole frame (its camera-motion fit needs pixels outside the hole too), where
   the colour stage's `_Chain` follows only the hole's pixels.
   """
+
   pos: np.ndarray  # float32 (H, W, 2)
   ok: np.ndarray  # bool (H, W)
 
-  def step(self, flow: np.ndarray, consistent: np.ndarray) -> "_DenseChain":
+  def step(self, flow: np.ndarray, consistent: np.ndarray) -> _DenseChain:
     """Follows one more flow (from the reached frame to the next)."""
     h, w = self.ok.shape
     moved = self.pos + prop.sample_at(flow, self.pos)
     trusted = prop.sample_at(consistent.astype(np.uint8), self.pos, nearest=True) > 0
-    inside = ((moved[..., 0] >= 0) & (moved[..., 0] <= w - 1) &
-              (moved[..., 1] >= 0) & (moved[..., 1] <= h - 1))
+    inside = (
+      (moved[..., 0] >= 0)
+      & (moved[..., 0] <= w - 1)
+      & (moved[..., 1] >= 0)
+      & (moved[..., 1] <= h - 1)
+    )
     return _DenseChain(moved, self.ok & trusted & inside)
 
 
-def _carry(chain: "_DenseChain", source: _DepthSource, target_depth: np.ndarray,
-           target_hole: np.ndarray, distance: int, params: DepthParams):
+def _carry(
+  chain: _DenseChain,
+  source: _DepthSource,
+  target_depth: np.ndarray,
+  target_hole: np.ndarray,
+  distance: int,
+  params: DepthParams,
+):
   """(depth, confidence) carried along `chain` from `source`, 0 where unusable."""
   iy, ix = _nearest_index(chain.pos, target_hole.shape)
   z_s = source.depth[iy, ix]
@@ -165,8 +177,9 @@ def _carry(chain: "_DenseChain", source: _DepthSource, target_depth: np.ndarray,
   return np.where(usable, depth, 0), np.where(usable, confidence, 0).astype(np.float32)
 
 
-def _fill(depth: np.ndarray, hole: np.ndarray, steps, still_frames=None, min_frames: int = 1
-          ) -> tuple[np.ndarray, np.ndarray]:
+def _fill(
+  depth: np.ndarray, hole: np.ndarray, steps, still_frames=None, min_frames: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
   """Fills `hole` from the candidates at distance 1, 2, ... (lists of (depth, confidence)).
 
   Args:
@@ -215,12 +228,14 @@ def _still_median(out, confidence, todo, still_frames, min_frames: int) -> np.nd
 
 def _same_depth(target: np.ndarray, target_unknown: np.ndarray):
   """The still fill's depth test against a target's depth (H, W): `StillFrames.of`'s `agrees`."""
+
   def agrees(values: np.ndarray, unknown: np.ndarray, band: np.ndarray) -> bool:
     both = band & ~unknown & ~target_unknown
     if both.sum() < still.MIN_RING_PIXELS:
       return False
     z_t = target[both].astype(np.float64)
     return bool(np.median(np.abs(values[..., 0][both] - z_t) / z_t) <= STILL_DEPTH_AGREEMENT)
+
   return agrees
 
 
@@ -243,14 +258,16 @@ def _check(depths: np.ndarray, masks: np.ndarray, frames: np.ndarray) -> None:
   if masks.shape != depths.shape:
     raise ValueError(f"masks must be (T, H, W) = {depths.shape}, got {masks.shape}")
   if frames.shape[:3] != depths.shape:
-    raise ValueError(f"frames must be (T, H, W, 3) with (T, H, W) = {depths.shape}, "
-                     f"got {frames.shape}")
+    raise ValueError(
+      f"frames must be (T, H, W, 3) with (T, H, W) = {depths.shape}, got {frames.shape}"
+    )
   if len(depths) == 0:
     raise ValueError("no frames to complete")
 
 
-def fill_depth(depths, masks, frames, params: DepthParams | None = None
-               ) -> tuple[np.ndarray, np.ndarray]:
+def fill_depth(
+  depths, masks, frames, params: DepthParams | None = None
+) -> tuple[np.ndarray, np.ndarray]:
   """Offline depth completion over a clip (sources in past and future frames).
 
   Memory is bounded by `reach`, not by the clip: flows and sources are kept for the frames
@@ -276,8 +293,9 @@ def fill_depth(depths, masks, frames, params: DepthParams | None = None
   for t in range(len(masks)):
     window.move_to(t)
     steps = _both_directions(t, window, masks, params)
-    filled, confidence[t] = _fill(window.metric(t), masks[t], steps, window.still_frames(t),
-                                  params.flow.still_min_frames)
+    filled, confidence[t] = _fill(
+      window.metric(t), masks[t], steps, window.still_frames(t), params.flow.still_min_frames
+    )
     out[t] = _restore_dtype(filled, depths)
   return out, confidence
 
@@ -313,15 +331,17 @@ class _Window:
       return
     for p in range(lo, hi):
       if p not in self.links:
-        f_ab, f_ba, c_ab, c_ba = self.flows.pair((self._gray(p), self.masks[p]),
-                                                 (self._gray(p + 1), self.masks[p + 1]))
+        f_ab, f_ba, c_ab, c_ba = self.flows.pair(
+          (self._gray(p), self.masks[p]), (self._gray(p + 1), self.masks[p + 1])
+        )
         self.links[p] = ((f_ab, c_ab), (f_ba, c_ba))
 
   def _still_source(self, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(gray, depth (H, W, 1), unknown) of frame t, made once (it serves many targets)."""
     if t not in self.still_sources:
-      self.still_sources[t] = ((cv2.cvtColor(self.frames[t], cv2.COLOR_RGB2GRAY),) +
-                               _measured_depth(self.depths[t], self.masks[t]))
+      self.still_sources[t] = (cv2.cvtColor(self.frames[t], cv2.COLOR_RGB2GRAY),) + _measured_depth(
+        self.depths[t], self.masks[t]
+      )
     return self.still_sources[t]
 
   def still_frames(self, t: int):
@@ -331,8 +351,15 @@ class _Window:
       return None
     near = range(max(0, t - p.still_reach), min(len(self.masks), t + p.still_reach + 1))
     gray, _, unknown = self._still_source(t)
-    return prop.StillFrames.of(t, [s for s in near if s != t], self.masks[t], gray,
-                               self._still_source, p, _same_depth(self.depths[t], unknown))
+    return prop.StillFrames.of(
+      t,
+      [s for s in near if s != t],
+      self.masks[t],
+      gray,
+      self._still_source,
+      p,
+      _same_depth(self.depths[t], unknown),
+    )
 
   def link(self, s: int, d: int):
     """The flow from frame s - d to frame s (one step of a chain going in direction d)."""
@@ -386,8 +413,9 @@ class CausalDepthCompleter:
     # (gray, depth (H, W, 1), unknown) of the last still_reach frames, newest first
     self._still: collections.deque = collections.deque(maxlen=self.params.flow.still_reach)
 
-  def push(self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray
-           ) -> tuple[np.ndarray, np.ndarray]:
+  def push(
+    self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray
+  ) -> tuple[np.ndarray, np.ndarray]:
     """Completes one frame's depth from the past.
 
     Args:
@@ -403,8 +431,10 @@ class CausalDepthCompleter:
     _check(depth[None], mask[None], rgb[None])
     prop.check_clip(rgb[None], mask[None])
     if self._ring and self._ring[0]["gray"].shape != mask.shape:
-      raise ValueError(f"depth is {mask.shape[1]}x{mask.shape[0]}, the previous frames' "
-                       f"{self._ring[0]['gray'].shape[1]}x{self._ring[0]['gray'].shape[0]}")
+      raise ValueError(
+        f"depth is {mask.shape[1]}x{mask.shape[0]}, the previous frames' "
+        f"{self._ring[0]['gray'].shape[1]}x{self._ring[0]['gray'].shape[0]}"
+      )
     metric = _as_float(depth)
     gray = prop.flow_input(rgb, mask)
     entry = {"gray": gray, "hole": mask, "link": None}
@@ -416,10 +446,18 @@ class CausalDepthCompleter:
     still_frames = None
     if flow.still_ratio > 0 and self._still and mask.any():
       past = {-1 - k: e for k, e in enumerate(self._still)}  # t - 1, t - 2, ...: offsets from t
-      still_frames = prop.StillFrames.of(0, list(past), mask, gray, past.__getitem__, flow,
-                                         _same_depth(depth, _measured_depth(depth, mask)[1]))
-    filled, confidence = _fill(metric, mask, self._past_candidates(entry, metric), still_frames,
-                               flow.still_min_frames)
+      still_frames = prop.StillFrames.of(
+        0,
+        list(past),
+        mask,
+        gray,
+        past.__getitem__,
+        flow,
+        _same_depth(depth, _measured_depth(depth, mask)[1]),
+      )
+    filled, confidence = _fill(
+      metric, mask, self._past_candidates(entry, metric), still_frames, flow.still_min_frames
+    )
     entry["source"] = _DepthSource(filled, confidence)
     self._ring.appendleft(entry)
     if flow.still_ratio > 0:

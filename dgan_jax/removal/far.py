@@ -26,8 +26,9 @@ _MIN_POINTS = 12  # fewer background samples than this fit no homography
 _SAMPLE_STEP = 4  # pixels between the flow samples a homography is fitted on
 
 
-def background_homography(flow: np.ndarray, background: np.ndarray, ransac_threshold: float
-                          ) -> tuple[np.ndarray | None, float]:
+def background_homography(
+  flow: np.ndarray, background: np.ndarray, ransac_threshold: float
+) -> tuple[np.ndarray | None, float]:
   """RANSAC homography of the flow on a grid of background samples, and its inlier fraction.
 
   Args:
@@ -50,8 +51,9 @@ def background_homography(flow: np.ndarray, background: np.ndarray, ransac_thres
   return homography, float(inliers.mean())
 
 
-def pair_homography(flow: np.ndarray, background: np.ndarray, ransac_threshold: float,
-                    min_inliers: float) -> np.ndarray | None:
+def pair_homography(
+  flow: np.ndarray, background: np.ndarray, ransac_threshold: float, min_inliers: float
+) -> np.ndarray | None:
   """`background_homography`, or None unless it explains `min_inliers` of the samples."""
   homography, inliers = background_homography(flow, background, ransac_threshold)
   return homography if homography is not None and inliers >= min_inliers else None
@@ -100,6 +102,7 @@ class _RingCheck:
   (a zoom or parallax the homography misses, a shot cut it fitted anyway). With fewer than
   `MIN_RING` usable ring pixels the alignment is used unchecked (nothing to check it on).
   """
+
   RING = 4
   MIN_RING = 16
 
@@ -119,8 +122,15 @@ class _RingCheck:
     return float(np.abs(values - self.values[usable]).mean()) <= self.max_error
 
 
-def fill(target: int, filled: np.ndarray, todo: np.ndarray, sources, homographies,
-         far_reach: int, max_ring_error: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+def fill(
+  target: int,
+  filled: np.ndarray,
+  todo: np.ndarray,
+  sources,
+  homographies,
+  far_reach: int,
+  max_ring_error: float = np.inf,
+) -> tuple[np.ndarray, np.ndarray]:
   """Frame `target`'s `todo` pixels from the nearest aligned frame that shows them.
 
   Args:
@@ -169,4 +179,3 @@ def fill(target: int, filled: np.ndarray, todo: np.ndarray, sources, homographie
   flat[idx[got]] = total[got] / count[got][:, None]
   todo.reshape(-1)[idx[got]] = False
   return filled, todo
-

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import os
 import warnings
-from typing import Callable, Protocol, Sequence
+from collections.abc import Callable, Sequence
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -21,7 +22,9 @@ from dgan_jax.data import readers
 from dgan_jax.removal.errors import InputError
 
 
-def binarize_mask(values: np.ndarray, palette: bool, path: str, warn: Callable[[str], None]) -> np.ndarray:
+def binarize_mask(
+  values: np.ndarray, palette: bool, path: str, warn: Callable[[str], None]
+) -> np.ndarray:
   """A mask image as bool (True = remove).
 
   Palette images (object ids) and images with a single non-zero value are "non-zero = remove";
@@ -55,14 +58,20 @@ class MaskFolder:
       missing = [n for n in frame_names if n not in stems]
       self.paths = [stems.get(n) for n in frame_names]
     else:  # video frames (or unrelated names): the i-th mask belongs to the i-th frame
-      missing = list(frame_names[len(paths):])
-      self.paths = paths[:len(frame_names)]
+      missing = list(frame_names[len(paths) :])
+      self.paths = paths[: len(frame_names)]
       if len(paths) > len(frame_names):
-        warnings.warn(f"{directory}: {len(paths)} masks for {len(frame_names)} frames; "
-                      "the extra masks are ignored")
+        warnings.warn(
+          f"{directory}: {len(paths)} masks for {len(frame_names)} frames; "
+          "the extra masks are ignored"
+        )
     if missing:
-      shown = ", ".join(missing[:10]) + (f" ... ({len(missing)} in all)" if len(missing) > 10 else "")
-      raise InputError(f"{directory}: no mask for {len(missing)} of {len(frame_names)} frames: {shown}")
+      shown = ", ".join(missing[:10]) + (
+        f" ... ({len(missing)} in all)" if len(missing) > 10 else ""
+      )
+      raise InputError(
+        f"{directory}: no mask for {len(missing)} of {len(frame_names)} frames: {shown}"
+      )
     self._warned = set()
 
   def _warn_once(self, kind: str, message: str) -> None:
@@ -77,9 +86,14 @@ class MaskFolder:
     mask = binarize_mask(values, palette, path, lambda m: self._warn_once("binary", m))
     size = rgb.shape[:2]
     if mask.shape != size:
-      self._warn_once("size", f"{path}: mask is {mask.shape[1]}x{mask.shape[0]}, frames are "
-                      f"{size[1]}x{size[0]}; resizing masks (nearest)")
-      mask = cv2.resize(mask.astype(np.uint8), (size[1], size[0]), interpolation=cv2.INTER_NEAREST) > 0
+      self._warn_once(
+        "size",
+        f"{path}: mask is {mask.shape[1]}x{mask.shape[0]}, frames are "
+        f"{size[1]}x{size[0]}; resizing masks (nearest)",
+      )
+      mask = (
+        cv2.resize(mask.astype(np.uint8), (size[1], size[0]), interpolation=cv2.INTER_NEAREST) > 0
+      )
     return mask
 
   def release(self, index: int) -> None:
@@ -140,8 +154,9 @@ class SegmenterMasks:
   def _push(self, rgb: np.ndarray) -> np.ndarray:
     mask = np.asarray(self.segmenter.push(rgb))
     if mask.shape != rgb.shape[:2]:
-      raise ValueError(f"segmenter returned a mask of shape {mask.shape} for a frame of "
-                       f"{rgb.shape[:2]}")
+      raise ValueError(
+        f"segmenter returned a mask of shape {mask.shape} for a frame of {rgb.shape[:2]}"
+      )
     return mask.astype(bool)
 
   def release(self, index: int) -> None:

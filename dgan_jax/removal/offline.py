@@ -12,7 +12,7 @@ pending averages are ever held, and each frame is encoded once.
 from __future__ import annotations
 
 import collections
-from typing import Iterator, Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 
@@ -25,7 +25,9 @@ def neighbour_ids(f: int, length: int, stride: int) -> list[int]:
   return list(range(max(0, f - stride), min(length, f + stride + 1)))
 
 
-def reference_ids(f: int, neighbours: Sequence[int], length: int, ref_step: int, num_refs: int) -> list[int]:
+def reference_ids(
+  f: int, neighbours: Sequence[int], length: int, ref_step: int, num_refs: int
+) -> list[int]:
   """The `num_refs` frames of the ref_step grid outside the window nearest to f (sorted).
 
   Ties go to the earlier frame. Only grid frames within reach are looked at, so the cost does
@@ -38,8 +40,9 @@ def reference_ids(f: int, neighbours: Sequence[int], length: int, ref_step: int,
   return sorted(sorted(grid, key=lambda g: (abs(g - f), g))[:num_refs])
 
 
-def offline_windows(length: int, stride: int, ref_step: int,
-                    num_refs: int) -> Iterator[tuple[int, list[int], list[int]]]:
+def offline_windows(
+  length: int, stride: int, ref_step: int, num_refs: int
+) -> Iterator[tuple[int, list[int], list[int]]]:
   """(centre f, neighbours, references) of every offline window, in order."""
   for f in range(0, length, stride):
     nbr = neighbour_ids(f, length, stride)
@@ -60,8 +63,9 @@ def last_reference_use(length: int, stride: int, ref_step: int, num_refs: int) -
   return last
 
 
-def remove_offline(model: StagedGenerator, reader: FrameReader, stride: int, ref_step: int,
-                   num_refs: int) -> Iterator[tuple[int, np.ndarray]]:
+def remove_offline(
+  model: StagedGenerator, reader: FrameReader, stride: int, ref_step: int, num_refs: int
+) -> Iterator[tuple[int, np.ndarray]]:
   """Yields (index, completed uint8 frame) in order, holding only a sliding window in memory.
 
   Each frame is read and encoded once in order; references ahead of the window are read by a
@@ -91,8 +95,9 @@ def remove_offline(model: StagedGenerator, reader: FrameReader, stride: int, ref
         refs_encoded[r] = model.encode(ahead.read(r))
     if (nbr, refs) != last_window:  # a window equal to the one before (a clip of at most
       # stride + 1 frames) has the same predictions: the mean of equal values is that value
-      preds = model.predict([encoded[i] for i in nbr] + [refs_encoded[r] for r in refs],
-                            outputs=len(nbr))
+      preds = model.predict(
+        [encoded[i] for i in nbr] + [refs_encoded[r] for r in refs], outputs=len(nbr)
+      )
       last_window = (nbr, refs)
     for r in [r for r in refs_encoded if r < nbr[0] and last_use[r] <= f]:
       del refs_encoded[r]  # behind the window and no later window's reference

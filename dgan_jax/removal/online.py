@@ -11,7 +11,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import time
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -22,6 +22,7 @@ from dgan_jax.removal.refine import StagedGenerator
 @dataclasses.dataclass
 class OnlineStats:
   """Per-frame latency of online removal (seconds, from reading a frame to its output)."""
+
   latencies: list[float] = dataclasses.field(default_factory=list)
   warmup: int = 0  # frames before the cost per frame is constant (the first includes compilation)
   behind_start: int = 1  # frames read before the first was output (they waited for start-up)
@@ -35,9 +36,14 @@ class OnlineStats:
     if n > self.behind_start:  # a read-ahead frame that waited for the first one's compilation
       start = max(start, self.behind_start)
     steady = np.asarray(self.latencies[start:])
-    return {"frames": n, "first_s": self.latencies[0], "steady_from": start,
-            "mean_ms": float(steady.mean() * 1e3), "p50_ms": float(np.percentile(steady, 50) * 1e3),
-            "p95_ms": float(np.percentile(steady, 95) * 1e3)}
+    return {
+      "frames": n,
+      "first_s": self.latencies[0],
+      "steady_from": start,
+      "mean_ms": float(steady.mean() * 1e3),
+      "p50_ms": float(np.percentile(steady, 50) * 1e3),
+      "p95_ms": float(np.percentile(steady, 95) * 1e3),
+    }
 
 
 def online_warmup(ring_size: int, ref_step: int, num_refs: int) -> int:
@@ -45,8 +51,11 @@ def online_warmup(ring_size: int, ref_step: int, num_refs: int) -> int:
   return ring_size + 1 + max(0, num_refs - 1) * ref_step
 
 
-def timed(frames: Iterator[tuple[int, np.ndarray]], stats: OnlineStats,
-          started: dict[int, float] | None = None) -> Iterator[tuple[int, np.ndarray]]:
+def timed(
+  frames: Iterator[tuple[int, np.ndarray]],
+  stats: OnlineStats,
+  started: dict[int, float] | None = None,
+) -> Iterator[tuple[int, np.ndarray]]:
   """Passes `frames` on, recording how long each took to produce (not the consumer's time).
 
   With `started` ({index: perf_counter when its read began}, from a reader that reads ahead)
@@ -69,8 +78,9 @@ def timed(frames: Iterator[tuple[int, np.ndarray]], stats: OnlineStats,
     yield item
 
 
-def remove_online(model: StagedGenerator, reader: FrameReader, ring_size: int, ref_step: int,
-                  num_refs: int) -> Iterator[tuple[int, np.ndarray]]:
+def remove_online(
+  model: StagedGenerator, reader: FrameReader, ring_size: int, ref_step: int, num_refs: int
+) -> Iterator[tuple[int, np.ndarray]]:
   """Causal removal: frame t from itself, the last `ring_size` frames and up to u keyframes.
 
   Keyframes are the most recent `num_refs` ref_step-grid frames that have left the ring, so the

@@ -28,7 +28,7 @@ import json
 import os
 import platform
 import time
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import ml_collections
 import numpy as np
@@ -45,11 +45,14 @@ class BackendError(ValueError):
 
 def _require(module: str, why: str):
   import importlib
+
   try:
     return importlib.import_module(module)
   except ImportError:
-    raise BackendError(f"--backend onnx: {why} needs {module}; install the export extra "
-                       "(pip install 'dgan_jax[export]')") from None
+    raise BackendError(
+      f"--backend onnx: {why} needs {module}; install the export extra "
+      "(pip install 'dgan_jax[export]')"
+    ) from None
 
 
 def cache_dir() -> str:
@@ -60,6 +63,7 @@ def cache_dir() -> str:
 def model_digest(config: ml_collections.ConfigDict, params: dict) -> str:
   """A short hash of the model config and every weight (names, shapes, bytes)."""
   import jax
+
   h = hashlib.sha256(config.model.to_json(sort_keys=True).encode())
   for path, leaf in jax.tree_util.tree_flatten_with_path(params)[0]:
     value = np.ascontiguousarray(np.asarray(leaf, np.float32))
@@ -74,6 +78,7 @@ def exported_model(config: ml_collections.ConfigDict, params: dict) -> str:
   if not os.path.isfile(path):
     _require("torch", "exporting this model (once; then it is cached)")
     from dgan_jax.export.onnx_export import export_onnx
+
     export_onnx(config, params, path)
   return path
 
@@ -86,6 +91,7 @@ def exported_stages(config: ml_collections.ConfigDict, params: dict) -> tuple[st
   if not all(os.path.isfile(p) for p in paths):
     _require("torch", "exporting this model (once; then it is cached)")
     from dgan_jax.export.onnx_export import export_onnx_stages
+
     export_onnx_stages(config, params, *paths)
   return paths
 
@@ -93,6 +99,7 @@ def exported_stages(config: ml_collections.ConfigDict, params: dict) -> tuple[st
 @dataclasses.dataclass
 class OnnxEncoded:
   """One frame's features and what a window needs of it beside them, channels first, float32."""
+
   feats: np.ndarray  # (C, H/4, W/4)
   mask: np.ndarray  # (1, H, W)
   prior: np.ndarray | None  # (3, H, W) for a residual prior model, else None
@@ -131,11 +138,17 @@ class OnnxGenerator:
       at the first `encode` ('compile'), so that every window of the clip counts as 'refine'.
   """
 
-  def __init__(self, config: ml_collections.ConfigDict, variables: dict,
-               timer: StageTimer | None = None, paths: tuple[str, str] | None = None,
-               warm_up: Iterable[tuple[int, int]] = ()):
+  def __init__(
+    self,
+    config: ml_collections.ConfigDict,
+    variables: dict,
+    timer: StageTimer | None = None,
+    paths: tuple[str, str] | None = None,
+    warm_up: Iterable[tuple[int, int]] = (),
+  ):
     _require("onnxruntime", "running the graph")
     from dgan_jax.export.onnx_export import input_names, window_input_names
+
     self.timer = timer or StageTimer()
     self.uses_prior = config.model.prior == "propagation"
     self.encoder_names = input_names(config)
@@ -168,8 +181,9 @@ class OnnxGenerator:
       inputs.update(prior=frame.model_prior, unseen=frame.model_unseen)
     feed = {n: _channels_first(inputs[n])[None] for n in self.encoder_names}
     (feats,) = self.encoder.run(["feats"], feed)
-    return OnnxEncoded(feats[0], _channels_first(mask),
-                       _channels_first(frame.model_prior) if self.residual else None)
+    return OnnxEncoded(
+      feats[0], _channels_first(mask), _channels_first(frame.model_prior) if self.residual else None
+    )
 
   def predict(self, window: Sequence[OnnxEncoded], outputs: int) -> np.ndarray:
     """The window graph; float32 (outputs, H, W, 3) of the window's first `outputs` slots."""
@@ -183,9 +197,11 @@ class OnnxGenerator:
       return self._run(window, outputs)
 
   def _run(self, window: Sequence[OnnxEncoded], outputs: int) -> np.ndarray:
-    feed = {"feats": np.stack([w.feats for w in window])[None],
-            "masks": np.stack([w.mask for w in window])[None],
-            "decode": np.arange(outputs, dtype=np.int64)}
+    feed = {
+      "feats": np.stack([w.feats for w in window])[None],
+      "masks": np.stack([w.mask for w in window])[None],
+      "decode": np.arange(outputs, dtype=np.int64),
+    }
     if self.residual:
       feed["prior"] = np.stack([w.prior for w in window[:outputs]])[None]
     (pred,) = self.window.run(["pred"], feed)
@@ -218,8 +234,14 @@ def _calls_digest(calls: Sequence[tuple[int, int]], length: int) -> str:
   return hashlib.sha256(json.dumps([length, counts]).encode()).hexdigest()[:12]
 
 
-def plan_seconds(models: dict, calls: Sequence[tuple[int, int]], length: int,
-                 frame: PreparedFrame, clock=time.perf_counter, repeats: int = 2) -> dict[str, float]:
+def plan_seconds(
+  models: dict,
+  calls: Sequence[tuple[int, int]],
+  length: int,
+  frame: PreparedFrame,
+  clock=time.perf_counter,
+  repeats: int = 2,
+) -> dict[str, float]:
   """{name: estimated model seconds of a clip} for each backend in `models`.
 
   Each distinct shape a backend computes the clip's calls at (`call_shape`) is timed (after one
@@ -255,15 +277,27 @@ def plan_seconds(models: dict, calls: Sequence[tuple[int, int]], length: int,
         start = clock()
         model.predict([encoded[name]] * size, outputs)
         best[name, shape] = min(best[name, shape], clock() - start)
-  return {name: length * best[name, "encode"] +
-          sum(n * best[name, shape] for shape, (_, n) in shapes[name].items())
-          for name in models}
+  return {
+    name: length * best[name, "encode"]
+    + sum(n * best[name, shape] for shape, (_, n) in shapes[name].items())
+    for name in models
+  }
 
 
-def choose_backend(config: ml_collections.ConfigDict, variables: dict, make_jax, make_onnx,
-                   calls: Sequence[tuple[int, int]], length: int, online: bool, *,
-                   clock=time.perf_counter, now=time.time, load=lambda: os.getloadavg()[0],
-                   repeats: int = 2) -> tuple[str, dict]:
+def choose_backend(
+  config: ml_collections.ConfigDict,
+  variables: dict,
+  make_jax,
+  make_onnx,
+  calls: Sequence[tuple[int, int]],
+  length: int,
+  online: bool,
+  *,
+  clock=time.perf_counter,
+  now=time.time,
+  load=lambda: os.getloadavg()[0],
+  repeats: int = 2,
+) -> tuple[str, dict]:
   """('jax' or 'onnx', the record) for this clip's model calls, measured (`plan_seconds`).
 
   The record is kept in the cache per model, mode, the clip's exact calls, machine and
@@ -284,11 +318,23 @@ def choose_backend(config: ml_collections.ConfigDict, variables: dict, make_jax,
   except ImportError:
     return "jax", {}
   import jax
+
   import dgan_jax
+
   params = generator_variables(variables)["params"]
-  key = "|".join([model_digest(config, params), GRAPHS, "online" if online else "offline",
-                  _calls_digest(calls, length), platform.machine(), str(os.cpu_count()),
-                  dgan_jax.__version__, jax.__version__, onnxruntime.__version__])
+  key = "|".join(
+    [
+      model_digest(config, params),
+      GRAPHS,
+      "online" if online else "offline",
+      _calls_digest(calls, length),
+      platform.machine(),
+      str(os.cpu_count()),
+      dgan_jax.__version__,
+      jax.__version__,
+      onnxruntime.__version__,
+    ]
+  )
   path = os.path.join(cache_dir(), "backend_choice.json")
   known = _read_json(path)
   record = known.get(key)
@@ -299,10 +345,15 @@ def choose_backend(config: ml_collections.ConfigDict, variables: dict, make_jax,
     image = rng.uniform(-1, 1, (m.height, m.width, 3)).astype(np.float32)
     prior = m.prior == "propagation"
     frame = PreparedFrame(None, image, hole, image if prior else None, hole if prior else None)
-    seconds = plan_seconds({"jax": make_jax(), "onnx": make_onnx()}, calls, length, frame, clock,
-                           repeats)
-    record = known[key] = {"seconds": seconds, "measured_at": now(),
-                           "load": load(), "calls": len(calls)}
+    seconds = plan_seconds(
+      {"jax": make_jax(), "onnx": make_onnx()}, calls, length, frame, clock, repeats
+    )
+    record = known[key] = {
+      "seconds": seconds,
+      "measured_at": now(),
+      "load": load(),
+      "calls": len(calls),
+    }
     os.makedirs(cache_dir(), exist_ok=True)
     _write_json(path, known)
   seconds = record["seconds"]
@@ -311,9 +362,11 @@ def choose_backend(config: ml_collections.ConfigDict, variables: dict, make_jax,
 
 def _fresh(record, now: float, load: float) -> bool:
   try:
-    return (now - float(record["measured_at"]) <= CHOICE_MAX_AGE_S
-            and abs(load - float(record["load"])) <= CHOICE_LOAD_TOLERANCE
-            and set(record["seconds"]) == {"jax", "onnx"})
+    return (
+      now - float(record["measured_at"]) <= CHOICE_MAX_AGE_S
+      and abs(load - float(record["load"])) <= CHOICE_LOAD_TOLERANCE
+      and set(record["seconds"]) == {"jax", "onnx"}
+    )
   except (TypeError, KeyError, ValueError):
     return False
 

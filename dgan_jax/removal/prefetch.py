@@ -67,7 +67,9 @@ class PrefetchReader:
 
   def read(self, index: int):
     if index != self._next:
-      raise RuntimeError(f"prefetched frames are read in order: asked for {index}, next is {self._next}")
+      raise RuntimeError(
+        f"prefetched frames are read in order: asked for {index}, next is {self._next}"
+      )
     if index == 0:
       self._thread.start()
     t, frame, error = self._frames.get()

@@ -22,6 +22,7 @@ class PreparedFrame:
     model_prior: float32 (H, W, 3) in [-1, 1], or None without a prior.
     model_unseen: float32 (H, W, 1) in {0, 1}, or None without a prior.
   """
+
   source: SourceFrame
   model_frame: np.ndarray
   model_mask: np.ndarray
@@ -47,7 +48,7 @@ class FrameReader:
   def __len__(self) -> int:
     return len(self.frames)
 
-  def fork(self) -> "FrameReader":
+  def fork(self) -> FrameReader:
     other = FrameReader(self.frames.fork(), self.model_size, self.use_prior, self.timer)
     other._first = self._first
     return other

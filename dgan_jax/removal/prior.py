@@ -57,7 +57,7 @@ class ChunkedPropagation:
   def __len__(self) -> int:
     return len(self.source)
 
-  def fork(self) -> "ChunkedPropagation":
+  def fork(self) -> ChunkedPropagation:
     """The same object: a read ahead computes the chunks up to it; the sequential cursor finds
     them done."""
     return self
@@ -84,9 +84,13 @@ class ChunkedPropagation:
     first = self.context[0][0]
     frames = [f for _, f in self.context]
     with self.timer.stage("propagate"):
-      result = propagate(np.stack([f.rgb for f in frames]), np.stack([f.mask for f in frames]),
-                         self.params, targets=range(start - first, stop - first))
-    for k, frame in enumerate(frames[start - first:stop - first]):
+      result = propagate(
+        np.stack([f.rgb for f in frames]),
+        np.stack([f.mask for f in frames]),
+        self.params,
+        targets=range(start - first, stop - first),
+      )
+    for k, frame in enumerate(frames[start - first : stop - first]):
       self.done[start + k] = SourceFrame(frame.rgb, frame.mask, result.frames[k], result.unseen[k])
     self.next_chunk += 1
 
@@ -119,8 +123,9 @@ class CausalPropagation:
 
   def read(self, index: int) -> SourceFrame:
     if index != self.next:
-      raise RuntimeError(f"causal propagation reads frames in order: asked for {index}, next is "
-                         f"{self.next}")
+      raise RuntimeError(
+        f"causal propagation reads frames in order: asked for {index}, next is {self.next}"
+      )
     frame = self.source.read(index)
     with self.timer.stage("propagate"):
       prior, unseen = self.propagator.push(frame.rgb, frame.mask)
@@ -142,22 +147,24 @@ class GivenPropagation:
 
   def __init__(self, source: MaskedFrames, priors: np.ndarray, unseen: np.ndarray):
     if len(priors) != len(source) or len(unseen) != len(source):
-      raise ValueError(f"{len(priors)} priors and {len(unseen)} unseen masks for "
-                       f"{len(source)} frames")
+      raise ValueError(
+        f"{len(priors)} priors and {len(unseen)} unseen masks for {len(source)} frames"
+      )
     self.source, self.priors, self.unseen = source, priors, unseen
     self.timer = source.timer
 
   def __len__(self) -> int:
     return len(self.source)
 
-  def fork(self) -> "GivenPropagation":
+  def fork(self) -> GivenPropagation:
     return GivenPropagation(self.source.fork(), self.priors, self.unseen)
 
   def read(self, index: int) -> SourceFrame:
     frame = self.source.read(index)
     if self.priors[index].shape[:2] != frame.mask.shape:
-      raise ValueError(f"prior {index} is {self.priors[index].shape[:2]}, the frame "
-                       f"{frame.mask.shape}")
+      raise ValueError(
+        f"prior {index} is {self.priors[index].shape[:2]}, the frame {frame.mask.shape}"
+      )
     return SourceFrame(frame.rgb, frame.mask, self.priors[index], self.unseen[index])
 
   def release(self, index: int) -> None:

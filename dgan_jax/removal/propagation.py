@@ -39,9 +39,11 @@ import numpy as np
 from dgan_jax.removal import far, still
 from dgan_jax.removal.sampling import dilate, pixel_grid, sample_at, sample_points
 
-_PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
-            "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
-            "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
+_PRESETS = {
+  "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+  "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+  "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,6 +89,7 @@ class PropagationParams:
       textured ring). Elsewhere (a flat ring, where a moved camera would pass it) the strict
       test above decides. 0 turns it off.
   """
+
   reach: int = 20
   flow_preset: str = "fast"
   hole_margin: int = 3
@@ -130,19 +133,31 @@ class PropagationParams:
       raise ValueError(f"reach must be >= 1 frame, got {self.reach}")
     if self.far_reach < 0:
       raise ValueError(f"far_reach must be >= 0 frames, got {self.far_reach}")
-    if (self.still_ratio < 0 or self.still_min_frames < 1 or self.still_reach < 1 or
-        self.still_max_frames < self.still_min_frames):
-      raise ValueError(f"still_ratio must be >= 0, still_min_frames and still_reach >= 1 and "
-                       f"still_max_frames >= still_min_frames, got {self.still_ratio}, "
-                       f"{self.still_min_frames}, {self.still_reach}, {self.still_max_frames}")
-    for ring, trim, name in ((self.still_ring, self.still_trim, "still"),
-                             (self.loose_ring, self.loose_trim, "loose")):
+    if (
+      self.still_ratio < 0
+      or self.still_min_frames < 1
+      or self.still_reach < 1
+      or self.still_max_frames < self.still_min_frames
+    ):
+      raise ValueError(
+        f"still_ratio must be >= 0, still_min_frames and still_reach >= 1 and "
+        f"still_max_frames >= still_min_frames, got {self.still_ratio}, "
+        f"{self.still_min_frames}, {self.still_reach}, {self.still_max_frames}"
+      )
+    for ring, trim, name in (
+      (self.still_ring, self.still_trim, "still"),
+      (self.loose_ring, self.loose_trim, "loose"),
+    ):
       if ring <= still.RING_INNER or not 0 < trim <= 1:
-        raise ValueError(f"{name}_ring must be > {still.RING_INNER} px and 0 < {name}_trim <= 1,"
-                         f" got {ring}, {trim}")
+        raise ValueError(
+          f"{name}_ring must be > {still.RING_INNER} px and 0 < {name}_trim <= 1,"
+          f" got {ring}, {trim}"
+        )
     if self.loose_shift < 0 or self.loose_max_frames < self.still_min_frames:
-      raise ValueError(f"loose_shift must be >= 0 and loose_max_frames >= still_min_frames, got "
-                       f"{self.loose_shift}, {self.loose_max_frames}")
+      raise ValueError(
+        f"loose_shift must be >= 0 and loose_max_frames >= still_min_frames, got "
+        f"{self.loose_shift}, {self.loose_max_frames}"
+      )
 
 
 @dataclasses.dataclass
@@ -154,6 +169,7 @@ class Propagated:
       frames, and Telea where no frame showed the background.
     unseen: bool (T, H, W): hole pixels that no frame showed (the Telea part).
   """
+
   frames: np.ndarray
   unseen: np.ndarray
 
@@ -193,7 +209,9 @@ def flow_input(frame: np.ndarray, hole: np.ndarray) -> np.ndarray:
   return np.clip(np.rint(filled), 0, 255).astype(np.uint8)
 
 
-def complete_flow(flow: np.ndarray, unreliable: np.ndarray, params: PropagationParams) -> np.ndarray:
+def complete_flow(
+  flow: np.ndarray, unreliable: np.ndarray, params: PropagationParams
+) -> np.ndarray:
   """Replaces `flow` where `unreliable` by the background's motion (homography + smooth residual).
 
   Args:
@@ -229,14 +247,16 @@ class FlowEstimator:
     self.params = params
     self.dis = cv2.DISOpticalFlow_create(_PRESETS[params.flow_preset])
 
-  def pair(self, a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+  def pair(
+    self, a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]
+  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(F_ab, F_ba, consistent_ab, consistent_ba) for a = (gray_a, hole_a), b likewise."""
     f_ab, f_ba = self._completed(a, b)
     return f_ab, f_ba, self._consistent(f_ab, f_ba), self._consistent(f_ba, f_ab)
 
-  def link(self, a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]
-           ) -> tuple[np.ndarray, np.ndarray]:
+  def link(
+    self, a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]
+  ) -> tuple[np.ndarray, np.ndarray]:
     """(F_ab, consistent_ab): `pair`'s one direction (the causal stage never goes back)."""
     f_ab, f_ba = self._completed(a, b)
     return f_ab, self._consistent(f_ab, f_ba)
@@ -262,7 +282,7 @@ class FlowEstimator:
   def _consistent(self, f_ab: np.ndarray, f_ba: np.ndarray) -> np.ndarray:
     back = sample_at(f_ba, pixel_grid(*f_ab.shape[:2]) + f_ab)
     err = np.sum((f_ab + back) ** 2, axis=-1)
-    bound = self.params.fb_alpha * (np.sum(f_ab ** 2, -1) + np.sum(back ** 2, -1)) + self.params.fb_beta
+    bound = self.params.fb_alpha * (np.sum(f_ab**2, -1) + np.sum(back**2, -1)) + self.params.fb_beta
     return err < bound
 
 
@@ -280,29 +300,31 @@ class _Chain:
     idx: int (N,) flat indices of the target's pixels still followed.
     pos: float32 (N, 2) their (x, y) in the frame reached.
   """
+
   idx: np.ndarray
   pos: np.ndarray
 
   @classmethod
-  def start(cls, pixels: np.ndarray) -> "_Chain":
+  def start(cls, pixels: np.ndarray) -> _Chain:
     """At the target frame itself, for the pixels where `pixels` (bool (H, W)) is True."""
     w = pixels.shape[1]
     idx = np.flatnonzero(pixels)
     pos = np.stack([idx % w, idx // w], axis=-1).astype(np.float32)
     return cls(idx, pos)
 
-  def keep(self, wanted: np.ndarray) -> "_Chain":
+  def keep(self, wanted: np.ndarray) -> _Chain:
     """Only the pixels where the flat bool `wanted` is True."""
     sel = wanted[self.idx]
     return self if sel.all() else _Chain(self.idx[sel], self.pos[sel])
 
-  def step(self, flow: np.ndarray, consistent: np.ndarray) -> "_Chain":
+  def step(self, flow: np.ndarray, consistent: np.ndarray) -> _Chain:
     """Follows one more flow (from the reached frame to the next)."""
     h, w = consistent.shape
     moved = self.pos + sample_points(flow, self.pos)
     trusted = sample_points(consistent.astype(np.uint8), self.pos, nearest=True)[:, 0] > 0
-    inside = ((moved[:, 0] >= 0) & (moved[:, 0] <= w - 1) &
-              (moved[:, 1] >= 0) & (moved[:, 1] <= h - 1))
+    inside = (
+      (moved[:, 0] >= 0) & (moved[:, 0] <= w - 1) & (moved[:, 1] >= 0) & (moved[:, 1] <= h - 1)
+    )
     ok = trusted & inside
     return _Chain(self.idx[ok], moved[ok])
 
@@ -316,11 +338,12 @@ class _Source:
     taps_known: bool (H, W): all four bilinear taps at floor(x), floor(x) + 1 on each axis show
       background (a position on the last row/column has weight 0 on the tap beyond it).
   """
+
   values: np.ndarray
   taps_known: np.ndarray
 
   @classmethod
-  def of(cls, frame: np.ndarray, known: np.ndarray) -> "_Source":
+  def of(cls, frame: np.ndarray, known: np.ndarray) -> _Source:
     h, w = known.shape
     taps = np.zeros((h + 1, w + 1), bool)  # taps outside the frame count as unknown
     taps[:h, :w] = known
@@ -411,8 +434,12 @@ def check_clip(frames: np.ndarray, masks: np.ndarray) -> None:
     raise ValueError("no frames to propagate")
 
 
-def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams | None = None,
-              targets: range | None = None) -> Propagated:
+def propagate(
+  frames: np.ndarray,
+  masks: np.ndarray,
+  params: PropagationParams | None = None,
+  targets: range | None = None,
+) -> Propagated:
   """Offline propagation over a clip (every frame may take pixels from past and future frames).
 
   Args:
@@ -446,16 +473,26 @@ def propagate(frames: np.ndarray, masks: np.ndarray, params: PropagationParams |
     filled, todo, still_frames = frames[t], masks[t], StillFrames()
     if params.still_ratio > 0:
       near = range(max(0, t - params.still_reach), min(t_len, t + params.still_reach + 1))
-      still_frames = StillFrames.of(t, [s for s in near if s != t], masks[t], grays[t],
-                                     lambda s: (grays[s], frames[s], masks[s]), params)
+      still_frames = StillFrames.of(
+        t,
+        [s for s in near if s != t],
+        masks[t],
+        grays[t],
+        lambda s: (grays[s], frames[s], masks[s]),
+        params,
+      )
       filled, todo = still_frames.fill(frames[t], masks[t], params.still_min_frames)
     filled, todo = _fill_from_chains(
-        filled, todo,
-        lambda todo: _both_directions(t, todo, sources, masks, links.forward, links.backward,
-                                      params.reach))
+      filled,
+      todo,
+      lambda todo: _both_directions(
+        t, todo, sources, masks, links.forward, links.backward, params.reach
+      ),
+    )
     if todo.any() and params.far_reach:
-      filled, todo = far.fill(t, filled, todo, sources, links.homographies, params.far_reach,
-                              params.far_max_ring_error)
+      filled, todo = far.fill(
+        t, filled, todo, sources, links.homographies, params.far_reach, params.far_max_ring_error
+      )
     filled, todo = still_frames.fill(filled, todo, 1)
     out[i] = finish_unseen(filled, todo, params.inpaint_radius)
     unseen[i] = todo
@@ -467,6 +504,7 @@ class _Links:
   """What connects neighbouring frames: forward[t] = (F_{t->t+1}, consistent), backward[t] =
   (F_{t->t-1}, consistent), homographies[t] = frame t -> t+1 for the far fallback (None where
   not computed or not trusted)."""
+
   forward: list
   backward: list
   homographies: list
@@ -500,10 +538,12 @@ def _links(frames, masks, params: PropagationParams, targets: range) -> _Links:
     if chains:  # beyond `reach` only the homography is kept: the flows are the memory
       forward[t], backward[t + 1] = (f_ab, c_ab), (f_ba, c_ba)
     if aligns:
-      background = ~(dilate(masks[t], params.hole_margin) |
-                     dilate(masks[t + 1], params.hole_margin))
-      homographies[t] = far.pair_homography(f_ab, background, params.ransac_threshold,
-                                            params.far_min_inliers)
+      background = ~(
+        dilate(masks[t], params.hole_margin) | dilate(masks[t + 1], params.hole_margin)
+      )
+      homographies[t] = far.pair_homography(
+        f_ab, background, params.ransac_threshold, params.far_min_inliers
+      )
   return _Links(forward, backward, homographies)
 
 
@@ -529,16 +569,25 @@ class _PerFrame:
 class StillFrames:
   """The frames co-registered with a target (`still.co_registered`): their RGB values and holes;
   none where fewer than `still_min_frames` were (no still camera, only near neighbours)."""
+
   values: list = dataclasses.field(default_factory=list)
   holes: list = dataclasses.field(default_factory=list)
 
   @classmethod
-  def of(cls, t: int, others: list[int], hole: np.ndarray, gray: np.ndarray, get,
-         params: PropagationParams, agrees=None) -> "StillFrames":
+  def of(
+    cls,
+    t: int,
+    others: list[int],
+    hole: np.ndarray,
+    gray: np.ndarray,
+    get,
+    params: PropagationParams,
+    agrees=None,
+  ) -> StillFrames:
     """Args:
-      get: s -> (gray, values, hole) of frame s (values real outside its hole).
-      agrees: optional (values, hole, band) -> bool: a further test of a co-registered frame
-        on the band around the target's hole (the depth stage's: the same depth there).
+    get: s -> (gray, values, hole) of frame s (values real outside its hole).
+    agrees: optional (values, hole, band) -> bool: a further test of a co-registered frame
+      on the band around the target's hole (the depth stage's: the same depth there).
     """
     data = {s: get(s) for s in others}
     nearest = [s for s in (t - 1, t + 1) if s in data]
@@ -571,8 +620,9 @@ class StillFrames:
       return cls()
     return cls([data[s][1] for s in chosen], [data[s][2] for s in chosen])
 
-  def fill(self, filled: np.ndarray, todo: np.ndarray, min_frames: int
-           ) -> tuple[np.ndarray, np.ndarray]:
+  def fill(
+    self, filled: np.ndarray, todo: np.ndarray, min_frames: int
+  ) -> tuple[np.ndarray, np.ndarray]:
     """`still.median_fill` of the `todo` pixels at least `min_frames` of the frames show."""
     if not self.values:
       return filled, todo
@@ -639,8 +689,10 @@ class CausalPropagator:
     mask = np.asarray(mask).astype(bool)
     check_clip(frame[None], mask[None])
     if self._ring and self._ring[0]["gray"].shape != mask.shape:
-      raise ValueError(f"frame is {mask.shape[1]}x{mask.shape[0]}, the previous ones "
-                       f"{self._ring[0]['gray'].shape[1]}x{self._ring[0]['gray'].shape[0]}")
+      raise ValueError(
+        f"frame is {mask.shape[1]}x{mask.shape[0]}, the previous ones "
+        f"{self._ring[0]['gray'].shape[1]}x{self._ring[0]['gray'].shape[0]}"
+      )
     gray = flow_input(frame, mask)
     entry = {"gray": gray, "hole": mask, "link": None}
     if self._ring:
@@ -654,8 +706,9 @@ class CausalPropagator:
         # flow_input's grays equal the frame's outside its hole, all that is compared
         still_frames = StillFrames.of(0, list(past), mask, gray, past.__getitem__, self.params)
         filled, todo = still_frames.fill(frame, mask, self.params.still_min_frames)
-      filled, todo = _fill_from_chains(filled, todo,
-                                       lambda todo: self._past_candidates(entry, todo))
+      filled, todo = _fill_from_chains(
+        filled, todo, lambda todo: self._past_candidates(entry, todo)
+      )
       filled, todo = still_frames.fill(filled, todo, 1)
       out = finish_unseen(filled, todo, self.params.inpaint_radius)
     else:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -31,15 +31,17 @@ def jitted_stages(gen: Generator) -> tuple[Callable, Callable, Callable]:
   """jit-compiled (encode, transform, decode) of a generator, shared by every call with an equal
   module (so evaluating many clips compiles once per shape). The prior arguments are None for
   a generator without a prior (an empty pytree to jit)."""
-  return (jax.jit(lambda v, x, k, p, u: gen.apply(v, x, k, p, u, method=Generator.encode)),
-          jax.jit(lambda v, f, k, n: gen.apply(v, f, k, n, method=Generator.transform),
-                  static_argnums=3),
-          jax.jit(lambda v, f, p: gen.apply(v, f, p, method=Generator.decode)))
+  return (
+    jax.jit(lambda v, x, k, p, u: gen.apply(v, x, k, p, u, method=Generator.encode)),
+    jax.jit(lambda v, f, k, n: gen.apply(v, f, k, n, method=Generator.transform), static_argnums=3),
+    jax.jit(lambda v, f, p: gen.apply(v, f, p, method=Generator.decode)),
+  )
 
 
 @dataclasses.dataclass
 class Encoded:
   """One frame's features and what a window needs of it beside them (model resolution)."""
+
   feats: jax.Array  # (H/4, W/4, C)
   mask: np.ndarray  # float32 (H, W, 1)
   prior: np.ndarray | None  # float32 (H, W, 3) in [-1, 1], or None without a prior
@@ -67,10 +69,17 @@ class StagedGenerator:
       first `encode`, so that no later frame stalls for a compilation.
   """
 
-  def __init__(self, config: ml_collections.ConfigDict, variables: dict, window: int, outputs: int,
-               timer: StageTimer | None = None, window_buckets: Sequence[int] | None = None,
-               output_buckets: Sequence[int] | None = None,
-               warm_up: Iterable[tuple[int, int]] = ()):
+  def __init__(
+    self,
+    config: ml_collections.ConfigDict,
+    variables: dict,
+    window: int,
+    outputs: int,
+    timer: StageTimer | None = None,
+    window_buckets: Sequence[int] | None = None,
+    output_buckets: Sequence[int] | None = None,
+    warm_up: Iterable[tuple[int, int]] = (),
+  ):
     gen = generator_from_config(config.model)
     self.size = (config.model.height, config.model.width)
     self.timer = timer or StageTimer()
@@ -89,8 +98,9 @@ class StagedGenerator:
     h, w = self.size
     hole = np.ones((h, w, 1), np.float32)
     zeros = np.zeros((h, w, 3), np.float32)
-    frame = PreparedFrame(None, zeros, hole, zeros if self.uses_prior else None,
-                          hole if self.uses_prior else None)
+    frame = PreparedFrame(
+      None, zeros, hole, zeros if self.uses_prior else None, hole if self.uses_prior else None
+    )
     encoded = self._encode_now(frame)
     shapes = {}
     for size, outputs in calls:
@@ -117,8 +127,9 @@ class StagedGenerator:
     if self.uses_prior:
       prior, unseen = frame.model_prior[None, None], frame.model_unseen[None, None]
     with self.timer.stage(self._stage("encode")):
-      feats = self._encode(self.variables, frame.model_frame[None, None],
-                           frame.model_mask[None, None], prior, unseen)[0, 0]
+      feats = self._encode(
+        self.variables, frame.model_frame[None, None], frame.model_mask[None, None], prior, unseen
+      )[0, 0]
     return Encoded(feats, frame.model_mask, frame.model_prior if self.uses_prior else None)
 
   def predict(self, window: Sequence[Encoded], outputs: int) -> np.ndarray:
@@ -141,7 +152,9 @@ class StagedGenerator:
     slots = _bucket(self.window_buckets, size)
     return slots, min(slots, _bucket(self.output_buckets, outputs))
 
-  def _predict(self, window: Sequence[Encoded], outputs: int, slots: int, decoded: int) -> np.ndarray:
+  def _predict(
+    self, window: Sequence[Encoded], outputs: int, slots: int, decoded: int
+  ) -> np.ndarray:
     feats = jnp.stack([w.feats for w in window])
     masks = np.stack([w.mask for w in window])
     priors = np.stack([w.prior for w in window]) if self.uses_prior else None

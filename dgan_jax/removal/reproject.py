@@ -55,6 +55,7 @@ class ReprojectParams:
     refine_passes: direct (target, source) pose refinements after chaining (0 = chained only).
     inpaint_radius: Telea's radius for what no source showed.
   """
+
   max_sources: int = 32
   dense_reach: int = 4
   spread: float = 1.35
@@ -65,14 +66,23 @@ class ReprojectParams:
   inpaint_radius: int = 3
 
   def __post_init__(self):
-    if (self.max_sources < 1 or self.dense_reach < 1 or self.flow_step < 1
-        or self.refine_passes < 0 or self.spread < 1):
-      raise ValueError(f"max_sources, dense_reach, flow_step, spread must be >= 1 and "
-                       f"refine_passes >= 0, got {self.max_sources}, {self.dense_reach}, "
-                       f"{self.flow_step}, {self.spread}, {self.refine_passes}")
+    if (
+      self.max_sources < 1
+      or self.dense_reach < 1
+      or self.flow_step < 1
+      or self.refine_passes < 0
+      or self.spread < 1
+    ):
+      raise ValueError(
+        f"max_sources, dense_reach, flow_step, spread must be >= 1 and "
+        f"refine_passes >= 0, got {self.max_sources}, {self.dense_reach}, "
+        f"{self.flow_step}, {self.spread}, {self.refine_passes}"
+      )
     if self.depth_tolerance <= 0 or self.occluder_margin_m < 0:
-      raise ValueError(f"depth_tolerance must be > 0 and occluder_margin_m >= 0, got "
-                       f"{self.depth_tolerance}, {self.occluder_margin_m}")
+      raise ValueError(
+        f"depth_tolerance must be > 0 and occluder_margin_m >= 0, got "
+        f"{self.depth_tolerance}, {self.occluder_margin_m}"
+      )
 
 
 @dataclasses.dataclass
@@ -87,6 +97,7 @@ class Reprojected:
     unseen: bool (T, H, W): hole pixels no source showed.
     poses: (T, 4, 4) camera-to-first-frame poses of the chained estimate.
   """
+
   frames: np.ndarray
   depth: np.ndarray
   unseen: np.ndarray
@@ -112,15 +123,18 @@ def pixel_rays(height: int, width: int, k: np.ndarray) -> np.ndarray:
 
 def project(points: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
   """(3, N) camera points -> pixel (u, v); z must be > 0."""
-  return (points[0] / points[2] * np.float32(k[0, 0]) + np.float32(k[0, 2]),
-          points[1] / points[2] * np.float32(k[1, 1]) + np.float32(k[1, 2]))
+  return (
+    points[0] / points[2] * np.float32(k[0, 0]) + np.float32(k[0, 2]),
+    points[1] / points[2] * np.float32(k[1, 1]) + np.float32(k[1, 2]),
+  )
 
 
 def transform(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
   """pose (4x4) applied to (3, N) points."""
   r, t = pose[:3, :3].astype(np.float32), pose[:3, 3].astype(np.float32)
-  return np.stack([r[i, 0] * points[0] + r[i, 1] * points[1] + r[i, 2] * points[2] + t[i]
-                   for i in range(3)])
+  return np.stack(
+    [r[i, 0] * points[0] + r[i, 1] * points[1] + r[i, 2] * points[2] + t[i] for i in range(3)]
+  )
 
 
 def _away_from(mask: np.ndarray) -> np.ndarray:
@@ -144,12 +158,14 @@ def _solve_pnp(points, pixels, k, guess=None):
     return None
   kwargs = dict(reprojectionError=1.0, iterationsCount=200)
   if guess is None:
-    found, rvec, tvec, inliers = cv2.solvePnPRansac(points, pixels, k, None,
-                                                    flags=cv2.SOLVEPNP_EPNP, **kwargs)
+    found, rvec, tvec, inliers = cv2.solvePnPRansac(
+      points, pixels, k, None, flags=cv2.SOLVEPNP_EPNP, **kwargs
+    )
   else:
     rvec, tvec = cv2.Rodrigues(guess[:3, :3])[0], guess[:3, 3].reshape(3, 1).copy()
-    found, rvec, tvec, inliers = cv2.solvePnPRansac(points, pixels, k, None, rvec, tvec,
-                                                    useExtrinsicGuess=True, **kwargs)
+    found, rvec, tvec, inliers = cv2.solvePnPRansac(
+      points, pixels, k, None, rvec, tvec, useExtrinsicGuess=True, **kwargs
+    )
   if not found or inliers is None or len(inliers) < _MIN_POINTS:
     return None
   inliers = inliers[:, 0]
@@ -163,7 +179,7 @@ def pair_pose(flow: DisFlow, gray_a, mask_a, depth_a, gray_b, mask_b, k, step: i
   """Pose mapping camera a's points into camera b (4x4), from DIS flow a -> b, or None."""
   h, w = gray_a.shape
   forward, backward = flow(gray_a, gray_b), flow(gray_b, gray_a)
-  ys, xs = np.mgrid[step // 2:h:step, step // 2:w:step]
+  ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
   ys, xs = ys.ravel(), xs.ravel()
   keep = _away_from(mask_a)[ys, xs] & (depth_a[ys, xs] > 0)
   ys, xs = ys[keep], xs[keep]
@@ -178,21 +194,36 @@ def pair_pose(flow: DisFlow, gray_a, mask_a, depth_a, gray_b, mask_b, k, step: i
   return _solve_pnp(points.astype(np.float64), np.stack([ub, vb], 1).astype(np.float64), k)
 
 
-def estimate_motion(gray: np.ndarray, depth: np.ndarray, masks: np.ndarray, k: np.ndarray,
-                    params: ReprojectParams = ReprojectParams()) -> np.ndarray:
+def estimate_motion(
+  gray: np.ndarray,
+  depth: np.ndarray,
+  masks: np.ndarray,
+  k: np.ndarray,
+  params: ReprojectParams = ReprojectParams(),
+) -> np.ndarray:
   """(T, 4, 4) camera-to-first-frame poses, chained from consecutive pairs (identity where a
   pair has too few background correspondences)."""
   flow = DisFlow()
   poses = [np.eye(4)]
   for t in range(1, len(gray)):
-    step = pair_pose(flow, gray[t - 1], masks[t - 1], depth[t - 1], gray[t], masks[t], k,
-                     params.flow_step)
+    step = pair_pose(
+      flow, gray[t - 1], masks[t - 1], depth[t - 1], gray[t], masks[t], k, params.flow_step
+    )
     poses.append(poses[-1] @ np.linalg.inv(step if step is not None else np.eye(4)))
   return np.stack(poses)
 
 
-def refine_pose(flow: DisFlow, target_to_source: np.ndarray, gray_t, mask_t, points_t, gray_s,
-                mask_s, k, step: int) -> np.ndarray:
+def refine_pose(
+  flow: DisFlow,
+  target_to_source: np.ndarray,
+  gray_t,
+  mask_t,
+  points_t,
+  gray_s,
+  mask_s,
+  k,
+  step: int,
+) -> np.ndarray:
   """The pose mapping target points into the source, corrected by the flow between the target and
   the source warped into its view; the input pose where too little overlaps.
 
@@ -207,15 +238,21 @@ def refine_pose(flow: DisFlow, target_to_source: np.ndarray, gray_t, mask_t, poi
   vs = np.where(measured, in_source[1] / z * k[1, 1] + k[1, 2], -1).reshape(h, w)
   us, vs = us.astype(np.float32), vs.astype(np.float32)
   warped = cv2.remap(gray_s, us, vs, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-  source_hole = cv2.remap(mask_s.astype(np.uint8), us, vs, cv2.INTER_NEAREST,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=1).astype(bool)
+  source_hole = cv2.remap(
+    mask_s.astype(np.uint8),
+    us,
+    vs,
+    cv2.INTER_NEAREST,
+    borderMode=cv2.BORDER_CONSTANT,
+    borderValue=1,
+  ).astype(bool)
   usable = (us >= 0) & (us < w - 1) & (vs >= 0) & (vs < h - 1) & ~source_hole
   usable = _away_from(~(usable & measured.reshape(h, w)))
   if usable.sum() < 10 * _MIN_POINTS:
     return target_to_source
   # Outside the overlap the warp shows the target itself, so the flow there is zero.
   residual = flow(gray_t, np.where(usable, warped, gray_t))
-  ys, xs = np.mgrid[step // 2:h:step, step // 2:w:step]
+  ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
   ys, xs = ys.ravel(), xs.ravel()
   ys, xs = ys[usable[ys, xs]], xs[usable[ys, xs]]
   pu, pv = xs + residual[ys, xs, 0], ys + residual[ys, xs, 1]
@@ -225,10 +262,12 @@ def refine_pose(flow: DisFlow, target_to_source: np.ndarray, gray_t, mask_t, poi
   ys, xs, pu, pv = ys[landed], xs[landed], pu[landed], pv[landed]
   # Target pixel (xs, ys) shows what the warp shows at (pu, pv): the source pixel it came from.
   landed_at = np.stack([pu, pv], 1)
-  source_pixels = np.concatenate([sample_points(us, landed_at), sample_points(vs, landed_at)],
-                                 1).astype(np.float64)
-  refined = _solve_pnp(points_t[:, ys * w + xs].T.astype(np.float64), source_pixels, k,
-                       guess=target_to_source)
+  source_pixels = np.concatenate(
+    [sample_points(us, landed_at), sample_points(vs, landed_at)], 1
+  ).astype(np.float64)
+  refined = _solve_pnp(
+    points_t[:, ys * w + xs].T.astype(np.float64), source_pixels, k, guess=target_to_source
+  )
   return target_to_source if refined is None else refined
 
 
@@ -250,8 +289,9 @@ def _splat_depth(source_to_target, depth_s, mask_s, k, rays, shape) -> np.ndarra
   return np.where(np.isinf(z) & (closed < 1e8), closed, z)
 
 
-def reproject_frame(target: int, sources, poses_to_target, frames, depth, masks, k, rays,
-                    params: ReprojectParams):
+def reproject_frame(
+  target: int, sources, poses_to_target, frames, depth, masks, k, rays, params: ReprojectParams
+):
   """(colour float32 (H, W, 3), depth (H, W), still-unseen (H, W)) of one target frame.
 
   Args:
@@ -290,13 +330,17 @@ def reproject_frame(target: int, sources, poses_to_target, frames, depth, masks,
     vi = np.rint(np.where(seen, v, 0)).astype(np.int64)
     idx = np.flatnonzero(seen)
     source_z, expected = depth[s][vi[idx], ui[idx]], in_source[2, idx]
-    seen[idx] = (~masks[s][vi[idx], ui[idx]] & (source_z > 0)
-                 & (np.abs(source_z - expected) < params.depth_tolerance * expected))
+    seen[idx] = (
+      ~masks[s][vi[idx], ui[idx]]
+      & (source_z > 0)
+      & (np.abs(source_z - expected) < params.depth_tolerance * expected)
+    )
     if not seen.any():
       continue
     ys, xs = ys[seen], xs[seen]
-    colour[ys, xs] = sample_points(frames[s], np.stack([u[seen], v[seen]], 1),
-                                   border=cv2.BORDER_CONSTANT)
+    colour[ys, xs] = sample_points(
+      frames[s], np.stack([u[seen], v[seen]], 1), border=cv2.BORDER_CONSTANT
+    )
     out_depth[ys, xs] = z[ys, xs]
     todo[ys, xs] = False
   return colour, out_depth, todo
@@ -311,22 +355,29 @@ def source_order(target: int, length: int, params: ReprojectParams) -> list[int]
     distances.append(d)
     d = d + 1 if d < params.dense_reach else max(d + 1, int(round(d * params.spread)))
   order = [s for d in distances for s in (target - d, target + d) if 0 <= s < length]
-  return order[:params.max_sources]
+  return order[: params.max_sources]
 
 
 def check_inputs(frames, depth, masks, k) -> None:
   if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
     raise ValueError(f"frames must be uint8 (T, H, W, 3), got {frames.dtype} {frames.shape}")
   if depth.shape != frames.shape[:3] or masks.shape != frames.shape[:3]:
-    raise ValueError(f"depth {depth.shape} and masks {masks.shape} must be (T, H, W) = "
-                     f"{frames.shape[:3]}")
+    raise ValueError(
+      f"depth {depth.shape} and masks {masks.shape} must be (T, H, W) = {frames.shape[:3]}"
+    )
   if np.asarray(k).shape != (3, 3):
     raise ValueError(f"intrinsics must be a 3x3 K, got shape {np.asarray(k).shape}")
 
 
-def reproject(frames: np.ndarray, depth: np.ndarray, masks: np.ndarray, k: np.ndarray,
-              params: ReprojectParams = ReprojectParams(), progress=None,
-              targets=None) -> Reprojected:
+def reproject(
+  frames: np.ndarray,
+  depth: np.ndarray,
+  masks: np.ndarray,
+  k: np.ndarray,
+  params: ReprojectParams = ReprojectParams(),
+  progress=None,
+  targets=None,
+) -> Reprojected:
   """Fills every frame's hole from the other frames' colour and depth (module docstring).
 
   Args:
@@ -354,12 +405,22 @@ def reproject(frames: np.ndarray, depth: np.ndarray, masks: np.ndarray, k: np.nd
       def to_target(s, refined, t=t, points_t=points_t):
         target_to_source = np.linalg.inv(poses[s]) @ poses[t]
         for _ in range(params.refine_passes if refined else 0):
-          target_to_source = refine_pose(flow, target_to_source, gray[t], masks[t], points_t,
-                                         gray[s], masks[s], k, params.flow_step)
+          target_to_source = refine_pose(
+            flow,
+            target_to_source,
+            gray[t],
+            masks[t],
+            points_t,
+            gray[s],
+            masks[s],
+            k,
+            params.flow_step,
+          )
         return np.linalg.inv(target_to_source)
 
       colour, out_depth[t], unseen[t] = reproject_frame(
-          t, source_order(t, t_len, params), to_target, frames, depth, masks, k, rays, params)
+        t, source_order(t, t_len, params), to_target, frames, depth, masks, k, rays, params
+      )
       out[t] = finish_unseen(colour, unseen[t], params.inpaint_radius)
     if progress is not None:
       progress(t + 1, t_len)

@@ -11,7 +11,7 @@ Methods:
 
 from __future__ import annotations
 
-from typing import Callable, Iterator
+from collections.abc import Callable, Iterator
 
 import ml_collections
 import numpy as np
@@ -42,8 +42,18 @@ def uses_prior(config: ml_collections.ConfigDict, method: str) -> bool:
   return method == "propagate" or (method == "dgan" and config.model.prior == "propagation")
 
 
-def frame_provider(config: ml_collections.ConfigDict, frames, masks, *, prior: bool, online: bool,
-                   timer: StageTimer, propagation=None, read_ahead=None, given_prior=None):
+def frame_provider(
+  config: ml_collections.ConfigDict,
+  frames,
+  masks,
+  *,
+  prior: bool,
+  online: bool,
+  timer: StageTimer,
+  propagation=None,
+  read_ahead=None,
+  given_prior=None,
+):
   """The read and masks stages, followed by the propagation stage when `prior`.
 
   `read_ahead` (online with a prior): a function wrapping the read and masks stages' provider
@@ -76,8 +86,9 @@ def planned_length(provider) -> int | None:
   return length if length <= MAX_PLANNED_FRAMES else None
 
 
-def model_calls(config: ml_collections.ConfigDict, online: bool,
-                length: int) -> list[tuple[int, int]]:
+def model_calls(
+  config: ml_collections.ConfigDict, online: bool, length: int
+) -> list[tuple[int, int]]:
   """(window size, outputs) of every model call the offline or online driver makes on a clip."""
   inf, num_refs = config.inference, config.data.num_refs
   if online:
@@ -87,8 +98,13 @@ def model_calls(config: ml_collections.ConfigDict, online: bool,
   return list(zip(slots, decoded))
 
 
-def make_model(config: ml_collections.ConfigDict, variables: dict, online: bool,
-               timer: StageTimer, length: int | None = None) -> StagedGenerator:
+def make_model(
+  config: ml_collections.ConfigDict,
+  variables: dict,
+  online: bool,
+  timer: StageTimer,
+  length: int | None = None,
+) -> StagedGenerator:
   """The staged generator with the window shape of the offline or the online driver.
 
   Given the clip's `length`, its windows are padded to bucket sizes chosen from the windows it
@@ -104,21 +120,36 @@ def make_model(config: ml_collections.ConfigDict, variables: dict, online: bool,
     return StagedGenerator(config, variables, window, outputs, timer)
   calls = model_calls(config, online, length)
   slots, decoded = [c[0] for c in calls], [c[1] for c in calls]
-  return StagedGenerator(config, variables, window, outputs, timer, buckets.choose_buckets(slots),
-                         buckets.choose_buckets(decoded), warm_up=calls)
+  return StagedGenerator(
+    config,
+    variables,
+    window,
+    outputs,
+    timer,
+    buckets.choose_buckets(slots),
+    buckets.choose_buckets(decoded),
+    warm_up=calls,
+  )
 
 
-def make_onnx_model(config: ml_collections.ConfigDict, variables: dict, online: bool,
-                    timer: StageTimer, length: int | None = None):
+def make_onnx_model(
+  config: ml_collections.ConfigDict,
+  variables: dict,
+  online: bool,
+  timer: StageTimer,
+  length: int | None = None,
+):
   """The refine stage on onnxruntime (`onnx_refine.OnnxGenerator`), warmed up on the clip's
   calls when `length` is given."""
   from dgan_jax.removal.onnx_refine import OnnxGenerator
+
   calls = model_calls(config, online, length) if length else ()
   return OnnxGenerator(config, variables, timer, warm_up=calls)
 
 
-def fill_each_frame(provider, fill: Callable[[SourceFrame], np.ndarray],
-                    timer: StageTimer) -> Iterator[tuple[int, np.ndarray]]:
+def fill_each_frame(
+  provider, fill: Callable[[SourceFrame], np.ndarray], timer: StageTimer
+) -> Iterator[tuple[int, np.ndarray]]:
   """(index, completed frame) of the per-frame methods: `fill` composited inside the mask."""
   for i in range(len(provider)):
     frame = provider.read(i)
@@ -135,14 +166,26 @@ def telea_fill(timer: StageTimer) -> Callable[[SourceFrame], np.ndarray]:
   def fill(frame: SourceFrame) -> np.ndarray:
     with timer.stage("telea"):
       return telea(frame.rgb[None], frame.mask[None])[0]
+
   return fill
 
 
-def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frames, masks, *,
-                method: str = "dgan", online: bool = False, timer: StageTimer | None = None,
-                stats: OnlineStats | None = None, propagation=None,
-                bucketed: bool = True, prefetch: int = 1, backend: str = "jax",
-                given_prior=None) -> Iterator[tuple[int, np.ndarray]]:
+def run_removal(
+  config: ml_collections.ConfigDict,
+  variables: dict | None,
+  frames,
+  masks,
+  *,
+  method: str = "dgan",
+  online: bool = False,
+  timer: StageTimer | None = None,
+  stats: OnlineStats | None = None,
+  propagation=None,
+  bucketed: bool = True,
+  prefetch: int = 1,
+  backend: str = "jax",
+  given_prior=None,
+) -> Iterator[tuple[int, np.ndarray]]:
   """(index, completed frame) for every frame of a source, offline or online, in order.
 
   Args:
@@ -180,22 +223,40 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
   started = None
   prior = uses_prior(config, method)
   threads = []  # online 'dgan' with prefetch: the read-ahead readers, first stage first
+
   def read_ahead(provider):
     threads.append(PrefetchReader(provider, name=f"dgan-prefetch-{len(threads)}"))
     return threads[-1]
+
   pipelined = online and method == "dgan" and prefetch >= 1
-  provider = frame_provider(config, frames, masks, prior=prior, online=online, timer=timer,
-                            propagation=propagation,
-                            read_ahead=read_ahead if pipelined and prefetch >= 2 else None,
-                            given_prior=given_prior)
+  provider = frame_provider(
+    config,
+    frames,
+    masks,
+    prior=prior,
+    online=online,
+    timer=timer,
+    propagation=propagation,
+    read_ahead=read_ahead if pipelined and prefetch >= 2 else None,
+    given_prior=given_prior,
+  )
   if method == "telea":
     out, warmup = fill_each_frame(provider, telea_fill(timer), timer), 1
   elif method == "propagate":
     out, warmup = fill_each_frame(provider, lambda f: f.prior, timer), 1
   else:
     backend = resolve_backend(config, variables, backend, online, planned_length(provider), timer)
-    out, warmup, started = _run_model(config, variables, provider, prior, online, timer, bucketed,
-                                      read_ahead if pipelined else None, backend)
+    out, warmup, started = _run_model(
+      config,
+      variables,
+      provider,
+      prior,
+      online,
+      timer,
+      bucketed,
+      read_ahead if pipelined else None,
+      backend,
+    )
     if threads:
       out, started = _closing(out, threads), threads[0].started  # latency from the first read
   if stats is None:
@@ -204,9 +265,15 @@ def run_removal(config: ml_collections.ConfigDict, variables: dict | None, frame
   return timed(out, stats, started)
 
 
-def resolve_backend(config: ml_collections.ConfigDict, variables: dict | None, backend: str,
-                    online: bool, length: int | None = None, timer: StageTimer | None = None,
-                    record: dict | None = None) -> str:
+def resolve_backend(
+  config: ml_collections.ConfigDict,
+  variables: dict | None,
+  backend: str,
+  online: bool,
+  length: int | None = None,
+  timer: StageTimer | None = None,
+  record: dict | None = None,
+) -> str:
   """'jax' or 'onnx': `backend` itself, or for 'auto' the one measured faster on this clip's
   model calls (`onnx_refine.choose_backend`: measured on both, cached per clip shape and date).
 
@@ -218,19 +285,34 @@ def resolve_backend(config: ml_collections.ConfigDict, variables: dict | None, b
   if backend != "auto" or variables is None:
     return "jax" if backend == "auto" else backend
   from dgan_jax.removal.onnx_refine import choose_backend
+
   length = length or 12
   with (timer or StageTimer()).stage("compile"):
     chosen, measured = choose_backend(
-        config, variables, lambda: make_model(config, variables, online, StageTimer(), length),
-        lambda: make_onnx_model(config, variables, online, StageTimer(), length),
-        model_calls(config, online, length), length, online)
+      config,
+      variables,
+      lambda: make_model(config, variables, online, StageTimer(), length),
+      lambda: make_onnx_model(config, variables, online, StageTimer(), length),
+      model_calls(config, online, length),
+      length,
+      online,
+    )
   if record is not None:
     record.update(measured)
   return chosen
 
 
-def _run_model(config, variables, provider, prior: bool, online: bool, timer: StageTimer,
-               bucketed: bool, read_ahead=None, backend: str = "jax"):
+def _run_model(
+  config,
+  variables,
+  provider,
+  prior: bool,
+  online: bool,
+  timer: StageTimer,
+  bucketed: bool,
+  read_ahead=None,
+  backend: str = "jax",
+):
   """(the 'dgan' pipeline, its online warm-up (frames before a full window), None).
 
   `read_ahead` (online): wraps the model's reader in a read-ahead thread (the caller stops it).
@@ -263,16 +345,24 @@ def _closing(frames: Iterator, readers_ahead: list[PrefetchReader]) -> Iterator:
       reader.close()
 
 
-def propagated_frames(config: ml_collections.ConfigDict, frames: np.ndarray, masks: np.ndarray,
-                      propagation=None) -> tuple[np.ndarray, np.ndarray]:
+def propagated_frames(
+  config: ml_collections.ConfigDict, frames: np.ndarray, masks: np.ndarray, propagation=None
+) -> tuple[np.ndarray, np.ndarray]:
   """The offline propagation stage alone on in-memory frames: (priors uint8 (T, H, W, 3), unseen
   bool (T, H, W)) at the source resolution, on the masks dilated by `config.inference.dilate`;
   `complete_frames(..., given_prior=...)` takes them (one propagation for several methods)."""
   frames, masks = np.asarray(frames), np.asarray(masks)
   if masks.shape != frames.shape[:3]:
     raise InputError(f"masks {masks.shape} do not match frames {frames.shape}")
-  provider = frame_provider(config, readers.ArrayVideo(frames), ArrayMasks(masks), prior=True,
-                            online=False, timer=StageTimer(), propagation=propagation)
+  provider = frame_provider(
+    config,
+    readers.ArrayVideo(frames),
+    ArrayMasks(masks),
+    prior=True,
+    online=False,
+    timer=StageTimer(),
+    propagation=propagation,
+  )
   priors, unseen = np.empty_like(frames), np.empty(masks.shape, bool)
   for i in range(len(frames)):
     frame = provider.read(i)
@@ -281,9 +371,16 @@ def propagated_frames(config: ml_collections.ConfigDict, frames: np.ndarray, mas
   return priors, unseen
 
 
-def complete_frames(config: ml_collections.ConfigDict, variables: dict | None, frames: np.ndarray,
-                    masks: np.ndarray, *, method: str = "dgan", propagation=None,
-                    given_prior=None) -> np.ndarray:
+def complete_frames(
+  config: ml_collections.ConfigDict,
+  variables: dict | None,
+  frames: np.ndarray,
+  masks: np.ndarray,
+  *,
+  method: str = "dgan",
+  propagation=None,
+  given_prior=None,
+) -> np.ndarray:
   """Offline removal of in-memory frames (the evaluation's 'dgan' method).
 
   Args:
@@ -305,15 +402,33 @@ def complete_frames(config: ml_collections.ConfigDict, variables: dict | None, f
   if masks.shape != frames.shape[:3]:
     raise InputError(f"masks {masks.shape} do not match frames {frames.shape}")
   out = np.empty_like(frames)
-  for i, frame in run_removal(config, variables, readers.ArrayVideo(frames), ArrayMasks(masks),
-                              method=method, propagation=propagation, given_prior=given_prior):
+  for i, frame in run_removal(
+    config,
+    variables,
+    readers.ArrayVideo(frames),
+    ArrayMasks(masks),
+    method=method,
+    propagation=propagation,
+    given_prior=given_prior,
+  ):
     out[i] = frame
   return out
 
 
-def remove_to_output(config: ml_collections.ConfigDict, variables: dict | None, frames, masks,
-                     out: str, *, method: str = "dgan", online: bool = False, progress: bool = True,
-                     propagation=None, backend: str = "jax", prefetch: int = 1) -> dict:
+def remove_to_output(
+  config: ml_collections.ConfigDict,
+  variables: dict | None,
+  frames,
+  masks,
+  out: str,
+  *,
+  method: str = "dgan",
+  online: bool = False,
+  progress: bool = True,
+  propagation=None,
+  backend: str = "jax",
+  prefetch: int = 1,
+) -> dict:
   """Removes the masked objects of a source and writes the result to `out` (never half-written).
 
   Returns:
@@ -329,9 +444,19 @@ def remove_to_output(config: ml_collections.ConfigDict, variables: dict | None, 
   desc = f"remove {method}" + (" (online)" if online else "")
   try:
     with tqdm(total=len(frames), desc=desc, unit="frame", disable=not progress) as bar:
-      for i, frame in run_removal(config, variables, frames, masks, method=method, online=online,
-                                  timer=timer, stats=stats, propagation=propagation,
-                                  backend=backend, prefetch=prefetch):
+      for i, frame in run_removal(
+        config,
+        variables,
+        frames,
+        masks,
+        method=method,
+        online=online,
+        timer=timer,
+        stats=stats,
+        propagation=propagation,
+        backend=backend,
+        prefetch=prefetch,
+      ):
         with timer.stage("write"):
           writer.write(i, frame)
         bar.update(1)
@@ -340,8 +465,14 @@ def remove_to_output(config: ml_collections.ConfigDict, variables: dict | None, 
   except BaseException:
     writer.abort()
     raise
-  result = {"frames": len(frames), "out": writer.out, "method": method, "backend": backend,
-            "stage_seconds": dict(timer.seconds), "stage_table": timer.table(len(frames))}
+  result = {
+    "frames": len(frames),
+    "out": writer.out,
+    "method": method,
+    "backend": backend,
+    "stage_seconds": dict(timer.seconds),
+    "stage_table": timer.table(len(frames)),
+  }
   if stats is not None:
     result.update(stats.summary())
   return result

@@ -21,16 +21,23 @@ def pixel_grid(h: int, w: int) -> np.ndarray:
   return grid
 
 
-def sample_at(image: np.ndarray, pos: np.ndarray, nearest: bool = False,
-              border: int = cv2.BORDER_REPLICATE) -> np.ndarray:
+def sample_at(
+  image: np.ndarray, pos: np.ndarray, nearest: bool = False, border: int = cv2.BORDER_REPLICATE
+) -> np.ndarray:
   """image sampled at positions pos (H', W', 2) = (x, y); out of bounds replicates the border
   (or `border`, an OpenCV border mode; BORDER_CONSTANT reads 0 outside)."""
-  return cv2.remap(image, pos[..., 0], pos[..., 1],
-                   cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR, borderMode=border)
+  return cv2.remap(
+    image,
+    pos[..., 0],
+    pos[..., 1],
+    cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
+    borderMode=border,
+  )
 
 
-def sample_points(image: np.ndarray, pts: np.ndarray, nearest: bool = False,
-                  border: int = cv2.BORDER_REPLICATE) -> np.ndarray:
+def sample_points(
+  image: np.ndarray, pts: np.ndarray, nearest: bool = False, border: int = cv2.BORDER_REPLICATE
+) -> np.ndarray:
   """image sampled at points pts (N, 2) = (x, y), as (N, C); the same values as `sample_at`."""
   n = len(pts)
   cols = max(1, min(n, _POINTS_PER_ROW))

@@ -10,7 +10,6 @@ cursor is done with frame i; what is held for it may go).
 from __future__ import annotations
 
 import dataclasses
-
 import os
 
 import numpy as np
@@ -32,6 +31,7 @@ class SourceFrame:
     prior: uint8 (h, w, 3), the propagated frame (propagation stage), or None.
     unseen: bool (h, w), hole pixels no frame showed (propagation stage), or None.
   """
+
   rgb: np.ndarray
   mask: np.ndarray
   prior: np.ndarray | None = None
@@ -55,6 +55,7 @@ def open_sources(video: str | None, frames_dir: str | None, masks_dir: str):
   if masks_dir in AUTOMATIC_MASKS and not os.path.isdir(masks_dir):
     from dgan_jax.removal.masks import SegmenterMasks
     from dgan_jax.segmentation import build_segmenter
+
     return frames, SegmenterMasks(build_segmenter(masks_dir), frames)
   masks = MaskFolder(masks_dir, frames.names, by_name=not video)
   return frames, masks
@@ -80,7 +81,7 @@ class MaskedFrames:
   def __len__(self) -> int:
     return len(self.frames)
 
-  def fork(self) -> "MaskedFrames":
+  def fork(self) -> MaskedFrames:
     other = MaskedFrames(self.frames.fork(), self.masks, self.dilate, self.timer)
     other._first = self._first
     return other
@@ -98,8 +99,10 @@ class MaskedFrames:
     if first.size is None:
       first.size = rgb.shape[:2]
     if rgb.shape[:2] != first.size:
-      raise InputError(f"frame {self.frames.names[index]} is {rgb.shape[1]}x{rgb.shape[0]}, the "
-                       f"first frame {first.size[1]}x{first.size[0]}")
+      raise InputError(
+        f"frame {self.frames.names[index]} is {rgb.shape[1]}x{rgb.shape[0]}, the "
+        f"first frame {first.size[1]}x{first.size[0]}"
+      )
 
   def release(self, index: int) -> None:
     self.masks.release(index)

@@ -37,7 +37,7 @@ strict test decides elsewhere. Gated: still clips 8.32, training clips 5.78 (the
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -54,8 +54,9 @@ def ring(hole: np.ndarray, outer: int) -> np.ndarray:
   return dilate(hole, outer) & ~dilate(hole, RING_INNER)
 
 
-def ring_error(gray_t: np.ndarray, gray_s: np.ndarray, band: np.ndarray,
-               hole_s: np.ndarray, trim: float) -> float:
+def ring_error(
+  gray_t: np.ndarray, gray_s: np.ndarray, band: np.ndarray, hole_s: np.ndarray, trim: float
+) -> float:
   """Mean absolute gray difference of two frames over `band` where s shows its background, of
   the smallest `trim` share of the differences (inf where too little of the band is known in s)."""
   return RingComparison(gray_t, band, trim).error(gray_s, hole_s)
@@ -102,8 +103,9 @@ class RingComparison:
     return float(np.mean(np.partition(diff, keep - 1)[:keep]))
 
 
-def co_registered(errors: dict[int, float], nearest: Sequence[int], ratio: float,
-                  margin: float) -> list[int]:
+def co_registered(
+  errors: dict[int, float], nearest: Sequence[int], ratio: float, margin: float
+) -> list[int]:
   """The frames whose ring error is within `ratio` x or `margin` + of the best nearest one's.
 
   Args:
@@ -116,16 +118,22 @@ def co_registered(errors: dict[int, float], nearest: Sequence[int], ratio: float
   return sorted(s for s, e in errors.items() if e <= bound)
 
 
-def noise_bound(errors: dict[int, float], nearest: Sequence[int], ratio: float,
-                margin: float) -> float:
+def noise_bound(
+  errors: dict[int, float], nearest: Sequence[int], ratio: float, margin: float
+) -> float:
   """The largest ring error `co_registered` accepts: `ratio` x or `margin` + the best nearest
   neighbour's (inf where no neighbour was compared)."""
   floor = min([errors[s] for s in nearest if s in errors] or [float("inf")])
   return max(ratio * floor, floor + margin) if np.isfinite(floor) else float("inf")
 
 
-def median_fill(filled: np.ndarray, todo: np.ndarray, values: Sequence[np.ndarray],
-                holes: Sequence[np.ndarray], min_frames: int) -> tuple[np.ndarray, np.ndarray]:
+def median_fill(
+  filled: np.ndarray,
+  todo: np.ndarray,
+  values: Sequence[np.ndarray],
+  holes: Sequence[np.ndarray],
+  min_frames: int,
+) -> tuple[np.ndarray, np.ndarray]:
   """Fills the `todo` pixels shown by at least `min_frames` of the frames `values` (uint8 or
   float (H, W, C): RGB, or depth with C = 1), their holes `holes`) with the per-channel median
   of those that show them.

@@ -10,11 +10,20 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
-from typing import Iterator
+from collections.abc import Iterator
 
 # The table's row order; a stage that never ran is left out.
-STAGES = ("read", "masks", "propagate", "telea", "letterbox", "compile", "refine", "composite",
-          "write")
+STAGES = (
+  "read",
+  "masks",
+  "propagate",
+  "telea",
+  "letterbox",
+  "compile",
+  "refine",
+  "composite",
+  "write",
+)
 
 
 class StageTimer:
@@ -44,7 +53,10 @@ class StageTimer:
       with self._lock:
         self.seconds[name] = self.seconds.get(name, 0.0) + elapsed - inner
         first = start if self.span is None else min(self.span[0], start)
-        self.span = (first, start + elapsed if self.span is None else max(self.span[1], start + elapsed))
+        self.span = (
+          first,
+          start + elapsed if self.span is None else max(self.span[1], start + elapsed),
+        )
       if children:
         children[-1] += elapsed
 
@@ -61,6 +73,8 @@ class StageTimer:
     wall = self.span[1] - self.span[0] if self.span else total
     steady = wall - self.seconds.get("compile", 0.0)
     if frames and steady > 0:
-      lines.append(f"{frames} frames in {wall:.2f} s: {frames / wall:.2f} frames/s, "
-                   f"{frames / steady:.2f} without compile")
+      lines.append(
+        f"{frames} frames in {wall:.2f} s: {frames / wall:.2f} frames/s, "
+        f"{frames / steady:.2f} without compile"
+      )
     return "\n".join(lines)

@@ -15,14 +15,20 @@ import contextlib
 import heapq
 import os
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 from dgan_jax.removal.errors import InputError
 from dgan_jax.ros import image_msg
 from dgan_jax.ros.options import OUT_COLOR, OUT_CONFIDENCE, OUT_DEPTH, OUT_MASK, PAIR_TOLERANCE_NS
-from dgan_jax.ros.streams import (StampPairing, StreamFrame, StreamFrames, StreamMasks,
-                                  removed_outputs, stamp_ns)
+from dgan_jax.ros.streams import (
+  StampPairing,
+  StreamFrame,
+  StreamFrames,
+  StreamMasks,
+  removed_outputs,
+  stamp_ns,
+)
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/Image")
 OUTPUT_TOPICS = (OUT_COLOR, OUT_MASK, OUT_DEPTH, OUT_CONFIDENCE)
@@ -44,6 +50,7 @@ def open_reader(path: str):
   """
   from rosbags.highlevel import AnyReader, AnyReaderError
   from rosbags.typesys import Stores, get_typestore
+
   if not os.path.exists(path):
     raise InputError(f"{path}: no such bag")
   store = Stores.ROS2_HUMBLE if is_ros2(path) else Stores.ROS1_NOETIC
@@ -85,8 +92,9 @@ def check_no_outputs(path: str) -> None:
   with open_reader(path) as reader:
     taken = sorted({c.topic for c in reader.connections} & set(OUTPUT_TOPICS))
   if taken:
-    raise InputError(f"{path}: already has {', '.join(taken)} (written by dgan?); the output "
-                     "would mix them")
+    raise InputError(
+      f"{path}: already has {', '.join(taken)} (written by dgan?); the output would mix them"
+    )
 
 
 def _in_stamp_order(items: Iterator[tuple[int, int, object]]) -> Iterator[tuple[int, int, object]]:
@@ -107,9 +115,15 @@ def _decoded(reader, messages, topics: dict) -> Iterator[tuple[int, int, tuple]]
     yield stamp_ns(msg.header), seq, (topics[connection.topic], msg, time_ns)
 
 
-def read_frames(bag_path: str, color_topic: str, depth_topic: str | None = None, *,
-                mask_topic: str | None = None, tolerance_ns: int = PAIR_TOLERANCE_NS,
-                on_message=None) -> Iterator[StreamFrame]:
+def read_frames(
+  bag_path: str,
+  color_topic: str,
+  depth_topic: str | None = None,
+  *,
+  mask_topic: str | None = None,
+  tolerance_ns: int = PAIR_TOLERANCE_NS,
+  on_message=None,
+) -> Iterator[StreamFrame]:
   """The colour frames of a bag in stamp order, each with the nearest depth within tolerance.
 
   Args:
@@ -130,12 +144,18 @@ def read_frames(bag_path: str, color_topic: str, depth_topic: str | None = None,
       Image, an unsupported encoding (the supported ones named), depth without colour.
   """
   roles = {color_topic: "colour"}
-  roles.update({topic: role for topic, role in ((depth_topic, "depth"), (mask_topic, "mask")) if topic})
+  roles.update(
+    {topic: role for topic, role in ((depth_topic, "depth"), (mask_topic, "mask")) if topic}
+  )
   with open_reader(bag_path) as reader:
-    wanted = [c for topic, role in roles.items() for c in _connections(reader, bag_path, topic, role)]
+    wanted = [
+      c for topic, role in roles.items() for c in _connections(reader, bag_path, topic, role)
+    ]
     if len(roles) > 1 and not sum(c.msgcount for c in wanted if c.topic == color_topic):
-      raise InputError(f"{bag_path}: {' and '.join(t for t in roles if t != color_topic)} without "
-                       f"colour: {color_topic} has no messages")
+      raise InputError(
+        f"{bag_path}: {' and '.join(t for t in roles if t != color_topic)} without "
+        f"colour: {color_topic} has no messages"
+      )
     images = {c.id for c in wanted}
 
     def image_messages():
@@ -159,13 +179,18 @@ def read_frames(bag_path: str, color_topic: str, depth_topic: str | None = None,
 def _frame(ready, topics: dict) -> StreamFrame:
   """The `StreamFrame` of a colour message and its matches ({role: (stamp, msg) or None})."""
   stamp, (msg, time_ns), matches = ready
-  frame = StreamFrame(stamp, msg.header, image_msg.rgb_from_msg(msg, topics["colour"]), time_ns=time_ns)
+  frame = StreamFrame(
+    stamp, msg.header, image_msg.rgb_from_msg(msg, topics["colour"]), time_ns=time_ns
+  )
   if matches.get("mask") is not None:
     frame = frame._replace(mask=image_msg.mask_from_msg(matches["mask"][1], topics["mask"]))
   if matches.get("depth") is not None:
     depth = matches["depth"][1]
-    frame = frame._replace(depth=image_msg.depth_from_msg(depth, topics["depth"]),
-                           depth_header=depth.header, depth_encoding=depth.encoding)
+    frame = frame._replace(
+      depth=image_msg.depth_from_msg(depth, topics["depth"]),
+      depth_header=depth.header,
+      depth_encoding=depth.encoding,
+    )
   return frame
 
 
@@ -178,6 +203,7 @@ class BagWriter:
 
   def __init__(self, out: str, ros2: bool):
     from rosbags.typesys import Stores, get_typestore
+
     self.out, self.ros2 = os.path.abspath(out), ros2
     parent, name = os.path.split(self.out)
     if not os.path.isdir(parent):
@@ -189,9 +215,11 @@ class BagWriter:
     self.typestore = get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
     if ros2:
       from rosbags.rosbag2 import Writer
+
       self.writer = Writer(self.tmp, version=Writer.VERSION_LATEST)
     else:
       from rosbags.rosbag1 import Writer
+
       self.writer = Writer(self.tmp)
     self.writer.open()
     self.copied: dict[int, object] = {}  # input connection id -> output connection
@@ -211,20 +239,36 @@ class BagWriter:
     if self.ros2:
       ext = c.ext
       if c.msgdef.data:
-        return self.writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest,
-                                          serialization_format=ext.serialization_format,
-                                          offered_qos_profiles=ext.offered_qos_profiles)
-      return self.writer.add_connection(c.topic, c.msgtype, typestore=self.typestore,
-                                        serialization_format=ext.serialization_format,
-                                        offered_qos_profiles=ext.offered_qos_profiles)
-    return self.writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest,
-                                      callerid=c.ext.callerid, latching=c.ext.latching)
+        return self.writer.add_connection(
+          c.topic,
+          c.msgtype,
+          msgdef=c.msgdef.data,
+          rihs01=c.digest,
+          serialization_format=ext.serialization_format,
+          offered_qos_profiles=ext.offered_qos_profiles,
+        )
+      return self.writer.add_connection(
+        c.topic,
+        c.msgtype,
+        typestore=self.typestore,
+        serialization_format=ext.serialization_format,
+        offered_qos_profiles=ext.offered_qos_profiles,
+      )
+    return self.writer.add_connection(
+      c.topic,
+      c.msgtype,
+      msgdef=c.msgdef.data,
+      md5sum=c.digest,
+      callerid=c.ext.callerid,
+      latching=c.ext.latching,
+    )
 
   def header(self, header):
     """A header of the output's message types with the stamp and frame id of `header`."""
     types = self.typestore.types
     stamp = types["builtin_interfaces/msg/Time"](
-        sec=int(header.stamp.sec), nanosec=int(header.stamp.nanosec))
+      sec=int(header.stamp.sec), nanosec=int(header.stamp.nanosec)
+    )
     fields = {"stamp": stamp, "frame_id": header.frame_id}
     if not self.ros2:
       fields["seq"] = int(getattr(header, "seq", 0))
@@ -233,10 +277,13 @@ class BagWriter:
   def write_image(self, topic: str, time_ns: int, header, fields: dict) -> None:
     image = self.typestore.types["sensor_msgs/msg/Image"]
     if topic not in self.added:
-      self.added[topic] = self.writer.add_connection(topic, image.__msgtype__, typestore=self.typestore)
+      self.added[topic] = self.writer.add_connection(
+        topic, image.__msgtype__, typestore=self.typestore
+      )
     msg = image(header=self.header(header), **fields)
     raw = (self.typestore.serialize_cdr if self.ros2 else self.typestore.serialize_ros1)(
-        msg, image.__msgtype__)
+      msg, image.__msgtype__
+    )
     self.writer.write(self.added[topic], time_ns, raw)
 
   def commit(self) -> None:
@@ -263,10 +310,18 @@ def write_outputs(writer: BagWriter, frame) -> None:
   writer.write_image(OUT_COLOR, source.time_ns, source.header, image_msg.rgb_fields(frame.static))
   writer.write_image(OUT_MASK, source.time_ns, source.header, image_msg.mask_fields(frame.mask))
   if frame.depth is not None:
-    writer.write_image(OUT_DEPTH, source.time_ns, source.depth_header,
-                       image_msg.depth_fields(frame.depth, source.depth_encoding))
-    writer.write_image(OUT_CONFIDENCE, source.time_ns, source.depth_header,
-                       image_msg.confidence_fields(frame.confidence))
+    writer.write_image(
+      OUT_DEPTH,
+      source.time_ns,
+      source.depth_header,
+      image_msg.depth_fields(frame.depth, source.depth_encoding),
+    )
+    writer.write_image(
+      OUT_CONFIDENCE,
+      source.time_ns,
+      source.depth_header,
+      image_msg.confidence_fields(frame.confidence),
+    )
 
 
 def stream_keep(config) -> int:
@@ -274,8 +329,14 @@ def stream_keep(config) -> int:
   propagation chunks; online it needs one)."""
   from dgan_jax.removal.prior import chunk_frames
   from dgan_jax.removal.propagation import PropagationParams
+
   inf = config.inference
-  return chunk_frames(PropagationParams()) + 2 * inf.neighbor_stride + (config.data.num_refs + 2) * inf.ref_step + 16
+  return (
+    chunk_frames(PropagationParams())
+    + 2 * inf.neighbor_stride
+    + (config.data.num_refs + 2) * inf.ref_step
+    + 16
+  )
 
 
 def bag_masks(name: str, frames: StreamFrames, mask_topic: str | None):
@@ -284,13 +345,27 @@ def bag_masks(name: str, frames: StreamFrames, mask_topic: str | None):
     return StreamMasks(frames, mask_topic)
   from dgan_jax.removal.masks import SegmenterMasks
   from dgan_jax.segmentation import build_segmenter
+
   return SegmenterMasks(build_segmenter(name), frames)
 
 
-def remove_bag(config, variables, bag: str, out: str, color_topic: str, *,
-               depth_topic: str | None = None, mask_topic: str | None = None, masks: str = "auto",
-               method: str = "dgan", online: bool = False, depth_mode: str = "zero",
-               progress: bool = True, propagation=None, backend: str = "jax") -> dict:
+def remove_bag(
+  config,
+  variables,
+  bag: str,
+  out: str,
+  color_topic: str,
+  *,
+  depth_topic: str | None = None,
+  mask_topic: str | None = None,
+  masks: str = "auto",
+  method: str = "dgan",
+  online: bool = False,
+  depth_mode: str = "zero",
+  progress: bool = True,
+  propagation=None,
+  backend: str = "jax",
+) -> dict:
   """Removes the dynamic objects of a bag's colour topic and writes a new bag (never half).
 
   Args:
@@ -309,7 +384,9 @@ def remove_bag(config, variables, bag: str, out: str, color_topic: str, *,
       source 'topic' without a mask topic.
   """
   from tqdm import tqdm
+
   from dgan_jax.removal.timing import StageTimer
+
   if masks == "topic" and not mask_topic:
     raise InputError(f"{bag}: --masks topic needs --mask-topic")
   if os.path.abspath(out) == os.path.abspath(bag):
@@ -319,13 +396,26 @@ def remove_bag(config, variables, bag: str, out: str, color_topic: str, *,
   writer = BagWriter(out, is_ros2(bag))
   timer, with_depth = StageTimer(), 0
   try:
-    frames = StreamFrames(read_frames(bag, color_topic, depth_topic, mask_topic=mask_topic,
-                                      on_message=writer.copy), length, keep=stream_keep(config))
-    outputs = removed_outputs(config, variables, frames, bag_masks(masks, frames, mask_topic),
-                              method=method, online=online, depth_mode=depth_mode, timer=timer,
-                              propagation=propagation, backend=backend)
-    for frame in tqdm(outputs, total=length, desc=f"remove {method} (bag)", unit="frame",
-                      disable=not progress):
+    frames = StreamFrames(
+      read_frames(bag, color_topic, depth_topic, mask_topic=mask_topic, on_message=writer.copy),
+      length,
+      keep=stream_keep(config),
+    )
+    outputs = removed_outputs(
+      config,
+      variables,
+      frames,
+      bag_masks(masks, frames, mask_topic),
+      method=method,
+      online=online,
+      depth_mode=depth_mode,
+      timer=timer,
+      propagation=propagation,
+      backend=backend,
+    )
+    for frame in tqdm(
+      outputs, total=length, desc=f"remove {method} (bag)", unit="frame", disable=not progress
+    ):
       with timer.stage("write"):
         write_outputs(writer, frame)
       with_depth += frame.depth is not None
@@ -336,6 +426,12 @@ def remove_bag(config, variables, bag: str, out: str, color_topic: str, *,
   except BaseException:
     writer.abort()
     raise
-  return {"frames": length, "with_depth": with_depth, "out": writer.out, "method": method,
-          "topics": sorted(writer.added), "stage_seconds": dict(timer.seconds),
-          "stage_table": timer.table(length)}
+  return {
+    "frames": length,
+    "with_depth": with_depth,
+    "out": writer.out,
+    "method": method,
+    "topics": sorted(writer.added),
+    "stage_seconds": dict(timer.seconds),
+    "stage_table": timer.table(length),
+  }

@@ -16,16 +16,22 @@ import numpy as np
 from dgan_jax.removal.errors import InputError
 
 # encoding -> (numpy dtype, channels); the channel order of colour is handled by `rgb_from_msg`.
-COLOR_ENCODINGS = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), "rgba8": (np.uint8, 4),
-                   "bgra8": (np.uint8, 4), "mono8": (np.uint8, 1)}
+COLOR_ENCODINGS = {
+  "rgb8": (np.uint8, 3),
+  "bgr8": (np.uint8, 3),
+  "rgba8": (np.uint8, 4),
+  "bgra8": (np.uint8, 4),
+  "mono8": (np.uint8, 1),
+}
 DEPTH_ENCODINGS = {"32FC1": (np.float32, 1), "16UC1": (np.uint16, 1)}  # metres, millimetres
 MASK_ENCODINGS = {"mono8": (np.uint8, 1), "8UC1": (np.uint8, 1)}  # non-zero = remove
 MM_PER_M = 1000.0  # 16UC1 depth (REP 118)
 
 
 def _unsupported(topic: str, encoding: str, what: str, supported) -> InputError:
-  return InputError(f"{topic}: encoding {encoding!r} is not supported for {what}; supported: "
-                    f"{', '.join(supported)}")
+  return InputError(
+    f"{topic}: encoding {encoding!r} is not supported for {what}; supported: {', '.join(supported)}"
+  )
 
 
 def image_array(msg, topic: str, what: str, supported: dict) -> np.ndarray:
@@ -40,13 +46,18 @@ def image_array(msg, topic: str, what: str, supported: dict) -> np.ndarray:
   dtype, channels = supported[msg.encoding]
   dtype = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
   row_bytes = msg.width * channels * dtype.itemsize
-  buffer = np.frombuffer(msg.data, np.uint8) if isinstance(msg.data, (bytes, bytearray)) \
-      else np.asarray(msg.data, np.uint8)
+  buffer = (
+    np.frombuffer(msg.data, np.uint8)
+    if isinstance(msg.data, (bytes, bytearray))
+    else np.asarray(msg.data, np.uint8)
+  )
   if msg.step < row_bytes or buffer.size < msg.height * msg.step:
-    raise InputError(f"{topic}: {msg.encoding} image {msg.width}x{msg.height} with step "
-                     f"{msg.step} needs {msg.height * max(msg.step, row_bytes)} bytes, has "
-                     f"{buffer.size}")
-  rows = buffer[:msg.height * msg.step].reshape(msg.height, msg.step)[:, :row_bytes]
+    raise InputError(
+      f"{topic}: {msg.encoding} image {msg.width}x{msg.height} with step "
+      f"{msg.step} needs {msg.height * max(msg.step, row_bytes)} bytes, has "
+      f"{buffer.size}"
+    )
+  rows = buffer[: msg.height * msg.step].reshape(msg.height, msg.step)[:, :row_bytes]
   pixels = np.ascontiguousarray(rows).view(dtype).reshape(msg.height, msg.width, channels)
   return pixels.astype(dtype.newbyteorder("="), copy=False)
 
@@ -76,8 +87,14 @@ def mask_from_msg(msg, topic: str) -> np.ndarray:
 def _fields(pixels: np.ndarray, encoding: str) -> dict:
   pixels = np.ascontiguousarray(pixels.astype(pixels.dtype.newbyteorder("<"), copy=False))
   height, width = pixels.shape[:2]
-  return {"height": height, "width": width, "encoding": encoding, "is_bigendian": 0,
-          "step": pixels.nbytes // height, "data": pixels.reshape(-1).view(np.uint8)}
+  return {
+    "height": height,
+    "width": width,
+    "encoding": encoding,
+    "is_bigendian": 0,
+    "step": pixels.nbytes // height,
+    "data": pixels.reshape(-1).view(np.uint8),
+  }
 
 
 def rgb_fields(rgb: np.ndarray, encoding: str = "rgb8") -> dict:
@@ -87,6 +104,7 @@ def rgb_fields(rgb: np.ndarray, encoding: str = "rgb8") -> dict:
   rgb = np.asarray(rgb, np.uint8)
   if encoding == "mono8":
     import cv2
+
     return _fields(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), encoding)
   pixels = rgb[..., ::-1] if encoding.startswith("bgr") else rgb
   if encoding.endswith("a8"):

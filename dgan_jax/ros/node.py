@@ -36,10 +36,23 @@ import numpy as np
 
 from dgan_jax.removal.errors import InputError
 from dgan_jax.ros import image_msg
-from dgan_jax.ros.options import (DEPTH_MODES, MASK_SOURCES, OUT_COLOR, OUT_CONFIDENCE, OUT_DEPTH,
-                                  OUT_MASK)
-from dgan_jax.ros.streams import (RemovedFrame, StampPairing, StreamFrame, StreamFrames,
-                                  StreamMasks, removed_outputs, stamp_ns)
+from dgan_jax.ros.options import (
+  DEPTH_MODES,
+  MASK_SOURCES,
+  OUT_COLOR,
+  OUT_CONFIDENCE,
+  OUT_DEPTH,
+  OUT_MASK,
+)
+from dgan_jax.ros.streams import (
+  RemovedFrame,
+  StampPairing,
+  StreamFrame,
+  StreamFrames,
+  StreamMasks,
+  removed_outputs,
+  stamp_ns,
+)
 
 MASTER_LOST = 1  # exit status when roscore went away
 BAD_INPUT = 2  # the project's exit status of bad input
@@ -107,21 +120,34 @@ def parse_params(get_param) -> dict:
   Raises:
     InputError: a value out of its choices (named, with the choices).
   """
-  p = {"checkpoint": get_param("~checkpoint", "") or None, "method": get_param("~method", "dgan"),
-       "masks": get_param("~masks", "auto"), "size": get_param("~size", "") or None,
-       "dilate": get_param("~dilate", -1), "depth": bool(get_param("~depth", False)),
-       "depth_mode": get_param("~depth_mode", "zero"), "queue_size": int(get_param("~queue_size", 1)),
-       "pair_tolerance": float(get_param("~pair_tolerance", 0.02)),
-       "master_check": float(get_param("~master_check", 1.0)),
-       "reconnect": float(get_param("~reconnect", 0.0)),
-       "backend": get_param("~backend", "auto"), "prefetch": get_param("~prefetch", 1)}
+  p = {
+    "checkpoint": get_param("~checkpoint", "") or None,
+    "method": get_param("~method", "dgan"),
+    "masks": get_param("~masks", "auto"),
+    "size": get_param("~size", "") or None,
+    "dilate": get_param("~dilate", -1),
+    "depth": bool(get_param("~depth", False)),
+    "depth_mode": get_param("~depth_mode", "zero"),
+    "queue_size": int(get_param("~queue_size", 1)),
+    "pair_tolerance": float(get_param("~pair_tolerance", 0.02)),
+    "master_check": float(get_param("~master_check", 1.0)),
+    "reconnect": float(get_param("~reconnect", 0.0)),
+    "backend": get_param("~backend", "auto"),
+    "prefetch": get_param("~prefetch", 1),
+  }
   try:
     p["prefetch"] = int(p["prefetch"])
   except (TypeError, ValueError):
     raise InputError(f"~prefetch {p['prefetch']!r}: one of 0, 1, 2") from None
   from dgan_jax.removal.run import BACKENDS, METHODS
-  for name, choices in (("method", METHODS), ("masks", MASK_SOURCES), ("depth_mode", DEPTH_MODES),
-                        ("backend", BACKENDS), ("prefetch", (0, 1, 2))):
+
+  for name, choices in (
+    ("method", METHODS),
+    ("masks", MASK_SOURCES),
+    ("depth_mode", DEPTH_MODES),
+    ("backend", BACKENDS),
+    ("prefetch", (0, 1, 2)),
+  ):
     if p[name] not in choices:
       raise InputError(f"~{name} {p[name]!r}: one of {', '.join(map(str, choices))}")
   if p["reconnect"] < 0:
@@ -129,6 +155,7 @@ def parse_params(get_param) -> dict:
   p["dilate"] = None if int(p["dilate"]) < 0 else int(p["dilate"])
   if p["size"] is not None:
     from dgan_jax.config import parse_size
+
     p["size"] = parse_size(p["size"])
   return p
 
@@ -141,16 +168,28 @@ def warm_up(config, variables, method: str, backend: str = "jax") -> float:
   from dgan_jax.removal.masks import ArrayMasks
   from dgan_jax.removal.online import online_warmup
   from dgan_jax.removal.run import run_removal
+
   start = time.perf_counter()
   if method == "dgan":
     inf, h, w = config.inference, config.model.height, config.model.width
-    n = 1 if config.model.mask_mode == "hole" else (  # 'hole' pads every window to one shape
-        online_warmup(inf.online_ring, inf.ref_step, config.data.num_refs) + 1)
+    n = (
+      1
+      if config.model.mask_mode == "hole"
+      # 'hole' pads every window to one shape
+      else (online_warmup(inf.online_ring, inf.ref_step, config.data.num_refs) + 1)
+    )
     frames = np.zeros((n, h, w, 3), np.uint8)
     masks = np.zeros((n, h, w), bool)
-    masks[:, h // 4:h // 2, w // 4:w // 2] = True
-    for _ in run_removal(config, variables, ArrayVideo(frames), ArrayMasks(masks), method=method,
-                         online=True, backend=backend):
+    masks[:, h // 4 : h // 2, w // 4 : w // 2] = True
+    for _ in run_removal(
+      config,
+      variables,
+      ArrayVideo(frames),
+      ArrayMasks(masks),
+      method=method,
+      online=True,
+      backend=backend,
+    ):
       pass
   return time.perf_counter() - start
 
@@ -167,23 +206,34 @@ class RemovalNode:
 
   def __init__(self, rospy, params: dict, config, variables):
     from sensor_msgs.msg import Image
+
     self.rospy, self.Image, self.params = rospy, Image, params
     self.config, self.variables = config, variables
     self.queue = DropOldest(params["queue_size"], lambda: not rospy.is_shutdown())
-    others = (["depth"] if params["depth"] else []) + (["mask"] if params["masks"] == "topic" else [])
+    others = (["depth"] if params["depth"] else []) + (
+      ["mask"] if params["masks"] == "topic" else []
+    )
     self.pairing = StampPairing(others, int(params["pair_tolerance"] * 1e9), max_pending=5)
     self.lock = threading.Lock()
-    self.topics = {"colour": rospy.resolve_name("color"), "depth": rospy.resolve_name("depth"),
-                   "mask": rospy.resolve_name("mask")}
+    self.topics = {
+      "colour": rospy.resolve_name("color"),
+      "depth": rospy.resolve_name("depth"),
+      "mask": rospy.resolve_name("mask"),
+    }
     self.colour_seen = self.depth_seen = 0
     self.latencies: list[float] = []
-    self.pubs = {topic: rospy.Publisher(topic, Image, queue_size=5)
-                 for topic in (OUT_COLOR, OUT_MASK) + ((OUT_DEPTH, OUT_CONFIDENCE) if params["depth"] else ())}
-    big = 2 ** 26  # rospy's default socket buffer delays large images by a frame or more
+    self.pubs = {
+      topic: rospy.Publisher(topic, Image, queue_size=5)
+      for topic in (OUT_COLOR, OUT_MASK) + ((OUT_DEPTH, OUT_CONFIDENCE) if params["depth"] else ())
+    }
+    big = 2**26  # rospy's default socket buffer delays large images by a frame or more
     self.subs = [rospy.Subscriber("color", Image, self._on_color, queue_size=10, buff_size=big)]
     for name in others:
-      self.subs.append(rospy.Subscriber(name, Image, self._on_other, callback_args=name,
-                                        queue_size=10, buff_size=big))
+      self.subs.append(
+        rospy.Subscriber(
+          name, Image, self._on_other, callback_args=name, queue_size=10, buff_size=big
+        )
+      )
     self.frames = StreamFrames(iter(self.queue), keep=2)
     self.mask_source = self.masks(self.frames)  # a segmenter's model is loaded (or refused) now
 
@@ -199,8 +249,10 @@ class RemovalNode:
       if name == "depth":
         self.depth_seen += 1
         if self.depth_seen == 30 and not self.colour_seen:
-          self.rospy.logwarn(f"dgan ros: depth on {self.topics['depth']} without colour: nothing "
-                             f"received on {self.topics['colour']}")
+          self.rospy.logwarn(
+            f"dgan ros: depth on {self.topics['depth']} without colour: nothing "
+            f"received on {self.topics['colour']}"
+          )
       self._deliver(self.pairing.push(name, stamp_ns(msg.header), msg))
 
   def _deliver(self, ready) -> None:
@@ -212,18 +264,27 @@ class RemovalNode:
         return
       if self.queue.put(frame):
         self.rospy.logwarn_throttle(
-            5.0, f"dgan ros: removal is slower than the camera: dropped {self.queue.dropped} of "
-            f"{self.queue.received} frames so far (the oldest waiting go first)")
+          5.0,
+          f"dgan ros: removal is slower than the camera: dropped {self.queue.dropped} of "
+          f"{self.queue.received} frames so far (the oldest waiting go first)",
+        )
 
   def _frame(self, stamp, msg, received, matches) -> StreamFrame:
-    frame = StreamFrame(stamp, msg.header, image_msg.rgb_from_msg(msg, self.topics["colour"]),
-                        time_ns=int(received * 1e9))
+    frame = StreamFrame(
+      stamp,
+      msg.header,
+      image_msg.rgb_from_msg(msg, self.topics["colour"]),
+      time_ns=int(received * 1e9),
+    )
     if matches.get("mask") is not None:
       frame = frame._replace(mask=image_msg.mask_from_msg(matches["mask"][1], self.topics["mask"]))
     if matches.get("depth") is not None:
       depth = matches["depth"][1]
-      frame = frame._replace(depth=image_msg.depth_from_msg(depth, self.topics["depth"]),
-                             depth_header=depth.header, depth_encoding=depth.encoding)
+      frame = frame._replace(
+        depth=image_msg.depth_from_msg(depth, self.topics["depth"]),
+        depth_header=depth.header,
+        depth_encoding=depth.encoding,
+      )
     return frame
 
   # -- main thread ----------------------------------------------------------------------------
@@ -231,6 +292,7 @@ class RemovalNode:
   def watch_master(self) -> None:
     """Closes the input when roscore stops answering (checked every ~master_check seconds)."""
     import rosgraph
+
     uri = rosgraph.get_master_uri()
     while not self.rospy.is_shutdown() and self.queue.ended is None:
       if not rosgraph.is_master_online(uri):
@@ -243,6 +305,7 @@ class RemovalNode:
       return StreamMasks(frames, self.topics["mask"])
     from dgan_jax.removal.masks import SegmenterMasks
     from dgan_jax.segmentation import build_segmenter
+
     return SegmenterMasks(build_segmenter(self.params["masks"]), frames)
 
   def publish(self, out: RemovedFrame) -> None:
@@ -251,6 +314,7 @@ class RemovalNode:
     def send(topic, header, fields):
       fields = dict(fields, data=fields["data"].tobytes())
       self.pubs[topic].publish(Image(header=header, **fields))
+
     send(OUT_COLOR, source.header, image_msg.rgb_fields(out.static))
     send(OUT_MASK, source.header, image_msg.mask_fields(out.mask))
     if out.depth is not None:
@@ -261,10 +325,17 @@ class RemovalNode:
   def run(self) -> int:
     """Removes and publishes until the input ends; the exit status (0, MASTER_LOST, BAD_INPUT)."""
     threading.Thread(target=self.watch_master, daemon=True).start()
-    outputs = removed_outputs(self.config, self.variables, self.frames, self.mask_source,
-                              method=self.params["method"], online=True,
-                              depth_mode=self.params["depth_mode"],
-                              backend=self.params["backend"], prefetch=self.params["prefetch"])
+    outputs = removed_outputs(
+      self.config,
+      self.variables,
+      self.frames,
+      self.mask_source,
+      method=self.params["method"],
+      online=True,
+      depth_mode=self.params["depth_mode"],
+      backend=self.params["backend"],
+      prefetch=self.params["prefetch"],
+    )
     try:
       for out in outputs:
         self.publish(out)
@@ -294,7 +365,9 @@ def import_rospy():
     import rospy
     import sensor_msgs.msg  # noqa: F401
   except ImportError as e:
-    raise InputError(f"dgan ros needs ROS 1's rospy and sensor_msgs ({e}); run `make ros`") from None
+    raise InputError(
+      f"dgan ros needs ROS 1's rospy and sensor_msgs ({e}); run `make ros`"
+    ) from None
   return rospy
 
 
@@ -302,24 +375,32 @@ def main(config_args=()) -> int:
   """Starts the node (rospy.init_node reads the remappings and _param:= from sys.argv)."""
   rospy = import_rospy()
   import rosgraph
+
   from dgan_jax.removal.command import resolve_model
+
   uri = rosgraph.get_master_uri()
   if not rosgraph.is_master_online(uri):  # init_node would wait for it without a word
     raise InputError(f"no roscore at {uri}: start one (roscore) or set ROS_MASTER_URI")
   rospy.init_node("dgan_remove", anonymous=False)
   params = parse_params(rospy.get_param)
   private_params = rospy.get_param("~", {})  # read now: a roscore that goes away takes them
-  config, variables = resolve_model(params["method"], params["checkpoint"], config_args,
-                                    params["size"], params["dilate"])
+  config, variables = resolve_model(
+    params["method"], params["checkpoint"], config_args, params["size"], params["dilate"]
+  )
   if params["method"] == "dgan":  # 'auto': measured once, here (a live stream's calls: 12 frames')
     from dgan_jax.removal.run import resolve_backend
+
     params["backend"] = resolve_backend(config, variables, params["backend"], online=True)
   seconds = warm_up(config, variables, params["method"], params["backend"])
   node = RemovalNode(rospy, params, config, variables)
-  print(f"dgan ros: ready ({params['method']}, backend {params['backend']}, masks "
-        f"{params['masks']}, model "
-        f"{config.model.width}x{config.model.height}, compiled in {seconds:.1f} s); "
-        f"{node.topics['colour']} -> {OUT_COLOR}", file=sys.stderr, flush=True)
+  print(
+    f"dgan ros: ready ({params['method']}, backend {params['backend']}, masks "
+    f"{params['masks']}, model "
+    f"{config.model.width}x{config.model.height}, compiled in {seconds:.1f} s); "
+    f"{node.topics['colour']} -> {OUT_COLOR}",
+    file=sys.stderr,
+    flush=True,
+  )
   status = node.run()
   rospy.signal_shutdown("input ended")
   if status == MASTER_LOST and params["reconnect"] > 0:
@@ -332,19 +413,30 @@ def restart_when_master_returns(uri: str, wait: float, private_params: dict) -> 
   the node's own command line again, with `private_params` (what the old roscore held, from the
   command line or a launch file) given as `_name:=value`. Returns if roscore stays away."""
   import os
+
   import rosgraph
   import yaml
-  print(f"dgan ros: waiting up to {wait:g} s for roscore at {uri} to come back", file=sys.stderr,
-        flush=True)
+
+  print(
+    f"dgan ros: waiting up to {wait:g} s for roscore at {uri} to come back",
+    file=sys.stderr,
+    flush=True,
+  )
   deadline = time.monotonic() + wait
   while time.monotonic() < deadline:
     if rosgraph.is_master_online(uri):
       print(f"dgan ros: roscore at {uri} is back: starting over", file=sys.stderr, flush=True)
-      given = [a for a in sys.orig_argv[1:]  # remappings and __name-style arguments stay
-               if not (a.startswith("_") and not a.startswith("__") and ":=" in a)]
-      params = [f"_{name}:={yaml.safe_dump(value, default_flow_style=True).splitlines()[0]}"
-                for name, value in sorted(private_params.items())]
+      given = [
+        a
+        for a in sys.orig_argv[1:]  # remappings and __name-style arguments stay
+        if not (a.startswith("_") and not a.startswith("__") and ":=" in a)
+      ]
+      params = [
+        f"_{name}:={yaml.safe_dump(value, default_flow_style=True).splitlines()[0]}"
+        for name, value in sorted(private_params.items())
+      ]
       os.execv(sys.executable, [sys.executable] + given + params)
     time.sleep(0.2)
-  print(f"dgan ros: roscore at {uri} did not come back within {wait:g} s", file=sys.stderr,
-        flush=True)
+  print(
+    f"dgan ros: roscore at {uri} did not come back within {wait:g} s", file=sys.stderr, flush=True
+  )

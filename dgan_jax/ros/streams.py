@@ -13,13 +13,13 @@ from __future__ import annotations
 import collections
 import dataclasses
 import sys
-from typing import Iterator, NamedTuple, Sequence
+from collections.abc import Iterator, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
 from dgan_jax.data import masks as mask_lib
 from dgan_jax.ros.options import DEPTH_MODES, PAIR_TOLERANCE_NS
-
 
 
 def stamp_ns(header) -> int:
@@ -37,6 +37,7 @@ class StreamFrame(NamedTuple):
   message's header, uint8 RGB (H, W, 3) and the paired depth in metres (float32 (H, W), NaN or
   0 = none) or None.
   """
+
   stamp_ns: int
   header: object
   rgb: np.ndarray
@@ -60,8 +61,9 @@ class StampPairing:
   nearest within tolerance is taken, or None); at most `max_pending` colour messages wait.
   """
 
-  def __init__(self, others: Sequence[str], tolerance_ns: int = PAIR_TOLERANCE_NS,
-               max_pending: int = 30):
+  def __init__(
+    self, others: Sequence[str], tolerance_ns: int = PAIR_TOLERANCE_NS, max_pending: int = 30
+  ):
     self.others, self.tolerance, self.max_pending = list(others), tolerance_ns, max_pending
     self.pending: collections.deque = collections.deque()  # (stamp, colour item)
     self.buffers = {name: collections.deque() for name in self.others}  # (stamp, item)
@@ -82,7 +84,9 @@ class StampPairing:
 
   def _ready(self) -> list:
     out = []
-    while self.pending and (len(self.pending) > self.max_pending or self._decided(self.pending[0][0])):
+    while self.pending and (
+      len(self.pending) > self.max_pending or self._decided(self.pending[0][0])
+    ):
       out.append(self._emit())
     return out
 
@@ -99,7 +103,9 @@ class StampPairing:
     matches = {}
     for name in self.others:
       buffer = self.buffers[name]
-      near = [(abs(s - stamp), k) for k, (s, _) in enumerate(buffer) if abs(s - stamp) <= self.tolerance]
+      near = [
+        (abs(s - stamp), k) for k, (s, _) in enumerate(buffer) if abs(s - stamp) <= self.tolerance
+      ]
       matches[name] = buffer[min(near)[1]] if near else None
       horizon = (self.pending[0][0] if self.pending else stamp) - self.tolerance
       while buffer and buffer[0][0] < horizon:  # too old for any colour message still to come
@@ -128,8 +134,13 @@ class StreamFrames:
     fps: the frame rate (informational).
   """
 
-  def __init__(self, frames: Iterator[StreamFrame], length: int | None = None, keep: int = 64,
-               fps: float = 30.0):
+  def __init__(
+    self,
+    frames: Iterator[StreamFrame],
+    length: int | None = None,
+    keep: int = 64,
+    fps: float = 30.0,
+  ):
     self.frames, self.keep, self.fps = frames, keep, fps
     self.length = sys.maxsize if length is None else length
     self.names = _IndexNames()
@@ -140,7 +151,7 @@ class StreamFrames:
   def __len__(self) -> int:
     return self.length
 
-  def fork(self) -> "StreamFrames":
+  def fork(self) -> StreamFrames:
     return self  # frame(i) depends on i only: every cursor can share the cache
 
   def frame(self, index: int) -> np.ndarray:
@@ -168,12 +179,15 @@ class StreamMasks:
 
   def mask(self, index: int, rgb: np.ndarray) -> np.ndarray:
     from dgan_jax.removal.errors import InputError
+
     mask = self.frames.item(index).mask
     if mask is None:
       return np.zeros(rgb.shape[:2], bool)  # no mask message within the tolerance: keep all
     if mask.shape != rgb.shape[:2]:
-      raise InputError(f"{self.topic}: mask is {mask.shape[1]}x{mask.shape[0]}, colour "
-                       f"{rgb.shape[1]}x{rgb.shape[0]}")
+      raise InputError(
+        f"{self.topic}: mask is {mask.shape[1]}x{mask.shape[0]}, colour "
+        f"{rgb.shape[1]}x{rgb.shape[0]}"
+      )
     return mask
 
   def release(self, index: int) -> None:
@@ -200,6 +214,7 @@ class RecordedMasks:
 class RemovedFrame:
   """One frame's outputs: `static` uint8 RGB, `mask` bool (the replaced pixels), and with depth
   `depth` in metres (the input's values outside the mask) and its `confidence` in [0, 1]."""
+
   source: StreamFrame
   static: np.ndarray
   mask: np.ndarray
@@ -218,6 +233,7 @@ class DepthHandler:
     self.completer = None
     if mode == "complete":
       from dgan_jax.removal.depth import CausalDepthCompleter
+
       self.completer = CausalDepthCompleter()
 
   def __call__(self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray):
@@ -228,10 +244,21 @@ class DepthHandler:
     return np.where(mask, filled, depth), np.where(mask, confidence, measured).astype(np.float32)
 
 
-def removed_outputs(config, variables, frames: StreamFrames, masks, *, method: str, online: bool,
-                    depth_mode: str = "zero", timer=None, stats=None,
-                    propagation=None, backend: str = "jax",
-                    prefetch: int = 1) -> Iterator[RemovedFrame]:
+def removed_outputs(
+  config,
+  variables,
+  frames: StreamFrames,
+  masks,
+  *,
+  method: str,
+  online: bool,
+  depth_mode: str = "zero",
+  timer=None,
+  stats=None,
+  propagation=None,
+  backend: str = "jax",
+  prefetch: int = 1,
+) -> Iterator[RemovedFrame]:
   """The removal pipeline over a stream: each frame's outputs, in order.
 
   Args:
@@ -242,17 +269,31 @@ def removed_outputs(config, variables, frames: StreamFrames, masks, *, method: s
     depth_mode: one of DEPTH_MODES, for frames that came with depth.
   """
   from dgan_jax.removal.run import run_removal
+
   recorded = RecordedMasks(masks, config.inference.dilate)
   depth = DepthHandler(depth_mode)
-  for index, static in run_removal(config, variables, frames, recorded, method=method,
-                                   online=online, timer=timer, stats=stats, propagation=propagation,
-                                   backend=backend, prefetch=prefetch):
+  for index, static in run_removal(
+    config,
+    variables,
+    frames,
+    recorded,
+    method=method,
+    online=online,
+    timer=timer,
+    stats=stats,
+    propagation=propagation,
+    backend=backend,
+    prefetch=prefetch,
+  ):
     source, mask = frames.take(index), recorded.dilated.pop(index)
     out = RemovedFrame(source, static, mask)
     if source.depth is not None:
       if source.depth.shape != mask.shape:
         from dgan_jax.removal.errors import InputError
-        raise InputError(f"depth is {source.depth.shape[1]}x{source.depth.shape[0]}, colour "
-                         f"{mask.shape[1]}x{mask.shape[0]}: the depth must be aligned to colour")
+
+        raise InputError(
+          f"depth is {source.depth.shape[1]}x{source.depth.shape[0]}, colour "
+          f"{mask.shape[1]}x{mask.shape[0]}: the depth must be aligned to colour"
+        )
       out.depth, out.confidence = depth(source.depth, mask, source.rgb)
     yield out

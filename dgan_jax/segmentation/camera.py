@@ -12,9 +12,11 @@ import dataclasses
 import cv2
 import numpy as np
 
-_PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
-            "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
-            "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
+_PRESETS = {
+  "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+  "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+  "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
+}
 
 
 @dataclasses.dataclass
@@ -27,6 +29,7 @@ class CameraStep:
     residual: (h, w) pixels of flow not explained by the homography.
     inliers: fraction of the sampled flow vectors that fit the homography.
   """
+
   homography: np.ndarray
   flow: np.ndarray
   residual: np.ndarray
@@ -45,8 +48,14 @@ class CameraMotion:
     min_vectors: fewer usable vectors than this: the camera is taken as still.
   """
 
-  def __init__(self, preset: str = "medium", stride: int = 8, ransac_px: float = 1.0,
-               min_texture: float = 1e-6, min_vectors: int = 12):
+  def __init__(
+    self,
+    preset: str = "medium",
+    stride: int = 8,
+    ransac_px: float = 1.0,
+    min_texture: float = 1e-6,
+    min_vectors: int = 12,
+  ):
     self.flow_method = cv2.DISOpticalFlow_create(_PRESETS[preset])
     self.stride = stride
     self.ransac_px = ransac_px
@@ -55,13 +64,18 @@ class CameraMotion:
 
   def _grid_for(self, h: int, w: int):
     if self._grid is None or self._grid[0] != (h, w):
-      ys, xs = np.mgrid[self.stride // 2:h:self.stride, self.stride // 2:w:self.stride]
+      ys, xs = np.mgrid[self.stride // 2 : h : self.stride, self.stride // 2 : w : self.stride]
       yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
       self._grid = ((h, w), ys.ravel(), xs.ravel(), np.stack([xx, yy], -1))
     return self._grid[1:]
 
-  def step(self, grey: np.ndarray, prev_grey: np.ndarray, exclude: np.ndarray | None = None,
-           prefer_identity: bool = False) -> CameraStep:
+  def step(
+    self,
+    grey: np.ndarray,
+    prev_grey: np.ndarray,
+    exclude: np.ndarray | None = None,
+    prefer_identity: bool = False,
+  ) -> CameraStep:
     """The motion from `prev_grey` to `grey`.
 
     Only flow vectors on 2-D texture count (DIS fills uniform and striped regions with its
@@ -105,9 +119,20 @@ def corner_shift(homography: np.ndarray, width: int, height: int) -> float:
   return float(np.abs(mapped - corners).max())
 
 
-def warp(image: np.ndarray, homography: np.ndarray, size_wh: tuple[int, int],
-         nearest: bool = False, border: int = cv2.BORDER_CONSTANT) -> np.ndarray:
+def warp(
+  image: np.ndarray,
+  homography: np.ndarray,
+  size_wh: tuple[int, int],
+  nearest: bool = False,
+  border: int = cv2.BORDER_CONSTANT,
+) -> np.ndarray:
   """`out(x) = image(homography @ x)`: brings previous-frame data into the current frame."""
   interp = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
-  return cv2.warpPerspective(image, homography, size_wh, flags=interp | cv2.WARP_INVERSE_MAP,
-                             borderMode=border, borderValue=0)
+  return cv2.warpPerspective(
+    image,
+    homography,
+    size_wh,
+    flags=interp | cv2.WARP_INVERSE_MAP,
+    borderMode=border,
+    borderValue=0,
+  )

@@ -48,9 +48,17 @@ class DilatedSegmenter:
     return post.dilate(self.inner.push(rgb), self.iterations)
 
 
-def build_segmenter(method: str = "auto", *, onnx: str | None = None, classes=None,
-                    dilate: int = 0, model_dir: str | None = None, max_side: int = 320,
-                    onnx_size: tuple[int, int] | None = None, onnx_normalise: str = "imagenet"):
+def build_segmenter(
+  method: str = "auto",
+  *,
+  onnx: str | None = None,
+  classes=None,
+  dilate: int = 0,
+  model_dir: str | None = None,
+  max_side: int = 320,
+  onnx_size: tuple[int, int] | None = None,
+  onnx_normalise: str = "imagenet",
+):
   """A new segmenter.
 
   Args:
@@ -75,9 +83,11 @@ def build_segmenter(method: str = "auto", *, onnx: str | None = None, classes=No
     if onnx is None:
       raise SegmentationError("method 'onnx' needs a model: --segmenter MODEL.onnx --classes IDS")
     from dgan_jax.segmentation.onnx_model import OnnxSegmenter
+
     segmenter = OnnxSegmenter(onnx, classes, input_size=onnx_size, normalise=onnx_normalise)
   elif method == "motion":
     from dgan_jax.segmentation.motion import MotionSegmenter
+
     segmenter = MotionSegmenter(max_side=max_side)
   else:
     segmenter = _person(model_dir, max_side)
@@ -90,5 +100,6 @@ def _person(model_dir: str | None, max_side: int):
   from dgan_jax.segmentation import models
   from dgan_jax.segmentation.motion import MotionSegmenter
   from dgan_jax.segmentation.person import PersonModel, PersonSegmenter
+
   model = PersonModel(models.model_path(models.SELFIE, model_dir))
   return PersonSegmenter(MotionSegmenter(max_side=max_side), model)

@@ -83,8 +83,11 @@ def read_mask(path: str) -> np.ndarray:
 
 
 def _masks_in(folder: str) -> dict[str, str]:
-  return {os.path.splitext(n)[0]: os.path.join(folder, n) for n in sorted(os.listdir(folder))
-          if n.lower().endswith(_EXTENSIONS) and not n.startswith(".")}
+  return {
+    os.path.splitext(n)[0]: os.path.join(folder, n)
+    for n in sorted(os.listdir(folder))
+    if n.lower().endswith(_EXTENSIONS) and not n.startswith(".")
+  }
 
 
 def sequences(pred_dir: str, truth_dir: str) -> dict[str, tuple[str, str]]:
@@ -116,17 +119,23 @@ def evaluate_sequence(pred_dir: str, truth_dir: str) -> dict:
   truths, preds = _masks_in(truth_dir), _masks_in(pred_dir)
   missing = [s for s in truths if s not in preds]
   if missing:
-    raise SegmentationError(f"{pred_dir}: no mask for {len(missing)} of {len(truths)} truth "
-                            f"frames (first: {missing[0]})")
+    raise SegmentationError(
+      f"{pred_dir}: no mask for {len(missing)} of {len(truths)} truth frames (first: {missing[0]})"
+    )
   frames = {}
   for stem, truth_path in truths.items():
     truth, pred = read_mask(truth_path), read_mask(preds[stem])
     if pred.shape != truth.shape:
-      raise SegmentationError(f"{preds[stem]}: mask is {pred.shape[1]}x{pred.shape[0]}, its "
-                              f"truth {truth_path} is {truth.shape[1]}x{truth.shape[0]}")
-    frames[stem] = {"J": jaccard(pred, truth), "F": boundary_f(pred, truth),
-                    "fp_percent": 100.0 * float((pred & ~truth).mean()),
-                    "truth_percent": 100.0 * float(truth.mean())}
+      raise SegmentationError(
+        f"{preds[stem]}: mask is {pred.shape[1]}x{pred.shape[0]}, its "
+        f"truth {truth_path} is {truth.shape[1]}x{truth.shape[0]}"
+      )
+    frames[stem] = {
+      "J": jaccard(pred, truth),
+      "F": boundary_f(pred, truth),
+      "fp_percent": 100.0 * float((pred & ~truth).mean()),
+      "truth_percent": 100.0 * float(truth.mean()),
+    }
   return {**summarise(frames), "frames": frames}
 
 
@@ -135,10 +144,15 @@ def summarise(frames: dict) -> dict:
   j = np.array([f["J"] for f in frames.values()])
   f = np.array([f["F"] for f in frames.values()])
   fp = np.array([f["fp_percent"] for f in frames.values()])
-  return {"J_mean": float(j.mean()), "J_recall": float((j > 0.5).mean()),
-          "F_mean": float(f.mean()), "F_recall": float((f > 0.5).mean()),
-          "JF_mean": float((j.mean() + f.mean()) / 2), "fp_percent": float(fp.mean()),
-          "count": int(len(j))}
+  return {
+    "J_mean": float(j.mean()),
+    "J_recall": float((j > 0.5).mean()),
+    "F_mean": float(f.mean()),
+    "F_recall": float((f > 0.5).mean()),
+    "JF_mean": float((j.mean() + f.mean()) / 2),
+    "fp_percent": float(fp.mean()),
+    "count": int(len(j)),
+  }
 
 
 def evaluate(pred_dir: str, truth_dir: str) -> dict:
@@ -150,8 +164,15 @@ def evaluate(pred_dir: str, truth_dir: str) -> dict:
   return {"sequences": results, "mean": summarise(every)}
 
 
-def worst_frames_png(results: dict, pred_dir: str, truth_dir: str, path: str, count: int = 6,
-                     images_dir: str | None = None, height: int = 200) -> list[str]:
+def worst_frames_png(
+  results: dict,
+  pred_dir: str,
+  truth_dir: str,
+  path: str,
+  count: int = 6,
+  images_dir: str | None = None,
+  height: int = 200,
+) -> list[str]:
   """A PNG of the `count` frames of lowest J: truth and prediction over the frame (or black).
 
   Colours: yellow = both, red = predicted only (false positive), green = missed.
@@ -160,16 +181,23 @@ def worst_frames_png(results: dict, pred_dir: str, truth_dir: str, path: str, co
     The frames shown, as 'sequence/stem'.
   """
   pairs = sequences(pred_dir, truth_dir)
-  ranked = sorted(((v["J"], n, s) for n, r in results["sequences"].items()
-                   for s, v in r["frames"].items()))[:count]
+  ranked = sorted(
+    ((v["J"], n, s) for n, r in results["sequences"].items() for s, v in r["frames"].items())
+  )[:count]
   tiles = []
   for j, name, stem in ranked:
     pred_folder, truth_folder = pairs[name]
     truth = read_mask(_masks_in(truth_folder)[stem])
     pred = read_mask(_masks_in(pred_folder)[stem])
-    tiles.append(_tile(truth, pred, _background(images_dir, name, stem, truth.shape,
-                                                len(pairs) > 1), f"{name}/{stem} J={j:.2f}",
-                       height))
+    tiles.append(
+      _tile(
+        truth,
+        pred,
+        _background(images_dir, name, stem, truth.shape, len(pairs) > 1),
+        f"{name}/{stem} J={j:.2f}",
+        height,
+      )
+    )
   sheet = np.concatenate(tiles, axis=1)
   partial = f"{path}.partial-{os.getpid()}.png"
   Image.fromarray(sheet).save(partial)
@@ -191,14 +219,19 @@ def _background(images_dir, name, stem, shape, nested):
 
 def _tile(truth, pred, rgb, label, height):
   out = rgb.astype(np.float32) * 0.6
-  for region, colour in ((truth & pred, (255, 255, 0)), (pred & ~truth, (255, 0, 0)),
-                         (truth & ~pred, (0, 255, 0))):
+  for region, colour in (
+    (truth & pred, (255, 255, 0)),
+    (pred & ~truth, (255, 0, 0)),
+    (truth & ~pred, (0, 255, 0)),
+  ):
     out[region] = 0.4 * out[region] + 0.6 * np.array(colour, np.float32)
   scale = height / truth.shape[0]
-  out = cv2.resize(out.astype(np.uint8), (max(1, round(truth.shape[1] * scale)), height),
-                   interpolation=cv2.INTER_AREA)
-  cv2.putText(out, label, (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1,
-              cv2.LINE_AA)
+  out = cv2.resize(
+    out.astype(np.uint8),
+    (max(1, round(truth.shape[1] * scale)), height),
+    interpolation=cv2.INTER_AREA,
+  )
+  cv2.putText(out, label, (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
   return out
 
 
@@ -206,9 +239,14 @@ def segment_eval_cli(args) -> None:
   """`dgan segment-eval`: metrics.json, a printed table and worst_frames.png in --out."""
   results = evaluate(args.pred, args.truth)
   os.makedirs(args.out, exist_ok=True)
-  worst = worst_frames_png(results, args.pred, args.truth,
-                           os.path.join(args.out, "worst_frames.png"), count=args.worst,
-                           images_dir=args.images)
+  worst = worst_frames_png(
+    results,
+    args.pred,
+    args.truth,
+    os.path.join(args.out, "worst_frames.png"),
+    count=args.worst,
+    images_dir=args.images,
+  )
   partial = os.path.join(args.out, f".metrics.json.partial-{os.getpid()}")
   with open(partial, "w") as f:
     json.dump({**results, "worst": worst}, f, indent=1, sort_keys=True)
@@ -216,6 +254,8 @@ def segment_eval_cli(args) -> None:
   print(f"{'sequence':<24} {'frames':>6} {'J':>6} {'J rec':>6} {'F':>6} {'F rec':>6} {'FP %':>6}")
   rows = list(results["sequences"].items()) + [("mean", results["mean"])]
   for name, r in rows:
-    print(f"{name[:24]:<24} {r['count']:>6} {r['J_mean']:>6.3f} {r['J_recall']:>6.3f} "
-          f"{r['F_mean']:>6.3f} {r['F_recall']:>6.3f} {r['fp_percent']:>6.2f}")
+    print(
+      f"{name[:24]:<24} {r['count']:>6} {r['J_mean']:>6.3f} {r['J_recall']:>6.3f} "
+      f"{r['F_mean']:>6.3f} {r['F_recall']:>6.3f} {r['fp_percent']:>6.2f}"
+    )
   print(f"worst frames: {os.path.join(args.out, 'worst_frames.png')}")

@@ -49,12 +49,25 @@ class MotionSegmenter:
     preset: DIS flow preset.
   """
 
-  def __init__(self, max_side: int = 320, threshold: float = 20.0, weak: float = 0.6,
-               edge: float = 1.0, flow_px: float = 1.0, support_px: int = 7, absorb: int = 3,
-               learn: float = 0.1, still_px: float = 1.5, settle: int = 5, confirm: int = 2,
-               min_area: float = 0.0004, mog_threshold: float = 16.0, mog_history: int = 500,
-               mog_warmup: int = 50,
-               preset: str = "medium"):
+  def __init__(
+    self,
+    max_side: int = 320,
+    threshold: float = 20.0,
+    weak: float = 0.6,
+    edge: float = 1.0,
+    flow_px: float = 1.0,
+    support_px: int = 7,
+    absorb: int = 3,
+    learn: float = 0.1,
+    still_px: float = 1.5,
+    settle: int = 5,
+    confirm: int = 2,
+    min_area: float = 0.0004,
+    mog_threshold: float = 16.0,
+    mog_history: int = 500,
+    mog_warmup: int = 50,
+    preset: str = "medium",
+  ):
     self.max_side, self.threshold, self.weak, self.edge = max_side, threshold, weak, edge
     self.flow_px, self.support_px, self.absorb, self.learn = flow_px, support_px, absorb, learn
     self.still_px, self.settle, self.confirm = still_px, settle, confirm
@@ -105,10 +118,15 @@ class MotionSegmenter:
       self.frame_size = frame.shape[:2]
       self.size = post.working_size(*self.frame_size, self.max_side)
     elif frame.shape[:2] != self.frame_size:
-      raise SegmentationError(f"frame size changed from {self.frame_size[1]}x{self.frame_size[0]} "
-                              f"to {frame.shape[1]}x{frame.shape[0]}; reset() between videos")
-    small = frame if frame.shape[1::-1] == self.size else cv2.resize(
-        frame, self.size, interpolation=cv2.INTER_AREA)
+      raise SegmentationError(
+        f"frame size changed from {self.frame_size[1]}x{self.frame_size[0]} "
+        f"to {frame.shape[1]}x{frame.shape[0]}; reset() between videos"
+      )
+    small = (
+      frame
+      if frame.shape[1::-1] == self.size
+      else cv2.resize(frame, self.size, interpolation=cv2.INTER_AREA)
+    )
     small = cv2.GaussianBlur(small, (3, 3), 0)  # sensor noise and resampling aliasing
     return small, cv2.cvtColor(small, cv2.COLOR_RGB2GRAY)
 
@@ -120,9 +138,9 @@ class MotionSegmenter:
     self._new_mog(image)
 
   def _new_mog(self, image: np.ndarray) -> None:
-    self.mog = cv2.createBackgroundSubtractorMOG2(history=self.mog_history,
-                                                  varThreshold=self.mog_threshold,
-                                                  detectShadows=True)
+    self.mog = cv2.createBackgroundSubtractorMOG2(
+      history=self.mog_history, varThreshold=self.mog_threshold, detectShadows=True
+    )
     self.mog.apply(image, learningRate=1.0)  # the first frame initialises the model
     self.mog_frames = 1
     self.ref_from_cur = np.eye(3)
@@ -172,7 +190,9 @@ class MotionSegmenter:
     w, h = self.size
     moved = cam.corner_shift(self.ref_from_cur, w, h) > 0.25
     cur_from_ref = np.linalg.inv(self.ref_from_cur)
-    stabilised = cam.warp(image, cur_from_ref, (w, h), border=cv2.BORDER_REPLICATE) if moved else image
+    stabilised = (
+      cam.warp(image, cur_from_ref, (w, h), border=cv2.BORDER_REPLICATE) if moved else image
+    )
     self.mog_frames += 1
     rate = 1.0 / min(2 * self.mog_frames + self.mog_warmup, self.mog_history)
     labels = self.mog.apply(stabilised, learningRate=rate)

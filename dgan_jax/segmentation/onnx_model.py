@@ -10,7 +10,7 @@ loaded, so a model with the wrong output fails before anything is written.
 from __future__ import annotations
 
 import os
-from typing import Sequence
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
@@ -20,9 +20,11 @@ from dgan_jax.segmentation.errors import SegmentationError
 
 # ImageNet statistics: what most exported torchvision/timm/mmseg models expect.
 _NORMALISATIONS = {
-    "imagenet": (np.array([0.485, 0.456, 0.406], np.float32), np.array([0.229, 0.224, 0.225],
-                                                                       np.float32)),
-    "unit": (np.zeros(3, np.float32), np.ones(3, np.float32)),  # RGB in [0, 1]
+  "imagenet": (
+    np.array([0.485, 0.456, 0.406], np.float32),
+    np.array([0.229, 0.224, 0.225], np.float32),
+  ),
+  "unit": (np.zeros(3, np.float32), np.ones(3, np.float32)),  # RGB in [0, 1]
 }
 
 
@@ -58,12 +60,15 @@ class OnnxSegmenter:
       (N, 3, H, W) image, or an output that is not (1, C, h, w) scores with C > max(classes).
   """
 
-  def __init__(self, path: str, classes, input_size: tuple[int, int] | None = None,
-               normalise: str = "imagenet"):
+  def __init__(
+    self, path: str, classes, input_size: tuple[int, int] | None = None, normalise: str = "imagenet"
+  ):
     self.path = path
     self.classes = parse_classes(classes)
     if normalise not in _NORMALISATIONS:
-      raise SegmentationError(f"normalise must be one of {sorted(_NORMALISATIONS)}, got {normalise!r}")
+      raise SegmentationError(
+        f"normalise must be one of {sorted(_NORMALISATIONS)}, got {normalise!r}"
+      )
     self.mean, self.std = _NORMALISATIONS[normalise]
     self.session = _open_session(path)
     self.input_name, self.size = self._check_input(input_size)
@@ -82,30 +87,42 @@ class OnnxSegmenter:
       raise SegmentationError(f"{self.path}: input has {channels} channels; 3 (RGB) are needed")
     fixed = isinstance(h, int) and isinstance(w, int) and h > 0 and w > 0
     if fixed and input_size is not None and tuple(input_size) != (w, h):
-      raise SegmentationError(f"{self.path}: input is fixed at {w}x{h}, not {input_size[0]}x"
-                              f"{input_size[1]}")
+      raise SegmentationError(
+        f"{self.path}: input is fixed at {w}x{h}, not {input_size[0]}x{input_size[1]}"
+      )
     size = (w, h) if fixed else tuple(input_size or (512, 512))
     return inputs[0].name, size
 
   def _check_output(self) -> None:
     scores = self._scores(np.zeros((self.size[1], self.size[0], 3), np.uint8))
     if scores.ndim != 3 or min(scores.shape[1:]) < 1:
-      raise SegmentationError(f"{self.path}: output of shape {self._raw_shape} is not per-pixel "
-                              "class scores (1, C, H, W)")
+      raise SegmentationError(
+        f"{self.path}: output of shape {self._raw_shape} is not per-pixel class scores (1, C, H, W)"
+      )
     if scores.shape[0] <= max(self.classes):
-      raise SegmentationError(f"{self.path}: output has {scores.shape[0]} classes (shape "
-                              f"{self._raw_shape}); --classes asks for id {max(self.classes)}")
+      raise SegmentationError(
+        f"{self.path}: output has {scores.shape[0]} classes (shape "
+        f"{self._raw_shape}); --classes asks for id {max(self.classes)}"
+      )
 
   def _scores(self, rgb: np.ndarray) -> np.ndarray:
     """(C, h, w) scores of one frame."""
-    image = cv2.resize(rgb, self.size, interpolation=cv2.INTER_AREA if rgb.shape[1] > self.size[0]
-                       else cv2.INTER_LINEAR).astype(np.float32) / 255.0
+    image = (
+      cv2.resize(
+        rgb,
+        self.size,
+        interpolation=cv2.INTER_AREA if rgb.shape[1] > self.size[0] else cv2.INTER_LINEAR,
+      ).astype(np.float32)
+      / 255.0
+    )
     image = (image - self.mean) / self.std
     try:
       out = self.session.run(None, {self.input_name: image.transpose(2, 0, 1)[None]})[0]
     except Exception as e:  # onnxruntime raises its own types: a model that cannot run this input
-      raise SegmentationError(f"{self.path}: the model failed on a {self.size[0]}x{self.size[1]} "
-                              f"image ({str(e).splitlines()[0][:200]})") from None
+      raise SegmentationError(
+        f"{self.path}: the model failed on a {self.size[0]}x{self.size[1]} "
+        f"image ({str(e).splitlines()[0][:200]})"
+      ) from None
     out = np.asarray(out)
     self._raw_shape = tuple(out.shape)
     if out.ndim != 4 or out.shape[0] != 1:
@@ -130,5 +147,6 @@ def _open_session(path: str):
   try:
     return ort.InferenceSession(path, providers=["CPUExecutionProvider"])
   except Exception as e:  # InvalidProtobuf, Fail, ...: a corrupt or foreign file
-    raise SegmentationError(f"{path}: not a readable ONNX model "
-                            f"({str(e).splitlines()[0][:200]})") from None
+    raise SegmentationError(
+      f"{path}: not a readable ONNX model ({str(e).splitlines()[0][:200]})"
+    ) from None

@@ -45,13 +45,25 @@ class PersonModel:
     """Per crop (uint8 (h, w, 3) RGB, any size), float32 (h, w) person probabilities."""
     if not crops:
       return []
-    batch = np.stack([cv2.resize(c, (INPUT_SIZE, INPUT_SIZE), interpolation=cv2.INTER_AREA
-                                 if min(c.shape[:2]) > INPUT_SIZE else cv2.INTER_LINEAR)
-                      for c in crops]).astype(np.float32) / 255.0
+    batch = (
+      np.stack(
+        [
+          cv2.resize(
+            c,
+            (INPUT_SIZE, INPUT_SIZE),
+            interpolation=cv2.INTER_AREA if min(c.shape[:2]) > INPUT_SIZE else cv2.INTER_LINEAR,
+          )
+          for c in crops
+        ]
+      ).astype(np.float32)
+      / 255.0
+    )
     self.net.setInput(batch.transpose(0, 3, 1, 2))  # OpenCV's DNN takes NCHW
     out = self.net.forward()[:, 0]
-    return [cv2.resize(p, (c.shape[1], c.shape[0]), interpolation=cv2.INTER_LINEAR)
-            for p, c in zip(out, crops)]
+    return [
+      cv2.resize(p, (c.shape[1], c.shape[0]), interpolation=cv2.INTER_LINEAR)
+      for p, c in zip(out, crops)
+    ]
 
 
 def crop_box(box, frame_hw, scale: float, min_side: int) -> tuple[int, int, int, int]:
@@ -113,10 +125,19 @@ class PersonSegmenter:
     min_moving: fraction of a component that must overlap motion for it to count as moving.
   """
 
-  def __init__(self, motion: MotionSegmenter | None = None, model: PersonModel | None = None,
-               threshold: float = 0.7, scale: float = 1.5, min_crop: int = 48,
-               max_crops: int = 12, hold: int = 100, min_moving: float = 0.3,
-               reach: int = 4, max_growth: float = 1.3):
+  def __init__(
+    self,
+    motion: MotionSegmenter | None = None,
+    model: PersonModel | None = None,
+    threshold: float = 0.7,
+    scale: float = 1.5,
+    min_crop: int = 48,
+    max_crops: int = 12,
+    hold: int = 100,
+    min_moving: float = 0.3,
+    reach: int = 4,
+    max_growth: float = 1.3,
+  ):
     self.model = model or PersonModel()
     self.motion = motion or MotionSegmenter()
     self.threshold, self.scale, self.min_crop = threshold, scale, min_crop
@@ -173,12 +194,13 @@ class PersonSegmenter:
     allowed = self._near | post.dilate(previous, 1)
     crops = []
     for x0, y0, x1, y1 in post.boxes(allowed & (self.motion.mask | previous)):
-      crops.append(crop_box((x0 * sx, y0 * sy, x1 * sx, y1 * sy), frame_hw, self.scale,
-                            self.min_crop))
+      crops.append(
+        crop_box((x0 * sx, y0 * sy, x1 * sx, y1 * sy), frame_hw, self.scale, self.min_crop)
+      )
     allowed = post.resize_mask(allowed, frame_hw[::-1])
     crops = merge_boxes(crops)
     crops.sort(key=lambda b: (b[2] - b[0]) * (b[3] - b[1]), reverse=True)
-    return allowed, crops[:self.max_crops]
+    return allowed, crops[: self.max_crops]
 
   def _probability(self, frame: np.ndarray, proposals) -> np.ndarray:
     """The network's probabilities on each crop, fused by maximum; 0 outside the regions."""

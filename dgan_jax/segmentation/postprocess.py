@@ -16,11 +16,14 @@ def check_frame(rgb) -> np.ndarray:
   """
   frame = np.asarray(rgb)
   if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
-    raise SegmentationError(f"a frame must be uint8 (H, W, 3) RGB, got {frame.dtype} "
-                            f"{frame.shape}" + ("; grayscale frames must be converted to RGB"
-                                                if frame.ndim == 2 else ""))
+    raise SegmentationError(
+      f"a frame must be uint8 (H, W, 3) RGB, got {frame.dtype} "
+      f"{frame.shape}" + ("; grayscale frames must be converted to RGB" if frame.ndim == 2 else "")
+    )
   if min(frame.shape[:2]) < 16:
-    raise SegmentationError(f"frame of {frame.shape[1]}x{frame.shape[0]} is too small (16x16 at least)")
+    raise SegmentationError(
+      f"frame of {frame.shape[1]}x{frame.shape[0]} is too small (16x16 at least)"
+    )
   return np.ascontiguousarray(frame)
 
 

@@ -12,7 +12,7 @@ import json
 import os
 import shutil
 import time
-from typing import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 
 import cv2
 import numpy as np
@@ -36,6 +36,7 @@ class SegmentResult:
     seconds: wall time of reading, segmenting and writing.
     mean_area: mean masked fraction of the frame.
   """
+
   out_dir: str
   frames: int
   preview: str | None
@@ -57,8 +58,10 @@ def _check_destination(out_dir: str) -> None:
     if not os.path.isdir(out_dir):
       raise SegmentationError(f"{out_dir}: exists and is not a folder")
     if os.listdir(out_dir) and not os.path.exists(os.path.join(out_dir, MARKER)):
-      raise SegmentationError(f"{out_dir}: exists and was not written by `dgan segment` "
-                              "(no segment.json); not overwriting it")
+      raise SegmentationError(
+        f"{out_dir}: exists and was not written by `dgan segment` "
+        "(no segment.json); not overwriting it"
+      )
 
 
 def _install(partial: str, out_dir: str) -> None:
@@ -72,9 +75,16 @@ def _install(partial: str, out_dir: str) -> None:
     os.replace(partial, out_dir)
 
 
-def segment_video(frames: Iterable[np.ndarray], out_dir: str, segmenter, *,
-                  names: Sequence[str] | None = None, preview: bool = True, fps: float = 10.0,
-                  info: dict | None = None) -> SegmentResult:
+def segment_video(
+  frames: Iterable[np.ndarray],
+  out_dir: str,
+  segmenter,
+  *,
+  names: Sequence[str] | None = None,
+  preview: bool = True,
+  fps: float = 10.0,
+  info: dict | None = None,
+) -> SegmentResult:
   """Segments frames in order and writes `<out_dir>/<name>.png` (0 / 255) for each.
 
   Args:
@@ -93,8 +103,9 @@ def segment_video(frames: Iterable[np.ndarray], out_dir: str, segmenter, *,
   _check_destination(out_dir)
   parent = os.path.dirname(os.path.abspath(out_dir))
   os.makedirs(parent, exist_ok=True)
-  partial = os.path.join(parent, f".{os.path.basename(os.path.normpath(out_dir))}.partial-"
-                         f"{os.getpid()}")
+  partial = os.path.join(
+    parent, f".{os.path.basename(os.path.normpath(out_dir))}.partial-{os.getpid()}"
+  )
   shutil.rmtree(partial, ignore_errors=True)
   os.makedirs(partial)
   start = time.perf_counter()
@@ -106,16 +117,30 @@ def segment_video(frames: Iterable[np.ndarray], out_dir: str, segmenter, *,
     preview_path = os.path.join(partial, PREVIEW)
     preview_ok = os.path.exists(preview_path) and os.path.getsize(preview_path) > 0
     with open(os.path.join(partial, MARKER), "w") as f:
-      json.dump({"frames": count, "mean_area": area, "preview": PREVIEW if preview_ok else None,
-                 **(info or {})}, f, indent=1, sort_keys=True)
+      json.dump(
+        {
+          "frames": count,
+          "mean_area": area,
+          "preview": PREVIEW if preview_ok else None,
+          **(info or {}),
+        },
+        f,
+        indent=1,
+        sort_keys=True,
+      )
     _install(partial, out_dir)
   except BaseException:
     if writer is not None:
       writer.release()
     shutil.rmtree(partial, ignore_errors=True)
     raise
-  return SegmentResult(out_dir, count, os.path.join(out_dir, PREVIEW) if preview_ok else None,
-                       time.perf_counter() - start, area)
+  return SegmentResult(
+    out_dir,
+    count,
+    os.path.join(out_dir, PREVIEW) if preview_ok else None,
+    time.perf_counter() - start,
+    area,
+  )
 
 
 def _write_masks(frames: Iterator, folder: str, segmenter, names, preview: bool, fps: float):
@@ -129,12 +154,17 @@ def _write_masks(frames: Iterator, folder: str, segmenter, names, preview: bool,
     mask = np.asarray(segmenter.push(rgb), dtype=bool)
     if mask.shape != rgb.shape[:2]:
       raise SegmentationError(f"segmenter returned a {mask.shape} mask for a {rgb.shape[:2]} frame")
-    Image.fromarray(mask.astype(np.uint8) * 255).save(os.path.join(folder, name + ".png"),
-                                                      compress_level=1)
+    Image.fromarray(mask.astype(np.uint8) * 255).save(
+      os.path.join(folder, name + ".png"), compress_level=1
+    )
     if preview:
       if writer is None:
-        writer = cv2.VideoWriter(os.path.join(folder, PREVIEW), cv2.VideoWriter_fourcc(*"mp4v"),
-                                 fps, (rgb.shape[1], rgb.shape[0]))
+        writer = cv2.VideoWriter(
+          os.path.join(folder, PREVIEW),
+          cv2.VideoWriter_fourcc(*"mp4v"),
+          fps,
+          (rgb.shape[1], rgb.shape[0]),
+        )
       writer.write(np.ascontiguousarray(overlay(rgb, mask)[..., ::-1]))
     count += 1
     area += float(mask.mean())
@@ -150,6 +180,7 @@ def read_source(video: str | None = None, frames_dir: str | None = None):
     DataError: missing, empty or unreadable source (from `dgan_jax.data.readers`).
   """
   from dgan_jax.data import readers
+
   if video is not None:
     source = readers.VideoFile(video)
     names = [f"{i:05d}" for i in range(len(source))]
@@ -160,6 +191,7 @@ def read_source(video: str | None = None, frames_dir: str | None = None):
           yield source.frame(i)
       finally:
         source.close()
+
     return from_video(), names, source.fps
   paths = readers.list_images(frames_dir)
   if not paths:
@@ -170,16 +202,31 @@ def read_source(video: str | None = None, frames_dir: str | None = None):
 def segment_cli(args) -> None:
   """`dgan segment`: builds the segmenter first (bad options fail before anything is read)."""
   from dgan_jax.segmentation.factory import build_segmenter
+
   if args.segmenter and args.method not in ("auto", "onnx"):
-    raise SegmentationError(f"--segmenter is an ONNX model: use it with --method onnx, not "
-                            f"{args.method}")
-  segmenter = build_segmenter(args.method, onnx=args.segmenter, classes=args.classes,
-                              dilate=args.dilate or 0, max_side=args.max_side)
+    raise SegmentationError(
+      f"--segmenter is an ONNX model: use it with --method onnx, not {args.method}"
+    )
+  segmenter = build_segmenter(
+    args.method,
+    onnx=args.segmenter,
+    classes=args.classes,
+    dilate=args.dilate or 0,
+    max_side=args.max_side,
+  )
   frames, names, fps = read_source(args.video, args.frames)
   method = "onnx" if args.segmenter else args.method
-  result = segment_video(frames, args.out, segmenter, names=names, preview=not args.no_preview,
-                         fps=fps, info={"method": method, "source": args.video or args.frames,
-                                        "dilate": args.dilate or 0})
-  print(f"{result.frames} masks -> {result.out_dir} ({result.frames / result.seconds:.1f} "
-        f"frames/s, {100 * result.mean_area:.2f}% of the frame masked on average)"
-        + (f"; preview {result.preview}" if result.preview else ""))
+  result = segment_video(
+    frames,
+    args.out,
+    segmenter,
+    names=names,
+    preview=not args.no_preview,
+    fps=fps,
+    info={"method": method, "source": args.video or args.frames, "dilate": args.dilate or 0},
+  )
+  print(
+    f"{result.frames} masks -> {result.out_dir} ({result.frames / result.seconds:.1f} "
+    f"frames/s, {100 * result.mean_area:.2f}% of the frame masked on average)"
+    + (f"; preview {result.preview}" if result.preview else "")
+  )

@@ -12,7 +12,8 @@ import json
 import math
 import os
 import time
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 import jax
 import ml_collections
@@ -45,6 +46,7 @@ def dataset_root(config: ml_collections.ConfigDict, workdir: str) -> str:
   if config.data.root:
     return config.data.root
   from dgan_jax.data.synthetic import ensure_synthetic_dataset
+
   directory = os.path.join(workdir, "data")
   if jax.process_index() == 0:
     root = ensure_synthetic_dataset(config, directory)
@@ -66,14 +68,19 @@ def generator_inputs(clips: dict) -> dict:
   return {k: clips[k] for k in ("frames", "masks", "prior", "unseen") if k in clips}
 
 
-def predict(config: ml_collections.ConfigDict, g_params: Any, clips: dict,
-            batch: int = EVAL_BATCH) -> np.ndarray:
+def predict(
+  config: ml_collections.ConfigDict, g_params: Any, clips: dict, batch: int = EVAL_BATCH
+) -> np.ndarray:
   """Generator output for the (N, T, H, W, .) clips of `clips`, `batch` clips at a time, numpy."""
   apply = _generator_apply(config.model.to_json())
   inputs = generator_inputs(clips)
   count = inputs["frames"].shape[0]
-  return np.concatenate([np.asarray(apply(g_params, {k: v[i:i + batch] for k, v in inputs.items()}))
-                         for i in range(0, count, batch)])
+  return np.concatenate(
+    [
+      np.asarray(apply(g_params, {k: v[i : i + batch] for k, v in inputs.items()}))
+      for i in range(0, count, batch)
+    ]
+  )
 
 
 def eval_hole_l1(config: ml_collections.ConfigDict, g_params: Any, clips: dict) -> float:
@@ -93,6 +100,7 @@ def clip_prior_fn(config: ml_collections.ConfigDict):
   if config.model.prior != "propagation":
     return None
   from dgan_jax.removal.propagation import prior_inputs
+
   return prior_inputs
 
 
@@ -101,8 +109,15 @@ def load_eval_clips(config: ml_collections.ConfigDict, root: str) -> dict | None
   if config.train.eval_clips <= 0 or not os.path.isdir(os.path.join(root, "valid")):
     return None
   from dgan_jax.data.pipeline import eval_clips
-  return eval_clips(config, root=root, split="valid", num_clips=config.train.eval_clips,
-                    seed=config.seed, prior_fn=clip_prior_fn(config))
+
+  return eval_clips(
+    config,
+    root=root,
+    split="valid",
+    num_clips=config.train.eval_clips,
+    seed=config.seed,
+    prior_fn=clip_prior_fn(config),
+  )
 
 
 def _first_non_finite(window: list[tuple[int, dict]]) -> tuple[int, str, float] | None:
@@ -122,7 +137,12 @@ class _Trainer:
 
   def __init__(self, config, workdir, data, eval_data, mesh):
     self.config, self.workdir, self.data, self.eval_data, self.mesh = (
-        config, workdir, data, eval_data, mesh)
+      config,
+      workdir,
+      data,
+      eval_data,
+      mesh,
+    )
     self.is_main = jax.process_index() == 0
     self.manager = workdir_checkpoint.make_manager(workdir, config.train.keep_checkpoints)
     self.writer = metrics_log.MetricsWriter(workdir, enabled=self.is_main)
@@ -133,8 +153,11 @@ class _Trainer:
     if self.manager.latest_step() is None:
       return train_step_lib.create_state(self.config, self.mesh)
     shardings = train_step_lib.state_shardings(self.config, self.mesh)
-    abstract = jax.tree.map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s),
-                            train_step_lib.abstract_train_state(self.config), shardings)
+    abstract = jax.tree.map(
+      lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s),
+      train_step_lib.abstract_train_state(self.config),
+      shardings,
+    )
     state, data_state = workdir_checkpoint.restore(self.manager, abstract)
     self.data.set_state(data_state)
     step = int(jax.device_get(state.step))
@@ -142,8 +165,10 @@ class _Trainer:
       metrics_log.truncate_metrics(self.workdir, step)
       where = getattr(self.data, "describe_state", None)
       position = f"; data: {where(data_state)}" if where else ""
-      print(f"resumed from step {step} ({workdir_checkpoint.checkpoint_dir(self.workdir)})"
-            f"{position}", flush=True)
+      print(
+        f"resumed from step {step} ({workdir_checkpoint.checkpoint_dir(self.workdir)}){position}",
+        flush=True,
+      )
     return state
 
   def evaluate(self, state, step: int) -> dict[str, float]:
@@ -179,10 +204,11 @@ class _Trainer:
     if bad is not None:
       step, key, value = bad
       raise TrainingDivergedError(
-          f"non-finite {key}={value} at step {step}; stopped without saving that state. "
-          f"The last good checkpoint is step {self.manager.latest_step()} in "
-          f"{workdir_checkpoint.checkpoint_dir(self.workdir)} (lower optim.lr or set "
-          f"optim.grad_clip, then run again to resume from it)")
+        f"non-finite {key}={value} at step {step}; stopped without saving that state. "
+        f"The last good checkpoint is step {self.manager.latest_step()} in "
+        f"{workdir_checkpoint.checkpoint_dir(self.workdir)} (lower optim.lr or set "
+        f"optim.grad_clip, then run again to resume from it)"
+      )
     summary = _mean_metrics(window)
     clips_per_second = len(window) * self.config.train.batch_size / max(seconds, 1e-9)
     self.writer.scalars(window[-1][0], {**summary, "clips_per_second": clips_per_second})
@@ -236,9 +262,14 @@ def check_train_config(train_cfg: ml_collections.ConfigDict) -> None:
     raise InputError(f"train.eval_clips must be >= 0, got {train_cfg.eval_clips}")
 
 
-def train(config: ml_collections.ConfigDict, workdir: str, *,
-          data: Iterator[dict[str, np.ndarray]] | None = None, eval_data: dict | None = None,
-          devices=None) -> dict[str, float]:
+def train(
+  config: ml_collections.ConfigDict,
+  workdir: str,
+  *,
+  data: Iterator[dict[str, np.ndarray]] | None = None,
+  eval_data: dict | None = None,
+  devices=None,
+) -> dict[str, float]:
   """Trains (or resumes) `config` in `workdir`; returns the last logged metrics.
 
   Args:
@@ -268,9 +299,16 @@ def train(config: ml_collections.ConfigDict, workdir: str, *,
   owned = data is None  # an iterator made here is closed here; a caller's stays open
   if owned:
     from dgan_jax.data.pipeline import train_iterator
+
     root = dataset_root(config, workdir)
-    data = train_iterator(config, root=root, seed=config.seed, process_index=jax.process_index(),
-                          process_count=jax.process_count(), prior_fn=clip_prior_fn(config))
+    data = train_iterator(
+      config,
+      root=root,
+      seed=config.seed,
+      process_index=jax.process_index(),
+      process_count=jax.process_count(),
+      prior_fn=clip_prior_fn(config),
+    )
     if eval_data is None:
       eval_data = load_eval_clips(config, root)
   try:

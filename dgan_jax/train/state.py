@@ -30,6 +30,7 @@ class TrainState:
     d_opt_state: optax state of the discriminator's optimizer.
     rng: base key (raw uint32[2]); step i uses fold_in(rng, i).
   """
+
   step: jax.Array
   g_params: Any
   d_params: Any
@@ -41,8 +42,10 @@ class TrainState:
 
 def learning_rate_schedule(optim: ml_collections.ConfigDict) -> optax.Schedule:
   """The release's step decay: lr * decay_rate ** (min(step, decay_until) // decay_every)."""
-  boundaries = {k * optim.decay_every: optim.decay_rate
-                for k in range(1, optim.decay_until // optim.decay_every + 1)}
+  boundaries = {
+    k * optim.decay_every: optim.decay_rate
+    for k in range(1, optim.decay_until // optim.decay_every + 1)
+  }
   return optax.piecewise_constant_schedule(optim.lr, boundaries)
 
 
@@ -70,9 +73,14 @@ def init_train_state(config: ml_collections.ConfigDict) -> TrainState:
   d_vars = d_model.init(d_key, inputs["frames"])
   optim = make_optimizer(config.optim)
   return TrainState(
-      step=jnp.zeros((), jnp.int32), g_params=g_params, d_params=d_vars["params"],
-      d_batch_stats=d_vars["batch_stats"], g_opt_state=optim.init(g_params),
-      d_opt_state=optim.init(d_vars["params"]), rng=step_key)
+    step=jnp.zeros((), jnp.int32),
+    g_params=g_params,
+    d_params=d_vars["params"],
+    d_batch_stats=d_vars["batch_stats"],
+    g_opt_state=optim.init(g_params),
+    d_opt_state=optim.init(d_vars["params"]),
+    rng=step_key,
+  )
 
 
 def abstract_train_state(config: ml_collections.ConfigDict) -> TrainState:

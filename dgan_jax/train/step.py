@@ -19,8 +19,13 @@ from jax.sharding import Mesh
 
 from dgan_jax import losses, parallel
 from dgan_jax.models import discriminator_from_config, generator_from_config
-from dgan_jax.train.state import (TrainState, abstract_train_state, init_train_state,
-                                  learning_rate_schedule, make_optimizer)
+from dgan_jax.train.state import (
+  TrainState,
+  abstract_train_state,
+  init_train_state,
+  learning_rate_schedule,
+  make_optimizer,
+)
 
 
 def _discriminate(d_model, d_params, batch_stats, clips, groups=1):
@@ -28,8 +33,13 @@ def _discriminate(d_model, d_params, batch_stats, clips, groups=1):
 
   The release's D runs in train mode, so each of its calls advances the power iteration.
   """
-  logits, updated = d_model.apply({"params": d_params, "batch_stats": batch_stats}, clips,
-                                  update_stats=True, groups=groups, mutable=["batch_stats"])
+  logits, updated = d_model.apply(
+    {"params": d_params, "batch_stats": batch_stats},
+    clips,
+    update_stats=True,
+    groups=groups,
+    mutable=["batch_stats"],
+  )
   return logits, updated["batch_stats"]
 
 
@@ -40,16 +50,18 @@ def _discriminate_real_then_fake(d_model, d_params, batch_stats, real, fake):
   path makes the two calls.
   """
   if d_model.impl == "fast":
-    logits, stats = _discriminate(d_model, d_params, batch_stats,
-                                  jnp.concatenate([real, fake]), groups=2)
+    logits, stats = _discriminate(
+      d_model, d_params, batch_stats, jnp.concatenate([real, fake]), groups=2
+    )
     return *jnp.split(logits, 2), stats
   real_logits, stats = _discriminate(d_model, d_params, batch_stats, real)
   fake_logits, stats = _discriminate(d_model, d_params, stats, fake)
   return real_logits, fake_logits, stats
 
 
-def train_step(config: ml_collections.ConfigDict, state: TrainState,
-               batch: dict[str, jax.Array]) -> tuple[TrainState, dict[str, jax.Array]]:
+def train_step(
+  config: ml_collections.ConfigDict, state: TrainState, batch: dict[str, jax.Array]
+) -> tuple[TrainState, dict[str, jax.Array]]:
   """D update, then G update. Pure: the same inputs give bitwise the same outputs on CPU.
 
   Args:
@@ -71,13 +83,14 @@ def train_step(config: ml_collections.ConfigDict, state: TrainState,
 
   prior_inputs = {k: batch[k] for k in ("prior", "unseen") if k in batch}
   pred, g_vjp = jax.vjp(
-      lambda p: g_model.apply({"params": p}, frames, masks, rngs=rngs, **prior_inputs),
-      state.g_params)
+    lambda p: g_model.apply({"params": p}, frames, masks, rngs=rngs, **prior_inputs), state.g_params
+  )
   comp = losses.composite(pred, frames, masks)
 
   def d_loss_fn(d_params):
-    real, fake, stats = _discriminate_real_then_fake(d_model, d_params, state.d_batch_stats,
-                                                     frames, jax.lax.stop_gradient(comp))
+    real, fake, stats = _discriminate_real_then_fake(
+      d_model, d_params, state.d_batch_stats, frames, jax.lax.stop_gradient(comp)
+    )
     return losses.discriminator_loss(kind, real, fake), stats
 
   (d_loss, d_stats), d_grads = jax.value_and_grad(d_loss_fn, has_aux=True)(state.d_params)
@@ -86,8 +99,9 @@ def train_step(config: ml_collections.ConfigDict, state: TrainState,
 
   def g_loss_fn(pred):
     fake, stats = _discriminate(d_model, d_params, d_stats, losses.composite(pred, frames, masks))
-    total, parts = losses.generator_loss(config.loss, pred, frames, masks, fake,
-                                         unseen=batch.get("unseen"))
+    total, parts = losses.generator_loss(
+      config.loss, pred, frames, masks, fake, unseen=batch.get("unseen")
+    )
     return total, (parts, stats)
 
   (g_loss, (parts, d_stats)), pred_grad = jax.value_and_grad(g_loss_fn, has_aux=True)(pred)
@@ -96,12 +110,20 @@ def train_step(config: ml_collections.ConfigDict, state: TrainState,
   g_params = optax.apply_updates(state.g_params, g_updates)
 
   new_state = state.replace(
-      step=state.step + 1, g_params=g_params, d_params=d_params, d_batch_stats=d_stats,
-      g_opt_state=g_opt_state, d_opt_state=d_opt_state)
+    step=state.step + 1,
+    g_params=g_params,
+    d_params=d_params,
+    d_batch_stats=d_stats,
+    g_opt_state=g_opt_state,
+    d_opt_state=d_opt_state,
+  )
   metrics = {
-      "d_loss": d_loss, "g_loss": g_loss, **parts,
-      "g_grad_norm": optax.tree.norm(g_grads), "d_grad_norm": optax.tree.norm(d_grads),
-      "lr": learning_rate_schedule(config.optim)(state.step),
+    "d_loss": d_loss,
+    "g_loss": g_loss,
+    **parts,
+    "g_grad_norm": optax.tree.norm(g_grads),
+    "d_grad_norm": optax.tree.norm(d_grads),
+    "lr": learning_rate_schedule(config.optim)(state.step),
   }
   return new_state, metrics
 
@@ -115,11 +137,15 @@ def batch_spec(config: ml_collections.ConfigDict) -> dict[str, jax.ShapeDtypeStr
   """Global batch shapes."""
   m = config.model
   shape = (config.train.batch_size, config.data.num_frames, m.height, m.width)
-  spec = {"frames": jax.ShapeDtypeStruct(shape + (3,), jnp.float32),
-          "masks": jax.ShapeDtypeStruct(shape + (1,), jnp.float32)}
+  spec = {
+    "frames": jax.ShapeDtypeStruct(shape + (3,), jnp.float32),
+    "masks": jax.ShapeDtypeStruct(shape + (1,), jnp.float32),
+  }
   if m.prior == "propagation":
-    spec.update(prior=jax.ShapeDtypeStruct(shape + (3,), jnp.float32),
-                unseen=jax.ShapeDtypeStruct(shape + (1,), jnp.float32))
+    spec.update(
+      prior=jax.ShapeDtypeStruct(shape + (3,), jnp.float32),
+      unseen=jax.ShapeDtypeStruct(shape + (1,), jnp.float32),
+    )
   return spec
 
 
@@ -155,8 +181,10 @@ def compile_train_step(config: ml_collections.ConfigDict, mesh: Mesh) -> Any:
 def _compiled_step(config_key: str, mesh: Mesh):
   config = ml_collections.ConfigDict(json.loads(config_key))
   shardings = state_shardings(config, mesh)
-  step = jax.jit(functools.partial(train_step, config),
-                 in_shardings=(shardings, parallel.batch_sharding(mesh)),
-                 out_shardings=(shardings, parallel.replicated(mesh)),
-                 donate_argnums=0)
+  step = jax.jit(
+    functools.partial(train_step, config),
+    in_shardings=(shardings, parallel.batch_sharding(mesh)),
+    out_shardings=(shardings, parallel.replicated(mesh)),
+    donate_argnums=0,
+  )
   return step.lower(abstract_train_state(config), batch_spec(config)).compile()
