@@ -23,8 +23,9 @@ import numpy as np
 
 from dgan_jax.data import tum
 from dgan_jax.eval.slam import intrinsics_matrix, read_camera
+from dgan_jax.propagation_config import propagation_config
 from dgan_jax.removal import baselines, reproject
-from dgan_jax.removal.propagation import PropagationParams, propagate
+from dgan_jax.removal.propagation import propagate
 from dgan_jax.removal.sampling import dilate
 
 
@@ -96,8 +97,8 @@ def main(argv=None) -> None:
   for reach in (int(r) for r in args.reaches.split(",") if r):
     result = {}
 
-    def fill(reach=reach):
-      result["r"] = propagate(rgb, masks, PropagationParams(reach=reach))
+    def fill(reach=reach, result=result):
+      result["r"] = propagate(rgb, masks, propagation_config({"chains.reach": reach}))
       return result["r"].frames
 
     timed(f"propagate (reach {reach})", fill)

@@ -117,4 +117,66 @@ def base_config() -> ml_collections.ConfigDict:
   c.inference.ref_step = 10  # a reference frame every ref_step frames outside the window
   c.inference.dilate = 4  # mask dilation iterations (3x3 cross) before removal
   c.inference.online_ring = 10  # online mode: encoded past frames kept
+
+  # The flow-guided propagation stage (dgan_jax/removal/propagation.py), checked by
+  # dgan_jax/removal/propagation_config.py. Units: `px` values are pixels of a frame of
+  # `analysis_size` (width, height); a frame of another size scales lengths by the ratio of the
+  # diagonals (areas, `px^2`, by its square), rounded where a whole number of pixels is meant,
+  # so they cover the same share of the picture at any resolution. At analysis_size itself (the
+  # size they were tuned at) they are used as written.
+  c.propagation = ml_collections.ConfigDict()
+  c.propagation.mode = "chained"  # one of ('chained',); direct alignment joins as 'direct'
+  c.propagation.analysis_size = (128, 128)
+  c.propagation.telea_radius = 3  # px: Telea's radius for what no frame showed
+
+  p = c.propagation.flow = ml_collections.ConfigDict()  # DIS flow between neighbours
+  p.preset = "fast"  # 'ultrafast', 'fast' or 'medium'
+  p.hole_margin = 3  # px: flow this close to either frame's hole is replaced (completed)
+  # The smooth fill that hides the hole from DIS: its Gaussian, a fraction of the longer side.
+  p.fill_sigma = 1 / 16
+
+  p = c.propagation.alignment = ml_collections.ConfigDict()  # the completed flow and its check
+  p.ransac_threshold = 1.5  # px: inlier distance of the background homography
+  p.sample_step = 4  # px between the flow samples the homography is fitted on
+  p.min_samples = 12  # fewer background samples than this fit no homography
+  # The residual flow's smooth fill in the hole: its Gaussian, a fraction of the longer side.
+  p.residual_sigma = 1 / 8
+  p.max_motion = 4.0  # longer sides: a homography moving a pixel further is degenerate
+  # Forward-backward test (Sundaram et al.): consistent where |F_ab + F_ba(p + F_ab)|^2 <
+  # fb_alpha (|F_ab|^2 + |F_ba|^2) + fb_beta. Looser than theirs: a chain is cut by its least
+  # consistent link.
+  p.fb_alpha = 0.1
+  p.fb_beta = 8.0  # px^2
+
+  p = c.propagation.still = ml_collections.ConfigDict()  # the still-camera median fill
+  # Frames within `reach` whose ring around the hole matches the target's within `ratio` x or
+  # `margin` gray levels + of its nearest neighbour's are co-registered; 0 ratio: off.
+  p.ratio = 1.25
+  p.margin = 1.0  # gray levels
+  p.min_frames = 3  # hole pixels this many co-registered frames show get their median
+  p.reach = 60  # frames compared on each side (the causal stage keeps this many)
+  p.max_frames = 16  # more co-registered frames: this many evenly spread over them
+  p.ring_inner = 2  # px: the compared ring starts this far from the hole
+  p.ring = 12  # px: ... and ends this far
+  p.min_ring_pixels = 50  # px^2: fewer known ring pixels in both frames: not compared
+  p.trim = 0.9  # the ring error averages this share of the smallest differences
+  # The looser test (wider ring, smaller share), used where the target's ring shifted by
+  # `loose_shift` px shows a camera move the test would see; 0: off.
+  p.loose_shift = 3  # px
+  p.loose_ring = 24  # px
+  p.loose_trim = 0.7
+  p.loose_max_frames = 24
+
+  p = c.propagation.chains = ml_collections.ConfigDict()  # chained flows to other frames
+  p.reach = 20  # frames: the furthest a pixel is carried
+
+  p = c.propagation.depth = ml_collections.ConfigDict()  # the depth stage (removal/depth.py)
+  p.half_life = 10.0  # frames of distance that halve a carried depth's confidence
+  p.max_fit_error = 0.05  # relative rms residual of the motion correction at confidence 0
+  p.fit_step = 4  # px between the samples the motion correction is fitted on
+  p.min_fit_samples = 30  # fewer samples: no correction, confidence 0
+  p.still_agreement = 0.005  # relative median depth difference of a still frame (1 cm at 2 m)
+  # The loose still test for depth too (off: a depth median from a moved camera misplaces
+  # geometry, and the SLAM runs were measured without it).
+  p.loose_still = False
   return c

@@ -15,6 +15,7 @@ from ml_collections import config_flags
 
 from dgan_jax.errors import InputError
 from dgan_jax.models.layers import IMPLS
+from dgan_jax.propagation_config import propagation_problems
 
 
 class ConfigError(InputError):
@@ -63,20 +64,34 @@ def parse_size(text: str) -> tuple[int, int]:
   return w, h
 
 
-def load_config(config_args: Sequence[str]) -> ml_collections.ConfigDict:
+def load_config(
+  config_args: Sequence[str], base: ml_collections.ConfigDict | None = None
+) -> ml_collections.ConfigDict:
   """Builds the locked config from `--config=FILE[:ARG]` and `--config.key=value` arguments.
 
+  Args:
+    config_args: the arguments.
+    base: the config the overrides apply to when there is no `--config=FILE` (a checkpoint's,
+      the defaults); without it `--config=FILE` is required.
+
   Raises:
-    ConfigError: no `--config`, an unknown key, a value of the wrong type, or a bad file.
+    ConfigError: no `--config` (and no base), an unknown key, a value of the wrong type, a
+      value out of range, or a bad file.
   """
-  if not any(a.startswith("--config=") for a in config_args):
+  has_file = any(a.startswith("--config=") for a in config_args)
+  if not has_file and base is None:
     raise ConfigError("missing --config=FILE (for example --config=configs/tiny.py)")
   values = flags.FlagValues()
   argv = ["dgan"] + list(config_args)
   # sys_argv: ml_collections finds the overrides there (it would read sys.argv otherwise).
-  config_flags.DEFINE_config_file(
-    "config", None, "config file", flag_values=values, lock_config=True, sys_argv=argv
-  )
+  if has_file:
+    config_flags.DEFINE_config_file(
+      "config", None, "config file", flag_values=values, lock_config=True, sys_argv=argv
+    )
+  else:
+    config_flags.DEFINE_config_dict(
+      "config", base.copy_and_resolve_references(), "config", flag_values=values, sys_argv=argv
+    )
   try:
     values(argv)
   except (flags.Error, KeyError, AttributeError, TypeError, ValueError) as e:
@@ -118,6 +133,11 @@ def check_config(config: ml_collections.ConfigDict) -> None:
     raise ConfigError(
       f"loss.adversarial must be hinge, nsgan or lsgan, got {config.loss.adversarial!r}"
     )
+  if "propagation" in config:  # absent in configs saved before it existed (they ran the defaults)
+    problems = propagation_problems(config.propagation)
+    if problems:
+      more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+      raise ConfigError(problems[0] + more)
   # Raises ValueError naming the sizes that work.
   from dgan_jax.models.generator import check_input_size
 

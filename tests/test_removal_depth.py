@@ -10,7 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from dgan_jax.removal.depth import CausalDepthCompleter, DepthParams, fill_depth, fit_depth_motion
+from dgan_jax.propagation_config import propagation_config
+from dgan_jax.removal.depth import CausalDepthCompleter, fill_depth, fit_depth_motion
 
 
 def texture(height, width, seed=0):
@@ -44,10 +45,8 @@ def test_still_camera_fills_the_plane_depth_where_any_frame_saw_it(still_fill):
   """With the still fill the hole gets the median of what the co-registered frames measured
   (confidence 1: the same camera, the same pixel); without it, the chains' nearest source
   (confidence decayed with distance)."""
-  from dgan_jax.removal.propagation import PropagationParams
-
   frames, depths, masks, plane = still_scene()
-  params = DepthParams(flow=PropagationParams(still_ratio=1.25 if still_fill else 0))
+  params = propagation_config({"still.ratio": 1.25 if still_fill else 0})
   filled, confidence = fill_depth(depths, masks, frames, params)
   seen_elsewhere = np.stack([(~np.delete(masks, t, axis=0)).any(axis=0) for t in range(len(masks))])
   filled_part = masks & seen_elsewhere
@@ -83,12 +82,12 @@ def test_causal_fills_from_the_past_only():
 
 
 def test_confidence_decays_with_temporal_distance():
-  from dgan_jax.removal.propagation import PropagationParams
-
   frames, depths, masks, _ = still_scene(length=8, speed=2)
-  chains_only = PropagationParams(still_ratio=0)  # the still fill's depths have confidence 1
-  _, near = fill_depth(depths, masks, frames, DepthParams(chains_only, half_life=10.0))
-  _, nearer_decay = fill_depth(depths, masks, frames, DepthParams(chains_only, half_life=2.0))
+  chains_only = {"still.ratio": 0}  # the still fill's depths have confidence 1
+  near_params = propagation_config({**chains_only, "depth.half_life": 10.0})
+  _, near = fill_depth(depths, masks, frames, near_params)
+  decay_params = propagation_config({**chains_only, "depth.half_life": 2.0})
+  _, nearer_decay = fill_depth(depths, masks, frames, decay_params)
   part = masks & (near > 0)
   assert np.all(nearer_decay[part] < near[part])
   # A source k frames away gives 0.5 ** (k / half_life) on an exact fit.
@@ -139,7 +138,7 @@ def test_fit_recovers_a_known_relative_pose():
   a, b, c, d = 1e-4, -2e-4, 0.98, 0.05
   z_t = z_s * (a * x + b * y + c) + d
   z_t[:20] += 1.0  # outliers
-  coef, error = fit_depth_motion(z_s, x, y, z_t)
+  coef, error = fit_depth_motion(z_s, x, y, z_t, min_samples=30)
   np.testing.assert_allclose(coef, [a, b, c, d], rtol=1e-6, atol=1e-9)
   assert error < 1e-9
 
@@ -157,10 +156,8 @@ def test_bad_shapes_are_named():
 def test_a_frame_depends_on_frames_within_reach_only():
   """What bounds the offline form's memory: frame t's result from the clip t - reach .. t + reach
   (the still fill's still_reach no further here)."""
-  from dgan_jax.removal.propagation import PropagationParams
-
   frames, depths, masks, _ = still_scene(length=10, speed=2)
-  params = DepthParams(flow=PropagationParams(reach=3, still_reach=3))
+  params = propagation_config({"chains.reach": 3, "still.reach": 3})
   whole, whole_conf = fill_depth(depths, masks, frames, params)
   t = 5
   part, part_conf = fill_depth(

@@ -6,9 +6,10 @@ from removal_helpers import cross_dilate, panning_clip
 from test_removal_still import still_clip
 
 from dgan_jax.data.readers import ArrayVideo
+from dgan_jax.propagation_config import propagation_config
 from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.prior import CausalPropagation, ChunkedPropagation
-from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
+from dgan_jax.removal.propagation import CausalPropagator, propagate
 from dgan_jax.removal.sources import MaskedFrames
 from dgan_jax.removal.timing import StageTimer
 
@@ -18,15 +19,15 @@ def provider(frames, masks, dilate=1):
 
 
 @pytest.mark.parametrize(
-  "chunk,far_reach,still_reach",
-  [(3, 0, 1), (5, 0, 1), (40, 0, 1), (3, 5, 1), (5, 2, 1), (3, 0, 5), (4, 0, 8)],
+  "chunk,still_reach",
+  [(3, 1), (5, 1), (40, 1), (3, 5), (4, 8)],
 )
-def test_chunks_with_context_equal_propagating_the_whole_clip(chunk, far_reach, still_reach):
+def test_chunks_with_context_equal_propagating_the_whole_clip(chunk, still_reach):
   if still_reach > 1:  # the still fill's context: a still camera, compared up to still_reach away
     frames, masks, _ = still_clip(14)
   else:
     frames, masks = panning_clip(14, seed=0)
-  params = PropagationParams(reach=3, far_reach=far_reach, still_reach=still_reach)
+  params = propagation_config({"chains.reach": 3, "still.reach": still_reach})
   want = propagate(frames, cross_dilate(masks, 1), params)
   stage = ChunkedPropagation(provider(frames, masks), params, chunk=chunk)
   got = [stage.read(i) for i in range(14)]
@@ -42,9 +43,8 @@ def test_chunks_are_read_once_in_order_and_held_only_up_to_the_furthest_ask():
   reads = []
   read = source.read
   source.read = lambda i: reads.append(i) or read(i)
-  stage = ChunkedPropagation(
-    source, PropagationParams(reach=1, far_reach=2, still_reach=1), chunk=4
-  )  # context 2
+  params = propagation_config({"chains.reach": 2, "still.reach": 1})
+  stage = ChunkedPropagation(source, params, chunk=4)  # context 2
   stage.read(9)  # ahead: chunks 0..2 (frames 0..11), context to 13
   assert sorted(stage.done) == list(range(12)) and reads == list(range(14))
   for i in range(10):
@@ -59,7 +59,7 @@ def test_chunks_are_read_once_in_order_and_held_only_up_to_the_furthest_ask():
 
 def test_causal_stage_is_the_propagator_frame_after_frame():
   frames, masks = panning_clip(8, seed=2)
-  params = PropagationParams(reach=4)
+  params = propagation_config({"chains.reach": 4})
   propagator = CausalPropagator(params)
   stage = CausalPropagation(provider(frames, masks), params)
   for t in range(8):

@@ -9,8 +9,13 @@ import cv2
 import numpy as np
 import pytest
 
-from dgan_jax.removal import propagation, sampling
-from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
+from dgan_jax.propagation_config import propagation_config, runtime_params
+from dgan_jax.removal import flow, sampling, unseen
+from dgan_jax.removal.propagation import CausalPropagator, propagate
+
+
+# These 64x64 clips as the analysis size: px settings as written (Telea's radius 3).
+AT_64 = propagation_config({"analysis_size": (64, 64)})
 
 
 def texture(height, width, seed=0):
@@ -63,7 +68,7 @@ def test_still_camera_recovers_the_hidden_background():
 def test_pixels_hidden_in_every_frame_are_unseen_and_filled_by_telea():
   frames, masks, truth = moving_box_clip(still=True)
   masks[:, 30:34, 40:44] = True  # covered in every frame: no frame shows it
-  result = propagate(frames, masks)
+  result = propagate(frames, masks, AT_64)
   hidden = np.zeros_like(masks)
   hidden[:, 30:34, 40:44] = True
   # Unseen: the hidden block, plus at most the one-pixel ring whose bilinear taps (the flow
@@ -118,14 +123,16 @@ def test_complete_flow_recovers_a_homography_inside_the_hole():
   unreliable[10:30, 20:45] = True
   corrupted = truth.astype(np.float32).copy()
   corrupted[unreliable] = np.array([9.0, -7.0], np.float32)  # the object's own motion
-  completed = propagation.complete_flow(corrupted, unreliable, PropagationParams())
+  completed = flow.complete_flow(
+    corrupted, unreliable, runtime_params(propagation_config(), (h, w))
+  )
   np.testing.assert_allclose(completed[unreliable], truth[unreliable], atol=0.05)
   np.testing.assert_array_equal(completed[~unreliable], corrupted[~unreliable])
 
 
 def test_single_frame_falls_back_to_telea():
   frames, masks, _ = moving_box_clip(length=1)
-  result = propagate(frames, masks)
+  result = propagate(frames, masks, AT_64)
   np.testing.assert_array_equal(result.unseen, masks)
   expected = cv2.inpaint(frames[0], masks[0].astype(np.uint8), 3, cv2.INPAINT_TELEA)
   np.testing.assert_array_equal(result.frames[0], expected)
@@ -177,7 +184,7 @@ def test_causal_propagator_carries_propagated_pixels_beyond_its_ring():
   frames, masks, truth = moving_box_clip(length=12, still=True)
   masks[6:] = masks[5]
   frames[6:] = np.where(masks[5][..., None], frames[5], truth[6:])
-  online = CausalPropagator(PropagationParams(reach=2))
+  online = CausalPropagator(propagation_config({"chains.reach": 2}))
   out = [online.push(f, m) for f, m in zip(frames, masks)]
   # Frame 11 is 6 frames after the box stopped; with reach 2 only carried pixels can reach it.
   seen = masks[11] & ~out[11][1]
@@ -202,7 +209,7 @@ def test_telea_on_the_hole_box_equals_telea_on_the_whole_frame(radius):
       y, x = rng.integers(0, 96), rng.integers(0, 128)
       hole[max(0, y - 9) : y + rng.integers(2, 14), max(0, x - 7) : x + rng.integers(2, 20)] = True
     want = cv2.inpaint(image, hole.astype(np.uint8), radius, cv2.INPAINT_TELEA)
-    np.testing.assert_array_equal(propagation._telea(image, hole, radius), want)
+    np.testing.assert_array_equal(unseen.telea(image, hole, radius), want)
 
 
 @pytest.mark.parametrize("nearest", [False, True])

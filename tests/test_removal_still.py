@@ -9,8 +9,23 @@ import numpy as np
 import pytest
 from test_removal_propagation import texture
 
+from dgan_jax.propagation_config import PropagationConfigError, propagation_config, runtime_params
 from dgan_jax.removal import still
-from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
+from dgan_jax.removal.propagation import CausalPropagator, propagate
+
+RING_INNER, MIN_RING = 2, 50  # the defaults at the analysis size, which these clips have
+
+
+def params_at(size, overrides=None):
+  """Runtime settings for frames of `size` (h, w) taken as the analysis size: the px values
+  as written in base_config."""
+  section = propagation_config({"analysis_size": (size[1], size[0]), **(overrides or {})})
+  return runtime_params(section, size)
+
+
+def settings(size, **dotted):
+  """A propagation section whose px values hold as written for frames of `size` (h, w)."""
+  return propagation_config({"analysis_size": (size[1], size[0]), **dotted})
 
 
 def still_clip(length=9, size=64, seed=0):
@@ -53,7 +68,8 @@ def test_co_registered_follows_the_nearest_neighbours_error():
   assert still.co_registered({7: 1.0}, [3, 5], 1.25, 1.0) == []  # no neighbour: no floor
   band = np.ones((8, 8), bool)
   assert (
-    still.ring_error(np.zeros((8, 8)), np.zeros((8, 8)), band, np.ones((8, 8), bool), 0.9) == np.inf
+    still.ring_error(np.zeros((8, 8)), np.zeros((8, 8)), band, np.ones((8, 8), bool), 0.9, MIN_RING)
+    == np.inf
   )
 
 
@@ -61,8 +77,12 @@ def test_still_camera_hole_gets_the_median_and_votes_out_an_unmasked_mover():
   frames, masks, background = still_clip()
   mid = len(frames) // 2
   hole = masks[mid]
-  got = propagate(frames, masks).frames[mid].astype(np.float32)
-  off = propagate(frames, masks, PropagationParams(still_ratio=0)).frames[mid].astype(np.float32)
+  got = propagate(frames, masks, settings((64, 64))).frames[mid].astype(np.float32)
+  off = (
+    propagate(frames, masks, settings((64, 64), **{"still.ratio": 0}))
+    .frames[mid]
+    .astype(np.float32)
+  )
   err = lambda a: np.abs(a - background)[hole].mean()
   assert err(off) > 10  # the nearest frames show the mover in part of it: the chains copy it
   assert err(got) < 3  # the median of 8 noisy frames: the background
@@ -78,9 +98,9 @@ def test_still_camera_hole_gets_the_median_and_votes_out_an_unmasked_mover():
 
 def test_causal_still_fill_uses_past_frames_only():
   frames, masks, background = still_clip(length=7)
-  prop = CausalPropagator()
+  prop = CausalPropagator(settings((64, 64)))
   outs = [prop.push(f, m)[0] for f, m in zip(frames, masks)]
-  again = CausalPropagator()
+  again = CausalPropagator(settings((64, 64)))
   later = frames.copy()
   later[-1] = 0  # the future of frame 5 changes: its result must not
   np.testing.assert_array_equal([again.push(f, m)[0] for f, m in zip(later, masks)][5], outs[5])
@@ -98,8 +118,8 @@ def test_panning_camera_is_never_co_registered(seed):
   frames = np.stack([wide[:, step * t : step * t + size] for t in range(length)])
   masks = np.zeros((length, size, size), bool)
   masks[:, 20:40, 20:36] = True
-  on = propagate(frames, masks).frames
-  off = propagate(frames, masks, PropagationParams(still_ratio=0)).frames
+  on = propagate(frames, masks, settings((64, 64))).frames
+  off = propagate(frames, masks, settings((64, 64), **{"still.ratio": 0})).frames
   np.testing.assert_array_equal(on, off)
 
 
@@ -111,7 +131,7 @@ def test_ring_error_drops_the_largest_differences(trim):
   hole_s = rng.random((20, 20)) < 0.2
   diff = np.sort(np.abs(a - b)[band & ~hole_s])
   want = diff[: int(trim * len(diff))].mean()
-  assert still.ring_error(a, b, band, hole_s, trim) == pytest.approx(want, rel=1e-6)
+  assert still.ring_error(a, b, band, hole_s, trim, MIN_RING) == pytest.approx(want, rel=1e-6)
 
 
 @pytest.mark.parametrize(
@@ -126,17 +146,19 @@ def test_a_mover_crossing_the_ring_does_not_fail_a_still_frame(ring_trim, cover_
   """A still camera (noise sd 3); a white square covers part of frame 7's ring around frame 0's
   hole: the mean error jumps there; the trimmed one stays with the other still frames' while
   the cover is below the share the trim drops."""
-  (ring_px, trim), params = ring_trim, PropagationParams()
+  (ring_px, trim), params = ring_trim, params_at((64, 64))
   frames, masks, _ = still_clip(length=9)
   hole = masks[0]
-  band = still.ring(hole, ring_px)
+  band = still.ring(hole, RING_INNER, ring_px)
   ys, xs = np.nonzero(band)
   cover = np.zeros_like(band)
   n = int(cover_share * band.sum())
   cover[ys[:n], xs[:n]] = True
   gray = frames.mean(-1).astype(np.float32)
   gray[7][cover] = 255
-  errors = {s: still.ring_error(gray[0], gray[s], band, masks[s], trim) for s in range(1, 9)}
+  errors = {
+    s: still.ring_error(gray[0], gray[s], band, masks[s], trim, MIN_RING) for s in range(1, 9)
+  }
   chosen = still.co_registered(errors, [1], params.still_ratio, params.still_margin)
   assert chosen == (list(range(1, 9)) if passes else [s for s in range(1, 9) if s != 7])
 
@@ -153,9 +175,13 @@ def test_still_frames_beyond_the_chains_reach_fill_what_no_chain_reached():
   masks = np.zeros((length, size, size), bool)
   masks[:12, 14:30, 14:30] = True
   err = lambda out: np.abs(out.frames[0].astype(np.float32) - background)[masks[0]].mean()
-  off = propagate(frames, masks, PropagationParams(reach=2, still_ratio=0))
-  near = propagate(frames, masks, PropagationParams(reach=2, still_reach=2))
-  far = propagate(frames, masks, PropagationParams(reach=2, still_reach=19, still_max_frames=19))
+  off = propagate(frames, masks, settings((size, size), **{"chains.reach": 2, "still.ratio": 0}))
+  near = propagate(frames, masks, settings((size, size), **{"chains.reach": 2, "still.reach": 2}))
+  far = propagate(
+    frames,
+    masks,
+    settings((size, size), **{"chains.reach": 2, "still.reach": 19, "still.max_frames": 19}),
+  )
   assert off.unseen[0][masks[0]].all() and near.unseen[0][masks[0]].all()
   assert not far.unseen[0].any()
   assert err(far) < 2.5 and err(off) > 4 * err(far), (err(far), err(off))
@@ -167,7 +193,10 @@ def test_still_frames_beyond_the_chains_reach_fill_what_no_chain_reached():
   few = propagate(
     frames,
     masks,
-    PropagationParams(reach=2, still_reach=19, still_max_frames=4, loose_max_frames=4),
+    settings(
+      (size, size),
+      **{"chains.reach": 2, "still.reach": 19, "still.max_frames": 4, "still.loose_max_frames": 4},
+    ),
   )
   np.testing.assert_array_equal(few.frames[0][masks[0]], median([13, 19])[masks[0]])
 
@@ -185,8 +214,10 @@ def test_what_one_still_frame_shows_replaces_telea_s_guess():
   masks[:9, 14:30, 14:30] = True
   masks[9, 2:8, 2:8] = True  # frame 9 has a hole of its own elsewhere
   frames[:9][masks[:9]] = rng.integers(0, 256, (masks[:9].sum(), 3))
-  off = propagate(frames, masks, PropagationParams(reach=1, still_ratio=0)).frames
-  got = propagate(frames, masks, PropagationParams(reach=1)).frames
+  off = propagate(
+    frames, masks, settings((size, size), **{"chains.reach": 1, "still.ratio": 0})
+  ).frames
+  got = propagate(frames, masks, settings((size, size), **{"chains.reach": 1})).frames
   hole = masks[0]
   np.testing.assert_array_equal(got[0][hole], background[hole])
   assert np.abs(off[0].astype(int) - background)[hole].mean() > 5
@@ -195,17 +226,17 @@ def test_what_one_still_frame_shows_replaces_telea_s_guess():
 @pytest.mark.parametrize(
   "bad",
   [
-    {"still_ring": 2},
-    {"still_trim": 0.0},
-    {"loose_trim": 1.5},
-    {"loose_ring": 1},
-    {"loose_shift": -1},
-    {"loose_max_frames": 2},
+    {"still.ring": 2},
+    {"still.trim": 0.0},
+    {"still.loose_trim": 1.5},
+    {"still.loose_ring": 1},
+    {"still.loose_shift": -1},
+    {"still.loose_max_frames": 2},
   ],
 )
 def test_bad_still_test_settings_are_named(bad):
-  with pytest.raises(ValueError, match=next(iter(bad))):
-    PropagationParams(**bad)
+  with pytest.raises(PropagationConfigError, match=next(iter(bad)).replace(".", r"\.")):
+    propagation_config(bad)
 
 
 def test_shift_error_is_the_smallest_trimmed_difference_to_the_shifted_target():
@@ -213,7 +244,7 @@ def test_shift_error_is_the_smallest_trimmed_difference_to_the_shifted_target():
   gray = rng.integers(0, 256, (30, 40)).astype(np.float32)
   hole = np.zeros((30, 40), bool)
   hole[10:20, 12:26] = True
-  band = still.ring(hole, 6)
+  band = still.ring(hole, RING_INNER, 6)
   want = np.inf
   for dy, dx in ((0, 2), (2, 0), (0, -2), (-2, 0)):
     diffs = [
@@ -223,7 +254,7 @@ def test_shift_error_is_the_smallest_trimmed_difference_to_the_shifted_target():
     ]
     diffs = np.sort(diffs)
     want = min(want, diffs[: int(0.7 * len(diffs))].mean())
-  got = still.RingComparison(gray, band, 0.7).shift_error(gray, hole, 2)
+  got = still.RingComparison(gray, band, 0.7, MIN_RING).shift_error(gray, hole, 2)
   assert got == pytest.approx(want, rel=1e-6)
 
 
@@ -238,9 +269,9 @@ def test_the_loose_test_decides_only_where_the_ring_would_show_motion(textured):
   if not textured:
     rng = np.random.default_rng(9)
     frames = np.rint(np.clip(128 + rng.normal(0, 3, frames.shape), 0, 255)).astype(np.uint8)
-  params = PropagationParams()
+  params = params_at((64, 64))
   hole = masks[0]
-  ys, xs = np.nonzero(still.ring(hole, params.still_ring))
+  ys, xs = np.nonzero(still.ring(hole, params.ring_inner, params.still_ring))
   gray = frames.mean(-1).astype(np.float32)
   n = int(0.2 * len(ys))
   gray[7][ys[:n], xs[:n]] = 255
@@ -251,7 +282,7 @@ def test_the_loose_test_decides_only_where_the_ring_would_show_motion(textured):
 
 def propagation_still_frames(t, gray, frames, masks, params):
   """The frames `StillFrames.of` co-registers with t, recovered from the values it keeps."""
-  from dgan_jax.removal.propagation import StillFrames
+  from dgan_jax.removal.still import StillFrames
 
   others = [s for s in range(len(frames)) if s != t]
   kept = StillFrames.of(

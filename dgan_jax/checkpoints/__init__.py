@@ -6,6 +6,7 @@ from dgan_jax.checkpoints.loading import checkpoint_config, load_model_variables
 from dgan_jax.checkpoints.model import (
   CheckpointError,
   check_shapes,
+  propagation_mismatch,
   read_checkpoint_config,
   save_model_checkpoint,
 )
@@ -15,6 +16,7 @@ __all__ = [
   "check_shapes",
   "checkpoint_config",
   "load_model_variables",
+  "propagation_mismatch",
   "read_checkpoint_config",
   "save_model_checkpoint",
 ]

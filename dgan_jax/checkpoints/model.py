@@ -19,6 +19,7 @@ import orbax.checkpoint as ocp
 
 from dgan_jax.errors import InputError
 from dgan_jax.models import abstract_variables
+from dgan_jax.propagation_config import describe_diff, propagation_diff, section_of, with_section
 
 
 class CheckpointError(InputError):
@@ -40,12 +41,24 @@ def save_model_checkpoint(path: str, variables: dict, config: ml_collections.Con
 
 
 def read_checkpoint_config(path: str) -> ml_collections.ConfigDict | None:
-  """The config stored beside a model checkpoint or in a training workdir, if any."""
+  """The config stored beside a model checkpoint or in a training workdir, if any; one saved
+  before `propagation` was a section gets the default one (it ran with the defaults)."""
   cfg = os.path.join(path, "config.json")
   if not os.path.exists(cfg):
     return None
   with open(cfg) as f:
-    return ml_collections.ConfigDict(json.load(f))
+    return with_section(ml_collections.ConfigDict(json.load(f)))
+
+
+def propagation_mismatch(
+  where: str, stored: ml_collections.ConfigDict, config: ml_collections.ConfigDict
+) -> str | None:
+  """A one-line note naming the propagation keys in which `config` differs from the config a
+  checkpoint was made with (None where they agree)."""
+  a, b = section_of(stored), section_of(config)
+  if not propagation_diff(a, b):
+    return None
+  return f"{where} was made with other propagation settings: {describe_diff(a, b)}"
 
 
 def check_shapes(restored: Any, expected: Any, where: str) -> None:

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import ml_collections
 
-from dgan_jax.config import ConfigError, check_config, load_config
+from dgan_jax.config import ConfigError, load_config
 from dgan_jax.models import check_input_size
 from dgan_jax.removal.run import remove_to_output
 from dgan_jax.removal.sources import open_sources
@@ -40,7 +40,11 @@ def resolve_config(
   size: tuple[int, int] | None,
   dilate: int | None,
 ) -> ml_collections.ConfigDict:
-  """The config from --config (if given), else the checkpoint's config.json, else the defaults.
+  """The config from --config=FILE (if given), else the checkpoint's config.json, else the
+  defaults; `--config.key=value` overrides apply to whichever it is.
+
+  A checkpoint whose config.json has other propagation settings than the result gets a note
+  on stderr naming the keys that differ.
 
   Args:
     config_args: `--config=FILE` and `--config.key=value` arguments.
@@ -49,18 +53,26 @@ def resolve_config(
     dilate: mask dilation iterations instead of the config's.
   """
   from dgan_jax.base_config import base_config
-  from dgan_jax.checkpoints import read_checkpoint_config
+  from dgan_jax.checkpoints import propagation_mismatch, read_checkpoint_config
 
-  if config_args:
-    config = load_config(config_args)
-  elif checkpoint is not None:
-    config = read_checkpoint_config(checkpoint)
-    if config is None:
+  stored = None
+  if checkpoint is not None:
+    stored = read_checkpoint_config(checkpoint)
+    if stored is None and not _has_file(config_args):
       raise ConfigError(f"{checkpoint}: no config.json beside the checkpoint; pass --config=FILE")
-    check_config(config)
+  if _has_file(config_args):
+    config = load_config(config_args)
   else:
-    config = base_config()
+    config = load_config(config_args, base=stored or base_config())
+  if stored is not None:
+    note = propagation_mismatch(checkpoint, stored, config)
+    if note:
+      print(note, file=sys.stderr)
   return adjust_config(config, size, dilate)
+
+
+def _has_file(config_args: Sequence[str]) -> bool:
+  return any(a.startswith("--config=") for a in config_args)
 
 
 def resolve_model(
@@ -73,19 +85,22 @@ def resolve_model(
   """(config, variables) for a method: the checkpoint's, the shipped model's, or no model.
 
   Raises:
-    ConfigError: --config without --checkpoint for 'dgan' (the shipped model has its own).
+    ConfigError: --config=FILE without --checkpoint for 'dgan' (the shipped model has its own;
+      overrides apply to it).
     CheckpointError: a checkpoint that does not fit the config (every mismatch named).
   """
   if method != "dgan":
     return resolve_config(config_args, checkpoint, size, dilate), None
   if checkpoint is None:
-    if config_args:
+    if _has_file(config_args):
       raise ConfigError(
         "--config needs --checkpoint (the shipped default model has its own config)"
       )
+    from dgan_jax.propagation_config import with_section
     from dgan_jax.removal.default_model import load_default_model
 
     config, variables = load_default_model()
+    config = load_config(config_args, base=with_section(config))
     return adjust_config(config, size, dilate), variables
   from dgan_jax.checkpoints import load_model_variables
 

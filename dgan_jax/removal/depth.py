@@ -2,9 +2,8 @@
 
 Zeroing the depth under the mask keeps the person out of the map but leaves the filled colour
 without depth, so RGB-D ORB-SLAM can only use it as depth-less points. This stage carries the
-background's measured depth into the hole with the colour propagation's machinery
-(`dgan_jax.removal.propagation`: DIS flow completed in and near the holes, forward-backward
-consistency, chained flows to frames 1, 2, ... `reach` away):
+background's measured depth into the hole with the colour propagation's flows and chain engine
+(`dgan_jax.removal.flow`, `dgan_jax.removal.chains`), carrying something else:
 
 1. Each hole pixel follows the chained flows to the nearest frame (in either direction, offline)
    where that place showed background with a valid depth; the depth is taken at the nearest
@@ -12,21 +11,23 @@ consistency, chained flows to frames 1, 2, ... `reach` away):
 2. A depth belongs to the camera it was measured by. For a rigid scene a point at source pixel
    (x, y) with source depth z_s has target depth z_t = z_s (a x + b y + c) + d (the third row of
    the relative pose applied to z_s K^-1 (x, y, 1)), so the four numbers are fitted by robust
-   least squares on the pixels both frames measured (outside both holes, along the same chain)
-   and applied to the carried depth. A still camera gives (0, 0, 1, 0).
+   least squares on the pixels both frames measured (outside both holes, along the same chain:
+   so depth's chains follow every pixel, not only the hole's) and applied to the carried depth.
+   A still camera gives (0, 0, 1, 0).
 3. Confidence in [0, 1]: 1 where the depth was measured, 0 where it is invalid or nothing could
    be carried; carried depth gets `0.5 ** (k / half_life)` for a source k frames away, times the
    source's own confidence (online, propagated depth is carried again), times the fit's quality
    `max(0, 1 - relative rms residual / max_fit_error)`. Equally near sources are averaged.
 
-Before the chains, as for colour (`dgan_jax.removal.still`): where frames up to `still_reach`
+Before the chains, as for colour (`dgan_jax.removal.still`): where frames up to `still.reach`
 away are co-registered with the target (a still camera) and measured the same depth around the
-hole (median relative difference at most `STILL_DEPTH_AGREEMENT`: a camera moving along its
-axis changes the depth, not the picture), hole pixels at least
-`still_min_frames` of them measured get the per-pixel median of those depths, and what no
-chain reached the median of any that measured it; confidence 1 (the same camera measured the
-same pixel). What no frame showed stays 0 (TUM's "no depth"), with confidence 0.
+hole (median relative difference at most `depth.still_agreement`: a camera moving along its
+axis changes the depth, not the picture), hole pixels at least `still.min_frames` of them
+measured get the per-pixel median of those depths, and what no chain reached the median of any
+that measured it; confidence 1 (the same camera measured the same pixel). What no frame showed
+stays 0 (TUM's "no depth"), with confidence 0.
 
+Settings: `config.propagation` (its `depth` keys, and the flow, still and chain ones).
 `fill_depth` is the offline form (past and future frames); `CausalDepthCompleter.push` uses past
 frames only at a constant cost per frame (two DIS flows, at most `reach` chained lookups), for
 the ROS node. Both take the colour frames only to compute the flow.
@@ -40,37 +41,11 @@ import dataclasses
 import cv2
 import numpy as np
 
-from dgan_jax.removal import propagation as prop
-from dgan_jax.removal import still
-
-_FIT_STEP = 4  # pixels between the correspondences the depth correction is fitted on
-STILL_DEPTH_AGREEMENT = 0.005  # relative; 1 cm at 2 m
-_MIN_FIT_POINTS = 30
-
-
-@dataclasses.dataclass(frozen=True)
-class DepthParams:
-  """Settings of the depth stage.
-
-  Attributes:
-    flow: the propagation stage's settings (flow preset, reach, consistency test); by default
-      without the loose still test (`loose_shift=0`): the SLAM runs were measured so, and a
-      depth median from a moved camera misplaces geometry.
-    half_life: frames of temporal distance that halve a carried depth's confidence.
-    max_fit_error: relative rms residual of the motion correction at which confidence is 0.
-  """
-
-  flow: prop.PropagationParams = dataclasses.field(
-    default_factory=lambda: prop.PropagationParams(loose_shift=0)
-  )
-  half_life: float = 10.0
-  max_fit_error: float = 0.05
-
-  def __post_init__(self):
-    if self.half_life <= 0:
-      raise ValueError(f"half_life must be > 0 frames, got {self.half_life}")
-    if self.max_fit_error <= 0:
-      raise ValueError(f"max_fit_error must be > 0, got {self.max_fit_error}")
+from dgan_jax.propagation_config import PropagationParams, default_section, runtime_params
+from dgan_jax.removal import chains
+from dgan_jax.removal.flow import FlowEstimator, flow_input
+from dgan_jax.removal.propagation import check_clip
+from dgan_jax.removal.still import StillFrames
 
 
 @dataclasses.dataclass
@@ -97,25 +72,26 @@ def _nearest_index(pos: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray]:
   return iy, ix
 
 
-def fit_depth_motion(z_source, x, y, z_target) -> tuple[np.ndarray, float]:
+def fit_depth_motion(z_source, x, y, z_target, min_samples: int) -> tuple[np.ndarray, float]:
   """Robust least squares of z_target = z_source (a x + b y + c) + d.
 
   Args:
     z_source, x, y, z_target: float arrays (N,) of corresponding samples.
+    min_samples: fewer (or fewer left after dropping outliers): no fit.
 
   Returns:
     ((a, b, c, d), relative rms residual of the inliers); the identity and inf when there are
     too few samples or the fit is degenerate.
   """
   identity = np.array([0.0, 0.0, 1.0, 0.0])
-  if len(z_source) < _MIN_FIT_POINTS:
+  if len(z_source) < min_samples:
     return identity, float("inf")
   z_s, z_t = z_source.astype(np.float64), z_target.astype(np.float64)
   design = np.stack([z_s * x, z_s * y, z_s, np.ones_like(z_s)], axis=1)
   keep = np.ones(len(z_s), bool)
   coef = identity
   for _ in range(3):  # refit without the gross outliers (flow errors at depth edges)
-    if keep.sum() < _MIN_FIT_POINTS:
+    if keep.sum() < min_samples:
       return identity, float("inf")
     coef, *_ = np.linalg.lstsq(design[keep], z_t[keep], rcond=None)
     residual = np.abs(design @ coef - z_t)
@@ -126,66 +102,53 @@ def fit_depth_motion(z_source, x, y, z_target) -> tuple[np.ndarray, float]:
   return coef, float(np.sqrt(np.mean(relative**2)))
 
 
-@dataclasses.dataclass
-class _DenseChain:
-  """Where every pixel of the target frame lies in the frame reached so far, and if still trusted.
+class _DepthCarry:
+  """What a depth chain carries into a target: the source's depth at the nearest pixel,
+  corrected by the motion fitted along the same chain, with its confidence."""
 
-  Depth follows the whole frame (its camera-motion fit needs pixels outside the hole too), where
-  the colour stage's `_Chain` follows only the hole's pixels.
-  """
+  def __init__(self, target_depth: np.ndarray, target_hole: np.ndarray, params: PropagationParams):
+    self.target_depth, self.target_hole, self.params = target_depth, target_hole, params
 
-  pos: np.ndarray  # float32 (H, W, 2)
-  ok: np.ndarray  # bool (H, W)
+  def __call__(self, chain: chains.Chain, source: _DepthSource, k: int) -> chains.Candidates:
+    """(pixels, (depth, confidence) (N, 2), usable) of the chain's pixels from `source`."""
+    depth, confidence = self.dense(chain, source, k)
+    usable = confidence.ravel()[chain.idx] > 0
+    values = np.stack([depth.ravel()[chain.idx], confidence.ravel()[chain.idx]], axis=-1)
+    return chain.idx, values, usable
 
-  def step(self, flow: np.ndarray, consistent: np.ndarray) -> _DenseChain:
-    """Follows one more flow (from the reached frame to the next)."""
-    h, w = self.ok.shape
-    moved = self.pos + prop.sample_at(flow, self.pos)
-    trusted = prop.sample_at(consistent.astype(np.uint8), self.pos, nearest=True) > 0
-    inside = (
-      (moved[..., 0] >= 0)
-      & (moved[..., 0] <= w - 1)
-      & (moved[..., 1] >= 0)
-      & (moved[..., 1] <= h - 1)
+  def dense(self, chain: chains.Chain, source: _DepthSource, distance: int):
+    """(depth, confidence) (H, W) carried along `chain` from `source`, 0 where unusable."""
+    p, hole, target_depth = self.params, self.target_hole, self.target_depth
+    pos, followed = chain.dense(hole.shape)
+    iy, ix = _nearest_index(pos, hole.shape)
+    z_s = source.depth[iy, ix]
+    usable = followed & (z_s > 0) & (source.confidence[iy, ix] > 0)
+    x, y = ix.astype(np.float64), iy.astype(np.float64)
+    both = usable & ~hole & (target_depth > 0)
+    sample = np.zeros_like(both)
+    step = p.fit_step
+    sample[::step, ::step] = both[::step, ::step]
+    coef, error = fit_depth_motion(
+      z_s[sample], x[sample], y[sample], target_depth[sample], p.min_fit_samples
     )
-    return _DenseChain(moved, self.ok & trusted & inside)
-
-
-def _carry(
-  chain: _DenseChain,
-  source: _DepthSource,
-  target_depth: np.ndarray,
-  target_hole: np.ndarray,
-  distance: int,
-  params: DepthParams,
-):
-  """(depth, confidence) carried along `chain` from `source`, 0 where unusable."""
-  iy, ix = _nearest_index(chain.pos, target_hole.shape)
-  z_s = source.depth[iy, ix]
-  usable = chain.ok & (z_s > 0) & (source.confidence[iy, ix] > 0)
-  x, y = ix.astype(np.float64), iy.astype(np.float64)
-  both = usable & ~target_hole & (target_depth > 0)
-  sample = np.zeros_like(both)
-  sample[::_FIT_STEP, ::_FIT_STEP] = both[::_FIT_STEP, ::_FIT_STEP]
-  coef, error = fit_depth_motion(z_s[sample], x[sample], y[sample], target_depth[sample])
-  quality = max(0.0, 1.0 - error / params.max_fit_error) if np.isfinite(error) else 0.0
-  a, b, c, d = coef
-  depth = (z_s * (a * x + b * y + c) + d).astype(np.float32)
-  usable &= depth > 0
-  confidence = source.confidence[iy, ix] * (quality * 0.5 ** (distance / params.half_life))
-  usable &= confidence > 0
-  return np.where(usable, depth, 0), np.where(usable, confidence, 0).astype(np.float32)
+    quality = max(0.0, 1.0 - error / p.max_fit_error) if np.isfinite(error) else 0.0
+    a, b, c, d = coef
+    depth = (z_s * (a * x + b * y + c) + d).astype(np.float32)
+    usable &= depth > 0
+    confidence = source.confidence[iy, ix] * (quality * 0.5 ** (distance / p.half_life))
+    usable &= confidence > 0
+    return np.where(usable, depth, 0), np.where(usable, confidence, 0).astype(np.float32)
 
 
 def _fill(
   depth: np.ndarray, hole: np.ndarray, steps, still_frames=None, min_frames: int = 1
 ) -> tuple[np.ndarray, np.ndarray]:
-  """Fills `hole` from the candidates at distance 1, 2, ... (lists of (depth, confidence)).
+  """Fills `hole` from the chains' candidates (`steps`, as `chains.fill_nearest`'s).
 
   Args:
-    still_frames: `propagation.StillFrames` of depths (C = 1) co-registered with this frame:
-      the pixels at least `min_frames` of them measured are filled first (their median), what
-      the chains leave and any of them measured last.
+    still_frames: `StillFrames` of depths (C = 1) co-registered with this frame: the pixels at
+      least `min_frames` of them measured are filled first (their median), what the chains
+      leave and any of them measured last.
 
   Returns:
     (depth float32 (H, W), confidence float32 (H, W)): measured depth and confidence 1 outside
@@ -195,21 +158,8 @@ def _fill(
   out = np.where(hole, 0, depth).astype(np.float32)
   confidence = np.where(hole, 0, (depth > 0)).astype(np.float32)
   todo = _still_median(out, confidence, hole, still_frames, min_frames)
-  for candidates in steps:
-    if not todo.any():
-      break
-    total = np.zeros_like(out)
-    weight = np.zeros_like(out)
-    count = np.zeros_like(out)
-    for values, conf in candidates:
-      use = todo & (conf > 0)
-      total[use] += values[use]
-      weight[use] += conf[use]
-      count[use] += 1
-    got = count > 0
-    out[got] = total[got] / count[got]
-    confidence[got] = weight[got] / count[got]
-    todo &= ~got
+  both, todo = chains.fill_nearest(np.stack([out, confidence], axis=-1), todo, steps)
+  out, confidence = both[..., 0].copy(), both[..., 1].copy()
   _still_median(out, confidence, todo, still_frames, 1)
   return out, confidence
 
@@ -226,15 +176,15 @@ def _still_median(out, confidence, todo, still_frames, min_frames: int) -> np.nd
   return left.copy()
 
 
-def _same_depth(target: np.ndarray, target_unknown: np.ndarray):
+def _same_depth(target: np.ndarray, target_unknown: np.ndarray, params: PropagationParams):
   """The still fill's depth test against a target's depth (H, W): `StillFrames.of`'s `agrees`."""
 
   def agrees(values: np.ndarray, unknown: np.ndarray, band: np.ndarray) -> bool:
     both = band & ~unknown & ~target_unknown
-    if both.sum() < still.MIN_RING_PIXELS:
+    if both.sum() < params.min_ring_pixels:
       return False
     z_t = target[both].astype(np.float64)
-    return bool(np.median(np.abs(values[..., 0][both] - z_t) / z_t) <= STILL_DEPTH_AGREEMENT)
+    return bool(np.median(np.abs(values[..., 0][both] - z_t) / z_t) <= params.still_agreement)
 
   return agrees
 
@@ -265,9 +215,7 @@ def _check(depths: np.ndarray, masks: np.ndarray, frames: np.ndarray) -> None:
     raise ValueError("no frames to complete")
 
 
-def fill_depth(
-  depths, masks, frames, params: DepthParams | None = None
-) -> tuple[np.ndarray, np.ndarray]:
+def fill_depth(depths, masks, frames, section=None) -> tuple[np.ndarray, np.ndarray]:
   """Offline depth completion over a clip (sources in past and future frames).
 
   Memory is bounded by `reach`, not by the clip: flows and sources are kept for the frames
@@ -277,24 +225,39 @@ def fill_depth(
     depths: (T, H, W) depth, any dtype (TUM: uint16 at 5000 per metre); 0 or NaN = no depth.
     masks: bool (T, H, W), True = removed (its depth is never read).
     frames: uint8 (T, H, W, 3) RGB, for the flow only (the hole's content is never read).
-    params: settings; default `DepthParams()`.
+    section: `config.propagation`; default base_config's.
 
   Returns:
     (depth (T, H, W) in the input's dtype, confidence float32 (T, H, W) in [0, 1]).
   """
-  params = params or DepthParams()
   depths, frames = np.asarray(depths), np.asarray(frames)
   masks = np.asarray(masks).astype(bool)
   _check(depths, masks, frames)
-  prop.check_clip(frames, masks)
+  check_clip(frames, masks)
+  params = runtime_params(default_section() if section is None else section, masks.shape[1:])
   window = _Window(depths, masks, frames, params)
   out = np.empty_like(depths)
   confidence = np.empty(masks.shape, np.float32)
+  every = np.ones(masks.shape[1:], bool)
   for t in range(len(masks)):
     window.move_to(t)
-    steps = _both_directions(t, window, masks, params)
+    carry = _DepthCarry(window.metric(t), masks[t], params)
+
+    def steps(_, t=t, carry=carry):  # depth's chains follow every pixel (the motion fit)
+      if not masks[t].any():
+        return iter(())
+      return chains.bidirectional(
+        chains.Chain.start(every),
+        t,
+        len(masks),
+        window.link,
+        lambda c, s, k: carry(c, window.source(s), k),
+        params.reach,
+        None,
+      )
+
     filled, confidence[t] = _fill(
-      window.metric(t), masks[t], steps, window.still_frames(t), params.flow.still_min_frames
+      window.metric(t), masks[t], steps, window.still_frames(t), params.still_min_frames
     )
     out[t] = _restore_dtype(filled, depths)
   return out, confidence
@@ -303,12 +266,10 @@ def fill_depth(
 class _Window:
   """Flows between neighbours and depth sources of the frames within `reach` of the target."""
 
-  def __init__(self, depths, masks, frames, params: DepthParams):
-    self.depths, self.masks, self.frames, self.reach = depths, masks, frames, params.flow.reach
-    self.flows = prop.FlowEstimator(params.flow)
-    self.identity = prop.pixel_grid(*masks.shape[1:])
+  def __init__(self, depths, masks, frames, params: PropagationParams):
+    self.depths, self.masks, self.frames, self.params = depths, masks, frames, params
+    self.flows = FlowEstimator(params)
     self.grays, self.links, self.sources = {}, {}, {}  # links[t]: flows t <-> t + 1
-    self.params = params.flow
     self.still_sources = {}  # the still fill's (gray, depth, unknown) within still_reach
 
   def metric(self, t: int) -> np.ndarray:
@@ -316,12 +277,13 @@ class _Window:
 
   def _gray(self, t: int) -> np.ndarray:
     if t not in self.grays:
-      self.grays[t] = prop.flow_input(self.frames[t], self.masks[t])
+      self.grays[t] = flow_input(self.frames[t], self.masks[t], self.params)
     return self.grays[t]
 
   def move_to(self, t: int) -> None:
     """Keeps what frame t's chains can reach, computes the new links, frees the rest."""
-    lo, hi = max(0, t - self.reach), min(len(self.masks) - 1, t + self.reach)
+    reach = self.params.reach
+    lo, hi = max(0, t - reach), min(len(self.masks) - 1, t + reach)
     for cache in (self.grays, self.links, self.sources):
       for old in [k for k in cache if k < lo]:
         del cache[old]
@@ -339,26 +301,26 @@ class _Window:
   def _still_source(self, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(gray, depth (H, W, 1), unknown) of frame t, made once (it serves many targets)."""
     if t not in self.still_sources:
-      self.still_sources[t] = (cv2.cvtColor(self.frames[t], cv2.COLOR_RGB2GRAY),) + _measured_depth(
-        self.depths[t], self.masks[t]
-      )
+      gray = cv2.cvtColor(self.frames[t], cv2.COLOR_RGB2GRAY)
+      self.still_sources[t] = (gray,) + _measured_depth(self.depths[t], self.masks[t])
     return self.still_sources[t]
 
   def still_frames(self, t: int):
-    """The depths of the frames co-registered with t (`propagation.StillFrames`), or None."""
+    """The depths of the frames co-registered with t (`StillFrames`), or None."""
     p = self.params
     if p.still_ratio <= 0 or not self.masks[t].any():
       return None
     near = range(max(0, t - p.still_reach), min(len(self.masks), t + p.still_reach + 1))
     gray, _, unknown = self._still_source(t)
-    return prop.StillFrames.of(
+    return StillFrames.of(
       t,
       [s for s in near if s != t],
       self.masks[t],
       gray,
       self._still_source,
       p,
-      _same_depth(self.depths[t], unknown),
+      _same_depth(self.depths[t], unknown, p),
+      loose=p.loose_still_depth,
     )
 
   def link(self, s: int, d: int):
@@ -372,46 +334,28 @@ class _Window:
     return self.sources[s]
 
 
-def _both_directions(t, window: _Window, masks, params):
-  """Candidates at distance 1, 2, ... from the frames before and after t."""
-  if not masks[t].any():
-    return
-  t_len = len(masks)
-  target = window.metric(t)
-  chains = {d: _DenseChain(window.identity, np.ones(masks.shape[1:], bool)) for d in (-1, +1)}
-  for k in range(1, params.flow.reach + 1):
-    candidates = []
-    for d in (-1, +1):
-      s = t + d * k
-      if d not in chains or not 0 <= s < t_len:
-        chains.pop(d, None)
-        continue
-      chains[d] = chains[d].step(*window.link(s, d))
-      if not chains[d].ok.any():
-        chains.pop(d)
-        continue
-      candidates.append(_carry(chains[d], window.source(s), target, masks[t], k, params))
-    if not chains:
-      return
-    yield candidates
-
-
 class CausalDepthCompleter:
   """Online depth completion: frame t from frames < t only, at a constant cost per frame.
 
   Keeps the last `reach` frames' flow inputs, links to their predecessor and completed depth
   with confidence (so propagated depth is carried on, its confidence decaying with distance).
+  The settings are resolved at the first frame's size.
   """
 
-  def __init__(self, params: DepthParams | None = None):
-    self.params = params or DepthParams()
+  def __init__(self, section=None):
+    self.section = default_section() if section is None else section
     self.reset()
 
   def reset(self) -> None:
-    self._flows = prop.FlowEstimator(self.params.flow)
-    self._ring: collections.deque = collections.deque(maxlen=self.params.flow.reach)
+    self.params: PropagationParams | None = None  # set at the first frame
+    self._flows = self._ring = self._still = None
+
+  def _start(self, shape: tuple[int, int]) -> None:
+    self.params = p = runtime_params(self.section, shape)
+    self._flows = FlowEstimator(p)
+    self._ring = collections.deque(maxlen=p.reach)
     # (gray, depth (H, W, 1), unknown) of the last still_reach frames, newest first
-    self._still: collections.deque = collections.deque(maxlen=self.params.flow.still_reach)
+    self._still = collections.deque(maxlen=p.still_reach)
 
   def push(
     self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray
@@ -429,53 +373,50 @@ class CausalDepthCompleter:
     depth, rgb = np.asarray(depth), np.asarray(rgb)
     mask = np.asarray(mask).astype(bool)
     _check(depth[None], mask[None], rgb[None])
-    prop.check_clip(rgb[None], mask[None])
+    check_clip(rgb[None], mask[None])
+    if self.params is None:
+      self._start(mask.shape)
     if self._ring and self._ring[0]["gray"].shape != mask.shape:
       raise ValueError(
         f"depth is {mask.shape[1]}x{mask.shape[0]}, the previous frames' "
         f"{self._ring[0]['gray'].shape[1]}x{self._ring[0]['gray'].shape[0]}"
       )
+    p = self.params
     metric = _as_float(depth)
-    gray = prop.flow_input(rgb, mask)
+    gray = flow_input(rgb, mask, p)
     entry = {"gray": gray, "hole": mask, "link": None}
     if self._ring:
       prev = self._ring[0]
-      f_back, _, c_back, _ = self._flows.pair((gray, mask), (prev["gray"], prev["hole"]))
-      entry["link"] = (f_back, c_back)  # from this frame to the previous one
-    flow = self.params.flow
+      entry["link"] = self._flows.link((gray, mask), (prev["gray"], prev["hole"]))  # to t - 1
     still_frames = None
-    if flow.still_ratio > 0 and self._still and mask.any():
+    if p.still_ratio > 0 and self._still and mask.any():
       past = {-1 - k: e for k, e in enumerate(self._still)}  # t - 1, t - 2, ...: offsets from t
-      still_frames = prop.StillFrames.of(
+      still_frames = StillFrames.of(
         0,
         list(past),
         mask,
         gray,
         past.__getitem__,
-        flow,
-        _same_depth(depth, _measured_depth(depth, mask)[1]),
+        p,
+        _same_depth(depth, _measured_depth(depth, mask)[1], p),
+        loose=p.loose_still_depth,
       )
     filled, confidence = _fill(
-      metric, mask, self._past_candidates(entry, metric), still_frames, flow.still_min_frames
+      metric, mask, lambda _: self._past(entry, metric), still_frames, p.still_min_frames
     )
     entry["source"] = _DepthSource(filled, confidence)
     self._ring.appendleft(entry)
-    if flow.still_ratio > 0:
+    if p.still_ratio > 0:
       self._still.appendleft((gray,) + _measured_depth(np.array(depth), mask))  # as recorded
     return _restore_dtype(filled, depth), confidence
 
-  def _past_candidates(self, entry, metric):
+  def _past(self, entry, metric):
+    """The chains' candidates from the frames kept, newest first."""
     hole = entry["hole"]
     if not hole.any():
-      return
-    h, w = hole.shape
-    chain = _DenseChain(prop.pixel_grid(h, w), np.ones((h, w), bool))
-    newer = entry
-    for k, past in enumerate(self._ring, start=1):
-      if newer["link"] is None:
-        return
-      chain = chain.step(*newer["link"])
-      if not chain.ok.any():
-        return
-      yield [_carry(chain, past["source"], metric, hole, k, self.params)]
-      newer = past
+      return iter(())
+    ring = list(self._ring)
+    links = [e["link"] for e in [entry] + ring[:-1]]
+    carry = _DepthCarry(metric, hole, self.params)
+    every = chains.Chain.start(np.ones(hole.shape, bool))
+    return chains.backward(every, links, lambda c, s, k: carry(c, ring[-s - 1]["source"], k), None)

@@ -4,11 +4,11 @@ The algorithm is `dgan_jax.removal.propagation`; this module streams it over a v
 bounded memory. Both providers wrap the read stage (`sources.MaskedFrames`) and return its
 `SourceFrame`s with `prior` and `unseen` filled in, from the dilated masks:
 
-- `ChunkedPropagation` (offline): `propagate` on chunks of `chunk` frames plus `params.context`
+- `ChunkedPropagation` (offline): `propagate` on chunks of `chunk` frames plus `context_frames`
   frames of context on each side, completing the chunk's own frames (the context frames are
   sources only). A frame's result depends on frames within `context` of it only, so this
-  equals propagating the whole video at once. Frames are read once, in order; chunks are kept from the sequential cursor's frame to
-  the furthest one asked for (offline references look ahead), so memory is bounded by that
+  equals propagating the whole video at once. Frames are read once, in order; chunks are kept
+  from the sequential cursor's frame to the furthest one asked for (offline references look ahead), so memory is bounded by that
   look-ahead plus a chunk, never by the video's length.
 - `CausalPropagation` (online): `CausalPropagator.push`, one frame after the other.
 - `GivenPropagation` (offline): priors computed before (`run.propagated_frames`), so that two
@@ -21,18 +21,19 @@ import collections
 
 import numpy as np
 
-from dgan_jax.removal.propagation import CausalPropagator, PropagationParams, propagate
+from dgan_jax.propagation_config import context_frames, default_section
+from dgan_jax.removal.propagation import CausalPropagator, propagate
 from dgan_jax.removal.sources import MaskedFrames, SourceFrame
 
 # Frames completed per offline `propagate` call (at least), which also computes the flows of
-# 2 * flow_context frames around them: a chunk of twice that keeps the overhead at 2x (the
+# 2 * chains.reach frames around them: a chunk of twice that keeps the overhead at 2x (the
 # still fill's wider context costs only reading pixels, not flows).
 MIN_CHUNK = 48
 
 
-def chunk_frames(params: PropagationParams) -> int:
-  """Frames one offline `propagate` call completes by default."""
-  return max(MIN_CHUNK, 2 * params.flow_context)
+def chunk_frames(section) -> int:
+  """Frames one offline `propagate` call completes by default (`section`: config.propagation)."""
+  return max(MIN_CHUNK, 2 * section.chains.reach)
 
 
 class ChunkedPropagation:
@@ -41,14 +42,15 @@ class ChunkedPropagation:
   Args:
     source: the read stage's provider (frames and dilated masks); read in order, once each.
       Its timer also gets the 'propagate' stage.
-    params: `PropagationParams` (its `context` sets the frames read around a chunk); default
-      `PropagationParams()`.
-    chunk: frames one `propagate` call completes; default `chunk_frames(params)`.
+    section: `config.propagation` (its `context_frames` are read around a chunk); default
+      base_config's.
+    chunk: frames one `propagate` call completes; default `chunk_frames(section)`.
   """
 
-  def __init__(self, source: MaskedFrames, params=None, chunk: int | None = None):
-    self.source, self.params = source, params or PropagationParams()
-    self.chunk = chunk or chunk_frames(self.params)
+  def __init__(self, source: MaskedFrames, section=None, chunk: int | None = None):
+    self.source = source
+    self.section = default_section() if section is None else section
+    self.chunk = chunk or chunk_frames(self.section)
     self.timer = source.timer
     self.context: collections.deque[tuple[int, SourceFrame]] = collections.deque()  # read, in order
     self.done: dict[int, SourceFrame] = {}  # propagated, not yet released
@@ -77,7 +79,7 @@ class ChunkedPropagation:
     """Propagates the next chunk with `context` frames around it on each side."""
     start = self.next_chunk * self.chunk
     stop = min(len(self.source), start + self.chunk)
-    context = self.params.context
+    context = context_frames(self.section)
     self._read_until(min(len(self.source), stop + context))
     while self.context and self.context[0][0] < start - context:
       self.context.popleft()
@@ -87,7 +89,7 @@ class ChunkedPropagation:
       result = propagate(
         np.stack([f.rgb for f in frames]),
         np.stack([f.mask for f in frames]),
-        self.params,
+        self.section,
         targets=range(start - first, stop - first),
       )
     for k, frame in enumerate(frames[start - first : stop - first]):
@@ -106,13 +108,13 @@ class CausalPropagation:
 
   Args:
     source: the read stage's provider (or a read-ahead thread's over it); read in order.
-    params: `PropagationParams`; default `PropagationParams()`.
+    section: `config.propagation`; default base_config's.
     timer: gets the 'propagate' stage; default the source's.
   """
 
-  def __init__(self, source: MaskedFrames, params=None, timer=None):
+  def __init__(self, source: MaskedFrames, section=None, timer=None):
     self.source, self.timer = source, timer or source.timer
-    self.propagator = CausalPropagator(params or PropagationParams())
+    self.propagator = CausalPropagator(section)
     self.next = 0
 
   def __len__(self) -> int:

@@ -36,8 +36,8 @@ import dataclasses
 import cv2
 import numpy as np
 
-from dgan_jax.removal.propagation import finish_unseen
 from dgan_jax.removal.sampling import sample_points
+from dgan_jax.removal.unseen import finish_unseen
 
 
 @dataclasses.dataclass(frozen=True)

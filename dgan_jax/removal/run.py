@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from dgan_jax.data import readers
 from dgan_jax.models import check_input_size
+from dgan_jax.propagation_config import section_of
 from dgan_jax.removal import buckets
 from dgan_jax.removal import composite as composite_lib
 from dgan_jax.removal.errors import InputError
@@ -64,6 +65,7 @@ def frame_provider(
   source = MaskedFrames(frames, masks, config.inference.dilate, timer)
   if not prior:
     return source
+  propagation = section_of(config) if propagation is None else propagation
   if given_prior is not None:
     if online:
       raise ValueError("given priors are for offline removal (online propagates causally)")
@@ -200,7 +202,8 @@ def run_removal(
     online: causal mode (frame t from frames <= t).
     timer: accumulates wall time per stage.
     stats: filled with per-frame latencies (meant for online mode).
-    propagation: `PropagationParams` of the propagation stage (default: its defaults).
+    propagation: the propagation stage's settings (a `config.propagation` section) instead of
+      `config.propagation`.
     bucketed: pad model windows to a few sizes chosen from the clip (`buckets`), not all to the
       steady-state window (the same result with mask_mode='hole', less work on short clips).
     prefetch: online 'dgan', the read-ahead threads (`prefetch`; the same result either way):
@@ -390,7 +393,7 @@ def complete_frames(
     frames: uint8 (T, H, W, 3) RGB at any resolution.
     masks: bool (T, H, W), True = remove.
     method: one of METHODS.
-    propagation: `PropagationParams` of the propagation stage.
+    propagation: a `config.propagation` section instead of the config's.
     given_prior: (priors, unseen) from `propagated_frames` on the same frames, masks, config
       and `propagation`: used instead of propagating again.
 

@@ -1,65 +1,58 @@
-"""Still-background fill of the propagation stage: the per-pixel median of co-registered frames.
+"""The still test and fill of the propagation stage: the per-pixel median of co-registered frames.
 
 When the camera has not moved between the target frame and another (a robot that stopped, a
 fixed camera), the background lies at the same pixel in both. Carrying each hole pixel from the
 nearest frame that shows it (the flow chains) then copies whatever passed there at that moment:
-a mover the masks missed, that frame's noise, a fraction of a pixel of flow drift along the
-chain. The median over every such frame that shows the pixel votes those out.
+a mover the masks missed, that frame's noise, flow drift along the chain. The median over every
+such frame that shows the pixel votes those out.
 
 A frame s counts as co-registered with the target t where their background around t's hole (a
-ring of known pixels `RING_INNER` to `still_ring` pixels away) agrees about as well as t's
-nearest neighbours do: the mean absolute gray difference (of the smallest `still_trim` share of
-the ring's differences, so that a mover the masks missed crossing the ring does not fail a
-still frame) at most `ratio` times, or `margin`
-gray levels more than, the nearest neighbour's. Photometric, so no flow noise accumulates; a
-moving camera fails it within a few frames (each frame's shift adds texture differences), a
+ring of known pixels `ring_inner` to `still_ring` pixels away) agrees about as well as t's
+nearest neighbours do: the mean absolute gray difference, of the smallest `still_trim` share
+of the ring's differences (so a mover the masks missed crossing the ring does not fail a still
+frame), at most `ratio` times, or `margin` gray levels more than, the nearest neighbour's.
+Photometric, so no flow noise accumulates; a moving camera fails it within a few frames, a
 still one passes it across a whole run. Hole pixels that at least `min_frames` co-registered
-frames show get their median (per channel); the rest go to the flow chains as before. What no
-chain reaches either is taken from the co-registered frames that show it, even one (before
-Telea's guess), as long as at least `min_frames` frames were co-registered at all (a still
-camera, not just the nearest neighbours of a moving one).
+frames show get their median (per channel); the rest go to the flow chains. What no chain
+reaches either is taken from the co-registered frames that show it, even one (before Telea's
+guess), as long as at least `min_frames` frames were co-registered at all (a still camera, not
+just the nearest neighbours of a moving one).
 
-Measured on the training split and on still-camera synthetic clips made for it (not the held-out
-set): ratio 1.25 and margin 1 gray level lowered hole L1 on still clips 10.95 -> 10.16 % and left
-the moving-camera training clips as they were (5.88 -> 5.87); ratio 1.5 and margin 2 made two
-slowly panning training clips worse. Comparing frames up to 60 away instead of 20, the trimmed
-ring error and the fill of what no chain reached then took the still clips to 8.8 and the
-training clips to 5.83, and at most 16 of the co-registered frames (for speed) to 8.98 and 5.83
-(see the README's propagation notes); an untrimmed median of the ring's
-differences let moving frames of flat scenes pass (a training clip 0.78 -> 1.58). A looser test
-(a 24 px ring, the smallest 70%, at most 24 frames: `PropagationParams.loose_*`) took the still
-clips 8.98 -> 8.16 offline with the training clips' mean unchanged, but one moving-camera clip
-of a flat scene 0.96 -> 1.52: on a mostly flat ring, the best 70% of the differences do not see
-the camera move. So it decides only where they would (`RingComparison.shift_error`: the
-target's ring against itself shifted `loose_shift` px exceeds what the test accepts); the
-strict test decides elsewhere. Gated: still clips 8.32, training clips 5.78 (the flat one 0.96).
+A looser test (a wider ring, a smaller share averaged: `loose_*`) lets larger unmasked movers
+pass, but on a mostly flat ring it cannot see the camera move; so it decides only where it
+would (`RingComparison.shift_error`: the target's ring against itself shifted `loose_shift`
+px exceeds what the test accepts), and the strict test decides elsewhere. The numbers behind
+these choices: docs/experiments/2026-12-21-propcore.md.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import dataclasses
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from dgan_jax.propagation_config import PropagationParams
 from dgan_jax.removal.sampling import dilate
 
-# The background compared around a hole: known pixels from RING_INNER pixels away to the
-# stage's `still_ring` (`PropagationParams`).
-RING_INNER = 2
-MIN_RING_PIXELS = 50  # fewer known ring pixels in both frames: the frames are not compared
 
-
-def ring(hole: np.ndarray, outer: int) -> np.ndarray:
-  """bool (H, W): the band of pixels RING_INNER..outer away from `hole`, outside it."""
-  return dilate(hole, outer) & ~dilate(hole, RING_INNER)
+def ring(hole: np.ndarray, inner: int, outer: int) -> np.ndarray:
+  """bool (H, W): the band of pixels inner..outer away from `hole`, outside it."""
+  return dilate(hole, outer) & ~dilate(hole, inner)
 
 
 def ring_error(
-  gray_t: np.ndarray, gray_s: np.ndarray, band: np.ndarray, hole_s: np.ndarray, trim: float
+  gray_t: np.ndarray,
+  gray_s: np.ndarray,
+  band: np.ndarray,
+  hole_s: np.ndarray,
+  trim: float,
+  min_pixels: int,
 ) -> float:
   """Mean absolute gray difference of two frames over `band` where s shows its background, of
-  the smallest `trim` share of the differences (inf where too little of the band is known in s)."""
-  return RingComparison(gray_t, band, trim).error(gray_s, hole_s)
+  the smallest `trim` share of the differences (inf where fewer than `min_pixels` of the band
+  are known in s)."""
+  return RingComparison(gray_t, band, trim, min_pixels).error(gray_s, hole_s)
 
 
 class RingComparison:
@@ -69,16 +62,16 @@ class RingComparison:
   pixels only, so it costs the band's size, not the frame's.
   """
 
-  def __init__(self, gray_t: np.ndarray, band: np.ndarray, trim: float):
+  def __init__(self, gray_t: np.ndarray, band: np.ndarray, trim: float, min_pixels: int):
     self.ys, self.xs = np.nonzero(band)
     self.values = gray_t[self.ys, self.xs].astype(np.float32)
-    self.trim = trim
+    self.trim, self.min_pixels = trim, min_pixels
 
   def error(self, gray_s: np.ndarray, hole_s: np.ndarray) -> float:
     """`ring_error` of frame s (its gray, its hole) against the target."""
     known = ~hole_s[self.ys, self.xs]
     count = int(known.sum())
-    if count < MIN_RING_PIXELS:
+    if count < self.min_pixels:
       return float("inf")
     diff = np.abs(self.values[known] - gray_s[self.ys[known], self.xs[known]])
     return self._trimmed_mean(diff)
@@ -93,7 +86,7 @@ class RingComparison:
       ys, xs = self.ys + dy, self.xs + dx
       inside = (ys >= 0) & (ys < h) & (xs >= 0) & (xs < w)
       inside[inside] = ~hole_t[ys[inside], xs[inside]]
-      if inside.sum() >= MIN_RING_PIXELS:
+      if inside.sum() >= self.min_pixels:
         diff = np.abs(self.values[inside] - gray_t[ys[inside], xs[inside]])
         best = min(best, self._trimmed_mean(diff))
     return best
@@ -166,3 +159,77 @@ def _median_of_known(stack: np.ndarray, known: np.ndarray) -> np.ndarray:
   lo = np.take_along_axis(ordered, np.broadcast_to((n - 1) // 2, (1,) + ordered.shape[1:]), 0)
   hi = np.take_along_axis(ordered, np.broadcast_to(n // 2, (1,) + ordered.shape[1:]), 0)
   return ((lo + hi) / 2)[0]
+
+
+@dataclasses.dataclass
+class StillFrames:
+  """The frames co-registered with a target (`co_registered`): their values (RGB, or depth with
+  C = 1) and holes; none where fewer than `still_min_frames` were (no still camera, only near
+  neighbours)."""
+
+  values: list = dataclasses.field(default_factory=list)
+  holes: list = dataclasses.field(default_factory=list)
+
+  @classmethod
+  def of(
+    cls,
+    t: int,
+    others: list[int],
+    hole: np.ndarray,
+    gray: np.ndarray,
+    get: Callable,
+    params: PropagationParams,
+    agrees: Callable | None = None,
+    loose: bool = True,
+  ) -> StillFrames:
+    """The still frames of target t among `others`.
+
+    Args:
+      t: the target's index (its neighbours t - 1, t + 1 set the noise floor).
+      others: the frames compared.
+      hole, gray: the target's hole and gray frame.
+      get: s -> (gray, values, hole) of frame s (values real outside its hole).
+      params: the stage's settings.
+      agrees: optional (values, hole, band) -> bool: a further test of a co-registered frame
+        on the band around the target's hole (the depth stage's: the same depth there).
+      loose: whether the loose test may decide (where `params.loose_shift` is not 0).
+    """
+    data = {s: get(s) for s in others}
+    nearest = [s for s in (t - 1, t + 1) if s in data]
+    p = params
+
+    def errors_of(ring_t, frames) -> dict[int, float]:
+      return {s: ring_t.error(data[s][0], data[s][2]) for s in frames}
+
+    # The loose test where the ring would show the camera move, else the strict one. The gate
+    # needs only the neighbours' errors, so all frames are compared once, by the test chosen.
+    band, max_frames, errors = None, p.loose_max_frames, {}
+    if loose and p.loose_shift:
+      band = ring(hole, p.ring_inner, p.loose_ring)
+      ring_t = RingComparison(gray, band, p.loose_trim, p.min_ring_pixels)
+      errors = errors_of(ring_t, nearest)
+      bound = noise_bound(errors, nearest, p.still_ratio, p.still_margin)
+      if not ring_t.shift_error(gray, hole, p.loose_shift) > bound:
+        band = None
+    if band is None:
+      band, max_frames = ring(hole, p.ring_inner, p.still_ring), p.still_max_frames
+      ring_t = RingComparison(gray, band, p.still_trim, p.min_ring_pixels)
+      errors = errors_of(ring_t, nearest)
+    errors.update(errors_of(ring_t, [s for s in data if s not in errors]))
+    chosen = co_registered(errors, nearest, p.still_ratio, p.still_margin)
+    if agrees is not None:
+      chosen = [s for s in chosen if agrees(data[s][1], data[s][2], band)]
+    if len(chosen) > max_frames:  # evenly spread: near and far frames both count
+      picks = np.linspace(0, len(chosen) - 1, max_frames).round().astype(int)
+      chosen = [chosen[i] for i in np.unique(picks)]
+    if len(chosen) < p.still_min_frames:
+      return cls()
+    return cls([data[s][1] for s in chosen], [data[s][2] for s in chosen])
+
+  def fill(
+    self, filled: np.ndarray, todo: np.ndarray, min_frames: int
+  ) -> tuple[np.ndarray, np.ndarray]:
+    """`median_fill` of the `todo` pixels at least `min_frames` of the frames show."""
+    if not self.values:
+      return filled, todo
+    return median_fill(filled, todo, self.values, self.holes, min_frames)

@@ -327,12 +327,12 @@ def write_outputs(writer: BagWriter, frame) -> None:
 def stream_keep(config) -> int:
   """Frames the bag's stream holds for the pipeline's look-ahead (offline references and
   propagation chunks; online it needs one)."""
+  from dgan_jax.propagation_config import section_of
   from dgan_jax.removal.prior import chunk_frames
-  from dgan_jax.removal.propagation import PropagationParams
 
   inf = config.inference
   return (
-    chunk_frames(PropagationParams())
+    chunk_frames(section_of(config))
     + 2 * inf.neighbor_stride
     + (config.data.num_refs + 2) * inf.ref_step
     + 16

@@ -1,0 +1,305 @@
+"""`config.propagation`: its checks, the runtime settings it gives at a frame size, and its key.
+
+The section's schema and defaults are `dgan_jax.base_config`'s. Pixel values there are pixels
+of a frame of `analysis_size`; `runtime_params` scales them to the frame at hand (lengths by the
+ratio of the diagonals, areas by its square), so the stages (`dgan_jax.removal.propagation`,
+`dgan_jax.removal.depth`) only ever see pixels of the frames they work on.
+
+`propagation_key` / `propagation_diff` tell whether two sections (a checkpoint's, a prior
+cache's, this run's) would propagate alike, and where not, which keys differ.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from collections.abc import Mapping
+
+import ml_collections
+
+from dgan_jax.errors import InputError
+
+MODES = ("chained",)  # 'direct' (direct alignment, issue 25) joins here when it lands
+PRESETS = ("ultrafast", "fast", "medium")  # OpenCV DIS presets
+
+
+class PropagationConfigError(InputError):
+  """A `propagation` section with an unknown key, a missing one or a value out of range."""
+
+
+def default_section() -> ml_collections.ConfigDict:
+  """base_config's `propagation` section (a fresh, unlocked copy)."""
+  from dgan_jax.base_config import base_config
+
+  return base_config().propagation
+
+
+def propagation_config(overrides: Mapping[str, object] | None = None) -> ml_collections.ConfigDict:
+  """The default section with dotted-key `overrides` ({'chains.reach': 2}), checked and locked.
+
+  Raises:
+    PropagationConfigError: an unknown key or a value out of range.
+  """
+  section = default_section()
+  for key, value in (overrides or {}).items():
+    *parents, leaf = key.split(".")
+    node = section
+    for name in parents:
+      node = node.get(name) if isinstance(node, ml_collections.ConfigDict) else None
+    if not isinstance(node, ml_collections.ConfigDict) or leaf not in node:
+      raise PropagationConfigError(f"unknown key propagation.{key}")
+    node[leaf] = value
+  check_propagation(section)
+  section.lock()
+  return section
+
+
+def section_of(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
+  """`config.propagation`, or the defaults for a config saved before the section existed (its
+  propagation could not be set then: it ran with the defaults)."""
+  section = config.get("propagation") if config is not None else None
+  return default_section() if section is None else section
+
+
+def with_section(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
+  """`config` itself, or an unlocked copy with the default section where it has none."""
+  if "propagation" in config:
+    return config
+  config = ml_collections.ConfigDict(config.to_dict())
+  config.propagation = default_section()
+  return config
+
+
+# ------------------------------------------------------------------ checks
+def _flat(section) -> dict[str, object]:
+  """{dotted key: value} of a section (a ConfigDict or the plain dict of one)."""
+  if isinstance(section, ml_collections.ConfigDict):
+    section = section.to_dict()
+  out = {}
+  for key, value in section.items():
+    if isinstance(value, Mapping):
+      out.update({f"{key}.{k}": v for k, v in _flat(value).items()})
+    else:
+      out[key] = value
+  return out
+
+
+def _positive_size(v) -> bool:
+  return len(v) == 2 and all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in v)
+
+
+# key -> (holds, what it must be); keys not listed take any value of the default's type.
+_RANGES = {
+  "mode": (lambda v: v in MODES, f"one of {MODES}"),
+  "analysis_size": (_positive_size, "(width, height), two positive integers"),
+  "telea_radius": (lambda v: v >= 1, ">= 1 px"),
+  "flow.preset": (lambda v: v in PRESETS, f"one of {PRESETS}"),
+  "flow.hole_margin": (lambda v: v >= 0, ">= 0 px"),
+  "flow.fill_sigma": (lambda v: v > 0, "> 0"),
+  "alignment.ransac_threshold": (lambda v: v > 0, "> 0 px"),
+  "alignment.sample_step": (lambda v: v >= 1, ">= 1 px"),
+  "alignment.min_samples": (lambda v: v >= 4, ">= 4 (a homography has 8 unknowns)"),
+  "alignment.residual_sigma": (lambda v: v > 0, "> 0"),
+  "alignment.max_motion": (lambda v: v > 0, "> 0"),
+  "alignment.fb_alpha": (lambda v: v >= 0, ">= 0"),
+  "alignment.fb_beta": (lambda v: v >= 0, ">= 0 px^2"),
+  "still.ratio": (lambda v: v >= 0, ">= 0 (0: off)"),
+  "still.margin": (lambda v: v >= 0, ">= 0 gray levels"),
+  "still.min_frames": (lambda v: v >= 1, ">= 1 frame"),
+  "still.reach": (lambda v: v >= 1, ">= 1 frame"),
+  "still.ring_inner": (lambda v: v >= 0, ">= 0 px"),
+  "still.min_ring_pixels": (lambda v: v >= 1, ">= 1 px^2"),
+  "still.trim": (lambda v: 0 < v <= 1, "in (0, 1]"),
+  "still.loose_shift": (lambda v: v >= 0, ">= 0 px (0: off)"),
+  "still.loose_trim": (lambda v: 0 < v <= 1, "in (0, 1]"),
+  "chains.reach": (lambda v: v >= 1, ">= 1 frame"),
+  "depth.half_life": (lambda v: v > 0, "> 0 frames"),
+  "depth.max_fit_error": (lambda v: v > 0, "> 0"),
+  "depth.fit_step": (lambda v: v >= 1, ">= 1 px"),
+  "depth.min_fit_samples": (lambda v: v >= 4, ">= 4 (the correction has 4 unknowns)"),
+  "depth.still_agreement": (lambda v: v > 0, "> 0"),
+}
+# (key, other key): key must be larger than (>) or at least (>=) the other.
+_ORDER = (
+  ("still.max_frames", ">=", "still.min_frames"),
+  ("still.loose_max_frames", ">=", "still.min_frames"),
+  ("still.ring", ">", "still.ring_inner"),
+  ("still.loose_ring", ">", "still.ring_inner"),
+)
+
+
+def _type_ok(value, default) -> bool:
+  if isinstance(default, bool):
+    return isinstance(value, bool)
+  if isinstance(default, int):
+    return isinstance(value, int) and not isinstance(value, bool)
+  if isinstance(default, float):
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+  if isinstance(default, (tuple, list)):
+    return isinstance(value, (tuple, list))
+  return isinstance(value, type(default))
+
+
+def propagation_problems(section) -> list[str]:
+  """One line per problem of a `propagation` section (empty: it can be used)."""
+  defaults, given = _flat(default_section()), _flat(section)
+  problems = [f"unknown key propagation.{k}" for k in sorted(set(given) - set(defaults))]
+  problems += [f"missing key propagation.{k}" for k in sorted(set(defaults) - set(given))]
+  for key in sorted(set(given) & set(defaults)):
+    value, default = given[key], defaults[key]
+    if not _type_ok(value, default):
+      problems.append(f"propagation.{key}={value!r} must be a {type(default).__name__}")
+      continue
+    holds, what = _RANGES.get(key, (None, None))
+    if holds is not None and not holds(value):
+      problems.append(f"propagation.{key}={value!r} is out of range: must be {what}")
+  if not problems:
+    for key, op, other in _ORDER:
+      if not (given[key] > given[other] if op == ">" else given[key] >= given[other]):
+        problems.append(
+          f"propagation.{key}={given[key]!r} must be {op} propagation.{other}={given[other]!r}"
+        )
+  return problems
+
+
+def check_propagation(section) -> None:
+  """Raises PropagationConfigError (its first problem, one line) unless the section is usable."""
+  problems = propagation_problems(section)
+  if problems:
+    more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+    raise PropagationConfigError(problems[0] + more)
+
+
+# ------------------------------------------------------------------ key and diff
+def canonical_json(section) -> str:
+  """The section as sorted, compact JSON (tuples as lists): equal sections, equal text."""
+  return json.dumps(_flat(section), sort_keys=True, separators=(",", ":"), default=list)
+
+
+def propagation_key(section) -> str:
+  """A stable hash (sha256 hex, 16 digits) of the section's canonical JSON."""
+  return hashlib.sha256(canonical_json(section).encode()).hexdigest()[:16]
+
+
+def propagation_diff(a, b) -> list[str]:
+  """The dotted keys (sorted) whose values differ between two sections, or that only one has."""
+  fa, fb = (json.loads(canonical_json(s)) for s in (a, b))
+  return sorted(k for k in set(fa) | set(fb) if k not in fa or k not in fb or fa[k] != fb[k])
+
+
+def describe_diff(a, b) -> str:
+  """'still.ring 12 -> 10, chains.reach 20 -> 5' for `propagation_diff(a, b)` (empty if none)."""
+  fa, fb = (json.loads(canonical_json(s)) for s in (a, b))
+  return ", ".join(f"{k} {fa.get(k)!r} -> {fb.get(k)!r}" for k in propagation_diff(a, b))
+
+
+# ------------------------------------------------------------------ runtime settings
+@dataclasses.dataclass(frozen=True)
+class PropagationParams:
+  """The propagation and depth stages' settings in pixels of the frames at hand.
+
+  Made by `runtime_params` only; the fields are `config.propagation`'s (see base_config), with
+  px values scaled to the frame. `flow_preset` is a DIS preset name.
+  """
+
+  reach: int
+  flow_preset: str
+  hole_margin: int
+  fill_sigma: float
+  ransac_threshold: float
+  sample_step: int
+  min_samples: int
+  residual_sigma: float
+  max_motion: float
+  fb_alpha: float
+  fb_beta: float
+  telea_radius: int
+  still_ratio: float
+  still_margin: float
+  still_min_frames: int
+  still_reach: int
+  still_max_frames: int
+  ring_inner: int
+  still_ring: int
+  min_ring_pixels: int
+  still_trim: float
+  loose_shift: int
+  loose_ring: int
+  loose_trim: float
+  loose_max_frames: int
+  half_life: float
+  max_fit_error: float
+  fit_step: int
+  min_fit_samples: int
+  still_agreement: float
+  loose_still_depth: bool
+
+  @property
+  def context(self) -> int:
+    """How far (frames) a frame's result may look: its result depends on these frames only."""
+    return max(self.reach, self.still_reach if self.still_ratio > 0 else 0)
+
+
+def context_frames(section) -> int:
+  """`PropagationParams.context` of a section (frames do not scale with the frame size)."""
+  return max(section.chains.reach, section.still.reach if section.still.ratio > 0 else 0)
+
+
+def pixel_scale(section, frame_shape: tuple[int, int]) -> float:
+  """Lengths in the frame (H, W) per px of the analysis size: the ratio of the diagonals."""
+  width, height = section.analysis_size
+  h, w = frame_shape
+  return math.sqrt((h * h + w * w) / (height * height + width * width))
+
+
+def _whole(value: float, least: int = 0) -> int:
+  """A whole number of pixels (half up), at least `least`."""
+  return max(least, int(math.floor(value + 0.5)))
+
+
+def runtime_params(section, frame_shape: tuple[int, int]) -> PropagationParams:
+  """The one conversion of `config.propagation` to the settings at a frame size (H, W).
+
+  Raises:
+    PropagationConfigError: the section is not usable (`check_propagation`).
+  """
+  check_propagation(section)
+  s = pixel_scale(section, frame_shape)
+  flow, align, still, depth = section.flow, section.alignment, section.still, section.depth
+  ring_inner = _whole(still.ring_inner * s)
+  return PropagationParams(
+    reach=section.chains.reach,
+    flow_preset=flow.preset,
+    hole_margin=_whole(flow.hole_margin * s),
+    fill_sigma=float(flow.fill_sigma),
+    ransac_threshold=align.ransac_threshold * s,
+    sample_step=_whole(align.sample_step * s, least=1),
+    min_samples=align.min_samples,
+    residual_sigma=float(align.residual_sigma),
+    max_motion=float(align.max_motion),
+    fb_alpha=align.fb_alpha,
+    fb_beta=align.fb_beta * s * s,
+    telea_radius=_whole(section.telea_radius * s, least=1),
+    still_ratio=still.ratio,
+    still_margin=still.margin,
+    still_min_frames=still.min_frames,
+    still_reach=still.reach,
+    still_max_frames=still.max_frames,
+    ring_inner=ring_inner,
+    # a ring stays at least a pixel wide however small the frame
+    still_ring=_whole(still.ring * s, least=ring_inner + 1),
+    min_ring_pixels=_whole(still.min_ring_pixels * s * s, least=1),
+    still_trim=still.trim,
+    loose_shift=_whole(still.loose_shift * s, least=1) if still.loose_shift else 0,
+    loose_ring=_whole(still.loose_ring * s, least=ring_inner + 1),
+    loose_trim=still.loose_trim,
+    loose_max_frames=still.loose_max_frames,
+    half_life=float(depth.half_life),
+    max_fit_error=float(depth.max_fit_error),
+    fit_step=_whole(depth.fit_step * s, least=1),
+    min_fit_samples=depth.min_fit_samples,
+    still_agreement=float(depth.still_agreement),
+    loose_still_depth=depth.loose_still,
+  )
