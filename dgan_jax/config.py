@@ -83,16 +83,17 @@ def load_config(
     raise ConfigError("missing --config=FILE (for example --config=configs/tiny.py)")
   values = flags.FlagValues()
   argv = ["dgan"] + list(config_args)
-  # sys_argv: ml_collections finds the overrides there (it would read sys.argv otherwise).
-  if has_file:
-    config_flags.DEFINE_config_file(
-      "config", None, "config file", flag_values=values, lock_config=True, sys_argv=argv
-    )
-  else:
-    config_flags.DEFINE_config_dict(
-      "config", base.copy_and_resolve_references(), "config", flag_values=values, sys_argv=argv
-    )
   try:
+    # sys_argv: ml_collections finds the overrides there (it would read sys.argv otherwise);
+    # a config dict applies them already when defined.
+    if has_file:
+      config_flags.DEFINE_config_file(
+        "config", None, "config file", flag_values=values, lock_config=True, sys_argv=argv
+      )
+    else:
+      config_flags.DEFINE_config_dict(
+        "config", base.copy_and_resolve_references(), "config", flag_values=values, sys_argv=argv
+      )
     values(argv)
   except (flags.Error, KeyError, AttributeError, TypeError, ValueError) as e:
     raise ConfigError(f"bad config arguments {list(config_args)}: {e}") from e
