@@ -159,6 +159,7 @@ def base_config() -> ml_collections.ConfigDict:
   p.ring_inner = 2  # px: the compared ring starts this far from the hole
   p.ring = 12  # px: ... and ends this far
   p.min_ring_pixels = 50  # px^2: fewer known ring pixels in both frames: not compared
+  p.ring_step = 1  # px between the ring pixels compared, on each axis (the cost stays the same)
   p.trim = 0.9  # the ring error averages this share of the smallest differences
   # The looser test (wider ring, smaller share), used where the target's ring shifted by
   # `loose_shift` px shows a camera move the test would see; 0: off.

@@ -111,6 +111,7 @@ _RANGES = {
   "still.reach": (lambda v: v >= 1, ">= 1 frame"),
   "still.ring_inner": (lambda v: v >= 0, ">= 0 px"),
   "still.min_ring_pixels": (lambda v: v >= 1, ">= 1 px^2"),
+  "still.ring_step": (lambda v: v >= 1, ">= 1 px"),
   "still.trim": (lambda v: 0 < v <= 1, "in (0, 1]"),
   "still.loose_shift": (lambda v: v >= 0, ">= 0 px (0: off)"),
   "still.loose_trim": (lambda v: 0 < v <= 1, "in (0, 1]"),
@@ -224,6 +225,8 @@ class PropagationParams:
   ring_inner: int
   still_ring: int
   min_ring_pixels: int
+  ring_step: int
+  min_ring_samples: int
   still_trim: float
   loose_shift: int
   loose_ring: int
@@ -269,6 +272,7 @@ def runtime_params(section, frame_shape: tuple[int, int]) -> PropagationParams:
   s = pixel_scale(section, frame_shape)
   flow, align, still, depth = section.flow, section.alignment, section.still, section.depth
   ring_inner = _whole(still.ring_inner * s)
+  ring_step = _whole(still.ring_step * s, least=1)
   return PropagationParams(
     reach=section.chains.reach,
     flow_preset=flow.preset,
@@ -291,6 +295,8 @@ def runtime_params(section, frame_shape: tuple[int, int]) -> PropagationParams:
     # a ring stays at least a pixel wide however small the frame
     still_ring=_whole(still.ring * s, least=ring_inner + 1),
     min_ring_pixels=_whole(still.min_ring_pixels * s * s, least=1),
+    ring_step=ring_step,
+    min_ring_samples=_whole(still.min_ring_pixels * s * s / ring_step**2, least=1),
     still_trim=still.trim,
     loose_shift=_whole(still.loose_shift * s, least=1) if still.loose_shift else 0,
     loose_ring=_whole(still.loose_ring * s, least=ring_inner + 1),

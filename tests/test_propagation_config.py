@@ -47,6 +47,8 @@ def test_at_the_analysis_size_the_written_values_are_used_as_they_are():
     "loose_shift": p.still.loose_shift,
     "loose_ring": p.still.loose_ring,
     "fit_step": p.depth.fit_step,
+    "ring_step": p.still.ring_step,
+    "min_ring_samples": p.still.min_ring_pixels,
   }
   assert {k: getattr(got, k) for k in written} == written
   assert (got.hole_margin, got.still_ring, got.ransac_threshold, got.fb_beta) == (3, 12, 1.5, 8.0)
@@ -62,6 +64,8 @@ def test_pixel_values_scale_with_the_diagonal(shape):
   assert got.ransac_threshold == pytest.approx(1.5 * s)
   assert got.fb_beta == pytest.approx(8.0 * s * s)  # px^2
   assert got.min_ring_pixels == round(50 * s * s)
+  # the ring is compared on a grid as coarse as the scale: about as many samples as at 128x128
+  assert got.ring_step == round(s) and got.min_ring_samples == round(50 * s * s / round(s) ** 2)
   assert got.reach == 20 and got.still_reach == 60  # frames do not scale
 
 

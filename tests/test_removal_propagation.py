@@ -13,7 +13,6 @@ from dgan_jax.propagation_config import propagation_config, runtime_params
 from dgan_jax.removal import flow, sampling, unseen
 from dgan_jax.removal.propagation import CausalPropagator, propagate
 
-
 # These 64x64 clips as the analysis size: px settings as written (Telea's radius 3).
 AT_64 = propagation_config({"analysis_size": (64, 64)})
 
@@ -227,3 +226,16 @@ def test_sampling_a_list_of_points_equals_remap_on_the_full_map(nearest):
   pick = rng.random((70, 90)) < 0.9  # > 4096 points: several rows of the point map
   got = sampling.sample_points(image, pos[pick], nearest)
   np.testing.assert_array_equal(got, want[pick])
+
+
+@pytest.mark.parametrize("radius", [1, 3, 12, 40])
+def test_dilating_on_the_hole_box_equals_dilating_the_whole_frame(radius):
+  rng = np.random.default_rng(radius)
+  for _ in range(4):
+    mask = np.zeros((60, 90), bool)
+    for _ in range(rng.integers(1, 4)):  # a few blobs, some touching the border
+      y, x = rng.integers(0, 60), rng.integers(0, 90)
+      mask[max(0, y - 5) : y + rng.integers(1, 9), max(0, x - 4) : x + rng.integers(1, 12)] = True
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2)
+    want = cv2.dilate(mask.astype(np.uint8), kernel) > 0
+    np.testing.assert_array_equal(sampling.dilate(mask, radius), want)

@@ -83,7 +83,10 @@ def test_still_camera_hole_gets_the_median_and_votes_out_an_unmasked_mover():
     .frames[mid]
     .astype(np.float32)
   )
-  err = lambda a: np.abs(a - background)[hole].mean()
+
+  def err(a):
+    return np.abs(a - background)[hole].mean()
+
   assert err(off) > 10  # the nearest frames show the mover in part of it: the chains copy it
   assert err(got) < 3  # the median of 8 noisy frames: the background
   others = [s for s in range(len(frames)) if s != mid]  # a still camera: all co-registered
@@ -134,6 +137,22 @@ def test_ring_error_drops_the_largest_differences(trim):
   assert still.ring_error(a, b, band, hole_s, trim, MIN_RING) == pytest.approx(want, rel=1e-6)
 
 
+def test_a_ring_step_compares_only_the_band_pixels_on_its_grid():
+  rng = np.random.default_rng(8)
+  a, b = rng.integers(0, 256, (2, 30, 40)).astype(np.float32)
+  band = rng.random((30, 40)) < 0.6
+  hole_s = rng.random((30, 40)) < 0.2
+  ys, xs = np.mgrid[0:30, 0:40]
+  use = band & ~hole_s & (ys % 3 == 0) & (xs % 3 == 0)
+  diff = np.sort(np.abs(a - b)[use])
+  want = diff[: int(0.9 * len(diff))].mean()
+  ring = still.RingComparison(a, band, 0.9, min_pixels=10, step=3)
+  assert ring.error(b, hole_s) == pytest.approx(want, rel=1e-6)
+  assert still.RingComparison(a, band, 0.9, min_pixels=use.sum() + 1, step=3).error(
+    b, hole_s
+  ) == float("inf")
+
+
 @pytest.mark.parametrize(
   "ring_trim, cover_share, passes",
   [
@@ -174,7 +193,10 @@ def test_still_frames_beyond_the_chains_reach_fill_what_no_chain_reached():
   frames = frames.astype(np.uint8)
   masks = np.zeros((length, size, size), bool)
   masks[:12, 14:30, 14:30] = True
-  err = lambda out: np.abs(out.frames[0].astype(np.float32) - background)[masks[0]].mean()
+
+  def err(out):
+    return np.abs(out.frames[0].astype(np.float32) - background)[masks[0]].mean()
+
   off = propagate(frames, masks, settings((size, size), **{"chains.reach": 2, "still.ratio": 0}))
   near = propagate(frames, masks, settings((size, size), **{"chains.reach": 2, "still.reach": 2}))
   far = propagate(
@@ -185,9 +207,10 @@ def test_still_frames_beyond_the_chains_reach_fill_what_no_chain_reached():
   assert off.unseen[0][masks[0]].all() and near.unseen[0][masks[0]].all()
   assert not far.unseen[0].any()
   assert err(far) < 2.5 and err(off) > 4 * err(far), (err(far), err(off))
-  median = lambda shown: np.clip(
-    np.rint(np.median(frames[shown].astype(np.float32), axis=0)), 0, 255
-  )
+
+  def median(shown):
+    return np.clip(np.rint(np.median(frames[shown].astype(np.float32), axis=0)), 0, 255)
+
   np.testing.assert_array_equal(far.frames[0][masks[0]], median(np.arange(12, 20))[masks[0]])
   # At most 4 of the 19 co-registered frames, evenly spread: 1, 7, 13, 19; 13 and 19 show it.
   few = propagate(

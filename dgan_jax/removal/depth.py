@@ -110,11 +110,12 @@ class _DepthCarry:
     self.target_depth, self.target_hole, self.params = target_depth, target_hole, params
 
   def __call__(self, chain: chains.Chain, source: _DepthSource, k: int) -> chains.Candidates:
-    """(pixels, (depth, confidence) (N, 2), usable) of the chain's pixels from `source`."""
+    """(pixels, (depth, confidence) (N, 2), usable) of the chain's hole pixels from `source`
+    (the chain follows every pixel for the fit; only the hole's are filled)."""
     depth, confidence = self.dense(chain, source, k)
-    usable = confidence.ravel()[chain.idx] > 0
-    values = np.stack([depth.ravel()[chain.idx], confidence.ravel()[chain.idx]], axis=-1)
-    return chain.idx, values, usable
+    idx = chain.idx[self.target_hole.ravel()[chain.idx]]
+    values = np.stack([depth.ravel()[idx], confidence.ravel()[idx]], axis=-1)
+    return idx, values, values[:, 1] > 0
 
   def dense(self, chain: chains.Chain, source: _DepthSource, distance: int):
     """(depth, confidence) (H, W) carried along `chain` from `source`, 0 where unusable."""

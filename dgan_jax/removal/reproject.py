@@ -12,8 +12,8 @@ which the relative pose maps into the target's camera.
 1. Camera motion (`estimate_motion`): for each consecutive pair, DIS flow on a grid of background
    pixels (away from both masks, forward-backward consistent) gives 2-D correspondences of the
    earlier frame's 3-D points; `cv2.solvePnPRansac` + `solvePnPRefineLM` give the relative pose,
-   and the poses are chained. Chains drift (about 4 cm after 60 frames on the synthetic crowd
-   sequence), so every (target, source) pose is refined on its own (`refine_pose`): the source
+   and the poses are chained. Chains drift (docs/experiments/2026-12-21-propcore.md), so every
+   (target, source) pose is refined on its own (`refine_pose`): the source
    is warped into the target's view with the chained pose, DIS flow between the target and that
    warp measures what is left, and PnP on those correspondences corrects the pose (twice).
 2. Fill (`reproject_frame`): the source's background pixels are splatted into the target

@@ -50,8 +50,19 @@ def sample_points(
 
 
 def dilate(mask: np.ndarray, radius: int) -> np.ndarray:
-  """bool (H, W): `mask` grown by a disc of `radius` pixels (itself for radius <= 0)."""
+  """bool (H, W): `mask` grown by a disc of `radius` pixels (itself for radius <= 0).
+
+  Computed on the mask's bounding box grown by `radius` (nothing beyond it can be reached), so
+  a wide disc costs the hole's surroundings, not the frame.
+  """
   if radius <= 0 or not mask.any():
     return mask
+  h, w = mask.shape
+  ys, xs = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+  top, bottom = max(0, ys[0] - radius), min(h, ys[-1] + radius + 1)
+  left, right = max(0, xs[0] - radius), min(w, xs[-1] + radius + 1)
   kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-  return cv2.dilate(mask.astype(np.uint8), kernel) > 0
+  out = np.zeros((h, w), bool)
+  crop = np.ascontiguousarray(mask[top:bottom, left:right]).astype(np.uint8)
+  out[top:bottom, left:right] = cv2.dilate(crop, kernel) > 0
+  return out

@@ -62,8 +62,16 @@ class RingComparison:
   pixels only, so it costs the band's size, not the frame's.
   """
 
-  def __init__(self, gray_t: np.ndarray, band: np.ndarray, trim: float, min_pixels: int):
+  def __init__(
+    self, gray_t: np.ndarray, band: np.ndarray, trim: float, min_pixels: int, step: int = 1
+  ):
+    """`step` > 1 compares the band's pixels on every step-th row and column only (a ring
+    that grows with the frame costs what it costs at the analysis size); `min_pixels` counts
+    the pixels compared."""
     self.ys, self.xs = np.nonzero(band)
+    if step > 1:
+      on_grid = (self.ys % step == 0) & (self.xs % step == 0)
+      self.ys, self.xs = self.ys[on_grid], self.xs[on_grid]
     self.values = gray_t[self.ys, self.xs].astype(np.float32)
     self.trim, self.min_pixels = trim, min_pixels
 
@@ -206,14 +214,14 @@ class StillFrames:
     band, max_frames, errors = None, p.loose_max_frames, {}
     if loose and p.loose_shift:
       band = ring(hole, p.ring_inner, p.loose_ring)
-      ring_t = RingComparison(gray, band, p.loose_trim, p.min_ring_pixels)
+      ring_t = RingComparison(gray, band, p.loose_trim, p.min_ring_samples, p.ring_step)
       errors = errors_of(ring_t, nearest)
       bound = noise_bound(errors, nearest, p.still_ratio, p.still_margin)
       if not ring_t.shift_error(gray, hole, p.loose_shift) > bound:
         band = None
     if band is None:
       band, max_frames = ring(hole, p.ring_inner, p.still_ring), p.still_max_frames
-      ring_t = RingComparison(gray, band, p.still_trim, p.min_ring_pixels)
+      ring_t = RingComparison(gray, band, p.still_trim, p.min_ring_samples, p.ring_step)
       errors = errors_of(ring_t, nearest)
     errors.update(errors_of(ring_t, [s for s in data if s not in errors]))
     chosen = co_registered(errors, nearest, p.still_ratio, p.still_margin)
