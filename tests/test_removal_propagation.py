@@ -239,3 +239,19 @@ def test_dilating_on_the_hole_box_equals_dilating_the_whole_frame(radius):
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2)
     want = cv2.dilate(mask.astype(np.uint8), kernel) > 0
     np.testing.assert_array_equal(sampling.dilate(mask, radius), want)
+
+
+@pytest.mark.parametrize("radius,step", [(0, 3), (2, 1), (5, 3), (12, 2), (30, 4), (66, 3)])
+def test_dilating_on_a_grid_equals_the_dilation_at_the_grid_pixels(radius, step):
+  rng = np.random.default_rng(radius + step)
+  grid = np.zeros((70, 100), bool)
+  grid[::step, ::step] = True
+  for _ in range(3):
+    mask = rng.random((70, 100)) < 0.002  # scattered points and a block
+    mask[20:35, 40 : 40 + rng.integers(1, 30)] = True
+    if radius:
+      kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2)
+      want = cv2.dilate(mask.astype(np.uint8), kernel) > 0
+    else:
+      want = mask
+    np.testing.assert_array_equal(sampling.dilate_on_grid(mask, radius, step), want & grid)

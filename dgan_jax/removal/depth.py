@@ -182,7 +182,7 @@ def _same_depth(target: np.ndarray, target_unknown: np.ndarray, params: Propagat
 
   def agrees(values: np.ndarray, unknown: np.ndarray, band: np.ndarray) -> bool:
     both = band & ~unknown & ~target_unknown
-    if both.sum() < params.min_ring_pixels:
+    if both.sum() < params.min_ring_samples:  # the band is on the ring_step grid
       return False
     z_t = target[both].astype(np.float64)
     return bool(np.median(np.abs(values[..., 0][both] - z_t) / z_t) <= params.still_agreement)

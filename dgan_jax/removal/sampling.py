@@ -66,3 +66,32 @@ def dilate(mask: np.ndarray, radius: int) -> np.ndarray:
   crop = np.ascontiguousarray(mask[top:bottom, left:right]).astype(np.uint8)
   out[top:bottom, left:right] = cv2.dilate(crop, kernel) > 0
   return out
+
+
+def dilate_on_grid(mask: np.ndarray, radius: int, step: int) -> np.ndarray:
+  """bool (H, W): `dilate(mask, radius)` at the pixels of every step-th row and column, False
+  elsewhere; its cost is the grid's times the disc's height, not the frame's times the disc's.
+
+  A pixel is in the dilation where some row dy of the disc (a run of half-width half[dy],
+  OpenCV's own kernel) reaches a mask pixel: where the mask's nearest pixel in row y + dy is at
+  most half[dy] columns away.
+  """
+  h, w = mask.shape
+  out = np.zeros((h, w), bool)
+  rows, cols = np.arange(0, h, step), np.arange(0, w, step)
+  if radius <= 0 or not mask.any():
+    out[np.ix_(rows, cols)] = mask[np.ix_(rows, cols)]
+    return out
+  kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+  half = kernel.sum(axis=1) // 2  # each kernel row is one centred run
+  x = np.arange(w, dtype=np.float64)
+  before = np.maximum.accumulate(np.where(mask, x, -np.inf), axis=1)
+  after = np.minimum.accumulate(np.where(mask, x, np.inf)[:, ::-1], axis=1)[:, ::-1]
+  distance = np.minimum(x - before, after - x)[:, cols]  # (H, grid columns)
+  hit = np.zeros((len(rows), len(cols)), bool)
+  for dy in range(-radius, radius + 1):
+    src = rows + dy
+    valid = (src >= 0) & (src < h)
+    hit[valid] |= distance[src[valid]] <= half[dy + radius]
+  out[np.ix_(rows, cols)] = hit
+  return out

@@ -33,11 +33,14 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from dgan_jax.propagation_config import PropagationParams
-from dgan_jax.removal.sampling import dilate
+from dgan_jax.removal.sampling import dilate, dilate_on_grid
 
 
-def ring(hole: np.ndarray, inner: int, outer: int) -> np.ndarray:
-  """bool (H, W): the band of pixels inner..outer away from `hole`, outside it."""
+def ring(hole: np.ndarray, inner: int, outer: int, step: int = 1) -> np.ndarray:
+  """bool (H, W): the band of pixels inner..outer away from `hole`, outside it; with `step`
+  > 1 only its pixels on every step-th row and column (those a `RingComparison` compares)."""
+  if step > 1:
+    return dilate_on_grid(hole, outer, step) & ~dilate_on_grid(hole, inner, step)
   return dilate(hole, outer) & ~dilate(hole, inner)
 
 
@@ -213,14 +216,14 @@ class StillFrames:
     # needs only the neighbours' errors, so all frames are compared once, by the test chosen.
     band, max_frames, errors = None, p.loose_max_frames, {}
     if loose and p.loose_shift:
-      band = ring(hole, p.ring_inner, p.loose_ring)
+      band = ring(hole, p.ring_inner, p.loose_ring, p.ring_step)
       ring_t = RingComparison(gray, band, p.loose_trim, p.min_ring_samples, p.ring_step)
       errors = errors_of(ring_t, nearest)
       bound = noise_bound(errors, nearest, p.still_ratio, p.still_margin)
       if not ring_t.shift_error(gray, hole, p.loose_shift) > bound:
         band = None
     if band is None:
-      band, max_frames = ring(hole, p.ring_inner, p.still_ring), p.still_max_frames
+      band, max_frames = ring(hole, p.ring_inner, p.still_ring, p.ring_step), p.still_max_frames
       ring_t = RingComparison(gray, band, p.still_trim, p.min_ring_samples, p.ring_step)
       errors = errors_of(ring_t, nearest)
     errors.update(errors_of(ring_t, [s for s in data if s not in errors]))
