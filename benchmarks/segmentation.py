@@ -1,48 +1,56 @@
-"""Dynamic-object masks: quality per method on three test sets, and speed.
+"""Dynamic-object masks: today's methods and the fused masks side by side, quality and speed.
 
 Quality (J = IoU, F = boundary F-measure, DAVIS-style; FP = masked area outside the truth, %):
 - synthetic walkers under camera motion (`dgan synth`, exact masks), 8 clips of 40 frames;
-- a still-camera real video: OpenCV's vtest.avi (Debian opencv-doc, licence OpenCV's: read
-  from the cache, never committed), 10 frames labelled semi-automatically: the difference to a
-  clean plate (the median of the whole video, which no causal method can see) thresholded and
-  cleaned, thin components (the barrier tape) dropped; the overlays are written to a review
-  sheet that was checked by eye. The labels are regenerated here into the cache;
+- real people, still camera: OpenCV's vtest.avi (Debian opencv-doc, licence OpenCV's: read from
+  the cache, never committed) with the hand-checked instance annotations of
+  `benchmarks/annotations/vtest.json` (`benchmarks/annotate.py`, protocol in
+  docs/fragments/masks.md), split by time into DEV (frames 0-396, to choose parameters) and
+  HELD-OUT (397-794, reported only). Per instance: IoU with the prediction's pixels nearest to
+  it (`metrics.instance_ious`), recall at IoU >= 0.6; per frame: J against all people;
+  flicker: mean relative change of the masked area between consecutive frames of the split;
 - empty scenes: the same synthetic clips without walkers (CleanImages), and the first 48
   frames of tree.avi (real, still camera, leaves in the wind, no person).
 
-Speed: frames/s of each method at 256x256 and 640x480 on synthetic frames with walkers.
+Speed: ms/frame of each method on 640x480 frames (synthetic walkers, and vtest.avi resized).
+`--tune` runs a grid of `FusionParams` on the DEV split only (the network and motion stage run
+once; each setting replays the fusion) and prints the ranking.
 
 Usage:
-  python benchmarks/segmentation.py [--quality] [--speed] [--out DIR]
+  python benchmarks/segmentation.py [--quality] [--speed] [--tune] [--out DIR]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import glob
+import itertools
 import json
 import os
-import tempfile
 import time
 
 import cv2
 import numpy as np
-from PIL import Image
 
 from dgan_jax.data import readers, synthetic
-from dgan_jax.segmentation import metrics, models
+from dgan_jax.segmentation import annotations, metrics, models
+from dgan_jax.segmentation import postprocess as post
 from dgan_jax.segmentation.factory import build_segmenter
+from dgan_jax.segmentation.fused import FusedSegmenter, FusionParams
 from dgan_jax.segmentation.motion import MotionSegmenter
 from dgan_jax.segmentation.person import PersonModel, PersonSegmenter
 
-VTEST_FRAMES = (50, 130, 210, 290, 370, 450, 530, 610, 690, 770)
+ANNOTATIONS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "annotations", "vtest.json")
 TREE_EMPTY = 48  # tree.avi: a hand enters at frame ~51
-METHODS = ("motion", "person", "auto", "hold", "onnx")
+METHODS = ("motion", "person", "auto", "hold", "onnx", "fused")
 _NOTES = {
-  "auto": "person + motion (union)",
+  "auto": "person + motion (union): today's default",
   "hold": "motion + stopped people",
   "onnx": "random weights: plumbing",
+  "fused": "network + motion fused over time",
 }
+VTEST_FPS = 10.0
 
 
 def cache_root() -> str:
@@ -64,38 +72,27 @@ def synthetic_set(folder: str):
   return [data.video(name) for name in data.videos], split
 
 
-def label_frame(frame: np.ndarray, plate: np.ndarray, threshold: int = 30) -> np.ndarray:
-  """Offline label: colour difference to the clean plate, cleaned; thin parts dropped."""
-  blur = lambda x: cv2.GaussianBlur(x, (3, 3), 0).astype(np.int16)  # noqa: E731
-  diff = np.abs(blur(frame) - blur(plate)).max(-1)
-  mask = (diff > threshold).astype(np.uint8)
-  mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-  mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
-  count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-  keep = (stats[:, cv2.CC_STAT_AREA] >= 60) & (stats[:, cv2.CC_STAT_HEIGHT] >= 15)
-  keep[0] = False  # people here are >= 25 px tall; the flapping tape is a few px high
-  return keep[labels]
-
-
-def vtest_labels(path: str, folder: str) -> dict[int, np.ndarray]:
-  """The labelled frames of vtest.avi (regenerated once into `folder`, with a review sheet)."""
-  os.makedirs(folder, exist_ok=True)
-  files = {i: os.path.join(folder, f"{i:05d}.png") for i in VTEST_FRAMES}
-  if all(os.path.exists(f) for f in files.values()):
-    return {i: np.asarray(Image.open(f)) > 0 for i, f in files.items()}
+def vtest_truth(path: str) -> tuple[dict, dict[int, list[np.ndarray]]]:
+  """The annotation spec and the instance masks of each annotated frame of vtest.avi."""
+  spec = annotations.load(ANNOTATIONS)
   video = readers.VideoFile(path)
-  plate = np.median(np.stack([video.frame(i) for i in range(0, len(video), 4)]), 0)
-  plate = plate.astype(np.uint8)
-  labels, sheet = {}, []
-  for i in VTEST_FRAMES:
-    frame = video.frame(i)
-    labels[i] = label_frame(frame, plate)
-    Image.fromarray(labels[i].astype(np.uint8) * 255).save(files[i])
-    from dgan_jax.segmentation.video import overlay
+  step = spec["plate"]["step"]
+  wanted = set(range(0, len(video), step)) | {int(i) for i in spec["frames"]}
+  frames = _Sparse(len(video), {i: video.frame(i) for i in sorted(wanted)})
+  return spec, annotations.rasterise(spec, frames)
 
-    sheet.append(overlay(frame, labels[i]))
-  Image.fromarray(np.concatenate(sheet, 0)).save(os.path.join(folder, "review.png"))
-  return labels
+
+class _Sparse:
+  """Some frames of a video, indexable by frame number (what the plate and truth need)."""
+
+  def __init__(self, count: int, frames: dict):
+    self.count, self.frames = count, frames
+
+  def __len__(self):
+    return self.count
+
+  def __getitem__(self, i):
+    return self.frames[i]
 
 
 def random_onnx(path: str) -> str:
@@ -123,14 +120,17 @@ def random_onnx(path: str) -> str:
 
 # ------------------------------------------------------------------ running the methods
 class AllMethods:
-  """One pass gives motion, person, auto (union) and hold: they share the motion stage."""
+  """One pass gives every method: motion, person, auto (union) and hold share one motion stage;
+  fused runs its own (its network also looks at its tracks, which would change the others)."""
 
-  def __init__(self, model: PersonModel, onnx_path: str):
+  def __init__(self, model: PersonModel, onnx_path: str, fusion: FusionParams):
     self.person = PersonSegmenter(MotionSegmenter(), model)
     self.onnx = build_segmenter("onnx", onnx=onnx_path, classes="1")
+    self.fused = FusedSegmenter(PersonSegmenter(MotionSegmenter(), model), fusion)
 
   def reset(self):
     self.person.reset()
+    self.fused.reset()
 
   def push(self, frame) -> dict[str, np.ndarray]:
     people = self.person.push(frame)
@@ -147,6 +147,7 @@ class AllMethods:
       "auto": people | motion,
       "hold": motion | stopped,
       "onnx": self.onnx.push(frame),
+      "fused": self.fused.push(frame),
     }
 
 
@@ -161,9 +162,44 @@ def _score(results, pred: dict, truth: np.ndarray) -> None:
     )
 
 
-def quality(out: str) -> dict:
+def vtest_quality(runner: AllMethods, path: str) -> dict:
+  """{split: {method: row}} on the annotated frames of vtest.avi, one causal pass."""
+  spec, truth = vtest_truth(path)
+  video = readers.VideoFile(path)
+  last = max(truth)
+  per = {}  # (split, method) -> lists
+  runner.reset()
+  for i in range(last + 1):
+    pred = runner.push(video.frame(i))
+    split = annotations.split_of(spec, i)
+    for name, mask in pred.items():
+      rows = per.setdefault((split, name), {"areas": [], "ious": [], "J": [], "F": [], "fp": []})
+      rows["areas"].append(np.count_nonzero(mask))
+      if i in truth:
+        people = np.any(truth[i], axis=0)
+        rows["ious"].extend(metrics.instance_ious(mask, truth[i]).tolist())
+        rows["J"].append(metrics.jaccard(mask, people))
+        rows["F"].append(metrics.boundary_f(mask, people))
+        rows["fp"].append(100.0 * float((mask & ~people).mean()))
+  table = {}
+  for (split, name), rows in per.items():
+    ious = np.array(rows["ious"])
+    table.setdefault(split, {})[name] = {
+      "frames": len(rows["J"]),
+      "instances": len(ious),
+      "recall_0.6": metrics.instance_recall(ious, 0.6),
+      "instance_iou": float(ious.mean()),
+      "J": float(np.mean(rows["J"])),
+      "F": float(np.mean(rows["F"])),
+      "fp_percent": float(np.mean(rows["fp"])),
+      "flicker": metrics.area_flicker(np.array(rows["areas"])[:, None]),
+    }
+  return table
+
+
+def quality(out: str, fusion: FusionParams) -> tuple[dict, dict]:
   model = PersonModel()
-  runner = AllMethods(model, random_onnx(os.path.join(out, "random.onnx")))
+  runner = AllMethods(model, random_onnx(os.path.join(out, "random.onnx")), fusion)
   table = {}
   clips, _ = synthetic_set(os.path.join(out, "synth"))
   walkers, empty = {}, {}
@@ -176,21 +212,6 @@ def quality(out: str) -> dict:
       _score(empty, runner.push(clip.clean(i)), np.zeros(clip.mask(i).shape, bool))
   table["synthetic walkers, moving camera"] = walkers
   table["synthetic empty (FP %)"] = empty
-  vtest = find_video("vtest.avi")
-  if vtest:
-    labels = vtest_labels(vtest, os.path.join(cache_root(), "segmentation_eval", "vtest_labels"))
-    video, real = readers.VideoFile(vtest), {}
-    runner.reset()
-    start = time.perf_counter()
-    for i in range(max(VTEST_FRAMES) + 1):
-      pred = runner.push(video.frame(i))
-      if i in labels:
-        _score(real, pred, labels[i])
-    print(
-      f"vtest 768x576, all five methods in one pass: "
-      f"{(max(VTEST_FRAMES) + 1) / (time.perf_counter() - start):.1f} frames/s"
-    )
-    table["vtest.avi people, still camera"] = real
   tree = find_video("tree.avi")
   if tree:
     video, leaves = readers.VideoFile(tree), {}
@@ -199,7 +220,10 @@ def quality(out: str) -> dict:
       frame = video.frame(i)
       _score(leaves, runner.push(frame), np.zeros(frame.shape[:2], bool))
     table["tree.avi empty (FP %)"] = leaves
-  return table
+  vtest = find_video("vtest.avi")
+  runner.fused.params = dataclasses.replace(fusion, fps=VTEST_FPS)
+  real = vtest_quality(runner, vtest) if vtest else {}
+  return table, real
 
 
 def print_quality(table: dict) -> None:
@@ -221,51 +245,147 @@ def print_quality(table: dict) -> None:
     print(f"{method:<10}" + "".join(f" | {c:>34}" for c in cells) + note)
 
 
+def print_real(real: dict) -> None:
+  for split in ("dev", "heldout"):
+    if split not in real:
+      continue
+    any_row = next(iter(real[split].values()))
+    print(
+      f"\nvtest.avi {split}: {any_row['frames']} annotated frames, {any_row['instances']} "
+      "people; recall = instances with IoU >= 0.6; flicker = mean |area change| / area"
+    )
+    print("| method | recall@0.6 | instance IoU | J | F | FP % | flicker |")
+    print("|---|---|---|---|---|---|---|")
+    for method in METHODS:
+      r = real[split][method]
+      print(
+        f"| {method} | {r['recall_0.6']:.3f} | {r['instance_iou']:.3f} | {r['J']:.3f} | "
+        f"{r['F']:.3f} | {r['fp_percent']:.2f} | {r['flicker']:.3f} |"
+      )
+
+
+# ------------------------------------------------------------------ tuning (DEV only)
+class _Replay:
+  """Stands in for the person segmenter when the fusion is replayed on cached stages."""
+
+  def reset(self):
+    pass
+
+
+TUNE_GRID = {
+  "person_seed": (0.6, 0.8),
+  "person_extend": (0.3, 0.5),
+  "evidence_keep": (0.3, 0.6),
+  "half_life_s": (0.1, 0.2),
+  "close_frac": (0.0, 0.015, 0.03),
+}
+
+
+def tune(fusion: FusionParams) -> list:
+  """Every grid setting of `FusionParams` on the DEV frames; the network and motion run once.
+
+  The replay gives the network no crops at the tracks (`extra_proposals`), so its numbers
+  differ a little from a full pass; the chosen setting is then measured by `--quality`.
+  """
+  path = find_video("vtest.avi")
+  spec, truth = vtest_truth(path)
+  start, stop = spec["splits"]["dev"]
+  dev = sorted(i for i in truth if start <= i < stop)
+  video, person = readers.VideoFile(path), PersonSegmenter(MotionSegmenter(), PersonModel())
+  stages = []
+  for i in range(start, max(dev) + 1):
+    person.push(video.frame(i))
+    size = person.motion.size
+    probability = cv2.resize(person.crop_probability, size, interpolation=cv2.INTER_AREA)
+    stages.append((person.motion.mask, probability, person.motion.frame_homography))
+  keys = list(TUNE_GRID)
+  results = []
+  for values in itertools.product(*(TUNE_GRID[k] for k in keys)):
+    setting = dict(zip(keys, values))
+    if setting["person_extend"] > setting["person_seed"]:
+      continue
+    params = dataclasses.replace(fusion, fps=VTEST_FPS, **setting)
+    fused = FusedSegmenter(_Replay(), params)
+    ious = []
+    for i, (motion, probability, homography) in enumerate(stages, start):
+      mask = fused.fuse(motion, probability, homography)
+      if i in truth:
+        full = post.resize_mask(mask, tuple(spec["size"]))
+        ious.extend(metrics.instance_ious(full, truth[i]).tolist())
+    results.append((metrics.instance_recall(ious), float(np.mean(ious)), setting))
+  results.sort(key=lambda r: (r[0], r[1]), reverse=True)
+  print(f"\nDEV tuning ({len(dev)} frames): best of {len(results)} settings")
+  for recall, iou, setting in results[:10]:
+    print(f"recall {recall:.3f}  IoU {iou:.3f}  {setting}")
+  return results
+
+
 # ------------------------------------------------------------------ speed
-def speed(frames: int = 30) -> dict:
+def _timed(segmenter, frames, warmup: int = 5) -> float:
+  """ms per frame of `push` after `warmup` frames (first-frame set-up, OpenCV's lazy init)."""
+  for f in frames[:warmup]:
+    segmenter.push(f)
+  start = time.perf_counter()
+  for f in frames[warmup:]:
+    segmenter.push(f)
+  return 1000.0 * (time.perf_counter() - start) / (len(frames) - warmup)
+
+
+def speed(fusion: FusionParams, frames: int = 40) -> dict:
+  """ms/frame per method at 640x480 on synthetic walkers and on vtest.avi resized."""
+  clips = {
+    "synthetic 640x480": synthetic.render_video(
+      np.random.default_rng(3), frames + 5, 640, 480, close_up=False
+    ).frames
+  }
+  vtest = find_video("vtest.avi")
+  if vtest:
+    video = readers.VideoFile(vtest)
+    clips["vtest 640x480"] = [
+      cv2.resize(video.frame(i), (640, 480), interpolation=cv2.INTER_AREA)
+      for i in range(100, 100 + frames + 5)
+    ]
   rows = {}
-  with tempfile.TemporaryDirectory() as tmp:
-    onnx_path = random_onnx(os.path.join(tmp, "random.onnx"))
-    for w, h in ((256, 256), (640, 480)):
-      clip = synthetic.render_video(np.random.default_rng(3), frames + 5, w, h, close_up=False)
-      for method in ("motion", "person", "auto", "onnx"):
-        seg = build_segmenter(method, onnx=onnx_path if method == "onnx" else None, classes="1")
-        for f in clip.frames[:5]:  # warm-up: first-frame set-up, OpenCV's lazy init
-          seg.push(f)
-        start = time.perf_counter()
-        for f in clip.frames[5:]:
-          seg.push(f)
-        rows.setdefault(method, {})[f"{w}x{h}"] = frames / (time.perf_counter() - start)
+  for name, clip in clips.items():
+    for method in ("motion", "person", "auto", "fused"):
+      seg = build_segmenter(method, fusion=fusion)
+      rows.setdefault(method, {})[name] = _timed(seg, clip)
   return rows
 
 
 def print_speed(rows: dict) -> None:
-  sizes = list(next(iter(rows.values())))
-  print("\nframes/s (causal push per frame; motion stage at 320 px longest side)")
-  print(f"{'method':<10}" + "".join(f" | {s:>9}" for s in sizes))
+  sets = list(next(iter(rows.values())))
+  print("\nms/frame (causal push per frame; motion stage at 320 px longest side)")
+  print("| method | " + " | ".join(sets) + " |")
+  print("|---" * (len(sets) + 1) + "|")
   for method, r in rows.items():
-    print(f"{method:<10}" + "".join(f" | {r[s]:9.1f}" for s in sizes))
+    print(f"| {method} | " + " | ".join(f"{r[s]:.1f}" for s in sets) + " |")
 
 
 def main():
   parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
   parser.add_argument("--quality", action="store_true")
   parser.add_argument("--speed", action="store_true")
+  parser.add_argument("--tune", action="store_true")
   parser.add_argument("--out", default=os.path.join(cache_root(), "segmentation_eval"))
   args = parser.parse_args()
-  both = not (args.quality or args.speed)
+  everything = not (args.quality or args.speed or args.tune)
   os.makedirs(args.out, exist_ok=True)
-  report = {}
-  if args.quality or both:
-    table = quality(args.out)
+  fusion, report = FusionParams(), {"fusion": dataclasses.asdict(FusionParams())}
+  if args.tune:
+    report["tune"] = [(r, i, s) for r, i, s in tune(fusion)]
+  if args.quality or everything:
+    table, real = quality(args.out, fusion)
     print_quality(table)
+    print_real(real)
     report["quality"] = {
       s: {m: np.array(v).mean(0).tolist() for m, v in r.items()} for s, r in table.items()
     }
-  if args.speed or both:
-    rows = speed()
+    report["vtest"] = real
+  if args.speed or everything:
+    rows = speed(fusion)
     print_speed(rows)
-    report["speed"] = rows
+    report["speed_ms"] = rows
   with open(os.path.join(args.out, "report.json"), "w") as f:
     json.dump(report, f, indent=1)
 

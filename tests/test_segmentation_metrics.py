@@ -120,3 +120,70 @@ def test_missing_prediction_and_size_mismatch(tmp_path):
   _write(str(tmp_path / "pred"), "00001", _square(32, 32, 4, 4, 10))
   with pytest.raises(SegmentationError, match="16x16"):
     metrics.evaluate(str(tmp_path / "pred"), str(tmp_path / "truth"))
+
+
+def _instance_ious_by_hand(pred, instances, grow):
+  """Brute force: every pixel's distance to every instance pixel, nearest instance, own box."""
+  h, w = pred.shape
+  yy, xx = np.mgrid[0:h, 0:w]
+  dist = []
+  for m in instances:
+    ys, xs = np.nonzero(m)
+    d2 = (yy[..., None] - ys) ** 2 + (xx[..., None] - xs) ** 2
+    dist.append(np.sqrt(d2.min(-1)))
+  nearest = np.argmin(np.stack(dist), 0)
+  out = []
+  for k, m in enumerate(instances):
+    ys, xs = np.nonzero(m)
+    bw, bh = xs.max() - xs.min() + 1, ys.max() - ys.min() + 1
+    near = (
+      (xx >= xs.min() - grow * bw)
+      & (xx < xs.max() + 1 + grow * bw)
+      & (yy >= ys.min() - grow * bh)
+      & (yy < ys.max() + 1 + grow * bh)
+    )
+    own = pred & near & (nearest == k)
+    out.append(np.sum(own & m) / np.sum(own | m))
+  return np.array(out)
+
+
+def test_instance_ious_match_brute_force():
+  rng = np.random.default_rng(3)
+  for _ in range(4):
+    instances = []
+    for y0, x0 in ((3, 4), (20, 30), (5, 40)):
+      m = np.zeros((36, 56), bool)
+      m[y0 : y0 + rng.integers(5, 12), x0 : x0 + rng.integers(4, 10)] = True
+      instances.append(m)
+    pred = rng.random((36, 56)) > 0.7
+    for m in instances:  # predictions that mostly cover the people, plus noise
+      pred |= m & (rng.random(m.shape) > 0.2)
+    expected = _instance_ious_by_hand(pred, instances, 0.5)
+    np.testing.assert_allclose(metrics.instance_ious(pred, instances, 0.5), expected)
+
+
+def test_instance_ious_known_cases():
+  a, b = _square(40, 60, 5, 5, 10), _square(40, 60, 5, 40, 10)
+  # Exact prediction: 1 each; one person missed: 0 for them; a far blob belongs to no one.
+  np.testing.assert_allclose(metrics.instance_ious(a | b, [a, b]), [1.0, 1.0])
+  np.testing.assert_allclose(metrics.instance_ious(a, [a, b]), [1.0, 0.0])
+  far = a | _square(40, 60, 30, 55, 4)
+  assert metrics.instance_ious(far, [a])[0] == 1.0
+  # One blob over both and the gap between them: each gets the gap pixels nearer to it, up to
+  # its box grown by half its size (5 px): 10 x 5 extra pixels each.
+  merged = np.zeros((40, 60), bool)
+  merged[5:15, 5:50] = True
+  np.testing.assert_allclose(metrics.instance_ious(merged, [a, b]), [100 / 150, 100 / 150])
+  assert metrics.instance_recall(np.array([0.59, 0.6, 0.9]), 0.6) == pytest.approx(2 / 3)
+
+
+def test_area_flicker_matches_numpy_formula():
+  rng = np.random.default_rng(0)
+  masks = rng.random((6, 10, 10)) > rng.random((6, 1, 1))
+  masks[3] = False
+  masks[4] = False  # a pair of empty masks is skipped
+  areas = masks.reshape(6, -1).sum(1).astype(float)
+  pairs = [(areas[i - 1], areas[i]) for i in range(1, 6) if max(areas[i - 1], areas[i]) > 0]
+  expected = np.mean([abs(b - a) / max(a, b) for a, b in pairs])
+  assert metrics.area_flicker(masks) == pytest.approx(expected)
+  assert metrics.area_flicker(np.zeros((3, 4, 4), bool)) == 0.0

@@ -4,6 +4,8 @@ Methods:
 - 'motion': `MotionSegmenter`, anything that moves (no model file).
 - 'person': `PersonSegmenter`, people that move or moved lately (the selfie network).
 - 'onnx': `OnnxSegmenter`, the user's model and class ids.
+- 'fused': `FusedSegmenter`, people with what they carry and whatever else moves, the network
+  and the motion evidence fused over time (`fused.py`, its parameters `FusionParams`).
 - 'auto': the combination that measured best (benchmarks/segmentation.py, README): people
   from the network united with whatever else moves; with an ONNX model given, that model.
 
@@ -18,7 +20,7 @@ import numpy as np
 from dgan_jax.segmentation import postprocess as post
 from dgan_jax.segmentation.errors import SegmentationError
 
-METHODS = ("auto", "person", "motion", "onnx")
+METHODS = ("auto", "fused", "person", "motion", "onnx")
 
 
 class CombinedSegmenter:
@@ -58,6 +60,7 @@ def build_segmenter(
   max_side: int = 320,
   onnx_size: tuple[int, int] | None = None,
   onnx_normalise: str = "imagenet",
+  fusion=None,
 ):
   """A new segmenter.
 
@@ -70,6 +73,7 @@ def build_segmenter(
     max_side: working size of the motion stage (longer side, pixels).
     onnx_size: (w, h) input for an ONNX model without a fixed input size.
     onnx_normalise: 'imagenet' or 'unit' input scaling for the ONNX model.
+    fusion: `fused.FusionParams` of method 'fused' (default: its defaults, 15 frames/s).
 
   Raises:
     SegmentationError: an unknown method, missing ONNX options, or a model that cannot be
@@ -89,6 +93,10 @@ def build_segmenter(
     from dgan_jax.segmentation.motion import MotionSegmenter
 
     segmenter = MotionSegmenter(max_side=max_side)
+  elif method == "fused":
+    from dgan_jax.segmentation.fused import FusedSegmenter
+
+    segmenter = FusedSegmenter(_person(model_dir, max_side), fusion)
   else:
     segmenter = _person(model_dir, max_side)
     if method == "auto":

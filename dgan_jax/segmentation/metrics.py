@@ -259,3 +259,58 @@ def segment_eval_cli(args) -> None:
       f"{r['F_mean']:>6.3f} {r['F_recall']:>6.3f} {r['fp_percent']:>6.2f}"
     )
   print(f"worst frames: {os.path.join(args.out, 'worst_frames.png')}")
+
+
+def instance_ious(pred: np.ndarray, instances, grow: float = 0.5) -> np.ndarray:
+  """The IoU of each annotated instance with the part of a binary prediction that is its own.
+
+  A prediction has no instances, so each predicted pixel is given to the nearest annotated
+  instance (Euclidean distance to its mask), and only within that instance's bounding box grown
+  by `grow` times its width and height on each side (a false blob far away belongs to nobody).
+
+  Args:
+    pred: bool (H, W).
+    instances: bool (H, W) masks, one per instance (non-empty).
+    grow: the neighbourhood's margin, in units of the instance's box size.
+
+  Returns:
+    float (K,), IoU per instance.
+  """
+  if not len(instances):
+    return np.zeros(0)
+  distance = np.stack(
+    [
+      cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+      for m in instances
+    ]
+  )
+  nearest = distance.argmin(0)
+  out = np.zeros(len(instances))
+  for k, truth in enumerate(instances):
+    ys, xs = np.nonzero(truth)
+    mx, my = grow * (xs.max() - xs.min() + 1), grow * (ys.max() - ys.min() + 1)
+    near = np.zeros(truth.shape, bool)
+    y0, y1 = max(0, math.ceil(ys.min() - my)), math.ceil(ys.max() + 1 + my)
+    x0, x1 = max(0, math.ceil(xs.min() - mx)), math.ceil(xs.max() + 1 + mx)
+    near[y0:y1, x0:x1] = True
+    own = pred & near & (nearest == k)
+    out[k] = (own & truth).sum() / (own | truth).sum()
+  return out
+
+
+def instance_recall(ious: np.ndarray, threshold: float = 0.6) -> float:
+  """The fraction of instances whose IoU reaches `threshold`."""
+  return float((np.asarray(ious) >= threshold).mean()) if len(ious) else 1.0
+
+
+def area_flicker(masks) -> float:
+  """Mean |area change| between consecutive masks over the larger of the two areas (0 = steady).
+
+  Pairs where both masks are empty are skipped.
+  """
+  areas = np.array([np.count_nonzero(m) for m in masks], np.float64)
+  pair_max = np.maximum(areas[1:], areas[:-1])
+  used = pair_max > 0
+  if not used.any():
+    return 0.0
+  return float((np.abs(np.diff(areas))[used] / pair_max[used]).mean())

@@ -152,7 +152,9 @@ class PersonSegmenter:
     self.track = None  # per pixel of the last output: frames idle, area when last moving
     self.motion_mask = None  # the motion mask of the last frame, frame size
     self.probability = None  # the last fused probability map, frame size
+    self.crop_probability = None  # the same before the motion gate (0 outside the crops)
     self.stopped = None  # the people of the last output kept without motion, working size
+    self.extra_proposals = None  # bool, working size: where a caller wants crops too (tracks)
 
   def push(self, rgb) -> np.ndarray:
     """The mask of the next frame: bool (H, W), True = person."""
@@ -193,7 +195,10 @@ class PersonSegmenter:
     self._near = post.dilate(self.motion.mask, self.reach)
     allowed = self._near | post.dilate(previous, 1)
     crops = []
-    for x0, y0, x1, y1 in post.boxes(allowed & (self.motion.mask | previous)):
+    regions = allowed & (self.motion.mask | previous)
+    if self.extra_proposals is not None:
+      regions = regions | self.extra_proposals
+    for x0, y0, x1, y1 in post.boxes(regions):
       crops.append(
         crop_box((x0 * sx, y0 * sy, x1 * sx, y1 * sy), frame_hw, self.scale, self.min_crop)
       )
@@ -209,6 +214,7 @@ class PersonSegmenter:
     crops = [frame[y0:y1, x0:x1] for x0, y0, x1, y1 in boxes]
     for (x0, y0, x1, y1), p in zip(boxes, self.model.probabilities(crops)):
       np.maximum(probability[y0:y1, x0:x1], p, out=probability[y0:y1, x0:x1])
+    self.crop_probability = probability.copy()
     probability[~allowed] = 0
     return probability
 

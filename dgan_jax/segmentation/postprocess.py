@@ -84,6 +84,14 @@ def dilate(mask: np.ndarray, iterations: int) -> np.ndarray:
   return cv2.dilate(mask.astype(np.uint8), cross, iterations=iterations) > 0
 
 
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+  """The mask with every background region that does not touch the border filled."""
+  padded = np.pad(mask.astype(np.uint8), 1)
+  outside = padded.copy()
+  cv2.floodFill(outside, None, (0, 0), 1)
+  return (padded | (1 - outside)).astype(bool)[1:-1, 1:-1]
+
+
 def boxes(mask: np.ndarray, min_area: int = 1) -> list[tuple[int, int, int, int]]:
   """(x0, y0, x1, y1) of each 8-connected component of at least `min_area` pixels."""
   count, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
