@@ -197,10 +197,16 @@ def vtest_quality(runner: AllMethods, path: str) -> dict:
   return table
 
 
-def quality(out: str, fusion: FusionParams) -> tuple[dict, dict]:
+def quality(out: str, fusion: FusionParams, synthetic_sets: bool = True) -> tuple[dict, dict]:
   model = PersonModel()
   runner = AllMethods(model, random_onnx(os.path.join(out, "random.onnx")), fusion)
   table = {}
+  vtest = find_video("vtest.avi")
+  runner.fused.params = dataclasses.replace(fusion, fps=VTEST_FPS)
+  real = vtest_quality(runner, vtest) if vtest else {}
+  runner.fused.params = fusion
+  if not synthetic_sets:
+    return table, real
   clips, _ = synthetic_set(os.path.join(out, "synth"))
   walkers, empty = {}, {}
   for clip in clips:
@@ -220,9 +226,6 @@ def quality(out: str, fusion: FusionParams) -> tuple[dict, dict]:
       frame = video.frame(i)
       _score(leaves, runner.push(frame), np.zeros(frame.shape[:2], bool))
     table["tree.avi empty (FP %)"] = leaves
-  vtest = find_video("vtest.avi")
-  runner.fused.params = dataclasses.replace(fusion, fps=VTEST_FPS)
-  real = vtest_quality(runner, vtest) if vtest else {}
   return table, real
 
 
@@ -273,39 +276,61 @@ class _Replay:
 
 
 TUNE_GRID = {
-  "person_seed": (0.6, 0.8),
-  "person_extend": (0.3, 0.5),
-  "evidence_keep": (0.3, 0.6),
-  "half_life_s": (0.1, 0.2),
-  "close_frac": (0.0, 0.015, 0.03),
+  "reach_frac": (0.005, 0.01),
+  "person_extend": (0.5, 0.7),
+  "evidence_keep": (0.6, 0.9),
+  "close_frac": (0.0, 0.01),
+  "gap_s": (0.1, 0.3),
 }
 
 
-def tune(fusion: FusionParams) -> list:
+def dev_stages(out: str):
+  """The motion stage's mask, the network's crop probabilities, the camera and today's 'auto'
+  mask of every DEV frame up to the last annotated one (cached in `out`: one pass is minutes)."""
+  path = find_video("vtest.avi")
+  spec, truth = vtest_truth(path)
+  start, stop = spec["splits"]["dev"]
+  dev = sorted(i for i in truth if start <= i < stop)
+  cache = os.path.join(out, "dev_stages.npz")
+  if not os.path.exists(cache):
+    video, person = readers.VideoFile(path), PersonSegmenter(MotionSegmenter(), PersonModel())
+    motion, probability, homography, auto = [], [], [], []
+    for i in range(start, max(dev) + 1):
+      people = person.push(video.frame(i))
+      size = person.motion.size
+      motion.append(person.motion.mask)
+      p = cv2.resize(person.crop_probability, size, interpolation=cv2.INTER_AREA)
+      probability.append(p.astype(np.float16))
+      homography.append(person.motion.frame_homography)
+      auto.append(people | person.motion_mask if i in truth else np.zeros((1, 1), bool))
+    np.savez(
+      cache,
+      motion=np.stack(motion),
+      probability=np.stack(probability),
+      homography=np.stack(homography),
+      **{f"auto_{i}": a for i, a in zip(range(start, max(dev) + 1), auto) if i in truth},
+    )
+  data = np.load(cache)
+  stages = list(zip(data["motion"], data["probability"].astype(np.float32), data["homography"]))
+  return spec, truth, start, dev, stages, {i: data[f"auto_{i}"] for i in dev}
+
+
+def tune(fusion: FusionParams, out: str) -> list:
   """Every grid setting of `FusionParams` on the DEV frames; the network and motion run once.
 
   The replay gives the network no crops at the tracks (`extra_proposals`), so its numbers
   differ a little from a full pass; the chosen setting is then measured by `--quality`.
   """
-  path = find_video("vtest.avi")
-  spec, truth = vtest_truth(path)
-  start, stop = spec["splits"]["dev"]
-  dev = sorted(i for i in truth if start <= i < stop)
-  video, person = readers.VideoFile(path), PersonSegmenter(MotionSegmenter(), PersonModel())
-  stages = []
-  for i in range(start, max(dev) + 1):
-    person.push(video.frame(i))
-    size = person.motion.size
-    probability = cv2.resize(person.crop_probability, size, interpolation=cv2.INTER_AREA)
-    stages.append((person.motion.mask, probability, person.motion.frame_homography))
+  spec, truth, start, dev, stages, auto = dev_stages(out)
+  ious = np.concatenate([metrics.instance_ious(auto[i], truth[i]) for i in dev])
+  print(f"\nDEV, today's auto: recall {metrics.instance_recall(ious):.3f}  IoU {ious.mean():.3f}")
   keys = list(TUNE_GRID)
   results = []
   for values in itertools.product(*(TUNE_GRID[k] for k in keys)):
     setting = dict(zip(keys, values))
-    if setting["person_extend"] > setting["person_seed"]:
+    if setting.get("person_extend", 0) > setting.get("person_seed", fusion.person_seed):
       continue
-    params = dataclasses.replace(fusion, fps=VTEST_FPS, **setting)
-    fused = FusedSegmenter(_Replay(), params)
+    fused = FusedSegmenter(_Replay(), dataclasses.replace(fusion, fps=VTEST_FPS, **setting))
     ious = []
     for i, (motion, probability, homography) in enumerate(stages, start):
       mask = fused.fuse(motion, probability, homography)
@@ -314,8 +339,8 @@ def tune(fusion: FusionParams) -> list:
         ious.extend(metrics.instance_ious(full, truth[i]).tolist())
     results.append((metrics.instance_recall(ious), float(np.mean(ious)), setting))
   results.sort(key=lambda r: (r[0], r[1]), reverse=True)
-  print(f"\nDEV tuning ({len(dev)} frames): best of {len(results)} settings")
-  for recall, iou, setting in results[:10]:
+  print(f"DEV tuning ({len(dev)} frames): best of {len(results)} settings")
+  for recall, iou, setting in results[:12]:
     print(f"recall {recall:.3f}  IoU {iou:.3f}  {setting}")
   return results
 
@@ -367,16 +392,18 @@ def main():
   parser.add_argument("--quality", action="store_true")
   parser.add_argument("--speed", action="store_true")
   parser.add_argument("--tune", action="store_true")
+  parser.add_argument("--real-only", action="store_true", help="quality on vtest.avi only")
   parser.add_argument("--out", default=os.path.join(cache_root(), "segmentation_eval"))
   args = parser.parse_args()
   everything = not (args.quality or args.speed or args.tune)
   os.makedirs(args.out, exist_ok=True)
   fusion, report = FusionParams(), {"fusion": dataclasses.asdict(FusionParams())}
   if args.tune:
-    report["tune"] = [(r, i, s) for r, i, s in tune(fusion)]
+    report["tune"] = [(r, i, s) for r, i, s in tune(fusion, args.out)]
   if args.quality or everything:
-    table, real = quality(args.out, fusion)
-    print_quality(table)
+    table, real = quality(args.out, fusion, synthetic_sets=not args.real_only)
+    if table:
+      print_quality(table)
     print_real(real)
     report["quality"] = {
       s: {m: np.array(v).mean(0).tolist() for m, v in r.items()} for s, r in table.items()

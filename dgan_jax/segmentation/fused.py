@@ -1,20 +1,23 @@
 """Whole dynamic objects: the person network and the motion evidence fused over time.
 
-Per frame, at the motion stage's working size (`FusedSegmenter.push`):
-1. Evidence: the network's person probability on its crops (before any motion gate) and the
-   motion mask, as one map `max(motion, probability)`, accumulated over time with decay
-   (`evidence = max(new, decay * warped old)`, a half-life in seconds) so a pixel missed for a
-   frame stays in.
-2. Candidates: the pixels of enough accumulated evidence or person probability, closed (a
-   carried bag or a bicycle separated from the body by a thin gap joins it).
-3. Seeds: what moves now, and confident person pixels of a *track*: a person that moved within
-   `hold_s` seconds (a person who stands still keeps their mask; a person-like texture that never
-   moved is never seeded).
-4. The mask: every candidate component holding a seed, holes filled. So whatever a person
-   carries or rides, and moves with them, is part of their component.
+Per frame, at the motion stage's working size (`FusedSegmenter.fuse`):
+1. Evidence: the network's person probability on its crops, only near what moves now or near
+   the previous output (`reach_frac`: the network calls pavement a person on a large crop), and
+   the motion mask, as one map `max(motion, probability)`, accumulated with decay (`evidence =
+   max(new, decay * warped old)`, a half-life in seconds; `evidence_keep` above the decay turns
+   the memory off, which the DEV split chose: a pixel memory leaves a trail behind walkers).
+2. Candidates: the pixels of enough evidence or person probability, optionally closed
+   (`close_frac`), in 8-connected components.
+3. Kept: every component that moves, and every *person track*: a component seeded by confident
+   person pixels now or continuing a person of the previous output, that moved within `hold_s`
+   seconds (a person who stands still stays; a person-like texture that never moved does not).
+   So what a person carries or rides, and moves with them, is part of their component.
+4. Temporal consistency: a person whom the evidence covers only in part now (they stopped, so
+   motion fades; the network missed them this frame) keeps the previous shape of their track;
+   a track that nothing supports is kept for `gap_s` seconds. Holes are filled.
 
-Tracks are kept per pixel (seconds since the component last moved), warped with the camera like
-the evidence, so they follow a moving camera.
+The track maps (seconds since the track moved, person or not, frames unsupported) are warped
+with the camera like the evidence, so they follow a moving camera.
 """
 
 from __future__ import annotations
@@ -42,17 +45,19 @@ class FusionParams:
     hold_s: seconds a person without motion stays in the mask.
     gap_s: seconds a track that nothing supports (the network missed, motion stopped) is kept.
     close_frac: closing diameter (fraction of the frame's diagonal) that joins carried things.
+    reach_frac: how far (fraction of the frame's diagonal) a person may extend past motion.
     min_moving: fraction of a component's pixels that must move for it to count as moving.
     fps: the video's frame rate (frames per second), to turn seconds into frames.
   """
 
   person_seed: float = 0.7
-  person_extend: float = 0.5
-  evidence_keep: float = 0.3
+  person_extend: float = 0.7
+  evidence_keep: float = 0.9
   half_life_s: float = 0.1
   hold_s: float = 10.0
   gap_s: float = 0.3
-  close_frac: float = 0.015
+  close_frac: float = 0.0
+  reach_frac: float = 0.005
   min_moving: float = 0.02
   fps: float = 15.0
 
@@ -69,8 +74,9 @@ class FusionParams:
     for name in ("half_life_s", "hold_s", "gap_s", "fps"):
       if not getattr(self, name) > 0:
         raise SegmentationError(f"fusion {name} must be > 0, got {getattr(self, name)}")
-    if not 0.0 <= self.close_frac < 0.5:
-      raise SegmentationError(f"fusion close_frac must be in [0, 0.5), got {self.close_frac}")
+    for name in ("close_frac", "reach_frac"):
+      if not 0.0 <= getattr(self, name) < 0.5:
+        raise SegmentationError(f"fusion {name} must be in [0, 0.5), got {getattr(self, name)}")
 
   @property
   def decay(self) -> float:
@@ -104,6 +110,7 @@ class FusedSegmenter:
     self.evidence = None  # accumulated evidence, working size, float32 in [0, 1]
     self.idle = None  # frames since the track under each output pixel moved; inf = no track
     self.missing = None  # frames each output pixel's track has gone unsupported
+    self.people = None  # 1 where the output pixel's track has been a person (seeded)
     self.mask = None  # the last output, working size
 
   @property
@@ -136,14 +143,18 @@ class FusedSegmenter:
     """
     p = self.params
     h, w = motion.shape
-    evidence = np.maximum(motion.astype(np.float32), probability)
     if self.evidence is None:
-      old, idle = np.zeros_like(evidence), np.full((h, w), np.inf, np.float32)
-      missing = np.zeros((h, w), np.float32)
+      old, idle = np.zeros((h, w), np.float32), np.full((h, w), np.inf, np.float32)
+      missing, people = np.zeros((h, w), np.float32), np.zeros((h, w), bool)
     else:
-      old, idle, missing = self._carried(homography, (w, h))
-    self.evidence = np.maximum(evidence, p.decay * old)
-    reach = max(1, int(round(p.close_frac * math.hypot(h, w) / 2)))
+      old, idle, missing, people = self._carried(homography, (w, h))
+    previous = np.isfinite(idle)
+    # The network also calls pavement and textures people on a large crop: a person may reach
+    # only a little past what moves now, or past where the tracks were.
+    near = post.dilate(motion, self._pixels(p.reach_frac, h, w)) | post.dilate(previous, 1)
+    probability = np.where(near, probability, 0.0)
+    self.evidence = np.maximum(np.maximum(motion.astype(np.float32), probability), p.decay * old)
+    reach = max(1, self._pixels(p.close_frac, h, w) // 2)
     candidates = (self.evidence >= p.evidence_keep) | (probability >= p.person_extend)
     count, labels = cv2.connectedComponents(
       self._close(candidates, 2 * reach).astype(np.uint8), connectivity=8
@@ -155,21 +166,25 @@ class FusedSegmenter:
     last = np.full(count, np.inf)
     np.minimum.at(last, flat, idle.ravel())  # the youngest track under each component
     component_idle = np.where(moves, 0.0, last + 1)
-    person = np.bincount(flat, weights=(probability >= p.person_seed).ravel(), minlength=count)
-    tracked = (person > 0) & (component_idle <= p.hold_frames)
+    seeded = np.bincount(flat, weights=(probability >= p.person_seed).ravel(), minlength=count) > 0
+    was_person = np.bincount(flat, weights=(people & previous).ravel(), minlength=count) > 0
+    is_person = seeded | was_person
+    tracked = is_person & (component_idle <= p.hold_frames)
     keep = moves | tracked
     keep[0] = tracked[0] = False
     mask = keep[labels]
-    previous = np.isfinite(idle)
     count, before = cv2.connectedComponents(previous.astype(np.uint8), connectivity=8)
-    # A person who stopped keeps the shape they had (a bag that no longer moves stays theirs).
-    still = np.bincount(before[(tracked & ~moves)[labels]], minlength=count) > 0
-    held = still[before] & previous
+    # A person the evidence covers only in part now (they stopped, so motion fades; the network
+    # missed them) keeps the shape they had: a bag that no longer moves stays theirs.
+    partial = keep & is_person & (~moves | ~seeded)
+    kept = np.bincount(before[partial[labels]], minlength=count) > 0
+    held = kept[before] & previous
     lost = self._lost(before, count, previous, mask, idle, missing)
     out = post.fill_holes(mask | held | lost)
     self.idle = np.where(out, np.where(mask, component_idle[labels], idle + 1), np.inf).astype(
       np.float32
     )
+    self.people = (out & np.where(mask, is_person[labels], people)).astype(np.float32)
     self.missing = np.where(lost & ~mask, missing + 1, 0).astype(np.float32)
     return out
 
@@ -184,15 +199,19 @@ class FusedSegmenter:
     return lost & (missing + 1 <= p.gap_frames) & (idle + 1 <= p.hold_frames)
 
   def _carried(self, homography: np.ndarray, size_wh):
-    """The evidence, track and missing maps, brought into this frame's coordinates."""
+    """The evidence, track, missing and person maps, brought into this frame's coordinates."""
     if np.allclose(homography, np.eye(3)):
-      return self.evidence, self.idle, self.missing
+      return self.evidence, self.idle, self.missing, self.people > 0.5
     # Tracks travel as idle + 1 with 0 = none, so pixels new at the border have no track.
     track = np.where(np.isinf(self.idle), 0.0, self.idle + 1)
-    state = np.dstack([self.evidence, track, self.missing]).astype(np.float32)
+    state = np.dstack([self.evidence, track, self.missing, self.people]).astype(np.float32)
     state = cam.warp(state, homography, size_wh, nearest=True)
     idle = np.where(state[..., 1] > 0, state[..., 1] - 1, np.inf).astype(np.float32)
-    return state[..., 0], idle, state[..., 2]
+    return state[..., 0], idle, state[..., 2], state[..., 3] > 0.5
+
+  @staticmethod
+  def _pixels(fraction: float, h: int, w: int) -> int:
+    return int(round(fraction * math.hypot(h, w)))
 
   def _close(self, mask: np.ndarray, side: int) -> np.ndarray:
     if side < 2:
