@@ -192,7 +192,7 @@ def vtest_quality(runner: AllMethods, path: str) -> dict:
       "J": float(np.mean(rows["J"])),
       "F": float(np.mean(rows["F"])),
       "fp_percent": float(np.mean(rows["fp"])),
-      "flicker": metrics.area_flicker(np.array(rows["areas"])[:, None]),
+      "flicker": metrics.area_flicker(rows["areas"]),
     }
   return table
 

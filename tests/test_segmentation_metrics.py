@@ -185,5 +185,5 @@ def test_area_flicker_matches_numpy_formula():
   areas = masks.reshape(6, -1).sum(1).astype(float)
   pairs = [(areas[i - 1], areas[i]) for i in range(1, 6) if max(areas[i - 1], areas[i]) > 0]
   expected = np.mean([abs(b - a) / max(a, b) for a, b in pairs])
-  assert metrics.area_flicker(masks) == pytest.approx(expected)
-  assert metrics.area_flicker(np.zeros((3, 4, 4), bool)) == 0.0
+  assert metrics.area_flicker([m.sum() for m in masks]) == pytest.approx(expected)
+  assert metrics.area_flicker([0, 0, 0]) == 0.0

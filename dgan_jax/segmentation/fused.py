@@ -120,8 +120,8 @@ class FusedSegmenter:
 
   def push(self, rgb) -> np.ndarray:
     """The mask of the next frame: bool (H, W), True = dynamic object."""
-    if self.mask is not None:  # the network also looks where the tracks are
-      self.person.extra_proposals = post.dilate(self.mask, 2)
+    if self.mask is not None:  # the network also looks at people who stopped moving
+      self.person.extra_proposals = post.dilate(self.mask & (self.people > 0) & (self.idle > 0), 2)
     self.person.push(rgb)
     motion = self.person.motion.mask
     size = self.person.motion.size

@@ -303,12 +303,13 @@ def instance_recall(ious: np.ndarray, threshold: float = 0.6) -> float:
   return float((np.asarray(ious) >= threshold).mean()) if len(ious) else 1.0
 
 
-def area_flicker(masks) -> float:
+def area_flicker(areas) -> float:
   """Mean |area change| between consecutive masks over the larger of the two areas (0 = steady).
 
-  Pairs where both masks are empty are skipped.
+  Args:
+    areas: the masked pixel count of each frame, in order. Pairs of empty masks are skipped.
   """
-  areas = np.array([np.count_nonzero(m) for m in masks], np.float64)
+  areas = np.asarray(areas, np.float64)
   pair_max = np.maximum(areas[1:], areas[:-1])
   used = pair_max > 0
   if not used.any():
