@@ -436,8 +436,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
   p.add_argument(
     "--method",
     default="auto",
-    choices=("auto", "person", "motion", "onnx"),
-    help="auto = people (network) + whatever else moves",
+    choices=("auto", "fused", "person", "motion", "onnx"),
+    help="auto = people (network) + whatever else moves; fused = the same fused over time "
+    "(whole people with what they carry, kept when they stop)",
   )
   p.add_argument("--dilate", type=int, default=0, help="grow masks by K pixels")
   p.add_argument("--segmenter", default=None, help="an ONNX semantic-segmentation model")

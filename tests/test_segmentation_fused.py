@@ -172,3 +172,23 @@ def test_build_segmenter_fused_needs_the_model(tmp_path, monkeypatch):
   monkeypatch.setenv("DGAN_JAX_CACHE", str(tmp_path))
   with pytest.raises(ModelFileError, match="dgan fetch-models"):
     build_segmenter("fused")
+
+
+def test_dgan_segment_fused_writes_a_mask_per_frame(tmp_path):
+  from PIL import Image
+
+  from dgan_jax import cli
+  from dgan_jax.segmentation import models
+
+  try:
+    models.model_path(models.SELFIE)
+  except SegmentationError as e:
+    pytest.skip(f"person model not fetched ({e})")
+  frames, _, _ = _scene([20 + 3 * t for t in range(6)])
+  folder = tmp_path / "frames"
+  folder.mkdir()
+  for i, f in enumerate(frames):
+    Image.fromarray(f).save(folder / f"{i:03d}.png")
+  out = tmp_path / "masks"
+  assert cli.main(["segment", "--frames", str(folder), "--method", "fused", "--out", str(out)]) == 0
+  assert len(list(out.glob("*.png"))) == len(frames)

@@ -207,14 +207,20 @@ def segment_cli(args) -> None:
     raise SegmentationError(
       f"--segmenter is an ONNX model: use it with --method onnx, not {args.method}"
     )
-  segmenter = build_segmenter(
+  from dgan_jax.segmentation.fused import FusionParams
+
+  build = lambda fps: build_segmenter(  # noqa: E731
     args.method,
     onnx=args.segmenter,
     classes=args.classes,
     dilate=args.dilate or 0,
     max_side=args.max_side,
+    fusion=FusionParams(fps=fps),
   )
+  segmenter = build(FusionParams.fps)  # bad options fail before anything is read
   frames, names, fps = read_source(args.video, args.frames)
+  if args.method == "fused":  # its seconds are the video's frames
+    segmenter = build(fps)
   method = "onnx" if args.segmenter else args.method
   result = segment_video(
     frames,
