@@ -346,14 +346,17 @@ def tune(fusion: FusionParams, out: str) -> list:
 
 
 # ------------------------------------------------------------------ speed
-def _timed(segmenter, frames, warmup: int = 5) -> float:
-  """ms per frame of `push` after `warmup` frames (first-frame set-up, OpenCV's lazy init)."""
-  for f in frames[:warmup]:
-    segmenter.push(f)
-  start = time.perf_counter()
-  for f in frames[warmup:]:
-    segmenter.push(f)
-  return 1000.0 * (time.perf_counter() - start) / (len(frames) - warmup)
+def _timed(segmenters: dict, frames, warmup: int = 5) -> dict:
+  """ms per frame of each segmenter's `push` after `warmup` frames, the methods taking turns on
+  every frame (a shared machine's load then changes all of them alike)."""
+  spent = dict.fromkeys(segmenters, 0.0)
+  for i, frame in enumerate(frames):
+    for name, segmenter in segmenters.items():
+      start = time.perf_counter()
+      segmenter.push(frame)
+      if i >= warmup:  # first-frame set-up, OpenCV's lazy init
+        spent[name] += time.perf_counter() - start
+  return {name: 1000.0 * t / (len(frames) - warmup) for name, t in spent.items()}
 
 
 def speed(fusion: FusionParams, frames: int = 40) -> dict:
@@ -372,15 +375,16 @@ def speed(fusion: FusionParams, frames: int = 40) -> dict:
     ]
   rows = {}
   for name, clip in clips.items():
-    for method in ("motion", "person", "auto", "fused"):
-      seg = build_segmenter(method, fusion=fusion)
-      rows.setdefault(method, {})[name] = _timed(seg, clip)
+    methods = ("motion", "person", "auto", "fused")
+    times = _timed({m: build_segmenter(m, fusion=fusion) for m in methods}, clip)
+    for method, ms in times.items():
+      rows.setdefault(method, {})[name] = ms
   return rows
 
 
 def print_speed(rows: dict) -> None:
   sets = list(next(iter(rows.values())))
-  print("\nms/frame (causal push per frame; motion stage at 320 px longest side)")
+  print("\nms/frame (causal push per frame, methods in turn; motion stage at 320 px longest side)")
   print("| method | " + " | ".join(sets) + " |")
   print("|---" * (len(sets) + 1) + "|")
   for method, r in rows.items():

@@ -13,7 +13,8 @@ video, which no causal method sees) above `threshold` inside the hand-drawn `box
 hole-filled, then the `add` polygons united and the `cut` polygons removed (a person the plate
 holds because they stood still, a shadow, an overlapping neighbour). A box with `"poly"` instead
 is the polygon alone; `"parts"` are more boxes of the same person (legs below an occluding
-sign). Boxes are in frame pixels, the end exclusive. Cast shadows are not the person: pixels
+sign); `"group": n` marks one entry that holds n people (one behind the other, no boundary
+visible between them). Boxes are in frame pixels, the end exclusive. Cast shadows are not the person: pixels
 darker than the plate by about the same factor in every channel are left out.
 """
 

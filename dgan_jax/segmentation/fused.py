@@ -164,7 +164,8 @@ class FusedSegmenter:
     moving_px = np.bincount(flat, weights=motion.ravel(), minlength=count)
     moves = (moving_px > 0) & (moving_px >= p.min_moving * area)
     last = np.full(count, np.inf)
-    np.minimum.at(last, flat, idle.ravel())  # the youngest track under each component
+    tracks = np.isfinite(idle.ravel())  # few pixels: ufunc.at is slow on whole frames
+    np.minimum.at(last, flat[tracks], idle.ravel()[tracks])  # each component's youngest track
     component_idle = np.where(moves, 0.0, last + 1)
     seeded = np.bincount(flat, weights=(probability >= p.person_seed).ravel(), minlength=count) > 0
     was_person = np.bincount(flat, weights=(people & previous).ravel(), minlength=count) > 0
