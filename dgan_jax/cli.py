@@ -161,6 +161,13 @@ def _eval_command(p):
   p.set_defaults(func=inpainting.eval_cli)
 
 
+def _removal_eval_command(p):
+  from dgan_jax.eval import removal_eval
+
+  removal_eval.add_arguments(p)
+  p.set_defaults(func=removal_eval.removal_eval_cli)
+
+
 def _curves_command(p):
   from dgan_jax.eval import curves
 
@@ -217,6 +224,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
   for name, help_text, set_up in (
     ("eval", "inpainting metrics of dgan and baselines (Table I, Fig. 2-4)", _eval_command),
     ("curves", "learning curves of training runs as one PNG", _curves_command),
+    (
+      "removal-eval",
+      "hole error of propagation and baselines on the dev or held-out split",
+      _removal_eval_command,
+    ),
     ("sweep", "ablation sweep: one training run per override set", _sweep_command),
     ("demo", "remove walkers from a synthetic clip with the shipped model", _demo_command),
     (

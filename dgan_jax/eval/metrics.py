@@ -89,6 +89,73 @@ def frame_metrics(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> dict[st
   return result
 
 
+_SSIM_RADIUS = 5  # pixels: the Gaussian window's reach (sigma 1.5, scipy's truncate 3.5)
+
+
+def _ssim_map(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+  """Per-pixel SSIM (the settings of `ssim`), colour channels averaged; float (H, W)."""
+  _, full = structural_similarity(
+    gt.astype(np.float64),
+    pred.astype(np.float64),
+    data_range=255.0,
+    channel_axis=2,
+    gaussian_weights=True,
+    sigma=1.5,
+    use_sample_covariance=False,
+    full=True,
+  )
+  return full.mean(axis=2)
+
+
+def region_sums(
+  pred: np.ndarray, gt: np.ndarray, region: np.ndarray, ignore: np.ndarray | None = None
+) -> dict[str, float]:
+  """Per-frame sums for `region_metrics`: pixels, sum |error|, sum error^2, sum SSIM.
+
+  Pixels in `ignore` (truth that is not background) are set to the truth before the SSIM map,
+  so whatever a method put there changes nothing.
+  """
+  _check(pred, gt, region)
+  region = np.asarray(region, bool)
+  if ignore is not None:
+    region = region & ~ignore
+    pred = np.where(ignore[..., None], gt, pred)
+  if not region.any():
+    return {"pixels": 0, "abs": 0.0, "sq": 0.0, "ssim": 0.0}
+  diff = pred[region].astype(np.float64) - gt[region].astype(np.float64)
+  box = mask_bbox(region, margin=_SSIM_RADIUS)  # the SSIM of the region's pixels needs only this
+  ssim_box = _ssim_map(pred[box], gt[box])
+  return {
+    "pixels": int(region.sum()),
+    "abs": float(np.abs(diff).sum()),
+    "sq": float((diff**2).sum()),
+    "ssim": float(ssim_box[region[box]].sum()),
+  }
+
+
+def region_metrics(sums) -> dict[str, float]:
+  """Hole L1 %, PSNR (dB) and SSIM pooled over the region pixels of a clip's frames.
+
+  Args:
+    sums: `region_sums` of each frame.
+
+  Returns:
+    {'l1_percent': mean |error| / 255 x 100 over region pixels and channels, 'psnr': of the
+    mean squared error there (inf when exact), 'ssim': mean SSIM map over region pixels,
+    'pixels': region pixels}; nan when no frame has a region pixel.
+  """
+  pixels = sum(s["pixels"] for s in sums)
+  if pixels == 0:
+    return {"l1_percent": float("nan"), "psnr": float("nan"), "ssim": float("nan"), "pixels": 0}
+  mse = sum(s["sq"] for s in sums) / (3 * pixels)
+  return {
+    "l1_percent": sum(s["abs"] for s in sums) / (3 * pixels) / 255.0 * 100.0,
+    "psnr": float("inf") if mse == 0 else float(10 * np.log10(255.0**2 / mse)),
+    "ssim": sum(s["ssim"] for s in sums) / pixels,
+    "pixels": pixels,
+  }
+
+
 def trajectory_errors(
   reference, estimate, *, fps: float, max_diff: float = 0.02, correct_scale: bool = False
 ) -> dict:

@@ -95,7 +95,12 @@ def complete(method: str, frames: np.ndarray, masks: np.ndarray, model=None) -> 
     RuntimeError: the method changed pixels outside the mask (it grew the mask itself), which
       would break the protocol's one-mask rule.
   """
-  out = np.asarray(_run(method, frames, masks, model))
+  return check_completion(method, frames, masks, _run(method, frames, masks, model))
+
+
+def check_completion(method: str, frames: np.ndarray, masks: np.ndarray, out) -> np.ndarray:
+  """`out` as uint8 (T, H, W, 3) if it equals `frames` outside `masks`; RuntimeError otherwise."""
+  out = np.asarray(out)
   if out.shape != frames.shape or out.dtype != np.uint8:
     raise RuntimeError(
       f"method {method!r} returned {out.dtype} {out.shape}, not uint8 {frames.shape}"

@@ -1,0 +1,82 @@
+"""`dgan removal-eval`: the tables, the held-out warning and the direct row's hook."""
+
+import csv
+import sys
+import types
+
+import numpy as np
+import pytest
+
+from dgan_jax import cli
+from dgan_jax.eval import removal_eval, splits
+from dgan_jax.removal import baselines
+
+TINY = (
+  splits.Clip("tiny_a", "synthetic", seed=1234, index=1, frames=5),
+  splits.Clip("tiny_b", "synthetic", seed=1234, index=2, frames=5),
+)
+
+
+def test_heldout_warns_and_writes_the_tables(tmp_path, capsys):
+  rows, summary = removal_eval.run(
+    "heldout", (32, 32), str(tmp_path / "out"), ("telea", "temporal"), TINY, videos={}
+  )
+  err, out = capsys.readouterr()[::-1]
+  assert "reporting only" in err and "reporting only" in out
+  assert [(r["clip"], r["method"]) for r in rows] == [
+    ("tiny_a", "telea"),
+    ("tiny_a", "temporal"),
+    ("tiny_b", "telea"),
+    ("tiny_b", "temporal"),
+  ]
+  by = {r["method"]: r for r in summary}
+  assert by["telea"]["worse_than_telea"] == 0 and by["telea"]["clips"] == 2
+  worse = sum(
+    r["l1_percent"]
+    > next(t for t in rows if t["clip"] == r["clip"] and t["method"] == "telea")["l1_percent"]
+    for r in rows
+    if r["method"] == "temporal"
+  )
+  assert by["temporal"]["worse_than_telea"] == worse
+  np.testing.assert_allclose(
+    by["temporal"]["l1_percent"],
+    np.mean([r["l1_percent"] for r in rows if r["method"] == "temporal"]),
+  )
+  with open(tmp_path / "out" / "clips.csv") as f:
+    assert len(list(csv.DictReader(f))) == 4
+  text = (tmp_path / "out" / "removal_eval.md").read_text()
+  assert "| synthetic | temporal | 2 |" in text and "tiny_b" in text
+
+
+def test_the_direct_row_comes_from_the_direct_module(tmp_path, monkeypatch, capsys):
+  assert removal_eval.direct_function() is None  # not written yet on this branch
+  removal_eval.method_functions(["telea", "propagate_direct"])
+  assert "row 'propagate direct' is missing" in capsys.readouterr().err
+  calls = []
+
+  def propagate_direct(frames, masks, params=None):
+    calls.append(frames.shape)
+    return types.SimpleNamespace(frames=baselines.telea(frames, masks))
+
+  fake = types.ModuleType(removal_eval.DIRECT_MODULE)
+  fake.propagate_direct = propagate_direct
+  monkeypatch.setitem(sys.modules, removal_eval.DIRECT_MODULE, fake)
+  rows, _ = removal_eval.run(
+    "dev", (32, 32), str(tmp_path), ("telea", "propagate_direct"), TINY[:1], videos={}
+  )
+  assert calls == [(5, 32, 32, 3)]
+  telea, direct = rows
+  assert direct["method"] == "propagate_direct"
+  assert direct["l1_percent"] == telea["l1_percent"] and direct["ssim"] == telea["ssim"]
+
+
+def test_bad_flags_fail_in_one_line(tmp_path, capsys):
+  out = str(tmp_path / "o")
+  assert cli.main(["removal-eval", "--out", out, "--size", "8"]) == 2
+  assert cli.main(["removal-eval", "--out", out, "--methods", "telea,nope"]) == 2
+  assert cli.main(["removal-eval", "--out", out, "--clips", "vtest@1"]) == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert len(err) == 3 and all(line.startswith("dgan removal-eval: error:") for line in err)
+  assert not (tmp_path / "o").exists()
+  with pytest.raises(ValueError):
+    removal_eval.parse_size("axb")
