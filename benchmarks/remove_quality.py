@@ -1,6 +1,7 @@
 """Hole error of dgan removal beside OpenCV's Telea on synthetic clips with a known background.
 
-Writes held-out synthetic videos (`dgan_jax.data.synthetic.write_dataset`, their own seed) and
+Writes dev synthetic videos (`dgan_jax.data.synthetic.write_dataset`, seed 1234 of the dev split
+of `dgan_jax.eval.splits`; the propagation modes on every split: `dgan removal-eval`) and
 fills their object masks with each method under the one evaluation protocol
 (`dgan_jax.eval.protocol`: every method gets the same mask, grown by `--dilate` for all alike,
 and the error is measured inside that same mask): the checkpoint (offline windows, no dilation
@@ -66,7 +67,7 @@ def main(argv=None) -> dict:
     help="grow the evaluation mask for every method alike",
   )
   parser.add_argument(
-    "--seed", type=int, default=1234, help="held out: not the training data's seed"
+    "--seed", type=int, default=1234, help="1234: the dev split's (not the training data's) seed"
   )
   parser.add_argument("--out", default="remove_quality", help="folder for the PNG strip and JSON")
   args = parser.parse_args(argv)

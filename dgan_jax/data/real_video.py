@@ -10,8 +10,9 @@ made from them are never committed: write the dataset under the git-ignored `dat
 
 Splits (fixed here, so that evaluation never sees what training saw):
 - `train`: Megamind.avi (720x528, 270 frames, an animated trailer with scene cuts).
-- `valid`, held out (never trained or tuned on): vtest.avi (768x576, 795 frames, a static
-  camera over a square with people walking) and tree.avi (320x240; OpenCV decodes 68 of the 444
+- `valid`, never trained on but used to choose, so the dev split of `dgan_jax.eval.splits`
+  (the held-out split uses other packages' videos, below): vtest.avi (768x576, 795 frames, a
+  static camera over a square with people walking) and tree.avi (320x240; OpenCV decodes 68 of the 444
   frames its header announces, the rest fail to decode, so 68 are used).
 - Megamind_bugy.avi (the trailer with broken frames, meant for testing decoders) is not used.
 

@@ -10,4 +10,6 @@
   optional, GPL-3.0 `pyorbslam3` (imported only inside its worker process, never by the core
   package), on TUM sequences, several synthetic seeds (`dgan_jax.data.synth_rgbd`) or a rosbag.
 - `figures`: the PNG plots.
+- `splits`: the dev and held-out splits of object removal (synthetic, real video completion,
+  real paste), `paste`: the paste protocol, `removal_eval`: `dgan removal-eval`, their tables.
 """
