@@ -80,3 +80,33 @@ def test_bad_flags_fail_in_one_line(tmp_path, capsys):
   assert not (tmp_path / "o").exists()
   with pytest.raises(ValueError):
     removal_eval.parse_size("axb")
+
+
+def test_summary_counts_clips_worse_than_telea_and_compares_with_chained():
+  def row(clip, method, l1):
+    return {
+      "set": "paste",
+      "clip": clip,
+      "method": method,
+      "l1_percent": l1,
+      "psnr": 30.0,
+      "ssim": 0.9,
+      "seconds_per_frame": 1.0,
+    }
+
+  rows = [
+    row("a", "telea", 3.0),
+    row("b", "telea", 1.0),
+    row("a", "propagate", 2.0),
+    row("b", "propagate", 4.0),
+    row("a", "propagate_direct", 1.0),
+    row("b", "propagate_direct", 2.0),
+  ]
+  by = {r["method"]: r for r in removal_eval.summarise(rows)}
+  assert (
+    by["propagate"]["worse_than_telea"] == 1 and by["propagate_direct"]["worse_than_telea"] == 1
+  )
+  assert by["telea"]["worse_than_telea"] == 0
+  np.testing.assert_allclose(by["propagate_direct"]["l1_vs_chained_percent"], -50.0)
+  np.testing.assert_allclose(by["telea"]["l1_vs_chained_percent"], 100 * (2 / 3 - 1))
+  np.testing.assert_allclose(by["propagate_direct"]["l1_percent"], 1.5)

@@ -63,6 +63,7 @@ SUMMARY_COLUMNS = (
   "method",
   "clips",
   "l1_percent",
+  "l1_vs_chained_percent",
   "psnr",
   "ssim",
   "worse_than_telea",
@@ -154,9 +155,19 @@ def evaluate_case(case: splits.Case, functions: dict) -> list[dict]:
   return rows
 
 
+def _relative(mine: list[dict], reference: dict) -> float:
+  """Mean hole L1 of `mine` relative to the reference's on the same clips, in % (- = lower)."""
+  if not mine or not all(r["clip"] in reference for r in mine):
+    return float("nan")
+  ours = np.mean([r["l1_percent"] for r in mine])
+  return float(100.0 * (ours / np.mean([reference[r["clip"]] for r in mine]) - 1.0))
+
+
 def summarise(rows: list[dict]) -> list[dict]:
-  """Per set and method: the means over clips, and on how many clips it is worse than Telea."""
+  """Per set and method: the means over clips, on how many clips it is worse than Telea, and
+  its mean hole L1 relative to propagate chained's."""
   telea = {r["clip"]: r["l1_percent"] for r in rows if r["method"] == "telea"}
+  chained = {r["clip"]: r["l1_percent"] for r in rows if r["method"] == "propagate"}
   out = []
   for set_ in splits.SETS:
     for method in dict.fromkeys(r["method"] for r in rows):
@@ -171,6 +182,7 @@ def summarise(rows: list[dict]) -> list[dict]:
           "clips": len(mine),
           **{k: float(np.mean([r[k] for r in mine])) for k in ("l1_percent", "psnr", "ssim")},
           "worse_than_telea": worse,
+          "l1_vs_chained_percent": _relative(mine, chained),
           "seconds_per_frame": float(np.mean([r["seconds_per_frame"] for r in mine])),
         }
       )
@@ -195,16 +207,17 @@ def markdown(rows: list[dict], summary: list[dict], split: str, size, command: s
     lines += [f"**{splits.HELDOUT_WARNING}**", ""]
   lines += [
     "Hole L1 % (lower is better), PSNR dB and SSIM (higher is better) over the metric "
-    "region, means over the set's clips; 'worse than Telea': clips with a higher hole L1.",
+    "region, means over the set's clips; 'worse than Telea': clips with a higher hole L1; "
+    "'vs chained': mean hole L1 relative to propagate (chained)'s on the same clips.",
     "",
-    "| set | method | clips | hole L1 % | PSNR | SSIM | worse than Telea | s/frame |",
-    "|---|---|---:|---:|---:|---:|---:|---:|",
+    "| set | method | clips | hole L1 % | vs chained | PSNR | SSIM | worse than Telea | s/frame |",
+    "|---|---|---:|---:|---:|---:|---:|---:|---:|",
   ]
   for r in summary:
     worse = "" if r["worse_than_telea"] is None else f"{r['worse_than_telea']}/{r['clips']}"
     lines.append(
       f"| {r['set']} | {LABELS[r['method']]} | {r['clips']} | {r['l1_percent']:.2f} | "
-      f"{r['psnr']:.2f} | {r['ssim']:.4f} | {worse} | {r['seconds_per_frame']:.3f} |"
+      f"{r['l1_vs_chained_percent']:+.1f}% | {r['psnr']:.2f} | {r['ssim']:.4f} | {worse} | {r['seconds_per_frame']:.3f} |"
     )
   lines += [
     "",
