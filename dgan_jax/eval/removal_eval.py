@@ -227,7 +227,8 @@ def markdown(rows: list[dict], summary: list[dict], split: str, size, command: s
     "|---|---|---|---:|" + "---|" * len(methods),
   ]
   by = {(r["clip"], r["method"]): r for r in rows}
-  for clip in dict.fromkeys(r["clip"] for r in rows):
+  clips = dict.fromkeys(r["clip"] for r in sorted(rows, key=lambda r: splits.SETS.index(r["set"])))
+  for clip in clips:
     first = by[(clip, methods[0])]
     name = clip + (" (animation)" if first["animation"] else "")
     cells = [
