@@ -110,3 +110,12 @@ def test_summary_counts_clips_worse_than_telea_and_compares_with_chained():
   np.testing.assert_allclose(by["propagate_direct"]["l1_vs_chained_percent"], -50.0)
   np.testing.assert_allclose(by["telea"]["l1_vs_chained_percent"], 100 * (2 / 3 - 1))
   np.testing.assert_allclose(by["propagate_direct"]["l1_percent"], 1.5)
+
+
+def test_the_command_runs_a_chosen_dev_clip(tmp_path):
+  out = tmp_path / "o"
+  argv = ["removal-eval", "--split", "dev", "--size", "32", "--out", str(out)]
+  assert cli.main(argv + ["--clips", "synth1234_1", "--methods", "telea"]) == 0
+  text = (out / "removal_eval.md").read_text()
+  assert f"`dgan removal-eval --split dev --size 32 --out {out} --methods telea" in text
+  assert "| synthetic | synth1234_1 | 32x32 |" in text and "reporting only" not in text

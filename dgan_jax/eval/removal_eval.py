@@ -324,5 +324,9 @@ def removal_eval_cli(args: argparse.Namespace, config_args) -> None:
       raise InputError(f"--clips: {unknown} are not clips of split {args.split}")
     chosen = tuple(c for c in chosen if c.name in names)
   methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-  command = "dgan removal-eval " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""
+  command = f"dgan removal-eval --split {args.split} --size {args.size} --out {args.out}"
+  if args.methods != ",".join(METHODS):
+    command += f" --methods {args.methods}"
+  if args.clips:
+    command += f" --clips {args.clips}"
   run(args.split, parse_size(args.size), args.out, methods, chosen, command=command)
