@@ -167,3 +167,34 @@ def test_sim3_alignment_undoes_a_monocular_scale():
   centred = xyz - xyz.mean(axis=0)
   spread = np.sqrt(np.mean(np.sum(centred**2, axis=1)))
   assert metrics.trajectory_errors(ref, est, fps=10.0)["ate_rmse_m"] > 0.5 * spread
+
+
+def test_region_sums_match_numpy_and_the_full_image_ssim_map():
+  from skimage.metrics import structural_similarity
+
+  rng = np.random.default_rng(5)
+  gt = rng.integers(0, 256, (60, 80, 3), dtype=np.uint8)
+  pred = np.clip(gt.astype(int) + rng.integers(-30, 31, gt.shape), 0, 255).astype(np.uint8)
+  region = np.zeros((60, 80), bool)
+  region[20:35, 30:50] = True
+  region[0:3, 0:4] = True  # at the image corner: the crop must not cut the SSIM window there
+  sums = metrics.region_sums(pred, gt, region)
+  diff = pred[region].astype(float) - gt[region]
+  assert sums["pixels"] == region.sum()
+  np.testing.assert_allclose(sums["abs"], np.abs(diff).sum())
+  np.testing.assert_allclose(sums["sq"], (diff**2).sum())
+  _, full = structural_similarity(
+    gt.astype(float),
+    pred.astype(float),
+    data_range=255.0,
+    channel_axis=2,
+    gaussian_weights=True,
+    sigma=1.5,
+    use_sample_covariance=False,
+    full=True,
+  )
+  np.testing.assert_allclose(sums["ssim"], full.mean(axis=2)[region].sum(), rtol=1e-10)
+  pooled = metrics.region_metrics([sums, sums])
+  np.testing.assert_allclose(pooled["l1_percent"], np.abs(diff).mean() / 255 * 100)
+  np.testing.assert_allclose(pooled["psnr"], 10 * np.log10(255.0**2 / (diff**2).mean()))
+  assert np.isnan(metrics.region_metrics([metrics.region_sums(pred, gt, ~region & False)])["psnr"])
