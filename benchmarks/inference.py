@@ -187,10 +187,12 @@ def main(argv=None) -> list[dict]:
     for mode in args.modes.split(","):
       windows = window_ids(config, args.frames, mode)
       makers = {
-        "jax_staged": lambda: jax_staged(config, variables, frames, masks, mode),
-        "jax_full": lambda: jax_full(config, variables, x, k, windows),
-        "onnxruntime": lambda: onnx_runner(config, variables["params"], x, k, windows, folder),
-        "torch": lambda: torch_runner(config, variables["params"], x, k, windows),
+        "jax_staged": lambda mode=mode: jax_staged(config, variables, frames, masks, mode),
+        "jax_full": lambda windows=windows: jax_full(config, variables, x, k, windows),
+        "onnxruntime": lambda windows=windows: onnx_runner(
+          config, variables["params"], x, k, windows, folder
+        ),
+        "torch": lambda windows=windows: torch_runner(config, variables["params"], x, k, windows),
       }
       for backend in args.backends.split(","):
         try:

@@ -308,9 +308,10 @@ def table_comparison(args) -> list[dict]:
         )
       }
       forward = jax.jit(bench.generator_from_config(m).apply)
-      run_jax = lambda ids, keep: np.asarray(
-        forward(variables, x[None, ids], k[None, ids])[:, :keep]
-      )
+
+      def run_jax(ids, keep, forward=forward, x=x, k=k):
+        return np.asarray(forward(variables, x[None, ids], k[None, ids])[:, :keep])
+
       runners["jax forward"] = _windows_runner(run_jax, windows)
       try:
         import onnxruntime
@@ -321,7 +322,7 @@ def table_comparison(args) -> list[dict]:
           exported_model(config, variables["params"]), providers=["CPUExecutionProvider"]
         )
 
-        def run_ort(ids, keep):
+        def run_ort(ids, keep, x=x, k=k, session=session):
           masked, mk = bench.torch_inputs(x, k, ids)
           session.run(["pred"], {"masked_frames": masked, "masks": mk})[0][:, :keep]
 

@@ -96,7 +96,7 @@ def main(argv=None) -> None:
   for reach in (int(r) for r in args.reaches.split(",") if r):
     result = {}
 
-    def fill(reach=reach):
+    def fill(reach=reach, result=result):
       result["r"] = propagate(rgb, masks, PropagationParams(reach=reach))
       return result["r"].frames
 

@@ -118,7 +118,10 @@ def export_and_check(config, workdir: str) -> dict:
   jax_pred = loop.predict(
     config, variables["generator"]["params"], {"frames": frames, "masks": masks}
   )
-  to_nctw = lambda a: np.ascontiguousarray(a.transpose(0, 1, 4, 2, 3), np.float32)
+
+  def to_nctw(a):
+    return np.ascontiguousarray(a.transpose(0, 1, 4, 2, 3), np.float32)
+
   session = onnxruntime.InferenceSession(onnx_path, providers=["CPUExecutionProvider"])
   (ort_pred,) = session.run(
     ["pred"], {"masked_frames": to_nctw(frames * (1.0 - masks)), "masks": to_nctw(masks)}

@@ -67,7 +67,7 @@ def test_random_masks_follow_the_recipe(recipe):
   # like the recipe's initial velocity.
   steps = []
   for v in (v for v, s in zip(videos, still) if not s):
-    (t0, b0, l0, r0), (t1, b1, l1, r1) = _bbox(v[0]), _bbox(v[1])
+    (t0, _, l0, _), (t1, b1, l1, r1) = _bbox(v[0]), _bbox(v[1])
     if 0 < t1 and b1 < H and 0 < l1 and r1 < W:
       steps.append(np.hypot(t1 - t0, l1 - l0))
   steps = np.array(steps)

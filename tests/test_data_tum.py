@@ -139,9 +139,10 @@ def test_writer_round_trip(tmp_path):
     np.testing.assert_array_equal(tum.load_depth(frame.depth, check_scale=False), d)
     np.testing.assert_array_equal(tum.load_mask(frame.mask), m)
   np.testing.assert_allclose(seq.groundtruth, gt)
-  lines = [l.split() for l in open(os.path.join(out, "associations.txt")) if not l.startswith("#")]
-  assert [l[1] for l in lines] == [f"rgb/{t:.6f}.png" for t in stamps]
-  assert all(os.path.isfile(os.path.join(out, l[3])) for l in lines)
+  with open(os.path.join(out, "associations.txt")) as f:
+    rows = [line.split() for line in f if not line.startswith("#")]
+  assert [row[1] for row in rows] == [f"rgb/{t:.6f}.png" for t in stamps]
+  assert all(os.path.isfile(os.path.join(out, row[3])) for row in rows)
 
 
 def test_writer_leaves_nothing_on_error(tmp_path):

@@ -142,13 +142,20 @@ def test_ate_rpe_known_noise(seed, sigma):
 
 def test_trajectory_errors_needs_matching_stamps():
   t, xyz, rot, ref = _trajectory(20, 10.0)
+  from evo.core.sync import SyncException
   from evo.core.trajectory import PoseTrajectory3D
 
-  far = PoseTrajectory3D(
-    positions_xyz=xyz, orientations_quat_wxyz=rot.as_quat()[:, [3, 0, 1, 2]], timestamps=t + 500.0
-  )
-  with pytest.raises(Exception):
-    metrics.trajectory_errors(ref, far, fps=10.0)
+  def estimate(stamps, n=len(t)):
+    return PoseTrajectory3D(
+      positions_xyz=xyz[:n],
+      orientations_quat_wxyz=rot.as_quat()[:n, [3, 0, 1, 2]],
+      timestamps=stamps,
+    )
+
+  with pytest.raises(SyncException, match="no matching timestamps"):
+    metrics.trajectory_errors(ref, estimate(t + 500.0), fps=10.0)
+  with pytest.raises(ValueError, match="only 2 poses of the estimate match"):
+    metrics.trajectory_errors(ref, estimate(t[:2] + 100.0, n=2), fps=10.0)
 
 
 def test_sim3_alignment_undoes_a_monocular_scale():

@@ -59,7 +59,7 @@ def test_vocabulary_format_and_idf(tmp_path):
   header, nodes = parse(out)
   assert header == [5, 3, 0, 0]
   assert stats["nodes"] == len(nodes)
-  for i, node in enumerate(nodes[1:], 1):
+  for node in nodes[1:]:
     assert bool(node["leaf"]) == (not node["children"])  # words are exactly the leaves
     assert len(node["children"]) <= 5
     if not node["leaf"]:

@@ -109,7 +109,10 @@ def test_stage_graphs_run_in_onnxruntime_like_jax(tmp_path, prior):
   encoder = ort.InferenceSession(enc_path, providers=["CPUExecutionProvider"])
   window = ort.InferenceSession(win_path, providers=["CPUExecutionProvider"])
   apply = jax.jit(generator_from_config(config.model).apply)
-  first = lambda a: a.transpose(0, 1, 4, 2, 3).copy()  # channels first
+
+  def first(a):  # channels first
+    return a.transpose(0, 1, 4, 2, 3).copy()
+
   for frames, decode in ((4, [0]), (5, [3, 0, 1])):
     masked, masks = random_inputs(config, 1, frames, seed=frames)
     extra = {}

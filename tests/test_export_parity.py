@@ -154,7 +154,10 @@ def test_conv3d_kernel_layout_matches_torch():
 def test_state_dict_keys_and_shapes_are_the_torch_modules(name):
   config = config_from_file(name)
   g_abs, d_abs = abstract_variables(config)
-  shapes = lambda sd: {k: tuple(np.shape(v)) for k, v in sd.items()}
+
+  def shapes(sd):
+    return {k: tuple(np.shape(v)) for k, v in sd.items()}
+
   want = shapes(build_torch_generator(config).state_dict())
   assert sttn_layout.expected_generator_shapes(config) == want
   sn = shapes(build_torch_discriminator(config, spectral_norm=True).state_dict())

@@ -34,7 +34,10 @@ def test_l1_terms_match_numpy(seed):
 def test_adversarial_losses_match_numpy(seed):
   rng = np.random.default_rng(seed)
   real, fake = rng.normal(0, 2, (2, 3, 1, 1, 4)), rng.normal(0, 2, (2, 3, 1, 1, 4))
-  sig = lambda x: 1 / (1 + np.exp(-x))
+
+  def sig(x):
+    return 1 / (1 + np.exp(-x))
+
   expected_d = {
     "hinge": (np.maximum(0, 1 - real).mean() + np.maximum(0, 1 + fake).mean()) / 2,
     "nsgan": (-np.log(sig(real)).mean() - np.log(1 - sig(fake)).mean()) / 2,
@@ -76,10 +79,11 @@ def test_l2_reconstruction_weights_the_squared_hole_error():
   with cfg.unlocked():
     cfg.loss.reconstruction, cfg.loss.unseen_weight, cfg.loss.adversarial_weight = "l2", 0.5, 0.0
   total, parts = losses.generator_loss(cfg.loss, pred, gt, m, fake, unseen=unseen)
-  sq = lambda mask: (
-    np.mean((pred - gt) ** 2 * np.broadcast_to(mask, pred.shape))
-    / np.mean(np.broadcast_to(mask, pred.shape))
-  )
+
+  def sq(mask):
+    weight = np.broadcast_to(mask, pred.shape)
+    return np.mean((pred - gt) ** 2 * weight) / np.mean(weight)
+
   valid = float(parts["valid_l1"])
   np.testing.assert_allclose(float(total), sq(m) + valid + 0.5 * sq(unseen), rtol=1e-5)
   np.testing.assert_allclose(float(parts["hole_l1"]), float(losses.hole_l1(pred, gt, m)))

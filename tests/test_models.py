@@ -70,7 +70,10 @@ def np_leaky(x):
 def np_patch_attention(params, x, mask, patch_sizes, mask_mode):
   """The whole attention module (q/k/v 1x1, heads, concat, 3x3 output conv, LeakyReLU)."""
   b, t, h, w, c = x.shape
-  emb = lambda name, a: a @ params[name]["kernel"][0, 0] + params[name]["bias"]
+
+  def emb(name, a):
+    return a @ params[name]["kernel"][0, 0] + params[name]["bias"]
+
   outs, weights = [], []
   for bi in range(b):
     q, k, v = (emb(n, x[bi]) for n in ("query_embedding", "key_embedding", "value_embedding"))

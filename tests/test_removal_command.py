@@ -52,12 +52,9 @@ def frame_folder(tmp_path, frames, masks, palette=False):
 def stage_rows(printed):
   """{stage: (ms/frame, share %)} of the timing table at the end of the output."""
   lines = printed.splitlines()
-  start = max(i for i, l in enumerate(lines) if l.split() == ["stage", "ms/frame", "share"])
-  return {
-    l.split()[0]: (float(l.split()[1]), float(l.split()[2].rstrip("%")))
-    for l in lines[start + 1 :]
-    if l.endswith("%")
-  }
+  start = max(i for i, line in enumerate(lines) if line.split() == ["stage", "ms/frame", "share"])
+  rows = [line.split() for line in lines[start + 1 :] if line.endswith("%")]
+  return {row[0]: (float(row[1]), float(row[2].rstrip("%"))) for row in rows}
 
 
 def assert_input_error(capsys, pattern: str, argv: list) -> None:
@@ -336,7 +333,10 @@ def test_automatic_masks_remove_a_walker(tmp_path, online):
   assert changed[8:].sum() > 0.3 * walker[8:].sum()  # after the segmenter's warm-up
   assert (changed & ~grown).sum() < 0.03 * changed.size  # little far from the walker
   # The removal brings the frames closer to the clean background.
-  err = lambda x: np.abs(x[8:].astype(float) - video.clean[8:]).mean()
+
+  def err(x):
+    return np.abs(x[8:].astype(float) - video.clean[8:]).mean()
+
   assert err(result) < err(video.frames)
 
 

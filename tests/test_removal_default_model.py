@@ -43,7 +43,10 @@ def test_shipped_model_beats_telea_on_an_unseen_synthetic_clip():
   out = complete_frames(config, variables, video.frames, masks)
   telea = baselines.telea(video.frames, masks)
   hole = np.broadcast_to(masks[..., None], video.frames.shape)
-  err = lambda x: np.abs(x.astype(float) - video.clean)[hole].mean()
+
+  def err(x):
+    return np.abs(x.astype(float) - video.clean)[hole].mean()
+
   assert err(out) < 0.8 * err(telea), (err(out), err(telea))
   np.testing.assert_array_equal(out[~masks], video.frames[~masks])
 

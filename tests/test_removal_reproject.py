@@ -27,7 +27,10 @@ def room(tmp_path_factory):
   with open(f"{root}/camera.json") as f:
     camera = json.load(f)
   k = np.array([[camera["fx"], 0, camera["cx"]], [0, camera["fy"], camera["cy"]], [0, 0, 1]])
-  load = lambda attr, fn: np.stack([fn(getattr(f, attr)) for f in seq.frames])
+
+  def load(attr, fn):
+    return np.stack([fn(getattr(frame, attr)) for frame in seq.frames])
+
   rgb, clean = load("rgb", tum.load_rgb), load("rgb_clean", tum.load_rgb)
   depth = load("depth", tum.load_depth).astype(np.float32) / tum.DEPTH_SCALE
   clean_depth = load("depth_clean", tum.load_depth).astype(np.float32) / tum.DEPTH_SCALE

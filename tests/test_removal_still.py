@@ -63,7 +63,10 @@ def test_still_camera_hole_gets_the_median_and_votes_out_an_unmasked_mover():
   hole = masks[mid]
   got = propagate(frames, masks).frames[mid].astype(np.float32)
   off = propagate(frames, masks, PropagationParams(still_ratio=0)).frames[mid].astype(np.float32)
-  err = lambda a: np.abs(a - background)[hole].mean()
+
+  def err(a):
+    return np.abs(a - background)[hole].mean()
+
   assert err(off) > 10  # the nearest frames show the mover in part of it: the chains copy it
   assert err(got) < 3  # the median of 8 noisy frames: the background
   others = [s for s in range(len(frames)) if s != mid]  # a still camera: all co-registered
@@ -152,16 +155,20 @@ def test_still_frames_beyond_the_chains_reach_fill_what_no_chain_reached():
   frames = frames.astype(np.uint8)
   masks = np.zeros((length, size, size), bool)
   masks[:12, 14:30, 14:30] = True
-  err = lambda out: np.abs(out.frames[0].astype(np.float32) - background)[masks[0]].mean()
+
+  def err(out):
+    return np.abs(out.frames[0].astype(np.float32) - background)[masks[0]].mean()
+
   off = propagate(frames, masks, PropagationParams(reach=2, still_ratio=0))
   near = propagate(frames, masks, PropagationParams(reach=2, still_reach=2))
   far = propagate(frames, masks, PropagationParams(reach=2, still_reach=19, still_max_frames=19))
   assert off.unseen[0][masks[0]].all() and near.unseen[0][masks[0]].all()
   assert not far.unseen[0].any()
   assert err(far) < 2.5 and err(off) > 4 * err(far), (err(far), err(off))
-  median = lambda shown: np.clip(
-    np.rint(np.median(frames[shown].astype(np.float32), axis=0)), 0, 255
-  )
+
+  def median(shown):
+    return np.clip(np.rint(np.median(frames[shown].astype(np.float32), axis=0)), 0, 255)
+
   np.testing.assert_array_equal(far.frames[0][masks[0]], median(np.arange(12, 20))[masks[0]])
   # At most 4 of the 19 co-registered frames, evenly spread: 1, 7, 13, 19; 13 and 19 show it.
   few = propagate(

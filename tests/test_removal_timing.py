@@ -24,7 +24,7 @@ def test_table_lists_stages_in_pipeline_order_with_shares():
   timer.seconds = {"write": 1.0, "read": 2.0, "refine": 5.0}  # 8 s over 10 frames
   lines = timer.table(frames=10).splitlines()
   assert lines[0].split() == ["stage", "ms/frame", "share"]
-  assert [l.split() for l in lines[1:-1]] == [
+  assert [line.split() for line in lines[1:-1]] == [
     ["read", "200.0", "25.0%"],
     ["refine", "500.0", "62.5%"],
     ["write", "100.0", "12.5%"],
@@ -37,7 +37,7 @@ def test_compile_is_a_row_of_its_own_and_left_out_of_the_steady_rate():
   timer = timing.StageTimer()
   timer.seconds = {"compile": 6.0, "refine": 3.0, "letterbox": 1.0}  # 10 s, 4 s without compile
   lines = timer.table(frames=20).splitlines()
-  assert [l.split()[0] for l in lines[1:-1]] == ["letterbox", "compile", "refine", "total"]
+  assert [line.split()[0] for line in lines[1:-1]] == ["letterbox", "compile", "refine", "total"]
   assert lines[-1] == "20 frames in 10.00 s: 2.00 frames/s, 5.00 without compile"
 
 

@@ -44,7 +44,7 @@ def test_params_are_checked():
     ("~prefetch", "two", "0, 1, 2"),
   ):
     with pytest.raises(InputError, match=f"{name} {value!r}: one of {choices}"):
-      parse_params(lambda n, default: {name: value}.get(n, default))
+      parse_params(lambda n, default, given={name: value}: given.get(n, default))
   with pytest.raises(InputError, match="~reconnect -1.0: seconds to wait for roscore, >= 0"):
     parse_params(lambda n, default: {"~reconnect": -1}.get(n, default))
 

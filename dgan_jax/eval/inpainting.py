@@ -323,9 +323,11 @@ def table1_markdown(rows: list[dict], methods: Sequence[str]) -> str:
     "|---|---:|" + "---:|" * len(methods),
   ]
   for name in names + ["mean"]:
-    pick = (
-      (lambda m: [by[(n, m)] for n in names]) if name == "mean" else (lambda m: [by[(name, m)]])
-    )
+    rows = names if name == "mean" else [name]
+
+    def pick(m, rows=rows):
+      return [by[(n, m)] for n in rows]
+
     orb_pct = np.mean([r["orb_pct_truth"] for r in pick(methods[0])])
     cells = [f"{np.mean([r['l1_percent'] for r in pick(m)]):.2f}" for m in methods]
     label = f"**{name}**" if name == "mean" else name

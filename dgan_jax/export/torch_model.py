@@ -224,7 +224,10 @@ class TorchGenerator(nn.Module):
       The output (B, T, 3, H, W) before compositing: tanh, or prior + correction (residual).
     """
     b, t, _, h, w = masked_frames.shape
-    flat = lambda a: None if a is None else a.reshape(b * t, -1, h, w)
+
+    def flat(a):
+      return None if a is None else a.reshape(b * t, -1, h, w)
+
     feats = self.encode(flat(masked_frames), flat(masks), flat(prior), flat(unseen))
     feats = self.transform(feats, flat(masks), t)
     return self.decode(feats, t, prior)

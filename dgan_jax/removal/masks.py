@@ -63,7 +63,8 @@ class MaskFolder:
       if len(paths) > len(frame_names):
         warnings.warn(
           f"{directory}: {len(paths)} masks for {len(frame_names)} frames; "
-          "the extra masks are ignored"
+          "the extra masks are ignored",
+          stacklevel=2,
         )
     if missing:
       shown = ", ".join(missing[:10]) + (
@@ -77,7 +78,7 @@ class MaskFolder:
   def _warn_once(self, kind: str, message: str) -> None:
     if kind not in self._warned:
       self._warned.add(kind)
-      warnings.warn(message + " (warned once)")
+      warnings.warn(message + " (warned once)", stacklevel=3)
 
   def mask(self, index: int, rgb: np.ndarray) -> np.ndarray:
     """The mask of frame `index` as bool at the frame's size, resized nearest if needed."""
