@@ -111,6 +111,7 @@ def _cmd_remove(args, config_args):
   from dgan_jax import removal
   from dgan_jax.ros import command as ros_command
 
+  args.video = args.video or args.video_file
   args.size = None if args.size is None else parse_size(args.size)  # removal takes (w, h)
   ros_command.check_bag_arguments(args)
   (ros_command.remove_bag_cli if args.bag else removal.remove_cli)(args, config_args)
@@ -333,8 +334,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     description="Prints a table of wall time per stage at the end.",
   )
   src = p.add_mutually_exclusive_group(required=True)
-  src.add_argument("--video")
-  src.add_argument("--frames")
+  # Its own dest: a positional left out would otherwise reset a given --video to None.
+  src.add_argument("video_file", nargs="?", metavar="VIDEO", help="a video file (as --video)")
+  src.add_argument("--video", help="a video file")
+  src.add_argument("--frames", help="a folder of frame images")
   p.add_argument(
     "--masks",
     required=True,

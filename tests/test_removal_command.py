@@ -277,6 +277,40 @@ def test_remove_bad_inputs_are_clear_errors(checkpoint, tmp_path, capsys):
   assert not any(p.startswith("o") for p in os.listdir(tmp_path))  # nothing half-written
 
 
+def test_video_is_accepted_positionally(tmp_path, capsys):
+  frames, masks = clip(5, seed=8)
+  write_video(tmp_path / "in.mp4", frames)
+  write_images(tmp_path / "masks", masks.astype(np.uint8) * 255)
+  out = tmp_path / "out.mp4"
+  argv = [str(tmp_path / "in.mp4"), "--masks", str(tmp_path / "masks"), "--out", str(out)]
+  assert main(["remove", *argv, "--method", "telea"]) == 0
+  assert int(cv2.VideoCapture(str(out)).get(cv2.CAP_PROP_FRAME_COUNT)) == 5
+  assert f"wrote 5 frames to {out}" in capsys.readouterr().out
+  with pytest.raises(SystemExit) as exit_info:  # one source only
+    main(["remove", *argv, "--video", str(tmp_path / "in.mp4")])
+  assert exit_info.value.code == 2
+  assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_a_bad_output_is_refused_before_the_model_loads(tmp_path, capsys, monkeypatch):
+  from dgan_jax.removal import command
+
+  def no_model(*args, **kwargs):
+    raise AssertionError("the model was loaded before --out was checked")
+
+  monkeypatch.setattr(command, "resolve_model", no_model)
+  frames, masks = clip(4, seed=9)
+  args = ["remove", *frame_folder(tmp_path, frames, masks)]
+  (tmp_path / "full").mkdir()
+  (tmp_path / "full" / "x.png").write_bytes(b"")
+  assert_input_error(
+    capsys, "full: output folder exists and is not empty", args + ["--out", str(tmp_path / "full")]
+  )
+  assert_input_error(
+    capsys, "the folder .*nowhere does not exist", args + ["--out", str(tmp_path / "nowhere/o.mp4")]
+  )
+
+
 def test_cli_methods_are_the_pipelines():
   from dgan_jax.cli import build_parser
 

@@ -10,7 +10,7 @@ from removal_helpers import clip, read_pngs, tiny_config
 from dgan_jax import removal
 from dgan_jax.data.readers import ArrayVideo
 from dgan_jax.removal.masks import ArrayMasks
-from dgan_jax.removal.writer import FrameWriter
+from dgan_jax.removal.writer import FrameWriter, check_output
 
 
 def test_png_folder_appears_only_on_commit(tmp_path):
@@ -56,6 +56,26 @@ def test_unusable_targets_are_clear_errors(tmp_path):
   (tmp_path / "file").write_bytes(b"")
   with pytest.raises(ValueError, match="file: exists and is not a folder"):
     FrameWriter(str(tmp_path / "file"), [], 30.0)
+  (tmp_path / "dir.mp4").mkdir()
+  with pytest.raises(ValueError, match="dir.mp4: is a folder, not a video file"):
+    FrameWriter(str(tmp_path / "dir.mp4"), [], 30.0)
+  assert os.listdir(tmp_path / "dir.mp4") == []
+
+
+def test_check_output_refuses_a_folder_it_cannot_write_into(tmp_path):
+  locked = tmp_path / "locked"
+  locked.mkdir()
+  locked.chmod(0o500)
+  # root ignores the mode bits; sysfs refuses new files to everyone.
+  parent = "/sys" if os.geteuid() == 0 else str(locked)
+  try:
+    with pytest.raises(ValueError, match=f"out.mp4: cannot write into {parent} "):
+      check_output(os.path.join(parent, "out.mp4"))
+  finally:
+    locked.chmod(0o700)
+  check_output(str(tmp_path / "out.mp4"))  # a writable folder passes and is left as it was
+  check_output(str(tmp_path / "pngs"))
+  assert sorted(os.listdir(tmp_path)) == ["locked"]
 
 
 def test_a_failure_midway_removes_the_partial_output(tmp_path):

@@ -11,6 +11,7 @@ from dgan_jax.config import ConfigError, check_config, load_config
 from dgan_jax.models import check_input_size
 from dgan_jax.removal.run import remove_to_output
 from dgan_jax.removal.sources import open_sources
+from dgan_jax.removal.writer import check_output
 
 
 def adjust_config(
@@ -97,6 +98,7 @@ def remove_cli(args, config_args: Sequence[str]) -> dict:
   """`dgan remove`: parses nothing itself; see `dgan remove --help`."""
   from dgan_jax.removal.compile_cache import enable_compile_cache
 
+  check_output(args.out)  # before the model loads or exports: a bad --out costs nothing
   enable_compile_cache()
   config, variables = resolve_model(
     args.method, args.checkpoint, config_args, args.size, args.dilate

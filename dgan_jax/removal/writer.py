@@ -8,12 +8,40 @@ from __future__ import annotations
 
 import os
 import shutil
+import tempfile
 from collections.abc import Sequence
 
 import cv2
 import numpy as np
 
 from dgan_jax.removal.errors import InputError
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv")
+
+
+def check_output(out: str) -> None:
+  """Refuses an output path `FrameWriter(out, ...)` could not write, before any work starts.
+
+  Raises:
+    InputError: a missing or unwritable parent folder, a non-empty output folder, a file where
+      a folder is wanted, or a folder where a video is wanted (each named).
+  """
+  path = os.path.abspath(out)
+  parent = os.path.dirname(path)
+  if not os.path.isdir(parent):
+    raise InputError(f"{out}: the folder {parent} does not exist")
+  if path.lower().endswith(VIDEO_SUFFIXES):
+    if os.path.isdir(path):
+      raise InputError(f"{out}: is a folder, not a video file")
+  elif os.path.isdir(path) and os.listdir(path):
+    raise InputError(f"{out}: output folder exists and is not empty")
+  elif os.path.exists(path) and not os.path.isdir(path):
+    raise InputError(f"{out}: exists and is not a folder (use FILE.mp4 for a video)")
+  try:  # a real write: os.access says yes to root on a read-only mount
+    with tempfile.NamedTemporaryFile(dir=parent, prefix=".dgan-write-check-"):
+      pass
+  except OSError as e:
+    raise InputError(f"{out}: cannot write into {parent} ({e.strerror})") from None
 
 
 class FrameWriter:
@@ -23,22 +51,17 @@ class FrameWriter:
   """
 
   def __init__(self, out: str, names: Sequence[str], fps: float):
+    check_output(out)
     self.out = os.path.abspath(out)
     self.names = names
     self.fps = fps
-    self.video = self.out.lower().endswith((".mp4", ".avi", ".mov", ".mkv"))
+    self.video = self.out.lower().endswith(VIDEO_SUFFIXES)
     parent = os.path.dirname(self.out)
-    if not os.path.isdir(parent):
-      raise InputError(f"{out}: the folder {parent} does not exist")
     if self.video:
       stem, ext = os.path.splitext(os.path.basename(self.out))
       self.tmp = os.path.join(parent, f".{stem}.partial{ext}")
       self._writer = None
     else:
-      if os.path.isdir(self.out) and os.listdir(self.out):
-        raise InputError(f"{out}: output folder exists and is not empty")
-      if os.path.exists(self.out) and not os.path.isdir(self.out):
-        raise InputError(f"{out}: exists and is not a folder (use FILE.mp4 for a video)")
       self.tmp = self.out.rstrip(os.sep) + ".partial"
       shutil.rmtree(self.tmp, ignore_errors=True)
       os.makedirs(self.tmp)
