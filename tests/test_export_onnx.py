@@ -67,11 +67,12 @@ def random_inputs(config, batch, frames, seed):
   return clip * (1 - masks), masks
 
 
-def test_onnx_export_runs_in_onnxruntime_like_jax(tmp_path):
+def test_onnx_export_runs_in_onnxruntime_like_jax(tmp_path, capfd):
   """One export (it is the slow part), then B and T other than the export's (1, 2)."""
   config, g_vars, ckpt = _random_checkpoint(tmp_path)
   out = tmp_path / "dgan.onnx"
   assert cli.main(["export", "--checkpoint", ckpt, "--to", "onnx", "--out", str(out)]) == 0
+  assert "torchvision" not in capfd.readouterr().err  # the exporter's registry notices are muted
   assert sorted(p.name for p in tmp_path.iterdir()) == ["ckpt", "dgan.onnx"]  # no temp, no .data
   check_interface(str(out), config.model.height, config.model.width)
   session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])

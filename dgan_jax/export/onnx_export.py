@@ -13,6 +13,8 @@ through `torch.onnx.export(..., dynamo=True)` with `dynamic_shapes`. Why this on
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import warnings
 
 import ml_collections
@@ -42,6 +44,19 @@ def window_input_names(config: ml_collections.ConfigDict) -> tuple[str, ...]:
 INPUT_CHANNELS = {"masked_frames": 3, "masks": 1, "prior": 3, "unseen": 1}
 
 
+@contextlib.contextmanager
+def _without_torchvision_notices():
+  """Mutes the exporter's "torchvision is not installed. Skipping ..." lines (torchvision is
+  not a dependency: none of its ops is in this model); its errors still show."""
+  logger = logging.getLogger("torch.onnx._internal.exporter._registration")
+  level = logger.level
+  logger.setLevel(logging.ERROR)
+  try:
+    yield
+  finally:
+    logger.setLevel(level)
+
+
 def _write_graph(path: str, module, example: tuple, names, dynamic: dict, output: str) -> str:
   """`torch.onnx.export` of `module` (dynamo, opset 18, weights inside), checked, atomically."""
   import onnx
@@ -50,7 +65,7 @@ def _write_graph(path: str, module, example: tuple, names, dynamic: dict, output
   from dgan_jax.export.files import write_atomically
 
   def write(tmp: str) -> None:
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _without_torchvision_notices():
       warnings.simplefilter("ignore")  # the exporter's FutureWarnings about its own internals
       torch.onnx.export(
         module.eval(),
