@@ -30,24 +30,36 @@ def test_shipped_model_is_small_and_follows_its_recipe():
   assert kernel.shape[2] == 8  # masked RGB + mask + prior RGB + unseen
 
 
+# The shipped network is about the identity over its propagation prior (docs/results.md): its
+# own contribution is bounded against `propagate`; the win over Telea is the pipeline's.
+PRIOR_TOLERANCE = 0.02  # hole L1 may exceed propagation's by at most 2%
+
+
 @needs_asset
-def test_shipped_model_beats_telea_on_an_unseen_synthetic_clip():
+def test_shipped_model_is_within_2pct_of_propagation_and_beats_telea_on_an_unseen_clip():
   from dgan_jax.data.synthetic import render_video
   from dgan_jax.removal import baselines, complete_frames
+  from dgan_jax.removal.run import propagated_frames
 
   rng = np.random.default_rng(np.random.SeedSequence([987, 654]))  # no training seed
   video = render_video(rng, 16, 128, 128, close_up=False)
   masks = video.ids > 0
   config, variables = default_model.load_default_model()
   config.inference.dilate = 0
-  out = complete_frames(config, variables, video.frames, masks)
+  prior = propagated_frames(config, video.frames, masks)
+  out = complete_frames(config, variables, video.frames, masks, given_prior=prior)
+  propagate = complete_frames(
+    config, None, video.frames, masks, method="propagate", given_prior=prior
+  )
   telea = baselines.telea(video.frames, masks)
   hole = np.broadcast_to(masks[..., None], video.frames.shape)
 
   def err(x):
     return np.abs(x.astype(float) - video.clean)[hole].mean()
 
-  assert err(out) < 0.8 * err(telea), (err(out), err(telea))
+  errors = {"dgan": err(out), "propagate": err(propagate), "telea": err(telea)}
+  assert errors["dgan"] <= (1 + PRIOR_TOLERANCE) * errors["propagate"], errors
+  assert errors["dgan"] < 0.8 * errors["telea"], errors
   np.testing.assert_array_equal(out[~masks], video.frames[~masks])
 
 
