@@ -15,7 +15,7 @@ def test_demo_writes_video_side_by_side_and_scores(tmp_path):
   model = (config, {"generator": zero_correction_generator(config)})
   results = demo.run_demo(str(tmp_path), frames=8, size=(64, 48), seed=1, model=model)
   assert set(results["methods"]) == {"telea", "propagate", "dgan", demo.AUTO_ROW}
-  assert 0 <= results["automatic_masks"]["iou"] <= 1
+  assert results["automatic_masks"]["iou"] > 0.2  # the segmenter found the walkers in part
   # An untrained residual model returns its prior: dgan equals propagate exactly.
   assert (
     results["methods"]["dgan"]["hole_l1_percent"]
@@ -26,6 +26,16 @@ def test_demo_writes_video_side_by_side_and_scores(tmp_path):
   assert image.shape == (18 + demo.ROWS * 48, 6 * 64, 3)  # input, mask, 4 methods
   assert int(cv2.VideoCapture(str(tmp_path / "removed.mp4")).get(cv2.CAP_PROP_FRAME_COUNT)) == 8
   assert [n for n in os.listdir(tmp_path) if "partial" in n or n.endswith(".tmp")] == []
+
+
+def test_iou_is_intersection_over_union():
+  a = np.zeros((2, 4, 4), bool)
+  b = np.zeros((2, 4, 4), bool)
+  a[0, :2, :2] = True  # 4 pixels
+  b[0, 1:3, 1:3] = True  # 4 pixels, 1 shared
+  assert demo.iou(a, b) == 1 / 7
+  assert demo.iou(a, a) == 1.0 and demo.iou(a, ~a) == 0.0
+  assert demo.iou(np.zeros_like(a), np.zeros_like(a)) == 1.0  # nothing to find, nothing found
 
 
 def test_demo_scores_are_hole_l1_and_psnr_against_the_clean_background():

@@ -134,8 +134,25 @@ def test_tum_sequence_with_clean_frames(tmp_path):
   frame = tum.read_sequence(str(tmp_path / "seq")).frames[1]
   np.testing.assert_array_equal(seq.masks[1], tum.load_mask(frame.mask))
   np.testing.assert_array_equal(seq.truth[1], tum.load_rgb(frame.rgb_clean))
-  rows, _ = inpainting.evaluate([seq], ["telea"])
-  assert 0 < rows[0]["l1_percent"] < 100 and rows[0]["orb_kp_truth"] > 0
+  sequences = [seq]
+  rows, completed = inpainting.evaluate(sequences, ["telea"])
+  masks = sequences[0].masks  # the protocol's (dilated) masks the row was measured in
+  filled = completed[(seq.name, "telea")]
+  assert l1_percent_reference(filled, seq.truth, masks) == pytest.approx(rows[0]["l1_percent"])
+  # The fill is closer to the clean frames than the people it replaced.
+  assert rows[0]["l1_percent"] < 0.8 * l1_percent_reference(seq.frames, seq.truth, masks)
+  assert rows[0]["orb_kp_truth"] > 0
+
+
+def l1_percent_reference(pred, truth, masks):
+  """numpy: per masked frame, mean |pred - truth| over its mask's pixels and channels on 0-255,
+  as % of 255; then the mean over those frames."""
+  per_frame = [
+    np.abs(p.astype(float) - t)[m].mean() / 255 * 100
+    for p, t, m in zip(pred, truth, masks)
+    if m.any()
+  ]
+  return float(np.mean(per_frame))
 
 
 def test_dgan_without_checkpoint_names_the_missing_default_model(tmp_path, monkeypatch):
@@ -198,7 +215,6 @@ def test_video_file_and_folder_of_videos_use_random_masks(tmp_path):
 
 
 def test_propagate_runs_in_eval_py(tmp_path):
-  pytest.importorskip("dgan_jax.removal.propagation")
   from dgan_jax.data import synthetic
 
   synthetic.write_dataset(
@@ -214,7 +230,9 @@ def test_propagate_runs_in_eval_py(tmp_path):
   with open(out / "summary.csv") as f:
     summary = {r["method"]: r for r in csv.DictReader(f)}
   assert list(summary) == ["telea", "propagate"]
-  assert 0 < float(summary["propagate"]["l1_percent"]) < 100
+  # A panning synthetic clip: the background behind the walkers is seen in other frames.
+  telea, propagate = (float(summary[m]["l1_percent"]) for m in ("telea", "propagate"))
+  assert propagate < 0.7 * telea, (propagate, telea)
   assert "L1 % telea | L1 % propagate" in (out / "table1.md").read_text()
 
 
