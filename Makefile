@@ -4,7 +4,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: install ros demo train-demo train-default test test-all bench clean data-real
+.PHONY: install ros demo train-demo train-default test test-slow test-all lint wheel-check bench \
+	clean data-real
 
 install: $(STAMP)
 
@@ -39,7 +40,8 @@ ros: install
 	$(BIN)/python -c "import os, site; open(os.path.join(site.getsitepackages()[0], 'dgan_ros.pth'), 'w').write(os.path.abspath('$(VENV)/ros-packages') + '\n')"
 	$(BIN)/python -c "import rospy, sensor_msgs.msg, numpy; print('rospy from', rospy.__file__, '- numpy from', numpy.__file__)"
 
-# Removal with the shipped model beside Telea and propagation on a synthetic clip (< 1 CPU-minute).
+# Removal with the shipped model beside Telea and propagation: a synthetic clip with ground
+# truth, then 40 frames of opencv-doc's vtest.avi with automatic masks (a few CPU-minutes).
 demo: install
 	$(BIN)/python -m dgan_jax.cli demo --out demo_out
 
@@ -47,11 +49,27 @@ demo: install
 train-demo: install
 	$(BIN)/python -m dgan_jax.cli train-demo --workdir demo_out/train
 
+# PYTEST_ARGS: more pytest flags, e.g. `make test PYTEST_ARGS=--durations=25` (CI does).
+PYTEST := $(BIN)/python -m pytest -q -n 2 $(PYTEST_ARGS)
+
 test: install
-	$(BIN)/python -m pytest -q -n 2 -m "not slow" tests
+	$(PYTEST) -m "not slow" tests
+
+# Only the slow tests (parity at full size, kill -9 resume, learning, SLAM): CI runs it after
+# `make test`, so no test runs twice.
+test-slow: install
+	$(PYTEST) -m slow tests
 
 test-all: install
-	$(BIN)/python -m pytest -q -n 2 tests
+	$(PYTEST) tests
+
+lint: install
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+# The package as a user installs it: wheel (not editable) into a fresh venv, `dgan remove` from it.
+wheel-check:
+	PY=$(PY) .ci/wheel_check.sh
 
 # Real video (Debian opencv-doc samples; licence: OpenCV's) under the git-ignored data/.
 data-real: install
@@ -68,4 +86,4 @@ bench: install
 	$(BIN)/python benchmarks/forward.py
 
 clean:
-	rm -rf $(VENV) demo_out .pytest_cache
+	rm -rf $(VENV) demo_out .pytest_cache build

@@ -1,4 +1,5 @@
-"""`make demo`: remove walking people from a synthetic clip with the shipped model, beside baselines.
+"""`make demo`: remove walking people with the shipped model, beside baselines, from a synthetic
+clip with ground truth and from a real video.
 
 `dgan demo [--out demo_out] [--frames 40] [--size 128x128] [--seed 3]` renders one
 clip of person-like walkers over a photographed scene under camera motion
@@ -10,6 +11,15 @@ the same mask for every method, measured inside it), and writes
 - `<out>/removed.mp4`: the clip with the walkers removed by dgan,
 - `<out>/side_by_side.png`: rows of frames, input | mask | Telea | propagate | dgan,
 - `<out>/demo_results.json`: hole L1 % and hole PSNR per method against the clean background.
+
+Then, on real video (`--real-frames N`, 0 skips it): N frames of opencv-doc's `vtest.avi`
+(people walking across a square, held out from training; fetched by `dgan_jax.data.real_video`
+as `dgan real-data` does) or of `--real-video FILE`, masks from the segmentation stage
+(`--masks auto`), filled by the same three methods. No ground truth there, so no scores:
+
+- `<out>/real_removed.mp4`: the real clip with the people removed by dgan,
+- `<out>/real_side_by_side.png`: input | mask | Telea | propagate | dgan,
+- `<out>/real_before_after.png`: the input with the automatic masks outlined | dgan.
 
 The from-scratch training demo is `make train-demo` (`dgan_jax.train_demo`).
 """
@@ -29,6 +39,7 @@ import numpy as np
 METHODS = ("telea", "propagate", "dgan")
 AUTO_ROW = "dgan+auto"  # dgan on the segmentation stage's masks (`--masks auto`)
 ROWS = 4  # frames shown in the side-by-side image
+REAL_VIDEO = "vtest.avi"  # opencv-doc's still camera over a square with people walking
 
 
 def quiet() -> None:
@@ -135,27 +146,112 @@ def side_by_side(
   return np.concatenate([header] + body, axis=0)
 
 
+def read_clip(path: str, frames: int, size: tuple[int, int], start: int = 0) -> np.ndarray:
+  """uint8 (T, H, W, 3) RGB: `frames` frames of a video from frame `start`, centre-cropped and
+  resized to `size` (width, height) as `dgan real-data` does."""
+  import cv2
+
+  from dgan_jax.data.errors import DataError
+  from dgan_jax.data.real_video import crop_resize
+
+  capture = cv2.VideoCapture(path)
+  try:
+    capture.set(cv2.CAP_PROP_POS_FRAMES, start)
+    clip = []
+    while len(clip) < frames:
+      ok, bgr = capture.read()
+      if not ok:
+        break
+      clip.append(crop_resize(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), size))
+  finally:
+    capture.release()
+  if len(clip) < frames:
+    raise DataError(path, f"{len(clip)} frames readable from frame {start}, {frames} wanted")
+  return np.stack(clip)
+
+
+def before_after(frames: np.ndarray, masks: np.ndarray, after: np.ndarray, rows: int = 2):
+  """uint8 image: per shown frame (the most-masked ones), the input with the masks outlined in
+  red | the fill."""
+  import cv2
+
+  shown = np.sort(np.argsort(-masks.reshape(len(masks), -1).mean(1), kind="stable")[:rows])
+  body = []
+  for t in shown:
+    outlined = frames[t].copy()
+    contours, _ = cv2.findContours(
+      masks[t].astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
+    )
+    cv2.drawContours(outlined, contours, -1, (255, 0, 0), 1, cv2.LINE_AA)
+    body.append(np.concatenate([outlined, after[t]], axis=1))
+  return np.concatenate(body, axis=0)
+
+
+def write_video(path: str, frames: np.ndarray, fps: float = 10.0) -> None:
+  from dgan_jax.removal.writer import FrameWriter
+
+  writer = FrameWriter(path, [], fps=fps)
+  try:
+    for i, frame in enumerate(frames):
+      writer.write(i, frame)
+  except BaseException:
+    writer.abort()
+    raise
+  writer.commit()
+
+
+def write_image(path: str, image: np.ndarray) -> None:
+  import cv2
+
+  tmp = os.path.join(os.path.dirname(path), "." + os.path.basename(path) + ".partial.png")
+  cv2.imwrite(tmp, cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+  os.replace(tmp, path)
+
+
+def run_real_demo(
+  out: str, video: str | None, frames: int, size: tuple[int, int], start: int, model
+) -> dict:
+  """The real-video part: automatic masks, then every method on them; writes its outputs.
+
+  Args:
+    out: output folder.
+    video: a video file, or None for opencv-doc's vtest.avi (fetched into the cache if needed).
+    frames, size, start: how many frames, at which (width, height), from which frame.
+    model: (config, variables) of the dgan model, or None to skip it.
+  """
+  from dgan_jax.data import real_video
+  from dgan_jax.eval import protocol
+
+  path = video or real_video.obtain_videos(names=(REAL_VIDEO,))[REAL_VIDEO]
+  clip = read_clip(path, frames, size, start)
+  start_time = time.perf_counter()
+  auto, auto_method = automatic_masks(clip)
+  holes = protocol.evaluation_masks(auto)  # the same grown mask for every method
+  mask_seconds = time.perf_counter() - start_time
+  completed, seconds = run_methods(clip, holes, model)
+  os.makedirs(out, exist_ok=True)
+  best = completed.get("dgan", completed["propagate"])
+  write_video(os.path.join(out, "real_removed.mp4"), best)
+  write_image(os.path.join(out, "real_side_by_side.png"), side_by_side(clip, holes, completed))
+  write_image(os.path.join(out, "real_before_after.png"), before_after(clip, holes, best))
+  return {
+    "video": os.path.basename(path),
+    "frames": frames,
+    "start": start,
+    "size": f"{size[0]}x{size[1]}",
+    "masks": auto_method,
+    "hole_percent": 100.0 * float(holes.mean()),
+    "seconds": {"masks": mask_seconds, **seconds},
+  }
+
+
 def write_outputs(
   out: str, frames: np.ndarray, masks: np.ndarray, completed: dict, results: dict
 ) -> None:
-  import cv2
-
-  from dgan_jax.removal.writer import FrameWriter
-
   os.makedirs(out, exist_ok=True)
   if "dgan" in completed:
-    writer = FrameWriter(os.path.join(out, "removed.mp4"), [], fps=10.0)
-    try:
-      for i, frame in enumerate(completed["dgan"]):
-        writer.write(i, frame)
-    except BaseException:
-      writer.abort()
-      raise
-    writer.commit()
-  image = side_by_side(frames, masks, completed)
-  tmp = os.path.join(out, ".side_by_side.partial.png")
-  cv2.imwrite(tmp, cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-  os.replace(tmp, os.path.join(out, "side_by_side.png"))
+    write_video(os.path.join(out, "removed.mp4"), completed["dgan"])
+  write_image(os.path.join(out, "side_by_side.png"), side_by_side(frames, masks, completed))
   path = os.path.join(out, "demo_results.json")
   with open(path + ".tmp", "w") as f:
     json.dump(results, f, indent=2)
@@ -222,17 +318,45 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument(
     "--model", default=None, help="a model file like the shipped one (default: the shipped model)"
   )
+  parser.add_argument(
+    "--real-frames", type=int, default=40, help="frames of the real-video part (0: skip it)"
+  )
+  parser.add_argument("--real-size", default="256x192", help="WIDTHxHEIGHT of the real clip")
+  parser.add_argument("--real-start", type=int, default=100, help="its first frame")
+  parser.add_argument(
+    "--real-video", default=None, help=f"a video file (default: opencv-doc's {REAL_VIDEO})"
+  )
 
 
 def demo_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
   from dgan_jax.config import parse_size
+  from dgan_jax.errors import InputError
 
   quiet()
-  results = run_demo(
-    args.out, args.frames, parse_size(args.size), args.seed, load_model(args.model)
-  )
+  model = load_model(args.model)
+  results = run_demo(args.out, args.frames, parse_size(args.size), args.seed, model)
   print_table(results)
   written = ["side_by_side.png", "demo_results.json"]
   if "dgan" in results["methods"]:
     written.insert(0, "removed.mp4")
+  if args.real_frames > 0:
+    try:
+      real = run_real_demo(
+        args.out,
+        args.real_video,
+        args.real_frames,
+        parse_size(args.real_size),
+        args.real_start,
+        model,
+      )
+    except InputError as e:  # no opencv-doc video here (no apt-get, no network): say so, go on
+      print(f"real-video part skipped: {e}")
+    else:
+      seconds = ", ".join(f"{k} {v:.1f} s" for k, v in real["seconds"].items())
+      print(
+        f"\nreal video: {real['video']} frames {real['start']}..{real['start'] + real['frames'] - 1}"
+        f" at {real['size']}, masks '{real['masks']}' ({real['hole_percent']:.1f}% of pixels); "
+        f"{seconds}"
+      )
+      written += ["real_removed.mp4", "real_side_by_side.png", "real_before_after.png"]
   print("wrote " + ", ".join(os.path.join(args.out, name) for name in written))

@@ -145,7 +145,8 @@ def test_trajectory_errors_needs_matching_stamps():
   from evo.core.sync import SyncException
   from evo.core.trajectory import PoseTrajectory3D
 
-  def estimate(stamps, n=len(t)):
+  def estimate(stamps):
+    n = len(stamps)
     return PoseTrajectory3D(
       positions_xyz=xyz[:n],
       orientations_quat_wxyz=rot.as_quat()[:n, [3, 0, 1, 2]],
@@ -155,7 +156,7 @@ def test_trajectory_errors_needs_matching_stamps():
   with pytest.raises(SyncException, match="no matching timestamps"):
     metrics.trajectory_errors(ref, estimate(t + 500.0), fps=10.0)
   with pytest.raises(ValueError, match="only 2 poses of the estimate match"):
-    metrics.trajectory_errors(ref, estimate(t[:2] + 100.0, n=2), fps=10.0)
+    metrics.trajectory_errors(ref, estimate(t[:2] + 100.0), fps=10.0)
 
 
 def test_sim3_alignment_undoes_a_monocular_scale():
