@@ -11,7 +11,7 @@ def get_config(arg=None):
   c = base_config()
   c.model.impl = "fast"  # the CPU speed work; the same function as "reference"
   # Wide 3x3 convs by Winograd F(4x4, 3x3) on CPU (off by itself on GPU/TPU): the same function
-  # to ~1e-5; the CPU train step 1.27x faster (README, train-step table).
+  # to ~1e-5; a faster CPU train step (docs/results.md, speed).
   c.model.winograd = True
   if arg == "paper_lambdas":
     c.loss.adversarial_weight = 1.0

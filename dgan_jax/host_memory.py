@@ -15,10 +15,10 @@ before JAX creates its CPU backend:
   * JAX runs (single-device) computations on the calling thread instead of a dispatch thread
     (`jax_cpu_enable_async_dispatch=False`), so their temporaries come from that heap too.
 
-Measured with `benchmarks/train_step.py` (which applies it as the train command does): see the
-README's train-step table. The price: the process's resident memory does not shrink after a
+Measured with `benchmarks/train_step.py` (which applies it as the train command does): see
+docs/results.md (speed). The price: the process's resident memory does not shrink after a
 peak, and Python cannot queue the next step while one runs (`dgan train` measured no slower
-for it: the README has the runs). `config.train.reuse_host_memory=False` leaves both alone.
+for it: docs/experiments/2026-12-15-development-log.md has the runs). `config.train.reuse_host_memory=False` leaves both alone.
 Multi-device CPU computations still run on XLA's threads (the malloc part alone applies).
 """
 

@@ -18,9 +18,8 @@ YNNPACK_JAXLIB = "0.10."
 def enable_ynnpack_dots() -> bool:
   """Routes XLA:CPU dot fusions through YNNPACK; returns whether the flag is now set.
 
-  Measured on the 2-core development machine (benchmarks/forward.py, default config, T = 10):
-  the generator forward went from ~1.0 to ~1.35 frames/s and the sttn-128 train step from 7.0
-  to 5.4 s (before the later model-side speedups). Left alone when the user already chose (any
+  It speeds up the CPU forward and train step (`benchmarks/forward.py`; figures in
+  docs/experiments/2026-12-21-newcomer.md). Left alone when the user already chose (any
   `ynn_fusion_type` in XLA_FLAGS) or opted out with DGAN_NO_YNNPACK=1, and for other jaxlib
   versions. It has no effect once a JAX backend exists, and none on GPU/TPU.
   """

@@ -110,7 +110,7 @@ class PatchAttention(nn.Module):
       )
     else:
       # The three 1x1 embeddings keep their own parameters (release keys) but run as one
-      # matmul: on XLA:CPU that makes the attention's forward+backward ~1.4x faster.
+      # matmul: faster on XLA:CPU than three narrow ones.
       embeddings = [PointwiseParams(c, self.channels, name=name)() for name in names]
       kernel = jnp.concatenate([k for k, _ in embeddings], axis=-1).astype(self.dtype)
       bias = jnp.concatenate([b_ for _, b_ in embeddings]).astype(self.dtype)

@@ -27,7 +27,7 @@ _STRIDES = (1, 2, 2)
 
 # Below this many output pixels per frame, the layer runs as one patches-x-kernel matmul:
 # XLA:CPU's convolution kernels (notably the weight gradient) fall off a cliff on the last,
-# tiny D layers (4x4 and 2x2 outputs: 150-250 ms fwd+bwd vs 7-15 ms as a dot).
+# tiny D layers (4x4 and 2x2 outputs), where a dot is an order of magnitude faster.
 IM2COL_MAX_OUTPUT_PIXELS = 16
 # Layers with at least this many input channels run all temporal taps as one 2-D conv with
 # kt * features outputs; narrower ones (the RGB input layer) as kt shifted 2-D convs.
@@ -45,8 +45,7 @@ class TemporalTapConv(nn.Module):
     * at most IM2COL_MAX_OUTPUT_PIXELS output pixels per frame: gather patches, one dot;
     * at least STACKED_TAPS_MIN_IN_CHANNELS input channels: one 2-D conv of every frame with
       all kt taps as output channels, then the taps' outputs are summed with temporal shifts
-      (frames in the temporal padding are zero, so their convs are skipped: 3-25% faster per
-      layer on one clip, ~1% on the whole train step);
+      (frames in the temporal padding are zero, so their convs are skipped);
     * otherwise kt shifted 2-D convs, summed.
   Temporal stride 1 only (all T-PatchGAN layers).
   """
@@ -196,7 +195,7 @@ class TPatchGAN(nn.Module):
       groups: split the batch into this many consecutive groups; group g is judged with the
         spectral norm after g + 1 power iterations, exactly as `groups` successive train-mode
         calls of the release's netD (e.g. D(real) then D(fake)) would be, but in one pass over
-        the batch (wider convolutions: ~10% faster on CPU).
+        the batch (wider convolutions, faster on CPU).
     """
     if clips.ndim != 5 or clips.shape[-1] != 3:
       raise ValueError(f"discriminator input must be (B, T, H, W, 3), got {tuple(clips.shape)}")

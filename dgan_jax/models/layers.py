@@ -23,9 +23,8 @@ from dgan_jax.models.winograd import conv3x3_winograd
 KERNEL_INIT = nn.initializers.normal(stddev=0.02)
 IMPLS = ("reference", "fast")  # config.model.impl
 # `model.winograd` runs a fast-path 3x3 stride-1 conv by Winograd F(4x4, 3x3) only when both its
-# input and output have at least this many channels: measured on the sttn-128 train step's
-# layers (2-core CPU, forward and backward), 256->256 and 128->256 at 32x32 and 256->128 at
-# 64x64 run 1.4-2x faster, 128->64 and 64->64 at 64x64 and 128x128 not faster or slower.
+# input and output have at least this many channels: narrower convs measured no gain on CPU
+# (docs/experiments/2026-12-21-newcomer.md).
 WINOGRAD_MIN_CHANNELS = 128
 
 
@@ -42,8 +41,8 @@ def leaky_relu(x: jax.Array) -> jax.Array:
 def add_bias(x: jax.Array, bias: jax.Array) -> jax.Array:
   """x + bias over the last axis; the bias gradient is a matmul with ones.
 
-  XLA:CPU reduces over leading axes slowly: the plain sum of a (5, 32, 32, 256) cotangent to
-  (256,) takes ~8 ms, the same sum as `ones @ g` ~0.3 ms, and a train step holds ~40 of them.
+  XLA:CPU reduces over leading axes far slower than it runs the same sum as a matmul, and a
+  train step holds dozens of bias gradients.
   """
   return x + bias
 

@@ -112,8 +112,7 @@ def _session(path: str):
 
   Its idle workers do not spin-wait for the next op (onnxruntime's default is to spin): the
   encoder and window sessions take turns, and a spinning pool of one takes the cores the other
-  runs on (2 encodes + one 7-slot window here: 62 ms spinning, 40 ms not); online, the stages
-  before the model also run on other threads meanwhile.
+  runs on; online, the stages before the model also run on other threads meanwhile.
   """
   onnxruntime = _require("onnxruntime", "running the graph")
   options = onnxruntime.SessionOptions()
@@ -221,7 +220,7 @@ class OnnxGenerator:
 # ------------------------------------------------------------------ auto
 CHOICE_MAX_AGE_S = 7 * 24 * 3600  # a measured choice older than this is measured again
 # A choice measured at a 1-minute load average further than this from today's is measured
-# again: onnxruntime measured 2x faster than JAX here at load 1.6 and slower at load 6.
+# again: which backend is faster changes with the host's load.
 CHOICE_LOAD_TOLERANCE = 1.0
 # Part of a choice's key: records measured with other graphs (the whole generator per window,
 # before the staged export) are measured again.

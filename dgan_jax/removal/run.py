@@ -206,9 +206,8 @@ def run_removal(
     prefetch: online 'dgan', the read-ahead threads (`prefetch`; the same result either way):
       0 none; 1 the stages before the model run one frame ahead on a second thread; 2 (with a
       prior) also the read and masks stages (the segmenter) apart from the propagation, on a
-      third. Latencies then count from each frame's first read. 2 measured faster only with
-      cores to spare, and adds latency (benchmarks/pipeline.py --online-threads 1,2), so 1 is
-      the default.
+      third. Latencies then count from each frame's first read. 2 helps only with cores to
+      spare and adds latency (`benchmarks/pipeline.py --online-threads 1,2`), so 1 is the default.
     backend: where 'dgan' refines: 'jax' (the jitted stages), 'onnx' (onnxruntime on the
       exported graph, `onnx_refine`) or 'auto' (the faster on this clip's calls, measured:
       `resolve_backend`).
