@@ -171,11 +171,16 @@ def read_clip(path: str, frames: int, size: tuple[int, int], start: int = 0) -> 
 
 
 def before_after(frames: np.ndarray, masks: np.ndarray, after: np.ndarray, rows: int = 2):
-  """uint8 image: per shown frame (the most-masked ones), the input with the masks outlined in
-  red | the fill."""
+  """uint8 image: per shown frame (spread over the clip's frames masked at least as much as
+  their median), the input with the masks outlined in red | the fill."""
   import cv2
 
-  shown = np.sort(np.argsort(-masks.reshape(len(masks), -1).mean(1), kind="stable")[:rows])
+  coverage = masks.reshape(len(masks), -1).mean(1)
+  masked = np.flatnonzero(coverage > 0)
+  if len(masked) == 0:
+    masked = np.arange(len(frames))
+  busy = masked[coverage[masked] >= np.median(coverage[masked])]
+  shown = busy[np.linspace(0, len(busy) - 1, min(rows, len(busy))).round().astype(int)]
   body = []
   for t in shown:
     outlined = frames[t].copy()
@@ -219,6 +224,7 @@ def run_real_demo(
     frames, size, start: how many frames, at which (width, height), from which frame.
     model: (config, variables) of the dgan model, or None to skip it.
   """
+  from dgan_jax.base_config import base_config
   from dgan_jax.data import real_video
   from dgan_jax.eval import protocol
 
@@ -226,7 +232,9 @@ def run_real_demo(
   clip = read_clip(path, frames, size, start)
   start_time = time.perf_counter()
   auto, auto_method = automatic_masks(clip)
-  holes = protocol.evaluation_masks(auto)  # the same grown mask for every method
+  # Grown as `dgan remove` grows them, then the same mask for every method.
+  dilate = (model[0] if model else base_config()).inference.dilate
+  holes = protocol.evaluation_masks(auto, dilate)
   mask_seconds = time.perf_counter() - start_time
   completed, seconds = run_methods(clip, holes, model)
   os.makedirs(out, exist_ok=True)

@@ -5,6 +5,7 @@ import os
 
 import cv2
 import numpy as np
+import pytest
 from removal_helpers import prior_config, zero_correction_generator
 
 from dgan_jax import cli, demo
@@ -26,6 +27,30 @@ def test_demo_writes_video_side_by_side_and_scores(tmp_path):
   assert image.shape == (18 + demo.ROWS * 48, 6 * 64, 3)  # input, mask, 4 methods
   assert int(cv2.VideoCapture(str(tmp_path / "removed.mp4")).get(cv2.CAP_PROP_FRAME_COUNT)) == 8
   assert [n for n in os.listdir(tmp_path) if "partial" in n or n.endswith(".tmp")] == []
+
+
+def test_real_video_part_writes_before_after_side_by_side_and_video(tmp_path):
+  """On a video file (here a synthetic one, as a stand-in for vtest.avi): masks from the
+  segmentation stage, the three fills, the pictures and the removed clip."""
+  config = prior_config("model.height=128", "model.width=128")
+  model = (config, {"generator": zero_correction_generator(config)})
+  frames, _, _ = demo.make_sample(10, (96, 72), seed=4)
+  path = str(tmp_path / "walkers.mp4")
+  writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (96, 72))
+  for frame in frames:
+    writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+  writer.release()
+  real = demo.run_real_demo(
+    str(tmp_path / "out"), path, frames=8, size=(64, 48), start=2, model=model
+  )
+  assert real["video"] == "walkers.mp4" and real["frames"] == 8 and real["hole_percent"] > 0
+  assert set(real["seconds"]) == {"masks", "telea", "propagate", "dgan"}
+  out = tmp_path / "out"
+  assert cv2.imread(str(out / "real_before_after.png")).shape == (2 * 48, 2 * 64, 3)
+  assert cv2.imread(str(out / "real_side_by_side.png")).shape == (18 + demo.ROWS * 48, 5 * 64, 3)
+  assert int(cv2.VideoCapture(str(out / "real_removed.mp4")).get(cv2.CAP_PROP_FRAME_COUNT)) == 8
+  with pytest.raises(ValueError, match="walkers.mp4: 10 frames readable from frame 0, 12 wanted"):
+    demo.read_clip(path, 12, (64, 48))
 
 
 def test_iou_is_intersection_over_union():
@@ -60,6 +85,8 @@ def test_demo_without_the_model_file_still_runs_the_baselines(tmp_path, capsys):
         "64x48",
         "--model",
         str(tmp_path / "absent.safetensors"),
+        "--real-frames",
+        "0",
       ]
     )
     == 0
@@ -88,6 +115,10 @@ def test_make_demo_output_is_only_the_demos_own(tmp_path):
       "6",
       "--size",
       "64x64",
+      "--real-frames",
+      "6",
+      "--real-size",
+      "64x48",
     ],
     capture_output=True,
     text=True,
