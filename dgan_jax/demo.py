@@ -330,7 +330,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     "--real-frames", type=int, default=40, help="frames of the real-video part (0: skip it)"
   )
   parser.add_argument("--real-size", default="256x192", help="WIDTHxHEIGHT of the real clip")
-  parser.add_argument("--real-start", type=int, default=100, help="its first frame")
+  parser.add_argument("--real-start", type=int, default=400, help="its first frame")
   parser.add_argument(
     "--real-video", default=None, help=f"a video file (default: opencv-doc's {REAL_VIDEO})"
   )
