@@ -52,6 +52,7 @@ def test_a_bug_inside_the_train_step_is_not_reported_as_bad_input(tmp_path, monk
   assert "error:" not in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a training run in a fresh process
 def test_a_bug_shows_its_traceback_and_exits_1(tmp_path):
   script = (
     f"import sys; from dgan_jax import cli, losses\n"
@@ -60,7 +61,7 @@ def test_a_bug_shows_its_traceback_and_exits_1(tmp_path):
     f"sys.exit(cli.main({[*TRAIN, '--workdir', str(tmp_path / 'w')]!r}))\n"
   )
   result = subprocess.run(
-    [sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=ROOT
+    [sys.executable, "-c", script], capture_output=True, text=True, timeout=600, cwd=ROOT
   )
   assert result.returncode == 1
   assert "Traceback (most recent call last)" in result.stderr

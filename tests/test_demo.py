@@ -96,6 +96,7 @@ def test_demo_without_the_model_file_still_runs_the_baselines(tmp_path, capsys):
   assert sorted(os.listdir(tmp_path / "out")) == ["demo_results.json", "side_by_side.png"]
 
 
+@pytest.mark.slow  # the whole demo in a fresh process, both parts
 def test_make_demo_output_is_only_the_demos_own(tmp_path):
   """`make demo` as a new user runs it: no library warnings (absl, Orbax, torch) on the screen."""
   import subprocess

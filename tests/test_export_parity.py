@@ -258,6 +258,7 @@ def test_hole_mode_changes_the_output():
   assert np.abs(out["none"] - out["hole"]).max() > 1e-2
 
 
+@pytest.mark.slow  # the paper's and the release's full-size generators, in JAX and torch
 @pytest.mark.parametrize("name", ["configs/sttn.py", "configs/default.py"])
 def test_generator_matches_torch_full_size(name):
   config = config_from_file(name)

@@ -72,6 +72,7 @@ def _free_port() -> int:
     return s.getsockname()[1]
 
 
+@pytest.mark.slow  # three processes, each starting JAX and compiling a train step
 def test_two_processes_with_jax_distributed_match_one_process(tmp_path):
   steps = 2
   port = _free_port()
