@@ -44,6 +44,7 @@ def telea_l1_reference(split, video):
   return float(np.mean(diffs))
 
 
+@pytest.mark.slow  # every method, tables and figures on a whole synthetic set
 def test_eval_end_to_end(tmp_path, monkeypatch):
   """One test (the model run dominates; a shared fixture would run once per xdist worker)."""
   from dgan_jax.data import synthetic
