@@ -53,6 +53,22 @@ def test_real_video_part_writes_before_after_side_by_side_and_video(tmp_path):
     demo.read_clip(path, 12, (64, 48))
 
 
+def test_before_after_is_the_outlined_input_beside_the_fill():
+  rng = np.random.default_rng(0)
+  frames = rng.integers(0, 200, (5, 16, 20, 3), dtype=np.uint8)
+  after = (255 - frames).astype(np.uint8)
+  masks = np.zeros((5, 16, 20), bool)
+  masks[[1, 3], 4:10, 5:12] = True  # the two busiest frames; 0, 2, 4 have no mask
+  image = demo.before_after(frames, masks, after, rows=2)
+  assert image.shape == (2 * 16, 2 * 20, 3)
+  np.testing.assert_array_equal(image[:, 20:], np.concatenate([after[1], after[3]]))
+  left = image[:, :20].reshape(2, 16, 20, 3)
+  outline = np.any(left != frames[[1, 3]], axis=-1)
+  assert outline.any() and not outline[:, 12:, :].any()  # drawn only around the mask
+  drawn = left[outline].astype(float)
+  assert drawn[:, 0].mean() > drawn[:, 1].mean() + 60  # red (anti-aliased into the input)
+
+
 def test_iou_is_intersection_over_union():
   a = np.zeros((2, 4, 4), bool)
   b = np.zeros((2, 4, 4), bool)
