@@ -154,7 +154,10 @@ def test_conv3d_kernel_layout_matches_torch():
 def test_state_dict_keys_and_shapes_are_the_torch_modules(name):
   config = config_from_file(name)
   g_abs, d_abs = abstract_variables(config)
-  shapes = lambda sd: {k: tuple(np.shape(v)) for k, v in sd.items()}
+
+  def shapes(sd):
+    return {k: tuple(np.shape(v)) for k, v in sd.items()}
+
   want = shapes(build_torch_generator(config).state_dict())
   assert sttn_layout.expected_generator_shapes(config) == want
   sn = shapes(build_torch_discriminator(config, spectral_norm=True).state_dict())
@@ -255,6 +258,7 @@ def test_hole_mode_changes_the_output():
   assert np.abs(out["none"] - out["hole"]).max() > 1e-2
 
 
+@pytest.mark.slow  # the paper's and the release's full-size generators, in JAX and torch
 @pytest.mark.parametrize("name", ["configs/sttn.py", "configs/default.py"])
 def test_generator_matches_torch_full_size(name):
   config = config_from_file(name)

@@ -52,12 +52,9 @@ def frame_folder(tmp_path, frames, masks, palette=False):
 def stage_rows(printed):
   """{stage: (ms/frame, share %)} of the timing table at the end of the output."""
   lines = printed.splitlines()
-  start = max(i for i, l in enumerate(lines) if l.split() == ["stage", "ms/frame", "share"])
-  return {
-    l.split()[0]: (float(l.split()[1]), float(l.split()[2].rstrip("%")))
-    for l in lines[start + 1 :]
-    if l.endswith("%")
-  }
+  start = max(i for i, line in enumerate(lines) if line.split() == ["stage", "ms/frame", "share"])
+  rows = [line.split() for line in lines[start + 1 :] if line.endswith("%")]
+  return {row[0]: (float(row[1]), float(row[2].rstrip("%"))) for row in rows}
 
 
 def assert_input_error(capsys, pattern: str, argv: list) -> None:
@@ -280,6 +277,40 @@ def test_remove_bad_inputs_are_clear_errors(checkpoint, tmp_path, capsys):
   assert not any(p.startswith("o") for p in os.listdir(tmp_path))  # nothing half-written
 
 
+def test_video_is_accepted_positionally(tmp_path, capsys):
+  frames, masks = clip(5, seed=8)
+  write_video(tmp_path / "in.mp4", frames)
+  write_images(tmp_path / "masks", masks.astype(np.uint8) * 255)
+  out = tmp_path / "out.mp4"
+  argv = [str(tmp_path / "in.mp4"), "--masks", str(tmp_path / "masks"), "--out", str(out)]
+  assert main(["remove", *argv, "--method", "telea"]) == 0
+  assert int(cv2.VideoCapture(str(out)).get(cv2.CAP_PROP_FRAME_COUNT)) == 5
+  assert f"wrote 5 frames to {out}" in capsys.readouterr().out
+  with pytest.raises(SystemExit) as exit_info:  # one source only
+    main(["remove", *argv, "--video", str(tmp_path / "in.mp4")])
+  assert exit_info.value.code == 2
+  assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_a_bad_output_is_refused_before_the_model_loads(tmp_path, capsys, monkeypatch):
+  from dgan_jax.removal import command
+
+  def no_model(*args, **kwargs):
+    raise AssertionError("the model was loaded before --out was checked")
+
+  monkeypatch.setattr(command, "resolve_model", no_model)
+  frames, masks = clip(4, seed=9)
+  args = ["remove", *frame_folder(tmp_path, frames, masks)]
+  (tmp_path / "full").mkdir()
+  (tmp_path / "full" / "x.png").write_bytes(b"")
+  assert_input_error(
+    capsys, "full: output folder exists and is not empty", args + ["--out", str(tmp_path / "full")]
+  )
+  assert_input_error(
+    capsys, "the folder .*nowhere does not exist", args + ["--out", str(tmp_path / "nowhere/o.mp4")]
+  )
+
+
 def test_cli_methods_are_the_pipelines():
   from dgan_jax.cli import build_parser
 
@@ -336,7 +367,10 @@ def test_automatic_masks_remove_a_walker(tmp_path, online):
   assert changed[8:].sum() > 0.3 * walker[8:].sum()  # after the segmenter's warm-up
   assert (changed & ~grown).sum() < 0.03 * changed.size  # little far from the walker
   # The removal brings the frames closer to the clean background.
-  err = lambda x: np.abs(x[8:].astype(float) - video.clean[8:]).mean()
+
+  def err(x):
+    return np.abs(x[8:].astype(float) - video.clean[8:]).mean()
+
   assert err(result) < err(video.frames)
 
 
