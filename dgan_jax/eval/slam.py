@@ -418,10 +418,11 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
   rgb, depth, masks = load_frames(seq)
   completed = confidence = None
   if "rgbd+depth" in sensors and any(m not in _OWN_DEPTH + _REPROJECTED for m in methods):
+    from dgan_jax.propagation_config import section_of
     from dgan_jax.removal.depth import fill_depth
 
     print("depth stage ...", file=sys.stderr)
-    completed, confidence = fill_depth(depth, masks, rgb)
+    completed, confidence = fill_depth(depth, masks, rgb, section_of(config))
   rgbd_sensors = [s for s in sensors if s != "mono"]
   reprojected = None
   if rgbd_sensors and any(m in _REPROJECTED for m in methods):
