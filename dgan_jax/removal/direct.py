@@ -1,0 +1,347 @@
+"""Direct alignment: each hole pixel taken from the nearest frames, each aligned to the target.
+
+The chained mode (`dgan_jax.removal.propagation.propagate`) composes the flows of neighbouring
+frames, so a pixel carried k frames collects k interpolation and flow errors. Here every
+candidate source s is aligned to the target t by a flow computed between the two frames
+(no chaining):
+
+1. Flows at an analysis resolution (`analysis_width`; every pixel setting refers to it, so the
+   settings hold at any frame size): DIS between t and s, both ways, on grays whose holes are
+   smoothly filled (`propagation.flow_input`).
+2. In-hole motion: the flow within `hole_margin + ring` of the hole is replaced by the
+   background's motion (a RANSAC homography of the flow around it plus a smooth residual,
+   `propagation.complete_flow`), and a forward-backward check marks unreliable pixels.
+3. Knowing when it is wrong: on the `ring` band around the hole the model's motion is known
+   to be a prediction, so the target's gray there is compared with the source's at the
+   predicted place. The error, spread into the hole by a local mean, rejects the hole pixels
+   where it exceeds `residual_max` (the hole lies on an object moving unlike the background,
+   or parallax the model misses). Where a later source also shows pixels an earlier one filled
+   and their local mean difference exceeds `disagree_max`, those pixels are rejected too.
+4. Sources go nearest first (t+1, t-1, t+2, ...), within `reach`, skipping those whose own
+   hole covers what is left (the overlap they can fill, below `min_gain`), at most
+   `max_sources` aligned per target, stopping when the hole is filled.
+5. A still camera (`still`): the co-registered frames' median first, as the chained mode does
+   (`propagation.StillFrames`), and, after the sources, for what they left.
+6. Rejected pixels (`fallback`) and what no frame showed are inpainted by OpenCV (NS or Telea).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+
+from dgan_jax.removal import direct_align, propagation, still
+from dgan_jax.removal.errors import InputError
+from dgan_jax.removal.propagation import Propagated
+from dgan_jax.removal.sampling import sample_points
+
+_INPAINT = {"ns": cv2.INPAINT_NS, "telea": cv2.INPAINT_TELEA}
+# A nearer source is preferred to one that would fill a little more: nearer frames align better.
+NEAR_ENOUGH = 0.8
+
+
+@dataclasses.dataclass(frozen=True)
+class DirectParams:
+  """Settings of direct alignment. Pixel quantities are pixels at the analysis resolution.
+
+  Attributes:
+    analysis_width: width (pixels) the flows are computed at, the height keeping the aspect;
+      a narrower frame is analysed at its own size (DIS's precision and patch size, which the
+      pixel settings follow, are pixels of the image it sees).
+    reach: largest temporal distance (frames) of a source, on either side.
+    max_sources: most sources aligned per target (each costs two flows).
+    min_gain: a source is aligned only where its background covers at least this share of
+      the target's pixels still to fill (at the same place: motion not yet known).
+    flow_preset: DIS preset, 'ultrafast', 'fast' or 'medium'.
+    hole_margin: flow closer than this to a hole is replaced by the background's motion.
+    ring: width of the band around the hole where the motion model is checked; also the
+      scale (Gaussian sigma) over which the check's error and the sources' disagreement are
+      averaged.
+    layers: most homographies (depth layers) the in-hole motion is made of; each hole pixel
+      moves with the layer of the nearest known pixels (2: parallax between two depths).
+    residual_sigma: each layer's residual flow is filled into the hole by a Gaussian-weighted
+      mean of its residual nearby, of this sigma.
+    ransac_threshold: inlier distance of the background homography.
+    fb_alpha, fb_beta: the flow pair is consistent where |F_ts + F_st(p + F_ts)|^2 <
+      fb_alpha * (|F_ts|^2 + |F_st|^2) + fb_beta (pixels^2).
+    residual_max: hole pixels whose local mean gray error of the motion model on the ring
+      exceeds this (gray levels, 0-255) are not taken from that source.
+    disagree_max: pixels where two sources' local mean RGB difference exceeds this (gray
+      levels) are not taken from any source.
+    guided: a source's flows start from those of the nearer source on its side, scaled by
+      the distances' ratio (DIS then refines them), instead of from zero.
+    still: fill a still camera's hole with the co-registered frames' median first (the chained
+      mode's still test, `propagation.StillFrames`, with its default settings).
+    fallback: what inpaints the rejected pixels and what no frame showed, 'ns' or 'telea'.
+    inpaint_radius: the fallback's radius.
+  """
+
+  analysis_width: int = 320
+  reach: int = 12
+  max_sources: int = 4
+  min_gain: float = 0.02
+  flow_preset: str = "fast"
+  hole_margin: int = 3
+  ring: int = 8
+  layers: int = 2
+  residual_sigma: float = 8.0
+  ransac_threshold: float = 1.5
+  fb_alpha: float = 0.1
+  fb_beta: float = 8.0
+  residual_max: float = 12.0
+  disagree_max: float = 16.0
+  guided: bool = True
+  still: bool = True
+  fallback: str = "telea"
+  inpaint_radius: int = 3
+
+  def __post_init__(self):
+    if self.flow_preset not in direct_align.PRESETS:
+      raise InputError(
+        f"flow_preset must be one of {sorted(direct_align.PRESETS)}, got {self.flow_preset!r}"
+      )
+    if self.fallback not in _INPAINT:
+      raise InputError(f"fallback must be one of {sorted(_INPAINT)}, got {self.fallback!r}")
+    if self.analysis_width < 16:
+      raise InputError(f"analysis_width must be >= 16 pixels, got {self.analysis_width}")
+    if self.reach < 1 or self.max_sources < 1:
+      raise InputError(f"reach and max_sources must be >= 1, got {self.reach}, {self.max_sources}")
+    if not 0 <= self.min_gain < 1:
+      raise InputError(f"min_gain must be in [0, 1), got {self.min_gain}")
+    if self.hole_margin < 0 or self.ring < 1 or self.inpaint_radius < 1:
+      raise InputError(
+        f"hole_margin must be >= 0, ring and inpaint_radius >= 1, got {self.hole_margin}, "
+        f"{self.ring}, {self.inpaint_radius}"
+      )
+    if self.layers < 1:
+      raise InputError(f"layers must be >= 1, got {self.layers}")
+    for name in (
+      "residual_sigma",
+      "ransac_threshold",
+      "fb_alpha",
+      "fb_beta",
+      "residual_max",
+      "disagree_max",
+    ):
+      if not getattr(self, name) > 0:
+        raise InputError(f"{name} must be > 0, got {getattr(self, name)}")
+
+
+@dataclasses.dataclass
+class DirectPropagated(Propagated):
+  """`Propagated` plus `fallback`: bool (T, H, W), the unseen pixels some source could show
+  but the checks rejected (a subset of `unseen`)."""
+
+  fallback: np.ndarray
+
+
+def _taps_known(known: np.ndarray) -> np.ndarray:
+  """bool (H, W): all four bilinear taps at (x, y) show background (the last row/column
+  needs only its own and in-frame neighbours)."""
+  h, w = known.shape
+  taps = np.ones((h + 1, w + 1), bool)
+  taps[:h, :w] = known
+  taps[h, :] = taps[h - 1, :]
+  taps[:, w] = taps[:, w - 1]
+  return taps[:-1, :-1] & taps[1:, :-1] & taps[:-1, 1:] & taps[1:, 1:]
+
+
+def _source_order(t: int, t_len: int, reach: int) -> list[int]:
+  """t+1, t-1, t+2, t-2, ... within reach and the clip."""
+  order = []
+  for k in range(1, reach + 1):
+    order += [s for s in (t + k, t - k) if 0 <= s < t_len]
+  return order
+
+
+def _inpaint(image: np.ndarray, hole: np.ndarray, radius: int, method: str) -> np.ndarray:
+  """cv2.inpaint of `hole` on its bounding box plus a margin the method reads."""
+  if not hole.any():
+    return image
+  margin = 3 * radius + 4
+  ys, xs = np.nonzero(hole.any(axis=1))[0], np.nonzero(hole.any(axis=0))[0]
+  top, bottom = max(0, ys[0] - margin), min(hole.shape[0], ys[-1] + margin + 1)
+  left, right = max(0, xs[0] - margin), min(hole.shape[1], xs[-1] + margin + 1)
+  crop = np.ascontiguousarray(image[top:bottom, left:right])
+  mask = np.ascontiguousarray(hole[top:bottom, left:right]).astype(np.uint8)
+  out = image.copy()
+  out[top:bottom, left:right] = cv2.inpaint(crop, mask, radius, _INPAINT[method])
+  return out
+
+
+def check_clip(frames: np.ndarray, masks: np.ndarray) -> None:
+  """Raises InputError unless frames are uint8 (T, H, W, 3) and masks (T, H, W), at least one."""
+  try:
+    propagation.check_clip(frames, masks)
+  except ValueError as e:
+    raise InputError(str(e)) from None
+
+
+def propagate_direct(
+  frames: np.ndarray, masks: np.ndarray, params: DirectParams | None = None
+) -> DirectPropagated:
+  """Offline propagation by direct alignment (see the module docstring).
+
+  Args:
+    frames: uint8 (T, H, W, 3) RGB; content inside the hole is never read.
+    masks: bool (T, H, W), True = hole.
+    params: settings; default `DirectParams()`.
+
+  Returns:
+    The frames (the input outside the hole), `unseen` (hole pixels no source filled: the
+    fallback's) and `fallback` (those of them the checks rejected).
+
+  Raises:
+    InputError: frames or masks of the wrong dtype or shape, or no frames.
+  """
+  params = params or DirectParams()
+  frames = np.asarray(frames)
+  masks = np.asarray(masks).astype(bool)
+  check_clip(frames, masks)
+  analysis = direct_align.Analysis(frames, masks, params.analysis_width)
+  aligner = direct_align.Aligner(params)
+  out, unseen, fallback = frames.copy(), np.zeros_like(masks), np.zeros_like(masks)
+  still_params = propagation.PropagationParams()
+  grays = {}
+  for t in range(len(frames)):
+    analysis.drop_before(t - params.reach)
+    if not masks[t].any():
+      continue
+    still_frames = propagation.StillFrames()
+    if params.still:
+      still_frames = _still_frames(t, frames, masks, grays, still_params, params.residual_max)
+    filled, todo = still_frames.fill(frames[t], masks[t], still_params.still_min_frames)
+    filled, todo, rejected = _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner)
+    filled, todo = still_frames.fill(filled, todo, 1)
+    image = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
+    out[t] = _inpaint(image, todo, params.inpaint_radius, params.fallback)
+    unseen[t], fallback[t] = todo, todo & rejected
+  return DirectPropagated(out, unseen, fallback)
+
+
+def _still_frames(t, frames, masks, grays, still_params, residual_max) -> propagation.StillFrames:
+  """The frames co-registered with t (a still camera), by the chained mode's still test."""
+  reach = still_params.still_reach
+  near = [s for s in range(max(0, t - reach), min(len(frames), t + reach + 1)) if s != t]
+  for old in [k for k in grays if k < t - reach]:
+    del grays[old]
+  for s in near + [t]:
+    if s not in grays:
+      grays[s] = cv2.cvtColor(frames[s], cv2.COLOR_RGB2GRAY)
+  # A still camera shows its neighbours' ring within noise; an object moving in the ring
+  # (the hole on it) does not, and the median of such frames would be wrong.
+  ring = still.RingComparison(
+    grays[t], still.ring(masks[t], still_params.still_ring), still_params.still_trim
+  )
+  floor = min([ring.error(grays[s], masks[s]) for s in (t - 1, t + 1) if s in grays] or [np.inf])
+  if not floor <= residual_max:
+    return propagation.StillFrames()
+  return propagation.StillFrames.of(
+    t, near, masks[t], grays[t], lambda s: (grays[s], frames[s], masks[s]), still_params
+  )
+
+
+def _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner):
+  """Fills `todo` from the sources nearest first (module docstring, steps 2-4).
+
+  Returns:
+    (filled float32 (H, W, 3), todo bool (H, W) left, rejected bool (H, W): pixels some
+    source showed but a check refused).
+  """
+  p = aligner.params
+  h, w = todo.shape
+  filled, todo = filled.astype(np.float32), todo.copy()
+  rejected = np.zeros_like(todo)
+  hole_idx = np.flatnonzero(masks[t])
+  pts = np.stack([hole_idx % w, hole_idx // w], axis=-1).astype(np.float32)
+  pts_a = analysis.to_analysis(pts)
+  direct = np.zeros(len(hole_idx), bool)  # hole pixels filled from a source here
+  candidates = _source_order(t, len(frames), p.reach)
+  nearer = {}  # {side: (distance, alignment, its flow at the hole pixels)}, the latest per side
+  for _ in range(p.max_sources):
+    left = todo.ravel()[hole_idx]
+    s = _next_source(t, candidates, left, pts_a, nearer, masks, analysis, p)
+    if s is None:
+      break
+    candidates.remove(s)
+    side, distance = int(np.sign(s - t)), abs(s - t)
+    near = nearer.get(side) if p.guided else None
+    if near is None:
+      a = aligner.align(analysis[t], analysis[s])
+    else:
+      a = aligner.align(analysis[t], analysis[s], near[1], distance / near[0])
+    nearer[side] = (distance, a, sample_points(a.flow, pts_a))
+    usable, values, trusted = _lookup(a, pts_a, frames[s], masks[s], analysis, p.residual_max)
+    # Two sources disagreeing where both show the background: neither is trusted there.
+    both = direct & usable & trusted
+    if both.any():
+      diff = np.zeros((h, w), np.float32)
+      diff.ravel()[hole_idx[both]] = np.abs(
+        values[both] - filled.reshape(-1, 3)[hole_idx[both]]
+      ).mean(-1)
+      known = np.zeros((h, w), bool)
+      known.ravel()[hole_idx[both]] = True
+      sigma = p.ring / float(analysis.scale.mean())
+      disagree = (
+        direct_align.local_mean(diff, known, sigma).ravel()[hole_idx] > p.disagree_max
+      ) & both
+      if disagree.any():
+        todo.ravel()[hole_idx[disagree]] = True
+        rejected.ravel()[hole_idx[disagree]] = True
+        direct &= ~disagree
+        trusted &= ~disagree
+    rejected.ravel()[hole_idx[usable & ~trusted & left]] = True
+    use = usable & trusted & left & ~rejected.ravel()[hole_idx]
+    filled.reshape(-1, 3)[hole_idx[use]] = values[use]
+    todo.ravel()[hole_idx[use]] = False
+    direct |= use
+  return filled, todo, rejected & todo
+
+
+def _next_source(t, candidates, left, pts_a, nearer, masks, analysis, p) -> int | None:
+  """The next source: on a side not aligned yet its nearest frame; else the nearest frame that
+  shows at least NEAR_ENOUGH of the most any candidate shows of what is `left` (predicted by
+  the side's latest flow, scaled to the distance), and more than min_gain of it."""
+  if not left.any():
+    return None
+  todo_count = np.count_nonzero(left)
+  gains = {}
+  for s in candidates:
+    side = int(np.sign(s - t))
+    if side not in nearer and abs(s - t) > min(
+      abs(c - t) for c in candidates if (c - t) * side > 0
+    ):
+      continue  # the side's nearest comes first: it gives the motion the others start from
+    pos = pts_a[left]
+    if side in nearer:
+      distance, _, flow = nearer[side]
+      pos = pos + flow[left] * np.float32(abs(s - t) / distance)
+    pos = np.rint(analysis.to_frame(pos)).astype(np.int64)
+    h, w = masks.shape[1:]
+    inside = (pos[:, 0] >= 0) & (pos[:, 0] < w) & (pos[:, 1] >= 0) & (pos[:, 1] < h)
+    shown = inside.copy()
+    shown[inside] = ~masks[s][pos[inside, 1], pos[inside, 0]]
+    gains[s] = np.count_nonzero(shown)
+  best = max(gains.values(), default=0)
+  if best <= p.min_gain * todo_count:
+    return None
+  return next(s for s in candidates if s in gains and gains[s] >= NEAR_ENOUGH * best)
+
+
+def _lookup(a: direct_align.Alignment, pts_a, frame_s, hole_s, analysis, residual_max: float):
+  """For the hole pixels (their analysis positions `pts_a` (N, 2)): usable bool (N,) (s shows
+  background at the aligned place, consistent flow), values float32 (N, 3) there, trusted bool
+  (N,) (the model's ring error below residual_max)."""
+  p_h, p_w = hole_s.shape
+  flow = sample_points(a.flow, pts_a)
+  consistent = sample_points(a.consistent.astype(np.uint8), pts_a, nearest=True)[:, 0] > 0
+  error = sample_points(a.error, pts_a)[:, 0]
+  pos = analysis.to_frame(pts_a + flow)
+  inside = (pos[:, 0] >= 0) & (pos[:, 0] <= p_w - 1) & (pos[:, 1] >= 0) & (pos[:, 1] <= p_h - 1)
+  ix = np.clip(np.floor(pos[:, 0]), 0, p_w - 1).astype(np.int64)
+  iy = np.clip(np.floor(pos[:, 1]), 0, p_h - 1).astype(np.int64)
+  usable = inside & consistent & _taps_known(~hole_s)[iy, ix]
+  values = sample_points(frame_s.astype(np.float32), pos.astype(np.float32))
+  return usable, values, error <= residual_max

@@ -1,0 +1,187 @@
+"""Direct alignment (dgan_jax/removal/direct.py) against analytic scenes.
+
+References: a texture warped by known homographies (the hidden background is that warp, computed
+by OpenCV from the exact matrix, never by the code under test); two depth layers moving at known
+speeds (parallax); a hole on an object that moves unlike the background, where the right answer
+is not in any other frame at the background's place, compared with OpenCV's Telea.
+"""
+
+import cv2
+import numpy as np
+import pytest
+
+from dgan_jax.removal import baselines
+from dgan_jax.removal.direct import DirectParams, propagate_direct
+from dgan_jax.removal.errors import InputError
+
+SIZE = 64
+
+
+def texture(height, width, seed=0, blob=8):
+  """A smooth RGB texture (random values every `blob` pixels, cubic in between), uint8."""
+  rng = np.random.default_rng(seed)
+  base = rng.integers(0, 256, (height // blob + 3, width // blob + 3, 3), dtype=np.uint8)
+  big = cv2.resize(base, ((width // blob + 3) * blob, (height // blob + 3) * blob), cv2.INTER_CUBIC)
+  return np.ascontiguousarray(big[blob : blob + height, blob : blob + width])
+
+
+def hole_mae(pred, truth, masks):
+  return float(np.abs(pred.astype(np.float64) - truth)[masks].mean())
+
+
+def box_masks(length, left0=6, speed=5, top=22, box=18, size=SIZE):
+  """A box hole sliding right `speed` pixels a frame (all in pixels of a SIZE frame, scaled
+  to `size`)."""
+  k = size // SIZE
+  masks = np.zeros((length, size, size), bool)
+  for t in range(length):
+    left = k * (left0 + speed * t)
+    masks[t, k * top : k * (top + box), left : left + k * box] = True
+  return masks
+
+
+def occlude(clean, masks, seed=0):
+  """The clean frames with noise (the 'person') inside the holes."""
+  rng = np.random.default_rng(seed)
+  frames = clean.copy()
+  frames[masks] = rng.integers(0, 256, (int(masks.sum()), 3), dtype=np.uint8)
+  return frames
+
+
+def homography_clip(kind, length=8, size=SIZE):
+  """(frames, masks, truth): a texture seen through the homographies H_t = step^t about the
+  centre, where step is a shift (1.5, 0.5) px (of a SIZE frame) or a rotation by 1 degree
+  with a 1% zoom."""
+  k = size // SIZE
+  background = texture(3 * size, 3 * size, seed=3, blob=8 * k)
+  centre = np.array([[1, 0, -1.5 * size], [0, 1, -1.5 * size], [0, 0, 1]])
+  if kind == "shift":
+    step = np.array([[1, 0, 1.5 * k], [0, 1, 0.5 * k], [0, 0, 1]])
+  else:
+    rot = cv2.getRotationMatrix2D((0, 0), 1.0, 1.01)
+    step = np.vstack([rot, [0, 0, 1]])
+  back = np.array([[1, 0, size / 2], [0, 1, size / 2], [0, 0, 1]])
+  truth = []
+  for t in range(length):
+    h_t = back @ np.linalg.matrix_power(step, t) @ centre
+    truth.append(cv2.warpPerspective(background, h_t, (size, size), flags=cv2.INTER_LINEAR))
+  truth = np.stack(truth)
+  masks = box_masks(length, size=size)
+  return occlude(truth, masks), masks, truth
+
+
+@pytest.mark.parametrize("kind", ["shift", "rotation_zoom"])
+def test_known_homography_background_is_recovered(kind):
+  frames, masks, truth = homography_clip(kind)
+  result = propagate_direct(frames, masks)
+  np.testing.assert_array_equal(result.frames[~masks], frames[~masks])
+  err = hole_mae(result.frames, truth, masks)
+  telea = hole_mae(baselines.telea(frames, masks), truth, masks)
+  # Bilinear resampling of a smooth texture and DIS's sub-pixel error: a few gray levels.
+  assert err < 2.0 and err < 0.2 * telea, (err, telea)
+  assert result.unseen.sum() < 0.02 * masks.sum()
+
+
+def parallax_clip(length=8, far_speed=1, near_speed=4):
+  """Two depth layers: the top half (far) moves `far_speed` px a frame to the left, the bottom
+  half (near) `near_speed`; the hole straddles their border."""
+  far = texture(SIZE, SIZE + far_speed * length, seed=4)
+  near = texture(SIZE, SIZE + near_speed * length, seed=5)
+  truth = []
+  for t in range(length):
+    frame = np.empty((SIZE, SIZE, 3), np.uint8)
+    frame[: SIZE // 2] = far[: SIZE // 2, far_speed * t : far_speed * t + SIZE]
+    frame[SIZE // 2 :] = near[SIZE // 2 :, near_speed * t : near_speed * t + SIZE]
+    truth.append(frame)
+  truth = np.stack(truth)
+  masks = box_masks(length, top=SIZE // 2 - 9)
+  return occlude(truth, masks), masks, truth
+
+
+def test_parallax_fill_is_right_on_each_layer_or_falls_back():
+  frames, masks, truth = parallax_clip()
+  result = propagate_direct(frames, masks, DirectParams(still=False))
+  taken = masks & ~result.unseen
+  for layer in (slice(0, SIZE // 2), slice(SIZE // 2, SIZE)):
+    part = np.zeros_like(masks)
+    part[:, layer] = True
+    err = hole_mae(result.frames, truth, taken & part)
+    assert err < 6.0, (layer, err)
+  telea = hole_mae(baselines.telea(frames, masks), truth, masks)
+  assert hole_mae(result.frames, truth, masks) < telea
+
+
+def moving_object_clip(length=8, speed=3):
+  """A still background and a large textured object moving `speed` px a frame to the right;
+  the hole lies on the object all along (the right fill is the object, which moved)."""
+  background = texture(SIZE, SIZE, seed=6)
+  thing = texture(40, 36 + speed * length, seed=7)
+  truth = np.repeat(background[None], length, axis=0)
+  for t in range(length):
+    left = 4 + speed * t
+    truth[t, 12:52, left : left + 36] = thing[:, speed * t : speed * t + 36][:, ::-1]
+  masks = np.zeros((length, SIZE, SIZE), bool)
+  for t in range(length):
+    left = 4 + speed * t
+    masks[t, 22:42, left + 8 : left + 28] = True  # moves with the object, inside it
+  return occlude(truth, masks), masks, truth
+
+
+def test_hole_on_a_moving_object_falls_back():
+  frames, masks, truth = moving_object_clip()
+  result = propagate_direct(frames, masks)
+  telea = baselines.telea(frames, masks)
+  print(f"fallback pixels: {int(result.fallback.sum())} of {int(masks.sum())}")
+  assert result.fallback.sum() > 0.5 * masks.sum()
+  assert hole_mae(result.frames, truth, masks) <= 1.05 * hole_mae(telea, truth, masks)
+
+
+def test_same_input_same_output():
+  frames, masks, _ = homography_clip("rotation_zoom", length=6)
+  a = propagate_direct(frames, masks)
+  b = propagate_direct(frames.copy(), masks.copy())
+  np.testing.assert_array_equal(a.frames, b.frames)
+  np.testing.assert_array_equal(a.unseen, b.unseen)
+  np.testing.assert_array_equal(a.fallback, b.fallback)
+
+
+def test_settings_hold_at_another_frame_size():
+  """The same scene at twice the size, analysed at the same analysis width, fills as well."""
+  params = DirectParams(analysis_width=SIZE)
+  small = homography_clip("shift")
+  small_err = hole_mae(propagate_direct(*small[:2], params).frames, small[2], small[1])
+  frames, masks, truth = homography_clip("shift", size=2 * SIZE)
+  big_result = propagate_direct(frames, masks, params)
+  big_err = hole_mae(big_result.frames, truth, masks)
+  assert big_result.unseen.sum() < 0.02 * masks.sum()
+  assert big_err < 2.0 * small_err + 1.0, (small_err, big_err)
+
+
+@pytest.mark.parametrize(
+  "frames, masks",
+  [
+    (np.zeros((3, 8, 8, 3), np.float32), np.zeros((3, 8, 8), bool)),
+    (np.zeros((3, 8, 8), np.uint8), np.zeros((3, 8, 8), bool)),
+    (np.zeros((3, 8, 8, 3), np.uint8), np.zeros((3, 8, 9), bool)),
+    (np.zeros((0, 8, 8, 3), np.uint8), np.zeros((0, 8, 8), bool)),
+  ],
+)
+def test_bad_clips_are_input_errors(frames, masks):
+  with pytest.raises(InputError):
+    propagate_direct(frames, masks)
+
+
+@pytest.mark.parametrize(
+  "bad",
+  [
+    {"flow_preset": "slow"},
+    {"fallback": "median"},
+    {"reach": 0},
+    {"analysis_width": 4},
+    {"min_gain": 1.0},
+    {"residual_max": 0.0},
+  ],
+)
+def test_bad_settings_are_named(bad):
+  with pytest.raises(InputError, match=next(iter(bad))):
+    DirectParams(**bad)
