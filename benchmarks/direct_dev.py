@@ -117,15 +117,21 @@ def main(argv=None):
         key = (set_name, seq.name, seq.frames.shape, method, args.seed)
         if key not in cache:
           cache[key] = run_method(method, seq)
+          save(cache, args.cache)
         res[method] = cache[key]
       for label, params in variants.items():
         res["direct:" + label] = run_method("direct", seq, params)
       rows.append((set_name, seq.name, seq.frames.shape, res))
       cells = " ".join(f"{m}={v[0]:.3f}" for m, v in res.items())
       print(f"{set_name} {seq.name} {seq.frames.shape[1:3]}: {cells}", flush=True)
-  os.makedirs(os.path.dirname(args.cache), exist_ok=True)
-  pickle.dump(cache, open(args.cache, "wb"))
   print_tables(rows, list(BASELINES) + ["direct:" + v for v in variants])
+
+
+def save(cache: dict, path: str) -> None:
+  os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+  with open(path + ".part", "wb") as f:
+    pickle.dump(cache, f)
+  os.replace(path + ".part", path)
 
 
 def print_tables(rows, methods):

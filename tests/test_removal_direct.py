@@ -102,13 +102,16 @@ def test_parallax_fill_is_right_on_each_layer_or_falls_back():
   frames, masks, truth = parallax_clip()
   result = propagate_direct(frames, masks, DirectParams(still=False))
   taken = masks & ~result.unseen
+  # "Right": off by less than one pixel's worth of this texture's mean gradient.
+  one_pixel = np.abs(np.diff(truth.astype(np.float64), axis=2)).mean()
   for layer in (slice(0, SIZE // 2), slice(SIZE // 2, SIZE)):
     part = np.zeros_like(masks)
     part[:, layer] = True
+    assert (taken & part).sum() > 0.5 * (masks & part).sum()  # taken, mostly, not fallen back
     err = hole_mae(result.frames, truth, taken & part)
-    assert err < 6.0, (layer, err)
+    assert err < one_pixel, (layer, err, one_pixel)
   telea = hole_mae(baselines.telea(frames, masks), truth, masks)
-  assert hole_mae(result.frames, truth, masks) < telea
+  assert hole_mae(result.frames, truth, masks) < 0.5 * telea
 
 
 def moving_object_clip(length=8, speed=3):

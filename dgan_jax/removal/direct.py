@@ -7,22 +7,26 @@ candidate source s is aligned to the target t by a flow computed between the two
 
 1. Flows at an analysis resolution (`analysis_width`; every pixel setting refers to it, so the
    settings hold at any frame size): DIS between t and s, both ways, on grays whose holes are
-   smoothly filled (`propagation.flow_input`).
-2. In-hole motion: the flow within `hole_margin + ring` of the hole is replaced by the
-   background's motion (a RANSAC homography of the flow around it plus a smooth residual,
-   `propagation.complete_flow`), and a forward-backward check marks unreliable pixels.
-3. Knowing when it is wrong: on the `ring` band around the hole the model's motion is known
-   to be a prediction, so the target's gray there is compared with the source's at the
-   predicted place. The error, spread into the hole by a local mean, rejects the hole pixels
-   where it exceeds `residual_max` (the hole lies on an object moving unlike the background,
-   or parallax the model misses). Where a later source also shows pixels an earlier one filled
+   smoothly filled (`propagation.flow_input`); a farther source's flows start from the nearer
+   one's on the same side, scaled by distance (`guided`), so larger motion is found.
+2. In-hole motion (`direct_align`): the flow within `hole_margin + ring` of the hole is
+   replaced by the background's motion: up to `layers` RANSAC homographies of the flow around
+   it (depth layers), each hole pixel moving with the layer of the nearest known pixels, plus
+   that layer's residual nearby. A forward-backward check marks unreliable pixels.
+3. Knowing when it is wrong: on the `ring` band around the hole the model's motion is a
+   prediction, so the target's gray there is compared with the source's at the predicted
+   place. The error, spread into the hole by a local mean, rejects the hole pixels where it
+   exceeds `residual_max` (the hole lies on an object moving unlike the background, or
+   parallax the model misses). Where a later source also shows pixels an earlier one filled
    and their local mean difference exceeds `disagree_max`, those pixels are rejected too.
-4. Sources go nearest first (t+1, t-1, t+2, ...), within `reach`, skipping those whose own
-   hole covers what is left (the overlap they can fill, below `min_gain`), at most
-   `max_sources` aligned per target, stopping when the hole is filled.
+4. Sources nearest first: t+1 and t-1, then the nearest frame within `reach` that shows
+   nearly the most of what is left (`NEAR_ENOUGH`; predicted by the side's latest flow) and
+   more than `min_gain` of it; at most `max_sources` per target; stop when the hole is full.
 5. A still camera (`still`): the co-registered frames' median first, as the chained mode does
-   (`propagation.StillFrames`), and, after the sources, for what they left.
-6. Rejected pixels (`fallback`) and what no frame showed are inpainted by OpenCV (NS or Telea).
+   (`propagation.StillFrames`), and, after the sources, for what they left; not where the
+   target's nearest neighbours already differ on the ring by more than `residual_max` (the
+   hole on a moving object).
+6. Rejected pixels (`fallback`) and what no frame showed are inpainted by OpenCV (Telea or NS).
 """
 
 from __future__ import annotations
@@ -52,8 +56,8 @@ class DirectParams:
       pixel settings follow, are pixels of the image it sees).
     reach: largest temporal distance (frames) of a source, on either side.
     max_sources: most sources aligned per target (each costs two flows).
-    min_gain: a source is aligned only where its background covers at least this share of
-      the target's pixels still to fill (at the same place: motion not yet known).
+    min_gain: a source is aligned only where it shows at least this share of the target's
+      pixels still to fill (where the nearer source's flow, scaled to its distance, puts them).
     flow_preset: DIS preset, 'ultrafast', 'fast' or 'medium'.
     hole_margin: flow closer than this to a hole is replaced by the background's motion.
     ring: width of the band around the hole where the motion model is checked; also the
@@ -87,7 +91,7 @@ class DirectParams:
   ring: int = 8
   layers: int = 2
   residual_sigma: float = 8.0
-  ransac_threshold: float = 1.5
+  ransac_threshold: float = 0.5
   fb_alpha: float = 0.1
   fb_beta: float = 8.0
   residual_max: float = 12.0
@@ -301,7 +305,7 @@ def _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner):
 
 
 def _next_source(t, candidates, left, pts_a, nearer, masks, analysis, p) -> int | None:
-  """The next source: on a side not aligned yet its nearest frame; else the nearest frame that
+  """The next source: on a side not aligned yet, its nearest frame; else the nearest frame that
   shows at least NEAR_ENOUGH of the most any candidate shows of what is `left` (predicted by
   the side's latest flow, scaled to the distance), and more than min_gain of it."""
   if not left.any():
@@ -310,14 +314,14 @@ def _next_source(t, candidates, left, pts_a, nearer, masks, analysis, p) -> int 
   gains = {}
   for s in candidates:
     side = int(np.sign(s - t))
-    if side not in nearer and abs(s - t) > min(
-      abs(c - t) for c in candidates if (c - t) * side > 0
-    ):
-      continue  # the side's nearest comes first: it gives the motion the others start from
-    pos = pts_a[left]
-    if side in nearer:
-      distance, _, flow = nearer[side]
-      pos = pos + flow[left] * np.float32(abs(s - t) / distance)
+    if side not in nearer:
+      # The side's nearest comes first, whatever its hole (the motion is not known yet): it
+      # gives the motion the others are predicted and started from.
+      if abs(s - t) == min(abs(c - t) for c in candidates if (c - t) * side > 0):
+        gains[s] = todo_count
+      continue
+    distance, _, flow = nearer[side]
+    pos = pts_a[left] + flow[left] * np.float32(abs(s - t) / distance)
     pos = np.rint(analysis.to_frame(pos)).astype(np.int64)
     h, w = masks.shape[1:]
     inside = (pos[:, 0] >= 0) & (pos[:, 0] < w) & (pos[:, 1] >= 0) & (pos[:, 1] < h)
