@@ -88,9 +88,9 @@ class DirectParams:
   min_gain: float = 0.02
   flow_preset: str = "fast"
   hole_margin: int = 3
-  ring: int = 8
+  ring: int = 16
   layers: int = 2
-  residual_sigma: float = 8.0
+  residual_sigma: float = 40.0
   ransac_threshold: float = 0.5
   fb_alpha: float = 0.1
   fb_beta: float = 8.0
