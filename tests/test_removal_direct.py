@@ -139,6 +139,14 @@ def test_hole_on_a_moving_object_falls_back():
   assert hole_mae(result.frames, truth, masks) <= 1.05 * hole_mae(telea, truth, masks)
 
 
+def test_a_single_frame_is_telea_s_inpainting():
+  frames, masks, _ = homography_clip("shift", length=1)
+  result = propagate_direct(frames, masks)
+  want = cv2.inpaint(frames[0], masks[0].astype(np.uint8), 3, cv2.INPAINT_TELEA)
+  np.testing.assert_array_equal(result.frames[0], want)
+  assert result.unseen.sum() == masks.sum() and not result.fallback.any()
+
+
 def test_same_input_same_output():
   frames, masks, _ = homography_clip("rotation_zoom", length=6)
   a = propagate_direct(frames, masks)

@@ -161,7 +161,9 @@ def _source_order(t: int, t_len: int, reach: int) -> list[int]:
 
 
 def _inpaint(image: np.ndarray, hole: np.ndarray, radius: int, method: str) -> np.ndarray:
-  """cv2.inpaint of `hole` on its bounding box plus a margin the method reads."""
+  """cv2.inpaint of `hole` on its bounding box plus a margin beyond what Telea reads (the
+  same pixels as on the whole frame, as `propagation.finish_unseen`; NS's diffusion reads
+  further, so for NS the box is an approximation)."""
   if not hole.any():
     return image
   margin = 3 * radius + 4
