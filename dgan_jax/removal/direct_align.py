@@ -77,12 +77,26 @@ class Alignment:
 
 def local_mean(values: np.ndarray, known: np.ndarray, sigma: float) -> np.ndarray:
   """Normalised convolution: the Gaussian-weighted mean of `values` (H, W) where `known`; the
-  mean of all known values where no known pixel is near (float32 (H, W))."""
+  mean of all known values where no known pixel is near (float32 (H, W)).
+
+  Blurred at 1 / (sigma // 4) of the size (a kernel of a few sigma costs its width per pixel;
+  the result is smooth anyway), then resized back.
+  """
+  h, w = known.shape
   weight = known.astype(np.float32)
-  num = cv2.GaussianBlur(values.astype(np.float32) * weight, (0, 0), sigma)
-  den = cv2.GaussianBlur(weight, (0, 0), sigma)
+  num = values.astype(np.float32) * weight
+  reduce = max(1, int(sigma // 4))
+  if reduce > 1:
+    small = (max(1, w // reduce), max(1, h // reduce))
+    num = cv2.resize(num, small, interpolation=cv2.INTER_AREA)
+    weight = cv2.resize(weight, small, interpolation=cv2.INTER_AREA)
+  num = cv2.GaussianBlur(num, (0, 0), sigma / reduce)
+  den = cv2.GaussianBlur(weight, (0, 0), sigma / reduce)
   overall = float(values[known].mean()) if known.any() else 0.0
-  return np.where(den > 1e-3, num / np.maximum(den, 1e-3), overall).astype(np.float32)
+  mean = np.where(den > 1e-3, num / np.maximum(den, 1e-3), overall).astype(np.float32)
+  if reduce > 1:
+    mean = cv2.resize(mean, (w, h), interpolation=cv2.INTER_LINEAR)
+  return mean
 
 
 def _lands_in(flow: np.ndarray, region: np.ndarray) -> np.ndarray:
