@@ -119,13 +119,18 @@ def base_config() -> ml_collections.ConfigDict:
   c.inference.online_ring = 10  # online mode: encoded past frames kept
 
   # The flow-guided propagation stage (dgan_jax/removal/propagation.py), checked by
-  # dgan_jax/removal/propagation_config.py. Units: `px` values are pixels of a frame of
+  # dgan_jax/propagation_config.py. Units: `px` values are pixels of a frame of
   # `analysis_size` (width, height); a frame of another size scales lengths by the ratio of the
   # diagonals (areas, `px^2`, by its square), rounded where a whole number of pixels is meant,
   # so they cover the same share of the picture at any resolution. At analysis_size itself (the
   # size they were tuned at) they are used as written.
   c.propagation = ml_collections.ConfigDict()
-  c.propagation.mode = "chained"  # one of ('chained',); direct alignment joins as 'direct'
+  # Offline colour propagation: 'chained' (flows of neighbours chained, `propagate`) or
+  # 'direct' (each source aligned to the target by its own flow, `removal/direct.py`; settings in
+  # `direct` below; it did not beat chained on real dev video: docs/fragments/direct.md). The
+  # online (causal) stage and the depth stage are chained in either mode; online removal
+  # refuses 'direct' (exit 2) rather than silently running another mode.
+  c.propagation.mode = "chained"
   c.propagation.analysis_size = (128, 128)
   c.propagation.telea_radius = 3  # px: Telea's radius for what no frame showed
 
@@ -180,4 +185,29 @@ def base_config() -> ml_collections.ConfigDict:
   # The loose still test for depth too (off: a depth median from a moved camera misplaces
   # geometry, and the SLAM runs were measured without it).
   p.loose_still = False
+
+  # Direct alignment (mode 'direct'; `DirectParams` in removal/direct.py documents each field).
+  # Its `px` values are pixels of the frame scaled to `analysis_width` (not of analysis_size
+  # above): the flows are computed there; a narrower frame is analysed at its own width, so
+  # they are its pixels. `inpaint_radius` alone is in pixels of the frame itself. Its still
+  # fill uses the `still` settings above (on where both `still` and still.ratio > 0).
+  p = c.propagation.direct = ml_collections.ConfigDict()
+  p.analysis_width = 320  # px: width the flows are computed at (the height keeps the aspect)
+  p.reach = 12  # frames: the furthest source on either side
+  p.max_sources = 4  # most sources aligned per target (two flows each)
+  p.min_gain = 0.02  # a source must show this share of what is left to fill
+  p.flow_preset = "fast"  # DIS: 'ultrafast', 'fast' or 'medium'
+  p.hole_margin = 3  # px: flow this close to a hole is replaced by the background's motion
+  p.ring = 16  # px: band around the hole the motion is checked on (and averaging scale)
+  p.layers = 2  # most homographies (depth layers) of the in-hole motion
+  p.residual_sigma = 40.0  # px: Gaussian of each layer's residual fill into the hole
+  p.ransac_threshold = 0.5  # px: inlier distance of the homographies
+  p.fb_alpha = 0.1  # forward-backward test, as alignment.fb_alpha
+  p.fb_beta = 8.0  # px^2
+  p.residual_max = 12.0  # gray levels: the ring error above which a source is not used
+  p.disagree_max = 16.0  # gray levels: two sources differing by more: neither is used
+  p.guided = True  # a farther source's flow starts from the nearer one's, scaled
+  p.still = True  # the still-camera median first (the `still` settings)
+  p.fallback = "telea"  # what inpaints the rejected and unseen pixels: 'telea' or 'ns'
+  p.inpaint_radius = 3  # px of the frame: the fallback's radius
   return c

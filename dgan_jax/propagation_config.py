@@ -21,8 +21,10 @@ import ml_collections
 
 from dgan_jax.errors import InputError
 
-MODES = ("chained",)  # 'direct' (direct alignment, issue 25) joins here when it lands
+MODES = ("chained", "direct")  # `propagate` / `propagate_direct` (offline only)
+OFFLINE_ONLY_MODES = ("direct",)  # online removal propagates causally: chained only
 PRESETS = ("ultrafast", "fast", "medium")  # OpenCV DIS presets
+FALLBACKS = ("telea", "ns")  # direct's OpenCV inpainting of what it rejected or no frame showed
 
 
 class PropagationConfigError(InputError):
@@ -121,6 +123,22 @@ _RANGES = {
   "depth.fit_step": (lambda v: v >= 1, ">= 1 px"),
   "depth.min_fit_samples": (lambda v: v >= 4, ">= 4 (the correction has 4 unknowns)"),
   "depth.still_agreement": (lambda v: v > 0, "> 0"),
+  "direct.analysis_width": (lambda v: v >= 16, ">= 16 px"),
+  "direct.reach": (lambda v: v >= 1, ">= 1 frame"),
+  "direct.max_sources": (lambda v: v >= 1, ">= 1"),
+  "direct.min_gain": (lambda v: 0 <= v < 1, "in [0, 1)"),
+  "direct.flow_preset": (lambda v: v in PRESETS, f"one of {PRESETS}"),
+  "direct.hole_margin": (lambda v: v >= 0, ">= 0 px"),
+  "direct.ring": (lambda v: v >= 1, ">= 1 px"),
+  "direct.layers": (lambda v: v >= 1, ">= 1"),
+  "direct.residual_sigma": (lambda v: v > 0, "> 0 px"),
+  "direct.ransac_threshold": (lambda v: v > 0, "> 0 px"),
+  "direct.fb_alpha": (lambda v: v > 0, "> 0"),
+  "direct.fb_beta": (lambda v: v > 0, "> 0 px^2"),
+  "direct.residual_max": (lambda v: v > 0, "> 0 gray levels"),
+  "direct.disagree_max": (lambda v: v > 0, "> 0 gray levels"),
+  "direct.fallback": (lambda v: v in FALLBACKS, f"one of {FALLBACKS}"),
+  "direct.inpaint_radius": (lambda v: v >= 1, ">= 1 px"),
 }
 # (key, other key): key must be larger than (>) or at least (>=) the other.
 _ORDER = (
@@ -149,13 +167,7 @@ def propagation_problems(section) -> list[str]:
   problems = [f"unknown key propagation.{k}" for k in sorted(set(given) - set(defaults))]
   problems += [f"missing key propagation.{k}" for k in sorted(set(defaults) - set(given))]
   for key in sorted(set(given) & set(defaults)):
-    value, default = given[key], defaults[key]
-    if not _type_ok(value, default):
-      problems.append(f"propagation.{key}={value!r} must be a {type(default).__name__}")
-      continue
-    holds, what = _RANGES.get(key, (None, None))
-    if holds is not None and not holds(value):
-      problems.append(f"propagation.{key}={value!r} is out of range: must be {what}")
+    problems += _value_problems(key, given[key], defaults[key])
   if not problems:
     for key, op, other in _ORDER:
       if not (given[key] > given[other] if op == ">" else given[key] >= given[other]):
@@ -163,6 +175,38 @@ def propagation_problems(section) -> list[str]:
           f"propagation.{key}={given[key]!r} must be {op} propagation.{other}={given[other]!r}"
         )
   return problems
+
+
+def _value_problems(key: str, value, default) -> list[str]:
+  """The problem (one line, or none) of one value of the section's dotted `key`."""
+  if not _type_ok(value, default):
+    return [f"propagation.{key}={value!r} must be a {type(default).__name__}"]
+  holds, what = _RANGES.get(key, (None, None))
+  if holds is not None and not holds(value):
+    return [f"propagation.{key}={value!r} is out of range: must be {what}"]
+  return []
+
+
+def direct_problems(values: Mapping[str, object]) -> list[str]:
+  """One line per problem of `propagation.direct` values ({field: value}, as DirectParams has
+  them): the section's own checks, so the config and the dataclass accept the same."""
+  defaults = _flat(default_section())
+  problems = [
+    f"unknown key propagation.direct.{k}" for k in values if f"direct.{k}" not in defaults
+  ]
+  for k, value in values.items():
+    if f"direct.{k}" in defaults:
+      problems += _value_problems(f"direct.{k}", value, defaults[f"direct.{k}"])
+  return problems
+
+
+def check_mode(section, online: bool) -> None:
+  """Raises PropagationConfigError where `section.mode` cannot run online and `online` is set."""
+  if online and section.mode in OFFLINE_ONLY_MODES:
+    raise PropagationConfigError(
+      f"propagation.mode={section.mode!r} is offline only (online removal propagates causally, "
+      "chained): drop --online or set --config.propagation.mode=chained"
+    )
 
 
 def check_propagation(section) -> None:
@@ -239,15 +283,22 @@ class PropagationParams:
   still_agreement: float
   loose_still_depth: bool
 
-  @property
-  def context(self) -> int:
-    """How far (frames) a frame's result may look: its result depends on these frames only."""
-    return max(self.reach, self.still_reach if self.still_ratio > 0 else 0)
+
+def source_reach(section) -> int:
+  """The furthest (frames) the offline mode's flows take a pixel from: chains.reach, or
+  direct.reach in the direct mode."""
+  return section.direct.reach if section.mode == "direct" else section.chains.reach
+
+
+def still_on(section) -> bool:
+  """Whether the offline mode runs the still fill (direct: where direct.still is set too)."""
+  return section.still.ratio > 0 and (section.mode != "direct" or section.direct.still)
 
 
 def context_frames(section) -> int:
-  """`PropagationParams.context` of a section (frames do not scale with the frame size)."""
-  return max(section.chains.reach, section.still.reach if section.still.ratio > 0 else 0)
+  """How far (frames) an offline frame's result may look, in the section's mode: its result
+  depends on the frames this near only (frames do not scale with the frame size)."""
+  return max(source_reach(section), section.still.reach if still_on(section) else 0)
 
 
 def pixel_scale(section, frame_shape: tuple[int, int]) -> float:

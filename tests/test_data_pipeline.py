@@ -13,7 +13,7 @@ from scipy import ndimage, stats
 from dgan_jax.config import config_from_file
 from dgan_jax.data import pipeline, synthetic
 from dgan_jax.data.errors import DataError
-from dgan_jax.removal.propagation import prior_inputs
+from dgan_jax.removal.prior import prior_inputs
 
 COLOURS = 8  # videos of the constant-colour dataset
 

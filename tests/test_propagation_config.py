@@ -21,6 +21,7 @@ from dgan_jax.checkpoints import propagation_mismatch, read_checkpoint_config
 from dgan_jax.config import ConfigError, config_from_file
 from dgan_jax.propagation_config import (
   PropagationConfigError,
+  context_frames,
   propagation_config,
   propagation_diff,
   propagation_key,
@@ -94,7 +95,11 @@ def test_diff_names_the_keys_that_differ():
   [
     ({"still.trim": 1.5}, "propagation.still.trim=1.5 is out of range"),
     ({"chains.reach": 0}, "propagation.chains.reach=0 is out of range"),
-    ({"mode": "direct"}, "propagation.mode='direct' is out of range"),
+    ({"mode": "warped"}, "propagation.mode='warped' is out of range"),
+    ({"direct.reach": 0}, "propagation.direct.reach=0 is out of range"),
+    ({"direct.fallback": "median"}, "propagation.direct.fallback='median' is out of range"),
+    ({"direct.min_gain": 1.0}, "propagation.direct.min_gain=1.0 is out of range"),
+    ({"direct.rign": 3}, "unknown key propagation.direct.rign"),
     ({"flow.preset": "slow"}, "propagation.flow.preset='slow'"),
     ({"still.max_frames": 2}, "propagation.still.max_frames=2 must be >="),
     ({"still.rign": 3}, "unknown key propagation.still.rign"),
@@ -126,6 +131,8 @@ def test_cli_overrides_reach_the_stage():
   [
     ("--config.propagation.still.rign=3", "rign"),
     ("--config.propagation.still.trim=1.5", "propagation.still.trim=1.5 is out of range"),
+    ("--config.propagation.mode=warped", "propagation.mode='warped' is out of range"),
+    ("--config.propagation.direct.ring=0", "propagation.direct.ring=0 is out of range"),
   ],
 )
 def test_dgan_remove_and_train_refuse_bad_propagation_keys_in_one_line(
@@ -181,3 +188,23 @@ def test_a_config_saved_before_the_section_existed_gets_the_defaults(tmp_path):
   assert propagation_key(section_of(ml_collections.ConfigDict(old))) == propagation_key(
     base_config().propagation
   )
+
+
+@pytest.mark.parametrize(
+  "override, frames",
+  [
+    ({}, 60),  # chained: max(chains.reach 20, still.reach 60)
+    ({"still.ratio": 0.0}, 20),
+    ({"mode": "direct"}, 60),
+    ({"mode": "direct", "direct.still": False}, 12),
+    ({"mode": "direct", "still.ratio": 0.0, "direct.reach": 7}, 7),
+  ],
+)
+def test_context_is_the_modes_reach_and_the_still_reach_where_the_still_fill_runs(override, frames):
+  assert context_frames(propagation_config(override)) == frames
+
+
+def test_the_direct_settings_are_part_of_the_key_and_diff():
+  a, b = propagation_config(), propagation_config({"mode": "direct", "direct.ring": 8})
+  assert propagation_key(a) != propagation_key(b)
+  assert propagation_diff(a, b) == ["direct.ring", "mode"]

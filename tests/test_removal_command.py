@@ -151,6 +151,29 @@ def test_methods_propagate_and_telea_need_no_model(tmp_path, capsys):
   assert "mean" in printed and "p95" in printed and "propagate" in stage_rows(printed)
 
 
+def test_propagate_in_the_direct_mode_is_propagate_direct(tmp_path, capsys):
+  from dgan_jax.propagation_config import propagation_config
+  from dgan_jax.removal.direct import params_from_section, propagate_direct
+
+  frames, masks = panning_clip(7, height=40, width=72, seed=5)
+  args = frame_folder(tmp_path, frames, masks)
+  dil = cross_dilate(masks, 2)
+  section = propagation_config({"mode": "direct"})
+  want = propagate_direct(frames, dil, params_from_section(section), section).frames
+  out = tmp_path / "direct"
+  mode = "--config.propagation.mode=direct"
+  run = ["remove", *args, "--method", "propagate", "--dilate", "2", mode]
+  assert main([*run, "--out", str(out)]) == 0
+  np.testing.assert_array_equal(read_pngs(out, 7), want)
+  assert not np.array_equal(want, propagate(frames, dil).frames)  # not the chained mode's
+  capsys.readouterr()
+  online = tmp_path / "online"
+  assert main([*run, "--online", "--out", str(online)]) == 2
+  err = capsys.readouterr().err
+  assert err.startswith("dgan remove: error: propagation.mode='direct' is offline only"), err
+  assert err.count("\n") == 1 and not os.path.exists(online)
+
+
 def test_remove_with_a_prior_checkpoint(prior_checkpoint, tmp_path, capsys):
   frames, masks = panning_clip(6, height=48, width=80, seed=6)
   out = tmp_path / "out.mp4"

@@ -10,9 +10,11 @@ import cv2
 import numpy as np
 import pytest
 
+from dgan_jax.propagation_config import default_section, propagation_config
 from dgan_jax.removal import baselines
-from dgan_jax.removal.direct import DirectParams, propagate_direct
+from dgan_jax.removal.direct import DirectParams, params_from_section, propagate_direct
 from dgan_jax.removal.errors import InputError
+from dgan_jax.removal.prior import prior_inputs
 
 SIZE = 64
 
@@ -196,3 +198,33 @@ def test_bad_clips_are_input_errors(frames, masks):
 def test_bad_settings_are_named(bad):
   with pytest.raises(InputError, match=next(iter(bad))):
     DirectParams(**bad)
+
+
+def test_the_config_section_holds_every_setting_with_the_dataclass_defaults():
+  import dataclasses
+
+  names = [f.name for f in dataclasses.fields(DirectParams)]
+  assert sorted(default_section().direct.to_dict()) == sorted(names)
+  assert params_from_section(default_section()) == DirectParams()
+  section = propagation_config({"direct.ring": 9, "direct.fallback": "ns"})
+  assert params_from_section(section) == DirectParams(ring=9, fallback="ns")
+
+
+def test_targets_are_the_whole_clips_frames():
+  frames, masks, _ = homography_clip("shift", length=6)
+  whole = propagate_direct(frames, masks)
+  part = propagate_direct(frames, masks, targets=range(2, 5))
+  np.testing.assert_array_equal(part.frames, whole.frames[2:5])
+  np.testing.assert_array_equal(part.unseen, whole.unseen[2:5])
+  np.testing.assert_array_equal(part.fallback, whole.fallback[2:5])
+  with pytest.raises(ValueError, match="outside the clip"):
+    propagate_direct(frames, masks, targets=range(4, 7))
+
+
+def test_training_priors_follow_the_mode():
+  frames, masks, _ = homography_clip("shift", length=5)
+  section = propagation_config({"mode": "direct", "direct.reach": 3})
+  got = prior_inputs(frames, masks, section)
+  want = propagate_direct(frames, masks, params_from_section(section), section)
+  np.testing.assert_array_equal(got["prior"], want.frames)
+  np.testing.assert_array_equal(got["unseen"][..., 0], want.unseen)

@@ -6,7 +6,8 @@ from removal_helpers import cross_dilate, panning_clip
 from test_removal_still import still_clip
 
 from dgan_jax.data.readers import ArrayVideo
-from dgan_jax.propagation_config import propagation_config
+from dgan_jax.propagation_config import PropagationConfigError, propagation_config
+from dgan_jax.removal.direct import params_from_section, propagate_direct
 from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.prior import CausalPropagation, ChunkedPropagation
 from dgan_jax.removal.propagation import CausalPropagator, propagate
@@ -35,6 +36,29 @@ def test_chunks_with_context_equal_propagating_the_whole_clip(chunk, still_reach
   np.testing.assert_array_equal(np.stack([g.unseen for g in got]), want.unseen)
   np.testing.assert_array_equal(np.stack([g.rgb for g in got]), frames)
   assert stage.timer.seconds["propagate"] > 0
+
+
+@pytest.mark.parametrize("chunk,still", [(3, False), (5, True)])
+def test_direct_mode_chunks_with_context_equal_propagate_direct_on_the_whole_clip(chunk, still):
+  # the still fill's context: a still camera, compared up to still.reach away
+  frames, masks = still_clip(12)[:2] if still else panning_clip(12, seed=2)
+  section = propagation_config(
+    {"mode": "direct", "direct.reach": 2, "direct.still": still, "still.reach": 4}
+  )
+  dilated = cross_dilate(masks, 1)
+  want = propagate_direct(frames, dilated, params_from_section(section), section)
+  stage = ChunkedPropagation(provider(frames, masks), section, chunk=chunk)
+  got = [stage.read(i) for i in range(12)]
+  np.testing.assert_array_equal(np.stack([g.prior for g in got]), want.frames)
+  np.testing.assert_array_equal(np.stack([g.unseen for g in got]), want.unseen)
+  chained = propagate(frames, dilated, section)  # the same section in the chained mode
+  assert not np.array_equal(chained.frames, want.frames)
+
+
+def test_the_causal_stage_refuses_an_offline_only_mode():
+  frames, masks = panning_clip(3, seed=0)
+  with pytest.raises(PropagationConfigError, match="propagation.mode='direct' is offline only"):
+    CausalPropagation(provider(frames, masks), propagation_config({"mode": "direct"}))
 
 
 def test_chunks_are_read_once_in_order_and_held_only_up_to_the_furthest_ask():

@@ -137,3 +137,22 @@ def test_sample_grid_columns_are_masked_input_output_composite_truth():
   assert grid[0, 2, 0] == 0  # output
   assert grid[0, 4, 0] == 0 and grid[0, 5, 0] == 191  # composite: prediction only in the hole
   assert grid[0, 6, 0] == 255  # ground truth
+
+
+def test_training_priors_use_the_configs_propagation_section():
+  import pickle
+
+  from removal_helpers import panning_clip
+
+  from dgan_jax.base_config import base_config
+  from dgan_jax.removal.direct import params_from_section, propagate_direct
+
+  config = base_config()
+  config.model.prior = "propagation"
+  config.propagation.mode = "direct"
+  config.propagation.direct.reach = 2
+  prior_fn = pickle.loads(pickle.dumps(loop.clip_prior_fn(config)))  # workers get a copy
+  frames, masks = panning_clip(5, height=32, width=48, seed=3)
+  section = config.propagation
+  want = propagate_direct(frames, masks, params_from_section(section), section)
+  np.testing.assert_array_equal(prior_fn(frames, masks)["prior"], want.frames)

@@ -57,7 +57,7 @@ class ClipSpec:
   on_error: str
   # With a prior: (frames uint8 (T, H, W, 3), masks bool (T, H, W)) -> {"prior", "unseen"} uint8,
   # a picklable top-level function (workers receive it), given by the consumer of the data
-  # (`dgan_jax.removal.propagation.prior_inputs`): data never imports the removal stages.
+  # (`dgan_jax.removal.prior.prior_inputs`): data never imports the removal stages.
   prior_fn: Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]] | None = None
 
   @classmethod
@@ -68,7 +68,7 @@ class ClipSpec:
     """
     if (config.model.prior == "propagation") != (prior_fn is not None):
       raise ValueError(f"model.prior={config.model.prior!r}: pass prior_fn exactly when the model "
-                       "refines a prior (dgan_jax.removal.propagation.prior_inputs)")
+                       "refines a prior (dgan_jax.removal.prior.prior_inputs)")
     d = config.data
     if d.sampling not in ("sttn", "eq10", "consecutive"):
       raise InputError(

@@ -7,7 +7,7 @@ candidate source s is aligned to the target t by a flow computed between the two
 
 1. Flows at an analysis resolution (`analysis_width`; every pixel setting refers to it, so the
    settings hold at any frame size): DIS between t and s, both ways, on grays whose holes are
-   smoothly filled (`propagation.flow_input`); a farther source's flows start from the nearer
+   smoothly filled (`flow.flow_input`); a farther source's flows start from the nearer
    one's on the same side, scaled by distance (`guided`), so larger motion is found.
 2. In-hole motion (`direct_align`): the flow within `hole_margin + ring` of the hole is
    replaced by the background's motion: up to `layers` RANSAC homographies of the flow around
@@ -23,10 +23,12 @@ candidate source s is aligned to the target t by a flow computed between the two
    nearly the most of what is left (`NEAR_ENOUGH`; predicted by the side's latest flow) and
    more than `min_gain` of it; at most `max_sources` per target; stop when the hole is full.
 5. A still camera (`still`): the co-registered frames' median first, as the chained mode does
-   (`propagation.StillFrames`), and, after the sources, for what they left; not where the
-   target's nearest neighbours already differ on the ring by more than `residual_max` (the
-   hole on a moving object).
+   (`still.StillFrames`, with `config.propagation.still`), and, after the sources, for what
+   they left; not where the target's nearest neighbours already differ on the ring by more
+   than `residual_max` (the hole on a moving object).
 6. Rejected pixels (`fallback`) and what no frame showed are inpainted by OpenCV (Telea or NS).
+
+`config.propagation.mode='direct'` runs it in the offline pipeline (`prior.propagate_offline`).
 """
 
 from __future__ import annotations
@@ -36,10 +38,12 @@ import dataclasses
 import cv2
 import numpy as np
 
+from dgan_jax import propagation_config
 from dgan_jax.removal import direct_align, propagation, still
 from dgan_jax.removal.errors import InputError
 from dgan_jax.removal.propagation import Propagated
 from dgan_jax.removal.sampling import sample_points
+from dgan_jax.removal.still import StillFrames
 
 _INPAINT = {"ns": cv2.INPAINT_NS, "telea": cv2.INPAINT_TELEA}
 # A nearer source is preferred to one that would fill a little more: nearer frames align better.
@@ -48,7 +52,9 @@ NEAR_ENOUGH = 0.8
 
 @dataclasses.dataclass(frozen=True)
 class DirectParams:
-  """Settings of direct alignment. Pixel quantities are pixels at the analysis resolution.
+  """Settings of direct alignment (`config.propagation.direct`: `params_from_section`; the
+  checks are the section's, `propagation_config.direct_problems`). Pixel quantities are pixels
+  at the analysis resolution, but `inpaint_radius`, which is pixels of the frame.
 
   Attributes:
     analysis_width: width (pixels) the flows are computed at, the height keeping the aspect;
@@ -77,7 +83,8 @@ class DirectParams:
     guided: a source's flows start from those of the nearer source on its side, scaled by
       the distances' ratio (DIS then refines them), instead of from zero.
     still: fill a still camera's hole with the co-registered frames' median first (the chained
-      mode's still test, `propagation.StillFrames`, with its default settings).
+      mode's still test, `still.StillFrames`, with the `config.propagation.still` settings
+      given to `propagate_direct`; off too where their ratio is 0).
     fallback: what inpaints the rejected pixels and what no frame showed, 'ns' or 'telea'.
     inpaint_radius: the fallback's radius.
   """
@@ -102,35 +109,19 @@ class DirectParams:
   inpaint_radius: int = 3
 
   def __post_init__(self):
-    if self.flow_preset not in direct_align.PRESETS:
-      raise InputError(
-        f"flow_preset must be one of {sorted(direct_align.PRESETS)}, got {self.flow_preset!r}"
-      )
-    if self.fallback not in _INPAINT:
-      raise InputError(f"fallback must be one of {sorted(_INPAINT)}, got {self.fallback!r}")
-    if self.analysis_width < 16:
-      raise InputError(f"analysis_width must be >= 16 pixels, got {self.analysis_width}")
-    if self.reach < 1 or self.max_sources < 1:
-      raise InputError(f"reach and max_sources must be >= 1, got {self.reach}, {self.max_sources}")
-    if not 0 <= self.min_gain < 1:
-      raise InputError(f"min_gain must be in [0, 1), got {self.min_gain}")
-    if self.hole_margin < 0 or self.ring < 1 or self.inpaint_radius < 1:
-      raise InputError(
-        f"hole_margin must be >= 0, ring and inpaint_radius >= 1, got {self.hole_margin}, "
-        f"{self.ring}, {self.inpaint_radius}"
-      )
-    if self.layers < 1:
-      raise InputError(f"layers must be >= 1, got {self.layers}")
-    for name in (
-      "residual_sigma",
-      "ransac_threshold",
-      "fb_alpha",
-      "fb_beta",
-      "residual_max",
-      "disagree_max",
-    ):
-      if not getattr(self, name) > 0:
-        raise InputError(f"{name} must be > 0, got {getattr(self, name)}")
+    problems = propagation_config.direct_problems(dataclasses.asdict(self))
+    if problems:
+      raise propagation_config.PropagationConfigError(problems[0])
+
+
+def params_from_section(section) -> DirectParams:
+  """The `DirectParams` of a `config.propagation` section (its `direct` part), checked.
+
+  Raises:
+    PropagationConfigError: the section is not usable (`check_propagation`).
+  """
+  propagation_config.check_propagation(section)
+  return DirectParams(**section.direct.to_dict())
 
 
 @dataclasses.dataclass
@@ -162,7 +153,7 @@ def _source_order(t: int, t_len: int, reach: int) -> list[int]:
 
 def _inpaint(image: np.ndarray, hole: np.ndarray, radius: int, method: str) -> np.ndarray:
   """cv2.inpaint of `hole` on its bounding box plus a margin beyond what Telea reads (the
-  same pixels as on the whole frame, as `propagation.finish_unseen`; NS's diffusion reads
+  same pixels as on the whole frame, as `unseen.telea`; NS's diffusion reads
   further, so for NS the box is an approximation)."""
   if not hole.any():
     return image
@@ -186,18 +177,27 @@ def check_clip(frames: np.ndarray, masks: np.ndarray) -> None:
 
 
 def propagate_direct(
-  frames: np.ndarray, masks: np.ndarray, params: DirectParams | None = None
+  frames: np.ndarray,
+  masks: np.ndarray,
+  params: DirectParams | None = None,
+  section=None,
+  targets: range | None = None,
 ) -> DirectPropagated:
   """Offline propagation by direct alignment (see the module docstring).
 
   Args:
     frames: uint8 (T, H, W, 3) RGB; content inside the hole is never read.
     masks: bool (T, H, W), True = hole.
-    params: settings; default `DirectParams()`.
+    params: settings; default `DirectParams()` (= base_config's `propagation.direct`).
+    section: `config.propagation`, whose `still` and `flow.fill_sigma` settings (resolved at
+      the frame size by `runtime_params`) the still fill and the flow inputs use; default
+      base_config's.
+    targets: the frames to complete (default all); the others only serve as sources. A
+      target's result depends on the frames within `propagation_config.context_frames` only.
 
   Returns:
-    The frames (the input outside the hole), `unseen` (hole pixels no source filled: the
-    fallback's) and `fallback` (those of them the checks rejected).
+    The targets' frames (the input outside the hole), `unseen` (hole pixels no source filled:
+    the fallback's) and `fallback` (those of them the checks rejected).
 
   Raises:
     InputError: frames or masks of the wrong dtype or shape, or no frames.
@@ -206,30 +206,38 @@ def propagate_direct(
   frames = np.asarray(frames)
   masks = np.asarray(masks).astype(bool)
   check_clip(frames, masks)
-  analysis = direct_align.Analysis(frames, masks, params.analysis_width)
+  section = propagation_config.default_section() if section is None else section
+  still_params = propagation_config.runtime_params(section, masks.shape[1:])
+  targets = range(len(frames)) if targets is None else targets
+  if targets and (targets[0] < 0 or targets[-1] >= len(frames)):
+    raise ValueError(f"targets {targets} lie outside the clip's {len(frames)} frames")
+  analysis = direct_align.Analysis(frames, masks, params.analysis_width, still_params)
   aligner = direct_align.Aligner(params)
-  out, unseen, fallback = frames.copy(), np.zeros_like(masks), np.zeros_like(masks)
-  still_params = propagation.PropagationParams()
+  out = np.stack([frames[t] for t in targets]) if targets else frames[:0].copy()
+  unseen = np.zeros((len(targets),) + masks.shape[1:], bool)
+  fallback = np.zeros_like(unseen)
+  use_still = params.still and still_params.still_ratio > 0
   grays = {}
-  for t in range(len(frames)):
+  for i, t in enumerate(targets):
     analysis.drop_before(t - params.reach)
     if not masks[t].any():
       continue
-    still_frames = propagation.StillFrames()
-    if params.still:
+    still_frames = StillFrames()
+    if use_still:
       still_frames = _still_frames(t, frames, masks, grays, still_params, params.residual_max)
     filled, todo = still_frames.fill(frames[t], masks[t], still_params.still_min_frames)
     filled, todo, rejected = _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner)
     filled, todo = still_frames.fill(filled, todo, 1)
     image = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
-    out[t] = _inpaint(image, todo, params.inpaint_radius, params.fallback)
-    unseen[t], fallback[t] = todo, todo & rejected
+    out[i] = _inpaint(image, todo, params.inpaint_radius, params.fallback)
+    unseen[i], fallback[i] = todo, todo & rejected
   return DirectPropagated(out, unseen, fallback)
 
 
-def _still_frames(t, frames, masks, grays, still_params, residual_max) -> propagation.StillFrames:
+def _still_frames(t, frames, masks, grays, still_params, residual_max) -> StillFrames:
   """The frames co-registered with t (a still camera), by the chained mode's still test."""
-  reach = still_params.still_reach
+  p = still_params
+  reach = p.still_reach
   near = [s for s in range(max(0, t - reach), min(len(frames), t + reach + 1)) if s != t]
   for old in [k for k in grays if k < t - reach]:
     del grays[old]
@@ -238,15 +246,12 @@ def _still_frames(t, frames, masks, grays, still_params, residual_max) -> propag
       grays[s] = cv2.cvtColor(frames[s], cv2.COLOR_RGB2GRAY)
   # A still camera shows its neighbours' ring within noise; an object moving in the ring
   # (the hole on it) does not, and the median of such frames would be wrong.
-  ring = still.RingComparison(
-    grays[t], still.ring(masks[t], still_params.still_ring), still_params.still_trim
-  )
+  band = still.ring(masks[t], p.ring_inner, p.still_ring, p.ring_step)
+  ring = still.RingComparison(grays[t], band, p.still_trim, p.min_ring_samples, p.ring_step)
   floor = min([ring.error(grays[s], masks[s]) for s in (t - 1, t + 1) if s in grays] or [np.inf])
   if not floor <= residual_max:
-    return propagation.StillFrames()
-  return propagation.StillFrames.of(
-    t, near, masks[t], grays[t], lambda s: (grays[s], frames[s], masks[s]), still_params
-  )
+    return StillFrames()
+  return StillFrames.of(t, near, masks[t], grays[t], lambda s: (grays[s], frames[s], masks[s]), p)
 
 
 def _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner):

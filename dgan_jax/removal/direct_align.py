@@ -13,7 +13,7 @@ import dataclasses
 import cv2
 import numpy as np
 
-from dgan_jax.removal.propagation import flow_input
+from dgan_jax.removal.flow import flow_input
 from dgan_jax.removal.sampling import dilate, pixel_grid, sample_at
 
 PRESETS = {
@@ -29,12 +29,13 @@ MIN_LAYER_SHARE = 0.1  # a second layer must explain this share of the samples (
 class Analysis:
   """The clip at the analysis resolution: hole-filled grays and holes, made once per frame."""
 
-  def __init__(self, frames: np.ndarray, masks: np.ndarray, width: int):
+  def __init__(self, frames: np.ndarray, masks: np.ndarray, width: int, fill):
+    """`fill`: what `flow_input` reads (its `fill_sigma`: a `PropagationParams`)."""
     h, w = masks.shape[1:]
     width = min(width, w)  # never upsampled: DIS's precision is a pixel of what it sees
     self.size = (width, max(8, round(h * width / w)))  # (width, height)
     self.scale = np.array([self.size[0] / w, self.size[1] / h], np.float32)  # (x, y)
-    self.frames, self.masks, self.made = frames, masks, {}
+    self.frames, self.masks, self.fill, self.made = frames, masks, fill, {}
 
   def __getitem__(self, s: int) -> tuple[np.ndarray, np.ndarray]:
     if s not in self.made:
@@ -44,7 +45,7 @@ class Analysis:
       # A pixel touched by the hole is hole: its value mixes in the object.
       cover = cv2.resize(self.masks[s].astype(np.float32), self.size, interpolation=interp)
       hole = cover > 0
-      self.made[s] = (flow_input(frame, hole), hole)
+      self.made[s] = (flow_input(frame, hole, self.fill), hole)
     return self.made[s]
 
   def drop_before(self, s: int) -> None:

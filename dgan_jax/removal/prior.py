@@ -4,13 +4,15 @@ The algorithm is `dgan_jax.removal.propagation`; this module streams it over a v
 bounded memory. Both providers wrap the read stage (`sources.MaskedFrames`) and return its
 `SourceFrame`s with `prior` and `unseen` filled in, from the dilated masks:
 
-- `ChunkedPropagation` (offline): `propagate` on chunks of `chunk` frames plus `context_frames`
-  frames of context on each side, completing the chunk's own frames (the context frames are
+- `ChunkedPropagation` (offline): `propagate_offline` (the section's mode: chained `propagate`
+  or `propagate_direct`) on chunks of `chunk` frames plus `context_frames` frames of context
+  on each side, completing the chunk's own frames (the context frames are
   sources only). A frame's result depends on frames within `context` of it only, so this
   equals propagating the whole video at once. Frames are read once, in order; chunks are kept
   from the sequential cursor's frame to the furthest one asked for (offline references look ahead), so memory is bounded by that
   look-ahead plus a chunk, never by the video's length.
-- `CausalPropagation` (online): `CausalPropagator.push`, one frame after the other.
+- `CausalPropagation` (online): `CausalPropagator.push`, one frame after the other (chained
+  only: a section in an offline-only mode is refused, `check_mode`).
 - `GivenPropagation` (offline): priors computed before (`run.propagated_frames`), so that two
   methods on the same clip (propagate and dgan in an evaluation) propagate it once.
 """
@@ -21,19 +23,46 @@ import collections
 
 import numpy as np
 
-from dgan_jax.propagation_config import context_frames, default_section
-from dgan_jax.removal.propagation import CausalPropagator, propagate
+from dgan_jax.propagation_config import check_mode, context_frames, default_section, source_reach
+from dgan_jax.removal import direct
+from dgan_jax.removal.propagation import CausalPropagator, Propagated, propagate
 from dgan_jax.removal.sources import MaskedFrames, SourceFrame
 
-# Frames completed per offline `propagate` call (at least), which also computes the flows of
-# 2 * chains.reach frames around them: a chunk of twice that keeps the overhead at 2x (the
+# Frames completed per offline propagation call (at least), which also computes the flows of
+# 2 * the mode's reach frames around them: a chunk of twice that keeps the overhead at 2x (the
 # still fill's wider context costs only reading pixels, not flows).
 MIN_CHUNK = 48
 
 
 def chunk_frames(section) -> int:
-  """Frames one offline `propagate` call completes by default (`section`: config.propagation)."""
-  return max(MIN_CHUNK, 2 * section.chains.reach)
+  """Frames one offline propagation call completes by default (`section`: config.propagation)."""
+  return max(MIN_CHUNK, 2 * source_reach(section))
+
+
+def propagate_offline(frames, masks, section=None, targets: range | None = None) -> Propagated:
+  """Offline propagation in `section.mode`: `propagate` ('chained') or `propagate_direct`
+  ('direct', with `direct.params_from_section`); same arguments as `propagate`."""
+  section = default_section() if section is None else section
+  if section.mode == "direct":
+    return direct.propagate_direct(
+      frames, masks, direct.params_from_section(section), section, targets
+    )
+  return propagate(frames, masks, section, targets)
+
+
+def prior_inputs(frames: np.ndarray, masks: np.ndarray, section=None) -> dict[str, np.ndarray]:
+  """A training clip's propagation prior, uint8: `prior` (T, H, W, 3) and `unseen` (T, H, W, 1).
+
+  What `dgan_jax.data.pipeline` computes per clip for a model with `model.prior='propagation'`
+  (passed in as its `prior_fn`; `section` is the training config's `propagation`, whose mode
+  it follows: `propagate_offline`). Deterministic (OpenCV's DIS and RANSAC draw no random
+  numbers of their own), and blind to the content under the mask, so computing it from the
+  ground truth leaks nothing.
+  """
+  result = propagate_offline(
+    np.ascontiguousarray(frames), np.ascontiguousarray(masks.astype(bool)), section
+  )
+  return {"prior": result.frames, "unseen": result.unseen[..., None].astype(np.uint8)}
 
 
 class ChunkedPropagation:
@@ -86,7 +115,7 @@ class ChunkedPropagation:
     first = self.context[0][0]
     frames = [f for _, f in self.context]
     with self.timer.stage("propagate"):
-      result = propagate(
+      result = propagate_offline(
         np.stack([f.rgb for f in frames]),
         np.stack([f.mask for f in frames]),
         self.section,
@@ -114,6 +143,7 @@ class CausalPropagation:
 
   def __init__(self, source: MaskedFrames, section=None, timer=None):
     self.source, self.timer = source, timer or source.timer
+    check_mode(default_section() if section is None else section, online=True)
     self.propagator = CausalPropagator(section)
     self.next = 0
 

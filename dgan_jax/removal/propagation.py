@@ -288,17 +288,3 @@ class CausalPropagator:
       lambda c, s, _: ring[-s - 1]["source"].carry(c),
       todo,
     )
-
-
-def prior_inputs(frames: np.ndarray, masks: np.ndarray, section=None) -> dict[str, np.ndarray]:
-  """A training clip's propagation prior, uint8: `prior` (T, H, W, 3) and `unseen` (T, H, W, 1).
-
-  What `dgan_jax.data.pipeline` computes per clip for a model with `model.prior='propagation'`
-  (passed in as its `prior_fn`; `section` is the training config's `propagation`).
-  Deterministic (OpenCV's DIS and RANSAC draw no random numbers of their own), and blind to the
-  content under the mask, so computing it from the ground truth leaks nothing.
-  """
-  result = propagate(
-    np.ascontiguousarray(frames), np.ascontiguousarray(masks.astype(bool)), section
-  )
-  return {"prior": result.frames, "unseen": result.unseen[..., None].astype(np.uint8)}

@@ -96,12 +96,16 @@ def eval_hole_l1(config: ml_collections.ConfigDict, g_params: Any, clips: dict) 
 
 
 def clip_prior_fn(config: ml_collections.ConfigDict):
-  """The data pipeline's `prior_fn` for this model: the removal stage's propagation, or None."""
+  """The data pipeline's `prior_fn` for this model: the removal stage's propagation with the
+  config's `propagation` section (its mode and settings), or None."""
   if config.model.prior != "propagation":
     return None
-  from dgan_jax.removal.propagation import prior_inputs
+  import functools
 
-  return prior_inputs
+  from dgan_jax.propagation_config import section_of
+  from dgan_jax.removal.prior import prior_inputs
+
+  return functools.partial(prior_inputs, section=section_of(config))  # picklable for workers
 
 
 def load_eval_clips(config: ml_collections.ConfigDict, root: str) -> dict | None:
