@@ -37,6 +37,9 @@ def base_config() -> ml_collections.ConfigDict:
   # frames and the never-seen mask (dgan_jax/removal/propagation.py) and refines them.
   c.model.prior = "none"
   c.model.residual = True  # with a prior: output = prior + a zero-initialised correction
+  # Conv encoder / decoder kernel init: 'normal' (N(0, 0.02), the release's) or 'he'
+  # (variance-preserving; what a zero-initialised residual conv needs to get a signal to learn).
+  c.model.conv_init = "normal"
   c.model.disc_channels = 64  # T-PatchGAN base width (64 -> 128 -> 256 -> 256 -> 256 -> 256)
 
   c.data = ml_collections.ConfigDict()
@@ -69,6 +72,12 @@ def base_config() -> ml_collections.ConfigDict:
   c.data.davis_resolution = "480p"  # DAVIS: JPEGImages/<resolution>/
   c.data.workers = 0  # decoding worker processes (0 = in the main process)
   c.data.on_error = "raise"  # 'raise' or 'skip' (counted and logged)
+  # A fixed pool of prior_pool clips per training video (0 = a fresh random clip at every
+  # visit): entry (video, k) draws its frames, masks and flip from a generator seeded by
+  # (pool_seed, video, k), so its propagation prior can be computed once (`dgan prior-cache`).
+  c.data.prior_pool = 0
+  c.data.pool_seed = 0
+  c.data.prior_cache = ""  # a `dgan prior-cache` folder to read the pool from; '' = compute
   # Synthetic dataset made when data.root is '' (the built-in default).
   c.data.synth_videos = 16
   c.data.synth_frames = 24

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 
@@ -38,6 +39,19 @@ def _cmd_train(args, config_args):
     print(f"dgan train: training stopped: {e}", file=sys.stderr)
     return 1
   print("final: " + ", ".join(f"{k}={v:.4g}" for k, v in sorted(result.items())))
+
+
+def _cmd_prior_cache(args, config_args):
+  config = load_config(config_args)
+  from dgan_jax.train import loop, prior_cache
+
+  root = loop.dataset_root(config, args.workdir)
+  out = args.out or os.path.join(args.workdir, "prior_cache")
+  result = prior_cache.build(config, root=root, out=out, workers=args.workers)
+  print(
+    f"prior cache {out}: {result['records']} clips, {result['bytes'] / 2**20:.1f} MiB, "
+    f"{result['seconds']:.1f} s, key {result['hash']}"
+  )
 
 
 def _cmd_info(args, config_args):
@@ -112,6 +126,7 @@ def _cmd_remove(args, config_args):
   from dgan_jax.ros import command as ros_command
 
   args.size = None if args.size is None else parse_size(args.size)  # removal takes (w, h)
+  args.method = args.method or ("dgan" if args.checkpoint else "propagate")
   ros_command.check_bag_arguments(args)
   (ros_command.remove_bag_cli if args.bag else removal.remove_cli)(args, config_args)
 
@@ -229,6 +244,16 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     if name == command:
       set_up(p)
 
+  p = sub.add_parser(
+    "prior-cache",
+    help="compute the training pool's propagation priors once (train with "
+    "--config.data.prior_cache=FOLDER)",
+  )
+  p.add_argument("--workdir", required=True, help="the run's workdir (synthetic data lives there)")
+  p.add_argument("--out", default=None, help="cache folder (default: WORKDIR/prior_cache)")
+  p.add_argument("--workers", type=int, default=0, help="worker processes computing priors")
+  p.set_defaults(func=_cmd_prior_cache)
+
   p = sub.add_parser("info", help="parameter counts and FLOPs of a config")
   p.add_argument("--json", action="store_true", help="print one JSON object")
   p.add_argument(
@@ -344,9 +369,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
   p.add_argument(
     "--method",
     choices=("dgan", "propagate", "telea"),
-    default="dgan",
-    help="dgan: the model; propagate: pixels carried from other frames (Telea for "
-    "what no frame showed); telea: cv2.inpaint per frame (default: dgan)",
+    # The shipped network is the default only once it measurably beats its own prior on
+    # held-out clips; it does not yet (docs/fragments/learn.md): it would cost time for nothing.
+    default=None,
+    help="dgan: the model refining the propagation; propagate: pixels carried from other "
+    "frames (Telea for what no frame showed); telea: cv2.inpaint per frame (default: "
+    "propagate, or dgan with --checkpoint)",
   )
   p.add_argument(
     "--checkpoint",

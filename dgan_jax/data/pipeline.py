@@ -17,17 +17,18 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import cv2
 import grain.python as grain
 import numpy as np
 
-from dgan_jax.pixels import to_model_range
 from dgan_jax.data import masks as masks_lib
+from dgan_jax.data import prior_cache as prior_cache_lib
 from dgan_jax.data import readers, sampling
 from dgan_jax.data.errors import DataError, check_on_error, log
 from dgan_jax.errors import InputError
+from dgan_jax.pixels import to_model_range
 
 _FORMATS = ("youtube_vos", "davis", "frames")
 _MAX_SKIPS_IN_A_ROW = 1000  # then the data is broken beyond skipping: stop instead of spinning
@@ -42,6 +43,7 @@ class ClipSpec:
 
   A plain frozen dataclass (not the ConfigDict) so that worker processes receive it pickled.
   """
+
   num_frames: int
   height: int
   width: int
@@ -61,31 +63,45 @@ class ClipSpec:
   prior_fn: Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]] | None = None
 
   @classmethod
-  def from_config(cls, config, prior_fn=None) -> "ClipSpec":
+  def from_config(cls, config, prior_fn=None) -> ClipSpec:
     """Reads and checks the config; raises ValueError on values that cannot work.
 
     `prior_fn` is required exactly when `config.model.prior` is 'propagation'.
     """
     if (config.model.prior == "propagation") != (prior_fn is not None):
-      raise ValueError(f"model.prior={config.model.prior!r}: pass prior_fn exactly when the model "
-                       "refines a prior (dgan_jax.removal.propagation.prior_inputs)")
+      raise ValueError(
+        f"model.prior={config.model.prior!r}: pass prior_fn exactly when the model "
+        "refines a prior (dgan_jax.removal.propagation.prior_inputs)"
+      )
     d = config.data
     if d.sampling not in ("sttn", "eq10", "consecutive"):
-      raise InputError(
-          f"data.sampling must be 'sttn', 'eq10' or 'consecutive', got {d.sampling!r}")
+      raise InputError(f"data.sampling must be 'sttn', 'eq10' or 'consecutive', got {d.sampling!r}")
     if d.sampling == "eq10" and d.num_neighbors + d.num_refs != d.num_frames:
-      raise InputError(f"data.sampling='eq10' makes clips of data.num_neighbors + data.num_refs = "
-                       f"{d.num_neighbors + d.num_refs} frames but data.num_frames={d.num_frames}")
+      raise InputError(
+        f"data.sampling='eq10' makes clips of data.num_neighbors + data.num_refs = "
+        f"{d.num_neighbors + d.num_refs} frames but data.num_frames={d.num_frames}"
+      )
     if d.mask_source not in ("random", "objects", "mix"):
       raise InputError(
-          f"data.mask_source must be 'random', 'objects' or 'mix', got {d.mask_source!r}")
+        f"data.mask_source must be 'random', 'objects' or 'mix', got {d.mask_source!r}"
+      )
     check_on_error(d.on_error)
-    return cls(num_frames=d.num_frames, height=config.model.height, width=config.model.width,
-               sampling=d.sampling, num_neighbors=d.num_neighbors, num_refs=d.num_refs,
-               flip=bool(d.flip), mask_source=d.mask_source, mask_mix=float(d.mask_mix),
-               dilate=int(d.dilate), categories=tuple(d.categories),
-               recipe=masks_lib.RandomMaskRecipe.from_config(d), on_error=d.on_error,
-               prior_fn=prior_fn)
+    return cls(
+      num_frames=d.num_frames,
+      height=config.model.height,
+      width=config.model.width,
+      sampling=d.sampling,
+      num_neighbors=d.num_neighbors,
+      num_refs=d.num_refs,
+      flip=bool(d.flip),
+      mask_source=d.mask_source,
+      mask_mix=float(d.mask_mix),
+      dilate=int(d.dilate),
+      categories=tuple(d.categories),
+      recipe=masks_lib.RandomMaskRecipe.from_config(d),
+      on_error=d.on_error,
+      prior_fn=prior_fn,
+    )
 
   @property
   def needs_labels(self) -> bool:
@@ -135,8 +151,10 @@ def index_videos(dataset, spec: ClipSpec) -> list[readers.ImageFolderVideo]:
 
 def _check_video(video: readers.ImageFolderVideo, spec: ClipSpec) -> None:
   if len(video) < spec.num_frames:
-    raise DataError(os.path.dirname(video.frame_paths[0]),
-                    f"video {video.name} has {len(video)} frames; clips need {spec.num_frames}")
+    raise DataError(
+      os.path.dirname(video.frame_paths[0]),
+      f"video {video.name} has {len(video)} frames; clips need {spec.num_frames}",
+    )
   if spec.mask_source == "objects" or (spec.mask_source == "mix" and has_annotations(video)):
     video.check_labels()
   if video.clean_paths is not None:
@@ -171,8 +189,14 @@ def _resize(image: np.ndarray, width: int, height: int, nearest: bool = False) -
   return cv2.resize(image, (width, height), interpolation=interpolation)
 
 
-def read_frames(video: readers.ImageFolderVideo, indices: Sequence[int], width: int, height: int,
-                *, clean: bool = False) -> np.ndarray:
+def read_frames(
+  video: readers.ImageFolderVideo,
+  indices: Sequence[int],
+  width: int,
+  height: int,
+  *,
+  clean: bool = False,
+) -> np.ndarray:
   """Frames (or clean frames) `indices`, resized to (height, width); uint8 (T, H, W, 3).
 
   Raises:
@@ -184,30 +208,42 @@ def read_frames(video: readers.ImageFolderVideo, indices: Sequence[int], width: 
     if first is None:
       first = (image.shape, video.frame_paths[i])
     elif image.shape != first[0]:
-      raise DataError(video.frame_paths[i], f"size {image.shape[1]}x{image.shape[0]} differs from "
-                      f"{first[1]} ({first[0][1]}x{first[0][0]}) of the same video")
+      raise DataError(
+        video.frame_paths[i],
+        f"size {image.shape[1]}x{image.shape[0]} differs from "
+        f"{first[1]} ({first[0][1]}x{first[0][0]}) of the same video",
+      )
     out.append(_resize(image, width, height))
   return np.stack(out)
 
 
-def object_masks(video: readers.ImageFolderVideo, indices: Sequence[int], width: int, height: int,
-                 dilate: int) -> np.ndarray:
+def object_masks(
+  video: readers.ImageFolderVideo, indices: Sequence[int], width: int, height: int, dilate: int
+) -> np.ndarray:
   """The dynamic-object masks of `indices` at (height, width), dilated; bool (T, H, W)."""
-  masks = np.stack([_resize(video.mask(i).astype(np.uint8), width, height, nearest=True)
-                    for i in indices]).astype(bool)
+  masks = np.stack(
+    [_resize(video.mask(i).astype(np.uint8), width, height, nearest=True) for i in indices]
+  ).astype(bool)
   return masks_lib.dilate(masks, dilate)
 
 
-def make_masks(rng: np.random.Generator, video: readers.ImageFolderVideo, indices: Sequence[int],
-               spec: ClipSpec, *, objects: bool) -> np.ndarray:
+def make_masks(
+  rng: np.random.Generator,
+  video: readers.ImageFolderVideo,
+  indices: Sequence[int],
+  spec: ClipSpec,
+  *,
+  objects: bool,
+) -> np.ndarray:
   """Object masks (`objects`) or random free-form masks for a clip; bool (T, H, W)."""
   if objects:
     return object_masks(video, indices, spec.width, spec.height, spec.dilate)
   return masks_lib.random_masks(rng, len(indices), spec.height, spec.width, spec.recipe)
 
 
-def make_train_clip(video: readers.ImageFolderVideo, rng: np.random.Generator, spec: ClipSpec
-                    ) -> dict[str, np.ndarray]:
+def make_train_clip(
+  video: readers.ImageFolderVideo, rng: np.random.Generator, spec: ClipSpec
+) -> dict[str, np.ndarray]:
   """One training example, uint8: `frames` (T, H, W, 3) ground truth and `masks` (T, H, W, 1).
 
   The ground truth is the clean background when the video has one, else the frames.
@@ -215,14 +251,16 @@ def make_train_clip(video: readers.ImageFolderVideo, rng: np.random.Generator, s
   indices = sample_indices(rng, len(video), spec)
   # With 'mix', videos without annotations (e.g. real clips) always get random masks.
   objects = spec.mask_source == "objects" or (
-      spec.mask_source == "mix" and rng.random() < spec.mask_mix and has_annotations(video))
+    spec.mask_source == "mix" and rng.random() < spec.mask_mix and has_annotations(video)
+  )
   masks = make_masks(rng, video, indices, spec, objects=objects)
-  frames = read_frames(video, indices, spec.width, spec.height,
-                       clean=video.clean_paths is not None)
+  frames = read_frames(video, indices, spec.width, spec.height, clean=video.clean_paths is not None)
   if spec.flip and rng.random() < 0.5:
     frames, masks = frames[:, :, ::-1], masks[:, :, ::-1]
-  clip = {"frames": np.ascontiguousarray(frames),
-          "masks": np.ascontiguousarray(masks[..., None].astype(np.uint8))}
+  clip = {
+    "frames": np.ascontiguousarray(frames),
+    "masks": np.ascontiguousarray(masks[..., None].astype(np.uint8)),
+  }
   if spec.prior_fn is not None:
     clip.update(spec.prior_fn(clip["frames"], masks))
   return clip
@@ -242,6 +280,67 @@ class _DecodeClip(grain.RandomMapTransform):
       if self.spec.on_error == "raise":
         raise
       return {"skipped": np.asarray(f"video {video.name}: {e}")}
+
+
+class _PoolClip(grain.MapTransform):
+  """Pool entry e = (video e // pool, draw e % pool) -> its clip, drawn from a generator seeded
+  by (pool seed, video, draw): the same clip at every visit, which a prior cache can store."""
+
+  def __init__(
+    self, videos: Sequence[readers.ImageFolderVideo], spec: ClipSpec, pool: int, seed: int
+  ):
+    self.videos, self.spec, self.pool, self.seed = list(videos), spec, pool, seed
+
+  def map(self, element: int):
+    video, draw = divmod(int(element), self.pool)
+    return make_train_clip(self.videos[video], pool_rng(self.seed, video, draw), self.spec)
+
+
+def pool_rng(seed: int, video: int, draw: int) -> np.random.Generator:
+  """The generator of pool entry (video, draw): frames, masks and flip come from it."""
+  return np.random.default_rng([seed, video, draw])
+
+
+class _CachedClip(grain.MapTransform):
+  """Pool entry -> its record in the prior cache (the bytes `_PoolClip` made for it)."""
+
+  def __init__(self, cache):
+    self.cache = cache
+
+  def map(self, element: int):
+    return self.cache[int(element)]
+
+
+def pool_key(
+  spec: ClipSpec, videos: Sequence[readers.ImageFolderVideo], pool: int, seed: int
+) -> dict:
+  """What a pool's clips depend on, besides the prior's own parameters (JSON data)."""
+  clip = {k: v for k, v in dataclasses.asdict(spec).items() if k not in ("prior_fn", "on_error")}
+  return {
+    "clip": clip,
+    "pool": {"size": pool, "seed": seed},
+    "videos": [os.path.dirname(v.frame_paths[0]) for v in videos],
+  }
+
+
+def pool_clips(config, *, root: str, prior_fn) -> tuple[grain.MapDataset, dict, int]:
+  """Every pool entry's clip in entry order (what `dgan prior-cache` stores), its key and shape.
+
+  Returns:
+    (MapDataset of the clips, the pool's key without the prior's parameters, entry count).
+  """
+  spec, videos, _ = _spec_and_videos(config, root, prior_fn)
+  pool, seed = int(config.data.prior_pool), int(config.data.pool_seed)
+  if pool < 1:
+    raise InputError(f"data.prior_pool must be >= 1 for a prior cache, got {pool}")
+  clips = grain.MapDataset.range(len(videos) * pool).map(_PoolClip(videos, spec, pool, seed))
+  return clips, pool_key(spec, videos, pool, seed), len(videos) * pool
+
+
+def _spec_and_videos(config, root: str, prior_fn):
+  spec = ClipSpec.from_config(config, prior_fn)
+  datasets = [open_dataset(config, r, config.data.split) for r in (root, *config.data.extra_roots)]
+  return spec, [v for dataset in datasets for v in index_videos(dataset, spec)], datasets
 
 
 class TrainIterator:
@@ -267,13 +366,13 @@ class TrainIterator:
     """
     self._clips.close()
 
-  def __enter__(self) -> "TrainIterator":
+  def __enter__(self) -> TrainIterator:
     return self
 
   def __exit__(self, *exc) -> None:
     self.close()
 
-  def __iter__(self) -> "TrainIterator":
+  def __iter__(self) -> TrainIterator:
     return self
 
   def __next__(self) -> dict[str, np.ndarray]:
@@ -290,24 +389,33 @@ class TrainIterator:
         continue
       in_a_row = 0
       clips.append(clip)
-    batch = {"frames": to_model_range(np.stack([c["frames"] for c in clips])),
-             "masks": np.stack([c["masks"] for c in clips]).astype(np.float32)}
+    batch = {
+      "frames": to_model_range(np.stack([c["frames"] for c in clips])),
+      "masks": np.stack([c["masks"] for c in clips]).astype(np.float32),
+    }
     if "prior" in clips[0]:
-      batch.update(prior=to_model_range(np.stack([c["prior"] for c in clips])),
-                   unseen=np.stack([c["unseen"] for c in clips]).astype(np.float32))
+      batch.update(
+        prior=to_model_range(np.stack([c["prior"] for c in clips])),
+        unseen=np.stack([c["unseen"] for c in clips]).astype(np.float32),
+      )
     return batch
 
   def get_state(self) -> dict:
     """The position in the sample order (grain's state, JSON data), the skip count and what the
     position is a position in (the dataset, seed, shard and workers)."""
-    return {"grain": self._clips.get_state(), "skipped": self.skipped,
-            "clips_read": self.clips_read, "dataset": self.description}
+    return {
+      "grain": self._clips.get_state(),
+      "skipped": self.skipped,
+      "clips_read": self.clips_read,
+      "dataset": self.description,
+    }
 
   @staticmethod
   def describe_state(state: dict) -> str:
     """A `get_state()` result in words: how far into the sample order it is."""
-    return (f"{state['clips_read']} clips into this process's sample order, "
-            f"{state['skipped']} skipped")
+    return (
+      f"{state['clips_read']} clips into this process's sample order, {state['skipped']} skipped"
+    )
 
   def set_state(self, state: dict) -> None:
     """Continues from a `get_state()` result.
@@ -317,15 +425,25 @@ class TrainIterator:
         seed, shard or data.workers): its position would mean other clips here.
     """
     if state["dataset"] != self.description:
-      raise DataError(state["dataset"].split(" | ")[0],
-                      f"the data position was saved for {state['dataset']!r}, not "
-                      f"{self.description!r}: resume with the same data, seed and data.workers")
+      raise DataError(
+        state["dataset"].split(" | ")[0],
+        f"the data position was saved for {state['dataset']!r}, not "
+        f"{self.description!r}: resume with the same data, seed and data.workers",
+      )
     self._clips.set_state(state["grain"])
     self.skipped, self.clips_read = int(state["skipped"]), int(state["clips_read"])
 
 
-def train_iterator(config, *, root: str, seed: int, process_index: int = 0,
-                   process_count: int = 1, prior_fn=None) -> TrainIterator:
+def train_iterator(
+  config,
+  *,
+  root: str,
+  seed: int,
+  process_index: int = 0,
+  process_count: int = 1,
+  prior_fn=None,
+  prior_key: dict | None = None,
+) -> TrainIterator:
   """The infinite training batch iterator of this process.
 
   Args:
@@ -336,38 +454,73 @@ def train_iterator(config, *, root: str, seed: int, process_index: int = 0,
     process_index: this process (`jax.process_index()`); it reads a disjoint block of videos.
     process_count: `jax.process_count()`; the global batch is split evenly across processes.
     prior_fn: with `model.prior='propagation'`, the prior of a clip (see `ClipSpec.prior_fn`).
+    prior_key: with `data.prior_cache`, the parameters `prior_fn` computes with (JSON data):
+      part of the key the cache must match.
+
+  With `data.prior_pool` = K > 0 the clips come from a fixed pool of K per video (entry e is
+  video e // K's clip drawn from `pool_rng(data.pool_seed, e // K, e % K)`), read from the
+  prior cache `data.prior_cache` when one is set, else computed on the fly: the same batches.
 
   Raises:
     ValueError: a batch size not divisible by the process count, a bad seed or config value.
     DataError: unusable dataset files (see `index_videos`).
   """
-  spec = ClipSpec.from_config(config, prior_fn)
   if config.train.batch_size % process_count:
-    raise InputError(f"train.batch_size={config.train.batch_size} is not divisible by "
-                     f"{process_count} processes")
-  if not 0 <= seed < 2 ** 31:
+    raise InputError(
+      f"train.batch_size={config.train.batch_size} is not divisible by {process_count} processes"
+    )
+  if not 0 <= seed < 2**31:
     raise InputError(f"seed must be in [0, 2**31), got {seed}")
-  datasets = [open_dataset(config, r, config.data.split) for r in (root, *config.data.extra_roots)]
-  videos = [v for dataset in datasets for v in index_videos(dataset, spec)]
+  spec, videos, datasets = _spec_and_videos(config, root, prior_fn)
   dataset = " + ".join(repr(d) for d in datasets)
   if len(videos) < process_count:
     raise DataError(root, f"{len(videos)} videos cannot be shared by {process_count} processes")
   workers = int(config.data.workers)
-  # Every process the same number of videos (the remainder is dropped), each its own.
-  shard = grain.MapDataset.range(len(videos) - len(videos) % process_count)[
-      process_index::process_count]
-  clips = (shard.shuffle(seed=seed).repeat(None)
-           .random_map(_DecodeClip(videos, spec), seed=seed)
-           .to_iter_dataset(_READ_OPTIONS))
+  pool = int(config.data.prior_pool)
+  if pool < 0:
+    raise InputError(f"data.prior_pool must be >= 0, got {pool}")
+  if pool:
+    clips = _pool_dataset(config, spec, videos, seed, process_index, process_count, prior_key)
+  else:
+    # Every process the same number of videos (the remainder is dropped), each its own.
+    shard = grain.MapDataset.range(len(videos) - len(videos) % process_count)[
+      process_index::process_count
+    ]
+    clips = (
+      shard.shuffle(seed=seed)
+      .repeat(None)
+      .random_map(_DecodeClip(videos, spec), seed=seed)
+      .to_iter_dataset(_READ_OPTIONS)
+    )
   if workers:
     clips = clips.mp_prefetch(grain.MultiprocessingOptions(num_workers=workers))
-  description = (f"{dataset} | {len(videos)} usable videos, seed {seed}, process "
-                 f"{process_index} of {process_count}, {workers} workers")
+  # The cache is not part of it: with and without it the same position means the same clips.
+  pooled = f", pool {pool} per video (seed {config.data.pool_seed})" if pool else ""
+  description = (
+    f"{dataset} | {len(videos)} usable videos, seed {seed}{pooled}, process "
+    f"{process_index} of {process_count}, {workers} workers"
+  )
   return TrainIterator(clips, config.train.batch_size // process_count, description)
 
 
-def eval_clips(config, *, root: str, split: str = "valid", num_clips: int, seed: int = 0,
-               prior_fn=None) -> dict[str, np.ndarray]:
+def _pool_dataset(config, spec, videos, seed, process_index, process_count, prior_key):
+  """The pooled clips of this process: its shard of the entries, shuffled, decoded or cached."""
+  pool = int(config.data.prior_pool)
+  count = len(videos) * pool
+  shard = grain.MapDataset.range(count - count % process_count)[process_index::process_count]
+  if config.data.prior_cache:
+    if prior_key is None:
+      raise ValueError("data.prior_cache needs the prior's parameters (prior_key)")
+    key = {**pool_key(spec, videos, pool, int(config.data.pool_seed)), "prior": prior_key}
+    decode = _CachedClip(prior_cache_lib.PriorCache(config.data.prior_cache, key, count))
+  else:
+    decode = _PoolClip(videos, spec, pool, int(config.data.pool_seed))
+  return shard.shuffle(seed=seed).repeat(None).map(decode).to_iter_dataset(_READ_OPTIONS)
+
+
+def eval_clips(
+  config, *, root: str, split: str = "valid", num_clips: int, seed: int = 0, prior_fn=None
+) -> dict[str, np.ndarray]:
   """Fixed held-out clips, the same for the same arguments.
 
   Clip i comes from video i mod V with frames chosen by `config.data.sampling` from a generator
@@ -402,6 +555,7 @@ def eval_clips(config, *, root: str, split: str = "valid", num_clips: int, seed:
       out.setdefault("prior", []).append(to_model_range(prior["prior"]))
       out.setdefault("unseen", []).append(prior["unseen"].astype(np.float32))
     if has_clean:
-      out["clean"].append(to_model_range(
-          read_frames(video, indices, spec.width, spec.height, clean=True)))
+      out["clean"].append(
+        to_model_range(read_frames(video, indices, spec.width, spec.height, clean=True))
+      )
   return {k: np.stack(v) for k, v in out.items()}

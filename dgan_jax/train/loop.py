@@ -23,6 +23,7 @@ from dgan_jax import losses, metrics_log, parallel
 from dgan_jax.checkpoints import training as workdir_checkpoint
 from dgan_jax.errors import InputError
 from dgan_jax.models import generator_from_config
+from dgan_jax.train import prior_cache
 from dgan_jax.train import step as train_step_lib
 
 EVAL_BATCH = 4  # clips per generator call in the held-out evaluation
@@ -95,13 +96,7 @@ def eval_hole_l1(config: ml_collections.ConfigDict, g_params: Any, clips: dict) 
   return float(losses.hole_l1(pred, target, clips["masks"])) / 2.0
 
 
-def clip_prior_fn(config: ml_collections.ConfigDict):
-  """The data pipeline's `prior_fn` for this model: the removal stage's propagation, or None."""
-  if config.model.prior != "propagation":
-    return None
-  from dgan_jax.removal.propagation import prior_inputs
-
-  return prior_inputs
+clip_prior_fn = prior_cache.clip_prior_fn
 
 
 def load_eval_clips(config: ml_collections.ConfigDict, root: str) -> dict | None:
@@ -308,6 +303,7 @@ def train(
       process_index=jax.process_index(),
       process_count=jax.process_count(),
       prior_fn=clip_prior_fn(config),
+      prior_key=prior_cache.prior_key(config),
     )
     if eval_data is None:
       eval_data = load_eval_clips(config, root)

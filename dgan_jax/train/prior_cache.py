@@ -1,0 +1,68 @@
+"""`dgan prior-cache`: every pool entry's clip and propagation prior, computed once and stored.
+
+The key the cache is checked against at training time is built here, in one place
+(`prior_key`), because only this side of the import graph knows the removal stage's
+propagation parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+
+import grain.python as grain
+import ml_collections
+
+from dgan_jax.data import pipeline
+from dgan_jax.data import prior_cache as prior_cache_lib
+
+
+def _propagation_params_dict() -> dict:
+  """The propagation parameters the training prior is computed with (JSON data)."""
+  from dgan_jax.removal.propagation import PropagationParams
+
+  return dataclasses.asdict(PropagationParams())
+
+
+def clip_prior_fn(config: ml_collections.ConfigDict):
+  """The data pipeline's `prior_fn` for this model: the removal stage's propagation, or None."""
+  if config.model.prior != "propagation":
+    return None
+  from dgan_jax.removal.propagation import prior_inputs
+
+  return prior_inputs
+
+
+def prior_key(config: ml_collections.ConfigDict) -> dict | None:
+  """The prior's part of a cache key: what `clip_prior_fn(config)` computes with, or None."""
+  if config.model.prior != "propagation":
+    return None
+  return {"propagation": _propagation_params_dict()}
+
+
+def build(config: ml_collections.ConfigDict, *, root: str, out: str, workers: int = 0) -> dict:
+  """Computes every pool entry of `config` (data under `root`) and writes the cache `out`.
+
+  Returns:
+    {'records', 'seconds', 'bytes', 'hash'}.
+  """
+  clips, key, count = pipeline.pool_clips(config, root=root, prior_fn=clip_prior_fn(config))
+  key = {**key, "prior": prior_key(config)}
+  stream = clips.to_iter_dataset(grain.ReadOptions(num_threads=1, prefetch_buffer_size=4))
+  if workers:
+    stream = stream.mp_prefetch(grain.MultiprocessingOptions(num_workers=workers))
+  shape = (config.data.num_frames, config.model.height, config.model.width)
+  start = time.perf_counter()
+  records = prior_cache_lib.write_cache(out, key, shape, iter(stream))
+  seconds = time.perf_counter() - start
+  size = sum(
+    os.path.getsize(os.path.join(out, f)) for f in (prior_cache_lib.RECORDS, prior_cache_lib.KEY)
+  )
+  assert records == count, (records, count)
+  return {
+    "records": records,
+    "seconds": seconds,
+    "bytes": size,
+    "hash": prior_cache_lib.key_hash(key),
+  }

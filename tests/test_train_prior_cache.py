@@ -1,0 +1,164 @@
+"""The prior cache: the same batches as computing the pool on the fly, and refusals of bad caches."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from dgan_jax import cli
+from dgan_jax.config import config_from_file
+from dgan_jax.data import pipeline, synthetic
+from dgan_jax.data import prior_cache as prior_cache_lib
+from dgan_jax.data.errors import DataError
+from dgan_jax.removal.propagation import prior_inputs
+from dgan_jax.train import prior_cache
+
+POOL = 2
+
+
+@pytest.fixture(scope="module")
+def synth_root(tmp_path_factory):
+  root = str(tmp_path_factory.mktemp("synth"))
+  synthetic.write_dataset(root, videos=3, frames=8, size=(32, 32), seed=5, progress=False)
+  return root
+
+
+def _config(cache=""):
+  return config_from_file(
+    "configs/tiny.py",
+    "model.height=32",
+    "model.width=32",
+    "model.patch_sizes=((8, 8), (4, 4))",
+    "model.prior=propagation",
+    "data.sampling=consecutive",
+    "data.num_frames=3",
+    "data.mask_source=mix",
+    f"data.prior_pool={POOL}",
+    "data.pool_seed=7",
+    f"data.prior_cache={cache}",
+    "train.batch_size=2",
+  )
+
+
+@pytest.fixture(scope="module")
+def cache(synth_root, tmp_path_factory):
+  out = str(tmp_path_factory.mktemp("cache") / "prior_cache")
+  result = prior_cache.build(_config(), root=synth_root, out=out)
+  assert result["records"] == 3 * POOL
+  return out
+
+
+def _batches(config, root, n, state=None):
+  it = pipeline.train_iterator(
+    config, root=root, seed=3, prior_fn=prior_inputs, prior_key=prior_cache.prior_key(config)
+  )
+  if state is not None:
+    it.set_state(state)
+  out = [next(it) for _ in range(n)]
+  state = it.get_state()
+  it.close()
+  return out, state
+
+
+def test_batches_from_the_cache_are_bitwise_the_computed_ones(synth_root, cache):
+  computed, _ = _batches(_config(), synth_root, 4)  # 8 clips: every entry, some twice
+  cached, _ = _batches(_config(cache), synth_root, 4)
+  for a, b in zip(computed, cached):
+    assert set(a) == set(b) == {"frames", "masks", "prior", "unseen"}
+    for key in a:
+      np.testing.assert_array_equal(a[key], b[key])
+  # Independent of the cache: the pool's entries are the clips pool_rng draws.
+  entry = prior_cache_lib.PriorCache(cache, _expected_key(synth_root), 3 * POOL)[POOL + 1]
+  spec = pipeline.ClipSpec.from_config(_config(), prior_inputs)
+  videos = pipeline.index_videos(pipeline.open_dataset(_config(), synth_root, "train"), spec)
+  want = pipeline.make_train_clip(videos[1], pipeline.pool_rng(7, 1, 1), spec)
+  for key in want:
+    np.testing.assert_array_equal(entry[key], want[key])
+
+
+def _expected_key(root):
+  spec = pipeline.ClipSpec.from_config(_config(), prior_inputs)
+  videos = pipeline.index_videos(pipeline.open_dataset(_config(), root, "train"), spec)
+  return {**pipeline.pool_key(spec, videos, POOL, 7), "prior": prior_cache.prior_key(_config())}
+
+
+def test_a_cached_position_resumes_on_the_computed_pool_and_back(synth_root, cache):
+  want, _ = _batches(_config(), synth_root, 3)
+  _, state = _batches(_config(cache), synth_root, 1)
+  got, _ = _batches(_config(), synth_root, 2, state)
+  for a, b in zip(want[1:], got):
+    for key in a:
+      np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_a_cache_made_with_other_propagation_parameters_is_refused(synth_root, cache, monkeypatch):
+  params = prior_cache._propagation_params_dict()
+  monkeypatch.setattr(prior_cache, "_propagation_params_dict", lambda: {**params, "reach": 99})
+  with pytest.raises(DataError, match=r"stale prior cache.*propagation\.reach"):
+    _batches(_config(cache), synth_root, 1)
+
+
+def test_a_cache_of_another_pool_is_refused_naming_the_key(synth_root, cache):
+  config = _config(cache)
+  config.data.pool_seed = 8
+  with pytest.raises(DataError, match=r"stale prior cache.*pool\.seed \(7 -> 8\)"):
+    _batches(config, synth_root, 1)
+
+
+def _copy(cache, tmp_path):
+  import shutil
+
+  out = str(tmp_path / "copy")
+  shutil.copytree(cache, out)
+  return out
+
+
+def test_a_cache_missing_clips_is_refused(synth_root, cache, tmp_path):
+  out = _copy(cache, tmp_path)
+  path = os.path.join(out, prior_cache_lib.KEY)
+  meta = json.load(open(path))
+  meta["records"] -= 1
+  json.dump(meta, open(path, "w"))
+  with pytest.raises(DataError, match=f"has {3 * POOL - 1} clips, the pool needs {3 * POOL}"):
+    _batches(_config(out), synth_root, 1)
+
+
+def test_a_truncated_cache_file_is_one_line_and_exit_2(synth_root, cache, tmp_path, capsys):
+  out = _copy(cache, tmp_path)
+  path = os.path.join(out, prior_cache_lib.RECORDS)
+  data = open(path, "rb").read()
+  open(path, "wb").write(data[: len(data) // 2])
+  with pytest.raises(DataError, match="truncated"):
+    _batches(_config(out), synth_root, 1)
+  # Through the command line: one line on stderr, exit 2, no checkpoint written.
+  workdir = tmp_path / "run"
+  code = cli.main(
+    ["train", "--workdir", str(workdir), "--config", "configs/tiny.py"]
+    + [f"--config.{o}" for o in _overrides(out, synth_root)]
+  )
+  err = capsys.readouterr().err.strip()
+  assert code == 2 and len(err.splitlines()) == 1 and "truncated" in err, err
+  assert not os.path.exists(workdir / "checkpoints")
+
+
+def _overrides(cache, root):
+  return [
+    "model.height=32",
+    "model.width=32",
+    "model.patch_sizes=((8, 8), (4, 4))",
+    "model.prior=propagation",
+    "data.sampling=consecutive",
+    "data.num_frames=3",
+    "data.mask_source=mix",
+    f"data.prior_pool={POOL}",
+    "data.pool_seed=7",
+    f"data.prior_cache={cache}",
+    f"data.root={root}",
+    "train.batch_size=8",
+  ]
+
+
+def test_a_folder_that_is_no_cache_is_refused(synth_root, tmp_path):
+  with pytest.raises(DataError, match="not a prior cache"):
+    _batches(_config(str(tmp_path)), synth_root, 1)
