@@ -58,11 +58,15 @@ data-real: install
 	$(BIN)/dgan real-data --out data/real --size 128x128
 
 # The shipped model (dgan_jax/assets/default_model.safetensors): configs/default_model.py on
-# synthetic walkers + the real train split. Resumable: rerun to continue; on a GPU raise
+# synthetic walkers + the real train split. The pool's priors are computed once (kept while
+# their key matches); training reads them. Resumable: rerun to continue; on a GPU raise
 # --config.train.steps. The last line writes the asset from the run's latest checkpoint.
+DEFAULT_RUN ?= runs/default_model
 train-default: data-real
-	$(BIN)/python train.py --config configs/default_model.py --workdir runs/default_model
-	$(BIN)/python -m dgan_jax.removal.default_model --workdir runs/default_model
+	$(BIN)/dgan prior-cache --config configs/default_model.py --workdir $(DEFAULT_RUN)
+	$(BIN)/python train.py --config configs/default_model.py \
+	  --config.data.prior_cache=$(DEFAULT_RUN)/prior_cache --workdir $(DEFAULT_RUN)
+	$(BIN)/python -m dgan_jax.removal.default_model --workdir $(DEFAULT_RUN)
 
 bench: install
 	$(BIN)/python benchmarks/forward.py

@@ -47,10 +47,11 @@ def _cmd_prior_cache(args, config_args):
 
   root = loop.dataset_root(config, args.workdir)
   out = args.out or os.path.join(args.workdir, "prior_cache")
-  result = prior_cache.build(config, root=root, out=out, workers=args.workers)
+  result = prior_cache.build(config, root=root, out=out, workers=args.workers, force=args.force)
+  made = "kept (up to date)" if result["kept"] else f"written in {result['seconds']:.1f} s"
   print(
     f"prior cache {out}: {result['records']} clips, {result['bytes'] / 2**20:.1f} MiB, "
-    f"{result['seconds']:.1f} s, key {result['hash']}"
+    f"{made}, key {result['hash']}"
   )
 
 
@@ -252,6 +253,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
   p.add_argument("--workdir", required=True, help="the run's workdir (synthetic data lives there)")
   p.add_argument("--out", default=None, help="cache folder (default: WORKDIR/prior_cache)")
   p.add_argument("--workers", type=int, default=0, help="worker processes computing priors")
+  p.add_argument("--force", action="store_true", help="rebuild even when the cache is up to date")
   p.set_defaults(func=_cmd_prior_cache)
 
   p = sub.add_parser("info", help="parameter counts and FLOPs of a config")

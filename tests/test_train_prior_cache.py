@@ -162,3 +162,14 @@ def _overrides(cache, root):
 def test_a_folder_that_is_no_cache_is_refused(synth_root, tmp_path):
   with pytest.raises(DataError, match="not a prior cache"):
     _batches(_config(str(tmp_path)), synth_root, 1)
+
+
+def test_the_command_writes_a_cache_and_keeps_an_up_to_date_one(synth_root, tmp_path, capsys):
+  args = ["prior-cache", "--workdir", str(tmp_path), "--config", "configs/tiny.py"]
+  args += [f"--config.{o}" for o in _overrides("", synth_root)]
+  assert cli.main(args) == 0
+  assert f"{tmp_path}/prior_cache: {3 * POOL} clips" in capsys.readouterr().out
+  assert cli.main(args) == 0
+  assert "kept (up to date)" in capsys.readouterr().out
+  assert cli.main(args + ["--force"]) == 0
+  assert "written in" in capsys.readouterr().out

@@ -16,6 +16,7 @@ import ml_collections
 
 from dgan_jax.data import pipeline
 from dgan_jax.data import prior_cache as prior_cache_lib
+from dgan_jax.data.errors import DataError
 
 
 def _propagation_params_dict() -> dict:
@@ -41,28 +42,39 @@ def prior_key(config: ml_collections.ConfigDict) -> dict | None:
   return {"propagation": _propagation_params_dict()}
 
 
-def build(config: ml_collections.ConfigDict, *, root: str, out: str, workers: int = 0) -> dict:
+def build(
+  config: ml_collections.ConfigDict, *, root: str, out: str, workers: int = 0, force: bool = False
+) -> dict:
   """Computes every pool entry of `config` (data under `root`) and writes the cache `out`.
 
+  An existing cache at `out` with the same key and all the records is kept (unless `force`).
+
   Returns:
-    {'records', 'seconds', 'bytes', 'hash'}.
+    {'records', 'seconds', 'bytes', 'hash', 'kept'}.
   """
   clips, key, count = pipeline.pool_clips(config, root=root, prior_fn=clip_prior_fn(config))
   key = {**key, "prior": prior_key(config)}
+  if not force and os.path.isdir(out):
+    try:
+      prior_cache_lib.PriorCache(out, key, count)
+      return {**_summary(out, key, count, 0.0), "kept": True}
+    except DataError as e:
+      print(f"rebuilding the prior cache: {e}", flush=True)
   stream = clips.to_iter_dataset(grain.ReadOptions(num_threads=1, prefetch_buffer_size=4))
   if workers:
     stream = stream.mp_prefetch(grain.MultiprocessingOptions(num_workers=workers))
   shape = (config.data.num_frames, config.model.height, config.model.width)
   start = time.perf_counter()
   records = prior_cache_lib.write_cache(out, key, shape, iter(stream))
-  seconds = time.perf_counter() - start
-  size = sum(
-    os.path.getsize(os.path.join(out, f)) for f in (prior_cache_lib.RECORDS, prior_cache_lib.KEY)
-  )
   assert records == count, (records, count)
+  return {**_summary(out, key, count, time.perf_counter() - start), "kept": False}
+
+
+def _summary(out: str, key: dict, records: int, seconds: float) -> dict:
+  files = (prior_cache_lib.RECORDS, prior_cache_lib.KEY)
   return {
     "records": records,
     "seconds": seconds,
-    "bytes": size,
+    "bytes": sum(os.path.getsize(os.path.join(out, f)) for f in files),
     "hash": prior_cache_lib.key_hash(key),
   }
