@@ -3,10 +3,12 @@
 `make train-default` runs this recipe (resumable; continue it on a GPU with a larger
 `train.steps`): the generator refines flow-propagated frames (`model.prior='propagation'`,
 residual output), at 128x128 with a 64-wide, 2-block transformer (4 heads, patches
-(32,32)..(4,4) on the 32x32 feature map) and a half-width conv encoder/decoder (32 -> 64). Data: synthetic walkers over photographs (generated
-into the workdir) plus real video clips (`dgan real-data`: Debian opencv-doc's Megamind.avi;
-its vtest.avi and tree.avi stay held out). Masks: the walkers' object masks or STTN's random
-free-form masks, half each; real clips always get random masks.
+(32,32)..(4,4) on the 32x32 feature map) and a half-width conv encoder/decoder (32 -> 64).
+Data: synthetic walkers over photographs (generated into the workdir) plus real video clips
+(`dgan real-data`: Debian opencv-doc's Megamind.avi; its vtest.avi and tree.avi stay held out).
+Masks: the walkers' object masks or STTN's random free-form masks, half each; real clips always
+get random masks. Clips come from a fixed pool per video whose priors `dgan prior-cache`
+computes once (`data.prior_pool`).
 """
 
 from dgan_jax.base_config import base_config
@@ -24,6 +26,7 @@ def get_config(arg=None):
   c.model.patch_sizes = ((32, 32), (16, 16), (8, 8), (4, 4))
   c.model.prior = "propagation"
   c.model.residual = True
+  c.model.conv_init = "he"  # N(0, 0.02) starves the zero-initialised residual conv of signal
   c.model.disc_channels = 16
   c.data.root = ""  # synthetic, generated into the workdir
   c.data.extra_roots = ("data/real",)
@@ -34,6 +37,7 @@ def get_config(arg=None):
   c.data.synth_videos = 48
   c.data.synth_valid_videos = 8
   c.data.synth_frames = 40
+  c.data.prior_pool = 8  # clips per video whose prior is computed once
   c.data.workers = 1
   c.loss.unseen_weight = 1.0
   c.train.batch_size = 4
@@ -42,9 +46,8 @@ def get_config(arg=None):
   c.train.ckpt_every = 250
   c.train.sample_every = 250
   c.train.eval_clips = 8
-  # A small residual net over a good prior gets weak, noisy gradients: STTN's Adam(0, 0.99) at
-  # 2e-4 left the held-out hole L1 unchanged after 250 steps here; momentum and a larger step
-  # are what a CPU budget of ~1,000 steps needs.
+  # Momentum and a larger step than STTN's Adam(0, 0.99) at 2e-4: a small residual net over a
+  # good prior gets weak gradients, and a CPU affords about a thousand steps.
   c.optim.lr = 1e-3
   c.optim.b1 = 0.9
   c.inference.neighbor_stride = 2

@@ -23,7 +23,10 @@ def test_shipped_model_is_small_and_follows_its_recipe():
   # The asset predates model.impl and model.winograd; a stored config without them runs the
   # fast path without Winograd (`generator_from_config`), the recipe's.
   shipped = {"impl": "fast", "winograd": False, **json.loads(config.model.to_json())}
-  assert shipped == json.loads(recipe.model.to_json())
+  # model.conv_init only shapes training; the asset predates it (trained from N(0, 0.02)).
+  wanted = json.loads(recipe.model.to_json())
+  wanted.pop("conv_init")
+  assert shipped == wanted
   metadata = default_model.read_metadata()
   assert int(metadata["step"]) > 0 and metadata["recipe"] == default_model.RECIPE
   kernel = variables["generator"]["params"]["encoder"]["conv_0"]["kernel"]

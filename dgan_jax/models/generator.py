@@ -24,9 +24,23 @@ import ml_collections
 
 from dgan_jax.errors import InputError
 from dgan_jax.models.attention import TransformerBlock
-from dgan_jax.models.layers import conv3x3, leaky_relu, model_impl, upsample2x_align_corners
+from dgan_jax.models.layers import (
+  KERNEL_INIT,
+  conv3x3,
+  leaky_relu,
+  model_impl,
+  upsample2x_align_corners,
+)
 
 FEATURE_STRIDE = 4  # two stride-2 encoder convs
+# `model.conv_init` of the conv encoder / decoder kernels. 'normal': N(0, 0.02), the release's.
+# 'he': variance-preserving through LeakyReLU(0.2) (std sqrt(2 / (1 + 0.2^2) / fan_in)); at a
+# 32-64 channel width N(0, 0.02) shrinks the signal about 4x per conv, so the features that
+# reach a zero-initialised residual conv are near zero and so is every correction it can learn.
+CONV_INITS = {
+  "normal": KERNEL_INIT,
+  "he": nn.initializers.variance_scaling(2.0 / (1.0 + 0.2**2), "fan_in", "normal"),
+}
 
 
 def check_input_size(size: tuple[int, int], patch_sizes: Sequence[tuple[int, int]]) -> None:
@@ -70,14 +84,18 @@ class Encoder(nn.Module):
   width: int = 64
   impl: str = "reference"
   winograd: bool = False
+  conv_init: str = "normal"
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
-    w, impl, wino = self.width, self.impl, self.winograd
-    x = leaky_relu(conv3x3(w, "conv_0", self.dtype, impl, stride=2)(x))
-    x = leaky_relu(conv3x3(w, "conv_2", self.dtype, impl, winograd=wino)(x))
-    x = leaky_relu(conv3x3(2 * w, "conv_4", self.dtype, impl, stride=2)(x))
-    return leaky_relu(conv3x3(self.channels, "conv_6", self.dtype, impl, winograd=wino)(x))
+    w, impl, wino, dt = self.width, self.impl, self.winograd, self.dtype
+    init = CONV_INITS[self.conv_init]
+    x = leaky_relu(conv3x3(w, "conv_0", dt, impl, stride=2, kernel_init=init)(x))
+    x = leaky_relu(conv3x3(w, "conv_2", dt, impl, kernel_init=init, winograd=wino)(x))
+    x = leaky_relu(conv3x3(2 * w, "conv_4", dt, impl, stride=2, kernel_init=init)(x))
+    return leaky_relu(
+      conv3x3(self.channels, "conv_6", dt, impl, kernel_init=init, winograd=wino)(x)
+    )
 
 
 class Decoder(nn.Module):
@@ -92,18 +110,20 @@ class Decoder(nn.Module):
   width: int = 64
   impl: str = "reference"
   winograd: bool = False
+  conv_init: str = "normal"
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
-    w, impl, wino = self.width, self.impl, self.winograd
+    w, impl, wino, dt = self.width, self.impl, self.winograd, self.dtype
+    init = CONV_INITS[self.conv_init]
     x = upsample2x_align_corners(x)
-    x = leaky_relu(conv3x3(2 * w, "conv_0", self.dtype, impl, winograd=wino)(x))
-    x = leaky_relu(conv3x3(w, "conv_2", self.dtype, impl, winograd=wino)(x))
+    x = leaky_relu(conv3x3(2 * w, "conv_0", dt, impl, kernel_init=init, winograd=wino)(x))
+    x = leaky_relu(conv3x3(w, "conv_2", dt, impl, kernel_init=init, winograd=wino)(x))
     x = upsample2x_align_corners(x)
-    x = leaky_relu(conv3x3(w, "conv_4", self.dtype, impl, winograd=wino)(x))
+    x = leaky_relu(conv3x3(w, "conv_4", dt, impl, kernel_init=init, winograd=wino)(x))
     if self.residual:
       return conv3x3(3, "conv_6", self.dtype, impl, kernel_init=nn.initializers.zeros)(x)
-    return jnp.tanh(conv3x3(3, "conv_6", self.dtype, impl)(x))
+    return jnp.tanh(conv3x3(3, "conv_6", self.dtype, impl, kernel_init=init)(x))
 
 
 class Generator(nn.Module):
@@ -127,6 +147,7 @@ class Generator(nn.Module):
     impl: 'reference' (Flax's layers, as the paper reads) or 'fast' (the CPU speed work; the
       same parameters and function, see `layers.py`).
     winograd: with impl 'fast', wide 3x3 stride-1 convs by Winograd F(4x4, 3x3) (`winograd.py`).
+    conv_init: initialiser of the conv encoder / decoder kernels, a key of CONV_INITS.
   """
 
   channels: int = 256
@@ -141,9 +162,16 @@ class Generator(nn.Module):
   residual: bool = True
   impl: str = "reference"
   winograd: bool = False
+  conv_init: str = "normal"
 
   def setup(self):
-    self.encoder = Encoder(self.channels, self.dtype, self.conv_width, self.impl, self.winograd)
+    if self.conv_init not in CONV_INITS:
+      raise InputError(
+        f"model.conv_init must be one of {sorted(CONV_INITS)}, got {self.conv_init!r}"
+      )
+    self.encoder = Encoder(
+      self.channels, self.dtype, self.conv_width, self.impl, self.winograd, self.conv_init
+    )
     # `queries` (argument 3, counting self) is a Python int: static under remat.
     block = nn.remat(TransformerBlock, static_argnums=(3,)) if self.remat else TransformerBlock
     self.transformer = [
@@ -158,6 +186,7 @@ class Generator(nn.Module):
       width=self.conv_width,
       impl=self.impl,
       winograd=self.winograd,
+      conv_init=self.conv_init,
     )
 
   @property
@@ -253,6 +282,7 @@ def generator_from_config(model: ml_collections.ConfigDict) -> Generator:
     residual=model.residual,
     impl=model_impl(model),
     winograd=model.get("winograd", False),
+    conv_init=model.get("conv_init", "normal"),
   )
 
 

@@ -1,0 +1,42 @@
+"""The learning sanity check: the shipped kind of generator overfits one clip well below its prior."""
+
+import numpy as np
+import pytest
+from train_helpers import small_config  # noqa: F401  (shares the on-disk compilation cache)
+
+from dgan_jax.config import config_from_file
+from dgan_jax.removal.propagation import prior_inputs
+from dgan_jax.train import overfit
+
+STEPS = 120
+
+# configs/default_model.py's recipe (prior-refining residual generator, its optimiser, losses
+# and init) at the smallest size: 32x32, 3 frames, width 16, one block.
+TINY = (
+  "model.height=32",
+  "model.width=32",
+  "model.channels=16",
+  "model.conv_width=16",
+  "model.blocks=1",
+  "model.disc_channels=4",
+  "model.patch_sizes=((8, 8), (4, 4))",
+  "data.num_frames=3",
+  "train.batch_size=1",
+  "mesh.data=1",
+)
+
+
+def tiny_config(*overrides):
+  return config_from_file("configs/default_model.py", *TINY, *overrides)
+
+
+def test_one_clip_is_overfit_at_least_30_percent_below_its_prior():
+  config = tiny_config()
+  batch = overfit.overfit_clip(config, prior_inputs)
+  # The reference: the prior's own hole L1, by numpy from the clip.
+  hole = np.broadcast_to(batch["masks"], batch["frames"].shape) > 0
+  prior_l1 = np.abs(batch["prior"] - batch["frames"])[hole].mean() / 2
+  result = overfit.overfit(config, batch, STEPS)
+  assert result.prior_l1 == pytest.approx(prior_l1, rel=1e-5)
+  assert prior_l1 > 0.005  # a hole the prior cannot fill exactly: something to learn
+  assert result.ratio < 0.7, (result.prior_l1, result.l1[::10])
