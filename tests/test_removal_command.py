@@ -284,11 +284,23 @@ def test_cli_methods_are_the_pipelines():
   from dgan_jax.cli import build_parser
 
   base = ["remove", "--frames", "f", "--masks", "m", "--out", "o"]
-  assert build_parser().parse_args(base).method == "dgan"
+  assert build_parser().parse_args(base).method is None  # the command resolves it
   for method in removal.METHODS:
     assert build_parser().parse_args(base + ["--method", method]).method == method
   with pytest.raises(SystemExit):
     build_parser().parse_args(base + ["--method", "sttn"])
+
+
+def test_the_default_method_is_propagate(tmp_path, capsys):
+  """Without --method (and --checkpoint) no network runs: no refine stage, the same frames."""
+  frames, masks = clip(4, height=32, width=48, seed=7)
+  args = ["remove", *frame_folder(tmp_path, frames, masks)]
+  assert main([*args, "--out", str(tmp_path / "default")]) == 0
+  assert "refine" not in stage_rows(capsys.readouterr().err)
+  assert main([*args, "--out", str(tmp_path / "propagate"), "--method", "propagate"]) == 0
+  np.testing.assert_array_equal(
+    read_pngs(tmp_path / "default", 4), read_pngs(tmp_path / "propagate", 4)
+  )
 
 
 def test_without_checkpoint_dgan_uses_the_shipped_model(tmp_path, capsys):
@@ -296,6 +308,7 @@ def test_without_checkpoint_dgan_uses_the_shipped_model(tmp_path, capsys):
 
   frames, masks = clip(4, height=32, width=48, seed=7)
   args = ["remove", *frame_folder(tmp_path, frames, masks), "--out", str(tmp_path / "out")]
+  args += ["--method", "dgan"]
   if not os.path.exists(default_model.ASSET):  # not built yet (`make train-default`)
     assert_input_error(capsys, "shipped model is missing", args)
     assert not os.path.exists(tmp_path / "out")

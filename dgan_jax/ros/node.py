@@ -16,8 +16,8 @@ many seconds for it to come back and then starts over in the same process (`os.e
 own command line plus the private parameters it read: a restarted roscore has lost them);
 an unsupported encoding stops it with a one-line error naming the topic (status 2).
 
-Private parameters: ~checkpoint (default: the shipped model), ~method (dgan | propagate |
-telea), ~masks (auto | person | motion | topic), ~size (model WIDTHxHEIGHT), ~dilate,
+Private parameters: ~checkpoint (default: the shipped model), ~method (propagate, the
+default | dgan | telea), ~masks (auto | person | motion | topic), ~size (model WIDTHxHEIGHT), ~dilate,
 ~depth (bool), ~depth_mode (zero | complete), ~queue_size (1), ~pair_tolerance (0.02 s),
 ~master_check (seconds between checks that roscore is there, 1.0), ~reconnect (seconds to
 wait for a roscore that went away to come back; 0, the default: exit), ~backend (auto | jax |
@@ -122,7 +122,7 @@ def parse_params(get_param) -> dict:
   """
   p = {
     "checkpoint": get_param("~checkpoint", "") or None,
-    "method": get_param("~method", "dgan"),
+    "method": get_param("~method", "propagate"),  # as `dgan remove`'s default
     "masks": get_param("~masks", "auto"),
     "size": get_param("~size", "") or None,
     "dilate": get_param("~dilate", -1),
