@@ -1,13 +1,19 @@
-"""Input pipeline throughput: training clips/s with 1 and 2 decoding workers, beside the train step.
+"""Training input with and without the prior cache, and what an accelerator host would consume.
 
-For each config a small synthetic dataset at the config's size is generated into a temporary
-folder (`dgan synth`'s generator), then `dgan_jax.data.pipeline.train_iterator` is timed over
-`--batches` batches after two warm-up batches (worker start-up excluded). The last column is
-the tiny config's compiled train step on this machine in clips/s (batch / step time), so the
-two can be compared: the loader keeps up when its clips/s is the larger number.
+Tables:
+1. loader clips/s per CPU core (one process, `data.workers=0`) of configs/default_model.py's
+   pooled clips, computing the propagation prior on the fly vs reading it from a `dgan
+   prior-cache` folder, at the shipped size (128x128) and at the paper's (256x256).
+2. the cache formats, on the same clips: array_record (what `dgan prior-cache` writes) vs one
+   npz file per clip: write seconds, MiB, random-read clips/s.
+3. accelerator demand at the paper's size: the train step's FLOPs per clip (XLA's cost
+   analysis of the lowered step: G forward and backward, D on real and fake and its backward,
+   D on the composite and its backward to G), the clips/s an H100 SXM (989 TFLOP/s dense bf16)
+   and a TPU v5e (197 TFLOP/s bf16) host consume at 40% MFU, and the loader cores that needs.
+4. (`--step`) the shipped recipe's train loop, s/step with and without the cache, side by side
+   (batch, data.workers as the recipe sets them).
 
-  python benchmarks/loader.py [--configs default,tiny] [--workers 1,2] [--batches 10]
-                              [--no-train-step]
+  python benchmarks/loader.py [--clips 16] [--videos 4] [--sizes 128,256] [--step 6]
 """
 
 from __future__ import annotations
@@ -22,12 +28,30 @@ import numpy as np
 from dgan_jax import xla_flags
 from dgan_jax.config import config_from_file
 from dgan_jax.data import pipeline, synthetic
+from dgan_jax.data import prior_cache as prior_cache_lib
+from dgan_jax.train import prior_cache
 
 xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
+ACCELERATORS = {"H100 SXM": 989e12, "TPU v5e": 197e12}  # dense bf16 peak FLOP/s
+MFU = 0.4
+
+
+def shipped_config(size: int, cache: str = "", pool: int = 4):
+  feat = size // 4
+  patches = tuple((feat // 2**k, feat // 2**k) for k in range(4))
+  return config_from_file(
+    "configs/default_model.py",
+    f"model.height={size}",
+    f"model.width={size}",
+    f"model.patch_sizes={patches}",
+    "data.extra_roots=()",
+    f"data.prior_pool={pool}",
+    f"data.prior_cache={cache}",
+  )
+
 
 def make_dataset(config, directory: str, videos: int) -> str:
-  """A synthetic train split at the config's model size; returns the dataset root."""
   synthetic.write_dataset(
     directory,
     videos=videos,
@@ -39,84 +63,174 @@ def make_dataset(config, directory: str, videos: int) -> str:
   return directory
 
 
-def loader_clips_per_second(config, root: str, workers: int, batches: int) -> float:
-  config.data.workers = workers
-  iterator = pipeline.train_iterator(config, root=root, seed=0)
-  for _ in range(2):  # warm-up: worker start-up and first decodes
-    next(iterator)
-  start = time.perf_counter()
-  for _ in range(batches):
-    next(iterator)
-  seconds = time.perf_counter() - start
-  iterator.close()
-  return batches * config.train.batch_size / seconds
-
-
-def train_step_clips_per_second(config, root: str, steps: int = 5) -> float | None:
-  """The compiled train step's rate in clips/s, or None when training is not importable."""
-  try:
-    import jax
-
-    from dgan_jax import parallel
-    from dgan_jax.train import step as step_lib
-  except ImportError as e:
-    print(f"train step not measured: {e}")
-    return None
-  mesh = parallel.make_mesh(config.mesh)
-  state = step_lib.create_state(config, mesh)
-  step = step_lib.compile_train_step(config, mesh)
+def loader_rate(config, root: str, clips: int) -> float:
+  """Clips/s of one process (no workers), after one warm-up batch."""
   config.data.workers = 0
-  iterator = pipeline.train_iterator(config, root=root, seed=0)
-  batches = [parallel.global_batch(next(iterator), mesh) for _ in range(steps + 1)]
-  iterator.close()
-  state, metrics = step(state, batches[0])  # warm-up
+  it = pipeline.train_iterator(
+    config,
+    root=root,
+    seed=0,
+    prior_fn=prior_cache.clip_prior_fn(config),
+    prior_key=prior_cache.prior_key(config),
+  )
+  next(it)
+  start = time.perf_counter()
+  for _ in range(max(1, clips // config.train.batch_size)):
+    next(it)
+  seconds = time.perf_counter() - start
+  it.close()
+  return max(1, clips // config.train.batch_size) * config.train.batch_size / seconds
+
+
+def npz_format(cache: str, out: str, reads: int) -> tuple[float, float, float]:
+  """(write s, MiB, random-read clips/s) of the cache's records as one npz per clip."""
+  meta_key = __import__("json").load(open(os.path.join(cache, prior_cache_lib.KEY)))
+  source = prior_cache_lib.PriorCache(cache, meta_key["key"], meta_key["records"])
+  records = [source[i] for i in range(len(source))]
+  os.makedirs(out)
+  start = time.perf_counter()
+  for i, r in enumerate(records):
+    np.savez(os.path.join(out, f"{i:06d}.npz"), **r)
+  write = time.perf_counter() - start
+  size = sum(os.path.getsize(os.path.join(out, f)) for f in os.listdir(out)) / 2**20
+  order = np.random.default_rng(0).integers(0, len(records), reads)
+  start = time.perf_counter()
+  for i in order:
+    with np.load(os.path.join(out, f"{i:06d}.npz")) as z:
+      {k: z[k] for k in z.files}
+  return write, size, reads / (time.perf_counter() - start)
+
+
+def array_record_reads(cache: str, reads: int) -> float:
+  meta = __import__("json").load(open(os.path.join(cache, prior_cache_lib.KEY)))
+  source = prior_cache_lib.PriorCache(cache, meta["key"], meta["records"])
+  order = np.random.default_rng(0).integers(0, len(source), reads)
+  start = time.perf_counter()
+  for i in order:
+    source[int(i)]
+  return reads / (time.perf_counter() - start)
+
+
+def step_flops_per_clip(size: int) -> float:
+  """XLA's FLOP count of the paper-size prior model's train step, per clip (batch 1)."""
+  import jax
+
+  from dgan_jax.train import step as step_lib
+
+  config = config_from_file(
+    "configs/default.py",
+    f"model.height={size}",
+    f"model.width={size}",
+    "model.prior=propagation",
+    "model.conv_init=he",
+    "model.dtype=bfloat16",
+    "train.batch_size=1",
+  )
+  lowered = jax.jit(lambda s, b: step_lib.train_step(config, s, b)).lower(
+    step_lib.abstract_train_state(config), step_lib.batch_spec(config)
+  )
+  cost = lowered.cost_analysis()
+  cost = cost[0] if isinstance(cost, list) else cost
+  return float(cost["flops"])
+
+
+def step_seconds(config, root: str, steps: int) -> float:
+  """Mean s/step of the recipe's loop body (next batch + train step), after one warm-up step."""
+  import jax
+
+  from dgan_jax import parallel
+  from dgan_jax.train import step as step_lib
+
+  mesh = parallel.make_mesh(config.mesh, jax.devices()[:1])
+  model_config = config.copy_and_resolve_references()
+  model_config.data.prior_cache = ""  # the same step either way: compile it once
+  state = step_lib.create_state(model_config, mesh)
+  step = step_lib.compile_train_step(model_config, mesh)
+  it = pipeline.train_iterator(
+    config,
+    root=root,
+    seed=0,
+    prior_fn=prior_cache.clip_prior_fn(config),
+    prior_key=prior_cache.prior_key(config),
+  )
+  state, metrics = step(state, parallel.global_batch(next(it), mesh))
   jax.block_until_ready(metrics)
   start = time.perf_counter()
-  for batch in batches[1:]:
-    state, metrics = step(state, batch)
+  for _ in range(steps):
+    state, metrics = step(state, parallel.global_batch(next(it), mesh))
   jax.block_until_ready(metrics)
-  return steps * config.train.batch_size / (time.perf_counter() - start)
+  seconds = (time.perf_counter() - start) / steps
+  it.close()
+  return seconds
 
 
 def main() -> None:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  parser.add_argument("--configs", default="default,tiny")
-  parser.add_argument("--workers", default="1,2")
-  parser.add_argument("--batches", type=int, default=10)
-  parser.add_argument("--videos", type=int, default=8, help="synthetic videos per dataset")
-  parser.add_argument("--no-train-step", action="store_true")
+  parser.add_argument("--clips", type=int, default=16, help="clips timed per loader rate")
+  parser.add_argument("--videos", type=int, default=4, help="synthetic videos per dataset")
+  parser.add_argument("--pool", type=int, default=4, help="data.prior_pool")
+  parser.add_argument("--sizes", default="128,256")
+  parser.add_argument("--step", type=int, default=0, help="steps of the side-by-side loop")
   args = parser.parse_args()
-  rows = []
+  rates, formats = {}, {}
   with tempfile.TemporaryDirectory() as tmp:
-    for name in args.configs.split(","):
-      config = config_from_file(f"configs/{name}.py")
-      root = make_dataset(config, os.path.join(tmp, name), args.videos)
-      step_rate = None
-      if name == "tiny" and not args.no_train_step:
-        step_rate = train_step_clips_per_second(config, root)
-      for workers in (int(w) for w in args.workers.split(",")):
-        rate = loader_clips_per_second(config, root, workers, args.batches)
-        rows.append(
-          (
-            name,
-            f"{config.model.width}x{config.model.height}",
-            config.data.num_frames,
-            config.train.batch_size,
-            workers,
-            rate,
-            step_rate,
-          )
+    for size in (int(s) for s in args.sizes.split(",")):
+      config = shipped_config(size, pool=args.pool)
+      root = make_dataset(config, os.path.join(tmp, f"data{size}"), args.videos)
+      cache = os.path.join(tmp, f"cache{size}")
+      built = prior_cache.build(config, root=root, out=cache)
+      computed = loader_rate(config, root, args.clips)
+      cached = loader_rate(shipped_config(size, cache, args.pool), root, args.clips)
+      rates[size] = (computed, cached)
+      reads = 4 * built["records"]
+      npz = npz_format(cache, os.path.join(tmp, f"npz{size}"), reads)
+      formats[size] = (built, array_record_reads(cache, reads), npz)
+      if args.step and size == 128:
+        side = (
+          step_seconds(shipped_config(size, pool=args.pool), root, args.step),
+          step_seconds(shipped_config(size, cache, args.pool), root, args.step),
         )
   print(
-    f"\n{'config':>8} {'size':>8} {'T':>3} {'batch':>5} {'workers':>7} {'loader clips/s':>15} "
-    f"{'train step clips/s':>19}"
+    f"\nloader clips/s per CPU core (configs/default_model.py pool, T=5; {os.cpu_count()} cores)"
   )
-  for name, size, t, batch, workers, rate, step_rate in rows:
-    step_text = "-" if step_rate is None else f"{step_rate:.1f}"
-    print(f"{name:>8} {size:>8} {t:>3} {batch:>5} {workers:>7} {rate:>15.1f} {step_text:>19}")
-  print(f"({os.cpu_count()} CPU cores; loader over {args.batches} batches after 2 warm-up batches)")
+  print(f"{'size':>8} {'computed':>9} {'cached':>9} {'gain':>6}")
+  for size, (computed, cached) in rates.items():
+    print(f"{size:>4}x{size:<3} {computed:9.1f} {cached:9.1f} {cached / computed:5.0f}x")
+  print("\ncache format on the same clips (records of T=5 uint8 frames, masks, prior, unseen)")
+  print(f"{'size':>8} {'clips':>5} {'format':>12} {'write s':>8} {'MiB':>7} {'reads/s':>8}")
+  for size, (built, ar_reads, (npz_write, npz_mib, npz_reads)) in formats.items():
+    n = built["records"]
+    ar = f"{size:>4}x{size:<3} {n:5d} {'array_record':>12}"
+    print(
+      f"{ar} {built['seconds']:8.1f} {built['bytes'] / 2**20:7.1f} {ar_reads:8.0f}  (prior incl.)"
+    )
+    print(
+      f"{size:>4}x{size:<3} {n:5d} {'npz':>12} {npz_write:8.2f} {npz_mib:7.1f} {npz_reads:8.0f}"
+    )
+  paper = max(rates)
+  flops = step_flops_per_clip(paper)
+  computed, cached = rates[paper]
+  print(
+    f"\naccelerator demand at {paper}x{paper} (paper model + prior, bf16): train step "
+    f"{flops / 1e12:.2f} TFLOP per clip (XLA cost analysis)"
+  )
+  print(
+    f"{'host':>10} {'peak TF/s':>9} {'clips/s @40%':>12} {'cores, cached':>13} "
+    f"{'cores, computed':>15}"
+  )
+  for name, peak in ACCELERATORS.items():
+    demand = MFU * peak / flops
+    print(
+      f"{name:>10} {peak / 1e12:9.0f} {demand:12.1f} {demand / cached:13.1f} "
+      f"{demand / computed:15.0f}"
+    )
+  if args.step:
+    without, with_cache = side
+    print(
+      f"\nshipped recipe (128x128, batch 4, {args.step} steps): s/step without cache "
+      f"{without:.2f}, with {with_cache:.2f}: {without / with_cache:.1f}x steps per hour"
+    )
 
 
 if __name__ == "__main__":
-  np.set_printoptions(precision=3)
   main()
