@@ -173,3 +173,54 @@ def test_the_command_writes_a_cache_and_keeps_an_up_to_date_one(synth_root, tmp_
   assert "kept (up to date)" in capsys.readouterr().out
   assert cli.main(args + ["--force"]) == 0
   assert "written in" in capsys.readouterr().out
+
+
+class _StopAt:
+  """Wraps an iterator; raises (like a preemption) when asked for batch `stop` (0-based)."""
+
+  def __init__(self, it, stop):
+    self.it, self.stop, self.index = it, stop, 0
+
+  def __next__(self):
+    if self.index == self.stop:
+      raise KeyboardInterrupt
+    self.index += 1
+    return next(self.it)
+
+  def __getattr__(self, name):
+    return getattr(self.it, name)
+
+
+def test_a_run_resumed_on_the_cache_is_bitwise_the_uninterrupted_computed_one(
+  synth_root, cache, tmp_path
+):
+  import jax
+
+  from dgan_jax.checkpoints import training as workdir_checkpoint
+  from dgan_jax.train import loop
+
+  def config(cache_path=""):
+    c = _config(cache_path)
+    for k, v in {"channels": 8, "blocks": 1, "disc_channels": 4}.items():
+      setattr(c.model, k, v)
+    c.train.update(steps=4, ckpt_every=2, sample_every=4, log_every=1, eval_clips=0)
+    return c
+
+  def run(c, workdir, stop=None):
+    it = pipeline.train_iterator(
+      c, root=synth_root, seed=c.seed, prior_fn=prior_inputs, prior_key=prior_cache.prior_key(c)
+    )
+    try:
+      data = it if stop is None else _StopAt(it, stop)
+      return loop.train(c, str(workdir), data=data, devices=jax.devices()[:1])
+    finally:
+      it.close()
+
+  run(config(), tmp_path / "full")
+  with pytest.raises(KeyboardInterrupt):
+    run(config(cache), tmp_path / "cut", stop=3)
+  run(config(cache), tmp_path / "cut")
+  a = workdir_checkpoint.load_model_variables_from_workdir(str(tmp_path / "full"), config())
+  b = workdir_checkpoint.load_model_variables_from_workdir(str(tmp_path / "cut"), config())
+  for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+    np.testing.assert_array_equal(x, y)
