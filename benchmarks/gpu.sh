@@ -2,7 +2,9 @@
 # GPU benchmark in one script: does JAX see the GPU; the generator forward and the train step
 # at the paper's size (configs/default.py: 256x256, channel 256, 8 blocks) in bfloat16 and
 # float32 (frames/s, s/step, achieved TFLOP/s, MFU against the card's peak); `dgan remove` end
-# to end (shipped model, offline and online; paper-size model online); one table at the end.
+# to end (shipped model, offline and online; paper-size model online); training end to end
+# from a prior cache (`dgan prior-cache`, then `loop.train` reading it: the paper-size
+# prior-refining model in bfloat16); one table at the end.
 #
 # Installs nothing beyond the project: run `make install` first (with a CUDA JAX, e.g.
 # `pip install -U "jax[cuda12]"`, if the machine's JAX is CPU-only), or pass --install to run
@@ -10,6 +12,7 @@
 #
 #   benchmarks/gpu.sh                 # on the GPU machine, from the repository root
 #   benchmarks/gpu.sh --tiny          # CPU dry run of every step: tiny config, small clips
+#   benchmarks/gpu.sh --only cache    # some sections: device,forward,step,remove,cache
 #   benchmarks/gpu.sh --json out.json # also write the rows
 #   PYTHON=/path/to/python benchmarks/gpu.sh   # an environment other than .venv
 #
@@ -23,12 +26,14 @@ cd "$(dirname "$0")/.."
 
 TINY=0
 JSON=""
+ONLY="forward,step,remove,cache"
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --tiny) TINY=1 ;;
     --install) make install ;;
     --json) JSON="$2"; shift ;;
-    *) echo "gpu.sh: unknown argument $1 (use --tiny, --install, --json FILE)" >&2; exit 2 ;;
+    --only) ONLY="$2"; shift ;;
+    *) echo "gpu.sh: unknown argument $1 (use --tiny, --install, --json FILE, --only S,..)" >&2; exit 2 ;;
   esac
   shift
 done
@@ -38,7 +43,7 @@ PY="${PYTHON:-.venv/bin/python}"  # PYTHON=... picks another environment
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 export DGAN_JAX_COMPILE_CACHE="${DGAN_JAX_COMPILE_CACHE:-off}"  # measure compilation honestly
 
-TINY="$TINY" JSON="$JSON" "$PY" - <<'PYTHON'
+TINY="$TINY" JSON="$JSON" ONLY="$ONLY" "$PY" - <<'PYTHON'
 import importlib.util
 import json
 import os
@@ -51,6 +56,7 @@ import jax.numpy as jnp
 import numpy as np
 
 TINY = os.environ["TINY"] == "1"
+ONLY = set(os.environ["ONLY"].split(","))
 HERE = os.path.join(os.getcwd(), "benchmarks")
 
 # Dense peak TFLOP/s per card: (bf16 tensor, tf32 tensor). Vendor datasheets, no sparsity.
@@ -127,7 +133,7 @@ def mfu(flop_per_s, dtype):
 
 
 # ------------------------------------------------------------------ 2. forward
-for dtype in ("bfloat16", "float32"):
+for dtype in ("bfloat16", "float32") if "forward" in ONLY else ():
   config = config_from_file(base, f"model.dtype={dtype}")
   m = config.model
   gen = generator_from_config(m)
@@ -153,7 +159,7 @@ for dtype in ("bfloat16", "float32"):
 
 # ------------------------------------------------------------------ 3. train step
 train_step = module("train_step")
-for dtype in ("bfloat16", "float32"):
+for dtype in ("bfloat16", "float32") if "step" in ONLY else ():
   config = config_from_file(base, f"model.dtype={dtype}")
   r = train_step.benchmark(config, steps=2 if TINY else 5)
   add(f"train step B={config.train.batch_size} T={config.data.num_frames}", dtype, **{
@@ -161,31 +167,67 @@ for dtype in ("bfloat16", "float32"):
       **mfu(r["gflop_per_s"] * 1e9, dtype)})
 
 # ------------------------------------------------------------------ 4. dgan remove end to end
-pipeline = module("pipeline")
-from dgan_jax import removal
-length = 8 if TINY else 60
-with tempfile.TemporaryDirectory() as folder:
-  clip, masks = pipeline.synthetic_frames(length, (256, 256))
-  frames_dir, masks_dir = pipeline.write_folder(folder, clip, masks)
-  shipped = removal.resolve_model("dgan", None, [], None, None)
-  paper = pipeline.paper_model() if not TINY else (config_from_file(base),
-                                                   pipeline._inference_bench().load_variables(
-                                                       config_from_file(base), None, 0))
-  cases = [("shipped", shipped, False), ("shipped", shipped, True),
-           ("tiny config" if TINY else "paper size", paper, True)]
-  for name, (config, variables), online in cases:
-    r = pipeline.end_to_end(config, variables, frames_dir, masks_dir,
-                            os.path.join(folder, f"out-{len(rows)}.mp4"), "dgan", online, "jax")
-    lat = {"p50 ms": r["p50_ms"], "p95 ms": r["p95_ms"]} if online else {}
-    add(f"dgan remove {name} {'online' if online else 'offline'} 256x256 ({length} frames)",
-        config.model.dtype, **{"frames/s": r["fps"], **lat, "compile s": r["compile_s"]})
+if "remove" in ONLY:
+  pipeline = module("pipeline")
+  from dgan_jax import removal
+  length = 8 if TINY else 60
+  with tempfile.TemporaryDirectory() as folder:
+    clip, masks = pipeline.synthetic_frames(length, (256, 256))
+    frames_dir, masks_dir = pipeline.write_folder(folder, clip, masks)
+    shipped = removal.resolve_model("dgan", None, [], None, None)
+    paper = pipeline.paper_model() if not TINY else (config_from_file(base),
+                                                     pipeline._inference_bench().load_variables(
+                                                         config_from_file(base), None, 0))
+    cases = [("shipped", shipped, False), ("shipped", shipped, True),
+             ("tiny config" if TINY else "paper size", paper, True)]
+    for name, (config, variables), online in cases:
+      r = pipeline.end_to_end(config, variables, frames_dir, masks_dir,
+                              os.path.join(folder, f"out-{len(rows)}.mp4"), "dgan", online, "jax")
+      lat = {"p50 ms": r["p50_ms"], "p95 ms": r["p95_ms"]} if online else {}
+      add(f"dgan remove {name} {'online' if online else 'offline'} 256x256 ({length} frames)",
+          config.model.dtype, **{"frames/s": r["fps"], **lat, "compile s": r["compile_s"]})
+
+# ------------------------------------------------------------------ 5. training from the cache
+if "cache" in ONLY:
+  from dgan_jax.data import synthetic
+  from dgan_jax.train import loop, prior_cache
+
+  size = 32 if TINY else 256
+  steps = 3 if TINY else 20
+  overrides = [f"model.height={size}", f"model.width={size}", "model.prior=propagation",
+               "model.conv_init=he", "data.sampling=consecutive", "data.num_frames=5",
+               "data.mask_source=mix", "data.prior_pool=2", f"train.steps={steps}",
+               f"train.ckpt_every={steps}", f"train.sample_every={steps}", "train.log_every=1",
+               "train.eval_clips=0"]
+  if TINY:
+    overrides += ["model.patch_sizes=((8, 8), (4, 4))", "model.channels=8", "model.blocks=1",
+                  "model.conv_width=8", "model.disc_channels=4", "train.batch_size=8"]
+  else:
+    overrides += ["model.dtype=bfloat16", "train.batch_size=8"]
+  with tempfile.TemporaryDirectory() as folder:
+    config = config_from_file(base, *overrides)
+    root = os.path.join(folder, "data")
+    synthetic.write_dataset(root, videos=4, frames=12, size=(size, size), seed=0, progress=False)
+    config.data.root = root
+    built = prior_cache.build(config, root=root, out=os.path.join(folder, "cache"))
+    config.data.prior_cache = os.path.join(folder, "cache")
+    start = time.perf_counter()
+    loop.train(config, os.path.join(folder, "run"))
+    total = time.perf_counter() - start
+    from dgan_jax import metrics_log
+    rate = [r["clips_per_second"] for r in metrics_log.read_metrics(os.path.join(folder, "run"))
+            if "clips_per_second" in r][-1]  # the last logged step's: compiled, warm
+    add(f"train from prior cache {size}x{size} B={config.train.batch_size} T=5 ({steps} steps)",
+        config.model.dtype, **{"clips/s": rate, "s/step": config.train.batch_size / rate,
+                               "cache s/clip": built["seconds"] / built["records"],
+                               "run s": total})
 
 # ------------------------------------------------------------------ the table
 print(f"\n{kind} x{len(devices)}, JAX {jax.__version__}; measured matmul peak: bf16 "
       f"{peaks['bfloat16'] / 1e12:.1f}, fp32 {peaks['float32'] / 1e12:.1f} TFLOP/s; card peak "
       f"(bf16, tf32): {[p for n, p in PEAKS.items() if n.lower() in kind.lower()] or 'not in the table'}")
 keys = ["frames/s", "ms/call", "s/step", "clips/s", "p50 ms", "p95 ms", "TFLOP/s", "MFU",
-        "MFU meas.", "compile s"]
+        "MFU meas.", "compile s", "cache s/clip", "run s"]
 width = max(len(r["check"]) for r in rows)
 print(f"{'check':<{width}} {'dtype':>9} " + " ".join(f"{k:>9}" for k in keys))
 for r in rows:
