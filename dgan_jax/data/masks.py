@@ -35,6 +35,7 @@ class RandomMaskRecipe:
     max_speed: initial speed is uniform in [0, max_speed] pixels per frame.
     accel: (speed, angle) per-frame change; Gaussian with standard deviation half of it.
   """
+
   still_prob: float = 0.5
   size: tuple[float, float] = (1 / 3, 1.0)
   edges: tuple[int, int] = (6, 8)
@@ -43,18 +44,21 @@ class RandomMaskRecipe:
   accel: tuple[float, float] = (3.0, 0.5)
 
   @classmethod
-  def from_config(cls, data_config) -> "RandomMaskRecipe":
+  def from_config(cls, data_config) -> RandomMaskRecipe:
     """The recipe of a config's `data` section (keys `mask_*`)."""
-    return cls(still_prob=float(data_config.mask_still_prob),
-               size=tuple(float(v) for v in data_config.mask_size),
-               edges=tuple(int(v) for v in data_config.mask_edges),
-               ratio=tuple(float(v) for v in data_config.mask_ratio),
-               max_speed=float(data_config.mask_max_speed),
-               accel=tuple(float(v) for v in data_config.mask_accel))
+    return cls(
+      still_prob=float(data_config.mask_still_prob),
+      size=tuple(float(v) for v in data_config.mask_size),
+      edges=tuple(int(v) for v in data_config.mask_edges),
+      ratio=tuple(float(v) for v in data_config.mask_ratio),
+      max_speed=float(data_config.mask_max_speed),
+      accel=tuple(float(v) for v in data_config.mask_accel),
+    )
 
 
-def random_shape(rng: np.random.Generator, height: int, width: int, edges: int, ratio: float
-                 ) -> np.ndarray:
+def random_shape(
+  rng: np.random.Generator, height: int, width: int, edges: int, ratio: float
+) -> np.ndarray:
   """A closed Bezier blob filling a (height, width) box; bool (height, width)."""
   num_points = edges * 3 + 1
   angles = np.linspace(0, 2 * np.pi, num_points)
@@ -63,9 +67,10 @@ def random_shape(rng: np.random.Generator, height: int, width: int, edges: int, 
   verts[-1] = verts[0]
   # Each segment: end point, two control points, next end point (as matplotlib's CURVE4).
   t = np.linspace(0, 1, _BEZIER_STEPS, endpoint=False)[:, None]
-  weights = [(1 - t) ** 3, 3 * (1 - t) ** 2 * t, 3 * (1 - t) * t ** 2, t ** 3]
-  curve = np.concatenate([sum(w * verts[i + k] for k, w in enumerate(weights))
-                          for i in range(0, num_points - 1, 3)])
+  weights = [(1 - t) ** 3, 3 * (1 - t) ** 2 * t, 3 * (1 - t) * t**2, t**3]
+  curve = np.concatenate(
+    [sum(w * verts[i + k] for k, w in enumerate(weights)) for i in range(0, num_points - 1, 3)]
+  )
   lo, hi = curve.min(axis=0), curve.max(axis=0)
   scale = np.array([width - 1, height - 1]) / np.maximum(hi - lo, 1e-9)
   polygon = np.round((curve - lo) * scale).astype(np.int32)
@@ -81,8 +86,13 @@ def _draw_size(rng: np.random.Generator, extent: int, size: tuple[float, float])
   return int(rng.integers(low, high))
 
 
-def random_masks(rng: np.random.Generator, length: int, height: int, width: int,
-                 recipe: RandomMaskRecipe = RandomMaskRecipe()) -> np.ndarray:
+def random_masks(
+  rng: np.random.Generator,
+  length: int,
+  height: int,
+  width: int,
+  recipe: RandomMaskRecipe = RandomMaskRecipe(),
+) -> np.ndarray:
   """One random free-form mask per frame of a clip; bool (length, height, width).
 
   Args:
@@ -103,7 +113,7 @@ def random_masks(rng: np.random.Generator, length: int, height: int, width: int,
   masks = np.zeros((length, height, width), bool)
   for t in range(length):
     top, left = int(round(y)), int(round(x))
-    masks[t, top:top + box_h, left:left + box_w] = shape
+    masks[t, top : top + box_h, left : left + box_w] = shape
     if not moving:
       continue
     y, x = y + speed * np.cos(angle), x + speed * np.sin(angle)

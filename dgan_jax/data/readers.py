@@ -20,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-from typing import Sequence
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
@@ -70,8 +70,9 @@ def _open_image(path: str) -> Image.Image:
   """Opens and fully decodes an 8-bit image; returns it with the bit depth it was stored with."""
   image, raw_modes = _decode(path)
   if image.mode in _HIGH_DEPTH_MODES or ";16" in raw_modes:
-    raise DataError(path, f"16-bit image (mode {image.mode}, raw {raw_modes}); "
-                    "8-bit images are needed")
+    raise DataError(
+      path, f"16-bit image (mode {image.mode}, raw {raw_modes}); 8-bit images are needed"
+    )
   return image
 
 
@@ -114,8 +115,9 @@ def read_ids(path: str) -> np.ndarray:
   if image.mode == "1":
     return np.asarray(image, dtype=np.uint8)
   if image.mode not in ("P", "L"):
-    raise DataError(path, f"label image of mode {image.mode}; "
-                    "palette (P) or 8-bit grey (L) is needed")
+    raise DataError(
+      path, f"label image of mode {image.mode}; palette (P) or 8-bit grey (L) is needed"
+    )
   return np.asarray(image)
 
 
@@ -150,6 +152,7 @@ class ImageFolderVideo:
     clean_paths: per frame, the background without dynamic objects (synthetic data), or None.
     object_ids: the ids that count as dynamic objects; None = every non-zero id.
   """
+
   name: str
   frame_paths: tuple[str, ...]
   label_paths: tuple[str, ...] | None = None
@@ -168,7 +171,7 @@ class ImageFolderVideo:
   def fps(self) -> float:
     return FOLDER_FPS
 
-  def fork(self) -> "ImageFolderVideo":
+  def fork(self) -> ImageFolderVideo:
     """Files are read independently: the same object serves as a second cursor."""
     return self
 
@@ -179,8 +182,9 @@ class ImageFolderVideo:
   def clean(self, i: int) -> np.ndarray:
     """The clean background of frame i, uint8 (H, W, 3); size-checked against the frame."""
     if self.clean_paths is None:
-      raise DataError(os.path.dirname(self.frame_paths[0]),
-                      f"video {self.name} has no clean frames")
+      raise DataError(
+        os.path.dirname(self.frame_paths[0]), f"video {self.name} has no clean frames"
+      )
     clean = read_rgb(self.clean_paths[i])
     _check_same_size(self.clean_paths[i], clean.shape, self.frame_paths[i])
     return clean
@@ -209,8 +213,10 @@ class ImageFolderVideo:
       raise DataError(os.path.dirname(self.frame_paths[0]), f"video {self.name} has no annotations")
     missing = [p for p in self.label_paths if not os.path.exists(p)]
     if missing:
-      raise DataError(missing[0], f"missing annotation ({len(missing)} of {len(self)} frames of "
-                      f"video {self.name} have none)")
+      raise DataError(
+        missing[0],
+        f"missing annotation ({len(missing)} of {len(self)} frames of video {self.name} have none)",
+      )
     folder = os.path.dirname(self.label_paths[0])
     count = len(list_images(folder))
     if count != len(self):
@@ -220,8 +226,9 @@ class ImageFolderVideo:
 def _check_same_size(path: str, shape: Sequence[int], frame_path: str) -> None:
   width, height = image_size(frame_path)
   if tuple(shape[:2]) != (height, width):
-    raise DataError(path, f"size {shape[1]}x{shape[0]} differs from its frame {frame_path} "
-                    f"({width}x{height})")
+    raise DataError(
+      path, f"size {shape[1]}x{shape[0]} differs from its frame {frame_path} ({width}x{height})"
+    )
 
 
 def _frames_of(folder: str, name: str) -> list[str]:
@@ -243,8 +250,9 @@ class YouTubeVOS:
     self.frames_dir = os.path.join(self.split_dir, "JPEGImages")
     if not os.path.isdir(self.frames_dir):
       raise DataError(self.frames_dir, "not a YouTube-VOS split (no JPEGImages folder)")
-    self.videos = sorted(d for d in os.listdir(self.frames_dir)
-                         if os.path.isdir(os.path.join(self.frames_dir, d)))
+    self.videos = sorted(
+      d for d in os.listdir(self.frames_dir) if os.path.isdir(os.path.join(self.frames_dir, d))
+    )
     if not self.videos:
       raise DataError(self.frames_dir, "no videos")
     self._meta = None
@@ -317,8 +325,9 @@ class DAVIS:
     return ImageFolderVideo(name, tuple(frames), labels)
 
 
-def frame_folder(frames_dir: str, masks_dir: str | None = None, name: str | None = None
-                 ) -> ImageFolderVideo:
+def frame_folder(
+  frames_dir: str, masks_dir: str | None = None, name: str | None = None
+) -> ImageFolderVideo:
   """A folder of frames, with an optional folder of masks matched by file name (any extension).
 
   Mask images are palette or 8-bit grey; any non-zero pixel is a dynamic object.
@@ -349,8 +358,9 @@ class FrameFolders:
     frames_root = os.path.join(root, "frames")
     if not os.path.isdir(frames_root):
       raise DataError(frames_root, "missing (format 'frames' wants <root>/frames/<video>/)")
-    self.videos = sorted(d for d in os.listdir(frames_root)
-                         if os.path.isdir(os.path.join(frames_root, d)))
+    self.videos = sorted(
+      d for d in os.listdir(frames_root) if os.path.isdir(os.path.join(frames_root, d))
+    )
     if not self.videos:
       raise DataError(frames_root, "no videos")
 
@@ -361,8 +371,9 @@ class FrameFolders:
     if categories:
       raise DataError(self.root, "frame folders have no object categories; set data.categories=()")
     masks_dir = os.path.join(self.root, "masks", name)
-    return frame_folder(os.path.join(self.root, "frames", name),
-                        masks_dir if os.path.isdir(masks_dir) else None, name)
+    return frame_folder(
+      os.path.join(self.root, "frames", name), masks_dir if os.path.isdir(masks_dir) else None, name
+    )
 
 
 class VideoFile:
@@ -400,7 +411,7 @@ class VideoFile:
     """Frame numbers, zero-padded (names for written frames)."""
     return [f"{i:05d}" for i in range(self.num_frames)]
 
-  def fork(self) -> "VideoFile":
+  def fork(self) -> VideoFile:
     """A second capture of the same file, so reads ahead do not make this one seek."""
     return VideoFile(self.path)
 
@@ -450,5 +461,5 @@ class ArrayVideo:
   def frame(self, i: int) -> np.ndarray:
     return self.frames[i]
 
-  def fork(self) -> "ArrayVideo":
+  def fork(self) -> ArrayVideo:
     return self

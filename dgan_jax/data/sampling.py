@@ -42,6 +42,7 @@ def consecutive_clip(rng: np.random.Generator, length: int, num_frames: int) -> 
 @dataclasses.dataclass(frozen=True)
 class Window:
   """An eq. 10 window: `neighbors` (contiguous, containing the target) and `refs` (sorted)."""
+
   target: int
   neighbors: tuple[int, ...]
   refs: tuple[int, ...]
@@ -65,8 +66,13 @@ def neighbor_range(length: int, target: int, num_neighbors: int) -> range:
   return range(start, start + count)
 
 
-def eq10_window(length: int, target: int, num_neighbors: int, num_refs: int,
-                rng: np.random.Generator | None = None) -> Window:
+def eq10_window(
+  length: int,
+  target: int,
+  num_neighbors: int,
+  num_refs: int,
+  rng: np.random.Generator | None = None,
+) -> Window:
   """Eq. 10: N neighbours around `target` plus u references spread uniformly over the rest.
 
   Args:
@@ -86,14 +92,17 @@ def eq10_window(length: int, target: int, num_neighbors: int, num_refs: int,
   return Window(target, tuple(neighbors), tuple(refs))
 
 
-def eq10_clip(rng: np.random.Generator, length: int, num_neighbors: int, num_refs: int
-              ) -> list[int]:
+def eq10_clip(
+  rng: np.random.Generator, length: int, num_neighbors: int, num_refs: int
+) -> list[int]:
   """A training clip by eq. 10 around a uniformly drawn target; N + u frames.
 
   Raises:
     ValueError: the video has fewer than N + u frames (the clip would be short).
   """
   if length < num_neighbors + num_refs:
-    raise ValueError(f"a video of {length} frames cannot give an eq. 10 clip of "
-                     f"{num_neighbors} + {num_refs} frames")
+    raise ValueError(
+      f"a video of {length} frames cannot give an eq. 10 clip of "
+      f"{num_neighbors} + {num_refs} frames"
+    )
   return eq10_window(length, int(rng.integers(length)), num_neighbors, num_refs, rng).indices

@@ -49,6 +49,7 @@ FLOOR_Y = 1.2  # world y points down; the floor is at +1.2 m, the camera near 0
 @dataclasses.dataclass(frozen=True)
 class Plane:
   """A textured plane n.x = offset; texture pixel (col, row) = ((x - origin).u, (x - origin).v)/texel."""
+
   normal: tuple[float, float, float]
   offset: float
   origin: tuple[float, float, float]
@@ -60,12 +61,12 @@ class Plane:
 
 # x right, y down, z forward (camera convention at the start pose).
 ROOM = (
-    Plane((0, 0, -1), -3.5, (-2.0, -1.3, 3.5), (1, 0, 0), (0, 1, 0), (4.0, 2.5), "astronaut"),
-    Plane((1, 0, 0), -2.0, (-2.0, -1.3, -2.0), (0, 0, 1), (0, 1, 0), (5.5, 2.5), "coffee"),
-    Plane((-1, 0, 0), -2.0, (2.0, -1.3, 3.5), (0, 0, -1), (0, 1, 0), (5.5, 2.5), "rocket"),
-    Plane((0, -1, 0), -FLOOR_Y, (-2.0, FLOOR_Y, -2.0), (1, 0, 0), (0, 0, 1), (4.0, 5.5), "brick"),
-    Plane((0, 1, 0), -1.3, (-2.0, -1.3, -2.0), (1, 0, 0), (0, 0, 1), (4.0, 5.5), "gravel"),
-    Plane((0, 0, 1), -2.0, (2.0, -1.3, -2.0), (-1, 0, 0), (0, 1, 0), (4.0, 2.5), "chelsea"),
+  Plane((0, 0, -1), -3.5, (-2.0, -1.3, 3.5), (1, 0, 0), (0, 1, 0), (4.0, 2.5), "astronaut"),
+  Plane((1, 0, 0), -2.0, (-2.0, -1.3, -2.0), (0, 0, 1), (0, 1, 0), (5.5, 2.5), "coffee"),
+  Plane((-1, 0, 0), -2.0, (2.0, -1.3, 3.5), (0, 0, -1), (0, 1, 0), (5.5, 2.5), "rocket"),
+  Plane((0, -1, 0), -FLOOR_Y, (-2.0, FLOOR_Y, -2.0), (1, 0, 0), (0, 0, 1), (4.0, 5.5), "brick"),
+  Plane((0, 1, 0), -1.3, (-2.0, -1.3, -2.0), (1, 0, 0), (0, 0, 1), (4.0, 5.5), "gravel"),
+  Plane((0, 0, 1), -2.0, (2.0, -1.3, -2.0), (-1, 0, 0), (0, 1, 0), (4.0, 2.5), "chelsea"),
 )
 PERSON_TEXTURES = ("immunohistochemistry", "hubble_deep_field", "coffee")
 
@@ -75,9 +76,16 @@ def camera_model(size: tuple[int, int] = (WIDTH, HEIGHT)) -> dict:
   width, height = size
   sx, sy = width / WIDTH, height / HEIGHT
   k = tum.FR3_INTRINSICS
-  return dict(fx=k["fx"] * sx, fy=k["fy"] * sy, cx=(k["cx"] + 0.5) * sx - 0.5,
-              cy=(k["cy"] + 0.5) * sy - 0.5, width=width, height=height, fps=FPS,
-              depth_scale=tum.DEPTH_SCALE)
+  return dict(
+    fx=k["fx"] * sx,
+    fy=k["fy"] * sy,
+    cx=(k["cx"] + 0.5) * sx - 0.5,
+    cy=(k["cy"] + 0.5) * sy - 0.5,
+    width=width,
+    height=height,
+    fps=FPS,
+    depth_scale=tum.DEPTH_SCALE,
+  )
 
 
 def load_texture(name: str) -> np.ndarray:
@@ -97,24 +105,31 @@ def camera_trajectory(frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
   rng = np.random.default_rng(seed)
   t = np.arange(frames) / FPS
   phase = rng.uniform(0, 2 * np.pi, size=6)
-  position = np.stack([
+  position = np.stack(
+    [
       0.6 * np.sin(2 * np.pi * t / 9.0 + phase[0]),
       0.08 * np.sin(2 * np.pi * t / 5.0 + phase[1]),
       -0.3 + 0.3 * np.sin(2 * np.pi * t / 11.0 + phase[2]),
-  ], axis=1)
-  euler = np.stack([
+    ],
+    axis=1,
+  )
+  euler = np.stack(
+    [
       0.05 * np.sin(2 * np.pi * t / 7.0 + phase[3]),  # pitch (about x)
       0.22 * np.sin(2 * np.pi * t / 8.0 + phase[4]),  # yaw (about y)
       0.02 * np.sin(2 * np.pi * t / 6.0 + phase[5]),  # roll (about z)
-  ], axis=1)
+    ],
+    axis=1,
+  )
   rotation = Rotation.from_euler("yxz", euler[:, [1, 0, 2]]).as_matrix()
   return position, rotation
 
 
 def camera_rays(rotation: np.ndarray, k: dict) -> np.ndarray:
   """World directions (H, W, 3) of every pixel's ray, scaled so that the camera z-depth = t."""
-  u, v = np.meshgrid(np.arange(k["width"], dtype=np.float64),
-                     np.arange(k["height"], dtype=np.float64))
+  u, v = np.meshgrid(
+    np.arange(k["width"], dtype=np.float64), np.arange(k["height"], dtype=np.float64)
+  )
   rays = np.stack([(u - k["cx"]) / k["fx"], (v - k["cy"]) / k["fy"], np.ones_like(u)], axis=-1)
   return rays @ rotation.T
 
@@ -129,11 +144,18 @@ def intersect(plane_normal, plane_offset, center, rays) -> np.ndarray:
 
 
 def sample(texture: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
-  return cv2.remap(texture, cols.astype(np.float32), rows.astype(np.float32), cv2.INTER_LINEAR,
-                   borderMode=cv2.BORDER_REFLECT_101)
+  return cv2.remap(
+    texture,
+    cols.astype(np.float32),
+    rows.astype(np.float32),
+    cv2.INTER_LINEAR,
+    borderMode=cv2.BORDER_REFLECT_101,
+  )
 
 
-def render_room(center: np.ndarray, rays: np.ndarray, textures: dict) -> tuple[np.ndarray, np.ndarray]:
+def render_room(
+  center: np.ndarray, rays: np.ndarray, textures: dict
+) -> tuple[np.ndarray, np.ndarray]:
   """RGB uint8 (H, W, 3) and z-depth in metres (H, W) of the empty room."""
   hits = np.stack([intersect(p.normal, p.offset, center, rays) for p in ROOM])
   nearest = np.argmin(hits, axis=0)
@@ -157,6 +179,7 @@ class Walker:
   The pacing is centred on the point the camera looks at (at the walker's depth), so that people
   keep crossing the view as they do in TUM's walking sequences, whatever the camera does.
   """
+
   z: float
   speed: float  # m/s, sign = initial direction
   start: float  # x at t = 0
@@ -172,20 +195,32 @@ def walkers(seed: int) -> list[Walker]:
   """Two people: the first starts in view so that even short sequences are occluded."""
   rng = np.random.default_rng(seed + 1)
   starts = (rng.uniform(-0.4, 0.4), rng.uniform(-WALK_HALF, WALK_HALF))
-  return [Walker(z=float(rng.uniform(0.6, 1.3)),
-                 speed=float(rng.choice([-1, 1]) * rng.uniform(0.5, 0.8)),
-                 start=float(starts[i]), texture=PERSON_TEXTURES[i % len(PERSON_TEXTURES)])
-          for i in range(2)]
+  return [
+    Walker(
+      z=float(rng.uniform(0.6, 1.3)),
+      speed=float(rng.choice([-1, 1]) * rng.uniform(0.5, 0.8)),
+      start=float(starts[i]),
+      texture=PERSON_TEXTURES[i % len(PERSON_TEXTURES)],
+    )
+    for i in range(2)
+  ]
 
 
 def crowd(seed: int) -> list[Walker]:
   """Three people side by side, about 0.7-1.4 m from the camera (world z 0.65 to 0.8)."""
   rng = np.random.default_rng(seed + 1)
   spacing = 0.34
-  return [Walker(z=float(rng.uniform(0.65, 0.8)), speed=float(rng.uniform(0.9, 1.1)),
-                 start=0.0, texture=PERSON_TEXTURES[i % len(PERSON_TEXTURES)],
-                 group=True, lateral=float((i - 1) * spacing + rng.uniform(-0.04, 0.04)))
-          for i in range(3)]
+  return [
+    Walker(
+      z=float(rng.uniform(0.65, 0.8)),
+      speed=float(rng.uniform(0.9, 1.1)),
+      start=0.0,
+      texture=PERSON_TEXTURES[i % len(PERSON_TEXTURES)],
+      group=True,
+      lateral=float((i - 1) * spacing + rng.uniform(-0.04, 0.04)),
+    )
+    for i in range(3)
+  ]
 
 
 def group_x(walker: Walker, time: float) -> tuple[float, float]:
@@ -214,20 +249,25 @@ def _capsule(px, py, a, b, radius) -> np.ndarray:
   ax, ay = a
   dx, dy = b[0] - ax, b[1] - ay
   s = np.clip(((px - ax) * dx + (py - ay) * dy) / (dx * dx + dy * dy + 1e-12), 0, 1)
-  return (px - ax - s * dx) ** 2 + (py - ay - s * dy) ** 2 <= radius ** 2
+  return (px - ax - s * dx) ** 2 + (py - ay - s * dy) ** 2 <= radius**2
 
 
 def person_silhouette(px: np.ndarray, py: np.ndarray, swing: float) -> np.ndarray:
   """Inside-test in billboard metres (x right, y down, feet at 0): head, torso, arms, legs."""
-  inside = (px ** 2 + (py + 1.6) ** 2) <= 0.11 ** 2
+  inside = (px**2 + (py + 1.6) ** 2) <= 0.11**2
   inside |= _capsule(px, py, (0, -1.35), (0, -0.9), 0.19)
   for side in (-1, 1):
     angle = side * swing
     hip = (side * 0.09, -0.85)
     inside |= _capsule(px, py, hip, (hip[0] + 0.85 * np.sin(angle), 0.0), 0.08)
     shoulder = (side * 0.22, -1.38)
-    inside |= _capsule(px, py, shoulder,
-                       (shoulder[0] - 0.62 * np.sin(angle), shoulder[1] + 0.62 * np.cos(angle)), 0.06)
+    inside |= _capsule(
+      px,
+      py,
+      shoulder,
+      (shoulder[0] - 0.62 * np.sin(angle), shoulder[1] + 0.62 * np.cos(angle)),
+      0.06,
+    )
   return inside
 
 
@@ -277,8 +317,15 @@ def groundtruth_rows(stamps: np.ndarray, position: np.ndarray, rotation: np.ndar
   return np.concatenate([stamps[:, None], position, quat], axis=1)
 
 
-def write_sequence(out: str, *, frames: int, seed: int = 0, max_coverage: float = 0.6,
-                   size: tuple[int, int] = (WIDTH, HEIGHT), scenario: str = "walkers") -> str:
+def write_sequence(
+  out: str,
+  *,
+  frames: int,
+  seed: int = 0,
+  max_coverage: float = 0.6,
+  size: tuple[int, int] = (WIDTH, HEIGHT),
+  scenario: str = "walkers",
+) -> str:
   """Writes the synthetic TUM sequence to `out` (atomically); returns its path.
 
   Args:
@@ -306,12 +353,21 @@ def write_sequence(out: str, *, frames: int, seed: int = 0, max_coverage: float 
     for i in tqdm(range(frames), desc="synth-rgbd", unit="frame"):
       rays = camera_rays(rotation[i], camera)
       room_rgb, room_depth = render_room(position[i], rays, textures)
-      occ_depth, occ_rgb, mask = render_occluders(i / FPS, position[i], rays, textures, people,
-                                                  room_depth, max_coverage)
+      occ_depth, occ_rgb, mask = render_occluders(
+        i / FPS, position[i], rays, textures, people, room_depth, max_coverage
+      )
       rgb = np.where(mask[..., None], occ_rgb, room_rgb)
       depth = np.where(mask, occ_depth, room_depth)
-      writer.add(float(stamps[i]), rgb, to_depth_png(depth),
-                 depth_timestamp=float(stamps[i]) + DEPTH_DELAY, mask=mask,
-                 rgb_clean=room_rgb, depth_clean=to_depth_png(room_depth))
-    return writer.close(groundtruth_rows(stamps, position, rotation),
-                        {"camera.json": json.dumps(camera, indent=2) + "\n"})
+      writer.add(
+        float(stamps[i]),
+        rgb,
+        to_depth_png(depth),
+        depth_timestamp=float(stamps[i]) + DEPTH_DELAY,
+        mask=mask,
+        rgb_clean=room_rgb,
+        depth_clean=to_depth_png(room_depth),
+      )
+    return writer.close(
+      groundtruth_rows(stamps, position, rotation),
+      {"camera.json": json.dumps(camera, indent=2) + "\n"},
+    )

@@ -44,9 +44,10 @@ _PNG_LEVEL = 1  # zlib level: fast, and deterministic like every fixed level
 _CLOSE_UP_EVERY = 4  # video i with i % 4 == 0 gets a figure close to the camera
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _photo(name: str) -> np.ndarray:
   from skimage import data  # imported on first use: skimage.data is slow to import
+
   image = getattr(data, name)()
   if image.ndim == 2:
     image = np.repeat(image[..., None], 3, axis=2)
@@ -64,13 +65,14 @@ def _tinted(rng: np.random.Generator, name: str, height: int, width: int) -> np.
   return dark + grey[..., None] * (light - dark)
 
 
-def _crop_resize(rng: np.random.Generator, image: np.ndarray, height: int, width: int
-                 ) -> np.ndarray:
+def _crop_resize(
+  rng: np.random.Generator, image: np.ndarray, height: int, width: int
+) -> np.ndarray:
   """A random crop of at least half the image, resized to (height, width)."""
   ih, iw = image.shape[:2]
   ch, cw = int(ih * rng.uniform(0.5, 1.0)), int(iw * rng.uniform(0.5, 1.0))
   y, x = int(rng.integers(0, ih - ch + 1)), int(rng.integers(0, iw - cw + 1))
-  return cv2.resize(image[y:y + ch, x:x + cw], (width, height), interpolation=cv2.INTER_AREA)
+  return cv2.resize(image[y : y + ch, x : x + cw], (width, height), interpolation=cv2.INTER_AREA)
 
 
 def _noise(rng: np.random.Generator, height: int, width: int, octaves: int = 4) -> np.ndarray:
@@ -79,7 +81,7 @@ def _noise(rng: np.random.Generator, height: int, width: int, octaves: int = 4) 
   for o in range(octaves):
     cells = 2 ** (o + 2)
     grid = rng.random((cells, cells)).astype(np.float32)
-    total += cv2.resize(grid, (width, height), interpolation=cv2.INTER_CUBIC) / 2 ** o
+    total += cv2.resize(grid, (width, height), interpolation=cv2.INTER_CUBIC) / 2**o
   total -= total.min()
   return total / max(float(total.max()), 1e-6)
 
@@ -118,13 +120,14 @@ def _scene(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
       poster = _tinted(rng, str(rng.choice(_GREY_PHOTOS)), ph, pw)
     else:
       poster = _procedural(rng, ph, pw)
-    canvas[y:y + ph, x:x + pw] = poster
+    canvas[y : y + ph, x : x + pw] = poster
   return np.clip(canvas, 0, 255).astype(np.uint8)
 
 
 @dataclasses.dataclass(frozen=True)
 class _CameraPath:
   """Smooth camera motion: pan, roll, zoom and tilt as functions of p = t / (T - 1)."""
+
   pan: tuple[float, float]  # total translation over the video, pixels of the canvas
   wobble: tuple[float, float, float]  # amplitude, frequency (cycles per video), phase
   roll: tuple[float, float]  # amplitude (radians), phase
@@ -132,15 +135,18 @@ class _CameraPath:
   tilt: tuple[float, float]  # perspective terms (per pixel) at the end of the video
 
   @classmethod
-  def draw(cls, rng: np.random.Generator, width: int, height: int) -> "_CameraPath":
-    return cls(pan=(rng.uniform(-0.25, 0.25) * width, rng.uniform(-0.08, 0.08) * height),
-               wobble=(rng.uniform(0, 0.03) * height, rng.uniform(0.5, 2), rng.uniform(0, 6.3)),
-               roll=(rng.uniform(0, 0.05), rng.uniform(0, 6.3)),
-               zoom=(rng.uniform(0, 0.06), rng.uniform(0, 6.3)),
-               tilt=(rng.uniform(-0.15, 0.15) / width, rng.uniform(-0.15, 0.15) / height))
+  def draw(cls, rng: np.random.Generator, width: int, height: int) -> _CameraPath:
+    return cls(
+      pan=(rng.uniform(-0.25, 0.25) * width, rng.uniform(-0.08, 0.08) * height),
+      wobble=(rng.uniform(0, 0.03) * height, rng.uniform(0.5, 2), rng.uniform(0, 6.3)),
+      roll=(rng.uniform(0, 0.05), rng.uniform(0, 6.3)),
+      zoom=(rng.uniform(0, 0.06), rng.uniform(0, 6.3)),
+      tilt=(rng.uniform(-0.15, 0.15) / width, rng.uniform(-0.15, 0.15) / height),
+    )
 
-  def homography(self, p: float, width: int, height: int, canvas_size: tuple[int, int]
-                 ) -> np.ndarray:
+  def homography(
+    self, p: float, width: int, height: int, canvas_size: tuple[int, int]
+  ) -> np.ndarray:
     """The 3x3 map from frame pixels to canvas pixels at time p in [0, 1]."""
     amp, freq, phase = self.wobble
     cx = canvas_size[0] / 2 + self.pan[0] * (p - 0.5)
@@ -161,6 +167,7 @@ _SKIN, _SHIRT, _TROUSERS, _SHOES = 1, 2, 3, 4
 @dataclasses.dataclass(frozen=True)
 class _Walker:
   """A person-like figure walking across the frame (lengths in units of its height)."""
+
   height: float  # pixels
   foot_y: float  # pixels, frame row of the feet
   x0: float  # pixels, frame column of the body axis at t = 0
@@ -196,9 +203,17 @@ class _Walker:
       fore = arm + 0.35 + 0.2 * max(0.0, -np.sin(phi) * sign)
       wrist = elbow + 0.16 * length * np.array([d * np.sin(fore), np.cos(fore)])
       toe = ankle + np.array([d * 0.07 * length, 0.0])
-      j.update({f"hip_{side}": hip, f"knee_{side}": knee, f"ankle_{side}": ankle,
-                f"toe_{side}": toe, f"shoulder_{side}": shoulder, f"elbow_{side}": elbow,
-                f"wrist_{side}": wrist})
+      j.update(
+        {
+          f"hip_{side}": hip,
+          f"knee_{side}": knee,
+          f"ankle_{side}": ankle,
+          f"toe_{side}": toe,
+          f"shoulder_{side}": shoulder,
+          f"elbow_{side}": elbow,
+          f"wrist_{side}": wrist,
+        }
+      )
     return j
 
   def parts(self, t: int, height: int, width: int) -> np.ndarray:
@@ -218,8 +233,14 @@ class _Walker:
       cv2.line(canvas, pt(j[f"ankle_{side}"]), pt(j[f"toe_{side}"]), _SHOES, thick(0.045))
     shoulder_dx, hip_dx = 0.13 * length * w, 0.095 * length * w
     sy, hy, cx = j["neck"][1] + 0.03 * length, j["pelvis"][1] + 0.03 * length, j["neck"][0]
-    torso = np.array([[cx - shoulder_dx, sy], [cx + shoulder_dx, sy],
-                      [j["pelvis"][0] + hip_dx, hy], [j["pelvis"][0] - hip_dx, hy]])
+    torso = np.array(
+      [
+        [cx - shoulder_dx, sy],
+        [cx + shoulder_dx, sy],
+        [j["pelvis"][0] + hip_dx, hy],
+        [j["pelvis"][0] - hip_dx, hy],
+      ]
+    )
     cv2.fillConvexPoly(canvas, np.round(torso).astype(np.int32), _SHIRT)
     cv2.line(canvas, pt(j["head"]), pt(j["neck"]), _SKIN, thick(0.05))
     cv2.circle(canvas, pt(j["head"]), max(1, int(round(0.065 * length))), _SKIN, -1)
@@ -230,8 +251,9 @@ class _Walker:
     return canvas
 
 
-def _draw_walker(rng: np.random.Generator, width: int, height: int, frames: int, close: bool
-                 ) -> _Walker:
+def _draw_walker(
+  rng: np.random.Generator, width: int, height: int, frames: int, close: bool
+) -> _Walker:
   if close:  # close to the camera: the torso fills the middle of the frame
     size = height * rng.uniform(2.4, 3.2)
     foot_y = height / 2 + 0.64 * size
@@ -246,9 +268,17 @@ def _draw_walker(rng: np.random.Generator, width: int, height: int, frames: int,
   speed = direction * span / crossing
   centre_time = rng.uniform(0.3, 0.7) * frames  # frame at which it passes the frame's centre
   x0 = width / 2 - speed * centre_time
-  return _Walker(height=size, foot_y=foot_y, x0=x0, speed=speed, period=rng.uniform(8, 14),
-                 phase=rng.uniform(0, 2 * np.pi), leg_swing=rng.uniform(0.35, 0.55),
-                 arm_swing=rng.uniform(0.3, 0.5), build=rng.uniform(0.85, 1.3))
+  return _Walker(
+    height=size,
+    foot_y=foot_y,
+    x0=x0,
+    speed=speed,
+    period=rng.uniform(8, 14),
+    phase=rng.uniform(0, 2 * np.pi),
+    leg_swing=rng.uniform(0.35, 0.55),
+    arm_swing=rng.uniform(0.3, 0.5),
+    build=rng.uniform(0.85, 1.3),
+  )
 
 
 def _outfit(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
@@ -288,20 +318,23 @@ _PALETTE = _palette()
 @dataclasses.dataclass
 class SyntheticVideo:
   """One generated video: uint8 frames and clean frames (T, H, W, 3), object ids (T, H, W)."""
+
   frames: np.ndarray
   clean: np.ndarray
   ids: np.ndarray
 
 
-def render_video(rng: np.random.Generator, num_frames: int, width: int, height: int,
-                 close_up: bool) -> SyntheticVideo:
+def render_video(
+  rng: np.random.Generator, num_frames: int, width: int, height: int, close_up: bool
+) -> SyntheticVideo:
   """Renders one video: scene, camera path, walkers (ids 1.. in order of creation)."""
   canvas_size = (int(width * 1.6), int(height * 1.6))
   scene = _scene(rng, canvas_size[1], canvas_size[0])
   camera = _CameraPath.draw(rng, width, height)
   count = int(rng.choice([1, 2, 3], p=[0.45, 0.35, 0.2]))
-  walkers = [_draw_walker(rng, width, height, num_frames, close=close_up and k == 0)
-             for k in range(count)]
+  walkers = [
+    _draw_walker(rng, width, height, num_frames, close=close_up and k == 0) for k in range(count)
+  ]
   outfits = [_outfit(rng, height, width) for _ in walkers]
   order = np.argsort([w.height for w in walkers], kind="stable")  # far (small) ones first
   frames = np.empty((num_frames, height, width, 3), np.uint8)
@@ -310,9 +343,13 @@ def render_video(rng: np.random.Generator, num_frames: int, width: int, height: 
   cols = np.arange(width)[None, :]
   for t in range(num_frames):
     h = camera.homography(t / max(1, num_frames - 1), width, height, canvas_size)
-    clean[t] = cv2.warpPerspective(scene, h, (width, height),
-                                   flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                   borderMode=cv2.BORDER_REFLECT_101)
+    clean[t] = cv2.warpPerspective(
+      scene,
+      h,
+      (width, height),
+      flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+      borderMode=cv2.BORDER_REFLECT_101,
+    )
     frame = clean[t].astype(np.float32)
     for k in order:
       walker = walkers[k]
@@ -328,7 +365,7 @@ def render_video(rng: np.random.Generator, num_frames: int, width: int, height: 
       # Round-body shading: darker towards the figure's silhouette edges.
       axis_x = walker.x0 + walker.speed * t
       rel = np.abs(cols - axis_x)[0] / (0.2 * walker.height * walker.build)
-      shade = np.broadcast_to(np.clip(1.05 - 0.35 * rel ** 2, 0.55, 1.05), parts.shape)[inside]
+      shade = np.broadcast_to(np.clip(1.05 - 0.35 * rel**2, 0.55, 1.05), parts.shape)[inside]
       frame[inside] = np.clip(colour * shade[:, None], 0, 255)
       ids[t][inside] = k + 1
     frames[t] = np.round(frame).astype(np.uint8)
@@ -348,8 +385,9 @@ def _save_png(path: str, image: np.ndarray, palette: list[int] | None = None) ->
 
 def _write_video(split_dir: str, name: str, video: SyntheticVideo) -> dict:
   """Writes one video's three folders; returns its meta.json entry."""
-  folders = {k: os.path.join(split_dir, k, name)
-             for k in ("JPEGImages", "CleanImages", "Annotations")}
+  folders = {
+    k: os.path.join(split_dir, k, name) for k in ("JPEGImages", "CleanImages", "Annotations")
+  }
   for folder in folders.values():
     os.makedirs(folder)
   visible: dict[int, list[str]] = {}
@@ -361,8 +399,9 @@ def _write_video(split_dir: str, name: str, video: SyntheticVideo) -> dict:
     for obj in np.unique(video.ids[t]):
       if obj:
         visible.setdefault(int(obj), []).append(stem)
-  return {"objects": {str(k): {"category": "person", "frames": v}
-                      for k, v in sorted(visible.items())}}
+  return {
+    "objects": {str(k): {"category": "person", "frames": v} for k, v in sorted(visible.items())}
+  }
 
 
 def _video_rng(seed: int, split: str, index: int) -> np.random.Generator:
@@ -370,8 +409,15 @@ def _video_rng(seed: int, split: str, index: int) -> np.random.Generator:
 
 
 def _synth_info(videos: int, frames: int, size: tuple[int, int], seed: int, split: str) -> dict:
-  return {"generator": "dgan_jax.data.synthetic", "version": _VERSION, "videos": videos,
-          "frames": frames, "size": [int(size[0]), int(size[1])], "seed": seed, "split": split}
+  return {
+    "generator": "dgan_jax.data.synthetic",
+    "version": _VERSION,
+    "videos": videos,
+    "frames": frames,
+    "size": [int(size[0]), int(size[1])],
+    "seed": seed,
+    "split": split,
+  }
 
 
 def _read_info(split_dir: str) -> dict | None:
@@ -382,13 +428,22 @@ def _read_info(split_dir: str) -> dict | None:
     return None
 
 
-def _write_split(folder: str, *, videos: int, frames: int, size: tuple[int, int], seed: int,
-                 split: str, progress: bool) -> None:
+def _write_split(
+  folder: str,
+  *,
+  videos: int,
+  frames: int,
+  size: tuple[int, int],
+  seed: int,
+  split: str,
+  progress: bool,
+) -> None:
   """Renders and writes every video, meta.json and synth.json into `folder`."""
   meta = {"videos": {}}
   for i in tqdm(range(videos), desc=f"synth {split}", disable=not progress, unit="video"):
-    video = render_video(_video_rng(seed, split, i), frames, size[0], size[1],
-                         close_up=i % _CLOSE_UP_EVERY == 0)
+    video = render_video(
+      _video_rng(seed, split, i), frames, size[0], size[1], close_up=i % _CLOSE_UP_EVERY == 0
+    )
     name = f"video_{i:04d}"
     meta["videos"][name] = _write_video(folder, name, video)
   with open(os.path.join(folder, "meta.json"), "w") as f:
@@ -397,8 +452,16 @@ def _write_split(folder: str, *, videos: int, frames: int, size: tuple[int, int]
     json.dump(_synth_info(videos, frames, size, seed, split), f, indent=1, sort_keys=True)
 
 
-def write_dataset(out: str, *, videos: int, frames: int, size: tuple[int, int], seed: int,
-                  split: str = "train", progress: bool = True) -> str:
+def write_dataset(
+  out: str,
+  *,
+  videos: int,
+  frames: int,
+  size: tuple[int, int],
+  seed: int,
+  split: str = "train",
+  progress: bool = True,
+) -> str:
   """Writes `<out>/<split>/` (see the module docstring); returns that folder.
 
   The split is written under a temporary name and moved into place at the end, so an
@@ -425,9 +488,19 @@ def write_dataset(out: str, *, videos: int, frames: int, size: tuple[int, int], 
   split_dir = os.path.join(out, split)
   if os.path.exists(split_dir) and _read_info(split_dir) is None:
     raise DataError(split_dir, "exists and was not written by `dgan synth`; not overwriting it")
-  write_split_atomically(out, split, lambda partial: _write_split(
-      partial, videos=videos, frames=frames, size=(width, height), seed=seed, split=split,
-      progress=progress))
+  write_split_atomically(
+    out,
+    split,
+    lambda partial: _write_split(
+      partial,
+      videos=videos,
+      frames=frames,
+      size=(width, height),
+      seed=seed,
+      split=split,
+      progress=progress,
+    ),
+  )
   return split_dir
 
 
@@ -445,6 +518,7 @@ def ensure_synthetic_dataset(config, directory: str) -> str:
   for split, videos in (("train", d.synth_videos), ("valid", d.synth_valid_videos)):
     wanted = _synth_info(videos, d.synth_frames, size, config.seed, split)
     if _read_info(os.path.join(directory, split)) != wanted:
-      write_dataset(directory, videos=videos, frames=d.synth_frames, size=size, seed=config.seed,
-                    split=split)
+      write_dataset(
+        directory, videos=videos, frames=d.synth_frames, size=size, seed=config.seed, split=split
+      )
   return directory

@@ -52,8 +52,10 @@ def read_file_list(path: str, columns: int = 1) -> list[tuple[float, list[str]]]
         continue
       fields = text.split()
       if len(fields) != columns + 1:
-        raise TumFormatError(f"{path}:{number}: expected a timestamp and {columns} field(s), "
-                             f"got {len(fields)} field(s): {text!r}")
+        raise TumFormatError(
+          f"{path}:{number}: expected a timestamp and {columns} field(s), "
+          f"got {len(fields)} field(s): {text!r}"
+        )
       try:
         stamp = float(fields[0])
       except ValueError:
@@ -65,8 +67,9 @@ def read_file_list(path: str, columns: int = 1) -> list[tuple[float, list[str]]]
   return entries
 
 
-def associate(first: np.ndarray, second: np.ndarray,
-              max_difference: float = MAX_DIFFERENCE) -> list[tuple[int, int]]:
+def associate(
+  first: np.ndarray, second: np.ndarray, max_difference: float = MAX_DIFFERENCE
+) -> list[tuple[int, int]]:
   """Pairs timestamps of two streams one-to-one, nearest first, within `max_difference`.
 
   Returns:
@@ -98,6 +101,7 @@ def associate(first: np.ndarray, second: np.ndarray,
 @dataclasses.dataclass
 class TumFrame:
   """One associated RGB-D frame; paths are absolute, optional streams None when absent."""
+
   timestamp: float
   rgb: str
   depth_timestamp: float
@@ -116,6 +120,7 @@ class TumSequence:
     frames: associated frames in time order.
     groundtruth: (N, 8) rows `t tx ty tz qx qy qz qw`, or None without groundtruth.txt.
   """
+
   root: str
   frames: list[TumFrame]
   groundtruth: np.ndarray | None
@@ -133,8 +138,9 @@ class TumSequence:
     return all(f.rgb_clean is not None and f.depth_clean is not None for f in self.frames)
 
 
-def _associated_paths(root: str, name: str, stamps: np.ndarray, max_difference: float,
-                      required: bool) -> list[str | None] | None:
+def _associated_paths(
+  root: str, name: str, stamps: np.ndarray, max_difference: float, required: bool
+) -> list[str | None] | None:
   """Paths of list file `name` associated to `stamps` (exact cover required when present)."""
   path = os.path.join(root, name)
   if not os.path.isfile(path):
@@ -145,13 +151,16 @@ def _associated_paths(root: str, name: str, stamps: np.ndarray, max_difference: 
   pairs = dict(associate(stamps, [e[0] for e in entries], max_difference))
   missing = [float(stamps[i]) for i in range(len(stamps)) if i not in pairs]
   if missing:
-    raise TumFormatError(f"{path}: {len(missing)} rgb timestamp(s) have no entry within "
-                         f"{max_difference} s (first: {missing[0]:.6f})")
+    raise TumFormatError(
+      f"{path}: {len(missing)} rgb timestamp(s) have no entry within "
+      f"{max_difference} s (first: {missing[0]:.6f})"
+    )
   return [os.path.join(root, entries[pairs[i]][1][0]) for i in range(len(stamps))]
 
 
-def read_sequence(root: str, max_difference: float = MAX_DIFFERENCE,
-                  require_groundtruth: bool = True) -> TumSequence:
+def read_sequence(
+  root: str, max_difference: float = MAX_DIFFERENCE, require_groundtruth: bool = True
+) -> TumSequence:
   """Reads and associates a TUM RGB-D folder.
 
   RGB frames without a depth frame within `max_difference` are dropped (as TUM's tools do); if
@@ -170,22 +179,31 @@ def read_sequence(root: str, max_difference: float = MAX_DIFFERENCE,
   pairs = associate([e[0] for e in rgb], [e[0] for e in depth], max_difference)
   if not pairs:
     raise TumFormatError(
-        f"{os.path.join(root, 'rgb.txt')} and {os.path.join(root, 'depth.txt')}: no timestamps "
-        f"can be associated within {max_difference} s (rgb {rgb[0][0]:.3f}..{rgb[-1][0]:.3f}, "
-        f"depth {depth[0][0]:.3f}..{depth[-1][0]:.3f})")
-  frames = [TumFrame(rgb[i][0], os.path.join(root, rgb[i][1][0]), depth[j][0],
-                     os.path.join(root, depth[j][1][0])) for i, j in pairs]
+      f"{os.path.join(root, 'rgb.txt')} and {os.path.join(root, 'depth.txt')}: no timestamps "
+      f"can be associated within {max_difference} s (rgb {rgb[0][0]:.3f}..{rgb[-1][0]:.3f}, "
+      f"depth {depth[0][0]:.3f}..{depth[-1][0]:.3f})"
+    )
+  frames = [
+    TumFrame(
+      rgb[i][0], os.path.join(root, rgb[i][1][0]), depth[j][0], os.path.join(root, depth[j][1][0])
+    )
+    for i, j in pairs
+  ]
   stamps = np.array([f.timestamp for f in frames])
-  for name, attr in (("masks.txt", "mask"), ("rgb_clean.txt", "rgb_clean"),
-                     ("depth_clean.txt", "depth_clean")):
+  for name, attr in (
+    ("masks.txt", "mask"),
+    ("rgb_clean.txt", "rgb_clean"),
+    ("depth_clean.txt", "depth_clean"),
+  ):
     paths = _associated_paths(root, name, stamps, max_difference, required=False)
     for frame, p in zip(frames, paths or []):
       setattr(frame, attr, p)
   groundtruth = None
   gt_path = os.path.join(root, "groundtruth.txt")
   if require_groundtruth or os.path.isfile(gt_path):
-    groundtruth = np.array([[t] + [float(v) for v in fields]
-                            for t, fields in read_file_list(gt_path, columns=7)])
+    groundtruth = np.array(
+      [[t] + [float(v) for v in fields] for t, fields in read_file_list(gt_path, columns=7)]
+    )
   return TumSequence(root, frames, groundtruth)
 
 
@@ -195,8 +213,9 @@ def load_rgb(path: str) -> np.ndarray:
   if image is None:
     raise TumFormatError(f"{path}: missing or not an image")
   if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] not in (3, 4):
-    raise TumFormatError(f"{path}: RGB frames must be 8-bit colour, got {image.dtype} "
-                         f"with shape {image.shape}")
+    raise TumFormatError(
+      f"{path}: RGB frames must be 8-bit colour, got {image.dtype} with shape {image.shape}"
+    )
   return cv2.cvtColor(image[..., :3], cv2.COLOR_BGR2RGB)
 
 
@@ -219,15 +238,19 @@ def load_depth(path: str, scale: float = DEPTH_SCALE, check_scale: bool = True) 
   if image is None:
     raise TumFormatError(f"{path}: missing or not an image")
   if image.dtype != np.uint16 or image.ndim != 2:
-    raise TumFormatError(f"{path}: depth must be a single-channel 16-bit PNG (TUM), got "
-                         f"{image.dtype} with shape {image.shape}")
+    raise TumFormatError(
+      f"{path}: depth must be a single-channel 16-bit PNG (TUM), got "
+      f"{image.dtype} with shape {image.shape}"
+    )
   if check_scale:
     valid = image[image > 0]
     if valid.size:
       median_m = float(np.median(valid)) / scale
       if not 0.1 <= median_m <= 20.0:
-        raise TumFormatError(f"{path}: median depth {median_m:.3g} m at scale {scale:g} per "
-                             f"metre is implausible; is the depth stored at another scale?")
+        raise TumFormatError(
+          f"{path}: median depth {median_m:.3g} m at scale {scale:g} per "
+          f"metre is implausible; is the depth stored at another scale?"
+        )
   return image
 
 
@@ -269,9 +292,16 @@ class TumWriter:
     self.lists.setdefault(stream, []).append(f"{timestamp:.6f} {rel}")
     return rel
 
-  def add(self, timestamp: float, rgb: np.ndarray, depth: np.ndarray,
-          depth_timestamp: float | None = None, mask: np.ndarray | None = None,
-          rgb_clean: np.ndarray | None = None, depth_clean: np.ndarray | None = None) -> None:
+  def add(
+    self,
+    timestamp: float,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    depth_timestamp: float | None = None,
+    mask: np.ndarray | None = None,
+    rgb_clean: np.ndarray | None = None,
+    depth_clean: np.ndarray | None = None,
+  ) -> None:
     """Adds one frame: rgb uint8 (H, W, 3) RGB, depth uint16 (H, W) at 5000 per metre."""
     if rgb.dtype != np.uint8 or rgb.ndim != 3:
       raise ValueError(f"rgb must be uint8 (H, W, 3), got {rgb.dtype} {rgb.shape}")
@@ -288,17 +318,25 @@ class TumWriter:
     if depth_clean is not None:
       self._write_image("depth_clean", depth_timestamp, depth_clean)
 
-  def close(self, groundtruth: np.ndarray | None = None, extra_files: dict[str, str] | None = None
-            ) -> str:
+  def close(
+    self, groundtruth: np.ndarray | None = None, extra_files: dict[str, str] | None = None
+  ) -> str:
     """Writes the lists (and groundtruth rows `t tx ty tz qx qy qz qw`), renames to `out`."""
     for stream, rows in self.lists.items():
-      write_list(os.path.join(self.tmp, f"{stream}.txt"), f"{stream} images: timestamp filename",
-                 rows)
-    write_list(os.path.join(self.tmp, "associations.txt"),
-               "timestamp rgb/file timestamp depth/file", self.associations)
+      write_list(
+        os.path.join(self.tmp, f"{stream}.txt"), f"{stream} images: timestamp filename", rows
+      )
+    write_list(
+      os.path.join(self.tmp, "associations.txt"),
+      "timestamp rgb/file timestamp depth/file",
+      self.associations,
+    )
     if groundtruth is not None:
-      write_list(os.path.join(self.tmp, "groundtruth.txt"), "timestamp tx ty tz qx qy qz qw",
-                 [" ".join(f"{v:.6f}" for v in row) for row in np.asarray(groundtruth)])
+      write_list(
+        os.path.join(self.tmp, "groundtruth.txt"),
+        "timestamp tx ty tz qx qy qz qw",
+        [" ".join(f"{v:.6f}" for v in row) for row in np.asarray(groundtruth)],
+      )
     for name, text in (extra_files or {}).items():
       with open(os.path.join(self.tmp, name), "w") as f:
         f.write(text)
@@ -310,7 +348,7 @@ class TumWriter:
   def abort(self) -> None:
     shutil.rmtree(self.tmp, ignore_errors=True)
 
-  def __enter__(self) -> "TumWriter":
+  def __enter__(self) -> TumWriter:
     return self
 
   def __exit__(self, exc_type, exc, tb) -> None:
