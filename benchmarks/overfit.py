@@ -15,11 +15,12 @@ before step 0 and after the last step.
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 
 from dgan_jax import xla_flags
 from dgan_jax.config import config_from_file
-from dgan_jax.removal.propagation import prior_inputs
+from dgan_jax.removal.prior import prior_inputs
 from dgan_jax.train import overfit
 
 xla_flags.enable_ynnpack_dots()  # before the first JAX computation
@@ -46,6 +47,7 @@ def variant_config(args, overrides):
     f"model.patch_sizes={patches}",
     f"data.num_frames={args.frames}",
     "train.batch_size=1",
+    f"propagation.analysis_size=({size}, {size})",  # the settings as tuned, in this frame's pixels
     *overrides,
   )
 
@@ -64,7 +66,9 @@ def main():
   for name in args.variants.split(","):
     overrides, cut = VARIANTS[name]
     config = variant_config(args, overrides)
-    batch = overfit.overfit_clip(config, prior_inputs)
+    batch = overfit.overfit_clip(
+      config, functools.partial(prior_inputs, section=config.propagation)
+    )
     start = time.perf_counter()
     results[name] = overfit.overfit(
       config, batch, args.steps, grad_steps=(0, args.steps), cut_residual=cut

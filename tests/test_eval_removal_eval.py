@@ -1,7 +1,6 @@
 """`dgan removal-eval`: the tables, the held-out warning and the direct row's hook."""
 
 import csv
-import sys
 import types
 
 import numpy as np
@@ -48,19 +47,16 @@ def test_heldout_warns_and_writes_the_tables(tmp_path, capsys):
   assert "| synthetic | temporal | 2 |" in text and "tiny_b" in text
 
 
-def test_the_direct_row_comes_from_the_direct_module(tmp_path, monkeypatch, capsys):
-  assert removal_eval.direct_function() is None  # not written yet on this branch
-  removal_eval.method_functions(["telea", "propagate_direct"])
-  assert "row 'propagate direct' is missing" in capsys.readouterr().err
+def test_the_direct_row_comes_from_the_direct_module(tmp_path, monkeypatch):
+  from dgan_jax.removal import direct
+
   calls = []
 
   def propagate_direct(frames, masks, params=None):
     calls.append(frames.shape)
     return types.SimpleNamespace(frames=baselines.telea(frames, masks))
 
-  fake = types.ModuleType(removal_eval.DIRECT_MODULE)
-  fake.propagate_direct = propagate_direct
-  monkeypatch.setitem(sys.modules, removal_eval.DIRECT_MODULE, fake)
+  monkeypatch.setattr(direct, "propagate_direct", propagate_direct)
   rows, _ = removal_eval.run(
     "dev", (32, 32), str(tmp_path), ("telea", "propagate_direct"), TINY[:1], videos={}
   )

@@ -1,11 +1,13 @@
 """The learning sanity check: the shipped kind of generator overfits one clip well below its prior."""
 
+import functools
+
 import numpy as np
 import pytest
 from train_helpers import small_config  # noqa: F401  (shares the on-disk compilation cache)
 
 from dgan_jax.config import config_from_file
-from dgan_jax.removal.propagation import prior_inputs
+from dgan_jax.removal.prior import prior_inputs
 from dgan_jax.train import overfit
 
 STEPS = 120
@@ -23,6 +25,9 @@ TINY = (
   "data.num_frames=3",
   "train.batch_size=1",
   "mesh.data=1",
+  # The prior with the propagation settings as tuned (pixels of this frame, not scaled down
+  # from 128x128), so the clip keeps the same prior as the benchmark's table.
+  "propagation.analysis_size=(32, 32)",
 )
 
 
@@ -32,7 +37,7 @@ def tiny_config(*overrides):
 
 def test_one_clip_is_overfit_at_least_30_percent_below_its_prior():
   config = tiny_config()
-  batch = overfit.overfit_clip(config, prior_inputs)
+  batch = overfit.overfit_clip(config, functools.partial(prior_inputs, section=config.propagation))
   # The reference: the prior's own hole L1, by numpy from the clip.
   hole = np.broadcast_to(batch["masks"], batch["frames"].shape) > 0
   prior_l1 = np.abs(batch["prior"] - batch["frames"])[hole].mean() / 2

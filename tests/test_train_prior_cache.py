@@ -11,7 +11,7 @@ from dgan_jax.config import config_from_file
 from dgan_jax.data import pipeline, synthetic
 from dgan_jax.data import prior_cache as prior_cache_lib
 from dgan_jax.data.errors import DataError
-from dgan_jax.removal.propagation import prior_inputs
+from dgan_jax.removal.prior import prior_inputs
 from dgan_jax.train import prior_cache
 
 POOL = 2
@@ -92,11 +92,11 @@ def test_a_cached_position_resumes_on_the_computed_pool_and_back(synth_root, cac
       np.testing.assert_array_equal(a[key], b[key])
 
 
-def test_a_cache_made_with_other_propagation_parameters_is_refused(synth_root, cache, monkeypatch):
-  params = prior_cache._propagation_params_dict()
-  monkeypatch.setattr(prior_cache, "_propagation_params_dict", lambda: {**params, "reach": 99})
-  with pytest.raises(DataError, match=r"stale prior cache.*propagation\.reach"):
-    _batches(_config(cache), synth_root, 1)
+def test_a_cache_made_with_other_propagation_parameters_is_refused(synth_root, cache):
+  config = _config(cache)
+  config.propagation.chains.reach = 5
+  with pytest.raises(DataError, match=r"stale prior cache.*propagation\.chains\.reach \(20 -> 5\)"):
+    _batches(config, synth_root, 1)
 
 
 def test_a_cache_of_another_pool_is_refused_naming_the_key(synth_root, cache):

@@ -5,8 +5,7 @@
 
 Rows: telea, temporal (`dgan_jax.removal.baselines`), propagate chained (today's
 `dgan_jax.removal.propagation.propagate`) and propagate direct
-(`dgan_jax.removal.direct.propagate_direct`, when that module exists; otherwise the row is
-reported missing). Every method fills exactly the clip's holes (`protocol.check_completion`).
+(`dgan_jax.removal.direct.propagate_direct`). Every method fills exactly the clip's holes (`protocol.check_completion`).
 Columns: hole L1 %, PSNR and SSIM over the metric region (`dgan_jax.eval.metrics.region_metrics`:
 the holes less the pixels whose truth is not background), per set (synthetic, real video
 completion, real paste; `dgan_jax.eval.splits`) as the mean over its clips, with the clips on
@@ -21,7 +20,6 @@ from __future__ import annotations
 import argparse
 import csv
 import datetime
-import importlib
 import os
 import platform
 import sys
@@ -32,7 +30,6 @@ import numpy as np
 from dgan_jax.errors import InputError
 from dgan_jax.eval import metrics, protocol, splits
 
-DIRECT_MODULE = "dgan_jax.removal.direct"
 METHODS = ("telea", "temporal", "propagate", "propagate_direct")
 LABELS = {
   "telea": "telea",
@@ -78,37 +75,27 @@ def propagate_chained(frames: np.ndarray, masks: np.ndarray) -> np.ndarray:
   return propagation.propagate(frames, masks).frames
 
 
-def direct_function():
-  """`dgan_jax.removal.direct.propagate_direct` as frames -> frames, or None if not there."""
-  try:
-    direct = importlib.import_module(DIRECT_MODULE)
-  except ModuleNotFoundError as e:
-    if e.name != DIRECT_MODULE:
-      raise  # the module is there but something it imports is not: a bug, not a missing row
-    return None
-  return lambda frames, masks: direct.propagate_direct(frames, masks).frames
+def propagate_direct(frames: np.ndarray, masks: np.ndarray) -> np.ndarray:
+  """Each target aligned to each source by its own flow (`direct.propagate_direct`)."""
+  from dgan_jax.removal import direct
+
+  return direct.propagate_direct(frames, masks).frames
 
 
 def method_functions(names) -> dict:
-  """{method: frames, masks -> frames} for the names that can run; prints the missing ones."""
+  """{method: frames, masks -> frames} for the names."""
   from dgan_jax.removal import baselines
 
   known = {
     "telea": baselines.telea,
     "temporal": baselines.temporal_median,
     "propagate": propagate_chained,
-    "propagate_direct": direct_function(),
+    "propagate_direct": propagate_direct,
   }
   unknown = [n for n in names if n not in known]
   if unknown:
     raise InputError(f"unknown method(s) {unknown}; choose from {list(METHODS)}")
-  for name in names:
-    if known[name] is None:
-      print(
-        f"row '{LABELS[name]}' is missing: dgan_jax.removal.direct is not importable",
-        file=sys.stderr,
-      )
-  return {n: known[n] for n in names if known[n] is not None}
+  return {n: known[n] for n in names}
 
 
 def parse_size(text: str):
