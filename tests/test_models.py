@@ -416,6 +416,7 @@ def test_temporal_tap_conv_matches_3d_convolution(size, channels, path, t, first
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-3)
 
 
+@pytest.mark.slow  # a minute or more of CPU: `make test-slow` (CI runs it)
 def test_grouped_discriminator_equals_successive_flax_spectral_norm_calls():
   """Fast D(real ++ fake, groups=2) == reference D (Flax's nn.Conv + nn.SpectralNorm) on real,
   then on fake: logits, updated u and sigma, and parameter gradients (same variables, same key
@@ -542,6 +543,7 @@ def test_reference_and_fast_generators_agree(config_file, overrides, highest_pre
       assert np.linalg.norm(a - b) <= 5e-3 * np.linalg.norm(b), jax.tree_util.keystr(path)
 
 
+@pytest.mark.slow  # a minute or more of CPU: `make test-slow` (CI runs it)
 def test_reference_and_fast_discriminators_agree_in_eval_mode(highest_precision):
   ref_cfg, fast_cfg = _impl_pair("configs/tiny.py")
   from dgan_jax.models import discriminator_from_config

@@ -137,6 +137,7 @@ def test_conv2d_with_winograd_equals_the_direct_conv_layer(highest_precision):
     assert_close(a, b)
 
 
+@pytest.mark.slow  # a minute or more of CPU: `make test-slow` (CI runs it)
 @pytest.mark.parametrize("overrides", [(), ("model.mask_mode=none", "model.encoder_input=rgb")])
 def test_generator_with_winograd_matches_the_reference_generator(overrides, highest_precision):
   """The tiny config widened to 128 channels, so the transformer's convs (and the encoder's and

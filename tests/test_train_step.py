@@ -109,6 +109,7 @@ def _max_diff(a, b):
   return max(float(jnp.max(jnp.abs(x - y))) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
 
 
+@pytest.mark.slow  # a minute or more of CPU: `make test-slow` (CI runs it)
 def test_first_step_updates_d_then_g_through_the_updated_d():
   # Adversarial-only G loss and a large lr make G's update depend visibly on which D it sees.
   config = small_config(
