@@ -92,6 +92,7 @@ def test_onnx_export_runs_in_onnxruntime_like_jax(tmp_path, capfd):
     np.testing.assert_allclose(got.transpose(0, 1, 3, 4, 2), want, atol=1e-4, rtol=0)
 
 
+@pytest.mark.slow  # a minute or more of CPU: `make test-slow` (CI runs it)
 @pytest.mark.parametrize("prior", ["none", "propagation"])
 def test_stage_graphs_run_in_onnxruntime_like_jax(tmp_path, prior):
   """The encoder graph (frames one by one) and the window graph (decoding only the slots asked
