@@ -19,6 +19,7 @@ from dgan_jax.config import load_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STEPS = 12
+MAX_KILLS = 6
 ARGS = [
   "--config=configs/tiny.py",
   "--config.model.channels=8",
@@ -74,28 +75,26 @@ def test_kill_9_at_random_moments_then_resume_gives_the_uninterrupted_result(tmp
   subprocess.run(_command(full), env=env, check=True, capture_output=True, timeout=900)
   rng = np.random.default_rng(0)
   kills = mid_save = 0
-  for attempt in range(20):
+  # Each restart is killed a random moment (0-0.3 s: often mid-save) after it has written a new
+  # checkpoint, so every restart resumes and makes progress; after MAX_KILLS the last one runs
+  # to the end, however slow the machine.
+  for attempt in range(MAX_KILLS + 1):
     log = open(tmp_path / f"restart_{attempt}.log", "w")  # to a file: no pipe to fill up
     process = subprocess.Popen(_command(cut), env=env, stdout=log, stderr=subprocess.DEVNULL)
-    # Kill once a new checkpoint folder appears (often in the middle of writing the next one)
-    # or after a random delay, whichever comes first.
-    start_step, deadline = _latest(cut), time.time() + rng.uniform(3, 25)
-    while process.poll() is None and time.time() < deadline:
-      if _latest(cut) > start_step and rng.random() < 0.5:
-        time.sleep(rng.uniform(0, 0.3))
-        break
+    start_step = _latest(cut)
+    while attempt < MAX_KILLS and process.poll() is None and _latest(cut) <= start_step:
       time.sleep(0.05)
-    if process.poll() is not None:
+    if attempt == MAX_KILLS or process.poll() is not None:
+      process.wait(timeout=900)
       log.close()
       assert process.returncode == 0
       break
+    time.sleep(rng.uniform(0, 0.3))
     mid_save += _saving(cut)
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
     log.close()
     kills += 1
-  else:
-    pytest.fail("the interrupted run never finished")
   print(f"{kills} kills, {mid_save} of them while a checkpoint was being written")
   assert kills >= 2
   config = load_config(ARGS)
