@@ -127,6 +127,18 @@ def base_config() -> ml_collections.ConfigDict:
   c.inference.dilate = 4  # mask dilation iterations (3x3 cross) before removal
   c.inference.online_ring = 10  # online mode: encoded past frames kept
 
+  # The online (causal) path on a robot, checked by dgan_jax/online_config.py.
+  c.online = ml_collections.ConfigDict()
+  # px, longer side: the causal propagation (flows, alignment, still test, chains) runs on the
+  # frame scaled down to this; the fill is scaled back and pasted inside the hole only (0: off).
+  c.online.analysis_side = 320
+  c.online.segmentation_side = 320  # px, longer side: the motion segmenter's working size
+  # ms per frame per stage (0: none); over it, a stage takes its policy (removal/budgets.py).
+  c.online.budgets = ml_collections.ConfigDict()
+  c.online.budgets.masks_ms = 0.0  # over: the next frames reuse the last mask
+  c.online.budgets.propagate_ms = 0.0  # over: the next frames reuse the last flow
+  c.online.budgets.refine_ms = 0.0  # over: the next frames skip the model (output the prior)
+
   # The flow-guided propagation stage (dgan_jax/removal/propagation.py), checked by
   # dgan_jax/propagation_config.py. Units: `px` values are pixels of a frame of
   # `analysis_size` (width, height); a frame of another size scales lengths by the ratio of the

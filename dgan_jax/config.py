@@ -139,6 +139,12 @@ def check_config(config: ml_collections.ConfigDict) -> None:
     if problems:
       more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
       raise ConfigError(problems[0] + more)
+  if "online" in config:
+    from dgan_jax.online_config import online_problems
+
+    problems = online_problems(config.online)
+    if problems:
+      raise ConfigError(problems[0])
   # Raises ValueError naming the sizes that work.
   from dgan_jax.models.generator import check_input_size
 

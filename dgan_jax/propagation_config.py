@@ -66,11 +66,17 @@ def section_of(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
 
 
 def with_section(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
-  """`config` itself, or an unlocked copy with the default section where it has none."""
-  if "propagation" in config:
+  """`config` itself, or an unlocked copy with the default `propagation` (and `online`)
+  section where it has none."""
+  if "propagation" in config and "online" in config:
     return config
+  from dgan_jax.online_config import default_online
+
   config = ml_collections.ConfigDict(config.to_dict())
-  config.propagation = default_section()
+  if "propagation" not in config:
+    config.propagation = default_section()
+  if "online" not in config:
+    config.online = default_online()
   return config
 
 

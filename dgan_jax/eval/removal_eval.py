@@ -31,11 +31,16 @@ from dgan_jax.errors import InputError
 from dgan_jax.eval import metrics, protocol, splits
 
 METHODS = ("telea", "temporal", "propagate", "propagate_direct")
+# The online (causal) propagation, at config.online.analysis_side and at full resolution: not in
+# the default rows (`--methods` names them).
+ONLINE_METHODS = ("propagate_online", "propagate_online_full")
 LABELS = {
   "telea": "telea",
   "temporal": "temporal",
   "propagate": "propagate (chained)",
   "propagate_direct": "propagate direct",
+  "propagate_online": "online (analysis side)",
+  "propagate_online_full": "online (full res)",
 }
 CLIP_COLUMNS = (
   "split",
@@ -82,6 +87,17 @@ def propagate_direct(frames: np.ndarray, masks: np.ndarray) -> np.ndarray:
   return direct.propagate_direct(frames, masks).frames
 
 
+def propagate_online(frames: np.ndarray, masks: np.ndarray, side: int | None = None) -> np.ndarray:
+  """The online path's causal propagation, frame after frame, at `side` (default
+  `config.online.analysis_side`; 0: the frame's own size)."""
+  from dgan_jax.online_config import default_online
+  from dgan_jax.removal.analysis import AnalysisPropagator
+
+  side = default_online().analysis_side if side is None else side
+  propagator = AnalysisPropagator(None, side)
+  return np.stack([propagator.push(f, m)[0] for f, m in zip(frames, masks)])
+
+
 def method_functions(names) -> dict:
   """{method: frames, masks -> frames} for the names."""
   from dgan_jax.removal import baselines
@@ -91,10 +107,12 @@ def method_functions(names) -> dict:
     "temporal": baselines.temporal_median,
     "propagate": propagate_chained,
     "propagate_direct": propagate_direct,
+    "propagate_online": propagate_online,
+    "propagate_online_full": lambda frames, masks: propagate_online(frames, masks, side=0),
   }
   unknown = [n for n in names if n not in known]
   if unknown:
-    raise InputError(f"unknown method(s) {unknown}; choose from {list(METHODS)}")
+    raise InputError(f"unknown method(s) {unknown}; choose from {list(METHODS + ONLINE_METHODS)}")
   return {n: known[n] for n in names}
 
 

@@ -79,21 +79,39 @@ def timed(
 
 
 def remove_online(
-  model: StagedGenerator, reader: FrameReader, ring_size: int, ref_step: int, num_refs: int
+  model: StagedGenerator,
+  reader: FrameReader,
+  ring_size: int,
+  ref_step: int,
+  num_refs: int,
+  budget=None,
 ) -> Iterator[tuple[int, np.ndarray]]:
   """Causal removal: frame t from itself, the last `ring_size` frames and up to u keyframes.
 
   Keyframes are the most recent `num_refs` ref_step-grid frames that have left the ring, so the
   window never holds more than 1 + ring_size + num_refs frames and no frame after t.
+  With a 'refine' `budgets.Budget` (a model with a prior), a frame over it is output as its
+  prior, not encoded (the ring keeps the frames the model saw).
   """
   ring: collections.deque = collections.deque()  # (index, Encoded), newest first
   keyframes: collections.deque = collections.deque(maxlen=num_refs)
   for t in range(len(reader)):
     frame = reader.read(t)
+    if budget is not None and ring and budget.over():
+      start = budget.start()
+      out = frame.source.prior.copy()
+      budget.spent(start)
+      yield t, out
+      reader.release(t)
+      continue
+    start = budget.start() if budget is not None else 0.0
     encoded = model.encode(frame)
     window = [encoded] + [e for _, e in ring] + [e for _, e in keyframes]
     pred = model.predict(window, outputs=1)[0]
-    yield t, reader.finish(frame, pred)
+    out = reader.finish(frame, pred)
+    if budget is not None:
+      budget.spent(start)
+    yield t, out
     reader.release(t)
     ring.appendleft((t, encoded))
     if len(ring) > ring_size:

@@ -25,7 +25,8 @@ import numpy as np
 
 from dgan_jax.propagation_config import check_mode, context_frames, default_section, source_reach
 from dgan_jax.removal import direct
-from dgan_jax.removal.propagation import CausalPropagator, Propagated, propagate
+from dgan_jax.removal.analysis import AnalysisPropagator
+from dgan_jax.removal.propagation import Propagated, propagate
 from dgan_jax.removal.sources import MaskedFrames, SourceFrame
 
 # Frames completed per offline propagation call (at least), which also computes the flows of
@@ -139,12 +140,18 @@ class CausalPropagation:
     source: the read stage's provider (or a read-ahead thread's over it); read in order.
     section: `config.propagation`; default base_config's.
     timer: gets the 'propagate' stage; default the source's.
+    analysis_side: the propagation runs on frames scaled to this longer side, its fill pasted
+      back inside the hole (`analysis.AnalysisPropagator`; `config.online.analysis_side`; 0:
+      at the frame's own size).
+    budget: the 'propagate' `budgets.Budget` (over it: the last flow reused), or None.
   """
 
-  def __init__(self, source: MaskedFrames, section=None, timer=None):
+  def __init__(
+    self, source: MaskedFrames, section=None, timer=None, analysis_side: int = 0, budget=None
+  ):
     self.source, self.timer = source, timer or source.timer
     check_mode(default_section() if section is None else section, online=True)
-    self.propagator = CausalPropagator(section)
+    self.propagator = AnalysisPropagator(section, analysis_side, budget)
     self.next = 0
 
   def __len__(self) -> int:

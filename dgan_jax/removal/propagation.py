@@ -217,6 +217,9 @@ class CausalPropagator:
 
   def __init__(self, section=None):
     self.section = default_section() if section is None else section
+    # () -> whether this frame reuses the previous frame's link instead of computing its flow
+    # (the propagate budget's policy, `removal.budgets`); asked only where there is one.
+    self.reuse_link = None
     self.reset()
 
   def reset(self) -> None:
@@ -258,8 +261,10 @@ class CausalPropagator:
     entry = {"gray": gray, "hole": mask, "link": None}
     if self._ring:
       prev = self._ring[0]
-      # from this frame to the previous one
-      entry["link"] = self._flows.link((gray, mask), (prev["gray"], prev["hole"]))
+      if prev["link"] is not None and self.reuse_link is not None and self.reuse_link():
+        entry["link"] = prev["link"]
+      else:  # from this frame to the previous one
+        entry["link"] = self._flows.link((gray, mask), (prev["gray"], prev["hole"]))
     if mask.any():
       filled, todo, still_frames = frame, mask, StillFrames()
       if p.still_ratio > 0 and self._still:

@@ -19,9 +19,11 @@ from tqdm import tqdm
 
 from dgan_jax.data import readers
 from dgan_jax.models import check_input_size
+from dgan_jax.online_config import online_section
 from dgan_jax.propagation_config import check_mode, section_of
 from dgan_jax.removal import buckets
 from dgan_jax.removal import composite as composite_lib
+from dgan_jax.removal.budgets import budgets_of, with_mask_budget
 from dgan_jax.removal.errors import InputError
 from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.offline import remove_offline
@@ -54,6 +56,7 @@ def frame_provider(
   propagation=None,
   read_ahead=None,
   given_prior=None,
+  budgets=None,
 ):
   """The read and masks stages, followed by the propagation stage when `prior`.
 
@@ -61,7 +64,10 @@ def frame_provider(
   in a read-ahead thread (`PrefetchReader`), so that segmenting frame t + 1 overlaps
   propagating frame t (the same calls in the same order: the same result).
   `given_prior` (offline): (priors, unseen) from `propagated_frames` instead of propagating.
+  `budgets` (online): {stage: `budgets.Budget`} of the masks and propagate stages.
   """
+  if budgets is not None:
+    masks = with_mask_budget(masks, budgets["masks"])
   source = MaskedFrames(frames, masks, config.inference.dilate, timer)
   if not prior:
     return source
@@ -72,7 +78,11 @@ def frame_provider(
     return GivenPropagation(source, *given_prior)
   if not online:
     return ChunkedPropagation(source, propagation)
-  return CausalPropagation(read_ahead(source) if read_ahead else source, propagation, timer)
+  side = online_section(config).analysis_side
+  budget = budgets["propagate"] if budgets is not None else None
+  return CausalPropagation(
+    read_ahead(source) if read_ahead else source, propagation, timer, side, budget
+  )
 
 
 # Clips longer than this are not planned call by call (bucket sizes, warm-up calls, the backend
@@ -187,6 +197,7 @@ def run_removal(
   prefetch: int = 1,
   backend: str = "jax",
   given_prior=None,
+  clock=None,
 ) -> Iterator[tuple[int, np.ndarray]]:
   """(index, completed frame) for every frame of a source, offline or online, in order.
 
@@ -216,6 +227,8 @@ def run_removal(
       `resolve_backend`).
     given_prior: offline, (priors, unseen) of these frames from `propagated_frames` (the same
       config's dilation and `propagation`), used instead of propagating again.
+    clock: online, the clock of `config.online.budgets` (`budgets.Budget`; default
+      `time.perf_counter`); each policy use is counted in `timer`.
   """
   if method not in METHODS:
     raise ValueError(f"unknown removal method {method!r}; choose from {', '.join(METHODS)}")
@@ -231,6 +244,7 @@ def run_removal(
     return threads[-1]
 
   pipelined = online and method == "dgan" and prefetch >= 1
+  budgets = budgets_of(online_section(config).budgets, timer, clock) if online else None
   provider = frame_provider(
     config,
     frames,
@@ -241,6 +255,7 @@ def run_removal(
     propagation=propagation,
     read_ahead=read_ahead if pipelined and prefetch >= 2 else None,
     given_prior=given_prior,
+    budgets=budgets,
   )
   if method == "telea":
     out, warmup = fill_each_frame(provider, telea_fill(timer), timer), 1
@@ -258,6 +273,7 @@ def run_removal(
       bucketed,
       read_ahead if pipelined else None,
       backend,
+      budgets["refine"] if budgets is not None else None,
     )
     if threads:
       out, started = _closing(out, threads), threads[0].started  # latency from the first read
@@ -314,10 +330,12 @@ def _run_model(
   bucketed: bool,
   read_ahead=None,
   backend: str = "jax",
+  budget=None,
 ):
   """(the 'dgan' pipeline, its online warm-up (frames before a full window), None).
 
   `read_ahead` (online): wraps the model's reader in a read-ahead thread (the caller stops it).
+  `budget` (online): the 'refine' `budgets.Budget` (over it: the prior is the output).
   """
   if variables is None:
     raise ValueError("method 'dgan' needs the model's variables")
@@ -334,7 +352,9 @@ def _run_model(
     return remove_offline(model, reader, inf.neighbor_stride, inf.ref_step, num_refs), 0, None
   warmup = online_warmup(inf.online_ring, inf.ref_step, num_refs)
   reader = read_ahead(reader) if read_ahead else reader
-  return remove_online(model, reader, inf.online_ring, inf.ref_step, num_refs), warmup, None
+  skip = budget if budget is not None and budget.on and prior else None
+  frames = remove_online(model, reader, inf.online_ring, inf.ref_step, num_refs, skip)
+  return frames, warmup, None
 
 
 def _closing(frames: Iterator, readers_ahead: list[PrefetchReader]) -> Iterator:

@@ -39,6 +39,12 @@ class StageTimer:
     self._open = threading.local()  # per thread: per open stage, time spent in inner stages
     self._lock = threading.Lock()
     self.span: tuple[float, float] | None = None  # (first stage start, last stage end)
+    self.counts: dict[str, int] = {}  # over-budget policies taken: {what: frames}
+
+  def count(self, what: str) -> None:
+    """Records one frame that took an over-budget policy (`removal.budgets`)."""
+    with self._lock:
+      self.counts[what] = self.counts.get(what, 0) + 1
 
   @contextlib.contextmanager
   def stage(self, name: str) -> Iterator[None]:
@@ -77,4 +83,6 @@ class StageTimer:
         f"{frames} frames in {wall:.2f} s: {frames / wall:.2f} frames/s, "
         f"{frames / steady:.2f} without compile"
       )
+    for what, n in sorted(self.counts.items()):
+      lines.append(f"over budget, {what}: {n} of {frames} frames")
     return "\n".join(lines)

@@ -1,0 +1,64 @@
+"""`config.online`: the online (robot) path's analysis sizes and per-stage time budgets.
+
+The schema and defaults are `dgan_jax.base_config`'s. Sizes are a cap on the longer side in
+pixels: a frame larger than that is analysed at the cap (aspect kept), a smaller one at its own
+size, so the cost per frame stays bounded at any camera resolution while compositing stays at
+the frame's. Budgets are milliseconds per frame of one stage (0: no budget); a stage over its
+budget takes its policy (`dgan_jax.removal.budgets`) until the time it overspent is paid back.
+"""
+
+from __future__ import annotations
+
+import ml_collections
+
+from dgan_jax.errors import InputError
+
+BUDGETED_STAGES = ("masks", "propagate", "refine")  # each `online.budgets.<stage>_ms`
+
+
+class OnlineConfigError(InputError):
+  """An `online` section with a value out of range."""
+
+
+def default_online() -> ml_collections.ConfigDict:
+  """base_config's `online` section (a fresh, unlocked copy)."""
+  from dgan_jax.base_config import base_config
+
+  return base_config().online
+
+
+def online_section(config: ml_collections.ConfigDict | None) -> ml_collections.ConfigDict:
+  """`config.online`, or the defaults for a config saved before the section existed."""
+  section = config.get("online") if config is not None else None
+  return default_online() if section is None else section
+
+
+def online_problems(section) -> list[str]:
+  """One line per problem of an `online` section (empty: it can be used)."""
+  problems = []
+  for key in ("analysis_side", "segmentation_side"):
+    value = section[key]
+    if not isinstance(value, int) or isinstance(value, bool) or not (value == 0 or value >= 16):
+      problems.append(f"online.{key}={value!r} must be 0 (the frame's own size) or >= 16 px")
+  for stage in BUDGETED_STAGES:
+    value = section.budgets[f"{stage}_ms"]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+      problems.append(f"online.budgets.{stage}_ms={value!r} must be >= 0 ms (0: no budget)")
+  return problems
+
+
+def check_online(section) -> None:
+  """Raises OnlineConfigError (its first problem, one line) unless the section is usable."""
+  problems = online_problems(section)
+  if problems:
+    raise OnlineConfigError(problems[0])
+
+
+def analysis_shape(shape: tuple[int, int], side: int) -> tuple[int, int]:
+  """(h, w) a frame of `shape` (h, w) is analysed at: its longer side capped at `side` (0: no
+  cap), the aspect kept (each side rounded, at least 1 px)."""
+  h, w = shape
+  if side <= 0 or max(h, w) <= side:
+    return h, w
+  scale = side / max(h, w)
+  return max(1, round(h * scale)), max(1, round(w * scale))
