@@ -380,7 +380,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
   p.add_argument(
     "--masks",
     required=True,
-    help="a folder with one mask image per frame, or auto|person|motion: segment "
+    help="a folder with one mask image per frame, or auto|fused|person|motion: segment "
     "the dynamic objects on the fly (`dgan segment`; causal, also with --online)",
   )
   p.add_argument(

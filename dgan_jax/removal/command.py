@@ -9,6 +9,7 @@ import ml_collections
 
 from dgan_jax.config import ConfigError, load_config
 from dgan_jax.models import check_input_size
+from dgan_jax.online_config import online_section
 from dgan_jax.removal.run import remove_to_output
 from dgan_jax.removal.sources import open_sources
 from dgan_jax.removal.writer import check_output
@@ -118,7 +119,8 @@ def remove_cli(args, config_args: Sequence[str]) -> dict:
   config, variables = resolve_model(
     args.method, args.checkpoint, config_args, args.size, args.dilate
   )
-  frames, masks = open_sources(args.video, args.frames, args.masks)
+  side = online_section(config).segmentation_side
+  frames, masks = open_sources(args.video, args.frames, args.masks, side)
   result = remove_to_output(
     config,
     variables,

@@ -38,12 +38,25 @@ class SourceFrame:
   unseen: np.ndarray | None = None
 
 
-AUTOMATIC_MASKS = ("auto", "person", "motion")  # `--masks` values that segment instead of read
+# `--masks` values that segment instead of read
+AUTOMATIC_MASKS = ("auto", "fused", "person", "motion")
 
 
-def open_sources(video: str | None, frames_dir: str | None, masks_dir: str):
+def segmenter_masks(method: str, frames, segmentation_side: int = 320):
+  """A `SegmenterMasks` running `build_segmenter(method)` on `frames`, its motion stage at
+  `segmentation_side` px (longer side; `config.online.segmentation_side`; 0: the frame's)."""
+  from dgan_jax.removal.masks import SegmenterMasks
+  from dgan_jax.segmentation import build_segmenter
+
+  return SegmenterMasks(build_segmenter(method, max_side=segmentation_side), frames)
+
+
+def open_sources(
+  video: str | None, frames_dir: str | None, masks_dir: str, segmentation_side: int = 320
+):
   """(frames, masks) sources for `--video FILE` or `--frames DIR`, and `--masks DIR` or
-  `--masks auto|person|motion` (the causal segmenter of `dgan_jax.segmentation`, run per frame).
+  `--masks auto|fused|person|motion` (the causal segmenter of `dgan_jax.segmentation`, run per
+  frame, its motion stage at `segmentation_side`).
 
   Raises:
     DataError: a missing, empty or unreadable folder or video (named).
@@ -53,10 +66,7 @@ def open_sources(video: str | None, frames_dir: str | None, masks_dir: str):
   """
   frames = readers.VideoFile(video) if video else readers.frame_folder(frames_dir)
   if masks_dir in AUTOMATIC_MASKS and not os.path.isdir(masks_dir):
-    from dgan_jax.removal.masks import SegmenterMasks
-    from dgan_jax.segmentation import build_segmenter
-
-    return frames, SegmenterMasks(build_segmenter(masks_dir), frames)
+    return frames, segmenter_masks(masks_dir, frames, segmentation_side)
   masks = MaskFolder(masks_dir, frames.names, by_name=not video)
   return frames, masks
 

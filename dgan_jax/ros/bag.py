@@ -18,6 +18,7 @@ import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
+from dgan_jax.online_config import online_section
 from dgan_jax.removal.errors import InputError
 from dgan_jax.ros import image_msg
 from dgan_jax.ros.options import OUT_COLOR, OUT_CONFIDENCE, OUT_DEPTH, OUT_MASK, PAIR_TOLERANCE_NS
@@ -339,14 +340,14 @@ def stream_keep(config) -> int:
   )
 
 
-def bag_masks(name: str, frames: StreamFrames, mask_topic: str | None):
-  """The mask source of `--masks auto|person|motion|topic`."""
+def bag_masks(name: str, frames: StreamFrames, mask_topic: str | None, segmentation_side=320):
+  """The mask source of `--masks auto|fused|person|motion|topic` (a segmenter's motion stage
+  at `segmentation_side`, `config.online.segmentation_side`)."""
   if name == "topic":
     return StreamMasks(frames, mask_topic)
-  from dgan_jax.removal.masks import SegmenterMasks
-  from dgan_jax.segmentation import build_segmenter
+  from dgan_jax.removal.sources import segmenter_masks
 
-  return SegmenterMasks(build_segmenter(name), frames)
+  return segmenter_masks(name, frames, segmentation_side)
 
 
 def remove_bag(
@@ -405,7 +406,7 @@ def remove_bag(
       config,
       variables,
       frames,
-      bag_masks(masks, frames, mask_topic),
+      bag_masks(masks, frames, mask_topic, online_section(config).segmentation_side),
       method=method,
       online=online,
       depth_mode=depth_mode,

@@ -303,10 +303,11 @@ class RemovalNode:
   def masks(self, frames: StreamFrames):
     if self.params["masks"] == "topic":
       return StreamMasks(frames, self.topics["mask"])
-    from dgan_jax.removal.masks import SegmenterMasks
-    from dgan_jax.segmentation import build_segmenter
+    from dgan_jax.online_config import online_section
+    from dgan_jax.removal.sources import segmenter_masks
 
-    return SegmenterMasks(build_segmenter(self.params["masks"]), frames)
+    side = online_section(self.config).segmentation_side
+    return segmenter_masks(self.params["masks"], frames, side)
 
   def publish(self, out: RemovedFrame) -> None:
     source, Image = out.source, self.Image

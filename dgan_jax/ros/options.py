@@ -10,7 +10,7 @@ OUT_CONFIDENCE = "/dgan/depth/confidence"
 # (carried from the past frames' background, `dgan_jax.removal.depth`).
 DEPTH_MODES = ("zero", "complete")
 # Where masks come from: a segmenter run on each frame, or a mono8 mask topic paired by stamp.
-MASK_SOURCES = ("auto", "person", "motion", "topic")
+MASK_SOURCES = ("auto", "fused", "person", "motion", "topic")
 
 # TUM's associate.py pairs colour and depth within 20 ms; a RealSense's aligned depth has the
 # colour's stamp exactly.
