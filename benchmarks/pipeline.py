@@ -26,8 +26,17 @@ whole clip once untimed first (and the plain forwards each window shape: compila
 runners take turns, best of `--repeats`; the pipeline's own compilation (its 'compile' stage:
 first calls, warm-up calls, the onnxruntime session) is subtracted from its time.
 
-  python benchmarks/pipeline.py                     # both tables (minutes on 2 busy cores)
+Table 3 (`--robot`, the robot's shape; the other tables are skipped): 640x480, online,
+`--masks auto`, methods 'propagate' and 'dgan' (the shipped model), RGB (vtest.avi frames) and
+RGB-D (the synthetic TUM sequence of `dgan_jax.data.synth_rgbd` with its depth, completed by the
+causal depth stage, as the node does with `~depth_mode complete`); per row frames/s, latency
+p50 / p95 after warm-up and the stage table (over-budget policies, if any, below it).
+`--robot-analysis 320,0` gives a row per `config.online.analysis_side` (0: full resolution).
+
+  python benchmarks/pipeline.py                     # tables 1 and 2 (minutes on 2 busy cores)
   python benchmarks/pipeline.py --quick             # CPU smoke run: tiny clips, one size
+  python benchmarks/pipeline.py --robot             # table 3, 40 frames a row (minutes)
+  python benchmarks/pipeline.py --robot --robot-analysis 320,0 --frames 40   # side vs full
 """
 
 from __future__ import annotations
@@ -268,6 +277,98 @@ def print_end_to_end(rows: list[dict]) -> None:
     )
 
 
+# ------------------------------------------------------------------ table 3
+def rgbd_frames(length: int, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+  """(uint8 (T, h, w, 3) RGB, float32 (T, h, w) depth in metres) of the synthetic RGB-D
+  sequence (walkers, seed 0) at size (width, height)."""
+  from dgan_jax.data import synth_rgbd, tum
+
+  with tempfile.TemporaryDirectory() as folder:
+    root = synth_rgbd.write_sequence(os.path.join(folder, "seq"), frames=length, size=size)
+    seq = tum.read_sequence(root)
+    rgb = np.stack([tum.load_rgb(f.rgb) for f in seq.frames])
+    depth = np.stack([tum.load_depth(f.depth) for f in seq.frames])
+  return rgb, depth
+
+
+def robot_row(config, variables, rgb, depth, method: str) -> dict:
+  """One online run as the node runs it (`ros.streams.removed_outputs` over a stream, masks
+  auto, depth completed where given): frames/s, p50 / p95 and the stage table."""
+  from dgan_jax.online_config import online_section
+  from dgan_jax.removal.online import OnlineStats
+  from dgan_jax.removal.sources import segmenter_masks
+  from dgan_jax.ros.streams import StreamFrame, StreamFrames, removed_outputs
+
+  items = (
+    StreamFrame(k, None, rgb[k], None if depth is None else depth[k]) for k in range(len(rgb))
+  )
+  frames = StreamFrames(items, len(rgb), keep=4)
+  masks = segmenter_masks("auto", frames, online_section(config).segmentation_side)
+  timer, stats = StageTimer(), OnlineStats()
+  start = time.perf_counter()
+  for _ in removed_outputs(
+    config,
+    variables,
+    frames,
+    masks,
+    method=method,
+    online=True,
+    depth_mode="complete",
+    timer=timer,
+    stats=stats,
+  ):
+    pass
+  wall = time.perf_counter() - start
+  summary = stats.summary()
+  steady = summary["frames"] - summary["steady_from"]
+  return {
+    "frames": summary["frames"],
+    "fps": 1e3 / summary["mean_ms"],
+    "p50_ms": summary["p50_ms"],
+    "p95_ms": summary["p95_ms"],
+    "steady": steady,
+    "wall_s": wall,
+    "stages": timer.table(summary["frames"]),
+  }
+
+
+def table_robot(args) -> list[dict]:
+  shipped = removal.resolve_model("dgan", None, [], None, None)
+  size = (640, 480)
+  inputs = {"rgb": (source_frames(args.frames, size)[0], None)}
+  inputs["rgbd"] = rgbd_frames(args.frames, size)
+  rows = []
+  # untimed: the process's one-off set-up (OpenCV's DNN, XLA, the model's compilation cache)
+  robot_row(shipped[0], shipped[1], inputs["rgb"][0][:4], None, "dgan")
+  for side in args.robot_analysis:
+    for sensor, (rgb, depth) in inputs.items():
+      for method in ("propagate", "dgan"):
+        config = shipped[0].copy_and_resolve_references()
+        config.online.analysis_side = side
+        row = robot_row(config, shipped[1] if method == "dgan" else None, rgb, depth, method)
+        row.update(sensor=sensor, method=method, side=side)
+        rows.append(row)
+        print(
+          f"  640x480 {sensor} {method} analysis {side}: {row['fps']:.2f} frames/s, "
+          f"p95 {row['p95_ms']:.1f} ms",
+          flush=True,
+        )
+        print(row["stages"], flush=True)
+  return rows
+
+
+def print_robot(rows: list[dict]) -> None:
+  print(
+    f"{'sensor':>6} {'method':>10} {'analysis':>8} {'frames':>6} {'steady':>6} "
+    f"{'frames/s':>9} {'p50 ms':>8} {'p95 ms':>8}"
+  )
+  for r in rows:
+    print(
+      f"{r['sensor']:>6} {r['method']:>10} {r['side'] or 'full':>8} {r['frames']:>6} "
+      f"{r['steady']:>6} {r['fps']:>9.2f} {r['p50_ms']:>8.1f} {r['p95_ms']:>8.1f}"
+    )
+
+
 # ------------------------------------------------------------------ table 2
 def comparison_model(args):
   if args.compare_config:
@@ -458,6 +559,14 @@ def main(argv=None) -> None:
   parser.add_argument("--stages", action="store_true", help="print each row's stage table")
   parser.add_argument("--seed", type=int, default=0)
   parser.add_argument(
+    "--robot", action="store_true", help="table 3 only: 640x480 online, masks auto, RGB and RGB-D"
+  )
+  parser.add_argument(
+    "--robot-analysis",
+    default="320",
+    help="table 3: config.online.analysis_side values, a row each (0: full resolution)",
+  )
+  parser.add_argument(
     "--quick",
     action="store_true",
     help="tiny run: 256x256, 6 frames, no paper model, comparison on 3 frames (a CPU smoke test)",
@@ -469,11 +578,18 @@ def main(argv=None) -> None:
   args.modes = args.modes.split(",")
   args.online_threads = [int(n) for n in args.online_threads.split(",")]
   args.compare_frames = [int(n) for n in args.compare_frames.split(",") if n]
+  args.robot_analysis = [int(n) for n in args.robot_analysis.split(",") if n]
   load = os.getloadavg()[0]
   print(
     f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
     f"{jax.devices()[0].platform}, load average {load:.2f} at start"
   )
+  if args.robot:
+    rows = table_robot(args)
+    print("\nthe robot's shape: 640x480 online, masks auto (frames/s = 1 / mean latency)")
+    print_robot(rows)
+    print(f"load average {os.getloadavg()[0]:.2f} at the end")
+    return
   if not args.skip_end_to_end:
     rows = table_end_to_end(args)
     print("\nend to end (dgan remove): frames/s without compilation; 'start s' = compilation")

@@ -33,7 +33,9 @@ def test_queue_drops_the_oldest_and_counts():
 
 def test_params_are_checked():
   params = {"~masks": "everything"}
-  with pytest.raises(InputError, match="~masks 'everything': one of auto, person, motion, topic"):
+  with pytest.raises(
+    InputError, match="~masks 'everything': one of auto, fused, person, motion, topic"
+  ):
     parse_params(lambda name, default: params.get(name, default))
   p = parse_params(lambda name, default: {"~size": "64x64", "~depth": True}.get(name, default))
   assert p["size"] == (64, 64) and p["depth"] and p["dilate"] is None and p["queue_size"] == 1
@@ -47,6 +49,128 @@ def test_params_are_checked():
       parse_params(lambda n, default, given={name: value}: given.get(n, default))
   with pytest.raises(InputError, match="~reconnect -1.0: seconds to wait for roscore, >= 0"):
     parse_params(lambda n, default: {"~reconnect": -1}.get(n, default))
+
+
+class FakeRospy:
+  """The part of rospy the node uses, in-process: published messages recorded, warnings kept."""
+
+  def __init__(self):
+    self.published, self.warnings = [], []
+
+  def resolve_name(self, name):
+    return f"/{name}"
+
+  def is_shutdown(self):
+    return False
+
+  def Publisher(self, topic, _type, queue_size):  # noqa: N802 (rospy's name)
+    fake = self
+
+    class Pub:
+      def publish(self, msg):
+        fake.published.append((topic, msg))
+
+    return Pub()
+
+  def Subscriber(self, *args, **kwargs):  # noqa: N802
+    return None
+
+  def logwarn(self, text):
+    self.warnings.append(text)
+
+  def logwarn_throttle(self, _period, text):
+    self.warnings.append(text)
+
+
+def in_process_node(**params):
+  """A `RemovalNode` on a fake rospy (method propagate, masks from the frames), fed through its
+  queue: the node's own pipeline, restarts and publishing, without a roscore."""
+  from dgan_jax.base_config import base_config
+  from dgan_jax.ros.node import RemovalNode
+
+  given = {"~masks": "topic", "~queue_size": 1000, "~prefetch": 0, **params}
+  rospy = FakeRospy()
+  config = base_config()
+  config.inference.dilate = 1
+  node = RemovalNode(rospy, parse_params(lambda n, d: given.get(n, d)), config, None)
+  node.watch_master = lambda: None  # no roscore to watch
+  return node, rospy
+
+
+def feed(node, frames):
+  from dgan_jax.ros.streams import StreamFrame
+
+  for k, (rgb, depth, mask) in enumerate(frames):
+    node.queue.put(StreamFrame(k, None, rgb, depth, None, "32FC1", mask, time.perf_counter_ns()))
+  node.queue.close("input ended", 0)
+
+
+def published(rospy, topic):
+  return [m for t, m in rospy.published if t == topic]
+
+
+@needs_ros
+def test_a_resolution_change_mid_stream_restarts_removal_and_the_node_carries_on():
+  from dgan_jax.ros.options import OUT_COLOR
+
+  small, big = h.scene(6, 32, 48), h.scene(6, 40, 64, seed=1)
+  node, rospy = in_process_node()
+  frames = [(small[0][t], None, small[2][t]) for t in range(6)]
+  frames += [(big[0][t], None, big[2][t]) for t in range(6)]
+  feed(node, frames)
+  assert node.run() == 0
+  sizes = [(m.width, m.height) for m in published(rospy, OUT_COLOR)]
+  assert sizes == [(48, 32)] * 6 + [(64, 40)] * 6  # no frame lost at the change (no read-ahead)
+  assert node.restarts == 1
+  assert any("resolution changed from 48x32 to 64x40 at frame 6" in w for w in rospy.warnings)
+  assert "1 restarts on a resolution change" in node.summary()
+  for t, msg in enumerate(published(rospy, OUT_COLOR)[6:]):  # the new size's background kept
+    out = np.frombuffer(msg.data, np.uint8).reshape(40, 64, 3)
+    keep = ~h_dilated(big[2][t])
+    np.testing.assert_array_equal(out[keep], big[0][t][keep])
+
+
+@needs_ros
+def test_a_camera_faster_than_removal_drops_the_oldest_frames_and_counts_them():
+  from dgan_jax.ros.options import OUT_COLOR
+
+  rgb, _, masks = h.scene(20, 32, 48)
+  node, rospy = in_process_node(**{"~queue_size": 2})
+  feed(node, [(rgb[t], None, masks[t]) for t in range(20)])  # all arrive before removal starts
+  assert len(node.queue.frames) == 2  # bounded: never a growing queue
+  assert node.run() == 0
+  stamps = [m.width for m in published(rospy, OUT_COLOR)]
+  assert len(stamps) == 2 and node.queue.dropped == 18
+  assert "published 2 frames, dropped 18 of 20" in node.summary()
+
+
+def h_dilated(mask):
+  from dgan_jax.data import masks as mask_lib
+
+  return mask_lib.dilate(mask, 1)
+
+
+@needs_ros
+def test_colour_frames_without_depth_are_published_with_zero_depth_and_counted():
+  from dgan_jax.ros.options import OUT_COLOR, OUT_CONFIDENCE, OUT_DEPTH
+
+  rgb, depth, masks = h.scene(8, 32, 48)
+  node, rospy = in_process_node(**{"~depth": True})
+  missing = {2, 5, 6}
+  feed(node, [(rgb[t], None if t in missing else depth[t], masks[t]) for t in range(8)])
+  assert node.run() == 0
+  assert len(published(rospy, OUT_COLOR)) == 8
+  depths = published(rospy, OUT_DEPTH)
+  confidences = published(rospy, OUT_CONFIDENCE)
+  assert len(depths) == len(confidences) == 8  # every colour frame keeps its depth pair
+  for t, msg in enumerate(depths):
+    got = np.frombuffer(msg.data, np.float32).reshape(32, 48)
+    if t in missing:
+      assert (got == 0).all() and msg.encoding == "32FC1"
+    else:
+      keep = ~h_dilated(masks[t])
+      np.testing.assert_array_equal(got[keep], depth[t][keep])
+  assert node.depth_missing == 3 and "3 without depth (sent as 0)" in node.summary()
 
 
 def start_node(port, home, *params):

@@ -114,3 +114,17 @@ def test_model_removal_over_a_live_stream_starts(backend):
   for o, frame in zip(got, rgb):
     np.testing.assert_array_equal(o.static[~o.mask], frame[~o.mask])
     assert (o.static[o.mask] != frame[o.mask]).any()
+
+
+def test_a_stream_whose_resolution_changes_stops_on_the_first_frame_of_the_new_size():
+  from dgan_jax.removal.errors import InputError
+  from dgan_jax.ros.streams import SizeChanged
+
+  sizes = [(4, 6)] * 3 + [(8, 10)] * 2
+  items = (StreamFrame(k, None, np.zeros(s + (3,), np.uint8)) for k, s in enumerate(sizes))
+  frames = StreamFrames(items, len(sizes), keep=8)
+  assert [frames.frame(k).shape for k in range(3)] == [(4, 6, 3)] * 3
+  with pytest.raises(SizeChanged, match="changed from 6x4 to 10x8 at frame 3") as caught:
+    frames.frame(3)
+  assert isinstance(caught.value, InputError)  # a bag: a one-line error, exit 2
+  assert caught.value.frame.stamp_ns == 3 and caught.value.old == (4, 6)

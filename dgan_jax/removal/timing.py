@@ -2,7 +2,8 @@
 
 Stages: read (decode frames), masks (given masks read, or the segmenter run), propagate, telea,
 letterbox (source <-> model geometry), compile (the first call of each compiled model shape:
-start-up, not per-frame cost), refine (the model), composite, write.
+start-up, not per-frame cost), refine (the model), composite, depth (the removed region's
+depth, RGB-D streams), write.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ STAGES = (
   "compile",
   "refine",
   "composite",
+  "depth",
   "write",
 )
 

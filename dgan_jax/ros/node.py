@@ -14,10 +14,14 @@ oldest waiting frames are dropped (`~queue_size` frames wait at most), counted, 
 If roscore goes away the node says so and exits (status 1), or with `~reconnect` > 0 waits that
 many seconds for it to come back and then starts over in the same process (`os.execv` of its
 own command line plus the private parameters it read: a restarted roscore has lost them);
-an unsupported encoding stops it with a one-line error naming the topic (status 2).
+an unsupported encoding stops it with a one-line error naming the topic (status 2). A camera
+whose resolution changes mid-stream restarts removal at the new size (its ring of past frames
+is reset; logged, counted in the summary); with `~depth`, a colour frame that came without a
+depth frame within the tolerance gets a depth image of zeros (no depth) and confidence 0, so
+that every colour frame still has its pair (counted and logged).
 
 Private parameters: ~checkpoint (default: the shipped model), ~method (propagate, the
-default | dgan | telea), ~masks (auto | person | motion | topic), ~size (model WIDTHxHEIGHT), ~dilate,
+default | dgan | telea), ~masks (auto | fused | person | motion | topic), ~size (model WIDTHxHEIGHT), ~dilate,
 ~depth (bool), ~depth_mode (zero | complete), ~queue_size (1), ~pair_tolerance (0.02 s),
 ~master_check (seconds between checks that roscore is there, 1.0), ~reconnect (seconds to
 wait for a roscore that went away to come back; 0, the default: exit), ~backend (auto | jax |
@@ -46,6 +50,7 @@ from dgan_jax.ros.options import (
 )
 from dgan_jax.ros.streams import (
   RemovedFrame,
+  SizeChanged,
   StampPairing,
   StreamFrame,
   StreamFrames,
@@ -221,6 +226,8 @@ class RemovalNode:
       "mask": rospy.resolve_name("mask"),
     }
     self.colour_seen = self.depth_seen = 0
+    self.depth_missing = self.restarts = 0
+    self.depth_encoding = "32FC1"  # of the last depth message: a missing one is sent in it
     self.latencies: list[float] = []
     self.pubs = {
       topic: rospy.Publisher(topic, Image, queue_size=5)
@@ -319,33 +326,57 @@ class RemovalNode:
     send(OUT_COLOR, source.header, image_msg.rgb_fields(out.static))
     send(OUT_MASK, source.header, image_msg.mask_fields(out.mask))
     if out.depth is not None:
+      self.depth_encoding = source.depth_encoding
       send(OUT_DEPTH, source.depth_header, image_msg.depth_fields(out.depth, source.depth_encoding))
       send(OUT_CONFIDENCE, source.depth_header, image_msg.confidence_fields(out.confidence))
+    elif self.params["depth"]:  # no depth paired: 0 = no depth, so SLAM still gets a pair
+      self.depth_missing += 1
+      self.rospy.logwarn_throttle(
+        5.0,
+        f"dgan ros: {self.depth_missing} colour frames so far without depth on "
+        f"{self.topics['depth']} within the pairing tolerance: published with depth 0",
+      )
+      zeros = np.zeros(out.mask.shape, np.float32)
+      send(OUT_DEPTH, source.header, image_msg.depth_fields(zeros, self.depth_encoding))
+      send(OUT_CONFIDENCE, source.header, image_msg.confidence_fields(zeros))
     self.latencies.append(time.perf_counter() - source.time_ns / 1e9)
 
   def run(self) -> int:
     """Removes and publishes until the input ends; the exit status (0, MASTER_LOST, BAD_INPUT)."""
     threading.Thread(target=self.watch_master, daemon=True).start()
-    outputs = removed_outputs(
-      self.config,
-      self.variables,
-      self.frames,
-      self.mask_source,
-      method=self.params["method"],
-      online=True,
-      depth_mode=self.params["depth_mode"],
-      backend=self.params["backend"],
-      prefetch=self.params["prefetch"],
-    )
-    try:
-      for out in outputs:
-        self.publish(out)
-    except StreamEnded as e:
-      ended = e
-    except KeyboardInterrupt:  # rospy chains SIGINT to Python's handler after its shutdown
-      ended = StreamEnded("interrupted", 0)
+    while True:
+      outputs = removed_outputs(
+        self.config,
+        self.variables,
+        self.frames,
+        self.mask_source,
+        method=self.params["method"],
+        online=True,
+        depth_mode=self.params["depth_mode"],
+        backend=self.params["backend"],
+        prefetch=self.params["prefetch"],
+      )
+      try:
+        for out in outputs:
+          self.publish(out)
+      except SizeChanged as e:
+        outputs.close()  # its read-ahead threads stop
+        self.restart(e)
+        continue
+      except StreamEnded as e:
+        ended = e
+      except KeyboardInterrupt:  # rospy chains SIGINT to Python's handler after its shutdown
+        ended = StreamEnded("interrupted", 0)
+      break
     self.report(ended)
     return ended.status
+
+  def restart(self, changed: SizeChanged) -> None:
+    """Removal starts over from the first frame of the new size (ring and masks reset)."""
+    self.restarts += 1
+    self.rospy.logwarn(f"dgan ros: {changed}: removal restarts at the new size (past frames reset)")
+    self.frames = StreamFrames(_chain_first(changed.frame, self.queue), keep=2)
+    self.mask_source = self.masks(self.frames)
 
   def report(self, ended: StreamEnded) -> None:
     line = f"dgan ros: {ended.reason}; " + self.summary()
@@ -354,10 +385,20 @@ class RemovalNode:
   def summary(self) -> str:
     n = len(self.latencies)
     text = f"published {n} frames, dropped {self.queue.dropped} of {self.queue.received}"
+    if self.depth_missing:
+      text += f", {self.depth_missing} without depth (sent as 0)"
+    if self.restarts:
+      text += f", {self.restarts} restarts on a resolution change"
     if n > 1:
       steady = np.asarray(self.latencies[1:]) * 1e3
       text += f"; latency mean {steady.mean():.1f} ms, p95 {np.percentile(steady, 95):.1f} ms"
     return text
+
+
+def _chain_first(first, queue):
+  """`first`, then the queue's frames."""
+  yield first
+  yield from queue
 
 
 def import_rospy():

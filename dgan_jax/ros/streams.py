@@ -19,6 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 from dgan_jax.data import masks as mask_lib
+from dgan_jax.removal.errors import InputError
 from dgan_jax.ros.options import DEPTH_MODES, PAIR_TOLERANCE_NS
 
 
@@ -113,6 +114,20 @@ class StampPairing:
     return stamp, item, matches
 
 
+class SizeChanged(InputError):
+  """The stream's frames changed resolution: `frame` is the first of the new size (not read).
+
+  A bag stops on it (one line, exit 2); the node restarts removal at the new size from it.
+  """
+
+  def __init__(self, frame: StreamFrame, old: tuple[int, int], index: int):
+    h, w = frame.rgb.shape[:2]
+    super().__init__(
+      f"the camera's resolution changed from {old[1]}x{old[0]} to {w}x{h} at frame {index}"
+    )
+    self.frame, self.old, self.index = frame, old, index
+
+
 class _IndexNames:
   """`names[i]` of a stream: the frame's index (error messages name frames by it)."""
 
@@ -147,6 +162,7 @@ class StreamFrames:
     self.cache: dict[int, StreamFrame] = {}  # for the pipeline
     self.taken: dict[int, StreamFrame] = {}  # for the consumer
     self.next = 0
+    self.size: tuple[int, int] | None = None  # (h, w) of the first frame: all must have it
 
   def __len__(self) -> int:
     return self.length
@@ -160,6 +176,9 @@ class StreamFrames:
   def item(self, index: int) -> StreamFrame:
     while self.next <= index:
       frame = next(self.frames)  # StopIteration past the end: a length that was wrong is a bug
+      self.size = self.size or frame.rgb.shape[:2]
+      if frame.rgb.shape[:2] != self.size:
+        raise SizeChanged(frame, self.size, self.next)
       self.cache[self.next] = self.taken[self.next] = frame
       self.cache.pop(self.next - self.keep, None)
       self.next += 1
@@ -269,7 +288,9 @@ def removed_outputs(
     depth_mode: one of DEPTH_MODES, for frames that came with depth.
   """
   from dgan_jax.removal.run import run_removal
+  from dgan_jax.removal.timing import StageTimer
 
+  timer = timer or StageTimer()
   recorded = RecordedMasks(masks, config.inference.dilate)
   depth = DepthHandler(depth_mode)
   for index, static in run_removal(
@@ -295,5 +316,6 @@ def removed_outputs(
           f"depth is {source.depth.shape[1]}x{source.depth.shape[0]}, colour "
           f"{mask.shape[1]}x{mask.shape[0]}: the depth must be aligned to colour"
         )
-      out.depth, out.confidence = depth(source.depth, mask, source.rgb)
+      with timer.stage("depth"):
+        out.depth, out.confidence = depth(source.depth, mask, source.rgb)
     yield out
