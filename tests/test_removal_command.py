@@ -373,10 +373,40 @@ def test_without_checkpoint_dgan_uses_the_shipped_model(tmp_path, capsys):
   assert "refine" in stage_rows(capsys.readouterr().err)
 
 
+def test_fused_masks_remove_what_dgan_segment_fused_marks(tmp_path):
+  """`--masks fused` online equals removing with the masks `dgan segment --method fused` wrote
+  (a video file: both count the fusion's seconds in its frame rate)."""
+  from dgan_jax.data.synthetic import render_video
+  from dgan_jax.segmentation import SegmentationError, models
+
+  try:
+    models.model_path(models.SELFIE)
+  except SegmentationError as e:
+    pytest.skip(f"person model not fetched ({e})")
+  rng = np.random.default_rng(np.random.SeedSequence([11, 22]))
+  video = render_video(rng, 12, 96, 96, close_up=False)
+  clip = str(tmp_path / "clip.avi")
+  write_video(clip, video.frames, fps=10)
+  seg = ["segment", "--video", clip, "--method", "fused", "--out", str(tmp_path / "masks")]
+  assert main(seg + ["--no-preview"]) == 0
+  common = ["--video", clip, "--method", "propagate", "--online", "--dilate", "0"]
+  assert main(["remove", *common, "--masks", "fused", "--out", str(tmp_path / "a")]) == 0
+  given = ["--masks", str(tmp_path / "masks"), "--out", str(tmp_path / "b")]
+  assert main(["remove", *common, *given]) == 0
+  a, b = read_pngs(tmp_path / "a", 12), read_pngs(tmp_path / "b", 12)
+  np.testing.assert_array_equal(a, b)
+  from dgan_jax.data.readers import VideoFile
+
+  decoded = VideoFile(clip)
+  assert (a != np.stack([decoded.frame(i) for i in range(12)])).any()  # something was removed
+
+
 @pytest.mark.parametrize("online", [False, True])
 def test_automatic_masks_remove_a_walker(tmp_path, online):
   """`--masks motion`: the segmenter finds the walker, the output differs only around it."""
   from dgan_jax.data.synthetic import render_video
+
+  masks = "motion"
 
   rng = np.random.default_rng(np.random.SeedSequence([11, 22]))
   video = render_video(rng, 24, 96, 96, close_up=False)
@@ -387,7 +417,7 @@ def test_automatic_masks_remove_a_walker(tmp_path, online):
     "--frames",
     str(tmp_path / "frames"),
     "--masks",
-    "motion",
+    masks,
     "--method",
     "propagate",
     "--out",

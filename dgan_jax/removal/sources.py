@@ -44,11 +44,18 @@ AUTOMATIC_MASKS = ("auto", "fused", "person", "motion")
 
 def segmenter_masks(method: str, frames, segmentation_side: int = 320):
   """A `SegmenterMasks` running `build_segmenter(method)` on `frames`, its motion stage at
-  `segmentation_side` px (longer side; `config.online.segmentation_side`; 0: the frame's)."""
+  `segmentation_side` px (longer side; `config.online.segmentation_side`; 0: the frame's);
+  'fused' counts its seconds in the source's frames (`frames.fps`), as `dgan segment` does."""
   from dgan_jax.removal.masks import SegmenterMasks
   from dgan_jax.segmentation import build_segmenter
 
-  return SegmenterMasks(build_segmenter(method, max_side=segmentation_side), frames)
+  fusion = None
+  if method == "fused":
+    from dgan_jax.segmentation.fused import FusionParams
+
+    fusion = FusionParams(fps=frames.fps)
+  segmenter = build_segmenter(method, max_side=segmentation_side, fusion=fusion)
+  return SegmenterMasks(segmenter, frames)
 
 
 def open_sources(

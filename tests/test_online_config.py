@@ -1,0 +1,82 @@
+"""`config.online` (dgan_jax/online_config.py): its checks, its place in every loaded config, and
+the mask sources that read it."""
+
+import subprocess
+import sys
+
+import ml_collections
+import pytest
+
+from dgan_jax.base_config import base_config
+from dgan_jax.online_config import check_online, online_problems, online_section
+from dgan_jax.propagation_config import with_section
+
+
+def test_the_defaults_are_usable_and_budgets_are_off():
+  section = base_config().online
+  assert online_problems(section) == []
+  assert all(section.budgets[k] == 0 for k in section.budgets)  # deterministic by default
+
+
+@pytest.mark.parametrize(
+  "key,value,message",
+  [
+    ("analysis_side", 8, "online.analysis_side=8 must be 0"),
+    ("segmentation_side", -1, "online.segmentation_side=-1 must be 0"),
+    ("budgets.masks_ms", -5.0, "online.budgets.masks_ms=-5.0 must be >= 0 ms"),
+  ],
+)
+def test_values_out_of_range_are_named(key, value, message):
+  section = base_config().online
+  node = section
+  *parents, leaf = key.split(".")
+  for p in parents:
+    node = node[p]
+  node[leaf] = value
+  with pytest.raises(Exception, match=message):
+    check_online(section)
+
+
+def test_a_config_saved_before_the_section_gets_the_defaults_and_takes_overrides():
+  old = ml_collections.ConfigDict(base_config().to_dict())
+  del old["online"]
+  assert online_section(old).analysis_side == base_config().online.analysis_side
+  assert with_section(old).online.to_dict() == base_config().online.to_dict()
+  from dgan_jax.removal.command import resolve_model
+
+  # the shipped model's config predates the section: its overrides still apply
+  config, _ = resolve_model("dgan", None, ["--config.online.budgets.refine_ms=30"], None, None)
+  assert config.online.budgets.refine_ms == 30
+
+
+def test_dgan_remove_refuses_a_bad_online_value_with_exit_2(tmp_path):
+  out = subprocess.run(
+    [
+      sys.executable,
+      "-m",
+      "dgan_jax.cli",
+      "remove",
+      "--frames",
+      str(tmp_path),
+      "--masks",
+      "auto",
+      "--method",
+      "propagate",
+      "--online",
+      "--out",
+      str(tmp_path / "out"),
+      "--config.online.analysis_side=4",
+    ],
+    capture_output=True,
+    text=True,
+  )
+  assert out.returncode == 2, out.stderr
+  assert "online.analysis_side=4 must be 0 (the frame's own size) or >= 16 px" in out.stderr
+  assert "Traceback" not in out.stderr
+
+
+def test_fused_is_an_automatic_mask_source_of_remove_bag_and_node():
+  from dgan_jax.removal.sources import AUTOMATIC_MASKS
+  from dgan_jax.ros.options import MASK_SOURCES
+
+  assert "fused" in AUTOMATIC_MASKS and "fused" in MASK_SOURCES
