@@ -1,21 +1,12 @@
 """The causal propagation at an analysis resolution (dgan_jax/removal/analysis.py)."""
 
-import cv2
 import numpy as np
 import pytest
 from test_removal_propagation import moving_box_clip
 
 from dgan_jax.online_config import analysis_shape
-from dgan_jax.removal.analysis import AnalysisPropagator, scale_down
+from dgan_jax.removal.analysis import AnalysisPropagator, scale_down, upsample_link
 from dgan_jax.removal.propagation import CausalPropagator
-
-
-def down_up(image, factor=2):
-  """`image` scaled down `factor` times and back up: all detail a fill at the analysis
-  resolution can carry."""
-  h, w = image.shape[:2]
-  small = cv2.resize(image, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
-  return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
 
 
 @pytest.mark.parametrize(
@@ -52,19 +43,34 @@ def test_scaling_down_marks_every_analysis_pixel_that_touches_the_hole():
   assert np.abs(small.astype(float) - mean).max() <= 1.0
 
 
-def test_outside_the_hole_the_output_keeps_the_input_bits_and_inside_it_the_background():
-  frames, masks, truth = moving_box_clip(length=8, size=128, box=32, still=True)
-  scaled = AnalysisPropagator(None, side=64)
+@pytest.mark.parametrize("still", [True, False])
+def test_outside_the_hole_the_input_bits_and_inside_the_background_at_full_detail(still):
+  # a texture with detail at the 4 px scale: a fill computed at half size and scaled up would
+  # lose it (about 10 gray levels here); carried at full resolution it keeps it
+  frames, masks, truth = moving_box_clip(length=8, size=128, box=32, still=still)
+  scaled, full = AnalysisPropagator(None, side=64), CausalPropagator()
   for t, (f, m) in enumerate(zip(frames, masks)):
     out, unseen = scaled.push(f, m)
+    want, want_unseen = full.push(f, m)
     np.testing.assert_array_equal(out[~m], f[~m])
     assert unseen.shape == m.shape and not (unseen & ~m).any()
     if t >= 4:  # the background behind the box was seen: carried, not guessed
       seen = m & ~unseen
-      assert seen.sum() > 0.5 * m.sum()
+      assert seen.sum() > 0.8 * (m & ~want_unseen).sum()
       err = np.abs(out[seen].astype(int) - truth[t][seen]).mean()
-      bound = np.abs(down_up(truth[t])[seen].astype(int) - truth[t][seen]).mean()
-      assert err < bound + 1.5, (t, err, bound)
+      err_full = np.abs(want[seen].astype(int) - truth[t][seen]).mean()
+      assert err < err_full + 1.5, (t, err, err_full)
+
+
+def test_a_link_scaled_up_moves_as_far_in_the_frames_pixels():
+  flow = np.zeros((24, 32, 2), np.float32)
+  flow[..., 0], flow[..., 1] = 1.5, -0.5
+  consistent = np.zeros((24, 32), bool)
+  consistent[:, 16:] = True
+  up, ok = upsample_link((flow, consistent), (48, 96))  # x3 across, x2 down
+  np.testing.assert_allclose(up[..., 0], 4.5)
+  np.testing.assert_allclose(up[..., 1], -1.0)
+  np.testing.assert_array_equal(ok, np.repeat(np.repeat(consistent, 2, 0), 3, 1))
 
 
 def test_the_analysis_propagator_refuses_a_mask_of_another_size():

@@ -100,7 +100,8 @@ def test_an_unknown_stage_is_refused():
     budgets.Budget("flow", 10)
 
 
-def test_over_the_propagate_budget_the_last_flow_is_reused(monkeypatch):
+@pytest.mark.parametrize("side", [0, 32])  # the plain propagator, and flows at half size
+def test_over_the_propagate_budget_the_last_flow_is_reused(monkeypatch, side):
   frames, masks, truth = moving_box_clip(length=8, still=True)
   from dgan_jax.removal import flow
 
@@ -111,7 +112,7 @@ def test_over_the_propagate_budget_the_last_flow_is_reused(monkeypatch):
   )
   timer = StageTimer()
   budget = budgets.Budget("propagate", 50, timer, TickingClock(0.1))  # every frame: 100 ms
-  prop = AnalysisPropagator(None, side=0, budget=budget)
+  prop = AnalysisPropagator(None, side=side, budget=budget)
   out = [prop.push(f, m) for f, m in zip(frames, masks)]
   # frame 0 has no past, frame 1 computes the first flow; every later frame owes time
   assert len(calls) == 1
