@@ -31,12 +31,15 @@ Table 3 (`--robot`, the robot's shape; the other tables are skipped): 640x480, o
 RGB-D (the synthetic TUM sequence of `dgan_jax.data.synth_rgbd` with its depth, completed by the
 causal depth stage, as the node does with `~depth_mode complete`); per row frames/s, latency
 p50 / p95 after warm-up and the stage table (over-budget policies, if any, below it).
-`--robot-analysis 320,0` gives a row per `config.online.analysis_side` (0: full resolution).
+`--robot-analysis 320,0` gives a row per `config.online.analysis_side` (0: full resolution);
+`--robot-budgets masks=40,propagate=40,refine=20` adds rows with those `config.online.budgets`
+(ms per frame; the policies' counts print below each stage table).
 
   python benchmarks/pipeline.py                     # tables 1 and 2 (minutes on 2 busy cores)
   python benchmarks/pipeline.py --quick             # CPU smoke run: tiny clips, one size
   python benchmarks/pipeline.py --robot             # table 3, 40 frames a row (minutes)
   python benchmarks/pipeline.py --robot --robot-analysis 320,0 --frames 40   # side vs full
+  python benchmarks/pipeline.py --robot --robot-budgets masks=40,propagate=40,refine=20
 """
 
 from __future__ import annotations
@@ -340,32 +343,38 @@ def table_robot(args) -> list[dict]:
   rows = []
   # untimed: the process's one-off set-up (OpenCV's DNN, XLA, the model's compilation cache)
   robot_row(shipped[0], shipped[1], inputs["rgb"][0][:4], None, "dgan")
+  budget_sets = [{}] + ([args.robot_budgets] if args.robot_budgets else [])
   for side in args.robot_analysis:
-    for sensor, (rgb, depth) in inputs.items():
-      for method in ("propagate", "dgan"):
-        config = shipped[0].copy_and_resolve_references()
-        config.online.analysis_side = side
-        row = robot_row(config, shipped[1] if method == "dgan" else None, rgb, depth, method)
-        row.update(sensor=sensor, method=method, side=side)
-        rows.append(row)
-        print(
-          f"  640x480 {sensor} {method} analysis {side}: {row['fps']:.2f} frames/s, "
-          f"p95 {row['p95_ms']:.1f} ms",
-          flush=True,
-        )
-        print(row["stages"], flush=True)
+    for budgets in budget_sets:
+      for sensor, (rgb, depth) in inputs.items():
+        for method in ("propagate", "dgan"):
+          config = shipped[0].copy_and_resolve_references()
+          config.online.analysis_side = side
+          for stage, ms in budgets.items():
+            config.online.budgets[f"{stage}_ms"] = ms
+          row = robot_row(config, shipped[1] if method == "dgan" else None, rgb, depth, method)
+          label = ",".join(f"{k}={v:g}" for k, v in budgets.items()) or "off"
+          row.update(sensor=sensor, method=method, side=side, budgets=label)
+          rows.append(row)
+          print(
+            f"  640x480 {sensor} {method} analysis {side} budgets {label}: "
+            f"{row['fps']:.2f} frames/s, p95 {row['p95_ms']:.1f} ms",
+            flush=True,
+          )
+          print(row["stages"], flush=True)
   return rows
 
 
 def print_robot(rows: list[dict]) -> None:
   print(
-    f"{'sensor':>6} {'method':>10} {'analysis':>8} {'frames':>6} {'steady':>6} "
-    f"{'frames/s':>9} {'p50 ms':>8} {'p95 ms':>8}"
+    f"{'sensor':>6} {'method':>10} {'analysis':>8} {'budgets ms':>28} {'frames':>6} "
+    f"{'steady':>6} {'frames/s':>9} {'p50 ms':>8} {'p95 ms':>8}"
   )
   for r in rows:
     print(
-      f"{r['sensor']:>6} {r['method']:>10} {r['side'] or 'full':>8} {r['frames']:>6} "
-      f"{r['steady']:>6} {r['fps']:>9.2f} {r['p50_ms']:>8.1f} {r['p95_ms']:>8.1f}"
+      f"{r['sensor']:>6} {r['method']:>10} {r['side'] or 'full':>8} {r['budgets']:>28} "
+      f"{r['frames']:>6} {r['steady']:>6} {r['fps']:>9.2f} {r['p50_ms']:>8.1f} "
+      f"{r['p95_ms']:>8.1f}"
     )
 
 
@@ -567,6 +576,11 @@ def main(argv=None) -> None:
     help="table 3: config.online.analysis_side values, a row each (0: full resolution)",
   )
   parser.add_argument(
+    "--robot-budgets",
+    default="",
+    help="table 3: also rows with these budgets, e.g. masks=40,propagate=40,refine=20 (ms)",
+  )
+  parser.add_argument(
     "--quick",
     action="store_true",
     help="tiny run: 256x256, 6 frames, no paper model, comparison on 3 frames (a CPU smoke test)",
@@ -579,6 +593,9 @@ def main(argv=None) -> None:
   args.online_threads = [int(n) for n in args.online_threads.split(",")]
   args.compare_frames = [int(n) for n in args.compare_frames.split(",") if n]
   args.robot_analysis = [int(n) for n in args.robot_analysis.split(",") if n]
+  args.robot_budgets = {
+    k: float(v) for k, v in (item.split("=") for item in args.robot_budgets.split(",") if item)
+  }
   load = os.getloadavg()[0]
   print(
     f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
