@@ -14,7 +14,16 @@ textured background with a walking box (about 12% of the view) in two phases:
   .venv/bin/python benchmarks/ros_node.py                       # 256x256 and 640x480, dgan
   .venv/bin/python benchmarks/ros_node.py --methods dgan,propagate --sizes 640x480
   .venv/bin/python benchmarks/ros_node.py --backend onnx          # the model on onnxruntime
+  .venv/bin/python benchmarks/ros_node.py --robot                 # the robot's camera (below)
+  .venv/bin/python benchmarks/ros_node.py --robot --methods propagate --robot-frames 100
 Needs ROS 1 (`make ros`). Prints the machine load beside the table: compare rows of one run only.
+
+`--robot`: the issue's camera instead of the two phases: 640x480 at a fixed 15 Hz
+(`--robot-rate`), `~masks auto` (the segmenter on every frame), `--robot-frames` (300) frames
+of vtest.avi (people walking; the synthetic scene without the cache), methods propagate and
+dgan. Counts the frames that came back and the node's own dropped count (its summary line at
+exit), and the latency of those that came back (p50 / p95); extra `~` parameters of the node
+(e.g. `--node-param _prefetch:=2`) pass through.
 """
 
 from __future__ import annotations
@@ -88,11 +97,12 @@ class Client:
     msg.data = np.ascontiguousarray(pixels).tobytes()
     return msg
 
-  def wait_connected(self, timeout: float = 300) -> None:
+  def wait_connected(self, timeout: float = 300, mask: bool = True) -> None:
+    """Until the node subscribes (to the mask topic too where `mask`) and publishes to us."""
     deadline = time.monotonic() + timeout
     while not (
       self.color.get_num_connections()
-      and self.mask.get_num_connections()
+      and (self.mask.get_num_connections() or not mask)
       and self.sub.get_num_connections()
     ):
       if time.monotonic() > deadline:
@@ -121,6 +131,77 @@ class Client:
     while time.monotonic() < deadline and not all(s in self.back for s in sent):
       time.sleep(0.05)
     return sent
+
+
+def start_node(args, method: str, port: int, masks: str) -> subprocess.Popen:
+  """The node (stderr piped), once it says it is ready."""
+  env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_HOSTNAME="127.0.0.1")
+  node_args = [
+    sys.executable,
+    "-m",
+    "dgan_jax.cli",
+    "ros",
+    "color:=/camera/rgb/image_color",
+    "mask:=/camera/mask",
+    f"_method:={method}",
+    f"_masks:={masks}",
+    *args.node_param,
+  ]
+  if args.checkpoint:
+    node_args.append(f"_checkpoint:={args.checkpoint}")
+  if method == "dgan":
+    node_args.append(f"_backend:={args.backend}")
+  node = subprocess.Popen(
+    node_args, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True
+  )
+  while True:
+    line = node.stderr.readline()
+    if not line:
+      raise RuntimeError(f"node exited: {node.wait()}")
+    if line.startswith("dgan ros: ready"):
+      return node
+
+
+def robot_frames(n: int, size: tuple[int, int]):
+  """(rgb, masks) of n frames at size: vtest.avi's (masks unused: `~masks auto`), or the scene."""
+  import importlib.util
+
+  spec = importlib.util.spec_from_file_location(
+    "pipeline_bench", os.path.join(os.path.dirname(os.path.abspath(__file__)), "pipeline.py")
+  )
+  pipeline = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(pipeline)
+  rgb, _, what = pipeline.source_frames(n, size)
+  return rgb, np.zeros(rgb.shape[:3], bool), what
+
+
+def measure_robot(args, method: str, rospy, Image, port: int) -> dict:
+  """The robot's camera: `--robot-frames` frames at `--robot-rate` Hz, `~masks auto`."""
+  size = (640, 480)
+  rgb, masks, what = robot_frames(args.robot_frames, size)
+  node = start_node(args, method, port, "auto")
+  try:
+    client = Client(rospy, Image)
+    client.wait_connected(mask=False)
+    warm = min(len(rgb), args.skip)
+    client.run(rgb[:warm], masks[:warm], None, 10**18)  # compilation and warm-up, untimed
+    sent = client.run(rgb, masks, args.robot_rate, 2 * 10**18)
+    client.sub.unregister()
+  finally:
+    stop(node)
+  summary = [line for line in node.stderr.read().splitlines() if line.startswith("dgan ros:")]
+  back = [client.back[s] - t for s, t in sent.items() if s in client.back]
+  lat = np.asarray(back) * 1e3 if back else np.asarray([np.nan])
+  return {
+    "method": method,
+    "input": what,
+    "rate": args.robot_rate,
+    "sent": len(sent),
+    "back": len(back),
+    "p50": float(np.percentile(lat, 50)),
+    "p95": float(np.percentile(lat, 95)),
+    "node": summary[-1] if summary else "(no summary line)",
+  }
 
 
 def measure(args, method: str, size: tuple[int, int], rospy, Image, port: int) -> dict:
@@ -187,7 +268,15 @@ def main() -> int:
   )
   parser.add_argument("--frames", type=int, default=30)
   parser.add_argument("--skip", type=int, default=8, help="frames of online warm-up not timed")
+  parser.add_argument("--robot", action="store_true", help="640x480 at 15 Hz, ~masks auto")
+  parser.add_argument("--robot-rate", type=float, default=15.0, help="--robot: camera Hz")
+  parser.add_argument("--robot-frames", type=int, default=300, help="--robot: frames sent")
+  parser.add_argument(
+    "--node-param", action="append", default=[], help="an extra node parameter, _name:=value"
+  )
   args = parser.parse_args()
+  if args.robot and args.methods == "dgan":
+    args.methods = "propagate,dgan"
   import rospy
   from sensor_msgs.msg import Image
 
@@ -208,6 +297,10 @@ def main() -> int:
   load_before = os.getloadavg()
   rows = []
   try:
+    if args.robot:
+      robot = [measure_robot(args, m, rospy, Image, port) for m in args.methods.split(",")]
+      print_robot(args, robot, load_before)
+      return 0
     for method in args.methods.split(","):
       for size in args.sizes.split(","):
         w, h = (int(v) for v in size.split("x"))
@@ -231,6 +324,21 @@ def main() -> int:
       f"{r['kept']}/{r['sent']} at {r['fast_rate']:.1f} Hz |"
     )
   return 0
+
+
+def print_robot(args, rows: list[dict], load_before) -> None:
+  print(
+    f"dgan ros node, the robot's camera: 640x480 at {args.robot_rate:g} Hz, ~masks auto, "
+    f"{args.robot_frames} frames after {args.skip} untimed; load average before "
+    f"{load_before[0]:.2f}, after {os.getloadavg()[0]:.2f} ({os.cpu_count()} CPUs)"
+  )
+  print("| method | input | frames back | p50 ms | p95 ms | the node's summary |")
+  print("|---|---|---|---|---|---|")
+  for r in rows:
+    print(
+      f"| {r['method']} | {r['input']} | {r['back']}/{r['sent']} | {r['p50']:.1f} | "
+      f"{r['p95']:.1f} | {r['node']} |"
+    )
 
 
 if __name__ == "__main__":
