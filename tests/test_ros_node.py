@@ -144,6 +144,18 @@ def test_a_camera_faster_than_removal_drops_the_oldest_frames_and_counts_them():
   assert "published 2 frames, dropped 18 of 20" in node.summary()
 
 
+@needs_ros
+def test_the_node_summary_counts_the_over_budget_policies():
+  rgb, _, masks = h.scene(8, 32, 48)
+  node, rospy = in_process_node()
+  node.config.online.budgets.masks_ms = 1e-6  # every frame over: all but the first reuse
+  node.params["masks"] = "motion"
+  node.mask_source = node.masks(node.frames)
+  feed(node, [(rgb[t], None, masks[t]) for t in range(8)])
+  assert node.run() == 0
+  assert "over budget (masks: last mask reused) 7" in node.summary()
+
+
 def h_dilated(mask):
   from dgan_jax.data import masks as mask_lib
 

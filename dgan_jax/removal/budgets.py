@@ -101,8 +101,12 @@ class BudgetedSegmenter:
 
 
 def with_mask_budget(masks, budget: Budget):
-  """`masks` with its segmenter (a `SegmenterMasks`) under `budget`; other mask sources (files,
-  a topic) cost no segmenter time and are returned as they are."""
-  if budget.on and hasattr(masks, "segmenter"):
-    masks.segmenter = BudgetedSegmenter(masks.segmenter, budget)
+  """`masks` with its segmenter (a `SegmenterMasks`, or one a wrapper's `.masks` holds, as
+  `ros.streams.RecordedMasks`) under `budget`; other mask sources (files, a topic) cost no
+  segmenter time and are returned as they are."""
+  inner = masks
+  while not hasattr(inner, "segmenter") and hasattr(inner, "masks"):
+    inner = inner.masks
+  if budget.on and hasattr(inner, "segmenter"):
+    inner.segmenter = BudgetedSegmenter(inner.segmenter, budget)
   return masks

@@ -227,6 +227,9 @@ class RemovalNode:
     }
     self.colour_seen = self.depth_seen = 0
     self.depth_missing = self.restarts = 0
+    from dgan_jax.removal.timing import StageTimer
+
+    self.timer = StageTimer()  # its `counts`: the over-budget policies taken (config.online)
     self.depth_encoding = "32FC1"  # of the last depth message: a missing one is sent in it
     self.latencies: list[float] = []
     self.pubs = {
@@ -355,6 +358,7 @@ class RemovalNode:
         depth_mode=self.params["depth_mode"],
         backend=self.params["backend"],
         prefetch=self.params["prefetch"],
+        timer=self.timer,
       )
       try:
         for out in outputs:
@@ -389,6 +393,8 @@ class RemovalNode:
       text += f", {self.depth_missing} without depth (sent as 0)"
     if self.restarts:
       text += f", {self.restarts} restarts on a resolution change"
+    for what, count in sorted(self.timer.counts.items()):
+      text += f", over budget ({what}) {count}"
     if n > 1:
       steady = np.asarray(self.latencies[1:]) * 1e3
       text += f"; latency mean {steady.mean():.1f} ms, p95 {np.percentile(steady, 95):.1f} ms"
