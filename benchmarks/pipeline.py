@@ -338,11 +338,14 @@ def robot_row(config, variables, rgb, depth, method: str) -> dict:
 def table_robot(args) -> list[dict]:
   shipped = removal.resolve_model("dgan", None, [], None, None)
   size = (640, 480)
-  inputs = {"rgb": (source_frames(args.frames, size)[0], None)}
-  inputs["rgbd"] = rgbd_frames(args.frames, size)
+  inputs = {}
+  if "rgb" in args.robot_sensors:
+    inputs["rgb"] = (source_frames(args.frames, size)[0], None)
+  if "rgbd" in args.robot_sensors:
+    inputs["rgbd"] = rgbd_frames(args.frames, size)
   rows = []
   # untimed: the process's one-off set-up (OpenCV's DNN, XLA, the model's compilation cache)
-  robot_row(shipped[0], shipped[1], inputs["rgb"][0][:4], None, "dgan")
+  robot_row(shipped[0], shipped[1], next(iter(inputs.values()))[0][:4], None, "dgan")
   budget_sets = [{}] + ([args.robot_budgets] if args.robot_budgets else [])
   for side in args.robot_analysis:
     for budgets in budget_sets:
@@ -575,6 +578,7 @@ def main(argv=None) -> None:
     default="320",
     help="table 3: config.online.analysis_side values, a row each (0: full resolution)",
   )
+  parser.add_argument("--robot-sensors", default="rgb,rgbd", help="table 3: rgb, rgbd or both")
   parser.add_argument(
     "--robot-budgets",
     default="",
@@ -593,6 +597,7 @@ def main(argv=None) -> None:
   args.online_threads = [int(n) for n in args.online_threads.split(",")]
   args.compare_frames = [int(n) for n in args.compare_frames.split(",") if n]
   args.robot_analysis = [int(n) for n in args.robot_analysis.split(",") if n]
+  args.robot_sensors = [s for s in args.robot_sensors.split(",") if s]
   args.robot_budgets = {
     k: float(v) for k, v in (item.split("=") for item in args.robot_budgets.split(",") if item)
   }
