@@ -12,17 +12,30 @@ size, alternating, and the fastest run counts (the machine may be shared).
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 
 import numpy as np
 
-from dgan_jax.data import masks as mask_lib
-from dgan_jax.data import real_video
-from dgan_jax.eval import inpainting
-from dgan_jax.removal.direct import propagate_direct
-from dgan_jax.removal.propagation import propagate
+sys.path.insert(0, os.path.dirname(__file__))
+
+from dgan_jax.data import masks as mask_lib  # noqa: E402
+from dgan_jax.data import real_video  # noqa: E402
+from dgan_jax.eval import inpainting  # noqa: E402
+from dgan_jax.removal.direct import DirectParams, propagate_direct  # noqa: E402
+from dgan_jax.removal.propagation import propagate  # noqa: E402
 
 METHODS = {"chained": lambda f, m: propagate(f, m), "direct": lambda f, m: propagate_direct(f, m)}
+
+
+def direct_variant(spec: str):
+  """(label, method) of 'LABEL=k=v,k=v' (`DirectParams` fields, as benchmarks/direct_dev.py)."""
+  from direct_dev import parse_fields
+
+  label, _, fields = spec.partition("=")
+  params = parse_fields(DirectParams, fields)
+  return f"direct:{label}", lambda f, m: propagate_direct(f, m, params)
 
 
 def clip(video: np.ndarray, size: tuple[int, int], seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -37,26 +50,31 @@ def main(argv=None) -> list[dict]:
   parser.add_argument("--frames", type=int, default=30)
   parser.add_argument("--repeats", type=int, default=2)
   parser.add_argument("--seed", type=int, default=0)
+  parser.add_argument("--direct", action="append", default=[], metavar="LABEL=k=v,...")
   args = parser.parse_args(argv)
+  methods = dict(METHODS, **dict(direct_variant(s) for s in args.direct))
   path = real_video.obtain_videos(names=("vtest.avi",))["vtest.avi"]
   video = inpainting.read_video_file(path, args.frames)
   rows = []
   for spec in args.sizes.split(","):
     width, height = (int(v) for v in spec.lower().split("x"))
     frames, masks = clip(video, (width, height), args.seed)
-    best = {name: float("inf") for name in METHODS}
+    best = {name: float("inf") for name in methods}
     for _ in range(args.repeats):
-      for name, run in METHODS.items():
+      for name, run in methods.items():
         tick = time.perf_counter()
         run(frames, masks)
         best[name] = min(best[name], (time.perf_counter() - tick) / len(frames))
     rows.append({"size": spec, **{k: 1000 * v for k, v in best.items()}})
   print(f"\nOffline propagation, ms per frame ({args.frames} frames, best of {args.repeats})\n")
-  print("| size | chained ms/frame | direct ms/frame | direct / chained |")
-  print("|---|---:|---:|---:|")
+  others = [m for m in methods if m != "chained"]
+  print(
+    "| size | chained ms/frame | " + " | ".join(f"{m} ms/frame (x chained)" for m in others) + " |"
+  )
+  print("|---|---:|" + "---:|" * len(others))
   for r in rows:
-    ratio = r["direct"] / r["chained"]
-    print(f"| {r['size']} | {r['chained']:.1f} | {r['direct']:.1f} | {ratio:.2f}x |")
+    cells = " | ".join(f"{r[m]:.1f} ({r[m] / r['chained']:.2f}x)" for m in others)
+    print(f"| {r['size']} | {r['chained']:.1f} | {cells} |")
   return rows
 
 

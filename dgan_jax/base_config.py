@@ -209,7 +209,7 @@ def base_config() -> ml_collections.ConfigDict:
   p.hole_margin = 3  # px: flow this close to a hole is replaced by the background's motion
   p.ring = 16  # px: band around the hole the motion is checked on (and averaging scale)
   p.layers = 2  # most homographies (depth layers) of the in-hole motion
-  p.residual_sigma = 40.0  # px: Gaussian of each layer's residual fill into the hole
+  p.residual_sigma = 40.0  # px: Gaussian of each layer's residual fill into the hole (0: off)
   p.ransac_threshold = 0.5  # px: inlier distance of the homographies
   p.fb_alpha = 0.1  # forward-backward test, as alignment.fb_alpha
   p.fb_beta = 8.0  # px^2

@@ -131,7 +131,7 @@ _RANGES = {
   "direct.hole_margin": (lambda v: v >= 0, ">= 0 px"),
   "direct.ring": (lambda v: v >= 1, ">= 1 px"),
   "direct.layers": (lambda v: v >= 1, ">= 1"),
-  "direct.residual_sigma": (lambda v: v > 0, "> 0 px"),
+  "direct.residual_sigma": (lambda v: v >= 0, ">= 0 px (0: off)"),
   "direct.ransac_threshold": (lambda v: v > 0, "> 0 px"),
   "direct.fb_alpha": (lambda v: v > 0, "> 0"),
   "direct.fb_beta": (lambda v: v > 0, "> 0 px^2"),

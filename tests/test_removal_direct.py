@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from dgan_jax.propagation_config import default_section, propagation_config
-from dgan_jax.removal import baselines
+from dgan_jax.removal import baselines, direct_align
 from dgan_jax.removal.direct import DirectParams, params_from_section, propagate_direct
 from dgan_jax.removal.errors import InputError
 from dgan_jax.removal.prior import prior_inputs
@@ -228,3 +228,25 @@ def test_training_priors_follow_the_mode():
   want = propagate_direct(frames, masks, params_from_section(section), section)
   np.testing.assert_array_equal(got["prior"], want.frames)
   np.testing.assert_array_equal(got["unseen"][..., 0], want.unseen)
+
+
+@pytest.mark.parametrize("residual_sigma", [0.0, 40.0])
+def test_in_hole_motion_is_the_homography_without_the_residual_fill(residual_sigma):
+  """A flow that is a known homography's motion but for a bump of +2 px beside the hole: with
+  the residual fill off (0) the hole moves exactly with the homography (OpenCV's warp of the
+  matrix); with it on, the bump leaks into the hole."""
+  h = w = SIZE
+  matrix = np.array([[1.01, 0.02, 1.5], [-0.01, 0.99, 0.5], [0.0, 0.0, 1.0]])
+  grid = np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1).astype(np.float32)
+  motion = cv2.perspectiveTransform(grid.reshape(-1, 1, 2), matrix).reshape(h, w, 2) - grid
+  hole = np.zeros((h, w), bool)
+  hole[24:40, 24:40] = True
+  flow = motion.copy()
+  flow[20:44, 40:46, 0] += 2.0  # a small object moving beside the hole: RANSAC's outliers
+  aligner = direct_align.Aligner(DirectParams(layers=1, residual_sigma=residual_sigma))
+  got = aligner._complete(flow, hole)
+  off_by = float(np.abs(got[hole] - motion[hole]).max())
+  if residual_sigma == 0:
+    assert off_by < 1e-3, off_by
+  else:
+    assert off_by > 0.05, off_by

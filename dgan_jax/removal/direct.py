@@ -72,7 +72,8 @@ class DirectParams:
     layers: most homographies (depth layers) the in-hole motion is made of; each hole pixel
       moves with the layer of the nearest known pixels (2: parallax between two depths).
     residual_sigma: each layer's residual flow is filled into the hole by a Gaussian-weighted
-      mean of its residual nearby, of this sigma.
+      mean of its residual nearby, of this sigma; 0: off (the hole moves with its layer's
+      homography alone).
     ransac_threshold: inlier distance of the background homography.
     fb_alpha, fb_beta: the flow pair is consistent where |F_ts + F_st(p + F_ts)|^2 <
       fb_alpha * (|F_ts|^2 + |F_st|^2) + fb_beta (pixels^2).

@@ -171,11 +171,12 @@ class Aligner:
       distance = cv2.distanceTransform((~member).astype(np.uint8), cv2.DIST_L2, 3)
       mine = unknown & (distance < best)
       best = np.where(mine, distance, best)
-      residual = np.stack(
-        [local_mean(flow[..., c] - motion[..., c], member, p.residual_sigma) for c in (0, 1)],
-        axis=-1,
-      )
-      out[mine] = (motion + residual)[mine]
+      if p.residual_sigma > 0:
+        motion = motion + np.stack(
+          [local_mean(flow[..., c] - motion[..., c], member, p.residual_sigma) for c in (0, 1)],
+          axis=-1,
+        )
+      out[mine] = motion[mine]
     return out.astype(np.float32)
 
   def _error(self, t, s, model_ts: np.ndarray) -> np.ndarray:
