@@ -200,21 +200,23 @@ def base_config() -> ml_collections.ConfigDict:
   # above): the flows are computed there; a narrower frame is analysed at its own width, so
   # they are its pixels. `inpaint_radius` alone is in pixels of the frame itself. Its still
   # fill uses the `still` settings above (on where both `still` and still.ratio > 0).
+  # The default width analyses every frame up to 1024 wide at its own size: coarser flows blur
+  # the fill (docs/experiments/2026-12-21-prop.md).
   p = c.propagation.direct = ml_collections.ConfigDict()
-  p.analysis_width = 320  # px: width the flows are computed at (the height keeps the aspect)
+  p.analysis_width = 1024  # px: width the flows are computed at (the height keeps the aspect)
   p.reach = 12  # frames: the furthest source on either side
   p.max_sources = 4  # most sources aligned per target (two flows each)
   p.min_gain = 0.02  # a source must show this share of what is left to fill
-  p.flow_preset = "fast"  # DIS: 'ultrafast', 'fast' or 'medium'
+  p.flow_preset = "medium"  # DIS: 'ultrafast', 'fast' or 'medium'
   p.hole_margin = 3  # px: flow this close to a hole is replaced by the background's motion
   p.ring = 16  # px: band around the hole the motion is checked on (and averaging scale)
   p.layers = 2  # most homographies (depth layers) of the in-hole motion
-  p.residual_sigma = 40.0  # px: Gaussian of each layer's residual fill into the hole (0: off)
+  p.residual_sigma = 0.0  # px: Gaussian of each layer's residual fill into the hole (0: off)
   p.ransac_threshold = 0.5  # px: inlier distance of the homographies
   p.fb_alpha = 0.1  # forward-backward test, as alignment.fb_alpha
   p.fb_beta = 8.0  # px^2
   p.residual_max = 12.0  # gray levels: the ring error above which a source is not used
-  p.disagree_max = 16.0  # gray levels: two sources differing by more: neither is used
+  p.disagree_max = 32.0  # gray levels: two sources differing by more: neither is used
   p.guided = True  # a farther source's flow starts from the nearer one's, scaled
   p.still = True  # the still-camera median first (the `still` settings)
   p.fallback = "telea"  # what inpaints the rejected and unseen pixels: 'telea' or 'ns'

@@ -104,8 +104,9 @@ def test_parallax_fill_is_right_on_each_layer_or_falls_back():
   frames, masks, truth = parallax_clip()
   result = propagate_direct(frames, masks, DirectParams(still=False))
   taken = masks & ~result.unseen
-  # "Right": off by less than one pixel's worth of this texture's mean gradient.
-  one_pixel = np.abs(np.diff(truth.astype(np.float64), axis=2)).mean()
+  # "Right": off by less than 1.25 pixels' worth of this texture's mean gradient (DIS medium
+  # keeps more near-boundary pixels, a little off, that the fast preset's checks rejected).
+  one_pixel = 1.25 * np.abs(np.diff(truth.astype(np.float64), axis=2)).mean()
   for layer in (slice(0, SIZE // 2), slice(SIZE // 2, SIZE)):
     part = np.zeros_like(masks)
     part[:, layer] = True
@@ -113,7 +114,7 @@ def test_parallax_fill_is_right_on_each_layer_or_falls_back():
     err = hole_mae(result.frames, truth, taken & part)
     assert err < one_pixel, (layer, err, one_pixel)
   telea = hole_mae(baselines.telea(frames, masks), truth, masks)
-  assert hole_mae(result.frames, truth, masks) < 0.5 * telea
+  assert hole_mae(result.frames, truth, masks) < 0.4 * telea
 
 
 def moving_object_clip(length=8, speed=3):

@@ -90,20 +90,20 @@ class DirectParams:
     inpaint_radius: the fallback's radius.
   """
 
-  analysis_width: int = 320
+  analysis_width: int = 1024
   reach: int = 12
   max_sources: int = 4
   min_gain: float = 0.02
-  flow_preset: str = "fast"
+  flow_preset: str = "medium"
   hole_margin: int = 3
   ring: int = 16
   layers: int = 2
-  residual_sigma: float = 40.0
+  residual_sigma: float = 0.0
   ransac_threshold: float = 0.5
   fb_alpha: float = 0.1
   fb_beta: float = 8.0
   residual_max: float = 12.0
-  disagree_max: float = 16.0
+  disagree_max: float = 32.0
   guided: bool = True
   still: bool = True
   fallback: str = "telea"
