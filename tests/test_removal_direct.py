@@ -251,3 +251,25 @@ def test_in_hole_motion_is_the_homography_without_the_residual_fill(residual_sig
     assert off_by < 1e-3, off_by
   else:
     assert off_by > 0.05, off_by
+
+
+def test_still_median_after_the_sources_fills_only_what_they_left():
+  """A still camera (a fixed texture, fresh noise each frame) and a sliding hole: the still
+  median first fills the hole from it; after the sources (still_first=False) the sources'
+  pixels are those of the run without the still fill, and the median fills only the rest."""
+  rng = np.random.default_rng(1)
+  length = 8
+  base = texture(SIZE, SIZE, seed=8).astype(np.int16)
+  truth = np.stack([base + rng.integers(-6, 7, base.shape) for _ in range(length)])
+  truth = np.clip(truth, 0, 255).astype(np.uint8)
+  masks = box_masks(length, speed=3)
+  frames = occlude(truth, masks)
+  first = propagate_direct(frames, masks)
+  after = propagate_direct(frames, masks, DirectParams(still_first=False))
+  none = propagate_direct(frames, masks, DirectParams(still=False))
+  by_sources = masks & ~none.unseen
+  assert by_sources.sum() > 0.5 * masks.sum()
+  np.testing.assert_array_equal(after.frames[by_sources], none.frames[by_sources])
+  # The median of the still frames averages the noise out: not the sources' single frames.
+  assert (first.frames[by_sources] != none.frames[by_sources]).mean() > 0.5
+  assert hole_mae(first.frames, truth, masks) < hole_mae(after.frames, truth, masks)

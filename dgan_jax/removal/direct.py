@@ -86,6 +86,8 @@ class DirectParams:
     still: fill a still camera's hole with the co-registered frames' median first (the chained
       mode's still test, `still.StillFrames`, with the `config.propagation.still` settings
       given to `propagate_direct`; off too where their ratio is 0).
+    still_first: the still median fills the hole before the sources (where at least
+      `still.min_frames` frames show a pixel); False: only what the sources left.
     fallback: what inpaints the rejected pixels and what no frame showed, 'ns' or 'telea'.
     inpaint_radius: the fallback's radius.
   """
@@ -106,6 +108,7 @@ class DirectParams:
   disagree_max: float = 32.0
   guided: bool = True
   still: bool = True
+  still_first: bool = True
   fallback: str = "telea"
   inpaint_radius: int = 3
 
@@ -226,7 +229,9 @@ def propagate_direct(
     still_frames = StillFrames()
     if use_still:
       still_frames = _still_frames(t, frames, masks, grays, still_params, params.residual_max)
-    filled, todo = still_frames.fill(frames[t], masks[t], still_params.still_min_frames)
+    filled, todo = frames[t], masks[t]
+    if params.still_first:
+      filled, todo = still_frames.fill(filled, todo, still_params.still_min_frames)
     filled, todo, rejected = _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner)
     filled, todo = still_frames.fill(filled, todo, 1)
     image = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
