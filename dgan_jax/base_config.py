@@ -218,8 +218,8 @@ def base_config() -> ml_collections.ConfigDict:
   p.residual_max = 12.0  # gray levels: the ring error above which a source is not used
   p.disagree_max = 32.0  # gray levels: two sources differing by more: neither is used
   p.guided = True  # a farther source's flow starts from the nearer one's, scaled
-  p.still = True  # the still-camera median first (the `still` settings)
-  p.still_first = True  # the median before the sources (False: for what they left only)
+  p.still = True  # the still-camera median (the `still` settings)
+  p.still_first = False  # the median before the sources (False: for what they left only)
   p.fallback = "telea"  # what inpaints the rejected and unseen pixels: 'telea' or 'ns'
   p.inpaint_radius = 3  # px of the frame: the fallback's radius
   return c

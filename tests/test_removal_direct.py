@@ -264,8 +264,8 @@ def test_still_median_after_the_sources_fills_only_what_they_left():
   truth = np.clip(truth, 0, 255).astype(np.uint8)
   masks = box_masks(length, speed=3)
   frames = occlude(truth, masks)
-  first = propagate_direct(frames, masks)
-  after = propagate_direct(frames, masks, DirectParams(still_first=False))
+  first = propagate_direct(frames, masks, DirectParams(still_first=True))
+  after = propagate_direct(frames, masks)  # the default: after the sources
   none = propagate_direct(frames, masks, DirectParams(still=False))
   by_sources = masks & ~none.unseen
   assert by_sources.sum() > 0.5 * masks.sum()

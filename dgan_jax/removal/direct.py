@@ -22,10 +22,11 @@ candidate source s is aligned to the target t by a flow computed between the two
 4. Sources nearest first: t+1 and t-1, then the nearest frame within `reach` that shows
    nearly the most of what is left (`NEAR_ENOUGH`; predicted by the side's latest flow) and
    more than `min_gain` of it; at most `max_sources` per target; stop when the hole is full.
-5. A still camera (`still`): the co-registered frames' median first, as the chained mode does
-   (`still.StillFrames`, with `config.propagation.still`), and, after the sources, for what
-   they left; not where the target's nearest neighbours already differ on the ring by more
-   than `residual_max` (the hole on a moving object).
+5. A still camera (`still`): the co-registered frames' median (`still.StillFrames`, with
+   `config.propagation.still`) for what the sources left, or first, as the chained mode does
+   (`still_first`: a slowly moving camera taken as still is blurred by it); not where the
+   target's nearest neighbours already differ on the ring by more than `residual_max` (the
+   hole on a moving object).
 6. Rejected pixels (`fallback`) and what no frame showed are inpainted by OpenCV (Telea or NS).
 
 `config.propagation.mode='direct'` runs it in the offline pipeline (`prior.propagate_offline`).
@@ -83,7 +84,7 @@ class DirectParams:
       levels) are not taken from any source.
     guided: a source's flows start from those of the nearer source on its side, scaled by
       the distances' ratio (DIS then refines them), instead of from zero.
-    still: fill a still camera's hole with the co-registered frames' median first (the chained
+    still: fill a still camera's hole with the co-registered frames' median (the chained
       mode's still test, `still.StillFrames`, with the `config.propagation.still` settings
       given to `propagate_direct`; off too where their ratio is 0).
     still_first: the still median fills the hole before the sources (where at least
@@ -108,7 +109,7 @@ class DirectParams:
   disagree_max: float = 32.0
   guided: bool = True
   still: bool = True
-  still_first: bool = True
+  still_first: bool = False
   fallback: str = "telea"
   inpaint_radius: int = 3
 
