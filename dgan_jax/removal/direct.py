@@ -5,14 +5,16 @@ frames, so a pixel carried k frames collects k interpolation and flow errors. He
 candidate source s is aligned to the target t by a flow computed between the two frames
 (no chaining):
 
-1. Flows at an analysis resolution (`analysis_width`; every pixel setting refers to it, so the
-   settings hold at any frame size): DIS between t and s, both ways, on grays whose holes are
-   smoothly filled (`flow.flow_input`); a farther source's flows start from the nearer
-   one's on the same side, scaled by distance (`guided`), so larger motion is found.
+1. Flows at an analysis resolution (`analysis_width`; every pixel setting refers to it; a
+   narrower frame, as most are at the default width, is analysed at its own size, so there
+   the settings are its pixels): DIS between t and s, both ways, on grays whose holes are
+   smoothly filled (`flow.flow_input`); a farther source's flows start from the nearer one's
+   on the same side, scaled by distance (`guided`), so larger motion is found.
 2. In-hole motion (`direct_align`): the flow within `hole_margin + ring` of the hole is
    replaced by the background's motion: up to `layers` RANSAC homographies of the flow around
-   it (depth layers), each hole pixel moving with the layer of the nearest known pixels, plus
-   that layer's residual nearby. A forward-backward check marks unreliable pixels.
+   it (depth layers), each hole pixel moving with the layer of the nearest known pixels (plus
+   that layer's residual nearby where `residual_sigma` > 0). A forward-backward check marks
+   unreliable pixels.
 3. Knowing when it is wrong: on the `ring` band around the hole the model's motion is a
    prediction, so the target's gray there is compared with the source's at the predicted
    place. The error, spread into the hole by a local mean, rejects the hole pixels where it
