@@ -200,10 +200,10 @@ def base_config() -> ml_collections.ConfigDict:
   # above): the flows are computed there; a narrower frame is analysed at its own width, so
   # they are its pixels. `inpaint_radius` alone is in pixels of the frame itself. Its still
   # fill uses the `still` settings above (on where both `still` and still.ratio > 0).
-  # The default width analyses every frame up to 1024 wide at its own size: coarser flows blur
+  # The default width analyses every frame up to 640 wide at its own size: coarser flows blur
   # the fill (docs/experiments/2026-12-21-prop.md).
   p = c.propagation.direct = ml_collections.ConfigDict()
-  p.analysis_width = 1024  # px: width the flows are computed at (the height keeps the aspect)
+  p.analysis_width = 640  # px: width the flows are computed at (the height keeps the aspect)
   p.reach = 12  # frames: the furthest source on either side
   p.max_sources = 4  # most sources aligned per target (two flows each)
   p.min_gain = 0.02  # a source must show this share of what is left to fill

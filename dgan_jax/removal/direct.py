@@ -95,7 +95,7 @@ class DirectParams:
     inpaint_radius: the fallback's radius.
   """
 
-  analysis_width: int = 1024
+  analysis_width: int = 640
   reach: int = 12
   max_sources: int = 4
   min_gain: float = 0.02
