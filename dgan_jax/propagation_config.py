@@ -65,9 +65,23 @@ def section_of(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
   return default_section() if section is None else section
 
 
+# Keys added to the section after configs were saved without them -> the value that reproduces
+# how those configs ran (not the new default).
+ADDED_KEYS = {"direct.still_first": True}
+
+
 def with_section(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
-  """`config` itself, or an unlocked copy with the default section where it has none."""
+  """`config` itself, or an unlocked copy with the default section where it has none, or with
+  the `ADDED_KEYS` its saved section lacks (their values of before the key existed)."""
   if "propagation" in config:
+    flat = _flat(config.propagation)
+    missing = {k: v for k, v in ADDED_KEYS.items() if k not in flat}
+    if not missing or not all(k.split(".")[0] in config.propagation for k in missing):
+      return config
+    config = ml_collections.ConfigDict(config.to_dict())
+    for key, value in missing.items():
+      parent, leaf = key.split(".")
+      config.propagation[parent][leaf] = value
     return config
   config = ml_collections.ConfigDict(config.to_dict())
   config.propagation = default_section()

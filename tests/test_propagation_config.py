@@ -22,11 +22,14 @@ from dgan_jax.config import ConfigError, config_from_file
 from dgan_jax.propagation_config import (
   PropagationConfigError,
   context_frames,
+  describe_diff,
   propagation_config,
   propagation_diff,
   propagation_key,
+  propagation_problems,
   runtime_params,
   section_of,
+  with_section,
 )
 from dgan_jax.removal.command import resolve_config
 from dgan_jax.removal.propagation import propagate
@@ -208,3 +211,18 @@ def test_the_direct_settings_are_part_of_the_key_and_diff():
   a, b = propagation_config(), propagation_config({"mode": "direct", "direct.ring": 8})
   assert propagation_key(a) != propagation_key(b)
   assert propagation_diff(a, b) == ["direct.ring", "mode"]
+
+
+def test_a_section_saved_before_still_first_existed_loads_as_it_ran():
+  """direct.still_first was added later: a saved section without it gets True (the still
+  median first, as such configs ran), passes the checks, and differs from today's default."""
+  saved = base_config().to_dict()
+  del saved["propagation"]["direct"]["still_first"]
+  saved = ml_collections.ConfigDict(saved)
+  assert propagation_problems(saved.propagation) == ["missing key propagation.direct.still_first"]
+  loaded = with_section(saved)
+  assert loaded.propagation.direct.still_first is True
+  assert propagation_problems(loaded.propagation) == []
+  assert describe_diff(loaded.propagation, base_config().propagation) == (
+    "direct.still_first True -> False"
+  )
