@@ -65,16 +65,31 @@ def section_of(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
   return default_section() if section is None else section
 
 
+# Keys added to the section after configs were saved without them -> the value that reproduces
+# how those configs ran (not the new default).
+ADDED_KEYS = {"direct.still_first": True}
+
+
 def with_section(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
-  """`config` itself, or an unlocked copy with the default `propagation` (and `online`)
-  section where it has none."""
-  if "propagation" in config and "online" in config:
+  """`config` itself, or an unlocked copy with the default `propagation` (and `online`) section
+  where it has none, or with the `ADDED_KEYS` its saved section lacks (their values of before
+  the key existed)."""
+  missing = {}
+  if "propagation" in config:
+    flat = _flat(config.propagation)
+    missing = {
+      k: v for k, v in ADDED_KEYS.items() if k not in flat and k.split(".")[0] in config.propagation
+    }
+  if "propagation" in config and "online" in config and not missing:
     return config
   from dgan_jax.online_config import default_online
 
   config = ml_collections.ConfigDict(config.to_dict())
   if "propagation" not in config:
     config.propagation = default_section()
+  for key, value in missing.items():
+    parent, leaf = key.split(".")
+    config.propagation[parent][leaf] = value
   if "online" not in config:
     config.online = default_online()
   return config
@@ -137,7 +152,7 @@ _RANGES = {
   "direct.hole_margin": (lambda v: v >= 0, ">= 0 px"),
   "direct.ring": (lambda v: v >= 1, ">= 1 px"),
   "direct.layers": (lambda v: v >= 1, ">= 1"),
-  "direct.residual_sigma": (lambda v: v > 0, "> 0 px"),
+  "direct.residual_sigma": (lambda v: v >= 0, ">= 0 px (0: off)"),
   "direct.ransac_threshold": (lambda v: v > 0, "> 0 px"),
   "direct.fb_alpha": (lambda v: v > 0, "> 0"),
   "direct.fb_beta": (lambda v: v > 0, "> 0 px^2"),

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from dgan_jax.propagation_config import default_section, propagation_config
-from dgan_jax.removal import baselines
+from dgan_jax.removal import baselines, direct_align
 from dgan_jax.removal.direct import DirectParams, params_from_section, propagate_direct
 from dgan_jax.removal.errors import InputError
 from dgan_jax.removal.prior import prior_inputs
@@ -104,8 +104,9 @@ def test_parallax_fill_is_right_on_each_layer_or_falls_back():
   frames, masks, truth = parallax_clip()
   result = propagate_direct(frames, masks, DirectParams(still=False))
   taken = masks & ~result.unseen
-  # "Right": off by less than one pixel's worth of this texture's mean gradient.
-  one_pixel = np.abs(np.diff(truth.astype(np.float64), axis=2)).mean()
+  # "Right": off by less than 1.25 pixels' worth of this texture's mean gradient (DIS medium
+  # keeps more near-boundary pixels, a little off, that the fast preset's checks rejected).
+  one_pixel = 1.25 * np.abs(np.diff(truth.astype(np.float64), axis=2)).mean()
   for layer in (slice(0, SIZE // 2), slice(SIZE // 2, SIZE)):
     part = np.zeros_like(masks)
     part[:, layer] = True
@@ -113,7 +114,7 @@ def test_parallax_fill_is_right_on_each_layer_or_falls_back():
     err = hole_mae(result.frames, truth, taken & part)
     assert err < one_pixel, (layer, err, one_pixel)
   telea = hole_mae(baselines.telea(frames, masks), truth, masks)
-  assert hole_mae(result.frames, truth, masks) < 0.5 * telea
+  assert hole_mae(result.frames, truth, masks) < 0.4 * telea
 
 
 def moving_object_clip(length=8, speed=3):
@@ -228,3 +229,47 @@ def test_training_priors_follow_the_mode():
   want = propagate_direct(frames, masks, params_from_section(section), section)
   np.testing.assert_array_equal(got["prior"], want.frames)
   np.testing.assert_array_equal(got["unseen"][..., 0], want.unseen)
+
+
+@pytest.mark.parametrize("residual_sigma", [0.0, 40.0])
+def test_in_hole_motion_is_the_homography_without_the_residual_fill(residual_sigma):
+  """A flow that is a known homography's motion but for a bump of +2 px beside the hole: with
+  the residual fill off (0) the hole moves exactly with the homography (OpenCV's warp of the
+  matrix); with it on, the bump leaks into the hole."""
+  h = w = SIZE
+  matrix = np.array([[1.01, 0.02, 1.5], [-0.01, 0.99, 0.5], [0.0, 0.0, 1.0]])
+  grid = np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1).astype(np.float32)
+  motion = cv2.perspectiveTransform(grid.reshape(-1, 1, 2), matrix).reshape(h, w, 2) - grid
+  hole = np.zeros((h, w), bool)
+  hole[24:40, 24:40] = True
+  flow = motion.copy()
+  flow[20:44, 40:46, 0] += 2.0  # a small object moving beside the hole: RANSAC's outliers
+  aligner = direct_align.Aligner(DirectParams(layers=1, residual_sigma=residual_sigma))
+  got = aligner._complete(flow, hole)
+  off_by = float(np.abs(got[hole] - motion[hole]).max())
+  if residual_sigma == 0:
+    assert off_by < 1e-3, off_by
+  else:
+    assert off_by > 0.05, off_by
+
+
+def test_still_median_after_the_sources_fills_only_what_they_left():
+  """A still camera (a fixed texture, fresh noise each frame) and a sliding hole: the still
+  median first fills the hole from it; after the sources (still_first=False) the sources'
+  pixels are those of the run without the still fill, and the median fills only the rest."""
+  rng = np.random.default_rng(1)
+  length = 8
+  base = texture(SIZE, SIZE, seed=8).astype(np.int16)
+  truth = np.stack([base + rng.integers(-6, 7, base.shape) for _ in range(length)])
+  truth = np.clip(truth, 0, 255).astype(np.uint8)
+  masks = box_masks(length, speed=3)
+  frames = occlude(truth, masks)
+  first = propagate_direct(frames, masks, DirectParams(still_first=True))
+  after = propagate_direct(frames, masks)  # the default: after the sources
+  none = propagate_direct(frames, masks, DirectParams(still=False))
+  by_sources = masks & ~none.unseen
+  assert by_sources.sum() > 0.5 * masks.sum()
+  np.testing.assert_array_equal(after.frames[by_sources], none.frames[by_sources])
+  # The median of the still frames averages the noise out: not the sources' single frames.
+  assert (first.frames[by_sources] != none.frames[by_sources]).mean() > 0.5
+  assert hole_mae(first.frames, truth, masks) < hole_mae(after.frames, truth, masks)

@@ -5,14 +5,16 @@ frames, so a pixel carried k frames collects k interpolation and flow errors. He
 candidate source s is aligned to the target t by a flow computed between the two frames
 (no chaining):
 
-1. Flows at an analysis resolution (`analysis_width`; every pixel setting refers to it, so the
-   settings hold at any frame size): DIS between t and s, both ways, on grays whose holes are
-   smoothly filled (`flow.flow_input`); a farther source's flows start from the nearer
-   one's on the same side, scaled by distance (`guided`), so larger motion is found.
+1. Flows at an analysis resolution (`analysis_width`; every pixel setting refers to it; a
+   narrower frame, as most are at the default width, is analysed at its own size, so there
+   the settings are its pixels): DIS between t and s, both ways, on grays whose holes are
+   smoothly filled (`flow.flow_input`); a farther source's flows start from the nearer one's
+   on the same side, scaled by distance (`guided`), so larger motion is found.
 2. In-hole motion (`direct_align`): the flow within `hole_margin + ring` of the hole is
    replaced by the background's motion: up to `layers` RANSAC homographies of the flow around
-   it (depth layers), each hole pixel moving with the layer of the nearest known pixels, plus
-   that layer's residual nearby. A forward-backward check marks unreliable pixels.
+   it (depth layers), each hole pixel moving with the layer of the nearest known pixels (plus
+   that layer's residual nearby where `residual_sigma` > 0). A forward-backward check marks
+   unreliable pixels.
 3. Knowing when it is wrong: on the `ring` band around the hole the model's motion is a
    prediction, so the target's gray there is compared with the source's at the predicted
    place. The error, spread into the hole by a local mean, rejects the hole pixels where it
@@ -22,10 +24,11 @@ candidate source s is aligned to the target t by a flow computed between the two
 4. Sources nearest first: t+1 and t-1, then the nearest frame within `reach` that shows
    nearly the most of what is left (`NEAR_ENOUGH`; predicted by the side's latest flow) and
    more than `min_gain` of it; at most `max_sources` per target; stop when the hole is full.
-5. A still camera (`still`): the co-registered frames' median first, as the chained mode does
-   (`still.StillFrames`, with `config.propagation.still`), and, after the sources, for what
-   they left; not where the target's nearest neighbours already differ on the ring by more
-   than `residual_max` (the hole on a moving object).
+5. A still camera (`still`): the co-registered frames' median (`still.StillFrames`, with
+   `config.propagation.still`) for what the sources left, or first, as the chained mode does
+   (`still_first`: a slowly moving camera taken as still is blurred by it); not where the
+   target's nearest neighbours already differ on the ring by more than `residual_max` (the
+   hole on a moving object).
 6. Rejected pixels (`fallback`) and what no frame showed are inpainted by OpenCV (Telea or NS).
 
 `config.propagation.mode='direct'` runs it in the offline pipeline (`prior.propagate_offline`).
@@ -72,7 +75,8 @@ class DirectParams:
     layers: most homographies (depth layers) the in-hole motion is made of; each hole pixel
       moves with the layer of the nearest known pixels (2: parallax between two depths).
     residual_sigma: each layer's residual flow is filled into the hole by a Gaussian-weighted
-      mean of its residual nearby, of this sigma.
+      mean of its residual nearby, of this sigma; 0: off (the hole moves with its layer's
+      homography alone).
     ransac_threshold: inlier distance of the background homography.
     fb_alpha, fb_beta: the flow pair is consistent where |F_ts + F_st(p + F_ts)|^2 <
       fb_alpha * (|F_ts|^2 + |F_st|^2) + fb_beta (pixels^2).
@@ -82,29 +86,32 @@ class DirectParams:
       levels) are not taken from any source.
     guided: a source's flows start from those of the nearer source on its side, scaled by
       the distances' ratio (DIS then refines them), instead of from zero.
-    still: fill a still camera's hole with the co-registered frames' median first (the chained
+    still: fill a still camera's hole with the co-registered frames' median (the chained
       mode's still test, `still.StillFrames`, with the `config.propagation.still` settings
       given to `propagate_direct`; off too where their ratio is 0).
+    still_first: the still median fills the hole before the sources (where at least
+      `still.min_frames` frames show a pixel); False: only what the sources left.
     fallback: what inpaints the rejected pixels and what no frame showed, 'ns' or 'telea'.
     inpaint_radius: the fallback's radius.
   """
 
-  analysis_width: int = 320
+  analysis_width: int = 640
   reach: int = 12
   max_sources: int = 4
   min_gain: float = 0.02
-  flow_preset: str = "fast"
+  flow_preset: str = "medium"
   hole_margin: int = 3
   ring: int = 16
   layers: int = 2
-  residual_sigma: float = 40.0
+  residual_sigma: float = 0.0
   ransac_threshold: float = 0.5
   fb_alpha: float = 0.1
   fb_beta: float = 8.0
   residual_max: float = 12.0
-  disagree_max: float = 16.0
+  disagree_max: float = 32.0
   guided: bool = True
   still: bool = True
+  still_first: bool = False
   fallback: str = "telea"
   inpaint_radius: int = 3
 
@@ -225,7 +232,9 @@ def propagate_direct(
     still_frames = StillFrames()
     if use_still:
       still_frames = _still_frames(t, frames, masks, grays, still_params, params.residual_max)
-    filled, todo = still_frames.fill(frames[t], masks[t], still_params.still_min_frames)
+    filled, todo = frames[t], masks[t]
+    if params.still_first:
+      filled, todo = still_frames.fill(filled, todo, still_params.still_min_frames)
     filled, todo, rejected = _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner)
     filled, todo = still_frames.fill(filled, todo, 1)
     image = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
