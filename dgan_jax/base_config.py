@@ -219,4 +219,16 @@ def base_config() -> ml_collections.ConfigDict:
   p.still = True  # the still-camera median first (the `still` settings)
   p.fallback = "telea"  # what inpaints the rejected and unseen pixels: 'telea' or 'ns'
   p.inpaint_radius = 3  # px of the frame: the fallback's radius
+
+  # The causal RGB-D reprojection (dgan_jax/removal/causal_reproject.py: `dgan ros`, `dgan remove
+  # --bag` with depth and --intrinsics, slam-eval's `causal` row): a ring of past frames.
+  p = c.reproject = ml_collections.ConfigDict()
+  p.recent = 4  # frames: the last frames with depth kept
+  p.keyframes = 6  # older frames kept (a person who stays hides the same part from the recent)
+  p.keyframe_every = 8  # frames between two kept older frames
+  p.refine_sources = 2  # sources per frame whose pose is refined (the nearest that fill)
+  p.refine_passes = 1  # flow refinements of each such pose
+  p.flow_step = 0.0075  # grid spacing of the pose fits' correspondences, of the frame diagonal
+  p.depth_tolerance = 0.03  # relative depth difference at which a source still saw the point
+  p.occluder_margin_m = 0.05  # m: a filled point lies at least this far behind the occluder
   return c

@@ -25,8 +25,8 @@ which the relative pose maps into the target's camera.
    nearest first (`source_order`: past and future, denser near the target); what none showed
    is `unseen`.
 
-Depth in metres (0 = no measurement), intrinsics as a 3x3 K. Offline only: `reproject` reads past
-and future frames.
+Depth in metres (0 = no measurement), intrinsics as a 3x3 K. `reproject` reads past and future
+frames; its causal form (past frames only, a ring) is `dgan_jax.removal.causal_reproject`.
 """
 
 from __future__ import annotations
@@ -300,7 +300,7 @@ def reproject_frame(
       target: the chained estimate (refined=False, cheap) or the refined one. A source whose
       chained splat lands on no remaining hole pixel is skipped before the refinement.
   """
-  h, w = masks.shape[1:]
+  h, w = masks[target].shape  # frames, depth, masks: arrays or lists (the causal ring)
   colour = frames[target].astype(np.float32)
   out_depth = np.where(masks[target], 0.0, depth[target]).astype(np.float32)
   todo = masks[target].copy()

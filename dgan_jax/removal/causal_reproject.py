@@ -1,0 +1,320 @@
+"""Causal RGB-D reprojection: the hole of frame t filled from frames < t only, at a constant cost
+per frame (the online form of `dgan_jax.removal.reproject`, which reads past and future).
+
+A ring holds what the fill may use: the last `recent` frames with depth, plus `keyframes` older
+ones, one every `keyframe_every` frames (a person who stays hides the same background from all
+recent frames; the camera saw it further back). Each entry keeps its colour, gray, depth, mask
+and camera-to-first-frame pose. A new frame's pose is chained from the newest entry (`pair_pose`,
+two DIS flows), then anchored: refined against the newest keyframe (`refine_pose`,
+`refine_passes` times), so the chain drifts per keyframe, not per frame. The fill is the
+offline `reproject_frame` over the ring, newest first; of its sources, at most
+`refine_sources` more keyframes (the newest that land on the hole) get their own refinement
+(the recent frames are a few chain steps away), instead of twice for every source offline.
+
+A frame without depth (None, or no measured pixel) is not filled (`push` returns None: the
+caller falls back), does not enter the ring and is counted; the next frame chains to the newest
+entry. A frame of another size than the ring's empties the ring (counted) and starts over.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+
+import cv2
+import ml_collections
+import numpy as np
+
+from dgan_jax.removal import reproject
+
+
+def default_section() -> ml_collections.ConfigDict:
+  """`config.reproject`'s defaults (`dgan_jax.base_config`)."""
+  from dgan_jax.base_config import base_config
+
+  return base_config().reproject
+
+
+def section_of(config) -> ml_collections.ConfigDict:
+  """`config.reproject`, or the defaults for a config saved before the section existed."""
+  section = config.get("reproject") if config is not None else None
+  return default_section() if section is None else section
+
+
+@dataclasses.dataclass(frozen=True)
+class CausalParams:
+  """The causal ring's settings (`config.reproject`; base_config.py documents each)."""
+
+  recent: int = 4
+  keyframes: int = 6
+  keyframe_every: int = 8
+  refine_sources: int = 2
+  refine_passes: int = 1
+  flow_step: float = 0.0075
+  depth_tolerance: float = 0.03
+  occluder_margin_m: float = 0.05
+
+  def __post_init__(self):
+    if self.recent < 1 or self.keyframes < 0 or self.keyframe_every < 1:
+      raise ValueError(
+        f"reproject.recent and keyframe_every must be >= 1 and keyframes >= 0, got "
+        f"{self.recent}, {self.keyframe_every}, {self.keyframes}"
+      )
+    if self.refine_sources < 0 or self.refine_passes < 0 or not 0 < self.flow_step < 1:
+      raise ValueError(
+        f"reproject.refine_sources and refine_passes must be >= 0 and flow_step in (0, 1), "
+        f"got {self.refine_sources}, {self.refine_passes}, {self.flow_step}"
+      )
+
+  @classmethod
+  def from_section(cls, section) -> CausalParams:
+    return cls(**{f.name: section[f.name] for f in dataclasses.fields(cls)})
+
+  def frame_params(self, height: int, width: int) -> reproject.ReprojectParams:
+    """The offline stage's settings for a frame of this size (flow_step: of the diagonal)."""
+    return reproject.ReprojectParams(
+      flow_step=max(1, round(self.flow_step * math.hypot(height, width))),
+      refine_passes=self.refine_passes if self.refine_sources else 0,
+      depth_tolerance=self.depth_tolerance,
+      occluder_margin_m=self.occluder_margin_m,
+    )
+
+
+@dataclasses.dataclass
+class RingFrame:
+  """One frame the fill may use: colour uint8, gray, depth (m, 0 = none), mask, pose (4x4
+  camera to first frame), index (among the frames with depth)."""
+
+  rgb: np.ndarray
+  gray: np.ndarray
+  depth: np.ndarray
+  mask: np.ndarray
+  pose: np.ndarray
+  index: int
+
+
+@dataclasses.dataclass
+class CausalFill:
+  """One frame's fill: `colour` float32 (H, W, 3) (the input outside the hole), `depth` (m; the
+  reprojected depth in the seen part of the hole, 0 in the unseen part), `unseen` (hole pixels
+  no ring frame showed)."""
+
+  colour: np.ndarray
+  depth: np.ndarray
+  unseen: np.ndarray
+
+
+def measured_depth(depth) -> np.ndarray | None:
+  """float32 metres with NaN / inf / negative as 0, or None when no pixel has depth."""
+  if depth is None:
+    return None
+  depth = np.asarray(depth, np.float32)
+  depth = np.where(np.isfinite(depth) & (depth > 0), depth, np.float32(0))
+  return depth if depth.any() else None
+
+
+class CausalReprojector:
+  """The causal stage: `push` each frame in order; it reads nothing after the frame pushed.
+
+  Args:
+    k: 3x3 intrinsics of the frames pushed.
+    params: the ring's settings.
+
+  Counters: `frames` pushed, `filled` (frames with a hole that the ring filled from),
+  `no_depth` (frames without depth: not filled, not in the ring), `lost` (chain steps with too
+  few background correspondences: the pose kept), `resets` (size changes).
+  """
+
+  def __init__(self, k: np.ndarray, params: CausalParams = CausalParams()):
+    k = np.asarray(k, np.float64)
+    if k.shape != (3, 3):
+      raise ValueError(f"intrinsics must be a 3x3 K, got shape {k.shape}")
+    self.k, self.params = k, params
+    self._flow = reproject.DisFlow()
+    self.frames = self.filled = self.no_depth = self.lost = self.resets = 0
+    self._start(None)
+
+  def _start(self, shape) -> None:
+    self.shape = shape
+    self.recent: collections.deque[RingFrame] = collections.deque()
+    self.keyframes: collections.deque[RingFrame] = collections.deque(maxlen=self.params.keyframes)
+    self._next_index = 0
+    if shape is not None:
+      self._rays = reproject.pixel_rays(shape[0], shape[1], self.k)
+      self._frame_params = self.params.frame_params(*shape)
+
+  def ring(self) -> list[RingFrame]:
+    """The frames a fill uses, newest first."""
+    return list(reversed(self.recent)) + list(reversed(self.keyframes))
+
+  def summary(self) -> str:
+    return (
+      f"reprojection: {self.filled} of {self.frames} frames filled from the ring, "
+      f"{self.no_depth} without depth (fallback), {self.lost} pose steps lost, "
+      f"{self.resets} size changes"
+    )
+
+  def push(self, rgb: np.ndarray, depth, mask: np.ndarray) -> CausalFill | None:
+    """Fills frame t's hole from the ring (frames < t), then adds frame t to it.
+
+    Args:
+      rgb: uint8 (H, W, 3); depth: (H, W) metres (0 / NaN = none) or None; mask: bool (H, W).
+
+    Returns:
+      The fill, or None when the frame has no depth (the caller's fallback fills it).
+    """
+    self.frames += 1
+    mask = np.asarray(mask, bool)
+    if rgb.shape[:2] != mask.shape or (depth is not None and np.shape(depth) != mask.shape):
+      raise ValueError(
+        f"rgb {rgb.shape}, depth {np.shape(depth)} and mask {mask.shape} must share (H, W)"
+      )
+    if mask.shape != self.shape:
+      self.resets += self.shape is not None
+      self._start(mask.shape)
+    depth = measured_depth(depth)
+    if depth is None:
+      self.no_depth += 1
+      return None
+    gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    entry = RingFrame(rgb, gray, depth, mask, self._chain(gray, depth, mask), self._next_index)
+    anchor = self._anchor(entry)
+    ring = self.ring()
+    if ring:
+      fill = self._fill(entry, ring, anchor)
+      self.filled += bool(mask.any())
+    else:
+      fill = CausalFill(rgb.astype(np.float32), np.where(mask, 0, depth), mask.copy())
+    self._add(entry)
+    return fill
+
+  def _chain(self, gray, depth, mask) -> np.ndarray:
+    if not self.recent:
+      return np.eye(4)
+    last = self.recent[-1]
+    step = reproject.pair_pose(
+      self._flow,
+      last.gray,
+      last.mask,
+      last.depth,
+      gray,
+      mask,
+      self.k,
+      self._frame_params.flow_step,
+    )
+    if step is None:
+      self.lost += 1
+      step = np.eye(4)
+    return last.pose @ np.linalg.inv(step)
+
+  def _refine(self, target: RingFrame, source: RingFrame, points_t) -> np.ndarray:
+    """The pose mapping target points into the source, refined `refine_passes` times."""
+    p = self._frame_params
+    target_to_source = np.linalg.inv(source.pose) @ target.pose
+    for _ in range(self.params.refine_passes):
+      target_to_source = reproject.refine_pose(
+        self._flow,
+        target_to_source,
+        target.gray,
+        target.mask,
+        points_t,
+        source.gray,
+        source.mask,
+        self.k,
+        p.flow_step,
+      )
+    return target_to_source
+
+  def _anchor(self, entry: RingFrame):
+    """Corrects the chained pose of `entry` by its refinement against the newest keyframe;
+    (that keyframe, the refined pose into it) or None."""
+    if not self.keyframes or not self.params.refine_passes:
+      return None
+    key = self.keyframes[-1]
+    target_to_key = self._refine(entry, key, self._rays * entry.depth.reshape(-1))
+    entry.pose = key.pose @ target_to_key
+    return key, target_to_key
+
+  def _fill(self, target: RingFrame, ring: list[RingFrame], anchor) -> CausalFill:
+    entries = [target] + ring
+    points_t = self._rays * target.depth.reshape(-1)
+    # refined poses by source position; the anchor keyframe's is the one just computed
+    refined = {} if anchor is None else {len(self.recent) + 1: anchor[1]}
+    budget = self.params.refine_sources + len(refined)
+
+    def to_target(s: int, refine: bool) -> np.ndarray:
+      keyframe = s > len(self.recent)
+      if refine and keyframe and s not in refined and len(refined) < budget:
+        refined[s] = self._refine(target, entries[s], points_t)
+      if s in refined:
+        return np.linalg.inv(refined[s])
+      return np.linalg.inv(np.linalg.inv(entries[s].pose) @ target.pose)
+
+    colour, depth, unseen = reproject.reproject_frame(
+      0,
+      range(1, len(entries)),
+      to_target,
+      [e.rgb for e in entries],
+      [e.depth for e in entries],
+      [e.mask for e in entries],
+      self.k,
+      self._rays,
+      self._frame_params,
+    )
+    return CausalFill(colour, depth, unseen)
+
+  def _add(self, entry: RingFrame) -> None:
+    self._next_index += 1
+    self.recent.append(entry)
+    if len(self.recent) > self.params.recent:
+      old = self.recent.popleft()
+      newest_key = self.keyframes[-1].index if self.keyframes else -math.inf
+      if self.params.keyframes and old.index - newest_key >= self.params.keyframe_every:
+        self.keyframes.append(old)
+
+
+def parse_intrinsics(value, what: str) -> np.ndarray:
+  """A 3x3 K from 'fx,fy,cx,cy' (commas or spaces), 4 or 9 numbers (row-major K), or a list.
+
+  Raises:
+    InputError: not 4 or 9 numbers, or a focal length <= 0 (`what` names the option).
+  """
+  from dgan_jax.removal.errors import InputError
+
+  try:
+    items = value.replace(",", " ").split() if isinstance(value, str) else np.ravel(value)
+    numbers = [float(x) for x in items]
+  except (TypeError, ValueError):
+    numbers = []
+  if len(numbers) == 4:
+    fx, fy, cx, cy = numbers
+    numbers = [fx, 0, cx, 0, fy, cy, 0, 0, 1]
+  if len(numbers) != 9 or numbers[0] <= 0 or numbers[4] <= 0:
+    raise InputError(f"{what} {value!r}: give fx,fy,cx,cy (or the 9 numbers of K), fx, fy > 0")
+  return np.asarray(numbers, np.float64).reshape(3, 3)
+
+
+class PendingReprojector:
+  """A `CausalReprojector` that starts once the intrinsics are known (`set_intrinsics`: a ROS
+  camera_info message); until then `push` returns None (the fallback fills) and counts it."""
+
+  def __init__(self, params: CausalParams, k: np.ndarray | None = None):
+    self.params, self.before_intrinsics = params, 0
+    self.stage = None if k is None else CausalReprojector(k, params)
+
+  def set_intrinsics(self, k: np.ndarray) -> None:
+    if self.stage is None:
+      self.stage = CausalReprojector(k, self.params)
+
+  def push(self, rgb, depth, mask) -> CausalFill | None:
+    if self.stage is None:
+      self.before_intrinsics += 1
+      return None
+    return self.stage.push(rgb, depth, mask)
+
+  def summary(self) -> str:
+    waiting = f"{self.before_intrinsics} frames before the intrinsics came"
+    if self.stage is None:
+      return f"reprojection: no intrinsics received ({waiting})"
+    return f"{self.stage.summary()}, {waiting}"

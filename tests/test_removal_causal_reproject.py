@@ -1,0 +1,191 @@
+"""The causal RGB-D reprojection against a rendered room whose hidden background is known.
+
+Reference: `dgan synth-rgbd` renders every frame with and without the walkers (rgb_clean/) from
+ground-truth camera poses (groundtruth.txt), so what the walkers hide and how the camera moved
+are known independently of the stage.
+"""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from dgan_jax.data import synth_rgbd, tum
+from dgan_jax.removal import baselines, reproject
+from dgan_jax.removal.causal_reproject import (
+  CausalParams,
+  CausalReprojector,
+  PendingReprojector,
+  parse_intrinsics,
+  section_of,
+)
+from dgan_jax.removal.errors import InputError
+from dgan_jax.removal.sampling import dilate
+
+SIZE = (160, 120)
+FRAMES = 24
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory):
+  root = str(tmp_path_factory.mktemp("room") / "seq")
+  synth_rgbd.write_sequence(root, frames=FRAMES, seed=0, size=SIZE, scenario="walkers")
+  seq = tum.read_sequence(root)
+  with open(f"{root}/camera.json") as f:
+    camera = json.load(f)
+  k = np.array([[camera["fx"], 0, camera["cx"]], [0, camera["fy"], camera["cy"]], [0, 0, 1]])
+
+  def load(attr, fn):
+    return np.stack([fn(getattr(frame, attr)) for frame in seq.frames])
+
+  poses = []
+  for row in seq.groundtruth:
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = Rotation.from_quat(row[4:8]).as_matrix(), row[1:4]
+    poses.append(pose)
+  return dict(
+    rgb=load("rgb", tum.load_rgb),
+    clean=load("rgb_clean", tum.load_rgb),
+    depth=load("depth", tum.load_depth).astype(np.float32) / tum.DEPTH_SCALE,
+    masks=np.stack([dilate(tum.load_mask(f.mask), 2) for f in seq.frames]),
+    k=k,
+    poses=np.stack(poses),
+  )
+
+
+def run(room, params=None, depth=None, frames=None):
+  """Pushes the room's frames in order: (the stage, the fills; None where it had no depth)."""
+  stage = CausalReprojector(room["k"], params or CausalParams())
+  depth = room["depth"] if depth is None else depth
+  frames = room["rgb"] if frames is None else frames
+  fills = [stage.push(frames[t], depth[t], room["masks"][t]) for t in range(FRAMES)]
+  return stage, fills
+
+
+@pytest.fixture(scope="module")
+def causal(room):
+  return run(room)
+
+
+def test_fill_is_the_hidden_background_where_a_past_frame_saw_it(room, causal):
+  stage, fills = causal
+  masks, clean = room["masks"], room["clean"].astype(np.float32)
+  telea = baselines.telea(room["rgb"], masks).astype(np.float32)
+  seen = np.stack([m & ~f.unseen for m, f in zip(masks, fills)])
+  assert not seen[0].any()  # the first frame has no past
+  assert seen.sum() > 0.15 * masks[1:].sum()  # the moving camera saw some of it before
+  error = np.abs(np.stack([f.colour for f in fills]) - clean).mean(-1)[seen]
+  telea_error = np.abs(telea - clean).mean(-1)[seen]
+  # the background resampled once: a few levels off, not Telea's guess
+  assert error.mean() < 0.3 * telea_error.mean(), (error.mean(), telea_error.mean())
+  for t, fill in enumerate(fills):  # outside the hole: the frame itself
+    np.testing.assert_array_equal(fill.colour[~masks[t]], room["rgb"][t][~masks[t]])
+  assert stage.filled == int(masks[1:].any((1, 2)).sum()) and stage.no_depth == 0
+
+
+def test_chained_poses_follow_the_ground_truth(room, causal):
+  """The ring's poses (camera to first frame) against the true ones, as pixels: frame t's
+  background points moved into frame 0 by each."""
+  stage, _ = causal
+  rays = reproject.pixel_rays(SIZE[1], SIZE[0], room["k"])
+  truth = room["poses"]
+  for entry in stage.ring():
+    t = entry.index
+    points = rays * room["depth"][t].reshape(-1)
+    points = points[:, (points[2] > 0) & ~room["masks"][t].reshape(-1)]
+    estimate = reproject.project(reproject.transform(entry.pose, points), room["k"])
+    expected = reproject.project(
+      reproject.transform(np.linalg.inv(truth[0]) @ truth[t], points), room["k"]
+    )
+    error = np.median(np.hypot(estimate[0] - expected[0], estimate[1] - expected[1]))
+    assert error < 1.0, (t, error)
+
+
+def test_no_future_frame_changes_a_fill(room, causal):
+  """Frames after t replaced by noise: every fill up to t is the same (it read only the past)."""
+  _, fills = causal
+  t = FRAMES // 2
+  frames, depth = room["rgb"].copy(), room["depth"].copy()
+  rng = np.random.default_rng(0)
+  frames[t + 1 :] = rng.integers(0, 256, frames[t + 1 :].shape, dtype=np.uint8)
+  depth[t + 1 :] = rng.uniform(0.5, 5, depth[t + 1 :].shape)
+  _, changed = run(room, frames=frames, depth=depth)
+  for s in range(t + 1):
+    np.testing.assert_array_equal(changed[s].colour, fills[s].colour)
+  assert any(not np.array_equal(changed[s].colour, fills[s].colour) for s in range(t + 1, FRAMES))
+
+
+def test_ring_size_is_constant_after_warm_up(room):
+  params = CausalParams(recent=3, keyframes=2, keyframe_every=4)
+  stage = CausalReprojector(room["k"], params or CausalParams())
+  sizes = []
+  for t in range(FRAMES):
+    stage.push(room["rgb"][t], room["depth"][t], room["masks"][t])
+    sizes.append(len(stage.ring()))
+  warm = params.recent + params.keyframe_every * params.keyframes
+  assert max(sizes) == 5 and set(sizes[warm:]) == {5}, sizes
+  indices = [e.index for e in stage.ring()]
+  assert indices[:3] == [FRAMES - 1, FRAMES - 2, FRAMES - 3]  # newest first
+  assert indices[3] - indices[4] == params.keyframe_every and indices[3] < FRAMES - 3
+
+
+@pytest.mark.parametrize("missing", [None, "zeros", "nan"])
+def test_a_frame_without_depth_falls_back_and_stays_out_of_the_ring(room, causal, missing):
+  t = 10
+  depth = list(room["depth"])
+  depth[t] = {None: None, "zeros": np.zeros_like(depth[t]), "nan": np.full_like(depth[t], np.nan)}[
+    missing
+  ]
+  stage, fills = run(room, depth=depth)
+  assert fills[t] is None and stage.no_depth == 1
+  # the ring counts frames with depth only: one fewer, the same size
+  assert stage.ring()[0].index == FRAMES - 2 and len(stage.ring()) == len(causal[0].ring())
+  # the next frame chains past the gap and is still filled with the background
+  seen = room["masks"][t + 1] & ~fills[t + 1].unseen
+  clean = room["clean"][t + 1].astype(np.float32)
+  error = np.abs(fills[t + 1].colour - clean).mean(-1)[seen]
+  telea = baselines.telea(room["rgb"][t + 1 : t + 2], room["masks"][t + 1 : t + 2])[0]
+  telea_error = np.abs(telea - clean).mean(-1)[seen]
+  assert seen.sum() > 0 and error.mean() < 0.3 * telea_error.mean(), error.mean()
+  assert "1 without depth (fallback)" in stage.summary()
+
+
+def test_a_size_change_starts_the_ring_over(room):
+  stage = CausalReprojector(room["k"])
+  for t in range(3):
+    stage.push(room["rgb"][t], room["depth"][t], room["masks"][t])
+  small = (slice(None, 60), slice(None, 80))
+  fill = stage.push(room["rgb"][3][small], room["depth"][3][small], room["masks"][3][small])
+  assert (
+    stage.resets == 1
+    and len(stage.ring()) == 1
+    and fill.unseen.sum() == (room["masks"][3][small].sum())
+  )
+  with pytest.raises(ValueError, match="must share"):
+    stage.push(room["rgb"][4], room["depth"][4][small], room["masks"][4])
+
+
+def test_pending_stage_waits_for_the_intrinsics(room):
+  pending = PendingReprojector(CausalParams())
+  assert pending.push(room["rgb"][0], room["depth"][0], room["masks"][0]) is None
+  pending.set_intrinsics(room["k"])
+  for t in range(1, 3):
+    fill = pending.push(room["rgb"][t], room["depth"][t], room["masks"][t])
+  assert fill is not None and (room["masks"][2] & ~fill.unseen).any()
+  assert "1 frames before the intrinsics came" in pending.summary()
+
+
+def test_intrinsics_and_settings_are_checked():
+  k = parse_intrinsics("500, 510,320 ,240", "--intrinsics")
+  np.testing.assert_array_equal(k, [[500, 0, 320], [0, 510, 240], [0, 0, 1]])
+  np.testing.assert_array_equal(parse_intrinsics(k, "~K"), k)
+  for bad in ("500,510,320", "a,b,c,d", "0,1,2,3"):
+    with pytest.raises(InputError, match=r"--intrinsics .*: give fx,fy,cx,cy"):
+      parse_intrinsics(bad, "--intrinsics")
+  with pytest.raises(ValueError, match="recent and keyframe_every must be >= 1"):
+    CausalParams(recent=0)
+  params = CausalParams.from_section(section_of(None))
+  assert params == CausalParams()  # the config's defaults are the dataclass's
+  assert params.frame_params(480, 640).flow_step == 6  # of the diagonal: 800 px there
+  assert params.frame_params(240, 320).flow_step == 3
