@@ -282,3 +282,78 @@ def test_node_without_roscore_says_so(tmp_path):
     f"dgan ros: error: no roscore at http://127.0.0.1:{port}: start "
     "one (roscore) or set ROS_MASTER_URI"
   )
+
+
+def test_reproject_params_are_checked():
+  given = {"~reproject": True, "~depth": True, "~K": "100,100,80,60"}
+  p = parse_params(lambda n, default: given.get(n, default))
+  np.testing.assert_array_equal(p["K"], [[100, 0, 80], [0, 100, 60], [0, 0, 1]])
+  with pytest.raises(InputError, match=r"~reproject needs ~depth true"):
+    parse_params(lambda n, default: {"~reproject": True}.get(n, default))
+  with pytest.raises(InputError, match=r"~K '100,100': give fx,fy,cx,cy"):
+    parse_params(lambda n, default: dict(given, **{"~K": "100,100"}).get(n, default))
+
+
+@needs_ros
+def test_node_reprojects_the_background_past_frames_saw(tmp_path):
+  """RGB-D with ~reproject: a rendered room (`dgan synth-rgbd`, its hidden background known)
+  through the node; where a past frame saw the hidden room, the hole holds its colour (far
+  closer to the clean frame than Telea, the fallback of this run) and its depth."""
+  import json
+
+  from dgan_jax.data import synth_rgbd, tum
+
+  n = 12
+  root = synth_rgbd.write_sequence(str(tmp_path / "seq"), frames=n, seed=0, size=(160, 120))
+  seq = tum.read_sequence(root)
+  with open(os.path.join(root, "camera.json")) as f:
+    camera = json.load(f)
+
+  def load(attr, fn):
+    return np.stack([fn(getattr(frame, attr)) for frame in seq.frames])
+
+  rgb, clean = load("rgb", tum.load_rgb), load("rgb_clean", tum.load_rgb)
+  depth = load("depth", tum.load_depth).astype(np.float32) / tum.DEPTH_SCALE
+  clean_depth = load("depth_clean", tum.load_depth).astype(np.float32) / tum.DEPTH_SCALE
+  masks = load("mask", tum.load_mask)
+  np.savez(tmp_path / "in.npz", rgb=rgb, depth=depth, masks=masks)
+  k = f"{camera['fx']},{camera['fy']},{camera['cx']},{camera['cy']}"
+  core, port = h.start_roscore(str(tmp_path))
+  node = start_node(
+    port,
+    str(tmp_path),
+    "_method:=telea",
+    "_masks:=topic",
+    "_depth:=true",
+    "_reproject:=true",
+    f"_K:={k}",
+    "_queue_size:=100",
+  )
+  try:
+    wait_ready(node.stderr)
+    client = subprocess.run(
+      [sys.executable, os.path.join(HERE, "ros_client.py"), str(tmp_path / "in.npz"),
+       str(tmp_path / "out.npz"), "--rate", "5", "--timeout", "90", "--depth", "--mask"],
+      env=h.ros_env(port, str(tmp_path)), capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert client.returncode == 0, client.stderr[-2000:]
+    got = dict(np.load(tmp_path / "out.npz"))
+  finally:
+    h.stop(node)
+    h.stop(core)
+  _, err = node.communicate(timeout=30)
+  assert len(got["color_stamps"]) == n
+  from dgan_jax.removal import baselines
+
+  removed = got["mask_pixels"] > 0
+  hole = removed & masks  # the walkers' pixels
+  # depth mode 'zero': depth in the hole only where the reprojection filled it
+  filled = hole & (got["depth_pixels"] > 0)
+  assert not filled[0].any() and filled.sum() > 0.05 * hole[1:].sum()  # frame 0 has no past
+  error = np.abs(got["color_pixels"].astype(np.float32) - clean).mean(-1)[filled].mean()
+  telea = baselines.telea(rgb, removed).astype(np.float32)
+  telea_error = np.abs(telea - clean).mean(-1)[filled].mean()
+  assert error < 0.3 * telea_error, (error, telea_error)
+  relative = np.abs(got["depth_pixels"][filled] - clean_depth[filled]) / clean_depth[filled]
+  assert np.median(relative) < 0.01, np.median(relative)
+  assert f"reprojection: {n - 1} of {n} frames filled from the ring" in err, err[-2000:]

@@ -10,6 +10,10 @@ Methods (what the removed region holds):
 - reproject: RGB-D only (no monocular row: a monocular camera has no depth): the hole filled from
   other frames' colour and depth by the estimated camera motion (`dgan_jax.removal.reproject`);
   its depth rows use its own reprojected depth.
+- causal: RGB-D only: what `dgan ros` publishes with `~reproject` (and `dgan remove --bag
+  --intrinsics`): online propagation, then the causal reprojection (past frames only, a ring:
+  `dgan_jax.removal.causal_reproject`) where a past frame saw the background; its depth rows use
+  the node's depth ('complete': reprojected where seen, carried from the past elsewhere).
 - dgan: the removal pipeline with the model (the shipped one unless --checkpoint). In the RGB-D
   rows its prior is the reprojection (what RGB-D input makes possible) and its depth the
   reprojected depth; the monocular row refines the flow propagation.
@@ -47,7 +51,17 @@ from tqdm import tqdm
 from dgan_jax.data import tum
 from dgan_jax.errors import InputError
 
-METHODS = ("clean", "dynamic", "masked", "telea", "temporal", "propagate", "reproject", "dgan")
+METHODS = (
+  "clean",
+  "dynamic",
+  "masked",
+  "telea",
+  "temporal",
+  "propagate",
+  "reproject",
+  "causal",
+  "dgan",
+)
 DEFAULT_METHODS = ("clean", "dynamic", "masked", "telea", "propagate", "reproject", "dgan")
 SENSORS = ("rgbd", "rgbd+depth", "mono")
 SENSOR_TITLES = {
@@ -57,6 +71,7 @@ SENSOR_TITLES = {
 }
 _OWN_DEPTH = ("clean", "dynamic")  # methods that keep their own depth: no rgbd+depth row
 _REPROJECTED = ("reproject", "dgan")  # RGB-D rows filled from the reprojection (colour, depth)
+_CAUSAL = ("causal",)  # RGB-D rows only, from the node's own path (colour, depth)
 VOCAB_ENV = "PYORBSLAM3_VOCAB"
 RUN_TIMEOUT_S = 1800
 FLAT_GREY = 128
@@ -413,11 +428,46 @@ def reprojected_frames(seq: tum.TumSequence, camera: dict, rgb, depth, masks, co
   return result.frames, raw.astype(np.uint16), result.unseen
 
 
+def causal_frames(camera: dict, rgb, depth, masks, config):
+  """What `dgan ros` publishes with `~depth true ~reproject true ~depth_mode complete`, frame by
+  frame through the node's own stream code (`dgan_jax.ros.streams.removed_outputs`, online
+  propagation): (frames uint8, depth uint16 in the sequence's units, the stage's summary)."""
+  from dgan_jax.removal.causal_reproject import CausalParams, CausalReprojector, section_of
+  from dgan_jax.removal.masks import ArrayMasks
+  from dgan_jax.ros.streams import StreamFrame, StreamFrames, removed_outputs
+
+  scale = camera.get("depth_scale", tum.DEPTH_SCALE)
+  stream = StreamFrames(
+    (StreamFrame(i, None, rgb[i], depth[i].astype(np.float32) / scale) for i in range(len(rgb))),
+    length=len(rgb),
+    keep=2,
+  )
+  stage = CausalReprojector(
+    intrinsics_matrix(camera), CausalParams.from_section(section_of(config))
+  )
+  frames, raw = np.empty_like(rgb), np.empty_like(depth)
+  outputs = removed_outputs(
+    config,
+    None,
+    stream,
+    ArrayMasks(masks),
+    method="propagate",
+    online=True,
+    depth_mode="complete",
+    reprojection=stage,
+  )
+  for i, out in enumerate(tqdm(outputs, total=len(rgb), desc="causal", unit="frame")):
+    frames[i] = out.static
+    metres = np.where(out.mask, out.depth, depth[i] / scale)  # the input's own values outside
+    raw[i] = np.where(out.mask, np.clip(np.rint(metres * scale), 0, 65535), depth[i])
+  return frames, raw, stage.summary()
+
+
 def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, variables, seed):
   """Every (sensor, method) run of one sequence, in table order."""
   rgb, depth, masks = load_frames(seq)
   completed = confidence = None
-  if "rgbd+depth" in sensors and any(m not in _OWN_DEPTH + _REPROJECTED for m in methods):
+  if "rgbd+depth" in sensors and any(m not in _OWN_DEPTH + _REPROJECTED + _CAUSAL for m in methods):
     from dgan_jax.propagation_config import section_of
     from dgan_jax.removal.depth import fill_depth
 
@@ -453,7 +503,15 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
     )
     inputs.update({(sensor, method): pairs for sensor in sensor_list if sensor in sensors})
 
+  causal_note = ""
   for method in methods:
+    if method in _CAUSAL:
+      if rgbd_sensors:
+        print("causal path (online propagation + causal reprojection) ...", file=sys.stderr)
+        filled, causal_depth, causal_note = causal_frames(camera, rgb, depth, masks, config)
+        add_sequence(method, ["rgbd"], filled, method)
+        add_sequence(method, ["rgbd+depth"], filled, method + "+depth", causal_depth)
+      continue
     if method == "clean":
       for sensor in sensors:
         if sensor != "rgbd+depth":
@@ -505,7 +563,13 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
         **evaluate_run(seq, run, camera["fps"], correct_scale=sensor == "mono"),
       )
       if sensor == "rgbd+depth" and not row["note"]:
-        row["note"] = reprojected_note if method in _REPROJECTED else depth_note
+        row["note"] = (
+          reprojected_note
+          if method in _REPROJECTED
+          else causal_note
+          if method in _CAUSAL
+          else depth_note
+        )
       rows.append(row)
   return rows
 
@@ -577,7 +641,7 @@ def slam_eval(
     raise tum.TumFormatError(f"{os.path.join(seq.root, 'masks.txt')}: slam-eval needs masks")
   if "clean" in methods and not seq.has_clean:
     methods.remove("clean")  # real sequences have no occluder-free version
-  if config is None and any(m in ("propagate", "reproject", "dgan") for m in methods):
+  if config is None and any(m in ("propagate", "reproject", "causal", "dgan") for m in methods):
     from dgan_jax.removal.default_model import load_default_model
 
     config, variables = load_default_model()
@@ -675,7 +739,7 @@ def slam_eval_synthetic(
   _check_methods(methods, sensors)
   os.makedirs(out, exist_ok=True)
   vocab_file = vocabulary_file(out)
-  if config is None and any(m in ("propagate", "reproject", "dgan") for m in methods):
+  if config is None and any(m in ("propagate", "reproject", "causal", "dgan") for m in methods):
     from dgan_jax.removal.default_model import load_default_model
 
     config, variables = load_default_model()

@@ -365,6 +365,8 @@ def remove_bag(
   progress: bool = True,
   propagation=None,
   backend: str = "jax",
+  reproject: bool = False,
+  intrinsics=None,
 ) -> dict:
   """Removes the dynamic objects of a bag's colour topic and writes a new bag (never half).
 
@@ -375,9 +377,12 @@ def remove_bag(
     color_topic, depth_topic, mask_topic: see `read_frames`.
     masks: one of `options.MASK_SOURCES` ('topic': the mask topic's messages).
     depth_mode: one of `options.DEPTH_MODES`.
+    reproject: the causal reprojection on the depth frames (`streams.reprojected`).
+    intrinsics: its K ('fx,fy,cx,cy' or 3x3); None: the bag's camera_info next to the colour.
 
   Returns:
-    {'frames', 'with_depth', 'out', 'method', 'topics': the added topics, 'stage_seconds'}.
+    {'frames', 'with_depth', 'out', 'method', 'topics': the added topics, 'stage_seconds',
+    'reprojection': the stage's counts (text, '' without it)}.
 
   Raises:
     InputError: see `read_frames`; an output that exists or whose folder does not; a mask
@@ -392,6 +397,9 @@ def remove_bag(
   if os.path.abspath(out) == os.path.abspath(bag):
     raise InputError(f"{out}: the output must not be the input bag")
   check_no_outputs(bag)
+  reprojection = (
+    bag_reprojection(config, bag, color_topic, depth_topic, intrinsics) if reproject else None
+  )
   length = color_count(bag, color_topic)
   writer = BagWriter(out, is_ros2(bag))
   timer, with_depth = StageTimer(), 0
@@ -412,6 +420,7 @@ def remove_bag(
       timer=timer,
       propagation=propagation,
       backend=backend,
+      reprojection=reprojection,
     )
     for frame in tqdm(
       outputs, total=length, desc=f"remove {method} (bag)", unit="frame", disable=not progress
@@ -434,4 +443,28 @@ def remove_bag(
     "topics": sorted(writer.added),
     "stage_seconds": dict(timer.seconds),
     "stage_table": timer.table(length),
+    "reprojection": "" if reprojection is None else reprojection.summary(),
   }
+
+
+def bag_reprojection(config, bag: str, color_topic: str, depth_topic, intrinsics):
+  """The causal reprojection stage of `remove_bag`, its K given or from the bag's camera_info."""
+  from dgan_jax.eval.tum_bag import camera_intrinsics
+  from dgan_jax.removal.causal_reproject import (
+    CausalParams,
+    CausalReprojector,
+    parse_intrinsics,
+    section_of,
+  )
+
+  if not depth_topic:
+    raise InputError(f"{bag}: reprojection needs a depth topic")
+  if intrinsics is None:
+    found = camera_intrinsics(bag, color_topic)
+    if found is None:
+      raise InputError(
+        f"{bag}: no camera_info next to {color_topic}: give --intrinsics fx,fy,cx,cy"
+      )
+    intrinsics = [found[name] for name in ("fx", "fy", "cx", "cy")]
+  k = parse_intrinsics(intrinsics, "--intrinsics")
+  return CausalReprojector(k, CausalParams.from_section(section_of(config)))

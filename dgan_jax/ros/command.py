@@ -40,6 +40,18 @@ def add_remove_arguments(parser, sources) -> None:
     help="--bag: the removed region's depth: zero (no depth) or complete "
     "(from the background seen in past frames; with a confidence topic)",
   )
+  parser.add_argument(
+    "--reproject",
+    action="store_true",
+    help="--bag with --depth-topic: the hole's colour and depth from past RGB-D frames where "
+    "they saw the background (causal reprojection; settings config.reproject)",
+  )
+  parser.add_argument(
+    "--intrinsics",
+    default=None,
+    help="--reproject: fx,fy,cx,cy of the colour camera (default: the bag's camera_info "
+    "next to --topic)",
+  )
 
 
 def check_bag_arguments(args) -> None:
@@ -52,6 +64,8 @@ def check_bag_arguments(args) -> None:
       ("--topic", args.topic),
       ("--depth-topic", args.depth_topic),
       ("--mask-topic", args.mask_topic),
+      ("--reproject", getattr(args, "reproject", False)),
+      ("--intrinsics", getattr(args, "intrinsics", None)),
     )
     if v
   ]
@@ -64,6 +78,8 @@ def check_bag_arguments(args) -> None:
     raise InputError(f"{args.bag}: {what}--bag needs --topic (the colour image topic)")
   if args.masks not in MASK_SOURCES:
     raise InputError(f"--masks {args.masks}: with --bag, one of {', '.join(MASK_SOURCES)}")
+  if getattr(args, "reproject", False) and not args.depth_topic:
+    raise InputError(f"{args.bag}: --reproject needs --depth-topic (it fills from RGB-D frames)")
 
 
 def remove_bag_cli(args, config_args: Sequence[str]) -> dict:
@@ -87,7 +103,11 @@ def remove_bag_cli(args, config_args: Sequence[str]) -> dict:
     online=args.online,
     depth_mode=args.depth_mode,
     backend=getattr(args, "backend", "jax"),
+    reproject=getattr(args, "reproject", False),
+    intrinsics=getattr(args, "intrinsics", None),
   )
+  if result["reprojection"]:
+    print(result["reprojection"])
   print(
     f"wrote {result['out']}: every input message, and {result['frames']} frames "
     f"({result['with_depth']} with depth) on {', '.join(result['topics'])} (method {args.method})"

@@ -22,7 +22,10 @@ default | dgan | telea), ~masks (auto | person | motion | topic), ~size (model W
 ~master_check (seconds between checks that roscore is there, 1.0), ~reconnect (seconds to
 wait for a roscore that went away to come back; 0, the default: exit), ~backend (auto | jax |
 onnx: where the model runs, `dgan remove --backend`; auto is measured once at start-up),
-~prefetch (0 | 1 | 2: read-ahead threads, `dgan remove --prefetch`; 1).
+~prefetch (0 | 1 | 2: read-ahead threads, `dgan remove --prefetch`; 1), ~reproject (bool, with
+~depth: the hole's colour and depth from past RGB-D frames where they saw the background,
+`dgan_jax.removal.causal_reproject`; settings `config.reproject`), ~K (the intrinsics for it,
+'fx,fy,cx,cy'; default: the first message on `camera_info`, frames before it not reprojected).
 """
 
 from __future__ import annotations
@@ -134,6 +137,8 @@ def parse_params(get_param) -> dict:
     "reconnect": float(get_param("~reconnect", 0.0)),
     "backend": get_param("~backend", "auto"),
     "prefetch": get_param("~prefetch", 1),
+    "reproject": bool(get_param("~reproject", False)),
+    "K": get_param("~K", "") or None,
   }
   try:
     p["prefetch"] = int(p["prefetch"])
@@ -153,6 +158,12 @@ def parse_params(get_param) -> dict:
   if p["reconnect"] < 0:
     raise InputError(f"~reconnect {p['reconnect']}: seconds to wait for roscore, >= 0")
   p["dilate"] = None if int(p["dilate"]) < 0 else int(p["dilate"])
+  if p["reproject"] and not p["depth"]:
+    raise InputError("~reproject needs ~depth true (it fills from past RGB-D frames)")
+  if p["K"] is not None:
+    from dgan_jax.removal.causal_reproject import parse_intrinsics
+
+    p["K"] = parse_intrinsics(p["K"], "~K")
   if p["size"] is not None:
     from dgan_jax.config import parse_size
 
@@ -234,6 +245,18 @@ class RemovalNode:
           name, Image, self._on_other, callback_args=name, queue_size=10, buff_size=big
         )
       )
+    self.reprojection = None
+    if params["reproject"]:
+      from dgan_jax.removal.causal_reproject import CausalParams, PendingReprojector, section_of
+
+      self.reprojection = PendingReprojector(
+        CausalParams.from_section(section_of(config)), params["K"]
+      )
+      if params["K"] is None:
+        from sensor_msgs.msg import CameraInfo
+
+        self.topics["camera_info"] = rospy.resolve_name("camera_info")
+        self.subs.append(rospy.Subscriber("camera_info", CameraInfo, self._on_camera_info))
     self.frames = StreamFrames(iter(self.queue), keep=2)
     self.mask_source = self.masks(self.frames)  # a segmenter's model is loaded (or refused) now
 
@@ -254,6 +277,11 @@ class RemovalNode:
             f"received on {self.topics['colour']}"
           )
       self._deliver(self.pairing.push(name, stamp_ns(msg.header), msg))
+
+  def _on_camera_info(self, msg) -> None:
+    k = np.asarray(msg.K, np.float64).reshape(3, 3)
+    if k[0, 0] > 0 and k[1, 1] > 0:  # an uncalibrated camera publishes zeros
+      self.reprojection.set_intrinsics(k)
 
   def _deliver(self, ready) -> None:
     for stamp, (msg, received), matches in ready:
@@ -335,6 +363,7 @@ class RemovalNode:
       depth_mode=self.params["depth_mode"],
       backend=self.params["backend"],
       prefetch=self.params["prefetch"],
+      reprojection=self.reprojection,
     )
     try:
       for out in outputs:
@@ -356,6 +385,8 @@ class RemovalNode:
     if n > 1:
       steady = np.asarray(self.latencies[1:]) * 1e3
       text += f"; latency mean {steady.mean():.1f} ms, p95 {np.percentile(steady, 95):.1f} ms"
+    if self.reprojection is not None:
+      text += "; " + self.reprojection.summary()
     return text
 
 

@@ -258,6 +258,7 @@ def removed_outputs(
   propagation=None,
   backend: str = "jax",
   prefetch: int = 1,
+  reprojection=None,
 ) -> Iterator[RemovedFrame]:
   """The removal pipeline over a stream: each frame's outputs, in order.
 
@@ -267,6 +268,8 @@ def removed_outputs(
     frames: the stream.
     masks: a mask source (`StreamMasks`, `SegmenterMasks`, ...).
     depth_mode: one of DEPTH_MODES, for frames that came with depth.
+    reprojection: a `causal_reproject.CausalReprojector` (or None): the hole's colour and depth
+      where a past RGB-D frame saw the background (`reprojected`).
   """
   from dgan_jax.removal.run import run_removal
 
@@ -296,4 +299,25 @@ def removed_outputs(
           f"{mask.shape[1]}x{mask.shape[0]}: the depth must be aligned to colour"
         )
       out.depth, out.confidence = depth(source.depth, mask, source.rgb)
+    if reprojection is not None:
+      if timer is None:
+        reprojected(out, reprojection)
+      else:
+        with timer.stage("reproject"):
+          reprojected(out, reprojection)
     yield out
+
+
+def reprojected(out: RemovedFrame, stage) -> None:
+  """Puts the causal reprojection's fill into `out` where a ring frame saw the background; the
+  pipeline's fill (and the depth mode's depth) stays where none did, and for a frame without
+  depth (the stage counts it)."""
+  fill = stage.push(out.source.rgb, out.source.depth, out.mask)
+  if fill is None:
+    return
+  seen = out.mask & ~fill.unseen
+  colour = np.clip(np.rint(fill.colour), 0, 255).astype(np.uint8)
+  out.static = np.where(seen[..., None], colour, out.static)
+  if out.depth is not None:
+    out.depth = np.where(seen, fill.depth, out.depth).astype(np.float32)
+    out.confidence = np.where(seen, np.float32(1), out.confidence).astype(np.float32)

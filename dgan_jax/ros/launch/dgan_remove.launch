@@ -23,11 +23,14 @@
   <arg name="backend" default="auto" doc="auto | jax | onnx: where the model runs"/>
   <arg name="prefetch" default="1" doc="0 | 1 | 2: read-ahead threads before the model"/>
   <arg name="reconnect" default="0" doc="seconds to wait for a roscore that went away (0: exit)"/>
+  <arg name="reproject" default="false" doc="with depth: fill from past RGB-D frames (causal reprojection)"/>
+  <arg name="camera_info" default="/camera/rgb/camera_info" doc="the intrinsics for reproject"/>
 
   <node name="dgan_remove" pkg="dgan_jax" type="dgan_ros" output="screen" required="true">
     <remap from="color" to="$(arg color)"/>
     <remap from="depth" to="$(arg depth)"/>
     <remap from="mask" to="$(arg mask)"/>
+    <remap from="camera_info" to="$(arg camera_info)"/>
     <param name="depth" value="$(arg use_depth)"/>
     <param name="masks" value="$(arg masks)"/>
     <param name="method" value="$(arg method)"/>
@@ -38,5 +41,6 @@
     <param name="backend" value="$(arg backend)"/>
     <param name="prefetch" value="$(arg prefetch)"/>
     <param name="reconnect" value="$(arg reconnect)"/>
+    <param name="reproject" value="$(arg reproject)"/>
   </node>
 </launch>
