@@ -214,3 +214,28 @@ def rosbag_tool(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
   return subprocess.run(
     ["rosbag", *args], env=ros_env(), capture_output=True, text=True, timeout=timeout
   )
+
+
+def rendered_room(root: str, n: int, size=(160, 120)) -> dict:
+  """A `dgan synth-rgbd` walkers sequence: rgb, clean (without the walkers), depth and
+  clean_depth (metres), masks, and K as 'fx,fy,cx,cy'."""
+  import json
+
+  from dgan_jax.data import synth_rgbd, tum
+
+  root = synth_rgbd.write_sequence(root, frames=n, seed=0, size=size)
+  seq = tum.read_sequence(root)
+  with open(os.path.join(root, "camera.json")) as f:
+    camera = json.load(f)
+
+  def load(attr, fn):
+    return np.stack([fn(getattr(frame, attr)) for frame in seq.frames])
+
+  return dict(
+    rgb=load("rgb", tum.load_rgb),
+    clean=load("rgb_clean", tum.load_rgb),
+    depth=load("depth", tum.load_depth).astype(np.float32) / tum.DEPTH_SCALE,
+    clean_depth=load("depth_clean", tum.load_depth).astype(np.float32) / tum.DEPTH_SCALE,
+    masks=load("mask", tum.load_mask),
+    k=f"{camera['fx']},{camera['fy']},{camera['cx']},{camera['cy']}",
+  )

@@ -401,3 +401,47 @@ def test_not_a_bag(tmp_path):
     str(tmp_path / "o.bag"),
   )
   assert f"{tmp_path / 'notes.bag'}: not a bag that can be read" in err
+
+
+def remove_args(bag, out, *more):
+  return ["remove", "--bag", bag, "--topic", h.COLOR_TOPIC, "--depth-topic", h.DEPTH_TOPIC,
+          "--masks", "topic", "--mask-topic", h.MASK_TOPIC, "--out", out, *more]  # fmt: skip
+
+
+def test_reprojection_fills_what_past_frames_saw(tmp_path):
+  """--reproject on a rendered room (its hidden background known): where the output's depth in
+  the hole is set (depth mode 'zero': only where reprojected), colour and depth are the room's."""
+  from dgan_jax.removal.baselines import telea
+
+  n = 10
+  room = h.rendered_room(str(tmp_path / "seq"), n)
+  bag, out = str(tmp_path / "in.bag"), str(tmp_path / "out.bag")
+  h.write_tum_bag(bag, room["rgb"], room["depth"], room["masks"])
+  args = remove_args(bag, out, "--method", "telea", "--reproject", "--intrinsics", room["k"])
+  assert main(args) == 0
+  after = read_bag(out)
+  removed = np.stack([pixels(m) > 0 for _, _, m in after["/dgan/mask"]])
+  colour = np.stack([pixels(m) for _, _, m in after["/dgan/rgb/image"]]).astype(np.float32)
+  depth = np.stack([pixels(m) for _, _, m in after["/dgan/depth/image"]])
+  filled = removed & room["masks"] & (depth > 0)
+  assert not filled[0].any() and filled.sum() > 0.05 * room["masks"][1:].sum()
+  clean = room["clean"].astype(np.float32)
+  error = np.abs(colour - clean).mean(-1)[filled].mean()
+  baseline = np.abs(telea(room["rgb"], removed) - clean).mean(-1)[filled].mean()
+  assert error < 0.3 * baseline, (error, baseline)
+  relative = np.abs(depth - room["clean_depth"])[filled] / room["clean_depth"][filled]
+  assert np.median(relative) < 0.01
+
+
+def test_reprojection_needs_depth_and_intrinsics(tum, tmp_path, capsys):
+  out = str(tmp_path / "o.bag")
+  assert main(remove_args(tum["in"], out, "--method", "telea", "--reproject")) == 2
+  assert f"no camera_info next to {h.COLOR_TOPIC}: give --intrinsics" in capsys.readouterr().err
+  args = ["remove", "--bag", tum["in"], "--topic", h.COLOR_TOPIC, "--masks", "motion"]
+  args += ["--reproject", "--out", out]
+  assert main(args) == 2
+  assert "--reproject needs --depth-topic" in capsys.readouterr().err
+  bad = remove_args(tum["in"], out, "--reproject", "--intrinsics", "1,2")
+  assert main(bad) == 2
+  assert "--intrinsics '1,2': give fx,fy,cx,cy" in capsys.readouterr().err
+  assert not os.path.exists(out)

@@ -299,25 +299,11 @@ def test_node_reprojects_the_background_past_frames_saw(tmp_path):
   """RGB-D with ~reproject: a rendered room (`dgan synth-rgbd`, its hidden background known)
   through the node; where a past frame saw the hidden room, the hole holds its colour (far
   closer to the clean frame than Telea, the fallback of this run) and its depth."""
-  import json
-
-  from dgan_jax.data import synth_rgbd, tum
-
   n = 12
-  root = synth_rgbd.write_sequence(str(tmp_path / "seq"), frames=n, seed=0, size=(160, 120))
-  seq = tum.read_sequence(root)
-  with open(os.path.join(root, "camera.json")) as f:
-    camera = json.load(f)
-
-  def load(attr, fn):
-    return np.stack([fn(getattr(frame, attr)) for frame in seq.frames])
-
-  rgb, clean = load("rgb", tum.load_rgb), load("rgb_clean", tum.load_rgb)
-  depth = load("depth", tum.load_depth).astype(np.float32) / tum.DEPTH_SCALE
-  clean_depth = load("depth_clean", tum.load_depth).astype(np.float32) / tum.DEPTH_SCALE
-  masks = load("mask", tum.load_mask)
-  np.savez(tmp_path / "in.npz", rgb=rgb, depth=depth, masks=masks)
-  k = f"{camera['fx']},{camera['fy']},{camera['cx']},{camera['cy']}"
+  room = h.rendered_room(str(tmp_path / "seq"), n)
+  rgb, clean, masks = room["rgb"], room["clean"], room["masks"]
+  clean_depth, k = room["clean_depth"], room["k"]
+  np.savez(tmp_path / "in.npz", rgb=rgb, depth=room["depth"], masks=masks)
   core, port = h.start_roscore(str(tmp_path))
   node = start_node(
     port,
