@@ -231,4 +231,6 @@ def base_config() -> ml_collections.ConfigDict:
   p.flow_step = 0.0075  # grid spacing of the pose fits' correspondences, of the frame diagonal
   p.depth_tolerance = 0.03  # relative depth difference at which a source still saw the point
   p.occluder_margin_m = 0.05  # m: a filled point lies at least this far behind the occluder
+  # Keyframes show their own fill as sources (what was seen before the ring's reach carried on)
+  p.carry_fill = True
   return c

@@ -189,3 +189,23 @@ def test_intrinsics_and_settings_are_checked():
   assert params == CausalParams()  # the config's defaults are the dataclass's
   assert params.frame_params(480, 640).flow_step == 6  # of the diagonal: 800 px there
   assert params.frame_params(240, 320).flow_step == 3
+
+
+def test_carried_fill_shows_more_of_the_background_than_the_ring_saw(room):
+  """With carry_fill a keyframe shows its own fill too: background seen before the ring's reach
+  (a short ring here) is carried on, and it is still the background."""
+  base = CausalParams(recent=2, keyframes=2, keyframe_every=3)
+  masks, clean = room["masks"], room["clean"].astype(np.float32)
+  telea = baselines.telea(room["rgb"], masks).astype(np.float32)
+  seen, errors = {}, {}
+  for carry in (False, True):
+    stage, fills = run(room, params=CausalParams(**{**base.__dict__, "carry_fill": carry}))
+    s = np.stack([m & ~f.unseen for m, f in zip(masks, fills)])
+    seen[carry] = s.sum()
+    errors[carry] = np.abs(np.stack([f.colour for f in fills]) - clean).mean(-1)[s].mean()
+    errors[carry, "telea"] = np.abs(telea - clean).mean(-1)[s].mean()
+    for key in stage.keyframes:
+      carried = key.carried if carry else (key.rgb, key.depth, key.mask)
+      assert not (carried[2] & ~key.mask).any()  # its carried hole is part of its own
+  assert seen[True] > 1.2 * seen[False], seen
+  assert errors[True] < 0.3 * errors[True, "telea"], errors

@@ -7,7 +7,9 @@ recent frames; the camera saw it further back). Each entry keeps its colour, gra
 and camera-to-first-frame pose. A new frame's pose is chained from the newest entry (`pair_pose`,
 two DIS flows), then anchored: refined against the newest keyframe (`refine_pose`,
 `refine_passes` times), so the chain drifts per keyframe, not per frame. The fill is the
-offline `reproject_frame` over the ring, newest first; of its sources, at most
+offline `reproject_frame` over the ring, newest first (with `carry_fill`, a keyframe shows its
+own fill too: the background behind a person who stays was seen before they came, further back
+than the ring reaches); of its sources, at most
 `refine_sources` more keyframes (the newest that land on the hole) get their own refinement
 (the recent frames are a few chain steps away), instead of twice for every source offline.
 
@@ -54,6 +56,7 @@ class CausalParams:
   flow_step: float = 0.0075
   depth_tolerance: float = 0.03
   occluder_margin_m: float = 0.05
+  carry_fill: bool = True
 
   def __post_init__(self):
     if self.recent < 1 or self.keyframes < 0 or self.keyframe_every < 1:
@@ -92,6 +95,9 @@ class RingFrame:
   mask: np.ndarray
   pose: np.ndarray
   index: int
+  # (colour uint8, depth, mask) of the frame with its own fill: what a keyframe shows as a
+  # source with `carry_fill` (None: the frame as measured)
+  carried: tuple | None = None
 
 
 @dataclasses.dataclass
@@ -186,6 +192,9 @@ class CausalReprojector:
       self.filled += bool(mask.any())
     else:
       fill = CausalFill(rgb.astype(np.float32), np.where(mask, 0, depth), mask.copy())
+    if self.params.carry_fill and mask.any():
+      colour = np.clip(np.rint(fill.colour), 0, 255).astype(np.uint8)
+      entry.carried = (colour, np.where(fill.unseen, 0, fill.depth), fill.unseen)
     self._add(entry)
     return fill
 
@@ -251,13 +260,19 @@ class CausalReprojector:
         return np.linalg.inv(refined[s])
       return np.linalg.inv(np.linalg.inv(entries[s].pose) @ target.pose)
 
+    # keyframes show what they were filled with (a background seen long ago carried on, resampled
+    # once per keyframe); recent frames show only what they measured
+    shown = [
+      e.carried if s > len(self.recent) and e.carried is not None else (e.rgb, e.depth, e.mask)
+      for s, e in enumerate(entries)
+    ]
     colour, depth, unseen = reproject.reproject_frame(
       0,
       range(1, len(entries)),
       to_target,
-      [e.rgb for e in entries],
-      [e.depth for e in entries],
-      [e.mask for e in entries],
+      [c for c, _, _ in shown],
+      [d for _, d, _ in shown],
+      [m for _, _, m in shown],
       self.k,
       self._rays,
       self._frame_params,
