@@ -45,7 +45,7 @@ def parse_variant(text: str) -> CausalParams:
   for item in filter(None, text.split(",")):
     name, value = item.split("=")
     kind = type(getattr(CausalParams(), name))
-    values[name] = kind(value)
+    values[name] = value.lower() in ("1", "true") if kind is bool else kind(value)
   return dataclasses.replace(CausalParams(), **values)
 
 
