@@ -431,6 +431,9 @@ def test_reprojection_fills_what_past_frames_saw(tmp_path):
   assert error < 0.3 * baseline, (error, baseline)
   relative = np.abs(depth - room["clean_depth"])[filled] / room["clean_depth"][filled]
   assert np.median(relative) < 0.01
+  fallback = removed & (depth == 0)  # what no past frame saw keeps the pipeline's fill (Telea)
+  telea_fill = telea(room["rgb"], removed).astype(np.float32)
+  assert np.abs(colour - telea_fill).mean(-1)[fallback].mean() < 2
 
 
 def test_reprojection_needs_depth_and_intrinsics(tum, tmp_path, capsys):
