@@ -106,6 +106,23 @@ def test_a_cache_of_another_pool_is_refused_naming_the_key(synth_root, cache):
     _batches(config, synth_root, 1)
 
 
+def test_a_cache_is_found_under_another_spelling_of_its_root(synth_root, cache, monkeypatch):
+  # `dgan prior-cache --workdir runs/x` builds on a relative root; `dgan train` makes it absolute.
+  config = _config(cache)
+  monkeypatch.chdir(os.path.dirname(synth_root))
+  relative, _ = _batches(config, os.path.basename(synth_root), 1)
+  absolute, _ = _batches(config, synth_root, 1)
+  np.testing.assert_array_equal(relative[0]["prior"], absolute[0]["prior"])
+
+
+def test_a_stale_key_names_a_long_value_in_one_short_line(synth_root, cache, tmp_path):
+  other = str(tmp_path / "other")
+  synthetic.write_dataset(other, videos=3, frames=8, size=(32, 32), seed=5, progress=False)
+  with pytest.raises(DataError, match=r"videos \(\[.*\.\.\. -> \[.*\.\.\.\)") as e:
+    _batches(_config(cache), other, 1)
+  assert len(str(e.value)) < 400 and "\n" not in str(e.value)
+
+
 def _copy(cache, tmp_path):
   import shutil
 

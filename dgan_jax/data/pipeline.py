@@ -319,7 +319,8 @@ def pool_key(
   return {
     "clip": clip,
     "pool": {"size": pool, "seed": seed},
-    "videos": [os.path.dirname(v.frame_paths[0]) for v in videos],
+    # Resolved: `dgan prior-cache` and `dgan train` name the same folders differently.
+    "videos": [os.path.realpath(os.path.dirname(v.frame_paths[0])) for v in videos],
   }
 
 

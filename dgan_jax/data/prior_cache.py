@@ -44,6 +44,12 @@ def _flatten(tree, prefix: str = "") -> dict:
   return {prefix[:-1]: tree}
 
 
+def _short(value, limit: int = 80) -> str:
+  """A key value's repr, cut to one readable line (a video list has dozens of paths)."""
+  text = repr(value)
+  return text if len(text) <= limit else f"{text[: limit - 3]}..."
+
+
 def key_diff(a: dict, b: dict) -> list[str]:
   """The dotted keys whose values differ between two keys (present in one only counts)."""
   fa, fb = _flatten(a), _flatten(b)
@@ -108,7 +114,8 @@ class PriorCache:
     diff = key_diff(meta["key"], expected)
     if diff:
       shown = ", ".join(
-        f"{k} ({_flatten(meta['key']).get(k)!r} -> {_flatten(expected).get(k)!r})" for k in diff[:6]
+        f"{k} ({_short(_flatten(meta['key']).get(k))} -> {_short(_flatten(expected).get(k))})"
+        for k in diff[:6]
       )
       raise DataError(
         path,
