@@ -109,8 +109,11 @@ def restore(manager: ocp.CheckpointManager, abstract_state: Any, step: int | Non
   return restored.state, local_data_state(restored.data, where)
 
 
-def load_model_variables_from_workdir(workdir: str, config: ml_collections.ConfigDict) -> dict:
-  """The latest checkpoint's model variables, as numpy, checked against `config`.
+def load_model_variables_from_workdir(
+  workdir: str, config: ml_collections.ConfigDict, step: int | None = None
+) -> dict:
+  """The model variables of checkpoint `step` (default: the latest), as numpy, checked against
+  `config`.
 
   Returns:
     {'generator': {'params': ...}, 'discriminator': {'params': ..., 'batch_stats': ...}}.
@@ -125,7 +128,10 @@ def load_model_variables_from_workdir(workdir: str, config: ml_collections.Confi
       f"training workdir (no {CHECKPOINT_DIR}/)"
     )
   with make_manager(workdir, read_only=True) as manager:
-    step = manager.latest_step()
+    if step is None:
+      step = manager.latest_step()
+    elif step not in manager.all_steps():
+      raise CheckpointError(f"{directory}: no checkpoint of step {step} ({manager.all_steps()})")
     if step is None:
       raise CheckpointError(f"{directory}: no complete checkpoint to restore")
     try:

@@ -66,8 +66,9 @@ def load_default_model(path: str = ASSET) -> tuple[ml_collections.ConfigDict, di
   return config, {"generator": {"params": params}}
 
 
-def write_default_model(workdir: str, out: str = ASSET) -> str:
-  """Writes the generator of a training workdir's latest checkpoint as the shipped model file."""
+def write_default_model(workdir: str, out: str = ASSET, step: int | None = None) -> str:
+  """Writes the generator of a training workdir's checkpoint `step` (default: the latest, e.g.
+  the one chosen on the dev split otherwise) as the shipped model file."""
   import numpy as np
   from safetensors.numpy import save_file
 
@@ -78,9 +79,10 @@ def write_default_model(workdir: str, out: str = ASSET) -> str:
   config = read_checkpoint_config(workdir)
   if config is None:
     raise DefaultModelError(f"{workdir}: no config.json; is it a training workdir?")
-  variables = workdir_checkpoint.load_model_variables_from_workdir(workdir, config)
-  with workdir_checkpoint.make_manager(workdir, read_only=True) as manager:
-    step = manager.latest_step()
+  variables = workdir_checkpoint.load_model_variables_from_workdir(workdir, config, step)
+  if step is None:
+    with workdir_checkpoint.make_manager(workdir, read_only=True) as manager:
+      step = manager.latest_step()
   tensors = {
     f"netG.{k}": np.ascontiguousarray(v, np.float32)
     for k, v in sttn_layout.generator_to_state_dict(variables["generator"]["params"]).items()
@@ -102,8 +104,9 @@ def main(argv=None) -> int:
   )
   parser.add_argument("--workdir", required=True)
   parser.add_argument("--out", default=ASSET)
+  parser.add_argument("--step", type=int, default=None, help="checkpoint (default: the latest)")
   args = parser.parse_args(argv)
-  path = write_default_model(args.workdir, args.out)
+  path = write_default_model(args.workdir, args.out, args.step)
   print(f"wrote {path} ({os.path.getsize(path) / 1e6:.2f} MB)")
   return 0
 
