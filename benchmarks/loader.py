@@ -3,7 +3,7 @@
 Tables:
 1. loader clips/s per CPU core (one process, `data.workers=0`) of configs/default_model.py's
    pooled clips, computing the propagation prior on the fly vs reading it from a `dgan
-   prior-cache` folder, at the shipped size (128x128) and at the paper's (256x256).
+   prior-cache` folder, at the shipped size (configs/default_model.py's) and the paper's (256).
 2. the cache formats, on the same clips: array_record (what `dgan prior-cache` writes) vs one
    npz file per clip: write seconds, MiB, random-read clips/s.
 3. accelerator demand at the paper's size: the train step's FLOPs per clip (XLA's cost
@@ -11,9 +11,11 @@ Tables:
    D on the composite and its backward to G), the clips/s an H100 SXM (989 TFLOP/s dense bf16)
    and a TPU v5e (197 TFLOP/s bf16) host consume at 40% MFU, and the loader cores that needs.
 4. (`--step`) the shipped recipe's train loop, s/step with and without the cache, side by side
-   (batch, data.workers as the recipe sets them).
+   (batch, data.workers as the recipe sets them), split into the wait for the next batch and
+   the step itself, beside the same step on one fixed batch (no input at all) and the main
+   process's CPU seconds per step.
 
-  python benchmarks/loader.py [--clips 16] [--videos 4] [--sizes 128,256] [--step 6]
+  python benchmarks/loader.py [--clips 16] [--videos 4] [--sizes 64,256] [--step 6]
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ xla_flags.enable_ynnpack_dots()  # before the first JAX computation
 
 ACCELERATORS = {"H100 SXM": 989e12, "TPU v5e": 197e12}  # dense bf16 peak FLOP/s
 MFU = 0.4
+PAPER_SIZE = 256  # the accelerator-demand table is at the paper's size only
 
 
 def shipped_config(size: int, cache: str = "", pool: int = 4):
@@ -134,8 +137,15 @@ def step_flops_per_clip(size: int) -> float:
   return float(cost["flops"])
 
 
-def step_seconds(config, root: str, steps: int) -> float:
-  """Mean s/step of the recipe's loop body (next batch + train step), after one warm-up step."""
+def step_seconds(config, root: str, steps: int) -> dict[str, float]:
+  """The recipe's loop body (next batch, then the train step), after one warm-up step.
+
+  Returns:
+    {'step': mean s/step, 'input': of it, s waiting for the next batch, 'compute': s in the
+    step (each step waited for, so the two add up), 'fixed': s/step of the same step on one
+    batch again and again (no input at all), 'cpu': process CPU s/step (this process; the
+    loader's worker processes not included)}.
+  """
   import jax
 
   from dgan_jax import parallel
@@ -153,15 +163,50 @@ def step_seconds(config, root: str, steps: int) -> float:
     prior_fn=prior_cache.clip_prior_fn(config),
     prior_key=prior_cache.prior_key(config),
   )
-  state, metrics = step(state, parallel.global_batch(next(it), mesh))
+  batch = parallel.global_batch(next(it), mesh)
+  state, metrics = step(state, batch)
   jax.block_until_ready(metrics)
-  start = time.perf_counter()
+  waited = computed = 0.0
+  start, cpu = time.perf_counter(), time.process_time()
   for _ in range(steps):
-    state, metrics = step(state, parallel.global_batch(next(it), mesh))
-  jax.block_until_ready(metrics)
-  seconds = (time.perf_counter() - start) / steps
+    tick = time.perf_counter()
+    local = next(it)
+    waited += time.perf_counter() - tick
+    tick = time.perf_counter()
+    state, metrics = step(state, parallel.global_batch(local, mesh))
+    jax.block_until_ready(metrics)
+    computed += time.perf_counter() - tick
+  total, cpu = time.perf_counter() - start, time.process_time() - cpu
   it.close()
-  return seconds
+  tick = time.perf_counter()
+  for _ in range(steps):
+    state, metrics = step(state, batch)
+    jax.block_until_ready(metrics)
+  fixed = (time.perf_counter() - tick) / steps
+  return {
+    "step": total / steps,
+    "input": waited / steps,
+    "compute": computed / steps,
+    "fixed": fixed,
+    "cpu": cpu / steps,
+  }
+
+
+def print_step_table(side, size: int, steps: int) -> None:
+  workers = shipped_config(size).data.workers
+  print(
+    f"\nshipped recipe ({size}x{size}, batch 4, data.workers={workers}, {steps} steps): "
+    "s/step = input wait + compute; fixed = the step on one batch; cpu = main process",
+    flush=True,
+  )
+  print(f"{'prior':>9} {'s/step':>7} {'input':>7} {'compute':>8} {'fixed':>7} {'cpu':>7}")
+  for name, t in zip(("computed", "cached"), side):
+    print(
+      f"{name:>9} {t['step']:7.2f} {t['input']:7.2f} {t['compute']:8.2f} {t['fixed']:7.2f} "
+      f"{t['cpu']:7.2f}"
+    )
+  without, with_cache = side[0]["step"], side[1]["step"]
+  print(f"steps per hour with the cache / without: {without / with_cache:.2f}x", flush=True)
 
 
 def main() -> None:
@@ -169,10 +214,11 @@ def main() -> None:
   parser.add_argument("--clips", type=int, default=16, help="clips timed per loader rate")
   parser.add_argument("--videos", type=int, default=4, help="synthetic videos per dataset")
   parser.add_argument("--pool", type=int, default=4, help="data.prior_pool")
-  parser.add_argument("--sizes", default="128,256")
+  parser.add_argument("--sizes", default="64,256", help="the shipped size first, then the paper's")
   parser.add_argument("--step", type=int, default=0, help="steps of the side-by-side loop")
   args = parser.parse_args()
   rates, formats = {}, {}
+  shipped = config_from_file("configs/default_model.py").model.height
   with tempfile.TemporaryDirectory() as tmp:
     for size in (int(s) for s in args.sizes.split(",")):
       config = shipped_config(size, pool=args.pool)
@@ -185,11 +231,12 @@ def main() -> None:
       reads = 4 * built["records"]
       npz = npz_format(cache, os.path.join(tmp, f"npz{size}"), reads)
       formats[size] = (built, array_record_reads(cache, reads), npz)
-      if args.step and size == 128:
+      if args.step and size == shipped:
         side = (
           step_seconds(shipped_config(size, pool=args.pool), root, args.step),
           step_seconds(shipped_config(size, cache, args.pool), root, args.step),
         )
+        print_step_table(side, size, args.step)
   print(
     f"\nloader clips/s per CPU core (configs/default_model.py pool, T=5; {os.cpu_count()} cores)"
   )
@@ -208,6 +255,8 @@ def main() -> None:
       f"{size:>4}x{size:<3} {n:5d} {'npz':>12} {npz_write:8.2f} {npz_mib:7.1f} {npz_reads:8.0f}"
     )
   paper = max(rates)
+  if paper != PAPER_SIZE:
+    return
   flops = step_flops_per_clip(paper)
   computed, cached = rates[paper]
   print(
@@ -223,12 +272,6 @@ def main() -> None:
     print(
       f"{name:>10} {peak / 1e12:9.0f} {demand:12.1f} {demand / cached:13.1f} "
       f"{demand / computed:15.0f}"
-    )
-  if args.step:
-    without, with_cache = side
-    print(
-      f"\nshipped recipe (128x128, batch 4, {args.step} steps): s/step without cache "
-      f"{without:.2f}, with {with_cache:.2f}: {without / with_cache:.1f}x steps per hour"
     )
 
 
