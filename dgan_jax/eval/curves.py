@@ -78,6 +78,22 @@ def _clip_l1(case, out) -> dict[str, float]:
   return {"l1_percent": result["l1_percent"], "pixels": result["pixels"]}
 
 
+def _clip_prior(config, case, path: str):
+  """(priors, unseen) of a case, propagated once and kept in `path` for the next checkpoints."""
+  import numpy as np
+
+  from dgan_jax import removal
+
+  if os.path.isfile(path):
+    with np.load(path) as z:
+      return z["prior"], z["unseen"]
+  prior, unseen = removal.propagated_frames(config, case.frames, case.holes)
+  os.makedirs(os.path.dirname(path), exist_ok=True)
+  np.savez(path + ".tmp.npz", prior=prior, unseen=unseen)
+  os.replace(path + ".tmp.npz", path)
+  return prior, unseen
+
+
 def _read_rows(path: str) -> list[dict]:
   import csv
 
@@ -106,7 +122,8 @@ def evaluate_checkpoints(
   The prior is the network's own input: the offline propagation stage with the run's config
   (`removal.propagated_frames`), composited alone (method 'propagate' on the same prior), so the
   two rows of a clip differ only by the generator. Rows already in `<out>/curve.csv` are kept
-  and not recomputed (run it again after more checkpoints).
+  and not recomputed, and each clip's prior is kept in `<out>/priors/` (run it again after
+  more checkpoints, with the same run and config).
 
   Args:
     workdir: a training workdir.
@@ -143,7 +160,7 @@ def evaluate_checkpoints(
   videos = splits.obtain_videos(todo)
   for clip in todo:
     case = splits.load_case(clip, size, videos)
-    prior = removal.propagated_frames(config, case.frames, case.holes)
+    prior = _clip_prior(config, case, os.path.join(out, "priors", f"{clip.name}_{label}.npz"))
     base = {"split": split, "size": label, "set": clip.set, "clip": clip.name}
     rows = []
     if (clip.name, "", "prior") not in done:
@@ -215,26 +232,19 @@ def table_markdown(table: list[dict], title: str) -> str:
 
 
 def plot_checkpoint_curve(table: list[dict], out_png: str, title: str) -> str:
-  """One colour per set: the network's hole L1 against the step (solid), its prior (dashed)."""
+  """One line per set: the network's hole L1 over its prior's (mean over clips) at each step;
+  below the dashed line at 1 the network beats its own input."""
   from dgan_jax.eval import figures
 
-  plt = figures.plt
-  fig, ax = plt.subplots(figsize=(6.5, 4))
-  for i, set_ in enumerate(dict.fromkeys(t["set"] for t in table)):
+  fig, ax = figures.plt.subplots(figsize=(6.5, 4))
+  for set_ in dict.fromkeys(t["set"] for t in table):
     points = [t for t in table if t["set"] == set_]
-    colour = f"C{i}"
-    ax.plot(
-      [t["step"] for t in points],
-      [t["network"] for t in points],
-      "o-",
-      ms=3,
-      c=colour,
-      label=f"{set_}: network",
-    )
-    ax.axhline(points[0]["prior"], ls="--", c=colour, lw=1, label=f"{set_}: its prior")
+    label = f"{set_} (prior {points[0]['prior']:.2f}%)"
+    ax.plot([t["step"] for t in points], [t["ratio"] for t in points], "o-", ms=3, label=label)
+  ax.axhline(1.0, ls="--", c="k", lw=1, label="its prior")
   ax.set_xlabel("training step")
-  ax.set_ylabel("hole L1 % (mean over clips)")
-  ax.set_title(title)
+  ax.set_ylabel("hole L1, network / its prior")
+  ax.set_title(title, fontsize=9)
   ax.grid(alpha=0.3)
   ax.legend(fontsize=7)
   os.makedirs(os.path.dirname(os.path.abspath(out_png)), exist_ok=True)
