@@ -29,22 +29,6 @@ def depth_png(depth_m: np.ndarray) -> np.ndarray:
   return np.where(raw <= 65535, raw, 0).astype(np.uint16)
 
 
-def camera_intrinsics(bag: str, color_topic: str) -> dict | None:
-  """fx, fy, cx, cy of the first sensor_msgs/CameraInfo next to the colour topic, or None."""
-  from dgan_jax.ros.bag import open_reader
-
-  info_topic = color_topic.rsplit("/", 1)[0] + "/camera_info"
-  with open_reader(bag) as reader:
-    found = [c for c in reader.connections if c.topic == info_topic]
-    if not found:
-      return None  # (messages() of no connections would be every message)
-    for connection, _, raw in reader.messages(connections=found):
-      msg = reader.deserialize(raw, connection.msgtype)
-      k = np.asarray(msg.K if hasattr(msg, "K") else msg.k, float)  # ROS 1 K, ROS 2 k
-      return dict(fx=k[0], fy=k[4], cx=k[2], cy=k[5])
-  return None
-
-
 def _mask_of(source: str, frame, segmenter, where: str) -> np.ndarray:
   if frame.mask is not None:
     return frame.mask
@@ -82,7 +66,7 @@ def bag_to_sequence(
     TumFormatError: a missing or malformed ground-truth file (named).
   """
   from dgan_jax.removal.sources import AUTOMATIC_MASKS
-  from dgan_jax.ros.bag import read_frames
+  from dgan_jax.ros.bag import camera_intrinsics, read_frames
 
   rows = tum.read_file_list(groundtruth, columns=7)
   gt = np.array([[t, *map(float, values)] for t, values in rows])

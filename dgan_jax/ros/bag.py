@@ -18,6 +18,8 @@ import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
+
 from dgan_jax.online_config import online_section
 from dgan_jax.removal.errors import InputError
 from dgan_jax.ros import image_msg
@@ -448,9 +450,22 @@ def remove_bag(
   }
 
 
+def camera_intrinsics(bag: str, color_topic: str) -> dict | None:
+  """fx, fy, cx, cy of the first sensor_msgs/CameraInfo next to the colour topic, or None."""
+  info_topic = color_topic.rsplit("/", 1)[0] + "/camera_info"
+  with open_reader(bag) as reader:
+    found = [c for c in reader.connections if c.topic == info_topic]
+    if not found:
+      return None  # (messages() of no connections would be every message)
+    for connection, _, raw in reader.messages(connections=found):
+      msg = reader.deserialize(raw, connection.msgtype)
+      k = np.asarray(msg.K if hasattr(msg, "K") else msg.k, float)  # ROS 1 K, ROS 2 k
+      return dict(fx=k[0], fy=k[4], cx=k[2], cy=k[5])
+  return None
+
+
 def bag_reprojection(config, bag: str, color_topic: str, depth_topic, intrinsics):
   """The causal reprojection stage of `remove_bag`, its K given or from the bag's camera_info."""
-  from dgan_jax.eval.tum_bag import camera_intrinsics
   from dgan_jax.removal.causal_reproject import (
     CausalParams,
     CausalReprojector,
