@@ -1,6 +1,6 @@
 """The annotation tool: person instances on real video, proposed, checked and corrected by eye.
 
-Protocol (documented in docs/fragments/masks.md):
+Protocol (documented in docs/experiments/2026-12-21-masks-tables.md):
 1. `propose`: a draft box around each component of the clean-plate difference
    (`dgan_jax.segmentation.annotations`) that is tall enough to be a person.
 2. `render`: the frame (or a crop, enlarged) with a coordinate grid, each box numbered and its

@@ -5,7 +5,7 @@ Quality (J = IoU, F = boundary F-measure, DAVIS-style; FP = masked area outside 
 - real people, still camera: OpenCV's vtest.avi (Debian opencv-doc, licence OpenCV's: read from
   the cache, never committed) with the hand-checked instance annotations of
   `benchmarks/annotations/vtest.json` (`benchmarks/annotate.py`, protocol in
-  docs/fragments/masks.md), split by time into DEV (frames 0-396, to choose parameters) and
+  docs/experiments/2026-12-21-masks-tables.md), split by time into DEV (frames 0-396, to choose parameters) and
   HELD-OUT (397-794, reported only). Per instance: IoU with the prediction's pixels nearest to
   it (`metrics.instance_ious`), recall at IoU >= 0.6; per frame: J against all people;
   flicker: mean relative change of the masked area between consecutive frames of the split;

@@ -148,7 +148,7 @@ def base_config() -> ml_collections.ConfigDict:
   c.propagation = ml_collections.ConfigDict()
   # Offline colour propagation: 'chained' (flows of neighbours chained, `propagate`) or
   # 'direct' (each source aligned to the target by its own flow, `removal/direct.py`; settings in
-  # `direct` below; it did not beat chained on real dev video: docs/fragments/direct.md). The
+  # `direct` below; it did not beat chained on real dev video: docs/experiments/2026-12-21-direct-tables.md). The
   # online (causal) stage and the depth stage are chained in either mode; online removal
   # refuses 'direct' (exit 2) rather than silently running another mode.
   c.propagation.mode = "chained"

@@ -387,7 +387,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     "--method",
     choices=("dgan", "propagate", "telea"),
     # The shipped network is the default only once it measurably beats its own prior on
-    # held-out clips; it does not yet (docs/fragments/learn.md): it would cost time for nothing.
+    # held-out clips; it does not yet (docs/experiments/2026-12-21-learn-tables.md): it would cost time for nothing.
     default=None,
     help="dgan: the model refining the propagation; propagate: pixels carried from other "
     "frames (Telea for what no frame showed); telea: cv2.inpaint per frame (default: "

@@ -43,12 +43,12 @@ import numpy as np
 
 from dgan_jax import propagation_config
 from dgan_jax.removal import direct_align, propagation, still
+from dgan_jax.removal import unseen as unseen_lib
 from dgan_jax.removal.errors import InputError
 from dgan_jax.removal.propagation import Propagated
 from dgan_jax.removal.sampling import sample_points
 from dgan_jax.removal.still import StillFrames
 
-_INPAINT = {"ns": cv2.INPAINT_NS, "telea": cv2.INPAINT_TELEA}
 # A nearer source is preferred to one that would fill a little more: nearer frames align better.
 NEAR_ENOUGH = 0.8
 
@@ -158,23 +158,6 @@ def _source_order(t: int, t_len: int, reach: int) -> list[int]:
   return order
 
 
-def _inpaint(image: np.ndarray, hole: np.ndarray, radius: int, method: str) -> np.ndarray:
-  """cv2.inpaint of `hole` on its bounding box plus a margin beyond what Telea reads (the
-  same pixels as on the whole frame, as `unseen.telea`; NS's diffusion reads
-  further, so for NS the box is an approximation)."""
-  if not hole.any():
-    return image
-  margin = 3 * radius + 4
-  ys, xs = np.nonzero(hole.any(axis=1))[0], np.nonzero(hole.any(axis=0))[0]
-  top, bottom = max(0, ys[0] - margin), min(hole.shape[0], ys[-1] + margin + 1)
-  left, right = max(0, xs[0] - margin), min(hole.shape[1], xs[-1] + margin + 1)
-  crop = np.ascontiguousarray(image[top:bottom, left:right])
-  mask = np.ascontiguousarray(hole[top:bottom, left:right]).astype(np.uint8)
-  out = image.copy()
-  out[top:bottom, left:right] = cv2.inpaint(crop, mask, radius, _INPAINT[method])
-  return out
-
-
 def check_clip(frames: np.ndarray, masks: np.ndarray) -> None:
   """Raises InputError unless frames are uint8 (T, H, W, 3) and masks (T, H, W), at least one."""
   try:
@@ -238,7 +221,7 @@ def propagate_direct(
     filled, todo, rejected = _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner)
     filled, todo = still_frames.fill(filled, todo, 1)
     image = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
-    out[i] = _inpaint(image, todo, params.inpaint_radius, params.fallback)
+    out[i] = unseen_lib.inpaint(image, todo, params.inpaint_radius, params.fallback)
     unseen[i], fallback[i] = todo, todo & rejected
   return DirectPropagated(out, unseen, fallback)
 

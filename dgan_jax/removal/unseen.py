@@ -15,13 +15,24 @@ def finish_unseen(filled: np.ndarray, unseen: np.ndarray, radius: int) -> np.nda
   return image
 
 
+_METHODS = {"ns": cv2.INPAINT_NS, "telea": cv2.INPAINT_TELEA}
+
+
 def telea(image: np.ndarray, hole: np.ndarray, radius: int) -> np.ndarray:
-  """cv2.inpaint(TELEA) of `hole`, run on the hole's bounding box plus a margin.
+  """cv2.inpaint(TELEA) of `hole`, run on the hole's bounding box plus a margin (`inpaint`)."""
+  return inpaint(image, hole, radius, "telea")
+
+
+def inpaint(image: np.ndarray, hole: np.ndarray, radius: int, method: str) -> np.ndarray:
+  """cv2.inpaint of `hole` ('telea' or 'ns'), run on the hole's bounding box plus a margin.
 
   Telea reads known pixels within `radius` of the hole and OpenCV's outside-distance pass
   spans 2 * radius + 1 more, so a box with a margin beyond both gives the same pixels as the
-  whole frame (checked against it in the tests) at the cost of the hole's size.
+  whole frame (checked against it in the tests) at the cost of the hole's size. NS's diffusion
+  reads further, so for NS the box is an approximation.
   """
+  if not hole.any():
+    return image
   margin = 3 * radius + 4
   ys, xs = np.nonzero(hole.any(axis=1))[0], np.nonzero(hole.any(axis=0))[0]
   top, bottom = max(0, ys[0] - margin), min(hole.shape[0], ys[-1] + margin + 1)
@@ -29,5 +40,5 @@ def telea(image: np.ndarray, hole: np.ndarray, radius: int) -> np.ndarray:
   crop = np.ascontiguousarray(image[top:bottom, left:right])
   mask = np.ascontiguousarray(hole[top:bottom, left:right]).astype(np.uint8)
   out = image.copy()
-  out[top:bottom, left:right] = cv2.inpaint(crop, mask, radius, cv2.INPAINT_TELEA)
+  out[top:bottom, left:right] = cv2.inpaint(crop, mask, radius, _METHODS[method])
   return out
