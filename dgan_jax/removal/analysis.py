@@ -23,9 +23,13 @@ from dgan_jax.online_config import analysis_shape
 from dgan_jax.propagation_config import default_section, runtime_params
 from dgan_jax.removal import chains
 from dgan_jax.removal.flow import FlowEstimator, flow_input
-from dgan_jax.removal.propagation import CausalPropagator, ColourSource, check_clip
+from dgan_jax.removal.propagation import (
+  CausalPropagator,
+  ColourSource,
+  check_clip,
+  fill_from_past,
+)
 from dgan_jax.removal.still import StillFrames
-from dgan_jax.removal.unseen import finish_unseen
 
 
 def scale_down(frame: np.ndarray, mask: np.ndarray, shape: tuple[int, int]):
@@ -111,11 +115,8 @@ class AnalysisPropagator:
     if self._ring:
       entry["link"] = self._link(entry, self._ring[0])
     if mask.any():
-      filled, todo, still_frames = frame, mask, self._still_frames(gray, small_hole)
-      filled, todo = still_frames.fill(frame, mask, p.still_min_frames)
-      filled, todo = chains.fill_nearest(filled, todo, lambda todo: self._past(entry, todo))
-      filled, todo = still_frames.fill(filled, todo, 1)
-      out = finish_unseen(filled, todo, p.telea_radius)
+      still_frames = self._still_frames(gray, small_hole)
+      out, todo = fill_from_past(frame, mask, still_frames, lambda t: self._past(entry, t), p)
     else:
       out, todo = frame.copy(), np.zeros_like(mask)
     entry["source"] = ColourSource.of(out, ~todo)

@@ -207,6 +207,16 @@ class _PerFrame:
       del self.made[old]
 
 
+def fill_from_past(frame, mask, still_frames: StillFrames, candidates, params):
+  """A causal frame's fill, in order: the still median where enough past frames agree, the
+  chains' candidates (`candidates(todo)`), the still median of any frame, Telea for the rest.
+  Returns (uint8 frame, unseen)."""
+  filled, todo = still_frames.fill(frame, mask, params.still_min_frames)
+  filled, todo = chains.fill_nearest(filled, todo, candidates)
+  filled, todo = still_frames.fill(filled, todo, 1)
+  return finish_unseen(filled, todo, params.telea_radius), todo
+
+
 class CausalPropagator:
   """Online propagation: frame t takes pixels from frames < t only, at a constant cost per frame.
 
@@ -266,15 +276,12 @@ class CausalPropagator:
       else:  # from this frame to the previous one
         entry["link"] = self._flows.link((gray, mask), (prev["gray"], prev["hole"]))
     if mask.any():
-      filled, todo, still_frames = frame, mask, StillFrames()
+      still_frames = StillFrames()
       if p.still_ratio > 0 and self._still:
         past = {-1 - k: e for k, e in enumerate(self._still)}  # t - 1, t - 2, ...: offsets from t
         # flow_input's grays equal the frame's outside its hole, all that is compared
         still_frames = StillFrames.of(0, list(past), mask, gray, past.__getitem__, p)
-        filled, todo = still_frames.fill(frame, mask, p.still_min_frames)
-      filled, todo = chains.fill_nearest(filled, todo, lambda todo: self._past(entry, todo))
-      filled, todo = still_frames.fill(filled, todo, 1)
-      out = finish_unseen(filled, todo, p.telea_radius)
+      out, todo = fill_from_past(frame, mask, still_frames, lambda t: self._past(entry, t), p)
     else:
       out, todo = frame.copy(), np.zeros_like(mask)
     entry["source"] = ColourSource.of(out, ~todo)
