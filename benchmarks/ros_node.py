@@ -206,31 +206,8 @@ def measure_robot(args, method: str, rospy, Image, port: int) -> dict:
 
 def measure(args, method: str, size: tuple[int, int], rospy, Image, port: int) -> dict:
   width, height = size
-  env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_HOSTNAME="127.0.0.1")
-  node_args = [
-    sys.executable,
-    "-m",
-    "dgan_jax.cli",
-    "ros",
-    "color:=/camera/rgb/image_color",
-    "mask:=/camera/mask",
-    f"_method:={method}",
-    f"_masks:={args.masks}",
-  ]
-  if args.checkpoint:
-    node_args.append(f"_checkpoint:={args.checkpoint}")
-  if method == "dgan":
-    node_args.append(f"_backend:={args.backend}")
-  node = subprocess.Popen(
-    node_args, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True
-  )
+  node = start_node(args, method, port, args.masks)
   try:
-    while True:
-      line = node.stderr.readline()
-      if not line:
-        raise RuntimeError(f"node exited: {node.wait()}")
-      if line.startswith("dgan ros: ready"):
-        break
     client = Client(rospy, Image)
     client.wait_connected()
     rgb, masks = scene(args.frames, width, height)
