@@ -31,6 +31,7 @@ Table 3 (`--robot`, the robot's shape; the other tables are skipped): 640x480, o
 RGB-D (the synthetic TUM sequence of `dgan_jax.data.synth_rgbd` with its depth, completed by the
 causal depth stage, as the node does with `~depth_mode complete`); per row frames/s, latency
 p50 / p95 after warm-up and the stage table (over-budget policies, if any, below it).
+`--robot-prefetch 0,1` gives a row per read-ahead setting (`dgan remove --prefetch`);
 `--robot-analysis 320,0` gives a row per `config.online.analysis_side` (0: full resolution);
 `--robot-budgets masks=40,propagate=40,refine=20` adds rows with those `config.online.budgets`
 (ms per frame; the policies' counts print below each stage table).
@@ -47,6 +48,7 @@ from __future__ import annotations
 import argparse
 import glob
 import importlib.util
+import itertools
 import os
 import platform
 import tempfile
@@ -294,9 +296,10 @@ def rgbd_frames(length: int, size: tuple[int, int]) -> tuple[np.ndarray, np.ndar
   return rgb, depth
 
 
-def robot_row(config, variables, rgb, depth, method: str) -> dict:
+def robot_row(config, variables, rgb, depth, method: str, prefetch: int = 1) -> dict:
   """One online run as the node runs it (`ros.streams.removed_outputs` over a stream, masks
-  auto, depth completed where given): frames/s, p50 / p95 and the stage table."""
+  auto, depth completed where given, `prefetch` read-ahead threads): frames/s, p50 / p95 and
+  the stage table."""
   from dgan_jax.online_config import online_section
   from dgan_jax.removal.online import OnlineStats
   from dgan_jax.removal.sources import segmenter_masks
@@ -306,7 +309,8 @@ def robot_row(config, variables, rgb, depth, method: str) -> dict:
     StreamFrame(k, None, rgb[k], None if depth is None else depth[k]) for k in range(len(rgb))
   )
   frames = StreamFrames(items, len(rgb), keep=4)
-  masks = segmenter_masks("auto", frames, online_section(config).segmentation_side)
+  online = online_section(config)
+  masks = segmenter_masks("auto", frames, online.segmentation_side, online.person_every)
   timer, stats = StageTimer(), OnlineStats()
   start = time.perf_counter()
   for _ in removed_outputs(
@@ -319,6 +323,7 @@ def robot_row(config, variables, rgb, depth, method: str) -> dict:
     depth_mode="complete",
     timer=timer,
     stats=stats,
+    prefetch=prefetch,
   ):
     pass
   wall = time.perf_counter() - start
@@ -347,36 +352,37 @@ def table_robot(args) -> list[dict]:
   # untimed: the process's one-off set-up (OpenCV's DNN, XLA, the model's compilation cache)
   robot_row(shipped[0], shipped[1], next(iter(inputs.values()))[0][:4], None, "dgan")
   budget_sets = [{}] + ([args.robot_budgets] if args.robot_budgets else [])
-  for side in args.robot_analysis:
-    for budgets in budget_sets:
-      for sensor, (rgb, depth) in inputs.items():
-        for method in ("propagate", "dgan"):
-          config = shipped[0].copy_and_resolve_references()
-          config.online.analysis_side = side
-          for stage, ms in budgets.items():
-            config.online.budgets[f"{stage}_ms"] = ms
-          row = robot_row(config, shipped[1] if method == "dgan" else None, rgb, depth, method)
-          label = ",".join(f"{k}={v:g}" for k, v in budgets.items()) or "off"
-          row.update(sensor=sensor, method=method, side=side, budgets=label)
-          rows.append(row)
-          print(
-            f"  640x480 {sensor} {method} analysis {side} budgets {label}: "
-            f"{row['fps']:.2f} frames/s, p95 {row['p95_ms']:.1f} ms",
-            flush=True,
-          )
-          print(row["stages"], flush=True)
+  cases = itertools.product(
+    args.robot_analysis, budget_sets, inputs.items(), ("propagate", "dgan"), args.robot_prefetch
+  )
+  for side, budgets, (sensor, (rgb, depth)), method, prefetch in cases:
+    config = shipped[0].copy_and_resolve_references()
+    config.online.analysis_side = side
+    for stage, ms in budgets.items():
+      config.online.budgets[f"{stage}_ms"] = ms
+    variables = shipped[1] if method == "dgan" else None
+    row = robot_row(config, variables, rgb, depth, method, prefetch)
+    label = ",".join(f"{k}={v:g}" for k, v in budgets.items()) or "off"
+    row.update(sensor=sensor, method=method, side=side, budgets=label, prefetch=prefetch)
+    rows.append(row)
+    print(
+      f"  640x480 {sensor} {method} analysis {side} budgets {label} prefetch {prefetch}: "
+      f"{row['fps']:.2f} frames/s, p95 {row['p95_ms']:.1f} ms",
+      flush=True,
+    )
+    print(row["stages"], flush=True)
   return rows
 
 
 def print_robot(rows: list[dict]) -> None:
   print(
-    f"{'sensor':>6} {'method':>10} {'analysis':>8} {'budgets ms':>28} {'frames':>6} "
-    f"{'steady':>6} {'frames/s':>9} {'p50 ms':>8} {'p95 ms':>8}"
+    f"{'sensor':>6} {'method':>10} {'analysis':>8} {'budgets ms':>28} {'ahead':>5} "
+    f"{'frames':>6} {'steady':>6} {'frames/s':>9} {'p50 ms':>8} {'p95 ms':>8}"
   )
   for r in rows:
     print(
       f"{r['sensor']:>6} {r['method']:>10} {r['side'] or 'full':>8} {r['budgets']:>28} "
-      f"{r['frames']:>6} {r['steady']:>6} {r['fps']:>9.2f} {r['p50_ms']:>8.1f} "
+      f"{r['prefetch']:>5} {r['frames']:>6} {r['steady']:>6} {r['fps']:>9.2f} {r['p50_ms']:>8.1f} "
       f"{r['p95_ms']:>8.1f}"
     )
 
@@ -585,6 +591,11 @@ def main(argv=None) -> None:
     help="table 3: also rows with these budgets, e.g. masks=40,propagate=40,refine=20 (ms)",
   )
   parser.add_argument(
+    "--robot-prefetch",
+    default="1",
+    help="table 3: read-ahead threads (`dgan remove --prefetch`), a row each, e.g. 0,1",
+  )
+  parser.add_argument(
     "--quick",
     action="store_true",
     help="tiny run: 256x256, 6 frames, no paper model, comparison on 3 frames (a CPU smoke test)",
@@ -597,6 +608,7 @@ def main(argv=None) -> None:
   args.online_threads = [int(n) for n in args.online_threads.split(",")]
   args.compare_frames = [int(n) for n in args.compare_frames.split(",") if n]
   args.robot_analysis = [int(n) for n in args.robot_analysis.split(",") if n]
+  args.robot_prefetch = [int(n) for n in args.robot_prefetch.split(",") if n]
   args.robot_sensors = [s for s in args.robot_sensors.split(",") if s]
   args.robot_budgets = {
     k: float(v) for k, v in (item.split("=") for item in args.robot_budgets.split(",") if item)

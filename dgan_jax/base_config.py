@@ -133,6 +133,9 @@ def base_config() -> ml_collections.ConfigDict:
   # frame scaled down to this; the fill is scaled back and pasted inside the hole only (0: off).
   c.online.analysis_side = 320
   c.online.segmentation_side = 320  # px, longer side: the motion segmenter's working size
+  # frames per person-network run (masks auto/person/fused); between, its last probabilities
+  # are carried by the camera motion (counted in the stage table). 1: every frame.
+  c.online.person_every = 1
   # ms per frame per stage (0: none); over it, a stage takes its policy (removal/budgets.py).
   c.online.budgets = ml_collections.ConfigDict()
   c.online.budgets.masks_ms = 0.0  # over: the next frames reuse the last mask

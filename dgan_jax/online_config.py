@@ -40,6 +40,9 @@ def online_problems(section) -> list[str]:
     value = section[key]
     if not isinstance(value, int) or isinstance(value, bool) or not (value == 0 or value >= 16):
       problems.append(f"online.{key}={value!r} must be 0 (the frame's own size) or >= 16 px")
+  every = section.get("person_every", 1)
+  if not isinstance(every, int) or isinstance(every, bool) or every < 1:
+    problems.append(f"online.person_every={every!r} must be an integer >= 1 (frames)")
   for stage in BUDGETED_STAGES:
     value = section.budgets[f"{stage}_ms"]
     if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:

@@ -162,3 +162,39 @@ def test_a_generous_refine_budget_changes_nothing():
   variables = init_generator(config)
   got = run_online(config, variables, frames, masks, "dgan", TickingClock(0.1))
   np.testing.assert_array_equal(got, run_online(prior_config(), variables, frames, masks, "dgan"))
+
+
+class CadenceSegmenter:
+  """A person-like segmenter that skips its network on odd frames and tells `count`."""
+
+  every = 2
+
+  def __init__(self):
+    self.count, self.seen = None, 0
+
+  def reset(self):
+    self.seen = 0
+
+  def push(self, rgb):
+    if self.seen % 2 and self.count is not None:
+      self.count("masks: person network skipped (probabilities carried, online.person_every)")
+    self.seen += 1
+    mask = np.zeros(rgb.shape[:2], bool)
+    mask[1:3, 1:3] = True
+    return mask
+
+
+def test_the_person_network_cadence_is_counted_in_the_stage_table_through_the_wrappers():
+  from dgan_jax.removal.masks import SegmenterMasks
+  from dgan_jax.segmentation.factory import DilatedSegmenter
+
+  frames = ArrayVideo(np.stack(moving_box_clip(7)[0]))
+  inner, timer = CadenceSegmenter(), StageTimer()
+  masks = SegmenterMasks(DilatedSegmenter(inner, 1), frames)
+  config = prior_config("online.budgets.masks_ms=40")  # a budget wrapper in the way too
+  list(
+    removal.run_removal(config, None, frames, masks, method="propagate", online=True, timer=timer)
+  )
+  what = "masks: person network skipped (probabilities carried, online.person_every)"
+  assert timer.counts[what] == 3
+  assert f"\n{what}: 3 of 7 frames" in timer.table(7)  # not called an over-budget policy

@@ -126,3 +126,31 @@ def test_two_read_ahead_threads_give_the_same_frames_and_both_stop(stop_after):
   assert set(threads_one) == {"dgan-prefetch-0"}  # the one thread before the model
   assert set(threads_two) == {"dgan-prefetch-0"}  # the first of two (propagation on the second)
   assert len(threads_two) >= len(two)
+
+
+@pytest.mark.parametrize("stop_after", [None, 3])
+def test_propagate_with_its_masks_stage_read_ahead_is_the_same_and_stops(stop_after):
+  config = prior_config()
+  frames, masks = clip(8, seed=10)
+
+  def run(prefetch):
+    given = ThreadRecordingMasks(masks)
+    out = removal.run_removal(
+      config, None, ArrayVideo(frames), given, method="propagate", online=True, prefetch=prefetch
+    )
+    got = []
+    for i, frame in out:
+      got.append(frame)
+      if i == stop_after:
+        out.close()
+        break
+    return np.stack(got), given.threads
+
+  before = threading.active_count()
+  one, threads_one = run(1)
+  assert threading.active_count() == before
+  none, threads_none = run(0)
+  np.testing.assert_array_equal(one, none)
+  assert (none != frames[: len(none)]).any()  # the holes were filled: a real comparison
+  assert set(threads_none) == {threading.current_thread().name}
+  assert set(threads_one) == {"dgan-prefetch-0"}  # the masks stage beside the propagation

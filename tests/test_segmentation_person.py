@@ -102,3 +102,52 @@ def test_crop_geometry():
     (0, 0, 10, 10),
     (50, 50, 60, 60),
   ]
+
+
+class CountingModel:
+  """The network, noting the frame of every call that ran it (on crops)."""
+
+  def __init__(self, model):
+    self.model, self.calls, self.frame = model, [], 0
+
+  def probabilities(self, crops):
+    if crops:
+      self.calls.append(self.frame)
+    return self.model.probabilities(crops)
+
+
+def test_the_network_every_k_frames_carries_its_probabilities_and_counts_them(model):
+  frames, masks = _walk(model)
+  counting, counted = CountingModel(model), []
+  seg = PersonSegmenter(model=counting, every=3, count=counted.append)
+  ious = []
+  for t, (f, m) in enumerate(zip(frames, masks)):
+    counting.frame = t
+    ious.append(_iou(seg.push(f), m))
+  assert set(counting.calls) <= set(range(0, 20, 3)) and counting.calls
+  assert seg.carried == len(counted) == 20 - len(range(0, 20, 3))
+  assert set(counted) == {
+    "masks: person network skipped (probabilities carried, online.person_every)"
+  }
+  # carried probabilities are still gated by this frame's motion: the walker stays found
+  assert np.mean(ious[10:]) > 0.6, np.round(ious, 2)
+  with pytest.raises(ValueError, match="every must be an integer >= 1"):
+    PersonSegmenter(model=model, every=0)
+
+
+def test_carried_probabilities_move_with_the_camera_at_the_frame_scale(model):
+  """A camera shift of (3, 2) working pixels at half the frame's size moves the carried map by
+  (6, 4) frame pixels (`out(x) = last(x + shift)`, the homography's current -> previous map)."""
+  seg = PersonSegmenter(model=model, every=2)
+  rng = np.random.default_rng(0)
+  last = rng.random((40, 60)).astype(np.float32)
+  seg.crop_probability = last.copy()
+  seg.motion.size = (30, 20)
+  seg.motion.frame_homography = np.array([[1.0, 0, 3], [0, 1, 2], [0, 0, 1]])
+  allowed = np.ones((40, 60), bool)
+  allowed[:5] = False
+  got = seg._carried_probability(allowed)
+  want = np.zeros_like(last)
+  want[:-4, :-6] = last[4:, 6:]
+  want[~allowed] = 0
+  np.testing.assert_allclose(got, want, atol=1e-6)

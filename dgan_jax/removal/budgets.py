@@ -100,6 +100,23 @@ class BudgetedSegmenter:
     return mask
 
 
+def _segmenter_of(masks):
+  """The segmenter of a `SegmenterMasks` (or of one a wrapper's `.masks` holds), else None."""
+  while not hasattr(masks, "segmenter") and hasattr(masks, "masks"):
+    masks = masks.masks
+  return getattr(masks, "segmenter", None)
+
+
+def count_person_skips(masks, timer) -> None:
+  """Points the person network's cadence counter (`PersonSegmenter.count`, frames that carried
+  its probabilities: `config.online.person_every`) of `masks`' segmenter at `timer.count`."""
+  segmenter = _segmenter_of(masks)
+  while segmenter is not None and not hasattr(segmenter, "every"):  # through the wrappers
+    segmenter = getattr(segmenter, "inner", None) or getattr(segmenter, "person", None)
+  if segmenter is not None and timer is not None:
+    segmenter.count = timer.count
+
+
 def with_mask_budget(masks, budget: Budget):
   """`masks` with its segmenter (a `SegmenterMasks`, or one a wrapper's `.masks` holds, as
   `ros.streams.RecordedMasks`) under `budget`; other mask sources (files, a topic) cost no

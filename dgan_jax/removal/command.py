@@ -119,8 +119,10 @@ def remove_cli(args, config_args: Sequence[str]) -> dict:
   config, variables = resolve_model(
     args.method, args.checkpoint, config_args, args.size, args.dilate
   )
-  side = online_section(config).segmentation_side
-  frames, masks = open_sources(args.video, args.frames, args.masks, side)
+  online = online_section(config)
+  frames, masks = open_sources(
+    args.video, args.frames, args.masks, online.segmentation_side, online.person_every
+  )
   result = remove_to_output(
     config,
     variables,

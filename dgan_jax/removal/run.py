@@ -23,7 +23,7 @@ from dgan_jax.online_config import online_section
 from dgan_jax.propagation_config import check_mode, section_of
 from dgan_jax.removal import buckets
 from dgan_jax.removal import composite as composite_lib
-from dgan_jax.removal.budgets import budgets_of, with_mask_budget
+from dgan_jax.removal.budgets import budgets_of, count_person_skips, with_mask_budget
 from dgan_jax.removal.errors import InputError
 from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.offline import remove_offline
@@ -68,6 +68,7 @@ def frame_provider(
   """
   if budgets is not None:
     masks = with_mask_budget(masks, budgets["masks"])
+  count_person_skips(masks, timer)
   source = MaskedFrames(frames, masks, config.inference.dilate, timer)
   if not prior:
     return source
@@ -217,11 +218,13 @@ def run_removal(
       `config.propagation`.
     bucketed: pad model windows to a few sizes chosen from the clip (`buckets`), not all to the
       steady-state window (the same result with mask_mode='hole', less work on short clips).
-    prefetch: online 'dgan', the read-ahead threads (`prefetch`; the same result either way):
-      0 none; 1 the stages before the model run one frame ahead on a second thread; 2 (with a
-      prior) also the read and masks stages (the segmenter) apart from the propagation, on a
-      third. Latencies then count from each frame's first read. 1 is the default: 2 pays only
-      with cores to spare, and adds latency (benchmarks/pipeline.py --online-threads 1,2).
+    prefetch: online 'dgan' and 'propagate', the read-ahead threads (`prefetch`; the same
+      result either way): 0 none; 'dgan': 1 the stages before the model run one frame ahead on
+      a second thread; 2 (with a prior) also the read and masks stages (the segmenter) apart
+      from the propagation, on a third; 'propagate': 1 or 2 the read and masks stages run one
+      frame ahead of the propagation on a second thread. Latencies then count from each
+      frame's first read. 1 is the default: 2 pays only with cores to spare, and adds latency
+      (benchmarks/pipeline.py --online-threads 1,2 and --robot-prefetch 0,1).
     backend: where 'dgan' refines: 'jax' (the jitted stages), 'onnx' (onnxruntime on the
       exported graph, `onnx_refine`) or 'auto' (the faster on this clip's calls, measured:
       `resolve_backend`).
@@ -243,7 +246,9 @@ def run_removal(
     threads.append(PrefetchReader(provider, name=f"dgan-prefetch-{len(threads)}"))
     return threads[-1]
 
-  pipelined = online and method == "dgan" and prefetch >= 1
+  pipelined = online and method in ("dgan", "propagate") and prefetch >= 1
+  # the model's reader takes the first thread; without a model the masks stage does
+  masks_ahead = pipelined and (prefetch >= 2 or method == "propagate")
   budgets = budgets_of(online_section(config).budgets, timer, clock) if online else None
   provider = frame_provider(
     config,
@@ -253,7 +258,7 @@ def run_removal(
     online=online,
     timer=timer,
     propagation=propagation,
-    read_ahead=read_ahead if pipelined and prefetch >= 2 else None,
+    read_ahead=read_ahead if masks_ahead else None,
     given_prior=given_prior,
     budgets=budgets,
   )
@@ -261,6 +266,8 @@ def run_removal(
     out, warmup = fill_each_frame(provider, telea_fill(timer), timer), 1
   elif method == "propagate":
     out, warmup = fill_each_frame(provider, lambda f: f.prior, timer), 1
+    if threads:
+      out, started = _closing(out, threads), threads[0].started
   else:
     backend = resolve_backend(config, variables, backend, online, planned_length(provider), timer)
     out, warmup, started = _run_model(

@@ -42,10 +42,11 @@ class SourceFrame:
 AUTOMATIC_MASKS = ("auto", "fused", "person", "motion")
 
 
-def segmenter_masks(method: str, frames, segmentation_side: int = 320):
+def segmenter_masks(method: str, frames, segmentation_side: int = 320, person_every: int = 1):
   """A `SegmenterMasks` running `build_segmenter(method)` on `frames`, its motion stage at
-  `segmentation_side` px (longer side; `config.online.segmentation_side`; 0: the frame's);
-  'fused' counts its seconds in the source's frames (`frames.fps`), as `dgan segment` does."""
+  `segmentation_side` px (longer side; `config.online.segmentation_side`; 0: the frame's), its
+  person network on every `person_every`-th frame (`config.online.person_every`); 'fused'
+  counts its seconds in the source's frames (`frames.fps`), as `dgan segment` does."""
   from dgan_jax.removal.masks import SegmenterMasks
   from dgan_jax.segmentation import build_segmenter
 
@@ -54,16 +55,22 @@ def segmenter_masks(method: str, frames, segmentation_side: int = 320):
     from dgan_jax.segmentation.fused import FusionParams
 
     fusion = FusionParams(fps=frames.fps)
-  segmenter = build_segmenter(method, max_side=segmentation_side, fusion=fusion)
+  segmenter = build_segmenter(
+    method, max_side=segmentation_side, fusion=fusion, person_every=person_every
+  )
   return SegmenterMasks(segmenter, frames)
 
 
 def open_sources(
-  video: str | None, frames_dir: str | None, masks_dir: str, segmentation_side: int = 320
+  video: str | None,
+  frames_dir: str | None,
+  masks_dir: str,
+  segmentation_side: int = 320,
+  person_every: int = 1,
 ):
   """(frames, masks) sources for `--video FILE` or `--frames DIR`, and `--masks DIR` or
   `--masks auto|fused|person|motion` (the causal segmenter of `dgan_jax.segmentation`, run per
-  frame, its motion stage at `segmentation_side`).
+  frame, its motion stage at `segmentation_side`, its network every `person_every` frames).
 
   Raises:
     DataError: a missing, empty or unreadable folder or video (named).
@@ -73,7 +80,7 @@ def open_sources(
   """
   frames = readers.VideoFile(video) if video else readers.frame_folder(frames_dir)
   if masks_dir in AUTOMATIC_MASKS and not os.path.isdir(masks_dir):
-    return frames, segmenter_masks(masks_dir, frames, segmentation_side)
+    return frames, segmenter_masks(masks_dir, frames, segmentation_side, person_every)
   masks = MaskFolder(masks_dir, frames.names, by_name=not video)
   return frames, masks
 

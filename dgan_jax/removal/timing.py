@@ -28,6 +28,13 @@ STAGES = (
 )
 
 
+def policy_label(what: str) -> str:
+  """A counted policy as printed: 'over budget, <what>' for a budget's (`budgets.POLICIES`)."""
+  from dgan_jax.removal.budgets import POLICIES
+
+  return f"over budget, {what}" if what in POLICIES.values() else what
+
+
 class StageTimer:
   """Accumulates exclusive wall time per stage name.
 
@@ -41,10 +48,11 @@ class StageTimer:
     self._open = threading.local()  # per thread: per open stage, time spent in inner stages
     self._lock = threading.Lock()
     self.span: tuple[float, float] | None = None  # (first stage start, last stage end)
-    self.counts: dict[str, int] = {}  # over-budget policies taken: {what: frames}
+    self.counts: dict[str, int] = {}  # policies taken: {what: frames}
 
   def count(self, what: str) -> None:
-    """Records one frame that took an over-budget policy (`removal.budgets`)."""
+    """Records one frame that took a cheaper policy: over a budget (`removal.budgets`), or the
+    person network's cadence (`config.online.person_every`)."""
     with self._lock:
       self.counts[what] = self.counts.get(what, 0) + 1
 
@@ -86,5 +94,5 @@ class StageTimer:
         f"{frames / steady:.2f} without compile"
       )
     for what, n in sorted(self.counts.items()):
-      lines.append(f"over budget, {what}: {n} of {frames} frames")
+      lines.append(f"{policy_label(what)}: {n} of {frames} frames")
     return "\n".join(lines)

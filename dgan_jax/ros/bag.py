@@ -342,14 +342,17 @@ def stream_keep(config) -> int:
   )
 
 
-def bag_masks(name: str, frames: StreamFrames, mask_topic: str | None, segmentation_side=320):
+def bag_masks(
+  name: str, frames: StreamFrames, mask_topic: str | None, segmentation_side=320, person_every=1
+):
   """The mask source of `--masks auto|fused|person|motion|topic` (a segmenter's motion stage
-  at `segmentation_side`, `config.online.segmentation_side`)."""
+  at `segmentation_side`, `config.online.segmentation_side`, its network every `person_every`
+  frames, `config.online.person_every`)."""
   if name == "topic":
     return StreamMasks(frames, mask_topic)
   from dgan_jax.removal.sources import segmenter_masks
 
-  return segmenter_masks(name, frames, segmentation_side)
+  return segmenter_masks(name, frames, segmentation_side, person_every)
 
 
 def remove_bag(
@@ -416,7 +419,13 @@ def remove_bag(
       config,
       variables,
       frames,
-      bag_masks(masks, frames, mask_topic, online_section(config).segmentation_side),
+      bag_masks(
+        masks,
+        frames,
+        mask_topic,
+        online_section(config).segmentation_side,
+        online_section(config).person_every,
+      ),
       method=method,
       online=online,
       depth_mode=depth_mode,

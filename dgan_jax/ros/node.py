@@ -42,6 +42,7 @@ import time
 import numpy as np
 
 from dgan_jax.removal.errors import InputError
+from dgan_jax.removal.timing import policy_label
 from dgan_jax.ros import image_msg
 from dgan_jax.ros.options import (
   DEPTH_MODES,
@@ -344,8 +345,10 @@ class RemovalNode:
     from dgan_jax.online_config import online_section
     from dgan_jax.removal.sources import segmenter_masks
 
-    side = online_section(self.config).segmentation_side
-    return segmenter_masks(self.params["masks"], frames, side)
+    online = online_section(self.config)
+    return segmenter_masks(
+      self.params["masks"], frames, online.segmentation_side, online.person_every
+    )
 
   def publish(self, out: RemovedFrame) -> None:
     source, Image = out.source, self.Image
@@ -423,7 +426,8 @@ class RemovalNode:
     if self.restarts:
       text += f", {self.restarts} restarts on a resolution change"
     for what, count in sorted(self.timer.counts.items()):
-      text += f", over budget ({what}) {count}"
+      budget = policy_label(what) != what  # a budget's policy, not the person net's cadence
+      text += f", over budget ({what}) {count}" if budget else f", {what} {count}"
     if n > 1:
       steady = np.asarray(self.latencies[1:]) * 1e3
       text += f"; latency mean {steady.mean():.1f} ms, p95 {np.percentile(steady, 95):.1f} ms"

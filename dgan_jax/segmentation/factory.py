@@ -61,6 +61,7 @@ def build_segmenter(
   onnx_size: tuple[int, int] | None = None,
   onnx_normalise: str = "imagenet",
   fusion=None,
+  person_every: int = 1,
 ):
   """A new segmenter.
 
@@ -74,6 +75,8 @@ def build_segmenter(
     onnx_size: (w, h) input for an ONNX model without a fixed input size.
     onnx_normalise: 'imagenet' or 'unit' input scaling for the ONNX model.
     fusion: `fused.FusionParams` of method 'fused' (default: its defaults, 15 frames/s).
+    person_every: the person network runs on every n-th frame, its probabilities carried by
+      the camera motion between (`PersonSegmenter(every=...)`; `config.online.person_every`).
 
   Raises:
     SegmentationError: an unknown method, missing ONNX options, or a model that cannot be
@@ -96,18 +99,18 @@ def build_segmenter(
   elif method == "fused":
     from dgan_jax.segmentation.fused import FusedSegmenter
 
-    segmenter = FusedSegmenter(_person(model_dir, max_side), fusion)
+    segmenter = FusedSegmenter(_person(model_dir, max_side, person_every), fusion)
   else:
-    segmenter = _person(model_dir, max_side)
+    segmenter = _person(model_dir, max_side, person_every)
     if method == "auto":
       segmenter = CombinedSegmenter(segmenter)
   return DilatedSegmenter(segmenter, dilate) if dilate else segmenter
 
 
-def _person(model_dir: str | None, max_side: int):
+def _person(model_dir: str | None, max_side: int, every: int = 1):
   from dgan_jax.segmentation import models
   from dgan_jax.segmentation.motion import MotionSegmenter
   from dgan_jax.segmentation.person import PersonModel, PersonSegmenter
 
   model = PersonModel(models.model_path(models.SELFIE, model_dir))
-  return PersonSegmenter(MotionSegmenter(max_side=max_side), model)
+  return PersonSegmenter(MotionSegmenter(max_side=max_side), model, every=every)

@@ -8,6 +8,11 @@ accepted in the previous frame, where a person fills the crop as in its training
 component that moves (overlaps motion) is kept near the moving pixels; one that does not move
 is kept whole if it continues a person that moved within the last `hold` frames and has not
 grown since (temporal consistency). An empty room has no proposals, so its mask is empty.
+
+With `every` > 1 the network runs on every `every`-th frame only (the cost a robot's online path
+can set, `config.online.person_every`); a frame between takes the last network probabilities
+brought into its coordinates by the camera motion, then the same gate on its own motion
+(`count` is told of each such frame).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from dgan_jax.segmentation.errors import ModelFileError
 from dgan_jax.segmentation.motion import MotionSegmenter
 
 INPUT_SIZE = 256  # the network's input, square
+CARRIED = "masks: person network skipped (probabilities carried, online.person_every)"
 
 
 class PersonModel:
@@ -123,6 +129,9 @@ class PersonSegmenter:
     reach: how far (working pixels) a person may extend past the moving pixels.
     max_growth: area ratio a stopped person may grow by since it last moved.
     min_moving: fraction of a component that must overlap motion for it to count as moving.
+    every: the network runs on frames 0, every, 2 * every, ...; between, the last
+      probabilities are carried by the camera motion (1: every frame).
+    count: called with CARRIED for each frame that carried them (e.g. `StageTimer.count`).
   """
 
   def __init__(
@@ -137,7 +146,12 @@ class PersonSegmenter:
     min_moving: float = 0.3,
     reach: int = 4,
     max_growth: float = 1.3,
+    every: int = 1,
+    count=None,
   ):
+    if not isinstance(every, int) or isinstance(every, bool) or every < 1:
+      raise ValueError(f"every must be an integer >= 1 (frames per network run), got {every!r}")
+    self.every, self.count = every, count
     self.model = model or PersonModel()
     self.motion = motion or MotionSegmenter()
     self.threshold, self.scale, self.min_crop = threshold, scale, min_crop
@@ -155,6 +169,8 @@ class PersonSegmenter:
     self.crop_probability = None  # the same before the motion gate (0 outside the crops)
     self.stopped = None  # the people of the last output kept without motion, working size
     self.extra_proposals = None  # bool, working size: where a caller wants crops too (tracks)
+    self.frame_index = 0  # frames pushed since the reset
+    self.carried = 0  # frames that carried the network's probabilities instead of running it
 
   def push(self, rgb) -> np.ndarray:
     """The mask of the next frame: bool (H, W), True = person."""
@@ -167,7 +183,11 @@ class PersonSegmenter:
       self.track = np.zeros(size[::-1] + (2,), np.float32)
     previous, track = self._carried_over()
     proposals = self._proposals(previous, (h, w))
-    self.probability = self._probability(frame, proposals)
+    if self.frame_index % self.every and self._carries((h, w)):
+      self.probability = self._carried_probability(proposals[0])
+    else:
+      self.probability = self._probability(frame, proposals)
+    self.frame_index += 1
     person = post.resize_mask(self.probability > self.threshold, size)
     person = post.remove_small(person, max(4, int(self.motion.min_area * size[0] * size[1])))
     self.mask, self.track = self._gate(person, previous, track)
@@ -216,6 +236,25 @@ class PersonSegmenter:
       np.maximum(probability[y0:y1, x0:x1], p, out=probability[y0:y1, x0:x1])
     self.crop_probability = probability.copy()
     probability[~allowed] = 0
+    return probability
+
+  def _carries(self, frame_hw) -> bool:
+    last = self.crop_probability
+    return last is not None and last.shape == frame_hw
+
+  def _carried_probability(self, allowed: np.ndarray) -> np.ndarray:
+    """The last network probabilities moved by the camera into this frame; 0 outside the
+    regions (as `_probability`'s)."""
+    h, w = self.crop_probability.shape
+    mw, mh = self.motion.size
+    to_frame = np.diag([w / mw, h / mh, 1.0])
+    homography = to_frame @ self.motion.frame_homography @ np.linalg.inv(to_frame)
+    self.crop_probability = cam.warp(self.crop_probability, homography, (w, h))
+    probability = self.crop_probability.copy()
+    probability[~allowed] = 0
+    self.carried += 1
+    if self.count is not None:
+      self.count(CARRIED)
     return probability
 
   def _gate(self, person: np.ndarray, previous: np.ndarray, track: np.ndarray):
