@@ -31,7 +31,11 @@ Table 3 (`--robot`, the robot's shape; the other tables are skipped): 640x480, o
 RGB-D (the synthetic TUM sequence of `dgan_jax.data.synth_rgbd` with its depth, completed by the
 causal depth stage, as the node does with `~depth_mode complete`); per row frames/s, latency
 p50 / p95 after warm-up and the stage table (over-budget policies, if any, below it).
-`--robot-prefetch 0,1` gives a row per read-ahead setting (`dgan remove --prefetch`);
+`--robot-prefetch 1,2` gives a row per read-ahead setting (`dgan remove --prefetch`; 2: the
+segmenter on its own thread, for 'propagate' too),
+`--robot-person-every 1,2` one per `config.online.person_every`, `--robot-methods` picks the
+methods; 'frames/s' is 1 / the mean latency, 'out/s' the frames output per second (higher
+when the stages overlap on two threads);
 `--robot-analysis 320,0` gives a row per `config.online.analysis_side` (0: full resolution);
 `--robot-budgets masks=40,propagate=40,refine=20` adds rows with those `config.online.budgets`
 (ms per frame; the policies' counts print below each stage table).
@@ -299,7 +303,8 @@ def rgbd_frames(length: int, size: tuple[int, int]) -> tuple[np.ndarray, np.ndar
 def robot_row(config, variables, rgb, depth, method: str, prefetch: int = 1) -> dict:
   """One online run as the node runs it (`ros.streams.removed_outputs` over a stream, masks
   auto, depth completed where given, `prefetch` read-ahead threads): frames/s, p50 / p95 and
-  the stage table."""
+  the stage table. 'fps' is 1 / the mean latency; 'rate' the frames output per second after
+  warm-up (above 'fps' when stages overlap on threads)."""
   from dgan_jax.online_config import online_section
   from dgan_jax.removal.online import OnlineStats
   from dgan_jax.removal.sources import segmenter_masks
@@ -312,7 +317,7 @@ def robot_row(config, variables, rgb, depth, method: str, prefetch: int = 1) -> 
   online = online_section(config)
   masks = segmenter_masks("auto", frames, online.segmentation_side, online.person_every)
   timer, stats = StageTimer(), OnlineStats()
-  start = time.perf_counter()
+  start, outputs = time.perf_counter(), []
   for _ in removed_outputs(
     config,
     variables,
@@ -325,13 +330,15 @@ def robot_row(config, variables, rgb, depth, method: str, prefetch: int = 1) -> 
     stats=stats,
     prefetch=prefetch,
   ):
-    pass
+    outputs.append(time.perf_counter())
   wall = time.perf_counter() - start
   summary = stats.summary()
   steady = summary["frames"] - summary["steady_from"]
+  first = outputs[summary["steady_from"]]
   return {
     "frames": summary["frames"],
     "fps": 1e3 / summary["mean_ms"],
+    "rate": (len(outputs) - 1 - summary["steady_from"]) / max(outputs[-1] - first, 1e-9),
     "p50_ms": summary["p50_ms"],
     "p95_ms": summary["p95_ms"],
     "steady": steady,
@@ -353,21 +360,30 @@ def table_robot(args) -> list[dict]:
   robot_row(shipped[0], shipped[1], next(iter(inputs.values()))[0][:4], None, "dgan")
   budget_sets = [{}] + ([args.robot_budgets] if args.robot_budgets else [])
   cases = itertools.product(
-    args.robot_analysis, budget_sets, inputs.items(), ("propagate", "dgan"), args.robot_prefetch
+    args.robot_analysis,
+    budget_sets,
+    inputs.items(),
+    args.robot_methods,
+    args.robot_person_every,
+    args.robot_prefetch,
   )
-  for side, budgets, (sensor, (rgb, depth)), method, prefetch in cases:
+  for side, budgets, (sensor, (rgb, depth)), method, every, prefetch in cases:
     config = shipped[0].copy_and_resolve_references()
     config.online.analysis_side = side
+    config.online.person_every = every
     for stage, ms in budgets.items():
       config.online.budgets[f"{stage}_ms"] = ms
     variables = shipped[1] if method == "dgan" else None
     row = robot_row(config, variables, rgb, depth, method, prefetch)
     label = ",".join(f"{k}={v:g}" for k, v in budgets.items()) or "off"
-    row.update(sensor=sensor, method=method, side=side, budgets=label, prefetch=prefetch)
+    row.update(
+      sensor=sensor, method=method, side=side, budgets=label, prefetch=prefetch, every=every
+    )
     rows.append(row)
     print(
-      f"  640x480 {sensor} {method} analysis {side} budgets {label} prefetch {prefetch}: "
-      f"{row['fps']:.2f} frames/s, p95 {row['p95_ms']:.1f} ms",
+      f"  640x480 {sensor} {method} analysis {side} budgets {label} person every {every} "
+      f"prefetch {prefetch}: {row['fps']:.2f} frames/s (1 / latency), {row['rate']:.2f} out, "
+      f"p95 {row['p95_ms']:.1f} ms",
       flush=True,
     )
     print(row["stages"], flush=True)
@@ -376,13 +392,15 @@ def table_robot(args) -> list[dict]:
 
 def print_robot(rows: list[dict]) -> None:
   print(
-    f"{'sensor':>6} {'method':>10} {'analysis':>8} {'budgets ms':>28} {'ahead':>5} "
-    f"{'frames':>6} {'steady':>6} {'frames/s':>9} {'p50 ms':>8} {'p95 ms':>8}"
+    f"{'sensor':>6} {'method':>10} {'analysis':>8} {'budgets ms':>28} {'every':>5} "
+    f"{'ahead':>5} {'frames':>6} {'steady':>6} {'frames/s':>9} {'out/s':>6} {'p50 ms':>8} "
+    f"{'p95 ms':>8}"
   )
   for r in rows:
     print(
       f"{r['sensor']:>6} {r['method']:>10} {r['side'] or 'full':>8} {r['budgets']:>28} "
-      f"{r['prefetch']:>5} {r['frames']:>6} {r['steady']:>6} {r['fps']:>9.2f} {r['p50_ms']:>8.1f} "
+      f"{r['every']:>5} {r['prefetch']:>5} {r['frames']:>6} {r['steady']:>6} {r['fps']:>9.2f} "
+      f"{r['rate']:>6.2f} {r['p50_ms']:>8.1f} "
       f"{r['p95_ms']:>8.1f}"
     )
 
@@ -591,9 +609,17 @@ def main(argv=None) -> None:
     help="table 3: also rows with these budgets, e.g. masks=40,propagate=40,refine=20 (ms)",
   )
   parser.add_argument(
+    "--robot-methods", default="propagate,dgan", help="table 3: propagate, dgan or both"
+  )
+  parser.add_argument(
+    "--robot-person-every",
+    default="1",
+    help="table 3: config.online.person_every values, a row each, e.g. 1,2",
+  )
+  parser.add_argument(
     "--robot-prefetch",
     default="1",
-    help="table 3: read-ahead threads (`dgan remove --prefetch`), a row each, e.g. 0,1",
+    help="table 3: read-ahead threads (`dgan remove --prefetch`), a row each, e.g. 1,2",
   )
   parser.add_argument(
     "--quick",
@@ -609,6 +635,8 @@ def main(argv=None) -> None:
   args.compare_frames = [int(n) for n in args.compare_frames.split(",") if n]
   args.robot_analysis = [int(n) for n in args.robot_analysis.split(",") if n]
   args.robot_prefetch = [int(n) for n in args.robot_prefetch.split(",") if n]
+  args.robot_person_every = [int(n) for n in args.robot_person_every.split(",") if n]
+  args.robot_methods = [m for m in args.robot_methods.split(",") if m]
   args.robot_sensors = [s for s in args.robot_sensors.split(",") if s]
   args.robot_budgets = {
     k: float(v) for k, v in (item.split("=") for item in args.robot_budgets.split(",") if item)

@@ -417,8 +417,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     choices=(0, 1, 2),
     default=1,
     help="online dgan: 0 no read-ahead; 1 the stages before the model one frame "
-    "ahead on a second thread; 2 also the segmenter on a third (faster with a free "
-    "core, e.g. a robot's idle CPU; slower on a loaded one). Same output either way",
+    "ahead on a second thread; 2 also the segmenter on a third (online propagate: 2 "
+    "runs the segmenter one frame ahead on a second thread); faster with a free "
+    "core, e.g. a robot's idle CPU; slower on a loaded one. Same output either way",
   )
   ros_command.add_remove_arguments(p, src)
   p.set_defaults(func=_cmd_remove)

@@ -147,10 +147,13 @@ def test_propagate_with_its_masks_stage_read_ahead_is_the_same_and_stops(stop_af
     return np.stack(got), given.threads
 
   before = threading.active_count()
-  one, threads_one = run(1)
+  two, threads_two = run(2)
   assert threading.active_count() == before
+  one, threads_one = run(1)
   none, threads_none = run(0)
+  np.testing.assert_array_equal(two, none)
   np.testing.assert_array_equal(one, none)
   assert (none != frames[: len(none)]).any()  # the holes were filled: a real comparison
-  assert set(threads_none) == {threading.current_thread().name}
-  assert set(threads_one) == {"dgan-prefetch-0"}  # the masks stage beside the propagation
+  # no model, so 1 changes nothing; 2 puts the masks stage beside the propagation
+  assert set(threads_none) == set(threads_one) == {threading.current_thread().name}
+  assert set(threads_two) == {"dgan-prefetch-0"}

@@ -219,12 +219,12 @@ def run_removal(
     bucketed: pad model windows to a few sizes chosen from the clip (`buckets`), not all to the
       steady-state window (the same result with mask_mode='hole', less work on short clips).
     prefetch: online 'dgan' and 'propagate', the read-ahead threads (`prefetch`; the same
-      result either way): 0 none; 'dgan': 1 the stages before the model run one frame ahead on
-      a second thread; 2 (with a prior) also the read and masks stages (the segmenter) apart
-      from the propagation, on a third; 'propagate': 1 or 2 the read and masks stages run one
-      frame ahead of the propagation on a second thread. Latencies then count from each
-      frame's first read. 1 is the default: 2 pays only with cores to spare, and adds latency
-      (benchmarks/pipeline.py --online-threads 1,2 and --robot-prefetch 0,1).
+      result either way): 0 none; 1 ('dgan') the stages before the model run one frame ahead
+      on a second thread; 2 (with a prior) also the read and masks stages (the segmenter) one
+      frame ahead of the propagation, on a thread of their own (for 'propagate', which has no
+      model, the only one). Latencies then count from each frame's first read. 1 is the
+      default: 2 pays only with cores to spare, and adds latency (benchmarks/pipeline.py
+      --online-threads 1,2 and --robot-prefetch 1,2).
     backend: where 'dgan' refines: 'jax' (the jitted stages), 'onnx' (onnxruntime on the
       exported graph, `onnx_refine`) or 'auto' (the faster on this clip's calls, measured:
       `resolve_backend`).
@@ -247,8 +247,6 @@ def run_removal(
     return threads[-1]
 
   pipelined = online and method in ("dgan", "propagate") and prefetch >= 1
-  # the model's reader takes the first thread; without a model the masks stage does
-  masks_ahead = pipelined and (prefetch >= 2 or method == "propagate")
   budgets = budgets_of(online_section(config).budgets, timer, clock) if online else None
   provider = frame_provider(
     config,
@@ -258,7 +256,7 @@ def run_removal(
     online=online,
     timer=timer,
     propagation=propagation,
-    read_ahead=read_ahead if masks_ahead else None,
+    read_ahead=read_ahead if pipelined and prefetch >= 2 else None,
     given_prior=given_prior,
     budgets=budgets,
   )
