@@ -156,6 +156,16 @@ def test_the_node_summary_counts_the_over_budget_policies():
   assert "over budget (masks: last mask reused) 7" in node.summary()
 
 
+@needs_ros
+def test_the_node_summary_counts_the_person_networks_skipped_frames_apart_from_budgets():
+  from dgan_jax.segmentation.person import CARRIED
+
+  node, _ = in_process_node()
+  node.timer.count(CARRIED)
+  node.timer.count(CARRIED)
+  assert f", {CARRIED} 2" in node.summary() and "over budget" not in node.summary()
+
+
 def h_dilated(mask):
   from dgan_jax.data import masks as mask_lib
 
