@@ -100,17 +100,18 @@ class BudgetedSegmenter:
     return mask
 
 
-def _segmenter_of(masks):
-  """The segmenter of a `SegmenterMasks` (or of one a wrapper's `.masks` holds), else None."""
+def _segmenter_holder(masks):
+  """The `SegmenterMasks` of `masks` (itself, or the one a wrapper's `.masks` holds, as
+  `ros.streams.RecordedMasks`); other mask sources (files, a topic) are returned as they are."""
   while not hasattr(masks, "segmenter") and hasattr(masks, "masks"):
     masks = masks.masks
-  return getattr(masks, "segmenter", None)
+  return masks
 
 
 def count_person_skips(masks, timer) -> None:
   """Points the person network's cadence counter (`PersonSegmenter.count`, frames that carried
   its probabilities: `config.online.person_every`) of `masks`' segmenter at `timer.count`."""
-  segmenter = _segmenter_of(masks)
+  segmenter = getattr(_segmenter_holder(masks), "segmenter", None)
   while segmenter is not None and not hasattr(segmenter, "every"):  # through the wrappers
     segmenter = getattr(segmenter, "inner", None) or getattr(segmenter, "person", None)
   if segmenter is not None and timer is not None:
@@ -121,9 +122,7 @@ def with_mask_budget(masks, budget: Budget):
   """`masks` with its segmenter (a `SegmenterMasks`, or one a wrapper's `.masks` holds, as
   `ros.streams.RecordedMasks`) under `budget`; other mask sources (files, a topic) cost no
   segmenter time and are returned as they are."""
-  inner = masks
-  while not hasattr(inner, "segmenter") and hasattr(inner, "masks"):
-    inner = inner.masks
+  inner = _segmenter_holder(masks)
   if budget.on and hasattr(inner, "segmenter"):
     inner.segmenter = BudgetedSegmenter(inner.segmenter, budget)
   return masks
