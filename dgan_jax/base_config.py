@@ -40,6 +40,9 @@ def base_config() -> ml_collections.ConfigDict:
   # Conv encoder / decoder kernel init: 'normal' (N(0, 0.02), the release's) or 'he'
   # (variance-preserving; what a zero-initialised residual conv needs to get a signal to learn).
   c.model.conv_init = "normal"
+  # Residual prior model: where its correction applies. 'hole' (all of it) or 'unseen' (only
+  # what no frame showed: there the prior is Telea, elsewhere real pixels are kept as they are).
+  c.model.refine_region = "hole"
   c.model.disc_channels = 64  # T-PatchGAN base width (64 -> 128 -> 256 -> 256 -> 256 -> 256)
 
   c.data = ml_collections.ConfigDict()

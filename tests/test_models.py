@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dgan_jax.errors import InputError
 from dgan_jax.models import Generator, TPatchGAN
 from dgan_jax.models.attention import PatchAttention
 from dgan_jax.models.layers import upsample2x_align_corners
@@ -664,3 +665,21 @@ def test_conv_width_sets_the_encoder_and_decoder_widths():
   assert params["decoder"]["conv_2"]["kernel"].shape == (3, 3, 16, 8)
   assert params["decoder"]["conv_4"]["kernel"].shape == (3, 3, 8, 8)
   assert params["decoder"]["conv_6"]["kernel"].shape == (3, 3, 8, 3)
+
+
+def test_refine_region_unseen_corrects_the_unseen_pixels_only():
+  frames, masks, prior, unseen = _prior_inputs()
+  hole = _prior_generator(conv_init="he")
+  variables = hole.init(jax.random.key(0), frames, masks, prior, unseen)
+  last = variables["params"]["decoder"]["conv_6"]
+  last["kernel"] = 0.5 * jax.random.normal(jax.random.key(1), last["kernel"].shape)
+  full = np.asarray(hole.apply(variables, frames, masks, prior, unseen))
+  got = np.asarray(
+    _prior_generator(conv_init="he", refine_region="unseen").apply(
+      variables, frames, masks, prior, unseen
+    )
+  )
+  assert np.abs(full - prior)[unseen[..., 0] == 0].max() > 1e-3  # the full correction is not 0
+  np.testing.assert_allclose(got, prior + (full - prior) * unseen, atol=1e-6)
+  with pytest.raises(InputError, match="model.refine_region"):
+    _prior_generator(refine_region="seen").init(jax.random.key(0), frames, masks, prior, unseen)

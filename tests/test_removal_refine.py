@@ -39,7 +39,11 @@ def staged(model, inputs, outputs):
   return model.predict([model.encode(f) for f in frames], outputs)
 
 
-@pytest.mark.parametrize("make_config", [tiny_config, prior_config])
+def unseen_region_config():
+  return prior_config("model.refine_region=unseen")
+
+
+@pytest.mark.parametrize("make_config", [tiny_config, prior_config, unseen_region_config])
 @pytest.mark.parametrize("length", [7, 4])  # a full window, and one padded with hole slots
 def test_staged_generator_equals_the_plain_forward(make_config, length):
   config = make_config()

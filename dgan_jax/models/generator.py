@@ -9,7 +9,9 @@ With `prior='propagation'` the network refines a prior instead of painting from 
 encoder also sees the propagated frames (`prior`, real background pixels carried in from other
 frames, `dgan_jax.removal.propagation`) and the mask of what no frame showed (`unseen`), and with
 `residual=True` the decoder's last conv is a zero-initialised correction added to the prior (no
-tanh), so the untrained network returns the prior exactly. `prior='none'` is the paper's network.
+tanh), so the untrained network returns the prior exactly; with `refine_region='unseen'` the correction
+applies only to the unseen pixels (the rest of the hole keeps the prior's real pixels).
+`prior='none'` is the paper's network.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ CONV_INITS = {
   "normal": KERNEL_INIT,
   "he": nn.initializers.variance_scaling(2.0 / (1.0 + 0.2**2), "fan_in", "normal"),
 }
+REFINE_REGIONS = ("hole", "unseen")  # `model.refine_region`: where a residual correction applies
 
 
 def check_input_size(size: tuple[int, int], patch_sizes: Sequence[tuple[int, int]]) -> None:
@@ -148,6 +151,7 @@ class Generator(nn.Module):
       same parameters and function, see `layers.py`).
     winograd: with impl 'fast', wide 3x3 stride-1 convs by Winograd F(4x4, 3x3) (`winograd.py`).
     conv_init: initialiser of the conv encoder / decoder kernels, a key of CONV_INITS.
+    refine_region: with a residual prior, where the correction is added: 'hole' or 'unseen'.
   """
 
   channels: int = 256
@@ -163,8 +167,13 @@ class Generator(nn.Module):
   impl: str = "reference"
   winograd: bool = False
   conv_init: str = "normal"
+  refine_region: str = "hole"
 
   def setup(self):
+    if self.refine_region not in REFINE_REGIONS:
+      raise InputError(
+        f"model.refine_region must be one of {list(REFINE_REGIONS)}, got {self.refine_region!r}"
+      )
     if self.conv_init not in CONV_INITS:
       raise InputError(
         f"model.conv_init must be one of {sorted(CONV_INITS)}, got {self.conv_init!r}"
@@ -241,10 +250,18 @@ class Generator(nn.Module):
       feats = block(feats, feat_mask, outputs if i == len(self.transformer) - 1 else None)
     return feats
 
-  def decode(self, feats: jax.Array, prior: jax.Array | None = None) -> jax.Array:
+  @property
+  def refines_unseen_only(self) -> bool:
+    """Whether decode needs the unseen mask (the correction applies there only)."""
+    return self.uses_prior and self.residual and self.refine_region == "unseen"
+
+  def decode(
+    self, feats: jax.Array, prior: jax.Array | None = None, unseen: jax.Array | None = None
+  ) -> jax.Array:
     """Features (B, T, h, w, C) -> predicted frames (B, T, 4h, 4w, 3), float32.
 
-    In [-1, 1] (tanh), or with a residual prior `prior` + the decoded correction.
+    In [-1, 1] (tanh), or with a residual prior `prior` + the decoded correction (times
+    `unseen` (B, T, 4h, 4w, 1) with `refine_region='unseen'`; ignored otherwise).
     """
     b, t = feats.shape[:2]
     out = self.decoder(feats.reshape(b * t, *feats.shape[2:]))
@@ -252,6 +269,10 @@ class Generator(nn.Module):
     if self.uses_prior and self.residual:
       if prior is None:
         raise ValueError("a residual generator decodes a correction: pass the `prior` frames")
+      if self.refines_unseen_only:
+        if unseen is None:
+          raise ValueError("refine_region='unseen' decodes a correction there: pass `unseen`")
+        out = out * unseen.astype(jnp.float32)
       return prior.astype(jnp.float32) + out
     return out
 
@@ -264,7 +285,7 @@ class Generator(nn.Module):
   ) -> jax.Array:
     check_inputs(frames, masks, self.patch_sizes)
     feats = self.transform(self.encode(frames, masks, prior, unseen), masks)
-    return self.decode(feats, prior)
+    return self.decode(feats, prior, unseen)
 
 
 def generator_from_config(model: ml_collections.ConfigDict) -> Generator:
@@ -283,6 +304,7 @@ def generator_from_config(model: ml_collections.ConfigDict) -> Generator:
     impl=model_impl(model),
     winograd=model.get("winograd", False),
     conv_init=model.get("conv_init", "normal"),
+    refine_region=model.get("refine_region", "hole"),
   )
 
 

@@ -302,7 +302,9 @@ def choose_backend(
   The record is kept in the cache per model, mode, the clip's exact calls, machine and
   dgan_jax/JAX/onnxruntime versions, with when it was measured: one older than
   `CHOICE_MAX_AGE_S`, made at a load average more than `CHOICE_LOAD_TOLERANCE` from today's,
-  or damaged is measured again, so a choice made under other conditions does not stay. Without onnxruntime or the export extra the answer is 'jax'.
+  or damaged is measured again, so a choice made under other conditions does not stay. Without
+  onnxruntime or the export extra the answer is 'jax', and so it is for a
+  `model.refine_region='unseen'` model (no ONNX export of its decoder).
 
   Args:
     make_jax, make_onnx: functions returning the driver's `StagedGenerator` / `OnnxGenerator`.
@@ -311,6 +313,8 @@ def choose_backend(
     clock, now, load: the measurement's and the record's clocks and the load average (fakes in
       tests).
   """
+  if config.model.get("refine_region", "hole") != "hole":
+    return "jax", {}  # no ONNX export of that decoder (`build_torch_generator`)
   try:
     import onnxruntime
     import torch  # noqa: F401  (the export needs it)

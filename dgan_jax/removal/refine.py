@@ -34,7 +34,7 @@ def jitted_stages(gen: Generator) -> tuple[Callable, Callable, Callable]:
   return (
     jax.jit(lambda v, x, k, p, u: gen.apply(v, x, k, p, u, method=Generator.encode)),
     jax.jit(lambda v, f, k, n: gen.apply(v, f, k, n, method=Generator.transform), static_argnums=3),
-    jax.jit(lambda v, f, p: gen.apply(v, f, p, method=Generator.decode)),
+    jax.jit(lambda v, f, p, u: gen.apply(v, f, p, u, method=Generator.decode)),
   )
 
 
@@ -45,6 +45,7 @@ class Encoded:
   feats: jax.Array  # (H/4, W/4, C)
   mask: np.ndarray  # float32 (H, W, 1)
   prior: np.ndarray | None  # float32 (H, W, 3) in [-1, 1], or None without a prior
+  unseen: np.ndarray | None = None  # float32 (H, W, 1), where decode needs it (refine_region)
 
 
 def generator_variables(variables: dict) -> dict:
@@ -89,6 +90,7 @@ class StagedGenerator:
     self.output_buckets = sorted(output_buckets or [outputs])
     self.pad = config.model.mask_mode == "hole"
     self.uses_prior = config.model.prior == "propagation"
+    self.decodes_unseen = gen.refines_unseen_only
     self._encode, self._transform, self._decode = jitted_stages(gen)
     self._compiled: set = set()  # shapes run before (their next call is not 'compile')
     self._warm_up = sorted(set(warm_up))
@@ -130,7 +132,12 @@ class StagedGenerator:
       feats = self._encode(
         self.variables, frame.model_frame[None, None], frame.model_mask[None, None], prior, unseen
       )[0, 0]
-    return Encoded(feats, frame.model_mask, frame.model_prior if self.uses_prior else None)
+    return Encoded(
+      feats,
+      frame.model_mask,
+      frame.model_prior if self.uses_prior else None,
+      frame.model_unseen if self.decodes_unseen else None,
+    )
 
   def predict(self, window: Sequence[Encoded], outputs: int) -> np.ndarray:
     """Runs the attention blocks on a window and decodes its first `outputs` slots.
@@ -158,6 +165,7 @@ class StagedGenerator:
     feats = jnp.stack([w.feats for w in window])
     masks = np.stack([w.mask for w in window])
     priors = np.stack([w.prior for w in window]) if self.uses_prior else None
+    unseen = np.stack([w.unseen for w in window]) if self.decodes_unseen else None
     if self.pad:
       if len(window) < slots:
         extra = slots - len(window)
@@ -165,9 +173,12 @@ class StagedGenerator:
         masks = np.concatenate([masks, np.ones((extra,) + masks.shape[1:], masks.dtype)])
         if priors is not None:  # decoded but never used
           priors = np.concatenate([priors, np.zeros((extra,) + priors.shape[1:], priors.dtype)])
+        if unseen is not None:
+          unseen = np.concatenate([unseen, np.zeros((extra,) + unseen.shape[1:], unseen.dtype)])
     out = self._transform(self.variables, feats[None], masks[None], decoded)
     prior_slots = None if priors is None else priors[None, :decoded]
-    return np.asarray(self._decode(self.variables, out, prior_slots))[0, :outputs]
+    unseen_slots = None if unseen is None else unseen[None, :decoded]
+    return np.asarray(self._decode(self.variables, out, prior_slots, unseen_slots))[0, :outputs]
 
 
 def _bucket(sizes: Sequence[int], n: int) -> int:
