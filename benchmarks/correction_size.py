@@ -1,10 +1,12 @@
 """How large is a residual prior model's correction? |network - prior| in the hole, per checkpoint.
 
-  python benchmarks/correction_size.py --workdir runs/default_model --steps 100,300,500 [--clips 16]
+  python benchmarks/correction_size.py --workdir runs/default_model --steps 100,300,500 \
+    [--clips 16] [--region unseen]
 
 On clips drawn (seeded) from the run's prior cache, at the model's resolution, in 0..255 grey
-levels: mean, 99th percentile and max over hole pixels (largest channel), and the share of hole
-pixels at half a level or more (what survives the uint8 composite).
+levels: mean, 99th percentile and max over the region's pixels (largest channel; `--region`:
+the hole, or its unseen part, where a `model.refine_region='unseen'` model corrects), and the
+share of them at half a level or more (what survives the uint8 composite).
 """
 
 from __future__ import annotations
@@ -42,11 +44,12 @@ def main() -> None:
   parser.add_argument("--steps", required=True, help="comma list of checkpoint steps")
   parser.add_argument("--clips", type=int, default=16)
   parser.add_argument("--cache", default=None, help="default: WORKDIR/prior_cache")
+  parser.add_argument("--region", choices=("hole", "unseen"), default="hole")
   args = parser.parse_args()
   xla_flags.enable_ynnpack_dots()
   config = read_checkpoint_config(args.workdir)
   clips = cached_clips(args.cache or os.path.join(args.workdir, "prior_cache"), args.clips)
-  hole = clips["masks"][..., 0] > 0
+  hole = clips["masks" if args.region == "hole" else "unseen"][..., 0] > 0
   print(f"{'step':>6} {'mean':>7} {'p99':>7} {'max':>7} {'>= 0.5':>7}  (|correction|, grey levels)")
   for step in (int(s) for s in args.steps.split(",")):
     variables = workdir_checkpoint.load_model_variables_from_workdir(args.workdir, config, step)

@@ -2,8 +2,10 @@
 
 `make train-default` runs this recipe (resumable; continue it on a GPU with a larger
 `train.steps`): the generator refines flow-propagated frames (`model.prior='propagation'`,
-residual output), at 128x128 with a 64-wide, 2-block transformer (4 heads, patches
-(32,32)..(4,4) on the 32x32 feature map) and a half-width conv encoder/decoder (32 -> 64).
+residual output), at 64x64 with a 64-wide, 2-block transformer (4 heads, patches
+(16,16)..(2,2) on the 16x16 feature map) and a half-width conv encoder/decoder (32 -> 64).
+64x64 because the 2-core CPU affords about four times the steps of 128x128; inference at any
+size adds the upsampled correction to the full-resolution prior (`removal.composite`).
 Data: synthetic walkers over photographs (generated into the workdir) plus real video clips
 (`dgan real-data`: Debian opencv-doc's Megamind.avi; its vtest.avi and tree.avi stay held out).
 Masks: the walkers' object masks or STTN's random free-form masks, half each; real clips always
@@ -18,12 +20,12 @@ def get_config(arg=None):
   del arg
   c = base_config()
   c.model.impl = "fast"  # the CPU speed work; the same function as "reference"
-  c.model.height = 128
-  c.model.width = 128
+  c.model.height = 64
+  c.model.width = 64
   c.model.channels = 64
   c.model.conv_width = 32
   c.model.blocks = 2
-  c.model.patch_sizes = ((32, 32), (16, 16), (8, 8), (4, 4))
+  c.model.patch_sizes = ((16, 16), (8, 8), (4, 4), (2, 2))
   c.model.prior = "propagation"
   c.model.residual = True
   c.model.conv_init = "he"  # N(0, 0.02) starves the zero-initialised residual conv of signal

@@ -20,13 +20,10 @@ def test_shipped_model_is_small_and_follows_its_recipe():
   assert os.path.getsize(default_model.ASSET) < 20e6
   config, variables = default_model.load_default_model()
   recipe = config_from_file("configs/default_model.py")
-  # The asset predates model.impl and model.winograd; a stored config without them runs the
-  # fast path without Winograd (`generator_from_config`), the recipe's.
-  shipped = {"impl": "fast", "winograd": False, **json.loads(config.model.to_json())}
-  # model.conv_init only shapes training; the asset predates it (trained from N(0, 0.02)).
-  wanted = json.loads(recipe.model.to_json())
-  wanted.pop("conv_init")
-  assert shipped == wanted
+  # The asset's run predates model.refine_region; a stored config without it refines the whole
+  # hole (`generator_from_config`), the recipe's.
+  shipped = {"refine_region": "hole", **json.loads(config.model.to_json())}
+  assert shipped == json.loads(recipe.model.to_json())
   metadata = default_model.read_metadata()
   assert int(metadata["step"]) > 0 and metadata["recipe"] == default_model.RECIPE
   kernel = variables["generator"]["params"]["encoder"]["conv_0"]["kernel"]
