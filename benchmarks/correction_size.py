@@ -6,7 +6,9 @@
 On clips drawn (seeded) from the run's prior cache, at the model's resolution, in 0..255 grey
 levels: mean, 99th percentile and max over the region's pixels (largest channel; `--region`:
 the hole, or its unseen part, where a `model.refine_region='unseen'` model corrects), and the
-share of them at half a level or more (what survives the uint8 composite).
+share of them at half a level or more (what survives the uint8 composite); and the network's
+L1 to the clips' truth over its prior's in the region (on training clips: below 1 means it
+fits what it was trained on).
 """
 
 from __future__ import annotations
@@ -50,14 +52,19 @@ def main() -> None:
   config = read_checkpoint_config(args.workdir)
   clips = cached_clips(args.cache or os.path.join(args.workdir, "prior_cache"), args.clips)
   hole = clips["masks" if args.region == "hole" else "unseen"][..., 0] > 0
-  print(f"{'step':>6} {'mean':>7} {'p99':>7} {'max':>7} {'>= 0.5':>7}  (|correction|, grey levels)")
+  print(
+    f"{'step':>6} {'mean':>7} {'p99':>7} {'max':>7} {'>= 0.5':>7}  (|correction|, grey levels)"
+    "  L1 network / prior"
+  )
+  prior_l1 = np.abs(clips["prior"] - clips["frames"])[hole].mean()
   for step in (int(s) for s in args.steps.split(",")):
     variables = workdir_checkpoint.load_model_variables_from_workdir(args.workdir, config, step)
     pred = loop.predict(config, variables["generator"]["params"], clips)
     size = np.abs(pred - clips["prior"]).max(-1)[hole] * 127.5
+    ratio = np.abs(pred - clips["frames"])[hole].mean() / prior_l1
     print(
       f"{step:6d} {size.mean():7.3f} {np.percentile(size, 99):7.2f} {size.max():7.2f} "
-      f"{(size >= 0.5).mean():7.1%}"
+      f"{(size >= 0.5).mean():7.1%}  {ratio:.4f}"
     )
 
 
