@@ -166,3 +166,20 @@ def test_auto_measures_the_real_backends_on_the_clip_s_windows(model):
       ArrayMasks(np.zeros((1, 8, 8), bool)),
       backend="tpu",
     )
+
+
+def test_an_unseen_region_model_has_no_export_and_auto_runs_it_on_jax():
+  from dgan_jax.errors import InputError
+  from dgan_jax.export.torch_model import build_torch_generator
+
+  config = prior_config("model.refine_region=unseen")
+  with pytest.raises(InputError, match="refine_region='unseen' has no PyTorch / ONNX export"):
+    build_torch_generator(config)
+
+  def never():
+    raise AssertionError("no backend is measured for a model ONNX cannot run")
+
+  got = onnx_refine.choose_backend(
+    config, init_generator(config), never, never, [(1, 1)], 1, online=False
+  )
+  assert got == ("jax", {})
