@@ -78,13 +78,15 @@ data-real: install
 # The shipped model (dgan_jax/assets/default_model.safetensors): configs/default_model.py on
 # synthetic walkers + the real train split. The pool's priors are computed once (kept while
 # their key matches); training reads them. Resumable: rerun to continue; on a GPU raise
-# --config.train.steps. The last line writes the asset from the run's latest checkpoint.
+# --config.train.steps. The last line writes the asset from checkpoint DEFAULT_STEP, the one
+# chosen on the DEV split (docs/results.md); pass DEFAULT_STEP= for the latest.
 DEFAULT_RUN ?= runs/default_model
+DEFAULT_STEP ?= 100
 train-default: data-real
 	$(BIN)/dgan prior-cache --config configs/default_model.py --workdir $(DEFAULT_RUN)
 	$(BIN)/python train.py --config configs/default_model.py \
 	  --config.data.prior_cache=$(DEFAULT_RUN)/prior_cache --workdir $(DEFAULT_RUN)
-	$(BIN)/python -m dgan_jax.removal.default_model --workdir $(DEFAULT_RUN)
+	$(BIN)/python -m dgan_jax.removal.default_model --workdir $(DEFAULT_RUN) $(if $(DEFAULT_STEP),--step $(DEFAULT_STEP))
 
 bench: install
 	$(BIN)/python benchmarks/forward.py
