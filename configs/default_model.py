@@ -45,7 +45,9 @@ def get_config(arg=None):
   c.train.batch_size = 4
   c.train.steps = 800
   c.train.log_every = 25
-  c.train.ckpt_every = 250
+  # Every 100 steps, all kept: the asset is the checkpoint chosen on DEV (Makefile DEFAULT_STEP).
+  c.train.ckpt_every = 100
+  c.train.keep_checkpoints = 100
   c.train.sample_every = 250
   c.train.eval_clips = 8
   # Momentum and a larger step than STTN's Adam(0, 0.99) at 2e-4: a small residual net over a
