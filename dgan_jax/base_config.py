@@ -235,6 +235,24 @@ def base_config() -> ml_collections.ConfigDict:
   p.fallback = "telea"  # what inpaints the rejected and unseen pixels: 'telea' or 'ns'
   p.inpaint_radius = 3  # px of the frame: the fallback's radius
 
+  # Knowing when propagation is wrong (removal/movers.py, both offline modes): hole pixels whose
+  # ring moves unlike the background (the hole on a moving object) are inpainted, not
+  # propagated. Lengths are fractions of the analysis frame's longer side.
+  p = c.propagation.movers = ml_collections.ConfigDict()
+  p.check = True  # on: it flags nothing on dev's other sets (docs/experiments/*-prop-2.md)
+  p.width = 320  # px: width the check's flow is computed at (a narrower frame: its own)
+  p.gap = 2  # frames between the target and the frame its flow goes to
+  p.preset = "medium"  # DIS: 'ultrafast', 'fast' or 'medium' ('fast' misses movers at 128 px)
+  p.motion = 0.006  # flow further than this from the background homography's is moving
+  p.margin = 0.05  # the judged ring starts this far from the hole
+  p.ring = 0.04  # ... and is this wide
+  p.share = 0.5  # a hole part whose judged ring moves so for more than this share falls back
+  p.attached = 0.5  # ... where that motion carries this share of it onto the other's hole
+  # gray levels / px: ring pixels with a weaker corner (structure tensor) are not judged
+  p.texture = 2.0
+  p.fallback = "telea"  # what inpaints them: 'telea' or 'ns'
+  p.inpaint_radius = 3  # px of the frame: the fallback's radius (OpenCV's usual)
+
   # The causal RGB-D reprojection (dgan_jax/removal/causal_reproject.py: `dgan ros`, `dgan remove
   # --bag` with depth and --intrinsics, slam-eval's `causal` row): a ring of past frames.
   p = c.reproject = ml_collections.ConfigDict()

@@ -68,6 +68,9 @@ def section_of(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
 # Keys added to the section after configs were saved without them -> the value that reproduces
 # how those configs ran (not the new default).
 ADDED_KEYS = {"direct.still_first": True}
+# Subsections added later -> the values (of their keys; the rest take the defaults) that
+# reproduce how configs saved without them ran.
+ADDED_SECTIONS = {"movers": {"check": False}}
 
 
 def with_section(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
@@ -80,6 +83,14 @@ def with_section(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict
     missing = {
       k: v for k, v in ADDED_KEYS.items() if k not in flat and k.split(".")[0] in config.propagation
     }
+    missing.update(
+      {
+        f"{name}.{k}": v
+        for name, values in ADDED_SECTIONS.items()
+        if name not in config.propagation
+        for k, v in values.items()
+      }
+    )
   if "propagation" in config and "online" in config and not missing:
     return config
   from dgan_jax.online_config import default_online
@@ -89,6 +100,8 @@ def with_section(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict
     config.propagation = default_section()
   for key, value in missing.items():
     parent, leaf = key.split(".")
+    if parent not in config.propagation:
+      config.propagation[parent] = default_section()[parent]
     config.propagation[parent][leaf] = value
   if "online" not in config:
     config.online = default_online()
@@ -160,6 +173,17 @@ _RANGES = {
   "direct.disagree_max": (lambda v: v > 0, "> 0 gray levels"),
   "direct.fallback": (lambda v: v in FALLBACKS, f"one of {FALLBACKS}"),
   "direct.inpaint_radius": (lambda v: v >= 1, ">= 1 px"),
+  "movers.width": (lambda v: v >= 16, ">= 16 px"),
+  "movers.gap": (lambda v: v >= 1, ">= 1 frame"),
+  "movers.preset": (lambda v: v in PRESETS, f"one of {PRESETS}"),
+  "movers.motion": (lambda v: v > 0, "> 0 (of the longer side)"),
+  "movers.margin": (lambda v: 0 <= v < 1, "in [0, 1) (of the longer side)"),
+  "movers.ring": (lambda v: 0 < v < 1, "in (0, 1) (of the longer side)"),
+  "movers.share": (lambda v: 0 <= v < 1, "in [0, 1)"),
+  "movers.attached": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+  "movers.texture": (lambda v: v >= 0, ">= 0 gray levels / px"),
+  "movers.fallback": (lambda v: v in FALLBACKS, f"one of {FALLBACKS}"),
+  "movers.inpaint_radius": (lambda v: v >= 1, ">= 1 px"),
 }
 # (key, other key): key must be larger than (>) or at least (>=) the other.
 _ORDER = (

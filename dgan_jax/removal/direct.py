@@ -29,7 +29,10 @@ candidate source s is aligned to the target t by a flow computed between the two
    (`still_first`: a slowly moving camera taken as still is blurred by it); not where the
    target's nearest neighbours already differ on the ring by more than `residual_max` (the
    hole on a moving object).
-6. Rejected pixels (`fallback`) and what no frame showed are inpainted by OpenCV (Telea or NS).
+6. With `config.propagation.movers.check`, the hole pixels whose ring moves unlike the
+   background (`dgan_jax.removal.movers`) are inpainted as its section says, and counted in
+   `fallback`.
+7. Rejected pixels (`fallback`) and what no frame showed are inpainted by OpenCV (Telea or NS).
 
 `config.propagation.mode='direct'` runs it in the offline pipeline (`prior.propagate_offline`).
 """
@@ -136,7 +139,7 @@ class DirectPropagated(Propagated):
   """`Propagated` plus `fallback`: bool (T, H, W), the unseen pixels some source could show
   but the checks rejected (a subset of `unseen`)."""
 
-  fallback: np.ndarray
+  fallback: np.ndarray | None = None
 
 
 def _taps_known(known: np.ndarray) -> np.ndarray:
@@ -207,6 +210,8 @@ def propagate_direct(
   unseen = np.zeros((len(targets),) + masks.shape[1:], bool)
   fallback = np.zeros_like(unseen)
   use_still = params.still and still_params.still_ratio > 0
+  movers = propagation.mover_check(frames, masks, section)
+  on_movers = np.zeros_like(unseen) if movers else None
   grays = {}
   for i, t in enumerate(targets):
     analysis.drop_before(t - params.reach)
@@ -220,10 +225,15 @@ def propagate_direct(
       filled, todo = still_frames.fill(filled, todo, still_params.still_min_frames)
     filled, todo, rejected = _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner)
     filled, todo = still_frames.fill(filled, todo, 1)
+    moving = movers.moving(t) if movers else np.zeros_like(todo)
     image = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
-    out[i] = unseen_lib.inpaint(image, todo, params.inpaint_radius, params.fallback)
-    unseen[i], fallback[i] = todo, todo & rejected
-  return DirectPropagated(out, unseen, fallback)
+    image = unseen_lib.inpaint(image, todo & ~moving, params.inpaint_radius, params.fallback)
+    m = section.movers
+    out[i] = unseen_lib.inpaint(image, moving, m.inpaint_radius, m.fallback)
+    unseen[i], fallback[i] = todo | moving, (todo & rejected) | moving
+    if movers:
+      on_movers[i] = moving
+  return DirectPropagated(out, unseen, on_movers, fallback)
 
 
 def _still_frames(t, frames, masks, grays, still_params, residual_max) -> StillFrames:

@@ -33,7 +33,7 @@ from dgan_jax.removal import chains
 from dgan_jax.removal.flow import FlowEstimator, flow_input
 from dgan_jax.removal.sampling import sample_points
 from dgan_jax.removal.still import StillFrames
-from dgan_jax.removal.unseen import finish_unseen
+from dgan_jax.removal.unseen import finish_unseen, inpaint
 
 
 @dataclasses.dataclass
@@ -44,10 +44,34 @@ class Propagated:
     frames: uint8 (T, H, W, 3): the input outside the hole; inside, pixels carried from other
       frames, and Telea where no frame showed the background.
     unseen: bool (T, H, W): hole pixels that no frame showed (the Telea part).
+    moving: bool (T, H, W): the hole pixels inpainted because they lie on something moving
+      unlike the background (`movers`; a part of `unseen`); None where the check is off.
   """
 
   frames: np.ndarray
   unseen: np.ndarray
+  moving: np.ndarray | None = None
+
+
+def mover_check(frames, masks, section):
+  """The offline modes' `movers.MoverCheck` of a clip, or None where `movers.check` is off."""
+  if not section.movers.check:
+    return None
+  from dgan_jax.removal import movers
+
+  params = movers.mover_params(section, masks.shape[1:])
+  return movers.MoverCheck(frames, masks, params, section.flow.fill_sigma)
+
+
+def finish_with_movers(filled, todo, moving, radius: int, movers_section):
+  """`finish_unseen` of the pixels left `todo`, then the pixels on movers (bool (H, W) or None)
+  inpainted as `movers_section` says (`fallback`, `inpaint_radius`). Returns (uint8 frame,
+  unseen: both)."""
+  image = finish_unseen(filled, todo & ~moving if moving is not None else todo, radius)
+  if moving is None or not moving.any():
+    return image, todo
+  m = movers_section
+  return inpaint(image, moving, m.inpaint_radius, m.fallback), todo | moving
 
 
 @dataclasses.dataclass
@@ -108,12 +132,15 @@ def propagate(
 
   Returns:
     Propagated frames and the unseen mask of the targets. A single frame, or holes no frame
-    shows, fall back to Telea for those pixels (never NaN).
+    shows, fall back to Telea for those pixels (never NaN); with `movers.check`, so do the hole
+    pixels on something moving unlike the background (`movers`; counted in `unseen`).
   """
   frames = np.asarray(frames)
   masks = np.asarray(masks).astype(bool)
   check_clip(frames, masks)
-  params = runtime_params(default_section() if section is None else section, masks.shape[1:])
+  section = default_section() if section is None else section
+  params = runtime_params(section, masks.shape[1:])
+  movers = mover_check(frames, masks, section)
   t_len = len(masks)
   targets = range(t_len) if targets is None else targets
   if targets and (targets[0] < 0 or targets[-1] >= t_len):
@@ -121,6 +148,7 @@ def propagate(
   links = _links(frames, masks, params, targets)
   out = np.stack([frames[t] for t in targets]) if targets else frames[:0].copy()
   unseen = np.zeros((len(targets),) + masks.shape[1:], bool)
+  on_movers = np.zeros_like(unseen) if movers else None
   sources = _PerFrame(lambda s: ColourSource.of(frames[s], ~masks[s]))
   grays = _PerFrame(lambda s: cv2.cvtColor(frames[s], cv2.COLOR_RGB2GRAY))
 
@@ -151,9 +179,13 @@ def propagate(
     steps = functools.partial(chains.bidirectional, start, t, t_len, links.get, carry, params.reach)
     filled, todo = chains.fill_nearest(filled, todo, steps)
     filled, todo = still_frames.fill(filled, todo, 1)
-    out[i] = finish_unseen(filled, todo, params.telea_radius)
-    unseen[i] = todo
-  return Propagated(out, unseen)
+    moving = movers.moving(t) if movers else None
+    out[i], unseen[i] = finish_with_movers(
+      filled, todo, moving, params.telea_radius, section.movers
+    )
+    if movers:
+      on_movers[i] = moving
+  return Propagated(out, unseen, on_movers)
 
 
 class _Links:
