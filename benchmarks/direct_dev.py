@@ -7,7 +7,8 @@ region as `dgan removal-eval` (hole L1 % over the region, pooled over the clip's
       --method telea --method chained --method direct:old= --method nearest:base= \
       --method direct:w640=analysis_width=640
 
-A method is `telea`, `temporal`, `chained`, `direct:LABEL=k=v,...` (`DirectParams` fields) or
+A method is `telea`, `temporal`, `ns`, `chained`, `chained:LABEL=a.b=v,...` (`config.propagation`
+overrides), `direct:LABEL=k=v,...` (`DirectParams` fields, and dotted section overrides) or
 `nearest:LABEL=k=v,...` (`benchmarks/nearest_baseline.NearestParams`). Cases and the results of
 telea / temporal / chained are cached in `--cache` (they do not change); variants always run.
 """
@@ -15,6 +16,7 @@ telea / temporal / chained are cached in `--cache` (they do not change); variant
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import os
 import pickle
@@ -23,6 +25,7 @@ import time
 
 import numpy as np
 
+from dgan_jax import propagation_config
 from dgan_jax.eval import metrics, removal_eval, splits
 from dgan_jax.removal import baselines, direct, propagation
 
@@ -32,6 +35,7 @@ import nearest_baseline  # noqa: E402
 CACHED = {
   "telea": baselines.telea,
   "temporal": baselines.temporal_median,
+  "ns": baselines.navier_stokes,
   "chained": lambda f, m: propagation.propagate(f, m).frames,
 }
 
@@ -49,15 +53,33 @@ def parse_fields(cls, spec: str):
   return cls(**kwargs)
 
 
+def parse_section(spec: str):
+  """`config.propagation` with the dotted overrides of 'a.b=v,c.d=v' (values parsed as Python
+  literals where they are, else strings)."""
+  overrides = {}
+  for item in filter(None, spec.split(",")):
+    key, _, value = item.partition("=")
+    try:
+      overrides[key] = ast.literal_eval(value)
+    except (ValueError, SyntaxError):
+      overrides[key] = value
+  return propagation_config.propagation_config(overrides)
+
+
 def method_function(spec: str):
   """(label, frames, masks -> frames) of a --method spec."""
   if spec in CACHED:
     return spec, CACHED[spec]
   kind, _, rest = spec.partition(":")
   label, _, fields = rest.partition("=")
+  if kind == "chained":
+    section = parse_section(fields)
+    return f"chained:{label}", lambda f, m: propagation.propagate(f, m, section).frames
   if kind == "direct":
-    params = parse_fields(direct.DirectParams, fields)
-    return f"direct:{label}", lambda f, m: direct.propagate_direct(f, m, params).frames
+    items = fields.split(",") if fields else []
+    section = parse_section(",".join(i for i in items if "." in i.partition("=")[0]))
+    params = parse_fields(direct.DirectParams, ",".join(i for i in items if "." not in i))
+    return f"direct:{label}", lambda f, m: direct.propagate_direct(f, m, params, section).frames
   if kind == "nearest":
     params = parse_fields(nearest_baseline.NearestParams, fields)
     return f"nearest:{label}", lambda f, m: nearest_baseline.propagate_nearest(f, m, params)
@@ -94,7 +116,7 @@ def main(argv=None):
   parser.add_argument("--size", default="native", help="'native', N or WIDTHxHEIGHT")
   parser.add_argument("--method", action="append", default=[])
   parser.add_argument("--clips", default="", help="comma list of dev clip names (default all)")
-  parser.add_argument("--cache", default="/tmp/prop_dev")
+  parser.add_argument("--cache", default="/tmp/prop2_dev")
   args = parser.parse_args(argv)
   size = removal_eval.parse_size(args.size)
   tag = removal_eval.size_label(size)

@@ -52,7 +52,7 @@ def test_the_direct_row_comes_from_the_direct_module(tmp_path, monkeypatch):
 
   calls = []
 
-  def propagate_direct(frames, masks, params=None):
+  def propagate_direct(frames, masks, params=None, section=None):
     calls.append(frames.shape)
     return types.SimpleNamespace(frames=baselines.telea(frames, masks))
 
@@ -64,6 +64,27 @@ def test_the_direct_row_comes_from_the_direct_module(tmp_path, monkeypatch):
   telea, direct = rows
   assert direct["method"] == "propagate_direct"
   assert direct["l1_percent"] == telea["l1_percent"] and direct["ssim"] == telea["ssim"]
+
+
+def test_the_default_row_counts_what_the_movers_check_inpainted(tmp_path, monkeypatch):
+  from dgan_jax.removal import prior
+  from dgan_jax.removal.propagation import Propagated
+
+  def propagate_offline(frames, masks):
+    moving = masks.copy()
+    moving[: len(masks) // 2] = False  # the first frames' holes propagated, the rest inpainted
+    return Propagated(baselines.telea(frames, masks), masks, moving)
+
+  monkeypatch.setattr(prior, "propagate_offline", propagate_offline)
+  rows, summary = removal_eval.run(
+    "dev", (32, 32), str(tmp_path), ("telea", "propagate_default"), TINY[:1], videos={}
+  )
+  case = splits.load_case(TINY[0], (32, 32))
+  expected = 100 * case.region[len(case.region) // 2 :].sum() / case.region.sum()
+  np.testing.assert_allclose(rows[1]["movers_percent"], expected)
+  assert np.isnan(rows[0]["movers_percent"])
+  text = (tmp_path / "removal_eval.md").read_text()
+  assert f"| {expected:.1f} |" in text
 
 
 def test_bad_flags_fail_in_one_line(tmp_path, capsys):

@@ -3,12 +3,13 @@
   dgan removal-eval --split dev --size 128 --out eval_out/dev128
   dgan removal-eval --split dev --size native --out eval_out/dev_native
 
-Rows: telea, temporal (`dgan_jax.removal.baselines`), propagate chained (today's
-`dgan_jax.removal.propagation.propagate`) and propagate direct
-(`dgan_jax.removal.direct.propagate_direct`). Every method fills exactly the clip's holes (`protocol.check_completion`).
+Rows: telea, ns, temporal (`dgan_jax.removal.baselines`), propagate chained
+(`dgan_jax.removal.propagation.propagate` without the movers check: the reference), propagate
+direct (`dgan_jax.removal.direct.propagate_direct`, without it) and propagate (default): base_config's
+`config.propagation` as it is (with the movers check, `dgan_jax.removal.movers`, where it is on). Every method fills exactly the clip's holes (`protocol.check_completion`).
 Columns: hole L1 %, PSNR and SSIM over the metric region (`dgan_jax.eval.metrics.region_metrics`:
 the holes less the pixels whose truth is not background), per set (synthetic, real video
-completion, real paste; `dgan_jax.eval.splits`) as the mean over its clips, with the clips on
+completion, real paste, object: holes on a moving object; `dgan_jax.eval.splits`) as the mean over its clips, with the clips on
 which a method's hole L1 is higher than Telea's, and per clip. Writes `removal_eval.md`,
 `clips.csv` and `summary.csv` into `--out`.
 
@@ -30,15 +31,18 @@ import numpy as np
 from dgan_jax.errors import InputError
 from dgan_jax.eval import metrics, protocol, splits
 
-METHODS = ("telea", "temporal", "propagate", "propagate_direct")
+METHODS = ("telea", "ns", "temporal", "propagate", "propagate_direct", "propagate_default")
 # The online (causal) propagation, at config.online.analysis_side and at full resolution: not in
 # the default rows (`--methods` names them).
 ONLINE_METHODS = ("propagate_online", "propagate_online_full")
 LABELS = {
   "telea": "telea",
   "temporal": "temporal",
+  "ns": "ns",
   "propagate": "propagate (chained)",
   "propagate_direct": "propagate direct",
+  "propagate_default": "propagate (default)",
+  "propagate_direct_movers": "direct + movers check",
   "propagate_online": "online (analysis side)",
   "propagate_online_full": "online (full res)",
 }
@@ -57,6 +61,7 @@ CLIP_COLUMNS = (
   "psnr",
   "ssim",
   "seconds_per_frame",
+  "movers_percent",
 )
 SUMMARY_COLUMNS = (
   "split",
@@ -70,21 +75,39 @@ SUMMARY_COLUMNS = (
   "ssim",
   "worse_than_telea",
   "seconds_per_frame",
+  "movers_percent",
 )
 
 
-def propagate_chained(frames: np.ndarray, masks: np.ndarray) -> np.ndarray:
-  """Today's propagation: flows chained frame to frame (`propagation.propagate`)."""
+def _section(overrides: dict):
+  from dgan_jax.propagation_config import propagation_config
+
+  return propagation_config(overrides)
+
+
+def propagate_chained(frames: np.ndarray, masks: np.ndarray):
+  """The chained mode without the movers check (flows chained frame to frame,
+  `propagation.propagate`): the reference the others are compared with."""
   from dgan_jax.removal import propagation
 
-  return propagation.propagate(frames, masks).frames
+  return propagation.propagate(frames, masks, _section({"movers.check": False}))
 
 
-def propagate_direct(frames: np.ndarray, masks: np.ndarray) -> np.ndarray:
-  """Each target aligned to each source by its own flow (`direct.propagate_direct`)."""
+def propagate_direct(frames: np.ndarray, masks: np.ndarray, movers: bool = False):
+  """Each target aligned to each source by its own flow (`direct.propagate_direct`), with or
+  without the movers check."""
   from dgan_jax.removal import direct
 
-  return direct.propagate_direct(frames, masks).frames
+  section = _section({"mode": "direct", "movers.check": movers})
+  return direct.propagate_direct(frames, masks, section=section)
+
+
+def propagate_default(frames: np.ndarray, masks: np.ndarray):
+  """`config.propagation` as base_config has it (`prior.propagate_offline`: its mode, the movers
+  check as set there)."""
+  from dgan_jax.removal.prior import propagate_offline
+
+  return propagate_offline(frames, masks)
 
 
 def propagate_online(frames: np.ndarray, masks: np.ndarray, side: int | None = None) -> np.ndarray:
@@ -104,15 +127,18 @@ def method_functions(names) -> dict:
 
   known = {
     "telea": baselines.telea,
+    "ns": baselines.navier_stokes,
     "temporal": baselines.temporal_median,
     "propagate": propagate_chained,
     "propagate_direct": propagate_direct,
+    "propagate_default": propagate_default,
+    "propagate_direct_movers": lambda frames, masks: propagate_direct(frames, masks, True),
     "propagate_online": propagate_online,
     "propagate_online_full": lambda frames, masks: propagate_online(frames, masks, side=0),
   }
   unknown = [n for n in names if n not in known]
   if unknown:
-    raise InputError(f"unknown method(s) {unknown}; choose from {list(METHODS + ONLINE_METHODS)}")
+    raise InputError(f"unknown method(s) {unknown}; choose from {list(known)}")
   return {n: known[n] for n in names}
 
 
@@ -136,8 +162,13 @@ def evaluate_case(case: splits.Case, functions: dict) -> list[dict]:
   rows = []
   for name, fill in functions.items():
     tick = time.perf_counter()
-    out = protocol.check_completion(name, case.frames, case.holes, fill(case.frames, case.holes))
+    result = fill(case.frames, case.holes)  # frames, or a `Propagated` (its `moving` counted)
     seconds = time.perf_counter() - tick
+    out = protocol.check_completion(
+      name, case.frames, case.holes, getattr(result, "frames", result)
+    )
+    moving = getattr(result, "moving", None)
+    movers = float("nan") if moving is None else 100.0 * moving[case.region].mean()
     sums = [
       metrics.region_sums(p, t, h, i)
       for p, t, h, i in zip(out, case.truth, case.holes, case.ignore)
@@ -155,6 +186,7 @@ def evaluate_case(case: splits.Case, functions: dict) -> list[dict]:
         "method": name,
         **result,
         "seconds_per_frame": seconds / length,
+        "movers_percent": movers,
       }
     )
   return rows
@@ -189,6 +221,7 @@ def summarise(rows: list[dict]) -> list[dict]:
           "worse_than_telea": worse,
           "l1_vs_chained_percent": _relative(mine, chained),
           "seconds_per_frame": float(np.mean([r["seconds_per_frame"] for r in mine])),
+          "movers_percent": float(np.mean([r.get("movers_percent", np.nan) for r in mine])),
         }
       )
   return out
@@ -213,16 +246,21 @@ def markdown(rows: list[dict], summary: list[dict], split: str, size, command: s
   lines += [
     "Hole L1 % (lower is better), PSNR dB and SSIM (higher is better) over the metric "
     "region, means over the set's clips; 'worse than Telea': clips with a higher hole L1; "
-    "'vs chained': mean hole L1 relative to propagate (chained)'s on the same clips.",
+    "'vs chained': mean hole L1 relative to propagate (chained)'s on the same clips; 'on "
+    "movers': the share of the region the movers check inpainted (`removal.movers`; blank: "
+    "the method has no such check).",
     "",
-    "| set | method | clips | hole L1 % | vs chained | PSNR | SSIM | worse than Telea | s/frame |",
-    "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    "| set | method | clips | hole L1 % | vs chained | PSNR | SSIM | worse than Telea | "
+    "s/frame | on movers % |",
+    "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
   ]
   for r in summary:
     worse = "" if r["worse_than_telea"] is None else f"{r['worse_than_telea']}/{r['clips']}"
+    movers = "" if np.isnan(r["movers_percent"]) else f"{r['movers_percent']:.1f}"
     lines.append(
       f"| {r['set']} | {LABELS[r['method']]} | {r['clips']} | {r['l1_percent']:.2f} | "
-      f"{r['l1_vs_chained_percent']:+.1f}% | {r['psnr']:.2f} | {r['ssim']:.4f} | {worse} | {r['seconds_per_frame']:.3f} |"
+      f"{r['l1_vs_chained_percent']:+.1f}% | {r['psnr']:.2f} | {r['ssim']:.4f} | {worse} | "
+      f"{r['seconds_per_frame']:.3f} | {movers} |"
     )
   lines += [
     "",
