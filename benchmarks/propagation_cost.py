@@ -23,10 +23,16 @@ sys.path.insert(0, os.path.dirname(__file__))
 from dgan_jax.data import masks as mask_lib  # noqa: E402
 from dgan_jax.data import real_video  # noqa: E402
 from dgan_jax.eval import inpainting  # noqa: E402
+from dgan_jax.propagation_config import propagation_config  # noqa: E402
 from dgan_jax.removal.direct import DirectParams, propagate_direct  # noqa: E402
 from dgan_jax.removal.propagation import propagate  # noqa: E402
 
-METHODS = {"chained": lambda f, m: propagate(f, m), "direct": lambda f, m: propagate_direct(f, m)}
+# The defaults (the movers check on) and chained without the check (what it costs).
+METHODS = {
+  "chained": lambda f, m: propagate(f, m),
+  "chained_no_movers": lambda f, m: propagate(f, m, propagation_config({"movers.check": False})),
+  "direct": lambda f, m: propagate_direct(f, m),
+}
 
 
 def direct_variant(spec: str):
