@@ -1,12 +1,15 @@
 """A ROS test client (run as a subprocess): publishes camera frames, records what the node sends.
 
 python tests/ros_client.py IN.npz OUT.npz --rate HZ [--depth] [--mask] [--encoding rgb8]
+    [--camera-info fx,fy,cx,cy --info-from T]
 
 IN.npz: rgb uint8 (N, H, W, 3), depth float32 (N, H, W) metres, masks bool (N, H, W). Frame t is
 stamped START_NS + t * PERIOD_NS with frame ids /openni_rgb_optical_frame and
 /openni_depth_optical_frame (depth at the same stamp), published on TUM's topics. OUT.npz: for
 every message received on /dgan/rgb/image, /dgan/mask, /dgan/depth/image: its stamp, frame id,
-pixels (as sent, decoded here with plain numpy) and receive time; the publish times.
+pixels (as sent, decoded here with plain numpy) and receive time; the publish times. With
+--camera-info a sensor_msgs/CameraInfo of that K and the frames' size goes to CAMERA_INFO_TOPIC
+with every frame from frame T on (a camera driver publishes one per frame).
 """
 
 import argparse
@@ -16,7 +19,7 @@ import time
 import numpy as np
 import ros_helpers as h
 import rospy
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CameraInfo, Image
 
 
 def make_image(stamp_ns, frame_id, encoding, pixels):
@@ -28,6 +31,15 @@ def make_image(stamp_ns, frame_id, encoding, pixels):
   msg.encoding, msg.is_bigendian = encoding, 0
   msg.step = pixels.nbytes // msg.height
   msg.data = pixels.tobytes()
+  return msg
+
+
+def make_info(stamp_ns, fx, fy, cx, cy, height, width):
+  msg = CameraInfo()
+  msg.header.stamp = rospy.Time(stamp_ns // 10**9, stamp_ns % 10**9)
+  msg.header.frame_id = "/openni_rgb_optical_frame"
+  msg.height, msg.width = height, width
+  msg.K = [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
   return msg
 
 
@@ -54,6 +66,8 @@ def main():
   parser.add_argument("--mask", action="store_true")
   parser.add_argument("--encoding", default="rgb8")
   parser.add_argument("--timeout", type=float, default=60.0)
+  parser.add_argument("--camera-info", default=None, help="fx,fy,cx,cy")
+  parser.add_argument("--info-from", type=int, default=0)
   args = parser.parse_args(rospy.myargv()[1:])
   data = np.load(args.inp)
   rgb, n = data["rgb"], len(data["rgb"])
@@ -80,6 +94,9 @@ def main():
     pubs["depth"] = rospy.Publisher(h.DEPTH_TOPIC, Image, queue_size=100)
   if args.mask:
     pubs["mask"] = rospy.Publisher(h.MASK_TOPIC, Image, queue_size=100)
+  if args.camera_info:
+    intrinsics = [float(v) for v in args.camera_info.split(",")]
+    pubs["info"] = rospy.Publisher(h.CAMERA_INFO_TOPIC, CameraInfo, queue_size=100)
   deadline = time.monotonic() + args.timeout
   while not all(p.get_num_connections() for p in pubs.values()) or not all(
     s.get_num_connections() for s in subs
@@ -91,6 +108,8 @@ def main():
   sent = []
   for t in range(n):
     stamp = h.START_NS + t * h.PERIOD_NS
+    if args.camera_info and t >= args.info_from:
+      pubs["info"].publish(make_info(stamp, *intrinsics, *rgb[t].shape[:2]))
     if args.mask:
       pubs["mask"].publish(
         make_image(

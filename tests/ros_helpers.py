@@ -10,6 +10,7 @@ import numpy as np
 
 COLOR_TOPIC = "/camera/rgb/image_color"
 DEPTH_TOPIC = "/camera/depth/image"
+CAMERA_INFO_TOPIC = "/camera/rgb/camera_info"
 MASK_TOPIC = "/camera/rgb/mask"
 IMU_TOPIC = "/imu"
 TF_TOPIC = "/tf"
@@ -214,6 +215,14 @@ def rosbag_tool(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
   return subprocess.run(
     ["rosbag", *args], env=ros_env(), capture_output=True, text=True, timeout=timeout
   )
+
+
+def rendered_room_k(size=(160, 120)) -> str:
+  """The rendered room's K as 'fx,fy,cx,cy' (the renderer's camera model)."""
+  from dgan_jax.data import synth_rgbd
+
+  camera = synth_rgbd.camera_model(size)
+  return f"{camera['fx']},{camera['fy']},{camera['cx']},{camera['cy']}"
 
 
 def rendered_room(root: str, n: int, size=(160, 120)) -> dict:

@@ -209,3 +209,51 @@ def test_carried_fill_shows_more_of_the_background_than_the_ring_saw(room):
       assert not (carried[2] & ~key.mask).any()  # its carried hole is part of its own
   assert seen[True] > 1.2 * seen[False], seen
   assert errors[True] < 0.3 * errors[True, "telea"], errors
+
+
+def test_a_resolution_change_scales_the_intrinsics(room, tmp_path):
+  """The camera switches to twice the size mid-stream: the ring starts over with K scaled, and the
+  fill is still the hidden background (the renderer's own K for that size is the reference)."""
+  big = (2 * SIZE[0], 2 * SIZE[1])
+  root = synth_rgbd.write_sequence(str(tmp_path / "big"), frames=16, seed=0, size=big)
+  frames = tum.read_sequence(root).frames
+  camera = synth_rgbd.camera_model(big)
+  truth = np.array([[camera["fx"], 0, camera["cx"]], [0, camera["fy"], camera["cy"]], [0, 0, 1]])
+  stage = CausalReprojector(room["k"])
+  for t in range(3):
+    stage.push(room["rgb"][t], room["depth"][t], room["masks"][t])
+  seen = error = telea_error = 0.0
+  for frame in frames[3:]:
+    rgb, clean = tum.load_rgb(frame.rgb), tum.load_rgb(frame.rgb_clean).astype(np.float32)
+    mask = dilate(tum.load_mask(frame.mask), 4)
+    fill = stage.push(rgb, tum.load_depth(frame.depth) / tum.DEPTH_SCALE, mask)
+    shown = mask & ~fill.unseen
+    seen += shown.sum()
+    error += np.abs(fill.colour - clean).mean(-1)[shown].sum()
+    telea = baselines.telea(rgb[None], mask[None])[0].astype(np.float32)
+    telea_error += np.abs(telea - clean).mean(-1)[shown].sum()
+  assert seen > 0 and error < 0.15 * telea_error, (seen, error / seen, telea_error / seen)
+  np.testing.assert_allclose(stage.frame_k, truth, atol=1e-9)
+  assert (
+    stage.resets == 1
+    and stage.rescaled == 1
+    and "1 with the intrinsics scaled" in (stage.summary())
+  )
+
+
+def test_new_intrinsics_replace_the_old_at_the_next_frame(room):
+  """A camera_info with another K (another thread) restarts the ring with it; the same K again
+  changes nothing."""
+  pending = PendingReprojector(CausalParams())
+  pending.set_intrinsics(room["k"], (SIZE[1], SIZE[0]))
+  for t in range(3):
+    pending.push(room["rgb"][t], room["depth"][t], room["masks"][t])
+  pending.set_intrinsics(room["k"].copy(), (SIZE[1], SIZE[0]))
+  pending.push(room["rgb"][3], room["depth"][3], room["masks"][3])
+  assert pending.stage.new_intrinsics == 0 and len(pending.stage.ring()) == 4
+  wrong = room["k"] * [[2], [2], [1]]
+  pending.set_intrinsics(wrong, (SIZE[1], SIZE[0]))
+  fill = pending.push(room["rgb"][4], room["depth"][4], room["masks"][4])
+  assert pending.stage.new_intrinsics == 1 and len(pending.stage.ring()) == 1
+  assert fill.unseen.sum() == room["masks"][4].sum()  # nothing of the old ring used
+  np.testing.assert_array_equal(pending.stage.frame_k, wrong)

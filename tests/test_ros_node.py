@@ -5,6 +5,7 @@ has its own roscore on a free port (ROS_MASTER_URI set per test).
 """
 
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -430,16 +431,11 @@ def test_reproject_params_are_checked():
     parse_params(lambda n, default: dict(given, **{"~K": "100,100"}).get(n, default))
 
 
-@needs_ros
-def test_node_reprojects_the_background_past_frames_saw(tmp_path):
-  """RGB-D with ~reproject: a rendered room (`dgan synth-rgbd`, its hidden background known)
-  through the node; where a past frame saw the hidden room, the hole holds its colour (far
-  closer to the clean frame than Telea, the fallback of this run) and its depth."""
-  n = 12
+def run_reprojecting_node(tmp_path, n, node_params, client_flags):
+  """A rendered room (`dgan synth-rgbd`, its hidden background known) through the node with
+  ~reproject (Telea fallback): (the room, what came back, the node's stderr)."""
   room = h.rendered_room(str(tmp_path / "seq"), n)
-  rgb, clean, masks = room["rgb"], room["clean"], room["masks"]
-  clean_depth, k = room["clean_depth"], room["k"]
-  np.savez(tmp_path / "in.npz", rgb=rgb, depth=room["depth"], masks=masks)
+  np.savez(tmp_path / "in.npz", rgb=room["rgb"], depth=room["depth"], masks=room["masks"])
   core, port = h.start_roscore(str(tmp_path))
   node = start_node(
     port,
@@ -448,14 +444,15 @@ def test_node_reprojects_the_background_past_frames_saw(tmp_path):
     "_masks:=topic",
     "_depth:=true",
     "_reproject:=true",
-    f"_K:={k}",
     "_queue_size:=100",
+    *node_params,
   )
   try:
     wait_ready(node.stderr)
     client = subprocess.run(
       [sys.executable, os.path.join(HERE, "ros_client.py"), str(tmp_path / "in.npz"),
-       str(tmp_path / "out.npz"), "--rate", "5", "--timeout", "90", "--depth", "--mask"],
+       str(tmp_path / "out.npz"), "--rate", "5", "--timeout", "90", "--depth", "--mask",
+       *client_flags],
       env=h.ros_env(port, str(tmp_path)), capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert client.returncode == 0, client.stderr[-2000:]
@@ -465,17 +462,57 @@ def test_node_reprojects_the_background_past_frames_saw(tmp_path):
     h.stop(core)
   _, err = node.communicate(timeout=30)
   assert len(got["color_stamps"]) == n
+  return room, got, err
+
+
+def reprojected_pixels(room, got):
+  """(hole pixels the reprojection filled (depth mode 'zero': depth > 0 there), their mean
+  |colour - clean|, Telea's there, median relative depth error)."""
   from dgan_jax.removal import baselines
 
   removed = got["mask_pixels"] > 0
-  hole = removed & masks  # the walkers' pixels
-  # depth mode 'zero': depth in the hole only where the reprojection filled it
+  hole = removed & room["masks"]  # the walkers' pixels
   filled = hole & (got["depth_pixels"] > 0)
-  assert not filled[0].any() and filled.sum() > 0.05 * hole[1:].sum()  # frame 0 has no past
+  clean = room["clean"].astype(np.float32)
   error = np.abs(got["color_pixels"].astype(np.float32) - clean).mean(-1)[filled].mean()
-  telea = baselines.telea(rgb, removed).astype(np.float32)
+  telea = baselines.telea(room["rgb"], removed).astype(np.float32)
   telea_error = np.abs(telea - clean).mean(-1)[filled].mean()
+  truth = room["clean_depth"][filled]
+  relative = np.median(np.abs(got["depth_pixels"][filled] - truth) / truth)
+  return filled, error, telea_error, relative
+
+
+@needs_ros
+def test_node_reprojects_the_background_past_frames_saw(tmp_path):
+  """~reproject with ~K: where a past frame saw the hidden room, the hole holds its colour (far
+  closer to the clean frame than Telea, the fallback of this run) and its depth."""
+  n = 12
+  k = h.rendered_room_k()
+  room, got, err = run_reprojecting_node(tmp_path, n, [f"_K:={k}"], [])
+  filled, error, telea_error, relative = reprojected_pixels(room, got)
+  hole = (got["mask_pixels"] > 0) & room["masks"]
+  assert not filled[0].any() and filled.sum() > 0.05 * hole[1:].sum()  # frame 0 has no past
   assert error < 0.3 * telea_error, (error, telea_error)
-  relative = np.abs(got["depth_pixels"][filled] - clean_depth[filled]) / clean_depth[filled]
-  assert np.median(relative) < 0.01, np.median(relative)
+  assert relative < 0.01, relative
   assert f"reprojection: {n - 1} of {n} frames filled from the ring" in err, err[-2000:]
+
+
+@needs_ros
+def test_node_takes_the_intrinsics_from_camera_info(tmp_path):
+  """Without ~K: the frames before the first camera_info are not reprojected (counted), those
+  after are, with the background the past frames saw."""
+  n, first = 12, 4
+  room, got, err = run_reprojecting_node(
+    tmp_path,
+    n,
+    [f"camera_info:={h.CAMERA_INFO_TOPIC}"],
+    ["--camera-info", h.rendered_room_k(), "--info-from", str(first)],
+  )
+  filled, error, telea_error, relative = reprojected_pixels(room, got)
+  # the camera_info of frame `first` may come just after that frame's colour
+  waited = int(re.search(r"(\d+) frames before the intrinsics came", err).group(1))
+  assert waited in (first, first + 1), err[-2000:]
+  hole = (got["mask_pixels"] > 0) & room["masks"]
+  assert not filled[: waited + 1].any() and filled.sum() > 0.05 * hole[waited + 1 :].sum()
+  assert error < 0.3 * telea_error and relative < 0.01, (error, telea_error, relative)
+  assert f"reprojection: {n - waited - 1} of {n - waited} frames filled from the ring" in err

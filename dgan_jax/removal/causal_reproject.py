@@ -15,7 +15,9 @@ than the ring reaches); of its sources, at most
 
 A frame without depth (None, or no measured pixel) is not filled (`push` returns None: the
 caller falls back), does not enter the ring and is counted; the next frame chains to the newest
-entry. A frame of another size than the ring's empties the ring (counted) and starts over.
+entry. A frame of another size than the ring's empties the ring (counted) and starts over with
+the intrinsics scaled to the new size (the same lens and field of view: a camera mode change),
+until `set_intrinsics` gives the new size's own (a new camera_info).
 """
 
 from __future__ import annotations
@@ -120,26 +122,54 @@ def measured_depth(depth) -> np.ndarray | None:
   return depth if depth.any() else None
 
 
+def scaled_intrinsics(k: np.ndarray, size: tuple[int, int], new_size: tuple[int, int]):
+  """K of the same camera at `new_size` (height, width) for K at `size`: focal lengths scale
+  with the size, the principal point with the pixel centres (pixel i covers [i - 0.5, i + 0.5])."""
+  sy, sx = new_size[0] / size[0], new_size[1] / size[1]
+  k = np.asarray(k, np.float64)
+  return np.array(
+    [
+      [k[0, 0] * sx, 0.0, (k[0, 2] + 0.5) * sx - 0.5],
+      [0.0, k[1, 1] * sy, (k[1, 2] + 0.5) * sy - 0.5],
+      [0.0, 0.0, 1.0],
+    ]
+  )
+
+
+def check_intrinsics(k) -> np.ndarray:
+  k = np.asarray(k, np.float64)
+  if k.shape != (3, 3):
+    raise ValueError(f"intrinsics must be a 3x3 K, got shape {k.shape}")
+  return k
+
+
 class CausalReprojector:
   """The causal stage: `push` each frame in order; it reads nothing after the frame pushed.
 
   Args:
-    k: 3x3 intrinsics of the frames pushed.
+    k: 3x3 intrinsics.
     params: the ring's settings.
+    size: (height, width) of the frames `k` is for; None: the first frame's. Frames of another
+      size use `k` scaled to theirs (`scaled_intrinsics`).
 
   Counters: `frames` pushed, `filled` (frames with a hole that the ring filled from),
   `no_depth` (frames without depth: not filled, not in the ring), `lost` (chain steps with too
-  few background correspondences: the pose kept), `resets` (size changes).
+  few background correspondences: the pose kept), `resets` (size changes), `rescaled` (ring
+  starts whose intrinsics were scaled from another size), `new_intrinsics` (K replaced).
   """
 
-  def __init__(self, k: np.ndarray, params: CausalParams = CausalParams()):
-    k = np.asarray(k, np.float64)
-    if k.shape != (3, 3):
-      raise ValueError(f"intrinsics must be a 3x3 K, got shape {k.shape}")
-    self.k, self.params = k, params
+  def __init__(self, k: np.ndarray, params: CausalParams = CausalParams(), size=None):
+    self.k, self.size, self.params = check_intrinsics(k), size, params
     self._flow = reproject.DisFlow()
     self.frames = self.filled = self.no_depth = self.lost = self.resets = 0
+    self.rescaled = self.new_intrinsics = 0
+    self._given = None  # (K, size) from another thread (camera_info), taken at the next push
     self._start(None)
+
+  def set_intrinsics(self, k: np.ndarray, size=None) -> None:
+    """New intrinsics (for frames of `size`, None: the next frame's): the ring starts over with
+    them at the next `push`. Safe to call from another thread than `push`'s."""
+    self._given = (check_intrinsics(k), None if size is None else tuple(size))
 
   def _start(self, shape) -> None:
     self.shape = shape
@@ -147,7 +177,10 @@ class CausalReprojector:
     self.keyframes: collections.deque[RingFrame] = collections.deque(maxlen=self.params.keyframes)
     self._next_index = 0
     if shape is not None:
-      self._rays = reproject.pixel_rays(shape[0], shape[1], self.k)
+      self.size = self.size or shape
+      self.frame_k = scaled_intrinsics(self.k, self.size, shape)
+      self.rescaled += self.size != shape
+      self._rays = reproject.pixel_rays(shape[0], shape[1], self.frame_k)
       self._frame_params = self.params.frame_params(*shape)
 
   def ring(self) -> list[RingFrame]:
@@ -158,7 +191,8 @@ class CausalReprojector:
     return (
       f"reprojection: {self.filled} of {self.frames} frames filled from the ring, "
       f"{self.no_depth} without depth (fallback), {self.lost} pose steps lost, "
-      f"{self.resets} size changes"
+      f"{self.resets} size changes ({self.rescaled} with the intrinsics scaled), "
+      f"{self.new_intrinsics} new intrinsics"
     )
 
   def push(self, rgb: np.ndarray, depth, mask: np.ndarray) -> CausalFill | None:
@@ -176,6 +210,11 @@ class CausalReprojector:
       raise ValueError(
         f"rgb {rgb.shape}, depth {np.shape(depth)} and mask {mask.shape} must share (H, W)"
       )
+    given, self._given = self._given, None
+    if given is not None:
+      self.k, self.size = given
+      self.new_intrinsics += 1
+      self._start(None)
     if mask.shape != self.shape:
       self.resets += self.shape is not None
       self._start(mask.shape)
@@ -209,7 +248,7 @@ class CausalReprojector:
       last.depth,
       gray,
       mask,
-      self.k,
+      self.frame_k,
       self._frame_params.flow_step,
     )
     if step is None:
@@ -230,7 +269,7 @@ class CausalReprojector:
         points_t,
         source.gray,
         source.mask,
-        self.k,
+        self.frame_k,
         p.flow_step,
       )
     return target_to_source
@@ -273,7 +312,7 @@ class CausalReprojector:
       [c for c, _, _ in shown],
       [d for _, d, _ in shown],
       [m for _, _, m in shown],
-      self.k,
+      self.frame_k,
       self._rays,
       self._frame_params,
     )
@@ -318,9 +357,15 @@ class PendingReprojector:
     self.params, self.before_intrinsics = params, 0
     self.stage = None if k is None else CausalReprojector(k, params)
 
-  def set_intrinsics(self, k: np.ndarray) -> None:
+  def set_intrinsics(self, k: np.ndarray, size=None) -> None:
+    """K (for frames of `size` (height, width); None: the next frame's): the first starts the
+    stage, a different one (a camera that changed mode) replaces the stage's."""
+    k = check_intrinsics(k)
+    size = None if size is None else tuple(size)
     if self.stage is None:
-      self.stage = CausalReprojector(k, self.params)
+      self.stage = CausalReprojector(k, self.params, size)
+    elif not np.allclose(k, self.stage.k) or (size is not None and size != self.stage.size):
+      self.stage.set_intrinsics(k, size)
 
   def push(self, rgb, depth, mask) -> CausalFill | None:
     if self.stage is None:

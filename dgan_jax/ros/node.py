@@ -29,7 +29,9 @@ onnx: where the model runs, `dgan remove --backend`; auto is measured once at st
 ~prefetch (0 | 1 | 2: read-ahead threads, `dgan remove --prefetch`; 1), ~reproject (bool, with
 ~depth: the hole's colour and depth from past RGB-D frames where they saw the background,
 `dgan_jax.removal.causal_reproject`; settings `config.reproject`), ~K (the intrinsics for it,
-'fx,fy,cx,cy'; default: the first message on `camera_info`, frames before it not reprojected).
+'fx,fy,cx,cy', of the first frame's size; default: the first message on `camera_info`, frames
+before it not reprojected; after a resolution change they are scaled to the new size until a
+camera_info of another K or size replaces them).
 """
 
 from __future__ import annotations
@@ -291,7 +293,8 @@ class RemovalNode:
   def _on_camera_info(self, msg) -> None:
     k = np.asarray(msg.K, np.float64).reshape(3, 3)
     if k[0, 0] > 0 and k[1, 1] > 0:  # an uncalibrated camera publishes zeros
-      self.reprojection.set_intrinsics(k)
+      size = (msg.height, msg.width) if msg.height > 0 and msg.width > 0 else None
+      self.reprojection.set_intrinsics(k, size)
 
   def _deliver(self, ready) -> None:
     for stamp, (msg, received), matches in ready:
