@@ -7,8 +7,8 @@ clean| inside the dilated mask, 0-255 as % of 255) on the seen part and on the w
 Telea for the unseen), and ms per frame of the stage. Causal variants are `name=value` overrides
 of `config.reproject`, one variant per `--variant`.
 
-    python benchmarks/causal_reproject.py --data SEQ --frames 120 \
-      --variant "" --variant refine_sources=0 --offline
+    python benchmarks/causal_reproject.py --data SEQ --frames 120 [--start 40] \
+      --variant "" --variant refine_sources=0 --variant analysis_side=320 --offline
 """
 
 from __future__ import annotations
@@ -27,12 +27,12 @@ from dgan_jax.removal.sampling import dilate
 from dgan_jax.removal.unseen import finish_unseen
 
 
-def load(root: str, frames: int, dilation: int):
-  """(rgb, clean, dilated masks, depth in metres, K) of the first `frames` frames."""
+def load(root: str, frames: int, dilation: int, start: int = 0):
+  """(rgb, clean, dilated masks, depth in metres, K) of `frames` frames from `start` on."""
   seq = tum.read_sequence(root)
   if not seq.has_clean:
     raise SystemExit(f"{root}: no rgb_clean/ stream (a `dgan synth-rgbd` sequence has one)")
-  chosen = seq.frames[:frames]
+  chosen = seq.frames[start : start + frames]
   rgb = np.stack([tum.load_rgb(f.rgb) for f in chosen])
   clean = np.stack([tum.load_rgb(f.rgb_clean) for f in chosen])
   masks = np.stack([dilate(tum.load_mask(f.mask), dilation) for f in chosen])
@@ -79,11 +79,12 @@ def main() -> None:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--data", required=True, help="a `dgan synth-rgbd` sequence")
   parser.add_argument("--frames", type=int, default=120)
+  parser.add_argument("--start", type=int, default=0, help="first frame (the ring starts there)")
   parser.add_argument("--dilate", type=int, default=2)
   parser.add_argument("--variant", action="append", default=None, help="config.reproject overrides")
   parser.add_argument("--offline", action="store_true", help="add the offline reprojection row")
   args = parser.parse_args()
-  rgb, clean, masks, depth, k = load(args.data, args.frames, args.dilate)
+  rgb, clean, masks, depth, k = load(args.data, args.frames, args.dilate, args.start)
   print("| fill | hole seen % | L1 % seen | L1 % hole | ms/frame |\n|---|---:|---:|---:|---:|")
   start = time.perf_counter()
   telea = baselines.telea(rgb, masks)

@@ -59,6 +59,7 @@ class CausalParams:
   depth_tolerance: float = 0.03
   occluder_margin_m: float = 0.05
   carry_fill: bool = True
+  analysis_side: int = 0
 
   def __post_init__(self):
     if self.recent < 1 or self.keyframes < 0 or self.keyframe_every < 1:
@@ -66,6 +67,8 @@ class CausalParams:
         f"reproject.recent and keyframe_every must be >= 1 and keyframes >= 0, got "
         f"{self.recent}, {self.keyframe_every}, {self.keyframes}"
       )
+    if self.analysis_side < 0:
+      raise ValueError(f"reproject.analysis_side must be >= 0 (0: off), got {self.analysis_side}")
     if self.refine_sources < 0 or self.refine_passes < 0 or not 0 < self.flow_step < 1:
       raise ValueError(
         f"reproject.refine_sources and refine_passes must be >= 0 and flow_step in (0, 1), "
@@ -85,21 +88,41 @@ class CausalParams:
       occluder_margin_m=self.occluder_margin_m,
     )
 
+  def analysis_shape(self, shape: tuple[int, int]) -> tuple[int, int]:
+    """(height, width) the poses are fitted and the sources splatted at for frames of `shape`:
+    the longer side scaled to `analysis_side` (never up; 0: the frame's own)."""
+    scale = self.analysis_side / max(shape) if self.analysis_side else 1.0
+    if scale >= 1:
+      return tuple(shape)
+    return max(1, round(shape[0] * scale)), max(1, round(shape[1] * scale))
+
+
+@dataclasses.dataclass
+class View:
+  """A frame at the analysis size: gray uint8, depth (m, 0 = none), mask (any pixel of the
+  frame's under it masked)."""
+
+  gray: np.ndarray | None
+  depth: np.ndarray
+  mask: np.ndarray
+
 
 @dataclasses.dataclass
 class RingFrame:
-  """One frame the fill may use: colour uint8, gray, depth (m, 0 = none), mask, pose (4x4
-  camera to first frame), index (among the frames with depth)."""
+  """One frame the fill may use: colour uint8, depth (m, 0 = none), mask at the frame's size,
+  `view` at the analysis size, pose (4x4 camera to first frame), index (among the frames with
+  depth)."""
 
   rgb: np.ndarray
-  gray: np.ndarray
   depth: np.ndarray
   mask: np.ndarray
+  view: View
   pose: np.ndarray
   index: int
-  # (colour uint8, depth, mask) of the frame with its own fill: what a keyframe shows as a
-  # source with `carry_fill` (None: the frame as measured)
+  # (colour uint8, depth, mask) of the frame with its own fill and its analysis view: what a
+  # keyframe shows as a source with `carry_fill` (None: the frame as measured)
   carried: tuple | None = None
+  carried_view: View | None = None
 
 
 @dataclasses.dataclass
@@ -181,7 +204,23 @@ class CausalReprojector:
       self.frame_k = scaled_intrinsics(self.k, self.size, shape)
       self.rescaled += self.size != shape
       self._rays = reproject.pixel_rays(shape[0], shape[1], self.frame_k)
-      self._frame_params = self.params.frame_params(*shape)
+      self.analysis_shape = self.params.analysis_shape(shape)
+      self.analysis_k = scaled_intrinsics(self.frame_k, shape, self.analysis_shape)
+      self._analysis_rays = reproject.pixel_rays(*self.analysis_shape, self.analysis_k)
+      self._frame_params = self.params.frame_params(*self.analysis_shape)
+
+  def _view(self, depth, mask, rgb=None) -> View:
+    """`depth`, `mask` (and `rgb`'s gray) at the analysis size."""
+    gray = None if rgb is None else cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    if self.analysis_shape == self.shape:
+      return View(gray, depth, mask)
+    size = self.analysis_shape[::-1]
+    return View(
+      None if gray is None else cv2.resize(gray, size, interpolation=cv2.INTER_AREA),
+      # one measured depth per pixel, never a blend of a person's and the wall's
+      cv2.resize(depth, size, interpolation=cv2.INTER_NEAREST),
+      cv2.resize(mask.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0,
+    )
 
   def ring(self) -> list[RingFrame]:
     """The frames a fill uses, newest first."""
@@ -222,8 +261,8 @@ class CausalReprojector:
     if depth is None:
       self.no_depth += 1
       return None
-    gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-    entry = RingFrame(rgb, gray, depth, mask, self._chain(gray, depth, mask), self._next_index)
+    view = self._view(depth, mask, rgb)
+    entry = RingFrame(rgb, depth, mask, view, self._chain(view), self._next_index)
     anchor = self._anchor(entry)
     ring = self.ring()
     if ring:
@@ -234,21 +273,22 @@ class CausalReprojector:
     if self.params.carry_fill and mask.any():
       colour = np.clip(np.rint(fill.colour), 0, 255).astype(np.uint8)
       entry.carried = (colour, np.where(fill.unseen, 0, fill.depth), fill.unseen)
+      entry.carried_view = self._view(*entry.carried[1:])
     self._add(entry)
     return fill
 
-  def _chain(self, gray, depth, mask) -> np.ndarray:
+  def _chain(self, view: View) -> np.ndarray:
     if not self.recent:
       return np.eye(4)
     last = self.recent[-1]
     step = reproject.pair_pose(
       self._flow,
-      last.gray,
-      last.mask,
-      last.depth,
-      gray,
-      mask,
-      self.frame_k,
+      last.view.gray,
+      last.view.mask,
+      last.view.depth,
+      view.gray,
+      view.mask,
+      self.analysis_k,
       self._frame_params.flow_step,
     )
     if step is None:
@@ -264,12 +304,12 @@ class CausalReprojector:
       target_to_source = reproject.refine_pose(
         self._flow,
         target_to_source,
-        target.gray,
-        target.mask,
+        target.view.gray,
+        target.view.mask,
         points_t,
-        source.gray,
-        source.mask,
-        self.frame_k,
+        source.view.gray,
+        source.view.mask,
+        self.analysis_k,
         p.flow_step,
       )
     return target_to_source
@@ -280,13 +320,13 @@ class CausalReprojector:
     if not self.keyframes or not self.params.refine_passes:
       return None
     key = self.keyframes[-1]
-    target_to_key = self._refine(entry, key, self._rays * entry.depth.reshape(-1))
+    target_to_key = self._refine(entry, key, self._analysis_rays * entry.view.depth.reshape(-1))
     entry.pose = key.pose @ target_to_key
     return key, target_to_key
 
   def _fill(self, target: RingFrame, ring: list[RingFrame], anchor) -> CausalFill:
     entries = [target] + ring
-    points_t = self._rays * target.depth.reshape(-1)
+    points_t = self._analysis_rays * target.view.depth.reshape(-1)
     # refined poses by source position; the anchor keyframe's is the one just computed
     refined = {} if anchor is None else {len(self.recent) + 1: anchor[1]}
     budget = self.params.refine_sources + len(refined)
@@ -301,10 +341,23 @@ class CausalReprojector:
 
     # keyframes show what they were filled with (a background seen long ago carried on, resampled
     # once per keyframe); recent frames show only what they measured
-    shown = [
-      e.carried if s > len(self.recent) and e.carried is not None else (e.rgb, e.depth, e.mask)
-      for s, e in enumerate(entries)
-    ]
+    carried = [s > len(self.recent) and e.carried is not None for s, e in enumerate(entries)]
+    shown = [e.carried if c else (e.rgb, e.depth, e.mask) for e, c in zip(entries, carried)]
+    views = [e.carried_view if c else e.view for e, c in zip(entries, carried)]
+    h, w = self.shape
+
+    def splat(s: int, source_to_target: np.ndarray) -> np.ndarray:
+      """The source's background z in the target, splatted at the analysis size."""
+      z = reproject.splat_depth(
+        source_to_target,
+        views[s].depth,
+        views[s].mask,
+        self.analysis_k,
+        self._analysis_rays,
+        self.analysis_shape,
+      )
+      return z if z.shape == (h, w) else cv2.resize(z, (w, h), interpolation=cv2.INTER_NEAREST)
+
     colour, depth, unseen = reproject.reproject_frame(
       0,
       range(1, len(entries)),
@@ -315,6 +368,7 @@ class CausalReprojector:
       self.frame_k,
       self._rays,
       self._frame_params,
+      splat=splat,
     )
     return CausalFill(colour, depth, unseen)
 

@@ -271,7 +271,7 @@ def refine_pose(
   return target_to_source if refined is None else refined
 
 
-def _splat_depth(source_to_target, depth_s, mask_s, k, rays, shape) -> np.ndarray:
+def splat_depth(source_to_target, depth_s, mask_s, k, rays, shape) -> np.ndarray:
   """The source's background as z in the target (H, W), inf where nothing landed."""
   h, w = shape
   measured = np.flatnonzero(~mask_s.reshape(-1) & (depth_s.reshape(-1) > 0))
@@ -290,7 +290,16 @@ def _splat_depth(source_to_target, depth_s, mask_s, k, rays, shape) -> np.ndarra
 
 
 def reproject_frame(
-  target: int, sources, poses_to_target, frames, depth, masks, k, rays, params: ReprojectParams
+  target: int,
+  sources,
+  poses_to_target,
+  frames,
+  depth,
+  masks,
+  k,
+  rays,
+  params: ReprojectParams,
+  splat=None,
 ):
   """(colour float32 (H, W, 3), depth (H, W), still-unseen (H, W)) of one target frame.
 
@@ -299,7 +308,14 @@ def reproject_frame(
     poses_to_target: callable (s, refined) -> 4x4 pose mapping source s's points into the
       target: the chained estimate (refined=False, cheap) or the refined one. A source whose
       chained splat lands on no remaining hole pixel is skipped before the refinement.
+    splat: callable (s, source_to_target) -> the source's background z in the target (H, W),
+      inf where nothing landed; default: every source pixel splatted at this resolution.
   """
+  if splat is None:
+
+    def splat(s, source_to_target):
+      return splat_depth(source_to_target, depth[s], masks[s], k, rays, (h, w))
+
   h, w = masks[target].shape  # frames, depth, masks: arrays or lists (the causal ring)
   colour = frames[target].astype(np.float32)
   out_depth = np.where(masks[target], 0.0, depth[target]).astype(np.float32)
@@ -313,7 +329,7 @@ def reproject_frame(
     # skipped before its refinement.
     for refined in (False, True) if params.refine_passes else (False,):
       source_to_target = poses_to_target(s, refined)
-      z = _splat_depth(source_to_target, depth[s], masks[s], k, rays, (h, w))
+      z = splat(s, source_to_target)
       candidate = todo & np.isfinite(z)
       candidate &= ~((occluder > 0) & (z < occluder - params.occluder_margin_m))
       ys, xs = np.nonzero(candidate)
