@@ -248,7 +248,9 @@ def base_config() -> ml_collections.ConfigDict:
   p.occluder_margin_m = 0.05  # m: a filled point lies at least this far behind the occluder
   # Keyframes show their own fill as sources (what was seen before the ring's reach carried on)
   p.carry_fill = True
-  # px, longer side: the pose fits (flows) and the sources' splats run on the frames scaled down
-  # to this; the fill's colour and its depth check stay at the frame's size (0: all at full size)
-  p.analysis_side = 0
+  # px, longer side (0: the frame's size): the sources' depth is splatted into the target (which
+  # source fills a hole pixel) on the frames scaled down to this; colour and depth check stay
+  # at the frame's size
+  p.splat_side = 320
+  p.pose_side = 0  # px, longer side (0: the frame's size): the pose fits' flows and PnP
   return c

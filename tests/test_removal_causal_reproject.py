@@ -259,21 +259,24 @@ def test_new_intrinsics_replace_the_old_at_the_next_frame(room):
   np.testing.assert_array_equal(pending.stage.frame_k, wrong)
 
 
-def test_analysis_size_fills_the_background_about_as_the_full_size_does(room, causal):
-  """Poses and splats at 3/4 of the size, colour at the frame's: about as much of the hidden
-  background shown, about as close to the clean frame (the reference), far closer than Telea.
-  (At 160x120 the flows of the pose fits lose most: 80x60 is too small for DIS.)"""
+@pytest.mark.parametrize("sides", [dict(splat_side=SIZE[0] // 2), dict(pose_side=SIZE[0] * 3 // 4)])
+def test_working_sizes_fill_the_background_about_as_the_full_size_does(room, causal, sides):
+  """Splats at half the size, or pose fits at 3/4 (at 160x120 the pose fits' DIS flows lose most
+  below that), colour at the frame's: about as much of the hidden background shown, about as
+  close to the clean frame (the reference), far closer than Telea."""
   masks, clean = room["masks"], room["clean"].astype(np.float32)
-  stage, fills = run(room, CausalParams(analysis_side=SIZE[0] * 3 // 4))
-  assert stage.analysis_shape == (SIZE[1] * 3 // 4, SIZE[0] * 3 // 4)
+  stage, fills = run(room, CausalParams(**sides))
+  side = sides.get("splat_side") or sides["pose_side"]
+  grid = stage.splat_grid if "splat_side" in sides else stage.pose_grid
+  assert grid.shape == (SIZE[1] * side // SIZE[0], side)
   telea = baselines.telea(room["rgb"], masks).astype(np.float32)
   result = {}
-  for name, chosen in (("full", causal[1]), ("analysis", fills)):
+  for name, chosen in (("full", causal[1]), ("smaller", fills)):
     seen = np.stack([m & ~f.unseen for m, f in zip(masks, chosen)])
     error = np.abs(np.stack([f.colour for f in chosen]) - clean).mean(-1)[seen].mean()
     result[name] = seen.sum(), error, np.abs(telea - clean).mean(-1)[seen].mean()
     for t, fill in enumerate(chosen):  # outside the hole: the frame itself, at its size
       np.testing.assert_array_equal(fill.colour[~masks[t]], room["rgb"][t][~masks[t]])
-  (seen_full, error_full, _), (seen, error, telea_error) = result["full"], result["analysis"]
+  (seen_full, error_full, _), (seen, error, telea_error) = result["full"], result["smaller"]
   assert seen > 0.85 * seen_full and error < 1.3 * error_full, result
   assert error < 0.35 * telea_error, result

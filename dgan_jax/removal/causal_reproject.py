@@ -59,7 +59,8 @@ class CausalParams:
   depth_tolerance: float = 0.03
   occluder_margin_m: float = 0.05
   carry_fill: bool = True
-  analysis_side: int = 0
+  splat_side: int = 320
+  pose_side: int = 0
 
   def __post_init__(self):
     if self.recent < 1 or self.keyframes < 0 or self.keyframe_every < 1:
@@ -67,8 +68,11 @@ class CausalParams:
         f"reproject.recent and keyframe_every must be >= 1 and keyframes >= 0, got "
         f"{self.recent}, {self.keyframe_every}, {self.keyframes}"
       )
-    if self.analysis_side < 0:
-      raise ValueError(f"reproject.analysis_side must be >= 0 (0: off), got {self.analysis_side}")
+    if self.splat_side < 0 or self.pose_side < 0:
+      raise ValueError(
+        f"reproject.splat_side and pose_side must be >= 0 (0: the frame's size), got "
+        f"{self.splat_side}, {self.pose_side}"
+      )
     if self.refine_sources < 0 or self.refine_passes < 0 or not 0 < self.flow_step < 1:
       raise ValueError(
         f"reproject.refine_sources and refine_passes must be >= 0 and flow_step in (0, 1), "
@@ -88,19 +92,36 @@ class CausalParams:
       occluder_margin_m=self.occluder_margin_m,
     )
 
-  def analysis_shape(self, shape: tuple[int, int]) -> tuple[int, int]:
-    """(height, width) the poses are fitted and the sources splatted at for frames of `shape`:
-    the longer side scaled to `analysis_side` (never up; 0: the frame's own)."""
-    scale = self.analysis_side / max(shape) if self.analysis_side else 1.0
-    if scale >= 1:
-      return tuple(shape)
-    return max(1, round(shape[0] * scale)), max(1, round(shape[1] * scale))
+
+def working_shape(shape: tuple[int, int], side: int) -> tuple[int, int]:
+  """(height, width) of frames of `shape` with the longer side scaled to `side` (never up; 0:
+  `shape`)."""
+  scale = side / max(shape) if side else 1.0
+  if scale >= 1:
+    return tuple(shape)
+  return max(1, round(shape[0] * scale)), max(1, round(shape[1] * scale))
+
+
+@dataclasses.dataclass(frozen=True)
+class Grid:
+  """A working size: (height, width), its intrinsics and pixel rays."""
+
+  shape: tuple[int, int]
+  k: np.ndarray
+  rays: np.ndarray
+
+  @classmethod
+  def of(cls, k, shape, side: int) -> Grid:
+    """The grid at `side` (px, longer side) for frames of `shape` with intrinsics `k`."""
+    small = working_shape(shape, side)
+    small_k = scaled_intrinsics(k, shape, small)
+    return cls(small, small_k, reproject.pixel_rays(*small, small_k))
 
 
 @dataclasses.dataclass
 class View:
-  """A frame at the analysis size: gray uint8, depth (m, 0 = none), mask (any pixel of the
-  frame's under it masked)."""
+  """A frame on a working grid: gray uint8 (None: not needed), depth (m, 0 = none), mask (any
+  pixel of the frame's under it masked)."""
 
   gray: np.ndarray | None
   depth: np.ndarray
@@ -110,16 +131,17 @@ class View:
 @dataclasses.dataclass
 class RingFrame:
   """One frame the fill may use: colour uint8, depth (m, 0 = none), mask at the frame's size,
-  `view` at the analysis size, pose (4x4 camera to first frame), index (among the frames with
-  depth)."""
+  its views on the pose and splat grids, pose (4x4 camera to first frame), index (among the
+  frames with depth)."""
 
   rgb: np.ndarray
   depth: np.ndarray
   mask: np.ndarray
-  view: View
+  pose_view: View
+  splat_view: View
   pose: np.ndarray
   index: int
-  # (colour uint8, depth, mask) of the frame with its own fill and its analysis view: what a
+  # (colour uint8, depth, mask) of the frame with its own fill and its splat view: what a
   # keyframe shows as a source with `carry_fill` (None: the frame as measured)
   carried: tuple | None = None
   carried_view: View | None = None
@@ -204,17 +226,16 @@ class CausalReprojector:
       self.frame_k = scaled_intrinsics(self.k, self.size, shape)
       self.rescaled += self.size != shape
       self._rays = reproject.pixel_rays(shape[0], shape[1], self.frame_k)
-      self.analysis_shape = self.params.analysis_shape(shape)
-      self.analysis_k = scaled_intrinsics(self.frame_k, shape, self.analysis_shape)
-      self._analysis_rays = reproject.pixel_rays(*self.analysis_shape, self.analysis_k)
-      self._frame_params = self.params.frame_params(*self.analysis_shape)
+      self.pose_grid = Grid.of(self.frame_k, shape, self.params.pose_side)
+      self.splat_grid = Grid.of(self.frame_k, shape, self.params.splat_side)
+      self._frame_params = self.params.frame_params(*self.pose_grid.shape)
 
-  def _view(self, depth, mask, rgb=None) -> View:
-    """`depth`, `mask` (and `rgb`'s gray) at the analysis size."""
+  def _view(self, grid: Grid, depth, mask, rgb=None) -> View:
+    """`depth`, `mask` (and `rgb`'s gray) on `grid`."""
     gray = None if rgb is None else cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-    if self.analysis_shape == self.shape:
+    if grid.shape == self.shape:
       return View(gray, depth, mask)
-    size = self.analysis_shape[::-1]
+    size = grid.shape[::-1]
     return View(
       None if gray is None else cv2.resize(gray, size, interpolation=cv2.INTER_AREA),
       # one measured depth per pixel, never a blend of a person's and the wall's
@@ -261,8 +282,9 @@ class CausalReprojector:
     if depth is None:
       self.no_depth += 1
       return None
-    view = self._view(depth, mask, rgb)
-    entry = RingFrame(rgb, depth, mask, view, self._chain(view), self._next_index)
+    view = self._view(self.pose_grid, depth, mask, rgb)
+    splat_view = self._view(self.splat_grid, depth, mask)
+    entry = RingFrame(rgb, depth, mask, view, splat_view, self._chain(view), self._next_index)
     anchor = self._anchor(entry)
     ring = self.ring()
     if ring:
@@ -273,7 +295,7 @@ class CausalReprojector:
     if self.params.carry_fill and mask.any():
       colour = np.clip(np.rint(fill.colour), 0, 255).astype(np.uint8)
       entry.carried = (colour, np.where(fill.unseen, 0, fill.depth), fill.unseen)
-      entry.carried_view = self._view(*entry.carried[1:])
+      entry.carried_view = self._view(self.splat_grid, *entry.carried[1:])
     self._add(entry)
     return fill
 
@@ -283,12 +305,12 @@ class CausalReprojector:
     last = self.recent[-1]
     step = reproject.pair_pose(
       self._flow,
-      last.view.gray,
-      last.view.mask,
-      last.view.depth,
+      last.pose_view.gray,
+      last.pose_view.mask,
+      last.pose_view.depth,
       view.gray,
       view.mask,
-      self.analysis_k,
+      self.pose_grid.k,
       self._frame_params.flow_step,
     )
     if step is None:
@@ -304,15 +326,19 @@ class CausalReprojector:
       target_to_source = reproject.refine_pose(
         self._flow,
         target_to_source,
-        target.view.gray,
-        target.view.mask,
+        target.pose_view.gray,
+        target.pose_view.mask,
         points_t,
-        source.view.gray,
-        source.view.mask,
-        self.analysis_k,
+        source.pose_view.gray,
+        source.pose_view.mask,
+        self.pose_grid.k,
         p.flow_step,
       )
     return target_to_source
+
+  def _points(self, entry: RingFrame) -> np.ndarray:
+    """(3, N) the entry's 3-D points on the pose grid."""
+    return self.pose_grid.rays * entry.pose_view.depth.reshape(-1)
 
   def _anchor(self, entry: RingFrame):
     """Corrects the chained pose of `entry` by its refinement against the newest keyframe;
@@ -320,13 +346,13 @@ class CausalReprojector:
     if not self.keyframes or not self.params.refine_passes:
       return None
     key = self.keyframes[-1]
-    target_to_key = self._refine(entry, key, self._analysis_rays * entry.view.depth.reshape(-1))
+    target_to_key = self._refine(entry, key, self._points(entry))
     entry.pose = key.pose @ target_to_key
     return key, target_to_key
 
   def _fill(self, target: RingFrame, ring: list[RingFrame], anchor) -> CausalFill:
     entries = [target] + ring
-    points_t = self._analysis_rays * target.view.depth.reshape(-1)
+    points_t = self._points(target)
     # refined poses by source position; the anchor keyframe's is the one just computed
     refined = {} if anchor is None else {len(self.recent) + 1: anchor[1]}
     budget = self.params.refine_sources + len(refined)
@@ -343,18 +369,15 @@ class CausalReprojector:
     # once per keyframe); recent frames show only what they measured
     carried = [s > len(self.recent) and e.carried is not None for s, e in enumerate(entries)]
     shown = [e.carried if c else (e.rgb, e.depth, e.mask) for e, c in zip(entries, carried)]
-    views = [e.carried_view if c else e.view for e, c in zip(entries, carried)]
+    views = [e.carried_view if c else e.splat_view for e, c in zip(entries, carried)]
+    grid = self.splat_grid
     h, w = self.shape
 
     def splat(s: int, source_to_target: np.ndarray) -> np.ndarray:
-      """The source's background z in the target, splatted at the analysis size."""
+      """The source's background z in the target, splatted on the splat grid."""
+      view = views[s]
       z = reproject.splat_depth(
-        source_to_target,
-        views[s].depth,
-        views[s].mask,
-        self.analysis_k,
-        self._analysis_rays,
-        self.analysis_shape,
+        source_to_target, view.depth, view.mask, grid.k, grid.rays, grid.shape
       )
       return z if z.shape == (h, w) else cv2.resize(z, (w, h), interpolation=cv2.INTER_NEAREST)
 
