@@ -253,4 +253,10 @@ def base_config() -> ml_collections.ConfigDict:
   # at the frame's size
   p.splat_side = 320
   p.pose_side = 0  # px, longer side (0: the frame's size): the pose fits' flows and PnP
+  # Every ring frame's measured pixels are tried before any keyframe's carried fill (resampled at
+  # every keyframe hop)
+  p.raw_first = True
+  # Full keyframes drop the most occluded older one, not the oldest (the room seen before the
+  # people came stays)
+  p.keep_clear = True
   return c

@@ -280,3 +280,21 @@ def test_working_sizes_fill_the_background_about_as_the_full_size_does(room, cau
   (seen_full, error_full, _), (seen, error, telea_error) = result["full"], result["smaller"]
   assert seen > 0.85 * seen_full and error < 1.3 * error_full, result
   assert error < 0.35 * telea_error, result
+
+
+def test_raw_pixels_first_and_clear_keyframes_kept(room):
+  """raw_first: a hole pixel some ring frame measured is never a carried (resampled) one;
+  keep_clear: the least occluded keyframes stay. Both still fill the hidden background."""
+  base = dict(recent=2, keyframes=2, keyframe_every=3)
+  masks, clean = room["masks"], room["clean"].astype(np.float32)
+  telea = baselines.telea(room["rgb"], masks).astype(np.float32)
+  errors = {}
+  for name, extra in (("carry", dict(raw_first=False, keep_clear=False)), ("raw", {})):
+    stage, fills = run(room, params=CausalParams(**base, **extra))
+    seen = np.stack([m & ~f.unseen for m, f in zip(masks, fills)])
+    errors[name] = np.abs(np.stack([f.colour for f in fills]) - clean).mean(-1)[seen].mean()
+    errors[name, "telea"] = np.abs(telea - clean).mean(-1)[seen].mean()
+    errors[name, "seen"] = seen.sum()
+  assert errors["raw"] < 0.3 * errors["raw", "telea"], errors
+  assert errors["raw", "seen"] >= 0.95 * errors["carry", "seen"], errors
+  assert errors["raw"] <= errors["carry"] * 1.02, errors

@@ -61,6 +61,8 @@ class CausalParams:
   carry_fill: bool = True
   splat_side: int = 320
   pose_side: int = 0
+  raw_first: bool = True
+  keep_clear: bool = True
 
   def __post_init__(self):
     if self.recent < 1 or self.keyframes < 0 or self.keyframe_every < 1:
@@ -145,6 +147,12 @@ class RingFrame:
   # keyframe shows as a source with `carry_fill` (None: the frame as measured)
   carried: tuple | None = None
   carried_view: View | None = None
+
+  def carried_only(self) -> tuple:
+    """(colour, depth, mask) of the carried fill alone: mask everywhere but its filled hole."""
+    colour, depth, unseen = self.carried
+    mask = ~(self.mask & ~unseen)
+    return colour, np.where(mask, np.float32(0), depth), mask
 
 
 @dataclasses.dataclass
@@ -357,7 +365,14 @@ class CausalReprojector:
     refined = {} if anchor is None else {len(self.recent) + 1: anchor[1]}
     budget = self.params.refine_sources + len(refined)
 
+    # with raw_first: every ring frame's measured pixels first, then the keyframes' carried fills
+    # (a pixel resampled once beats one resampled at every keyframe hop)
+    keys = range(len(self.recent) + 1, len(entries))
+    carried_only = [s for s in keys if self.params.raw_first and entries[s].carried is not None]
+    where = list(range(len(entries))) + carried_only  # source position -> ring position
+
     def to_target(s: int, refine: bool) -> np.ndarray:
+      s = where[s]
       keyframe = s > len(self.recent)
       if refine and keyframe and s not in refined and len(refined) < budget:
         refined[s] = self._refine(target, entries[s], points_t)
@@ -367,9 +382,16 @@ class CausalReprojector:
 
     # keyframes show what they were filled with (a background seen long ago carried on, resampled
     # once per keyframe); recent frames show only what they measured
-    carried = [s > len(self.recent) and e.carried is not None for s, e in enumerate(entries)]
-    shown = [e.carried if c else (e.rgb, e.depth, e.mask) for e, c in zip(entries, carried)]
-    views = [e.carried_view if c else e.splat_view for e, c in zip(entries, carried)]
+    if self.params.raw_first:
+      shown = [(e.rgb, e.depth, e.mask) for e in entries]
+      shown += [entries[s].carried_only() for s in carried_only]
+      views = [e.splat_view for e in entries] + [
+        self._view(self.splat_grid, *c[1:]) for c in shown[len(entries) :]
+      ]
+    else:
+      carried = [s > len(self.recent) and e.carried is not None for s, e in enumerate(entries)]
+      shown = [e.carried if c else (e.rgb, e.depth, e.mask) for e, c in zip(entries, carried)]
+      views = [e.carried_view if c else e.splat_view for e, c in zip(entries, carried)]
     grid = self.splat_grid
     h, w = self.shape
 
@@ -383,7 +405,7 @@ class CausalReprojector:
 
     colour, depth, unseen = reproject.reproject_frame(
       0,
-      range(1, len(entries)),
+      range(1, len(shown)),
       to_target,
       [c for c, _, _ in shown],
       [d for _, d, _ in shown],
@@ -402,6 +424,11 @@ class CausalReprojector:
       old = self.recent.popleft()
       newest_key = self.keyframes[-1].index if self.keyframes else -math.inf
       if self.params.keyframes and old.index - newest_key >= self.params.keyframe_every:
+        if self.params.keep_clear and len(self.keyframes) == self.keyframes.maxlen > 1:
+          # the most occluded older keyframe goes (the oldest among equals), not the oldest
+          kept = list(self.keyframes)[:-1]
+          drop = max(range(len(kept)), key=lambda i: (kept[i].mask.mean(), -i))
+          del self.keyframes[drop]
         self.keyframes.append(old)
 
 
