@@ -272,4 +272,15 @@ def base_config() -> ml_collections.ConfigDict:
   p.occluder_margin_m = 0.05  # m: a filled point lies at least this far behind the occluder
   # Keyframes show their own fill as sources (what was seen before the ring's reach carried on)
   p.carry_fill = True
+  # px, longer side (0: the frame's size): the sources' depth is splatted into the target (which
+  # source fills a hole pixel) on the frames scaled down to this; colour and depth check stay
+  # at the frame's size
+  p.splat_side = 320
+  p.pose_side = 0  # px, longer side (0: the frame's size): the pose fits' flows and PnP
+  # Every ring frame's measured pixels are tried before any keyframe's carried fill (resampled at
+  # every keyframe hop)
+  p.raw_first = True
+  # Full keyframes drop the most occluded older one, not the oldest (the room seen before the
+  # people came stays)
+  p.keep_clear = True
   return c

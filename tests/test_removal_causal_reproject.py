@@ -209,3 +209,92 @@ def test_carried_fill_shows_more_of_the_background_than_the_ring_saw(room):
       assert not (carried[2] & ~key.mask).any()  # its carried hole is part of its own
   assert seen[True] > 1.2 * seen[False], seen
   assert errors[True] < 0.3 * errors[True, "telea"], errors
+
+
+def test_a_resolution_change_scales_the_intrinsics(room, tmp_path):
+  """The camera switches to twice the size mid-stream: the ring starts over with K scaled, and the
+  fill is still the hidden background (the renderer's own K for that size is the reference)."""
+  big = (2 * SIZE[0], 2 * SIZE[1])
+  root = synth_rgbd.write_sequence(str(tmp_path / "big"), frames=16, seed=0, size=big)
+  frames = tum.read_sequence(root).frames
+  camera = synth_rgbd.camera_model(big)
+  truth = np.array([[camera["fx"], 0, camera["cx"]], [0, camera["fy"], camera["cy"]], [0, 0, 1]])
+  stage = CausalReprojector(room["k"])
+  for t in range(3):
+    stage.push(room["rgb"][t], room["depth"][t], room["masks"][t])
+  seen = error = telea_error = 0.0
+  for frame in frames[3:]:
+    rgb, clean = tum.load_rgb(frame.rgb), tum.load_rgb(frame.rgb_clean).astype(np.float32)
+    mask = dilate(tum.load_mask(frame.mask), 4)
+    fill = stage.push(rgb, tum.load_depth(frame.depth) / tum.DEPTH_SCALE, mask)
+    shown = mask & ~fill.unseen
+    seen += shown.sum()
+    error += np.abs(fill.colour - clean).mean(-1)[shown].sum()
+    telea = baselines.telea(rgb[None], mask[None])[0].astype(np.float32)
+    telea_error += np.abs(telea - clean).mean(-1)[shown].sum()
+  assert seen > 0 and error < 0.15 * telea_error, (seen, error / seen, telea_error / seen)
+  np.testing.assert_allclose(stage.frame_k, truth, atol=1e-9)
+  assert (
+    stage.resets == 1
+    and stage.rescaled == 1
+    and "1 with the intrinsics scaled" in (stage.summary())
+  )
+
+
+def test_new_intrinsics_replace_the_old_at_the_next_frame(room):
+  """A camera_info with another K (another thread) restarts the ring with it; the same K again
+  changes nothing."""
+  pending = PendingReprojector(CausalParams())
+  pending.set_intrinsics(room["k"], (SIZE[1], SIZE[0]))
+  for t in range(3):
+    pending.push(room["rgb"][t], room["depth"][t], room["masks"][t])
+  pending.set_intrinsics(room["k"].copy(), (SIZE[1], SIZE[0]))
+  pending.push(room["rgb"][3], room["depth"][3], room["masks"][3])
+  assert pending.stage.new_intrinsics == 0 and len(pending.stage.ring()) == 4
+  wrong = room["k"] * [[2], [2], [1]]
+  pending.set_intrinsics(wrong, (SIZE[1], SIZE[0]))
+  fill = pending.push(room["rgb"][4], room["depth"][4], room["masks"][4])
+  assert pending.stage.new_intrinsics == 1 and len(pending.stage.ring()) == 1
+  assert fill.unseen.sum() == room["masks"][4].sum()  # nothing of the old ring used
+  np.testing.assert_array_equal(pending.stage.frame_k, wrong)
+
+
+@pytest.mark.parametrize("sides", [dict(splat_side=SIZE[0] // 2), dict(pose_side=SIZE[0] * 3 // 4)])
+def test_working_sizes_fill_the_background_about_as_the_full_size_does(room, causal, sides):
+  """Splats at half the size, or pose fits at 3/4 (at 160x120 the pose fits' DIS flows lose most
+  below that), colour at the frame's: about as much of the hidden background shown, about as
+  close to the clean frame (the reference), far closer than Telea."""
+  masks, clean = room["masks"], room["clean"].astype(np.float32)
+  stage, fills = run(room, CausalParams(**sides))
+  side = sides.get("splat_side") or sides["pose_side"]
+  grid = stage.splat_grid if "splat_side" in sides else stage.pose_grid
+  assert grid.shape == (SIZE[1] * side // SIZE[0], side)
+  telea = baselines.telea(room["rgb"], masks).astype(np.float32)
+  result = {}
+  for name, chosen in (("full", causal[1]), ("smaller", fills)):
+    seen = np.stack([m & ~f.unseen for m, f in zip(masks, chosen)])
+    error = np.abs(np.stack([f.colour for f in chosen]) - clean).mean(-1)[seen].mean()
+    result[name] = seen.sum(), error, np.abs(telea - clean).mean(-1)[seen].mean()
+    for t, fill in enumerate(chosen):  # outside the hole: the frame itself, at its size
+      np.testing.assert_array_equal(fill.colour[~masks[t]], room["rgb"][t][~masks[t]])
+  (seen_full, error_full, _), (seen, error, telea_error) = result["full"], result["smaller"]
+  assert seen > 0.85 * seen_full and error < 1.3 * error_full, result
+  assert error < 0.35 * telea_error, result
+
+
+def test_raw_pixels_first_and_clear_keyframes_kept(room):
+  """raw_first: a hole pixel some ring frame measured is never a carried (resampled) one;
+  keep_clear: the least occluded keyframes stay. Both still fill the hidden background."""
+  base = dict(recent=2, keyframes=2, keyframe_every=3)
+  masks, clean = room["masks"], room["clean"].astype(np.float32)
+  telea = baselines.telea(room["rgb"], masks).astype(np.float32)
+  errors = {}
+  for name, extra in (("carry", dict(raw_first=False, keep_clear=False)), ("raw", {})):
+    stage, fills = run(room, params=CausalParams(**base, **extra))
+    seen = np.stack([m & ~f.unseen for m, f in zip(masks, fills)])
+    errors[name] = np.abs(np.stack([f.colour for f in fills]) - clean).mean(-1)[seen].mean()
+    errors[name, "telea"] = np.abs(telea - clean).mean(-1)[seen].mean()
+    errors[name, "seen"] = seen.sum()
+  assert errors["raw"] < 0.3 * errors["raw", "telea"], errors
+  assert errors["raw", "seen"] >= 0.95 * errors["carry", "seen"], errors
+  assert errors["raw"] <= errors["carry"] * 1.02, errors
