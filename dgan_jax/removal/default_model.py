@@ -54,11 +54,13 @@ def load_default_model(path: str = ASSET) -> tuple[ml_collections.ConfigDict, di
 
   from dgan_jax.config import check_config
   from dgan_jax.export import sttn_layout
+  from dgan_jax.propagation_config import with_section
 
   metadata = read_metadata(path)
   if "config" not in metadata:
     raise DefaultModelError(f"{path}: no config in the file's metadata")
-  config = ml_collections.ConfigDict(json.loads(metadata["config"]))
+  # Sections added after the asset was written take the values it ran with, as checkpoints do.
+  config = with_section(ml_collections.ConfigDict(json.loads(metadata["config"])))
   check_config(config)
   # numpy, not torch: removal on a robot needs no PyTorch.
   state = {k[len("netG.") :]: v for k, v in load_file(path).items() if k.startswith("netG.")}
