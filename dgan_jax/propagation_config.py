@@ -75,8 +75,8 @@ ADDED_SECTIONS = {"movers": {"check": False}}
 
 def with_section(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
   """`config` itself, or an unlocked copy with the default `propagation` (and `online`) section
-  where it has none, or with the `ADDED_KEYS` its saved section lacks (their values of before
-  the key existed)."""
+  where it has none, or with the `ADDED_KEYS` / `ADDED_SECTIONS` its saved section lacks (their
+  values of before the key existed) and the `online` keys its saved section lacks."""
   missing = {}
   if "propagation" in config:
     flat = _flat(config.propagation)
@@ -91,9 +91,14 @@ def with_section(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict
         for k, v in values.items()
       }
     )
-  if "propagation" in config and "online" in config and not missing:
-    return config
   from dgan_jax.online_config import default_online
+
+  online_missing = []
+  if "online" in config:
+    # Online keys added later default to the behaviour before them (e.g. person_every 1).
+    online_missing = [k for k in default_online() if k not in config.online]
+  if "propagation" in config and "online" in config and not missing and not online_missing:
+    return config
 
   config = ml_collections.ConfigDict(config.to_dict())
   if "propagation" not in config:
@@ -105,6 +110,8 @@ def with_section(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict
     config.propagation[parent][leaf] = value
   if "online" not in config:
     config.online = default_online()
+  for key in online_missing:
+    config.online[key] = default_online()[key]
   return config
 
 

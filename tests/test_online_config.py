@@ -38,6 +38,14 @@ def test_values_out_of_range_are_named(key, value, message):
     check_online(section)
 
 
+def test_a_section_saved_before_a_key_existed_runs_as_it_did():
+  old = ml_collections.ConfigDict(base_config().to_dict())
+  del old.online["person_every"]
+  loaded = with_section(old)
+  assert loaded.online.person_every == 1  # the network on every frame, as before the key
+  assert "person_every" not in old.online  # the saved config is not modified
+
+
 def test_a_config_saved_before_the_section_gets_the_defaults_and_takes_overrides():
   old = ml_collections.ConfigDict(base_config().to_dict())
   del old["online"]
