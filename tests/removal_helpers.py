@@ -215,3 +215,11 @@ def read_pngs(folder, count):
   return np.stack(
     [cv2.imread(os.path.join(folder, f"{i:05d}.png"))[..., ::-1] for i in range(count)]
   )
+
+
+def blob_texture(height, width, seed=0, blob=8):
+  """An RGB texture with corners: random values every `blob` pixels, cubic in between (uint8)."""
+  rng = np.random.default_rng(seed)
+  base = rng.integers(0, 256, (height // blob + 3, width // blob + 3, 3), dtype=np.uint8)
+  big = cv2.resize(base, ((width // blob + 3) * blob, (height // blob + 3) * blob), cv2.INTER_CUBIC)
+  return np.ascontiguousarray(big[blob : blob + height, blob : blob + width])

@@ -9,6 +9,7 @@ is not in any other frame at the background's place, compared with OpenCV's Tele
 import cv2
 import numpy as np
 import pytest
+from removal_helpers import blob_texture
 
 from dgan_jax.propagation_config import default_section, propagation_config
 from dgan_jax.removal import baselines, direct_align
@@ -19,12 +20,7 @@ from dgan_jax.removal.prior import prior_inputs
 SIZE = 64
 
 
-def texture(height, width, seed=0, blob=8):
-  """A smooth RGB texture (random values every `blob` pixels, cubic in between), uint8."""
-  rng = np.random.default_rng(seed)
-  base = rng.integers(0, 256, (height // blob + 3, width // blob + 3, 3), dtype=np.uint8)
-  big = cv2.resize(base, ((width // blob + 3) * blob, (height // blob + 3) * blob), cv2.INTER_CUBIC)
-  return np.ascontiguousarray(big[blob : blob + height, blob : blob + width])
+texture = blob_texture  # blob 8: smooth at SIZE
 
 
 def hole_mae(pred, truth, masks):

@@ -7,10 +7,13 @@ the same background with the hole on it (no mover: the check must stay silent, a
 must equal the output with the check off, byte for byte).
 """
 
+import functools
+
 import cv2
 import ml_collections
 import numpy as np
 import pytest
+from removal_helpers import blob_texture
 
 from dgan_jax.base_config import base_config
 from dgan_jax.propagation_config import (
@@ -26,12 +29,7 @@ from dgan_jax.removal.propagation import propagate
 SIZE = 96
 
 
-def texture(height, width, seed=0, blob=6):
-  """A cornery RGB texture (random values every `blob` pixels, cubic in between), uint8."""
-  rng = np.random.default_rng(seed)
-  base = rng.integers(0, 256, (height // blob + 3, width // blob + 3, 3), dtype=np.uint8)
-  big = cv2.resize(base, ((width // blob + 3) * blob, (height // blob + 3) * blob), cv2.INTER_CUBIC)
-  return np.ascontiguousarray(big[blob : blob + height, blob : blob + width])
+texture = functools.partial(blob_texture, blob=6)  # cornery at SIZE
 
 
 def scene(on_object, length=8, k=1, pan=1, speed=3):

@@ -95,6 +95,17 @@ class ThreadRecordingMasks(ArrayMasks):
     return super().mask(index, rgb)
 
 
+def collect(out, stop_after):
+  """The frames of a removal iterator, closing it after frame `stop_after` (None: all)."""
+  got = []
+  for i, frame in out:
+    got.append(frame)
+    if i == stop_after:
+      out.close()
+      break
+  return np.stack(got)
+
+
 @pytest.mark.parametrize("stop_after", [None, 3])
 def test_two_read_ahead_threads_give_the_same_frames_and_both_stop(stop_after):
   config = prior_config("inference.online_ring=2")
@@ -106,13 +117,7 @@ def test_two_read_ahead_threads_give_the_same_frames_and_both_stop(stop_after):
     out = removal.run_removal(
       config, variables, ArrayVideo(frames), given, online=True, prefetch=prefetch
     )
-    got = []
-    for i, frame in out:
-      got.append(frame)
-      if i == stop_after:
-        out.close()
-        break
-    return np.stack(got), given.threads
+    return collect(out, stop_after), given.threads
 
   before = threading.active_count()
   two, threads_two = run(2)
@@ -138,13 +143,7 @@ def test_propagate_with_its_masks_stage_read_ahead_is_the_same_and_stops(stop_af
     out = removal.run_removal(
       config, None, ArrayVideo(frames), given, method="propagate", online=True, prefetch=prefetch
     )
-    got = []
-    for i, frame in out:
-      got.append(frame)
-      if i == stop_after:
-        out.close()
-        break
-    return np.stack(got), given.threads
+    return collect(out, stop_after), given.threads
 
   before = threading.active_count()
   two, threads_two = run(2)
