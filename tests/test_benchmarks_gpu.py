@@ -5,7 +5,14 @@ import subprocess
 
 
 def test_the_gpu_script_trains_from_a_prior_cache_on_cpu():
-  env = {**os.environ, "PYTHONPATH": os.getcwd(), "XLA_FLAGS": "", "JAX_PLATFORMS": "cpu"}
+  # One real CPU device, as on a one-GPU host; the suite's other XLA flags stay.
+  flags = [f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f]
+  env = {
+    **os.environ,
+    "PYTHONPATH": os.getcwd(),
+    "XLA_FLAGS": " ".join(flags),
+    "JAX_PLATFORMS": "cpu",
+  }
   run = subprocess.run(
     ["bash", "benchmarks/gpu.sh", "--tiny", "--only", "cache"],
     capture_output=True,
