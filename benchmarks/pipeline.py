@@ -29,7 +29,8 @@ first calls, warm-up calls, the onnxruntime session) is subtracted from its time
 Table 3 (`--robot`, the robot's shape; the other tables are skipped): 640x480, online,
 `--masks auto`, methods 'propagate' and 'dgan' (the shipped model), RGB (vtest.avi frames) and
 RGB-D (the synthetic TUM sequence of `dgan_jax.data.synth_rgbd` with its depth, completed by the
-causal depth stage, as the node does with `~depth_mode complete`); per row frames/s, latency
+causal depth stage, as the node does with `~depth_mode complete`; with `--robot-reproject` also
+with the causal reprojection, `~reproject true`); per row frames/s, latency
 p50 / p95 after warm-up and the stage table (over-budget policies, if any, below it).
 `--robot-prefetch 1,2` gives a row per read-ahead setting (`dgan remove --prefetch`; 2: the
 segmenter on its own thread, for 'propagate' too),
@@ -45,6 +46,7 @@ when the stages overlap on two threads);
   python benchmarks/pipeline.py --robot             # table 3, 40 frames a row (minutes)
   python benchmarks/pipeline.py --robot --robot-analysis 320,0 --frames 40   # side vs full
   python benchmarks/pipeline.py --robot --robot-budgets masks=40,propagate=40,refine=20
+  python benchmarks/pipeline.py --robot --robot-sensors rgb,rgbd --robot-reproject  # + reprojection
 """
 
 from __future__ import annotations
@@ -287,24 +289,29 @@ def print_end_to_end(rows: list[dict]) -> None:
 
 
 # ------------------------------------------------------------------ table 3
-def rgbd_frames(length: int, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-  """(uint8 (T, h, w, 3) RGB, float32 (T, h, w) depth in metres) of the synthetic RGB-D
+def rgbd_frames(length: int, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+  """(uint8 (T, h, w, 3) RGB, float32 (T, h, w) depth in metres, 3x3 K) of the synthetic RGB-D
   sequence (walkers, seed 0) at size (width, height)."""
   from dgan_jax.data import synth_rgbd, tum
+  from dgan_jax.eval.slam import intrinsics_matrix, read_camera
 
   with tempfile.TemporaryDirectory() as folder:
     root = synth_rgbd.write_sequence(os.path.join(folder, "seq"), frames=length, size=size)
     seq = tum.read_sequence(root)
     rgb = np.stack([tum.load_rgb(f.rgb) for f in seq.frames])
     depth = np.stack([tum.load_depth(f.depth) for f in seq.frames])
-  return rgb, depth
+    k = intrinsics_matrix(read_camera(root))
+  return rgb, depth, k
 
 
-def robot_row(config, variables, rgb, depth, method: str, prefetch: int = 1) -> dict:
+def robot_row(
+  config, variables, rgb, depth, method: str, prefetch: int = 1, intrinsics=None
+) -> dict:
   """One online run as the node runs it (`ros.streams.removed_outputs` over a stream, masks
-  auto, depth completed where given, `prefetch` read-ahead threads): frames/s, p50 / p95 and
-  the stage table. 'fps' is 1 / the mean latency; 'rate' the frames output per second after
-  warm-up (above 'fps' when stages overlap on threads)."""
+  auto, depth completed where given, `prefetch` read-ahead threads; with `intrinsics` the causal
+  RGB-D reprojection too, as `dgan ros ~reproject true`): frames/s, p50 / p95 and the stage
+  table. 'fps' is 1 / the mean latency; 'rate' the frames output per second after warm-up
+  (above 'fps' when stages overlap on threads)."""
   from dgan_jax.online_config import online_section
   from dgan_jax.removal.online import OnlineStats
   from dgan_jax.removal.sources import segmenter_masks
@@ -317,6 +324,11 @@ def robot_row(config, variables, rgb, depth, method: str, prefetch: int = 1) -> 
   online = online_section(config)
   masks = segmenter_masks("auto", frames, online.segmentation_side, online.person_every)
   timer, stats = StageTimer(), OnlineStats()
+  reprojection = None
+  if intrinsics is not None:
+    from dgan_jax.removal.causal_reproject import CausalParams, CausalReprojector, section_of
+
+    reprojection = CausalReprojector(intrinsics, CausalParams.from_section(section_of(config)))
   start, outputs = time.perf_counter(), []
   for _ in removed_outputs(
     config,
@@ -329,6 +341,7 @@ def robot_row(config, variables, rgb, depth, method: str, prefetch: int = 1) -> 
     timer=timer,
     stats=stats,
     prefetch=prefetch,
+    reprojection=reprojection,
   ):
     outputs.append(time.perf_counter())
   wall = time.perf_counter() - start
@@ -352,9 +365,12 @@ def table_robot(args) -> list[dict]:
   size = (640, 480)
   inputs = {}
   if "rgb" in args.robot_sensors:
-    inputs["rgb"] = (source_frames(args.frames, size)[0], None)
+    inputs["rgb"] = (source_frames(args.frames, size)[0], None, None)
   if "rgbd" in args.robot_sensors:
-    inputs["rgbd"] = rgbd_frames(args.frames, size)
+    rgb, depth, k = rgbd_frames(args.frames, size)
+    inputs["rgbd"] = (rgb, depth, None)
+    if args.robot_reproject:  # the same frames with the causal reprojection after the depth stage
+      inputs["rgbd+reproject"] = (rgb, depth, k)
   rows = []
   # untimed: the process's one-off set-up (OpenCV's DNN, XLA, the model's compilation cache)
   robot_row(shipped[0], shipped[1], next(iter(inputs.values()))[0][:4], None, "dgan")
@@ -367,14 +383,14 @@ def table_robot(args) -> list[dict]:
     args.robot_person_every,
     args.robot_prefetch,
   )
-  for side, budgets, (sensor, (rgb, depth)), method, every, prefetch in cases:
+  for side, budgets, (sensor, (rgb, depth, k)), method, every, prefetch in cases:
     config = shipped[0].copy_and_resolve_references()
     config.online.analysis_side = side
     config.online.person_every = every
     for stage, ms in budgets.items():
       config.online.budgets[f"{stage}_ms"] = ms
     variables = shipped[1] if method == "dgan" else None
-    row = robot_row(config, variables, rgb, depth, method, prefetch)
+    row = robot_row(config, variables, rgb, depth, method, prefetch, intrinsics=k)
     label = ",".join(f"{k}={v:g}" for k, v in budgets.items()) or "off"
     row.update(
       sensor=sensor, method=method, side=side, budgets=label, prefetch=prefetch, every=every
@@ -392,13 +408,13 @@ def table_robot(args) -> list[dict]:
 
 def print_robot(rows: list[dict]) -> None:
   print(
-    f"{'sensor':>6} {'method':>10} {'analysis':>8} {'budgets ms':>28} {'every':>5} "
+    f"{'sensor':>14} {'method':>10} {'analysis':>8} {'budgets ms':>28} {'every':>5} "
     f"{'ahead':>5} {'frames':>6} {'steady':>6} {'frames/s':>9} {'out/s':>6} {'p50 ms':>8} "
     f"{'p95 ms':>8}"
   )
   for r in rows:
     print(
-      f"{r['sensor']:>6} {r['method']:>10} {r['side'] or 'full':>8} {r['budgets']:>28} "
+      f"{r['sensor']:>14} {r['method']:>10} {r['side'] or 'full':>8} {r['budgets']:>28} "
       f"{r['every']:>5} {r['prefetch']:>5} {r['frames']:>6} {r['steady']:>6} {r['fps']:>9.2f} "
       f"{r['rate']:>6.2f} {r['p50_ms']:>8.1f} "
       f"{r['p95_ms']:>8.1f}"
@@ -603,6 +619,11 @@ def main(argv=None) -> None:
     help="table 3: config.online.analysis_side values, a row each (0: full resolution)",
   )
   parser.add_argument("--robot-sensors", default="rgb,rgbd", help="table 3: rgb, rgbd or both")
+  parser.add_argument(
+    "--robot-reproject",
+    action="store_true",
+    help="table 3: also RGB-D rows with the causal reprojection (`dgan ros ~reproject true`)",
+  )
   parser.add_argument(
     "--robot-budgets",
     default="",
