@@ -282,6 +282,33 @@ def test_working_sizes_fill_the_background_about_as_the_full_size_does(room, cau
   assert error < 0.35 * telea_error, result
 
 
+def test_anchor_only_refinement_fills_about_as_the_default_with_fewer_flows(room):
+  """refine_sources=0: only the anchor (the newest keyframe) refines a frame's pose, no source
+  gets its own: fewer DIS flows per frame, about as much of the hidden background shown, about
+  as close to the clean frame, far closer than Telea."""
+  masks, clean = room["masks"], room["clean"].astype(np.float32)
+  telea = baselines.telea(room["rgb"], masks).astype(np.float32)
+  flows, result = {}, {}
+  for name, params in (("default", CausalParams()), ("anchor", CausalParams(refine_sources=0))):
+    stage = CausalReprojector(room["k"], params)
+    dis, flows[name] = stage._flow, 0
+
+    def counted(a, b, dis=dis, name=name):
+      flows[name] += 1
+      return dis(a, b)
+
+    stage._flow = counted
+    fills = [stage.push(room["rgb"][t], room["depth"][t], masks[t]) for t in range(FRAMES)]
+    seen = np.stack([m & ~f.unseen for m, f in zip(masks, fills)])
+    error = np.abs(np.stack([f.colour for f in fills]) - clean).mean(-1)[seen].mean()
+    result[name] = seen.sum(), error
+    result[name, "telea"] = np.abs(telea - clean).mean(-1)[seen].mean()
+  (seen_default, error_default), (seen, error) = result["default"], result["anchor"]
+  assert flows["anchor"] < flows["default"], flows
+  assert seen > 0.95 * seen_default and error < 1.15 * error_default, result
+  assert error < 0.35 * result["anchor", "telea"], result
+
+
 def test_raw_pixels_first_and_clear_keyframes_kept(room):
   """raw_first: a hole pixel some ring frame measured is never a carried (resampled) one;
   keep_clear: the least occluded keyframes stay. Both still fill the hidden background."""
