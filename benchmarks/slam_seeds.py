@@ -51,7 +51,8 @@ def fill_cell(seq_dir: str, cell: str, method: str, config) -> None:
   if method == "telea":
     filled = slam.complete_rgb("telea", rgb, masks)
   elif method == "causal":
-    filled, _, note = slam.causal_frames(camera, rgb, depth, masks, config)
+    # the rgbd row zeroes depth under the mask: the depth completion would change nothing here
+    filled, _, note = slam.causal_frames(camera, rgb, depth, masks, config, depth_mode="zero")
   elif method == "reproject":
     filled = slam.reprojected_frames(seq, camera, rgb, depth, masks, config)[0]
   else:

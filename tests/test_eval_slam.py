@@ -198,3 +198,19 @@ def test_flat_masked_paints_only_the_mask():
 def test_unknown_sensor_is_named():
   with pytest.raises(ValueError, match="stereo"):
     slam._check_methods(["telea"], ["stereo"])
+
+
+def test_causal_colour_does_not_depend_on_the_depth_completion(tmp_path):
+  """slam-eval's causal rows without rgbd+depth skip the depth completion: the colour frames
+  (what the rgbd row tracks) are the same bytes as with it; the depth under the hole differs."""
+  root = synth_rgbd.write_sequence(str(tmp_path / "seq"), frames=12, seed=0, size=(160, 120))
+  seq = tum.read_sequence(root)
+  camera = slam.read_camera(seq.root)
+  rgb, depth, masks = slam.load_frames(seq)
+  config = default_config()
+  complete, complete_depth, _ = slam.causal_frames(camera, rgb, depth, masks, config, "complete")
+  zero, zero_depth, note = slam.causal_frames(camera, rgb, depth, masks, config, "zero")
+  assert masks[1:].any() and "frames filled from the ring" in note
+  assert (complete != rgb).any()  # something was filled
+  np.testing.assert_array_equal(zero, complete)
+  assert (zero_depth != complete_depth).any()

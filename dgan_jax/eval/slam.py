@@ -428,10 +428,13 @@ def reprojected_frames(seq: tum.TumSequence, camera: dict, rgb, depth, masks, co
   return result.frames, raw.astype(np.uint16), result.unseen
 
 
-def causal_frames(camera: dict, rgb, depth, masks, config):
+def causal_frames(camera: dict, rgb, depth, masks, config, depth_mode: str = "complete"):
   """What `dgan ros` publishes with `~depth true ~reproject true ~depth_mode complete`, frame by
   frame through the node's own stream code (`dgan_jax.ros.streams.removed_outputs`, online
-  propagation): (frames uint8, depth uint16 in the sequence's units, the stage's summary)."""
+  propagation): (frames uint8, depth uint16 in the sequence's units, the stage's summary).
+
+  depth_mode: 'zero' skips the depth completion (the colour does not depend on it; only the
+  rgbd+depth row reads the completed depth)."""
   from dgan_jax.removal.causal_reproject import CausalParams, CausalReprojector, section_of
   from dgan_jax.removal.masks import ArrayMasks
   from dgan_jax.ros.streams import StreamFrame, StreamFrames, removed_outputs
@@ -453,7 +456,7 @@ def causal_frames(camera: dict, rgb, depth, masks, config):
     ArrayMasks(masks),
     method="propagate",
     online=True,
-    depth_mode="complete",
+    depth_mode=depth_mode,
     reprojection=stage,
   )
   for i, out in enumerate(tqdm(outputs, total=len(rgb), desc="causal", unit="frame")):
@@ -508,7 +511,10 @@ def _sequence_rows(seq, out, methods, sensors, camera, vocab_file, config, varia
     if method in _CAUSAL:
       if rgbd_sensors:
         print("causal path (online propagation + causal reprojection) ...", file=sys.stderr)
-        filled, causal_depth, causal_note = causal_frames(camera, rgb, depth, masks, config)
+        depth_mode = "complete" if "rgbd+depth" in sensors else "zero"
+        filled, causal_depth, causal_note = causal_frames(
+          camera, rgb, depth, masks, config, depth_mode
+        )
         add_sequence(method, ["rgbd"], filled, method)
         add_sequence(method, ["rgbd+depth"], filled, method + "+depth", causal_depth)
       continue
