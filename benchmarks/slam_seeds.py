@@ -119,16 +119,19 @@ def table(out: str, seeds, methods) -> str:
         f"{_stat(ate)} | {_stat(rpe)} | {len(runs)}" + (f" ({lost} lost)" if lost else "")
       )
     lines.append(f"| {seed} | " + " | ".join(cells) + " |")
-  common = set.intersection(*[{s for s, _ in medians[m]} for m in methods]) if methods else set()
-  if common:
-    means = {m: np.mean([v for s, v in medians[m] if s in common]) for m in methods}
-    row = [f"{means[m]:.2f} | | " for m in methods]
-    lines.append(f"| mean of medians, seeds {sorted(common)} | " + " | ".join(row) + " |")
-    if "telea" in means:
-      lines.append("")
-      for m in methods:
-        if m != "telea":
-          lines.append(f"{m} vs telea: {100 * (means[m] / means['telea'] - 1):+.0f}%")
+  # each method against telea over the seeds both have (a seed still running is left out)
+  ref = dict(medians.get("telea", []))
+  lines.append("")
+  for m in methods:
+    both = sorted(s for s, _ in medians[m] if s in ref)
+    if m == "telea" or not both:
+      continue
+    mine, theirs = dict(medians[m]), [ref[s] for s in both]
+    mean, base = np.mean([mine[s] for s in both]), np.mean(theirs)
+    lines.append(
+      f"{m} vs telea, mean of medians over seeds {both}: {mean:.2f} vs {base:.2f} cm, "
+      f"{100 * (mean / base - 1):+.0f}%"
+    )
   return "\n".join(lines) + "\n"
 
 

@@ -34,6 +34,5 @@ def test_table_medians_spread_lost_runs_and_change_vs_telea(tmp_path):
   assert "| 0 | 2.00 (1.00-3.00) | 4.00 (2.00-6.00) | 3 | 1.00 (0.50-1.50) |" in lines[4]
   assert "3 (1 lost)" in lines[4]
   assert lines[6].startswith("| 2 | 9.00 | 18.00 | 1 | - | - | 0 |")
-  # mean of medians over seeds 0 and 1: telea (2 + 4) / 2 = 3, causal (1 + 2) / 2 = 1.5
-  assert "seeds [0, 1] | 3.00 |" in lines[7] and "| 1.50 |" in lines[7]
-  assert "causal vs telea: -50%" in text
+  # seeds 0 and 1: telea (2 + 4) / 2 = 3, causal (1 + 2) / 2 = 1.5; seed 2 has no causal run
+  assert "causal vs telea, mean of medians over seeds [0, 1]: 1.50 vs 3.00 cm, -50%" in text
