@@ -206,3 +206,40 @@ def test_a_point_beyond_the_source_edge_is_not_taken():
   assert taken[8:16, 1:6].all()  # u = 0.7 .. 4.7: inside the source
   assert todo[8:16, 0].all()  # u = -0.3: beyond its edge
   np.testing.assert_allclose(colour[taken], 200, atol=1e-3)
+
+
+def test_a_source_given_no_refinement_is_splatted_once(room):
+  """When the refined pose is the chained one (the causal ring's refinement budget is spent),
+  the frame is filled exactly as with refinement off, one splat per source instead of two."""
+  target, sources = 15, [14, 13, 5, 25]
+  poses, calls = room["poses"], {}
+  rays = reproject.pixel_rays(SIZE[1], SIZE[0], room["k"])
+
+  def fill(params):
+    calls[params.refine_passes] = 0
+
+    def splat(s, source_to_target):
+      calls[params.refine_passes] += 1
+      return reproject.splat_depth(
+        source_to_target, room["depth"][s], room["masks"][s], room["k"], rays, SIZE[::-1]
+      )
+
+    return reproject.reproject_frame(
+      target,
+      sources,
+      lambda s, refined: relative(poses, s, target),
+      room["rgb"],
+      room["depth"],
+      room["masks"],
+      room["k"],
+      rays,
+      params,
+      splat=splat,
+    )
+
+  once = fill(reproject.ReprojectParams(refine_passes=0))
+  same_pose = fill(reproject.ReprojectParams(refine_passes=1))
+  for a, b in zip(once, same_pose):
+    np.testing.assert_array_equal(a, b)
+  assert once[2].sum() < room["masks"][target].sum()  # some of the hole was filled
+  assert calls[1] == calls[0] > 0, calls

@@ -324,11 +324,14 @@ def reproject_frame(
   for s in sources:
     if not todo.any():
       break
-    ys = ()
+    ys, chained = (), None
     # The chained pose first (cheap): a source whose splat lands on no remaining hole pixel is
     # skipped before its refinement.
     for refined in (False, True) if params.refine_passes else (False,):
       source_to_target = poses_to_target(s, refined)
+      if chained is not None and np.array_equal(source_to_target, chained):
+        break  # no refinement given (the causal ring's budget): the splat just made holds
+      chained = source_to_target
       z = splat(s, source_to_target)
       candidate = todo & np.isfinite(z)
       candidate &= ~((occluder > 0) & (z < occluder - params.occluder_margin_m))
