@@ -256,6 +256,9 @@ def base_config() -> ml_collections.ConfigDict:
   p.attached = 0.5  # ... where that motion carries this share of it onto the other's hole
   # gray levels / px: ring pixels with a weaker corner (structure tensor) are not judged
   p.texture = 2.0
+  # gray levels: a moving ring pixel's own flow must match the other frame better than the
+  # background's motion by this (5x5 mean); negative: no such test
+  p.residual = 1.0
   p.fallback = "telea"  # what inpaints them: 'telea' or 'ns'
   p.inpaint_radius = 3  # px of the frame: the fallback's radius (OpenCV's usual)
 

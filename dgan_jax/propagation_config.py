@@ -67,7 +67,7 @@ def section_of(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
 
 # Keys added to the section after configs were saved without them -> the value that reproduces
 # how those configs ran (not the new default).
-ADDED_KEYS = {"direct.still_first": True}
+ADDED_KEYS = {"direct.still_first": True, "movers.residual": -1.0}
 # Subsections added later -> the values (of their keys; the rest take the defaults) that
 # reproduce how configs saved without them ran.
 ADDED_SECTIONS = {"movers": {"check": False}}
@@ -189,6 +189,7 @@ _RANGES = {
   "movers.share": (lambda v: 0 <= v < 1, "in [0, 1)"),
   "movers.attached": (lambda v: 0 <= v <= 1, "in [0, 1]"),
   "movers.texture": (lambda v: v >= 0, ">= 0 gray levels / px"),
+  "movers.residual": (lambda v: v < 256, "< 256 gray levels (negative: no test)"),
   "movers.fallback": (lambda v: v in FALLBACKS, f"one of {FALLBACKS}"),
   "movers.inpaint_radius": (lambda v: v >= 1, ">= 1 px"),
 }

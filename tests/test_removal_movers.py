@@ -4,7 +4,9 @@ References: a background panning by a known shift with a large textured object m
 other way, the hole on the object (the truth is the object, which no other frame shows at the
 background's place: the check must fire, and the fill must then be OpenCV's Telea of the hole);
 the same background with the hole on it (no mover: the check must stay silent, and the output
-must equal the output with the check off, byte for byte).
+must equal the output with the check off, byte for byte); a panning flat wall with a checkerboard
+beside a walker's hole (the hole hides only static background, which the background's motion
+explains: no fallback, though DIS's flow on the board follows the hole).
 """
 
 import functools
@@ -85,6 +87,43 @@ def test_a_hole_on_the_background_raises_no_false_alarm(k):
   assert flagged(frames, masks, check_on()).sum() == 0
 
 
+def walker_scene(length=8, pan=-1, speed=-3, period=8):
+  """(frames, masks, truth) of SIZE frames: a flat wall with textured strips at the top and the
+  bottom pans `pan` px a frame; a checkerboard (`period` px) on it lies right of a walker's hole
+  (24 x 64 px) that walks `speed` px a frame. The truth under the hole is the static wall."""
+  width = SIZE + abs(pan) * length + 8
+  strips = texture(SIZE, width, seed=1)
+  wall = np.empty_like(strips)
+  wall[:] = (40, 50, 110)
+  wall[:10], wall[84:] = strips[:10], strips[84:]
+  ys, xs = np.mgrid[0:SIZE, 0:width]
+  board = (xs >= 64) & (xs < 96) & (ys >= 24) & (ys < 70)
+  dark = (ys // (period // 2) + xs // (period // 2)) % 2 == 1
+  wall[board & dark], wall[board & ~dark] = (90, 160, 90), (110, 110, 200)
+  start = abs(pan) * length if pan < 0 else 0
+  truth = np.stack([wall[:, start + pan * t : start + pan * t + SIZE] for t in range(length)])
+  masks = np.zeros((length, SIZE, SIZE), bool)
+  for t in range(length):
+    masks[t, 14:78, 40 + speed * t : 64 + speed * t] = True
+  frames = truth.copy()
+  frames[masks] = (200, 120, 100)
+  return frames, masks, truth
+
+
+def test_a_walker_s_hole_over_a_panning_static_background_does_not_fall_back():
+  """The demo's false alarm: DIS's flow on the periodic board beside a moving hole follows the
+  hole's fill; the background's warp still matches the board there, so nothing is flagged."""
+  frames, masks, _ = walker_scene()
+  assert flagged(frames, masks, check_on(residual=-1.0)).sum() > 0  # the trap: the flow alone
+  assert flagged(frames, masks, check_on()).sum() == 0
+  on = propagate(frames, masks, check_on())
+  off = propagate(frames, masks, propagation_config({"movers.check": False}))
+  np.testing.assert_array_equal(on.frames, off.frames)
+  # ... while a hole on an object moving under the same camera falls back.
+  frames, masks, _ = scene(on_object=True, pan=1)
+  assert flagged(frames, masks, check_on()).sum() >= 0.9 * masks.sum()
+
+
 def test_a_hole_crossing_a_moving_object_on_its_own_is_not_a_mover():
   """What it hides on the object shows in other frames: propagation can be right there."""
   frames, masks, _ = scene(on_object="crossing")
@@ -160,4 +199,12 @@ def test_a_section_saved_before_the_check_existed_loads_with_it_off():
   assert "missing key propagation.movers.check" in propagation_problems(saved.propagation)
   loaded = with_section(saved)
   assert loaded.propagation.movers.check is False
+  assert propagation_problems(loaded.propagation) == []
+
+
+def test_a_section_saved_before_the_residual_test_loads_without_it():
+  saved = base_config().to_dict()
+  del saved["propagation"]["movers"]["residual"]
+  loaded = with_section(ml_collections.ConfigDict(saved))
+  assert loaded.propagation.movers.residual < 0  # the check as it ran: no residual test
   assert propagation_problems(loaded.propagation) == []

@@ -19,6 +19,12 @@ should be. The band around such a hole moves with the object, which this check s
    on flat or edge-only texture (corner strength below `texture`) are not judged: their flow
    is no motion evidence. The fallback's method and radius are the section's `fallback` and
    `inpaint_radius`.
+5. A ring pixel's flow is motion evidence only where the frames confirm it: the other frame,
+   warped by that flow, must match the target around the pixel (5x5 mean absolute gray
+   difference) better by more than `residual` gray levels than warped by the background's
+   homography. DIS drags the flow of a ring near a hole that moves (a walker's) towards the
+   hole's smooth fill, which moves with it, or onto the wrong period of a periodic texture;
+   the background's warp then still matches there.
 
 Settings: `config.propagation.movers` (`check` turns it on); lengths are fractions of the
 frame's longer side, so they hold at any resolution. Used by both offline modes
@@ -61,6 +67,9 @@ class MoverParams:
       part onto the other frame's hole.
     texture: ring pixels whose corner strength (`_corner_strength`) is below this are not
       judged.
+    residual: gray levels: a ring pixel moves unlike the background only where its flow's
+      warp matches the target better than the background's warp by more than this (negative:
+      no such test, as configs saved before it ran).
   """
 
   width: int
@@ -72,6 +81,7 @@ class MoverParams:
   share: float
   attached: float
   texture: float
+  residual: float
 
 
 def mover_params(section, frame_shape: tuple[int, int]) -> MoverParams:
@@ -90,6 +100,7 @@ def mover_params(section, frame_shape: tuple[int, int]) -> MoverParams:
     share=m.share,
     attached=m.attached,
     texture=m.texture,
+    residual=m.residual,
   )
 
 
@@ -117,10 +128,13 @@ class MoverCheck:
     lands = direct_align._lands_in(flow, dilate(hole_s, p.margin))
     # Flow on flat or edge-only texture is not motion evidence (the aperture problem).
     judged = ~near_t & ~lands & (_corner_strength(gray_t) > p.texture)
-    deviation = _deviation(flow, judged)
-    if deviation is None:
+    background = _background_motion(flow, judged)
+    if background is None:
       return out
-    moved = deviation > p.motion
+    moved = np.linalg.norm(flow - background, axis=-1) > p.motion
+    if p.residual >= 0:
+      better = _warp_residual(gray_t, gray_s, background) - _warp_residual(gray_t, gray_s, flow)
+      moved &= better > p.residual
     count, labels = cv2.connectedComponents(hole_t.astype(np.uint8), connectivity=8)
     flagged = np.zeros_like(hole_t)
     for k in range(1, count):
@@ -156,8 +170,9 @@ def _corner_strength(gray: np.ndarray) -> np.ndarray:
   return np.sqrt(np.maximum(eig, 0) / 25.0) * (4 * 5 * 255 / 8)
 
 
-def _deviation(flow: np.ndarray, known: np.ndarray) -> np.ndarray | None:
-  """|flow - the homography of the known flow's motion| (h, w), or None (too few samples)."""
+def _background_motion(flow: np.ndarray, known: np.ndarray) -> np.ndarray | None:
+  """The motion (h, w, 2) of the RANSAC homography of the known flow, or None (too few
+  samples)."""
   h, w = known.shape
   step = max(1, max(h, w) // _SAMPLES)
   ys, xs = np.nonzero(known[::step, ::step])
@@ -169,5 +184,11 @@ def _deviation(flow: np.ndarray, known: np.ndarray) -> np.ndarray | None:
   if homography is None or not np.all(np.isfinite(homography)):
     return None
   grid = pixel_grid(h, w)
-  motion = cv2.perspectiveTransform(grid.reshape(-1, 1, 2), homography).reshape(h, w, 2) - grid
-  return np.linalg.norm(flow - motion, axis=-1)
+  return cv2.perspectiveTransform(grid.reshape(-1, 1, 2), homography).reshape(h, w, 2) - grid
+
+
+def _warp_residual(gray_t: np.ndarray, gray_s: np.ndarray, flow: np.ndarray) -> np.ndarray:
+  """5x5 mean |gray_t - gray_s read at the pixel + flow| (gray levels; outside: the border)."""
+  pos = pixel_grid(*gray_t.shape) + flow
+  warped = cv2.remap(gray_s.astype(np.float32), pos, None, cv2.INTER_LINEAR, cv2.BORDER_REPLICATE)
+  return cv2.blur(np.abs(gray_t.astype(np.float32) - warped), (5, 5))
