@@ -239,7 +239,8 @@ def base_config() -> ml_collections.ConfigDict:
   p.still = True  # the still-camera median (the `still` settings)
   p.still_first = False  # the median before the sources (False: for what they left only)
   p.fallback = "telea"  # what inpaints the rejected and unseen pixels: 'telea' or 'ns'
-  p.inpaint_radius = 3  # px of the frame: the fallback's radius
+  p.inpaint_radius = 3  # px: the fallback's radius (see scale_radius)
+  p.scale_radius = True  # the radius is px at the reference size, as telea_radius (False: frame px)
 
   # Knowing when propagation is wrong (removal/movers.py, both offline modes): hole pixels whose
   # ring moves unlike the background (the hole on a moving object) are inpainted, not

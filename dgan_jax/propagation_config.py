@@ -67,7 +67,7 @@ def section_of(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
 
 # Keys added to the section after configs were saved without them -> the value that reproduces
 # how those configs ran (not the new default).
-ADDED_KEYS = {"direct.still_first": True, "movers.residual": -1.0}
+ADDED_KEYS = {"direct.still_first": True, "direct.scale_radius": False, "movers.residual": -1.0}
 # Subsections added later -> the values (of their keys; the rest take the defaults) that
 # reproduce how configs saved without them ran.
 ADDED_SECTIONS = {"movers": {"check": False}}

@@ -138,10 +138,15 @@ def test_hole_on_a_moving_object_falls_back():
   assert hole_mae(result.frames, truth, masks) <= 1.05 * hole_mae(telea, truth, masks)
 
 
-def test_a_single_frame_is_telea_s_inpainting():
-  frames, masks, _ = homography_clip("shift", length=1)
-  result = propagate_direct(frames, masks)
-  want = cv2.inpaint(frames[0], masks[0].astype(np.uint8), 3, cv2.INPAINT_TELEA)
+@pytest.mark.parametrize("size,scale_radius", [(64, True), (256, True), (256, False)])
+def test_a_single_frame_is_telea_s_inpainting(size, scale_radius):
+  """Telea's radius is `inpaint_radius` px at the reference size, scaled with the frame's
+  diagonal (as the chained mode's `telea_radius`), or px of the frame."""
+  frames, masks, _ = homography_clip("shift", length=1, size=size)
+  result = propagate_direct(frames, masks, DirectParams(scale_radius=scale_radius))
+  width, height = default_section().analysis_size
+  radius = 3 * size / np.hypot(width, height) * np.sqrt(2) if scale_radius else 3
+  want = cv2.inpaint(frames[0], masks[0].astype(np.uint8), int(radius + 0.5), cv2.INPAINT_TELEA)
   np.testing.assert_array_equal(result.frames[0], want)
   assert result.unseen.sum() == masks.sum() and not result.fallback.any()
 

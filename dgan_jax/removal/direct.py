@@ -40,6 +40,7 @@ candidate source s is aligned to the target t by a flow computed between the two
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import cv2
 import numpy as np
@@ -60,7 +61,7 @@ NEAR_ENOUGH = 0.8
 class DirectParams:
   """Settings of direct alignment (`config.propagation.direct`: `params_from_section`; the
   checks are the section's, `propagation_config.direct_problems`). Pixel quantities are pixels
-  at the analysis resolution, but `inpaint_radius`, which is pixels of the frame.
+  at the analysis resolution, but `inpaint_radius` (see `scale_radius`).
 
   Attributes:
     analysis_width: width (pixels) the flows are computed at, the height keeping the aspect;
@@ -96,6 +97,8 @@ class DirectParams:
       `still.min_frames` frames show a pixel); False: only what the sources left.
     fallback: what inpaints the rejected pixels and what no frame showed, 'ns' or 'telea'.
     inpaint_radius: the fallback's radius.
+    scale_radius: `inpaint_radius` is pixels at the section's reference size and scales with
+      the frame as `telea_radius` does (the chained mode's); False: pixels of the frame.
   """
 
   analysis_width: int = 640
@@ -117,6 +120,7 @@ class DirectParams:
   still_first: bool = False
   fallback: str = "telea"
   inpaint_radius: int = 3
+  scale_radius: bool = True
 
   def __post_init__(self):
     problems = propagation_config.direct_problems(dataclasses.asdict(self))
@@ -210,6 +214,12 @@ def propagate_direct(
   unseen = np.zeros((len(targets),) + masks.shape[1:], bool)
   fallback = np.zeros_like(unseen)
   use_still = params.still and still_params.still_ratio > 0
+  radius = params.inpaint_radius
+  if params.scale_radius:
+    # A large unseen part needs Telea to read as far at any size (as the chained mode's does).
+    radius = max(
+      1, math.floor(radius * propagation_config.pixel_scale(section, masks.shape[1:]) + 0.5)
+    )
   movers = propagation.mover_check(frames, masks, section)
   on_movers = np.zeros_like(unseen) if movers else None
   grays = {}
@@ -227,7 +237,7 @@ def propagate_direct(
     filled, todo = still_frames.fill(filled, todo, 1)
     moving = movers.moving(t) if movers else np.zeros_like(todo)
     image = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
-    image = unseen_lib.inpaint(image, todo & ~moving, params.inpaint_radius, params.fallback)
+    image = unseen_lib.inpaint(image, todo & ~moving, radius, params.fallback)
     m = section.movers
     out[i] = unseen_lib.inpaint(image, moving, m.inpaint_radius, m.fallback)
     unseen[i], fallback[i] = todo | moving, (todo & rejected) | moving
