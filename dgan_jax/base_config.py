@@ -43,6 +43,10 @@ def base_config() -> ml_collections.ConfigDict:
   # Residual prior model: where its correction applies. 'hole' (all of it) or 'unseen' (only
   # what no frame showed: there the prior is Telea, elsewhere real pixels are kept as they are).
   c.model.refine_region = "hole"
+  # With a prior: extra encoder channels saying where the prior is weak (models/generator.py
+  # PRIOR_CONFIDENCE: 'unseen_depth', 'hole_depth'); () = none, as models trained before them.
+  c.model.prior_confidence = ()
+  c.model.confidence_reach = 1 / 8  # where those depths saturate: a fraction of the shorter side
   c.model.disc_channels = 64  # T-PatchGAN base width (64 -> 128 -> 256 -> 256 -> 256 -> 256)
 
   c.data = ml_collections.ConfigDict()
@@ -93,6 +97,11 @@ def base_config() -> ml_collections.ConfigDict:
   c.loss.adversarial_weight = 0.01
   c.loss.hole_weight = 1.0
   c.loss.valid_weight = 1.0
+  # G's adversarial term is off for the first adversarial_start steps (D still trains), then
+  # ramps linearly to adversarial_weight over adversarial_ramp steps: the reconstruction
+  # settles before a discriminator that can win pushes the correction around.
+  c.loss.adversarial_start = 0
+  c.loss.adversarial_ramp = 0
   c.loss.unseen_weight = 0.0  # with a prior: extra L1 over the hole pixels no frame showed
   # The hole and unseen terms' distance: 'l1' (the paper's) or 'l2' (squared; its gradient
   # scales with the error, where L1's is a full-size sign even for a pixel one level off).
@@ -106,7 +115,12 @@ def base_config() -> ml_collections.ConfigDict:
   c.optim.decay_every = 150_000
   c.optim.decay_until = 300_000
   c.optim.decay_rate = 0.1
-  c.optim.grad_clip = 0.0  # global-norm clip; 0 = off
+  c.optim.grad_clip = 0.0  # global-norm clip (G and D each); 0 = off
+  # 'step' (the release's decay above) or 'cosine' (lr -> lr * cosine_final over cosine_steps).
+  c.optim.schedule = "step"
+  c.optim.cosine_steps = 0
+  c.optim.cosine_final = 0.1
+  c.optim.warmup_steps = 0  # linear lr warmup from 0 over these steps (scales the schedule)
 
   c.train = ml_collections.ConfigDict()
   c.train.batch_size = 8  # global batch

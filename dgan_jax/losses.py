@@ -9,6 +9,8 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
+from dgan_jax.errors import InputError
+
 
 def _hole_mean(per_value: jax.Array, masks: jax.Array) -> jax.Array:
   """mean(per_value * m) / mean(m): a per-value error averaged over the holes' area."""
@@ -67,12 +69,34 @@ def composite(pred: jax.Array, target: jax.Array, masks: jax.Array) -> jax.Array
   return target * (1.0 - masks) + pred * masks
 
 
+def adversarial_scale(loss_cfg: ml_collections.ConfigDict, step) -> jax.Array:
+  """The share of `loss.adversarial_weight` G's adversarial term gets at train step `step`:
+  0 before `adversarial_start`, then a linear ramp over `adversarial_ramp` steps to 1."""
+  start = loss_cfg.get("adversarial_start", 0)
+  ramp = loss_cfg.get("adversarial_ramp", 0)
+  if start < 0 or ramp < 0:
+    raise InputError(
+      f"loss.adversarial_start and loss.adversarial_ramp must be >= 0, got {start}, {ramp}"
+    )
+  step = jnp.asarray(step, jnp.float32)
+  if ramp == 0:
+    return (step >= start).astype(jnp.float32)
+  return jnp.clip((step - start + 1) / ramp, 0.0, 1.0)
+
+
 def generator_loss(
-  loss_cfg: ml_collections.ConfigDict, pred, target, masks, fake_logits, unseen=None
+  loss_cfg: ml_collections.ConfigDict,
+  pred,
+  target,
+  masks,
+  fake_logits,
+  unseen=None,
+  adversarial_scale=1.0,
 ):
   """Total G loss and its parts, weighted by `config.loss`.
 
   Args:
+    adversarial_scale: multiplies `loss.adversarial_weight` (`adversarial_scale(loss, step)`).
     unseen: with a propagation prior, the hole pixels no frame showed (B, T, H, W, 1); their
       own term (`loss.reconstruction` over them) is added with `loss.unseen_weight`.
 
@@ -91,7 +115,7 @@ def generator_loss(
   total = (
     loss_cfg.hole_weight * distance(pred, target, masks)
     + loss_cfg.valid_weight * valid
-    + loss_cfg.adversarial_weight * adv
+    + loss_cfg.adversarial_weight * adversarial_scale * adv
   )
   parts = {"hole_l1": hole, "valid_l1": valid, "g_adv": adv}
   if unseen is not None and loss_cfg.unseen_weight:

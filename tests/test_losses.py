@@ -102,3 +102,27 @@ def test_composite():
   pred, gt, m = clip(2)
   comp = np.asarray(losses.composite(pred, gt, m))
   np.testing.assert_array_equal(comp, np.where(m > 0, pred, gt))
+
+
+def test_adversarial_scale_is_off_then_ramps_to_one():
+  config = config_from_file("configs/default_model.py")
+  assert [float(losses.adversarial_scale(config.loss, s)) for s in (0, 5)] == [1.0, 1.0]
+  config.loss.adversarial_start = 10
+  got = [float(losses.adversarial_scale(config.loss, s)) for s in (0, 9, 10, 11)]
+  assert got == [0.0, 0.0, 1.0, 1.0]
+  config.loss.adversarial_ramp = 4
+  got = [float(losses.adversarial_scale(config.loss, s)) for s in (9, 10, 11, 13, 14, 100)]
+  assert got == [0.0, 0.25, 0.5, 1.0, 1.0, 1.0]
+  # The scale multiplies the adversarial term of the total and nothing else.
+  pred, gt, m = clip(0)
+  fake = np.random.default_rng(1).normal(size=(2, 3, 1, 1, 4)).astype(np.float32)
+  full, parts = losses.generator_loss(config.loss, pred, gt, m, fake)
+  half, _ = losses.generator_loss(config.loss, pred, gt, m, fake, adversarial_scale=0.5)
+  np.testing.assert_allclose(
+    float(full) - float(half),
+    0.5 * config.loss.adversarial_weight * float(parts["g_adv"]),
+    rtol=1e-4,
+  )
+  config.loss.adversarial_start = -1
+  with pytest.raises(ValueError, match="adversarial_start"):
+    losses.adversarial_scale(config.loss, 0)

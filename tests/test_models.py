@@ -683,3 +683,89 @@ def test_refine_region_unseen_corrects_the_unseen_pixels_only():
   np.testing.assert_allclose(got, prior + (full - prior) * unseen, atol=1e-6)
   with pytest.raises(InputError, match="model.refine_region"):
     _prior_generator(refine_region="seen").init(jax.random.key(0), frames, masks, prior, unseen)
+
+
+# ---------------------------------------------------------------- prior confidence channels
+def np_depth(mask, reach):
+  """scipy's chessboard distance to the nearest 0 pixel (per frame), / reach, clipped to 1."""
+  from scipy import ndimage
+
+  out = np.zeros(mask.shape, np.float64)
+  for idx in np.ndindex(*mask.shape[:-3]):
+    m = mask[idx][..., 0]
+    out[idx][..., 0] = np.minimum(ndimage.distance_transform_cdt(m, "chessboard"), reach) / reach
+  return out
+
+
+def _blobs(seed, t=3, size=16):
+  """Random blob masks (each frame has some 0 pixels): a union of random rectangles."""
+  rng = np.random.default_rng(seed)
+  masks = np.zeros((1, t, size, size, 1), np.float32)
+  for i in range(t):
+    for _ in range(3):
+      y, x = rng.integers(0, size - 2, 2)
+      h, w = rng.integers(2, size // 2 + 2, 2)
+      masks[0, i, y : y + h, x : x + w] = 1
+    masks[0, i, 0, 0] = 0
+  return masks
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000), reach=st.integers(1, 6))
+def test_mask_depth_matches_scipy_chessboard_distance(seed, reach):
+  from dgan_jax.models.generator import mask_depth
+
+  masks = _blobs(seed)
+  got = np.asarray(mask_depth(jnp.asarray(masks.reshape(-1, 16, 16, 1)), reach))
+  np.testing.assert_allclose(got.reshape(masks.shape), np_depth(masks, reach), atol=1e-6)
+
+
+def test_prior_confidence_channels_are_the_depths_of_unseen_and_hole():
+  frames, masks, prior, unseen = _prior_inputs()
+  unseen = _blobs(3) * masks  # unseen lies inside the hole
+  gen = _prior_generator(prior_confidence=("unseen_depth", "hole_depth"), confidence_reach=0.25)
+  variables = gen.init(jax.random.key(0), frames, masks, prior, unseen)
+  # Two more encoder input channels than the model without them.
+  assert variables["params"]["encoder"]["conv_0"]["kernel"].shape == (3, 3, 3 + 1 + 3 + 1 + 2, 8)
+  got = gen.apply(variables, masks, unseen, method=lambda m, a, b: m._confidence(a, b))
+  np.testing.assert_allclose(np.asarray(got[0]), np_depth(unseen, 4), atol=1e-6)  # 16 * 0.25
+  np.testing.assert_allclose(np.asarray(got[1]), np_depth(masks, 4), atol=1e-6)
+  # The residual generator still starts at its prior, and the channels reach the output.
+  np.testing.assert_array_equal(
+    np.asarray(gen.apply(variables, frames, masks, prior, unseen)), prior
+  )
+  plain = _prior_generator(residual=False, prior_confidence=("unseen_depth",))
+  v = jax.tree.map(lambda a: a * 10.0, plain.init(jax.random.key(1), frames, masks, prior, unseen))
+  # The same inputs at two reaches: only the confidence channel differs, so must the output.
+  far = _prior_generator(residual=False, prior_confidence=("unseen_depth",), confidence_reach=1.0)
+  assert (
+    np.abs(
+      np.asarray(plain.apply(v, frames, masks, prior, unseen))
+      - np.asarray(far.apply(v, frames, masks, prior, unseen))
+    ).max()
+    > 1e-4
+  )
+
+
+def test_prior_confidence_is_checked_and_old_configs_build_without_it():
+  import ml_collections
+
+  from dgan_jax.config import config_from_file
+  from dgan_jax.models import generator_from_config
+
+  frames, masks, prior, unseen = _prior_inputs()
+  for bad in (("source_count",), ("hole_depth", "hole_depth")):
+    with pytest.raises(InputError, match="model.prior_confidence"):
+      _prior_generator(prior_confidence=bad).init(jax.random.key(0), frames, masks, prior, unseen)
+  with pytest.raises(InputError, match="needs model.prior='propagation'"):
+    Generator(
+      channels=8, blocks=1, patch_sizes=((4, 4), (2, 2)), prior_confidence=("hole_depth",)
+    ).init(jax.random.key(0), frames, masks)
+  # A config written before the keys existed (a checkpoint's or the asset's config.json) builds
+  # the model it was trained as: no confidence channels.
+  model = config_from_file("configs/default_model.py").model
+  assert tuple(model.prior_confidence) == ()
+  old = model.to_dict()
+  del old["prior_confidence"], old["confidence_reach"]
+  gen = generator_from_config(ml_collections.ConfigDict(old))
+  assert gen.prior_confidence == () and gen == generator_from_config(model)

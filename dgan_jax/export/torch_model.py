@@ -358,12 +358,14 @@ class TorchTPatchGAN(nn.Module):
 def build_torch_generator(config: ml_collections.ConfigDict) -> TorchGenerator:
   """The PyTorch generator for `config.model` (float32, eval mode, random weights)."""
   m = config.model
-  if m.get("refine_region", "hole") != "hole":
+  from dgan_jax.models.generator import jax_only_reason
+
+  reason = jax_only_reason(m)
+  if reason:
     from dgan_jax.errors import InputError
 
     raise InputError(
-      f"model.refine_region={m.refine_region!r} has no PyTorch / ONNX export yet; "
-      "run it with the JAX backend (--backend jax)"
+      f"{reason} has no PyTorch / ONNX export yet; run it with the JAX backend (--backend jax)"
     )
   return TorchGenerator(
     channels=m.channels,

@@ -44,6 +44,46 @@ CONV_INITS = {
   "he": nn.initializers.variance_scaling(2.0 / (1.0 + 0.2**2), "fan_in", "normal"),
 }
 REFINE_REGIONS = ("hole", "unseen")  # `model.refine_region`: where a residual correction applies
+# `model.prior_confidence`: extra encoder channels, derived from the masks, that say where the
+# prior is weak. 'unseen_depth': how far inside the never-seen region (Telea's fill) a pixel is,
+# from the nearest pixel another frame showed; 'hole_depth': how far inside the hole, from the
+# frame's known pixels. Both chessboard distances over `model.confidence_reach` of the shorter
+# side, clipped to 1 (0 outside the region).
+PRIOR_CONFIDENCE = ("unseen_depth", "hole_depth")
+
+
+def mask_depth(mask: jax.Array, reach: int) -> jax.Array:
+  """Chessboard distance of each mask pixel to the nearest non-mask pixel, / reach, clipped to 1.
+
+  Args:
+    mask: (N, H, W, 1) in {0, 1}.
+    reach: pixels at which the depth saturates (>= 1).
+
+  Returns:
+    (N, H, W, 1) float32 in [0, 1]: 0 outside the mask, k / reach at k pixels in. The frame's
+    border is not a boundary (a region touching it is as deep there as the image lets it be).
+  """
+  outside = 1.0 - mask.astype(jnp.float32)
+  depth = jnp.zeros_like(outside)
+  for _ in range(reach):
+    depth = depth + (1.0 - outside)
+    # SAME padding adds init 0 (not outside): the border is no boundary.
+    outside = jax.lax.reduce_window(outside, 0.0, jax.lax.max, (1, 3, 3, 1), (1, 1, 1, 1), "SAME")
+  return depth / reach
+
+
+def confidence_reach_px(size: tuple[int, int], reach: float) -> int:
+  """`model.confidence_reach` (a fraction of the shorter side) in pixels of a frame of `size`."""
+  return max(1, round(reach * min(size)))
+
+
+def jax_only_reason(model: ml_collections.ConfigDict) -> str | None:
+  """Why a model config has no PyTorch / ONNX export (None when it has one)."""
+  if model.get("refine_region", "hole") != "hole":
+    return f"model.refine_region={model.refine_region!r}"
+  if tuple(model.get("prior_confidence", ())):
+    return f"model.prior_confidence={tuple(model.prior_confidence)!r}"
+  return None
 
 
 def check_input_size(size: tuple[int, int], patch_sizes: Sequence[tuple[int, int]]) -> None:
@@ -152,6 +192,8 @@ class Generator(nn.Module):
     winograd: with impl 'fast', wide 3x3 stride-1 convs by Winograd F(4x4, 3x3) (`winograd.py`).
     conv_init: initialiser of the conv encoder / decoder kernels, a key of CONV_INITS.
     refine_region: with a residual prior, where the correction is added: 'hole' or 'unseen'.
+    prior_confidence: with a prior, names from PRIOR_CONFIDENCE: extra encoder channels.
+    confidence_reach: where those depths saturate, a fraction of the frame's shorter side.
   """
 
   channels: int = 256
@@ -168,8 +210,20 @@ class Generator(nn.Module):
   winograd: bool = False
   conv_init: str = "normal"
   refine_region: str = "hole"
+  prior_confidence: tuple[str, ...] = ()
+  confidence_reach: float = 1 / 8
 
   def setup(self):
+    bad = [c for c in self.prior_confidence if c not in PRIOR_CONFIDENCE]
+    if bad or len(set(self.prior_confidence)) != len(self.prior_confidence):
+      raise InputError(
+        f"model.prior_confidence takes distinct names of {list(PRIOR_CONFIDENCE)}, got "
+        f"{list(self.prior_confidence)!r}"
+      )
+    if self.prior_confidence and not self.uses_prior:
+      raise InputError("model.prior_confidence needs model.prior='propagation'")
+    if self.prior_confidence and not 0 < self.confidence_reach <= 1:
+      raise InputError(f"model.confidence_reach must be in (0, 1], got {self.confidence_reach!r}")
     if self.refine_region not in REFINE_REGIONS:
       raise InputError(
         f"model.refine_region must be one of {list(REFINE_REGIONS)}, got {self.refine_region!r}"
@@ -233,10 +287,24 @@ class Generator(nn.Module):
     if self.encoder_input == "rgb+mask":
       x = jnp.concatenate([x, masks], axis=-1)
     if self.uses_prior:
-      x = jnp.concatenate([x, prior, unseen], axis=-1)
+      x = jnp.concatenate([x, prior, unseen, *self._confidence(masks, unseen)], axis=-1)
     x = x.astype(self.dtype).reshape(b * t, h, w, x.shape[-1])
     feats = self.encoder(x)
     return feats.reshape(b, t, *feats.shape[1:])
+
+  def _confidence(self, masks: jax.Array, unseen: jax.Array) -> list[jax.Array]:
+    """The `prior_confidence` channels, each (B, T, H, W, 1); constants of the input (no grad)."""
+    if not self.prior_confidence:
+      return []
+    b, t, h, w, _ = masks.shape
+    reach = confidence_reach_px((h, w), self.confidence_reach)
+    regions = {"unseen_depth": unseen, "hole_depth": masks}
+    return [
+      jax.lax.stop_gradient(
+        mask_depth(regions[c].reshape(b * t, h, w, 1), reach).reshape(b, t, h, w, 1)
+      ).astype(masks.dtype)
+      for c in self.prior_confidence
+    ]
 
   def transform(self, feats: jax.Array, masks: jax.Array, outputs: int | None = None) -> jax.Array:
     """Runs the attention blocks on features; masks at input resolution (nearest 1/4 inside).
@@ -305,6 +373,9 @@ def generator_from_config(model: ml_collections.ConfigDict) -> Generator:
     winograd=model.get("winograd", False),
     conv_init=model.get("conv_init", "normal"),
     refine_region=model.get("refine_region", "hole"),
+    # Configs (and checkpoints) from before these keys: no confidence channels, as they trained.
+    prior_confidence=tuple(model.get("prior_confidence", ())),
+    confidence_reach=model.get("confidence_reach", 1 / 8),
   )
 
 

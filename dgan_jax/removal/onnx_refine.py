@@ -304,7 +304,7 @@ def choose_backend(
   `CHOICE_MAX_AGE_S`, made at a load average more than `CHOICE_LOAD_TOLERANCE` from today's,
   or damaged is measured again, so a choice made under other conditions does not stay. Without
   onnxruntime or the export extra the answer is 'jax', and so it is for a
-  `model.refine_region='unseen'` model (no ONNX export of its decoder).
+  `model.refine_region='unseen'` or `model.prior_confidence` model (no ONNX export of them).
 
   Args:
     make_jax, make_onnx: functions returning the driver's `StagedGenerator` / `OnnxGenerator`.
@@ -313,8 +313,10 @@ def choose_backend(
     clock, now, load: the measurement's and the record's clocks and the load average (fakes in
       tests).
   """
-  if config.model.get("refine_region", "hole") != "hole":
-    return "jax", {}  # no ONNX export of that decoder (`build_torch_generator`)
+  from dgan_jax.models.generator import jax_only_reason
+
+  if jax_only_reason(config.model):
+    return "jax", {}  # no ONNX export of that model (`build_torch_generator`)
   try:
     import onnxruntime
     import torch  # noqa: F401  (the export needs it)

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import ml_collections
 import optax
 
+from dgan_jax.errors import InputError
 from dgan_jax.models import discriminator_from_config, example_inputs, generator_from_config
 
 
@@ -40,13 +41,36 @@ class TrainState:
   rng: jax.Array
 
 
+SCHEDULES = ("step", "cosine")  # `optim.schedule`
+
+
 def learning_rate_schedule(optim: ml_collections.ConfigDict) -> optax.Schedule:
-  """The release's step decay: lr * decay_rate ** (min(step, decay_until) // decay_every)."""
-  boundaries = {
-    k * optim.decay_every: optim.decay_rate
-    for k in range(1, optim.decay_until // optim.decay_every + 1)
-  }
-  return optax.piecewise_constant_schedule(optim.lr, boundaries)
+  """`optim.schedule` after a linear warmup of `optim.warmup_steps` from 0.
+
+  'step': the release's decay, lr * decay_rate ** (min(step, decay_until) // decay_every);
+  'cosine': lr down to lr * cosine_final by a half cosine over `cosine_steps` (then constant).
+  Configs from before the warmup / schedule keys get the release's schedule unchanged.
+  """
+  kind = optim.get("schedule", "step")
+  if kind not in SCHEDULES:
+    raise InputError(f"optim.schedule must be one of {list(SCHEDULES)}, got {kind!r}")
+  if kind == "cosine":
+    if optim.cosine_steps <= 0:
+      raise InputError(f"optim.cosine_steps must be > 0 with 'cosine', got {optim.cosine_steps}")
+    main = optax.cosine_decay_schedule(optim.lr, optim.cosine_steps, alpha=optim.cosine_final)
+  else:
+    boundaries = {
+      k * optim.decay_every: optim.decay_rate
+      for k in range(1, optim.decay_until // optim.decay_every + 1)
+    }
+    main = optax.piecewise_constant_schedule(optim.lr, boundaries)
+  warmup = optim.get("warmup_steps", 0)
+  if warmup < 0:
+    raise InputError(f"optim.warmup_steps must be >= 0, got {warmup}")
+  if not warmup:
+    return main
+  # The main schedule keeps its own step count: warmup delays nothing, it only scales the start.
+  return lambda step: main(step) * jnp.minimum(1.0, (step + 1) / warmup)
 
 
 def make_optimizer(optim: ml_collections.ConfigDict) -> optax.GradientTransformation:

@@ -97,10 +97,12 @@ def train_step(
   d_updates, d_opt_state = optim.update(d_grads, state.d_opt_state, state.d_params)
   d_params = optax.apply_updates(state.d_params, d_updates)
 
+  adv = losses.adversarial_scale(config.loss, state.step)
+
   def g_loss_fn(pred):
     fake, stats = _discriminate(d_model, d_params, d_stats, losses.composite(pred, frames, masks))
     total, parts = losses.generator_loss(
-      config.loss, pred, frames, masks, fake, unseen=batch.get("unseen")
+      config.loss, pred, frames, masks, fake, unseen=batch.get("unseen"), adversarial_scale=adv
     )
     return total, (parts, stats)
 
@@ -124,6 +126,7 @@ def train_step(
     "g_grad_norm": optax.tree.norm(g_grads),
     "d_grad_norm": optax.tree.norm(d_grads),
     "lr": learning_rate_schedule(config.optim)(state.step),
+    "adv_scale": adv,
   }
   return new_state, metrics
 
