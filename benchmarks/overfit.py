@@ -5,11 +5,13 @@ Variants of configs/default_model.py (at a reduced size, batch 1, the real train
   normal   the release's N(0, 0.02) conv init (the recipe before this check)
   cut      'he' with the residual conv held at zero (no path from the loss to the output:
            the hole L1 must stay the prior's)
+  confidence  configs/default_model.py:confidence (confidence channels, clip, warmup, cosine
+           and the adversarial start, its step counts scaled to --steps)
 Prints hole L1 (0..1 scale) every `--every` steps and the generator's per-layer gradient norms
 before step 0 and after the last step.
 
   python benchmarks/overfit.py [--steps 120] [--size 32] [--frames 3] [--width 16] [--blocks 1]
-                               [--variants he,normal,cut]
+                               [--variants he,normal,cut,confidence]
 """
 
 from __future__ import annotations
@@ -29,15 +31,29 @@ VARIANTS = {
   "he": ((), False),
   "normal": (("model.conv_init=normal",), False),
   "cut": ((), True),
+  "confidence": ((), False),
 }
 
 
-def variant_config(args, overrides):
+def confidence_overrides(steps: int) -> tuple[str, ...]:
+  """The `:confidence` recipe's step counts scaled from its 800 train steps to `steps`."""
+  scale = steps / 800
+  return (
+    f"optim.cosine_steps={steps}",
+    f"optim.warmup_steps={max(1, round(25 * scale))}",
+    f"loss.adversarial_start={round(100 * scale)}",
+    f"loss.adversarial_ramp={round(100 * scale)}",
+  )
+
+
+def variant_config(args, overrides, name="he"):
   size = args.size
   feat = size // 4
   patches = tuple((feat // 2**k, feat // 2**k) for k in (1, 2))
+  if name == "confidence":
+    overrides = (*overrides, *confidence_overrides(args.steps))
   return config_from_file(
-    "configs/default_model.py",
+    "configs/default_model.py:confidence" if name == "confidence" else "configs/default_model.py",
     f"model.height={size}",
     f"model.width={size}",
     f"model.channels={args.width}",
@@ -65,7 +81,7 @@ def main():
   results = {}
   for name in args.variants.split(","):
     overrides, cut = VARIANTS[name]
-    config = variant_config(args, overrides)
+    config = variant_config(args, overrides, name)
     batch = overfit.overfit_clip(
       config, functools.partial(prior_inputs, section=config.propagation)
     )

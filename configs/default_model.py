@@ -11,13 +11,18 @@ Data: synthetic walkers over photographs (generated into the workdir) plus real 
 Masks: the walkers' object masks or STTN's random free-form masks, half each; real clips always
 get random masks. Clips come from a fixed pool per video whose priors `dgan prior-cache`
 computes once (`data.prior_pool`).
+
+`--config=configs/default_model.py:confidence` is the candidate of issue 24 (not shipped): the
+encoder also gets where the prior is weak (`model.prior_confidence`), and the training is
+steadied (gradient clip, lr warmup and cosine decay, the adversarial term off at the start).
 """
 
 from dgan_jax.base_config import base_config
 
 
 def get_config(arg=None):
-  del arg
+  if arg not in (None, "", "confidence"):
+    raise ValueError(f"configs/default_model.py takes no argument or 'confidence', got {arg!r}")
   c = base_config()
   c.model.impl = "fast"  # the CPU speed work; the same function as "reference"
   c.model.height = 64
@@ -57,4 +62,13 @@ def get_config(arg=None):
   c.inference.neighbor_stride = 2
   c.inference.ref_step = 5
   c.inference.online_ring = 4
+  if arg == "confidence":
+    c.model.prior_confidence = ("unseen_depth", "hole_depth")
+    c.optim.grad_clip = 1.0  # about the residual conv's gradient norm at step 0
+    c.optim.schedule = "cosine"
+    c.optim.cosine_steps = c.train.steps
+    c.optim.warmup_steps = 25
+    # The reconstruction first: the unseen-only run blew up as the discriminator began to win.
+    c.loss.adversarial_start = 100
+    c.loss.adversarial_ramp = 100
   return c

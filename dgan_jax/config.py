@@ -107,6 +107,35 @@ def config_from_file(path: str, *overrides: str) -> ml_collections.ConfigDict:
   return load_config([f"--config={path}"] + [f"--config.{o}" for o in overrides])
 
 
+def _check_training_keys(config: ml_collections.ConfigDict) -> None:
+  """The prior-confidence, schedule and adversarial-start keys (absent in older configs)."""
+  from dgan_jax.models.generator import PRIOR_CONFIDENCE
+
+  m, o, loss = config.model, config.optim, config.loss
+  names = tuple(m.get("prior_confidence", ()))
+  if any(n not in PRIOR_CONFIDENCE for n in names) or len(set(names)) != len(names):
+    raise ConfigError(
+      f"model.prior_confidence takes distinct names of {list(PRIOR_CONFIDENCE)}, got {list(names)}"
+    )
+  if names and m.prior != "propagation":
+    raise ConfigError("model.prior_confidence needs model.prior='propagation'")
+  if names and not 0 < m.confidence_reach <= 1:
+    raise ConfigError(f"model.confidence_reach must be in (0, 1], got {m.confidence_reach}")
+  schedule = o.get("schedule", "step")
+  if schedule not in ("step", "cosine"):
+    raise ConfigError(f"optim.schedule must be 'step' or 'cosine', got {schedule!r}")
+  if schedule == "cosine" and o.cosine_steps <= 0:
+    raise ConfigError(f"optim.cosine_steps must be > 0 with 'cosine', got {o.cosine_steps}")
+  for key, value in (
+    ("optim.warmup_steps", o.get("warmup_steps", 0)),
+    ("optim.grad_clip", o.grad_clip),
+    ("loss.adversarial_start", loss.get("adversarial_start", 0)),
+    ("loss.adversarial_ramp", loss.get("adversarial_ramp", 0)),
+  ):
+    if value < 0:
+      raise ConfigError(f"{key} must be >= 0, got {value}")
+
+
 def check_config(config: ml_collections.ConfigDict) -> None:
   """Cross-field checks that need no compilation (shapes, enums)."""
   m = config.model
@@ -134,6 +163,7 @@ def check_config(config: ml_collections.ConfigDict) -> None:
     raise ConfigError(
       f"loss.adversarial must be hinge, nsgan or lsgan, got {config.loss.adversarial!r}"
     )
+  _check_training_keys(config)
   if "propagation" in config:  # absent in configs saved before it existed (they ran the defaults)
     problems = propagation_problems(config.propagation)
     if problems:

@@ -40,6 +40,46 @@ def test_bad_values_are_errors():
     config_from_file("configs/tiny.py", "model.height=96")
 
 
+@pytest.mark.parametrize(
+  "override, match",
+  [
+    ("model.prior_confidence=('seam',)", "prior_confidence"),
+    ("optim.schedule=linear", "optim.schedule"),
+    ("optim.warmup_steps=-1", "warmup_steps"),
+    ("loss.adversarial_start=-5", "adversarial_start"),
+    ("model.confidence_reach=0.0", "confidence_reach"),
+  ],
+)
+def test_bad_training_keys_are_config_errors(override, match):
+  with pytest.raises(ConfigError, match=match):
+    config_from_file("configs/default_model.py:confidence", override)
+
+
+def test_confidence_recipe_is_the_default_recipe_plus_its_keys():
+  base = config_from_file("configs/default_model.py").to_dict()
+  got = config_from_file("configs/default_model.py:confidence").to_dict()
+  changed = {
+    (section, k)
+    for section in base
+    if isinstance(base[section], dict)
+    for k in base[section]
+    if base[section][k] != got[section][k]
+  }
+  assert changed == {
+    ("model", "prior_confidence"),
+    ("optim", "grad_clip"),
+    ("optim", "schedule"),
+    ("optim", "cosine_steps"),
+    ("optim", "warmup_steps"),
+    ("loss", "adversarial_start"),
+    ("loss", "adversarial_ramp"),
+  }
+  with pytest.raises(ConfigError):
+    config_from_file("configs/default_model.py:other")
+  with pytest.raises(ConfigError, match="cosine_steps"):
+    config_from_file("configs/default_model.py", "optim.schedule=cosine")
+
+
 def test_split_config_args():
   cfg, rest = split_config_args(
     ["info", "--config", "a.py", "--config.x", "1", "--config.y=2", "--json"]

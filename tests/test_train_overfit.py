@@ -45,3 +45,21 @@ def test_one_clip_is_overfit_at_least_30_percent_below_its_prior():
   assert result.prior_l1 == pytest.approx(prior_l1, rel=1e-5)
   assert prior_l1 > 0.005  # a hole the prior cannot fill exactly: something to learn
   assert result.ratio < 0.7, (result.prior_l1, result.l1[::10])
+
+
+@pytest.mark.slow
+def test_the_confidence_recipe_still_overfits_one_clip():
+  """configs/default_model.py:confidence (confidence channels, clip, warmup, cosine, the
+  adversarial start), its step counts scaled to STEPS as benchmarks/overfit.py scales them."""
+  scale = STEPS / 800
+  config = config_from_file(
+    "configs/default_model.py:confidence",
+    *TINY,
+    f"optim.cosine_steps={STEPS}",
+    f"optim.warmup_steps={max(1, round(25 * scale))}",
+    f"loss.adversarial_start={round(100 * scale)}",
+    f"loss.adversarial_ramp={round(100 * scale)}",
+  )
+  batch = overfit.overfit_clip(config, functools.partial(prior_inputs, section=config.propagation))
+  result = overfit.overfit(config, batch, STEPS)
+  assert result.ratio < 0.7, (result.prior_l1, result.l1[::10])
