@@ -43,7 +43,13 @@ def unseen_region_config():
   return prior_config("model.refine_region=unseen")
 
 
-@pytest.mark.parametrize("make_config", [tiny_config, prior_config, unseen_region_config])
+def confidence_config():
+  return prior_config("model.prior_confidence=('unseen_depth', 'hole_depth')")
+
+
+@pytest.mark.parametrize(
+  "make_config", [tiny_config, prior_config, unseen_region_config, confidence_config]
+)
 @pytest.mark.parametrize("length", [7, 4])  # a full window, and one padded with hole slots
 def test_staged_generator_equals_the_plain_forward(make_config, length):
   config = make_config()
