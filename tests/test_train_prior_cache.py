@@ -92,6 +92,18 @@ def test_a_cached_position_resumes_on_the_computed_pool_and_back(synth_root, cac
       np.testing.assert_array_equal(a[key], b[key])
 
 
+def test_the_confidence_channels_read_the_same_cache(synth_root, cache):
+  """`model.prior_confidence` is derived in the model from the cached masks and unseen mask, so
+  a cache serves models with and without it (its key holds what the records depend on)."""
+  config = _config(cache)
+  config.model.prior_confidence = ("unseen_depth", "hole_depth")
+  assert prior_cache.prior_key(config) == prior_cache.prior_key(_config())
+  got, _ = _batches(config, synth_root, 1)
+  want, _ = _batches(_config(cache), synth_root, 1)
+  for key in want[0]:
+    np.testing.assert_array_equal(got[0][key], want[0][key])
+
+
 def test_a_cache_made_with_other_propagation_parameters_is_refused(synth_root, cache):
   config = _config(cache)
   config.propagation.chains.reach = 5
