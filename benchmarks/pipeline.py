@@ -33,7 +33,8 @@ causal depth stage, as the node does with `~depth_mode complete`); per row frame
 p50 / p95 after warm-up and the stage table (over-budget policies, if any, below it).
 `--robot-prefetch 1,2` gives a row per read-ahead setting (`dgan remove --prefetch`; 2: the
 segmenter on its own thread, for 'propagate' too),
-`--robot-person-every 1,2` one per `config.online.person_every`, `--robot-methods` picks the
+`--robot-person-every 1,2` one per `config.online.person_every`, `--robot-person-tile 1,2` one
+per `config.online.person_tile` (crops per side of a network input), `--robot-methods` picks the
 methods; 'frames/s' is 1 / the mean latency, 'out/s' the frames output per second (higher
 when the stages overlap on two threads);
 `--robot-analysis 320,0` gives a row per `config.online.analysis_side` (0: full resolution);
@@ -305,7 +306,7 @@ def robot_row(config, variables, rgb, depth, method: str, prefetch: int = 1) -> 
   auto, depth completed where given, `prefetch` read-ahead threads): frames/s, p50 / p95 and
   the stage table. 'fps' is 1 / the mean latency; 'rate' the frames output per second after
   warm-up (above 'fps' when stages overlap on threads)."""
-  from dgan_jax.online_config import online_section
+  from dgan_jax.online_config import online_section, person_options
   from dgan_jax.removal.online import OnlineStats
   from dgan_jax.removal.sources import segmenter_masks
   from dgan_jax.ros.streams import StreamFrame, StreamFrames, removed_outputs
@@ -315,7 +316,7 @@ def robot_row(config, variables, rgb, depth, method: str, prefetch: int = 1) -> 
   )
   frames = StreamFrames(items, len(rgb), keep=4)
   online = online_section(config)
-  masks = segmenter_masks("auto", frames, online.segmentation_side, online.person_every)
+  masks = segmenter_masks("auto", frames, online.segmentation_side, **person_options(online))
   timer, stats = StageTimer(), OnlineStats()
   start, outputs = time.perf_counter(), []
   for _ in removed_outputs(
@@ -365,24 +366,34 @@ def table_robot(args) -> list[dict]:
     inputs.items(),
     args.robot_methods,
     args.robot_person_every,
+    args.robot_person_tile,
     args.robot_prefetch,
   )
-  for side, budgets, (sensor, (rgb, depth)), method, every, prefetch in cases:
+  for side, budgets, (sensor, (rgb, depth)), method, every, tile, prefetch in cases:
     config = shipped[0].copy_and_resolve_references()
     config.online.analysis_side = side
     config.online.person_every = every
+    if tile is not None:
+      config.online.person_tile = tile
+    tile = config.online.get("person_tile", 1)
     for stage, ms in budgets.items():
       config.online.budgets[f"{stage}_ms"] = ms
     variables = shipped[1] if method == "dgan" else None
     row = robot_row(config, variables, rgb, depth, method, prefetch)
     label = ",".join(f"{k}={v:g}" for k, v in budgets.items()) or "off"
     row.update(
-      sensor=sensor, method=method, side=side, budgets=label, prefetch=prefetch, every=every
+      sensor=sensor,
+      method=method,
+      side=side,
+      budgets=label,
+      prefetch=prefetch,
+      every=every,
+      tile=tile,
     )
     rows.append(row)
     print(
       f"  640x480 {sensor} {method} analysis {side} budgets {label} person every {every} "
-      f"prefetch {prefetch}: {row['fps']:.2f} frames/s (1 / latency), {row['rate']:.2f} out, "
+      f"tile {tile} prefetch {prefetch}: {row['fps']:.2f} frames/s (1 / latency), {row['rate']:.2f} out, "
       f"p95 {row['p95_ms']:.1f} ms",
       flush=True,
     )
@@ -393,13 +404,13 @@ def table_robot(args) -> list[dict]:
 def print_robot(rows: list[dict]) -> None:
   print(
     f"{'sensor':>6} {'method':>10} {'analysis':>8} {'budgets ms':>28} {'every':>5} "
-    f"{'ahead':>5} {'frames':>6} {'steady':>6} {'frames/s':>9} {'out/s':>6} {'p50 ms':>8} "
+    f"{'tile':>4} {'ahead':>5} {'frames':>6} {'steady':>6} {'frames/s':>9} {'out/s':>6} {'p50 ms':>8} "
     f"{'p95 ms':>8}"
   )
   for r in rows:
     print(
       f"{r['sensor']:>6} {r['method']:>10} {r['side'] or 'full':>8} {r['budgets']:>28} "
-      f"{r['every']:>5} {r['prefetch']:>5} {r['frames']:>6} {r['steady']:>6} {r['fps']:>9.2f} "
+      f"{r['every']:>5} {r['tile']:>4} {r['prefetch']:>5} {r['frames']:>6} {r['steady']:>6} {r['fps']:>9.2f} "
       f"{r['rate']:>6.2f} {r['p50_ms']:>8.1f} "
       f"{r['p95_ms']:>8.1f}"
     )
@@ -617,6 +628,11 @@ def main(argv=None) -> None:
     help="table 3: config.online.person_every values, a row each, e.g. 1,2",
   )
   parser.add_argument(
+    "--robot-person-tile",
+    default="",
+    help="table 3: config.online.person_tile values, a row each, e.g. 1,2 (default: the config's)",
+  )
+  parser.add_argument(
     "--robot-prefetch",
     default="1",
     help="table 3: read-ahead threads (`dgan remove --prefetch`), a row each, e.g. 1,2",
@@ -636,6 +652,7 @@ def main(argv=None) -> None:
   args.robot_analysis = [int(n) for n in args.robot_analysis.split(",") if n]
   args.robot_prefetch = [int(n) for n in args.robot_prefetch.split(",") if n]
   args.robot_person_every = [int(n) for n in args.robot_person_every.split(",") if n]
+  args.robot_person_tile = [int(n) for n in args.robot_person_tile.split(",") if n] or [None]
   args.robot_methods = [m for m in args.robot_methods.split(",") if m]
   args.robot_sensors = [s for s in args.robot_sensors.split(",") if s]
   args.robot_budgets = {

@@ -1,7 +1,10 @@
-"""DEV mask quality of `auto` with the person network every k-th frame
-(`config.online.person_every`): vtest.avi's DEV annotations, one causal pass each.
+"""DEV mask quality of `auto` with the person network's cost options
+(`config.online.person_every`, `person_tile`, `person_scout`): vtest.avi's DEV annotations,
+one causal pass each.
 
   python benchmarks/robot_masks.py --every 1,2,3
+  python benchmarks/robot_masks.py --variants 1/1/0,1/2/0,1/1/0.3   # every/tile/scout rows
+  python benchmarks/robot_masks.py --variants 1/2/0 --split test    # held-out, to report
 
 Rows: recall at IoU 0.6, instance IoU, J, false-positive area %, area flicker (DEV frames) and
 the frames the network ran on (`dgan_jax.segmentation.metrics`, as benchmarks/segmentation.py).
@@ -28,19 +31,30 @@ from dgan_jax.segmentation.person import PersonModel, PersonSegmenter  # noqa: E
 def main() -> None:
   parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
   parser.add_argument("--every", default="1,2", help="person_every values, a row each")
+  parser.add_argument(
+    "--variants", default="", help="rows every/tile/scout, e.g. 1/2/0,1/1/0.3 (over --every)"
+  )
+  parser.add_argument("--split", default="dev", help="annotation split scored: dev or test")
   args = parser.parse_args()
   path = bench.find_video("vtest.avi")
   spec, truth = bench.vtest_truth(path)
-  dev = sorted(i for i in truth if annotations.split_of(spec, i) == "dev")
+  dev = sorted(i for i in truth if annotations.split_of(spec, i) == args.split)
   video, model = readers.VideoFile(path), PersonModel()
-  settings = [int(k) for k in args.every.split(",")]
-  segmenters = {k: PersonSegmenter(MotionSegmenter(), model, every=k) for k in settings}
+  if args.variants:
+    settings = [tuple(v.split("/")) for v in args.variants.split(",")]
+    settings = [(int(e), int(t), float(s)) for e, t, s in settings]
+  else:
+    settings = [(int(k), 1, 0.0) for k in args.every.split(",")]
+  segmenters = {
+    k: PersonSegmenter(MotionSegmenter(), model, every=k[0], tile=k[1], scout=k[2])
+    for k in settings
+  }
   rows = {k: {"ious": [], "J": [], "fp": [], "areas": []} for k in settings}
   for i in range(max(dev) + 1):
     frame = video.frame(i)
     for k, segmenter in segmenters.items():
       mask = segmenter.push(frame) | segmenter.motion_mask  # 'auto'
-      if annotations.split_of(spec, i) == "dev":
+      if annotations.split_of(spec, i) == args.split:
         rows[k]["areas"].append(np.count_nonzero(mask))
       if i in dev:
         people = np.any(truth[i], axis=0)
@@ -48,14 +62,16 @@ def main() -> None:
         rows[k]["J"].append(metrics.jaccard(mask, people))
         rows[k]["fp"].append(100.0 * float((mask & ~people).mean()))
   frames = max(dev) + 1
-  print(f"vtest.avi DEV ({len(dev)} frames), auto, frames 0-{max(dev)}")
-  print("person_every recall@0.6 instance_IoU J FP% flicker network_frames")
+  print(f"vtest.avi {args.split} ({len(dev)} frames), auto, frames 0-{max(dev)}")
+  print(
+    "every/tile/scout recall@0.6 instance_IoU J FP% flicker network_frames crops/frame inputs/frame"
+  )
   for k in settings:
-    r, ious = rows[k], np.array(rows[k]["ious"])
+    r, ious, s = rows[k], np.array(rows[k]["ious"]), segmenters[k]
     print(
-      f"{k:>12} {metrics.instance_recall(ious, 0.6):.3f} {ious.mean():.3f} "
+      f"{'/'.join(map(str, k)):>16} {metrics.instance_recall(ious, 0.6):.3f} {ious.mean():.3f} "
       f"{np.mean(r['J']):.3f} {np.mean(r['fp']):.2f} {metrics.area_flicker(r['areas']):.3f} "
-      f"{frames - segmenters[k].carried}"
+      f"{frames - s.carried} {s.crops / frames:.2f} {s.inputs / frames:.2f}"
     )
 
 

@@ -139,6 +139,12 @@ def base_config() -> ml_collections.ConfigDict:
   # frames per person-network run (masks auto/person/fused); between, its last probabilities
   # are carried by the camera motion (counted in the stage table). 1: every frame.
   c.online.person_every = 1
+  # person-network crops per side of one input: 2 packs up to four crops, each at a quarter of
+  # the input, into one network run (its cost is per input); 1: a crop per input.
+  c.online.person_tile = 2
+  # > 0: one network pass over the whole frame first, and crops only for moving regions where
+  # it sees a person above this probability or one is carried over (0: off).
+  c.online.person_scout = 0.0
   # ms per frame per stage (0: none); over it, a stage takes its policy (removal/budgets.py).
   c.online.budgets = ml_collections.ConfigDict()
   c.online.budgets.masks_ms = 0.0  # over: the next frames reuse the last mask

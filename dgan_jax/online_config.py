@@ -43,11 +43,27 @@ def online_problems(section) -> list[str]:
   every = section.get("person_every", 1)
   if not isinstance(every, int) or isinstance(every, bool) or every < 1:
     problems.append(f"online.person_every={every!r} must be an integer >= 1 (frames)")
+  tile = section.get("person_tile", 1)
+  if not isinstance(tile, int) or isinstance(tile, bool) or not 1 <= tile <= 4:
+    problems.append(f"online.person_tile={tile!r} must be an integer 1..4 (crops per side)")
+  scout = section.get("person_scout", 0.0)
+  if isinstance(scout, bool) or not isinstance(scout, (int, float)) or not 0 <= scout < 1:
+    problems.append(f"online.person_scout={scout!r} must be a probability in [0, 1) (0: off)")
   for stage in BUDGETED_STAGES:
     value = section.budgets[f"{stage}_ms"]
     if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
       problems.append(f"online.budgets.{stage}_ms={value!r} must be >= 0 ms (0: no budget)")
   return problems
+
+
+def person_options(section) -> dict:
+  """The person network's cost options of an `online` section, as `build_segmenter` takes
+  them (`person_every`, `person_tile`, `person_scout`)."""
+  return {
+    "person_every": section.get("person_every", 1),
+    "person_tile": section.get("person_tile", 1),
+    "person_scout": float(section.get("person_scout", 0.0)),
+  }
 
 
 def check_online(section) -> None:

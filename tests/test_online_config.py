@@ -25,6 +25,9 @@ def test_the_defaults_are_usable_and_budgets_are_off():
     ("segmentation_side", -1, "online.segmentation_side=-1 must be 0"),
     ("budgets.masks_ms", -5.0, "online.budgets.masks_ms=-5.0 must be >= 0 ms"),
     ("person_every", 0, "online.person_every=0 must be an integer >= 1"),
+    ("person_tile", 5, "online.person_tile=5 must be an integer 1..4"),
+    ("person_tile", 0, "online.person_tile=0 must be an integer 1..4"),
+    ("person_scout", 1.0, r"online.person_scout=1.0 must be a probability in \[0, 1\)"),
   ],
 )
 def test_values_out_of_range_are_named(key, value, message):
@@ -89,3 +92,15 @@ def test_fused_is_an_automatic_mask_source_of_remove_bag_and_node():
   from dgan_jax.ros.options import MASK_SOURCES
 
   assert "fused" in AUTOMATIC_MASKS and "fused" in MASK_SOURCES
+
+
+def test_person_options_reach_the_segmenter():
+  from dgan_jax.online_config import person_options
+
+  section = base_config().online
+  section.person_tile, section.person_scout = 3, 0.25
+  options = person_options(section)
+  assert options == {"person_every": 1, "person_tile": 3, "person_scout": 0.25}
+  old = ml_collections.ConfigDict(base_config().to_dict()).online
+  del old["person_tile"], old["person_scout"]
+  assert person_options(old) == {"person_every": 1, "person_tile": 1, "person_scout": 0.0}

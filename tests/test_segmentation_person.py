@@ -8,7 +8,13 @@ from skimage import data
 
 from dgan_jax.segmentation import build_segmenter, models
 from dgan_jax.segmentation.errors import ModelFileError
-from dgan_jax.segmentation.person import PersonModel, PersonSegmenter, crop_box, merge_boxes
+from dgan_jax.segmentation.person import (
+  PersonModel,
+  PersonSegmenter,
+  crop_box,
+  input_slots,
+  merge_boxes,
+)
 
 
 @pytest.fixture(scope="module")
@@ -151,3 +157,86 @@ def test_carried_probabilities_move_with_the_camera_at_the_frame_scale(model):
   want[:-4, :-6] = last[4:, 6:]
   want[~allowed] = 0
   np.testing.assert_allclose(got, want, atol=1e-6)
+
+
+def test_input_slots_pack_crops_into_mosaics():
+  # tile 1: a crop per input, each the whole 256 square
+  assert input_slots(3, 1) == ([(0, 0, 0, 256), (1, 0, 0, 256), (2, 0, 0, 256)], 3)
+  # tile 2: four quarters per input; a lone crop in the last mosaic gets the whole input
+  slots, count = input_slots(5, 2)
+  assert count == 2
+  assert slots == [(0, 0, 0, 128), (0, 0, 128, 128), (0, 128, 0, 128), (0, 128, 128, 128)] + [
+    (1, 0, 0, 256)
+  ]
+  assert input_slots(6, 2) == (
+    [(0, 0, 0, 128), (0, 0, 128, 128), (0, 128, 0, 128), (0, 128, 128, 128)]
+    + [(1, 0, 0, 128), (1, 0, 128, 128)],
+    2,
+  )
+
+
+class RedNet:
+  """A stand-in network whose output is its input's red channel: each pixel its own."""
+
+  def setInput(self, batch):
+    self.batch = batch
+
+  def forward(self):
+    return self.batch[:, :1].copy()
+
+
+def test_mosaic_gives_each_crop_back_its_own_output():
+  model = PersonModel.__new__(PersonModel)
+  model.net = RedNet()
+  shapes = [(40, 40), (90, 60), (300, 300), (20, 50), (64, 64)]
+  crops = [np.full(s + (3,), 40 * k + 20, np.uint8) for k, s in enumerate(shapes)]
+  for tile in (1, 2, 3):
+    out = model.probabilities(crops, tile=tile)
+    for k, (c, p) in enumerate(zip(crops, out)):
+      assert p.shape == c.shape[:2]
+      np.testing.assert_allclose(p, (40 * k + 20) / 255.0, atol=1e-6, err_msg=f"tile {tile}")
+
+
+def test_mosaic_finds_the_person_as_a_crop_of_its_own_does(model):
+  # a crop as the segmenter cuts it: the person with a margin of context (scale 1.5)
+  person, alpha = _cutout(model, height=80)
+  wall = cv2.resize(data.brick(), (120, 120))[..., None].repeat(3, -1)
+  crop, width = wall.copy(), min(person.shape[1], 80)
+  x0 = (120 - width) // 2
+  crop[20:100, x0 : x0 + width][alpha[:, :width]] = person[:, :width][alpha[:, :width]]
+  alone = model.probabilities([crop])[0] > 0.7
+  assert alone.mean() > 0.15
+  for order in ([crop, wall, wall, crop], [wall, crop, crop, wall]):
+    tiled = [p > 0.7 for p in model.probabilities(order, tile=2)]
+    for k, c in enumerate(order):
+      if c is crop:
+        assert _iou(tiled[k], alone) > 0.85
+      else:  # no person bleeds in from the tiles beside
+        assert tiled[k].mean() < 0.02
+
+
+class ScoutModel(CountingModel):
+  """The network, with a whole-frame pass that sees no one (`seen`: False) or the network's."""
+
+  def __init__(self, model, seen):
+    super().__init__(model)
+    self.seen = seen
+
+  def frame_probability(self, frame):
+    if self.seen:
+      return self.model.frame_probability(frame)
+    return np.zeros(frame.shape[:2], np.float32)
+
+
+def test_scout_crops_only_where_the_whole_frame_pass_sees_a_person(model):
+  frames, masks = _walk(model)
+  blind = PersonSegmenter(model=ScoutModel(model, False), scout=0.3)
+  assert not any(blind.push(f).any() for f in frames)
+  assert blind.crops == 0 and blind.inputs == len(frames)  # the whole-frame passes only
+  scout = PersonSegmenter(model=ScoutModel(model, True), scout=0.3)
+  ious = [_iou(scout.push(f), m) for f, m in zip(frames, masks)]
+  assert np.mean(ious[10:]) > 0.75, np.round(ious, 2)
+  with pytest.raises(ValueError, match="scout must be a probability"):
+    PersonSegmenter(model=model, scout=1.5)
+  with pytest.raises(ValueError, match="tile must be an integer in 1..4"):
+    PersonSegmenter(model=model, tile=0)

@@ -42,11 +42,13 @@ class SourceFrame:
 AUTOMATIC_MASKS = ("auto", "fused", "person", "motion")
 
 
-def segmenter_masks(method: str, frames, segmentation_side: int = 320, person_every: int = 1):
+def segmenter_masks(
+  method: str, frames, segmentation_side: int = 320, person_every: int = 1, **person
+):
   """A `SegmenterMasks` running `build_segmenter(method)` on `frames`, its motion stage at
   `segmentation_side` px (longer side; `config.online.segmentation_side`; 0: the frame's), its
-  person network on every `person_every`-th frame (`config.online.person_every`); 'fused'
-  counts its seconds in the source's frames (`frames.fps`), as `dgan segment` does."""
+  person network on every `person_every`-th frame (`config.online.person_every`; `person`:
+  `person_tile`, `person_scout`, `online_config.person_options`); 'fused' counts its seconds in the source's frames (`frames.fps`), as `dgan segment` does."""
   from dgan_jax.removal.masks import SegmenterMasks
   from dgan_jax.segmentation import build_segmenter
 
@@ -56,7 +58,7 @@ def segmenter_masks(method: str, frames, segmentation_side: int = 320, person_ev
 
     fusion = FusionParams(fps=frames.fps)
   segmenter = build_segmenter(
-    method, max_side=segmentation_side, fusion=fusion, person_every=person_every
+    method, max_side=segmentation_side, fusion=fusion, person_every=person_every, **person
   )
   return SegmenterMasks(segmenter, frames)
 
@@ -67,6 +69,7 @@ def open_sources(
   masks_dir: str,
   segmentation_side: int = 320,
   person_every: int = 1,
+  **person,
 ):
   """(frames, masks) sources for `--video FILE` or `--frames DIR`, and `--masks DIR` or
   `--masks auto|fused|person|motion` (the causal segmenter of `dgan_jax.segmentation`, run per
@@ -80,7 +83,7 @@ def open_sources(
   """
   frames = readers.VideoFile(video) if video else readers.frame_folder(frames_dir)
   if masks_dir in AUTOMATIC_MASKS and not os.path.isdir(masks_dir):
-    return frames, segmenter_masks(masks_dir, frames, segmentation_side, person_every)
+    return frames, segmenter_masks(masks_dir, frames, segmentation_side, person_every, **person)
   masks = MaskFolder(masks_dir, frames.names, by_name=not video)
   return frames, masks
 

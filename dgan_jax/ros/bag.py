@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dgan_jax.online_config import online_section
+from dgan_jax.online_config import online_section, person_options
 from dgan_jax.removal.errors import InputError
 from dgan_jax.ros import image_msg
 from dgan_jax.ros.options import OUT_COLOR, OUT_CONFIDENCE, OUT_DEPTH, OUT_MASK, PAIR_TOLERANCE_NS
@@ -343,16 +343,21 @@ def stream_keep(config) -> int:
 
 
 def bag_masks(
-  name: str, frames: StreamFrames, mask_topic: str | None, segmentation_side=320, person_every=1
+  name: str,
+  frames: StreamFrames,
+  mask_topic: str | None,
+  segmentation_side=320,
+  person_every=1,
+  **person,
 ):
   """The mask source of `--masks auto|fused|person|motion|topic` (a segmenter's motion stage
   at `segmentation_side`, `config.online.segmentation_side`, its network every `person_every`
-  frames, `config.online.person_every`)."""
+  frames, `config.online.person_every`; `person`: `online_config.person_options`'s others)."""
   if name == "topic":
     return StreamMasks(frames, mask_topic)
   from dgan_jax.removal.sources import segmenter_masks
 
-  return segmenter_masks(name, frames, segmentation_side, person_every)
+  return segmenter_masks(name, frames, segmentation_side, person_every, **person)
 
 
 def remove_bag(
@@ -424,7 +429,7 @@ def remove_bag(
         frames,
         mask_topic,
         online_section(config).segmentation_side,
-        online_section(config).person_every,
+        **person_options(online_section(config)),
       ),
       method=method,
       online=online,

@@ -62,6 +62,8 @@ def build_segmenter(
   onnx_normalise: str = "imagenet",
   fusion=None,
   person_every: int = 1,
+  person_tile: int = 1,
+  person_scout: float = 0.0,
 ):
   """A new segmenter.
 
@@ -77,6 +79,10 @@ def build_segmenter(
     fusion: `fused.FusionParams` of method 'fused' (default: its defaults, 15 frames/s).
     person_every: the person network runs on every n-th frame, its probabilities carried by
       the camera motion between (`PersonSegmenter(every=...)`; `config.online.person_every`).
+    person_tile: crops per side of one network input (`PersonSegmenter(tile=...)`,
+      `config.online.person_tile`).
+    person_scout: the whole-frame pass's probability that lets a region be cropped (0: off;
+      `PersonSegmenter(scout=...)`, `config.online.person_scout`).
 
   Raises:
     SegmentationError: an unknown method, missing ONNX options, or a model that cannot be
@@ -86,6 +92,10 @@ def build_segmenter(
     raise SegmentationError(f"unknown segmentation method {method!r}; one of {', '.join(METHODS)}")
   if dilate < 0:
     raise SegmentationError(f"dilate must be >= 0, got {dilate}")
+
+  def person():
+    return _person(model_dir, max_side, person_every, person_tile, person_scout)
+
   if method == "onnx" or (method == "auto" and onnx is not None):
     if onnx is None:
       raise SegmentationError("method 'onnx' needs a model: --segmenter MODEL.onnx --classes IDS")
@@ -99,18 +109,20 @@ def build_segmenter(
   elif method == "fused":
     from dgan_jax.segmentation.fused import FusedSegmenter
 
-    segmenter = FusedSegmenter(_person(model_dir, max_side, person_every), fusion)
+    segmenter = FusedSegmenter(person(), fusion)
   else:
-    segmenter = _person(model_dir, max_side, person_every)
+    segmenter = person()
     if method == "auto":
       segmenter = CombinedSegmenter(segmenter)
   return DilatedSegmenter(segmenter, dilate) if dilate else segmenter
 
 
-def _person(model_dir: str | None, max_side: int, every: int = 1):
+def _person(model_dir: str | None, max_side: int, every: int = 1, tile: int = 1, scout=0.0):
   from dgan_jax.segmentation import models
   from dgan_jax.segmentation.motion import MotionSegmenter
   from dgan_jax.segmentation.person import PersonModel, PersonSegmenter
 
   model = PersonModel(models.model_path(models.SELFIE, model_dir))
-  return PersonSegmenter(MotionSegmenter(max_side=max_side), model, every=every)
+  return PersonSegmenter(
+    MotionSegmenter(max_side=max_side), model, every=every, tile=tile, scout=scout
+  )

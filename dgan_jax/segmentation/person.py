@@ -47,29 +47,63 @@ class PersonModel:
     except cv2.error:
       raise ModelFileError(self.path, "OpenCV cannot read this TFLite model") from None
 
-  def probabilities(self, crops: list[np.ndarray]) -> list[np.ndarray]:
-    """Per crop (uint8 (h, w, 3) RGB, any size), float32 (h, w) person probabilities."""
+  def probabilities(self, crops: list[np.ndarray], tile: int = 1) -> list[np.ndarray]:
+    """Per crop (uint8 (h, w, 3) RGB, any size), float32 (h, w) person probabilities.
+
+    `tile` > 1 packs up to tile x tile crops into one network input, each at INPUT_SIZE // tile
+    square (the network's cost is per input; `input_slots`). A crop left alone in its mosaic
+    gets the whole input.
+    """
     if not crops:
       return []
-    batch = (
-      np.stack(
-        [
-          cv2.resize(
-            c,
-            (INPUT_SIZE, INPUT_SIZE),
-            interpolation=cv2.INTER_AREA if min(c.shape[:2]) > INPUT_SIZE else cv2.INTER_LINEAR,
-          )
-          for c in crops
-        ]
-      ).astype(np.float32)
-      / 255.0
-    )
-    self.net.setInput(batch.transpose(0, 3, 1, 2))  # OpenCV's DNN takes NCHW
+    slots, count = input_slots(len(crops), tile)
+    inputs = np.zeros((count, INPUT_SIZE, INPUT_SIZE, 3), np.uint8)
+    for c, (index, y0, x0, side) in zip(crops, slots):
+      inputs[index, y0 : y0 + side, x0 : x0 + side] = _fit(c, side)
+    self.net.setInput((inputs.astype(np.float32) / 255.0).transpose(0, 3, 1, 2))  # NCHW
     out = self.net.forward()[:, 0]
-    return [
-      cv2.resize(p, (c.shape[1], c.shape[0]), interpolation=cv2.INTER_LINEAR)
-      for p, c in zip(out, crops)
-    ]
+    result = []
+    for c, (index, y0, x0, side) in zip(crops, slots):
+      p = out[index, y0 : y0 + side, x0 : x0 + side]
+      result.append(cv2.resize(p, (c.shape[1], c.shape[0]), interpolation=cv2.INTER_LINEAR))
+    return result
+
+  def frame_probability(self, frame: np.ndarray) -> np.ndarray:
+    """float32 (H, W) person probabilities of one pass over the whole frame: the frame scaled
+    to fit the square input (aspect kept, zero padding below or right), the output cut back."""
+    h, w = frame.shape[:2]
+    scale = INPUT_SIZE / max(h, w)
+    sh, sw = max(1, round(h * scale)), max(1, round(w * scale))
+    padded = np.zeros((INPUT_SIZE, INPUT_SIZE, 3), np.uint8)
+    padded[:sh, :sw] = cv2.resize(frame, (sw, sh), interpolation=cv2.INTER_AREA)
+    self.net.setInput((padded.astype(np.float32) / 255.0).transpose(2, 0, 1)[None])
+    out = self.net.forward()[0, 0, :sh, :sw]
+    return cv2.resize(out, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def input_slots(count: int, tile: int) -> tuple[list[tuple[int, int, int, int]], int]:
+  """Where each of `count` crops goes: (input, y0, x0, side) per crop, and the inputs needed.
+
+  Crops fill tile x tile mosaics in order; the last mosaic, if it would hold one crop only,
+  gives that crop the whole input instead (same cost, more detail).
+  """
+  per_input, side = tile * tile, INPUT_SIZE // tile
+  slots = []
+  for k in range(count):
+    index, n = divmod(k, per_input)
+    if tile == 1 or (n == 0 and k == count - 1):
+      slots.append((index, 0, 0, INPUT_SIZE))
+    else:
+      slots.append((index, (n // tile) * side, (n % tile) * side, side))
+  return slots, -(-count // per_input)
+
+
+def _fit(crop: np.ndarray, side: int) -> np.ndarray:
+  """A crop resized to side x side (area averaging when it shrinks)."""
+  shrink = min(crop.shape[:2]) > side
+  return cv2.resize(
+    crop, (side, side), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
+  )
 
 
 def crop_box(box, frame_hw, scale: float, min_side: int) -> tuple[int, int, int, int]:
@@ -132,6 +166,11 @@ class PersonSegmenter:
     every: the network runs on frames 0, every, 2 * every, ...; between, the last
       probabilities are carried by the camera motion (1: every frame).
     count: called with CARRIED for each frame that carried them (e.g. `StageTimer.count`).
+    tile: crops per side of one network input (1: a crop per input; 2: up to four crops, each
+      at a quarter of the input, `config.online.person_tile`).
+    scout: > 0: one network pass over the whole frame first; a moving region gets a crop only
+      where that pass's probability exceeds `scout` or a person is carried over from the last
+      frame (0: every region gets one, `config.online.person_scout`).
   """
 
   def __init__(
@@ -148,10 +187,16 @@ class PersonSegmenter:
     max_growth: float = 1.3,
     every: int = 1,
     count=None,
+    tile: int = 1,
+    scout: float = 0.0,
   ):
     if not isinstance(every, int) or isinstance(every, bool) or every < 1:
       raise ValueError(f"every must be an integer >= 1 (frames per network run), got {every!r}")
-    self.every, self.count = every, count
+    if not isinstance(tile, int) or isinstance(tile, bool) or not 1 <= tile <= 4:
+      raise ValueError(f"tile must be an integer in 1..4 (crops per input side), got {tile!r}")
+    if not 0.0 <= scout < 1.0:
+      raise ValueError(f"scout must be a probability in [0, 1) (0: off), got {scout!r}")
+    self.every, self.count, self.tile, self.scout = every, count, tile, scout
     self.model = model or PersonModel()
     self.motion = motion or MotionSegmenter()
     self.threshold, self.scale, self.min_crop = threshold, scale, min_crop
@@ -171,6 +216,9 @@ class PersonSegmenter:
     self.extra_proposals = None  # bool, working size: where a caller wants crops too (tracks)
     self.frame_index = 0  # frames pushed since the reset
     self.carried = 0  # frames that carried the network's probabilities instead of running it
+    self.crops = 0  # crops the network saw
+    self.inputs = 0  # network inputs run (crops, mosaics and whole-frame passes)
+    self.scout_mask = None  # bool, working size: where the whole-frame pass found a person
 
   def push(self, rgb) -> np.ndarray:
     """The mask of the next frame: bool (H, W), True = person."""
@@ -182,8 +230,13 @@ class PersonSegmenter:
       self.mask = np.zeros(size[::-1], bool)
       self.track = np.zeros(size[::-1] + (2,), np.float32)
     previous, track = self._carried_over()
+    runs = not (self.frame_index % self.every and self._carries((h, w)))
+    self.scout_mask = None
+    if self.scout > 0 and runs:
+      self.scout_mask = post.resize_mask(self.model.frame_probability(frame) > self.scout, size)
+      self.inputs += 1
     proposals = self._proposals(previous, (h, w))
-    if self.frame_index % self.every and self._carries((h, w)):
+    if not runs:
       self.probability = self._carried_probability(proposals[0])
     else:
       self.probability = self._probability(frame, proposals)
@@ -216,6 +269,8 @@ class PersonSegmenter:
     allowed = self._near | post.dilate(previous, 1)
     crops = []
     regions = allowed & (self.motion.mask | previous)
+    if self.scout_mask is not None:  # only regions where a person is seen or carried over
+      regions = post.hysteresis(regions, regions & (self.scout_mask | previous))
     if self.extra_proposals is not None:
       regions = regions | self.extra_proposals
     for x0, y0, x1, y1 in post.boxes(regions):
@@ -232,7 +287,12 @@ class PersonSegmenter:
     allowed, boxes = proposals
     probability = np.zeros(frame.shape[:2], np.float32)
     crops = [frame[y0:y1, x0:x1] for x0, y0, x1, y1 in boxes]
-    for (x0, y0, x1, y1), p in zip(boxes, self.model.probabilities(crops)):
+    self.crops += len(crops)
+    self.inputs += input_slots(len(crops), self.tile)[1] if crops else 0
+    # tile 1 calls the plain form, which any model with `probabilities(crops)` serves
+    tiled = self.tile > 1 and crops
+    found = self.model.probabilities(crops, tile=self.tile) if tiled else None
+    for (x0, y0, x1, y1), p in zip(boxes, found or self.model.probabilities(crops)):
       np.maximum(probability[y0:y1, x0:x1], p, out=probability[y0:y1, x0:x1])
     self.crop_probability = probability.copy()
     probability[~allowed] = 0
