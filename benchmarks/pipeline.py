@@ -34,7 +34,8 @@ p50 / p95 after warm-up and the stage table (over-budget policies, if any, below
 `--robot-prefetch 1,2` gives a row per read-ahead setting (`dgan remove --prefetch`; 2: the
 segmenter on its own thread, for 'propagate' too),
 `--robot-person-every 1,2` one per `config.online.person_every`, `--robot-person-tile 1,2` one
-per `config.online.person_tile` (crops per side of a network input), `--robot-methods` picks the
+per `config.online.person_tile` (crops per side of a network input), `--robot-motion-preset
+medium,fast` one per `config.online.motion_preset`, `--robot-methods` picks the
 methods; 'frames/s' is 1 / the mean latency, 'out/s' the frames output per second (higher
 when the stages overlap on two threads);
 `--robot-analysis 320,0` gives a row per `config.online.analysis_side` (0: full resolution);
@@ -306,7 +307,7 @@ def robot_row(config, variables, rgb, depth, method: str, prefetch: int = 1) -> 
   auto, depth completed where given, `prefetch` read-ahead threads): frames/s, p50 / p95 and
   the stage table. 'fps' is 1 / the mean latency; 'rate' the frames output per second after
   warm-up (above 'fps' when stages overlap on threads)."""
-  from dgan_jax.online_config import online_section, person_options
+  from dgan_jax.online_config import online_section, segmenter_options
   from dgan_jax.removal.online import OnlineStats
   from dgan_jax.removal.sources import segmenter_masks
   from dgan_jax.ros.streams import StreamFrame, StreamFrames, removed_outputs
@@ -316,7 +317,7 @@ def robot_row(config, variables, rgb, depth, method: str, prefetch: int = 1) -> 
   )
   frames = StreamFrames(items, len(rgb), keep=4)
   online = online_section(config)
-  masks = segmenter_masks("auto", frames, online.segmentation_side, **person_options(online))
+  masks = segmenter_masks("auto", frames, online.segmentation_side, **segmenter_options(online))
   timer, stats = StageTimer(), OnlineStats()
   start, outputs = time.perf_counter(), []
   for _ in removed_outputs(
@@ -367,15 +368,19 @@ def table_robot(args) -> list[dict]:
     args.robot_methods,
     args.robot_person_every,
     args.robot_person_tile,
+    args.robot_motion_preset,
     args.robot_prefetch,
   )
-  for side, budgets, (sensor, (rgb, depth)), method, every, tile, prefetch in cases:
+  for side, budgets, (sensor, (rgb, depth)), method, every, tile, preset, prefetch in cases:
     config = shipped[0].copy_and_resolve_references()
     config.online.analysis_side = side
     config.online.person_every = every
     if tile is not None:
       config.online.person_tile = tile
     tile = config.online.get("person_tile", 1)
+    if preset is not None:
+      config.online.motion_preset = preset
+    preset = config.online.get("motion_preset", "medium")
     for stage, ms in budgets.items():
       config.online.budgets[f"{stage}_ms"] = ms
     variables = shipped[1] if method == "dgan" else None
@@ -389,11 +394,13 @@ def table_robot(args) -> list[dict]:
       prefetch=prefetch,
       every=every,
       tile=tile,
+      preset=preset,
     )
     rows.append(row)
     print(
       f"  640x480 {sensor} {method} analysis {side} budgets {label} person every {every} "
-      f"tile {tile} prefetch {prefetch}: {row['fps']:.2f} frames/s (1 / latency), {row['rate']:.2f} out, "
+      f"tile {tile} motion {preset} prefetch {prefetch}: {row['fps']:.2f} frames/s "
+      f"(1 / latency), {row['rate']:.2f} out, "
       f"p95 {row['p95_ms']:.1f} ms",
       flush=True,
     )
@@ -404,13 +411,17 @@ def table_robot(args) -> list[dict]:
 def print_robot(rows: list[dict]) -> None:
   print(
     f"{'sensor':>6} {'method':>10} {'analysis':>8} {'budgets ms':>28} {'every':>5} "
-    f"{'tile':>4} {'ahead':>5} {'frames':>6} {'steady':>6} {'frames/s':>9} {'out/s':>6} {'p50 ms':>8} "
+    f"{'tile':>4} {'motion':>9} {'ahead':>5} {'frames':>6} {'steady':>6} {'frames/s':>9} "
+    f"{'out/s':>6} "
+    f"{'p50 ms':>8} "
     f"{'p95 ms':>8}"
   )
   for r in rows:
     print(
       f"{r['sensor']:>6} {r['method']:>10} {r['side'] or 'full':>8} {r['budgets']:>28} "
-      f"{r['every']:>5} {r['tile']:>4} {r['prefetch']:>5} {r['frames']:>6} {r['steady']:>6} {r['fps']:>9.2f} "
+      f"{r['every']:>5} {r['tile']:>4} {r['preset']:>9} {r['prefetch']:>5} {r['frames']:>6} "
+      f"{r['steady']:>6} "
+      f"{r['fps']:>9.2f} "
       f"{r['rate']:>6.2f} {r['p50_ms']:>8.1f} "
       f"{r['p95_ms']:>8.1f}"
     )
@@ -633,6 +644,11 @@ def main(argv=None) -> None:
     help="table 3: config.online.person_tile values, a row each, e.g. 1,2 (default: the config's)",
   )
   parser.add_argument(
+    "--robot-motion-preset",
+    default="",
+    help="table 3: config.online.motion_preset values, a row each (default: the config's)",
+  )
+  parser.add_argument(
     "--robot-prefetch",
     default="1",
     help="table 3: read-ahead threads (`dgan remove --prefetch`), a row each, e.g. 1,2",
@@ -653,6 +669,7 @@ def main(argv=None) -> None:
   args.robot_prefetch = [int(n) for n in args.robot_prefetch.split(",") if n]
   args.robot_person_every = [int(n) for n in args.robot_person_every.split(",") if n]
   args.robot_person_tile = [int(n) for n in args.robot_person_tile.split(",") if n] or [None]
+  args.robot_motion_preset = [p for p in args.robot_motion_preset.split(",") if p] or [None]
   args.robot_methods = [m for m in args.robot_methods.split(",") if m]
   args.robot_sensors = [s for s in args.robot_sensors.split(",") if s]
   args.robot_budgets = {

@@ -136,6 +136,8 @@ def base_config() -> ml_collections.ConfigDict:
   # frame scaled down to this; the fill is scaled back and pasted inside the hole only (0: off).
   c.online.analysis_side = 320
   c.online.segmentation_side = 320  # px, longer side: the motion segmenter's working size
+  # the motion segmenter's DIS preset for the camera's flow: 'ultrafast', 'fast' or 'medium'
+  c.online.motion_preset = "medium"
   # frames per person-network run (masks auto/person/fused); between, its last probabilities
   # are carried by the camera motion (counted in the stage table). 1: every frame.
   c.online.person_every = 1

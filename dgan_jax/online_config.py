@@ -14,6 +14,7 @@ import ml_collections
 from dgan_jax.errors import InputError
 
 BUDGETED_STAGES = ("masks", "propagate", "refine")  # each `online.budgets.<stage>_ms`
+MOTION_PRESETS = ("ultrafast", "fast", "medium")  # DIS presets of the motion stage
 
 
 class OnlineConfigError(InputError):
@@ -46,6 +47,9 @@ def online_problems(section) -> list[str]:
   tile = section.get("person_tile", 1)
   if not isinstance(tile, int) or isinstance(tile, bool) or not 1 <= tile <= 4:
     problems.append(f"online.person_tile={tile!r} must be an integer 1..4 (crops per side)")
+  preset = section.get("motion_preset", "medium")
+  if preset not in MOTION_PRESETS:
+    problems.append(f"online.motion_preset={preset!r} must be one of {', '.join(MOTION_PRESETS)}")
   scout = section.get("person_scout", 0.0)
   if isinstance(scout, bool) or not isinstance(scout, (int, float)) or not 0 <= scout < 1:
     problems.append(f"online.person_scout={scout!r} must be a probability in [0, 1) (0: off)")
@@ -56,13 +60,14 @@ def online_problems(section) -> list[str]:
   return problems
 
 
-def person_options(section) -> dict:
-  """The person network's cost options of an `online` section, as `build_segmenter` takes
-  them (`person_every`, `person_tile`, `person_scout`)."""
+def segmenter_options(section) -> dict:
+  """The segmenter's cost options of an `online` section, as `build_segmenter` takes them
+  (`person_every`, `person_tile`, `person_scout`, `motion_preset`)."""
   return {
     "person_every": section.get("person_every", 1),
     "person_tile": section.get("person_tile", 1),
     "person_scout": float(section.get("person_scout", 0.0)),
+    "motion_preset": section.get("motion_preset", "medium"),
   }
 
 

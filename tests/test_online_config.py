@@ -27,6 +27,7 @@ def test_the_defaults_are_usable_and_budgets_are_off():
     ("person_every", 0, "online.person_every=0 must be an integer >= 1"),
     ("person_tile", 5, "online.person_tile=5 must be an integer 1..4"),
     ("person_tile", 0, "online.person_tile=0 must be an integer 1..4"),
+    ("motion_preset", "slow", "online.motion_preset='slow' must be one of ultrafast, fast"),
     ("person_scout", 1.0, r"online.person_scout=1.0 must be a probability in \[0, 1\)"),
   ],
 )
@@ -94,13 +95,23 @@ def test_fused_is_an_automatic_mask_source_of_remove_bag_and_node():
   assert "fused" in AUTOMATIC_MASKS and "fused" in MASK_SOURCES
 
 
-def test_person_options_reach_the_segmenter():
-  from dgan_jax.online_config import person_options
+def test_segmenter_options_reach_the_segmenter():
+  from dgan_jax.online_config import segmenter_options
 
   section = base_config().online
   section.person_tile, section.person_scout = 3, 0.25
-  options = person_options(section)
-  assert options == {"person_every": 1, "person_tile": 3, "person_scout": 0.25}
+  options = segmenter_options(section)
+  assert options == {
+    "person_every": 1,
+    "person_tile": 3,
+    "person_scout": 0.25,
+    "motion_preset": section.motion_preset,
+  }
   old = ml_collections.ConfigDict(base_config().to_dict()).online
-  del old["person_tile"], old["person_scout"]
-  assert person_options(old) == {"person_every": 1, "person_tile": 1, "person_scout": 0.0}
+  del old["person_tile"], old["person_scout"], old["motion_preset"]
+  assert segmenter_options(old) == {
+    "person_every": 1,
+    "person_tile": 1,
+    "person_scout": 0.0,
+    "motion_preset": "medium",
+  }

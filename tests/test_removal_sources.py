@@ -61,3 +61,22 @@ def test_frames_of_another_size_are_named_for_every_cursor():
   with pytest.raises(ValueError, match="frame 00003 is 20x16, the first frame 24x16"):
     ahead.read(3)
   assert set(source.timer.seconds) == {"read", "masks"}
+
+
+def test_the_online_sections_segmenter_options_reach_the_segmenter():
+  from dgan_jax.base_config import base_config
+  from dgan_jax.online_config import segmenter_options
+  from dgan_jax.removal.sources import segmenter_masks
+  from dgan_jax.segmentation.errors import ModelFileError
+
+  online = base_config().online
+  online.person_every, online.person_tile, online.person_scout = 2, 3, 0.4
+  online.motion_preset = "ultrafast"
+  frames = readers.ArrayVideo(clip(4, 32, 48)[0])
+  try:
+    masks = segmenter_masks("auto", frames, 160, **segmenter_options(online))
+  except ModelFileError as e:
+    pytest.skip(f"person model not fetched ({e})")
+  person = masks.segmenter.person
+  assert (person.every, person.tile, person.scout) == (2, 3, 0.4)
+  assert (person.motion.preset, person.motion.max_side) == ("ultrafast", 160)

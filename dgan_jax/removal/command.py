@@ -9,7 +9,7 @@ import ml_collections
 
 from dgan_jax.config import ConfigError, load_config
 from dgan_jax.models import check_input_size
-from dgan_jax.online_config import online_section, person_options
+from dgan_jax.online_config import online_section, segmenter_options
 from dgan_jax.removal.run import remove_to_output
 from dgan_jax.removal.sources import open_sources
 from dgan_jax.removal.writer import check_output
@@ -121,7 +121,7 @@ def remove_cli(args, config_args: Sequence[str]) -> dict:
   )
   online = online_section(config)
   frames, masks = open_sources(
-    args.video, args.frames, args.masks, online.segmentation_side, **person_options(online)
+    args.video, args.frames, args.masks, online.segmentation_side, **segmenter_options(online)
   )
   result = remove_to_output(
     config,

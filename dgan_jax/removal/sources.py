@@ -47,8 +47,9 @@ def segmenter_masks(
 ):
   """A `SegmenterMasks` running `build_segmenter(method)` on `frames`, its motion stage at
   `segmentation_side` px (longer side; `config.online.segmentation_side`; 0: the frame's), its
-  person network on every `person_every`-th frame (`config.online.person_every`; `person`:
-  `person_tile`, `person_scout`, `online_config.person_options`); 'fused' counts its seconds in the source's frames (`frames.fps`), as `dgan segment` does."""
+  person network on every `person_every`-th frame (`config.online.person_every`; `person`: the
+  other `online_config.segmenter_options`); 'fused' counts its seconds in the source's frames
+  (`frames.fps`), as `dgan segment` does."""
   from dgan_jax.removal.masks import SegmenterMasks
   from dgan_jax.segmentation import build_segmenter
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dgan_jax.online_config import online_section, person_options
+from dgan_jax.online_config import online_section, segmenter_options
 from dgan_jax.removal.errors import InputError
 from dgan_jax.ros import image_msg
 from dgan_jax.ros.options import OUT_COLOR, OUT_CONFIDENCE, OUT_DEPTH, OUT_MASK, PAIR_TOLERANCE_NS
@@ -352,7 +352,7 @@ def bag_masks(
 ):
   """The mask source of `--masks auto|fused|person|motion|topic` (a segmenter's motion stage
   at `segmentation_side`, `config.online.segmentation_side`, its network every `person_every`
-  frames, `config.online.person_every`; `person`: `online_config.person_options`'s others)."""
+  frames, `config.online.person_every`; `person`: the other `online_config.segmenter_options`)."""
   if name == "topic":
     return StreamMasks(frames, mask_topic)
   from dgan_jax.removal.sources import segmenter_masks
@@ -429,7 +429,7 @@ def remove_bag(
         frames,
         mask_topic,
         online_section(config).segmentation_side,
-        **person_options(online_section(config)),
+        **segmenter_options(online_section(config)),
       ),
       method=method,
       online=online,

@@ -345,12 +345,12 @@ class RemovalNode:
   def masks(self, frames: StreamFrames):
     if self.params["masks"] == "topic":
       return StreamMasks(frames, self.topics["mask"])
-    from dgan_jax.online_config import online_section, person_options
+    from dgan_jax.online_config import online_section, segmenter_options
     from dgan_jax.removal.sources import segmenter_masks
 
     online = online_section(self.config)
     return segmenter_masks(
-      self.params["masks"], frames, online.segmentation_side, **person_options(online)
+      self.params["masks"], frames, online.segmentation_side, **segmenter_options(online)
     )
 
   def publish(self, out: RemovedFrame) -> None:

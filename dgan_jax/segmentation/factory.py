@@ -64,6 +64,7 @@ def build_segmenter(
   person_every: int = 1,
   person_tile: int = 1,
   person_scout: float = 0.0,
+  motion_preset: str = "medium",
 ):
   """A new segmenter.
 
@@ -83,6 +84,7 @@ def build_segmenter(
       `config.online.person_tile`).
     person_scout: the whole-frame pass's probability that lets a region be cropped (0: off;
       `PersonSegmenter(scout=...)`, `config.online.person_scout`).
+    motion_preset: the motion stage's DIS preset (`config.online.motion_preset`).
 
   Raises:
     SegmentationError: an unknown method, missing ONNX options, or a model that cannot be
@@ -94,7 +96,7 @@ def build_segmenter(
     raise SegmentationError(f"dilate must be >= 0, got {dilate}")
 
   def person():
-    return _person(model_dir, max_side, person_every, person_tile, person_scout)
+    return _person(model_dir, max_side, person_every, person_tile, person_scout, motion_preset)
 
   if method == "onnx" or (method == "auto" and onnx is not None):
     if onnx is None:
@@ -105,7 +107,7 @@ def build_segmenter(
   elif method == "motion":
     from dgan_jax.segmentation.motion import MotionSegmenter
 
-    segmenter = MotionSegmenter(max_side=max_side)
+    segmenter = MotionSegmenter(max_side=max_side, preset=motion_preset)
   elif method == "fused":
     from dgan_jax.segmentation.fused import FusedSegmenter
 
@@ -117,12 +119,14 @@ def build_segmenter(
   return DilatedSegmenter(segmenter, dilate) if dilate else segmenter
 
 
-def _person(model_dir: str | None, max_side: int, every: int = 1, tile: int = 1, scout=0.0):
+def _person(
+  model_dir: str | None, max_side: int, every=1, tile=1, scout=0.0, preset: str = "medium"
+):
   from dgan_jax.segmentation import models
   from dgan_jax.segmentation.motion import MotionSegmenter
   from dgan_jax.segmentation.person import PersonModel, PersonSegmenter
 
   model = PersonModel(models.model_path(models.SELFIE, model_dir))
   return PersonSegmenter(
-    MotionSegmenter(max_side=max_side), model, every=every, tile=tile, scout=scout
+    MotionSegmenter(max_side=max_side, preset=preset), model, every=every, tile=tile, scout=scout
   )
