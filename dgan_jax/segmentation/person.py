@@ -288,11 +288,12 @@ class PersonSegmenter:
     probability = np.zeros(frame.shape[:2], np.float32)
     crops = [frame[y0:y1, x0:x1] for x0, y0, x1, y1 in boxes]
     self.crops += len(crops)
-    self.inputs += input_slots(len(crops), self.tile)[1] if crops else 0
-    # tile 1 calls the plain form, which any model with `probabilities(crops)` serves
-    tiled = self.tile > 1 and crops
-    found = self.model.probabilities(crops, tile=self.tile) if tiled else None
-    for (x0, y0, x1, y1), p in zip(boxes, found or self.model.probabilities(crops)):
+    self.inputs += input_slots(len(crops), self.tile)[1]
+    if self.tile > 1:
+      found = self.model.probabilities(crops, tile=self.tile)
+    else:  # the plain form, which any model with `probabilities(crops)` serves
+      found = self.model.probabilities(crops)
+    for (x0, y0, x1, y1), p in zip(boxes, found):
       np.maximum(probability[y0:y1, x0:x1], p, out=probability[y0:y1, x0:x1])
     self.crop_probability = probability.copy()
     probability[~allowed] = 0
