@@ -95,7 +95,8 @@ def with_section(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict
 
   online_missing = []
   if "online" in config:
-    # Online keys added later default to the behaviour before them (e.g. person_every 1).
+    # Online keys added later get today's defaults: the behaviour before them (person_every 1),
+    # except speed defaults chosen on DEV quality (person_tile 2).
     online_missing = [k for k in default_online() if k not in config.online]
   if "propagation" in config and "online" in config and not missing and not online_missing:
     return config

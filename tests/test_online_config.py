@@ -48,6 +48,11 @@ def test_a_section_saved_before_a_key_existed_runs_as_it_did():
   loaded = with_section(old)
   assert loaded.online.person_every == 1  # the network on every frame, as before the key
   assert "person_every" not in old.online  # the saved config is not modified
+  del old.online["person_tile"], old.online["person_scout"], old.online["motion_preset"]
+  loaded = with_section(old).online
+  # the network's mosaics are a speed default that saved configs (the shipped model's) get too;
+  # no scout and the medium preset are the behaviour before those keys
+  assert (loaded.person_tile, loaded.person_scout, loaded.motion_preset) == (2, 0.0, "medium")
 
 
 def test_a_config_saved_before_the_section_gets_the_defaults_and_takes_overrides():
