@@ -255,3 +255,24 @@ def test_dilating_on_a_grid_equals_the_dilation_at_the_grid_pixels(radius, step)
     else:
       want = mask
     np.testing.assert_array_equal(sampling.dilate_on_grid(mask, radius, step), want & grid)
+
+
+@pytest.mark.parametrize("step", [1, 2, 3])
+def test_dilating_on_a_grid_for_several_radii_equals_each_dilation(step):
+  rng = np.random.default_rng(step)
+  grid = np.zeros((61, 83), bool)
+  grid[::step, ::step] = True
+  radii = (0, 1, 4, 9, 27, 90)  # 90: a disc wider than the frame
+  for corner in (False, True):
+    mask = np.zeros((61, 83), bool)
+    mask[30 + step : 38, 10:17] = True
+    mask |= rng.random((61, 83)) < 0.001
+    if corner:  # the frame's edges: a mask on its first and last rows
+      mask[0, 80:], mask[-1, :3] = True, True
+    got = sampling.dilate_on_grid_radii(mask, radii, step)
+    for radius, out in zip(radii, got):
+      kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2)
+      want = cv2.dilate(mask.astype(np.uint8), kernel) > 0 if radius else mask
+      np.testing.assert_array_equal(out, want & grid, err_msg=f"radius {radius}")
+  empty = sampling.dilate_on_grid_radii(np.zeros((9, 9), bool), (0, 3), step)
+  assert not any(e.any() for e in empty)

@@ -312,3 +312,21 @@ def propagation_still_frames(t, gray, frames, masks, params):
     t, others, masks[t], gray[t], lambda s: (gray[s], frames[s], masks[s]), params
   )
   return [s for s in others if any(np.array_equal(v, frames[s]) for v in kept.values)]
+
+
+def test_median_fill_of_uint8_frames_equals_it_of_the_same_values_as_floats():
+  # the uint8 frames take their own sort; float values (depth) the NaN one: the same medians
+  rng = np.random.default_rng(2)
+  values = [rng.integers(0, 256, (40, 30, 3)).astype(np.uint8) for _ in range(7)]
+  values[3][:5] = 255  # the largest value, next to the unknown's place in the order
+  holes = [rng.random((40, 30)) < 0.5 for _ in range(7)]
+  todo = rng.random((40, 30)) < 0.8
+  start = rng.integers(0, 256, (40, 30, 3)).astype(np.uint8)
+  for min_frames in (1, 2, 4):
+    got, left = still.median_fill(start, todo, values, holes, min_frames)
+    floats = [v.astype(np.float32) for v in values]
+    want, want_left = still.median_fill(start, todo, floats, holes, min_frames)
+    assert got.dtype == want.dtype == np.float32
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(left, want_left)
+    assert (left != todo).any()

@@ -70,28 +70,49 @@ def dilate(mask: np.ndarray, radius: int) -> np.ndarray:
 
 def dilate_on_grid(mask: np.ndarray, radius: int, step: int) -> np.ndarray:
   """bool (H, W): `dilate(mask, radius)` at the pixels of every step-th row and column, False
-  elsewhere; its cost is the grid's times the disc's height, not the frame's times the disc's.
+  elsewhere; its cost is the grid's times the disc's height, not the frame's times the disc's."""
+  return dilate_on_grid_radii(mask, (radius,), step)[0]
+
+
+def dilate_on_grid_radii(mask: np.ndarray, radii, step: int) -> list[np.ndarray]:
+  """`dilate_on_grid(mask, r, step)` for each r of `radii`, sharing the one distance map.
 
   A pixel is in the dilation where some row dy of the disc (a run of half-width half[dy],
   OpenCV's own kernel) reaches a mask pixel: where the mask's nearest pixel in row y + dy is at
-  most half[dy] columns away.
+  most half[dy] columns away. Only the rows of the mask's bounding box hold a mask pixel, so the
+  distances are taken on those alone.
   """
   h, w = mask.shape
-  out = np.zeros((h, w), bool)
   rows, cols = np.arange(0, h, step), np.arange(0, w, step)
-  if radius <= 0 or not mask.any():
-    out[np.ix_(rows, cols)] = mask[np.ix_(rows, cols)]
-    return out
-  kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-  half = kernel.sum(axis=1) // 2  # each kernel row is one centred run
-  x = np.arange(w, dtype=np.float64)
-  before = np.maximum.accumulate(np.where(mask, x, -np.inf), axis=1)
-  after = np.minimum.accumulate(np.where(mask, x, np.inf)[:, ::-1], axis=1)[:, ::-1]
-  distance = np.minimum(x - before, after - x)[:, cols]  # (H, grid columns)
-  hit = np.zeros((len(rows), len(cols)), bool)
-  for dy in range(-radius, radius + 1):
-    src = rows + dy
-    valid = (src >= 0) & (src < h)
-    hit[valid] |= distance[src[valid]] <= half[dy + radius]
-  out[np.ix_(rows, cols)] = hit
-  return out
+  outs = []
+  if not mask.any():
+    return [np.zeros((h, w), bool) for _ in radii]
+  ys = np.flatnonzero(mask.any(axis=1))
+  top, bottom = int(ys[0]), int(ys[-1]) + 1
+  band = mask[top:bottom]
+  x = np.arange(w, dtype=np.int32)
+  far = np.int32(w + max(max(radii), 0) + 1)  # beyond every disc's reach: no mask pixel
+  before = np.maximum.accumulate(np.where(band, x, -far), axis=1)
+  after = np.minimum.accumulate(np.where(band, x, far)[:, ::-1], axis=1)[:, ::-1]
+  distance = np.minimum(x - before, after - x)[:, cols]  # (bounding-box rows, grid columns)
+  for radius in radii:
+    out = np.zeros((h, w), bool)
+    if radius <= 0:
+      out[np.ix_(rows, cols)] = mask[np.ix_(rows, cols)]
+      outs.append(out)
+      continue
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    half = kernel.sum(axis=1) // 2  # each kernel row is one centred run
+    hit = np.zeros((len(rows), len(cols)), bool)
+    for dy in range(-radius, radius + 1):
+      # the grid rows r with r + dy inside the bounding box: a slice of each
+      first = max(0, -(-(top - dy) // step))
+      last = min(len(rows), -(-(bottom - dy) // step))
+      if first < last:
+        src = first * step + dy - top
+        hit[first:last] |= (
+          distance[src : src + (last - first - 1) * step + 1 : step] <= half[dy + radius]
+        )
+    out[np.ix_(rows, cols)] = hit
+    outs.append(out)
+  return outs

@@ -33,14 +33,15 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from dgan_jax.propagation_config import PropagationParams
-from dgan_jax.removal.sampling import dilate, dilate_on_grid
+from dgan_jax.removal.sampling import dilate, dilate_on_grid_radii
 
 
 def ring(hole: np.ndarray, inner: int, outer: int, step: int = 1) -> np.ndarray:
   """bool (H, W): the band of pixels inner..outer away from `hole`, outside it; with `step`
   > 1 only its pixels on every step-th row and column (those a `RingComparison` compares)."""
   if step > 1:
-    return dilate_on_grid(hole, outer, step) & ~dilate_on_grid(hole, inner, step)
+    near, far = dilate_on_grid_radii(hole, (inner, outer), step)
+    return far & ~near
   return dilate(hole, outer) & ~dilate(hole, inner)
 
 
@@ -150,22 +151,34 @@ def median_fill(
     return filled, todo
   idx = np.flatnonzero(todo)
   channels = filled.shape[-1]
-  stack = np.stack([v.reshape(-1, channels)[idx] for v in values]).astype(np.float32)  # (K, N, C)
+  stack = np.stack([v.reshape(-1, channels)[idx] for v in values])  # (K, N, C)
   known = ~np.stack([h.ravel()[idx] for h in holes])  # (K, N)
   use = known.sum(axis=0) >= min_frames
   if not use.any():
     return filled, todo
-  filled.reshape(-1, channels)[idx[use]] = _median_of_known(stack[:, use], known[:, use])
+  median = _median_of_known_uint8 if stack.dtype == np.uint8 else _median_of_known
+  filled.reshape(-1, channels)[idx[use]] = median(stack[:, use], known[:, use])
   todo = todo.copy()
   todo.ravel()[idx[use]] = False
   return filled, todo
+
+
+def _median_of_known_uint8(stack: np.ndarray, known: np.ndarray) -> np.ndarray:
+  """`_median_of_known` of uint8 values, as float32: the unknown sorted to the end as 256, in
+  uint16 with the frames on the last (contiguous) axis, which sorts several times faster."""
+  keys = np.where(known[..., None], stack.astype(np.uint16), np.uint16(256))
+  ordered = np.sort(np.moveaxis(keys, 0, -1), axis=-1)  # (N, C, K)
+  n = known.sum(axis=0)[:, None, None]  # (N, 1, 1)
+  lo = np.take_along_axis(ordered, np.broadcast_to((n - 1) // 2, ordered.shape[:2] + (1,)), -1)
+  hi = np.take_along_axis(ordered, np.broadcast_to(n // 2, ordered.shape[:2] + (1,)), -1)
+  return ((lo.astype(np.float32) + hi) / 2)[..., 0]
 
 
 def _median_of_known(stack: np.ndarray, known: np.ndarray) -> np.ndarray:
   """Per (pixel, channel) median over axis 0 of `stack` (K, N, C) where `known` (K, N): the
   unknown sorted to the end (as NaN), the middle one(s) of the n known taken (np.nanmedian's
   answer, several times faster here)."""
-  ordered = np.sort(np.where(known[..., None], stack, np.nan), axis=0)
+  ordered = np.sort(np.where(known[..., None], stack.astype(np.float32), np.nan), axis=0)
   n = known.sum(axis=0)[None, :, None]  # (1, N, 1)
   lo = np.take_along_axis(ordered, np.broadcast_to((n - 1) // 2, (1,) + ordered.shape[1:]), 0)
   hi = np.take_along_axis(ordered, np.broadcast_to(n // 2, (1,) + ordered.shape[1:]), 0)
