@@ -39,11 +39,14 @@ def smooth_fill(values: np.ndarray, known: np.ndarray, sigma: float) -> np.ndarr
   s = max(sigma / scale, 1.0)
   num = cv2.GaussianBlur(vals, (0, 0), s).reshape(small[1], small[0], -1)
   den = cv2.GaussianBlur(weight, (0, 0), s)[..., None]
-  if known.any():
-    fallback = values.reshape(h, w, -1)[known].mean(axis=0)
-  else:
-    fallback = np.zeros(vals.shape[-1], np.float32)
-  mean = np.where(den > _MIN_WEIGHT, num / np.maximum(den, _MIN_WEIGHT), fallback)
+  mean = num / np.maximum(den, _MIN_WEIGHT)
+  empty = den <= _MIN_WEIGHT
+  if empty.any():  # only there is the known pixels' mean read (gathering them costs a frame)
+    if known.any():
+      fallback = values.reshape(h, w, -1)[known].mean(axis=0)
+    else:
+      fallback = np.zeros(vals.shape[-1], np.float32)
+    mean = np.where(empty, fallback, mean)
   mean = cv2.resize(mean.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
   mean = mean.reshape(h, w, -1)
   return np.where(known[..., None], values.reshape(h, w, -1), mean).astype(np.float32)
