@@ -25,6 +25,10 @@ def test_the_defaults_are_usable_and_budgets_are_off():
     ("segmentation_side", -1, "online.segmentation_side=-1 must be 0"),
     ("budgets.masks_ms", -5.0, "online.budgets.masks_ms=-5.0 must be >= 0 ms"),
     ("person_every", 0, "online.person_every=0 must be an integer >= 1"),
+    ("person_tile", 5, "online.person_tile=5 must be an integer 1..4"),
+    ("person_tile", 0, "online.person_tile=0 must be an integer 1..4"),
+    ("motion_preset", "slow", "online.motion_preset='slow' must be one of ultrafast, fast"),
+    ("person_scout", 1.0, r"online.person_scout=1.0 must be a probability in \[0, 1\)"),
   ],
 )
 def test_values_out_of_range_are_named(key, value, message):
@@ -44,6 +48,11 @@ def test_a_section_saved_before_a_key_existed_runs_as_it_did():
   loaded = with_section(old)
   assert loaded.online.person_every == 1  # the network on every frame, as before the key
   assert "person_every" not in old.online  # the saved config is not modified
+  del old.online["person_tile"], old.online["person_scout"], old.online["motion_preset"]
+  loaded = with_section(old).online
+  # the network's mosaics are a speed default that saved configs (the shipped model's) get too;
+  # no scout and the medium preset are the behaviour before those keys
+  assert (loaded.person_tile, loaded.person_scout, loaded.motion_preset) == (2, 0.0, "medium")
 
 
 def test_a_config_saved_before_the_section_gets_the_defaults_and_takes_overrides():
@@ -89,3 +98,25 @@ def test_fused_is_an_automatic_mask_source_of_remove_bag_and_node():
   from dgan_jax.ros.options import MASK_SOURCES
 
   assert "fused" in AUTOMATIC_MASKS and "fused" in MASK_SOURCES
+
+
+def test_segmenter_options_reach_the_segmenter():
+  from dgan_jax.online_config import segmenter_options
+
+  section = base_config().online
+  section.person_tile, section.person_scout = 3, 0.25
+  options = segmenter_options(section)
+  assert options == {
+    "person_every": 1,
+    "person_tile": 3,
+    "person_scout": 0.25,
+    "motion_preset": section.motion_preset,
+  }
+  old = ml_collections.ConfigDict(base_config().to_dict()).online
+  del old["person_tile"], old["person_scout"], old["motion_preset"]
+  assert segmenter_options(old) == {
+    "person_every": 1,
+    "person_tile": 1,
+    "person_scout": 0.0,
+    "motion_preset": "medium",
+  }
