@@ -118,7 +118,9 @@ def test_patch_attention_matches_numpy(t, patch, mode, seed):
   rng = np.random.default_rng(seed)
   x = rng.normal(size=(2, t, h, w, channels)).astype(np.float32)
   mask = (rng.random((2, t, h, w)) > 0.6).astype(np.float32)
-  out, state = mod.apply({"params": params}, x, mask, mutable=["intermediates"])
+  # One compiled program per example instead of op-by-op dispatch of every primitive.
+  apply = jax.jit(lambda p, x, m: mod.apply({"params": p}, x, m, mutable=["intermediates"]))
+  out, state = apply(params, x, mask)
   np_params = jax.tree.map(lambda a: np.asarray(a, np.float64), params)
   ref, ref_weights = np_patch_attention(np_params, x.astype(np.float64), mask, patch, mode)
   np.testing.assert_allclose(np.asarray(out), ref, rtol=1e-4, atol=1e-4)
