@@ -20,9 +20,11 @@ def test_shipped_model_is_small_and_follows_its_recipe():
   assert os.path.getsize(default_model.ASSET) < 20e6
   config, variables = default_model.load_default_model()
   recipe = config_from_file("configs/default_model.py")
-  # The asset's run predates model.refine_region; a stored config without it refines the whole
-  # hole (`generator_from_config`), the recipe's.
-  shipped = {"refine_region": "hole", **json.loads(config.model.to_json())}
+  # The asset's run predates model.refine_region and model.prior_confidence; a stored config
+  # without them refines the whole hole from no confidence channels (`generator_from_config`),
+  # as the recipe does.
+  before_keys = {"refine_region": "hole", "prior_confidence": [], "confidence_reach": 1 / 8}
+  shipped = {**before_keys, **json.loads(config.model.to_json())}
   assert shipped == json.loads(recipe.model.to_json())
   metadata = default_model.read_metadata()
   assert int(metadata["step"]) > 0 and metadata["recipe"] == default_model.RECIPE
