@@ -136,3 +136,25 @@ def test_the_command_runs_a_chosen_dev_clip(tmp_path):
   text = (out / "removal_eval.md").read_text()
   assert f"`dgan removal-eval --split dev --size 32 --out {out} --methods telea" in text
   assert "| synthetic | synth1234_1 | 32x32 |" in text and "reporting only" not in text
+
+
+def test_the_markdown_leaves_vs_chained_blank_without_chained():
+  rows = [
+    {
+      "set": "paste",
+      "clip": "a",
+      "method": method,
+      "l1_percent": 2.0,
+      "psnr": 30.0,
+      "ssim": 0.9,
+      "seconds_per_frame": 1.0,
+      "animation": False,
+      "width": 64,
+      "height": 64,
+      "hole_percent": 10.0,
+    }
+    for method in ("propagate_online", "propagate_online_full")
+  ]
+  text = removal_eval.markdown(rows, removal_eval.summarise(rows), "dev", (64, 64), "cmd")
+  assert "nan" not in text
+  assert "| paste | online (analysis side) | 1 | 2.00 |  | 30.00 |" in text

@@ -246,7 +246,8 @@ def markdown(rows: list[dict], summary: list[dict], split: str, size, command: s
   lines += [
     "Hole L1 % (lower is better), PSNR dB and SSIM (higher is better) over the metric "
     "region, means over the set's clips; 'worse than Telea': clips with a higher hole L1; "
-    "'vs chained': mean hole L1 relative to propagate (chained)'s on the same clips; 'on "
+    "'vs chained': mean hole L1 relative to propagate (chained)'s on the same clips (blank "
+    "without it); 'on "
     "movers': the share of the region the movers check inpainted (`removal.movers`; blank: "
     "the method has no such check).",
     "",
@@ -257,9 +258,11 @@ def markdown(rows: list[dict], summary: list[dict], split: str, size, command: s
   for r in summary:
     worse = "" if r["worse_than_telea"] is None else f"{r['worse_than_telea']}/{r['clips']}"
     movers = "" if np.isnan(r["movers_percent"]) else f"{r['movers_percent']:.1f}"
+    vs = r["l1_vs_chained_percent"]
+    vs_chained = "" if np.isnan(vs) else f"{vs:+.1f}%"  # blank: chained was not run on these
     lines.append(
       f"| {r['set']} | {LABELS[r['method']]} | {r['clips']} | {r['l1_percent']:.2f} | "
-      f"{r['l1_vs_chained_percent']:+.1f}% | {r['psnr']:.2f} | {r['ssim']:.4f} | {worse} | "
+      f"{vs_chained} | {r['psnr']:.2f} | {r['ssim']:.4f} | {worse} | "
       f"{r['seconds_per_frame']:.3f} | {movers} |"
     )
   lines += [
