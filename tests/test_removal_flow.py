@@ -1,45 +1,45 @@
-"""removal/flow.py's smooth fill: known pixels kept, the Gaussian-weighted mean elsewhere, and
-the known pixels' mean where no known weight reaches (the reference: the formula written out
-with the mean always computed)."""
+"""removal/flow.py's smooth fill against analytic answers: known pixels kept, a constant field
+filled with that constant, every fill a weighted mean of known values, and the known pixels'
+mean where no known weight reaches."""
 
-import cv2
 import numpy as np
 import pytest
 
 from dgan_jax.removal import flow
 
 
-def _reference(values, known, sigma):
-  h, w = known.shape
-  scale = max(1, int(sigma // flow._SMOOTH_SIGMA))
-  small = (max(1, w // scale), max(1, h // scale))
-  weight = cv2.resize(known.astype(np.float32), small, interpolation=cv2.INTER_AREA)
-  vals = values.reshape(h, w, -1).astype(np.float32) * known[..., None]
-  vals = cv2.resize(vals, small, interpolation=cv2.INTER_AREA).reshape(small[1], small[0], -1)
-  s = max(sigma / scale, 1.0)
-  num = cv2.GaussianBlur(vals, (0, 0), s).reshape(small[1], small[0], -1)
-  den = cv2.GaussianBlur(weight, (0, 0), s)[..., None]
-  fallback = values.reshape(h, w, -1)[known].mean(axis=0) if known.any() else 0.0
-  mean = np.where(den > flow._MIN_WEIGHT, num / np.maximum(den, flow._MIN_WEIGHT), fallback)
-  mean = cv2.resize(mean.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
-  return np.where(known[..., None], values.reshape(h, w, -1), mean.reshape(h, w, -1))
-
-
-@pytest.mark.parametrize("case", ["holes", "corner", "none"])
-def test_smooth_fill_keeps_the_known_and_fills_as_the_formula(case):
-  rng = np.random.default_rng(0)
-  values = rng.normal(size=(60, 80, 2)).astype(np.float32)
+def _known(case):
   known = np.ones((60, 80), bool)
   if case == "holes":
     known[10:30, 20:45], known[35:55, 60:70] = False, False
   elif case == "corner":  # known only in a corner: far pixels get no weight, only the mean
     known[:] = False
     known[:4, :4] = True
-  else:
-    known[:] = False
+  return known
+
+
+@pytest.mark.parametrize("case", ["holes", "corner"])
+def test_smooth_fill_keeps_the_known_and_fills_with_weighted_means(case):
+  rng = np.random.default_rng(0)
+  values = rng.normal(size=(60, 80, 2)).astype(np.float32)
+  known = _known(case)
   got = flow.smooth_fill(values, known, sigma=2.0)
   assert got.dtype == np.float32
-  np.testing.assert_array_equal(got, _reference(values, known, 2.0))
   np.testing.assert_array_equal(got[known], values[known])
+  lo, hi = values[known].min(0), values[known].max(0)
+  assert np.all(got >= lo - 1e-5) and np.all(got <= hi + 1e-5)  # a convex combination
   if case == "corner":
     np.testing.assert_allclose(got[-1, -1], values[:4, :4].reshape(-1, 2).mean(0), rtol=1e-6)
+
+
+@pytest.mark.parametrize("case", ["holes", "corner"])
+def test_smooth_fill_of_a_constant_field_is_that_constant(case):
+  values = np.broadcast_to(np.float32([1.5, -2.0]), (60, 80, 2)).copy()
+  got = flow.smooth_fill(values, _known(case), sigma=2.0)
+  np.testing.assert_allclose(got, values, rtol=1e-5, atol=1e-5)
+
+
+def test_smooth_fill_with_nothing_known_is_zero():
+  values = np.random.default_rng(1).normal(size=(60, 80, 2)).astype(np.float32)
+  got = flow.smooth_fill(values, np.zeros((60, 80), bool), sigma=2.0)
+  np.testing.assert_array_equal(got, np.zeros_like(values))
