@@ -162,8 +162,8 @@ def start_node(args, method: str, port: int, masks: str) -> subprocess.Popen:
       return node
 
 
-def robot_frames(n: int, size: tuple[int, int]):
-  """(rgb, masks) of n frames at size: vtest.avi's (masks unused: `~masks auto`), or the scene."""
+def pipeline_bench():
+  """benchmarks/pipeline.py as a module."""
   import importlib.util
 
   spec = importlib.util.spec_from_file_location(
@@ -171,8 +171,34 @@ def robot_frames(n: int, size: tuple[int, int]):
   )
   pipeline = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(pipeline)
-  rgb, _, what = pipeline.source_frames(n, size)
+  return pipeline
+
+
+def robot_frames(n: int, size: tuple[int, int]):
+  """(rgb, masks) of n frames at size: vtest.avi's (masks unused: `~masks auto`), or the scene."""
+  rgb, _, what = pipeline_bench().source_frames(n, size)
   return rgb, np.zeros(rgb.shape[:3], bool), what
+
+
+def pipeline_side_by_side(method: str, rgb, node_params) -> dict:
+  """The online pipeline in this process on the same frames (`pipeline.py --robot`'s row, the
+  node's config overrides applied): its mean and p50 latency, for the node's ratio."""
+  from dgan_jax.removal.command import resolve_model
+
+  config_args = [p for p in node_params if p.startswith("--config")]
+  config, variables = resolve_model(method, None, config_args, None, None)
+  bench = pipeline_bench()
+  bench.robot_row(config, variables, rgb[:4], None, method)  # the process's one-off set-up
+  row = bench.robot_row(config, variables, rgb, None, method)
+  return {"pipeline_mean": 1e3 / row["fps"], "pipeline_p50": row["p50_ms"]}
+
+
+def node_removal(summary: str) -> tuple[float, float]:
+  """(mean, p50) ms of the node's removal (from its queue to its outputs), from its summary."""
+  import re
+
+  found = re.search(r"removal \(from the queue\) mean ([\d.]+) ms, p50 ([\d.]+) ms", summary)
+  return (float(found[1]), float(found[2])) if found else (float("nan"), float("nan"))
 
 
 def measure_robot(args, method: str, rospy, Image, port: int) -> dict:
@@ -192,7 +218,9 @@ def measure_robot(args, method: str, rospy, Image, port: int) -> dict:
   summary = [line for line in node.stderr.read().splitlines() if line.startswith("dgan ros:")]
   back = [client.back[s] - t for s, t in sent.items() if s in client.back]
   lat = np.asarray(back) * 1e3 if back else np.asarray([np.nan])
+  side = pipeline_side_by_side(method, rgb, args.node_param) if args.robot_pipeline else {}
   return {
+    **side,
     "method": method,
     "input": what,
     "rate": args.robot_rate,
@@ -250,6 +278,12 @@ def main() -> int:
   parser.add_argument("--robot-frames", type=int, default=300, help="--robot: frames sent")
   parser.add_argument(
     "--node-param", action="append", default=[], help="an extra node parameter, _name:=value"
+  )
+  parser.add_argument(
+    "--robot-pipeline",
+    action="store_true",
+    help="--robot: after each node, the online pipeline on the same frames in this process "
+    "(the node's removal ms / the pipeline's, side by side)",
   )
   args = parser.parse_args()
   if args.robot and args.methods == "dgan":
@@ -315,6 +349,20 @@ def print_robot(args, rows: list[dict], load_before) -> None:
     print(
       f"| {r['method']} | {r['input']} | {r['back']}/{r['sent']} | {r['p50']:.1f} | "
       f"{r['p95']:.1f} | {r['node']} |"
+    )
+  if not args.robot_pipeline:
+    return
+  print(
+    "\nremoval ms per frame, the node (from its queue to its outputs) and the online pipeline "
+    "on the same frames, one after the other"
+  )
+  print("| method | node mean | node p50 | pipeline mean | pipeline p50 | node / pipeline (mean) |")
+  print("|---|---:|---:|---:|---:|---:|")
+  for r in rows:
+    mean, p50 = node_removal(r["node"])
+    print(
+      f"| {r['method']} | {mean:.1f} | {p50:.1f} | {r['pipeline_mean']:.1f} | "
+      f"{r['pipeline_p50']:.1f} | {mean / r['pipeline_mean']:.2f} |"
     )
 
 

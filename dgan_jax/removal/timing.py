@@ -1,9 +1,10 @@
 """Wall time per pipeline stage, accumulated over a run and printed as one small table.
 
-Stages: read (decode frames), masks (given masks read, or the segmenter run), propagate, telea,
+Stages: decode (a ROS message to pixels, on the node's subscriber threads), wait (the node
+waiting for a camera frame: idle, not cost), read (decode frames), masks (given masks read, or the segmenter run), propagate, telea,
 letterbox (source <-> model geometry), compile (the first call of each compiled model shape:
 start-up, not per-frame cost), refine (the model), composite, depth (the removed region's
-depth, RGB-D streams), write.
+depth, RGB-D streams), write, publish (the node's outputs to messages and sent).
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from collections.abc import Iterator
 
 # The table's row order; a stage that never ran is left out.
 STAGES = (
+  "decode",
+  "wait",
   "read",
   "masks",
   "propagate",
@@ -25,6 +28,7 @@ STAGES = (
   "composite",
   "depth",
   "write",
+  "publish",
 )
 
 

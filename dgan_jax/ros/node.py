@@ -37,6 +37,7 @@ camera_info of another K or size replaces them).
 from __future__ import annotations
 
 import collections
+import queue
 import sys
 import threading
 import time
@@ -125,6 +126,45 @@ class DropOldest:
       yield self.get()
 
 
+_STOP = object()
+
+
+class PublishThread:
+  """Publishes outputs in order on a thread of its own, so that converting and sending frame t
+  overlaps removing frame t + 1. At most `size` outputs wait (`put` blocks beyond that: never a
+  growing queue); an error in publishing is raised by the next `put` or by `close`."""
+
+  def __init__(self, publish, size: int = 2):
+    self.publish, self.error = publish, None
+    self.items: queue.Queue = queue.Queue(maxsize=size)
+    self.thread = threading.Thread(target=self._work, name="dgan-publish", daemon=True)
+    self.thread.start()
+
+  def _work(self) -> None:
+    while True:
+      out = self.items.get()
+      if out is _STOP:
+        return
+      if self.error is None:  # after an error the rest are dropped: the node is stopping
+        try:
+          self.publish(out)
+        except BaseException as e:  # raised on the main thread
+          self.error = e
+
+  def put(self, out) -> None:
+    if self.error is not None:
+      raise self.error
+    self.items.put(out)
+
+  def close(self) -> None:
+    """Waits until every output put is published (or failed); raises a publishing error."""
+    if self.thread.is_alive():
+      self.items.put(_STOP)
+      self.thread.join()
+    if self.error is not None:
+      raise self.error
+
+
 def parse_params(get_param) -> dict:
   """The node's private parameters (`get_param(name, default)`), checked.
 
@@ -147,6 +187,7 @@ def parse_params(get_param) -> dict:
     "prefetch": get_param("~prefetch", 1),
     "reproject": bool(get_param("~reproject", False)),
     "K": get_param("~K", "") or None,
+    "publish_thread": bool(get_param("~publish_thread", True)),
   }
   try:
     p["prefetch"] = int(p["prefetch"])
@@ -245,7 +286,8 @@ class RemovalNode:
 
     self.timer = StageTimer()  # its `counts`: the over-budget policies taken (config.online)
     self.depth_encoding = "32FC1"  # of the last depth message: a missing one is sent in it
-    self.latencies: list[float] = []
+    self.latencies: list[float] = []  # seconds from a frame's receipt to its outputs sent
+    self.removal: list[float] = []  # seconds from leaving the queue to its outputs (no waiting)
     self.pubs = {
       topic: rospy.Publisher(topic, Image, queue_size=5)
       for topic in (OUT_COLOR, OUT_MASK) + ((OUT_DEPTH, OUT_CONFIDENCE) if params["depth"] else ())
@@ -270,7 +312,8 @@ class RemovalNode:
 
         self.topics["camera_info"] = rospy.resolve_name("camera_info")
         self.subs.append(rospy.Subscriber("camera_info", CameraInfo, self._on_camera_info))
-    self.frames = StreamFrames(iter(self.queue), keep=2)
+    self.publisher = PublishThread(self._publish_now) if params["publish_thread"] else None
+    self.frames = StreamFrames(self._waited(self.queue), keep=2)
     self.mask_source = self.masks(self.frames)  # a segmenter's model is loaded (or refused) now
 
   # -- subscriber threads ---------------------------------------------------------------------
@@ -312,6 +355,10 @@ class RemovalNode:
         )
 
   def _frame(self, stamp, msg, received, matches) -> StreamFrame:
+    with self.timer.stage("decode"):
+      return self._decoded(stamp, msg, received, matches)
+
+  def _decoded(self, stamp, msg, received, matches) -> StreamFrame:
     frame = StreamFrame(
       stamp,
       msg.header,
@@ -330,6 +377,13 @@ class RemovalNode:
     return frame
 
   # -- main thread ----------------------------------------------------------------------------
+
+  def _waited(self, queue: DropOldest):
+    """The queue's frames, the time waiting for each counted as 'wait' (idle, not removal)."""
+    while True:
+      with self.timer.stage("wait"):
+        frame = queue.get()
+      yield frame._replace(taken_ns=int(time.perf_counter() * 1e9))
 
   def watch_master(self) -> None:
     """Closes the input when roscore stops answering (checked every ~master_check seconds)."""
@@ -354,6 +408,19 @@ class RemovalNode:
     )
 
   def publish(self, out: RemovedFrame) -> None:
+    """Sends a frame's outputs: on the publishing thread with `~publish_thread`, else now."""
+    self.removal.append(time.perf_counter() - out.source.taken_ns / 1e9)
+    if self.publisher is not None:
+      self.publisher.put(out)
+    else:
+      self._publish_now(out)
+
+  def _publish_now(self, out: RemovedFrame) -> None:
+    with self.timer.stage("publish"):
+      self._send_outputs(out)
+    self.latencies.append(time.perf_counter() - out.source.time_ns / 1e9)
+
+  def _send_outputs(self, out: RemovedFrame) -> None:
     source, Image = out.source, self.Image
 
     def send(topic, header, fields):
@@ -376,7 +443,6 @@ class RemovalNode:
       zeros = np.zeros(out.mask.shape, np.float32)
       send(OUT_DEPTH, source.header, image_msg.depth_fields(zeros, self.depth_encoding))
       send(OUT_CONFIDENCE, source.header, image_msg.confidence_fields(zeros))
-    self.latencies.append(time.perf_counter() - source.time_ns / 1e9)
 
   def run(self) -> int:
     """Removes and publishes until the input ends; the exit status (0, MASTER_LOST, BAD_INPUT)."""
@@ -407,6 +473,8 @@ class RemovalNode:
       except KeyboardInterrupt:  # rospy chains SIGINT to Python's handler after its shutdown
         ended = StreamEnded("interrupted", 0)
       break
+    if self.publisher is not None:
+      self.publisher.close()  # the outputs removed so far are all sent before the summary
     self.report(ended)
     return ended.status
 
@@ -414,7 +482,7 @@ class RemovalNode:
     """Removal starts over from the first frame of the new size (ring and masks reset)."""
     self.restarts += 1
     self.rospy.logwarn(f"dgan ros: {changed}: removal restarts at the new size (past frames reset)")
-    self.frames = StreamFrames(_chain_first(changed.frame, self.queue), keep=2)
+    self.frames = StreamFrames(_chain_first(changed.frame, self._waited(self.queue)), keep=2)
     self.mask_source = self.masks(self.frames)
 
   def report(self, ended: StreamEnded) -> None:
@@ -434,9 +502,29 @@ class RemovalNode:
     if n > 1:
       steady = np.asarray(self.latencies[1:]) * 1e3
       text += f"; latency mean {steady.mean():.1f} ms, p95 {np.percentile(steady, 95):.1f} ms"
+      removal = np.asarray(self.removal[1:]) * 1e3
+      text += (
+        f"; removal (from the queue) mean {removal.mean():.1f} ms, p50 "
+        f"{np.percentile(removal, 50):.1f} ms, p95 {np.percentile(removal, 95):.1f} ms"
+      )
     if self.reprojection is not None:
       text += "; " + self.reprojection.summary()
-    return text
+    return text + self.stages_text()
+
+  def stages_text(self) -> str:
+    """'; ms per frame: stage ms, ...' (decode per frame received, the rest per frame published;
+    wait is idle time, compile start-up), or '' before any frame."""
+    n, received = len(self.latencies), self.queue.received
+    if not n:
+      return ""
+    from dgan_jax.removal.timing import STAGES
+
+    seconds = dict(self.timer.seconds)
+    names = [s for s in STAGES if s in seconds] + sorted(set(seconds) - set(STAGES))
+    parts = [
+      f"{name} {1e3 * seconds[name] / (received if name == 'decode' else n):.1f}" for name in names
+    ]
+    return "; ms per frame: " + ", ".join(parts)
 
 
 def _chain_first(first, queue):

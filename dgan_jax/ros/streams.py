@@ -47,6 +47,7 @@ class StreamFrame(NamedTuple):
   depth_encoding: str | None = None
   mask: np.ndarray | None = None  # from a mask topic
   time_ns: int = 0  # when it was recorded (bag) or received (node)
+  taken_ns: int = 0  # the node: when removal took it from the queue (perf_counter ns)
 
   @property
   def stamp(self) -> float:
