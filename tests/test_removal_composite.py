@@ -61,3 +61,43 @@ def test_correction_keeps_the_prior_detail():
   np.testing.assert_array_equal(shifted, np.clip(prior.astype(int) + 10, 0, 255))
   blurred = composite.fill_from_prediction(box, prior_model)
   assert np.abs(blurred.astype(int) - prior.astype(int)).mean() > 10  # random detail is lost
+
+
+def masks_to_try(seed=4):
+  """Two blobs far apart, one pixel in a corner, scattered pixels, none, all (45x80)."""
+  rng = np.random.default_rng(seed)
+  two = np.zeros((45, 80), bool)
+  two[2:9, 3:12] = two[30:44, 60:79] = True
+  corner = np.zeros((45, 80), bool)
+  corner[44, 79] = True
+  return [
+    two,
+    corner,
+    rng.random((45, 80)) < 0.05,
+    np.zeros((45, 80), bool),
+    np.ones((45, 80), bool),
+  ]
+
+
+def test_compositing_in_the_mask_box_is_the_full_frame_fill_pasted_bit_for_bit():
+  box, frame, _, prior, pred = setting(5)
+  prior_model = box.frame_to_model(prior)
+  full_correction = composite.fill_from_correction(box, pred, prior_model, prior)
+  full_prediction = composite.fill_from_prediction(box, pred)
+  for mask in masks_to_try():
+    want = np.where(mask[..., None], full_correction, frame)  # the fill of every pixel, pasted
+    got = composite.composite_correction(box, pred, prior_model, prior, frame, mask)
+    assert got.dtype == np.uint8
+    np.testing.assert_array_equal(got, want)
+    want = np.where(mask[..., None], full_prediction, frame)
+    np.testing.assert_array_equal(composite.composite_prediction(box, pred, frame, mask), want)
+    np.testing.assert_array_equal(
+      composite.composite(frame, prior, mask), np.where(mask[..., None], prior, frame)
+    )
+
+
+def test_mask_box_bounds_the_mask():
+  two = masks_to_try()[0]
+  rows, cols = composite.mask_box(two)
+  assert (rows.start, rows.stop, cols.start, cols.stop) == (2, 44, 3, 79)
+  assert composite.mask_box(np.zeros((4, 4), bool)) is None

@@ -77,7 +77,7 @@ class FrameReader:
     with self.timer.stage("composite"):
       box, source = self._first.letterbox, frame.source
       if self.use_prior:
-        fill = composite_lib.fill_from_correction(box, pred, frame.model_prior, source.prior)
-      else:
-        fill = composite_lib.fill_from_prediction(box, pred)
-      return composite_lib.composite(source.rgb, fill, source.mask)
+        return composite_lib.composite_correction(
+          box, pred, frame.model_prior, source.prior, source.rgb, source.mask
+        )
+      return composite_lib.composite_prediction(box, pred, source.rgb, source.mask)
