@@ -1,7 +1,7 @@
 """A ROS test client (run as a subprocess): publishes camera frames, records what the node sends.
 
 python tests/ros_client.py IN.npz OUT.npz --rate HZ [--depth] [--mask] [--encoding rgb8]
-    [--camera-info fx,fy,cx,cy --info-from T]
+    [--camera-info fx,fy,cx,cy --info-from T] [--no-depth-at T,T] [--resize-from T --resize WxH]
 
 IN.npz: rgb uint8 (N, H, W, 3), depth float32 (N, H, W) metres, masks bool (N, H, W). Frame t is
 stamped START_NS + t * PERIOD_NS with frame ids /openni_rgb_optical_frame and
@@ -9,7 +9,9 @@ stamped START_NS + t * PERIOD_NS with frame ids /openni_rgb_optical_frame and
 every message received on /dgan/rgb/image, /dgan/mask, /dgan/depth/image: its stamp, frame id,
 pixels (as sent, decoded here with plain numpy) and receive time; the publish times. With
 --camera-info a sensor_msgs/CameraInfo of that K and the frames' size goes to CAMERA_INFO_TOPIC
-with every frame from frame T on (a camera driver publishes one per frame).
+with every frame from frame T on (a camera driver publishes one per frame). --no-depth-at: those
+frames' depth is not sent (a depth camera that skipped them); --resize-from: from frame T on,
+colour, depth and mask are resized (nearest) to WxH (a camera whose resolution changed).
 """
 
 import argparse
@@ -68,7 +70,11 @@ def main():
   parser.add_argument("--timeout", type=float, default=60.0)
   parser.add_argument("--camera-info", default=None, help="fx,fy,cx,cy")
   parser.add_argument("--info-from", type=int, default=0)
+  parser.add_argument("--no-depth-at", default="", help="frames without depth, T,T,...")
+  parser.add_argument("--resize-from", type=int, default=None)
+  parser.add_argument("--resize", default=None, help="WxH from --resize-from on")
   args = parser.parse_args(rospy.myargv()[1:])
+  no_depth = {int(t) for t in args.no_depth_at.split(",") if t}
   data = np.load(args.inp)
   rgb, n = data["rgb"], len(data["rgb"])
   rospy.init_node("dgan_test_client", disable_signals=True)
@@ -108,19 +114,33 @@ def main():
   sent = []
   for t in range(n):
     stamp = h.START_NS + t * h.PERIOD_NS
+    frame = {"rgb": rgb[t], "depth": data["depth"][t], "masks": data["masks"][t]}
+    if args.resize_from is not None and t >= args.resize_from:
+      import cv2
+
+      size = tuple(int(v) for v in args.resize.split("x"))
+      frame = {
+        k: cv2.resize(
+          v.astype(np.uint8) if v.dtype == bool else v, size, interpolation=cv2.INTER_NEAREST
+        )
+        for k, v in frame.items()
+      }
+      frame["masks"] = frame["masks"] > 0
     if args.camera_info and t >= args.info_from:
-      pubs["info"].publish(make_info(stamp, *intrinsics, *rgb[t].shape[:2]))
+      pubs["info"].publish(make_info(stamp, *intrinsics, *frame["rgb"].shape[:2]))
     if args.mask:
       pubs["mask"].publish(
         make_image(
-          stamp, "/openni_rgb_optical_frame", "mono8", data["masks"][t].astype(np.uint8) * 255
+          stamp, "/openni_rgb_optical_frame", "mono8", frame["masks"].astype(np.uint8) * 255
         )
       )
-    if args.depth:
+    if args.depth and t not in no_depth:
       pubs["depth"].publish(
-        make_image(stamp, "/openni_depth_optical_frame", "32FC1", data["depth"][t])
+        make_image(stamp, "/openni_depth_optical_frame", "32FC1", frame["depth"])
       )
-    pixels = rgb[t] if args.encoding == "rgb8" else np.zeros(rgb[t].shape[:2] + (2,), np.uint8)
+    pixels = frame["rgb"]
+    if args.encoding != "rgb8":
+      pixels = np.zeros(pixels.shape[:2] + (2,), np.uint8)
     sent.append(time.perf_counter())
     pubs["color"].publish(make_image(stamp, "/openni_rgb_optical_frame", args.encoding, pixels))
     time.sleep(1.0 / args.rate)
@@ -132,7 +152,9 @@ def main():
     out[f"{name}_stamps"] = np.asarray([i[0] for i in items], np.int64)
     out[f"{name}_frame_ids"] = np.asarray([i[1] for i in items])
     out[f"{name}_times"] = np.asarray([i[3] for i in items])
-    if items:
+    out[f"{name}_all_zero"] = np.asarray([not i[2].any() for i in items], bool)
+    out[f"{name}_sizes"] = np.asarray([i[2].shape[:2] for i in items], np.int64).reshape(-1, 2)
+    if items and len({i[2].shape for i in items}) == 1:  # one size: stacked
       out[f"{name}_pixels"] = np.stack([i[2] for i in items])
   np.savez(args.out, **out)
   rospy.signal_shutdown("done")

@@ -32,6 +32,31 @@ def test_queue_drops_the_oldest_and_counts():
     queue.get()  # blocks until closed
 
 
+def test_publish_thread_keeps_the_order_waits_at_close_and_raises_an_error():
+  from dgan_jax.ros.node import PublishThread
+
+  sent = []
+
+  def slow(out):
+    time.sleep(0.01)
+    sent.append(out)
+
+  publisher = PublishThread(slow, size=2)
+  for k in range(6):
+    publisher.put(k)  # blocks while two wait: bounded
+    assert publisher.items.qsize() <= 2
+  publisher.close()
+  assert sent == list(range(6))
+
+  def fails(out):
+    raise ValueError(f"cannot send {out}")
+
+  publisher = PublishThread(fails)
+  publisher.put(1)
+  with pytest.raises(ValueError, match="cannot send 1"):
+    publisher.close()
+
+
 def test_params_are_checked():
   params = {"~masks": "everything"}
   with pytest.raises(
@@ -143,6 +168,23 @@ def test_a_camera_faster_than_removal_drops_the_oldest_frames_and_counts_them():
   stamps = [m.width for m in published(rospy, OUT_COLOR)]
   assert len(stamps) == 2 and node.queue.dropped == 18
   assert "published 2 frames, dropped 18 of 20" in node.summary()
+
+
+@needs_ros
+@pytest.mark.parametrize("thread", [True, False])
+def test_the_node_summary_gives_removal_time_and_stage_ms_with_or_without_publish_thread(thread):
+  from dgan_jax.ros.options import OUT_COLOR
+
+  rgb, _, masks = h.scene(6, 32, 48)
+  node, rospy = in_process_node(**{"~publish_thread": thread})
+  assert (node.publisher is not None) == thread
+  feed(node, [(rgb[t], None, masks[t]) for t in range(6)])
+  assert node.run() == 0
+  assert len(published(rospy, OUT_COLOR)) == 6 and len(node.latencies) == 6
+  assert all(0 <= r <= lat for r, lat in zip(node.removal, node.latencies))  # a part of it
+  summary = node.summary()
+  assert re.search(r"removal \(from the queue\) mean [\d.]+ ms, p50 [\d.]+ ms", summary)
+  assert re.search(r"ms per frame: .*wait [\d.]+, .*propagate [\d.]+, .*publish [\d.]+", summary)
 
 
 @needs_ros
@@ -291,6 +333,82 @@ def test_node_publishes_every_frame_with_its_header_and_the_background_kept(
     f"node latency at 48x32 ({method[0]}): mean {latency_ms[1:].mean():.1f} ms, "
     f"max {latency_ms[1:].max():.1f} ms"
   )
+
+
+def node_summary(err: str) -> str:
+  """The node's summary line (at its exit) from its stderr."""
+  lines = [line for line in err.splitlines() if "published" in line and "dropped" in line]
+  assert lines, err[-2000:]
+  return lines[-1]
+
+
+@needs_ros
+def test_node_with_depth_missing_and_a_resolution_change_publishes_every_frame(tmp_path):
+  """Through a real roscore: depth skipped for two frames and the camera switching from 48x32
+  to 64x40 at frame 8. Every colour frame comes back with a depth pair (zeros where depth was
+  missing), the new size from frame 8 on; both are counted in the summary; no crash."""
+  n, change, missing = 14, 8, (3, 5)
+  core, port = h.start_roscore(str(tmp_path))
+  node = start_node(
+    port, str(tmp_path), "_method:=propagate", "_masks:=topic", "_depth:=true", "_queue_size:=100"
+  )
+  try:
+    wait_ready(node.stderr)
+    (_, depth, _), got = run_client(
+      tmp_path,
+      port,
+      (n, 10),
+      "--depth",
+      "--mask",
+      "--no-depth-at",
+      ",".join(map(str, missing)),
+      "--resize-from",
+      str(change),
+      "--resize",
+      "64x40",
+    )
+  finally:
+    h.stop(node)
+    h.stop(core)
+  _, err = node.communicate(timeout=30)
+  stamps = [h.START_NS + t * h.PERIOD_NS for t in range(n)]
+  assert got["color_stamps"].tolist() == stamps
+  assert got["depth_stamps"].tolist() == stamps  # a pair for every colour frame
+  assert got["color_sizes"].tolist() == [[32, 48]] * change + [[40, 64]] * (n - change)
+  assert got["depth_sizes"].tolist() == got["color_sizes"].tolist()
+  measured = depth[0] > 0
+  assert measured.any()
+  for t in range(n):  # zeros where the camera sent no depth, its values elsewhere
+    assert got["depth_all_zero"][t] == (t in missing), t
+  summary = node_summary(err)
+  assert "2 without depth (sent as 0)" in summary, summary
+  assert "1 restarts on a resolution change" in summary, summary
+  assert "resolution changed from 48x32 to 64x40" in err
+  assert "Traceback" not in err
+
+
+@needs_ros
+def test_a_camera_faster_than_the_node_is_dropped_oldest_first_and_counted(tmp_path):
+  """Through a real roscore: 40 frames at 400 Hz into a queue of 1. Frames are dropped and
+  counted (published + dropped = received, every published frame reaches the client), and the
+  newest frame wins: the last one sent is published."""
+  n = 40
+  core, port = h.start_roscore(str(tmp_path))
+  node = start_node(port, str(tmp_path), "_method:=propagate", "_masks:=topic", "_queue_size:=1")
+  try:
+    wait_ready(node.stderr)
+    _, got = run_client(tmp_path, port, (n, 400), "--mask")
+  finally:
+    h.stop(node)
+    h.stop(core)
+  _, err = node.communicate(timeout=30)
+  found = re.search(r"published (\d+) frames, dropped (\d+) of (\d+)", node_summary(err))
+  published, dropped, received = (int(v) for v in found.groups())
+  assert dropped > 0 and published + dropped == received <= n
+  assert len(got["color_stamps"]) == published
+  assert "removal is slower than the camera" in err
+  assert got["color_stamps"][-1] == h.START_NS + (n - 1) * h.PERIOD_NS
+  assert "Traceback" not in err
 
 
 @needs_ros

@@ -31,7 +31,13 @@ onnx: where the model runs, `dgan remove --backend`; auto is measured once at st
 `dgan_jax.removal.causal_reproject`; settings `config.reproject`), ~K (the intrinsics for it,
 'fx,fy,cx,cy', of the first frame's size; default: the first message on `camera_info`, frames
 before it not reprojected; after a resolution change they are scaled to the new size until a
-camera_info of another K or size replaces them).
+camera_info of another K or size replaces them), ~publish_thread (bool, true: the outputs are
+converted and sent on a thread of their own, overlapping the next frame's removal; at most two
+wait).
+
+The summary at exit gives, beside drops and latency (receipt to outputs sent), the removal time
+(from leaving the queue to the outputs: what `benchmarks/pipeline.py --robot` measures) and the
+ms per frame of each stage (`dgan_jax.removal.timing`; decode and publish are the node's own).
 """
 
 from __future__ import annotations

@@ -22,6 +22,7 @@
   <arg name="queue_size" default="1" doc="frames waiting at most; older ones are dropped"/>
   <arg name="backend" default="auto" doc="auto | jax | onnx: where the model runs"/>
   <arg name="prefetch" default="1" doc="0 | 1 | 2: read-ahead threads before the model"/>
+  <arg name="publish_thread" default="true" doc="publish on a thread of its own (overlaps the next frame)"/>
   <arg name="reconnect" default="0" doc="seconds to wait for a roscore that went away (0: exit)"/>
   <arg name="reproject" default="false" doc="with depth: fill from past RGB-D frames (causal reprojection)"/>
   <arg name="camera_info" default="/camera/rgb/camera_info" doc="the intrinsics for reproject"/>
@@ -40,6 +41,7 @@
     <param name="queue_size" value="$(arg queue_size)"/>
     <param name="backend" value="$(arg backend)"/>
     <param name="prefetch" value="$(arg prefetch)"/>
+    <param name="publish_thread" value="$(arg publish_thread)"/>
     <param name="reconnect" value="$(arg reconnect)"/>
     <param name="reproject" value="$(arg reproject)"/>
   </node>
