@@ -343,6 +343,7 @@ def node_summary(err: str) -> str:
 
 
 @needs_ros
+@pytest.mark.slow  # a roscore, the node and a client (tens of seconds)
 def test_node_with_depth_missing_and_a_resolution_change_publishes_every_frame(tmp_path):
   """Through a real roscore: depth skipped for two frames and the camera switching from 48x32
   to 64x40 at frame 8. Every colour frame comes back with a depth pair (zeros where depth was
@@ -388,6 +389,7 @@ def test_node_with_depth_missing_and_a_resolution_change_publishes_every_frame(t
 
 
 @needs_ros
+@pytest.mark.slow  # a roscore, the node and a client (tens of seconds)
 def test_a_camera_faster_than_the_node_is_dropped_oldest_first_and_counted(tmp_path):
   """Through a real roscore: 40 frames at 400 Hz into a queue of 1. Frames are dropped and
   counted (published + dropped = received, every published frame reaches the client), and the
