@@ -161,6 +161,9 @@ def base_config() -> ml_collections.ConfigDict:
   # > 0: one network pass over the whole frame first, and crops only for moving regions where
   # it sees a person above this probability or one is carried over (0: off).
   c.online.person_scout = 0.0
+  # a frame whose dilated mask is empty is output as it is, without the attention blocks and
+  # the decoder (the same pixels: nothing is replaced); it is still encoded for the ring.
+  c.online.skip_empty_refine = True
   # ms per frame per stage (0: none); over it, a stage takes its policy (removal/budgets.py).
   c.online.budgets = ml_collections.ConfigDict()
   c.online.budgets.masks_ms = 0.0  # over: the next frames reuse the last mask

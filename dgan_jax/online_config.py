@@ -53,6 +53,9 @@ def online_problems(section) -> list[str]:
   scout = section.get("person_scout", 0.0)
   if isinstance(scout, bool) or not isinstance(scout, (int, float)) or not 0 <= scout < 1:
     problems.append(f"online.person_scout={scout!r} must be a probability in [0, 1) (0: off)")
+  skip = section.get("skip_empty_refine", True)
+  if not isinstance(skip, bool):
+    problems.append(f"online.skip_empty_refine={skip!r} must be true or false")
   for stage in BUDGETED_STAGES:
     value = section.budgets[f"{stage}_ms"]
     if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:

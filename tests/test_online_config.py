@@ -120,3 +120,13 @@ def test_segmenter_options_reach_the_segmenter():
     "person_scout": 0.0,
     "motion_preset": "medium",
   }
+
+
+def test_skip_empty_refine_must_be_true_or_false():
+  from dgan_jax.online_config import online_problems
+
+  section = base_config().online
+  del section["skip_empty_refine"]
+  section.skip_empty_refine = 1  # a section built without the schema's type (a saved config)
+  assert "online.skip_empty_refine=1 must be true or false" in online_problems(section)
+  assert base_config().online.skip_empty_refine is True

@@ -150,3 +150,35 @@ def test_read_ahead_frames_that_waited_for_start_up_are_not_steady_state(monkeyp
   assert np.allclose(stats.latencies, [5.0, 5.0, 5.0, 0.25, 0.25])
   summary = stats.summary()
   assert summary["steady_from"] == 3 and abs(summary["mean_ms"] - 250) < 1e-6
+
+
+def test_frames_with_an_empty_mask_skip_the_model_and_come_out_the_same():
+  """online.skip_empty_refine: the frames without a hole are the input, bit for bit as with the
+  model run on them; the frames after them (whose windows hold their encoding) are unchanged."""
+  from dgan_jax.removal.timing import StageTimer
+
+  config = prior_config("inference.online_ring=2", "inference.ref_step=2", "data.num_refs=1")
+  variables = init_generator(config)
+  frames, masks = panning_clip(8, seed=6)
+  masks[[2, 3, 6]] = False
+  outs, timers = [], []
+  for skip in (False, True):
+    config.online.skip_empty_refine = skip
+    timers.append(StageTimer())
+    out = dict(
+      removal.run_removal(
+        config,
+        variables,
+        ArrayVideo(frames),
+        ArrayMasks(masks),
+        method="dgan",
+        online=True,
+        timer=timers[-1],
+        bucketed=False,  # one window shape to compile
+      )
+    )
+    outs.append(np.stack([out[i] for i in range(len(frames))]))
+  np.testing.assert_array_equal(outs[1], outs[0])
+  np.testing.assert_array_equal(outs[1][[2, 3, 6]], frames[[2, 3, 6]])
+  assert (outs[1][[0, 1, 4, 5, 7]] != frames[[0, 1, 4, 5, 7]]).any()  # the rest were filled
+  assert timers[1].counts == {online.EMPTY_SKIPPED: 3} and not timers[0].counts

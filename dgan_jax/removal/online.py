@@ -46,6 +46,9 @@ class OnlineStats:
     }
 
 
+EMPTY_SKIPPED = "refine: empty mask, not refined (online.skip_empty_refine)"
+
+
 def online_warmup(ring_size: int, ref_step: int, num_refs: int) -> int:
   """The first frame whose online window is full (ring and keyframes)."""
   return ring_size + 1 + max(0, num_refs - 1) * ref_step
@@ -85,13 +88,17 @@ def remove_online(
   ref_step: int,
   num_refs: int,
   budget=None,
+  skip_empty: bool = False,
+  timer=None,
 ) -> Iterator[tuple[int, np.ndarray]]:
   """Causal removal: frame t from itself, the last `ring_size` frames and up to u keyframes.
 
   Keyframes are the most recent `num_refs` ref_step-grid frames that have left the ring, so the
   window never holds more than 1 + ring_size + num_refs frames and no frame after t.
   With a 'refine' `budgets.Budget` (a model with a prior), a frame over it is output as its
-  prior, not encoded (the ring keeps the frames the model saw).
+  prior, not encoded (the ring keeps the frames the model saw). With `skip_empty`
+  (`config.online.skip_empty_refine`) a frame with an empty mask is output as read, encoded for
+  the ring but not refined (the same pixels), counted in `timer` (a `StageTimer`) if given.
   """
   ring: collections.deque = collections.deque()  # (index, Encoded), newest first
   keyframes: collections.deque = collections.deque(maxlen=num_refs)
@@ -106,9 +113,14 @@ def remove_online(
       continue
     start = budget.start() if budget is not None else 0.0
     encoded = model.encode(frame)
-    window = [encoded] + [e for _, e in ring] + [e for _, e in keyframes]
-    pred = model.predict(window, outputs=1)[0]
-    out = reader.finish(frame, pred)
+    if skip_empty and not frame.source.mask.any():
+      out = frame.source.rgb.copy()  # nothing to replace: the composite would be the input
+      if timer is not None:
+        timer.count(EMPTY_SKIPPED)
+    else:
+      window = [encoded] + [e for _, e in ring] + [e for _, e in keyframes]
+      pred = model.predict(window, outputs=1)[0]
+      out = reader.finish(frame, pred)
     if budget is not None:
       budget.spent(start)
     yield t, out

@@ -358,7 +358,10 @@ def _run_model(
   warmup = online_warmup(inf.online_ring, inf.ref_step, num_refs)
   reader = read_ahead(reader) if read_ahead else reader
   skip = budget if budget is not None and budget.on and prior else None
-  frames = remove_online(model, reader, inf.online_ring, inf.ref_step, num_refs, skip)
+  skip_empty = online_section(config).get("skip_empty_refine", True)
+  frames = remove_online(
+    model, reader, inf.online_ring, inf.ref_step, num_refs, skip, skip_empty, timer
+  )
   return frames, warmup, None
 
 
