@@ -23,7 +23,9 @@ Needs ROS 1 (`make ros`). Prints the machine load beside the table: compare rows
 of vtest.avi (people walking; the synthetic scene without the cache), methods propagate and
 dgan. Counts the frames that came back and the node's own dropped count (its summary line at
 exit), and the latency of those that came back (p50 / p95); extra `~` parameters of the node
-(e.g. `--node-param _prefetch:=2`) pass through.
+(e.g. `--node-param _prefetch:=2`) pass through. `--robot-pipeline`: after each node, the online
+pipeline (`pipeline.py --robot`'s row) on the same frames in this process, and a table of the
+node's removal time (from its queue to its outputs, in its summary) over the pipeline's.
 """
 
 from __future__ import annotations
