@@ -21,8 +21,8 @@ import ml_collections
 
 from dgan_jax.errors import InputError
 
-MODES = ("chained", "direct")  # `propagate` / `propagate_direct` (offline only)
-OFFLINE_ONLY_MODES = ("direct",)  # online removal propagates causally: chained only
+# The offline mode: `propagate_direct` / `propagate`; the causal (online) stage is chained in both.
+MODES = ("chained", "direct")
 PRESETS = ("ultrafast", "fast", "medium")  # OpenCV DIS presets
 FALLBACKS = ("telea", "ns")  # direct's OpenCV inpainting of what it rejected or no frame showed
 
@@ -59,10 +59,23 @@ def propagation_config(overrides: Mapping[str, object] | None = None) -> ml_coll
 
 
 def section_of(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
-  """`config.propagation`, or the defaults for a config saved before the section existed (its
-  propagation could not be set then: it ran with the defaults)."""
-  section = config.get("propagation") if config is not None else None
-  return default_section() if section is None else section
+  """`config.propagation`; the defaults without a config; for a config saved before the section
+  existed (its propagation could not be set then) the defaults it ran with."""
+  if config is None:
+    return default_section()
+  section = config.get("propagation")
+  return saved_default_section() if section is None else section
+
+
+# The mode configs saved without a `propagation` section ran in (the default then).
+SAVED_MODE = "chained"
+
+
+def saved_default_section() -> ml_collections.ConfigDict:
+  """The defaults as a config saved without the section ran: today's, in `SAVED_MODE`."""
+  section = default_section()
+  section.mode = SAVED_MODE
+  return section
 
 
 # Keys added to the section after configs were saved without them -> the value that reproduces
@@ -103,7 +116,7 @@ def with_section(config: ml_collections.ConfigDict) -> ml_collections.ConfigDict
 
   config = ml_collections.ConfigDict(config.to_dict())
   if "propagation" not in config:
-    config.propagation = default_section()
+    config.propagation = saved_default_section()
   for key, value in missing.items():
     parent, leaf = key.split(".")
     if parent not in config.propagation:
@@ -252,15 +265,6 @@ def direct_problems(values: Mapping[str, object]) -> list[str]:
     if f"direct.{k}" in defaults:
       problems += _value_problems(f"direct.{k}", value, defaults[f"direct.{k}"])
   return problems
-
-
-def check_mode(section, online: bool) -> None:
-  """Raises PropagationConfigError where `section.mode` cannot run online and `online` is set."""
-  if online and section.mode in OFFLINE_ONLY_MODES:
-    raise PropagationConfigError(
-      f"propagation.mode={section.mode!r} is offline only (online removal propagates causally, "
-      "chained): drop --online or set --config.propagation.mode=chained"
-    )
 
 
 def check_propagation(section) -> None:

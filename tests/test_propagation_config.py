@@ -32,6 +32,7 @@ from dgan_jax.propagation_config import (
   with_section,
 )
 from dgan_jax.removal.command import resolve_config
+from dgan_jax.removal.direct import params_from_section, propagate_direct
 from dgan_jax.removal.propagation import propagate
 
 
@@ -159,11 +160,12 @@ def test_dgan_remove_propagates_with_the_overridden_settings(tmp_path):
 
   frames, masks, _ = moving_box_clip(length=5, still=False)
   args = frame_folder(tmp_path, frames, masks)
-  section = propagation_config({"chains.reach": 1, "still.ratio": 0.0})
+  section = propagation_config({"mode": "chained", "chains.reach": 1, "still.ratio": 0.0})
   want = propagate(frames, cross_dilate(masks, 1), section).frames
   assert not np.array_equal(want, propagate(frames, cross_dilate(masks, 1)).frames)
   out = tmp_path / "out"
   overrides = ["--config.propagation.chains.reach=1", "--config.propagation.still.ratio=0.0"]
+  overrides.append("--config.propagation.mode=chained")
   remove = ["remove", *args, "--method", "propagate", "--dilate", "1", "--out", str(out)]
   assert cli.main([*remove, *overrides]) == 0
   np.testing.assert_array_equal(read_pngs(out, 5), want)
@@ -182,22 +184,26 @@ def test_a_checkpoint_made_with_other_settings_says_which_keys_differ(tmp_path, 
   assert note == "ckpt was made with other propagation settings: still.ring 10 -> 12"
 
 
-def test_a_config_saved_before_the_section_existed_gets_the_defaults(tmp_path):
+def test_a_config_saved_before_the_section_existed_gets_the_defaults_it_ran_with(tmp_path):
   old = base_config().to_dict()
   del old["propagation"]
   (tmp_path / "config.json").write_text(json.dumps(old))
   config = read_checkpoint_config(str(tmp_path))
-  assert propagation_diff(config.propagation, base_config().propagation) == []
-  assert propagation_key(section_of(ml_collections.ConfigDict(old))) == propagation_key(
-    base_config().propagation
+  # The defaults of today but the mode: such configs ran chained, before direct was the default.
+  assert (
+    describe_diff(config.propagation, base_config().propagation) == "mode 'chained' -> 'direct'"
   )
+  chained = propagation_config({"mode": "chained"})
+  assert propagation_key(section_of(ml_collections.ConfigDict(old))) == propagation_key(chained)
+  assert propagation_key(section_of(None)) == propagation_key(base_config().propagation)
 
 
 @pytest.mark.parametrize(
   "override, frames",
   [
-    ({}, 60),  # chained: max(chains.reach 20, still.reach 60)
-    ({"still.ratio": 0.0}, 20),
+    ({"mode": "chained"}, 60),  # max(chains.reach 20, still.reach 60)
+    ({"mode": "chained", "still.ratio": 0.0}, 20),
+    ({}, 60),  # the default, direct: max(direct.reach 12, still.reach 60)
     ({"mode": "direct"}, 60),
     ({"mode": "direct", "direct.still": False}, 12),
     ({"mode": "direct", "still.ratio": 0.0, "direct.reach": 7}, 7),
@@ -208,7 +214,7 @@ def test_context_is_the_modes_reach_and_the_still_reach_where_the_still_fill_run
 
 
 def test_the_direct_settings_are_part_of_the_key_and_diff():
-  a, b = propagation_config(), propagation_config({"mode": "direct", "direct.ring": 8})
+  a, b = propagation_config(), propagation_config({"mode": "chained", "direct.ring": 8})
   assert propagation_key(a) != propagation_key(b)
   assert propagation_diff(a, b) == ["direct.ring", "mode"]
 
@@ -226,3 +232,16 @@ def test_a_section_saved_before_still_first_existed_loads_as_it_ran():
   assert describe_diff(loaded.propagation, base_config().propagation) == (
     "direct.still_first True -> False"
   )
+
+
+def test_offline_removal_defaults_to_direct_and_the_shipped_recipe_stays_chained():
+  from dgan_jax.removal.prior import propagate_offline
+
+  assert base_config().propagation.mode == "direct"
+  assert config_from_file("configs/default_model.py").propagation.mode == "chained"
+  frames, masks, _ = moving_box_clip(length=5, still=False)
+  section = propagation_config({"mode": "direct"})
+  want = propagate_direct(frames, masks, params_from_section(section), section)
+  got = propagate_offline(frames, masks)
+  np.testing.assert_array_equal(got.frames, want.frames)
+  np.testing.assert_array_equal(got.unseen, want.unseen)

@@ -20,6 +20,7 @@ from removal_helpers import (
 
 from dgan_jax import removal
 from dgan_jax.cli import main
+from dgan_jax.removal.prior import propagate_offline
 from dgan_jax.removal.propagation import CausalPropagator, propagate
 
 
@@ -126,7 +127,7 @@ def test_methods_propagate_and_telea_need_no_model(tmp_path, capsys):
   args = frame_folder(tmp_path, frames, masks)
   dil = cross_dilate(masks, 2)
   want = {
-    "propagate": propagate(frames, dil).frames,
+    "propagate": propagate_offline(frames, dil).frames,  # the default mode
     "telea": np.stack(
       [cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA) for f, m in zip(frames, dil)]
     ),
@@ -158,17 +159,18 @@ def test_propagate_in_the_direct_mode_is_propagate_direct(tmp_path, capsys):
   section = propagation_config({"mode": "direct"})
   want = propagate_direct(frames, dil, params_from_section(section), section).frames
   out = tmp_path / "direct"
-  mode = "--config.propagation.mode=direct"
-  run = ["remove", *args, "--method", "propagate", "--dilate", "2", mode]
-  assert main([*run, "--out", str(out)]) == 0
+  run = ["remove", *args, "--method", "propagate", "--dilate", "2"]
+  assert main([*run, "--out", str(out)]) == 0  # the default mode
   np.testing.assert_array_equal(read_pngs(out, 7), want)
   assert not np.array_equal(want, propagate(frames, dil).frames)  # not the chained mode's
+  # Online removal propagates causally (chained) whatever the offline mode.
+  online = {}
+  for mode in ("direct", "chained"):
+    online[mode] = tmp_path / f"online_{mode}"
+    flag = f"--config.propagation.mode={mode}"
+    assert main([*run, flag, "--online", "--out", str(online[mode])]) == 0
+  np.testing.assert_array_equal(read_pngs(online["direct"], 7), read_pngs(online["chained"], 7))
   capsys.readouterr()
-  online = tmp_path / "online"
-  assert main([*run, "--online", "--out", str(online)]) == 2
-  err = capsys.readouterr().err
-  assert err.startswith("dgan remove: error: propagation.mode='direct' is offline only"), err
-  assert err.count("\n") == 1 and not os.path.exists(online)
 
 
 def test_remove_with_a_prior_checkpoint(prior_checkpoint, tmp_path, capsys):

@@ -27,7 +27,7 @@ from dgan_jax import removal
 from dgan_jax.data.readers import ArrayVideo
 from dgan_jax.removal import offline
 from dgan_jax.removal.masks import ArrayMasks
-from dgan_jax.removal.propagation import propagate
+from dgan_jax.removal.prior import propagate_offline
 
 
 # ------------------------------------------------------------------ window plans
@@ -84,7 +84,7 @@ def test_prior_model_gets_each_window_frames_propagation():
   frames, masks = panning_clip(13)
   s, rs = config.inference.neighbor_stride, config.inference.ref_step
   dil = cross_dilate(masks, config.inference.dilate)
-  prop = propagate(frames, dil)
+  prop = propagate_offline(frames, dil)  # the default mode
   windows = nearest_refs(sttn_windows(13, s, rs), s, config.data.num_refs)
   want, _ = reference_offline(
     config, variables, frames, masks, windows, prior=(prop.frames, prop.unseen)
@@ -129,7 +129,7 @@ def test_methods_without_a_model():
   )
   np.testing.assert_array_equal(telea, want)
   prop = removal.complete_frames(config, None, frames, masks, method="propagate")
-  np.testing.assert_array_equal(prop, propagate(frames, dil).frames)
+  np.testing.assert_array_equal(prop, propagate_offline(frames, dil).frames)
   with pytest.raises(ValueError, match="needs the model's variables"):
     removal.complete_frames(config, None, frames, masks)
   with pytest.raises(ValueError, match="unknown removal method 'sttn'"):
@@ -167,7 +167,7 @@ def test_given_priors_give_the_same_removal_as_propagating_again():
   frames, masks = panning_clip(11)
   given = removal.propagated_frames(config, frames, masks)
   dil = cross_dilate(masks, config.inference.dilate)
-  np.testing.assert_array_equal(given[0], propagate(frames, dil).frames)  # numpy-side reference
+  np.testing.assert_array_equal(given[0], propagate_offline(frames, dil).frames)  # numpy-side
   for method, params in (("propagate", None), ("dgan", variables)):
     want = removal.complete_frames(config, params, frames, masks, method=method)
     got = removal.complete_frames(config, params, frames, masks, method=method, given_prior=given)

@@ -6,7 +6,7 @@ from removal_helpers import cross_dilate, panning_clip
 from test_removal_still import still_clip
 
 from dgan_jax.data.readers import ArrayVideo
-from dgan_jax.propagation_config import PropagationConfigError, propagation_config
+from dgan_jax.propagation_config import propagation_config
 from dgan_jax.removal.direct import params_from_section, propagate_direct
 from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.prior import CausalPropagation, ChunkedPropagation
@@ -28,7 +28,7 @@ def test_chunks_with_context_equal_propagating_the_whole_clip(chunk, still_reach
     frames, masks, _ = still_clip(14)
   else:
     frames, masks = panning_clip(14, seed=0)
-  params = propagation_config({"chains.reach": 3, "still.reach": still_reach})
+  params = propagation_config({"mode": "chained", "chains.reach": 3, "still.reach": still_reach})
   want = propagate(frames, cross_dilate(masks, 1), params)
   stage = ChunkedPropagation(provider(frames, masks), params, chunk=chunk)
   got = [stage.read(i) for i in range(14)]
@@ -55,10 +55,13 @@ def test_direct_mode_chunks_with_context_equal_propagate_direct_on_the_whole_cli
   assert not np.array_equal(chained.frames, want.frames)
 
 
-def test_the_causal_stage_refuses_an_offline_only_mode():
-  frames, masks = panning_clip(3, seed=0)
-  with pytest.raises(PropagationConfigError, match="propagation.mode='direct' is offline only"):
-    CausalPropagation(provider(frames, masks), propagation_config({"mode": "direct"}))
+def test_the_causal_stage_is_chained_whatever_the_offline_mode():
+  frames, masks = panning_clip(5, seed=0)
+  got = {}
+  for mode in ("direct", "chained"):
+    stage = CausalPropagation(provider(frames, masks), propagation_config({"mode": mode}))
+    got[mode] = np.stack([stage.read(i).prior for i in range(5)])
+  np.testing.assert_array_equal(got["direct"], got["chained"])
 
 
 def test_chunks_are_read_once_in_order_and_held_only_up_to_the_furthest_ask():
@@ -67,7 +70,7 @@ def test_chunks_are_read_once_in_order_and_held_only_up_to_the_furthest_ask():
   reads = []
   read = source.read
   source.read = lambda i: reads.append(i) or read(i)
-  params = propagation_config({"chains.reach": 2, "still.reach": 1})
+  params = propagation_config({"mode": "chained", "chains.reach": 2, "still.reach": 1})
   stage = ChunkedPropagation(source, params, chunk=4)  # context 2
   stage.read(9)  # ahead: chunks 0..2 (frames 0..11), context to 13
   assert sorted(stage.done) == list(range(12)) and reads == list(range(14))

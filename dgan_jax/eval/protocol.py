@@ -12,8 +12,8 @@
    `benchmarks/remove_quality.py`).
 
 Methods: telea, ns (OpenCV's Telea / Navier-Stokes, frame by frame), temporal (median of the
-other frames at the same place), propagate (flow-guided propagation,
-`dgan_jax.removal.propagation`) and any dgan model (`dgan_jax.removal.complete_frames`, offline
+other frames at the same place), propagate (flow-guided propagation in
+the default offline mode, `dgan_jax.removal.prior.propagate_offline`) and any dgan model (`dgan_jax.removal.complete_frames`, offline
 windows).
 """
 
@@ -58,10 +58,11 @@ def complete_frames_fn():
 
 
 def propagate(frames: np.ndarray, masks: np.ndarray) -> np.ndarray:
-  """Flow-guided propagation alone (Telea in what no frame showed)."""
-  from dgan_jax.removal import propagation
+  """Flow-guided propagation alone in the default offline mode, as `dgan remove --method
+  propagate` runs it (`prior.propagate_offline`; Telea in what no frame showed)."""
+  from dgan_jax.removal.prior import propagate_offline
 
-  return propagation.propagate(frames, masks).frames
+  return propagate_offline(frames, masks).frames
 
 
 def _run(method: str, frames: np.ndarray, masks: np.ndarray, model) -> np.ndarray:

@@ -11,8 +11,8 @@ bounded memory. Both providers wrap the read stage (`sources.MaskedFrames`) and 
   equals propagating the whole video at once. Frames are read once, in order; chunks are kept
   from the sequential cursor's frame to the furthest one asked for (offline references look ahead), so memory is bounded by that
   look-ahead plus a chunk, never by the video's length.
-- `CausalPropagation` (online): `CausalPropagator.push`, one frame after the other (chained
-  only: a section in an offline-only mode is refused, `check_mode`).
+- `CausalPropagation` (online): `CausalPropagator.push`, one frame after the other (chained,
+  whatever the section's offline `mode`).
 - `GivenPropagation` (offline): priors computed before (`run.propagated_frames`), so that two
   methods on the same clip (propagate and dgan in an evaluation) propagate it once.
 """
@@ -23,7 +23,7 @@ import collections
 
 import numpy as np
 
-from dgan_jax.propagation_config import check_mode, context_frames, default_section, source_reach
+from dgan_jax.propagation_config import context_frames, default_section, source_reach
 from dgan_jax.removal import direct
 from dgan_jax.removal.analysis import AnalysisPropagator
 from dgan_jax.removal.propagation import Propagated, propagate
@@ -150,7 +150,6 @@ class CausalPropagation:
     self, source: MaskedFrames, section=None, timer=None, analysis_side: int = 0, budget=None
   ):
     self.source, self.timer = source, timer or source.timer
-    check_mode(default_section() if section is None else section, online=True)
     self.propagator = AnalysisPropagator(section, analysis_side, budget)
     self.next = 0
 

@@ -20,7 +20,7 @@ from tqdm import tqdm
 from dgan_jax.data import readers
 from dgan_jax.models import check_input_size
 from dgan_jax.online_config import online_section
-from dgan_jax.propagation_config import check_mode, section_of
+from dgan_jax.propagation_config import section_of
 from dgan_jax.removal import buckets
 from dgan_jax.removal import composite as composite_lib
 from dgan_jax.removal.budgets import budgets_of, count_person_skips, with_mask_budget
@@ -463,8 +463,6 @@ def remove_to_output(
     'stage_seconds': {stage: s}, 'stage_table': str} plus, online, the latency summary (mean,
     p50, p95 in ms).
   """
-  if uses_prior(config, method):  # before any output: the causal stage would refuse it later
-    check_mode(section_of(config) if propagation is None else propagation, online)
   timer = StageTimer()
   if method == "dgan":
     backend = resolve_backend(config, variables, backend, online, len(frames), timer)
