@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
 .PHONY: install ros demo train-demo train-default test test-slow test-all lint wheel-check bench \
-	clean data-real
+	clean data-real data-stills
 
 install: $(STAMP)
 
@@ -74,6 +74,10 @@ wheel-check:
 # Real video (Debian opencv-doc samples; licence: OpenCV's) under the git-ignored data/.
 data-real: install
 	$(BIN)/dgan real-data --out data/real --size 128x128
+
+# Training clips from still photographs (configs/default_model.py:stills; dgan_jax/data/stills.py).
+data-stills: install
+	$(BIN)/dgan stills --out data/stills --size 128x128
 
 # The shipped model (dgan_jax/assets/default_model.safetensors): configs/default_model.py on
 # synthetic walkers + the real train split. The pool's priors are computed once (kept while

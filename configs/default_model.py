@@ -15,14 +15,18 @@ computes once (`data.prior_pool`).
 `--config=configs/default_model.py:confidence` is the candidate of issue 24 (not shipped): the
 encoder also gets where the prior is weak (`model.prior_confidence`), and the training is
 steadied (gradient clip, lr warmup and cosine decay, the adversarial term off at the start).
+`:stills` is `:confidence` that also trains on clips made from still photographs (natural
+texture under camera motion; `make data-stills` writes `data/stills`, `dgan_jax/data/stills.py`).
 """
 
 from dgan_jax.base_config import base_config
 
 
 def get_config(arg=None):
-  if arg not in (None, "", "confidence"):
-    raise ValueError(f"configs/default_model.py takes no argument or 'confidence', got {arg!r}")
+  if arg not in (None, "", "confidence", "stills"):
+    raise ValueError(
+      f"configs/default_model.py takes no argument, 'confidence' or 'stills', got {arg!r}"
+    )
   c = base_config()
   c.model.impl = "fast"  # the CPU speed work; the same function as "reference"
   c.model.height = 64
@@ -62,7 +66,7 @@ def get_config(arg=None):
   c.inference.neighbor_stride = 2
   c.inference.ref_step = 5
   c.inference.online_ring = 4
-  if arg == "confidence":
+  if arg in ("confidence", "stills"):
     c.model.prior_confidence = ("unseen_depth", "hole_depth")
     c.optim.grad_clip = 1.0  # about the residual conv's gradient norm at step 0
     c.optim.schedule = "cosine"
@@ -71,4 +75,6 @@ def get_config(arg=None):
     # The reconstruction first: the unseen-only run blew up as the discriminator began to win.
     c.loss.adversarial_start = 100
     c.loss.adversarial_ramp = 100
+  if arg == "stills":
+    c.data.extra_roots = (*c.data.extra_roots, "data/stills")  # `make data-stills`
   return c

@@ -95,6 +95,15 @@ def _cmd_real_data(args, config_args):
     )
 
 
+def _cmd_stills(args, config_args):
+  from dgan_jax.data import stills
+
+  split_dir = stills.write_dataset(
+    args.out, videos=args.videos, frames=args.frames, size=parse_size(args.size), seed=args.seed
+  )
+  print(split_dir)
+
+
 def _cmd_synth_rgbd(args, config_args):
   from dgan_jax.data import synth_rgbd
 
@@ -287,6 +296,18 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--split", choices=("train", "valid"), default="train")
   p.set_defaults(func=_cmd_synth)
+
+  p = sub.add_parser(
+    "stills",
+    help="training clips from still photographs (skimage, opencv-doc) under camera motion, "
+    "crossed by walkers and pasted movers, clean frames known (train split only)",
+  )
+  p.add_argument("--out", required=True, help="dataset root (keep it under the git-ignored data/)")
+  p.add_argument("--videos", type=int, default=48)
+  p.add_argument("--frames", type=int, default=40)
+  p.add_argument("--size", default="128x128", help="WIDTHxHEIGHT")
+  p.add_argument("--seed", type=int, default=0)
+  p.set_defaults(func=_cmd_stills)
 
   p = sub.add_parser(
     "synth-rgbd", help="write a synthetic TUM-layout RGB-D sequence with occluders"

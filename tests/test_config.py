@@ -80,6 +80,14 @@ def test_confidence_recipe_is_the_default_recipe_plus_its_keys():
     config_from_file("configs/default_model.py", "optim.schedule=cosine")
 
 
+def test_stills_recipe_is_the_confidence_recipe_plus_the_stills_root():
+  confidence = config_from_file("configs/default_model.py:confidence").to_dict()
+  got = config_from_file("configs/default_model.py:stills").to_dict()
+  assert got["data"]["extra_roots"] == (*confidence["data"]["extra_roots"], "data/stills")
+  got["data"]["extra_roots"] = confidence["data"]["extra_roots"]
+  assert got == confidence
+
+
 def test_split_config_args():
   cfg, rest = split_config_args(
     ["info", "--config", "a.py", "--config.x", "1", "--config.y=2", "--json"]

@@ -324,12 +324,29 @@ class SyntheticVideo:
   ids: np.ndarray
 
 
+def scene_size(width: int, height: int) -> tuple[int, int]:
+  """(width, height) of the static scene a video's camera films (larger than a frame: it pans)."""
+  return int(width * 1.6), int(height * 1.6)
+
+
 def render_video(
-  rng: np.random.Generator, num_frames: int, width: int, height: int, close_up: bool
+  rng: np.random.Generator,
+  num_frames: int,
+  width: int,
+  height: int,
+  close_up: bool,
+  scene: np.ndarray | None = None,
 ) -> SyntheticVideo:
-  """Renders one video: scene, camera path, walkers (ids 1.. in order of creation)."""
-  canvas_size = (int(width * 1.6), int(height * 1.6))
-  scene = _scene(rng, canvas_size[1], canvas_size[0])
+  """Renders one video: scene, camera path, walkers (ids 1.. in order of creation).
+
+  `scene`: a uint8 (h, w, 3) canvas of `scene_size(width, height)` to film instead of the
+  built-in wall / floor / posters (`dgan_jax.data.stills` passes natural photographs).
+  """
+  canvas_size = scene_size(width, height)
+  if scene is None:
+    scene = _scene(rng, canvas_size[1], canvas_size[0])
+  elif scene.shape != (canvas_size[1], canvas_size[0], 3) or scene.dtype != np.uint8:
+    raise ValueError(f"scene must be uint8 {canvas_size[1]}x{canvas_size[0]}x3, got {scene.shape}")
   camera = _CameraPath.draw(rng, width, height)
   count = int(rng.choice([1, 2, 3], p=[0.45, 0.35, 0.2]))
   walkers = [
