@@ -158,9 +158,9 @@ def _paste_blobs(
     start = rng.uniform([-size / 2, -size / 2], [width - size / 2, height - size / 2])
     # Up to a third of the frame's shorter side per 10 frames: a mover, not a jump.
     velocity = rng.uniform(-1, 1, 2) * min(height, width) / 30
+    ys, xs = np.nonzero(shape)
     for t in range(t_count):
       x0, y0 = np.round(start + velocity * t).astype(int)
-      ys, xs = np.nonzero(shape)
       fy, fx = ys + y0, xs + x0
       keep = (fy >= 0) & (fy < height) & (fx >= 0) & (fx < width)
       video.frames[t][fy[keep], fx[keep]] = texture[ys[keep], xs[keep]]
