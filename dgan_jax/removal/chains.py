@@ -16,6 +16,7 @@ each pixel from the nearest distance where any source has it; equally near sourc
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from collections.abc import Callable, Iterable, Iterator
 
 import numpy as np
@@ -84,6 +85,7 @@ def bidirectional(
   carry: Carry,
   reach: int,
   todo: np.ndarray | None,
+  also: np.ndarray | None = None,
 ) -> Iterator[list[Candidates]]:
   """Offline driver: the candidates at distance k = 1, 2, ... `reach` before and after frame t.
 
@@ -95,11 +97,15 @@ def bidirectional(
     carry: the candidates of a chain at source frame s, distance k.
     reach: the furthest distance.
     todo: the flat bool pixels still to fill (updated by the caller between distances): the
-      chains follow only those; None follows every pixel of `start` (depth's motion fit reads
-      pixels outside the hole too).
+      chains follow only those (none left: the walk ends); None follows every pixel of `start`.
+    also: flat bool pixels followed whatever `todo` says (depth's motion-fit samples outside
+      the hole), or None.
   """
   chains = {-1: start, +1: start}
   for k in range(1, reach + 1):
+    if _done(todo):
+      return
+    wanted = _wanted(todo, also)
     candidates = []
     for d in (-1, +1):
       s = t + d * k
@@ -111,7 +117,7 @@ def bidirectional(
       if step is None:
         chains.pop(d)
         continue
-      chain = chains[d] = (chain if todo is None else chain.keep(todo)).step(*step)
+      chain = chains[d] = (chain if wanted is None else chain.keep(wanted)).step(*step)
       if not len(chain.idx):
         chains.pop(d)
         continue
@@ -122,24 +128,42 @@ def bidirectional(
 
 
 def backward(
-  start: Chain, links: Iterable[Link | None], carry: Carry, todo: np.ndarray | None
+  start: Chain,
+  links: Iterable[Link | None],
+  carry: Carry,
+  todo: np.ndarray | None,
+  also: np.ndarray | None = None,
 ) -> Iterator[list[Candidates]]:
   """Causal driver: the candidates of frames t - 1, t - 2, ... (k = 1, 2, ...).
 
   Args:
     start: the chain at frame t.
-    links: the links t -> t - 1, t - 1 -> t - 2, ... (None ends the chain).
+    links: the links t -> t - 1, t - 1 -> t - 2, ... (None ends the chain); read one at a time,
+      only while something is left to fill (a lazy iterable computes only the links walked).
     carry: as `bidirectional`'s, with s = -k (the offset from t).
-    todo: as `bidirectional`'s.
+    todo, also: as `bidirectional`'s.
   """
   chain = start
-  for k, step in enumerate(links, start=1):
+  links = iter(links)
+  for k in itertools.count(1):
+    if _done(todo):
+      return
+    step = next(links, None)
     if step is None:
       return
-    chain = (chain if todo is None else chain.keep(todo)).step(*step)
+    wanted = _wanted(todo, also)
+    chain = (chain if wanted is None else chain.keep(wanted)).step(*step)
     if not len(chain.idx):
       return
     yield [carry(chain, -k, k)]
+
+
+def _done(todo: np.ndarray | None) -> bool:
+  return todo is not None and not todo.any()
+
+
+def _wanted(todo: np.ndarray | None, also: np.ndarray | None) -> np.ndarray | None:
+  return todo if also is None or todo is None else todo | also
 
 
 def fill_nearest(

@@ -104,41 +104,58 @@ def fit_depth_motion(z_source, x, y, z_target, min_samples: int) -> tuple[np.nda
 
 class _DepthCarry:
   """What a depth chain carries into a target: the source's depth at the nearest pixel,
-  corrected by the motion fitted along the same chain, with its confidence."""
+  corrected by the motion fitted along the same chain, with its confidence.
 
-  def __init__(self, target_depth: np.ndarray, target_hole: np.ndarray, params: PropagationParams):
+  The chain follows the hole's pixels still to fill and the fit's samples (`fit_pixels`); both
+  are read at the chain's points only (never a whole frame per step).
+  """
+
+  def __init__(
+    self,
+    target_depth: np.ndarray,
+    target_hole: np.ndarray,
+    params: PropagationParams,
+    removed: np.ndarray | None = None,
+  ):
+    """target_hole: the pixels to fill; removed: the masked pixels (default the hole), whose
+    depth is no measurement and never a fit sample."""
     self.target_depth, self.target_hole, self.params = target_depth, target_hole, params
+    self.removed = target_hole if removed is None else removed
 
-  def __call__(self, chain: chains.Chain, source: _DepthSource, k: int) -> chains.Candidates:
-    """(pixels, (depth, confidence) (N, 2), usable) of the chain's hole pixels from `source`
-    (the chain follows every pixel for the fit; only the hole's are filled)."""
-    depth, confidence = self.dense(chain, source, k)
-    idx = chain.idx[self.target_hole.ravel()[chain.idx]]
-    values = np.stack([depth.ravel()[idx], confidence.ravel()[idx]], axis=-1)
-    return idx, values, values[:, 1] > 0
+  def fit_pixels(self) -> np.ndarray:
+    """bool (H, W): the motion fit's samples, every `fit_step` px where the target measured."""
+    step = self.params.fit_step
+    grid = np.zeros(self.target_hole.shape, bool)
+    grid[::step, ::step] = True
+    return grid & ~self.removed & (self.target_depth > 0)
 
-  def dense(self, chain: chains.Chain, source: _DepthSource, distance: int):
-    """(depth, confidence) (H, W) carried along `chain` from `source`, 0 where unusable."""
-    p, hole, target_depth = self.params, self.target_hole, self.target_depth
-    pos, followed = chain.dense(hole.shape)
-    iy, ix = _nearest_index(pos, hole.shape)
+  def __call__(self, chain: chains.Chain, source: _DepthSource, distance: int):
+    """(pixels, (depth, confidence) (N, 2), usable) of the chain's hole pixels from `source`."""
+    p = self.params
+    h, w = self.target_hole.shape
+    iy, ix = _nearest_index(chain.pos, (h, w))
     z_s = source.depth[iy, ix]
-    usable = followed & (z_s > 0) & (source.confidence[iy, ix] > 0)
+    source_confidence = source.confidence[iy, ix]
+    usable = (z_s > 0) & (source_confidence > 0)
     x, y = ix.astype(np.float64), iy.astype(np.float64)
-    both = usable & ~hole & (target_depth > 0)
-    sample = np.zeros_like(both)
-    step = p.fit_step
-    sample[::step, ::step] = both[::step, ::step]
+    ty, tx = np.divmod(chain.idx, w)
+    target_z = self.target_depth.ravel()[chain.idx]
+    sample = usable & (ty % p.fit_step == 0) & (tx % p.fit_step == 0) & (target_z > 0)
+    sample &= ~self.removed.ravel()[chain.idx]
     coef, error = fit_depth_motion(
-      z_s[sample], x[sample], y[sample], target_depth[sample], p.min_fit_samples
+      z_s[sample], x[sample], y[sample], target_z[sample], p.min_fit_samples
     )
     quality = max(0.0, 1.0 - error / p.max_fit_error) if np.isfinite(error) else 0.0
+    inside = self.target_hole.ravel()[chain.idx]
+    z_s, x, y, usable = z_s[inside], x[inside], y[inside], usable[inside]
     a, b, c, d = coef
     depth = (z_s * (a * x + b * y + c) + d).astype(np.float32)
-    usable &= depth > 0
-    confidence = source.confidence[iy, ix] * (quality * 0.5 ** (distance / p.half_life))
-    usable &= confidence > 0
-    return np.where(usable, depth, 0), np.where(usable, confidence, 0).astype(np.float32)
+    confidence = source_confidence[inside] * (quality * 0.5 ** (distance / p.half_life))
+    usable &= (depth > 0) & (confidence > 0)
+    values = np.stack(
+      [np.where(usable, depth, 0), np.where(usable, confidence, 0)], axis=-1
+    ).astype(np.float32)
+    return chain.idx[inside], values, usable
 
 
 def _fill(
@@ -239,22 +256,24 @@ def fill_depth(depths, masks, frames, section=None) -> tuple[np.ndarray, np.ndar
   window = _Window(depths, masks, frames, params)
   out = np.empty_like(depths)
   confidence = np.empty(masks.shape, np.float32)
-  every = np.ones(masks.shape[1:], bool)
   for t in range(len(masks)):
     window.move_to(t)
     carry = _DepthCarry(window.metric(t), masks[t], params)
 
-    def steps(_, t=t, carry=carry):  # depth's chains follow every pixel (the motion fit)
-      if not masks[t].any():
-        return iter(())
-      return chains.bidirectional(
-        chains.Chain.start(every),
-        t,
-        len(masks),
-        window.link,
-        lambda c, s, k: carry(c, window.source(s), k),
-        params.reach,
-        None,
+    def steps(todo, t=t, carry=carry):
+      return _chains(
+        carry,
+        todo,
+        lambda start, also: chains.bidirectional(
+          start,
+          t,
+          len(masks),
+          window.link,
+          lambda c, s, k: carry(c, window.source(s), k),
+          params.reach,
+          todo,
+          also,
+        ),
       )
 
     filled, confidence[t] = _fill(
@@ -262,6 +281,16 @@ def fill_depth(depths, masks, frames, section=None) -> tuple[np.ndarray, np.ndar
     )
     out[t] = _restore_dtype(filled, depths)
   return out, confidence
+
+
+def _chains(carry: _DepthCarry, todo: np.ndarray, driver):
+  """`driver(start, also)`'s walk from the hole's pixels and the fit's samples; the fit's are
+  followed to the end, the hole's until filled."""
+  if not todo.any():
+    return iter(())
+  fit = carry.fit_pixels().ravel()
+  start = chains.Chain.start((todo | fit).reshape(carry.target_hole.shape))
+  return driver(start, fit)
 
 
 class _Window:
@@ -359,7 +388,7 @@ class CausalDepthCompleter:
     self._still = collections.deque(maxlen=p.still_reach)
 
   def push(
-    self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray
+    self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray, given: np.ndarray | None = None
   ) -> tuple[np.ndarray, np.ndarray]:
     """Completes one frame's depth from the past.
 
@@ -367,6 +396,9 @@ class CausalDepthCompleter:
       depth: (H, W) depth, any dtype; 0 or NaN = no depth.
       mask: bool (H, W), True = removed.
       rgb: uint8 (H, W, 3), the colour frame (for the flow).
+      given: (H, W) depth in `depth`'s units known inside the mask by other means (the causal
+        reprojection's), > 0 where known, or None: taken as it is (confidence 1), only the rest
+        of the mask is completed, and later frames carry it on as a source.
 
     Returns:
       (depth (H, W) in the input's dtype, confidence float32 (H, W) in [0, 1]).
@@ -375,6 +407,8 @@ class CausalDepthCompleter:
     mask = np.asarray(mask).astype(bool)
     _check(depth[None], mask[None], rgb[None])
     check_clip(rgb[None], mask[None])
+    if given is not None and np.shape(given) != mask.shape:
+      raise ValueError(f"given depth must be {mask.shape}, got {np.shape(given)}")
     if self.params is None:
       self._start(mask.shape)
     if self._ring and self._ring[0]["gray"].shape != mask.shape:
@@ -384,13 +418,20 @@ class CausalDepthCompleter:
       )
     p = self.params
     metric = _as_float(depth)
+    hole = mask
+    if given is not None:
+      given = _as_float(given)
+      known = mask & (given > 0)
+      metric = np.where(known, given, metric)
+      hole = mask & ~known
     gray = flow_input(rgb, mask, p)
-    entry = {"gray": gray, "hole": mask, "link": None}
+    # the link to t - 1 is computed when a chain first walks it (a frame with nothing to fill
+    # walks none)
+    entry = {"gray": gray, "hole": mask, "link": None, "to": None}
     if self._ring:
-      prev = self._ring[0]
-      entry["link"] = self._flows.link((gray, mask), (prev["gray"], prev["hole"]))  # to t - 1
+      entry["to"] = (self._ring[0]["gray"], self._ring[0]["hole"])
     still_frames = None
-    if p.still_ratio > 0 and self._still and mask.any():
+    if p.still_ratio > 0 and self._still and hole.any():
       past = {-1 - k: e for k, e in enumerate(self._still)}  # t - 1, t - 2, ...: offsets from t
       still_frames = StillFrames.of(
         0,
@@ -403,7 +444,11 @@ class CausalDepthCompleter:
         loose=p.loose_still_depth,
       )
     filled, confidence = _fill(
-      metric, mask, lambda _: self._past(entry, metric), still_frames, p.still_min_frames
+      metric,
+      hole,
+      lambda todo: self._past(entry, metric, hole, mask, todo),
+      still_frames,
+      p.still_min_frames,
     )
     entry["source"] = _DepthSource(filled, confidence)
     self._ring.appendleft(entry)
@@ -411,13 +456,22 @@ class CausalDepthCompleter:
       self._still.appendleft((gray,) + _measured_depth(np.array(depth), mask))  # as recorded
     return _restore_dtype(filled, depth), confidence
 
-  def _past(self, entry, metric):
+  def _link(self, entry):
+    """The entry's link to the frame before it, computed once (None for the first frame)."""
+    if entry["link"] is None and entry["to"] is not None:
+      entry["link"] = self._flows.link((entry["gray"], entry["hole"]), entry["to"])
+      entry["to"] = None  # the older frame's arrays are not kept past the ring
+    return entry["link"]
+
+  def _past(self, entry, metric, hole, removed, todo):
     """The chains' candidates from the frames kept, newest first."""
-    hole = entry["hole"]
-    if not hole.any():
-      return iter(())
     ring = list(self._ring)
-    links = [e["link"] for e in [entry] + ring[:-1]]
-    carry = _DepthCarry(metric, hole, self.params)
-    every = chains.Chain.start(np.ones(hole.shape, bool))
-    return chains.backward(every, links, lambda c, s, k: carry(c, ring[-s - 1]["source"], k), None)
+    links = (self._link(e) for e in [entry] + ring[:-1])
+    carry = _DepthCarry(metric, hole, self.params, removed)
+    return _chains(
+      carry,
+      todo,
+      lambda start, also: chains.backward(
+        start, links, lambda c, s, k: carry(c, ring[-s - 1]["source"], k), todo, also
+      ),
+    )
