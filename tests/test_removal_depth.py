@@ -183,3 +183,46 @@ def test_still_fill_skips_frames_whose_depth_around_the_hole_differs():
     np.median(relative),
     relative.max(),
   )
+
+
+def test_given_depth_in_the_mask_is_kept_and_carried_on():
+  """Depth known inside the mask (the causal reprojection's) is kept with confidence 1, only the
+  rest of the mask is completed, and a later frame takes the given part from it: the plane."""
+  frames, depths, masks, plane = still_scene(length=3, speed=5)
+  params = propagation_config({"still.ratio": 0})  # the chains alone carry it
+  completer = CausalDepthCompleter(params)
+  given = np.where(masks[0] & (np.arange(64)[None, :] < 9), plane, 0).astype(np.uint16)
+  filled, confidence = completer.push(depths[0], masks[0], frames[0], given)
+  known = given > 0
+  assert known.sum() > 50
+  np.testing.assert_array_equal(filled[known], plane[known])
+  assert np.all(confidence[known] == 1.0)
+  rest = masks[0] & ~known  # no past frame: nothing to carry
+  assert np.all(filled[rest] == 0) and np.all(confidence[rest] == 0)
+  filled, confidence = completer.push(depths[1], masks[1], frames[1])
+  # frame 1's hole pixels that frame 0 showed (measured or given): the plane
+  part = masks[1] & (~masks[0] | known)
+  assert part.sum() > 50
+  np.testing.assert_array_equal(filled[part], plane[part])
+  assert np.all(confidence[part] > 0)
+
+
+def test_a_frame_with_nothing_left_to_fill_computes_no_flow():
+  """Flows are computed when a chain first walks them: a frame whose whole mask is given
+  computes none, and the next frame's chain computes the links it walks."""
+  frames, depths, masks, plane = still_scene(length=4, speed=5)
+  completer = CausalDepthCompleter(propagation_config({"still.ratio": 0}))
+  calls = []
+  completer.push(depths[0], masks[0], frames[0])
+  flows = completer._flows
+  original = flows.link
+  flows.link = lambda a, b: calls.append(1) or original(a, b)
+  for t in (1, 2):
+    filled, _ = completer.push(depths[t], masks[t], frames[t], np.where(masks[t], plane, 0))
+    np.testing.assert_array_equal(filled[masks[t]], plane[masks[t]])
+  assert calls == []
+  filled, confidence = completer.push(depths[3], masks[3], frames[3])
+  assert 1 <= len(calls) <= 3
+  part = masks[3] & (confidence > 0)
+  assert part.sum() > 0.9 * masks[3].sum()  # frame 2's given hole carried on
+  np.testing.assert_array_equal(filled[part], plane[part])

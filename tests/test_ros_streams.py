@@ -128,3 +128,57 @@ def test_a_stream_whose_resolution_changes_stops_on_the_first_frame_of_the_new_s
     frames.frame(3)
   assert isinstance(caught.value, InputError)  # a bag: a one-line error, exit 2
   assert caught.value.frame.stamp_ns == 3 and caught.value.old == (4, 6)
+
+
+def test_with_reprojection_only_the_unseen_part_of_the_mask_is_completed(tmp_path):
+  """Reprojection first: where a past frame saw the background its depth stands (confidence 1)
+  and the depth completion is asked for the rest of the mask only; both agree with the room's
+  hidden depth."""
+  import ros_helpers as h
+
+  from dgan_jax.base_config import base_config
+  from dgan_jax.removal.causal_reproject import CausalParams, CausalReprojector, parse_intrinsics
+  from dgan_jax.removal.masks import ArrayMasks
+  from dgan_jax.ros import streams
+
+  n = 8
+  room = h.rendered_room(str(tmp_path / "seq"), n)
+  stream = StreamFrames(
+    (StreamFrame(t, None, room["rgb"][t], room["depth"][t]) for t in range(n)), length=n, keep=2
+  )
+  config = base_config()
+  config.inference.dilate = 0
+  asked = []
+  original = streams.DepthHandler.__call__
+
+  def spy(self, depth, mask, rgb, given=None):
+    asked.append(None if given is None else given > 0)
+    return original(self, depth, mask, rgb, given)
+
+  stage = CausalReprojector(parse_intrinsics(room["k"], "K"), CausalParams())
+  fills = []
+  push = stage.push
+  stage.push = lambda *a: fills.append(push(*a)) or fills[-1]
+  streams.DepthHandler.__call__ = spy
+  try:
+    outs = list(
+      streams.removed_outputs(
+        config, None, stream, ArrayMasks(room["masks"]), method="telea", online=True,
+        depth_mode="complete", reprojection=stage,
+      )
+    )  # fmt: skip
+  finally:
+    streams.DepthHandler.__call__ = original
+  seen_total = 0
+  for t, (out, fill, given) in enumerate(zip(outs, fills, asked)):
+    mask = room["masks"][t]
+    seen = mask & ~fill.unseen
+    np.testing.assert_array_equal(given, seen)
+    seen_total += seen.sum()
+    assert np.all(out.confidence[seen] == 1)
+    np.testing.assert_array_equal(out.depth[seen], fill.depth[seen])
+    truth = room["clean_depth"][t]
+    done = mask & (out.confidence > 0) & (truth > 0)
+    if done.any():
+      assert np.median(np.abs(out.depth[done] - truth[done]) / truth[done]) < 0.01
+  assert seen_total > 0.05 * room["masks"][1:].sum()

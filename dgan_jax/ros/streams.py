@@ -255,11 +255,13 @@ class DepthHandler:
 
       self.completer = CausalDepthCompleter()
 
-  def __call__(self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray):
+  def __call__(self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray, given=None):
+    """(depth, confidence) of a frame; `given`: depth known inside the mask (> 0 where known,
+    the causal reprojection's), kept with confidence 1 and only the rest completed."""
     measured = (np.isfinite(depth) & (depth > 0)).astype(np.float32)
     if self.completer is None:
       return np.where(mask, np.float32(0), depth), np.where(mask, 0, measured).astype(np.float32)
-    filled, confidence = self.completer.push(depth, mask, rgb)
+    filled, confidence = self.completer.push(depth, mask, rgb, given)
     return np.where(mask, filled, depth), np.where(mask, confidence, measured).astype(np.float32)
 
 
@@ -311,29 +313,31 @@ def removed_outputs(
   ):
     source, mask = frames.take(index), recorded.dilated.pop(index)
     out = RemovedFrame(source, static, mask)
-    if source.depth is not None:
-      if source.depth.shape != mask.shape:
-        from dgan_jax.removal.errors import InputError
+    if source.depth is not None and source.depth.shape != mask.shape:
+      from dgan_jax.removal.errors import InputError
 
-        raise InputError(
-          f"depth is {source.depth.shape[1]}x{source.depth.shape[0]}, colour "
-          f"{mask.shape[1]}x{mask.shape[0]}: the depth must be aligned to colour"
-        )
-      with timer.stage("depth"):
-        out.depth, out.confidence = depth(source.depth, mask, source.rgb)
+      raise InputError(
+        f"depth is {source.depth.shape[1]}x{source.depth.shape[0]}, colour "
+        f"{mask.shape[1]}x{mask.shape[0]}: the depth must be aligned to colour"
+      )
+    fill = None
     if reprojection is not None:
       with timer.stage("reproject"):
-        reprojected(out, reprojection)
+        fill = reprojection.push(source.rgb, source.depth, mask)
+    if source.depth is not None:
+      with timer.stage("depth"):
+        # where the reprojection saw the background its depth stands: only the rest is completed
+        given = None if fill is None else np.where(mask & ~fill.unseen, fill.depth, 0)
+        out.depth, out.confidence = depth(source.depth, mask, source.rgb, given)
+    if fill is not None:
+      reprojected(out, fill)
     yield out
 
 
-def reprojected(out: RemovedFrame, stage) -> None:
-  """Puts the causal reprojection's fill into `out` where a ring frame saw the background; the
-  pipeline's fill (and the depth mode's depth) stays where none did, and for a frame without
-  depth (the stage counts it)."""
-  fill = stage.push(out.source.rgb, out.source.depth, out.mask)
-  if fill is None:
-    return
+def reprojected(out: RemovedFrame, fill) -> None:
+  """Puts the causal reprojection's fill (`causal_reproject.CausalFill`) into `out` where a ring
+  frame saw the background; the pipeline's fill (and the depth mode's depth) stays where none
+  did. A frame without depth gets no fill (the stage counts it)."""
   seen = out.mask & ~fill.unseen
   colour = np.clip(np.rint(fill.colour), 0, 255).astype(np.uint8)
   out.static = np.where(seen[..., None], colour, out.static)
