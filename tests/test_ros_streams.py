@@ -182,3 +182,35 @@ def test_with_reprojection_only_the_unseen_part_of_the_mask_is_completed(tmp_pat
     if done.any():
       assert np.median(np.abs(out.depth[done] - truth[done]) / truth[done]) < 0.01
   assert seen_total > 0.05 * room["masks"][1:].sum()
+
+
+def test_online_latency_runs_to_the_end_of_the_depth_and_reprojection_stages():
+  """A frame is out when its depth and reprojection are: a stage that takes 40 ms puts every
+  frame's latency above 40 ms."""
+  import time
+
+  from dgan_jax.base_config import base_config
+  from dgan_jax.removal.masks import ArrayMasks
+  from dgan_jax.removal.online import OnlineStats
+  from dgan_jax.ros.streams import removed_outputs
+
+  class SlowStage:
+    def push(self, rgb, depth, mask):
+      time.sleep(0.04)
+      return None  # as for a frame without depth: the pipeline's fill stays
+
+  n, rng = 4, np.random.default_rng(0)
+  rgb = rng.integers(0, 256, (n, 24, 32, 3), dtype=np.uint8)
+  depth = np.full((n, 24, 32), 2.0, np.float32)
+  masks = np.zeros((n, 24, 32), bool)
+  masks[:, 8:16, 8:16] = True
+  stream = StreamFrames((StreamFrame(t, None, rgb[t], depth[t]) for t in range(n)), length=n)
+  stats = OnlineStats()
+  outs = list(
+    removed_outputs(
+      base_config(), None, stream, ArrayMasks(masks), method="telea", online=True,
+      stats=stats, reprojection=SlowStage(),
+    )
+  )  # fmt: skip
+  assert len(outs) == n and len(stats.latencies) == n
+  assert min(stats.latencies) >= 0.04, stats.latencies

@@ -13,6 +13,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import sys
+import time
 from collections.abc import Iterator, Sequence
 from typing import NamedTuple
 
@@ -284,8 +285,10 @@ def removed_outputs(
   """The removal pipeline over a stream: each frame's outputs, in order.
 
   Args:
-    config, variables, method, online, timer, stats, propagation, backend, prefetch: see
+    config, variables, method, online, timer, propagation, backend, prefetch: see
       `dgan_jax.removal.run.run_removal`.
+    stats: as run_removal's; a frame's latency here runs to the end of its depth and
+      reprojection stages.
     frames: the stream.
     masks: a mask source (`StreamMasks`, `SegmenterMasks`, ...).
     depth_mode: one of DEPTH_MODES, for frames that came with depth.
@@ -311,6 +314,7 @@ def removed_outputs(
     backend=backend,
     prefetch=prefetch,
   ):
+    after = time.perf_counter()
     source, mask = frames.take(index), recorded.dilated.pop(index)
     out = RemovedFrame(source, static, mask)
     if source.depth is not None and source.depth.shape != mask.shape:
@@ -331,6 +335,8 @@ def removed_outputs(
         out.depth, out.confidence = depth(source.depth, mask, source.rgb, given)
     if fill is not None:
       reprojected(out, fill)
+    if stats is not None and stats.latencies:  # a frame's latency ends when all of it is out
+      stats.latencies[-1] += time.perf_counter() - after
     yield out
 
 
