@@ -23,7 +23,10 @@ Needs ROS 1 (`make ros`). Prints the machine load beside the table: compare rows
 of vtest.avi (people walking; the synthetic scene without the cache), methods propagate and
 dgan. Counts the frames that came back and the node's own dropped count (its summary line at
 exit), and the latency of those that came back (p50 / p95); extra `~` parameters of the node
-(e.g. `--node-param _prefetch:=2`) pass through.
+(e.g. `--node-param _prefetch:=2`) pass through. `--robot-sensors rgb,rgbd,rgbd+reproject`
+gives RGB-D rows too: the synthetic RGB-D sequence (`pipeline.py`'s) with its depth published
+(32FC1) at the colour's stamp, `~depth true ~depth_mode complete` (and `~reproject true` with
+its ~K); the latency is to the colour output, published after the frame's depth stages.
 """
 
 from __future__ import annotations
@@ -84,6 +87,7 @@ class Client:
     self.sub = rospy.Subscriber("/dgan/rgb/image", Image, self._on, queue_size=100, buff_size=2**26)
     self.color = rospy.Publisher("/camera/rgb/image_color", Image, queue_size=10)
     self.mask = rospy.Publisher("/camera/mask", Image, queue_size=10)
+    self.depth = rospy.Publisher("/camera/depth/image", Image, queue_size=10)
 
   def _on(self, msg) -> None:
     self.back[msg.header.stamp.to_nsec()] = time.perf_counter()
@@ -97,12 +101,14 @@ class Client:
     msg.data = np.ascontiguousarray(pixels).tobytes()
     return msg
 
-  def wait_connected(self, timeout: float = 300, mask: bool = True) -> None:
-    """Until the node subscribes (to the mask topic too where `mask`) and publishes to us."""
+  def wait_connected(self, timeout: float = 300, mask: bool = True, depth: bool = False) -> None:
+    """Until the node subscribes (to the mask and depth topics too where asked) and publishes
+    to us."""
     deadline = time.monotonic() + timeout
     while not (
       self.color.get_num_connections()
       and (self.mask.get_num_connections() or not mask)
+      and (self.depth.get_num_connections() or not depth)
       and self.sub.get_num_connections()
     ):
       if time.monotonic() > deadline:
@@ -110,14 +116,17 @@ class Client:
       time.sleep(0.1)
     time.sleep(0.5)
 
-  def run(self, rgb, masks, rate: float | None, first_stamp: int) -> dict[int, float]:
-    """Publishes at `rate` Hz, or (None) each frame once the previous one is back;
-    {stamp: publish time}. Waits for stragglers."""
+  def run(self, rgb, masks, rate: float | None, first_stamp: int, depth=None) -> dict[int, float]:
+    """Publishes at `rate` Hz, or (None) each frame once the previous one is back (with
+    `depth`, float32 metres, its frame first at the same stamp); {stamp: publish time}. Waits
+    for stragglers."""
     sent = {}
     start = time.perf_counter()
     for t in range(len(rgb)):
       stamp = first_stamp + t * 33_333_333
       self.mask.publish(self.image(stamp, "mono8", masks[t].astype(np.uint8) * 255))
+      if depth is not None:
+        self.depth.publish(self.image(stamp, "32FC1", depth[t].astype(np.float32)))
       sent[stamp] = time.perf_counter()
       self.color.publish(self.image(stamp, "rgb8", rgb[t]))
       if rate is None:
@@ -133,8 +142,8 @@ class Client:
     return sent
 
 
-def start_node(args, method: str, port: int, masks: str) -> subprocess.Popen:
-  """The node (stderr piped), once it says it is ready."""
+def start_node(args, method: str, port: int, masks: str, extra=()) -> subprocess.Popen:
+  """The node (stderr piped), once it says it is ready; `extra`: more `_name:=value`."""
   env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_HOSTNAME="127.0.0.1")
   node_args = [
     sys.executable,
@@ -144,7 +153,9 @@ def start_node(args, method: str, port: int, masks: str) -> subprocess.Popen:
     "color:=/camera/rgb/image_color",
     "mask:=/camera/mask",
     f"_method:={method}",
+    "depth:=/camera/depth/image",
     f"_masks:={masks}",
+    *extra,
     *args.node_param,
   ]
   if args.checkpoint:
@@ -162,8 +173,8 @@ def start_node(args, method: str, port: int, masks: str) -> subprocess.Popen:
       return node
 
 
-def robot_frames(n: int, size: tuple[int, int]):
-  """(rgb, masks) of n frames at size: vtest.avi's (masks unused: `~masks auto`), or the scene."""
+def _pipeline_bench():
+  """benchmarks/pipeline.py as a module (its robot inputs)."""
   import importlib.util
 
   spec = importlib.util.spec_from_file_location(
@@ -171,21 +182,54 @@ def robot_frames(n: int, size: tuple[int, int]):
   )
   pipeline = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(pipeline)
+  return pipeline
+
+
+def robot_frames(n: int, size: tuple[int, int]):
+  """(rgb, masks) of n frames at size: vtest.avi's (masks unused: `~masks auto`), or the scene."""
+  pipeline = _pipeline_bench()
   rgb, _, what = pipeline.source_frames(n, size)
   return rgb, np.zeros(rgb.shape[:3], bool), what
 
 
-def measure_robot(args, method: str, rospy, Image, port: int) -> dict:
-  """The robot's camera: `--robot-frames` frames at `--robot-rate` Hz, `~masks auto`."""
+def robot_rgbd(n: int, size: tuple[int, int]):
+  """(rgb, depth metres, masks (unused), what, K 'fx,fy,cx,cy') of the synthetic RGB-D
+  sequence (pipeline.py's `rgbd_frames`: walkers, seed 0)."""
+  pipeline = _pipeline_bench()
+  rgb, depth, k = pipeline.rgbd_frames(n, size)
+  intrinsics = f"{k[0, 0]},{k[1, 1]},{k[0, 2]},{k[1, 2]}"
+  return rgb, depth, np.zeros(rgb.shape[:3], bool), "synthetic RGB-D", intrinsics
+
+
+# --robot's sensor rows: (needs depth, the node's extra parameters)
+ROBOT_SENSORS = {
+  "rgb": (False, ()),
+  "rgbd": (True, ("_depth:=true", "_depth_mode:=complete")),
+  "rgbd+reproject": (True, ("_depth:=true", "_depth_mode:=complete", "_reproject:=true")),
+}
+
+
+def measure_robot(args, method: str, rospy, Image, port: int, sensor: str = "rgb") -> dict:
+  """The robot's camera: `--robot-frames` frames at `--robot-rate` Hz, `~masks auto`; RGB-D
+  sensors publish depth too and the node completes it (and reprojects, `rgbd+reproject`)."""
   size = (640, 480)
-  rgb, masks, what = robot_frames(args.robot_frames, size)
-  node = start_node(args, method, port, "auto")
+  with_depth, extra = ROBOT_SENSORS[sensor]
+  depth = None
+  if with_depth:
+    rgb, depth, masks, what, k = robot_rgbd(args.robot_frames, size)
+    if "_reproject:=true" in extra:
+      extra = (*extra, f"_K:={k}")
+  else:
+    rgb, masks, what = robot_frames(args.robot_frames, size)
+  node = start_node(args, method, port, "auto", extra)
   try:
     client = Client(rospy, Image)
-    client.wait_connected(mask=False)
+    client.wait_connected(mask=False, depth=with_depth)
     warm = min(len(rgb), args.skip)
-    client.run(rgb[:warm], masks[:warm], None, 10**18)  # compilation and warm-up, untimed
-    sent = client.run(rgb, masks, args.robot_rate, 2 * 10**18)
+    warm_depth = None if depth is None else depth[:warm]
+    # compilation and warm-up, untimed
+    client.run(rgb[:warm], masks[:warm], None, 10**18, warm_depth)
+    sent = client.run(rgb, masks, args.robot_rate, 2 * 10**18, depth)
     client.sub.unregister()
   finally:
     stop(node)
@@ -194,6 +238,7 @@ def measure_robot(args, method: str, rospy, Image, port: int) -> dict:
   lat = np.asarray(back) * 1e3 if back else np.asarray([np.nan])
   return {
     "method": method,
+    "sensor": sensor,
     "input": what,
     "rate": args.robot_rate,
     "sent": len(sent),
@@ -249,6 +294,11 @@ def main() -> int:
   parser.add_argument("--robot-rate", type=float, default=15.0, help="--robot: camera Hz")
   parser.add_argument("--robot-frames", type=int, default=300, help="--robot: frames sent")
   parser.add_argument(
+    "--robot-sensors",
+    default="rgb",
+    help="--robot: rows per sensor, rgb | rgbd (depth completed) | rgbd+reproject",
+  )
+  parser.add_argument(
     "--node-param", action="append", default=[], help="an extra node parameter, _name:=value"
   )
   args = parser.parse_args()
@@ -275,7 +325,11 @@ def main() -> int:
   rows = []
   try:
     if args.robot:
-      robot = [measure_robot(args, m, rospy, Image, port) for m in args.methods.split(",")]
+      robot = [
+        measure_robot(args, m, rospy, Image, port, sensor)
+        for sensor in args.robot_sensors.split(",")
+        for m in args.methods.split(",")
+      ]
       print_robot(args, robot, load_before)
       return 0
     for method in args.methods.split(","):
@@ -309,11 +363,12 @@ def print_robot(args, rows: list[dict], load_before) -> None:
     f"{args.robot_frames} frames after {args.skip} untimed; load average before "
     f"{load_before[0]:.2f}, after {os.getloadavg()[0]:.2f} ({os.cpu_count()} CPUs)"
   )
-  print("| method | input | frames back | p50 ms | p95 ms | the node's summary |")
-  print("|---|---|---|---|---|---|")
+  print("| method | sensor | input | frames back | p50 ms | p95 ms | the node's summary |")
+  print("|---|---|---|---|---|---|---|")
   for r in rows:
     print(
-      f"| {r['method']} | {r['input']} | {r['back']}/{r['sent']} | {r['p50']:.1f} | "
+      f"| {r['method']} | {r['sensor']} | {r['input']} | {r['back']}/{r['sent']} | "
+      f"{r['p50']:.1f} | "
       f"{r['p95']:.1f} | {r['node']} |"
     )
 

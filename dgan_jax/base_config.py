@@ -291,7 +291,9 @@ def base_config() -> ml_collections.ConfigDict:
   p.recent = 4  # frames: the last frames with depth kept
   p.keyframes = 6  # older frames kept (a person who stays hides the same part from the recent)
   p.keyframe_every = 8  # frames between two kept older frames
-  p.refine_sources = 2  # sources per frame whose pose is refined (the nearest that fill)
+  # keyframe sources per frame whose pose gets its own refinement (the nearest that fill); 0:
+  # the anchor's alone (one pose flow per frame instead of up to three, about the same fill)
+  p.refine_sources = 0
   p.refine_passes = 1  # flow refinements of each such pose
   p.flow_step = 0.0075  # grid spacing of the pose fits' correspondences, of the frame diagonal
   p.depth_tolerance = 0.03  # relative depth difference at which a source still saw the point

@@ -282,14 +282,16 @@ def test_working_sizes_fill_the_background_about_as_the_full_size_does(room, cau
   assert error < 0.35 * telea_error, result
 
 
-def test_anchor_only_refinement_fills_about_as_the_default_with_fewer_flows(room):
-  """refine_sources=0: only the anchor (the newest keyframe) refines a frame's pose, no source
-  gets its own: fewer DIS flows per frame, about as much of the hidden background shown, about
-  as close to the clean frame, far closer than Telea."""
+def test_anchor_only_refinement_fills_about_as_refined_sources_with_fewer_flows(room):
+  """refine_sources=0 (the default): only the anchor (the newest keyframe) refines a frame's
+  pose, no source gets its own: fewer DIS flows per frame than with 2 refined sources, about as
+  much of the hidden background shown, about as close to the clean frame, far closer than
+  Telea."""
   masks, clean = room["masks"], room["clean"].astype(np.float32)
   telea = baselines.telea(room["rgb"], masks).astype(np.float32)
   flows, result = {}, {}
-  for name, params in (("default", CausalParams()), ("anchor", CausalParams(refine_sources=0))):
+  assert CausalParams().refine_sources == 0
+  for name, params in (("default", CausalParams(refine_sources=2)), ("anchor", CausalParams())):
     stage = CausalReprojector(room["k"], params)
     dis, flows[name] = stage._flow, 0
 

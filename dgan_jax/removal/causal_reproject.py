@@ -56,7 +56,7 @@ class CausalParams:
   recent: int = 4
   keyframes: int = 6
   keyframe_every: int = 8
-  refine_sources: int = 2
+  refine_sources: int = 0
   refine_passes: int = 1
   flow_step: float = 0.0075
   depth_tolerance: float = 0.03
