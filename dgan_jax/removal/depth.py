@@ -12,8 +12,8 @@ background's measured depth into the hole with the colour propagation's flows an
    (x, y) with source depth z_s has target depth z_t = z_s (a x + b y + c) + d (the third row of
    the relative pose applied to z_s K^-1 (x, y, 1)), so the four numbers are fitted by robust
    least squares on the pixels both frames measured (outside both holes, along the same chain:
-   so depth's chains follow every pixel, not only the hole's) and applied to the carried depth.
-   A still camera gives (0, 0, 1, 0).
+   so depth's chains follow the fit's samples, every `fit_step` px, besides the hole pixels not
+   filled yet) and applied to the carried depth. A still camera gives (0, 0, 1, 0).
 3. Confidence in [0, 1]: 1 where the depth was measured, 0 where it is invalid or nothing could
    be carried; carried depth gets `0.5 ** (k / half_life)` for a source k frames away, times the
    source's own confidence (online, propagated depth is carried again), times the fit's quality
@@ -29,8 +29,10 @@ stays 0 (TUM's "no depth"), with confidence 0.
 
 Settings: `config.propagation` (its `depth` keys, and the flow, still and chain ones).
 `fill_depth` is the offline form (past and future frames); `CausalDepthCompleter.push` uses past
-frames only at a constant cost per frame (two DIS flows, at most `reach` chained lookups), for
-the ROS node. Both take the colour frames only to compute the flow.
+frames only at a bounded cost per frame (two DIS flows per link, computed the first time a chain
+walks it, at most `reach` chained lookups), for the ROS node; given depth inside the mask (the
+causal reprojection's, `given`) is kept and only the rest is completed. Both take the colour
+frames only to compute the flow.
 """
 
 from __future__ import annotations

@@ -28,7 +28,8 @@ wait for a roscore that went away to come back; 0, the default: exit), ~backend 
 onnx: where the model runs, `dgan remove --backend`; auto is measured once at start-up),
 ~prefetch (0 | 1 | 2: read-ahead threads, `dgan remove --prefetch`; 1), ~reproject (bool, with
 ~depth: the hole's colour and depth from past RGB-D frames where they saw the background,
-`dgan_jax.removal.causal_reproject`; settings `config.reproject`), ~K (the intrinsics for it,
+`dgan_jax.removal.causal_reproject`, before the depth stage, which with ~depth_mode complete
+completes only the rest; settings `config.reproject`), ~K (the intrinsics for it,
 'fx,fy,cx,cy', of the first frame's size; default: the first message on `camera_info`, frames
 before it not reprojected; after a resolution change they are scaled to the new size until a
 camera_info of another K or size replaces them).
