@@ -30,8 +30,9 @@ Table 3 (`--robot`, the robot's shape; the other tables are skipped): 640x480, o
 `--masks auto`, methods 'propagate' and 'dgan' (the shipped model), RGB (vtest.avi frames) and
 RGB-D (the synthetic TUM sequence of `dgan_jax.data.synth_rgbd` with its depth, completed by the
 causal depth stage, as the node does with `~depth_mode complete`; with `--robot-reproject` also
-with the causal reprojection, `~reproject true`); per row frames/s, latency
-p50 / p95 after warm-up and the stage table (over-budget policies, if any, below it).
+with the causal reprojection, `~reproject true`, which runs before the depth stage: that one
+completes only what the reprojection did not see); per row frames/s, latency p50 / p95 after
+warm-up (read -> the end of the frame's depth and reprojection stages) and the stage table (over-budget policies, if any, below it).
 `--robot-prefetch 1,2` gives a row per read-ahead setting (`dgan remove --prefetch`; 2: the
 segmenter on its own thread, for 'propagate' too),
 `--robot-person-every 1,2` one per `config.online.person_every`, `--robot-person-tile 1,2` one
