@@ -148,6 +148,7 @@ def base_config() -> ml_collections.ConfigDict:
   c.online = ml_collections.ConfigDict()
   # px, longer side: the causal propagation (flows, alignment, still test, chains) runs on the
   # frame scaled down to this; the fill is scaled back and pasted inside the hole only (0: off).
+  # The causal depth completion's flows run there too (its chains and depths at full size).
   c.online.analysis_side = 320
   c.online.segmentation_side = 320  # px, longer side: the motion segmenter's working size
   # the motion segmenter's DIS preset for the camera's flow: 'ultrafast', 'fast' or 'medium'

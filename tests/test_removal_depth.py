@@ -226,3 +226,29 @@ def test_a_frame_with_nothing_left_to_fill_computes_no_flow():
   part = masks[3] & (confidence > 0)
   assert part.sum() > 0.9 * masks[3].sum()  # frame 2's given hole carried on
   np.testing.assert_array_equal(filled[part], plane[part])
+
+
+def test_flows_at_an_analysis_side_carry_the_corrected_depth_at_full_size():
+  """analysis_side: the links' flows run on the frame scaled down (half size here) and are
+  scaled back up; the carried depth is still the moving camera's plane at every frame, and a
+  side at least the frame's is the frame's own."""
+  frames, depths, masks, truth = zoom_scene(length=8)
+  small = CausalDepthCompleter(analysis_side=40)
+  full, same = CausalDepthCompleter(), CausalDepthCompleter(analysis_side=80)
+  sizes = []
+  for t in range(len(frames)):
+    filled, confidence = small.push(depths[t], masks[t], frames[t])
+    if t == 0:
+      link = small._flows.link
+      small._flows.link = lambda a, b, link=link: sizes.append(a[0].shape) or link(a, b)
+    np.testing.assert_array_equal(
+      full.push(depths[t], masks[t], frames[t])[0], same.push(depths[t], masks[t], frames[t])[0]
+    )
+    part = masks[t] & (confidence > 0)
+    if t >= 3:
+      assert part.sum() > 0.7 * masks[t].sum()
+      relative = np.abs(filled[part] - truth[t][part]) / truth[t][part]
+      assert np.median(relative) < 0.003 and relative.max() < 0.02, (t, relative.max())
+  assert sizes and set(sizes) == {(30, 40)}
+  with pytest.raises(ValueError, match="analysis_side"):
+    CausalDepthCompleter(analysis_side=-1)

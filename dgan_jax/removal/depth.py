@@ -43,8 +43,10 @@ import dataclasses
 import cv2
 import numpy as np
 
+from dgan_jax.online_config import analysis_shape
 from dgan_jax.propagation_config import PropagationParams, default_section, runtime_params
 from dgan_jax.removal import chains
+from dgan_jax.removal.analysis import scale_down, upsample_link
 from dgan_jax.removal.flow import FlowEstimator, flow_input
 from dgan_jax.removal.propagation import check_clip
 from dgan_jax.removal.still import StillFrames
@@ -372,10 +374,20 @@ class CausalDepthCompleter:
   Keeps the last `reach` frames' flow inputs, links to their predecessor and completed depth
   with confidence (so propagated depth is carried on, its confidence decaying with distance).
   The settings are resolved at the first frame's size.
+
+  Args:
+    section: `config.propagation`; default base_config's.
+    analysis_side: px, longer side: the links' flows run on the frame scaled down to this
+      (`analysis.scale_down`) and are scaled back up (`analysis.upsample_link`, as the colour's
+      online propagation does); chains, depths and the still fill stay at the frame's size.
+      0: the frame's size.
   """
 
-  def __init__(self, section=None):
+  def __init__(self, section=None, analysis_side: int = 0):
+    if analysis_side < 0:
+      raise ValueError(f"analysis_side must be >= 0 (0: the frame's size), got {analysis_side}")
     self.section = default_section() if section is None else section
+    self.analysis_side = analysis_side
     self.reset()
 
   def reset(self) -> None:
@@ -384,7 +396,11 @@ class CausalDepthCompleter:
 
   def _start(self, shape: tuple[int, int]) -> None:
     self.params = p = runtime_params(self.section, shape)
-    self._flows = FlowEstimator(p)
+    self.shape, self.small_shape = shape, analysis_shape(shape, self.analysis_side)
+    self._small_params = (
+      p if self.small_shape == shape else runtime_params(self.section, self.small_shape)
+    )
+    self._flows = FlowEstimator(self._small_params)
     self._ring = collections.deque(maxlen=p.reach)
     # (gray, depth (H, W, 1), unknown) of the last still_reach frames, newest first
     self._still = collections.deque(maxlen=p.still_reach)
@@ -429,9 +445,13 @@ class CausalDepthCompleter:
     gray = flow_input(rgb, mask, p)
     # the link to t - 1 is computed when a chain first walks it (a frame with nothing to fill
     # walks none)
-    entry = {"gray": gray, "hole": mask, "link": None, "to": None}
+    flow_in = (gray, mask)
+    if self.small_shape != mask.shape:
+      small_rgb, small_mask = scale_down(rgb, mask, self.small_shape)
+      flow_in = (flow_input(small_rgb, small_mask, self._small_params), small_mask)
+    entry = {"gray": gray, "hole": mask, "flow_in": flow_in, "link": None, "to": None}
     if self._ring:
-      entry["to"] = (self._ring[0]["gray"], self._ring[0]["hole"])
+      entry["to"] = self._ring[0]["flow_in"]
     still_frames = None
     if p.still_ratio > 0 and self._still and hole.any():
       past = {-1 - k: e for k, e in enumerate(self._still)}  # t - 1, t - 2, ...: offsets from t
@@ -461,7 +481,10 @@ class CausalDepthCompleter:
   def _link(self, entry):
     """The entry's link to the frame before it, computed once (None for the first frame)."""
     if entry["link"] is None and entry["to"] is not None:
-      entry["link"] = self._flows.link((entry["gray"], entry["hole"]), entry["to"])
+      link = self._flows.link(entry["flow_in"], entry["to"])
+      if self.small_shape != self.shape:
+        link = upsample_link(link, self.shape)
+      entry["link"] = link
       entry["to"] = None  # the older frame's arrays are not kept past the ring
     return entry["link"]
 

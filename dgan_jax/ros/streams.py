@@ -244,9 +244,10 @@ class RemovedFrame:
 
 class DepthHandler:
   """The removed region's depth: 'zero' (0 = no depth, confidence 0) or 'complete' (carried
-  from the past by `dgan_jax.removal.depth.CausalDepthCompleter`, with its confidence)."""
+  from the past by `dgan_jax.removal.depth.CausalDepthCompleter`, with its confidence; its flows
+  at `analysis_side`, `config.online.analysis_side`)."""
 
-  def __init__(self, mode: str):
+  def __init__(self, mode: str, analysis_side: int = 0):
     if mode not in DEPTH_MODES:
       raise ValueError(f"depth mode must be one of {', '.join(DEPTH_MODES)}, got {mode!r}")
     self.mode = mode
@@ -254,7 +255,7 @@ class DepthHandler:
     if mode == "complete":
       from dgan_jax.removal.depth import CausalDepthCompleter
 
-      self.completer = CausalDepthCompleter()
+      self.completer = CausalDepthCompleter(analysis_side=analysis_side)
 
   def __call__(self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray, given=None):
     """(depth, confidence) of a frame; `given`: depth known inside the mask (> 0 where known,
@@ -300,7 +301,9 @@ def removed_outputs(
 
   timer = timer or StageTimer()
   recorded = RecordedMasks(masks, config.inference.dilate)
-  depth = DepthHandler(depth_mode)
+  from dgan_jax.online_config import online_section
+
+  depth = DepthHandler(depth_mode, online_section(config).analysis_side)
   for index, static in run_removal(
     config,
     variables,
