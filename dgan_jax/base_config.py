@@ -148,7 +148,10 @@ def base_config() -> ml_collections.ConfigDict:
   c.online = ml_collections.ConfigDict()
   # px, longer side: the causal propagation (flows, alignment, still test, chains) runs on the
   # frame scaled down to this; the fill is scaled back and pasted inside the hole only (0: off).
-  # The causal depth completion's flows run there too (its chains and depths at full size).
+  # px, longer side: the causal depth completion's flows run on the frame scaled down to this
+  # (its chains and depths at full size; 0: the frame's size, the default: at 320 its completed
+  # depth was further off on dev, docs/fragments/depth.md)
+  c.online.depth_side = 0
   c.online.analysis_side = 320
   c.online.segmentation_side = 320  # px, longer side: the motion segmenter's working size
   # the motion segmenter's DIS preset for the camera's flow: 'ultrafast', 'fast' or 'medium'

@@ -41,6 +41,15 @@ def online_problems(section) -> list[str]:
     value = section[key]
     if not isinstance(value, int) or isinstance(value, bool) or not (value == 0 or value >= 16):
       problems.append(f"online.{key}={value!r} must be 0 (the frame's own size) or >= 16 px")
+  depth_side = section.get("depth_side", 0)
+  if (
+    isinstance(depth_side, bool)
+    or not isinstance(depth_side, int)
+    or not (depth_side == 0 or depth_side >= 16)
+  ):
+    problems.append(
+      f"online.depth_side={depth_side!r} must be 0 (the frame's own size) or >= 16 px"
+    )
   every = section.get("person_every", 1)
   if not isinstance(every, int) or isinstance(every, bool) or every < 1:
     problems.append(f"online.person_every={every!r} must be an integer >= 1 (frames)")

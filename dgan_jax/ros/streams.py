@@ -245,7 +245,7 @@ class RemovedFrame:
 class DepthHandler:
   """The removed region's depth: 'zero' (0 = no depth, confidence 0) or 'complete' (carried
   from the past by `dgan_jax.removal.depth.CausalDepthCompleter`, with its confidence; its flows
-  at `analysis_side`, `config.online.analysis_side`)."""
+  at `analysis_side`, `config.online.depth_side`)."""
 
   def __init__(self, mode: str, analysis_side: int = 0):
     if mode not in DEPTH_MODES:
@@ -303,7 +303,7 @@ def removed_outputs(
   recorded = RecordedMasks(masks, config.inference.dilate)
   from dgan_jax.online_config import online_section
 
-  depth = DepthHandler(depth_mode, online_section(config).analysis_side)
+  depth = DepthHandler(depth_mode, online_section(config).get("depth_side", 0))
   for index, static in run_removal(
     config,
     variables,
