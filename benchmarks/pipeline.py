@@ -28,7 +28,8 @@ first calls, warm-up calls, the onnxruntime session) is subtracted from its time
 
 Table 3 (`--robot`, the robot's shape; the other tables are skipped): 640x480, online,
 `--masks auto`, methods 'propagate' and 'dgan' (the shipped model), RGB (vtest.avi frames) and
-RGB-D (the synthetic TUM sequence of `dgan_jax.data.synth_rgbd` with its depth, completed by the
+RGB-D (the synthetic TUM sequence of `dgan_jax.data.synth_rgbd` with its depth (and, as "rgb
+(rgbd's)", the same frames without it: the RGB cost of that input), completed by the
 causal depth stage, as the node does with `~depth_mode complete`; with `--robot-reproject` also
 with the causal reprojection, `~reproject true`, which runs before the depth stage: that one
 completes only what the reprojection did not see); per row frames/s, latency p50 / p95 after
@@ -371,6 +372,7 @@ def table_robot(args) -> list[dict]:
     inputs["rgb"] = (source_frames(args.frames, size)[0], None, None)
   if "rgbd" in args.robot_sensors:
     rgb, depth, k = rgbd_frames(args.frames, size)
+    inputs["rgb (rgbd's)"] = (rgb, None, None)  # the same frames without depth: its RGB cost
     inputs["rgbd"] = (rgb, depth, None)
     if args.robot_reproject:  # the same frames with the causal reprojection after the depth stage
       inputs["rgbd+reproject"] = (rgb, depth, k)
