@@ -50,6 +50,11 @@ def online_problems(section) -> list[str]:
     problems.append(
       f"online.depth_side={depth_side!r} must be 0 (the frame's own size) or >= 16 px"
     )
+  depth_reach = section.get("depth_reach", 0)
+  if isinstance(depth_reach, bool) or not isinstance(depth_reach, int) or depth_reach < 0:
+    problems.append(
+      f"online.depth_reach={depth_reach!r} must be an integer >= 0 (frames; 0: chains.reach)"
+    )
   every = section.get("person_every", 1)
   if not isinstance(every, int) or isinstance(every, bool) or every < 1:
     problems.append(f"online.person_every={every!r} must be an integer >= 1 (frames)")

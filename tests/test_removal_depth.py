@@ -252,3 +252,25 @@ def test_flows_at_an_analysis_side_carry_the_corrected_depth_at_full_size():
   assert sizes and set(sizes) == {(30, 40)}
   with pytest.raises(ValueError, match="analysis_side"):
     CausalDepthCompleter(analysis_side=-1)
+
+
+def test_a_short_reach_still_fills_what_any_past_frame_saw():
+  """reach=2: a chain walks at most two links back, yet a pixel seen only further back comes
+  through the previous frame's completed depth (a source too): the plane wherever any past
+  frame showed it, as with the full reach."""
+  frames, depths, masks, plane = still_scene()
+  completer = CausalDepthCompleter(propagation_config({"still.ratio": 0}), reach=2)
+  seen_before = np.zeros_like(masks[0])
+  walked = []
+  for t in range(len(frames)):
+    filled, confidence = completer.push(depths[t], masks[t], frames[t])
+    if t == 0:
+      link = completer._flows.link
+      completer._flows.link = lambda a, b, link=link: walked.append(t) or link(a, b)
+    part = masks[t] & seen_before
+    np.testing.assert_array_equal(filled[part], plane[part])
+    assert np.all(confidence[part] > 0)
+    seen_before |= ~masks[t]
+  assert len(walked) <= len(frames) - 1  # each link once, none beyond the ring
+  with pytest.raises(ValueError, match="reach"):
+    CausalDepthCompleter(reach=-1)

@@ -381,13 +381,18 @@ class CausalDepthCompleter:
       (`analysis.scale_down`) and are scaled back up (`analysis.upsample_link`, as the colour's
       online propagation does); chains, depths and the still fill stay at the frame's size.
       0: the frame's size.
+    reach: frames the chains walk back (the ring kept); 0: `chains.reach`. The previous
+      frame's completed depth is a source too, so what it carried is one step away.
   """
 
-  def __init__(self, section=None, analysis_side: int = 0):
-    if analysis_side < 0:
-      raise ValueError(f"analysis_side must be >= 0 (0: the frame's size), got {analysis_side}")
+  def __init__(self, section=None, analysis_side: int = 0, reach: int = 0):
+    if analysis_side < 0 or reach < 0:
+      raise ValueError(
+        f"analysis_side and reach must be >= 0 (0: the frame's size, chains.reach), got "
+        f"{analysis_side}, {reach}"
+      )
     self.section = default_section() if section is None else section
-    self.analysis_side = analysis_side
+    self.analysis_side, self.reach = analysis_side, reach
     self.reset()
 
   def reset(self) -> None:
@@ -401,7 +406,7 @@ class CausalDepthCompleter:
       p if self.small_shape == shape else runtime_params(self.section, self.small_shape)
     )
     self._flows = FlowEstimator(self._small_params)
-    self._ring = collections.deque(maxlen=p.reach)
+    self._ring = collections.deque(maxlen=self.reach or p.reach)
     # (gray, depth (H, W, 1), unknown) of the last still_reach frames, newest first
     self._still = collections.deque(maxlen=p.still_reach)
 

@@ -245,9 +245,10 @@ class RemovedFrame:
 class DepthHandler:
   """The removed region's depth: 'zero' (0 = no depth, confidence 0) or 'complete' (carried
   from the past by `dgan_jax.removal.depth.CausalDepthCompleter`, with its confidence; its flows
-  at `analysis_side`, `config.online.depth_side`)."""
+  at `analysis_side`, `config.online.depth_side`; its chains `reach` frames back,
+  `config.online.depth_reach`)."""
 
-  def __init__(self, mode: str, analysis_side: int = 0):
+  def __init__(self, mode: str, analysis_side: int = 0, reach: int = 0):
     if mode not in DEPTH_MODES:
       raise ValueError(f"depth mode must be one of {', '.join(DEPTH_MODES)}, got {mode!r}")
     self.mode = mode
@@ -255,7 +256,7 @@ class DepthHandler:
     if mode == "complete":
       from dgan_jax.removal.depth import CausalDepthCompleter
 
-      self.completer = CausalDepthCompleter(analysis_side=analysis_side)
+      self.completer = CausalDepthCompleter(analysis_side=analysis_side, reach=reach)
 
   def __call__(self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray, given=None):
     """(depth, confidence) of a frame; `given`: depth known inside the mask (> 0 where known,
@@ -303,7 +304,8 @@ def removed_outputs(
   recorded = RecordedMasks(masks, config.inference.dilate)
   from dgan_jax.online_config import online_section
 
-  depth = DepthHandler(depth_mode, online_section(config).get("depth_side", 0))
+  online = online_section(config)
+  depth = DepthHandler(depth_mode, online.get("depth_side", 0), online.get("depth_reach", 0))
   for index, static in run_removal(
     config,
     variables,
