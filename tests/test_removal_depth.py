@@ -266,7 +266,7 @@ def test_a_short_reach_still_fills_what_any_past_frame_saw():
     filled, confidence = completer.push(depths[t], masks[t], frames[t])
     if t == 0:
       link = completer._flows.link
-      completer._flows.link = lambda a, b, link=link: walked.append(t) or link(a, b)
+      completer._flows.link = lambda a, b, link=link: walked.append(1) or link(a, b)
     part = masks[t] & seen_before
     np.testing.assert_array_equal(filled[part], plane[part])
     assert np.all(confidence[part] > 0)
