@@ -148,6 +148,14 @@ def base_config() -> ml_collections.ConfigDict:
   c.online = ml_collections.ConfigDict()
   # px, longer side: the causal propagation (flows, alignment, still test, chains) runs on the
   # frame scaled down to this; the fill is scaled back and pasted inside the hole only (0: off).
+  # px, longer side: the causal depth completion's flows run on the frame scaled down to this
+  # (its chains and depths at full size; 0: the frame's size, the default: at 320 its completed
+  # depth was further off on dev, docs/fragments/depth.md)
+  c.online.depth_side = 0
+  # frames the causal depth completion's chains walk back (0: propagation.chains.reach); the
+  # previous frame's completed depth is a source, so further back adds next to nothing
+  # (docs/fragments/depth.md)
+  c.online.depth_reach = 4
   c.online.analysis_side = 320
   c.online.segmentation_side = 320  # px, longer side: the motion segmenter's working size
   # the motion segmenter's DIS preset for the camera's flow: 'ultrafast', 'fast' or 'medium'
@@ -294,7 +302,9 @@ def base_config() -> ml_collections.ConfigDict:
   p.recent = 4  # frames: the last frames with depth kept
   p.keyframes = 6  # older frames kept (a person who stays hides the same part from the recent)
   p.keyframe_every = 8  # frames between two kept older frames
-  p.refine_sources = 2  # sources per frame whose pose is refined (the nearest that fill)
+  # keyframe sources per frame whose pose gets its own refinement (the nearest that fill); 0:
+  # the anchor's alone (one pose flow per frame instead of up to three, about the same fill)
+  p.refine_sources = 0
   p.refine_passes = 1  # flow refinements of each such pose
   p.flow_step = 0.0075  # grid spacing of the pose fits' correspondences, of the frame diagonal
   p.depth_tolerance = 0.03  # relative depth difference at which a source still saw the point

@@ -183,3 +183,94 @@ def test_still_fill_skips_frames_whose_depth_around_the_hole_differs():
     np.median(relative),
     relative.max(),
   )
+
+
+def test_given_depth_in_the_mask_is_kept_and_carried_on():
+  """Depth known inside the mask (the causal reprojection's) is kept with confidence 1, only the
+  rest of the mask is completed, and a later frame takes the given part from it: the plane."""
+  frames, depths, masks, plane = still_scene(length=3, speed=5)
+  params = propagation_config({"still.ratio": 0})  # the chains alone carry it
+  completer = CausalDepthCompleter(params)
+  given = np.where(masks[0] & (np.arange(64)[None, :] < 9), plane, 0).astype(np.uint16)
+  filled, confidence = completer.push(depths[0], masks[0], frames[0], given)
+  known = given > 0
+  assert known.sum() > 50
+  np.testing.assert_array_equal(filled[known], plane[known])
+  assert np.all(confidence[known] == 1.0)
+  rest = masks[0] & ~known  # no past frame: nothing to carry
+  assert np.all(filled[rest] == 0) and np.all(confidence[rest] == 0)
+  filled, confidence = completer.push(depths[1], masks[1], frames[1])
+  # frame 1's hole pixels that frame 0 showed (measured or given): the plane
+  part = masks[1] & (~masks[0] | known)
+  assert part.sum() > 50
+  np.testing.assert_array_equal(filled[part], plane[part])
+  assert np.all(confidence[part] > 0)
+
+
+def test_a_frame_with_nothing_left_to_fill_computes_no_flow():
+  """Flows are computed when a chain first walks them: a frame whose whole mask is given
+  computes none, and the next frame's chain computes the links it walks."""
+  frames, depths, masks, plane = still_scene(length=4, speed=5)
+  completer = CausalDepthCompleter(propagation_config({"still.ratio": 0}))
+  calls = []
+  completer.push(depths[0], masks[0], frames[0])
+  flows = completer._flows
+  original = flows.link
+  flows.link = lambda a, b: calls.append(1) or original(a, b)
+  for t in (1, 2):
+    filled, _ = completer.push(depths[t], masks[t], frames[t], np.where(masks[t], plane, 0))
+    np.testing.assert_array_equal(filled[masks[t]], plane[masks[t]])
+  assert calls == []
+  filled, confidence = completer.push(depths[3], masks[3], frames[3])
+  assert 1 <= len(calls) <= 3
+  part = masks[3] & (confidence > 0)
+  assert part.sum() > 0.9 * masks[3].sum()  # frame 2's given hole carried on
+  np.testing.assert_array_equal(filled[part], plane[part])
+
+
+def test_flows_at_an_analysis_side_carry_the_corrected_depth_at_full_size():
+  """analysis_side: the links' flows run on the frame scaled down (half size here) and are
+  scaled back up; the carried depth is still the moving camera's plane at every frame, and a
+  side at least the frame's is the frame's own."""
+  frames, depths, masks, truth = zoom_scene(length=8)
+  small = CausalDepthCompleter(analysis_side=40)
+  full, same = CausalDepthCompleter(), CausalDepthCompleter(analysis_side=80)
+  sizes = []
+  for t in range(len(frames)):
+    filled, confidence = small.push(depths[t], masks[t], frames[t])
+    if t == 0:
+      link = small._flows.link
+      small._flows.link = lambda a, b, link=link: sizes.append(a[0].shape) or link(a, b)
+    np.testing.assert_array_equal(
+      full.push(depths[t], masks[t], frames[t])[0], same.push(depths[t], masks[t], frames[t])[0]
+    )
+    part = masks[t] & (confidence > 0)
+    if t >= 3:
+      assert part.sum() > 0.7 * masks[t].sum()
+      relative = np.abs(filled[part] - truth[t][part]) / truth[t][part]
+      assert np.median(relative) < 0.003 and relative.max() < 0.02, (t, relative.max())
+  assert sizes and set(sizes) == {(30, 40)}
+  with pytest.raises(ValueError, match="analysis_side"):
+    CausalDepthCompleter(analysis_side=-1)
+
+
+def test_a_short_reach_still_fills_what_any_past_frame_saw():
+  """reach=2: a chain walks at most two links back, yet a pixel seen only further back comes
+  through the previous frame's completed depth (a source too): the plane wherever any past
+  frame showed it, as with the full reach."""
+  frames, depths, masks, plane = still_scene()
+  completer = CausalDepthCompleter(propagation_config({"still.ratio": 0}), reach=2)
+  seen_before = np.zeros_like(masks[0])
+  walked = []
+  for t in range(len(frames)):
+    filled, confidence = completer.push(depths[t], masks[t], frames[t])
+    if t == 0:
+      link = completer._flows.link
+      completer._flows.link = lambda a, b, link=link: walked.append(1) or link(a, b)
+    part = masks[t] & seen_before
+    np.testing.assert_array_equal(filled[part], plane[part])
+    assert np.all(confidence[part] > 0)
+    seen_before |= ~masks[t]
+  assert len(walked) <= len(frames) - 1  # each link once, none beyond the ring
+  with pytest.raises(ValueError, match="reach"):
+    CausalDepthCompleter(reach=-1)

@@ -12,8 +12,8 @@ background's measured depth into the hole with the colour propagation's flows an
    (x, y) with source depth z_s has target depth z_t = z_s (a x + b y + c) + d (the third row of
    the relative pose applied to z_s K^-1 (x, y, 1)), so the four numbers are fitted by robust
    least squares on the pixels both frames measured (outside both holes, along the same chain:
-   so depth's chains follow every pixel, not only the hole's) and applied to the carried depth.
-   A still camera gives (0, 0, 1, 0).
+   so depth's chains follow the fit's samples, every `fit_step` px, besides the hole pixels not
+   filled yet) and applied to the carried depth. A still camera gives (0, 0, 1, 0).
 3. Confidence in [0, 1]: 1 where the depth was measured, 0 where it is invalid or nothing could
    be carried; carried depth gets `0.5 ** (k / half_life)` for a source k frames away, times the
    source's own confidence (online, propagated depth is carried again), times the fit's quality
@@ -29,8 +29,10 @@ stays 0 (TUM's "no depth"), with confidence 0.
 
 Settings: `config.propagation` (its `depth` keys, and the flow, still and chain ones).
 `fill_depth` is the offline form (past and future frames); `CausalDepthCompleter.push` uses past
-frames only at a constant cost per frame (two DIS flows, at most `reach` chained lookups), for
-the ROS node. Both take the colour frames only to compute the flow.
+frames only at a bounded cost per frame (two DIS flows per link, computed the first time a chain
+walks it, at most `reach` chained lookups), for the ROS node; given depth inside the mask (the
+causal reprojection's, `given`) is kept and only the rest is completed. Both take the colour
+frames only to compute the flow.
 """
 
 from __future__ import annotations
@@ -41,8 +43,10 @@ import dataclasses
 import cv2
 import numpy as np
 
+from dgan_jax.online_config import analysis_shape
 from dgan_jax.propagation_config import PropagationParams, default_section, runtime_params
 from dgan_jax.removal import chains
+from dgan_jax.removal.analysis import scale_down, upsample_link
 from dgan_jax.removal.flow import FlowEstimator, flow_input
 from dgan_jax.removal.propagation import check_clip
 from dgan_jax.removal.still import StillFrames
@@ -104,41 +108,58 @@ def fit_depth_motion(z_source, x, y, z_target, min_samples: int) -> tuple[np.nda
 
 class _DepthCarry:
   """What a depth chain carries into a target: the source's depth at the nearest pixel,
-  corrected by the motion fitted along the same chain, with its confidence."""
+  corrected by the motion fitted along the same chain, with its confidence.
 
-  def __init__(self, target_depth: np.ndarray, target_hole: np.ndarray, params: PropagationParams):
+  The chain follows the hole's pixels still to fill and the fit's samples (`fit_pixels`); both
+  are read at the chain's points only (never a whole frame per step).
+  """
+
+  def __init__(
+    self,
+    target_depth: np.ndarray,
+    target_hole: np.ndarray,
+    params: PropagationParams,
+    removed: np.ndarray | None = None,
+  ):
+    """target_hole: the pixels to fill; removed: the masked pixels (default the hole), whose
+    depth is no measurement and never a fit sample."""
     self.target_depth, self.target_hole, self.params = target_depth, target_hole, params
+    self.removed = target_hole if removed is None else removed
 
-  def __call__(self, chain: chains.Chain, source: _DepthSource, k: int) -> chains.Candidates:
-    """(pixels, (depth, confidence) (N, 2), usable) of the chain's hole pixels from `source`
-    (the chain follows every pixel for the fit; only the hole's are filled)."""
-    depth, confidence = self.dense(chain, source, k)
-    idx = chain.idx[self.target_hole.ravel()[chain.idx]]
-    values = np.stack([depth.ravel()[idx], confidence.ravel()[idx]], axis=-1)
-    return idx, values, values[:, 1] > 0
+  def fit_pixels(self) -> np.ndarray:
+    """bool (H, W): the motion fit's samples, every `fit_step` px where the target measured."""
+    step = self.params.fit_step
+    grid = np.zeros(self.target_hole.shape, bool)
+    grid[::step, ::step] = True
+    return grid & ~self.removed & (self.target_depth > 0)
 
-  def dense(self, chain: chains.Chain, source: _DepthSource, distance: int):
-    """(depth, confidence) (H, W) carried along `chain` from `source`, 0 where unusable."""
-    p, hole, target_depth = self.params, self.target_hole, self.target_depth
-    pos, followed = chain.dense(hole.shape)
-    iy, ix = _nearest_index(pos, hole.shape)
+  def __call__(self, chain: chains.Chain, source: _DepthSource, distance: int):
+    """(pixels, (depth, confidence) (N, 2), usable) of the chain's hole pixels from `source`."""
+    p = self.params
+    h, w = self.target_hole.shape
+    iy, ix = _nearest_index(chain.pos, (h, w))
     z_s = source.depth[iy, ix]
-    usable = followed & (z_s > 0) & (source.confidence[iy, ix] > 0)
+    source_confidence = source.confidence[iy, ix]
+    usable = (z_s > 0) & (source_confidence > 0)
     x, y = ix.astype(np.float64), iy.astype(np.float64)
-    both = usable & ~hole & (target_depth > 0)
-    sample = np.zeros_like(both)
-    step = p.fit_step
-    sample[::step, ::step] = both[::step, ::step]
+    ty, tx = np.divmod(chain.idx, w)
+    target_z = self.target_depth.ravel()[chain.idx]
+    sample = usable & (ty % p.fit_step == 0) & (tx % p.fit_step == 0) & (target_z > 0)
+    sample &= ~self.removed.ravel()[chain.idx]
     coef, error = fit_depth_motion(
-      z_s[sample], x[sample], y[sample], target_depth[sample], p.min_fit_samples
+      z_s[sample], x[sample], y[sample], target_z[sample], p.min_fit_samples
     )
     quality = max(0.0, 1.0 - error / p.max_fit_error) if np.isfinite(error) else 0.0
+    inside = self.target_hole.ravel()[chain.idx]
+    z_s, x, y, usable = z_s[inside], x[inside], y[inside], usable[inside]
     a, b, c, d = coef
     depth = (z_s * (a * x + b * y + c) + d).astype(np.float32)
-    usable &= depth > 0
-    confidence = source.confidence[iy, ix] * (quality * 0.5 ** (distance / p.half_life))
-    usable &= confidence > 0
-    return np.where(usable, depth, 0), np.where(usable, confidence, 0).astype(np.float32)
+    confidence = source_confidence[inside] * (quality * 0.5 ** (distance / p.half_life))
+    usable &= (depth > 0) & (confidence > 0)
+    values = np.stack(
+      [np.where(usable, depth, 0), np.where(usable, confidence, 0)], axis=-1
+    ).astype(np.float32)
+    return chain.idx[inside], values, usable
 
 
 def _fill(
@@ -239,22 +260,24 @@ def fill_depth(depths, masks, frames, section=None) -> tuple[np.ndarray, np.ndar
   window = _Window(depths, masks, frames, params)
   out = np.empty_like(depths)
   confidence = np.empty(masks.shape, np.float32)
-  every = np.ones(masks.shape[1:], bool)
   for t in range(len(masks)):
     window.move_to(t)
     carry = _DepthCarry(window.metric(t), masks[t], params)
 
-    def steps(_, t=t, carry=carry):  # depth's chains follow every pixel (the motion fit)
-      if not masks[t].any():
-        return iter(())
-      return chains.bidirectional(
-        chains.Chain.start(every),
-        t,
-        len(masks),
-        window.link,
-        lambda c, s, k: carry(c, window.source(s), k),
-        params.reach,
-        None,
+    def steps(todo, t=t, carry=carry):
+      return _chains(
+        carry,
+        todo,
+        lambda start, also: chains.bidirectional(
+          start,
+          t,
+          len(masks),
+          window.link,
+          lambda c, s, k: carry(c, window.source(s), k),
+          params.reach,
+          todo,
+          also,
+        ),
       )
 
     filled, confidence[t] = _fill(
@@ -262,6 +285,16 @@ def fill_depth(depths, masks, frames, section=None) -> tuple[np.ndarray, np.ndar
     )
     out[t] = _restore_dtype(filled, depths)
   return out, confidence
+
+
+def _chains(carry: _DepthCarry, todo: np.ndarray, driver):
+  """`driver(start, also)`'s walk from the hole's pixels and the fit's samples; the fit's are
+  followed to the end, the hole's until filled."""
+  if not todo.any():
+    return iter(())
+  fit = carry.fit_pixels().ravel()
+  start = chains.Chain.start((todo | fit).reshape(carry.target_hole.shape))
+  return driver(start, fit)
 
 
 class _Window:
@@ -341,10 +374,25 @@ class CausalDepthCompleter:
   Keeps the last `reach` frames' flow inputs, links to their predecessor and completed depth
   with confidence (so propagated depth is carried on, its confidence decaying with distance).
   The settings are resolved at the first frame's size.
+
+  Args:
+    section: `config.propagation`; default base_config's.
+    analysis_side: px, longer side: the links' flows run on the frame scaled down to this
+      (`analysis.scale_down`) and are scaled back up (`analysis.upsample_link`, as the colour's
+      online propagation does); chains, depths and the still fill stay at the frame's size.
+      0: the frame's size.
+    reach: frames the chains walk back (the ring kept); 0: `chains.reach`. The previous
+      frame's completed depth is a source too, so what it carried is one step away.
   """
 
-  def __init__(self, section=None):
+  def __init__(self, section=None, analysis_side: int = 0, reach: int = 0):
+    if analysis_side < 0 or reach < 0:
+      raise ValueError(
+        f"analysis_side and reach must be >= 0 (0: the frame's size, chains.reach), got "
+        f"{analysis_side}, {reach}"
+      )
     self.section = default_section() if section is None else section
+    self.analysis_side, self.reach = analysis_side, reach
     self.reset()
 
   def reset(self) -> None:
@@ -353,13 +401,17 @@ class CausalDepthCompleter:
 
   def _start(self, shape: tuple[int, int]) -> None:
     self.params = p = runtime_params(self.section, shape)
-    self._flows = FlowEstimator(p)
-    self._ring = collections.deque(maxlen=p.reach)
+    self.shape, self.small_shape = shape, analysis_shape(shape, self.analysis_side)
+    self._small_params = (
+      p if self.small_shape == shape else runtime_params(self.section, self.small_shape)
+    )
+    self._flows = FlowEstimator(self._small_params)
+    self._ring = collections.deque(maxlen=self.reach or p.reach)
     # (gray, depth (H, W, 1), unknown) of the last still_reach frames, newest first
     self._still = collections.deque(maxlen=p.still_reach)
 
   def push(
-    self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray
+    self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray, given: np.ndarray | None = None
   ) -> tuple[np.ndarray, np.ndarray]:
     """Completes one frame's depth from the past.
 
@@ -367,6 +419,9 @@ class CausalDepthCompleter:
       depth: (H, W) depth, any dtype; 0 or NaN = no depth.
       mask: bool (H, W), True = removed.
       rgb: uint8 (H, W, 3), the colour frame (for the flow).
+      given: (H, W) depth in `depth`'s units known inside the mask by other means (the causal
+        reprojection's), > 0 where known, or None: taken as it is (confidence 1), only the rest
+        of the mask is completed, and later frames carry it on as a source.
 
     Returns:
       (depth (H, W) in the input's dtype, confidence float32 (H, W) in [0, 1]).
@@ -375,6 +430,8 @@ class CausalDepthCompleter:
     mask = np.asarray(mask).astype(bool)
     _check(depth[None], mask[None], rgb[None])
     check_clip(rgb[None], mask[None])
+    if given is not None and np.shape(given) != mask.shape:
+      raise ValueError(f"given depth must be {mask.shape}, got {np.shape(given)}")
     if self.params is None:
       self._start(mask.shape)
     if self._ring and self._ring[0]["gray"].shape != mask.shape:
@@ -384,13 +441,24 @@ class CausalDepthCompleter:
       )
     p = self.params
     metric = _as_float(depth)
+    hole = mask
+    if given is not None:
+      given = _as_float(given)
+      known = mask & (given > 0)
+      metric = np.where(known, given, metric)
+      hole = mask & ~known
     gray = flow_input(rgb, mask, p)
-    entry = {"gray": gray, "hole": mask, "link": None}
+    # the link to t - 1 is computed when a chain first walks it (a frame with nothing to fill
+    # walks none)
+    flow_in = (gray, mask)
+    if self.small_shape != mask.shape:
+      small_rgb, small_mask = scale_down(rgb, mask, self.small_shape)
+      flow_in = (flow_input(small_rgb, small_mask, self._small_params), small_mask)
+    entry = {"gray": gray, "hole": mask, "flow_in": flow_in, "link": None, "to": None}
     if self._ring:
-      prev = self._ring[0]
-      entry["link"] = self._flows.link((gray, mask), (prev["gray"], prev["hole"]))  # to t - 1
+      entry["to"] = self._ring[0]["flow_in"]
     still_frames = None
-    if p.still_ratio > 0 and self._still and mask.any():
+    if p.still_ratio > 0 and self._still and hole.any():
       past = {-1 - k: e for k, e in enumerate(self._still)}  # t - 1, t - 2, ...: offsets from t
       still_frames = StillFrames.of(
         0,
@@ -403,7 +471,11 @@ class CausalDepthCompleter:
         loose=p.loose_still_depth,
       )
     filled, confidence = _fill(
-      metric, mask, lambda _: self._past(entry, metric), still_frames, p.still_min_frames
+      metric,
+      hole,
+      lambda todo: self._past(entry, metric, hole, mask, todo),
+      still_frames,
+      p.still_min_frames,
     )
     entry["source"] = _DepthSource(filled, confidence)
     self._ring.appendleft(entry)
@@ -411,13 +483,25 @@ class CausalDepthCompleter:
       self._still.appendleft((gray,) + _measured_depth(np.array(depth), mask))  # as recorded
     return _restore_dtype(filled, depth), confidence
 
-  def _past(self, entry, metric):
+  def _link(self, entry):
+    """The entry's link to the frame before it, computed once (None for the first frame)."""
+    if entry["link"] is None and entry["to"] is not None:
+      link = self._flows.link(entry["flow_in"], entry["to"])
+      if self.small_shape != self.shape:
+        link = upsample_link(link, self.shape)
+      entry["link"] = link
+      entry["to"] = None  # the older frame's arrays are not kept past the ring
+    return entry["link"]
+
+  def _past(self, entry, metric, hole, removed, todo):
     """The chains' candidates from the frames kept, newest first."""
-    hole = entry["hole"]
-    if not hole.any():
-      return iter(())
     ring = list(self._ring)
-    links = [e["link"] for e in [entry] + ring[:-1]]
-    carry = _DepthCarry(metric, hole, self.params)
-    every = chains.Chain.start(np.ones(hole.shape, bool))
-    return chains.backward(every, links, lambda c, s, k: carry(c, ring[-s - 1]["source"], k), None)
+    links = (self._link(e) for e in [entry] + ring[:-1])
+    carry = _DepthCarry(metric, hole, self.params, removed)
+    return _chains(
+      carry,
+      todo,
+      lambda start, also: chains.backward(
+        start, links, lambda c, s, k: carry(c, ring[-s - 1]["source"], k), todo, also
+      ),
+    )

@@ -13,6 +13,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import sys
+import time
 from collections.abc import Iterator, Sequence
 from typing import NamedTuple
 
@@ -244,9 +245,11 @@ class RemovedFrame:
 
 class DepthHandler:
   """The removed region's depth: 'zero' (0 = no depth, confidence 0) or 'complete' (carried
-  from the past by `dgan_jax.removal.depth.CausalDepthCompleter`, with its confidence)."""
+  from the past by `dgan_jax.removal.depth.CausalDepthCompleter`, with its confidence; its flows
+  at `analysis_side`, `config.online.depth_side`; its chains `reach` frames back,
+  `config.online.depth_reach`)."""
 
-  def __init__(self, mode: str):
+  def __init__(self, mode: str, analysis_side: int = 0, reach: int = 0):
     if mode not in DEPTH_MODES:
       raise ValueError(f"depth mode must be one of {', '.join(DEPTH_MODES)}, got {mode!r}")
     self.mode = mode
@@ -254,13 +257,15 @@ class DepthHandler:
     if mode == "complete":
       from dgan_jax.removal.depth import CausalDepthCompleter
 
-      self.completer = CausalDepthCompleter()
+      self.completer = CausalDepthCompleter(analysis_side=analysis_side, reach=reach)
 
-  def __call__(self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray):
+  def __call__(self, depth: np.ndarray, mask: np.ndarray, rgb: np.ndarray, given=None):
+    """(depth, confidence) of a frame; `given`: depth known inside the mask (> 0 where known,
+    the causal reprojection's), kept with confidence 1 and only the rest completed."""
     measured = (np.isfinite(depth) & (depth > 0)).astype(np.float32)
     if self.completer is None:
       return np.where(mask, np.float32(0), depth), np.where(mask, 0, measured).astype(np.float32)
-    filled, confidence = self.completer.push(depth, mask, rgb)
+    filled, confidence = self.completer.push(depth, mask, rgb, given)
     return np.where(mask, filled, depth), np.where(mask, confidence, measured).astype(np.float32)
 
 
@@ -283,8 +288,10 @@ def removed_outputs(
   """The removal pipeline over a stream: each frame's outputs, in order.
 
   Args:
-    config, variables, method, online, timer, stats, propagation, backend, prefetch: see
+    config, variables, method, online, timer, propagation, backend, prefetch: see
       `dgan_jax.removal.run.run_removal`.
+    stats: as run_removal's; a frame's latency here runs to the end of its depth and
+      reprojection stages.
     frames: the stream.
     masks: a mask source (`StreamMasks`, `SegmenterMasks`, ...).
     depth_mode: one of DEPTH_MODES, for frames that came with depth.
@@ -296,7 +303,10 @@ def removed_outputs(
 
   timer = timer or StageTimer()
   recorded = RecordedMasks(masks, config.inference.dilate)
-  depth = DepthHandler(depth_mode)
+  from dgan_jax.online_config import online_section
+
+  online = online_section(config)
+  depth = DepthHandler(depth_mode, online.get("depth_side", 0), online.get("depth_reach", 0))
   for index, static in run_removal(
     config,
     variables,
@@ -310,31 +320,36 @@ def removed_outputs(
     backend=backend,
     prefetch=prefetch,
   ):
+    after = time.perf_counter()
     source, mask = frames.take(index), recorded.dilated.pop(index)
     out = RemovedFrame(source, static, mask)
-    if source.depth is not None:
-      if source.depth.shape != mask.shape:
-        from dgan_jax.removal.errors import InputError
+    if source.depth is not None and source.depth.shape != mask.shape:
+      from dgan_jax.removal.errors import InputError
 
-        raise InputError(
-          f"depth is {source.depth.shape[1]}x{source.depth.shape[0]}, colour "
-          f"{mask.shape[1]}x{mask.shape[0]}: the depth must be aligned to colour"
-        )
-      with timer.stage("depth"):
-        out.depth, out.confidence = depth(source.depth, mask, source.rgb)
+      raise InputError(
+        f"depth is {source.depth.shape[1]}x{source.depth.shape[0]}, colour "
+        f"{mask.shape[1]}x{mask.shape[0]}: the depth must be aligned to colour"
+      )
+    fill = None
     if reprojection is not None:
       with timer.stage("reproject"):
-        reprojected(out, reprojection)
+        fill = reprojection.push(source.rgb, source.depth, mask)
+    if source.depth is not None:
+      with timer.stage("depth"):
+        # where the reprojection saw the background its depth stands: only the rest is completed
+        given = None if fill is None else np.where(mask & ~fill.unseen, fill.depth, 0)
+        out.depth, out.confidence = depth(source.depth, mask, source.rgb, given)
+    if fill is not None:
+      reprojected(out, fill)
+    if stats is not None and stats.latencies:  # a frame's latency ends when all of it is out
+      stats.latencies[-1] += time.perf_counter() - after
     yield out
 
 
-def reprojected(out: RemovedFrame, stage) -> None:
-  """Puts the causal reprojection's fill into `out` where a ring frame saw the background; the
-  pipeline's fill (and the depth mode's depth) stays where none did, and for a frame without
-  depth (the stage counts it)."""
-  fill = stage.push(out.source.rgb, out.source.depth, out.mask)
-  if fill is None:
-    return
+def reprojected(out: RemovedFrame, fill) -> None:
+  """Puts the causal reprojection's fill (`causal_reproject.CausalFill`) into `out` where a ring
+  frame saw the background; the pipeline's fill (and the depth mode's depth) stays where none
+  did. A frame without depth gets no fill (the stage counts it)."""
   seen = out.mask & ~fill.unseen
   colour = np.clip(np.rint(fill.colour), 0, 255).astype(np.uint8)
   out.static = np.where(seen[..., None], colour, out.static)
