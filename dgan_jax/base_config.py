@@ -148,15 +148,14 @@ def base_config() -> ml_collections.ConfigDict:
   c.online = ml_collections.ConfigDict()
   # px, longer side: the causal propagation (flows, alignment, still test, chains) runs on the
   # frame scaled down to this; the fill is scaled back and pasted inside the hole only (0: off).
+  c.online.analysis_side = 320
   # px, longer side: the causal depth completion's flows run on the frame scaled down to this
   # (its chains and depths at full size; 0: the frame's size, the default: at 320 its completed
-  # depth was further off on dev, docs/fragments/depth.md)
+  # depth was further off on dev, docs/experiments/2026-12-25-depth.md)
   c.online.depth_side = 0
   # frames the causal depth completion's chains walk back (0: propagation.chains.reach); the
   # previous frame's completed depth is a source, so further back adds next to nothing
-  # (docs/fragments/depth.md)
   c.online.depth_reach = 4
-  c.online.analysis_side = 320
   c.online.segmentation_side = 320  # px, longer side: the motion segmenter's working size
   # the motion segmenter's DIS preset for the camera's flow: 'ultrafast', 'fast' or 'medium'
   c.online.motion_preset = "medium"

@@ -214,3 +214,32 @@ def test_online_latency_runs_to_the_end_of_the_depth_and_reprojection_stages():
   )  # fmt: skip
   assert len(outs) == n and len(stats.latencies) == n
   assert min(stats.latencies) >= 0.04, stats.latencies
+
+
+def test_offline_stream_removal_sees_later_frames_and_online_does_not():
+  """`online=False` (`dgan remove --bag` without `--online`) propagates from later frames too:
+  on a still camera the first frame's hole, shown by every later frame, comes back as the true
+  background; online the first frame has no past and is inpainted."""
+  from dgan_jax.base_config import base_config
+  from dgan_jax.removal.masks import ArrayMasks
+  from dgan_jax.ros.streams import removed_outputs
+
+  n, rng = 6, np.random.default_rng(1)
+  background = rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)
+  masks = np.zeros((n, 48, 64), bool)
+  for t in range(n):
+    masks[t, 16:32, 8 + 8 * t : 24 + 8 * t] = True  # a mover walking right, off its old place
+  rgb = np.where(masks[..., None], np.uint8(0), background[None])
+  config = base_config()
+  config.inference.dilate = 0
+
+  def first_frame_error(online: bool) -> float:
+    stream = StreamFrames((StreamFrame(t, None, rgb[t]) for t in range(n)), length=n, keep=n)
+    out = next(iter(removed_outputs(
+      config, None, stream, ArrayMasks(masks), method="propagate", online=online,
+    )))  # fmt: skip
+    hole = masks[0]
+    return float(np.abs(out.static[hole].astype(int) - background[hole]).mean())
+
+  assert first_frame_error(online=False) < 2.0
+  assert first_frame_error(online=True) > 20.0

@@ -12,9 +12,9 @@
    `benchmarks/remove_quality.py`).
 
 Methods: telea, ns (OpenCV's Telea / Navier-Stokes, frame by frame), temporal (median of the
-other frames at the same place), propagate (flow-guided propagation in
-the default offline mode, `dgan_jax.removal.prior.propagate_offline`) and any dgan model (`dgan_jax.removal.complete_frames`, offline
-windows).
+other frames at the same place), propagate (flow-guided propagation in the default offline
+mode, `dgan_jax.removal.prior.propagate_offline`) and any dgan model
+(`dgan_jax.removal.complete_frames`, offline windows).
 """
 
 from __future__ import annotations

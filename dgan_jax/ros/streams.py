@@ -305,8 +305,8 @@ def removed_outputs(
   recorded = RecordedMasks(masks, config.inference.dilate)
   from dgan_jax.online_config import online_section
 
-  online = online_section(config)
-  depth = DepthHandler(depth_mode, online.get("depth_side", 0), online.get("depth_reach", 0))
+  section = online_section(config)
+  depth = DepthHandler(depth_mode, section.get("depth_side", 0), section.get("depth_reach", 0))
   for index, static in run_removal(
     config,
     variables,
