@@ -1,5 +1,5 @@
-"""`make demo`: remove walking people with the shipped model, beside baselines, from a synthetic
-clip with ground truth and from a real video.
+"""`make demo`: remove walking people with `dgan remove`'s default method, beside Telea and the
+shipped model, from a synthetic clip with ground truth and from a real video.
 
 `dgan demo [--out demo_out] [--frames 40] [--size 128x128] [--seed 3]` renders one
 clip of person-like walkers over a photographed scene under camera motion
@@ -8,7 +8,8 @@ Telea (`cv2.inpaint`), the propagation stage alone and the shipped dgan model
 (`dgan_jax.removal.default_model`), all under the evaluation protocol (`dgan_jax.eval.protocol`:
 the same mask for every method, measured inside it), and writes
 
-- `<out>/removed.mp4`: the clip with the walkers removed by dgan,
+- `<out>/removed.mp4`: the clip with the walkers removed by `dgan remove`'s default method
+  (`SHOWN`),
 - `<out>/side_by_side.png`: rows of frames, input | mask | Telea | propagate | dgan,
 - `<out>/demo_results.json`: hole L1 % and hole PSNR per method against the clean background.
 
@@ -17,9 +18,10 @@ Then, on real video (`--real-frames N`, 0 skips it): N frames of opencv-doc's `v
 as `dgan real-data` does) or of `--real-video FILE`, masks from the segmentation stage
 (`--masks auto`), filled by the same three methods. No ground truth there, so no scores:
 
-- `<out>/real_removed.mp4`: the real clip with the people removed by dgan,
+- `<out>/real_removed.mp4`: the real clip with the people removed by the default method,
 - `<out>/real_side_by_side.png`: input | mask | Telea | propagate | dgan,
-- `<out>/real_before_after.png`: the input with the automatic masks outlined | dgan.
+- `<out>/real_before_after.png`: the input with the automatic masks outlined | the default
+  method.
 
 The from-scratch training demo is `make train-demo` (`dgan_jax.train_demo`).
 """
@@ -37,6 +39,9 @@ from collections.abc import Sequence
 import numpy as np
 
 METHODS = ("telea", "propagate", "dgan")
+# what the videos and the before/after show: `dgan remove`'s default, which is the network only
+# once it beats its own prior on held-out clips (it does not yet: README, Results)
+SHOWN = "propagate"
 AUTO_ROW = "dgan+auto"  # dgan on the segmentation stage's masks (`--masks auto`)
 ROWS = 4  # frames shown in the side-by-side image
 REAL_VIDEO = "vtest.avi"  # opencv-doc's still camera over a square with people walking
@@ -238,7 +243,7 @@ def run_real_demo(
   mask_seconds = time.perf_counter() - start_time
   completed, seconds = run_methods(clip, holes, model)
   os.makedirs(out, exist_ok=True)
-  best = completed.get("dgan", completed["propagate"])
+  best = completed[SHOWN]
   write_video(os.path.join(out, "real_removed.mp4"), best)
   write_image(os.path.join(out, "real_side_by_side.png"), side_by_side(clip, holes, completed))
   write_image(os.path.join(out, "real_before_after.png"), before_after(clip, holes, best))
@@ -257,8 +262,7 @@ def write_outputs(
   out: str, frames: np.ndarray, masks: np.ndarray, completed: dict, results: dict
 ) -> None:
   os.makedirs(out, exist_ok=True)
-  if "dgan" in completed:
-    write_video(os.path.join(out, "removed.mp4"), completed["dgan"])
+  write_video(os.path.join(out, "removed.mp4"), completed[SHOWN])
   write_image(os.path.join(out, "side_by_side.png"), side_by_side(frames, masks, completed))
   path = os.path.join(out, "demo_results.json")
   with open(path + ".tmp", "w") as f:
@@ -344,9 +348,7 @@ def demo_cli(args: argparse.Namespace, config_args: Sequence[str]) -> None:
   model = load_model(args.model)
   results = run_demo(args.out, args.frames, parse_size(args.size), args.seed, model)
   print_table(results)
-  written = ["side_by_side.png", "demo_results.json"]
-  if "dgan" in results["methods"]:
-    written.insert(0, "removed.mp4")
+  written = ["removed.mp4", "side_by_side.png", "demo_results.json"]
   if args.real_frames > 0:
     try:
       real = run_real_demo(

@@ -109,7 +109,11 @@ def test_demo_without_the_model_file_still_runs_the_baselines(tmp_path, capsys):
   )
   printed = capsys.readouterr().out
   assert "dgan skipped" in printed and "absent.safetensors" in printed and "propagate" in printed
-  assert sorted(os.listdir(tmp_path / "out")) == ["demo_results.json", "side_by_side.png"]
+  assert sorted(os.listdir(tmp_path / "out")) == [
+    "demo_results.json",
+    "removed.mp4",
+    "side_by_side.png",
+  ]
 
 
 @pytest.mark.slow  # the whole demo in a fresh process, both parts

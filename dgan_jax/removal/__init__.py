@@ -8,7 +8,7 @@ One module per stage, each with a plain array interface:
 | `masks` | masks: given folders / arrays, binarisation, a causal segmenter's |
 | `propagation`, `prior` | propagation: pixels carried from other frames (offline chunks, online) |
 | `flow`, `chains`, `still`, `unseen` | its parts: completed flow, the chain engine, the still fill, Telea |
-| `direct`, `direct_align` | `propagation.mode='direct'` (the offline default): each source aligned by its own flow |
+| `direct`, `direct_align` | `propagation.mode='direct'` (offline): each source aligned by its own flow |
 | `letterbox`, `prepare` | model geometry: fit and pad to the model size, never distort |
 | `refine` | refinement: the generator's jitted encode / transform / decode |
 | `composite` | compositing at the source resolution, inside the dilated mask only |
