@@ -26,7 +26,7 @@ from dgan_jax.removal.masks import ArrayMasks
 from dgan_jax.removal.propagation import CausalPropagator
 
 
-def run_online(config, variables, frames, masks, method="dgan", stats=None, prefetch=True):
+def run_online(config, variables, frames, masks, method="dgan", stats=None, prefetch=True, **kw):
   out = dict(
     removal.run_removal(
       config,
@@ -37,6 +37,7 @@ def run_online(config, variables, frames, masks, method="dgan", stats=None, pref
       online=True,
       stats=stats,
       prefetch=prefetch,
+      **kw,
     )
   )
   return np.stack([out[i] for i in range(len(frames))])
@@ -165,19 +166,8 @@ def test_frames_with_an_empty_mask_skip_the_model_and_come_out_the_same():
   for skip in (False, True):
     config.online.skip_empty_refine = skip
     timers.append(StageTimer())
-    out = dict(
-      removal.run_removal(
-        config,
-        variables,
-        ArrayVideo(frames),
-        ArrayMasks(masks),
-        method="dgan",
-        online=True,
-        timer=timers[-1],
-        bucketed=False,  # one window shape to compile
-      )
-    )
-    outs.append(np.stack([out[i] for i in range(len(frames))]))
+    # bucketed=False: one window shape to compile
+    outs.append(run_online(config, variables, frames, masks, timer=timers[-1], bucketed=False))
   np.testing.assert_array_equal(outs[1], outs[0])
   np.testing.assert_array_equal(outs[1][[2, 3, 6]], frames[[2, 3, 6]])
   assert (outs[1][[0, 1, 4, 5, 7]] != frames[[0, 1, 4, 5, 7]]).any()  # the rest were filled

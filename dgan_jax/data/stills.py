@@ -197,14 +197,6 @@ def _info(videos: int, frames: int, size: tuple[int, int], seed: int, shas: dict
   }
 
 
-def _read_info(split_dir: str) -> dict | None:
-  try:
-    with open(os.path.join(split_dir, "stills.json")) as f:
-      return json.load(f)
-  except (FileNotFoundError, json.JSONDecodeError):
-    return None
-
-
 def _video_rng(seed: int, index: int) -> np.random.Generator:
   return np.random.default_rng(np.random.SeedSequence([seed, zlib.crc32(b"stills"), index]))
 
@@ -246,7 +238,7 @@ def write_dataset(
       shas[name] = hashlib.sha256(image.tobytes()).hexdigest()
   wanted = _info(videos, frames, (width, height), seed, dict(sorted(shas.items())))
   split_dir = os.path.join(out, "train")
-  existing = _read_info(split_dir)
+  existing = synthetic._read_info(split_dir, "stills.json")
   if existing == wanted:
     return split_dir
   if os.path.exists(split_dir) and existing is None:

@@ -437,9 +437,10 @@ def _synth_info(videos: int, frames: int, size: tuple[int, int], seed: int, spli
   }
 
 
-def _read_info(split_dir: str) -> dict | None:
+def _read_info(split_dir: str, name: str = "synth.json") -> dict | None:
+  """The generator's record `name` in `split_dir`, or None if missing or unreadable."""
   try:
-    with open(os.path.join(split_dir, "synth.json")) as f:
+    with open(os.path.join(split_dir, name)) as f:
       return json.load(f)
   except (FileNotFoundError, json.JSONDecodeError):
     return None
