@@ -276,3 +276,46 @@ def test_dilating_on_a_grid_for_several_radii_equals_each_dilation(step):
       np.testing.assert_array_equal(out, want & grid, err_msg=f"radius {radius}")
   empty = sampling.dilate_on_grid_radii(np.zeros((9, 9), bool), (0, 3), step)
   assert not any(e.any() for e in empty)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_causal_fill_on_the_hole_pixels_equals_the_whole_frame_fill(seed):
+  # fill_from_past works on the hole's pixels alone; the reference is the whole-frame
+  # composition it replaced: still median, chains' nearest candidates, still median, Telea
+  from types import SimpleNamespace
+
+  from dgan_jax.removal import chains, still
+  from dgan_jax.removal.propagation import fill_from_past
+
+  rng = np.random.default_rng(seed)
+  h, w = 40, 56
+  frame = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+  mask = rng.random((h, w)) < 0.3
+  mask[5:15, 10:30] = True  # a block Telea has to reach into
+  frames = [rng.integers(0, 256, (h, w, 3), dtype=np.uint8) for _ in range(5)]
+  holes = [rng.random((h, w)) < 0.4 for _ in range(5)]
+  params = SimpleNamespace(still_min_frames=3, telea_radius=3)
+  hole_idx = np.flatnonzero(mask)
+
+  def candidates(todo):
+    # per distance one or two sources (two are averaged), each a random part of the hole;
+    # the chains follow only what is still to fill, as chains.backward does
+    walk = np.random.default_rng(seed + 10)
+    for _ in range(4):
+      items = []
+      for _ in range(walk.integers(1, 3)):
+        idx = hole_idx[walk.random(len(hole_idx)) < 0.3]
+        idx = idx[todo[idx]]
+        values = walk.uniform(-20, 280, (len(idx), 3)).astype(np.float32)
+        items.append((idx, values, walk.random(len(idx)) < 0.7))
+      yield items
+
+  for stills in (still.StillFrames(frames, holes), still.StillFrames()):
+    got, got_unseen = fill_from_past(frame, mask, stills, candidates, params)
+    filled, todo = stills.fill(frame, mask, params.still_min_frames)
+    filled, todo = chains.fill_nearest(filled, todo, candidates)
+    filled, todo = stills.fill(filled, todo, 1)
+    want = unseen.finish_unseen(filled, todo, params.telea_radius)
+    assert todo.any() and (todo != mask).any()
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got_unseen, todo)

@@ -330,3 +330,16 @@ def test_median_fill_of_uint8_frames_equals_it_of_the_same_values_as_floats():
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(left, want_left)
     assert (left != todo).any()
+
+
+def test_ring_comparison_error_is_the_trimmed_mean_over_the_pixels_s_shows():
+  # the reference reads the band with two-dimensional indices and sorts the differences
+  rng = np.random.default_rng(4)
+  gray_t, gray_s = (rng.integers(0, 256, (30, 44)).astype(np.uint8) for _ in range(2))
+  band, hole_s = rng.random((30, 44)) < 0.6, rng.random((30, 44)) < 0.3
+  for step, trim in ((1, 0.7), (2, 0.9), (3, 1.0)):
+    got = still.RingComparison(gray_t, band, trim, 5, step).error(gray_s, hole_s)
+    ys, xs = np.nonzero(band)
+    on = (ys % step == 0) & (xs % step == 0) & ~hole_s[ys, xs]
+    diff = np.sort(np.abs(gray_t[ys[on], xs[on]].astype(np.float64) - gray_s[ys[on], xs[on]]))
+    assert got == pytest.approx(diff[: max(1, int(trim * len(diff)))].mean(), rel=1e-6)

@@ -197,3 +197,41 @@ def fill_nearest(
     flat[got] = total[got] / count[got][:, None]
     todo &= ~got
   return out, todo.reshape(hole.shape)
+
+
+def fill_nearest_at(
+  values: np.ndarray,
+  idx: np.ndarray,
+  todo: np.ndarray,
+  shape: tuple[int, int],
+  steps: Callable[[np.ndarray], Iterable[list[Candidates]]],
+) -> None:
+  """`fill_nearest` on a hole's pixels alone, in place: the same values, without frame-sized
+  arrays of floats (the hole is a small part of a robot's frame).
+
+  Args:
+    values: float32 (N, C): the hole pixels' values so far (filled where they are taken).
+    idx: int (N,): the hole pixels' flat indices in the frame of `shape`; every chain's
+      pixels are among them.
+    todo: bool (N,): which of them are still to fill (cleared where filled).
+    shape: the frame's (H, W).
+    steps: as `fill_nearest`'s (its `todo` is the frame-sized flat one, kept equal to these).
+  """
+  flat_todo = np.zeros(shape[0] * shape[1], bool)
+  flat_todo[idx[todo]] = True
+  where = np.empty(flat_todo.shape, np.intp)  # frame pixel -> its place among the hole's
+  where[idx] = np.arange(len(idx))
+  for candidates in steps(flat_todo):
+    if not todo.any():
+      break
+    total = np.zeros_like(values)
+    count = np.zeros(len(idx), np.float32)
+    for cidx, carried, usable in candidates:
+      use = usable & flat_todo[cidx]
+      at = where[cidx[use]]
+      total[at] += carried[use]
+      count[at] += 1
+    got = count > 0
+    values[got] = total[got] / count[got][:, None]
+    todo &= ~got
+    flat_todo[idx[got]] = False

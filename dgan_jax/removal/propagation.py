@@ -29,11 +29,11 @@ import cv2
 import numpy as np
 
 from dgan_jax.propagation_config import PropagationParams, default_section, runtime_params
-from dgan_jax.removal import chains
+from dgan_jax.removal import chains, still
 from dgan_jax.removal.flow import FlowEstimator, flow_input
 from dgan_jax.removal.sampling import sample_points
 from dgan_jax.removal.still import StillFrames
-from dgan_jax.removal.unseen import finish_unseen, inpaint
+from dgan_jax.removal.unseen import finish_unseen, finish_unseen_at, inpaint
 
 
 @dataclasses.dataclass
@@ -243,10 +243,18 @@ def fill_from_past(frame, mask, still_frames: StillFrames, candidates, params):
   """A causal frame's fill, in order: the still median where enough past frames agree, the
   chains' candidates (`candidates(todo)`), the still median of any frame, Telea for the rest.
   Returns (uint8 frame, unseen)."""
-  filled, todo = still_frames.fill(frame, mask, params.still_min_frames)
-  filled, todo = chains.fill_nearest(filled, todo, candidates)
-  filled, todo = still_frames.fill(filled, todo, 1)
-  return finish_unseen(filled, todo, params.telea_radius), todo
+  # on the hole's pixels alone: the same arithmetic as `still.median_fill`, `chains.fill_nearest`
+  # and `finish_unseen` on the whole frame, without frame-sized float arrays
+  idx = np.flatnonzero(mask)
+  values = frame.reshape(-1, frame.shape[-1])[idx].astype(np.float32)
+  todo = np.ones(len(idx), bool)
+  shown = still_frames.at(idx) if still_frames.values else None
+  if shown is not None:
+    still.median_fill_at(values, todo, *shown, params.still_min_frames)
+  chains.fill_nearest_at(values, idx, todo, mask.shape, candidates)
+  if shown is not None:
+    still.median_fill_at(values, todo, *shown, 1)
+  return finish_unseen_at(frame, idx, values, todo, params.telea_radius)
 
 
 class CausalPropagator:

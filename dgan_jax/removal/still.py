@@ -77,15 +77,16 @@ class RingComparison:
       on_grid = (self.ys % step == 0) & (self.xs % step == 0)
       self.ys, self.xs = self.ys[on_grid], self.xs[on_grid]
     self.values = gray_t[self.ys, self.xs].astype(np.float32)
+    self.flat = self.ys * gray_t.shape[1] + self.xs  # one flat index reads faster than two
     self.trim, self.min_pixels = trim, min_pixels
 
   def error(self, gray_s: np.ndarray, hole_s: np.ndarray) -> float:
     """`ring_error` of frame s (its gray, its hole) against the target."""
-    known = ~hole_s[self.ys, self.xs]
-    count = int(known.sum())
+    known = ~np.take(hole_s, self.flat)
+    count = int(np.count_nonzero(known))
     if count < self.min_pixels:
       return float("inf")
-    diff = np.abs(self.values[known] - gray_s[self.ys[known], self.xs[known]])
+    diff = np.abs(self.values[known] - np.take(gray_s, self.flat[known]))
     return self._trimmed_mean(diff)
 
   def shift_error(self, gray_t: np.ndarray, hole_t: np.ndarray, shift: int) -> float:
@@ -161,6 +162,30 @@ def median_fill(
   todo = todo.copy()
   todo.ravel()[idx[use]] = False
   return filled, todo
+
+
+def median_fill_at(
+  values: np.ndarray, todo: np.ndarray, stack: np.ndarray, known: np.ndarray, min_frames: int
+) -> None:
+  """`median_fill` on a hole's pixels alone, in place (no frame-sized arrays).
+
+  Args:
+    values: float32 (N, C): the hole pixels' values (set where filled).
+    todo: bool (N,): which are still to fill (cleared where filled).
+    stack, known: (K, N, C) and bool (K, N): the K frames' values at the same pixels and
+      where they show them (`StillFrames.at`).
+    min_frames: the fewest frames that must show a pixel.
+  """
+  if len(stack) < min_frames or not todo.any():
+    return
+  sel = np.flatnonzero(todo)
+  shown = known[:, sel]
+  use = shown.sum(axis=0) >= min_frames
+  if not use.any():
+    return
+  median = _median_of_known_uint8 if stack.dtype == np.uint8 else _median_of_known
+  values[sel[use]] = median(stack[:, sel[use]], shown[:, use])
+  todo[sel[use]] = False
 
 
 def _median_of_known_uint8(stack: np.ndarray, known: np.ndarray) -> np.ndarray:
@@ -249,6 +274,12 @@ class StillFrames:
     if len(chosen) < p.still_min_frames:
       return cls()
     return cls([data[s][1] for s in chosen], [data[s][2] for s in chosen])
+
+  def at(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(values (K, N, C), shown bool (K, N)): the frames at the flat pixel indices `idx`."""
+    channels = self.values[0].shape[-1] if self.values[0].ndim == 3 else 1
+    stack = np.stack([np.take(v.reshape(-1, channels), idx, axis=0) for v in self.values])
+    return stack, ~np.stack([np.take(h, idx) for h in self.holes])
 
   def fill(
     self, filled: np.ndarray, todo: np.ndarray, min_frames: int

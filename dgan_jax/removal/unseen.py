@@ -15,6 +15,21 @@ def finish_unseen(filled: np.ndarray, unseen: np.ndarray, radius: int) -> np.nda
   return image
 
 
+def finish_unseen_at(
+  frame: np.ndarray, idx: np.ndarray, values: np.ndarray, todo: np.ndarray, radius: int
+) -> tuple[np.ndarray, np.ndarray]:
+  """`finish_unseen` of a frame whose hole pixels (flat indices `idx`) hold float `values`
+  (N, 3), those still `todo` (N,) unseen: (uint8 frame, unseen bool (H, W)). Only the hole's
+  pixels are rounded: elsewhere the frame's own bytes are what rounding them would give."""
+  image = frame.copy()
+  image.reshape(-1, image.shape[-1])[idx] = np.clip(np.rint(values), 0, 255).astype(np.uint8)
+  unseen = np.zeros(frame.shape[:2], bool)
+  unseen.ravel()[idx[todo]] = True
+  if unseen.any():
+    image = telea(image, unseen, radius)
+  return image, unseen
+
+
 _METHODS = {"ns": cv2.INPAINT_NS, "telea": cv2.INPAINT_TELEA}
 
 
