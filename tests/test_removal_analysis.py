@@ -1,5 +1,6 @@
 """The causal propagation at an analysis resolution (dgan_jax/removal/analysis.py)."""
 
+import cv2
 import numpy as np
 import pytest
 from test_removal_propagation import moving_box_clip
@@ -78,3 +79,18 @@ def test_the_analysis_propagator_refuses_a_mask_of_another_size():
     AnalysisPropagator(None, side=32).push(
       np.zeros((64, 64, 3), np.uint8), np.zeros((64, 60), bool)
     )
+
+
+@pytest.mark.parametrize("shape", [(48, 96), (480, 640), (37, 53)])
+def test_a_scaled_up_link_is_numpys_product_of_the_resized_flow_bit_for_bit(shape):
+  # the reference: the flow resized, then multiplied by the scale in numpy (float32)
+  rng = np.random.default_rng(1)
+  flow = rng.normal(0, 7, (24, 32, 2)).astype(np.float32)
+  flow[3, 4] = [np.inf, np.nan]
+  h, w = shape
+  want = cv2.resize(flow, (w, h), interpolation=cv2.INTER_LINEAR) * np.array(
+    [w / 32, h / 24], np.float32
+  )
+  up, _ = upsample_link((flow, np.ones((24, 32), bool)), shape)
+  assert up.dtype == np.float32
+  np.testing.assert_array_equal(up, want)

@@ -43,3 +43,24 @@ def test_smooth_fill_with_nothing_known_is_zero():
   values = np.random.default_rng(1).normal(size=(60, 80, 2)).astype(np.float32)
   got = flow.smooth_fill(values, np.zeros((60, 80), bool), sigma=2.0)
   np.testing.assert_array_equal(got, np.zeros_like(values))
+
+
+def test_squared_norm_and_the_consistency_check_equal_numpys_sums_bit_for_bit():
+  # the reference: np.sum over the flow's last axis, as the forward-backward test wrote it
+  from types import SimpleNamespace
+
+  from dgan_jax.removal.sampling import pixel_grid, sample_at
+
+  rng = np.random.default_rng(3)
+  f_ab = rng.normal(0, 4, (50, 70, 2)).astype(np.float32)
+  f_ba = -f_ab + rng.normal(0, 0.5, (50, 70, 2)).astype(np.float32)
+  np.testing.assert_array_equal(flow.squared_norm(f_ab), np.sum(f_ab**2, axis=-1))
+  params = SimpleNamespace(fb_alpha=0.01, fb_beta=0.5)
+  back = sample_at(f_ba, pixel_grid(50, 70) + f_ab)
+  want = (
+    np.sum((f_ab + back) ** 2, axis=-1)
+    < params.fb_alpha * (np.sum(f_ab**2, -1) + np.sum(back**2, -1)) + params.fb_beta
+  )
+  got = flow.consistent(f_ab, f_ba, params)
+  assert 0 < got.sum() < got.size
+  np.testing.assert_array_equal(got, want)

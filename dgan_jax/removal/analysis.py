@@ -46,7 +46,11 @@ def upsample_link(link: chains.Link, shape: tuple[int, int]) -> chains.Link:
   flow, consistent = link
   h, w = shape
   scale = np.array([w / flow.shape[1], h / flow.shape[0]], np.float32)
-  up = cv2.resize(flow, (w, h), interpolation=cv2.INTER_LINEAR) * scale
+  # OpenCV's product by a scalar is numpy's (both round the float32 product), without the
+  # broadcast over the channel axis
+  up = cv2.multiply(
+    cv2.resize(flow, (w, h), interpolation=cv2.INTER_LINEAR), tuple(scale.tolist()) + (0.0, 0.0)
+  )
   ok = cv2.resize(consistent.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
   return up, ok
 

@@ -121,9 +121,16 @@ def lands_in(flow: np.ndarray, region: np.ndarray) -> np.ndarray:
 def consistent(f_ab: np.ndarray, f_ba: np.ndarray, params: PropagationParams) -> np.ndarray:
   """bool (H, W): where F_ab passes the forward-backward test against F_ba."""
   back = sample_at(f_ba, pixel_grid(*f_ab.shape[:2]) + f_ab)
-  err = np.sum((f_ab + back) ** 2, axis=-1)
-  bound = params.fb_alpha * (np.sum(f_ab**2, -1) + np.sum(back**2, -1)) + params.fb_beta
+  err = squared_norm(f_ab + back)
+  bound = params.fb_alpha * (squared_norm(f_ab) + squared_norm(back)) + params.fb_beta
   return err < bound
+
+
+def squared_norm(flow: np.ndarray) -> np.ndarray:
+  """x^2 + y^2 of a flow (H, W, 2), in its dtype: what np.sum(flow ** 2, axis=-1) adds, without
+  numpy's slow reduction over an axis of two."""
+  square = flow * flow
+  return square[..., 0] + square[..., 1]
 
 
 class FlowEstimator:
