@@ -112,3 +112,22 @@ def test_grayscale_video_as_rgb():
   seg = MotionSegmenter()
   ious = [_iou(seg.push(f), m) for f, m in zip(grey, masks)]
   assert np.mean(ious[20:]) > 0.6, np.round(ious, 2)
+
+
+def test_the_camera_residual_is_numpys_norm_of_the_flow_left_by_the_homography():
+  # the reference: np.linalg.norm over the last axis of flow minus the homography's motion
+  import cv2
+
+  from dgan_jax.segmentation.camera import CameraMotion
+
+  rng = np.random.default_rng(5)
+  h, w = 30, 40
+  flow = rng.normal(0, 3, (h, w, 2)).astype(np.float32)
+  homography = np.array([[1.01, 0.02, 1.5], [-0.01, 0.99, -2.0], [1e-4, 2e-4, 1.0]])
+  yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+  pixels = np.stack([xx, yy], -1)
+  mapped = cv2.perspectiveTransform(pixels.reshape(-1, 1, 2), homography).reshape(h, w, 2)
+  want = np.linalg.norm(flow - (mapped - pixels), axis=-1)
+  got = CameraMotion.residual(flow, homography, pixels)
+  assert got.dtype == want.dtype
+  np.testing.assert_array_equal(got, want)

@@ -109,7 +109,9 @@ class CameraMotion:
   @staticmethod
   def residual(flow: np.ndarray, homography: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     mapped = cv2.perspectiveTransform(pixels.reshape(-1, 1, 2), homography).reshape(pixels.shape)
-    return np.linalg.norm(flow - (mapped - pixels), axis=-1)
+    miss = flow - (mapped - pixels)
+    square = miss * miss  # np.linalg.norm's sum of squares, without its slow reduction over two
+    return np.sqrt(square[..., 0] + square[..., 1])
 
 
 def corner_shift(homography: np.ndarray, width: int, height: int) -> float:
