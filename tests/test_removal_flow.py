@@ -64,3 +64,56 @@ def test_squared_norm_and_the_consistency_check_equal_numpys_sums_bit_for_bit():
   got = flow.consistent(f_ab, f_ba, params)
   assert 0 < got.sum() < got.size
   np.testing.assert_array_equal(got, want)
+
+
+def _smooth_fill_as_written(values, known, sigma):
+  """smooth_fill's formula as first written: the mean pasted by np.where over the frame."""
+  import cv2
+
+  h, w = known.shape
+  scale = max(1, int(sigma // 4))
+  small = (max(1, w // scale), max(1, h // scale))
+  weight = cv2.resize(known.astype(np.float32), small, interpolation=cv2.INTER_AREA)
+  vals = values.reshape(h, w, -1).astype(np.float32) * known[..., None]
+  vals = cv2.resize(vals, small, interpolation=cv2.INTER_AREA).reshape(small[1], small[0], -1)
+  s = max(sigma / scale, 1.0)
+  num = cv2.GaussianBlur(vals, (0, 0), s).reshape(small[1], small[0], -1)
+  den = cv2.GaussianBlur(weight, (0, 0), s)[..., None]
+  mean = num / np.maximum(den, 1e-4)
+  fallback = values.reshape(h, w, -1)[known].mean(axis=0) if known.any() else 0.0
+  mean = np.where(den <= 1e-4, fallback, mean)
+  mean = cv2.resize(mean.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
+  return np.where(known[..., None], values.reshape(h, w, -1), mean.reshape(h, w, -1)).astype(
+    np.float32
+  )
+
+
+@pytest.mark.parametrize("case", ["holes", "corner"])
+def test_smooth_fill_and_complete_flow_equal_their_whole_frame_formulas_bit_for_bit(case):
+  from types import SimpleNamespace
+
+  from dgan_jax.removal.sampling import pixel_grid
+
+  rng = np.random.default_rng(6)
+  known = _known(case)
+  values = rng.normal(0, 3, (60, 80, 2)).astype(np.float32)
+  for sigma in (2.0, 9.0):
+    np.testing.assert_array_equal(
+      flow.smooth_fill(values, known, sigma), _smooth_fill_as_written(values, known, sigma)
+    )
+  # a homography's flow plus noise; the reference pastes by np.where over the frame
+  grid = pixel_grid(60, 80)
+  shift = np.float32([1.5, -0.75]) + 0.01 * grid
+  field = (shift + rng.normal(0, 0.05, (60, 80, 2))).astype(np.float32)
+  params = SimpleNamespace(
+    sample_step=2, min_samples=8, ransac_threshold=1.0, max_motion=0.5, residual_sigma=0.05
+  )
+  homography = flow.background_homography(field, known, params)
+  motion = np.zeros_like(field)
+  if homography is not None:
+    import cv2
+
+    motion = cv2.perspectiveTransform(grid.reshape(-1, 1, 2), homography).reshape(60, 80, 2) - grid
+  residual = _smooth_fill_as_written(field - motion, known, 80 * params.residual_sigma)
+  want = np.where(~known[..., None], motion + residual, field).astype(np.float32)
+  np.testing.assert_array_equal(flow.complete_flow(field, ~known, params), want)

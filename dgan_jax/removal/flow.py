@@ -48,8 +48,10 @@ def smooth_fill(values: np.ndarray, known: np.ndarray, sigma: float) -> np.ndarr
       fallback = np.zeros(vals.shape[-1], np.float32)
     mean = np.where(empty, fallback, mean)
   mean = cv2.resize(mean.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
-  mean = mean.reshape(h, w, -1)
-  return np.where(known[..., None], values.reshape(h, w, -1), mean).astype(np.float32)
+  out = values.reshape(h, w, -1).astype(np.float32)
+  unknown = ~known
+  out[unknown] = mean.reshape(h, w, -1)[unknown]
+  return out
 
 
 def flow_input(frame: np.ndarray, hole: np.ndarray, params: PropagationParams) -> np.ndarray:
@@ -107,7 +109,10 @@ def complete_flow(
   if not known.any():
     return motion.astype(np.float32)
   residual = smooth_fill(flow - motion, known, sigma=max(h, w) * params.residual_sigma)
-  return np.where(unreliable[..., None], motion + residual, flow).astype(np.float32)
+  # the fill only where unreliable (np.where over the frame and a copy cost more)
+  out = flow.astype(np.float32)
+  out[unreliable] = motion[unreliable] + residual[unreliable]
+  return out
 
 
 def lands_in(flow: np.ndarray, region: np.ndarray) -> np.ndarray:
