@@ -309,10 +309,11 @@ def rgbd_frames(length: int, size: tuple[int, int]) -> tuple[np.ndarray, np.ndar
 
 
 def robot_row(
-  config, variables, rgb, depth, method: str, prefetch: int = 1, intrinsics=None
+  config, variables, rgb, depth, method: str, prefetch: int = 1, intrinsics=None, backend="jax"
 ) -> dict:
   """One online run as the node runs it (`ros.streams.removed_outputs` over a stream, masks
-  auto, depth completed where given, `prefetch` read-ahead threads; with `intrinsics` the causal
+  auto, depth completed where given, `prefetch` read-ahead threads, 'dgan' on `backend`
+  (`dgan remove --backend`; the node's default is auto); with `intrinsics` the causal
   RGB-D reprojection too, as `dgan ros ~reproject true`): frames/s, p50 / p95 and the stage
   table. 'fps' is 1 / the mean latency; 'rate' the frames output per second after warm-up
   (above 'fps' when stages overlap on threads)."""
@@ -346,6 +347,7 @@ def robot_row(
     stats=stats,
     prefetch=prefetch,
     reprojection=reprojection,
+    backend=backend,
   ):
     outputs.append(time.perf_counter())
   wall = time.perf_counter() - start
@@ -389,8 +391,12 @@ def table_robot(args) -> list[dict]:
     args.robot_person_tile,
     args.robot_motion_preset,
     args.robot_prefetch,
+    args.robot_backend,
   )
-  for side, budgets, (sensor, (rgb, depth, k)), method, every, tile, preset, prefetch in cases:
+  for case in cases:
+    side, budgets, (sensor, (rgb, depth, k)), method, every, tile, preset, prefetch, backend = case
+    if method != "dgan" and backend != args.robot_backend[0]:
+      continue  # the backend is the model's: one row of the methods without one
     config = shipped[0].copy_and_resolve_references()
     config.online.analysis_side = side
     config.online.person_every = every
@@ -403,7 +409,7 @@ def table_robot(args) -> list[dict]:
     for stage, ms in budgets.items():
       config.online.budgets[f"{stage}_ms"] = ms
     variables = shipped[1] if method == "dgan" else None
-    row = robot_row(config, variables, rgb, depth, method, prefetch, intrinsics=k)
+    row = robot_row(config, variables, rgb, depth, method, prefetch, k, backend)
     label = ",".join(f"{k}={v:g}" for k, v in budgets.items()) or "off"
     row.update(
       sensor=sensor,
@@ -411,6 +417,7 @@ def table_robot(args) -> list[dict]:
       side=side,
       budgets=label,
       prefetch=prefetch,
+      backend=backend if method == "dgan" else "-",
       every=every,
       tile=tile,
       preset=preset,
@@ -418,7 +425,8 @@ def table_robot(args) -> list[dict]:
     rows.append(row)
     print(
       f"  640x480 {sensor} {method} analysis {side} budgets {label} person every {every} "
-      f"tile {tile} motion {preset} prefetch {prefetch}: {row['fps']:.2f} frames/s "
+      f"tile {tile} motion {preset} prefetch {prefetch} backend {row['backend']}: "
+      f"{row['fps']:.2f} frames/s "
       f"(1 / latency), {row['rate']:.2f} out, "
       f"p95 {row['p95_ms']:.1f} ms",
       flush=True,
@@ -430,14 +438,14 @@ def table_robot(args) -> list[dict]:
 def print_robot(rows: list[dict]) -> None:
   print(
     f"{'sensor':>14} {'method':>10} {'analysis':>8} {'budgets ms':>28} {'every':>5} "
-    f"{'tile':>4} {'motion':>9} {'ahead':>5} {'frames':>6} {'steady':>6} {'frames/s':>9} "
+    f"{'tile':>4} {'motion':>9} {'ahead':>5} {'model':>5} {'frames':>6} {'steady':>6} {'frames/s':>9} "
     f"{'out/s':>6} {'p50 ms':>8} "
     f"{'p95 ms':>8}"
   )
   for r in rows:
     print(
       f"{r['sensor']:>14} {r['method']:>10} {r['side'] or 'full':>8} {r['budgets']:>28} "
-      f"{r['every']:>5} {r['tile']:>4} {r['preset']:>9} {r['prefetch']:>5} {r['frames']:>6} "
+      f"{r['every']:>5} {r['tile']:>4} {r['preset']:>9} {r['prefetch']:>5} {r['backend']:>5} {r['frames']:>6} "
       f"{r['steady']:>6} {r['fps']:>9.2f} "
       f"{r['rate']:>6.2f} {r['p50_ms']:>8.1f} "
       f"{r['p95_ms']:>8.1f}"
@@ -676,6 +684,12 @@ def main(argv=None) -> None:
     help="table 3: read-ahead threads (`dgan remove --prefetch`), a row each, e.g. 1,2",
   )
   parser.add_argument(
+    "--robot-backend",
+    default="jax",
+    help="table 3: where 'dgan' refines (jax, onnx, auto: `dgan remove --backend`; the node's "
+    "default is auto), a row each, e.g. jax,onnx",
+  )
+  parser.add_argument(
     "--quick",
     action="store_true",
     help="tiny run: 256x256, 6 frames, no paper model, comparison on 3 frames (a CPU smoke test)",
@@ -689,6 +703,7 @@ def main(argv=None) -> None:
   args.compare_frames = [int(n) for n in args.compare_frames.split(",") if n]
   args.robot_analysis = [int(n) for n in args.robot_analysis.split(",") if n]
   args.robot_prefetch = [int(n) for n in args.robot_prefetch.split(",") if n]
+  args.robot_backend = [b for b in args.robot_backend.split(",") if b]
   args.robot_person_every = [int(n) for n in args.robot_person_every.split(",") if n]
   args.robot_person_tile = [int(n) for n in args.robot_person_tile.split(",") if n] or [None]
   args.robot_motion_preset = [p for p in args.robot_motion_preset.split(",") if p] or [None]
