@@ -62,6 +62,13 @@ def base_config() -> ml_collections.ConfigDict:
   c.data.num_neighbors = 10  # N of eq. 10
   c.data.num_refs = 10  # u of eq. 10
   c.data.flip = True
+  # Per-clip photometric augmentation of the training batches, the same on the truth, the
+  # frames and the prior: v -> clip(gain * v + offset, 0, 1) on [0, 1] intensities, then
+  # v -> 1 - v with probability photometric_invert (reverses the sign of any brightness bias
+  # between the prior and the truth). Off at gain (1, 1), offset (0, 0), invert 0.
+  c.data.photometric_gain = (1.0, 1.0)  # (min, max), drawn uniformly
+  c.data.photometric_offset = (0.0, 0.0)  # (min, max), a fraction of the full range
+  c.data.photometric_invert = 0.0
   c.data.mask_source = "random"  # 'random', 'objects' or 'mix'
   c.data.mask_mix = 0.5  # with 'mix': probability of object masks
   c.data.categories = ()  # object masks: meta.json categories to use; () = all objects
@@ -103,6 +110,11 @@ def base_config() -> ml_collections.ConfigDict:
   c.loss.adversarial_start = 0
   c.loss.adversarial_ramp = 0
   c.loss.unseen_weight = 0.0  # with a prior: extra L1 over the hole pixels no frame showed
+  # With a prior: the hole and unseen terms take the residual minus its mean over each clip's
+  # unseen pixels (per channel), so a brightness shift of the whole never-seen part earns
+  # nothing; the mean's own |.| is added with unseen_shift_weight (0 = the shift is free).
+  c.loss.unseen_shift_free = False
+  c.loss.unseen_shift_weight = 0.1
   # The hole and unseen terms' distance: 'l1' (the paper's) or 'l2' (squared; its gradient
   # scales with the error, where L1's is a full-size sign even for a pixel one level off).
   c.loss.reconstruction = "l1"

@@ -29,6 +29,35 @@ def hole_l2(pred: jax.Array, target: jax.Array, masks: jax.Array) -> jax.Array:
 
 
 RECONSTRUCTION = {"l1": hole_l1, "l2": hole_l2}
+_ELEMENTWISE = {"l1": jnp.abs, "l2": jnp.square}
+
+
+def unseen_shift(pred: jax.Array, target: jax.Array, unseen: jax.Array) -> jax.Array:
+  """The mean residual (pred - target) over each clip's unseen pixels, per channel: (B, C).
+
+  A clip with no unseen pixel gets 0.
+  """
+  u = jnp.broadcast_to(unseen, pred.shape)
+  axes = tuple(range(1, pred.ndim - 1))  # time and space
+  return jnp.sum((pred - target) * u, axis=axes) / jnp.maximum(jnp.sum(u, axis=axes), 1.0)
+
+
+def shift_free_terms(kind: str, pred, target, masks, unseen):
+  """(hole term, unseen term, mean |shift|) of the residual with its unseen shift removed.
+
+  The residual r = pred - target minus `unseen_shift` on the unseen pixels (elsewhere as is),
+  then the distance `kind` ('l1' or 'l2') of r averaged over the hole and over the unseen
+  pixels like `hole_l1`; the shift's |.| is averaged over the clips that have unseen pixels.
+  """
+  shift = unseen_shift(pred, target, unseen)
+  u = jnp.broadcast_to(unseen, pred.shape)
+  residual = (pred - target) - shift[:, None, None, None, :] * u
+  per_value = _ELEMENTWISE[kind](residual)
+  has = (jnp.sum(unseen, axis=tuple(range(1, unseen.ndim))) > 0).astype(pred.dtype)  # (B,)
+  mean_shift = jnp.sum(jnp.abs(shift) * has[:, None]) / jnp.maximum(
+    jnp.sum(has) * shift.shape[-1], 1.0
+  )
+  return _hole_mean(per_value, masks), _hole_mean(per_value, unseen), mean_shift
 
 
 def valid_l1(pred: jax.Array, target: jax.Array, masks: jax.Array) -> jax.Array:
@@ -101,8 +130,9 @@ def generator_loss(
       own term (`loss.reconstruction` over them) is added with `loss.unseen_weight`.
 
   Returns:
-    (total, {'hole_l1', 'valid_l1', 'g_adv'[, 'unseen_l1']}): the parts are always L1 (what is
-    logged and compared); the hole and unseen terms of the total use `loss.reconstruction`.
+    (total, {'hole_l1', 'valid_l1', 'g_adv'[, 'unseen_l1'][, 'unseen_shift']}): the parts are
+    always plain L1 (what is logged and compared); the hole and unseen terms of the total use
+    `loss.reconstruction`, of the shift-free residual with `loss.unseen_shift_free`.
   """
   if loss_cfg.reconstruction not in RECONSTRUCTION:
     raise ValueError(
@@ -118,10 +148,24 @@ def generator_loss(
     + loss_cfg.adversarial_weight * adversarial_scale * adv
   )
   parts = {"hole_l1": hole, "valid_l1": valid, "g_adv": adv}
+  shift_free = unseen is not None and loss_cfg.get("unseen_shift_free", False)
+  if shift_free:
+    hole_term, unseen_term, shift = shift_free_terms(
+      loss_cfg.reconstruction, pred, target, masks, unseen
+    )
+    parts["unseen_shift"] = shift
+    total = (
+      loss_cfg.hole_weight * hole_term
+      + loss_cfg.valid_weight * valid
+      + loss_cfg.adversarial_weight * adversarial_scale * adv
+      + loss_cfg.unseen_shift_weight * shift
+    )
   if unseen is not None and loss_cfg.unseen_weight:
     # Over a good prior most of the hole is already right to a level or two, where L1's
     # gradient is a full-size random sign; this term keeps what propagation could not fill
     # from drowning in that noise.
     parts["unseen_l1"] = hole_l1(pred, target, unseen)
-    total = total + loss_cfg.unseen_weight * distance(pred, target, unseen)
+    total = total + loss_cfg.unseen_weight * (
+      unseen_term if shift_free else distance(pred, target, unseen)
+    )
   return total, parts

@@ -126,3 +126,60 @@ def test_adversarial_scale_is_off_then_ramps_to_one():
   config.loss.adversarial_start = -1
   with pytest.raises(ValueError, match="adversarial_start"):
     losses.adversarial_scale(config.loss, 0)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), kind=st.sampled_from(["l1", "l2"]))
+def test_shift_free_loss_matches_numpy(seed, kind):
+  """loss.unseen_shift_free: numpy's per-clip, per-channel unseen mean removed from the residual
+  on the unseen pixels, the distance averaged over hole and unseen, plus the weighted mean
+  |shift|; a clip without unseen pixels keeps its residual and is left out of the shift term."""
+  pred, gt, m = clip(seed)
+  unseen = m * (np.random.default_rng(seed + 1).random(m.shape) > 0.4)
+  unseen[1] = 0.0  # the second clip has no unseen pixel
+  unseen[0, 0, 0, 0] = 1.0
+  r = (pred - gt).astype(np.float64)
+  out = r.copy()
+  shifts = []
+  for b in range(r.shape[0]):
+    sel = unseen[b, ..., 0] > 0
+    if sel.any():
+      mu = r[b][sel].mean(axis=0)  # (3,)
+      out[b][sel] -= mu
+      shifts.extend(np.abs(mu))
+  d = np.abs(out) if kind == "l1" else out**2
+  mb, ub = np.broadcast_to(m, r.shape), np.broadcast_to(unseen, r.shape)
+  hole = (d * mb).sum() / mb.sum()
+  unseen_term = (d * ub).sum() / ub.sum()
+  valid = (np.abs(r) * (1 - mb)).sum() / (1 - mb).sum()
+  cfg = config_from_file("configs/default.py")
+  cfg.loss.reconstruction, cfg.loss.adversarial_weight = kind, 0.0
+  cfg.loss.unseen_weight, cfg.loss.unseen_shift_free, cfg.loss.unseen_shift_weight = 0.5, True, 0.3
+  fake = np.zeros((2, 3, 1, 1, 4), np.float32)
+  total, parts = losses.generator_loss(cfg.loss, pred, gt, m, fake, unseen=unseen)
+  expected = hole + valid + 0.5 * unseen_term + 0.3 * np.mean(shifts)
+  np.testing.assert_allclose(float(total), expected, rtol=1e-5)
+  np.testing.assert_allclose(float(parts["unseen_shift"]), np.mean(shifts), rtol=1e-5)
+  # The logged parts stay plain L1.
+  np.testing.assert_allclose(float(parts["hole_l1"]), (np.abs(r) * mb).sum() / mb.sum(), rtol=1e-5)
+
+
+def test_shift_free_loss_ignores_a_uniform_unseen_shift():
+  """Adding one constant per clip and channel to the prediction on the unseen pixels changes
+  only the shift term (numpy: the mean-removed residual is unchanged)."""
+  pred, gt, m = clip(3)
+  unseen = m * (np.random.default_rng(9).random(m.shape) > 0.5)
+  cfg = config_from_file("configs/default.py")
+  cfg.loss.adversarial_weight, cfg.loss.unseen_weight = 0.0, 1.0
+  cfg.loss.unseen_shift_free, cfg.loss.unseen_shift_weight = True, 0.0
+  fake = np.zeros((2, 3, 1, 1, 4), np.float32)
+  shifted = pred + np.array([[0.1, -0.2, 0.05], [-0.3, 0.2, 0.0]], np.float32)[
+    :, None, None, None, :
+  ] * np.broadcast_to(unseen, pred.shape)
+  a, _ = losses.generator_loss(cfg.loss, pred, gt, m, fake, unseen=unseen)
+  b, _ = losses.generator_loss(cfg.loss, shifted, gt, m, fake, unseen=unseen)
+  np.testing.assert_allclose(float(a), float(b), rtol=1e-5)
+  cfg.loss.unseen_shift_free = False
+  a, _ = losses.generator_loss(cfg.loss, pred, gt, m, fake, unseen=unseen)
+  b, _ = losses.generator_loss(cfg.loss, shifted, gt, m, fake, unseen=unseen)
+  assert abs(float(a) - float(b)) > 1e-3
