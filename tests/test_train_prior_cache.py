@@ -1,5 +1,6 @@
 """The prior cache: the same batches as computing the pool on the fly, and refusals of bad caches."""
 
+import ast
 import json
 import os
 
@@ -253,3 +254,81 @@ def test_a_run_resumed_on_the_cache_is_bitwise_the_uninterrupted_computed_one(
   b = workdir_checkpoint.load_model_variables_from_workdir(str(tmp_path / "cut"), config())
   for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
     np.testing.assert_array_equal(x, y)
+
+
+PHOTOMETRIC = (
+  "data.photometric_gain=(0.7, 1.3)",
+  "data.photometric_offset=(-0.2, 0.2)",
+  "data.photometric_invert=0.5",
+)
+
+
+def _photometric_config(cache=""):
+  config = _config(cache)
+  for arg in PHOTOMETRIC:
+    key, value = arg.split("=")
+    setattr(config.data, key.split(".")[1], ast.literal_eval(value))
+  return config
+
+
+def _numpy_photometric(images, seed, position, gain, offset, invert):
+  """The documented augmentation, written out: generator (seed, process 0, position), then
+  gain, offset and flip in that order, on [0, 1] intensities, clipped before the flip."""
+  rng = np.random.default_rng([seed, 0, position])
+  g, o = rng.uniform(*gain), rng.uniform(*offset)
+  flip = rng.random() < invert
+  v = np.clip(g * (images.astype(np.float64) + 1) / 2 + o, 0, 1)
+  return 2 * (1 - v if flip else v) - 1, flip
+
+
+def test_the_photometric_augmentation_is_numpys_on_truth_and_prior_alike(synth_root, cache):
+  plain, _ = _batches(_config(), synth_root, 4)
+  augmented, _ = _batches(_photometric_config(), synth_root, 4)
+  flips = []
+  for b, (a, p) in enumerate(zip(augmented, plain)):
+    np.testing.assert_array_equal(a["masks"], p["masks"])
+    np.testing.assert_array_equal(a["unseen"], p["unseen"])
+    for i in range(len(p["frames"])):
+      for key in ("frames", "prior"):
+        want, flip = _numpy_photometric(p[key][i], 3, 2 * b + i, (0.7, 1.3), (-0.2, 0.2), 0.5)
+        np.testing.assert_allclose(a[key][i], want, atol=2e-6)
+      flips.append(flip)
+    # The same transform on both: the prior still equals the truth outside the hole.
+    outside = np.broadcast_to(a["masks"] == 0, a["frames"].shape)
+    np.testing.assert_array_equal(a["prior"][outside], a["frames"][outside])
+  assert any(flips) and not all(flips)
+
+
+def test_photometric_batches_are_the_same_cached_computed_and_resumed(synth_root, cache):
+  computed, _ = _batches(_photometric_config(), synth_root, 4)
+  cached, _ = _batches(_photometric_config(cache), synth_root, 4)
+  _, state = _batches(_photometric_config(cache), synth_root, 2)
+  resumed, _ = _batches(_photometric_config(), synth_root, 2, state)
+  for a, b in zip(computed, cached):
+    for key in a:
+      np.testing.assert_array_equal(a[key], b[key])
+  for a, b in zip(computed[2:], resumed):
+    for key in a:
+      np.testing.assert_array_equal(a[key], b[key])
+  # A position saved without the augmentation does not resume a run with it.
+  _, plain_state = _batches(_config(cache), synth_root, 1)
+  with pytest.raises(DataError, match="photometric"):
+    _batches(_photometric_config(cache), synth_root, 1, plain_state)
+
+
+@pytest.mark.parametrize(
+  "arg",
+  [
+    "data.photometric_gain=(0.0, 1.0)",
+    "data.photometric_offset=(0.3, 0.1)",
+    "data.photometric_invert=1.5",
+  ],
+)
+def test_bad_photometric_values_are_input_errors(synth_root, arg):
+  from dgan_jax.errors import InputError
+
+  config = _config()
+  key, value = arg.split("=")
+  setattr(config.data, key.split(".")[1], ast.literal_eval(value))
+  with pytest.raises(InputError, match=key):
+    _batches(config, synth_root, 1)

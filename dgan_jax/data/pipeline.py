@@ -344,6 +344,56 @@ def _spec_and_videos(config, root: str, prior_fn):
   return spec, [v for dataset in datasets for v in index_videos(dataset, spec)], datasets
 
 
+@dataclasses.dataclass(frozen=True)
+class Photometric:
+  """The per-clip photometric augmentation of `config.data.photometric_*` (see base_config).
+
+  Clip k of this process's sample order (skipped clips counted) draws its gain, offset and
+  flip from a generator seeded by (seed, process, k): a batch depends only on its position, so
+  cache and no-cache batches stay identical and a restored iterator state resumes exactly.
+  """
+
+  gain: tuple[float, float] = (1.0, 1.0)
+  offset: tuple[float, float] = (0.0, 0.0)
+  invert: float = 0.0
+  seed: int = 0
+  process: int = 0
+
+  @classmethod
+  def from_config(cls, data, seed: int, process: int) -> Photometric:
+    gain = tuple(float(v) for v in data.get("photometric_gain", (1.0, 1.0)))
+    offset = tuple(float(v) for v in data.get("photometric_offset", (0.0, 0.0)))
+    invert = float(data.get("photometric_invert", 0.0))
+    if len(gain) != 2 or not 0 < gain[0] <= gain[1]:
+      raise InputError(f"data.photometric_gain must be (min, max) with 0 < min <= max, got {gain}")
+    if len(offset) != 2 or not -1 <= offset[0] <= offset[1] <= 1:
+      raise InputError(
+        f"data.photometric_offset must be (min, max) with -1 <= min <= max <= 1, got {offset}"
+      )
+    if not 0 <= invert <= 1:
+      raise InputError(f"data.photometric_invert must be a probability in [0, 1], got {invert}")
+    return cls(gain, offset, invert, seed, process)
+
+  @property
+  def active(self) -> bool:
+    return self.gain != (1.0, 1.0) or self.offset != (0.0, 0.0) or self.invert > 0
+
+  def draw(self, position: int) -> tuple[float, float, bool]:
+    """(gain, offset, invert) of the clip at `position` in the sample order."""
+    rng = np.random.default_rng([self.seed, self.process, position])
+    gain = float(rng.uniform(*self.gain))
+    offset = float(rng.uniform(*self.offset))
+    return gain, offset, bool(rng.random() < self.invert)
+
+  def apply(self, images: np.ndarray, params: tuple[float, float, bool]) -> np.ndarray:
+    """One clip's float32 images in [-1, 1], transformed by `params`."""
+    gain, offset, invert = params
+    v = np.clip(gain * ((images + 1.0) * 0.5) + offset, 0.0, 1.0)
+    if invert:
+      v = 1.0 - v
+    return (v * 2.0 - 1.0).astype(np.float32)
+
+
 class TrainIterator:
   """Infinite iterator of training batches with a JSON-serialisable, restorable state.
 
@@ -352,10 +402,17 @@ class TrainIterator:
   `skipped` counts the clips dropped under `on_error='skip'` (also part of the state).
   """
 
-  def __init__(self, dataset: grain.IterDataset, batch_size: int, description: str):
+  def __init__(
+    self,
+    dataset: grain.IterDataset,
+    batch_size: int,
+    description: str,
+    photometric: Photometric | None = None,
+  ):
     self._clips = iter(dataset)
     self.batch_size = batch_size
     self.description = description
+    self.photometric = photometric if photometric is not None and photometric.active else None
     self.skipped = 0
     self.clips_read = 0  # kept and skipped: the position in this process's sample order
 
@@ -377,9 +434,10 @@ class TrainIterator:
     return self
 
   def __next__(self) -> dict[str, np.ndarray]:
-    clips, in_a_row = [], 0
+    clips, positions, in_a_row = [], [], 0
     while len(clips) < self.batch_size:
       clip = next(self._clips)
+      position = self.clips_read
       self.clips_read += 1
       if "skipped" in clip:
         self.skipped += 1
@@ -390,6 +448,7 @@ class TrainIterator:
         continue
       in_a_row = 0
       clips.append(clip)
+      positions.append(position)
     batch = {
       "frames": to_model_range(np.stack([c["frames"] for c in clips])),
       "masks": np.stack([c["masks"] for c in clips]).astype(np.float32),
@@ -399,6 +458,12 @@ class TrainIterator:
         prior=to_model_range(np.stack([c["prior"] for c in clips])),
         unseen=np.stack([c["unseen"] for c in clips]).astype(np.float32),
       )
+    if self.photometric is not None:
+      for i, position in enumerate(positions):
+        params = self.photometric.draw(position)
+        for key in ("frames", "prior"):
+          if key in batch:
+            batch[key][i] = self.photometric.apply(batch[key][i], params)
     return batch
 
   def get_state(self) -> dict:
@@ -501,7 +566,13 @@ def train_iterator(
     f"{dataset} | {len(videos)} usable videos, seed {seed}{pooled}, process "
     f"{process_index} of {process_count}, {workers} workers"
   )
-  return TrainIterator(clips, config.train.batch_size // process_count, description)
+  photometric = Photometric.from_config(config.data, seed, process_index)
+  if photometric.active:
+    description += (
+      f", photometric gain {photometric.gain} offset {photometric.offset} "
+      f"invert {photometric.invert}"
+    )
+  return TrainIterator(clips, config.train.batch_size // process_count, description, photometric)
 
 
 def _pool_dataset(config, spec, videos, seed, process_index, process_count, prior_key):
