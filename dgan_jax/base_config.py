@@ -112,9 +112,12 @@ def base_config() -> ml_collections.ConfigDict:
   c.loss.unseen_weight = 0.0  # with a prior: extra L1 over the hole pixels no frame showed
   # With a prior: the hole and unseen terms take the residual minus its mean over each clip's
   # unseen pixels (per channel), so a brightness shift of the whole never-seen part earns
-  # nothing; the mean's own |.| is added with unseen_shift_weight (0 = the shift is free).
+  # nothing; a shift term is added with unseen_shift_weight: |mean of pred - truth| there
+  # ('residual': still pulls the shift to the training data's typical one) or |mean of
+  # pred - prior| ('correction': keeps the network from shifting the prior at all).
   c.loss.unseen_shift_free = False
   c.loss.unseen_shift_weight = 0.1
+  c.loss.unseen_shift_of = "residual"
   # The hole and unseen terms' distance: 'l1' (the paper's) or 'l2' (squared; its gradient
   # scales with the error, where L1's is a full-size sign even for a pixel one level off).
   c.loss.reconstruction = "l1"

@@ -42,17 +42,20 @@ def unseen_shift(pred: jax.Array, target: jax.Array, unseen: jax.Array) -> jax.A
   return jnp.sum((pred - target) * u, axis=axes) / jnp.maximum(jnp.sum(u, axis=axes), 1.0)
 
 
-def shift_free_terms(kind: str, pred, target, masks, unseen):
+def shift_free_terms(kind: str, pred, target, masks, unseen, anchor=None):
   """(hole term, unseen term, mean |shift|) of the residual with its unseen shift removed.
 
   The residual r = pred - target minus `unseen_shift` on the unseen pixels (elsewhere as is),
   then the distance `kind` ('l1' or 'l2') of r averaged over the hole and over the unseen
-  pixels like `hole_l1`; the shift's |.| is averaged over the clips that have unseen pixels.
+  pixels like `hole_l1`. The shift term is |mean over the unseen pixels of pred - anchor|
+  (anchor None: the target), averaged over the clips that have unseen pixels.
   """
   shift = unseen_shift(pred, target, unseen)
   u = jnp.broadcast_to(unseen, pred.shape)
   residual = (pred - target) - shift[:, None, None, None, :] * u
   per_value = _ELEMENTWISE[kind](residual)
+  if anchor is not None:
+    shift = unseen_shift(pred, anchor, unseen)
   has = (jnp.sum(unseen, axis=tuple(range(1, unseen.ndim))) > 0).astype(pred.dtype)  # (B,)
   mean_shift = jnp.sum(jnp.abs(shift) * has[:, None]) / jnp.maximum(
     jnp.sum(has) * shift.shape[-1], 1.0
@@ -121,6 +124,7 @@ def generator_loss(
   fake_logits,
   unseen=None,
   adversarial_scale=1.0,
+  prior=None,
 ):
   """Total G loss and its parts, weighted by `config.loss`.
 
@@ -128,6 +132,8 @@ def generator_loss(
     adversarial_scale: multiplies `loss.adversarial_weight` (`adversarial_scale(loss, step)`).
     unseen: with a propagation prior, the hole pixels no frame showed (B, T, H, W, 1); their
       own term (`loss.reconstruction` over them) is added with `loss.unseen_weight`.
+    prior: the propagated frames (B, T, H, W, 3), which `loss.unseen_shift_of='correction'`
+      measures the network's shift against.
 
   Returns:
     (total, {'hole_l1', 'valid_l1', 'g_adv'[, 'unseen_l1'][, 'unseen_shift']}): the parts are
@@ -150,8 +156,18 @@ def generator_loss(
   parts = {"hole_l1": hole, "valid_l1": valid, "g_adv": adv}
   shift_free = unseen is not None and loss_cfg.get("unseen_shift_free", False)
   if shift_free:
+    shift_of = loss_cfg.get("unseen_shift_of", "residual")
+    if shift_of not in ("residual", "correction"):
+      raise InputError(f"loss.unseen_shift_of must be 'residual' or 'correction', got {shift_of!r}")
+    if shift_of == "correction" and prior is None:
+      raise ValueError("loss.unseen_shift_of='correction' needs the prior")
     hole_term, unseen_term, shift = shift_free_terms(
-      loss_cfg.reconstruction, pred, target, masks, unseen
+      loss_cfg.reconstruction,
+      pred,
+      target,
+      masks,
+      unseen,
+      anchor=prior if shift_of == "correction" else None,
     )
     parts["unseen_shift"] = shift
     total = (

@@ -183,3 +183,26 @@ def test_shift_free_loss_ignores_a_uniform_unseen_shift():
   a, _ = losses.generator_loss(cfg.loss, pred, gt, m, fake, unseen=unseen)
   b, _ = losses.generator_loss(cfg.loss, shifted, gt, m, fake, unseen=unseen)
   assert abs(float(a) - float(b)) > 1e-3
+
+
+def test_shift_free_loss_against_the_prior_matches_numpy():
+  """loss.unseen_shift_of='correction': the shift term is numpy's |mean of pred - prior| over
+  each clip's unseen pixels per channel (the data terms as with 'residual'); it needs a prior."""
+  pred, gt, m = clip(11)
+  prior = np.random.default_rng(12).uniform(-1, 1, pred.shape).astype(np.float32)
+  unseen = m * (np.random.default_rng(13).random(m.shape) > 0.4)
+  unseen[:, 0, 0, 0] = 1.0
+  cfg = config_from_file("configs/default.py")
+  cfg.loss.adversarial_weight, cfg.loss.unseen_weight = 0.0, 1.0
+  cfg.loss.unseen_shift_free, cfg.loss.unseen_shift_weight = True, 0.7
+  fake = np.zeros((2, 3, 1, 1, 4), np.float32)
+  cfg.loss.unseen_shift_weight = 0.0
+  data_terms, _ = losses.generator_loss(cfg.loss, pred, gt, m, fake, unseen=unseen)
+  cfg.loss.unseen_shift_weight, cfg.loss.unseen_shift_of = 0.7, "correction"
+  total, parts = losses.generator_loss(cfg.loss, pred, gt, m, fake, unseen=unseen, prior=prior)
+  c = (pred - prior).astype(np.float64)
+  shifts = [np.abs(c[b][unseen[b, ..., 0] > 0].mean(axis=0)) for b in range(2)]
+  np.testing.assert_allclose(float(parts["unseen_shift"]), np.mean(shifts), rtol=1e-5)
+  np.testing.assert_allclose(float(total), float(data_terms) + 0.7 * np.mean(shifts), rtol=1e-5)
+  with pytest.raises(ValueError, match="needs the prior"):
+    losses.generator_loss(cfg.loss, pred, gt, m, fake, unseen=unseen)

@@ -92,7 +92,9 @@ def generator_grad_norms(config, state, batch) -> dict[str, float]:
     fake = d_model.apply(
       {"params": state.d_params, "batch_stats": state.d_batch_stats}, comp, update_stats=False
     )
-    return losses.generator_loss(config.loss, pred, frames, masks, fake, batch["unseen"])[0]
+    return losses.generator_loss(
+      config.loss, pred, frames, masks, fake, batch["unseen"], prior=batch["prior"]
+    )[0]
 
   grads = traverse_util.flatten_dict(jax.jit(jax.grad(loss))(state.g_params))
   squares: dict[str, float] = {}

@@ -102,7 +102,14 @@ def train_step(
   def g_loss_fn(pred):
     fake, stats = _discriminate(d_model, d_params, d_stats, losses.composite(pred, frames, masks))
     total, parts = losses.generator_loss(
-      config.loss, pred, frames, masks, fake, unseen=batch.get("unseen"), adversarial_scale=adv
+      config.loss,
+      pred,
+      frames,
+      masks,
+      fake,
+      unseen=batch.get("unseen"),
+      adversarial_scale=adv,
+      prior=batch.get("prior"),
     )
     return total, (parts, stats)
 
