@@ -78,7 +78,9 @@ def method_function(spec: str):
   if kind == "direct":
     items = fields.split(",") if fields else []
     section = parse_section(",".join(i for i in items if "." in i.partition("=")[0]))
-    params = parse_fields(direct.DirectParams, ",".join(i for i in items if "." not in i))
+    params = parse_fields(
+      direct.DirectParams, ",".join(i for i in items if "." not in i.partition("=")[0])
+    )
     return f"direct:{label}", lambda f, m: direct.propagate_direct(f, m, params, section).frames
   if kind == "nearest":
     params = parse_fields(nearest_baseline.NearestParams, fields)

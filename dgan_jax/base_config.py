@@ -274,6 +274,12 @@ def base_config() -> ml_collections.ConfigDict:
   p.fallback = "telea"  # what inpaints the rejected and unseen pixels: 'telea' or 'ns'
   p.inpaint_radius = 3  # px: the fallback's radius (see scale_radius)
   p.scale_radius = True  # the radius is px at the reference size, as telea_radius (False: frame px)
+  # Sources under automatic masks, which miss a mover for the first frames it shows: a
+  # source's mask is united with those of the `carry` frames after it (0: off), and a frame
+  # whose mask area is below `undermasked` x the median of the frames within `reach` is no
+  # source (0: off).
+  p.carry = 0  # frames
+  p.undermasked = 0.0  # share of the neighbours' median mask area
 
   # Knowing when propagation is wrong (removal/movers.py, both offline modes): hole pixels whose
   # ring moves unlike the background (the hole on a moving object) are inpainted, not

@@ -80,7 +80,13 @@ def saved_default_section() -> ml_collections.ConfigDict:
 
 # Keys added to the section after configs were saved without them -> the value that reproduces
 # how those configs ran (not the new default).
-ADDED_KEYS = {"direct.still_first": True, "direct.scale_radius": False, "movers.residual": -1.0}
+ADDED_KEYS = {
+  "direct.still_first": True,
+  "direct.scale_radius": False,
+  "movers.residual": -1.0,
+  "direct.carry": 0,
+  "direct.undermasked": 0.0,
+}
 # Subsections added later -> the values (of their keys; the rest take the defaults) that
 # reproduce how configs saved without them ran.
 ADDED_SECTIONS = {"movers": {"check": False}}
@@ -194,6 +200,8 @@ _RANGES = {
   "direct.disagree_max": (lambda v: v > 0, "> 0 gray levels"),
   "direct.fallback": (lambda v: v in FALLBACKS, f"one of {FALLBACKS}"),
   "direct.inpaint_radius": (lambda v: v >= 1, ">= 1 px"),
+  "direct.carry": (lambda v: v >= 0, ">= 0 frames (0: off)"),
+  "direct.undermasked": (lambda v: 0 <= v <= 1, "in [0, 1] (0: off)"),
   "movers.width": (lambda v: v >= 16, ">= 16 px"),
   "movers.gap": (lambda v: v >= 1, ">= 1 frame"),
   "movers.preset": (lambda v: v in PRESETS, f"one of {PRESETS}"),

@@ -195,6 +195,8 @@ def test_bad_clips_are_input_errors(frames, masks):
     {"analysis_width": 4},
     {"min_gain": 1.0},
     {"residual_max": 0.0},
+    {"carry": -1},
+    {"undermasked": 1.5},
   ],
 )
 def test_bad_settings_are_named(bad):
@@ -274,3 +276,86 @@ def test_still_median_after_the_sources_fills_only_what_they_left():
   # The median of the still frames averages the noise out: not the sources' single frames.
   assert (first.frames[by_sources] != none.frames[by_sources]).mean() > 0.5
   assert hole_mae(first.frames, truth, masks) < hole_mae(after.frames, truth, masks)
+
+
+MOVER_RGB = (240, 20, 20)
+
+
+def late_masked_mover_clip(length=16, speed=2, box=14, first_masked=2, grow=2, still=True):
+  """A mover (a red box, `speed` px a frame to the right) over a textured background with no
+  red in it, shown unmasked in the first `first_masked` frames (automatic masks need history)
+  and masked from then on, grown by `grow` px. `still`: a still camera, else the background
+  pans 1 px a frame. The truth is the background."""
+  pan = 0 if still else 1
+  wide = texture(SIZE, SIZE + pan * length, seed=3)
+  wide = (wide.astype(np.float32) * 0.5 + 64).astype(np.uint8)
+  truth = np.stack([wide[:, pan * t : pan * t + SIZE] for t in range(length)])
+  frames, masks = truth.copy(), np.zeros((length, SIZE, SIZE), bool)
+  for t in range(length):
+    left = 4 + speed * t
+    frames[t, 24 : 24 + box, left : left + box] = MOVER_RGB
+    if t >= first_masked:
+      masks[t, 24 - grow : 24 + box + grow, max(0, left - grow) : left + box + grow] = True
+  return frames, masks, truth
+
+
+def mover_pixels(frames, masks):
+  """Hole pixels that show the mover's red (the background's red never leads by 100)."""
+  x = frames.astype(np.int16)
+  return (x[..., 0] - np.maximum(x[..., 1], x[..., 2]) > 100) & masks
+
+
+@pytest.mark.parametrize("still", [True, False])
+@pytest.mark.parametrize(
+  "guard", [{"undermasked": 0.5}, {"carry": 4}, {"undermasked": 0.5, "carry": 4}]
+)
+def test_a_mover_shown_unmasked_in_the_first_frames_is_not_copied_back(still, guard):
+  """The first frames show the mover unmasked (as automatic masks do); the later frames' holes
+  must be filled with the background, not with the mover those frames show. Without the
+  guard the nearest-first sources paste it back (the scene is a real test)."""
+  frames, masks, truth = late_masked_mover_clip(still=still)
+  unguarded = propagate_direct(frames, masks, DirectParams())
+  assert mover_pixels(unguarded.frames, masks).sum() > 100
+  result = propagate_direct(frames, masks, DirectParams(**guard))
+  np.testing.assert_array_equal(result.frames[~masks], frames[~masks])
+  assert mover_pixels(result.frames, masks).sum() == 0
+  telea = hole_mae(baselines.telea(frames, masks), truth, masks)
+  assert hole_mae(result.frames, truth, masks) < 0.5 * telea
+
+
+def test_source_masks_carry_the_later_frames_and_name_the_undermasked():
+  """Against numpy: a source's mask is the union of its own and the next `carry` frames'; a
+  frame whose area is below `undermasked` x the median area of the frames within `reach` of it
+  (itself left out) is no source."""
+  from dgan_jax.removal.direct import SourceMasks
+
+  rng = np.random.default_rng(5)
+  masks = rng.random((9, 6, 7)) < 0.2
+  masks[:2] = False  # empty first frames
+  masks[5, :, :] = False
+  masks[5, 0, 0] = True  # a nearly empty frame mid-clip
+  carried = SourceMasks(masks, carry=2, undermasked=0.0, reach=3)
+  for s in range(9):
+    want = masks[s].copy()
+    for k in (1, 2):
+      if s + k < 9:
+        want |= masks[s + k]
+    np.testing.assert_array_equal(carried[s], want)
+  assert carried.trusted.all()
+  areas = masks.sum((1, 2))
+  want = []
+  for s in range(9):
+    near = [areas[k] for k in range(s - 3, s + 4) if 0 <= k < 9 and k != s]
+    want.append(not areas[s] < 0.5 * np.median(near))
+  got = SourceMasks(masks, carry=0, undermasked=0.5, reach=3)
+  np.testing.assert_array_equal(got.trusted, want)
+  assert not got.trusted[0] and not got.trusted[1] and not got.trusted[5]
+  np.testing.assert_array_equal(got[4], masks[4])
+
+
+def test_constant_masks_are_unchanged_by_the_undermasked_guard():
+  """Every frame masked alike: no source is distrusted, the output is byte-identical."""
+  frames, masks, _ = homography_clip("shift", length=6)
+  a = propagate_direct(frames, masks, DirectParams(undermasked=0.0))
+  b = propagate_direct(frames, masks, DirectParams(undermasked=0.5))
+  np.testing.assert_array_equal(a.frames, b.frames)

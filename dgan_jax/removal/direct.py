@@ -100,6 +100,11 @@ class DirectParams:
     inpaint_radius: the fallback's radius.
     scale_radius: `inpaint_radius` is pixels at the section's reference size and scales with
       the frame as `telea_radius` does (the chained mode's); False: pixels of the frame.
+    carry: a source's mask is united with the masks of the `carry` frames after it before it
+      is read (a causal segmenter masks a mover some frames after it shows; 0: off).
+    undermasked: a frame whose mask covers less than this share of the median mask area of
+      the frames within `reach` of it is no source (the first frames of automatic masks are
+      empty or partial, the movers in them visible; 0: off).
   """
 
   analysis_width: int = 640
@@ -122,6 +127,8 @@ class DirectParams:
   fallback: str = "telea"
   inpaint_radius: int = 3
   scale_radius: bool = True
+  carry: int = 0
+  undermasked: float = 0.0
 
   def __post_init__(self):
     problems = propagation_config.direct_problems(dataclasses.asdict(self))
@@ -224,17 +231,22 @@ def propagate_direct(
   movers = propagation.mover_check(frames, masks, section)
   on_movers = np.zeros_like(unseen) if movers else None
   grays = {}
+  sources = SourceMasks(masks, params.carry, params.undermasked, params.reach)
   for i, t in enumerate(targets):
     analysis.drop_before(t - params.reach)
     if not masks[t].any():
       continue
     still_frames = StillFrames()
     if use_still:
-      still_frames = _still_frames(t, frames, masks, grays, still_params, params.residual_max)
+      still_frames = _still_frames(
+        t, frames, masks, grays, still_params, params.residual_max, sources
+      )
     filled, todo = frames[t], masks[t]
     if params.still_first:
       filled, todo = still_frames.fill(filled, todo, still_params.still_min_frames)
-    filled, todo, rejected = _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner)
+    filled, todo, rejected = _fill_from_sources(
+      t, filled, todo, frames, masks, analysis, aligner, sources
+    )
     filled, todo = still_frames.fill(filled, todo, 1)
     moving = movers.moving(t) if movers else np.zeros_like(todo)
     image = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
@@ -247,11 +259,38 @@ def propagate_direct(
   return DirectPropagated(out, unseen, on_movers, fallback)
 
 
-def _still_frames(t, frames, masks, grays, still_params, residual_max) -> StillFrames:
+class SourceMasks:
+  """What a frame may give as a source: its mask united with those of the `carry` frames
+  after it, and whether it is a source at all (not `undermasked`; `DirectParams`)."""
+
+  def __init__(self, masks: np.ndarray, carry: int, undermasked: float, reach: int):
+    self.masks, self.carry, self.made = masks, carry, {}
+    areas = masks.reshape(len(masks), -1).mean(-1)
+    self.trusted = np.ones(len(masks), bool)
+    if undermasked > 0:
+      for s in range(len(masks)):
+        near = np.r_[areas[max(0, s - reach) : s], areas[s + 1 : s + reach + 1]]
+        self.trusted[s] = not (near.size and areas[s] < undermasked * np.median(near))
+
+  def __getitem__(self, s: int) -> np.ndarray:
+    if not self.carry:
+      return self.masks[s]
+    if s not in self.made:
+      if len(self.made) > 4 * self.carry + 64:  # the targets move forward: old ones go
+        self.made = {k: v for k, v in self.made.items() if k >= s - self.carry}
+      self.made[s] = self.masks[s : s + self.carry + 1].any(0)
+    return self.made[s]
+
+
+def _still_frames(t, frames, masks, grays, still_params, residual_max, sources) -> StillFrames:
   """The frames co-registered with t (a still camera), by the chained mode's still test."""
   p = still_params
   reach = p.still_reach
-  near = [s for s in range(max(0, t - reach), min(len(frames), t + reach + 1)) if s != t]
+  near = [
+    s
+    for s in range(max(0, t - reach), min(len(frames), t + reach + 1))
+    if s != t and sources.trusted[s]
+  ]
   for old in [k for k in grays if k < t - reach]:
     del grays[old]
   for s in near + [t]:
@@ -264,10 +303,10 @@ def _still_frames(t, frames, masks, grays, still_params, residual_max) -> StillF
   floor = min([ring.error(grays[s], masks[s]) for s in (t - 1, t + 1) if s in grays] or [np.inf])
   if not floor <= residual_max:
     return StillFrames()
-  return StillFrames.of(t, near, masks[t], grays[t], lambda s: (grays[s], frames[s], masks[s]), p)
+  return StillFrames.of(t, near, masks[t], grays[t], lambda s: (grays[s], frames[s], sources[s]), p)
 
 
-def _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner):
+def _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner, sources):
   """Fills `todo` from the sources nearest first (module docstring, steps 2-4).
 
   Returns:
@@ -282,11 +321,11 @@ def _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner):
   pts = np.stack([hole_idx % w, hole_idx // w], axis=-1).astype(np.float32)
   pts_a = analysis.to_analysis(pts)
   direct = np.zeros(len(hole_idx), bool)  # hole pixels filled from a source here
-  candidates = _source_order(t, len(frames), p.reach)
+  candidates = [s for s in _source_order(t, len(frames), p.reach) if sources.trusted[s]]
   nearer = {}  # {side: (distance, alignment, its flow at the hole pixels)}, the latest per side
   for _ in range(p.max_sources):
     left = todo.ravel()[hole_idx]
-    s = _next_source(t, candidates, left, pts_a, nearer, masks, analysis, p)
+    s = _next_source(t, candidates, left, pts_a, nearer, sources, analysis, p)
     if s is None:
       break
     candidates.remove(s)
@@ -297,7 +336,7 @@ def _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner):
     else:
       a = aligner.align(analysis[t], analysis[s], near[1], distance / near[0])
     nearer[side] = (distance, a, sample_points(a.flow, pts_a))
-    usable, values, trusted = _lookup(a, pts_a, frames[s], masks[s], analysis, p.residual_max)
+    usable, values, trusted = _lookup(a, pts_a, frames[s], sources[s], analysis, p.residual_max)
     # Two sources disagreeing where both show the background: neither is trusted there.
     both = direct & usable & trusted
     if both.any():
@@ -343,7 +382,7 @@ def _next_source(t, candidates, left, pts_a, nearer, masks, analysis, p) -> int 
     distance, _, flow = nearer[side]
     pos = pts_a[left] + flow[left] * np.float32(abs(s - t) / distance)
     pos = np.rint(analysis.to_frame(pos)).astype(np.int64)
-    h, w = masks.shape[1:]
+    h, w = masks[s].shape
     inside = (pos[:, 0] >= 0) & (pos[:, 0] < w) & (pos[:, 1] >= 0) & (pos[:, 1] < h)
     shown = inside.copy()
     shown[inside] = ~masks[s][pos[inside, 1], pos[inside, 0]]
