@@ -15,7 +15,7 @@ This runs the segmentation stage (`build_segmenter('auto')`, grown by `inference
   where Telea is not (what a fill copied in that Telea did not: a mover).
 
   PYTHONPATH=$PWD .venv/bin/python benchmarks/automask_dev.py --method chained --method direct
-  ... --method direct:g0=direct.source_check=False   (dotted `config.propagation` overrides)
+  ... --method direct:off=direct.undermasked=0.0   (dotted `config.propagation` overrides)
 
 Automatic masks are cached in `--cache` (they do not depend on the method).
 """

@@ -184,13 +184,12 @@ def base_config() -> ml_collections.ConfigDict:
   # so they cover the same share of the picture at any resolution. At analysis_size itself (the
   # size they were tuned at) they are used as written.
   c.propagation = ml_collections.ConfigDict()
-  # Offline colour propagation: 'chained' (flows of neighbours chained, `propagate`) or 'direct'
-  # (each source aligned to the target by its own flow, `removal/direct.py`; settings in
-  # `direct` below). Direct wins on DEV with true masks but copies people back from frames whose
-  # automatic masks missed them, nearest first (the demo's DEV clip:
-  # docs/experiments/2026-12-25-integration-2.md). The online (causal) stage and the depth stage
+  # Offline colour propagation: 'direct' (each source aligned to the target by its own flow,
+  # `removal/direct.py`; settings in `direct` below; with `direct.undermasked` it is safe with
+  # automatic masks; chosen on DEV: docs/experiments/2026-12-25-direct-2.md) or 'chained'
+  # (flows of neighbours chained, `propagate`). The online (causal) stage and the depth stage
   # always propagate chained: `mode` names the offline mode only.
-  c.propagation.mode = "chained"
+  c.propagation.mode = "direct"
   c.propagation.analysis_size = (128, 128)
   c.propagation.telea_radius = 3  # px: Telea's radius for what no frame showed
 
@@ -275,11 +274,12 @@ def base_config() -> ml_collections.ConfigDict:
   p.inpaint_radius = 3  # px: the fallback's radius (see scale_radius)
   p.scale_radius = True  # the radius is px at the reference size, as telea_radius (False: frame px)
   # Sources under automatic masks, which miss a mover for the first frames it shows: a
-  # source's mask is united with those of the `carry` frames after it (0: off), and a frame
-  # whose mask area is below `undermasked` x the median of the frames within `reach` is no
-  # source (0: off).
+  # source's mask is united with those of the `carry` frames after it (0: off); a frame whose
+  # mask area is below `undermasked` x the median of the frames within `reach` (0: off) gets
+  # the union of the `undermasked_carry` frames after it, or (0) is no source.
   p.carry = 0  # frames
-  p.undermasked = 0.0  # share of the neighbours' median mask area
+  p.undermasked = 0.3  # share of the neighbours' median mask area
+  p.undermasked_carry = 0  # frames
 
   # Knowing when propagation is wrong (removal/movers.py, both offline modes): hole pixels whose
   # ring moves unlike the background (the hole on a moving object) are inpainted, not

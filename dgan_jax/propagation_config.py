@@ -86,6 +86,7 @@ ADDED_KEYS = {
   "movers.residual": -1.0,
   "direct.carry": 0,
   "direct.undermasked": 0.0,
+  "direct.undermasked_carry": 0,
 }
 # Subsections added later -> the values (of their keys; the rest take the defaults) that
 # reproduce how configs saved without them ran.
@@ -202,6 +203,7 @@ _RANGES = {
   "direct.inpaint_radius": (lambda v: v >= 1, ">= 1 px"),
   "direct.carry": (lambda v: v >= 0, ">= 0 frames (0: off)"),
   "direct.undermasked": (lambda v: 0 <= v <= 1, "in [0, 1] (0: off)"),
+  "direct.undermasked_carry": (lambda v: v >= 0, ">= 0 frames (0: no source)"),
   "movers.width": (lambda v: v >= 16, ">= 16 px"),
   "movers.gap": (lambda v: v >= 1, ">= 1 frame"),
   "movers.preset": (lambda v: v in PRESETS, f"one of {PRESETS}"),
@@ -363,8 +365,14 @@ def still_on(section) -> bool:
 
 def context_frames(section) -> int:
   """How far (frames) an offline frame's result may look, in the section's mode: its result
-  depends on the frames this near only (frames do not scale with the frame size)."""
-  return max(source_reach(section), section.still.reach if still_on(section) else 0)
+  depends on the frames this near only (frames do not scale with the frame size). In the direct
+  mode a source's own neighbours count too: their mask areas (`direct.undermasked`) and the
+  masks carried from the frames after it."""
+  near = max(source_reach(section), section.still.reach if still_on(section) else 0)
+  if section.mode == "direct":
+    d = section.direct
+    near += (d.reach if d.undermasked > 0 else 0) + max(d.carry, d.undermasked_carry)
+  return near
 
 
 def pixel_scale(section, frame_shape: tuple[int, int]) -> float:

@@ -197,6 +197,7 @@ def test_bad_clips_are_input_errors(frames, masks):
     {"residual_max": 0.0},
     {"carry": -1},
     {"undermasked": 1.5},
+    {"undermasked_carry": -1},
   ],
 )
 def test_bad_settings_are_named(bad):
@@ -307,14 +308,21 @@ def mover_pixels(frames, masks):
 
 @pytest.mark.parametrize("still", [True, False])
 @pytest.mark.parametrize(
-  "guard", [{"undermasked": 0.5}, {"carry": 4}, {"undermasked": 0.5, "carry": 4}]
+  "guard",
+  [
+    {},  # the default
+    {"undermasked": 0.5},
+    {"carry": 4, "undermasked": 0.0},
+    {"undermasked": 0.5, "carry": 4},
+    {"undermasked": 0.3, "undermasked_carry": 4},
+  ],
 )
 def test_a_mover_shown_unmasked_in_the_first_frames_is_not_copied_back(still, guard):
   """The first frames show the mover unmasked (as automatic masks do); the later frames' holes
   must be filled with the background, not with the mover those frames show. Without the
   guard the nearest-first sources paste it back (the scene is a real test)."""
   frames, masks, truth = late_masked_mover_clip(still=still)
-  unguarded = propagate_direct(frames, masks, DirectParams())
+  unguarded = propagate_direct(frames, masks, DirectParams(undermasked=0.0))
   assert mover_pixels(unguarded.frames, masks).sum() > 100
   result = propagate_direct(frames, masks, DirectParams(**guard))
   np.testing.assert_array_equal(result.frames[~masks], frames[~masks])
@@ -334,7 +342,7 @@ def test_source_masks_carry_the_later_frames_and_name_the_undermasked():
   masks[:2] = False  # empty first frames
   masks[5, :, :] = False
   masks[5, 0, 0] = True  # a nearly empty frame mid-clip
-  carried = SourceMasks(masks, carry=2, undermasked=0.0, reach=3)
+  carried = SourceMasks(masks, DirectParams(carry=2, undermasked=0.0, reach=3))
   for s in range(9):
     want = masks[s].copy()
     for k in (1, 2):
@@ -347,10 +355,16 @@ def test_source_masks_carry_the_later_frames_and_name_the_undermasked():
   for s in range(9):
     near = [areas[k] for k in range(s - 3, s + 4) if 0 <= k < 9 and k != s]
     want.append(not areas[s] < 0.5 * np.median(near))
-  got = SourceMasks(masks, carry=0, undermasked=0.5, reach=3)
+  got = SourceMasks(masks, DirectParams(undermasked=0.5, reach=3))
   np.testing.assert_array_equal(got.trusted, want)
   assert not got.trusted[0] and not got.trusted[1] and not got.trusted[5]
   np.testing.assert_array_equal(got[4], masks[4])
+  # With undermasked_carry the under-masked frames stay sources, their masks carried.
+  kept = SourceMasks(masks, DirectParams(undermasked=0.5, undermasked_carry=2, reach=3))
+  assert kept.trusted.all()
+  for s in range(9):
+    want_s = masks[s : s + 3].any(0) if not want[s] else masks[s]
+    np.testing.assert_array_equal(kept[s], want_s)
 
 
 def test_constant_masks_are_unchanged_by_the_undermasked_guard():
@@ -359,3 +373,20 @@ def test_constant_masks_are_unchanged_by_the_undermasked_guard():
   a = propagate_direct(frames, masks, DirectParams(undermasked=0.0))
   b = propagate_direct(frames, masks, DirectParams(undermasked=0.5))
   np.testing.assert_array_equal(a.frames, b.frames)
+
+
+def test_a_target_depends_on_the_context_frames_only_with_the_undermasked_test():
+  """The under-masked test reads the sources' own neighbours: a target's result from the frames
+  within `context_frames` of it equals its result from the whole clip."""
+  from dgan_jax.propagation_config import context_frames
+
+  frames, masks, _ = late_masked_mover_clip(length=16, first_masked=5)
+  section = propagation_config({"mode": "direct", "direct.still": False, "direct.reach": 3})
+  params = params_from_section(section)
+  near = context_frames(section)
+  assert near == 6
+  t = 8
+  whole = propagate_direct(frames, masks, params, section, targets=range(t, t + 1))
+  window = slice(t - near, t + near + 1)
+  part = propagate_direct(frames[window], masks[window], params, section, range(near, near + 1))
+  np.testing.assert_array_equal(part.frames, whole.frames)

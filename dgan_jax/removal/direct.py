@@ -24,6 +24,9 @@ candidate source s is aligned to the target t by a flow computed between the two
 4. Sources nearest first: t+1 and t-1, then the nearest frame within `reach` that shows
    nearly the most of what is left (`NEAR_ENOUGH`; predicted by the side's latest flow) and
    more than `min_gain` of it; at most `max_sources` per target; stop when the hole is full.
+   A frame masked far less than its neighbours (`undermasked`: the first frames of automatic
+   masks, which show the movers unmasked) is no source, or gives only outside the masks of
+   the frames after it (`undermasked_carry`, `carry`).
 5. A still camera (`still`): the co-registered frames' median (`still.StillFrames`, with
    `config.propagation.still`) for what the sources left, or first, as the chained mode does
    (`still_first`: a slowly moving camera taken as still is blurred by it); not where the
@@ -34,7 +37,7 @@ candidate source s is aligned to the target t by a flow computed between the two
    `fallback`.
 7. Rejected pixels (`fallback`) and what no frame showed are inpainted by OpenCV (Telea or NS).
 
-`config.propagation.mode='direct'` runs it in the offline pipeline
+`config.propagation.mode='direct'` (the default) runs it in the offline pipeline
 (`prior.propagate_offline`); the online path is chained.
 """
 
@@ -103,8 +106,10 @@ class DirectParams:
     carry: a source's mask is united with the masks of the `carry` frames after it before it
       is read (a causal segmenter masks a mover some frames after it shows; 0: off).
     undermasked: a frame whose mask covers less than this share of the median mask area of
-      the frames within `reach` of it is no source (the first frames of automatic masks are
+      the frames within `reach` of it is under-masked (the first frames of automatic masks are
       empty or partial, the movers in them visible; 0: off).
+    undermasked_carry: an under-masked frame's mask is united with the masks of this many
+      frames after it (where the movers it shows are masked); 0: it is no source at all.
   """
 
   analysis_width: int = 640
@@ -128,7 +133,8 @@ class DirectParams:
   inpaint_radius: int = 3
   scale_radius: bool = True
   carry: int = 0
-  undermasked: float = 0.0
+  undermasked: float = 0.3
+  undermasked_carry: int = 0
 
   def __post_init__(self):
     problems = propagation_config.direct_problems(dataclasses.asdict(self))
@@ -231,7 +237,7 @@ def propagate_direct(
   movers = propagation.mover_check(frames, masks, section)
   on_movers = np.zeros_like(unseen) if movers else None
   grays = {}
-  sources = SourceMasks(masks, params.carry, params.undermasked, params.reach)
+  sources = SourceMasks(masks, params)
   for i, t in enumerate(targets):
     analysis.drop_before(t - params.reach)
     if not masks[t].any():
@@ -260,25 +266,31 @@ def propagate_direct(
 
 
 class SourceMasks:
-  """What a frame may give as a source: its mask united with those of the `carry` frames
-  after it, and whether it is a source at all (not `undermasked`; `DirectParams`)."""
+  """What a frame may give as a source (`DirectParams`): its mask united with those of the
+  `carry` frames after it; an `undermasked` frame's with those of the `undermasked_carry`
+  frames after it, or (0) no source at all (`trusted` False)."""
 
-  def __init__(self, masks: np.ndarray, carry: int, undermasked: float, reach: int):
-    self.masks, self.carry, self.made = masks, carry, {}
+  def __init__(self, masks: np.ndarray, params: DirectParams):
+    self.masks, self.made = masks, {}
+    self.carry = np.full(len(masks), params.carry)
     areas = masks.reshape(len(masks), -1).mean(-1)
-    self.trusted = np.ones(len(masks), bool)
-    if undermasked > 0:
+    self.undermasked = np.zeros(len(masks), bool)
+    if params.undermasked > 0:
+      reach = params.reach
       for s in range(len(masks)):
         near = np.r_[areas[max(0, s - reach) : s], areas[s + 1 : s + reach + 1]]
-        self.trusted[s] = not (near.size and areas[s] < undermasked * np.median(near))
+        self.undermasked[s] = near.size and areas[s] < params.undermasked * np.median(near)
+    k = params.undermasked_carry
+    self.trusted = ~self.undermasked if k == 0 else np.ones(len(masks), bool)
+    self.carry[self.undermasked] = max(k, params.carry)
 
   def __getitem__(self, s: int) -> np.ndarray:
-    if not self.carry:
+    if not self.carry[s]:
       return self.masks[s]
     if s not in self.made:
-      if len(self.made) > 4 * self.carry + 64:  # the targets move forward: old ones go
-        self.made = {k: v for k, v in self.made.items() if k >= s - self.carry}
-      self.made[s] = self.masks[s : s + self.carry + 1].any(0)
+      if len(self.made) > 64:  # a cache of the latest: the targets move forward
+        self.made.clear()
+      self.made[s] = self.masks[s : s + self.carry[s] + 1].any(0)
     return self.made[s]
 
 
