@@ -24,6 +24,9 @@ candidate source s is aligned to the target t by a flow computed between the two
 4. Sources nearest first: t+1 and t-1, then the nearest frame within `reach` that shows
    nearly the most of what is left (`NEAR_ENOUGH`; predicted by the side's latest flow) and
    more than `min_gain` of it; at most `max_sources` per target; stop when the hole is full.
+   A frame masked far less than its neighbours (`undermasked`: the first frames of automatic
+   masks, which show the movers unmasked) is no source, or gives only outside the masks of
+   the frames after it (`undermasked_carry`, `carry`).
 5. A still camera (`still`): the co-registered frames' median (`still.StillFrames`, with
    `config.propagation.still`) for what the sources left, or first, as the chained mode does
    (`still_first`: a slowly moving camera taken as still is blurred by it); not where the
@@ -34,7 +37,7 @@ candidate source s is aligned to the target t by a flow computed between the two
    `fallback`.
 7. Rejected pixels (`fallback`) and what no frame showed are inpainted by OpenCV (Telea or NS).
 
-`config.propagation.mode='direct'` runs it in the offline pipeline
+`config.propagation.mode='direct'` (the default) runs it in the offline pipeline
 (`prior.propagate_offline`); the online path is chained.
 """
 
@@ -100,6 +103,13 @@ class DirectParams:
     inpaint_radius: the fallback's radius.
     scale_radius: `inpaint_radius` is pixels at the section's reference size and scales with
       the frame as `telea_radius` does (the chained mode's); False: pixels of the frame.
+    carry: a source's mask is united with the masks of the `carry` frames after it before it
+      is read (a causal segmenter masks a mover some frames after it shows; 0: off).
+    undermasked: a frame whose mask covers less than this share of the median mask area of
+      the frames within `reach` of it is under-masked (the first frames of automatic masks are
+      empty or partial, the movers in them visible; 0: off).
+    undermasked_carry: an under-masked frame's mask is united with the masks of this many
+      frames after it (where the movers it shows are masked); 0: it is no source at all.
   """
 
   analysis_width: int = 640
@@ -122,6 +132,9 @@ class DirectParams:
   fallback: str = "telea"
   inpaint_radius: int = 3
   scale_radius: bool = True
+  carry: int = 0
+  undermasked: float = 0.3
+  undermasked_carry: int = 0
 
   def __post_init__(self):
     problems = propagation_config.direct_problems(dataclasses.asdict(self))
@@ -224,17 +237,22 @@ def propagate_direct(
   movers = propagation.mover_check(frames, masks, section)
   on_movers = np.zeros_like(unseen) if movers else None
   grays = {}
+  sources = SourceMasks(masks, params)
   for i, t in enumerate(targets):
     analysis.drop_before(t - params.reach)
     if not masks[t].any():
       continue
     still_frames = StillFrames()
     if use_still:
-      still_frames = _still_frames(t, frames, masks, grays, still_params, params.residual_max)
+      still_frames = _still_frames(
+        t, frames, masks, grays, still_params, params.residual_max, sources
+      )
     filled, todo = frames[t], masks[t]
     if params.still_first:
       filled, todo = still_frames.fill(filled, todo, still_params.still_min_frames)
-    filled, todo, rejected = _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner)
+    filled, todo, rejected = _fill_from_sources(
+      t, filled, todo, frames, masks, analysis, aligner, sources
+    )
     filled, todo = still_frames.fill(filled, todo, 1)
     moving = movers.moving(t) if movers else np.zeros_like(todo)
     image = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
@@ -247,11 +265,44 @@ def propagate_direct(
   return DirectPropagated(out, unseen, on_movers, fallback)
 
 
-def _still_frames(t, frames, masks, grays, still_params, residual_max) -> StillFrames:
+class SourceMasks:
+  """What a frame may give as a source (`DirectParams`): its mask united with those of the
+  `carry` frames after it; an `undermasked` frame's with those of the `undermasked_carry`
+  frames after it, or (0) no source at all (`trusted` False)."""
+
+  def __init__(self, masks: np.ndarray, params: DirectParams):
+    self.masks, self.made = masks, {}
+    self.carry = np.full(len(masks), params.carry)
+    areas = masks.reshape(len(masks), -1).mean(-1)
+    self.undermasked = np.zeros(len(masks), bool)
+    if params.undermasked > 0:
+      reach = params.reach
+      for s in range(len(masks)):
+        near = np.r_[areas[max(0, s - reach) : s], areas[s + 1 : s + reach + 1]]
+        self.undermasked[s] = near.size and areas[s] < params.undermasked * np.median(near)
+    k = params.undermasked_carry
+    self.trusted = ~self.undermasked if k == 0 else np.ones(len(masks), bool)
+    self.carry[self.undermasked] = max(k, params.carry)
+
+  def __getitem__(self, s: int) -> np.ndarray:
+    if not self.carry[s]:
+      return self.masks[s]
+    if s not in self.made:
+      if len(self.made) > 64:  # a cache of the latest: the targets move forward
+        self.made.clear()
+      self.made[s] = self.masks[s : s + self.carry[s] + 1].any(0)
+    return self.made[s]
+
+
+def _still_frames(t, frames, masks, grays, still_params, residual_max, sources) -> StillFrames:
   """The frames co-registered with t (a still camera), by the chained mode's still test."""
   p = still_params
   reach = p.still_reach
-  near = [s for s in range(max(0, t - reach), min(len(frames), t + reach + 1)) if s != t]
+  near = [
+    s
+    for s in range(max(0, t - reach), min(len(frames), t + reach + 1))
+    if s != t and sources.trusted[s]
+  ]
   for old in [k for k in grays if k < t - reach]:
     del grays[old]
   for s in near + [t]:
@@ -264,10 +315,10 @@ def _still_frames(t, frames, masks, grays, still_params, residual_max) -> StillF
   floor = min([ring.error(grays[s], masks[s]) for s in (t - 1, t + 1) if s in grays] or [np.inf])
   if not floor <= residual_max:
     return StillFrames()
-  return StillFrames.of(t, near, masks[t], grays[t], lambda s: (grays[s], frames[s], masks[s]), p)
+  return StillFrames.of(t, near, masks[t], grays[t], lambda s: (grays[s], frames[s], sources[s]), p)
 
 
-def _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner):
+def _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner, sources):
   """Fills `todo` from the sources nearest first (module docstring, steps 2-4).
 
   Returns:
@@ -282,11 +333,11 @@ def _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner):
   pts = np.stack([hole_idx % w, hole_idx // w], axis=-1).astype(np.float32)
   pts_a = analysis.to_analysis(pts)
   direct = np.zeros(len(hole_idx), bool)  # hole pixels filled from a source here
-  candidates = _source_order(t, len(frames), p.reach)
+  candidates = [s for s in _source_order(t, len(frames), p.reach) if sources.trusted[s]]
   nearer = {}  # {side: (distance, alignment, its flow at the hole pixels)}, the latest per side
   for _ in range(p.max_sources):
     left = todo.ravel()[hole_idx]
-    s = _next_source(t, candidates, left, pts_a, nearer, masks, analysis, p)
+    s = _next_source(t, candidates, left, pts_a, nearer, sources, analysis, p)
     if s is None:
       break
     candidates.remove(s)
@@ -297,7 +348,7 @@ def _fill_from_sources(t, filled, todo, frames, masks, analysis, aligner):
     else:
       a = aligner.align(analysis[t], analysis[s], near[1], distance / near[0])
     nearer[side] = (distance, a, sample_points(a.flow, pts_a))
-    usable, values, trusted = _lookup(a, pts_a, frames[s], masks[s], analysis, p.residual_max)
+    usable, values, trusted = _lookup(a, pts_a, frames[s], sources[s], analysis, p.residual_max)
     # Two sources disagreeing where both show the background: neither is trusted there.
     both = direct & usable & trusted
     if both.any():
@@ -343,7 +394,7 @@ def _next_source(t, candidates, left, pts_a, nearer, masks, analysis, p) -> int 
     distance, _, flow = nearer[side]
     pos = pts_a[left] + flow[left] * np.float32(abs(s - t) / distance)
     pos = np.rint(analysis.to_frame(pos)).astype(np.int64)
-    h, w = masks.shape[1:]
+    h, w = masks[s].shape
     inside = (pos[:, 0] >= 0) & (pos[:, 0] < w) & (pos[:, 1] >= 0) & (pos[:, 1] < h)
     shown = inside.copy()
     shown[inside] = ~masks[s][pos[inside, 1], pos[inside, 0]]
