@@ -199,12 +199,14 @@ def base_config() -> ml_collections.ConfigDict:
   # so they cover the same share of the picture at any resolution. At analysis_size itself (the
   # size they were tuned at) they are used as written.
   c.propagation = ml_collections.ConfigDict()
-  # Offline colour propagation: 'direct' (each source aligned to the target by its own flow,
-  # `removal/direct.py`; settings in `direct` below; with `direct.undermasked` it is safe with
-  # automatic masks; chosen on DEV: docs/experiments/2026-12-25-direct-2.md) or 'chained'
-  # (flows of neighbours chained, `propagate`). The online (causal) stage and the depth stage
+  # Offline colour propagation: 'chained' (flows of neighbours chained, `propagate`) or 'direct'
+  # (each source aligned to the target by its own flow, `removal/direct.py`; settings in
+  # `direct` below). Direct wins on DEV, but its guard for automatic masks (`undermasked`) also
+  # drops frames that are rightly empty (a walker who has left), and with the guard off it
+  # copies people back from frames whose automatic masks missed them:
+  # docs/experiments/2026-12-25-integration-3.md. The online (causal) stage and the depth stage
   # always propagate chained: `mode` names the offline mode only.
-  c.propagation.mode = "direct"
+  c.propagation.mode = "chained"
   c.propagation.analysis_size = (128, 128)
   c.propagation.telea_radius = 3  # px: Telea's radius for what no frame showed
 

@@ -202,9 +202,10 @@ def test_a_config_saved_before_the_section_existed_gets_the_defaults_it_ran_with
   [
     ({"mode": "chained"}, 60),  # max(chains.reach 20, still.reach 60)
     ({"mode": "chained", "still.ratio": 0.0}, 20),
-    # the default, direct: max(direct.reach 12, still.reach 60) + the sources' own neighbours
-    # (direct.reach 12, the under-masked test)
-    ({}, 72),
+    ({}, 60),  # the default, chained: max(chains.reach 20, still.reach 60)
+    # direct: max(direct.reach 12, still.reach 60) + the sources' own neighbours (direct.reach
+    # 12, the under-masked test)
+    ({"mode": "direct"}, 72),
     ({"mode": "direct", "direct.undermasked": 0.0}, 60),
     ({"mode": "direct", "direct.still": False}, 24),
     ({"mode": "direct", "still.ratio": 0.0, "direct.reach": 7}, 14),
@@ -217,7 +218,7 @@ def test_context_is_the_modes_reach_and_the_still_reach_where_the_still_fill_run
 
 
 def test_the_direct_settings_are_part_of_the_key_and_diff():
-  a, b = propagation_config(), propagation_config({"mode": "chained", "direct.ring": 8})
+  a, b = propagation_config(), propagation_config({"mode": "direct", "direct.ring": 8})
   assert propagation_key(a) != propagation_key(b)
   assert propagation_diff(a, b) == ["direct.ring", "mode"]
 
@@ -237,14 +238,14 @@ def test_a_section_saved_before_still_first_existed_loads_as_it_ran():
   )
 
 
-def test_offline_removal_defaults_to_direct_and_the_shipped_recipe_stays_chained():
+def test_offline_removal_runs_the_section_s_mode_and_the_shipped_recipe_is_chained():
   from dgan_jax.removal.prior import propagate_offline
 
-  assert base_config().propagation.mode == "direct"
+  assert base_config().propagation.mode == "chained"
   assert config_from_file("configs/default_model.py").propagation.mode == "chained"
   frames, masks, _ = moving_box_clip(length=5, still=False)
   section = propagation_config({"mode": "direct"})
   want = propagate_direct(frames, masks, params_from_section(section), section)
-  got = propagate_offline(frames, masks)
+  got = propagate_offline(frames, masks, section)
   np.testing.assert_array_equal(got.frames, want.frames)
   np.testing.assert_array_equal(got.unseen, want.unseen)

@@ -160,7 +160,7 @@ def test_propagate_in_the_direct_mode_is_propagate_direct(tmp_path, capsys):
   want = propagate_direct(frames, dil, params_from_section(section), section).frames
   out = tmp_path / "direct"
   run = ["remove", *args, "--method", "propagate", "--dilate", "2"]
-  assert main([*run, "--out", str(out)]) == 0  # the default mode
+  assert main([*run, "--config.propagation.mode=direct", "--out", str(out)]) == 0
   np.testing.assert_array_equal(read_pngs(out, 7), want)
   assert not np.array_equal(want, propagate(frames, dil).frames)  # not the chained mode's
   # Online removal propagates causally (chained) whatever the offline mode.
