@@ -221,6 +221,7 @@ class _StopAt:
     return getattr(self.it, name)
 
 
+@pytest.mark.slow  # two short training runs; the batch-level resume test above stays in `make test`
 def test_a_run_resumed_on_the_cache_is_bitwise_the_uninterrupted_computed_one(
   synth_root, cache, tmp_path
 ):
