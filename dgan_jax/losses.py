@@ -148,11 +148,6 @@ def generator_loss(
   hole = hole_l1(pred, target, masks)
   valid = valid_l1(pred, target, masks)
   adv = generator_adversarial_loss(loss_cfg.adversarial, fake_logits)
-  total = (
-    loss_cfg.hole_weight * distance(pred, target, masks)
-    + loss_cfg.valid_weight * valid
-    + loss_cfg.adversarial_weight * adversarial_scale * adv
-  )
   parts = {"hole_l1": hole, "valid_l1": valid, "g_adv": adv}
   shift_free = unseen is not None and loss_cfg.get("unseen_shift_free", False)
   if shift_free:
@@ -170,12 +165,15 @@ def generator_loss(
       anchor=prior if shift_of == "correction" else None,
     )
     parts["unseen_shift"] = shift
-    total = (
-      loss_cfg.hole_weight * hole_term
-      + loss_cfg.valid_weight * valid
-      + loss_cfg.adversarial_weight * adversarial_scale * adv
-      + loss_cfg.unseen_shift_weight * shift
-    )
+  else:
+    hole_term = distance(pred, target, masks)
+  total = (
+    loss_cfg.hole_weight * hole_term
+    + loss_cfg.valid_weight * valid
+    + loss_cfg.adversarial_weight * adversarial_scale * adv
+  )
+  if shift_free:
+    total = total + loss_cfg.unseen_shift_weight * shift
   if unseen is not None and loss_cfg.unseen_weight:
     # Over a good prior most of the hole is already right to a level or two, where L1's
     # gradient is a full-size random sign; this term keeps what propagation could not fill
