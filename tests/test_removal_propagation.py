@@ -319,3 +319,59 @@ def test_causal_fill_on_the_hole_pixels_equals_the_whole_frame_fill(seed):
     assert todo.any() and (todo != mask).any()
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(got_unseen, todo)
+
+
+def _whole_frame_carry(frame, known, pos):
+  """The colour source as it was: the whole frame in float32, the taps' map of the whole frame."""
+  h, w = known.shape
+  taps = np.zeros((h + 1, w + 1), bool)  # taps outside the frame count as unknown
+  taps[:h, :w] = known
+  taps = taps[:-1, :-1] & taps[1:, :-1] & taps[:-1, 1:] & taps[1:, 1:]
+  taps[h - 1, :] |= known[h - 1, :] & np.append(known[h - 1, 1:], True)
+  taps[:, w - 1] |= known[:, w - 1] & np.append(known[1:, w - 1], True)
+  values = cv2.remap(
+    frame.astype(np.float32),
+    pos[None, :, 0].copy(),
+    pos[None, :, 1].copy(),
+    cv2.INTER_LINEAR,
+    borderMode=cv2.BORDER_REPLICATE,
+  )[0]
+  ix = np.clip(np.floor(pos[:, 0]).astype(np.int64), 0, w - 1)
+  iy = np.clip(np.floor(pos[:, 1]).astype(np.int64), 0, h - 1)
+  return values, taps[iy, ix]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_colour_source_carries_what_the_whole_float_frame_gives(seed):
+  from dgan_jax.removal.chains import Chain
+  from dgan_jax.removal.propagation import ColourSource
+
+  rng = np.random.default_rng(seed)
+  h, w = 48, 64
+  frame = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+  known = rng.random((h, w)) > 0.2
+  known[10:30, 20:40] = False
+  # places in a cluster (a box far from the frame's edges), at the edges and beyond them,
+  # on the 1/32 px rounding boundaries, and integers
+  cluster = rng.uniform([18, 8], [44, 33], (300, 2))
+  edges = np.concatenate(
+    [
+      np.stack(
+        [rng.uniform(-3, w + 2, 80), rng.choice([-0.4, 0, h - 1, h - 1.01, h - 0.5], 80)], 1
+      ),
+      np.stack([rng.choice([-2.0, 0, w - 1, w - 1.02, w + 1], 80), rng.uniform(-3, h + 2, 80)], 1),
+    ]
+  )
+  rounding = np.floor(cluster[:50]) + np.array([31.5 / 32, 0.5 / 32])
+  grid = rng.integers(0, [w, h], (40, 2)).astype(np.float64)
+  for pos in (cluster, edges, rounding, grid, np.concatenate([cluster, edges]), cluster[:0]):
+    pos = pos.astype(np.float32)
+    chain = Chain(np.arange(len(pos)), pos)
+    idx, values, usable = ColourSource.of(frame, known).carry(chain)
+    want_values, want_usable = (
+      _whole_frame_carry(frame, known, pos) if len(pos) else (np.zeros((0, 3)), np.zeros(0, bool))
+    )
+    np.testing.assert_array_equal(idx, chain.idx)
+    np.testing.assert_array_equal(values, want_values.astype(np.float32))
+    np.testing.assert_array_equal(usable, want_usable)
+    assert values.dtype == np.float32 and usable.dtype == bool
