@@ -74,6 +74,10 @@ def dilate_on_grid(mask: np.ndarray, radius: int, step: int) -> np.ndarray:
   return dilate_on_grid_radii(mask, (radius,), step)[0]
 
 
+# a disc of more rows than this: the running maxima (fixed cost) beat a pass per disc row
+_LOOP_RADIUS = 12
+
+
 def dilate_on_grid_radii(mask: np.ndarray, radii, step: int) -> list[np.ndarray]:
   """`dilate_on_grid(mask, r, step)` for each r of `radii`, sharing the one distance map.
 
@@ -103,6 +107,10 @@ def dilate_on_grid_radii(mask: np.ndarray, radii, step: int) -> list[np.ndarray]
       continue
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
     half = kernel.sum(axis=1) // 2  # each kernel row is one centred run
+    if radius > _LOOP_RADIUS:
+      out[np.ix_(rows, cols)] = _rows_reached(distance, top, half, radius, rows)
+      outs.append(out)
+      continue
     hit = np.zeros((len(rows), len(cols)), bool)
     for dy in range(-radius, radius + 1):
       # the grid rows r with r + dy inside the bounding box: a slice of each
@@ -116,3 +124,30 @@ def dilate_on_grid_radii(mask: np.ndarray, radii, step: int) -> list[np.ndarray]
     out[np.ix_(rows, cols)] = hit
     outs.append(out)
   return outs
+
+
+def _rows_reached(distance: np.ndarray, top: int, half: np.ndarray, radius: int, rows):
+  """bool (len(rows), C): the rows r where some bounding-box row y = top + j has
+  distance[j] <= half[y - r + radius] (the disc's row through y reaches a mask pixel from r).
+
+  The disc's half-widths do not grow away from its centre row, so a pixel at distance d
+  reaches the rows within `reach[d]` of its own (the farthest disc row still as wide as d):
+  r is reached where max over y of reach - |y - r| >= 0, the running maxima of reach + y
+  (from above r) and reach - y (from below) in integers.
+  """
+  k = half[radius:].astype(np.int64)  # half-widths at |dy| = 0..radius
+  if np.any(np.diff(k) > 0):
+    raise ValueError("the disc's rows must not widen away from its centre")
+  # reach[d]: the largest |dy| whose half-width is >= d; none (a large negative) beyond
+  none = -(2**40)
+  reach = (k[None, :] >= np.arange(radius + 2)[:, None]).sum(axis=1) - 1
+  reach = np.where(reach >= 0, reach, none)
+  d = reach[np.minimum(distance, radius + 1)]  # (bounding-box rows, C)
+  y = np.arange(top, top + len(d))[:, None]
+  above = np.maximum.accumulate(d + y, axis=0)  # row j: max over y <= top + j
+  below = np.maximum.accumulate((d - y)[::-1], axis=0)[::-1]  # row j: max over y >= top + j
+  r = np.asarray(rows)[:, None]
+  last = top + len(d) - 1
+  from_above = np.where(r >= top, above[np.clip(r - top, 0, len(d) - 1)[:, 0]] - r, none)
+  from_below = np.where(r <= last, below[np.clip(r - top, 0, len(d) - 1)[:, 0]] + r, none)
+  return (from_above >= 0) | (from_below >= 0)
