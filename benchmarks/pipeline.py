@@ -366,6 +366,211 @@ def robot_row(
   }
 
 
+def simulate_queue(service_ms, period_ms: float, size: int) -> dict:
+  """The node's drop-oldest queue replayed: len(service_ms) frames arrive every `period_ms`,
+  one is removed at a time, the j-th removed taking `service_ms[j]`, at most `size` wait (a new
+  frame pushes out the oldest waiting). {'dropped', 'published', 'wait_max_ms',
+  'latency_max_ms'} (latency: arrival to output)."""
+  import collections
+
+  waiting: collections.deque = collections.deque()  # arrival times, oldest first
+  free_at, dropped, served = 0.0, 0, 0
+  waits, latencies = [], []
+
+  def serve() -> None:
+    nonlocal free_at, served
+    came = waiting.popleft()
+    start = max(free_at, came)
+    free_at = start + service_ms[served]
+    served += 1
+    waits.append(start - came)
+    latencies.append(free_at - came)
+
+  for k in range(len(service_ms)):
+    arrival = k * period_ms
+    while waiting and max(free_at, waiting[0]) <= arrival:  # taken before this arrival
+      serve()
+    if len(waiting) >= size:
+      waiting.popleft()
+      dropped += 1
+    waiting.append(arrival)
+  while waiting:
+    serve()
+  return {
+    "dropped": dropped,
+    "published": served,
+    "wait_max_ms": max(waits, default=0.0),
+    "latency_max_ms": max(latencies, default=0.0),
+  }
+
+
+def paced_row(
+  config,
+  variables,
+  rgb,
+  depth,
+  method: str,
+  camera_hz: float,
+  queue_size: int = 1,
+  prefetch: int = 1,
+  backend="jax",
+) -> dict:
+  """One online run fed as the node is fed: a camera thread puts frame k into the node's
+  drop-oldest queue (`ros.node.DropOldest`, `queue_size` waiting at most) at k / `camera_hz`
+  seconds, and removal takes them from it (`ros.streams.removed_outputs`, masks auto). Drops
+  are counted as the node counts them; 'latency' is from a frame's arrival to its output, as
+  the node's summary gives it, 'removal' from leaving the queue to the output."""
+  import threading
+
+  from dgan_jax.online_config import online_section, segmenter_options
+  from dgan_jax.removal.sources import segmenter_masks
+  from dgan_jax.ros.node import DropOldest, StreamEnded
+  from dgan_jax.ros.streams import StreamFrame, StreamFrames, removed_outputs
+
+  if method == "dgan":  # as `dgan ros` starts: the backend chosen and compiled before frames
+    from dgan_jax.removal.run import resolve_backend
+    from dgan_jax.ros.node import warm_up
+
+    backend = resolve_backend(config, variables, backend, online=True)
+    warm_up(config, variables, method, backend)
+  done = threading.Event()
+  queue = DropOldest(queue_size, lambda: not done.is_set(), poll=0.02)
+  period = 1.0 / camera_hz
+
+  def camera():
+    start = time.perf_counter()
+    for k in range(len(rgb)):
+      delay = start + k * period - time.perf_counter()
+      if delay > 0:
+        time.sleep(delay)
+      d = None if depth is None else depth[k]
+      queue.put(StreamFrame(k, None, rgb[k], d, time_ns=time.perf_counter_ns()))
+    time.sleep(period)
+    queue.close("the camera stopped", 0)
+
+  def taken():
+    while True:
+      yield queue.get()._replace(taken_ns=time.perf_counter_ns())
+
+  frames = StreamFrames(taken(), keep=4)
+  online = online_section(config)
+  masks = segmenter_masks("auto", frames, online.segmentation_side, **segmenter_options(online))
+  timer = StageTimer()
+  latency, removal = [], []
+  thread = threading.Thread(target=camera, name="camera", daemon=True)
+  thread.start()
+  try:
+    for out in removed_outputs(
+      config,
+      variables,
+      frames,
+      masks,
+      method=method,
+      online=True,
+      depth_mode="complete",
+      timer=timer,
+      prefetch=prefetch,
+      backend=backend,
+    ):
+      now = time.perf_counter_ns()
+      latency.append((now - out.source.time_ns) / 1e6)
+      removal.append((now - out.source.taken_ns) / 1e6)
+  except StreamEnded:
+    pass
+  finally:
+    done.set()
+    thread.join()
+  if len(latency) < 2:
+    raise RuntimeError(f"camera-paced: {len(latency)} frames came out of {queue.received}")
+  steady_lat, steady_rem = np.asarray(latency[1:]), np.asarray(removal[1:])
+  return {
+    "frames": len(rgb),
+    "published": len(latency),
+    "dropped": queue.dropped,
+    "received": queue.received,
+    "latency_mean": float(steady_lat.mean()),
+    "latency_p95": float(np.percentile(steady_lat, 95)),
+    "latency_max": float(steady_lat.max()),
+    "removal_mean": float(steady_rem.mean()),
+    "removal_p95": float(np.percentile(steady_rem, 95)),
+    "stages": timer.table(len(latency)),
+    "backend": backend,
+    "removal_ms": removal,
+  }
+
+
+def table_paced(args) -> list[dict]:
+  """`--robot-camera-hz`: each method, queue size and prefetch fed at the camera's rate."""
+  shipped = removal.resolve_model("dgan", None, [], None, None)
+  rgb = source_frames(args.frames, (640, 480))[0]
+  robot_row(shipped[0], shipped[1], rgb[:4], None, "dgan")  # untimed one-off set-up
+  rows = []
+  cases = itertools.product(
+    range(args.robot_rounds),
+    args.robot_methods,
+    args.robot_queue,
+    args.robot_prefetch,
+    args.robot_backend,
+  )
+  for round_, method, size, prefetch, backend in cases:
+    if method != "dgan" and backend != args.robot_backend[0]:
+      continue
+    config = shipped[0].copy_and_resolve_references()
+    variables = shipped[1] if method == "dgan" else None
+    load = os.getloadavg()[0]
+    row = paced_row(
+      config, variables, rgb, None, method, args.robot_camera_hz, size, prefetch, backend
+    )
+    row.update(
+      round=round_,
+      method=method,
+      queue=size,
+      prefetch=prefetch,
+      backend=row["backend"] if method == "dgan" else "-",
+      load=load,
+    )
+    rows.append(row)
+    print(
+      f"  round {round_} {method} queue {size} prefetch {prefetch} backend {row['backend']} "
+      f"(load {load:.1f}): {row['published']} of {row['received']} published, "
+      f"{row['dropped']} dropped; removal mean {row['removal_mean']:.1f} ms",
+      flush=True,
+    )
+    if args.stages:
+      print(row["stages"], flush=True)
+    if prefetch == 0 or (prefetch == 1 and method != "dgan"):
+      # no read-ahead thread: removal is the time a frame holds the pipeline, so the same
+      # times can be replayed through other queue sizes
+      period = 1e3 / args.robot_camera_hz
+      replay = {q: simulate_queue(row["removal_ms"], period, q) for q in (1, 2, 3)}
+      print(
+        "    this run's removal times replayed: "
+        + ", ".join(
+          f"queue {q} drops {r['dropped']} (wait max {r['wait_max_ms']:.0f} ms, latency max "
+          f"{r['latency_max_ms']:.0f} ms)"
+          for q, r in replay.items()
+        ),
+        flush=True,
+      )
+  return rows
+
+
+def print_paced(rows: list[dict], hz: float) -> None:
+  print(f"\ncamera-paced at {hz:g} Hz (period {1e3 / hz:.1f} ms), 640x480, masks auto")
+  print(
+    f"{'round':>5} {'method':>10} {'queue':>5} {'ahead':>5} {'model':>5} {'load':>5} "
+    f"{'published':>9} {'dropped':>7} {'latency ms':>10} {'p95':>7} {'max':>7} "
+    f"{'removal ms':>10} {'p95':>7}"
+  )
+  for r in rows:
+    print(
+      f"{r['round']:>5} {r['method']:>10} {r['queue']:>5} {r['prefetch']:>5} {r['backend']:>5} "
+      f"{r['load']:>5.1f} {r['published']:>9} {r['dropped']:>7} {r['latency_mean']:>10.1f} "
+      f"{r['latency_p95']:>7.1f} {r['latency_max']:>7.1f} {r['removal_mean']:>10.1f} "
+      f"{r['removal_p95']:>7.1f}"
+    )
+
+
 def table_robot(args) -> list[dict]:
   shipped = removal.resolve_model("dgan", None, [], None, None)
   size = (640, 480)
@@ -690,6 +895,21 @@ def main(argv=None) -> None:
     "default is auto), a row each, e.g. jax,onnx",
   )
   parser.add_argument(
+    "--robot-camera-hz",
+    type=float,
+    default=0.0,
+    help="table 3 camera-paced: frames fed at this rate into the node's drop-oldest queue, "
+    "drops counted as `dgan ros` counts them (0: off, as fast as the pipeline takes them)",
+  )
+  parser.add_argument(
+    "--robot-queue",
+    default="1",
+    help="camera-paced: queue sizes (`dgan ros ~queue_size`), a row each, e.g. 1,2",
+  )
+  parser.add_argument(
+    "--robot-rounds", type=int, default=1, help="camera-paced: the rows repeated, alternating"
+  )
+  parser.add_argument(
     "--quick",
     action="store_true",
     help="tiny run: 256x256, 6 frames, no paper model, comparison on 3 frames (a CPU smoke test)",
@@ -704,6 +924,7 @@ def main(argv=None) -> None:
   args.robot_analysis = [int(n) for n in args.robot_analysis.split(",") if n]
   args.robot_prefetch = [int(n) for n in args.robot_prefetch.split(",") if n]
   args.robot_backend = [b for b in args.robot_backend.split(",") if b]
+  args.robot_queue = [int(n) for n in args.robot_queue.split(",") if n]
   args.robot_person_every = [int(n) for n in args.robot_person_every.split(",") if n]
   args.robot_person_tile = [int(n) for n in args.robot_person_tile.split(",") if n] or [None]
   args.robot_motion_preset = [p for p in args.robot_motion_preset.split(",") if p] or [None]
@@ -717,6 +938,11 @@ def main(argv=None) -> None:
     f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
     f"{jax.devices()[0].platform}, load average {load:.2f} at start"
   )
+  if args.robot and args.robot_camera_hz > 0:
+    rows = table_paced(args)
+    print_paced(rows, args.robot_camera_hz)
+    print(f"load average {os.getloadavg()[0]:.2f} at the end")
+    return
   if args.robot:
     rows = table_robot(args)
     print("\nthe robot's shape: 640x480 online, masks auto (frames/s = 1 / mean latency)")
