@@ -186,6 +186,11 @@ def base_config() -> ml_collections.ConfigDict:
   # a frame whose dilated mask is empty is output as it is, without the attention blocks and
   # the decoder (the same pixels: nothing is replaced); it is still encoded for the ring.
   c.online.skip_empty_refine = True
+  # `dgan ros`: camera frames waiting for removal at most (`~queue_size` overrides it); a new
+  # frame pushes out the oldest waiting, counted. 2 rides out a slow frame when removal keeps
+  # up on average (SLAM tracks better without gaps), adding at most one removal's wait; 1 gives
+  # the freshest frame. Never a growing queue.
+  c.online.queue_size = 2
   # ms per frame per stage (0: none); over it, a stage takes its policy (removal/budgets.py).
   c.online.budgets = ml_collections.ConfigDict()
   c.online.budgets.masks_ms = 0.0  # over: the next frames reuse the last mask

@@ -67,6 +67,9 @@ def online_problems(section) -> list[str]:
   scout = section.get("person_scout", 0.0)
   if isinstance(scout, bool) or not isinstance(scout, (int, float)) or not 0 <= scout < 1:
     problems.append(f"online.person_scout={scout!r} must be a probability in [0, 1) (0: off)")
+  queue = section.get("queue_size", 1)
+  if not isinstance(queue, int) or isinstance(queue, bool) or queue < 1:
+    problems.append(f"online.queue_size={queue!r} must be an integer >= 1 (frames)")
   skip = section.get("skip_empty_refine", True)
   if not isinstance(skip, bool):
     problems.append(f"online.skip_empty_refine={skip!r} must be true or false")

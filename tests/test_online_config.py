@@ -132,3 +132,14 @@ def test_skip_empty_refine_must_be_true_or_false():
   section.skip_empty_refine = 1  # a section built without the schema's type (a saved config)
   assert "online.skip_empty_refine=1 must be true or false" in online_problems(section)
   assert base_config().online.skip_empty_refine is True
+
+
+@pytest.mark.parametrize("value", [0, -1, 1.5, True])
+def test_queue_size_must_be_a_whole_number_of_frames(value):
+  from dgan_jax.online_config import online_problems
+
+  section = base_config().online
+  del section["queue_size"]
+  section.queue_size = value  # a section built without the schema's type (a saved config)
+  assert any(p.startswith("online.queue_size=") for p in online_problems(section))
+  assert not online_problems(base_config().online)

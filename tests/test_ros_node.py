@@ -64,7 +64,7 @@ def test_params_are_checked():
   ):
     parse_params(lambda name, default: params.get(name, default))
   p = parse_params(lambda name, default: {"~size": "64x64", "~depth": True}.get(name, default))
-  assert p["size"] == (64, 64) and p["depth"] and p["dilate"] is None and p["queue_size"] == 1
+  assert p["size"] == (64, 64) and p["depth"] and p["dilate"] is None and p["queue_size"] is None
   assert p["backend"] == "auto" and p["prefetch"] == 1 and p["reconnect"] == 0
   for name, value, choices in (
     ("~backend", "tpu", "jax, onnx, auto"),
@@ -157,6 +157,13 @@ def test_a_resolution_change_mid_stream_restarts_removal_and_the_node_carries_on
 
 
 @needs_ros
+def test_the_queue_size_is_the_configs_unless_the_parameter_gives_one():
+  node, _ = in_process_node(**{"~queue_size": 0})  # the launch file's default: the config's
+  assert node.queue.size == 2 == node.params["queue_size"]
+  node, _ = in_process_node(**{"~queue_size": 3})
+  assert node.queue.size == 3
+
+
 def test_a_camera_faster_than_removal_drops_the_oldest_frames_and_counts_them():
   from dgan_jax.ros.options import OUT_COLOR
 

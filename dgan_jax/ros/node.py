@@ -10,7 +10,9 @@ completed, `~depth_mode`) and `/dgan/depth/confidence` (32FC1 in [0, 1]). Remap 
 
 Removal is the online pipeline (`dgan remove --online`: frame t from frames <= t, a bounded
 ring), compiled before the first subscription. When removal is slower than the camera, the
-oldest waiting frames are dropped (`~queue_size` frames wait at most), counted, and logged.
+oldest waiting frames are dropped (`~queue_size` frames wait at most), counted, and logged:
+with 2, the default, a frame slower than the camera period is ridden out when removal keeps up
+on average (a frame then waits at most two removals), with 1 the newest frame always wins.
 If roscore goes away the node says so and exits (status 1), or with `~reconnect` > 0 waits that
 many seconds for it to come back and then starts over in the same process (`os.execv` of its
 own command line plus the private parameters it read: a restarted roscore has lost them);
@@ -22,7 +24,8 @@ that every colour frame still has its pair (counted and logged).
 
 Private parameters: ~checkpoint (default: the shipped model), ~method (propagate, the
 default | dgan | telea), ~masks (auto | fused | person | motion | topic), ~size (model WIDTHxHEIGHT), ~dilate,
-~depth (bool), ~depth_mode (zero | complete), ~queue_size (1), ~pair_tolerance (0.02 s),
+~depth (bool), ~depth_mode (zero | complete), ~queue_size (frames waiting at most; 0, the
+default: `config.online.queue_size`, 2), ~pair_tolerance (0.02 s),
 ~master_check (seconds between checks that roscore is there, 1.0), ~reconnect (seconds to
 wait for a roscore that went away to come back; 0, the default: exit), ~backend (auto | jax |
 onnx: where the model runs, `dgan remove --backend`; auto is measured once at start-up),
@@ -186,7 +189,7 @@ def parse_params(get_param) -> dict:
     "dilate": get_param("~dilate", -1),
     "depth": bool(get_param("~depth", False)),
     "depth_mode": get_param("~depth_mode", "zero"),
-    "queue_size": int(get_param("~queue_size", 1)),
+    "queue_size": int(get_param("~queue_size", 0)) or None,  # None: config.online.queue_size
     "pair_tolerance": float(get_param("~pair_tolerance", 0.02)),
     "master_check": float(get_param("~master_check", 1.0)),
     "reconnect": float(get_param("~reconnect", 0.0)),
@@ -276,6 +279,10 @@ class RemovalNode:
 
     self.rospy, self.Image, self.params = rospy, Image, params
     self.config, self.variables = config, variables
+    if params["queue_size"] is None:
+      from dgan_jax.online_config import online_section
+
+      params["queue_size"] = online_section(config).get("queue_size", 1)
     self.queue = DropOldest(params["queue_size"], lambda: not rospy.is_shutdown())
     others = (["depth"] if params["depth"] else []) + (
       ["mask"] if params["masks"] == "topic" else []

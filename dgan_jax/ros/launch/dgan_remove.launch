@@ -19,7 +19,7 @@
   <arg name="checkpoint" default="" doc="model checkpoint (empty: the shipped model)"/>
   <arg name="size" default="" doc="model WIDTHxHEIGHT (empty: the model's)"/>
   <arg name="depth_mode" default="zero" doc="zero | complete: the removed region's depth"/>
-  <arg name="queue_size" default="1" doc="frames waiting at most; older ones are dropped"/>
+  <arg name="queue_size" default="0" doc="frames waiting at most, older ones dropped (0: config.online.queue_size, 2)"/>
   <arg name="backend" default="auto" doc="auto | jax | onnx: where the model runs"/>
   <arg name="prefetch" default="1" doc="0 | 1 | 2: read-ahead threads before the model"/>
   <arg name="publish_thread" default="true" doc="publish on a thread of its own (overlaps the next frame)"/>
