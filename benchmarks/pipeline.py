@@ -533,7 +533,8 @@ def table_paced(args) -> list[dict]:
     print(
       f"  round {round_} {method} queue {size} prefetch {prefetch} backend {row['backend']} "
       f"(load {load:.1f}): {row['published']} of {row['received']} published, "
-      f"{row['dropped']} dropped; removal mean {row['removal_mean']:.1f} ms",
+      f"{row['dropped']} dropped; removal mean {row['removal_mean']:.1f} ms; slowest "
+      + ", ".join(f"#{k} {row['removal_ms'][k]:.0f}" for k in np.argsort(row["removal_ms"])[-4:]),
       flush=True,
     )
     if args.stages:
