@@ -78,51 +78,32 @@ def finish_with_movers(filled, todo, moving, radius: int, movers_section):
 class ColourSource:
   """A frame colour is taken from, prepared once (it serves many targets and distances).
 
-  Each `carry` reads only the box of the frame its places touch: the box alone is converted to
-  float and sampled, and the taps' test runs at the places alone, so a frame costs its holes'
-  surroundings, not its size (the same values as the whole frame in float32).
-
   Attributes:
-    frame: uint8 (H, W, 3) (a copy: the caller may write into its own).
-    known: bool (H, W): the frame's background.
+    values: float32 (H, W, 3).
+    taps_known: bool (H, W): all four bilinear taps at floor(x), floor(x) + 1 on each axis show
+      background (a position on the last row/column has weight 0 on the tap beyond it).
   """
 
-  frame: np.ndarray
-  known: np.ndarray
+  values: np.ndarray
+  taps_known: np.ndarray
 
   @classmethod
   def of(cls, frame: np.ndarray, known: np.ndarray) -> ColourSource:
-    return cls(np.array(frame), np.array(known, bool))
+    h, w = known.shape
+    taps = np.zeros((h + 1, w + 1), bool)  # taps outside the frame count as unknown
+    taps[:h, :w] = known
+    taps = taps[:-1, :-1] & taps[1:, :-1] & taps[:-1, 1:] & taps[1:, 1:]
+    taps[h - 1, :] |= known[h - 1, :] & np.append(known[h - 1, 1:], True)
+    taps[:, w - 1] |= known[:, w - 1] & np.append(known[1:, w - 1], True)
+    return cls(frame.astype(np.float32), taps)
 
   def carry(self, chain: chains.Chain) -> chains.Candidates:
     """Bilinear values at the chain's places, usable where all four taps show background (so
     hole pixels never enter the interpolation)."""
-    h, w = self.known.shape
-    pos = chain.pos
-    ix = np.clip(np.floor(pos[:, 0]).astype(np.int64), 0, w - 1)
-    iy = np.clip(np.floor(pos[:, 1]).astype(np.int64), 0, h - 1)
-    if not len(pos):
-      return chain.idx, np.zeros((0, self.frame.shape[-1]), np.float32), np.zeros(0, bool)
-    # remap rounds a place to 1/32 px, which can reach the next pixel: a margin of 2 holds it
-    left, right = max(0, int(ix.min()) - 2), min(w, int(ix.max()) + 3)
-    top, bottom = max(0, int(iy.min()) - 2), min(h, int(iy.max()) + 3)
-    box = self.frame[top:bottom, left:right].astype(np.float32)
-    # the integer shift is exact in float32, and a box at the frame's edge replicates it alike
-    shifted = pos - np.array([left, top], np.float32)
-    return chain.idx, sample_points(box, shifted), taps_known_at(self.known, iy, ix)
-
-
-def taps_known_at(known: np.ndarray, iy: np.ndarray, ix: np.ndarray) -> np.ndarray:
-  """bool (N,): all four bilinear taps at (iy, ix), (iy + 1, ix), (iy, ix + 1), (iy + 1, ix + 1)
-  show background; a tap beyond the frame is unknown, except beyond the last row or column,
-  where its weight is 0 (then the taps inside decide)."""
-  h, w = known.shape
-  iy1, ix1 = np.minimum(iy + 1, h - 1), np.minimum(ix + 1, w - 1)
-  a, b = known[iy, ix], known[iy1, ix]
-  c, d = known[iy, ix1], known[iy1, ix1]
-  last_row, last_col = iy == h - 1, ix == w - 1
-  inside = a & b & c & d & ~last_row & ~last_col
-  return inside | (last_row & a & (c | last_col)) | (last_col & a & (b | last_row))
+    h, w = self.taps_known.shape
+    ix = np.clip(np.floor(chain.pos[:, 0]).astype(np.int64), 0, w - 1)
+    iy = np.clip(np.floor(chain.pos[:, 1]).astype(np.int64), 0, h - 1)
+    return chain.idx, sample_points(self.values, chain.pos), self.taps_known[iy, ix]
 
 
 def check_clip(frames: np.ndarray, masks: np.ndarray) -> None:
