@@ -63,7 +63,7 @@ def main() -> None:
     "--spread",
     type=float,
     default=1.45,
-    help="p95 / mean of the replayed removal times (the quiet node's 87-92 / 60-62 ms); "
+    help="p95 / mean of the replayed removal times (default: the quiet node's, docs/results.md); "
     "0: the content's own",
   )
   parser.add_argument("--queues", default="1,2,3")
