@@ -110,6 +110,9 @@ def base_config() -> ml_collections.ConfigDict:
   c.loss.adversarial_start = 0
   c.loss.adversarial_ramp = 0
   c.loss.unseen_weight = 0.0  # with a prior: extra L1 over the hole pixels no frame showed
+  # With a prior: an extra term over the hole pixels some frame showed (carried, not Telea's),
+  # whose small misregistration the context shows, where the unseen part's texture drowns it.
+  c.loss.seen_weight = 0.0
   # With a prior: the hole and unseen terms take the residual minus its mean over each clip's
   # unseen pixels (per channel), so a brightness shift of the whole never-seen part earns
   # nothing; a shift term is added with unseen_shift_weight: |mean of pred - truth| there

@@ -131,12 +131,13 @@ def generator_loss(
   Args:
     adversarial_scale: multiplies `loss.adversarial_weight` (`adversarial_scale(loss, step)`).
     unseen: with a propagation prior, the hole pixels no frame showed (B, T, H, W, 1); their
-      own term (`loss.reconstruction` over them) is added with `loss.unseen_weight`.
+      own term (`loss.reconstruction` over them) is added with `loss.unseen_weight`, and one
+      over the other hole pixels (masks * (1 - unseen)) with `loss.seen_weight`.
     prior: the propagated frames (B, T, H, W, 3), which `loss.unseen_shift_of='correction'`
       measures the network's shift against.
 
   Returns:
-    (total, {'hole_l1', 'valid_l1', 'g_adv'[, 'unseen_l1'][, 'unseen_shift']}): the parts are
+    (total, {'hole_l1', 'valid_l1', 'g_adv'[, 'unseen_l1'][, 'seen_l1'][, 'unseen_shift']}): the parts are
     always plain L1 (what is logged and compared); the hole and unseen terms of the total use
     `loss.reconstruction`, of the shift-free residual with `loss.unseen_shift_free`.
   """
@@ -182,4 +183,12 @@ def generator_loss(
     total = total + loss_cfg.unseen_weight * (
       unseen_term if shift_free else distance(pred, target, unseen)
     )
+  seen_weight = loss_cfg.get("seen_weight", 0.0)
+  if seen_weight < 0:
+    raise InputError(f"loss.seen_weight must be >= 0, got {seen_weight}")
+  if unseen is not None and seen_weight:
+    # A brightness shift of the unseen part never reaches these pixels: plain distance.
+    seen = masks * (1.0 - unseen.astype(masks.dtype))
+    parts["seen_l1"] = hole_l1(pred, target, seen)
+    total = total + seen_weight * distance(pred, target, seen)
   return total, parts

@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 
 from dgan_jax import losses
 from dgan_jax.config import config_from_file
+from dgan_jax.errors import InputError
 
 
 def clip(seed):
@@ -206,3 +207,41 @@ def test_shift_free_loss_against_the_prior_matches_numpy():
   np.testing.assert_allclose(float(total), float(data_terms) + 0.7 * np.mean(shifts), rtol=1e-5)
   with pytest.raises(ValueError, match="needs the prior"):
     losses.generator_loss(cfg.loss, pred, gt, m, fake, unseen=unseen)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), kind=st.sampled_from(["l1", "l2"]))
+def test_seen_weight_adds_the_distance_over_the_seen_hole_pixels(seed, kind):
+  """loss.seen_weight: numpy's distance over the hole pixels that are not unseen, averaged over
+  their count, times the weight, added to the total; logged as plain L1 `seen_l1`."""
+  pred, gt, m = clip(seed)
+  unseen = m * (np.random.default_rng(seed + 2).random(m.shape) > 0.5)
+  unseen[0, 0, 0, 0] = 0.0  # keep at least one seen hole pixel
+  r = (pred - gt).astype(np.float64)
+  d = np.abs(r) if kind == "l1" else r**2
+  mb = np.broadcast_to(m, r.shape)
+  sb = np.broadcast_to(m * (1 - unseen), r.shape)
+  hole = (d * mb).sum() / mb.sum()
+  seen = (d * sb).sum() / sb.sum()
+  valid = (np.abs(r) * (1 - mb)).sum() / (1 - mb).sum()
+  cfg = config_from_file("configs/default.py")
+  assert cfg.loss.seen_weight == 0.0  # off by default
+  cfg.loss.reconstruction, cfg.loss.adversarial_weight = kind, 0.0
+  cfg.loss.unseen_weight, cfg.loss.seen_weight = 0.0, 2.5
+  fake = np.zeros((2, 3, 1, 1, 4), np.float32)
+  total, parts = losses.generator_loss(cfg.loss, pred, gt, m, fake, unseen=unseen)
+  np.testing.assert_allclose(float(total), hole + valid + 2.5 * seen, rtol=1e-5)
+  np.testing.assert_allclose(float(parts["seen_l1"]), (np.abs(r) * sb).sum() / sb.sum(), rtol=1e-5)
+
+
+def test_seen_weight_is_off_without_a_prior_and_refuses_a_negative_weight():
+  pred, gt, m = clip(4)
+  fake = np.zeros((2, 3, 1, 1, 4), np.float32)
+  cfg = config_from_file("configs/default.py")
+  cfg.loss.adversarial_weight, cfg.loss.seen_weight = 0.0, 3.0
+  total, parts = losses.generator_loss(cfg.loss, pred, gt, m, fake)
+  assert "seen_l1" not in parts
+  np.testing.assert_allclose(float(total), float(parts["hole_l1"] + parts["valid_l1"]), rtol=1e-6)
+  cfg.loss.seen_weight = -1.0
+  with pytest.raises(InputError, match="seen_weight"):
+    losses.generator_loss(cfg.loss, pred, gt, m, fake, unseen=m)
