@@ -22,28 +22,21 @@ def scene(seed=0):
   return truth, left, right
 
 
-def test_a_constant_offset_per_source_is_removed_by_the_shift_oracle_only_where_applied():
+def test_a_constant_offset_per_source_is_removed_by_the_shift_oracle_where_applied():
   b = bench()
   truth, left, right = scene()
+  truth = (20 + truth.astype(np.int32) * 200 // 255).astype(np.uint8)  # no clipping at 0 / 255
   prior = truth.astype(np.int32)
   prior[left] += [10, -5, 3]
   prior[right] -= 7
-  prior = np.clip(prior, 0, 255).astype(np.uint8)
+  prior = prior.astype(np.uint8)
   measured = left | right
-  exact = np.clip(truth.astype(np.int32) + 0, 0, 255)
-  clipped = np.abs(prior.astype(np.int32) - exact)[measured]  # clipping at 0/255 keeps some error
-  assert b.shifted_l1(prior, truth, [left, right], measured) <= clipped.sum()
-  # Pixels not clipped by the offset come back exactly.
-  inner = truth.astype(np.int32)
-  ok = np.all((inner >= 10) & (inner <= 245), -1) & measured
-  got = prior.astype(np.float64)
-  for g in (left, right):
-    sel = g & measured
-    got[sel] += np.median(truth[sel].astype(np.float64) - prior[sel], axis=0)
-  np.testing.assert_allclose(got[ok], truth[ok])
-  # Only the left group corrected: the right one's error stays (numpy).
-  right_err = np.abs(prior[right].astype(np.float64) - truth[right]).sum()
-  assert b.shifted_l1(prior, truth, [left], measured) >= right_err
+  assert b.shifted_l1(prior, truth, [left, right], measured) == 0.0
+  # Only the left group shifted: the right one keeps its 7 levels per channel and pixel.
+  assert b.shifted_l1(prior, truth, [left], measured) == 7.0 * 3 * right.sum()
+  # Nothing measured outside the groups' pixels: an empty group changes nothing.
+  before = np.abs(prior.astype(np.float64) - truth)[measured].sum()
+  assert b.shifted_l1(prior, truth, [np.zeros_like(left)], measured) == before
 
 
 def test_a_misregistered_source_is_undone_by_the_warp_oracle():
