@@ -137,7 +137,7 @@ def method_function(spec: str):
       overrides[key] = value
   section = propagation_config.propagation_config(overrides)
   name = f"{mode}:{label}" if label else mode
-  return name, lambda f, m: prior.propagate_offline(f, m, section).frames
+  return name, lambda f, m: prior.propagate_offline(f, m, section, automatic_masks=True).frames
 
 
 def scores(case: dict, out: np.ndarray, telea: np.ndarray) -> tuple[float, float]:

@@ -201,12 +201,10 @@ def base_config() -> ml_collections.ConfigDict:
   c.propagation = ml_collections.ConfigDict()
   # Offline colour propagation: 'chained' (flows of neighbours chained, `propagate`) or 'direct'
   # (each source aligned to the target by its own flow, `removal/direct.py`; settings in
-  # `direct` below). Direct wins on DEV, but its guard for automatic masks (`undermasked`) also
-  # drops frames that are rightly empty (a walker who has left), and with the guard off it
-  # copies people back from frames whose automatic masks missed them:
-  # docs/experiments/2026-12-25-integration-3.md. The online (causal) stage and the depth stage
-  # always propagate chained: `mode` names the offline mode only.
-  c.propagation.mode = "chained"
+  # `direct` below). Direct wins on DEV with given and with automatic masks (whose lag its
+  # `undermasked` test guards against): docs/experiments/2026-12-25-guard.md. The online
+  # (causal) stage and the depth stage always propagate chained: `mode` names the offline mode.
+  c.propagation.mode = "direct"
   c.propagation.analysis_size = (128, 128)
   c.propagation.telea_radius = 3  # px: Telea's radius for what no frame showed
 
@@ -293,10 +291,12 @@ def base_config() -> ml_collections.ConfigDict:
   # Sources under automatic masks, which miss a mover for the first frames it shows: a
   # source's mask is united with those of the `carry` frames after it (0: off); a frame whose
   # mask area is below `undermasked` x the median of the frames within `reach` (0: off) gets
-  # the union of the `undermasked_carry` frames after it, or (0) is no source.
+  # the union of the `undermasked_carry` frames after it, or (0) is no source. The area test
+  # checks a segmenter's masks only: in given masks a smaller mask is a mover that has left.
   p.carry = 0  # frames
   p.undermasked = 0.3  # share of the neighbours' median mask area
   p.undermasked_carry = 0  # frames
+  p.undermasked_given = False  # the area test checks masks a user gives too
 
   # Knowing when propagation is wrong (removal/movers.py, both offline modes): hole pixels whose
   # ring moves unlike the background (the hole on a moving object) are inpainted, not

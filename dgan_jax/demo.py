@@ -80,8 +80,11 @@ def load_model(path: str | None = None):
     return None
 
 
-def run_methods(frames: np.ndarray, masks: np.ndarray, model) -> tuple[dict, dict]:
-  """({method: completed frames}, {method: seconds}) under the evaluation protocol."""
+def run_methods(
+  frames: np.ndarray, masks: np.ndarray, model, automatic_masks: bool = False
+) -> tuple[dict, dict]:
+  """({method: completed frames}, {method: seconds}) under the evaluation protocol
+  (`automatic_masks`: the masks are the segmentation stage's, not the truth)."""
   from dgan_jax.eval import protocol
 
   completed, seconds = {}, {}
@@ -90,7 +93,7 @@ def run_methods(frames: np.ndarray, masks: np.ndarray, model) -> tuple[dict, dic
       continue
     start = time.perf_counter()
     completed[method] = protocol.complete(
-      method, frames, masks, model if method == "dgan" else None
+      method, frames, masks, model if method == "dgan" else None, automatic_masks
     )
     seconds[method] = time.perf_counter() - start
   return completed, seconds
@@ -241,7 +244,7 @@ def run_real_demo(
   dilate = (model[0] if model else base_config()).inference.dilate
   holes = protocol.evaluation_masks(auto, dilate)
   mask_seconds = time.perf_counter() - start_time
-  completed, seconds = run_methods(clip, holes, model)
+  completed, seconds = run_methods(clip, holes, model, automatic_masks=True)
   os.makedirs(out, exist_ok=True)
   best = completed[SHOWN]
   write_video(os.path.join(out, "real_removed.mp4"), best)
@@ -305,7 +308,7 @@ def run_demo(out: str, frames: int, size: tuple[int, int], seed: int, model) -> 
   start = time.perf_counter()
   auto, auto_method = automatic_masks(video)
   if model is not None:
-    completed[AUTO_ROW] = protocol.complete("dgan", video, auto, model)
+    completed[AUTO_ROW] = protocol.complete("dgan", video, auto, model, automatic_masks=True)
     seconds[AUTO_ROW] = time.perf_counter() - start
   results = {
     "frames": frames,

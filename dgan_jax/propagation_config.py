@@ -87,6 +87,7 @@ ADDED_KEYS = {
   "direct.carry": 0,
   "direct.undermasked": 0.0,
   "direct.undermasked_carry": 0,
+  "direct.undermasked_given": True,  # before the key, the area test checked every mask
 }
 # Subsections added later -> the values (of their keys; the rest take the defaults) that
 # reproduce how configs saved without them ran.

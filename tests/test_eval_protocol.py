@@ -51,7 +51,7 @@ def test_every_method_gets_the_protocol_mask_and_is_measured_in_it(monkeypatch):
   monkeypatch.setattr(protocol, "propagate", recorder("propagate"))
   dgan_dilations = []
 
-  def fake_complete_frames(config, variables, frames, masks):
+  def fake_complete_frames(config, variables, frames, masks, automatic_masks=False):
     dgan_dilations.append(config.inference.dilate)
     return recorder("dgan")(frames, masks)
 
@@ -74,7 +74,7 @@ def test_every_method_gets_the_protocol_mask_and_is_measured_in_it(monkeypatch):
 
 
 def test_a_method_that_grows_the_mask_is_refused(monkeypatch):
-  def dilating_dgan(config, variables, frames, masks):
+  def dilating_dgan(config, variables, frames, masks, automatic_masks=False):
     grown = reference_dilation(masks, 1)  # as a model applying its own dilation would
     out = frames.copy()
     out[grown] = 0

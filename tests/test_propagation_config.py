@@ -202,9 +202,9 @@ def test_a_config_saved_before_the_section_existed_gets_the_defaults_it_ran_with
   [
     ({"mode": "chained"}, 60),  # max(chains.reach 20, still.reach 60)
     ({"mode": "chained", "still.ratio": 0.0}, 20),
-    ({}, 60),  # the default, chained: max(chains.reach 20, still.reach 60)
-    # direct: max(direct.reach 12, still.reach 60) + the sources' own neighbours (direct.reach
-    # 12, the under-masked test)
+    # the default, direct: max(direct.reach 12, still.reach 60) + the sources' own neighbours
+    # (direct.reach 12, the under-masked test of automatic masks)
+    ({}, 72),
     ({"mode": "direct"}, 72),
     ({"mode": "direct", "direct.undermasked": 0.0}, 60),
     ({"mode": "direct", "direct.still": False}, 24),
@@ -218,7 +218,8 @@ def test_context_is_the_modes_reach_and_the_still_reach_where_the_still_fill_run
 
 
 def test_the_direct_settings_are_part_of_the_key_and_diff():
-  a, b = propagation_config(), propagation_config({"mode": "direct", "direct.ring": 8})
+  a = propagation_config({"mode": "chained"})
+  b = propagation_config({"mode": "direct", "direct.ring": 8})
   assert propagation_key(a) != propagation_key(b)
   assert propagation_diff(a, b) == ["direct.ring", "mode"]
 
@@ -238,10 +239,23 @@ def test_a_section_saved_before_still_first_existed_loads_as_it_ran():
   )
 
 
-def test_offline_removal_runs_the_section_s_mode_and_the_shipped_recipe_is_chained():
+def test_a_section_saved_before_undermasked_given_existed_checks_every_mask_as_it_ran():
+  """direct.undermasked_given was added later: before it the area test checked given masks
+  too, so a saved section without it gets True."""
+  saved = base_config().to_dict()
+  del saved["propagation"]["direct"]["undermasked_given"]
+  loaded = with_section(ml_collections.ConfigDict(saved))
+  assert loaded.propagation.direct.undermasked_given is True
+  assert propagation_problems(loaded.propagation) == []
+  assert describe_diff(loaded.propagation, base_config().propagation) == (
+    "direct.undermasked_given True -> False"
+  )
+
+
+def test_offline_removal_runs_the_section_s_mode_direct_by_default_the_shipped_recipe_chained():
   from dgan_jax.removal.prior import propagate_offline
 
-  assert base_config().propagation.mode == "chained"
+  assert base_config().propagation.mode == "direct"
   assert config_from_file("configs/default_model.py").propagation.mode == "chained"
   frames, masks, _ = moving_box_clip(length=5, still=False)
   section = propagation_config({"mode": "direct"})

@@ -322,9 +322,9 @@ def test_a_mover_shown_unmasked_in_the_first_frames_is_not_copied_back(still, gu
   must be filled with the background, not with the mover those frames show. Without the
   guard the nearest-first sources paste it back (the scene is a real test)."""
   frames, masks, truth = late_masked_mover_clip(still=still)
-  unguarded = propagate_direct(frames, masks, DirectParams(undermasked=0.0))
+  unguarded = propagate_direct(frames, masks, DirectParams(undermasked=0.0), automatic_masks=True)
   assert mover_pixels(unguarded.frames, masks).sum() > 100
-  result = propagate_direct(frames, masks, DirectParams(**guard))
+  result = propagate_direct(frames, masks, DirectParams(**guard), automatic_masks=True)
   np.testing.assert_array_equal(result.frames[~masks], frames[~masks])
   assert mover_pixels(result.frames, masks).sum() == 0
   telea = hole_mae(baselines.telea(frames, masks), truth, masks)
@@ -371,7 +371,7 @@ def test_constant_masks_are_unchanged_by_the_undermasked_guard():
   """Every frame masked alike: no source is distrusted, the output is byte-identical."""
   frames, masks, _ = homography_clip("shift", length=6)
   a = propagate_direct(frames, masks, DirectParams(undermasked=0.0))
-  b = propagate_direct(frames, masks, DirectParams(undermasked=0.5))
+  b = propagate_direct(frames, masks, DirectParams(undermasked=0.5), automatic_masks=True)
   np.testing.assert_array_equal(a.frames, b.frames)
 
 
@@ -386,7 +386,48 @@ def test_a_target_depends_on_the_context_frames_only_with_the_undermasked_test()
   near = context_frames(section)
   assert near == 6
   t = 8
-  whole = propagate_direct(frames, masks, params, section, targets=range(t, t + 1))
+  whole = propagate_direct(frames, masks, params, section, range(t, t + 1), automatic_masks=True)
   window = slice(t - near, t + near + 1)
-  part = propagate_direct(frames[window], masks[window], params, section, range(near, near + 1))
+  part = propagate_direct(
+    frames[window], masks[window], params, section, range(near, near + 1), automatic_masks=True
+  )
   np.testing.assert_array_equal(part.frames, whole.frames)
+
+
+def entering_mover_clip(length=16, speed=2, box=14, enters=2):
+  """A still camera; a red box (`speed` px a frame to the right) that enters the picture at
+  frame `enters` and leaves it after, its true masks (grown 2 px) empty where it is not in the
+  picture: the frames without it show the background behind every later hole."""
+  frames, masks, truth = late_masked_mover_clip(length, speed, box, first_masked=0)
+  for t in list(range(enters)) + [length - 1]:
+    frames[t], masks[t] = truth[t], False
+  return frames, masks, truth
+
+
+def test_given_masks_are_trusted_and_automatic_ones_checked():
+  """The area test runs on a segmenter's masks only (`automatic_masks`; `undermasked_given`
+  checks given ones too). Given masks with empty frames (a mover not yet in the picture) keep
+  those frames as sources: the output equals the test switched off; automatic masks alike
+  drop them (the scene of the late-masked mover, where that is right)."""
+  from dgan_jax.removal.direct import SourceMasks
+
+  frames, masks, truth = entering_mover_clip()
+  off = propagate_direct(frames, masks, DirectParams(undermasked=0.0))
+  given = propagate_direct(frames, masks)  # the default: given masks
+  np.testing.assert_array_equal(given.frames, off.frames)
+  assert SourceMasks(masks, DirectParams(), automatic=False).trusted.all()
+  checked = SourceMasks(masks, DirectParams(), automatic=True).trusted
+  assert not checked[:2].any() and not checked[-1] and checked[2:-1].all()
+  np.testing.assert_array_equal(
+    SourceMasks(masks, DirectParams(undermasked_given=True), automatic=False).trusted, checked
+  )
+  assert mover_pixels(given.frames, masks).sum() == 0
+  telea = hole_mae(baselines.telea(frames, masks), truth, masks)
+  assert hole_mae(given.frames, truth, masks) < 0.5 * telea
+  guarded = propagate_direct(frames, masks, automatic_masks=True)
+  assert hole_mae(given.frames, truth, masks) <= hole_mae(guarded.frames, truth, masks)
+  # The late-masked mover with automatic masks: the first frames are no source.
+  frames, masks, _ = late_masked_mover_clip()
+  assert (
+    mover_pixels(propagate_direct(frames, masks, automatic_masks=True).frames, masks).sum() == 0
+  )

@@ -8,7 +8,7 @@ from test_removal_still import still_clip
 from dgan_jax.data.readers import ArrayVideo
 from dgan_jax.propagation_config import propagation_config
 from dgan_jax.removal.direct import params_from_section, propagate_direct
-from dgan_jax.removal.masks import ArrayMasks
+from dgan_jax.removal.masks import ArrayMasks, SegmenterMasks, automatic_masks
 from dgan_jax.removal.prior import CausalPropagation, ChunkedPropagation
 from dgan_jax.removal.propagation import CausalPropagator, propagate
 from dgan_jax.removal.sources import MaskedFrames
@@ -96,3 +96,42 @@ def test_causal_stage_is_the_propagator_frame_after_frame():
     np.testing.assert_array_equal(got.unseen, want[1])
   with pytest.raises(RuntimeError, match="in order"):
     CausalPropagation(provider(frames, masks), params).read(2)
+
+
+class ReplaySegmenter:
+  """A causal segmenter that returns given masks in order (as a segmenter that lags would)."""
+
+  def __init__(self, masks):
+    self.masks, self.t = masks, 0
+
+  def push(self, rgb):
+    self.t += 1
+    return self.masks[self.t - 1]
+
+
+class Wrapper:  # a mask source holding another, as ros.streams.RecordedMasks does
+  def __init__(self, masks):
+    self.masks = masks
+
+
+def test_a_segmenters_masks_are_checked_for_undermasked_frames_and_given_ones_trusted():
+  """The stage tells `propagate_direct` where its masks came from: a segmenter's are
+  automatic (the area test runs), arrays and files are given (trusted)."""
+  from test_removal_direct import late_masked_mover_clip
+
+  frames, masks, _ = late_masked_mover_clip(length=10)
+  section = propagation_config({"mode": "direct", "direct.reach": 3})
+  params = params_from_section(section)
+  dilated = cross_dilate(masks, 1)
+  video = ArrayVideo(frames)
+  segmented = SegmenterMasks(ReplaySegmenter(masks), video)
+  assert automatic_masks(segmented) and automatic_masks(Wrapper(segmented))
+  assert not automatic_masks(ArrayMasks(masks)) and automatic_masks(ArrayMasks(masks, True))
+  got = {}
+  for name, source in (("auto", segmented), ("given", ArrayMasks(masks))):
+    stage = ChunkedPropagation(MaskedFrames(video, source, 1, StageTimer()), section, chunk=4)
+    got[name] = np.stack([stage.read(i).prior for i in range(10)])
+  for name, auto in (("auto", True), ("given", False)):
+    want = propagate_direct(frames, dilated, params, section, automatic_masks=auto)
+    np.testing.assert_array_equal(got[name], want.frames)
+  assert not np.array_equal(got["auto"], got["given"])

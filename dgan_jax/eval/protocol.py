@@ -57,18 +57,20 @@ def complete_frames_fn():
   return complete_frames
 
 
-def propagate(frames: np.ndarray, masks: np.ndarray) -> np.ndarray:
+def propagate(frames: np.ndarray, masks: np.ndarray, automatic_masks: bool = False) -> np.ndarray:
   """Flow-guided propagation alone in the default offline mode, as `dgan remove --method
   propagate` runs it (`prior.propagate_offline`; Telea in what no frame showed)."""
   from dgan_jax.removal.prior import propagate_offline
 
-  return propagate_offline(frames, masks).frames
+  return propagate_offline(frames, masks, automatic_masks=automatic_masks).frames
 
 
-def _run(method: str, frames: np.ndarray, masks: np.ndarray, model) -> np.ndarray:
+def _run(method: str, frames: np.ndarray, masks: np.ndarray, model, automatic: bool) -> np.ndarray:
   if model is not None:
     config, variables = model
-    return complete_frames_fn()(removal_config(config), variables, frames, masks)
+    return complete_frames_fn()(
+      removal_config(config), variables, frames, masks, automatic_masks=automatic
+    )
   if method == "telea":
     return baselines.telea(frames, masks)
   if method == "ns":
@@ -76,11 +78,13 @@ def _run(method: str, frames: np.ndarray, masks: np.ndarray, model) -> np.ndarra
   if method == "temporal":
     return baselines.temporal_median(frames, masks)
   if method == "propagate":
-    return propagate(frames, masks)
+    return propagate(frames, masks, automatic)
   raise InputError(f"unknown method {method!r}; choose from {BASELINES} or a dgan model")
 
 
-def complete(method: str, frames: np.ndarray, masks: np.ndarray, model=None) -> np.ndarray:
+def complete(
+  method: str, frames: np.ndarray, masks: np.ndarray, model=None, automatic_masks: bool = False
+) -> np.ndarray:
   """Completes `frames` inside exactly `masks` with one method.
 
   Args:
@@ -88,6 +92,7 @@ def complete(method: str, frames: np.ndarray, masks: np.ndarray, model=None) -> 
     frames: uint8 (T, H, W, 3) RGB.
     masks: bool (T, H, W), the evaluation mask (`evaluation_masks`).
     model: (config, variables) of a dgan model, or None for a baseline.
+    automatic_masks: the masks are a segmenter's (`dgan remove --masks auto`), not the truth.
 
   Returns:
     uint8 (T, H, W, 3), equal to `frames` outside `masks`.
@@ -96,7 +101,9 @@ def complete(method: str, frames: np.ndarray, masks: np.ndarray, model=None) -> 
     RuntimeError: the method changed pixels outside the mask (it grew the mask itself), which
       would break the protocol's one-mask rule.
   """
-  return check_completion(method, frames, masks, _run(method, frames, masks, model))
+  return check_completion(
+    method, frames, masks, _run(method, frames, masks, model, automatic_masks)
+  )
 
 
 def check_completion(method: str, frames: np.ndarray, masks: np.ndarray, out) -> np.ndarray:

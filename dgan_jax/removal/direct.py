@@ -24,9 +24,11 @@ candidate source s is aligned to the target t by a flow computed between the two
 4. Sources nearest first: t+1 and t-1, then the nearest frame within `reach` that shows
    nearly the most of what is left (`NEAR_ENOUGH`; predicted by the side's latest flow) and
    more than `min_gain` of it; at most `max_sources` per target; stop when the hole is full.
-   A frame masked far less than its neighbours (`undermasked`: the first frames of automatic
-   masks, which show the movers unmasked) is no source, or gives only outside the masks of
-   the frames after it (`undermasked_carry`, `carry`).
+   With automatic masks (a segmenter's: `automatic_masks`), a frame masked far less than its
+   neighbours (`undermasked`: the first frames, which show the movers unmasked) is no source,
+   or gives only outside the masks of the frames after it (`undermasked_carry`, `carry`).
+   Masks a user gives (and an evaluation's truth) are trusted: a frame masked less than its
+   neighbours is one the movers have left (unless `undermasked_given`).
 5. A still camera (`still`): the co-registered frames' median (`still.StillFrames`, with
    `config.propagation.still`) for what the sources left, or first, as the chained mode does
    (`still_first`: a slowly moving camera taken as still is blurred by it); not where the
@@ -110,6 +112,8 @@ class DirectParams:
       empty or partial, the movers in them visible; 0: off).
     undermasked_carry: an under-masked frame's mask is united with the masks of this many
       frames after it (where the movers it shows are masked); 0: it is no source at all.
+    undermasked_given: the `undermasked` test checks masks a user gives too; False: only
+      automatic masks (a segmenter's, which lag the movers; given masks are trusted).
   """
 
   analysis_width: int = 640
@@ -135,6 +139,7 @@ class DirectParams:
   carry: int = 0
   undermasked: float = 0.3
   undermasked_carry: int = 0
+  undermasked_given: bool = False
 
   def __post_init__(self):
     problems = propagation_config.direct_problems(dataclasses.asdict(self))
@@ -193,6 +198,7 @@ def propagate_direct(
   params: DirectParams | None = None,
   section=None,
   targets: range | None = None,
+  automatic_masks: bool = False,
 ) -> DirectPropagated:
   """Offline propagation by direct alignment (see the module docstring).
 
@@ -205,6 +211,9 @@ def propagate_direct(
       base_config's.
     targets: the frames to complete (default all); the others only serve as sources. A
       target's result depends on the frames within `propagation_config.context_frames` only.
+    automatic_masks: the masks come from a segmenter (`dgan remove --masks auto`), whose first
+      frames miss the movers: the `undermasked` test checks them. False: masks a user gives or
+      an evaluation's truth, trusted (checked only with `undermasked_given`).
 
   Returns:
     The targets' frames (the input outside the hole), `unseen` (hole pixels no source filled:
@@ -237,7 +246,7 @@ def propagate_direct(
   movers = propagation.mover_check(frames, masks, section)
   on_movers = np.zeros_like(unseen) if movers else None
   grays = {}
-  sources = SourceMasks(masks, params)
+  sources = SourceMasks(masks, params, automatic_masks)
   for i, t in enumerate(targets):
     analysis.drop_before(t - params.reach)
     if not masks[t].any():
@@ -268,14 +277,15 @@ def propagate_direct(
 class SourceMasks:
   """What a frame may give as a source (`DirectParams`): its mask united with those of the
   `carry` frames after it; an `undermasked` frame's with those of the `undermasked_carry`
-  frames after it, or (0) no source at all (`trusted` False)."""
+  frames after it, or (0) no source at all (`trusted` False). The `undermasked` test runs on
+  `automatic` masks only, unless `undermasked_given`."""
 
-  def __init__(self, masks: np.ndarray, params: DirectParams):
+  def __init__(self, masks: np.ndarray, params: DirectParams, automatic: bool = True):
     self.masks, self.made = masks, {}
     self.carry = np.full(len(masks), params.carry)
     areas = masks.reshape(len(masks), -1).mean(-1)
     self.undermasked = np.zeros(len(masks), bool)
-    if params.undermasked > 0:
+    if params.undermasked > 0 and (automatic or params.undermasked_given):
       reach = params.reach
       for s in range(len(masks)):
         near = np.r_[areas[max(0, s - reach) : s], areas[s + 1 : s + reach + 1]]

@@ -51,6 +51,8 @@ class MaskFolder:
     DataError: the folder does not exist.
   """
 
+  automatic = False  # a user's masks: trusted
+
   def __init__(self, directory: str, frame_names: Sequence[str], by_name: bool):
     paths = readers.list_images(directory)
     stems = {os.path.splitext(os.path.basename(p))[0]: p for p in paths}
@@ -102,10 +104,11 @@ class MaskFolder:
 
 
 class ArrayMasks:
-  """In-memory bool masks (T, H, W)."""
+  """In-memory bool masks (T, H, W); `automatic`: a segmenter's (`automatic_masks`)."""
 
-  def __init__(self, masks: np.ndarray):
+  def __init__(self, masks: np.ndarray, automatic: bool = False):
     self.masks = np.asarray(masks).astype(bool)
+    self.automatic = automatic
 
   def mask(self, index: int, rgb: np.ndarray) -> np.ndarray:
     mask = self.masks[index]
@@ -137,6 +140,8 @@ class SegmenterMasks:
     frames: the frame source removal reads (for frames needed before they are asked for).
   """
 
+  automatic = True
+
   def __init__(self, segmenter: Segmenter, frames):
     self.segmenter = segmenter
     self.frames = frames.fork()
@@ -163,3 +168,11 @@ class SegmenterMasks:
   def release(self, index: int) -> None:
     for i in [i for i in self.pending if i <= index]:
       del self.pending[i]
+
+
+def automatic_masks(masks) -> bool:
+  """Whether a mask source (or the one a wrapper's `.masks` holds, as `ros.streams.RecordedMasks`)
+  is a segmenter's, whose first frames miss the movers; files, a topic and arrays are given."""
+  while not hasattr(masks, "automatic") and hasattr(masks, "masks"):
+    masks = masks.masks
+  return bool(getattr(masks, "automatic", False))

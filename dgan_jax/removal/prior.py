@@ -26,6 +26,7 @@ import numpy as np
 from dgan_jax.propagation_config import context_frames, default_section, source_reach
 from dgan_jax.removal import direct
 from dgan_jax.removal.analysis import AnalysisPropagator
+from dgan_jax.removal.masks import automatic_masks
 from dgan_jax.removal.propagation import Propagated, propagate
 from dgan_jax.removal.sources import MaskedFrames, SourceFrame
 
@@ -40,13 +41,17 @@ def chunk_frames(section) -> int:
   return max(MIN_CHUNK, 2 * source_reach(section))
 
 
-def propagate_offline(frames, masks, section=None, targets: range | None = None) -> Propagated:
+def propagate_offline(
+  frames, masks, section=None, targets: range | None = None, automatic_masks: bool = False
+) -> Propagated:
   """Offline propagation in `section.mode`: `propagate` ('chained') or `propagate_direct`
-  ('direct', with `direct.params_from_section`); same arguments as `propagate`."""
+  ('direct', with `direct.params_from_section`); same arguments as `propagate`, and
+  `automatic_masks` (a segmenter's masks, which direct checks for under-masked frames; False:
+  masks a user gives or an evaluation's truth)."""
   section = default_section() if section is None else section
   if section.mode == "direct":
     return direct.propagate_direct(
-      frames, masks, direct.params_from_section(section), section, targets
+      frames, masks, direct.params_from_section(section), section, targets, automatic_masks
     )
   return propagate(frames, masks, section, targets)
 
@@ -75,10 +80,12 @@ class ChunkedPropagation:
     section: `config.propagation` (its `context_frames` are read around a chunk); default
       base_config's.
     chunk: frames one `propagate` call completes; default `chunk_frames(section)`.
+  The source's masks tell whether they are automatic (`masks.automatic_masks`).
   """
 
   def __init__(self, source: MaskedFrames, section=None, chunk: int | None = None):
     self.source = source
+    self.automatic = automatic_masks(source.masks)
     self.section = default_section() if section is None else section
     self.chunk = chunk or chunk_frames(self.section)
     self.timer = source.timer
@@ -121,6 +128,7 @@ class ChunkedPropagation:
         np.stack([f.mask for f in frames]),
         self.section,
         targets=range(start - first, stop - first),
+        automatic_masks=self.automatic,
       )
     for k, frame in enumerate(frames[start - first : stop - first]):
       self.done[start + k] = SourceFrame(frame.rgb, frame.mask, result.frames[k], result.unseen[k])

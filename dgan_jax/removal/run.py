@@ -376,18 +376,23 @@ def _closing(frames: Iterator, readers_ahead: list[PrefetchReader]) -> Iterator:
 
 
 def propagated_frames(
-  config: ml_collections.ConfigDict, frames: np.ndarray, masks: np.ndarray, propagation=None
+  config: ml_collections.ConfigDict,
+  frames: np.ndarray,
+  masks: np.ndarray,
+  propagation=None,
+  automatic_masks: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
   """The offline propagation stage alone on in-memory frames: (priors uint8 (T, H, W, 3), unseen
   bool (T, H, W)) at the source resolution, on the masks dilated by `config.inference.dilate`;
-  `complete_frames(..., given_prior=...)` takes them (one propagation for several methods)."""
+  `complete_frames(..., given_prior=...)` takes them (one propagation for several methods).
+  `automatic_masks`: the masks are a segmenter's (`ArrayMasks`)."""
   frames, masks = np.asarray(frames), np.asarray(masks)
   if masks.shape != frames.shape[:3]:
     raise InputError(f"masks {masks.shape} do not match frames {frames.shape}")
   provider = frame_provider(
     config,
     readers.ArrayVideo(frames),
-    ArrayMasks(masks),
+    ArrayMasks(masks, automatic_masks),
     prior=True,
     online=False,
     timer=StageTimer(),
@@ -410,6 +415,7 @@ def complete_frames(
   method: str = "dgan",
   propagation=None,
   given_prior=None,
+  automatic_masks: bool = False,
 ) -> np.ndarray:
   """Offline removal of in-memory frames (the evaluation's 'dgan' method).
 
@@ -423,6 +429,7 @@ def complete_frames(
     propagation: a `config.propagation` section instead of the config's.
     given_prior: (priors, unseen) from `propagated_frames` on the same frames, masks, config
       and `propagation`: used instead of propagating again.
+    automatic_masks: the masks are a segmenter's, not given (`ArrayMasks`).
 
   Returns:
     uint8 (T, H, W, 3): the fill inside the dilated mask, the input elsewhere.
@@ -436,7 +443,7 @@ def complete_frames(
     config,
     variables,
     readers.ArrayVideo(frames),
-    ArrayMasks(masks),
+    ArrayMasks(masks, automatic_masks),
     method=method,
     propagation=propagation,
     given_prior=given_prior,
