@@ -297,6 +297,9 @@ def base_config() -> ml_collections.ConfigDict:
   p.undermasked = 0.3  # share of the neighbours' median mask area
   p.undermasked_carry = 0  # frames
   p.undermasked_given = False  # the area test checks masks a user gives too
+  # A segmenter's mask region that vanishes away from the edge (a mover that stopped) stays
+  # masked in the sources of the next `hold` frames, until a mask touches it again (0: off).
+  p.hold = 0  # frames
 
   # Knowing when propagation is wrong (removal/movers.py, both offline modes): hole pixels whose
   # ring moves unlike the background (the hole on a moving object) are inpainted, not

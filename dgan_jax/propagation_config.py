@@ -88,6 +88,7 @@ ADDED_KEYS = {
   "direct.undermasked": 0.0,
   "direct.undermasked_carry": 0,
   "direct.undermasked_given": True,  # before the key, the area test checked every mask
+  "direct.hold": 0,
 }
 # Subsections added later -> the values (of their keys; the rest take the defaults) that
 # reproduce how configs saved without them ran.
@@ -205,6 +206,7 @@ _RANGES = {
   "direct.carry": (lambda v: v >= 0, ">= 0 frames (0: off)"),
   "direct.undermasked": (lambda v: 0 <= v <= 1, "in [0, 1] (0: off)"),
   "direct.undermasked_carry": (lambda v: v >= 0, ">= 0 frames (0: no source)"),
+  "direct.hold": (lambda v: v >= 0, ">= 0 frames (0: off)"),
   "movers.width": (lambda v: v >= 16, ">= 16 px"),
   "movers.gap": (lambda v: v >= 1, ">= 1 frame"),
   "movers.preset": (lambda v: v in PRESETS, f"one of {PRESETS}"),
@@ -372,7 +374,7 @@ def context_frames(section) -> int:
   near = max(source_reach(section), section.still.reach if still_on(section) else 0)
   if section.mode == "direct":
     d = section.direct
-    near += (d.reach if d.undermasked > 0 else 0) + max(d.carry, d.undermasked_carry)
+    near += (d.reach if d.undermasked > 0 else 0) + max(d.carry, d.undermasked_carry, d.hold)
   return near
 
 

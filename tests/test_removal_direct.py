@@ -431,3 +431,62 @@ def test_given_masks_are_trusted_and_automatic_ones_checked():
   assert (
     mover_pixels(propagate_direct(frames, masks, automatic_masks=True).frames, masks).sum() == 0
   )
+
+
+def stopping_mover_clip(length=14, speed=2, box=14, stops=6, lost=8, grow=2):
+  """A still camera; a red box walks right `speed` px a frame until frame `stops`, then stands;
+  its automatic mask (grown `grow` px) is lost from frame `lost` on (a motion segmenter's
+  evidence fades once the mover stands), so the later frames show it unmasked. A blue walker
+  lower down stays masked throughout (the frames' mask areas stay comparable)."""
+  frames, masks, truth = late_masked_mover_clip(length, speed, box, first_masked=0, grow=grow)
+  left = 4 + speed * stops
+  for t in range(length):
+    if t >= stops:
+      frames[t] = truth[t]
+      frames[t, 24 : 24 + box, left : left + box] = MOVER_RGB
+      masks[t] = False
+      if t < lost:
+        masks[t, 24 - grow : 24 + box + grow, left - grow : left + box + grow] = True
+    other = 44 - speed * t
+    frames[t, 44:60, other : other + box] = (20, 20, 240)
+    masks[t, 42:62, other - grow : other + box + grow] = True
+  return frames, masks, truth
+
+
+def test_a_mover_that_stops_and_loses_its_automatic_mask_is_not_copied_back():
+  """`hold`: the region whose mask vanished away from the edge stays masked in the sources
+  after it; without it the frames that show the standing mover unmasked fill the holes."""
+  frames, masks, truth = stopping_mover_clip()
+  off = propagate_direct(frames, masks, automatic_masks=True)
+  assert mover_pixels(off.frames, masks).sum() > 100
+  held = propagate_direct(frames, masks, DirectParams(hold=6), automatic_masks=True)
+  assert mover_pixels(held.frames, masks).sum() == 0
+  np.testing.assert_array_equal(held.frames[~masks], frames[~masks])
+  # Given masks are trusted: the hold is not applied to them.
+  given = propagate_direct(frames, masks, DirectParams(hold=6))
+  np.testing.assert_array_equal(
+    given.frames, propagate_direct(frames, masks, DirectParams(undermasked=0.0)).frames
+  )
+
+
+def test_held_regions_against_numpy():
+  """A region that vanishes mid-picture is held for `hold` frames or until a mask touches it;
+  one touching the edge (a mover leaving the picture) is not held."""
+  from dgan_jax.removal.direct import held_regions
+
+  masks = np.zeros((8, 10, 12), bool)
+  masks[0:2, 3:5, 4:7] = True  # vanishes at frame 2, mid-picture
+  masks[5, 4, 6] = True  # a mask touching it again at frame 5
+  masks[0:3, 0:3, 9:12] = True  # at the edge: leaves the picture at frame 3
+  held = held_regions(masks, hold=4)
+  region = np.zeros((10, 12), bool)
+  region[3:5, 4:7] = True
+  dot = np.zeros((10, 12), bool)
+  dot[4, 6] = True  # itself a region that vanishes mid-picture, at frame 6
+  assert sorted(held) == [2, 3, 4, 6, 7]
+  for i in (2, 3, 4):
+    np.testing.assert_array_equal(held[i], region)
+  for i in (6, 7):
+    np.testing.assert_array_equal(held[i], dot)
+  assert sorted(held_regions(masks, hold=2)) == [2, 3, 6, 7]
+  assert held_regions(masks, hold=0) == {}

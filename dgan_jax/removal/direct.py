@@ -112,8 +112,11 @@ class DirectParams:
       empty or partial, the movers in them visible; 0: off).
     undermasked_carry: an under-masked frame's mask is united with the masks of this many
       frames after it (where the movers it shows are masked); 0: it is no source at all.
-    undermasked_given: the `undermasked` test checks masks a user gives too; False: only
-      automatic masks (a segmenter's, which lag the movers; given masks are trusted).
+    undermasked_given: the `undermasked` test and `hold` check masks a user gives too;
+      False: only automatic masks (a segmenter's, which lag the movers; given masks are trusted).
+    hold: a mask region that vanishes away from the picture's edge (a segmenter's mover that
+      stopped) stays masked in the sources of the next `hold` frames, until a mask touches it
+      again (`held_regions`); 0: off.
   """
 
   analysis_width: int = 640
@@ -140,6 +143,7 @@ class DirectParams:
   undermasked: float = 0.3
   undermasked_carry: int = 0
   undermasked_given: bool = False
+  hold: int = 0
 
   def __post_init__(self):
     problems = propagation_config.direct_problems(dataclasses.asdict(self))
@@ -293,15 +297,42 @@ class SourceMasks:
     k = params.undermasked_carry
     self.trusted = ~self.undermasked if k == 0 else np.ones(len(masks), bool)
     self.carry[self.undermasked] = max(k, params.carry)
+    self.held = {}
+    if params.hold > 0 and (automatic or params.undermasked_given):
+      self.held = held_regions(masks, params.hold)
 
   def __getitem__(self, s: int) -> np.ndarray:
-    if not self.carry[s]:
+    if not self.carry[s] and s not in self.held:
       return self.masks[s]
     if s not in self.made:
       if len(self.made) > 64:  # a cache of the latest: the targets move forward
         self.made.clear()
-      self.made[s] = self.masks[s : s + self.carry[s] + 1].any(0)
+      made = self.masks[s : s + self.carry[s] + 1].any(0)
+      self.made[s] = made | self.held[s] if s in self.held else made
     return self.made[s]
+
+
+def held_regions(masks: np.ndarray, hold: int) -> dict[int, np.ndarray]:
+  """{frame: bool (H, W)}: the mask regions (8-connected) that vanish in the next frame (no
+  pixel of them masked there) away from the picture's edge, held in the frames after until a
+  mask touches them again, at most `hold` frames: a segmenter's mover that stopped, whose
+  motion evidence fades, is still there; one that vanishes at the edge has left."""
+  held: dict[int, np.ndarray] = {}
+  t_len = len(masks)
+  for r in range(t_len - 1):
+    if not masks[r].any():
+      continue
+    count, labels = cv2.connectedComponents(masks[r].astype(np.uint8), connectivity=8)
+    edge = np.unique(np.r_[labels[0], labels[-1], labels[:, 0], labels[:, -1]])
+    for c in range(1, count):
+      if c in edge:
+        continue
+      region = labels == c
+      for i in range(r + 1, min(t_len, r + hold + 1)):
+        if (masks[i] & region).any():
+          break
+        held[i] = held[i] | region if i in held else region
+  return held
 
 
 def _still_frames(t, frames, masks, grays, still_params, residual_max, sources) -> StillFrames:
