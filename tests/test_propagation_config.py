@@ -211,6 +211,7 @@ def test_a_config_saved_before_the_section_existed_gets_the_defaults_it_ran_with
     ({"mode": "direct", "still.ratio": 0.0, "direct.reach": 7}, 14),
     ({"mode": "direct", "direct.still": False, "direct.undermasked": 0.0, "direct.carry": 3}, 15),
     ({"mode": "direct", "direct.undermasked_carry": 4}, 76),
+    ({"mode": "direct", "direct.hold": 16}, 88),  # the held regions' frames before a source
   ],
 )
 def test_context_is_the_modes_reach_and_the_still_reach_where_the_still_fill_runs(override, frames):

@@ -490,3 +490,24 @@ def test_held_regions_against_numpy():
     np.testing.assert_array_equal(held[i], dot)
   assert sorted(held_regions(masks, hold=2)) == [2, 3, 6, 7]
   assert held_regions(masks, hold=0) == {}
+
+
+def test_a_target_depends_on_the_context_frames_only_with_the_hold():
+  """The held regions read the masks `hold` frames before a source: a target's result from the
+  frames within `context_frames` of it equals its result from the whole clip."""
+  from dgan_jax.propagation_config import context_frames
+
+  frames, masks, _ = stopping_mover_clip(length=24, stops=10, lost=12)
+  section = propagation_config(
+    {"mode": "direct", "direct.still": False, "direct.reach": 3, "direct.hold": 4}
+  )
+  params = params_from_section(section)
+  near = context_frames(section)
+  assert near == 10
+  t = 12
+  whole = propagate_direct(frames, masks, params, section, range(t, t + 1), automatic_masks=True)
+  window = slice(t - near, t + near + 1)
+  part = propagate_direct(
+    frames[window], masks[window], params, section, range(near, near + 1), automatic_masks=True
+  )
+  np.testing.assert_array_equal(part.frames, whole.frames)
