@@ -39,7 +39,7 @@ candidate source s is aligned to the target t by a flow computed between the two
    `fallback`.
 7. Rejected pixels (`fallback`) and what no frame showed are inpainted by OpenCV (Telea or NS).
 
-`config.propagation.mode='direct'` runs it in the offline pipeline
+`config.propagation.mode='direct'` (the default) runs it in the offline pipeline
 (`prior.propagate_offline`); the online path is chained.
 """
 
