@@ -401,9 +401,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
   p.add_argument(
     "--masks",
     required=True,
-    help="a folder with one mask image per frame (trusted as given; for masks a segmenter "
-    "wrote add --config.propagation.direct.undermasked_given=True), or auto|fused|person|motion: "
-    "segment the dynamic objects on the fly (`dgan segment`; causal, also with --online)",
+    help="a folder with one mask image per frame (trusted as given, but one `dgan segment` "
+    "wrote; other segmenters' masks: add --config.propagation.direct.undermasked_given=True), "
+    "or auto|fused|person|motion: segment the dynamic objects on the fly (`dgan segment`; "
+    "causal, also with --online)",
   )
   p.add_argument(
     "--method",

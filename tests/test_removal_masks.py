@@ -54,6 +54,26 @@ def test_mask_folder_reads_palette_16_bit_and_colour_masks(tmp_path):
     masks.mask(2, np.zeros((6, 6, 3), np.uint8))
 
 
+def test_a_mask_folder_written_by_dgan_segment_holds_automatic_masks(tmp_path):
+  """A folder with `dgan segment`'s marker is a segmenter's (the under-masked test checks it);
+  any other folder is a user's, trusted."""
+  from dgan_jax.segmentation.video import MARKER, segment_video
+
+  assert mask_lib.SEGMENT_MARKER == MARKER
+  frames = np.zeros((3, 6, 6, 3), np.uint8)
+  write_images(tmp_path / "mine", [np.zeros((6, 6), np.uint8)] * 3)
+  names = ["00000", "00001", "00002"]
+  assert not mask_lib.automatic_masks(mask_lib.MaskFolder(str(tmp_path / "mine"), names, True))
+
+  class Empty:
+    def push(self, rgb):
+      return np.zeros(rgb.shape[:2], bool)
+
+  segment_video(list(frames), str(tmp_path / "seg"), Empty(), preview=False)
+  folder = mask_lib.MaskFolder(str(tmp_path / "seg"), names, by_name=True)
+  assert mask_lib.automatic_masks(folder)
+
+
 def test_read_stage_dilates_like_scipy_cross():
   frames, masks = panning_clip(3, seed=1)
   source = MaskedFrames(ArrayVideo(frames), mask_lib.ArrayMasks(masks), 3, StageTimer())

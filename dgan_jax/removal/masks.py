@@ -43,6 +43,11 @@ def binarize_mask(
   return values > half
 
 
+# The file `dgan segment` writes beside its masks (`segmentation.video.MARKER`; not imported:
+# the segmentation package loads its models' code).
+SEGMENT_MARKER = "segment.json"
+
+
 class MaskFolder:
   """One mask image per frame, matched by file name (frame folders) or sorted order (videos).
 
@@ -51,9 +56,9 @@ class MaskFolder:
     DataError: the folder does not exist.
   """
 
-  automatic = False  # a user's masks: trusted
-
   def __init__(self, directory: str, frame_names: Sequence[str], by_name: bool):
+    # A user's masks are trusted; a folder `dgan segment` wrote holds a segmenter's.
+    self.automatic = os.path.isfile(os.path.join(directory, SEGMENT_MARKER))
     paths = readers.list_images(directory)
     stems = {os.path.splitext(os.path.basename(p))[0]: p for p in paths}
     if by_name and set(stems) & set(frame_names):
