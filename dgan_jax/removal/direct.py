@@ -24,9 +24,11 @@ candidate source s is aligned to the target t by a flow computed between the two
 4. Sources nearest first: t+1 and t-1, then the nearest frame within `reach` that shows
    nearly the most of what is left (`NEAR_ENOUGH`; predicted by the side's latest flow) and
    more than `min_gain` of it; at most `max_sources` per target; stop when the hole is full.
-   A frame masked far less than its neighbours (`undermasked`: the first frames of automatic
-   masks, which show the movers unmasked) is no source, or gives only outside the masks of
-   the frames after it (`undermasked_carry`, `carry`).
+   With automatic masks (a segmenter's: `automatic_masks`), a frame masked far less than its
+   neighbours (`undermasked`: the first frames, which show the movers unmasked) is no source,
+   or gives only outside the masks of the frames after it (`undermasked_carry`, `carry`).
+   Masks a user gives (and an evaluation's truth) are trusted: a frame masked less than its
+   neighbours is one the movers have left (unless `undermasked_given`).
 5. A still camera (`still`): the co-registered frames' median (`still.StillFrames`, with
    `config.propagation.still`) for what the sources left, or first, as the chained mode does
    (`still_first`: a slowly moving camera taken as still is blurred by it); not where the
@@ -37,7 +39,7 @@ candidate source s is aligned to the target t by a flow computed between the two
    `fallback`.
 7. Rejected pixels (`fallback`) and what no frame showed are inpainted by OpenCV (Telea or NS).
 
-`config.propagation.mode='direct'` runs it in the offline pipeline
+`config.propagation.mode='direct'` (the default) runs it in the offline pipeline
 (`prior.propagate_offline`); the online path is chained.
 """
 
@@ -110,6 +112,11 @@ class DirectParams:
       empty or partial, the movers in them visible; 0: off).
     undermasked_carry: an under-masked frame's mask is united with the masks of this many
       frames after it (where the movers it shows are masked); 0: it is no source at all.
+    undermasked_given: the `undermasked` test and `hold` check masks a user gives too;
+      False: only automatic masks (a segmenter's, which lag the movers; given masks are trusted).
+    hold: a mask region that vanishes away from the picture's edge (a segmenter's mover that
+      stopped) stays masked in the sources of the next `hold` frames, until a mask touches it
+      again (`held_regions`); 0: off.
   """
 
   analysis_width: int = 640
@@ -135,6 +142,8 @@ class DirectParams:
   carry: int = 0
   undermasked: float = 0.3
   undermasked_carry: int = 0
+  undermasked_given: bool = False
+  hold: int = 0
 
   def __post_init__(self):
     problems = propagation_config.direct_problems(dataclasses.asdict(self))
@@ -193,6 +202,7 @@ def propagate_direct(
   params: DirectParams | None = None,
   section=None,
   targets: range | None = None,
+  automatic_masks: bool = False,
 ) -> DirectPropagated:
   """Offline propagation by direct alignment (see the module docstring).
 
@@ -205,6 +215,9 @@ def propagate_direct(
       base_config's.
     targets: the frames to complete (default all); the others only serve as sources. A
       target's result depends on the frames within `propagation_config.context_frames` only.
+    automatic_masks: the masks come from a segmenter (`dgan remove --masks auto`), whose first
+      frames miss the movers: the `undermasked` test checks them. False: masks a user gives or
+      an evaluation's truth, trusted (checked only with `undermasked_given`).
 
   Returns:
     The targets' frames (the input outside the hole), `unseen` (hole pixels no source filled:
@@ -237,7 +250,7 @@ def propagate_direct(
   movers = propagation.mover_check(frames, masks, section)
   on_movers = np.zeros_like(unseen) if movers else None
   grays = {}
-  sources = SourceMasks(masks, params)
+  sources = SourceMasks(masks, params, automatic_masks)
   for i, t in enumerate(targets):
     analysis.drop_before(t - params.reach)
     if not masks[t].any():
@@ -268,14 +281,15 @@ def propagate_direct(
 class SourceMasks:
   """What a frame may give as a source (`DirectParams`): its mask united with those of the
   `carry` frames after it; an `undermasked` frame's with those of the `undermasked_carry`
-  frames after it, or (0) no source at all (`trusted` False)."""
+  frames after it, or (0) no source at all (`trusted` False). The `undermasked` test runs on
+  `automatic` masks only, unless `undermasked_given`."""
 
-  def __init__(self, masks: np.ndarray, params: DirectParams):
+  def __init__(self, masks: np.ndarray, params: DirectParams, automatic: bool = True):
     self.masks, self.made = masks, {}
     self.carry = np.full(len(masks), params.carry)
     areas = masks.reshape(len(masks), -1).mean(-1)
     self.undermasked = np.zeros(len(masks), bool)
-    if params.undermasked > 0:
+    if params.undermasked > 0 and (automatic or params.undermasked_given):
       reach = params.reach
       for s in range(len(masks)):
         near = np.r_[areas[max(0, s - reach) : s], areas[s + 1 : s + reach + 1]]
@@ -283,15 +297,42 @@ class SourceMasks:
     k = params.undermasked_carry
     self.trusted = ~self.undermasked if k == 0 else np.ones(len(masks), bool)
     self.carry[self.undermasked] = max(k, params.carry)
+    self.held = {}
+    if params.hold > 0 and (automatic or params.undermasked_given):
+      self.held = held_regions(masks, params.hold)
 
   def __getitem__(self, s: int) -> np.ndarray:
-    if not self.carry[s]:
+    if not self.carry[s] and s not in self.held:
       return self.masks[s]
     if s not in self.made:
       if len(self.made) > 64:  # a cache of the latest: the targets move forward
         self.made.clear()
-      self.made[s] = self.masks[s : s + self.carry[s] + 1].any(0)
+      made = self.masks[s : s + self.carry[s] + 1].any(0)
+      self.made[s] = made | self.held[s] if s in self.held else made
     return self.made[s]
+
+
+def held_regions(masks: np.ndarray, hold: int) -> dict[int, np.ndarray]:
+  """{frame: bool (H, W)}: the mask regions (8-connected) that vanish in the next frame (no
+  pixel of them masked there) away from the picture's edge, held in the frames after until a
+  mask touches them again, at most `hold` frames: a segmenter's mover that stopped, whose
+  motion evidence fades, is still there; one that vanishes at the edge has left."""
+  held: dict[int, np.ndarray] = {}
+  t_len = len(masks)
+  for r in range(t_len - 1):
+    if not masks[r].any():
+      continue
+    count, labels = cv2.connectedComponents(masks[r].astype(np.uint8), connectivity=8)
+    edge = np.unique(np.r_[labels[0], labels[-1], labels[:, 0], labels[:, -1]])
+    for c in range(1, count):
+      if c in edge:
+        continue
+      region = labels == c
+      for i in range(r + 1, min(t_len, r + hold + 1)):
+        if (masks[i] & region).any():
+          break
+        held[i] = held[i] | region if i in held else region
+  return held
 
 
 def _still_frames(t, frames, masks, grays, still_params, residual_max, sources) -> StillFrames:

@@ -43,6 +43,11 @@ def binarize_mask(
   return values > half
 
 
+# The file `dgan segment` writes beside its masks (`segmentation.video.MARKER`; not imported:
+# the segmentation package loads its models' code).
+SEGMENT_MARKER = "segment.json"
+
+
 class MaskFolder:
   """One mask image per frame, matched by file name (frame folders) or sorted order (videos).
 
@@ -52,6 +57,8 @@ class MaskFolder:
   """
 
   def __init__(self, directory: str, frame_names: Sequence[str], by_name: bool):
+    # A user's masks are trusted; a folder `dgan segment` wrote holds a segmenter's.
+    self.automatic = os.path.isfile(os.path.join(directory, SEGMENT_MARKER))
     paths = readers.list_images(directory)
     stems = {os.path.splitext(os.path.basename(p))[0]: p for p in paths}
     if by_name and set(stems) & set(frame_names):
@@ -102,10 +109,11 @@ class MaskFolder:
 
 
 class ArrayMasks:
-  """In-memory bool masks (T, H, W)."""
+  """In-memory bool masks (T, H, W); `automatic`: a segmenter's (`automatic_masks`)."""
 
-  def __init__(self, masks: np.ndarray):
+  def __init__(self, masks: np.ndarray, automatic: bool = False):
     self.masks = np.asarray(masks).astype(bool)
+    self.automatic = automatic
 
   def mask(self, index: int, rgb: np.ndarray) -> np.ndarray:
     mask = self.masks[index]
@@ -137,6 +145,8 @@ class SegmenterMasks:
     frames: the frame source removal reads (for frames needed before they are asked for).
   """
 
+  automatic = True
+
   def __init__(self, segmenter: Segmenter, frames):
     self.segmenter = segmenter
     self.frames = frames.fork()
@@ -163,3 +173,11 @@ class SegmenterMasks:
   def release(self, index: int) -> None:
     for i in [i for i in self.pending if i <= index]:
       del self.pending[i]
+
+
+def automatic_masks(masks) -> bool:
+  """Whether a mask source (or the one a wrapper's `.masks` holds, as `ros.streams.RecordedMasks`)
+  is a segmenter's, whose first frames miss the movers; files, a topic and arrays are given."""
+  while not hasattr(masks, "automatic") and hasattr(masks, "masks"):
+    masks = masks.masks
+  return bool(getattr(masks, "automatic", False))
