@@ -274,3 +274,45 @@ def test_a_short_reach_still_fills_what_any_past_frame_saw():
   assert len(walked) <= len(frames) - 1  # each link once, none beyond the ring
   with pytest.raises(ValueError, match="reach"):
     CausalDepthCompleter(reach=-1)
+
+
+def test_the_hole_only_fill_gives_the_frame_sized_fill_bytes():
+  """depth._fill runs the chains' fill on the hole's pixels (`fill_nearest_at`): the same depth
+  and confidence as the frame-sized `chains.fill_nearest` it replaced (called here), with
+  candidates at several distances, some pixels offered twice at one distance, some never."""
+  from dgan_jax.removal import chains
+  from dgan_jax.removal.depth import _fill
+
+  rng = np.random.default_rng(3)
+  h, w = 40, 50
+  depth = rng.uniform(1, 4, (h, w)).astype(np.float32)
+  depth[rng.uniform(size=(h, w)) < 0.1] = 0
+  hole = np.zeros((h, w), bool)
+  hole[5:30, 10:40] = True
+  flat = np.flatnonzero(hole)
+  offers = []
+  for _ in range(4):  # distances 1..4, two directions each
+    offers.append(
+      [
+        (
+          idx := np.sort(rng.choice(flat, len(flat) // 3, replace=False)),
+          rng.uniform(0.5, 3, (len(idx), 2)).astype(np.float32),
+          rng.uniform(size=len(idx)) < 0.7,
+        )
+        for _ in range(2)
+      ]
+    )
+
+  def steps(todo):
+    for candidates in offers:
+      if not todo.any():
+        return
+      yield candidates
+
+  got_depth, got_confidence = _fill(depth, hole, steps)
+  out = np.where(hole, 0, depth).astype(np.float32)
+  confidence = np.where(hole, 0, depth > 0).astype(np.float32)
+  both, _ = chains.fill_nearest(np.stack([out, confidence], -1), hole.copy(), steps)
+  np.testing.assert_array_equal(got_depth, both[..., 0])
+  np.testing.assert_array_equal(got_confidence, both[..., 1])
+  assert (got_depth[hole] > 0).mean() > 0.5  # the candidates did fill

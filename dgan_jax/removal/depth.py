@@ -180,8 +180,15 @@ def _fill(
   out = np.where(hole, 0, depth).astype(np.float32)
   confidence = np.where(hole, 0, (depth > 0)).astype(np.float32)
   todo = _still_median(out, confidence, hole, still_frames, min_frames)
-  both, todo = chains.fill_nearest(np.stack([out, confidence], axis=-1), todo, steps)
-  out, confidence = both[..., 0].copy(), both[..., 1].copy()
+  # the chains' fill on the hole's pixels alone (`fill_nearest_at`: `fill_nearest`'s values
+  # without frame-sized arrays per step)
+  idx = np.flatnonzero(todo)
+  values = np.stack([out.ravel()[idx], confidence.ravel()[idx]], axis=-1)
+  left = np.ones(len(idx), bool)
+  chains.fill_nearest_at(values, idx, left, todo.shape, steps)
+  out.ravel()[idx], confidence.ravel()[idx] = values[:, 0], values[:, 1]
+  todo = np.zeros(todo.shape, bool)
+  todo.ravel()[idx[left]] = True
   _still_median(out, confidence, todo, still_frames, 1)
   return out, confidence
 

@@ -49,8 +49,9 @@ def smooth_fill(values: np.ndarray, known: np.ndarray, sigma: float) -> np.ndarr
     mean = np.where(empty, fallback, mean)
   mean = cv2.resize(mean.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
   out = values.reshape(h, w, -1).astype(np.float32)
-  unknown = ~known
-  out[unknown] = mean.reshape(h, w, -1)[unknown]
+  # a masked copy, not a boolean gather and scatter: the same values, without their cost when
+  # the hole is a large part of the frame
+  np.copyto(out, mean.reshape(h, w, -1), where=~known[..., None])
   return out
 
 
@@ -109,9 +110,10 @@ def complete_flow(
   if not known.any():
     return motion.astype(np.float32)
   residual = smooth_fill(flow - motion, known, sigma=max(h, w) * params.residual_sigma)
-  # the fill only where unreliable (np.where over the frame and a copy cost more)
+  # the fill only where unreliable, as a masked copy (a boolean gather and scatter of three
+  # arrays costs more than the frame-sized sum)
   out = flow.astype(np.float32)
-  out[unreliable] = motion[unreliable] + residual[unreliable]
+  np.copyto(out, motion + residual, where=unreliable[..., None])
   return out
 
 
