@@ -339,6 +339,15 @@ def base_config() -> ml_collections.ConfigDict:
   # at the frame's size
   p.splat_side = 320
   p.pose_side = 0  # px, longer side (0: the frame's size): the pose fits' flows and PnP
+  # the pose fits' flow: 'dis' (dense DIS medium, forward-backward checked at the fit's grid
+  # points) or 'lk' (sparse pyramidal Lucas-Kanade at those points only)
+  p.pose_flow = "dis"
+  # px, longer side (0: the pose grid's size): 'dis' pose flows on the frames scaled down to
+  # this, scaled back up; the points and PnP stay on the pose grid
+  p.flow_side = 0
+  # with 'lk': grid spacing of the points tracked and LK's window, both of the frame diagonal
+  p.lk_step = 0.015
+  p.lk_window = 0.026
   # Every ring frame's measured pixels are tried before any keyframe's carried fill (resampled at
   # every keyframe hop)
   p.raw_first = True

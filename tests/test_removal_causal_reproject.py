@@ -327,3 +327,43 @@ def test_raw_pixels_first_and_clear_keyframes_kept(room):
   assert errors["raw"] < 0.3 * errors["raw", "telea"], errors
   assert errors["raw", "seen"] >= 0.95 * errors["carry", "seen"], errors
   assert errors["raw"] <= errors["carry"] * 1.02, errors
+
+
+def test_lk_pose_flow_fills_about_as_the_dense_one(room, causal):
+  """pose_flow='lk' (sparse LK at the fit's grid points instead of dense DIS): about as much of
+  the hidden background shown, about as close to the clean frame (the reference), far closer
+  than Telea; its window scales with the frame."""
+  masks, clean = room["masks"], room["clean"].astype(np.float32)
+  stage, fills = run(room, CausalParams(pose_flow="lk"))
+  assert isinstance(stage._flow, reproject.LkFlow)
+  assert stage._flow.window == 7  # odd, of the 200 px diagonal at 160x120
+  telea = baselines.telea(room["rgb"], masks).astype(np.float32)
+  result = {}
+  for name, chosen in (("dis", causal[1]), ("lk", fills)):
+    seen = np.stack([m & ~f.unseen for m, f in zip(masks, chosen)])
+    error = np.abs(np.stack([f.colour for f in chosen]) - clean).mean(-1)[seen].mean()
+    result[name] = seen.sum(), error, np.abs(telea - clean).mean(-1)[seen].mean()
+  (seen_dis, error_dis, _), (seen, error, telea_error) = result["dis"], result["lk"]
+  assert seen > 0.95 * seen_dis and error < 1.15 * error_dis, result
+  assert error < 0.35 * telea_error, result
+
+
+def test_cached_keyframe_views_give_the_fill_made_without_them(room, causal):
+  """The keyframes' carried-fill views are made once and kept: the fills are the same bytes as
+  with every view made again at every frame (the computation before the cache)."""
+  stage = CausalReprojector(room["k"], CausalParams())
+  fills = []
+  for t in range(FRAMES):
+    for entry in stage.ring():  # forget what was kept: each view is made again
+      entry._carried_view = entry._carried_only = entry._carried_only_view = None
+    fills.append(stage.push(room["rgb"][t], room["depth"][t], room["masks"][t]))
+  for old, new in zip(fills, causal[1]):
+    for name in ("colour", "depth", "unseen"):
+      np.testing.assert_array_equal(getattr(old, name), getattr(new, name))
+
+
+def test_pose_flow_settings_are_checked():
+  for bad in (dict(pose_flow="sift"), dict(flow_side=-1), dict(lk_step=0), dict(lk_window=1)):
+    with pytest.raises(ValueError, match="reproject\\."):
+      CausalParams(**bad)
+  assert CausalParams(pose_flow="lk").frame_params(480, 640).flow_step == 12  # lk_step

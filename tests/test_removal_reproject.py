@@ -243,3 +243,51 @@ def test_a_source_given_no_refinement_is_splatted_once(room):
     np.testing.assert_array_equal(a, b)
   assert once[2].sum() < room["masks"][target].sum()  # some of the hole was filled
   assert calls[1] == calls[0] > 0, calls
+
+
+@pytest.mark.parametrize(
+  "flow", [reproject.LkFlow(), reproject.DisFlow(side=SIZE[0] // 2)], ids=["lk", "dis-half"]
+)
+def test_cheaper_pose_flows_follow_the_ground_truth(room, flow):
+  """The causal stage's cheaper pose flows (`reproject.pose_flow` 'lk', `flow_side`): a chain
+  step between consecutive frames and the refinement of a perturbed far pose land within a
+  fraction of a pixel of the ground-truth motion."""
+  gray = [cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in room["rgb"]]
+  errors = []
+  for t in range(1, 30, 4):
+    step = reproject.pair_pose(
+      flow,
+      gray[t - 1],
+      room["masks"][t - 1],
+      room["depth"][t - 1],
+      gray[t],
+      room["masks"][t],
+      room["k"],
+      step=8,
+    )
+    errors.append(reprojection_error_px(room, step, relative(room["poses"], t - 1, t), t - 1))
+  assert max(errors) < 0.4, errors
+  t, s = 25, 15
+  truth = relative(room["poses"], t, s)
+  perturbation = np.eye(4)
+  perturbation[:3, :3] = Rotation.from_euler("y", 1.0, degrees=True).as_matrix()
+  perturbation[:3, 3] = [0.03, -0.01, 0.0]
+  refined = perturbation @ truth
+  points = reproject.pixel_rays(SIZE[1], SIZE[0], room["k"]) * room["depth"][t].reshape(-1)
+  for _ in range(2):
+    refined = reproject.refine_pose(
+      flow, refined, gray[t], room["masks"][t], points, gray[s], room["masks"][s], room["k"], 4
+    )
+  assert reprojection_error_px(room, refined, truth, t) < 0.6
+
+
+def test_dis_flow_at_a_side_measures_a_known_shift():
+  """DIS at half size, scaled back up: a view shifted by (-6, 4) px reads (-6, 4) inside."""
+  rng = np.random.default_rng(0)
+  base = cv2.GaussianBlur(rng.uniform(0, 255, (300, 400)).astype(np.float32), (0, 0), 3)
+  base = cv2.normalize(base, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+  a, b = base[20:260, 20:340], base[24:264, 14:334]  # b(x, y) = a(x - 6, y + 4)
+  flow = reproject.DisFlow(side=160)(b, a)
+  inner = flow[40:-40, 40:-40]
+  assert inner.shape[:2] == (160, 240) and flow.shape == (240, 320, 2)
+  np.testing.assert_allclose(np.median(inner.reshape(-1, 2), 0), [-6, 4], atol=0.3)

@@ -11,7 +11,8 @@ two DIS flows), then anchored: refined against the newest keyframe (`refine_pose
 offline `reproject_frame` over the ring, newest first (with `carry_fill`, a keyframe shows its
 own fill too: the background behind a person who stays was seen before they came, further back
 than the ring reaches; with `raw_first` after every ring frame's measured pixels, so a pixel is
-resampled as few times as possible); pose fits run on `pose_side`, splats on `splat_side`
+resampled as few times as possible); pose fits run on `pose_side` (their flow: `pose_flow`,
+dense DIS at `flow_side` or sparse LK at the fit's grid points), splats on `splat_side`
 (colour and depth checks at the frame's size); of its sources, at most
 `refine_sources` more keyframes (the newest that land on the hole) get their own refinement
 (the recent frames are a few chain steps away), instead of twice for every source offline.
@@ -66,6 +67,10 @@ class CausalParams:
   pose_side: int = 0
   raw_first: bool = True
   keep_clear: bool = True
+  pose_flow: str = "dis"
+  flow_side: int = 0
+  lk_step: float = 0.015
+  lk_window: float = 0.026
 
   def __post_init__(self):
     if self.recent < 1 or self.keyframes < 0 or self.keyframe_every < 1:
@@ -78,6 +83,16 @@ class CausalParams:
         f"reproject.splat_side and pose_side must be >= 0 (0: the frame's size), got "
         f"{self.splat_side}, {self.pose_side}"
       )
+    if not (0 < self.lk_step < 1 and 0 < self.lk_window < 1):
+      raise ValueError(
+        f"reproject.lk_step and lk_window must be in (0, 1) (of the frame diagonal), got "
+        f"{self.lk_step}, {self.lk_window}"
+      )
+    if self.pose_flow not in ("dis", "lk") or self.flow_side < 0:
+      raise ValueError(
+        f"reproject.pose_flow must be 'dis' or 'lk' and flow_side >= 0 (0: the pose grid's "
+        f"size), got {self.pose_flow!r}, {self.flow_side}"
+      )
     if self.refine_sources < 0 or self.refine_passes < 0 or not 0 < self.flow_step < 1:
       raise ValueError(
         f"reproject.refine_sources and refine_passes must be >= 0 and flow_step in (0, 1), "
@@ -89,9 +104,11 @@ class CausalParams:
     return cls(**{f.name: section[f.name] for f in dataclasses.fields(cls)})
 
   def frame_params(self, height: int, width: int) -> reproject.ReprojectParams:
-    """The offline stage's settings for a frame of this size (flow_step: of the diagonal)."""
+    """The offline stage's settings for a frame of this size (flow_step, or lk_step with the LK
+    pose flow: of the diagonal)."""
+    step = self.lk_step if self.pose_flow == "lk" else self.flow_step
     return reproject.ReprojectParams(
-      flow_step=max(1, round(self.flow_step * math.hypot(height, width))),
+      flow_step=max(1, round(step * math.hypot(height, width))),
       refine_passes=self.refine_passes if self.refine_sources else 0,
       depth_tolerance=self.depth_tolerance,
       occluder_margin_m=self.occluder_margin_m,
@@ -149,13 +166,31 @@ class RingFrame:
   # (colour uint8, depth, mask) of the frame with its own fill and its splat view: what a
   # keyframe shows as a source with `carry_fill` (None: the frame as measured)
   carried: tuple | None = None
-  carried_view: View | None = None
+  # made once, when first asked for (a keyframe serves many targets): the carried fill's splat
+  # view, the carried fill alone and its splat view
+  _carried_view: View | None = None
+  _carried_only: tuple | None = None
+  _carried_only_view: View | None = None
 
   def carried_only(self) -> tuple:
     """(colour, depth, mask) of the carried fill alone: mask everywhere but its filled hole."""
-    colour, depth, unseen = self.carried
-    mask = ~(self.mask & ~unseen)
-    return colour, np.where(mask, np.float32(0), depth), mask
+    if self._carried_only is None:
+      colour, depth, unseen = self.carried
+      mask = ~(self.mask & ~unseen)
+      self._carried_only = colour, np.where(mask, np.float32(0), depth), mask
+    return self._carried_only
+
+  def carried_view(self, view) -> View:
+    """The carried fill's splat view (`view`: (depth, mask) -> View on the splat grid)."""
+    if self._carried_view is None:
+      self._carried_view = view(*self.carried[1:])
+    return self._carried_view
+
+  def carried_only_view(self, view) -> View:
+    """The splat view of `carried_only` (`view` as `carried_view`'s)."""
+    if self._carried_only_view is None:
+      self._carried_only_view = view(*self.carried_only()[1:])
+    return self._carried_only_view
 
 
 @dataclasses.dataclass
@@ -216,7 +251,7 @@ class CausalReprojector:
 
   def __init__(self, k: np.ndarray, params: CausalParams = CausalParams(), size=None):
     self.k, self.size, self.params = check_intrinsics(k), size, params
-    self._flow = reproject.DisFlow()
+    self._flow = reproject.pose_flow(params.pose_flow, params.flow_side)
     self.frames = self.filled = self.no_depth = self.lost = self.resets = 0
     self.rescaled = self.new_intrinsics = 0
     self._given = None  # (K, size) from another thread (camera_info), taken at the next push
@@ -240,6 +275,9 @@ class CausalReprojector:
       self.pose_grid = Grid.of(self.frame_k, shape, self.params.pose_side)
       self.splat_grid = Grid.of(self.frame_k, shape, self.params.splat_side)
       self._frame_params = self.params.frame_params(*self.pose_grid.shape)
+      if self.params.pose_flow == "lk":  # its window: odd px, of the pose grid's diagonal
+        window = self.params.lk_window * math.hypot(*self.pose_grid.shape)
+        self._flow.window = max(5, 2 * round(window / 2) + 1)
 
   def _view(self, grid: Grid, depth, mask, rgb=None) -> View:
     """`depth`, `mask` (and `rgb`'s gray) on `grid`."""
@@ -306,7 +344,6 @@ class CausalReprojector:
     if self.params.carry_fill and mask.any():
       colour = np.clip(np.rint(fill.colour), 0, 255).astype(np.uint8)
       entry.carried = (colour, np.where(fill.unseen, 0, fill.depth), fill.unseen)
-      entry.carried_view = self._view(self.splat_grid, *entry.carried[1:])
     self._add(entry)
     return fill
 
@@ -385,16 +422,19 @@ class CausalReprojector:
 
     # keyframes show what they were filled with (a background seen long ago carried on, resampled
     # once per keyframe); recent frames show only what they measured
+    def splat_view(depth, mask) -> View:
+      return self._view(self.splat_grid, depth, mask)
+
     if self.params.raw_first:
       shown = [(e.rgb, e.depth, e.mask) for e in entries]
       shown += [entries[s].carried_only() for s in carried_only]
       views = [e.splat_view for e in entries] + [
-        self._view(self.splat_grid, *c[1:]) for c in shown[len(entries) :]
+        entries[s].carried_only_view(splat_view) for s in carried_only
       ]
     else:
       carried = [s > len(self.recent) and e.carried is not None for s, e in enumerate(entries)]
       shown = [e.carried if c else (e.rgb, e.depth, e.mask) for e, c in zip(entries, carried)]
-      views = [e.carried_view if c else e.splat_view for e, c in zip(entries, carried)]
+      views = [e.carried_view(splat_view) if c else e.splat_view for e, c in zip(entries, carried)]
     grid = self.splat_grid
     h, w = self.shape
 

@@ -143,13 +143,67 @@ def _away_from(mask: np.ndarray) -> np.ndarray:
 
 
 class DisFlow:
-  """DIS flow (OpenCV's medium preset) on uint8 gray frames."""
+  """DIS flow (OpenCV's medium preset) on uint8 gray frames.
 
-  def __init__(self):
+  Args:
+    side: px, longer side: the flow is computed on the frames scaled down to this and scaled
+      back up (bilinear, vectors times the scale); 0, or frames no larger: at their size.
+  """
+
+  sparse = False
+
+  def __init__(self, side: int = 0):
     self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    self.side = side
 
   def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return self._dis.calc(a, b, None)
+    h, w = a.shape
+    scale = self.side / max(h, w) if self.side else 1.0
+    if scale >= 1:
+      return self._dis.calc(a, b, None)
+    small = (max(1, round(w * scale)), max(1, round(h * scale)))
+    flow = self._dis.calc(
+      cv2.resize(a, small, interpolation=cv2.INTER_AREA),
+      cv2.resize(b, small, interpolation=cv2.INTER_AREA),
+      None,
+    )
+    up = cv2.resize(flow, (w, h), interpolation=cv2.INTER_LINEAR)
+    return cv2.multiply(up, (w / small[0], h / small[1], 0.0, 0.0))
+
+
+class LkFlow:
+  """Sparse pyramidal Lucas-Kanade: where given points of frame a went in frame b (the pose
+  fits read the flow at a grid of points only)."""
+
+  sparse = True
+
+  def __init__(self, window: int = 21, levels: int = 3):
+    self.window, self.levels = window, levels
+    self._criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
+
+  def track(self, a: np.ndarray, b: np.ndarray, points: np.ndarray):
+    """(points in b float32 (N, 2), tracked bool (N,)) of `points` (N, 2) (x, y) of a."""
+    if not len(points):
+      return np.zeros((0, 2), np.float32), np.zeros(0, bool)
+    moved, status, _ = cv2.calcOpticalFlowPyrLK(
+      a,
+      b,
+      np.ascontiguousarray(points, np.float32).reshape(-1, 1, 2),
+      None,
+      winSize=(self.window, self.window),
+      maxLevel=self.levels,
+      criteria=self._criteria,
+    )
+    return moved.reshape(-1, 2), status.reshape(-1).astype(bool)
+
+
+def pose_flow(kind: str = "dis", side: int = 0, window: int = 21):
+  """The pose fits' flow: 'dis' (dense DIS medium, at `side`) or 'lk' (sparse LK, `window` px)."""
+  if kind == "dis":
+    return DisFlow(side)
+  if kind == "lk":
+    return LkFlow(window)
+  raise ValueError(f"pose flow must be 'dis' or 'lk', got {kind!r}")
 
 
 def _solve_pnp(points, pixels, k, guess=None):
@@ -175,9 +229,12 @@ def _solve_pnp(points, pixels, k, guess=None):
   return pose
 
 
-def pair_pose(flow: DisFlow, gray_a, mask_a, depth_a, gray_b, mask_b, k, step: int):
-  """Pose mapping camera a's points into camera b (4x4), from DIS flow a -> b, or None."""
+def pair_pose(flow, gray_a, mask_a, depth_a, gray_b, mask_b, k, step: int):
+  """Pose mapping camera a's points into camera b (4x4), from the flow a -> b (`pose_flow`:
+  dense DIS, or sparse LK at the grid points), forward-backward checked, or None."""
   h, w = gray_a.shape
+  if getattr(flow, "sparse", False):  # a plain callable is a dense flow
+    return _pair_pose_sparse(flow, gray_a, mask_a, depth_a, gray_b, mask_b, k, step)
   forward, backward = flow(gray_a, gray_b), flow(gray_b, gray_a)
   ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
   ys, xs = ys.ravel(), xs.ravel()
@@ -188,6 +245,25 @@ def pair_pose(flow: DisFlow, gray_a, mask_a, depth_a, gray_b, mask_b, k, step: i
   ys, xs, ub, vb = ys[inside], xs[inside], ub[inside], vb[inside]
   back = sample_points(backward, np.stack([ub, vb], 1))
   consistent = np.hypot(ub + back[:, 0] - xs, vb + back[:, 1] - ys) < 0.5
+  consistent &= _away_from(mask_b)[np.rint(vb).astype(int), np.rint(ub).astype(int)]
+  ys, xs, ub, vb = ys[consistent], xs[consistent], ub[consistent], vb[consistent]
+  points = (np.stack([xs, ys, np.ones_like(xs)], 1) @ np.linalg.inv(k).T) * depth_a[ys, xs, None]
+  return _solve_pnp(points.astype(np.float64), np.stack([ub, vb], 1).astype(np.float64), k)
+
+
+def _pair_pose_sparse(flow, gray_a, mask_a, depth_a, gray_b, mask_b, k, step: int):
+  """`pair_pose` with a sparse flow: the grid points tracked a -> b and back."""
+  h, w = gray_a.shape
+  ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
+  ys, xs = ys.ravel(), xs.ravel()
+  keep = _away_from(mask_a)[ys, xs] & (depth_a[ys, xs] > 0)
+  ys, xs = ys[keep], xs[keep]
+  moved, ok = flow.track(gray_a, gray_b, np.stack([xs, ys], 1))
+  ub, vb = moved[:, 0], moved[:, 1]
+  inside = ok & (ub >= 0) & (ub < w - 1) & (vb >= 0) & (vb < h - 1)
+  ys, xs, ub, vb = ys[inside], xs[inside], ub[inside], vb[inside]
+  back, ok = flow.track(gray_b, gray_a, np.stack([ub, vb], 1))
+  consistent = ok & (np.hypot(back[:, 0] - xs, back[:, 1] - ys) < 0.5)
   consistent &= _away_from(mask_b)[np.rint(vb).astype(int), np.rint(ub).astype(int)]
   ys, xs, ub, vb = ys[consistent], xs[consistent], ub[consistent], vb[consistent]
   points = (np.stack([xs, ys, np.ones_like(xs)], 1) @ np.linalg.inv(k).T) * depth_a[ys, xs, None]
@@ -214,7 +290,7 @@ def estimate_motion(
 
 
 def refine_pose(
-  flow: DisFlow,
+  flow,
   target_to_source: np.ndarray,
   gray_t,
   mask_t,
@@ -251,11 +327,16 @@ def refine_pose(
   if usable.sum() < 10 * _MIN_POINTS:
     return target_to_source
   # Outside the overlap the warp shows the target itself, so the flow there is zero.
-  residual = flow(gray_t, np.where(usable, warped, gray_t))
+  shown = np.where(usable, warped, gray_t)
   ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
   ys, xs = ys.ravel(), xs.ravel()
   ys, xs = ys[usable[ys, xs]], xs[usable[ys, xs]]
-  pu, pv = xs + residual[ys, xs, 0], ys + residual[ys, xs, 1]
+  if getattr(flow, "sparse", False):  # a plain callable is a dense flow
+    moved, ok = flow.track(gray_t, shown, np.stack([xs, ys], 1))
+    ys, xs, pu, pv = ys[ok], xs[ok], moved[ok, 0], moved[ok, 1]
+  else:
+    residual = flow(gray_t, shown)
+    pu, pv = xs + residual[ys, xs, 0], ys + residual[ys, xs, 1]
   inside = (pu >= 0) & (pu < w - 1) & (pv >= 0) & (pv < h - 1)
   ys, xs, pu, pv = ys[inside], xs[inside], pu[inside], pv[inside]
   landed = usable[np.rint(pv).astype(int), np.rint(pu).astype(int)]
