@@ -378,6 +378,8 @@ def table_robot(args) -> list[dict]:
     inputs["rgbd"] = (rgb, depth, None)
     if args.robot_reproject:  # the same frames with the causal reprojection after the depth stage
       inputs["rgbd+reproject"] = (rgb, depth, k)
+      for flow in args.robot_pose_flow:  # and with each `reproject.pose_flow` asked for
+        inputs[f"rgbd+reproject {flow}"] = (rgb, depth, k)
   rows = []
   # untimed: the process's one-off set-up (OpenCV's DNN, XLA, the model's compilation cache)
   robot_row(shipped[0], shipped[1], next(iter(inputs.values()))[0][:4], None, "dgan")
@@ -399,6 +401,8 @@ def table_robot(args) -> list[dict]:
       continue  # the backend is the model's: one row of the methods without one
     config = shipped[0].copy_and_resolve_references()
     config.online.analysis_side = side
+    if sensor.startswith("rgbd+reproject "):
+      config.reproject.pose_flow = sensor.split()[-1]
     config.online.person_every = every
     if tile is not None:
       config.online.person_tile = tile
@@ -656,6 +660,12 @@ def main(argv=None) -> None:
     help="table 3: also RGB-D rows with the causal reprojection (`dgan ros ~reproject true`)",
   )
   parser.add_argument(
+    "--robot-pose-flow",
+    default="",
+    help="with --robot-reproject: extra rows 'rgbd+reproject FLOW', config.reproject.pose_flow "
+    "set to each (comma list: dis, lk)",
+  )
+  parser.add_argument(
     "--robot-budgets",
     default="",
     help="table 3: also rows with these budgets, e.g. masks=40,propagate=40,refine=20 (ms)",
@@ -703,6 +713,7 @@ def main(argv=None) -> None:
   args.compare_frames = [int(n) for n in args.compare_frames.split(",") if n]
   args.robot_analysis = [int(n) for n in args.robot_analysis.split(",") if n]
   args.robot_prefetch = [int(n) for n in args.robot_prefetch.split(",") if n]
+  args.robot_pose_flow = [f for f in args.robot_pose_flow.split(",") if f]
   args.robot_backend = [b for b in args.robot_backend.split(",") if b]
   args.robot_person_every = [int(n) for n in args.robot_person_every.split(",") if n]
   args.robot_person_tile = [int(n) for n in args.robot_person_tile.split(",") if n] or [None]

@@ -168,6 +168,10 @@ def base_config() -> ml_collections.ConfigDict:
   # (its chains and depths at full size; 0: the frame's size, the default: at 320 its completed
   # depth was further off on dev, docs/experiments/2026-12-25-depth.md)
   c.online.depth_side = 0
+  # px, longer side: depth_side when the causal reprojection runs first (`dgan ros ~reproject
+  # true`): the completion then fills only what the ring did not see, and its flows at 320 held
+  # the completed depth's error on dev (docs/experiments/2026-12-25-depth-2.md); 0: full size
+  c.online.depth_side_reprojected = 320
   # frames the causal depth completion's chains walk back (0: propagation.chains.reach); the
   # previous frame's completed depth is a source, so further back adds next to nothing
   c.online.depth_reach = 4

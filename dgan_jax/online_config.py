@@ -41,15 +41,14 @@ def online_problems(section) -> list[str]:
     value = section[key]
     if not isinstance(value, int) or isinstance(value, bool) or not (value == 0 or value >= 16):
       problems.append(f"online.{key}={value!r} must be 0 (the frame's own size) or >= 16 px")
-  depth_side = section.get("depth_side", 0)
-  if (
-    isinstance(depth_side, bool)
-    or not isinstance(depth_side, int)
-    or not (depth_side == 0 or depth_side >= 16)
-  ):
-    problems.append(
-      f"online.depth_side={depth_side!r} must be 0 (the frame's own size) or >= 16 px"
-    )
+  for key in ("depth_side", "depth_side_reprojected"):
+    depth_side = section.get(key, 0)
+    if (
+      isinstance(depth_side, bool)
+      or not isinstance(depth_side, int)
+      or not (depth_side == 0 or depth_side >= 16)
+    ):
+      problems.append(f"online.{key}={depth_side!r} must be 0 (the frame's own size) or >= 16 px")
   depth_reach = section.get("depth_reach", 0)
   if isinstance(depth_reach, bool) or not isinstance(depth_reach, int) or depth_reach < 0:
     problems.append(

@@ -24,6 +24,7 @@ def test_the_defaults_are_usable_and_budgets_are_off():
     ("analysis_side", 8, "online.analysis_side=8 must be 0"),
     ("segmentation_side", -1, "online.segmentation_side=-1 must be 0"),
     ("depth_side", 8, "online.depth_side=8 must be 0"),
+    ("depth_side_reprojected", 8, "online.depth_side_reprojected=8 must be 0"),
     ("depth_reach", -1, "online.depth_reach=-1 must be an integer >= 0"),
     ("budgets.masks_ms", -5.0, "online.budgets.masks_ms=-5.0 must be >= 0 ms"),
     ("person_every", 0, "online.person_every=0 must be an integer >= 1"),

@@ -243,3 +243,42 @@ def test_offline_stream_removal_sees_later_frames_and_online_does_not():
 
   assert first_frame_error(online=False) < 2.0
   assert first_frame_error(online=True) > 20.0
+
+
+def test_behind_the_reprojection_the_depth_flows_run_at_their_own_side(tmp_path):
+  """`online.depth_side_reprojected` sets the depth completion's flow size when the causal
+  reprojection runs first, `online.depth_side` when it does not."""
+  import ros_helpers as h
+
+  from dgan_jax.base_config import base_config
+  from dgan_jax.removal.causal_reproject import CausalParams, CausalReprojector, parse_intrinsics
+  from dgan_jax.removal.masks import ArrayMasks
+  from dgan_jax.ros import streams
+
+  n = 3
+  room = h.rendered_room(str(tmp_path / "seq"), n)
+  config = base_config()
+  config.online.depth_side, config.online.depth_side_reprojected = 0, 64
+  sides = []
+  for reprojection in (None, CausalReprojector(parse_intrinsics(room["k"], "K"), CausalParams())):
+    stream = StreamFrames(
+      (StreamFrame(t, None, room["rgb"][t], room["depth"][t]) for t in range(n)), length=n, keep=2
+    )
+    original = streams.DepthHandler.__init__
+
+    def spy(self, mode, analysis_side=0, reach=0, original=original):
+      sides.append(analysis_side)
+      original(self, mode, analysis_side, reach)
+
+    streams.DepthHandler.__init__ = spy
+    try:
+      outs = list(
+        streams.removed_outputs(
+          config, None, stream, ArrayMasks(room["masks"]), method="telea", online=True,
+          depth_mode="complete", reprojection=reprojection,
+        )
+      )  # fmt: skip
+    finally:
+      streams.DepthHandler.__init__ = original
+    assert len(outs) == n and all(o.depth is not None for o in outs)
+  assert sides == [0, 64]

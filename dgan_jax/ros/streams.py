@@ -246,7 +246,8 @@ class RemovedFrame:
 class DepthHandler:
   """The removed region's depth: 'zero' (0 = no depth, confidence 0) or 'complete' (carried
   from the past by `dgan_jax.removal.depth.CausalDepthCompleter`, with its confidence; its flows
-  at `analysis_side`, `config.online.depth_side`; its chains `reach` frames back,
+  at `analysis_side`, `config.online.depth_side` (`depth_side_reprojected` behind the causal
+  reprojection); its chains `reach` frames back,
   `config.online.depth_reach`)."""
 
   def __init__(self, mode: str, analysis_side: int = 0, reach: int = 0):
@@ -306,7 +307,10 @@ def removed_outputs(
   from dgan_jax.online_config import online_section
 
   section = online_section(config)
-  depth = DepthHandler(depth_mode, section.get("depth_side", 0), section.get("depth_reach", 0))
+  depth_side = section.get("depth_side", 0)
+  if reprojection is not None:  # the completion fills only what the ring did not see
+    depth_side = section.get("depth_side_reprojected", depth_side)
+  depth = DepthHandler(depth_mode, depth_side, section.get("depth_reach", 0))
   for index, static in run_removal(
     config,
     variables,
