@@ -402,6 +402,10 @@ def table_robot(args) -> list[dict]:
     config = shipped[0].copy_and_resolve_references()
     config.online.analysis_side = side
     if sensor.startswith("rgbd+reproject "):
+      from dgan_jax.removal.causal_reproject import section_of
+
+      with config.unlocked():  # a model saved before the section: the defaults
+        config.reproject = section_of(config)
       config.reproject.pose_flow = sensor.split()[-1]
     config.online.person_every = every
     if tile is not None:

@@ -343,9 +343,10 @@ def base_config() -> ml_collections.ConfigDict:
   # at the frame's size
   p.splat_side = 320
   p.pose_side = 0  # px, longer side (0: the frame's size): the pose fits' flows and PnP
-  # the pose fits' flow: 'dis' (dense DIS medium, forward-backward checked at the fit's grid
-  # points) or 'lk' (sparse pyramidal Lucas-Kanade at those points only)
-  p.pose_flow = "dis"
+  # the pose fits' flow: 'lk' (sparse pyramidal Lucas-Kanade at the fit's grid points, forward
+  # and back; chosen on dev seed 7, docs/experiments/2026-12-25-depth-2.md) or 'dis' (dense DIS
+  # medium read at those points)
+  p.pose_flow = "lk"
   # px, longer side (0: the pose grid's size): 'dis' pose flows on the frames scaled down to
   # this, scaled back up; the points and PnP stay on the pose grid
   p.flow_side = 0

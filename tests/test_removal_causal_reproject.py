@@ -187,8 +187,9 @@ def test_intrinsics_and_settings_are_checked():
     CausalParams(recent=0)
   params = CausalParams.from_section(section_of(None))
   assert params == CausalParams()  # the config's defaults are the dataclass's
-  assert params.frame_params(480, 640).flow_step == 6  # of the diagonal: 800 px there
-  assert params.frame_params(240, 320).flow_step == 3
+  dense = CausalParams(pose_flow="dis")
+  assert dense.frame_params(480, 640).flow_step == 6  # of the diagonal: 800 px there
+  assert dense.frame_params(240, 320).flow_step == 3
 
 
 def test_carried_fill_shows_more_of_the_background_than_the_ring_saw(room):
@@ -291,7 +292,11 @@ def test_anchor_only_refinement_fills_about_as_refined_sources_with_fewer_flows(
   telea = baselines.telea(room["rgb"], masks).astype(np.float32)
   flows, result = {}, {}
   assert CausalParams().refine_sources == 0
-  for name, params in (("default", CausalParams(refine_sources=2)), ("anchor", CausalParams())):
+  dense = dict(pose_flow="dis")  # flows counted as calls of the dense flow
+  for name, params in (
+    ("default", CausalParams(refine_sources=2, **dense)),
+    ("anchor", CausalParams(**dense)),
+  ):
     stage = CausalReprojector(room["k"], params)
     dis, flows[name] = stage._flow, 0
 
@@ -330,16 +335,17 @@ def test_raw_pixels_first_and_clear_keyframes_kept(room):
 
 
 def test_lk_pose_flow_fills_about_as_the_dense_one(room, causal):
-  """pose_flow='lk' (sparse LK at the fit's grid points instead of dense DIS): about as much of
-  the hidden background shown, about as close to the clean frame (the reference), far closer
-  than Telea; its window scales with the frame."""
+  """pose_flow='lk' (the default: sparse LK at the fit's grid points) against dense DIS: about
+  as much of the hidden background shown, about as close to the clean frame (the reference),
+  far closer than Telea; its window scales with the frame."""
   masks, clean = room["masks"], room["clean"].astype(np.float32)
-  stage, fills = run(room, CausalParams(pose_flow="lk"))
-  assert isinstance(stage._flow, reproject.LkFlow)
+  stage = causal[0]
+  assert CausalParams().pose_flow == "lk" and isinstance(stage._flow, reproject.LkFlow)
   assert stage._flow.window == 7  # odd, of the 200 px diagonal at 160x120
+  _, dense = run(room, CausalParams(pose_flow="dis"))
   telea = baselines.telea(room["rgb"], masks).astype(np.float32)
   result = {}
-  for name, chosen in (("dis", causal[1]), ("lk", fills)):
+  for name, chosen in (("dis", dense), ("lk", causal[1])):
     seen = np.stack([m & ~f.unseen for m, f in zip(masks, chosen)])
     error = np.abs(np.stack([f.colour for f in chosen]) - clean).mean(-1)[seen].mean()
     result[name] = seen.sum(), error, np.abs(telea - clean).mean(-1)[seen].mean()

@@ -67,7 +67,7 @@ class CausalParams:
   pose_side: int = 0
   raw_first: bool = True
   keep_clear: bool = True
-  pose_flow: str = "dis"
+  pose_flow: str = "lk"
   flow_side: int = 0
   lk_step: float = 0.015
   lk_window: float = 0.026
