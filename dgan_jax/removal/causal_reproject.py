@@ -6,13 +6,13 @@ ones, one every `keyframe_every` frames (a person who stays hides the same backg
 recent frames; the camera saw it further back); with `keep_clear` a full set drops its most
 occluded older keyframe instead of the oldest. Each entry keeps its colour, gray, depth, mask
 and camera-to-first-frame pose. A new frame's pose is chained from the newest entry (`pair_pose`,
-two DIS flows), then anchored: refined against the newest keyframe (`refine_pose`,
+the flow forward and back), then anchored: refined against the newest keyframe (`refine_pose`,
 `refine_passes` times), so the chain drifts per keyframe, not per frame. The fill is the
 offline `reproject_frame` over the ring, newest first (with `carry_fill`, a keyframe shows its
 own fill too: the background behind a person who stays was seen before they came, further back
 than the ring reaches; with `raw_first` after every ring frame's measured pixels, so a pixel is
-resampled as few times as possible); pose fits run on `pose_side` (their flow: `pose_flow`,
-dense DIS at `flow_side` or sparse LK at the fit's grid points), splats on `splat_side`
+resampled as few times as possible); pose fits run on `pose_side` (their flow: `pose_flow`, sparse
+LK at the fit's grid points, or dense DIS at `flow_side`), splats on `splat_side`
 (colour and depth checks at the frame's size); of its sources, at most
 `refine_sources` more keyframes (the newest that land on the hole) get their own refinement
 (the recent frames are a few chain steps away), instead of twice for every source offline.
