@@ -171,6 +171,10 @@ def base_config() -> ml_collections.ConfigDict:
   # (its chains and depths at full size; 0: the frame's size, the default: at 320 its completed
   # depth was further off on dev, docs/experiments/2026-12-25-depth.md)
   c.online.depth_side = 0
+  # px, longer side: depth_side when the causal reprojection runs first (`dgan ros ~reproject
+  # true`): the completion then fills only what the ring did not see, and its flows at 320 held
+  # the completed depth's error on dev (docs/experiments/2026-12-25-depth-2.md); 0: full size
+  c.online.depth_side_reprojected = 320
   # frames the causal depth completion's chains walk back (0: propagation.chains.reach); the
   # previous frame's completed depth is a source, so further back adds next to nothing
   c.online.depth_reach = 4
@@ -350,6 +354,16 @@ def base_config() -> ml_collections.ConfigDict:
   # at the frame's size
   p.splat_side = 320
   p.pose_side = 0  # px, longer side (0: the frame's size): the pose fits' flows and PnP
+  # the pose fits' flow: 'lk' (sparse pyramidal Lucas-Kanade at the fit's grid points, forward
+  # and back; chosen on dev seed 7, docs/experiments/2026-12-25-depth-2.md) or 'dis' (dense DIS
+  # medium read at those points)
+  p.pose_flow = "lk"
+  # px, longer side (0: the pose grid's size): 'dis' pose flows on the frames scaled down to
+  # this, scaled back up; the points and PnP stay on the pose grid
+  p.flow_side = 0
+  # with 'lk': grid spacing of the points tracked and LK's window, both of the frame diagonal
+  p.lk_step = 0.015
+  p.lk_window = 0.026
   # Every ring frame's measured pixels are tried before any keyframe's carried fill (resampled at
   # every keyframe hop)
   p.raw_first = True

@@ -187,8 +187,9 @@ def test_intrinsics_and_settings_are_checked():
     CausalParams(recent=0)
   params = CausalParams.from_section(section_of(None))
   assert params == CausalParams()  # the config's defaults are the dataclass's
-  assert params.frame_params(480, 640).flow_step == 6  # of the diagonal: 800 px there
-  assert params.frame_params(240, 320).flow_step == 3
+  dense = CausalParams(pose_flow="dis")
+  assert dense.frame_params(480, 640).flow_step == 6  # of the diagonal: 800 px there
+  assert dense.frame_params(240, 320).flow_step == 3
 
 
 def test_carried_fill_shows_more_of_the_background_than_the_ring_saw(room):
@@ -291,7 +292,11 @@ def test_anchor_only_refinement_fills_about_as_refined_sources_with_fewer_flows(
   telea = baselines.telea(room["rgb"], masks).astype(np.float32)
   flows, result = {}, {}
   assert CausalParams().refine_sources == 0
-  for name, params in (("default", CausalParams(refine_sources=2)), ("anchor", CausalParams())):
+  dense = dict(pose_flow="dis")  # flows counted as calls of the dense flow
+  for name, params in (
+    ("default", CausalParams(refine_sources=2, **dense)),
+    ("anchor", CausalParams(**dense)),
+  ):
     stage = CausalReprojector(room["k"], params)
     dis, flows[name] = stage._flow, 0
 
@@ -327,3 +332,44 @@ def test_raw_pixels_first_and_clear_keyframes_kept(room):
   assert errors["raw"] < 0.3 * errors["raw", "telea"], errors
   assert errors["raw", "seen"] >= 0.95 * errors["carry", "seen"], errors
   assert errors["raw"] <= errors["carry"] * 1.02, errors
+
+
+def test_lk_pose_flow_fills_about_as_the_dense_one(room, causal):
+  """pose_flow='lk' (the default: sparse LK at the fit's grid points) against dense DIS: about
+  as much of the hidden background shown, about as close to the clean frame (the reference),
+  far closer than Telea; its window scales with the frame."""
+  masks, clean = room["masks"], room["clean"].astype(np.float32)
+  stage = causal[0]
+  assert CausalParams().pose_flow == "lk" and isinstance(stage._flow, reproject.LkFlow)
+  assert stage._flow.window == 7  # odd, of the 200 px diagonal at 160x120
+  _, dense = run(room, CausalParams(pose_flow="dis"))
+  telea = baselines.telea(room["rgb"], masks).astype(np.float32)
+  result = {}
+  for name, chosen in (("dis", dense), ("lk", causal[1])):
+    seen = np.stack([m & ~f.unseen for m, f in zip(masks, chosen)])
+    error = np.abs(np.stack([f.colour for f in chosen]) - clean).mean(-1)[seen].mean()
+    result[name] = seen.sum(), error, np.abs(telea - clean).mean(-1)[seen].mean()
+  (seen_dis, error_dis, _), (seen, error, telea_error) = result["dis"], result["lk"]
+  assert seen > 0.95 * seen_dis and error < 1.15 * error_dis, result
+  assert error < 0.35 * telea_error, result
+
+
+def test_cached_keyframe_views_give_the_fill_made_without_them(room, causal):
+  """The keyframes' carried-fill views are made once and kept: the fills are the same bytes as
+  with every view made again at every frame (the computation before the cache)."""
+  stage = CausalReprojector(room["k"], CausalParams())
+  fills = []
+  for t in range(FRAMES):
+    for entry in stage.ring():  # forget what was kept: each view is made again
+      entry._carried_view = entry._carried_only = entry._carried_only_view = None
+    fills.append(stage.push(room["rgb"][t], room["depth"][t], room["masks"][t]))
+  for old, new in zip(fills, causal[1]):
+    for name in ("colour", "depth", "unseen"):
+      np.testing.assert_array_equal(getattr(old, name), getattr(new, name))
+
+
+def test_pose_flow_settings_are_checked():
+  for bad in (dict(pose_flow="sift"), dict(flow_side=-1), dict(lk_step=0), dict(lk_window=1)):
+    with pytest.raises(ValueError, match="reproject\\."):
+      CausalParams(**bad)
+  assert CausalParams(pose_flow="lk").frame_params(480, 640).flow_step == 12  # lk_step
