@@ -85,7 +85,7 @@ data-stills: install
 # --config.train.steps. The last line writes the asset from checkpoint DEFAULT_STEP, the one
 # chosen on the DEV split (docs/results.md); pass DEFAULT_STEP= for the latest.
 DEFAULT_RUN ?= runs/default_model
-DEFAULT_STEP ?= 100
+DEFAULT_STEP ?= 200
 train-default: data-real
 	$(BIN)/dgan prior-cache --config configs/default_model.py --workdir $(DEFAULT_RUN)
 	$(BIN)/python train.py --config configs/default_model.py \

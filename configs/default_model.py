@@ -36,9 +36,8 @@ def get_config(arg=None):
   c.model.blocks = 2
   c.model.patch_sizes = ((16, 16), (8, 8), (4, 4), (2, 2))
   c.model.prior = "propagation"
-  # The recipe's priors (and their cache) stay chained, as it was trained; a checkpoint runs
-  # with its own config's mode.
-  c.propagation.mode = "chained"
+  # The recipe's priors follow base_config's propagation (offline: direct), the prior that
+  # inference gives the model; a checkpoint runs with its own config's mode.
   c.model.residual = True
   c.model.conv_init = "he"  # N(0, 0.02) starves the zero-initialised residual conv of signal
   c.model.disc_channels = 16
