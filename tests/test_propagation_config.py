@@ -253,11 +253,12 @@ def test_a_section_saved_before_undermasked_given_existed_checks_every_mask_as_i
   )
 
 
-def test_offline_removal_runs_the_section_s_mode_direct_by_default_the_shipped_recipe_chained():
+def test_offline_removal_runs_the_section_s_mode_direct_by_default_the_shipped_recipe_too():
   from dgan_jax.removal.prior import propagate_offline
 
   assert base_config().propagation.mode == "direct"
-  assert config_from_file("configs/default_model.py").propagation.mode == "chained"
+  # the shipped recipe trains on the prior that offline inference gives it
+  assert config_from_file("configs/default_model.py").propagation.mode == "direct"
   frames, masks, _ = moving_box_clip(length=5, still=False)
   section = propagation_config({"mode": "direct"})
   want = propagate_direct(frames, masks, params_from_section(section), section)
