@@ -120,29 +120,10 @@ def test_smooth_fill_and_complete_flow_equal_their_whole_frame_formulas_bit_for_
   np.testing.assert_array_equal(flow.complete_flow(field, ~known, params), want)
 
 
-def _smooth_fill_by_indexing(values, known, sigma):
-  """smooth_fill as it was before the masked copy (its scatter by boolean indexing)."""
-  h, w = known.shape
-  scale = max(1, int(sigma // 4))
-  small = (max(1, w // scale), max(1, h // scale))
-  weight = cv2.resize(known.astype(np.float32), small, interpolation=cv2.INTER_AREA)
-  vals = values.reshape(h, w, -1).astype(np.float32) * known[..., None]
-  vals = cv2.resize(vals, small, interpolation=cv2.INTER_AREA).reshape(small[1], small[0], -1)
-  s = max(sigma / scale, 1.0)
-  num = cv2.GaussianBlur(vals, (0, 0), s).reshape(small[1], small[0], -1)
-  den = cv2.GaussianBlur(weight, (0, 0), s)[..., None]
-  mean = num / np.maximum(den, 1e-4)
-  mean = np.where(den <= 1e-4, values.reshape(h, w, -1)[known].mean(axis=0), mean)
-  mean = cv2.resize(mean.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
-  out = values.reshape(h, w, -1).astype(np.float32)
-  out[~known] = mean.reshape(h, w, -1)[~known]
-  return out
-
-
 @pytest.mark.parametrize("share", [0.1, 0.7])
 def test_masked_copies_give_the_boolean_indexing_bytes(share):
   """smooth_fill and complete_flow write their fill with np.copyto(where=): the same bytes as
-  the boolean gather and scatter they replaced (recomputed here the old way), holes small and
+  the whole-frame paste and the boolean scatter they replaced (recomputed here), holes small and
   large."""
   from dgan_jax.base_config import base_config
   from dgan_jax.propagation_config import runtime_params
@@ -155,7 +136,7 @@ def test_masked_copies_give_the_boolean_indexing_bytes(share):
   field = np.stack([0.02 * xs + 1.0, -0.01 * ys + 0.5], -1) + rng.normal(0, 0.05, (h, w, 2))
   field = field.astype(np.float32)
   np.testing.assert_array_equal(
-    flow.smooth_fill(field, known, 6.0), _smooth_fill_by_indexing(field, known, 6.0)
+    flow.smooth_fill(field, known, 6.0), _smooth_fill_as_written(field, known, 6.0)
   )
   params = runtime_params(base_config().propagation, (h, w))
   got = flow.complete_flow(field, ~known, params)

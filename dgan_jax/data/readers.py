@@ -33,6 +33,11 @@ FOLDER_FPS = 30.0  # frame rate assumed for image folders and arrays (they store
 _HIGH_DEPTH_MODES = ("I;16", "I;16B", "I;16L", "I;16N", "I", "F")
 
 
+# The file `dgan segment` writes beside the masks it made: such a folder holds a segmenter's
+# masks, not a user's (`removal.masks.MaskFolder.automatic`).
+SEGMENT_MARKER = "segment.json"
+
+
 def list_images(folder: str) -> list[str]:
   """Sorted paths of the `.jpg`/`.jpeg`/`.png` files in `folder`.
 

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from dgan_jax.data import readers
+from dgan_jax.data.readers import SEGMENT_MARKER
 from dgan_jax.removal.errors import InputError
 
 
@@ -41,11 +42,6 @@ def binarize_mask(
   half = 127 if values.dtype == np.uint8 else np.iinfo(values.dtype).max // 2
   warn(f"{path}: mask is not binary ({len(nonzero) + 1} values); thresholding at > {half}")
   return values > half
-
-
-# The file `dgan segment` writes beside its masks (`segmentation.video.MARKER`; not imported:
-# the segmentation package loads its models' code).
-SEGMENT_MARKER = "segment.json"
 
 
 class MaskFolder:

@@ -18,9 +18,9 @@ import cv2
 import numpy as np
 from PIL import Image
 
+from dgan_jax.data.readers import SEGMENT_MARKER as MARKER
 from dgan_jax.segmentation.errors import SegmentationError
 
-MARKER = "segment.json"
 PREVIEW = "preview.mp4"
 _TINT = np.array([255, 40, 40], np.float32)  # red, RGB
 
