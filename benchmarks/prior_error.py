@@ -136,6 +136,14 @@ def table(rows: dict[str, dict[str, tuple[float, int]]], title: str) -> str:
   return "\n".join(lines) + "\n"
 
 
+def workdir_config(workdir: str):
+  """The removal config of a training workdir (its config.json), the split's evaluation way."""
+  config = read_checkpoint_config(workdir)
+  if config is None:
+    raise InputError(f"{workdir}: no config.json; is it a training workdir?")
+  return protocol.removal_config(config)
+
+
 def main(argv=None) -> int:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--workdir", required=True, help="a training workdir (its config)")
@@ -144,10 +152,7 @@ def main(argv=None) -> int:
   parser.add_argument("--band", type=float, default=1 / 32, help="fraction of the shorter side")
   args = parser.parse_args(argv)
   try:
-    config = read_checkpoint_config(args.workdir)
-    if config is None:
-      raise InputError(f"{args.workdir}: no config.json; is it a training workdir?")
-    config = protocol.removal_config(config)
+    config = workdir_config(args.workdir)
     chosen = splits.clips(args.split)
     if args.split == "heldout":
       print(splits.HELDOUT_WARNING, file=sys.stderr)

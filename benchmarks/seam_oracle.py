@@ -32,10 +32,9 @@ import sys
 
 import numpy as np
 
-from dgan_jax.checkpoints import read_checkpoint_config
 from dgan_jax.data import masks as mask_lib
 from dgan_jax.errors import InputError
-from dgan_jax.eval import protocol, removal_eval, splits
+from dgan_jax.eval import removal_eval, splits
 from dgan_jax.removal.run import propagated_frames
 
 ORACLES = ("source", "seam_band", "unseen", "warp")
@@ -144,10 +143,7 @@ def main(argv=None) -> int:
   parser.add_argument("--band", type=float, default=1 / 32, help="fraction of the shorter side")
   args = parser.parse_args(argv)
   try:
-    config = read_checkpoint_config(args.workdir)
-    if config is None:
-      raise InputError(f"{args.workdir}: no config.json; is it a training workdir?")
-    config = protocol.removal_config(config)
+    config = PE.workdir_config(args.workdir)
     chosen = splits.clips(args.split)
     if args.split == "heldout":
       print(splits.HELDOUT_WARNING, file=sys.stderr)
