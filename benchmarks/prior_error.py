@@ -137,10 +137,17 @@ def table(rows: dict[str, dict[str, tuple[float, int]]], title: str) -> str:
 
 
 def workdir_config(workdir: str):
-  """The removal config of a training workdir (its config.json), the split's evaluation way."""
+  """The removal config of a training workdir (its config.json), the split's evaluation way.
+  The labels come from the chain engine's fill, so the workdir's prior must be the chained one."""
   config = read_checkpoint_config(workdir)
   if config is None:
     raise InputError(f"{workdir}: no config.json; is it a training workdir?")
+  mode = config.propagation.mode
+  if mode != "chained":
+    raise InputError(
+      f"{workdir}: its prior is propagation.mode={mode!r}; these labels are the chained mode's "
+      "fills (a workdir trained with --config.propagation.mode=chained)"
+    )
   return protocol.removal_config(config)
 
 

@@ -65,3 +65,14 @@ def test_regions_match_a_direct_neighbourhood_count():
     for name in want:
       np.testing.assert_array_equal(got[name], want[name], err_msg=f"{name}, band {band}")
     assert sum(r.sum() for r in got.values()) == (label != 0).sum()
+
+
+def test_a_workdir_whose_prior_is_not_the_chained_one_is_refused_in_one_line(tmp_path, capsys):
+  from dgan_jax.base_config import base_config
+
+  config = base_config()
+  config.propagation.mode = "direct"  # the chain engine never runs: there is nothing to label
+  (tmp_path / "config.json").write_text(config.to_json())
+  assert bench().main(["--workdir", str(tmp_path), "--sizes", "64"]) == 2
+  err = capsys.readouterr().err.strip()
+  assert len(err.splitlines()) == 1 and "propagation.mode='direct'" in err
